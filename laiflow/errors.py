@@ -44,3 +44,9 @@ class StageError(LaiflowError):
 
 class UsageError(LaiflowError):
     """Options that contradict each other or are out of range."""
+
+
+class StageFailure(LaiflowError):
+    """A stage crashed (a bug in it, or a plugin returning garbage): an internal error."""
+
+    exit_code = 1

@@ -1,0 +1,3 @@
+from laiflow.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,148 @@
+"""The Python API: ``laiflow.run`` for notebooks and scripts."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from laiflow.cloud import Cloud
+from laiflow.errors import UsageError
+from laiflow.flow.context import RunOptions
+from laiflow.flow.runner import run_flow
+from laiflow.flow.spec import Flow, load_flow
+from laiflow.result import Result, build_result
+
+__all__ = ["run", "file_sha256", "parse_up"]
+
+_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+
+
+def parse_up(up: str | tuple[float, float, float] | None) -> tuple[float, float, float] | None:
+    """``'z'``, ``'-y'``, ... or a 3-vector to a unit vector; None stays None."""
+    if up is None:
+        return None
+    if isinstance(up, str):
+        key = up.strip().lower()
+        sign = -1.0 if key.startswith("-") else 1.0
+        axis = _AXES.get(key.lstrip("+-"))
+        if axis is None:
+            raise UsageError(f"--up {up!r}: expected one of x, y, z, -x, -y, -z")
+        return (sign * axis[0], sign * axis[1], sign * axis[2])
+    v = np.asarray(up, dtype=float).reshape(3)
+    norm = float(np.linalg.norm(v))
+    if not np.isfinite(norm) or norm == 0:
+        raise UsageError(f"up vector {up!r} must be a non-zero 3-vector")
+    return (float(v[0] / norm), float(v[1] / norm), float(v[2] / norm))
+
+
+def file_sha256(path: str | Path, chunk: int = 1 << 20) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _overrides_from_kwargs(kwargs: dict[str, Any]) -> list[str]:
+    out = []
+    for key, value in kwargs.items():
+        # Python identifiers cannot hold dots: area__som__rows or "area.som.rows".
+        out.append(f"{key.replace('__', '.')}={value}")
+    return out
+
+
+def run(
+    cloud_or_path: Cloud | str | Path | np.ndarray,
+    flow: str | Path | dict[str, Any] | Flow = "paper",
+    *,
+    plant_height: float | None = None,
+    scale: float | None = None,
+    up: str | tuple[float, float, float] | None = None,
+    row_spacing: float | None = None,
+    plant_spacing: float | None = None,
+    ground_area: float | None = None,
+    seed: int = 0,
+    overrides: list[str] | None = None,
+    format: str | None = None,
+    progress: bool | None = None,
+    **param_overrides: Any,
+) -> Result:
+    """Run a flow on a cloud and return its :class:`~laiflow.result.Result`.
+
+    Parameters
+    ----------
+    cloud_or_path : Cloud, path or (N, 3) ndarray
+        The point cloud (any supported file format, or an array in input units).
+    flow : str, path, dict or Flow
+        A built-in flow name (default ``"paper"``), a YAML path, a parsed mapping or a
+        loaded flow.
+    plant_height : float, optional
+        Real height in metres of the tallest plant above the soil (Eq. 8 scaling).
+    scale : float, optional
+        Metres per input unit, when known. Exclusive with ``plant_height``. With
+        neither, the input is taken to be in metres.
+    up : {'x','y','z','-x','-y','-z'} or 3-vector, optional
+        The up direction in input axes, for clouds without ground or upside down.
+    row_spacing, plant_spacing : float, optional
+        Planting geometry in metres, for the agronomic LAI (leaf area per ground area).
+    ground_area : float, optional
+        Ground area in m2 the plants occupy, instead of the planting geometry.
+    overrides : list of str, optional
+        ``stage.param=value`` items, as ``--set`` on the command line.
+    **param_overrides
+        Also overrides, with ``__`` for dots: ``run(path, area__som__rows=24)``.
+    """
+    if plant_height is not None and scale is not None:
+        raise UsageError("give either --plant-height or --scale, not both (the scale would be set twice)")
+    for label, v in (("plant height", plant_height), ("scale", scale), ("row spacing", row_spacing),
+                     ("plant spacing", plant_spacing), ("ground area", ground_area)):
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise UsageError(f"{label} must be a positive number, got {v!r}")
+    if (row_spacing is None) != (plant_spacing is None):
+        raise UsageError("give both --row-spacing and --plant-spacing (or --ground-area) for the agronomic LAI")
+    all_overrides = list(overrides or []) + _overrides_from_kwargs(param_overrides)
+    flow_obj = flow if isinstance(flow, Flow) else load_flow(flow, overrides=all_overrides)
+
+    input_info: dict[str, Any]
+    if isinstance(cloud_or_path, Cloud):
+        cloud = cloud_or_path
+        cloud.reset_labels()
+        input_info = {"path": cloud.source, "sha256": file_sha256(cloud.source) if cloud.source and Path(cloud.source).is_file() else None}
+    elif isinstance(cloud_or_path, np.ndarray):
+        cloud = Cloud.from_input(cloud_or_path, meta={"format": "array"})
+        input_info = {"path": None, "sha256": hashlib.sha256(np.ascontiguousarray(cloud_or_path).tobytes()).hexdigest()}
+    else:
+        from laiflow.io import read
+
+        cloud = read(cloud_or_path, format=format)
+        input_info = {"path": str(cloud_or_path), "sha256": file_sha256(cloud_or_path)}
+    input_info.update(
+        {
+            "format": cloud.meta.get("format"),
+            "n_points": len(cloud),
+            "n_input_rows": int(cloud.meta.get("n_input_rows", len(cloud))),
+            "n_dropped_nonfinite": int(cloud.meta.get("n_dropped_nonfinite", 0)),
+            "offset": [float(x) for x in cloud.offset],
+        }
+    )
+    options = RunOptions(
+        plant_height_m=plant_height,
+        scale_m_per_unit=scale,
+        up=parse_up(up),
+        row_spacing_m=row_spacing,
+        plant_spacing_m=plant_spacing,
+        ground_area_m2=ground_area,
+        seed=seed,
+        progress=progress,
+    )
+    data, ctx, timings = run_flow(flow_obj, cloud, options)
+    return build_result(
+        data,
+        warnings=ctx.warnings,
+        timings=timings,
+        provenance=flow_obj.provenance(),
+        input_info=input_info,
+    )

@@ -1,0 +1,262 @@
+"""The ``laiflow`` command line: argument parsing and printing only.
+
+Exit codes: 0 success, 2 bad input or usage (``laiflow: error: ...`` on stderr),
+1 internal error, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from laiflow.errors import LaiflowError
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, like every other usage error
+        self.print_usage(sys.stderr)
+        sys.stderr.write(f"laiflow: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not v > 0 or v != v or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
+def _add_scale_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--plant-height", type=_positive, metavar="M",
+                   help="real height in metres of the tallest plant above the soil (Eq. 8 scaling)")
+    g.add_argument("--scale", type=_positive, metavar="M_PER_UNIT",
+                   help="metres per input unit, when known (e.g. 0.001 for millimetres)")
+    p.add_argument("--up", metavar="AXIS", help="up direction in input axes: x, y, z, -x, -y or -z")
+    p.add_argument("--row-spacing", type=_positive, metavar="M", help="row spacing in metres (agronomic LAI)")
+    p.add_argument("--plant-spacing", type=_positive, metavar="M", help="in-row plant spacing in metres (agronomic LAI)")
+    p.add_argument("--ground-area", type=_positive, metavar="M2", help="ground area in m2 the plants occupy (agronomic LAI)")
+
+
+def _flow_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--flow", default="paper", help="built-in flow name or YAML path (default: paper)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="STAGE.PARAM=VALUE",
+                   help="override a stage parameter, e.g. --set area.som.rows=24 (repeatable)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from laiflow import __version__
+
+    p = _Parser(prog="laiflow", description="Leaf area and LAI of corn plants from 3D point clouds.")
+    p.add_argument("--version", action="version", version=f"laiflow {__version__}")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="log more (-vv for debug)")
+    p.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    r = sub.add_parser("run", help="run a flow on a point cloud and write its results")
+    r.add_argument("input", help="point cloud: PLY, PCD, XYZ/TXT/CSV, LAS/LAZ, NPY/NPZ, E57")
+    _flow_options(r)
+    _add_scale_options(r)
+    r.add_argument("--out", metavar="DIR", help="output folder (default ./laiflow-out/<input stem>/)")
+    r.add_argument("--format", help="input format, overriding the file extension")
+    r.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
+    r.add_argument("--json", action="store_true", help="print result.json instead of the table")
+
+    s = sub.add_parser("synth", help="generate a synthetic corn scene with exact ground truth")
+    s.add_argument("out", help="output cloud path (.ply, .csv or .npz); truth files go beside it")
+    s.add_argument("--plants", type=int, default=None, help="number of plants (default: the layout's)")
+    s.add_argument("--layout", default=None, help="exp1..exp6 (the paper's Fig. 8) or grid (default exp6, or row with --plants)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--density", type=_positive, default=1.0, help="point density factor (default 1)")
+
+    st = sub.add_parser("stages", help="list installed stages, or 'stages show NAME'")
+    st.add_argument("action", nargs="?", choices=["show"], help="show one stage's parameters")
+    st.add_argument("name", nargs="?", help="stage name for 'show'")
+    st.add_argument("--json", action="store_true")
+
+    f = sub.add_parser("flows", help="list the built-in flows")
+    f.add_argument("--json", action="store_true")
+
+    v = sub.add_parser("validate", help="validate a flow without reading any data")
+    v.add_argument("flow", help="built-in flow name or YAML path")
+    v.add_argument("--set", dest="overrides", action="append", default=[], metavar="STAGE.PARAM=VALUE")
+    return p
+
+
+def _cmd_run(a: argparse.Namespace) -> int:
+    from laiflow.api import run
+
+    out = Path(a.out) if a.out else Path("laiflow-out") / Path(a.input).stem
+    result = run(
+        a.input,
+        a.flow,
+        plant_height=a.plant_height,
+        scale=a.scale,
+        up=a.up,
+        row_spacing=a.row_spacing,
+        plant_spacing=a.plant_spacing,
+        ground_area=a.ground_area,
+        seed=a.seed,
+        overrides=a.overrides,
+        format=a.format,
+    )
+    result.write(out)
+    if a.json:
+        print(json.dumps(result.data, indent=2))
+    else:
+        print(result.table())
+        print(f"\nwrote {out}/result.json, leaves.csv, plants.csv, segmented.ply")
+    return 0
+
+
+def _cmd_synth(a: argparse.Namespace) -> int:
+    from laiflow.errors import UsageError
+    from laiflow.synth import make_scene, write_scene
+
+    if a.plants is not None and a.plants < 1:
+        raise UsageError(f"--plants must be at least 1, got {a.plants}")
+    layout = a.layout or ("exp6" if a.plants is None else "row")
+    scene = make_scene(layout=layout, n_plants=a.plants, seed=a.seed, density=a.density)
+    paths = write_scene(scene, a.out)
+    t = scene.truth
+    print(
+        f"wrote {a.out}: {len(scene.cloud)} points, {len(t['plants'])} plants, {len(t['leaves'])} leaves, "
+        f"leaf area {t['total_leaf_area_m2']:.4f} m2, LAI ratio {t['lai_ratio']:.3f}, "
+        f"tallest plant {t['tallest_plant_height_m']:.3f} m"
+    )
+    for pth in paths if isinstance(paths, (list, tuple)) else []:
+        print(f"  {pth}")
+    return 0
+
+
+def _param_rows(cls: Any) -> list[dict[str, Any]]:
+    rows = []
+    for name, fld in cls.Params.model_fields.items():
+        extra = fld.json_schema_extra if isinstance(fld.json_schema_extra, dict) else {}
+        ann = fld.annotation
+        rows.append({
+            "name": name,
+            "type": getattr(ann, "__name__", str(ann)).replace("typing.", ""),
+            "default": fld.default,
+            "unit": extra.get("unit"),
+            "description": fld.description or "",
+        })
+    return rows
+
+
+def _cmd_stages(a: argparse.Namespace) -> int:
+    from laiflow import registry
+    from laiflow.errors import UsageError
+
+    if a.action == "show":
+        if not a.name:
+            raise UsageError("'laiflow stages show' needs a stage name, e.g. laiflow stages show area.som")
+        cls = registry.get_stage(a.name)
+        info = {
+            "name": cls.name, "version": cls.version, "summary": cls.summary,
+            "distribution": cls.distribution, "requires": list(cls.requires),
+            "provides": list(cls.provides), "params": _param_rows(cls),
+        }
+        if a.json:
+            print(json.dumps(info, indent=2, default=str))
+            return 0
+        print(f"{cls.name} {cls.version} ({cls.distribution}): {cls.summary}")
+        print(f"  requires: {', '.join(cls.requires)}   provides: {', '.join(cls.provides) or '-'}")
+        for r in _param_rows(cls):
+            unit = f" [{r['unit']}]" if r["unit"] else ""
+            print(f"  {r['name']} ({r['type']}, default {r['default']!r}){unit}: {r['description']}")
+        return 0
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        infos = registry.list_stages()
+    for w in caught:
+        print(f"laiflow: warning: {w.message}", file=sys.stderr)
+    if a.json:
+        print(json.dumps([i.__dict__ for i in infos], indent=2))
+        return 0
+    width = max([len(i.name) for i in infos] + [4])
+    for i in infos:
+        status = i.summary if not i.error else "BROKEN (see warning above)"
+        print(f"{i.name:<{width}}  {status}  [{i.distribution} {i.dist_version}, stage {i.version or '?'}]")
+    return 0
+
+
+def _cmd_flows(a: argparse.Namespace) -> int:
+    import yaml
+
+    from laiflow.flow.spec import builtin_flows
+
+    rows = []
+    for name, path in sorted(builtin_flows().items()):
+        doc = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+        rows.append({"name": name, "description": doc.get("description", ""),
+                     "stages": [s.get("id", s.get("type")) for s in doc.get("stages", [])]})
+    if a.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        for r in rows:
+            print(f"{r['name']}: {r['description']}\n  {' -> '.join(r['stages'])}")
+    return 0
+
+
+def _cmd_validate(a: argparse.Namespace) -> int:
+    from laiflow.flow.spec import load_flow
+
+    flow = load_flow(a.flow, overrides=a.overrides)
+    print(f"flow {flow.name!r} is valid: {len(flow.stages)} stages ({' -> '.join(s.id for s in flow.stages)})")
+    return 0
+
+
+COMMANDS = {
+    "run": _cmd_run,
+    "synth": _cmd_synth,
+    "stages": _cmd_stages,
+    "flows": _cmd_flows,
+    "validate": _cmd_validate,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(a.verbose, 2)
+    logging.basicConfig(level=level, format="laiflow: %(levelname)s: %(message)s")
+    if not a.command:
+        parser.print_help()
+        return 2
+    try:
+        return COMMANDS[a.command](a)
+    except LaiflowError as exc:
+        text = str(exc)
+        first, _, rest = text.partition("\n")
+        sys.stderr.write(f"laiflow: error: {first}\n")
+        if rest:
+            sys.stderr.write(rest + "\n")
+        if a.debug and exc.__cause__ is not None:
+            import traceback
+
+            traceback.print_exception(exc.__cause__)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        sys.stderr.write("laiflow: interrupted; no result was written\n")
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the last line of defence: one line, exit 1
+        if a.debug:
+            raise
+        sys.stderr.write(f"laiflow: internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)\n")
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

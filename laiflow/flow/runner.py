@@ -1,0 +1,87 @@
+"""Run a validated flow on a cloud, stage after stage, timing each."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from laiflow.cloud import Cloud
+from laiflow.errors import LaiflowError, StageError, StageFailure
+from laiflow.flow.context import RunContext, RunOptions
+from laiflow.flow.data import FlowData
+from laiflow.flow.spec import Flow, FlowStage
+
+log = logging.getLogger(__name__)
+
+__all__ = ["run_flow"]
+
+
+def _where(fs: FlowStage) -> str:
+    dist = type(fs.stage).distribution
+    name = fs.id if fs.id == fs.type else f"{fs.id} ({fs.type})"
+    return f"stage {name}" + (f" from {dist}" if dist and dist != "laiflow" else "")
+
+
+def _check_output(fs: FlowStage, out: object, n: int) -> FlowData:
+    if not isinstance(out, FlowData):
+        raise StageFailure(f"{_where(fs)} returned {type(out).__name__}, not FlowData; the result is not written")
+    c = out.cloud
+    for name in ("cls", "leaf_id", "plant_id"):
+        arr = getattr(c, name)
+        if not isinstance(arr, np.ndarray) or arr.shape != (n,):
+            raise StageFailure(f"{_where(fs)} broke the per-point label '{name}' (rows must never be dropped); the result is not written")
+    for leaf in out.leaves.values():
+        if leaf.area_m2 is not None and not np.isfinite(leaf.area_m2):
+            raise StageFailure(f"{_where(fs)} produced a non-finite area for leaf {leaf.id}; the result is not written")
+    return out
+
+
+def run_flow(flow: Flow, cloud: Cloud, options: RunOptions | None = None) -> tuple[FlowData, RunContext, dict[str, float]]:
+    """Run every stage of ``flow`` on ``cloud``.
+
+    Returns the final data, the context (with its warnings) and per-stage seconds.
+
+    Raises
+    ------
+    StageError
+        A stage could not do its job on this input (bad input: exit code 2).
+    StageFailure
+        A stage crashed or returned garbage (internal error: exit code 1).
+    """
+    ctx = RunContext(options=options or RunOptions())
+    notes = cloud.meta.get("notes") or []
+    for note in notes:
+        ctx.stage_id = "read"
+        ctx.warn(str(note), code="input")
+    if cloud.meta.get("n_dropped_nonfinite"):
+        ctx.stage_id = "read"
+        ctx.warn(
+            f"dropped {cloud.meta['n_dropped_nonfinite']} rows with NaN or Inf coordinates",
+            code="points_dropped",
+        )
+    data = FlowData(cloud=cloud)
+    if ctx.options.up is not None:
+        data.up = np.asarray(ctx.options.up, dtype=float)
+    timings: dict[str, float] = {}
+    n = len(cloud)
+    for fs in flow.stages:
+        ctx.stage_id = fs.id
+        log.info("running %s", _where(fs))
+        t0 = time.perf_counter()
+        try:
+            out = fs.stage.run(data, ctx)
+        except StageError:
+            raise
+        except LaiflowError as exc:
+            raise StageError(fs.id, str(exc), type(fs.stage).distribution) from exc
+        except (KeyboardInterrupt, MemoryError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - a stage's bug becomes one line
+            log.debug("stage %s failed", fs.id, exc_info=True)
+            raise StageFailure(f"{_where(fs)} failed: {type(exc).__name__}: {exc}") from exc
+        data = _check_output(fs, out if out is not None else data, n)
+        data.provided.update(type(fs.stage).provides)
+        timings[fs.id] = round(time.perf_counter() - t0, 4)
+    return data, ctx, timings

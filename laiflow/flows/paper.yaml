@@ -1,0 +1,16 @@
+laiflow: 1
+name: paper
+description: Zermas et al. 2017 end to end - RANSAC soil, outliers, Eq. 8 scale, Euclidean clusters, skeleton, SKF leaves, stems, SOM leaf area, projected occupancy grid, LAI, traits
+stages:
+  - type: ground.ransac_plane
+  - type: denoise.statistical_outlier
+  - type: scale.plant_height
+  - type: cluster.euclidean
+  - type: skeleton.level_set
+  - type: segment.skf
+  - type: plants.stems
+  - type: area.som
+  - type: projected.occupancy_grid
+  - type: lai.ratio
+  - type: traits.leaf
+  - type: traits.plant

@@ -1,0 +1,224 @@
+"""The result of a run: numbers, the labelled cloud and provenance; and writing it out.
+
+``result.json`` follows the schema documented in ``docs/result-schema.md``
+(``"schema": "laiflow.result/1"``).
+"""
+
+from __future__ import annotations
+
+import csv
+import io as _io
+import os
+import platform
+import shutil
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from laiflow import __version__
+from laiflow.cloud import Cloud, PointClass
+from laiflow.errors import InputError
+from laiflow.flow.data import FlowData
+
+SCHEMA = "laiflow.result/1"
+
+__all__ = ["Result", "SCHEMA", "build_result"]
+
+
+def _f(x: Any, nd: int = 6) -> float | None:
+    if x is None:
+        return None
+    x = float(x)
+    return round(x, nd) if np.isfinite(x) else None
+
+
+def _vec(v: Any, nd: int = 6) -> list[float] | None:
+    return None if v is None else [round(float(a), nd) for a in np.asarray(v).ravel()]
+
+
+@dataclass
+class Result:
+    """Everything a run produced. ``data`` is the JSON content of result.json."""
+
+    data: dict[str, Any]
+    cloud: Cloud
+    flow_data: FlowData | None = field(default=None, repr=False)
+
+    def __getitem__(self, key: str) -> Any:
+        return self.data[key]
+
+    @property
+    def leaf_area_m2(self) -> float | None:
+        return self.data.get("leaf_area_m2")
+
+    @property
+    def lai(self) -> float | None:
+        return self.data.get("lai")
+
+    @property
+    def leaves(self) -> list[dict[str, Any]]:
+        return list(self.data.get("leaves", []))
+
+    @property
+    def plants(self) -> list[dict[str, Any]]:
+        return list(self.data.get("plants", []))
+
+    @property
+    def warnings(self) -> list[dict[str, str]]:
+        return list(self.data.get("warnings", []))
+
+    def table(self) -> str:
+        """A short human-readable summary table."""
+        d = self.data
+        lines = [f"{'plant':>5} {'leaves':>6} {'height_m':>9} {'leaf_area_m2':>13}"]
+        for p in d.get("plants", []):
+            lines.append(
+                f"{p['id']:>5} {p['n_leaves']:>6} {_fmt(p.get('height_m'), 9, 3)} {_fmt(p.get('leaf_area_m2'), 13, 4)}"
+            )
+        lines.append("")
+        lines.append(f"leaf area A_GL        {_fmt(d.get('leaf_area_m2'), 10, 4)} m2 ({len(d.get('leaves', []))} leaves)")
+        lines.append(f"projected area A_PGL  {_fmt(d.get('projected_leaf_area_m2'), 10, 4)} m2")
+        lines.append(f"LAI = A_GL / A_PGL    {_fmt(d.get('lai'), 10, 3)}")
+        if d.get("lai_ground") is not None:
+            lines.append(f"LAI (per ground area) {_fmt(d.get('lai_ground'), 10, 3)}")
+        lines.append(f"scale                 {_fmt(d.get('scale_m_per_unit'), 10, 6)} m/unit ({d.get('scale_source')})")
+        for w in d.get("warnings", []):
+            lines.append(f"warning: {w['stage']}: {w['message']}")
+        return "\n".join(lines)
+
+    def write(self, out_dir: str | Path) -> Path:
+        """Write result.json, leaves.csv, plants.csv and segmented.ply into ``out_dir``.
+
+        All files are first written to a temporary folder beside ``out_dir`` and then
+        moved in, result.json last: a failure leaves any previous result untouched and
+        never a result.json that looks finished.
+        """
+        from laiflow.io import write_segmented_ply
+        from laiflow.io.atomic import atomic_write_json
+
+        out = Path(out_dir)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=".laiflow-tmp-", dir=out))
+        except OSError as exc:
+            raise InputError(f"cannot write to {out}: {exc.strerror or exc}; choose another --out folder") from None
+        try:
+            write_segmented_ply(self.cloud, tmp / "segmented.ply")
+            (tmp / "leaves.csv").write_text(_csv(self.data.get("leaves", []), LEAF_COLUMNS), encoding="utf-8")
+            (tmp / "plants.csv").write_text(_csv(self.data.get("plants", []), PLANT_COLUMNS), encoding="utf-8")
+            atomic_write_json(tmp / "result.json", self.data)
+            for name in ("segmented.ply", "leaves.csv", "plants.csv", "result.json"):
+                os.replace(tmp / name, out / name)
+        except OSError as exc:
+            raise InputError(f"cannot write the results to {out}: {exc.strerror or exc}; nothing was overwritten") from None
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        return out
+
+
+def _fmt(x: Any, w: int, nd: int) -> str:
+    return f"{x:>{w}.{nd}f}" if isinstance(x, (int, float)) else f"{'-':>{w}}"
+
+
+LEAF_COLUMNS = ["id", "plant_id", "area_m2", "length_m", "max_width_m", "inclination_deg", "n_points", "flags"]
+PLANT_COLUMNS = ["id", "base_x", "base_y", "base_z", "height_m", "leaf_area_m2", "n_leaves"]
+
+
+def _csv(rows: list[dict[str, Any]], columns: list[str]) -> str:
+    buf = _io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for r in rows:
+        row = dict(r)
+        if "base" in row and row["base"] is not None:
+            row["base_x"], row["base_y"], row["base_z"] = row["base"]
+        if isinstance(row.get("flags"), list):
+            row["flags"] = ";".join(row["flags"])
+        w.writerow(["" if row.get(c) is None else row.get(c) for c in columns])
+    return buf.getvalue()
+
+
+def build_result(
+    data: FlowData,
+    *,
+    warnings: list[dict[str, str]],
+    timings: dict[str, float],
+    provenance: dict[str, Any],
+    input_info: dict[str, Any],
+) -> Result:
+    """Assemble result.json content from the final flow data."""
+    cloud = data.cloud
+    s = data.scale_m_per_unit
+    off = cloud.offset
+    ground = None
+    if data.ground is not None:
+        n = np.asarray(data.ground.normal, float)
+        ground = {
+            "normal": _vec(n),
+            "offset": _f(data.ground.offset - float(n @ off), 9),
+            "found": bool(data.ground.found),
+            "frame": "input coordinates: normal . x + offset = 0, normal towards the plants",
+        }
+    plants = []
+    for p in sorted(data.plants.values(), key=lambda p: p.id):
+        base_in = None if p.base_m is None else np.asarray(p.base_m) / s + off
+        plants.append(
+            {
+                "id": int(p.id),
+                "base": _vec(base_in),
+                "height_m": _f(p.height_m),
+                "leaf_area_m2": _f(p.leaf_area_m2),
+                "n_leaves": int(p.n_leaves),
+            }
+        )
+    leaves = []
+    for lf in sorted(data.leaves.values(), key=lambda l: l.id):
+        leaves.append(
+            {
+                "id": int(lf.id),
+                "plant_id": int(lf.plant_id),
+                "area_m2": _f(lf.area_m2, 7),
+                "length_m": _f(lf.length_m),
+                "max_width_m": _f(lf.max_width_m),
+                "inclination_deg": _f(lf.inclination_deg, 2),
+                "n_points": int(lf.n_points),
+                "flags": list(lf.flags),
+            }
+        )
+    counts = {c.name.lower(): int((cloud.cls == c.value).sum()) for c in PointClass}
+    m = data.metrics
+    content = {
+        "schema": SCHEMA,
+        "input": input_info,
+        "leaf_area_m2": _f(m.get("leaf_area_m2"), 7),
+        "projected_leaf_area_m2": _f(m.get("projected_leaf_area_m2"), 7),
+        "lai": _f(m.get("lai"), 5),
+        "lai_ground": _f(m.get("lai_ground"), 5),
+        "ground_area_m2": _f(m.get("ground_area_m2"), 6),
+        "scale_m_per_unit": _f(s, 9),
+        "scale_source": data.scale_source,
+        "point_spacing_m": _f(data.spacing_m if data.spacing is not None else None, 7),
+        "ground_plane": ground,
+        "n_plants": len(plants),
+        "n_leaves": len(leaves),
+        "plants": plants,
+        "leaves": leaves,
+        "estimators": data.estimators,
+        "primary_estimator": data.primary_area,
+        "point_classes": counts,
+        "warnings": list(warnings),
+        "timings_s": timings,
+        "provenance": {
+            "laiflow_version": __version__,
+            "python": sys.version.split()[0],
+            "platform": platform.platform(),
+            "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "flow": provenance,
+        },
+    }
+    return Result(content, cloud, data)

@@ -1,0 +1,107 @@
+"""The stage contract every built-in and plugin stage follows.
+
+A stage is a class with
+
+- ``name``: ``family.name`` (e.g. ``ground.ransac_plane``), family from :data:`FAMILIES`;
+- ``version``: the stage's own version string;
+- ``summary``: one line;
+- ``Params``: a pydantic model (``extra="forbid"``, every field with a default and a
+  description, and a unit where it has one — use :func:`param`);
+- ``requires`` / ``provides``: the products it reads and writes (see :data:`PRODUCTS`),
+  which flow validation checks before any data is read;
+- ``run(data, ctx)``: does the work on a :class:`~laiflow.flow.data.FlowData` and returns it.
+
+Stage modules must import nothing heavy at module level (open3d, pyvista, ...): listing
+stages imports every stage class.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import TYPE_CHECKING, Any, ClassVar
+
+from pydantic import BaseModel, ConfigDict, Field
+
+if TYPE_CHECKING:  # pragma: no cover
+    from laiflow.flow.context import RunContext
+    from laiflow.flow.data import FlowData
+
+__all__ = ["FAMILIES", "PRODUCTS", "Stage", "StageParams", "param", "NAME_PATTERN"]
+
+#: The fixed set of stage families, in pipeline order.
+FAMILIES: tuple[str, ...] = (
+    "io",
+    "voxel",
+    "ground",
+    "denoise",
+    "scale",
+    "cluster",
+    "skeleton",
+    "segment",
+    "plants",
+    "area",
+    "projected",
+    "lai",
+    "traits",
+)
+
+#: Products a stage can require or provide. ``cloud`` is always there.
+PRODUCTS: dict[str, str] = {
+    "cloud": "the labelled point cloud (always present)",
+    "ground": "the soil plane (or the fallback base when the cloud has no ground)",
+    "noise": "noise points labelled class 3",
+    "scale": "metres per input unit",
+    "clusters": "Euclidean clusters of plant points",
+    "skeleton": "a 3D skeleton graph per cluster",
+    "leaves": "leaf instances (leaf_id per point, midribs) and stem points",
+    "plants": "plant instances (plant_id per point, stem bases)",
+    "leaf_area": "one-sided area per leaf and in total (A_GL)",
+    "projected_area": "area of the leaves projected on the soil (A_PGL)",
+    "lai": "Leaf Area Index",
+    "leaf_traits": "per-leaf traits (length, width, inclination, flags)",
+    "plant_traits": "per-plant traits (height, leaf count, leaf area)",
+}
+
+NAME_PATTERN = re.compile(r"^([a-z][a-z0-9]*)\.([a-z][a-z0-9_]*)$")
+
+
+class StageParams(BaseModel):
+    """Base of every stage's ``Params`` model: unknown keys are an error, values frozen."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+def param(default: Any, description: str, *, unit: str | None = None, **constraints: Any) -> Any:
+    """Declare a stage parameter: default, one-line description, unit, constraints.
+
+    ``constraints`` are pydantic's (``ge``, ``gt``, ``le``, ``lt``, ...).
+    """
+    extra = {"unit": unit} if unit else None
+    return Field(default, description=description, json_schema_extra=extra, **constraints)
+
+
+class Stage:
+    """Base class of stages. Subclasses set the class attributes and implement ``run``."""
+
+    name: ClassVar[str] = ""
+    version: ClassVar[str] = "0"
+    summary: ClassVar[str] = ""
+    Params: ClassVar[type[StageParams]] = StageParams
+    requires: ClassVar[tuple[str, ...]] = ("cloud",)
+    provides: ClassVar[tuple[str, ...]] = ()
+    #: Set by the registry on load: the distribution that provides this stage.
+    distribution: ClassVar[str | None] = None
+
+    def __init__(self, params: StageParams | None = None, *, id: str | None = None) -> None:
+        self.params = params if params is not None else self.Params()
+        self.id = id or self.name
+
+    def run(self, data: "FlowData", ctx: "RunContext") -> "FlowData":  # pragma: no cover
+        raise NotImplementedError
+
+    @property
+    def family(self) -> str:
+        return self.name.split(".", 1)[0]
+
+    def __repr__(self) -> str:
+        return f"<stage {self.id} ({self.name} {self.version})>"
