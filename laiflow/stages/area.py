@@ -1,0 +1,114 @@
+"""``area.*`` stages: one-sided area of every leaf, and A_GL.
+
+Several estimators can run side by side in one flow (distinct ``id``); each lands in
+``result.json`` under ``estimators[<id>]`` and the first one (or the one with
+``primary: true``) sets the per-leaf ``area_m2`` and the top-level ``leaf_area_m2``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from laiflow.flow.context import RunContext
+from laiflow.flow.data import FlowData, Leaf
+from laiflow.stages.base import Stage, StageParams, param
+
+
+class AreaStage(Stage):
+    """Shared bookkeeping of leaf-area estimators; subclasses implement ``estimate``."""
+
+    requires = ("cloud", "scale", "leaves")
+    provides = ("leaf_area",)
+
+    class Params(StageParams):
+        primary: bool | None = param(None, "make this estimator the flow's primary one (default: the first area stage)")
+
+    def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
+        """Return (area in m2, lattice/mesh vertices in metres or None, diagnostics)."""
+        raise NotImplementedError
+
+    def run(self, data: FlowData, ctx: RunContext) -> FlowData:
+        order = np.argsort(data.cloud.leaf_id, kind="stable")
+        sorted_ids = data.cloud.leaf_id[order]
+        per_leaf: list[dict[str, Any]] = []
+        primary = data.primary_area is None if self.params.primary is None else bool(self.params.primary)
+        total = 0.0
+        for leaf in ctx.progress(list(data.leaves.values()), what="leaves"):
+            lo, hi = np.searchsorted(sorted_ids, [leaf.id, leaf.id + 1])
+            pts = data.metric(order[lo:hi])
+            area, mesh, diag = self.estimate(pts, leaf, data, ctx)
+            area = float(area)
+            total += area
+            per_leaf.append({"id": int(leaf.id), "area_m2": round(area, 7)})
+            if primary:
+                leaf.area_m2 = area
+                leaf.lattice_m = mesh
+                for flag in diag.get("flags", []):
+                    if flag not in leaf.flags:
+                        leaf.flags.append(flag)
+        data.estimators[self.id] = {"stage": self.name, "leaf_area_m2": round(total, 7), "leaves": per_leaf}
+        if primary:
+            data.primary_area = self.id
+            data.metrics["leaf_area_m2"] = total
+        return data
+
+
+class Som(AreaStage):
+    """Self-Organized Map lattice per leaf (Section III-C), boundary-corrected; area = triangle sum."""
+
+    name = "area.som"
+    version = "1.0"
+    summary = "SOM lattice fitted to each leaf in its own frame, border moved to the outline; area = sum of its triangles"
+
+    class Params(AreaStage.Params):
+        rows: int | None = param(None, "lattice nodes along the leaf (default: from the leaf's aspect ratio)", ge=3, le=200)
+        cols: int | None = param(None, "lattice nodes across the leaf (default: from the leaf's aspect ratio)", ge=3, le=60)
+        iterations: int | None = param(None, "batch-SOM epochs (default: the geometry function's)", ge=1, le=500)
+
+    def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
+        from laiflow.geometry.som import som_leaf_area
+
+        p = self.params
+        shape = (p.rows, p.cols) if p.rows and p.cols else None
+        kw: dict[str, Any] = {"shape": shape, "rng": ctx.rng(leaf.id)}
+        if p.iterations:
+            kw["iterations"] = p.iterations
+        res = som_leaf_area(points, midrib=leaf.midrib_m, **kw)
+        return res.area_m2, res.lattice, dict(getattr(res, "diagnostics", {}) or {})
+
+
+class Allometric(AreaStage):
+    """The paper's manual ground-truth formula: L x W x k with k = 0.75."""
+
+    name = "area.allometric"
+    version = "1.0"
+    summary = "allometric leaf area L x W x k (k = 0.75) from midrib length and max width"
+
+    class Params(AreaStage.Params):
+        k: float = param(0.75, "shape coefficient of maize leaves (the paper's, after its ref. [30])", gt=0, le=1)
+
+    def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
+        from laiflow.geometry.traits import allometric_area, leaf_traits
+
+        t = leaf_traits(points, midrib=leaf.midrib_m, up=data.up_vector())
+        return allometric_area(t.length_m, t.max_width_m, k=self.params.k), None, {}
+
+
+class FlattenedDelaunay(AreaStage):
+    """Unroll the leaf along its midrib, alpha-shape triangulate in 2D, sum the 3D triangles."""
+
+    name = "area.flattened_delaunay"
+    version = "1.0"
+    summary = "leaf unrolled along its midrib, 2D alpha-shape Delaunay mapped back to 3D; area = triangle sum"
+
+    class Params(AreaStage.Params):
+        alpha_spacing: float | None = param(None, "alpha-shape radius in multiples of the measured point spacing (default: the geometry function's)", unit="spacing", gt=0)
+
+    def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
+        from laiflow.geometry.flatten import flattened_area
+
+        alpha = None if self.params.alpha_spacing is None else self.params.alpha_spacing * data.spacing_m
+        res = flattened_area(points, midrib=leaf.midrib_m, alpha=alpha)
+        return res.area_m2, None, {}

@@ -1,0 +1,60 @@
+"""``cluster.*`` stages: Euclidean clusters of plant points (Section III-B)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from laiflow.cloud import PointClass
+from laiflow.flow.context import RunContext
+from laiflow.flow.data import FlowData
+from laiflow.stages._common import plant_mask, require_points
+from laiflow.stages.base import Stage, StageParams, param
+
+
+class Euclidean(Stage):
+    """Euclidean cluster extraction: connected components of the radius graph."""
+
+    name = "cluster.euclidean"
+    version = "1.0"
+    summary = "Euclidean clusters of plant points; clusters too small to be a leaf become noise"
+    requires = ("cloud", "scale")
+    provides = ("clusters",)
+
+    class Params(StageParams):
+        tolerance_spacing: float = param(4.0, "largest gap inside a cluster, in multiples of the measured point spacing", unit="spacing", gt=0)
+        tolerance_m: float | None = param(None, "the same gap in metres, instead of the spacing multiple", unit="m", gt=0)
+        min_points: int = param(30, "smaller clusters become noise", ge=1)
+        min_extent_m: float = param(0.02, "clusters whose largest extent is smaller become noise", unit="m", ge=0)
+
+    def run(self, data: FlowData, ctx: RunContext) -> FlowData:
+        from laiflow.geometry.cluster import euclidean_clusters
+
+        p = self.params
+        idx = np.flatnonzero(plant_mask(data))
+        require_points(self.id, len(idx), p.min_points, "plant points", "check the ground and denoise stages")
+        pts = data.metric(idx)
+        tol = p.tolerance_m if p.tolerance_m is not None else p.tolerance_spacing * data.spacing_m
+        lab = euclidean_clusters(pts, tolerance=tol, min_size=p.min_points)
+        clusters = np.full(len(data.cloud), -1, dtype=np.int32)
+        clusters[idx] = lab
+        # Clusters with a tiny extent (soil bumps, specks) become noise.
+        ok = lab >= 0
+        if ok.any():
+            order = np.argsort(lab[ok], kind="stable")
+            sl, sp = lab[ok][order], pts[ok][order]
+            starts = np.flatnonzero(np.r_[True, sl[1:] != sl[:-1]])
+            ext = (np.maximum.reduceat(sp, starts) - np.minimum.reduceat(sp, starts)).max(axis=1)
+            small = sl[starts][ext < p.min_extent_m]
+            clusters[idx[np.isin(lab, small)]] = -1
+        noise = idx[clusters[idx] < 0]
+        data.cloud.cls[noise] = PointClass.NOISE
+        # Renumber 0..C-1 by size.
+        ids, inv, counts = np.unique(clusters[clusters >= 0], return_inverse=True, return_counts=True)
+        order = np.argsort(-counts, kind="stable")
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        clusters[clusters >= 0] = rank[inv]
+        data.clusters = clusters
+        require_points(self.id, len(ids), 1, "clusters", "no plant cluster is large enough; lower min_points or check the scale")
+        ctx.info("%d clusters", len(ids))
+        return data

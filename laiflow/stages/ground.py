@@ -1,0 +1,60 @@
+"""``ground.*`` stages: find the soil and label it class 0."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from laiflow.cloud import PointClass
+from laiflow.flow.context import RunContext
+from laiflow.flow.data import FlowData, GroundPlane
+from laiflow.stages._common import require_points
+from laiflow.stages.base import Stage, StageParams, param
+
+
+class RansacPlane(Stage):
+    """RANSAC soil plane (Section III-A), robust to plants outnumbering the soil and to tilt."""
+
+    name = "ground.ransac_plane"
+    version = "1.0"
+    summary = "RANSAC soil plane; soil points become class ground, the normal points to the plants"
+    requires = ("cloud",)
+    provides = ("ground",)
+
+    class Params(StageParams):
+        threshold_spacing: float = param(3.0, "distance from the plane counted as soil, in multiples of the measured point spacing", unit="spacing", gt=0)
+        threshold_m: float | None = param(None, "the same distance in metres; used instead when the input is known to be metric (--scale or metric input)", unit="m", gt=0)
+        iterations: int = param(1000, "RANSAC hypotheses", ge=10, le=100000)
+        max_tilt_deg: float = param(45.0, "with --up: largest angle between the soil normal and up", unit="deg", gt=0, le=90)
+        below_as_noise: bool = param(True, "label points more than the threshold below the soil as noise")
+
+    def run(self, data: FlowData, ctx: RunContext) -> FlowData:
+        from laiflow.geometry.ground import fit_ground_plane
+        from laiflow.geometry.spacing import point_spacing
+
+        p = self.params
+        pts = data.cloud.points
+        require_points(self.id, len(pts), 50, "points", "the cloud is too small to find a soil plane")
+        data.spacing = point_spacing(pts, rng=ctx.rng())
+        if p.threshold_m is not None and ctx.options.scale_m_per_unit is not None:
+            threshold = p.threshold_m / ctx.options.scale_m_per_unit
+        else:
+            threshold = p.threshold_spacing * data.spacing
+        fit = fit_ground_plane(
+            pts, threshold=threshold, up_hint=None if data.up is None else np.asarray(data.up),
+            max_tilt_deg=p.max_tilt_deg, iterations=p.iterations, rng=ctx.rng(),
+        )
+        data.ground = GroundPlane(np.asarray(fit.normal, float), float(fit.offset), bool(fit.found), fit.reason)
+        if fit.found:
+            h = data.ground.heights(pts)
+            data.cloud.cls[np.abs(h) <= threshold] = PointClass.GROUND
+            if p.below_as_noise:
+                data.cloud.cls[h < -threshold] = PointClass.NOISE
+            ctx.info("soil plane with %d points", int((data.cloud.cls == PointClass.GROUND).sum()))
+        else:
+            ctx.warn(
+                f"no ground found ({fit.reason}); using "
+                + ("--up" if data.up is not None else "the estimated up direction")
+                + " and the lowest plant points as the base",
+                code="no_ground",
+            )
+        return data

@@ -1,0 +1,67 @@
+"""``scale.*`` stages: metres per input unit (Eq. 8), after which everything is metric."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from laiflow.flow.context import RunContext
+from laiflow.flow.data import FlowData
+from laiflow.stages._common import plant_mask, require_points
+from laiflow.stages.base import Stage, StageParams, param
+
+#: Plausible measured point spacing of a plant reconstruction, metres.
+PLAUSIBLE_SPACING_M = (5e-5, 0.03)
+#: Plausible height of corn at V5-V10 (and a bit beyond), metres.
+PLAUSIBLE_HEIGHT_M = (0.1, 3.0)
+
+
+class PlantHeight(Stage):
+    """Eq. 8: s = h_real / h_reconstructed, from the real height of the tallest plant."""
+
+    name = "scale.plant_height"
+    version = "1.0"
+    summary = "scale from the tallest plant's real height (Eq. 8), or --scale, or metres"
+    requires = ("cloud", "ground")
+    provides = ("scale",)
+
+    class Params(StageParams):
+        height_quantile: float = param(0.999, "quantile of plant-point heights above the soil taken as the tallest plant's top (robust to floaters)", gt=0.5, le=1.0)
+
+    def run(self, data: FlowData, ctx: RunContext) -> FlowData:
+        from laiflow.geometry.scale import reconstructed_plant_height, scale_from_height
+
+        opts = ctx.options
+        idx = np.flatnonzero(plant_mask(data))
+        require_points(self.id, len(idx), 10, "plant points above the soil",
+                       "check the ground stage's threshold or that the cloud holds plants")
+        pts = data.cloud.points[idx]
+        g = data.ground
+        if g is not None and g.found:
+            normal, offset = g.normal, g.offset
+        else:
+            normal = data.up_vector()
+            offset = -float(np.quantile(pts @ normal, 0.001))
+        h_rec = float(reconstructed_plant_height(pts, normal=normal, offset=offset, quantile=self.params.height_quantile))
+        if opts.scale_m_per_unit is not None:
+            s, source = float(opts.scale_m_per_unit), "--scale"
+        elif opts.plant_height_m is not None:
+            s = float(scale_from_height(opts.plant_height_m, h_rec))
+            source = f"--plant-height {opts.plant_height_m:g} m over a reconstructed height of {h_rec:.6g} units (Eq. 8)"
+            lo, hi = PLAUSIBLE_HEIGHT_M
+            if not lo <= opts.plant_height_m <= hi:
+                ctx.warn(f"--plant-height {opts.plant_height_m:g} m is outside {lo}-{hi} m, unusual for corn; implied scale {s:.6g} m/unit", code="scale_implausible")
+        else:
+            s, source = 1.0, "assumed metres (no --plant-height or --scale given)"
+        data.scale_m_per_unit = s
+        data.scale_source = source
+        spacing_m = data.spacing_m
+        lo, hi = PLAUSIBLE_SPACING_M
+        if not lo <= spacing_m <= hi or not PLAUSIBLE_HEIGHT_M[0] / 2 <= h_rec * s <= PLAUSIBLE_HEIGHT_M[1] * 1.5:
+            hint = "pass --plant-height or --scale" if opts.scale_m_per_unit is None and opts.plant_height_m is None else "check --plant-height/--scale"
+            ctx.warn(
+                f"with scale {s:.6g} m/unit the tallest plant is {h_rec * s:.4g} m and the point spacing "
+                f"{spacing_m * 1000:.3g} mm, which is implausible for corn; {hint}",
+                code="scale_implausible",
+            )
+        data.metrics["reconstructed_height_units"] = h_rec
+        return data

@@ -1,0 +1,74 @@
+"""``traits.*`` stages: per-leaf and per-plant traits."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from laiflow.cloud import PointClass
+from laiflow.flow.context import RunContext
+from laiflow.flow.data import FlowData
+from laiflow.stages.base import Stage, StageParams, param
+
+
+class LeafTraits(Stage):
+    """Midrib length, max width, inclination of the leaf base from vertical, point count, flags."""
+
+    name = "traits.leaf"
+    version = "1.0"
+    summary = "per leaf: midrib length, max width, base inclination from vertical, point count, quality flags"
+    requires = ("cloud", "scale", "leaves")
+    provides = ("leaf_traits",)
+
+    class Params(StageParams):
+        partial_share: float = param(0.25, "flag a leaf 'partial' when holes or occlusion leave more than this share of its outline without points", gt=0, lt=1)
+        min_points: int = param(200, "flag a leaf 'sparse' below this many points", ge=1)
+
+    def run(self, data: FlowData, ctx: RunContext) -> FlowData:
+        from laiflow.geometry.traits import leaf_traits
+
+        order = np.argsort(data.cloud.leaf_id, kind="stable")
+        ids = data.cloud.leaf_id[order]
+        up = data.up_vector()
+        n_partial = 0
+        for leaf in data.leaves.values():
+            lo, hi = np.searchsorted(ids, [leaf.id, leaf.id + 1])
+            pts = data.metric(order[lo:hi])
+            t = leaf_traits(pts, midrib=leaf.midrib_m, up=up)
+            leaf.length_m, leaf.max_width_m = float(t.length_m), float(t.max_width_m)
+            leaf.inclination_deg = float(t.inclination_deg)
+            leaf.n_points = int(hi - lo)
+            coverage = getattr(t, "coverage", None)
+            if coverage is not None and coverage < 1 - self.params.partial_share and "partial" not in leaf.flags:
+                leaf.flags.append("partial")
+            if leaf.n_points < self.params.min_points and "sparse" not in leaf.flags:
+                leaf.flags.append("sparse")
+            n_partial += "partial" in leaf.flags
+        if n_partial:
+            ctx.warn(f"{n_partial} of {len(data.leaves)} leaves are partial (holes or occlusion); their areas are lower bounds", code="partial_leaves")
+        return data
+
+
+class PlantTraits(Stage):
+    """Per plant: height above the soil, leaf count and leaf area."""
+
+    name = "traits.plant"
+    version = "1.0"
+    summary = "per plant: height above the soil, leaf count, leaf area"
+    requires = ("cloud", "scale", "plants", "leaf_area")
+    provides = ("plant_traits",)
+
+    class Params(StageParams):
+        height_quantile: float = param(0.999, "quantile of the plant's point heights taken as its top (robust to floaters)", gt=0.5, le=1)
+
+    def run(self, data: FlowData, ctx: RunContext) -> FlowData:
+        c = data.cloud
+        plant_rows = (c.plant_id >= 0) & ((c.cls == PointClass.LEAF) | (c.cls == PointClass.STEM))
+        h = data.heights_m()
+        for plant in data.plants.values():
+            rows = plant_rows & (c.plant_id == plant.id)
+            plant.height_m = float(np.quantile(h[rows], self.params.height_quantile)) if rows.any() else None
+            leaves = [l for l in data.leaves.values() if l.plant_id == plant.id]
+            plant.n_leaves = len(leaves)
+            areas = [l.area_m2 for l in leaves if l.area_m2 is not None]
+            plant.leaf_area_m2 = float(sum(areas)) if areas else None
+        return data
