@@ -1,0 +1,128 @@
+"""Neighbourhood graphs over point clouds and geodesic distances on them.
+
+Shared helpers of the skeleton, SKF and stem modules. The neighbourhood graph
+links every point to its ``k`` nearest neighbours closer than ``radius``
+(symmetrised), weighted by Euclidean length, so shortest paths on it
+approximate geodesic distances on the sampled surface.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import cKDTree
+
+from laiflow.errors import InputError, UsageError
+
+__all__ = [
+    "as_points",
+    "check_up",
+    "geodesic_from",
+    "graph_components",
+    "neighbourhood_graph",
+]
+
+logger = logging.getLogger(__name__)
+
+
+def as_points(points: np.ndarray, *, name: str = "points") -> np.ndarray:
+    """Return ``points`` as a finite (N, 3) float64 array, or raise :class:`InputError`."""
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise InputError(f"{name} must be an (N, 3) array, got shape {pts.shape}; pass x y z columns")
+    if not np.isfinite(pts).all():
+        raise InputError(f"{name} contain NaN or Inf coordinates; drop those rows first")
+    return pts
+
+
+def check_up(up: np.ndarray) -> np.ndarray:
+    """Return ``up`` as a unit (3,) vector, or raise :class:`UsageError`."""
+    u = np.asarray(up, dtype=np.float64).reshape(-1)
+    n = float(np.linalg.norm(u)) if u.size == 3 else 0.0
+    if u.size != 3 or not np.isfinite(n) or n == 0.0:
+        raise UsageError(f"up must be a non-zero 3-vector, got {up!r}; pass the soil plane normal")
+    return u / n
+
+
+def neighbourhood_graph(points: np.ndarray, *, radius: float, k: int = 12) -> sparse.csr_matrix:
+    """Symmetric kNN graph with a distance cap.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float
+        Coordinates, any length unit.
+    radius : float
+        Longest edge, same unit as ``points``.
+    k : int
+        Neighbours queried per point (the graph is then symmetrised).
+
+    Returns
+    -------
+    (N, N) scipy.sparse.csr_matrix of float
+        Edge lengths; zero-length edges (duplicate points) get a tiny positive
+        length so that they stay edges.
+    """
+    pts = as_points(points)
+    n = len(pts)
+    if radius <= 0 or not np.isfinite(radius):
+        raise UsageError(f"graph radius must be positive and finite, got {radius}")
+    if n < 2:
+        return sparse.csr_matrix((n, n))
+    kk = int(min(max(k, 1) + 1, n))
+    dist, idx = cKDTree(pts).query(pts, k=kk, distance_upper_bound=radius, workers=-1)
+    dist, idx = dist[:, 1:], idx[:, 1:]
+    ok = np.isfinite(dist)
+    rows = np.repeat(np.arange(n), kk - 1)[ok.ravel()]
+    cols = idx[ok]
+    w = np.maximum(dist[ok], radius * 1e-9)
+    g = sparse.coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
+    return g.maximum(g.T).tocsr()
+
+
+def graph_components(graph: sparse.spmatrix) -> tuple[int, np.ndarray]:
+    """Connected components of an undirected graph: ``(count, (N,) label)``."""
+    return connected_components(graph, directed=False)
+
+
+def geodesic_from(
+    graph: sparse.spmatrix, sources: np.ndarray, group: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Geodesic distance to the nearest source along the graph.
+
+    Parameters
+    ----------
+    graph : (N, N) sparse matrix
+        Edge lengths.
+    sources : (S,) ndarray of int
+        Point indices of the sources.
+    group : (S,) ndarray of int, optional
+        Label of each source (several points may form one source); default
+        ``arange(S)``.
+
+    Returns
+    -------
+    dist : (N,) ndarray of float
+        Length of the shortest path to the nearest source (inf if unreachable).
+    nearest : (N,) ndarray of int
+        ``group`` of that source, -1 if unreachable.
+    """
+    src = np.asarray(sources, dtype=np.int64).reshape(-1)
+    n = graph.shape[0]
+    if src.size == 0:
+        return np.full(n, np.inf), np.full(n, -1, dtype=np.int64)
+    dist, _, origin = dijkstra(
+        graph, directed=False, indices=src, return_predecessors=True, min_only=True
+    )
+    ordinal = np.full(n, -1, dtype=np.int64)
+    reached = origin >= 0
+    # several sources may share a point; map point index back to its first ordinal
+    order = np.argsort(src, kind="stable")
+    pos = np.searchsorted(src[order], origin[reached])
+    ordinal[reached] = order[pos]
+    if group is not None:
+        g = np.asarray(group, dtype=np.int64).reshape(-1)
+        ordinal[reached] = g[ordinal[reached]]
+    return dist, ordinal

@@ -1,0 +1,309 @@
+"""Stems: where plants stand, the trunk of a skeleton, and which plant owns each leaf.
+
+* :func:`find_stems` finds stem columns in horizontal slabs of the plant
+  points: 2D clusters of a slab that are compact (narrower than
+  ``max_diameter``) and round (not the thin section of a leaf), linked
+  upward through consecutive slabs while they stay above each other. A chain
+  rising at least ``min_length`` is a stem; its base is the lowest section,
+  dropped onto the soil plane. A plant whose stem base is hidden still gives
+  a chain higher up: its base is then the lowest point of that column.
+* :func:`trunk_nodes` climbs a skeleton from its roots along the most
+  vertical continuation: the stem and the top whorl, which SKF must not enter.
+* :func:`assign_plants` gives every point the plant whose stem base is
+  nearest along the neighbourhood graph; a leaf goes, whole, to the plant
+  its attachment (the leaf's points nearest to any base along the graph) is
+  connected to, so leaves touching across rows do not merge plants.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse.csgraph import connected_components
+from scipy import sparse
+from scipy.spatial import cKDTree
+
+from laiflow.errors import UsageError
+from laiflow.geometry.graph import as_points, check_up, geodesic_from, neighbourhood_graph
+
+__all__ = ["Stem", "assign_plants", "find_stems", "stems_in_cluster", "trunk_nodes"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Stem:
+    """One plant's stem.
+
+    Attributes
+    ----------
+    base : (3,) ndarray of float
+        Foot of the stem on the soil plane (input unit, metres in the pipeline).
+    foot : (3,) ndarray of float
+        Centre of the lowest detected stem section (on the plant points).
+    axis : (3,) ndarray of float
+        Unit direction of the stem, pointing away from the soil.
+    height : float
+        Height above the soil of the top of the detected stem column.
+    radius : float
+        Mean radius of the stem sections.
+    """
+
+    base: np.ndarray
+    foot: np.ndarray
+    axis: np.ndarray
+    height: float
+    radius: float
+
+
+def _slab_sections(
+    xy: np.ndarray, link: float, min_points: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """2D clusters of one slab: (n_sec,) ids per point and counts."""
+    n = len(xy)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    pairs = cKDTree(xy).query_pairs(link, output_type="ndarray")
+    g = sparse.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, lab = connected_components(g, directed=False)
+    return lab, np.bincount(lab)
+
+
+def find_stems(
+    points: np.ndarray,
+    *,
+    up: np.ndarray,
+    offset: float,
+    spacing: float,
+    max_diameter: float = 0.06,
+    min_length: float = 0.05,
+    search_height: float = 0.4,
+    slab: float | None = None,
+    min_roundness: float = 0.15,
+    min_separation: float | None = None,
+) -> list[Stem]:
+    """Find plant stems standing on the soil.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float, metres
+        Plant points (ground and noise removed).
+    up : (3,) array_like of float
+        Unit soil normal pointing to the plants.
+    offset : float
+        Plane offset: height = ``points @ up + offset`` (metres).
+    spacing : float
+        Point spacing, metres.
+    max_diameter : float
+        Widest stem section, metres.
+    min_length : float
+        Shortest stem column, metres.
+    search_height : float
+        Stems are searched below this height above the soil, metres.
+    slab : float, optional
+        Slab thickness, metres; default ``max(3 * spacing, max_diameter / 6)``.
+    min_roundness : float
+        Smallest ratio of the minor to the major 2D eigenvalue of a stem section.
+    min_separation : float, optional
+        Stems closer than this (horizontally) are one; default ``max_diameter``.
+
+    Returns
+    -------
+    list of Stem
+        Ordered by base position along the first horizontal axis, then the second.
+    """
+    pts = as_points(points)
+    u = check_up(up)
+    for name, v in (("spacing", spacing), ("max_diameter", max_diameter), ("min_length", min_length)):
+        if not (np.isfinite(v) and v > 0):
+            raise UsageError(f"{name} must be positive, got {v}")
+    h = pts @ u + float(offset)
+    e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    xy = np.stack([pts @ e1, pts @ e2], axis=1)
+    dz = float(slab) if slab else max(3.0 * spacing, max_diameter / 6.0)
+    sep = float(min_separation) if min_separation else max_diameter
+    low = h < search_height
+    if not low.any():
+        return []
+    h0 = float(h[low].min())
+    level = np.floor((h - h0) / dz).astype(np.int64)
+    sections = []  # (level, centre xy (2,), radius, mean height)
+    for lv in np.unique(level[low]):
+        idx = np.flatnonzero(low & (level == lv))
+        lab, cnt = _slab_sections(xy[idx], 3.0 * spacing, 4)
+        for s in np.flatnonzero(cnt >= 5):
+            q = xy[idx[lab == s]]
+            c = q.mean(axis=0)
+            ev = np.linalg.eigvalsh(np.cov((q - c).T))
+            diam = 2.0 * float(np.linalg.norm(q - c, axis=1).max())
+            if diam <= max_diameter and ev[0] >= min_roundness * max(ev[1], 1e-30):
+                sections.append((int(lv), c, diam / 2.0, float(h[idx[lab == s]].mean())))
+    chains = _chain_sections(sections, link=max_diameter / 2.0)
+    stems: list[Stem] = []
+    for ch in sorted(chains, key=lambda c: c[0][3]):
+        rise = ch[-1][3] - ch[0][3] + dz
+        if rise < min_length:
+            continue
+        foot_xy = ch[0][1]
+        if any(np.linalg.norm(foot_xy - (s.foot @ np.stack([e1, e2], 1))) < sep for s in stems):
+            continue
+        cen = np.array([c[1][0] * e1 + c[1][1] * e2 + (c[3] - float(offset)) * u for c in ch])
+        axis = u if len(cen) < 2 else np.linalg.svd(cen - cen.mean(0), full_matrices=False)[2][0]
+        axis = axis if axis @ u >= 0 else -axis
+        foot = cen[0]
+        base = foot - (foot @ u + float(offset)) * u
+        stems.append(
+            Stem(base=base, foot=foot, axis=axis, height=float(ch[-1][3]), radius=float(np.mean([c[2] for c in ch])))
+        )
+    stems.sort(key=lambda s: (round(float(s.base @ e1), 9), round(float(s.base @ e2), 9)))
+    logger.debug("find_stems: %d sections, %d chains, %d stems", len(sections), len(chains), len(stems))
+    return stems
+
+
+def _chain_sections(sections: list, *, link: float) -> list[list]:
+    """Link sections of consecutive slabs lying above each other into chains."""
+    by_level: dict[int, list[int]] = {}
+    for i, s in enumerate(sections):
+        by_level.setdefault(s[0], []).append(i)
+    chain_of = [-1] * len(sections)
+    chains: list[list] = []
+    for lv in sorted(by_level):
+        for i in by_level[lv]:
+            best, bd = -1, link
+            for j in by_level.get(lv - 1, []) + by_level.get(lv - 2, []):
+                d = float(np.linalg.norm(sections[i][1] - sections[j][1]))
+                if d <= bd and chains[chain_of[j]][-1] is sections[j]:
+                    best, bd = j, d
+            if best >= 0:
+                chain_of[i] = chain_of[best]
+                chains[chain_of[i]].append(sections[i])
+            else:
+                chain_of[i] = len(chains)
+                chains.append([sections[i]])
+    return chains
+
+
+def stems_in_cluster(points: np.ndarray, stems: list[Stem], *, spacing: float) -> list[int]:
+    """Indices of the stems whose foot lies on this cluster's points (within radius + 3 spacings)."""
+    pts = as_points(points)
+    if not stems or not len(pts):
+        return []
+    d, _ = cKDTree(pts).query(np.array([s.foot for s in stems]), workers=-1)
+    return [i for i, s in enumerate(stems) if d[i] <= s.radius + 3.0 * spacing]
+
+
+def trunk_nodes(
+    skeleton,
+    *,
+    up: np.ndarray,
+    max_tilt: float = 30.0,
+    min_rise: float = 0.0,
+    lookback: int = 3,
+) -> np.ndarray:
+    """Nodes of the near-vertical trunk climbed from each root of a skeleton.
+
+    From a root, the next node is the unvisited neighbour whose direction from
+    the node ``lookback`` steps back is most aligned with ``up``; the climb
+    stops when that direction tilts more than ``max_tilt`` degrees. A climb
+    rising less than ``min_rise`` (input unit) is not a trunk.
+
+    Returns
+    -------
+    (M,) ndarray of bool
+    """
+    u = check_up(up)
+    cos_max = float(np.cos(np.deg2rad(max_tilt)))
+    out = np.zeros(skeleton.n_nodes, dtype=bool)
+    pos = skeleton.nodes
+    for r in np.unique(skeleton.root_nodes):
+        path = [int(r)]
+        seen = {int(r)}
+        while True:
+            cand = [int(c) for c in skeleton.neighbours(path[-1]) if c not in seen]
+            if not cand:
+                break
+            ref = pos[path[max(0, len(path) - lookback)]]
+            d = pos[cand] - ref
+            nrm = np.linalg.norm(d, axis=1)
+            score = np.where(nrm > 0, d @ u / np.maximum(nrm, 1e-300), -1.0)
+            j = int(np.argmax(score))
+            if score[j] < cos_max:
+                break
+            path.append(cand[j])
+            seen.add(cand[j])
+        if float((pos[path[-1]] - pos[path[0]]) @ u) >= min_rise and len(path) > 1:
+            out[path] = True
+    return out
+
+
+def assign_plants(
+    points: np.ndarray,
+    leaf_labels: np.ndarray,
+    stems: list[Stem],
+    *,
+    spacing: float,
+    graph_radius: float = 2.5,
+    k: int = 12,
+    attach_fraction: float = 0.1,
+) -> np.ndarray:
+    """Plant index of every point.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float
+        All plant points of the scene.
+    leaf_labels : (N,) array_like of int
+        Leaf id per point, -1 for none (stem, unassigned). Ids are global.
+    stems : list of Stem
+    spacing : float
+        Point spacing (unit of ``points``).
+    graph_radius : float
+        Longest graph edge, in spacings.
+    k : int
+        Graph neighbours per point.
+    attach_fraction : float
+        Fraction of a leaf's points, nearest to a base along the graph, that
+        vote for its plant.
+
+    Returns
+    -------
+    (N,) ndarray of int32
+        Index into ``stems``; every leaf is whole in one plant. Points no base
+        reaches along the graph take the stem nearest horizontally to them
+        (-1 only when there are no stems).
+    """
+    pts = as_points(points)
+    lab = np.asarray(leaf_labels).reshape(-1)
+    if len(lab) != len(pts):
+        raise UsageError(f"leaf_labels has {len(lab)} rows, points {len(pts)}; pass one label per point")
+    n = len(pts)
+    if not stems:
+        return np.full(n, -1, dtype=np.int32)
+    graph = neighbourhood_graph(pts, radius=graph_radius * spacing, k=k)
+    feet = np.array([s.foot for s in stems])
+    _, src = cKDTree(pts).query(feet, workers=-1)
+    geo, plant = geodesic_from(graph, np.atleast_1d(src))
+    lost = plant < 0
+    if lost.any():
+        axes = np.array([s.axis for s in stems])
+        rel = pts[lost][:, None, :] - feet[None, :, :]
+        along = np.einsum("nsk,sk->ns", rel, axes)
+        perp = np.linalg.norm(rel - along[..., None] * axes[None], axis=2)
+        plant[lost] = np.argmin(perp, axis=1)
+        geo[lost] = np.inf
+    out = plant.astype(np.int32)
+    leaves = np.unique(lab[lab >= 0])
+    if len(leaves):
+        order = np.lexsort((geo, lab))
+        sl = lab[order]
+        starts = np.searchsorted(sl, leaves)
+        ends = np.searchsorted(sl, leaves, side="right")
+        for lf, a, b in zip(leaves, starts, ends):
+            take = order[a : a + max(1, int(np.ceil(attach_fraction * (b - a))))]
+            votes = np.bincount(plant[take], minlength=len(stems))
+            out[order[a:b]] = int(np.argmax(votes))
+    return out
