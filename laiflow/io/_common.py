@@ -63,7 +63,13 @@ def decode_header(path: str | os.PathLike[str], raw: bytes, what: str) -> str:
 
 
 def parse_floats(
-    path: str | os.PathLike[str], body: bytes, *, ncols: int, nrows: int | None = None, what: str = "data"
+    path: str | os.PathLike[str],
+    body: bytes,
+    *,
+    ncols: int,
+    nrows: int | None = None,
+    what: str = "data",
+    first_line: int = 1,
 ) -> np.ndarray:
     """Parse whitespace-separated numbers into an ``(nrows, ncols)`` float64 array.
 
@@ -79,11 +85,14 @@ def parse_floats(
         Expected rows; ``None`` accepts any number of complete rows.
     what : str
         What the rows are, for error messages.
+    first_line : int
+        Line number of the first line of ``body`` in the file (for messages).
 
     Returns
     -------
     (nrows, ncols) ndarray of float64
     """
+    first_line += body[: len(body) - len(body.lstrip())].count(b"\n")
     body = body.strip()
     if not body:
         values = np.empty(0)
@@ -91,9 +100,9 @@ def parse_floats(
         try:
             values = np.fromstring(body, dtype=np.float64, sep=" ")
         except ValueError:
-            raise (_find_bad_row(path, body, ncols, what) or fail(path, f"{what} is not numbers")) from None
+            raise (_find_bad_row(path, body, ncols, what, first_line) or fail(path, f"{what} is not numbers")) from None
     if values.size % ncols:
-        raise _find_bad_row(path, body, ncols, what) or fail(path, f"{what} has an incomplete row")
+        raise _find_bad_row(path, body, ncols, what, first_line) or fail(path, f"{what} has an incomplete row")
     rows = values.size // ncols
     if nrows is not None and rows != nrows:
         raise fail(
@@ -103,25 +112,27 @@ def parse_floats(
         )
     if rows and body.count(b"\n") + 1 != rows:
         # Blank lines are harmless; rows with the wrong number of values are not.
-        err = _find_bad_row(path, body, ncols, what)
+        err = _find_bad_row(path, body, ncols, what, first_line)
         if err is not None:
             raise err
     return values.reshape(rows, ncols)
 
 
-def _find_bad_row(path: str | os.PathLike[str], body: bytes, ncols: int, what: str) -> InputError | None:
+def _find_bad_row(
+    path: str | os.PathLike[str], body: bytes, ncols: int, what: str, first_line: int
+) -> InputError | None:
     """The error for the first row that is not ``ncols`` numbers (slow path, errors only)."""
-    for i, line in enumerate(body.splitlines(), start=1):
+    for i, line in enumerate(body.splitlines(), start=first_line):
         tokens = line.split()
         if not tokens:
             continue
         if len(tokens) != ncols:
-            return fail(path, f"{what} row {i} has {len(tokens)} values, expected {ncols}")
+            return fail(path, f"line {i}: {what} row has {len(tokens)} values, expected {ncols}")
         try:
             [float(t) for t in tokens]
         except ValueError:
             shown = line.decode("utf-8", "replace")[:60]
-            return fail(path, f"{what} row {i} is not numbers: {shown!r}; remove stray text")
+            return fail(path, f"line {i}: {what} row is not numbers: {shown!r}; remove stray text")
     return None
 
 

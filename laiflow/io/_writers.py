@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import re
+from typing import IO
 
 import numpy as np
 
@@ -73,3 +74,19 @@ def cloud_columns(cloud: Cloud, *, labels: bool = True) -> dict[str, np.ndarray]
         cols["leaf_id"] = np.asarray(cloud.leaf_id, dtype=np.int32)
         cols["plant_id"] = np.asarray(cloud.plant_id, dtype=np.int32)
     return {k: np.ascontiguousarray(v) for k, v in cols.items()}
+
+
+def write_table(f: IO[bytes], cols: dict[str, np.ndarray], *, delimiter: str) -> None:
+    """Write ``cols`` as text rows to binary file ``f``.
+
+    float64 with 17 significant digits and float32 with 9 (both round-trip
+    exactly), integers as integers.
+    """
+    if not cols:
+        return
+    names = list(cols)
+    table = np.empty(len(cols[names[0]]), dtype=[(k, v.dtype) for k, v in cols.items()])
+    for k, v in cols.items():
+        table[k] = v
+    fmts = ["%.17g" if v.dtype == np.float64 else "%.9g" if v.dtype.kind == "f" else "%d" for v in cols.values()]
+    np.savetxt(f, table, fmt=fmts, delimiter=delimiter)

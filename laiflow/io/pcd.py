@@ -14,7 +14,7 @@ import numpy as np
 
 from laiflow.cloud import Cloud
 from laiflow.io._common import columns_to_cloud, decode_header, fail, parse_floats, read_bytes
-from laiflow.io._writers import cloud_columns
+from laiflow.io._writers import cloud_columns, write_table
 from laiflow.io.atomic import atomic_write
 
 __all__ = ["read_pcd", "write_pcd", "lzf_decompress"]
@@ -152,7 +152,8 @@ def _read_compressed(path: str | os.PathLike[str], data: bytes, offset: int, dty
 
 def _read_ascii(path: str | os.PathLike[str], data: bytes, offset: int, dtype: np.dtype, npts: int) -> np.ndarray:
     ncols = sum(max(1, int(np.prod(dtype.fields[n][0].shape))) for n in dtype.names or ())
-    values = parse_floats(path, data[offset:], ncols=ncols, nrows=npts, what="PCD point")
+    first = data[:offset].count(b"\n") + 1
+    values = parse_floats(path, data[offset:], ncols=ncols, nrows=npts, what="PCD point", first_line=first)
     arr = np.empty(npts, dtype=dtype)
     j = 0
     for name in dtype.names or ():
@@ -256,8 +257,4 @@ def write_pcd(cloud: Cloud, path: str | os.PathLike[str], *, labels: bool = True
                 arr[k] = v
             f.write(arr.tobytes())
         else:
-            fmts = ["%.17g" if v.dtype == np.float64 else "%.9g" if v.dtype.kind == "f" else "%d" for v in cols.values()]
-            table = np.empty((len(cloud), len(cols)), dtype=object)
-            for j, v in enumerate(cols.values()):
-                table[:, j] = v
-            np.savetxt(f, table, fmt=fmts, delimiter=" ")
+            write_table(f, cols, delimiter=" ")

@@ -192,7 +192,10 @@ def _read_ascii(
     if len(block) < vertex.count or (vertex.count and not block[-1].strip()):
         held = sum(1 for b in block if b.strip())
         raise fail(path, f"ascii PLY declares {vertex.count} vertices but the file holds only {held} (truncated?)")
-    values = parse_floats(path, b"\n".join(block), ncols=len(vertex.props), nrows=vertex.count, what="PLY vertex")
+    first = data[:offset].count(b"\n") + skip + 1
+    values = parse_floats(
+        path, b"\n".join(block), ncols=len(vertex.props), nrows=vertex.count, what="PLY vertex", first_line=first
+    )
     rest = parts[skip + vertex.count] if len(parts) > skip + vertex.count else b""
     later = sum(el.count for el in elements[vi + 1 :])
     rows_left = len(rest.strip().splitlines()) if rest.strip() else 0
