@@ -171,7 +171,7 @@ def _read_binary(
         notes.append("PLY data after the vertices is truncated or corrupt; the vertices are complete and used")
         return arr
     extra = len(data) - offset
-    if extra >= dtype.itemsize and vi == len(elements) - 1:
+    if extra >= dtype.itemsize and all(el.count == 0 for el in elements[vi + 1 :]):
         raise fail(
             path,
             f"binary PLY declares {vertex.count} vertices but holds {extra} bytes more "
