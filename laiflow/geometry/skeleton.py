@@ -23,9 +23,9 @@ curves from 3D scattered data", the family of [27] in Zermas et al. 2017):
    spurious (the corners of a blunt tip, a notch, the rim of a hole); its
    points are merged into the intersection. Roots are never pruned.
 6. Tips: the level-set centroid of a leaf's last bin stops up to one bin
-   short of the tip, so every non-root endpoint gets an extra node placed at
-   its point of largest geodesic distance; the far half of the endpoint's
-   points (by geodesic distance) belong to it. SKF starts there.
+   short of the tip, so every non-root endpoint gets an extra node at the
+   centroid of its points in the last quarter bin of geodesic distance (the
+   apex); the far half of the endpoint's points belong to it. SKF starts there.
 
 Node kinds follow Fig. 6 of the paper: endpoint (degree 1), intersection
 (degree >= 3), standard (degree 2).
@@ -320,7 +320,7 @@ def build_skeleton(
     m = int(comp.max()) + 1
     pair = np.stack([comp[rows], comp[cols]], axis=1)
     pair = np.unique(np.sort(pair[pair[:, 0] != pair[:, 1]], axis=1), axis=0)
-    comp, pair, pos_override, m = _add_tips(pts, geo, comp, pair, m, comp[root_arr])
+    comp, pair, pos_override, m = _add_tips(pts, geo, comp, pair, m, comp[root_arr], bw)
 
     pos, _ = _centroids(pts, comp, m)
     pos[list(pos_override)] = np.array(list(pos_override.values())).reshape(-1, 3)
@@ -364,8 +364,14 @@ def _add_tips(
     pair: np.ndarray,
     m: int,
     root_nodes: np.ndarray,
+    bin_width: float,
 ) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray], int]:
-    """Give every non-root endpoint a tip node at its farthest point."""
+    """Give every non-root endpoint a tip node at its far end.
+
+    The tip node holds the far half (by geodesic distance) of the endpoint's
+    points and sits at the centroid of its last quarter bin: the leaf apex for
+    a pointed tip, the middle of the end edge for a blunt one.
+    """
     deg = np.bincount(pair.ravel(), minlength=m)
     ends = np.flatnonzero(deg == 1)
     ends = ends[~np.isin(ends, root_nodes)]
@@ -384,7 +390,7 @@ def _add_tips(
         if len(far) == 0:
             continue
         comp[far] = nxt
-        override[nxt] = pts[members[np.argmax(g)]]
+        override[nxt] = pts[members[g >= g.max() - 0.25 * bin_width]].mean(axis=0)
         new_edges.append((int(e), nxt))
         nxt += 1
     if new_edges:
