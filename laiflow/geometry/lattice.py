@@ -1,0 +1,79 @@
+"""Area of a quadrilateral lattice (the SOM "membrane" of Zermas et al. 2017, Fig. 7).
+
+A lattice is an ``(R, C, 3)`` array of vertices, row ``i`` and column ``j``.
+Each square ``(i, j)`` has its four vertices numbered clockwise from the top
+left: 1 = ``(i, j)``, 2 = ``(i, j+1)``, 3 = ``(i+1, j+1)``, 4 = ``(i+1, j)``,
+and is split into triangle a = 1 -> 2 -> 3 and triangle b = 3 -> 4 -> 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["lattice_triangles", "lattice_area", "triangle_areas"]
+
+
+def _check(vertices: np.ndarray) -> np.ndarray:
+    v = np.asarray(vertices, dtype=np.float64)
+    if v.ndim != 3 or v.shape[2] != 3 or v.shape[0] < 2 or v.shape[1] < 2:
+        raise ValueError(f"lattice vertices must be an (R, C, 3) array with R, C >= 2, got shape {v.shape}")
+    return v
+
+
+def lattice_triangles(vertices: np.ndarray) -> np.ndarray:
+    """Split every square of the lattice into its two triangles.
+
+    Parameters
+    ----------
+    vertices : (R, C, 3) ndarray of float
+        Lattice vertex positions (any length unit).
+
+    Returns
+    -------
+    triangles : (2 (R-1) (C-1), 3, 3) ndarray of float
+        Triangle a (1 -> 2 -> 3) of every square in row-major square order,
+        followed by triangle b (3 -> 4 -> 1) of every square in the same order.
+    """
+    v = _check(vertices)
+    v1, v2 = v[:-1, :-1], v[:-1, 1:]
+    v3, v4 = v[1:, 1:], v[1:, :-1]
+    a = np.stack([v1, v2, v3], axis=-2).reshape(-1, 3, 3)
+    b = np.stack([v3, v4, v1], axis=-2).reshape(-1, 3, 3)
+    return np.concatenate([a, b])
+
+
+def triangle_areas(triangles: np.ndarray) -> np.ndarray:
+    """Area of each triangle.
+
+    Parameters
+    ----------
+    triangles : (T, 3, 3) ndarray of float
+        Vertex coordinates of each triangle.
+
+    Returns
+    -------
+    areas : (T,) ndarray of float, squared units of the coordinates
+    """
+    t = np.asarray(triangles, dtype=np.float64)
+    return 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+
+
+def lattice_area(vertices: np.ndarray) -> float:
+    """Sum of the areas of the lattice triangles (Section III-C).
+
+    Parameters
+    ----------
+    vertices : (R, C, 3) ndarray of float
+        Lattice vertex positions, metres (or any unit).
+
+    Returns
+    -------
+    float
+        Area in squared units of `vertices`.
+    """
+    v = _check(vertices)
+    v1, v2, v3, v4 = v[:-1, :-1], v[:-1, 1:], v[1:, 1:], v[1:, :-1]
+    d13 = v3 - v1
+    a = np.linalg.norm(np.cross(v2 - v1, d13), axis=-1)
+    b = np.linalg.norm(np.cross(d13, v4 - v1), axis=-1)
+    return 0.5 * float(a.sum() + b.sum())

@@ -1,0 +1,553 @@
+"""A leaf's own frame: midrib-following coordinates ``(s, t, h)``.
+
+One leaf (its points, and optionally the midrib polyline found by the
+segmentation) gets
+
+* a smooth principal curve (the midrib) from base to tip, parametrised by arc
+  length ``s``;
+* a moving frame along it: tangent ``T(s)``, across direction ``B(s)`` (in the
+  blade) and normal ``N(s) = T x B``;
+* a smooth cross-section profile: the blade is ``X(s, b) = c(s) + b B(s) +
+  g(s, b) N(s)`` with ``g(s, b) = c0 + c1 b + c2 |b| + c3 b^2 + c4 b |b|``
+  (tilt, V fold, curl), coefficients piecewise linear in ``s``;
+
+and every point its coordinates: ``s`` (arc length along the midrib), ``t``
+(signed distance across the blade *measured along the surface*, the arc
+length of the profile from the midrib) and ``h`` (height off the surface: the
+thickness noise of multi-view-stereo clouds). Leaf area, the SOM
+initialisation and the traits all work in these coordinates, so the noise
+never enters an area: surfaces are rebuilt with ``h = 0`` (:meth:`LeafFrame.to_world`).
+
+Midrib without a hint: a geodesic ordering (graph shortest paths from one
+extreme to the other, so hairpin-drooping leaves cannot fold) seeds a
+principal-curve iteration (bin by ``s``, centroids, re-project). The base is
+the end with more points in its last 15 % of length (maize blades taper to a
+point at the tip); pass ``midrib`` (base first) to fix it.
+
+Outline estimators (shared by SOM border fix, flattened area and traits):
+:func:`robust_end` (extreme of a 1-D sample, immune to a few floaters) and
+:func:`band_edges` (mean margin position of each band along ``s``).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.spatial import cKDTree
+
+from laiflow.errors import InputError
+from laiflow.geometry.graph import as_points, geodesic_from, graph_components, neighbourhood_graph
+
+__all__ = ["LeafFrame", "LeafCoords", "leaf_frame", "robust_end", "band_edges"]
+
+logger = logging.getLogger(__name__)
+
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+def _workers(n: int) -> int:
+    """cKDTree threads: all cores for big queries, one for leaf-sized ones (thread start-up dominates)."""
+    return -1 if n > 20000 else 1
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
+
+
+def _basis(b: np.ndarray) -> np.ndarray:
+    ab = np.abs(b)
+    return np.stack([np.ones_like(b), b, ab, b * b, b * ab], axis=-1)
+
+
+def _foot(b: np.ndarray, n: np.ndarray, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Foot on the profile ``n = g(b)`` of each (b, n) point (one Gauss-Newton step),
+    and the signed distance to it."""
+    ab = np.abs(b)
+    g = np.sum(_basis(b) * coef, axis=-1)
+    dg = coef[..., 1] + coef[..., 2] * np.sign(b) + 2 * coef[..., 3] * b + 2 * coef[..., 4] * ab
+    q = 1.0 + dg * dg
+    return b + (n - g) * dg / q, (n - g) / np.sqrt(q)
+
+
+def _hat(x: np.ndarray, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index of the left knot and weight of the right one (linear interpolation, clamped)."""
+    if len(knots) == 1:
+        return np.zeros(len(x), int), np.zeros(len(x))
+    step = knots[1] - knots[0]
+    f = np.clip((x - knots[0]) / step, 0.0, len(knots) - 1 - 1e-12)
+    i = np.floor(f).astype(int)
+    return i, f - i
+
+
+def _lerp(values: np.ndarray, i: np.ndarray, w: np.ndarray) -> np.ndarray:
+    if len(values) == 1:
+        return np.repeat(values, len(i), axis=0)
+    return values[i] * (1 - w)[:, None] + values[i + 1] * w[:, None]
+
+
+def _arc(b: np.ndarray, coef: np.ndarray) -> np.ndarray:
+    """Arc length of the profile from 0 to ``b`` (closed form, slope is linear per side)."""
+    sg = np.where(b < 0, -1.0, 1.0)
+    alpha = coef[:, 1] + sg * coef[:, 2]
+    beta = 2.0 * (coef[:, 3] + sg * coef[:, 4])
+
+    def F(x: np.ndarray) -> np.ndarray:
+        return 0.5 * (x * np.sqrt(1 + x * x) + np.arcsinh(x))
+
+    small = np.abs(beta * b) < 1e-6
+    safe = np.where(small, 1.0, beta)
+    exact = (F(alpha + beta * b) - F(alpha)) / safe
+    mid = b * np.sqrt(1 + (alpha + 0.5 * beta * b) ** 2)
+    return np.where(small, mid, exact), alpha, beta
+
+
+@dataclass(frozen=True)
+class LeafCoords:
+    """Per-point leaf coordinates (metres): ``s`` along, ``t`` across along the surface,
+    ``h`` off the surface, ``inlier`` (|h| within 3.5 robust sigma)."""
+
+    s: np.ndarray
+    t: np.ndarray
+    h: np.ndarray
+    inlier: np.ndarray
+
+
+@dataclass(frozen=True)
+class LeafFrame:
+    """Smooth midrib, moving frame and cross-section profile of one leaf.
+
+    Attributes
+    ----------
+    s_knots : (K,) ndarray of float, metres
+        Equally spaced arc lengths of the frame knots (may extend past the data).
+    centre, across, normal : (K, 3) ndarray of float
+        Midrib point, unit across direction and unit normal at each knot.
+    s_profile : (P,) ndarray of float
+        Knots of the profile coefficients.
+    profile : (P, 5) ndarray of float
+        Coefficients of ``g(b)`` at each profile knot.
+    base_s, tip_s : float
+        Robust data extent along the midrib (base and tip), metres.
+    spacing_m : float
+        In-surface point spacing (median nearest-neighbour distance in ``(s, t)``).
+    sigma_h_m : float
+        Robust standard deviation of ``h`` (blade thickness noise).
+    """
+
+    s_knots: np.ndarray
+    centre: np.ndarray
+    across: np.ndarray
+    normal: np.ndarray
+    s_profile: np.ndarray
+    profile: np.ndarray
+    base_s: float
+    tip_s: float
+    spacing_m: float
+    sigma_h_m: float
+
+    @property
+    def length_m(self) -> float:
+        """Midrib length from base to tip, metres."""
+        return float(self.tip_s - self.base_s)
+
+    def __post_init__(self) -> None:
+        # Dense table of the natural cubic spline through the knots: every
+        # later evaluation is a cheap linear interpolation in it.
+        m = 16 * (len(self.s_knots) - 1) + 1
+        ds = np.linspace(self.s_knots[0], self.s_knots[-1], m)
+        sp = CubicSpline(self.s_knots, self.centre, bc_type="natural")
+        object.__setattr__(self, "_ds", ds)
+        object.__setattr__(self, "_dc", sp(ds))
+        object.__setattr__(self, "_dt", _unit(sp(ds, 1)))
+
+    def midrib(self, s: np.ndarray | None = None) -> np.ndarray:
+        """(M, 3) midrib points at arc lengths ``s`` (default: 64 from base to tip)."""
+        s = np.linspace(self.base_s, self.tip_s, 64) if s is None else np.asarray(s, float)
+        return self._curve(s)[0]
+
+    def _curve(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ds, dc, dt = self._ds, self._dc, self._dt
+        i, w = _hat(s, ds)
+        c, T = _lerp(dc, i, w), _unit(_lerp(dt, i, w))
+        sc = np.clip(s, ds[0], ds[-1])
+        out = s != sc
+        if out.any():  # straight beyond the knots
+            c[out] += (s - sc)[out, None] * T[out]
+        return c, T
+
+    def _frame(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        c, T = self._curve(s)
+        i, w = _hat(s, self.s_knots)
+        B = _lerp(self.across, i, w)
+        B = _unit(B - np.sum(B * T, axis=1, keepdims=True) * T)
+        N = np.cross(T, B)
+        j, v = _hat(s, self.s_profile)
+        return c, T, B, N, _lerp(self.profile, j, v)
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Arc length ``s`` of the foot of each point on the midrib, (N,) metres.
+
+        Beyond the ends the midrib continues straight, so ``s`` may be
+        negative or exceed the last knot.
+        """
+        pts = np.asarray(points, float)
+        ds, dc, dt = self._ds, self._dc, self._dt
+        _, j = cKDTree(dc).query(pts, workers=_workers(len(pts)))
+        h = ds[1] - ds[0]
+        best = ds[j] + np.sum((pts - dc[j]) * dt[j], axis=1)
+        # refine on the polyline segment on the side the point lies
+        lo = np.clip(np.where(best < ds[j], j - 1, j), 0, len(ds) - 2)
+        seg = dc[lo + 1] - dc[lo]
+        u = np.sum((pts - dc[lo]) * seg, axis=1) / np.maximum(np.sum(seg * seg, axis=1), 1e-300)
+        inner = ((u >= 0) | (lo > 0)) & ((u <= 1) | (lo < len(ds) - 2))
+        u = np.clip(u, 0.0, 1.0)
+        return np.where(inner, ds[lo] + u * h, best)
+
+    def coords(self, points: np.ndarray) -> LeafCoords:
+        """``(s, t, h)`` of every point, see :class:`LeafCoords`.
+
+        Parameters
+        ----------
+        points : (N, 3) ndarray of float, metres
+        """
+        s, t, h = self._local(points)
+        lim = max(3.5 * self.sigma_h_m, 2.0 * self.spacing_m)
+        near = np.abs(h) <= lim
+        inlier = near.copy()
+        if near.sum() > 4 and self.spacing_m > 0:
+            st = np.column_stack([s[near], t[near]])
+            d4 = cKDTree(st).query(st, k=5, workers=_workers(len(st)))[0][:, -1]
+            inlier[near] = d4 <= 5.0 * self.spacing_m
+        return LeafCoords(s, t, h, inlier)
+
+    def _local(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        pts = np.asarray(points, float)
+        s = self.project(pts)
+        c, _, B, N, coef = self._frame(s)
+        r = pts - c
+        b, n = np.sum(r * B, axis=1), np.sum(r * N, axis=1)
+        bf, h = _foot(b, n, coef)
+        return s, _arc(bf, coef)[0], h
+
+    def to_world(self, s: np.ndarray, t: np.ndarray, h: np.ndarray | None = None) -> np.ndarray:
+        """Points of the smooth blade at leaf coordinates ``(s, t)`` (offset ``h``).
+
+        Parameters
+        ----------
+        s, t : (M,) ndarray of float, metres
+        h : (M,) ndarray of float, optional
+            Height off the surface (default 0: on the surface).
+
+        Returns
+        -------
+        (M, 3) ndarray of float, metres
+        """
+        s = np.asarray(s, float).ravel()
+        t = np.asarray(t, float).ravel()
+        c, _, B, N, coef = self._frame(s)
+        b = t.copy()
+        for _ in range(5):
+            arc, alpha, beta = _arc(b, coef)
+            b = b - (arc - t) / np.sqrt(1 + (alpha + beta * b) ** 2)
+        g = np.sum(_basis(b) * coef, axis=1)
+        if h is not None:
+            g = g + np.asarray(h, float).ravel()
+        return c + b[:, None] * B + g[:, None] * N
+
+
+def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
+    """Robust extreme of a 1-D sample: where its support ends.
+
+    The ``j``-th most extreme value of a density that vanishes like
+    ``(e - x)**gamma`` at its end ``e`` (``gamma = 0``: a blunt end such as a
+    strip's, ``gamma ~ 1``: a pointed tip whose width shrinks linearly) sits
+    at ``e - A j**p`` with ``p = 1 / (gamma + 1)``. The order statistics
+    ``j = k .. m`` (the ``k - 1`` most extreme are skipped, so that many
+    floaters cannot move the end) are fitted by least squares for ``p`` on a
+    grid in [0.4, 1] and the best fit's ``e`` is returned.
+
+    Parameters
+    ----------
+    x : (n,) ndarray of float
+    side : {1, -1}
+        1 for the upper end, -1 for the lower.
+    k : int
+    """
+    v = np.sort(np.asarray(x, float) * side)[::-1]
+    if v.size == 0:
+        raise InputError("cannot find the end of an empty sample; pass a leaf with points")
+    k = int(min(k, v.size))
+    m = int(min(v.size, max(10 * k, v.size // 40)))
+    if m - k < 3:
+        return float(side * v[0])
+    j = np.arange(k, m + 1, dtype=float)
+    y = v[k - 1:m]
+    p = np.linspace(0.4, 1.0, 13)[:, None]
+    z = j[None, :] ** p  # (P, J)
+    zc = z - z.mean(axis=1, keepdims=True)
+    slope = -np.sum(zc * (y - y.mean()), axis=1) / np.sum(zc * zc, axis=1)  # A >= 0 expected
+    e = y.mean() + slope * z.mean(axis=1)
+    res = np.sum((y[None, :] - (e[:, None] - slope[:, None] * z)) ** 2, axis=1)
+    best = int(np.argmin(np.where(slope >= 0, res, np.inf))) if np.any(slope >= 0) else 0
+    return float(side * max(e[best], v[k - 1]))
+
+
+def band_edges(s: np.ndarray, t: np.ndarray, bounds: np.ndarray, *, min_points: int = 8
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean left and right margin of the blade in each band of ``s``.
+
+    The outer 10 % of a band's points are counted, not trusted one by one: the
+    margin is ``q90 + (q90 - q30) / 6`` (right) and ``q10 - (q70 - q10) / 6``
+    (left), exact in expectation for a locally uniform density and moved by a
+    floater only as much as one point of density.
+
+    Parameters
+    ----------
+    s, t : (n,) ndarray of float, metres
+        Leaf coordinates of the (inlier) points.
+    bounds : (B + 1,) ndarray of float
+        Increasing band limits along ``s``.
+    min_points : int
+        Bands with fewer points get NaN.
+
+    Returns
+    -------
+    left, right : (B,) ndarray of float, metres
+    count : (B,) ndarray of int
+    """
+    nb = len(bounds) - 1
+    band = np.searchsorted(bounds, s, side="right") - 1
+    keep = (band >= 0) & (band < nb)
+    band, tv = band[keep], t[keep]
+    order = np.lexsort((tv, band))
+    tv, band = tv[order], band[order]
+    count = np.bincount(band, minlength=nb)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+
+    def q(p: float) -> np.ndarray:
+        # plotting position p (n + 1): the order statistic whose expectation is the p-quantile
+        pos = start + np.clip(p * (count + 1) - 1, 0, np.maximum(count - 1, 0))
+        lo = np.floor(pos).astype(int)
+        hi = np.minimum(lo + 1, start + np.maximum(count - 1, 0))
+        lo, hi = np.clip(lo, 0, max(len(tv) - 1, 0)), np.clip(hi, 0, max(len(tv) - 1, 0))
+        if len(tv) == 0:
+            return np.full(nb, np.nan)
+        return tv[lo] + (pos - np.floor(pos)) * (tv[hi] - tv[lo])
+
+    q10, q30, q70, q90 = q(0.1), q(0.3), q(0.7), q(0.9)
+    right = q90 + (q90 - q30) / 6.0
+    left = q10 - (q70 - q10) / 6.0
+    bad = count < min_points
+    right[bad], left[bad] = np.nan, np.nan
+    return left, right, count
+
+
+def _initial_order(pts: np.ndarray, gen: np.random.Generator) -> np.ndarray:
+    """Geodesic distance from one extreme of the leaf, per point (NaN if unreachable)."""
+    m = min(len(pts), 500)
+    sub = pts[np.sort(gen.choice(len(pts), m, replace=False))] if len(pts) > m else pts
+    tree = cKDTree(sub)
+    gap = float(np.median(tree.query(sub, k=4, workers=_workers(m))[0][:, 3]))
+    graph = neighbourhood_graph(sub, radius=3.0 * gap, k=8)
+    _, lab = graph_components(graph)
+    big = np.flatnonzero(lab == np.bincount(lab).argmax())
+    d0, _ = geodesic_from(graph, big[:1])
+    a = int(np.argmax(np.where(np.isfinite(d0), d0, -1)))
+    d, _ = geodesic_from(graph, np.array([a]))
+    _, nn = tree.query(pts, workers=_workers(len(pts)))
+    return d[nn]
+
+
+def _knots_from(points: np.ndarray, u: np.ndarray, k: int, *, stiffness: float = 2.0) -> np.ndarray:
+    """Centroids of ``k`` equal bins of ``u``, smoothed by a discrete smoothing spline.
+
+    The Whittaker smoother (weights = bin counts, normalised to mean 1)
+    penalises third differences with ``stiffness ** 6`` (a smoothing window
+    of ``stiffness`` knots that barely shrinks a circular arc) and second
+    differences with ``0.01 stiffness ** 4`` (a window of ``stiffness / 3``
+    knots, so wide blades get straight midribs). It keeps the curve from
+    hooking toward a corner at the ends, the classic principal-curve end
+    bias. :func:`leaf_frame` sets ``stiffness`` to the leaf width in knots:
+    the midrib never bends more sharply than the blade is wide, where the
+    ``(s, t)`` chart would fold.
+    """
+    lo, hi = np.quantile(u, [0.005, 0.995])
+    edges = np.linspace(lo, hi, k + 1)
+    i = np.clip(np.searchsorted(edges, u) - 1, 0, k - 1)
+    cnt = np.bincount(i, minlength=k).astype(float)
+    cen = np.stack([np.bincount(i, points[:, d], minlength=k) for d in range(3)], 1)
+    ok = cnt > 0
+    cen, w = cen[ok] / cnt[ok, None], cnt[ok] / cnt[ok].mean()
+    if len(cen) < 5:
+        return cen
+    D2 = np.diff(np.eye(len(cen)), 2, axis=0)
+    D3 = np.diff(D2, 1, axis=0)
+    pen = 0.01 * stiffness**4 * D2.T @ D2 + stiffness**6 * D3.T @ D3
+    return np.linalg.solve(np.diag(w) + pen, w[:, None] * cen)
+
+
+def _resample(poly: np.ndarray, k: int, extend: float) -> tuple[np.ndarray, np.ndarray]:
+    """``k`` points equally spaced along a polyline extended straight by ``extend`` at both ends."""
+    seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+    keep = np.concatenate([[True], seg > 1e-12])
+    poly = poly[keep]
+    if len(poly) < 2:
+        raise InputError("the leaf has no extent along its midrib; pass a leaf with distinct points")
+    t0, t1 = _unit(poly[1] - poly[0]), _unit(poly[-1] - poly[-2])
+    poly = np.concatenate([[poly[0] - extend * t0], poly, [poly[-1] + extend * t1]])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poly, axis=0), axis=1))])
+    s = np.linspace(0.0, arc[-1], k)
+    knots = np.stack([np.interp(s, arc, poly[:, d]) for d in range(3)], 1)
+    return s - extend, knots
+
+
+def leaf_frame(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots: int | None = None,
+               iterations: int = 2, rng: np.random.Generator | int | None = 0) -> LeafFrame:
+    """Fit the leaf frame of one leaf.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float, metres
+        The leaf's points (floaters and thickness noise allowed).
+    midrib : (M, 3) ndarray of float, optional
+        Midrib polyline from the segmentation, base first; it seeds the
+        principal curve and fixes which end is the base.
+    n_knots : int, optional
+        Knots along the midrib (default ``clip(N // 120, 8, 28)``).
+    iterations : int
+        Principal-curve refinements.
+    rng : numpy.random.Generator or int or None
+        Seeds the subsample of the geodesic ordering.
+
+    Returns
+    -------
+    LeafFrame
+    """
+    pts = as_points(points)
+    if len(pts) < 12:
+        raise InputError(f"a leaf needs at least 12 points for its frame, got {len(pts)}; merge it or drop it")
+    gen = np.random.default_rng(rng)
+    k = int(n_knots or np.clip(len(pts) // 120, 8, 28))
+    core = np.ones(len(pts), bool)
+    if midrib is None:
+        u = _initial_order(pts, gen)
+        core = np.isfinite(u)
+        poly = _knots_from(pts[core], u[core], k)
+    else:
+        poly = np.asarray(midrib, float).reshape(-1, 3)
+    ext = 0.5 * np.linalg.norm(np.diff(poly, axis=0), axis=1).sum() / k
+    s_kn, cen = _resample(poly, k, ext)
+    zero = np.zeros((k, 3))
+    for it in range(iterations + 1):
+        fr = LeafFrame(s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), 0.0, 1.0, 0.0, 0.0)
+        s = fr.project(pts)
+        dist = np.linalg.norm(pts - fr._curve(s)[0], axis=1)
+        core = dist <= 2.0 * np.quantile(dist, 0.9)
+        if it == iterations:
+            break
+        half_w = float(np.quantile(dist[core], 0.95))
+        step = (np.quantile(s[core], 0.995) - np.quantile(s[core], 0.005)) / k
+        poly = _knots_from(pts[core], s[core], k, stiffness=2.0 * half_w / max(step, 1e-12))
+        ext = 0.5 * (np.quantile(s[core], 0.995) - np.quantile(s[core], 0.005)) / k
+        s_kn, cen = _resample(poly, k, ext)
+    ends = np.array([robust_end(s[core], side=-1), robust_end(s[core], side=1)])
+    if midrib is None:
+        fifteen = 0.15 * (ends[1] - ends[0])
+        n_lo = np.count_nonzero(core & (s < ends[0] + fifteen))
+        n_hi = np.count_nonzero(core & (s > ends[1] - fifteen))
+        if n_hi > n_lo:  # the base is the broader end
+            s_kn, cen = -s_kn[::-1], cen[::-1]
+            s, ends = -s, -ends[::-1]
+    shift = ends[0]
+    s_kn, s, ends = s_kn - shift, s - shift, ends - shift
+    return _fit_surface(pts, s, core, s_kn, cen, ends)
+
+
+def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndarray,
+                 cen: np.ndarray, ends: np.ndarray) -> LeafFrame:
+    """Across directions per knot, then the robust cross-section profile."""
+    k = len(s_kn)
+    zero = np.zeros((k, 3))
+    fr = LeafFrame(s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), *ends, 0.0, 0.0)
+    c, T = fr._curve(s)
+    r = pts - c
+    r -= np.sum(r * T, axis=1, keepdims=True) * T
+    i, w = _hat(s, s_kn)
+    j = np.where(w < 0.5, i, i + 1)[core]
+    rc = r[core]
+    cov = np.zeros((k, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            cov[:, a, b] = cov[:, b, a] = np.bincount(j, rc[:, a] * rc[:, b], minlength=k)
+    pad = np.concatenate([cov[:1], cov, cov[-1:]])
+    cov = 0.25 * pad[:-2] + 0.5 * pad[1:-1] + 0.25 * pad[2:]
+    B = np.linalg.eigh(cov)[1][:, :, 2]
+    for m in range(1, k):
+        if B[m] @ B[m - 1] < 0:
+            B[m] = -B[m]
+    Tk = fr._curve(s_kn)[1]
+    B = _unit(B - np.sum(B * Tk, axis=1, keepdims=True) * Tk)
+    N = np.cross(Tk, B)
+    if np.sum(N @ _Z) < 0:
+        B, N = -B, -N
+    n_prof = int(np.clip(k // 3, 2, 8))
+    s_prof = np.linspace(ends[0], ends[1], n_prof)
+    fr = LeafFrame(s_kn, cen, B, N, s_prof, np.zeros((n_prof, 5)), *ends, 0.0, 0.0)
+    c, _, Bp, Np, _ = fr._frame(s)
+    r = pts - c
+    b, n = np.sum(r * Bp, axis=1), np.sum(r * Np, axis=1)
+    jj, ww = _hat(s, s_prof)
+    w0 = max(float(np.quantile(np.abs(b[core]), 0.9)), 1e-12)
+    # Block-tridiagonal normal equations assembled per knot interval (no large
+    # BLAS call: contended multithreaded BLAS costs more than the fit).
+    order = np.argsort(jj, kind="stable")
+    jo, wo = jj[order], ww[order]
+    bo = b[order] / w0
+    n_o, core_o = n[order], core[order]
+    seg_start = np.searchsorted(jj[order], np.arange(n_prof))
+    present = np.unique(jj)
+    # smooth along s (first and second differences) and shrink the curvature
+    # terms (b^2, b|b|, nearly collinear with |b|) toward a straight V
+    D1 = np.diff(np.eye(n_prof), 1, axis=0)
+    D2 = np.diff(np.eye(n_prof), 2, axis=0)
+    reg = np.kron(D1.T @ D1 + D2.T @ D2, np.eye(5)) + np.kron(np.eye(n_prof), np.diag([0, 0, 0, 1.0, 1.0]))
+    wgt = core_o.astype(float)
+    bf = bo
+    for _ in range(4):
+        # errors-in-variables: regress n on the feet of the points on the
+        # current profile, not on their noisy b (which flattens a V fold)
+        ph = _basis(bf)
+        both = np.concatenate([ph * (1 - wo)[:, None], ph * wo[:, None]], axis=1)
+        wb = both * wgt[:, None]
+        blocks = np.add.reduceat(wb[:, :, None] * both[:, None, :], seg_start[present], axis=0)
+        rblocks = np.add.reduceat(wb * (n_o / w0)[:, None], seg_start[present], axis=0)
+        AtA = np.zeros((n_prof * 5 + 5, n_prof * 5 + 5))
+        Atb = np.zeros(n_prof * 5 + 5)
+        for q, m in enumerate(present):
+            AtA[5 * m:5 * m + 10, 5 * m:5 * m + 10] += blocks[q]
+            Atb[5 * m:5 * m + 10] += rblocks[q]
+        AtA, Atb = AtA[:-5, :-5], Atb[:-5]
+        lam = 1e-2 * np.trace(AtA) / AtA.shape[0]
+        coef = np.linalg.solve(AtA + lam * (reg + 1e-6 * np.eye(AtA.shape[0])), Atb)
+        cf = coef.reshape(n_prof, 5)
+        cpt = cf[jo] * (1 - wo)[:, None] + cf[np.minimum(jo + 1, n_prof - 1)] * wo[:, None]
+        bf, res = _foot(bo, n_o / w0, cpt)
+        res = res * w0
+        sig = 1.4826 * np.median(np.abs(res[core_o])) + 1e-12
+        u2 = (res / (4.685 * sig)) ** 2
+        wgt = np.where((u2 < 1) & core_o, (1 - u2) ** 2, 0.0)
+    prof = coef.reshape(n_prof, 5) * w0 ** np.array([1.0, 0.0, 0.0, -1.0, -1.0])
+    fr = LeafFrame(s_kn, cen, B, N, s_prof, prof, *ends, 0.0, 1.0)
+    s_, t_, h_ = fr._local(pts)
+    sig_h = 1.4826 * float(np.median(np.abs(h_[core]))) + 1e-12
+    near = core & (np.abs(h_) <= 3.5 * sig_h)
+    st = np.column_stack([s_[near], t_[near]])
+    d1 = cKDTree(st).query(st, k=2, workers=_workers(len(st)))[0][:, 1]
+    spacing = float(np.median(d1[d1 > 0])) if np.any(d1 > 0) else 0.0
+    fr = LeafFrame(s_kn, cen, B, N, s_prof, prof, *ends, spacing, sig_h)
+    lc = fr.coords(pts)
+    base, tip = robust_end(lc.s[lc.inlier], side=-1), robust_end(lc.s[lc.inlier], side=1)
+    return LeafFrame(s_kn, cen, B, N, s_prof, prof, base, tip, spacing, sig_h)
