@@ -28,8 +28,17 @@ _POINT_KEYS = ("points", "xyz")
 _COLOUR_KEYS = ("colors", "colours", "rgb")
 
 
+_MAGIC = {b"\x93NUMPY": "NPY", b"PK\x03\x04": "NPZ"}
+
+
 def _load(path: str | os.PathLike[str], what: str):  # type: ignore[no-untyped-def]
-    check_file(path)
+    with check_file(path).open("rb") as f:
+        head = f.read(6)
+    kind = next((k for magic, k in _MAGIC.items() if head.startswith(magic)), None)
+    if kind is None:
+        raise fail(path, f"not a readable {what} file (no NPY/NPZ signature); check the file or pass format=")
+    if kind != what:
+        raise fail(path, f"is an {kind} file, not {what}; pass format='{kind.lower()}'")
     try:
         return np.load(os.fspath(path), allow_pickle=False)
     except ValueError as exc:
@@ -43,8 +52,6 @@ def _load(path: str | os.PathLike[str], what: str):  # type: ignore[no-untyped-d
 def read_npy(path: str | os.PathLike[str]) -> Cloud:
     """Read a ``.npy`` array of points (see module docstring)."""
     arr = _load(path, "NPY")
-    if not isinstance(arr, np.ndarray):
-        raise fail(path, "is an NPZ archive, not an NPY array; pass format='npz'")
     if arr.dtype.names:
         flat = arr.reshape(-1)
         cols = {}
@@ -62,8 +69,6 @@ def read_npy(path: str | os.PathLike[str]) -> Cloud:
 def read_npz(path: str | os.PathLike[str]) -> Cloud:
     """Read a ``.npz`` archive of per-point arrays (see module docstring)."""
     archive = _load(path, "NPZ")
-    if isinstance(archive, np.ndarray):
-        raise fail(path, "is an NPY array, not an NPZ archive; pass format='npy'")
     try:
         with archive:
             arrays = {k: archive[k] for k in archive.files}
