@@ -83,6 +83,11 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("name", nargs="?", help="stage name for 'show'")
     st.add_argument("--json", action="store_true")
 
+    d = sub.add_parser("demo", help="synthetic 6-plant scene through the default flow, compared with its truth")
+    d.add_argument("--out", default="laiflow-out/demo", metavar="DIR")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--flow", default="paper")
+
     f = sub.add_parser("flows", help="list the built-in flows")
     f.add_argument("--json", action="store_true")
 
@@ -218,7 +223,15 @@ def _cmd_validate(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_demo(a: argparse.Namespace) -> int:
+    from laiflow.demo import run_demo
+
+    print(run_demo(a.out, seed=a.seed, flow=a.flow))
+    return 0
+
+
 COMMANDS = {
+    "demo": _cmd_demo,
     "run": _cmd_run,
     "synth": _cmd_synth,
     "stages": _cmd_stages,

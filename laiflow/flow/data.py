@@ -73,6 +73,7 @@ class FlowData:
     scale_m_per_unit: float = 1.0
     scale_source: str = "assumed metres (no --plant-height or --scale given)"
     clusters: np.ndarray | None = None
+    stems: list[Any] | None = None
     skeletons: dict[int, Any] = field(default_factory=dict)
     leaves: dict[int, Leaf] = field(default_factory=dict)
     plants: dict[int, Plant] = field(default_factory=dict)

@@ -94,7 +94,7 @@ def builtin_flows() -> dict[str, Path]:
 
 
 def _did_you_mean(word: str, options: list[str] | tuple[str, ...]) -> str:
-    close = difflib.get_close_matches(word, list(options), n=2, cutoff=0.6)
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
     return f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
 
 

@@ -1,0 +1,49 @@
+"""``plants.*`` stages: find each plant's stem base and give every leaf to one plant."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from laiflow.cloud import PointClass
+from laiflow.flow.context import RunContext
+from laiflow.flow.data import FlowData, Plant
+from laiflow.stages.base import Stage, StageParams
+from laiflow.stages.segment import find_scene_stems
+
+
+class Stems(Stage):
+    """Stem bases on the soil; each leaf goes whole to the plant its base connects to."""
+
+    name = "plants.stems"
+    version = "1.0"
+    summary = "stem bases on the soil; every leaf assigned whole to the plant its attachment connects to"
+    requires = ("cloud", "scale", "leaves")
+    provides = ("plants",)
+
+    class Params(StageParams):
+        pass
+
+    def run(self, data: FlowData, ctx: RunContext) -> FlowData:
+        from laiflow.geometry.stems import assign_plants
+
+        cloud = data.cloud
+        stems = find_scene_stems(data)
+        if not stems:
+            ctx.warn("no stem base found; every leaf is given to one plant", code="no_stems")
+        rows = np.flatnonzero((cloud.cls == PointClass.LEAF) | (cloud.cls == PointClass.STEM))
+        plant = assign_plants(data.metric(rows), cloud.leaf_id[rows], stems, spacing=data.spacing_m) if stems and len(rows) else np.zeros(len(rows), dtype=np.int32)
+        cloud.plant_id[rows] = plant
+        data.plants = {}
+        if stems:
+            for i, s in enumerate(stems):
+                data.plants[i] = Plant(id=i, base_m=np.asarray(s.base, float))
+        elif len(rows):
+            pts = data.metric(rows)
+            data.plants[0] = Plant(id=0, base_m=pts[np.argmin(data.heights_m(rows))])
+        for leaf in data.leaves.values():
+            sel = cloud.plant_id[cloud.leaf_id == leaf.id]
+            leaf.plant_id = int(np.bincount(sel[sel >= 0]).argmax()) if (sel >= 0).any() else -1
+        # Plants that received nothing are not plants (a stem-like clutter column).
+        used = {l.plant_id for l in data.leaves.values()}
+        data.plants = {k: v for k, v in data.plants.items() if k in used or not data.leaves}
+        return data

@@ -1,0 +1,124 @@
+"""``skeleton.*`` and ``segment.*`` stages: split plant clusters into leaves and stem.
+
+The skeleton stage builds a geodesic level-set skeleton per Euclidean cluster; the SKF
+stage follows smooth midribs from the skeleton's endpoints (Eqs. 2-6) and assigns the
+cluster's points to leaves (class leaf, ``leaf_id``) and stem (class stem).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from laiflow.cloud import PointClass
+from laiflow.flow.context import RunContext
+from laiflow.flow.data import FlowData, Leaf
+from laiflow.stages.base import Stage, StageParams, param
+
+
+def metric_plane(data: FlowData) -> tuple[np.ndarray, float]:
+    """(up, offset) of the soil in metric coordinates: height = x_m @ up + offset."""
+    up = data.up_vector()
+    if data.ground is not None and data.ground.found:
+        return up, float(data.ground.offset) * data.scale_m_per_unit
+    plant = data.cloud.cls != PointClass.NOISE
+    h = data.metric(plant) @ up
+    return up, -float(np.quantile(h, 0.001)) if len(h) else 0.0
+
+
+def cluster_rows(data: FlowData) -> list[np.ndarray]:
+    """Row indices of every cluster, largest first."""
+    cl = data.clusters
+    if cl is None:
+        return []
+    order = np.argsort(cl, kind="stable")
+    sc = cl[order]
+    start = np.searchsorted(sc, 0)
+    bounds = np.flatnonzero(np.diff(sc[start:])) + 1 + start
+    return [g for g in np.split(order[start:], bounds) if len(g)]
+
+
+def find_scene_stems(data: FlowData) -> list:
+    """Stems of every plant standing on the soil, found once per run and shared."""
+    from laiflow.geometry.stems import find_stems
+
+    if data.stems is None:
+        up, offset = metric_plane(data)
+        rows = data.clusters >= 0 if data.clusters is not None else data.cloud.cls != PointClass.NOISE
+        data.stems = find_stems(data.metric(rows), up=up, offset=offset, spacing=data.spacing_m)
+    return data.stems
+
+
+class LevelSetSkeleton(Stage):
+    """Geodesic level-set skeleton per cluster: endpoint, intersection and standard nodes."""
+
+    name = "skeleton.level_set"
+    version = "1.0"
+    summary = "3D skeleton per cluster from geodesic level sets rooted at the stem base; tips reach the leaf tips"
+    requires = ("cloud", "scale", "clusters")
+    provides = ("skeleton",)
+
+    class Params(StageParams):
+        bin_width_spacing: float | None = param(None, "geodesic level-set width in multiples of the measured point spacing (default: the geometry function's, 4)", unit="spacing", gt=0)
+        graph_radius_spacing: float = param(2.5, "longest neighbourhood-graph edge in multiples of the measured point spacing", unit="spacing", gt=0)
+
+    def run(self, data: FlowData, ctx: RunContext) -> FlowData:
+        from laiflow.geometry.skeleton import build_skeleton
+        from laiflow.geometry.stems import stems_in_cluster
+
+        up, offset = metric_plane(data)
+        spacing = data.spacing_m
+        bw = None if self.params.bin_width_spacing is None else self.params.bin_width_spacing * spacing
+        stems = find_scene_stems(data)
+        data.skeletons = {}
+        for c, rows in enumerate(ctx.progress(cluster_rows(data), what="clusters")):
+            pts = data.metric(rows)
+            mine = [stems[i] for i in stems_in_cluster(pts, stems, spacing=spacing)]
+            roots = np.array([s.foot for s in mine]) if mine else None
+            sk = build_skeleton(pts, up=up, offset=offset, spacing=spacing, bin_width=bw, roots=roots,
+                                graph_radius=self.params.graph_radius_spacing)
+            data.skeletons[c] = (rows, sk)
+        return data
+
+
+class Skf(Stage):
+    """Skeleton Kalman Filtering (Eqs. 2-6): midribs from skeleton tips become leaves."""
+
+    name = "segment.skf"
+    version = "1.0"
+    summary = "Skeleton Kalman Filtering: smooth midribs followed from skeleton endpoints become leaves; the stem is labelled stem"
+    requires = ("cloud", "scale", "skeleton")
+    provides = ("leaves",)
+
+    class Params(StageParams):
+        d_threshold: float = param(1.0, "largest distance between the Kalman prediction and the next node (Eq. 6), in skeleton node spacings", unit="node spacing", gt=0)
+        sigma: float = param(0.1, "measurement noise sigma of R = sigma^2 I (Eq. 5), in node spacings", unit="node spacing", gt=0)
+        alpha: float = param(0.01, "constant acceleration of the motion model (Eq. 2)", ge=0)
+        min_leaf_length: float = param(3.0, "shortest midrib counted as a leaf, in node spacings", unit="node spacing", gt=0)
+        max_stem_tilt_deg: float = param(30.0, "largest angle from up of the stem's trunk", unit="deg", gt=0, le=90)
+
+    def run(self, data: FlowData, ctx: RunContext) -> FlowData:
+        from laiflow.geometry.skf import segment_leaves
+
+        p = self.params
+        up, offset = metric_plane(data)
+        spacing = data.spacing_m
+        cloud = data.cloud
+        data.leaves = {}
+        next_id = 0
+        for c, (rows, sk) in ctx.progress(list(data.skeletons.items()), what="clusters"):
+            seg = segment_leaves(data.metric(rows), sk, up=up, offset=offset, spacing=spacing,
+                                 d_threshold=p.d_threshold, sigma=p.sigma, alpha=p.alpha,
+                                 min_leaf_length=p.min_leaf_length, max_stem_tilt=p.max_stem_tilt_deg)
+            cloud.cls[rows[seg.stem]] = PointClass.STEM
+            for k, midrib in enumerate(seg.midribs):
+                sel = rows[seg.leaf == k]
+                if not len(sel):
+                    continue
+                cloud.cls[sel] = PointClass.LEAF
+                cloud.leaf_id[sel] = next_id
+                data.leaves[next_id] = Leaf(id=next_id, n_points=len(sel),
+                                            midrib_m=np.asarray(midrib, float)[::-1].copy())
+                next_id += 1
+        if not data.leaves:
+            ctx.warn("no leaf was found in any cluster; check the scale and that the cloud holds plants", code="no_leaves")
+        return data

@@ -1,0 +1,109 @@
+"""Entry-point discovery with fake installed distributions (a .dist-info on sys.path)."""
+
+from __future__ import annotations
+
+import sys
+import textwrap
+import warnings
+from pathlib import Path
+
+import pytest
+
+from laiflow import registry
+from laiflow.errors import FlowError, PluginError
+from laiflow.flow.spec import load_flow
+
+GOOD = '''
+from laiflow.stages.base import Stage, StageParams, param
+
+class Shout(Stage):
+    name = "traits.shout"
+    version = "9.1"
+    summary = "a test stage"
+    provides = ("leaf_traits",)
+
+    class Params(StageParams):
+        loud: int = param(3, "how loud")
+
+    def run(self, data, ctx):
+        return data
+'''
+
+
+def make_dist(root: Path, dist: str, module: str, source: str, entries: dict[str, str]) -> None:
+    """Write an importable module and a .dist-info advertising ``entries`` in laiflow.stages."""
+    (root / f"{module}.py").write_text(textwrap.dedent(source))
+    info = root / f"{dist.replace('-', '_')}-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 1.0\n")
+    lines = "\n".join(f"{k} = {v}" for k, v in entries.items())
+    (info / "entry_points.txt").write_text(f"[laiflow.stages]\n{lines}\n")
+
+
+@pytest.fixture
+def fake_site(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(tmp_path))
+    registry.refresh()
+    yield tmp_path
+    for mod in [m for m in sys.modules if m.startswith("fake_")]:
+        del sys.modules[mod]
+    registry.refresh()
+
+
+def test_builtins_are_entry_points_of_laiflow():
+    e = registry.entries()
+    for name in ("ground.ransac_plane", "segment.skf", "area.som", "lai.ratio"):
+        assert e[name].distribution == "laiflow"
+    assert registry.get_stage("area.som").distribution == "laiflow"
+
+
+def test_discovery_imports_nothing(fake_site):
+    make_dist(fake_site, "fake-good", "fake_good", GOOD, {"traits.shout": "fake_good:Shout"})
+    registry.refresh()
+    assert "traits.shout" in registry.entries()
+    assert "fake_good" not in sys.modules  # listing names is metadata only
+    cls = registry.get_stage("traits.shout")
+    assert cls.version == "9.1" and cls.distribution == "fake-good"
+
+
+def test_plugin_failing_to_import_warns_at_listing_and_errors_in_a_flow(fake_site):
+    make_dist(fake_site, "fake-broken", "fake_broken", "raise RuntimeError('boom at import')\n",
+              {"traits.broken": "fake_broken:Nope"})
+    registry.refresh()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        infos = {i.name: i for i in registry.list_stages()}
+    assert infos["traits.broken"].error
+    assert any("fake-broken" in str(w.message) and "boom at import" in str(w.message) for w in caught)
+    with pytest.raises(PluginError) as exc:
+        registry.get_stage("traits.broken")
+    assert "fake-broken" in str(exc.value) and "RuntimeError: boom at import" in str(exc.value)
+    assert isinstance(exc.value.__cause__, RuntimeError)
+    flow = {"laiflow": 1, "name": "t", "stages": [{"type": "traits.broken"}]}
+    with pytest.raises(FlowError, match="fake-broken"):
+        load_flow(flow)
+
+
+def test_two_distributions_offering_one_name(fake_site):
+    make_dist(fake_site, "fake-one", "fake_one", GOOD, {"traits.shout": "fake_one:Shout"})
+    make_dist(fake_site, "fake-two", "fake_two", GOOD, {"traits.shout": "fake_two:Shout"})
+    registry.refresh()
+    with pytest.raises(PluginError) as exc:
+        registry.get_stage("traits.shout")
+    assert "fake-one" in str(exc.value) and "fake-two" in str(exc.value)
+
+
+def test_contract_violations_are_reported(fake_site):
+    make_dist(fake_site, "fake-bad", "fake_bad", GOOD.replace('name = "traits.shout"', 'name = "other.name"'),
+              {"traits.shout": "fake_bad:Shout", "badfamily.x": "fake_bad:Shout"})
+    registry.refresh()
+    with pytest.raises(PluginError, match="entry point is named"):
+        registry.get_stage("traits.shout")
+
+
+def test_unknown_and_known_provider_messages():
+    with pytest.raises(PluginError, match="did you mean 'area.som'"):
+        registry.get_stage("area.somm")
+    msg = registry.unknown_stage_message("area.poisson_mesh")
+    if "area.poisson_mesh" not in registry.entries():
+        assert "pip install laiflow-poisson" in msg
