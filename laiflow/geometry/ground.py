@@ -1,0 +1,382 @@
+"""Ground (soil) plane by RANSAC (Zermas et al. 2017, Section III-A), robust to plant-dominated scenes."""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+from laiflow.geometry.projected import plane_basis
+from laiflow.geometry.spacing import as_points, unit_vector
+
+__all__ = ["GroundFit", "fit_ground_plane", "guess_up"]
+
+logger = logging.getLogger(__name__)
+
+_BATCH = 256  # hypotheses scored per matrix product
+_SAMPLE = 20000  # points hypotheses are scored on
+_TOP = 16  # best hypotheses refined on the sample (local optimisation)
+_FINAL = 6  # distinct planes evaluated on the whole cloud
+_SLAB = 0.05  # share of the sample, lowest along a direction, that extreme triples come from
+_PER_DIRECTION = 16  # extreme triples per candidate direction
+_BASE_PERCENTILE = 1.0  # fallback base plane: this percentile of heights along up
+
+
+@dataclass(frozen=True, eq=False)
+class GroundFit:
+    """A ground plane ``normal . x + offset = 0``.
+
+    Attributes
+    ----------
+    normal : (3,) ndarray of float
+        Unit normal, oriented towards the plants.
+    offset : float
+        The plane's ``d``, in the units of the points.
+    inliers : (N,) ndarray of bool
+        Points within the threshold of the plane (all False when not found).
+    found : bool
+        Whether a soil plane was found. When False the plane is the fallback
+        base (see :func:`fit_ground_plane`).
+    reason : str
+        One line: what was found, or why no ground was accepted.
+    """
+
+    normal: np.ndarray
+    offset: float
+    inliers: np.ndarray
+    found: bool
+    reason: str
+
+
+def _orient_counts(dist: np.ndarray, thr: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inlier, above and below counts per column of signed distances (S, B)."""
+    return (np.abs(dist) <= thr).sum(0), (dist > thr).sum(0), (dist < -thr).sum(0)
+
+
+def _extreme_directions(sample: np.ndarray, up: np.ndarray | None, cos_max: float, count: int,
+                        gen: np.random.Generator) -> np.ndarray:
+    """Candidate "up" directions: inward normals of large faces of the convex hull.
+
+    The soil lies at an extremity of the cloud with everything on one side,
+    so its normal is close to the inward normal of a large hull face. Faces
+    are drawn with probability proportional to their area.
+    """
+    try:
+        hull = ConvexHull(sample)
+    except QhullError:
+        return np.zeros((0, 3)) if up is None else up[None]
+    inward = -hull.equations[:, :3]
+    if up is not None:
+        keep = inward @ up >= cos_max
+        inward = inward[keep]
+        area = _facet_areas(sample, hull.simplices[keep])
+        if len(inward) == 0:
+            return up[None]
+    else:
+        area = _facet_areas(sample, hull.simplices)
+    if not area.sum() > 0:
+        return np.zeros((0, 3)) if up is None else up[None]
+    pick = gen.choice(len(inward), size=count, p=area / area.sum())
+    dirs = inward[pick]
+    return dirs if up is None else np.vstack([up, dirs])
+
+
+def _facet_areas(points: np.ndarray, simplices: np.ndarray) -> np.ndarray:
+    a, b, c = points[simplices[:, 0]], points[simplices[:, 1]], points[simplices[:, 2]]
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+
+def _normals_of(sample: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals (M, 3) of the planes through point triples, and a point on each."""
+    p0, p1, p2 = sample[tri[:, 0]], sample[tri[:, 1]], sample[tri[:, 2]]
+    normals = np.cross(p1 - p0, p2 - p0)
+    norm = np.linalg.norm(normals, axis=1)
+    scale = np.maximum(np.linalg.norm(p1 - p0, axis=1) * np.linalg.norm(p2 - p0, axis=1), 1e-300)
+    ok = norm > 1e-6 * scale
+    return normals[ok] / norm[ok, None], p0[ok]
+
+
+def _hypotheses(sample: np.ndarray, count: int, up: np.ndarray | None, cos_max: float,
+                gen: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Plane normals (M, 3) and a point on each (M, 3) from random triples.
+
+    Three kinds of triples share `count`: global (three random points),
+    local (a random point and two of its nearest neighbours, ~1 % of the
+    sample) and extreme (three of the lowest `_SLAB` of the points along a
+    candidate up direction from :func:`_extreme_directions`). The last two
+    keep hitting the soil likely when it holds only a few percent of the points.
+    """
+    s = len(sample)
+    n_extreme = (2 * count) // 5
+    n_local = (count - n_extreme) // 2
+    n_global = count - n_extreme - n_local
+    parts = [gen.integers(0, s, size=(n_global, 3))]
+    if n_local:
+        k = int(min(s - 1, max(16, s // 100)))
+        seeds = gen.integers(0, s, size=n_local)
+        _, nbr = cKDTree(sample).query(sample[seeds], k=k + 1, workers=-1)
+        pick = gen.integers(1, k + 1, size=(n_local, 2))
+        parts.append(np.c_[seeds, np.take_along_axis(nbr.reshape(n_local, k + 1), pick, axis=1)])
+    n_dirs = max(1, n_extreme // _PER_DIRECTION)
+    dirs = _extreme_directions(sample, up, cos_max, n_dirs, gen) if n_extreme else np.zeros((0, 3))
+    if len(dirs):
+        m = max(3, int(_SLAB * s))
+        per = -(-n_extreme // len(dirs))
+        for d in dirs:
+            low = np.argpartition(sample @ d, min(m, s - 1))[:m]
+            parts.append(low[gen.integers(0, len(low), size=(per, 3))])
+    return _normals_of(sample, np.vstack(parts))
+
+
+def _score(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray, thr: float, up: np.ndarray | None):
+    """Orient planes (towards `up`, or towards the majority side) and score them.
+
+    Score = inliers - points below: the soil has the plants on one side, a
+    leaf has plants (and soil) on both.
+    """
+    dist = points @ normals.T + offsets
+    n_in, above, below = _orient_counts(dist, thr)
+    if up is None:
+        flip = below > above
+        normals = np.where(flip[:, None], -normals, normals)
+        offsets = np.where(flip, -offsets, offsets)
+        above, below = np.where(flip, below, above), np.where(flip, above, below)
+    return normals, offsets, n_in - below, n_in, below
+
+
+def _refine(points, normal, offset, thr, up, cos_max, iterations):
+    """Least-squares (PCA) refit on the inliers, keeping the orientation and the tilt limit."""
+    n, d = normal, offset
+    for _ in range(iterations):
+        mask = np.abs(points @ n + d) <= thr
+        if mask.sum() < 3:
+            break
+        q = points[mask]
+        c = q.mean(axis=0)
+        _, vecs = np.linalg.eigh((q - c).T @ (q - c))
+        m = vecs[:, 0] * (1.0 if vecs[:, 0] @ n >= 0 else -1.0)
+        if up is not None and m @ up < cos_max:
+            break
+        converged = abs(m @ n) > 1 - 1e-12 and abs(-(m @ c) - d) < 1e-9 * thr
+        n, d = m, float(-(m @ c))
+        if converged:
+            break
+    return n, d
+
+
+def _extent_and_fill(points: np.ndarray, inliers: np.ndarray, normal: np.ndarray) -> tuple[float, float]:
+    """How much of the cloud's footprint the inliers span, and how evenly they fill their own span.
+
+    Both are measured on the plane, in the inliers' principal axes. extent:
+    the inliers' 5-95 % range along their minor axis over the whole cloud's
+    5-95 % range along that axis (a leaf, a stem or a strip is narrow).
+    fill: share of the cells of the inliers' 2.5-97.5 % rectangle holding an
+    inlier, with cells sized for ~8 inliers each if they were spread evenly
+    and at least 64 cells (a set of scattered leaf tips, a line with strays,
+    or a handful of points fills little).
+    """
+    uv = points @ plane_basis(normal).T
+    uv_in = uv[inliers]
+    c = uv_in - uv_in.mean(axis=0)
+    _, vecs = np.linalg.eigh(c.T @ c)
+    ab = uv_in @ vecs  # column 0: minor axis, column 1: major axis
+    span_in = np.subtract(*np.percentile(ab[:, 0], [95, 5]))
+    span_all = np.subtract(*np.percentile(uv @ vecs[:, 0], [95, 5]))
+    extent = float(span_in / span_all) if span_all > 0 else 0.0
+    lo = np.percentile(ab, 2.5, axis=0)
+    hi = np.percentile(ab, 97.5, axis=0)
+    inside = ((ab >= lo) & (ab <= hi)).all(axis=1)
+    area = float(np.prod(hi - lo))
+    if not area > 0 or inside.sum() < 8:
+        return extent, 0.0
+    cell = math.sqrt(area / max(inside.sum() / 8.0, 64.0))
+    shape = np.maximum(np.ceil((hi - lo) / cell).astype(np.int64), 1)
+    ij = np.minimum(((ab[inside] - lo) / cell).astype(np.int64), shape - 1)
+    occupied = np.unique(ij[:, 0] * shape[1] + ij[:, 1]).size
+    return extent, occupied / float(np.prod(shape))
+
+
+def guess_up(points: np.ndarray) -> np.ndarray:
+    """Best guess of "up" for a cloud without ground: its longest principal axis.
+
+    A plant is taller than it is wide, so its longest axis is the stem's. The
+    sign follows the input's +z (the convention of LAS files and most
+    scanners) unless the axis is nearly horizontal (``|z| < 0.1``); then the
+    narrower end (smaller spread around the axis in the lowest vs the highest
+    10 % of points, e.g. the stem base) is taken as the bottom. A heuristic:
+    pass ``up_hint`` whenever the up direction is known.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float
+
+    Returns
+    -------
+    (3,) ndarray of float
+        Unit vector.
+    """
+    pts = as_points(points, min_points=1)
+    c = pts - pts.mean(axis=0)
+    _, vecs = np.linalg.eigh(c.T @ c)
+    axis = vecs[:, 2]
+    if abs(axis[2]) >= 0.1:
+        return axis if axis[2] > 0 else -axis
+    h = c @ axis
+    lateral = np.linalg.norm(c - np.outer(h, axis), axis=1)
+    lo, hi = np.percentile(h, [10, 90])
+    spread_low = lateral[h <= lo].mean()
+    spread_high = lateral[h >= hi].mean()
+    return axis if spread_low <= spread_high else -axis
+
+
+def _base_plane(points: np.ndarray, up_hint: np.ndarray | None, reason: str) -> GroundFit:
+    up = up_hint if up_hint is not None else (guess_up(points) if len(points) else np.array([0.0, 0.0, 1.0]))
+    offset = -float(np.percentile(points @ up, _BASE_PERCENTILE)) if len(points) else 0.0
+    logger.info("no ground plane: %s", reason)
+    return GroundFit(up.copy(), offset, np.zeros(len(points), dtype=bool), False, reason)
+
+
+def fit_ground_plane(
+    points: np.ndarray,
+    *,
+    threshold: float,
+    up_hint: np.ndarray | None = None,
+    max_tilt_deg: float = 45.0,
+    iterations: int = 1000,
+    rng: np.random.Generator | int | None = 0,
+    min_fill: float = 0.4,
+    min_extent: float = 0.4,
+    max_below: float = 0.2,
+    min_prominence: float = 3.0,
+) -> GroundFit:
+    """Find the soil plane of a scene of plants by RANSAC, or say there is none.
+
+    Planes through random point triples (half global, half local) are scored
+    in batches on a random sample of at most 20 000 points by ``inliers -
+    points below``, each plane oriented towards ``up_hint`` or, without
+    it, towards the side holding more points. A leaf has plants (and the
+    soil) on both sides, the soil has them on one, so the soil wins even when
+    the plants hold most points. The best planes are refined by least squares
+    on their inliers (locally optimised RANSAC), first on the sample and then
+    on the whole cloud, and the best-scoring one that looks like soil is kept:
+
+    * extent: along their own narrowest in-plane axis the inliers span at
+      least `min_extent` of the cloud's 5-95 % range (a leaf, a stem or a
+      leaf strip is narrow beside the scene; soil spans it);
+    * fill: the inliers occupy at least `min_fill` of the cells of their own
+      span (cells sized for ~8 inliers each), so scattered leaf tips touching
+      a common plane, or a stem line with strays, are not soil;
+    * one-sidedness: at most `max_below` of the other points lie below it;
+    * surface: it holds at least `min_prominence` times as many points as
+      an equally thick slab beside it (mean of the slabs between 1 and 3
+      thresholds above and below), so a plane slicing through scattered
+      noise, or bounding it, is not soil.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float, any length unit
+    threshold : float
+        Inlier distance to the plane, in the units of `points` (typically a
+        few point spacings).
+    up_hint : (3,) ndarray of float, optional
+        Known up direction; only planes within `max_tilt_deg` of it are
+        considered and the normal is oriented along it.
+    max_tilt_deg : float
+        Largest angle between the plane normal and `up_hint`, degrees.
+    iterations : int
+        Number of RANSAC hypotheses.
+    rng : numpy.random.Generator or int or None
+    min_extent, min_fill, max_below, min_prominence : float
+        Acceptance tests above (fractions); a plane failing any is not soil.
+
+    Returns
+    -------
+    GroundFit
+        When no plane passes (a plant cut out of its pot, a cropped scan, a
+        potted plant whose soil disc is small beside its leaves), ``found`` is
+        False, `reason` says why, `inliers` is all False and the plane is the
+        fallback base: normal `up_hint` (or :func:`guess_up`), through the 1st
+        percentile of the heights along it.
+    """
+    pts = as_points(points)
+    if not threshold > 0:
+        raise ValueError(f"threshold must be > 0, got {threshold}")
+    up = None
+    if up_hint is not None:
+        up = unit_vector(up_hint, name="up_hint")
+    if len(pts) < 3:
+        return _base_plane(pts, up, f"only {len(pts)} points; a plane needs at least 3")
+    gen = np.random.default_rng(rng)
+    cos_max = math.cos(math.radians(max_tilt_deg))
+    sample = pts if len(pts) <= _SAMPLE else pts[gen.choice(len(pts), _SAMPLE, replace=False)]
+
+    normals, anchors = _hypotheses(sample, max(int(iterations), 3), up, cos_max, gen)
+    if up is not None:
+        normals = normals * np.where(normals @ up < 0, -1.0, 1.0)[:, None]
+        keep = normals @ up >= cos_max
+        normals, anchors = normals[keep], anchors[keep]
+    if len(normals) == 0:
+        return _base_plane(pts, up, f"no plane within {max_tilt_deg:g} deg of up_hint among the hypotheses")
+    best_n, best_d, best_s = [], [], []
+    for lo in range(0, len(normals), _BATCH):
+        nb = normals[lo:lo + _BATCH]
+        n_, d_, s_, _, _ = _score(sample, nb, -np.einsum("ij,ij->i", nb, anchors[lo:lo + _BATCH]), threshold, up)
+        best_n.append(n_), best_d.append(d_), best_s.append(s_)
+    normals, offsets, scores = np.vstack(best_n), np.concatenate(best_d), np.concatenate(best_s)
+
+    # local optimisation of the best hypotheses on the sample
+    refined = []
+    for i in np.argsort(-scores, kind="stable")[:_TOP]:
+        n, d = _refine(sample, normals[i], float(offsets[i]), threshold, up, cos_max, 5)
+        n2, d2, s2, _, _ = _score(sample, n[None], np.array([d]), threshold, up)
+        refined.append((int(s2[0]), n2[0], float(d2[0])))
+    refined.sort(key=lambda r: -r[0])
+    distinct: list[tuple[np.ndarray, float]] = []
+    for _, n, d in refined:
+        if all(n @ m < math.cos(math.radians(2.0)) or abs(d - e) > threshold for m, e in distinct):
+            distinct.append((n, d))
+        if len(distinct) == _FINAL:
+            break
+
+    # evaluate on the whole cloud
+    best = None
+    failures = []
+    for n, d in distinct:
+        n, d = _refine(pts, n, d, threshold, up, cos_max, 3)
+        n_, d_, s_, n_in, below = _score(pts, n[None], np.array([d]), threshold, up)
+        n, d, score, n_in, below = n_[0], float(d_[0]), int(s_[0]), int(n_in[0]), int(below[0])
+        dist = pts @ n + d
+        inl = np.abs(dist) <= threshold
+        shoulder = 0.5 * float(((np.abs(dist) > threshold) & (np.abs(dist) <= 3 * threshold)).sum())
+        below_frac = below / max(len(pts) - n_in, 1)
+        extent, fill = _extent_and_fill(pts, inl, n) if n_in >= 3 else (0.0, 0.0)
+        facts = (
+            f"{n_in} inliers ({n_in / len(pts):.1%}), fill {fill:.2f}, "
+            f"extent {extent:.2f}, {below_frac:.1%} of other points below, {shoulder:.0f} in each side slab"
+        )
+        problems = []
+        if fill < min_fill:
+            problems.append(f"fill {fill:.2f} < {min_fill:g}")
+        if extent < min_extent:
+            problems.append(f"extent {extent:.2f} < {min_extent:g}")
+        if n_in < min_prominence * shoulder or n_in < 3:
+            problems.append(f"{n_in} inliers vs {shoulder:.0f} in the slabs beside it: not a surface")
+        if below_frac > max_below:
+            problems.append(f"{below_frac:.1%} below > {max_below:.0%}")
+        logger.debug("ground candidate n=%s d=%.6g score=%d: %s", np.round(n, 4), d, score, facts)
+        if problems:
+            failures.append("; ".join(problems))
+        elif best is None or score > best[0]:
+            best = (score, n, d, inl, facts)
+    if best is None:
+        why = failures[0] if failures else "no candidate plane"
+        return _base_plane(
+            pts, up,
+            f"no plane looks like soil (best candidate: {why}); pass up_hint or a scene with visible soil",
+        )
+    _, n, d, inl, facts = best
+    logger.info("ground plane found: %s", facts)
+    return GroundFit(n, d, inl, True, f"ground plane: {facts}")
