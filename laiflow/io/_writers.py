@@ -65,6 +65,9 @@ def cloud_columns(cloud: Cloud, *, labels: bool = True) -> dict[str, np.ndarray]
     for name, values in cloud.fields.items():
         key = safe_name(name)
         col = storable(values)
+        if labels and key in LABEL_COLUMNS:
+            logger.debug("field %r is replaced by the cloud's labels", name)
+            continue
         if key in taken or key in cols or col is None:
             logger.warning("not writing field %r (name taken or not numeric)", name)
             continue
@@ -76,17 +79,25 @@ def cloud_columns(cloud: Cloud, *, labels: bool = True) -> dict[str, np.ndarray]
     return {k: np.ascontiguousarray(v) for k, v in cols.items()}
 
 
-def write_table(f: IO[bytes], cols: dict[str, np.ndarray], *, delimiter: str) -> None:
+def _strings(values: np.ndarray) -> list[str]:
+    """Shortest round-trip text of each value (repr for float64, numpy's for float32)."""
+    if values.dtype == np.float64:
+        return [repr(v) for v in values.tolist()]
+    if values.dtype.kind == "f":
+        return values.astype(str).tolist()
+    return [str(v) for v in values.tolist()]
+
+
+def write_table(f: IO[bytes], cols: dict[str, np.ndarray], *, delimiter: str, chunk: int = 100_000) -> None:
     """Write ``cols`` as text rows to binary file ``f``.
 
-    float64 with 17 significant digits and float32 with 9 (both round-trip
-    exactly), integers as integers.
+    Floats are written with the shortest text that reads back to the same
+    float64/float32 value, integers as integers. Rows are formatted in
+    chunks to bound memory.
     """
     if not cols:
         return
-    names = list(cols)
-    table = np.empty(len(cols[names[0]]), dtype=[(k, v.dtype) for k, v in cols.items()])
-    for k, v in cols.items():
-        table[k] = v
-    fmts = ["%.17g" if v.dtype == np.float64 else "%.9g" if v.dtype.kind == "f" else "%d" for v in cols.values()]
-    np.savetxt(f, table, fmt=fmts, delimiter=delimiter)
+    n = len(next(iter(cols.values())))
+    for start in range(0, n, chunk):
+        parts = [_strings(v[start : start + chunk]) for v in cols.values()]
+        f.write(("\n".join(map(delimiter.join, zip(*parts, strict=True))) + "\n").encode("ascii"))
