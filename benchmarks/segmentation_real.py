@@ -67,7 +67,8 @@ def run_file(path: Path, kind: str) -> dict:
         pts, up=up, offset=offset, spacing=spacing,
         max_diameter=0.08 * height, min_length=0.05 * height, search_height=0.5 * height,
     )
-    stems = stems[:1]  # one plant per file: its lowest stem column
+    # one plant per file: keep its longest stem column
+    stems = sorted(stems, key=lambda s: s.height - float(s.foot @ up + offset))[-1:]
     sk = build_skeleton(pts, up=up, offset=offset, spacing=spacing, roots=[s.foot for s in stems] or None)
     seg = segment_leaves(pts, sk, up=up, offset=offset, spacing=spacing)
     seconds = time.perf_counter() - t0

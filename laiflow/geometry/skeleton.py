@@ -4,13 +4,15 @@ Method (in the spirit of Verroust & Lazarus 2000, "Extracting skeletal
 curves from 3D scattered data", the family of [27] in Zermas et al. 2017):
 
 1. Neighbourhood graph: every point is linked to its nearest neighbours
-   closer than ``graph_radius`` x spacing (:mod:`laiflow.geometry.graph`).
+   closer than ``graph_radius`` x the surface sampling
+   (:func:`surface_sampling`: the measured spacing, corrected upward for
+   clumped multi-view clouds; :mod:`laiflow.geometry.graph`).
 2. Geodesic distance from the root(s) (stem bases near the soil; by default
    the lowest point of every connected component) by Dijkstra. Each point also
    records which root it is nearest to, so the skeleton of a cluster holding
    several plants is a forest with one tree per root.
 3. Level sets: geodesic distance is binned (``bin_width``, default
-   4 x spacing). Connected components of each (root, bin) level set, through
+   ``bin_factor`` x the surface sampling). Connected components of each (root, bin) level set, through
    graph edges inside the set, become nodes at the centroid of their points.
    Components of fewer than ``min_node_points`` points are merged into their
    largest neighbour so noise cannot create nodes.
@@ -21,7 +23,8 @@ curves from 3D scattered data", the family of [27] in Zermas et al. 2017):
    shorter than ``prune_factor`` times the half-width of the intersection
    (the largest distance of its points from its centroid) or than one bin is
    spurious (the corners of a blunt tip, a notch, the rim of a hole); its
-   points are merged into the intersection. Roots are never pruned.
+   points are merged into the intersection. Given roots are never pruned
+   (a default root, the lowest point, may lie mid-leaf and leave a stub).
 6. Tips: the level-set centroid of a leaf's last bin stops up to one bin
    short of the tip, so every non-root endpoint gets an extra node at the
    centroid of its points in the last quarter bin of geodesic distance (the
@@ -50,7 +53,7 @@ from laiflow.geometry.graph import (
     neighbourhood_graph,
 )
 
-__all__ = ["ENDPOINT", "INTERSECTION", "STANDARD", "Skeleton", "build_skeleton"]
+__all__ = ["ENDPOINT", "INTERSECTION", "STANDARD", "Skeleton", "build_skeleton", "surface_sampling"]
 
 logger = logging.getLogger(__name__)
 
@@ -227,6 +230,7 @@ def build_skeleton(
     bin_width: float | None = None,
     roots: np.ndarray | None = None,
     graph_radius: float = 2.5,
+    bin_factor: float = 4.0,
     k: int = 12,
     min_node_points: int = 4,
     prune_factor: float = 1.5,
@@ -244,12 +248,15 @@ def build_skeleton(
     spacing : float
         Measured point spacing (median nearest-neighbour distance), same unit.
     bin_width : float, optional
-        Width of the geodesic level sets; default ``4 * spacing``.
+        Width of the geodesic level sets; default ``bin_factor`` x the
+        surface sampling (:func:`surface_sampling`).
     roots : (R, 3) array_like of float, optional
         Root positions (stem bases); each is snapped to its nearest point.
         Connected components without a root get their lowest point as root.
     graph_radius : float
-        Longest graph edge, in multiples of ``spacing``.
+        Longest graph edge, in multiples of the surface sampling.
+    bin_factor : float
+        Default level-set width, in multiples of the surface sampling.
     k : int
         Nearest neighbours per point in the graph.
     min_node_points : int
@@ -268,12 +275,13 @@ def build_skeleton(
     n = len(pts)
     if n == 0:
         raise InputError("cannot build a skeleton of an empty cluster; drop empty clusters first")
-    bw = float(4.0 * spacing if bin_width is None else bin_width)
+    sampling = surface_sampling(pts, spacing)
+    bw = float(bin_factor * sampling if bin_width is None else bin_width)
     if not (np.isfinite(bw) and bw > 0):
         raise UsageError(f"bin_width must be positive, got {bin_width}")
     height = pts @ u + float(offset)
 
-    graph = neighbourhood_graph(pts, radius=graph_radius * spacing, k=k)
+    graph = neighbourhood_graph(pts, radius=graph_radius * sampling, k=k)
     n_comp, comp_of = graph_components(graph)
 
     tree = cKDTree(pts)
@@ -284,6 +292,7 @@ def build_skeleton(
             # a root is the patch of points around it (a stem foot lies inside its ring)
             d0, _ = tree.query(q)
             src_pts.append(np.asarray(tree.query_ball_point(q, d0 + 0.5 * bw), dtype=np.int64))
+    n_given = len(src_pts)
     rooted = np.zeros(n_comp, dtype=bool)
     for s in src_pts:
         rooted[comp_of[s]] = True
@@ -313,14 +322,14 @@ def build_skeleton(
     pair = np.unique(np.sort(pair[pair[:, 0] != pair[:, 1]], axis=1), axis=0)
 
     protected = np.zeros(m, dtype=bool)
-    protected[comp[root_arr]] = True
+    protected[comp[root_arr[:n_given]]] = True  # given roots (stem bases) are never pruned
     merged = _prune(m, pair, radius, protected, bw, prune_factor, pos)
     _, comp2 = np.unique(merged[comp], return_inverse=True)
     comp = comp2.astype(np.int64)
     m = int(comp.max()) + 1
     pair = np.stack([comp[rows], comp[cols]], axis=1)
     pair = np.unique(np.sort(pair[pair[:, 0] != pair[:, 1]], axis=1), axis=0)
-    comp, pair, pos_override, m = _add_tips(pts, geo, comp, pair, m, comp[root_arr], bw)
+    comp, pair, pos_override, m = _add_tips(pts, geo, comp, pair, m, comp[root_arr[:n_given]], bw)
 
     pos, _ = _centroids(pts, comp, m)
     pos[list(pos_override)] = np.array(list(pos_override.values())).reshape(-1, 3)
@@ -350,6 +359,27 @@ def build_skeleton(
     )
 
 
+#: On a uniformly sampled surface the 12th nearest neighbour lies ~2.45 NN
+#: spacings away (jittered grid or Poisson disc sampling alike).
+_K12_OVER_NN = 2.45
+
+
+def surface_sampling(points: np.ndarray, spacing: float) -> float:
+    """Effective sampling step of a surface cloud (same unit as ``spacing``).
+
+    ``max(spacing, median 12th-neighbour distance / 2.45)``: equal to the
+    median nearest-neighbour spacing on evenly sampled surfaces, larger on
+    clumped multi-view reconstructions whose duplicated points make the
+    nearest-neighbour distance understate the real sampling of the surface.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) < 13:
+        return float(spacing)
+    sample = pts[:: max(1, len(pts) // 20000)]
+    d, _ = cKDTree(pts).query(sample, k=13, workers=-1)
+    return float(max(spacing, np.median(d[:, 12]) / _K12_OVER_NN))
+
+
 def _node_radius(pts: np.ndarray, pos: np.ndarray, comp: np.ndarray, m: int) -> np.ndarray:
     d = np.linalg.norm(pts - pos[comp], axis=1)
     r = np.zeros(m)
@@ -366,7 +396,7 @@ def _add_tips(
     root_nodes: np.ndarray,
     bin_width: float,
 ) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray], int]:
-    """Give every non-root endpoint a tip node at its far end.
+    """Give every endpoint but the given roots a tip node at its far end.
 
     The tip node holds the far half (by geodesic distance) of the endpoint's
     points and sits at the centroid of its last quarter bin: the leaf apex for

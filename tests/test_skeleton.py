@@ -1,0 +1,169 @@
+"""Geodesic level-set skeleton: topology, tips, roots, invariances.
+
+Also home of the small synthetic shapes (strips, cylinders, plants) the SKF
+and stem tests import.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from laiflow.errors import InputError, UsageError
+from laiflow.geometry.skeleton import ENDPOINT, INTERSECTION, build_skeleton, surface_sampling
+
+UP = np.array([0.0, 0.0, 1.0])
+
+
+def ribbon(centre, width_dir, width, spacing, rng, *, taper=True, hole=None):
+    """Points on a strip of ``width`` around a polyline ``centre`` (K, 3), metres.
+
+    ``hole``: ((s, v), r) removes a disc of radius r at arc length s, offset v across.
+    """
+    rng = np.random.default_rng(rng)
+    centre = np.asarray(centre, dtype=float)
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(centre, axis=0), axis=1))]
+    ts = np.arange(0.0, s[-1], spacing)
+    c = np.stack([np.interp(ts, s, centre[:, a]) for a in range(3)], axis=1)
+    tan = np.gradient(c, axis=0)
+    tan /= np.linalg.norm(tan, axis=1)[:, None]
+    b = np.asarray(width_dir, float) - (tan @ np.asarray(width_dir, float))[:, None] * tan
+    b /= np.linalg.norm(b, axis=1)[:, None]
+    f = ts / s[-1]
+    w = width * (np.clip(np.sin(np.pi * f) ** 0.5, 0.15, 1.0) if taper else np.ones_like(f))
+    out = []
+    for i in range(len(ts)):
+        us = np.arange(-w[i] / 2, w[i] / 2 + 1e-12, spacing)
+        if hole is not None:
+            (hs, hv), hr = hole
+            us = us[np.hypot(ts[i] - hs, us - hv) > hr]
+        out.append(c[i] + us[:, None] * b[i])
+    p = np.concatenate(out)
+    return p + rng.normal(0.0, 0.15 * spacing, p.shape)
+
+
+def cylinder(base, axis, radius, height, spacing, rng):
+    """Points on a cylinder surface standing on ``base`` along ``axis``, metres."""
+    rng = np.random.default_rng(rng)
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    a = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(axis, a)
+    th = np.linspace(0, 2 * np.pi, max(int(2 * np.pi * radius / spacing), 6), endpoint=False)
+    hh, tt = np.meshgrid(np.arange(0.0, height, spacing), th)
+    p = (np.asarray(base, float) + hh.ravel()[:, None] * axis
+         + radius * (np.cos(tt.ravel())[:, None] * a + np.sin(tt.ravel())[:, None] * b))
+    return p + rng.normal(0.0, 0.15 * spacing, p.shape)
+
+
+def arch(start, direction, length, elevation_deg, droop, n=300):
+    """Centre line of a leaf leaving ``start`` horizontally along ``direction``, rising then drooping."""
+    s = np.linspace(0.0, length, n)[:, None]
+    el = np.deg2rad(elevation_deg)
+    d = np.asarray(direction, float) / np.linalg.norm(direction)
+    return np.asarray(start, float) + s * np.cos(el) * d + (s * np.sin(el) - droop * s**2) * UP
+
+
+def plant(rng, *, base=(0.0, 0.0), spacing=0.005, n_leaves=6, height=0.6, hole_leaf=None, stem_from=0.0):
+    """A maize-like plant: vertical stem cylinder and alternating arched leaves.
+
+    Returns points (N, 3) and truth (N,): leaf index, -1 for stem.
+    """
+    rng = np.random.default_rng(rng)
+    b = np.array([base[0], base[1], 0.0])
+    stem = cylinder(b + stem_from * UP, UP, 0.011, height - stem_from, spacing, rng)
+    parts, truth = [stem], [np.full(len(stem), -1)]
+    az0 = rng.uniform(0.0, 2 * np.pi)
+    for i in range(n_leaves):
+        h = max(0.08, stem_from + 0.03) + (height - 0.15 - max(0.0, stem_from - 0.05)) * i / max(n_leaves - 1, 1)
+        az = az0 + np.pi * i + rng.normal(0.0, 0.3)
+        d = np.array([np.cos(az), np.sin(az), 0.0])
+        length = rng.uniform(0.3, 0.5) * (1 - 0.4 * i / n_leaves)
+        w = rng.uniform(0.05, 0.08)
+        cl = arch(b + 0.012 * d + h * UP, d, length, rng.uniform(25, 55), rng.uniform(0.6, 1.2))
+        hole = ((0.5 * length, 0.0), 0.3 * w) if hole_leaf == i else None
+        q = ribbon(cl, np.cross(UP, d), w, spacing, rng, hole=hole)
+        parts.append(q)
+        truth.append(np.full(len(q), i))
+    return np.concatenate(parts), np.concatenate(truth)
+
+
+def straight_strip(rng, spacing=0.005, length=0.4, width=0.06):
+    t = np.linspace(0.0, 1.0, 50)[:, None]
+    return ribbon(np.array([0.0, 0.0, 0.2]) + t * np.array([length, 0.0, 0.0]), [0, 1, 0], width, spacing, rng)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_straight_strip_is_one_path_whose_tips_reach_the_ends(seed):
+    sp = 0.005
+    p = straight_strip(seed, sp)
+    sk = build_skeleton(p, up=UP, offset=0.0, spacing=sp)
+    assert (sk.kind == INTERSECTION).sum() == 0
+    ends = sk.nodes[sk.kind == ENDPOINT]
+    assert len(ends) == 2
+    assert np.sort(ends[:, 0]) == pytest.approx([p[:, 0].min(), p[:, 0].max()], abs=2 * sp)
+    assert sk.point_node.shape == (len(p),)
+    assert set(np.unique(sk.point_node)) == set(range(sk.n_nodes))
+    # level sets are bin_width apart along a strip
+    assert sk.node_spacing == pytest.approx(sk.bin_width, rel=0.25)
+
+
+def test_kind_follows_degree_on_a_y():
+    sp = 0.005
+    t = np.linspace(0, 1, 60)[:, None]
+    stemline = np.array([0, 0, 0.0]) + t * np.array([0, 0, 0.3])
+    arm1 = np.array([0, 0, 0.3]) + t * np.array([0.25, 0, 0.15])
+    arm2 = np.array([0, 0, 0.3]) + t * np.array([-0.25, 0, 0.15])
+    p = np.concatenate([ribbon(c, [0, 1, 0], 0.04, sp, i, taper=False) for i, c in enumerate([stemline, arm1, arm2])])
+    sk = build_skeleton(p, up=UP, offset=0.0, spacing=sp)
+    deg = sk.degree
+    assert np.array_equal(sk.kind == ENDPOINT, deg <= 1)
+    assert np.array_equal(sk.kind == INTERSECTION, deg >= 3)
+    assert (sk.kind == ENDPOINT).sum() == 3
+    assert (sk.kind == INTERSECTION).sum() >= 1
+    ends = sk.nodes[sk.kind == ENDPOINT]
+    ends = ends[np.argsort(ends[:, 0])]
+    assert ends[:, 0] == pytest.approx([-0.25, 0.0, 0.25], abs=3 * sp)
+    assert ends[:, 2] == pytest.approx([0.45, 0.0, 0.45], abs=3 * sp)
+
+
+def test_disconnected_parts_each_get_a_root_and_roots_are_respected():
+    sp = 0.005
+    a = straight_strip(0, sp)
+    b = straight_strip(1, sp) + [0.0, 0.5, 0.0]
+    p = np.concatenate([a, b])
+    sk = build_skeleton(p, up=UP, offset=0.0, spacing=sp, roots=[[0.4, 0.0, 0.2]])
+    assert len(sk.root_nodes) == 2
+    assert sk.nodes[sk.root_nodes[0]][0] > 0.35  # the given root, at the far end
+    assert set(sk.node_root[sk.point_node[: len(a)]]) == {0}
+    assert set(sk.node_root[sk.point_node[len(a):]]) == {1}
+    assert sk.point_geodesic[: len(a)].max() == pytest.approx(0.4, abs=0.03)
+
+
+@pytest.mark.parametrize("scale", [0.001, 1.0, 250.0])
+def test_skeleton_scales_with_the_points(scale):
+    sp = 0.005
+    p = straight_strip(3, sp)
+    sk1 = build_skeleton(p, up=UP, offset=0.0, spacing=sp)
+    sk2 = build_skeleton(p * scale, up=UP, offset=0.0, spacing=sp * scale)
+    assert sk2.n_nodes == sk1.n_nodes
+    assert np.allclose(np.sort(sk2.nodes, axis=0), np.sort(sk1.nodes, axis=0) * scale, rtol=1e-6, atol=1e-9 * scale)
+
+
+def test_surface_sampling_is_the_spacing_on_even_surfaces_and_larger_on_clumps():
+    sp = 0.005
+    p = straight_strip(0, sp)
+    assert surface_sampling(p, sp) == pytest.approx(sp, rel=0.2)
+    clumped = np.concatenate([p, p + 0.1 * sp])  # every point seen twice
+    assert surface_sampling(clumped, 0.1 * sp) > 5 * 0.1 * sp
+
+
+def test_bad_inputs_raise_laiflow_errors():
+    with pytest.raises(InputError):
+        build_skeleton(np.zeros((5, 2)), up=UP, offset=0.0, spacing=0.01)
+    with pytest.raises(InputError):
+        build_skeleton(np.zeros((0, 3)), up=UP, offset=0.0, spacing=0.01)
+    with pytest.raises(UsageError):
+        build_skeleton(np.zeros((5, 3)), up=UP, offset=0.0, spacing=0.0)
+    with pytest.raises(UsageError):
+        build_skeleton(np.zeros((5, 3)), up=[0, 0, 0], offset=0.0, spacing=0.01)
