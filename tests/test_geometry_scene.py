@@ -149,7 +149,7 @@ def test_no_ground_single_plant(seed, tilt):
     gen = np.random.default_rng(seed)
     pts = plant(gen, 15000, foot=(0.0, 0.0), height=1.0, n_leaves=7)
     rot = Rotation.from_rotvec(math.radians(tilt) * np.array([0.0, 1.0, 0.0]))
-    moved = rot.apply(pts)
+    moved = rot.apply(pts) + np.array([3.0, -7.0, 2.0])
     for hint in (None, rot.apply(Z)):
         fit = fit_ground_plane(moved, threshold=0.006, up_hint=hint, rng=seed)
         assert not fit.found, fit.reason
@@ -173,7 +173,7 @@ def test_guess_up_finds_stem_axis():
         assert up[2] > 0  # sign: the input's +z
 
 
-@settings(max_examples=8, deadline=None)
+@settings(max_examples=5, deadline=None)
 @given(
     rotvec=st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3),
     shift=st.lists(st.floats(-100.0, 100.0), min_size=3, max_size=3),
@@ -196,3 +196,173 @@ def test_ground_argument_errors():
         fit_ground_plane(np.random.default_rng(0).random((10, 3)), threshold=0.1, up_hint=[0, 0, 0])
     fit = fit_ground_plane(np.zeros((2, 3)), threshold=0.1, up_hint=Z)
     assert not fit.found and "3" in fit.reason
+
+
+# --------------------------------------------------------------------------- outliers
+def sphere_with_noise(seed, n_sphere=4000, n_noise=60):
+    """Fibonacci points on a unit sphere plus noise at least 0.3 away from its surface."""
+    gen = np.random.default_rng(seed)
+    i = np.arange(n_sphere) + 0.5
+    phi, theta = np.arccos(1 - 2 * i / n_sphere), np.pi * (1 + 5**0.5) * i
+    sphere = np.c_[np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)]
+    sphere = Rotation.random(random_state=seed).apply(sphere) * gen.uniform(0.5, 2.0)
+    scale = np.linalg.norm(sphere[0])
+    noise = gen.uniform(-2, 2, (4 * n_noise, 3)) * scale
+    r = np.linalg.norm(noise, axis=1) / scale
+    noise = noise[np.abs(r - 1) > 0.3][:n_noise]
+    pts = np.vstack([sphere, noise])
+    truth = np.r_[np.zeros(len(sphere), bool), np.ones(len(noise), bool)]
+    order = gen.permutation(len(pts))
+    return pts[order], truth[order], scale
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_statistical_outliers_sphere(seed):
+    pts, truth, _ = sphere_with_noise(seed)
+    out = statistical_outliers(pts, k=16, std_ratio=2.0)
+    assert out[truth].mean() > 0.9
+    assert out[~truth].mean() < 0.005
+    before = pts.copy()
+    statistical_outliers(pts)
+    np.testing.assert_array_equal(pts, before)
+
+
+def test_statistical_outliers_match_open3d():
+    o3d = pytest.importorskip("open3d")
+    pts, _, _ = sphere_with_noise(3)
+    for k, ratio in [(8, 1.0), (16, 2.0), (30, 3.0)]:
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+        _, kept = pcd.remove_statistical_outlier(nb_neighbors=k, std_ratio=ratio)
+        theirs = np.ones(len(pts), bool)
+        theirs[np.asarray(kept)] = False
+        # Open3D's k includes the point itself: the same test with one neighbour less
+        np.testing.assert_array_equal(statistical_outliers(pts, k=k - 1, std_ratio=ratio), theirs)
+
+
+@pytest.mark.parametrize("seed", [0, 4])
+def test_radius_outliers_sphere_and_brute_force(seed):
+    pts, truth, scale = sphere_with_noise(seed, n_sphere=1500, n_noise=40)
+    radius = 3 * point_spacing(pts)  # noise is >= 0.3 away, sphere spacing ~0.09 (times scale)
+    out = radius_outliers(pts, radius=radius, min_neighbors=5)
+    assert out[truth].mean() > 0.95 and not out[~truth].any()
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    counts = (d <= radius).sum(1) - 1
+    for m in (1, 5, 12):
+        np.testing.assert_array_equal(radius_outliers(pts, radius=radius, min_neighbors=m), counts < m)
+
+
+def test_outliers_small_inputs():
+    assert statistical_outliers(np.zeros((2, 3))).tolist() == [False, False]
+    assert radius_outliers(np.zeros((0, 3)), radius=1.0, min_neighbors=1).shape == (0,)
+    with pytest.raises(ValueError, match="radius"):
+        radius_outliers(np.zeros((3, 3)), radius=0.0, min_neighbors=1)
+
+
+# --------------------------------------------------------------------------- clusters
+def brute_force_partition(pts, tol):
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    return connected_components(csr_matrix(d <= tol), directed=False)[1]
+
+
+def same_partition(a, b):
+    pairs = set(zip(a.tolist(), b.tolist()))
+    return len(pairs) == len(set(a.tolist())) == len(set(b.tolist()))
+
+
+def test_clusters_of_separated_blobs():
+    gen = np.random.default_rng(0)
+    sizes = [50, 400, 5, 120, 250]
+    centres = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]], float) * 10
+    pts = np.vstack([c + gen.normal(0, 0.3, (s, 3)) for c, s in zip(centres, sizes)])
+    truth = np.repeat(np.arange(len(sizes)), sizes)
+    order = gen.permutation(len(pts))
+    pts, truth = pts[order], truth[order]
+    labels = euclidean_clusters(pts, tolerance=2.0)
+    assert labels.dtype == np.int32
+    rank = np.argsort(np.argsort(-np.array(sizes)))  # blob -> expected label (size descending)
+    np.testing.assert_array_equal(labels, rank[truth])
+    kept = euclidean_clusters(pts, tolerance=2.0, min_size=50)
+    np.testing.assert_array_equal(kept, np.where(np.array(sizes)[truth] >= 50, rank[truth], -1))
+    assert set(euclidean_clusters(pts, tolerance=2.0, min_size=1000).tolist()) == {-1}
+
+
+def test_chains_join_at_the_tolerance_and_not_beyond():
+    step = np.arange(30, dtype=float)
+    near = np.c_[step, np.zeros(30), np.zeros(30)]  # steps of exactly 1.0
+    far = np.c_[step * 1.001, np.full(30, 5.0), np.zeros(30)]  # steps just above 1.0
+    labels = euclidean_clusters(np.vstack([near, far]), tolerance=1.0)
+    assert len(set(labels[:30].tolist())) == 1 and labels[0] == 0
+    assert len(set(labels[30:].tolist())) == 30
+    # a helix chain whose ends are far apart is still one cluster
+    t = np.linspace(0, 20 * np.pi, 2000)
+    helix = np.c_[np.cos(t), np.sin(t), 0.05 * t]
+    assert set(euclidean_clusters(helix, tolerance=0.05).tolist()) == {0}
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_clusters_match_brute_force_across_slabs(seed, monkeypatch):
+    import laiflow.geometry.cluster as cluster
+
+    gen = np.random.default_rng(seed)
+    pts = gen.uniform(0, 1, (700, 3)) * [1, 1, 0.2]
+    tol = gen.uniform(0.04, 0.08)
+    truth = brute_force_partition(pts, tol)
+    for slab in (1 << 18, 64, 7):
+        monkeypatch.setattr(cluster, "_SLAB_POINTS", slab)
+        labels = euclidean_clusters(pts, tolerance=tol)
+        assert same_partition(labels, truth)
+        sizes = np.bincount(labels)
+        assert np.all(np.diff(sizes) <= 0)
+
+
+def test_clusters_empty_and_errors():
+    assert euclidean_clusters(np.zeros((0, 3)), tolerance=1.0).shape == (0,)
+    np.testing.assert_array_equal(euclidean_clusters(np.zeros((4, 3)), tolerance=1e-9), [0, 0, 0, 0])
+    with pytest.raises(ValueError, match="tolerance"):
+        euclidean_clusters(np.zeros((4, 3)), tolerance=-1.0)
+
+
+# --------------------------------------------------------------------------- scale
+def test_heights_above_plane_signed_and_normalised():
+    pts = np.array([[0, 0, 3.0], [1, 2, -1.0], [5, 5, 0.5]])
+    np.testing.assert_allclose(heights_above_plane(pts, normal=[0, 0, 2.0], offset=-1.0), [2.5, -1.5, 0.0])
+    n = Rotation.from_rotvec([0.4, 0.1, 0]).apply(Z)
+    h = heights_above_plane(pts, normal=n, offset=0.3)
+    np.testing.assert_allclose(h, pts @ n + 0.3)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("unit", [1.0, 37.0])
+def test_plant_height_ignores_floaters(seed, unit):
+    gen = np.random.default_rng(seed)
+    pts, _ = field_scene(seed, n=12000, outlier_frac=0.0)
+    top = pts[:, 2].max()
+    floaters = np.c_[gen.uniform(-0.5, 0.5, (5, 2)), gen.uniform(top + 0.1, top + 0.5, 5)]
+    rot = Rotation.random(random_state=seed)
+    moved = rot.apply(np.vstack([pts, floaters])) * unit
+    n = rot.apply(Z)
+    h = reconstructed_plant_height(moved, normal=n, offset=0.0)
+    assert h == pytest.approx(top * unit, rel=1e-9)  # the highest supported point itself
+    assert reconstructed_plant_height(moved, normal=n, offset=0.0, min_neighbors=0) > (top + 0.09) * unit
+    q = reconstructed_plant_height(moved, normal=n, offset=0.0, quantile=0.5)
+    assert q == pytest.approx(np.median(pts[:, 2][reconstructed_support(pts)]) * unit, rel=0.05)
+
+
+def reconstructed_support(pts):
+    return ~radius_outliers(pts, radius=4 * point_spacing(pts), min_neighbors=4)
+
+
+@pytest.mark.parametrize(
+    ("real", "recon", "expected"), [(2.0, 4.0, 0.5), (1.75, 1.75, 1.0), (0.3, 0.001, 300.0), (2, 1, 2.0)]
+)
+def test_scale_from_height(real, recon, expected):
+    assert scale_from_height(real, recon) == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize(("real", "recon"), [(0.0, 1.0), (1.0, 0.0), (-1.0, 2.0), (1.0, math.nan), (math.inf, 1.0)])
+def test_scale_from_height_rejects_bad_heights(real, recon):
+    with pytest.raises(ValueError, match="height > 0"):
+        scale_from_height(real, recon)

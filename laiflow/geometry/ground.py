@@ -51,11 +51,6 @@ class GroundFit:
     reason: str
 
 
-def _orient_counts(dist: np.ndarray, thr: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Inlier, above and below counts per column of signed distances (S, B)."""
-    return (np.abs(dist) <= thr).sum(0), (dist > thr).sum(0), (dist < -thr).sum(0)
-
-
 def _extreme_directions(sample: np.ndarray, up: np.ndarray | None, cos_max: float, count: int,
                         gen: np.random.Generator) -> np.ndarray:
     """Candidate "up" directions: inward normals of large faces of the convex hull.
@@ -135,15 +130,18 @@ def _score(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray, thr: fl
     """Orient planes (towards `up`, or towards the majority side) and score them.
 
     Score = inliers - points below: the soil has the plants on one side, a
-    leaf has plants (and soil) on both.
+    leaf has plants (and soil) on both. `points` may be float32 (batch
+    scoring on the recentred sample) or float64.
     """
-    dist = points @ normals.T + offsets
-    n_in, above, below = _orient_counts(dist, thr)
+    dist = points @ normals.T.astype(points.dtype) + offsets.astype(points.dtype)
+    above = np.count_nonzero(dist > thr, axis=0)
+    below = np.count_nonzero(dist < -thr, axis=0)
+    n_in = len(points) - above - below
     if up is None:
         flip = below > above
         normals = np.where(flip[:, None], -normals, normals)
         offsets = np.where(flip, -offsets, offsets)
-        above, below = np.where(flip, below, above), np.where(flip, above, below)
+        below = np.where(flip, above, below)
     return normals, offsets, n_in - below, n_in, below
 
 
@@ -232,9 +230,13 @@ def guess_up(points: np.ndarray) -> np.ndarray:
     return axis if spread_low <= spread_high else -axis
 
 
-def _base_plane(points: np.ndarray, up_hint: np.ndarray | None, reason: str) -> GroundFit:
+def _base_plane(points: np.ndarray, up_hint: np.ndarray | None, reason: str,
+                centre: np.ndarray | None = None) -> GroundFit:
+    """The fallback plane: normal up, through the low percentile of heights (`points` minus `centre`)."""
     up = up_hint if up_hint is not None else (guess_up(points) if len(points) else np.array([0.0, 0.0, 1.0]))
     offset = -float(np.percentile(points @ up, _BASE_PERCENTILE)) if len(points) else 0.0
+    if centre is not None:
+        offset -= float(up @ centre)
     logger.info("no ground plane: %s", reason)
     return GroundFit(up.copy(), offset, np.zeros(len(points), dtype=bool), False, reason)
 
@@ -310,6 +312,8 @@ def fit_ground_plane(
     if len(pts) < 3:
         return _base_plane(pts, up, f"only {len(pts)} points; a plane needs at least 3")
     gen = np.random.default_rng(rng)
+    centre = pts.mean(axis=0)
+    pts = pts - centre  # planes are fitted in a recentred frame (float32 batch scoring)
     cos_max = math.cos(math.radians(max_tilt_deg))
     sample = pts if len(pts) <= _SAMPLE else pts[gen.choice(len(pts), _SAMPLE, replace=False)]
 
@@ -319,11 +323,12 @@ def fit_ground_plane(
         keep = normals @ up >= cos_max
         normals, anchors = normals[keep], anchors[keep]
     if len(normals) == 0:
-        return _base_plane(pts, up, f"no plane within {max_tilt_deg:g} deg of up_hint among the hypotheses")
+        return _base_plane(pts, up, f"no plane within {max_tilt_deg:g} deg of up_hint among the hypotheses", centre)
     best_n, best_d, best_s = [], [], []
+    sample32 = sample.astype(np.float32)
     for lo in range(0, len(normals), _BATCH):
         nb = normals[lo:lo + _BATCH]
-        n_, d_, s_, _, _ = _score(sample, nb, -np.einsum("ij,ij->i", nb, anchors[lo:lo + _BATCH]), threshold, up)
+        n_, d_, s_, _, _ = _score(sample32, nb, -np.einsum("ij,ij->i", nb, anchors[lo:lo + _BATCH]), threshold, up)
         best_n.append(n_), best_d.append(d_), best_s.append(s_)
     normals, offsets, scores = np.vstack(best_n), np.concatenate(best_d), np.concatenate(best_s)
 
@@ -376,7 +381,8 @@ def fit_ground_plane(
         return _base_plane(
             pts, up,
             f"no plane looks like soil (best candidate: {why}); pass up_hint or a scene with visible soil",
+            centre,
         )
     _, n, d, inl, facts = best
     logger.info("ground plane found: %s", facts)
-    return GroundFit(n, d, inl, True, f"ground plane: {facts}")
+    return GroundFit(n, d - float(n @ centre), inl, True, f"ground plane: {facts}")

@@ -181,7 +181,7 @@ def occupancy_area(
     j0 = np.maximum(np.ceil(ymin), 0).astype(np.int64)
     j1 = np.minimum(np.floor(ymax), height - 1).astype(np.int64)
     nrows = np.maximum(j1 - j0 + 1, 0)
-    diff = np.zeros(height * (width + 1), dtype=np.int64)
+    diff = np.zeros(height * (width + 1), dtype=np.int32)
     cum = np.concatenate([[0], np.cumsum(nrows)])
     # batches of triangles holding about _SPAN_BATCH (triangle, row) spans
     cuts = np.searchsorted(cum, np.arange(0, cum[-1] + _SPAN_BATCH, _SPAN_BATCH), side="left")
@@ -199,9 +199,9 @@ def occupancy_area(
         ok = i1 >= i0
         rows, i0, i1 = rows[ok], i0[ok].astype(np.int64), i1[ok].astype(np.int64)
         base = rows * (width + 1)
-        diff += np.bincount(base + i0, minlength=diff.size)
-        diff -= np.bincount(base + i1 + 1, minlength=diff.size)
-    grid = np.cumsum(diff.reshape(height, width + 1), axis=1)[:, :width] > 0
+        diff += np.bincount(base + i0, minlength=diff.size).astype(np.int32)
+        diff -= np.bincount(base + i1 + 1, minlength=diff.size).astype(np.int32)
+    grid = np.cumsum(diff.reshape(height, width + 1), axis=1, dtype=np.int32)[:, :width] > 0
     area = float(grid.sum()) * c * c
     logger.debug("occupancy: %d triangles, %d x %d cells of %g, area %.6g", len(uv), height, width, c, area)
     return OccupancyResult(area, grid, lo, c, basis)
