@@ -1,1 +1,89 @@
-"""synth."""
+"""Synthetic maize plots with exact ground truth.
+
+:func:`make_scene` builds plants at growth stages V5-V10 on rough soil, samples
+them like a multi-view-stereo reconstruction (virtual cameras, ray-cast
+visibility, depth noise, textureless holes, mismatches, floaters), applies an
+SfM-like similarity transform, and returns the cloud, per-point labels and a
+JSON-able truth dict (schema ``laiflow.truth/1``). :func:`write_scene` /
+:func:`load_truth` store and find that truth beside a cloud file.
+
+Parameters of :func:`make_scene` (all keyword-only):
+
+=====================  =============  ========  =============================================
+parameter              default        unit      meaning
+=====================  =============  ========  =============================================
+``layout``             ``"exp6"``     --        ``exp1``..``exp6`` (Zermas et al. Fig. 8),
+                                                ``grid`` or ``row`` (see :mod:`.layout`)
+``n_plants``           None           plants    with an ``exp*`` layout: one row of n plants;
+                                                with ``grid``: fill the grid row by row
+``rows``               None (2)       rows      ``grid`` only
+``plants_per_row``     None           plants    ``grid`` only (else from ``n_plants``)
+``seed``               0              --        seeds every random choice
+``stage``              None           V stage   int (all plants) or one per plant; None:
+                                                one stage for the scene drawn from 5-10
+``density``            1.0            --        pixels per camera x density (point count is
+                                                proportional: see below)
+``noise``              0.002          m per m   depth-noise std along the ray per metre of
+                                                range (cameras are ~1.3-2 m away: 3-4 mm)
+``holes``              0.3            share     share of leaves with 1-3 textureless
+                                                elliptical holes (1-4 cm)
+``mismatch``           0.01           share     hits displaced 3-15 cm along the ray (noise)
+``floaters``           0.003          share     uniform floaters in the plant box, relative
+                                                to the number of surface points (noise)
+``ground_keep``        0.12           share     share of soil hits kept (soil is sparser)
+``n_cameras``          24             cameras   on the rings (paper: 18-24 images)
+``camera_heights_m``   (0.9, 1.6)     m         ring heights, cameras alternate
+``camera_distance_m``  1.2            m         ring radius beyond the plot half-diagonal
+``min_cos``            0.1            --        hits seen more obliquely are not reconstructed
+``fold_deg``           15             deg       mean V-fold of the blades across the midrib
+``wave_amp_m``         0.003          m         mean amplitude of the wavy margins
+``soil_roughness_m``   0.008          m         std of the soil height field
+``soil_margin_m``      0.3            m         soil beyond the leaves' footprint
+``transform``          True           --        apply tilt/rotation/translation/scale
+``max_tilt_deg``       30             deg       largest tilt of the vertical
+``scale_range``        (0.3, 5.0)     units/m   SfM scale drawn log-uniformly
+``projected_cell_m``   0.002          m         raster cell of the projected-area truth
+``shuffle``            True           --        random row order (as MVS output has none)
+=====================  =============  ========  =============================================
+
+Point count: the default 6-plant scene (exp6) has about 200 k points
+(~55 % leaf, ~40 % soil) and takes ~5 s; points scale linearly with
+``density``: ``density=5`` gives ~1 M and ``density=15`` ~3 M points.
+
+Truth (``scene.truth``): ``schema``, ``units`` ("m"), ``seed``, ``params``,
+``scale_units_per_m``, ``transform`` (4 x 4, metres -> cloud input
+coordinates ``cloud.input_points``), ``up`` (unit vector in cloud
+coordinates), ``ground_plane`` (``normal``, ``offset``: ``normal . x + offset
+= 0`` for the mean soil plane z = 0, in cloud coordinates),
+``tallest_plant_height_m``, ``total_leaf_area_m2``, ``projected_leaf_area_m2``
+(area of the union of all leaves projected on the ground, 2 mm raster),
+``lai_ratio`` (total / projected), ``plants`` (``id``, ``base_m``, ``stage``,
+``stem_height_m``, ``height_m`` = highest point above the soil at the stem
+foot, ``leaf_area_m2``, ``n_leaves``) and ``leaves`` (``id``, ``plant_id``,
+``area_m2``, ``midrib_length_m``, ``max_width_m``, ``visible_fraction`` = area
+share seen by at least one camera, ``hole_fraction``, ``n_points``). Areas,
+lengths and widths are measured on a 240 x 32-quad triangulation of each exact
+blade surface.
+
+Labels (``scene.labels``): ``cls`` (uint8 PointClass: 0 ground, 1 stem, 2 leaf,
+3 noise = mismatches and floaters), ``leaf_id`` and ``plant_id`` (int32, -1
+none), row-aligned with ``scene.cloud``.
+"""
+
+from __future__ import annotations
+
+from laiflow.synth.files import load_truth, truth_paths, write_scene
+from laiflow.synth.layout import IN_ROW_SPACING_M, LAYOUTS, ROW_SPACING_M
+from laiflow.synth.scene import TRUTH_SCHEMA, SynthScene, make_scene
+
+__all__ = [
+    "IN_ROW_SPACING_M",
+    "LAYOUTS",
+    "ROW_SPACING_M",
+    "TRUTH_SCHEMA",
+    "SynthScene",
+    "load_truth",
+    "make_scene",
+    "truth_paths",
+    "write_scene",
+]

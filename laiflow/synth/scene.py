@@ -1,0 +1,291 @@
+"""Build a synthetic plot: plants, soil, cameras, the sampled cloud and its truth.
+
+See the table in :mod:`laiflow.synth` for every parameter. Every random
+choice comes from ``seed`` through independent streams (plants, layout, soil,
+holes, cameras, sampling, floaters, colours, transform), so changing e.g.
+``density`` or ``noise`` keeps the plants identical.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from laiflow.cloud import Cloud, PointClass
+from laiflow.errors import UsageError
+from laiflow.synth.layout import IN_ROW_SPACING_M, ROW_SPACING_M, layout_positions, layout_slots
+from laiflow.synth.plant import Plant, make_plant, plant_reach, stem_mesh
+from laiflow.synth.projected import projected_area
+from laiflow.synth.sampling import Camera, RayScene, point_labels, ring_cameras, sample_views, visible_area
+from laiflow.synth.soil import make_soil
+from laiflow.synth.surfaces import LEAF_NU, LEAF_NV, SurfaceBuilder, SurfaceSet, draw_holes
+
+__all__ = ["SynthScene", "make_scene", "TRUTH_SCHEMA"]
+
+logger = logging.getLogger(__name__)
+
+TRUTH_SCHEMA = "laiflow.truth/1"
+#: Pixels per camera at density 1 (width x height, 4:3).
+BASE_IMAGE = (320, 240)
+_STREAMS = ("plants", "layout", "soil", "holes", "cameras", "sampling", "floaters", "colours", "transform")
+
+
+@dataclass
+class SynthScene:
+    """A synthetic scene.
+
+    Attributes
+    ----------
+    cloud : Cloud
+        The sampled points in cloud units (``source=None``, labels unassigned).
+    labels : dict of str to (N,) ndarray
+        ``cls`` (uint8), ``leaf_id`` (int32), ``plant_id`` (int32) per cloud row.
+    truth : dict
+        JSON-able ground truth (schema ``laiflow.truth/1``).
+    surfaces : SurfaceSet
+        The exact triangulated scene in metres (before the transform).
+    cameras : list of Camera
+        The virtual cameras, metres.
+    plants : list of Plant
+    """
+
+    cloud: Cloud
+    labels: dict[str, np.ndarray]
+    truth: dict[str, Any]
+    surfaces: SurfaceSet
+    cameras: list[Camera]
+    plants: list[Plant]
+
+    def metric_points(self) -> np.ndarray:
+        """(N, 3) cloud points mapped back to metres (soil at z = 0, z up)."""
+        m = np.asarray(self.truth["transform"])
+        p = self.cloud.input_points - m[:3, 3]
+        return np.linalg.solve(m[:3, :3], p.T).T
+
+
+def _stages(stage: int | Sequence[int] | None, n: int, rng: np.random.Generator) -> list[int]:
+    if stage is None:
+        return [int(rng.integers(5, 11))] * n
+    if np.ndim(stage) == 0:
+        st = [int(stage)] * n
+    else:
+        st = [int(s) for s in stage]  # type: ignore[union-attr]
+        if len(st) != n:
+            raise UsageError(f"stage has {len(st)} entries but the layout has {n} plants; give one per plant")
+    if min(st) < 2 or max(st) > 20:
+        raise UsageError(f"stage must be between 2 and 20 (V5-V10 is realistic), got {st}")
+    return st
+
+
+def _place(slots, stages, plant_seeds, rng, *, layout: str, fold_deg: float, wave_amp_m: float) -> np.ndarray:
+    """Horizontal positions; ``exp2`` is shifted along the row until the two plants cannot overlap."""
+    shift = 0.0
+    if layout == "exp2":
+        reach = [plant_reach(make_plant(np.zeros(3), stage=s, rng=sd, fold_deg=fold_deg, wave_amp_m=wave_amp_m))
+                 for s, sd in zip(stages, plant_seeds)]
+        need = sum(reach) + 0.05
+        across = ROW_SPACING_M - 0.03
+        shift = float(np.sqrt(max(0.0, need**2 - across**2))) + 0.06
+    return layout_positions(slots, rng=rng, row_shift_m=shift)
+
+
+def _rotation(rng: np.random.Generator, max_tilt_deg: float) -> np.ndarray:
+    yaw = rng.uniform(0.0, 2.0 * np.pi)
+    tilt = np.radians(rng.uniform(0.0, max_tilt_deg))
+    ax = rng.uniform(0.0, 2.0 * np.pi)
+    k = np.array([np.cos(ax), np.sin(ax), 0.0])
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    r_tilt = np.eye(3) + np.sin(tilt) * kx + (1 - np.cos(tilt)) * kx @ kx
+    r_yaw = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+    return r_tilt @ r_yaw
+
+
+def _colours(surf: SurfaceSet, tri: np.ndarray, bary: np.ndarray, shade: np.ndarray,
+             rng: np.random.Generator) -> np.ndarray:
+    u = surf.interp_param(tri, bary)[:, 2:3]
+    mix = 0.6 * u**3
+    base = (1.0 - mix) * surf.color[tri] + mix * surf.tip_color[tri]
+    grain = np.where(surf.cls[tri] == PointClass.GROUND, 0.06, 0.02)[:, None]
+    return np.clip(base * shade[:, None] + rng.normal(0.0, 1.0, base.shape) * grain, 0.0, 1.0)
+
+
+def _visible_fractions(scene: RayScene, cameras: list[Camera], surf: SurfaceSet, areas: np.ndarray,
+                       leaf_ids: list[int]) -> dict[int, float]:
+    """Area share of each leaf seen by a camera, from one sample per 4 x 4 block of quads."""
+    n_quads = LEAF_NU * LEAF_NV
+    pts, w, lid = [], [], []
+    for k, leaf in enumerate(leaf_ids):
+        first = int(np.flatnonzero(surf.leaf_id == leaf)[0])
+        tri_a = np.arange(first, first + n_quads)
+        quad_area = (areas[tri_a] + areas[tri_a + n_quads]).reshape(LEAF_NU // 4, 4, LEAF_NV // 4, 4)
+        i, j = np.meshgrid(np.arange(2, LEAF_NU, 4), np.arange(2, LEAF_NV, 4), indexing="ij")
+        rep = first + (i * LEAF_NV + j).ravel()
+        pts.append(surf.vertices[surf.triangles[rep]].mean(axis=1))
+        w.append(quad_area.sum(axis=(1, 3)).ravel())
+        lid.append(np.full(len(rep), k))
+    seen = visible_area(scene, cameras, np.concatenate(pts))
+    w_all, lid_all = np.concatenate(w), np.concatenate(lid)
+    vis = np.bincount(lid_all, weights=w_all * seen, minlength=len(leaf_ids))
+    tot = np.bincount(lid_all, weights=w_all, minlength=len(leaf_ids))
+    return {leaf: float(vis[k] / tot[k]) for k, leaf in enumerate(leaf_ids)}
+
+
+def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int | None = None,
+               plants_per_row: int | None = None, seed: int = 0, stage: int | Sequence[int] | None = None,
+               density: float = 1.0, noise: float = 0.002, holes: float = 0.3, mismatch: float = 0.01,
+               floaters: float = 0.003, ground_keep: float = 0.12, n_cameras: int = 24, camera_heights_m: tuple[float, ...] = (0.9, 1.6),
+               camera_distance_m: float = 1.2, min_cos: float = 0.1, fold_deg: float = 15.0,
+               wave_amp_m: float = 0.003, soil_roughness_m: float = 0.008, soil_margin_m: float = 0.3,
+               transform: bool = True, max_tilt_deg: float = 30.0,
+               scale_range: tuple[float, float] = (0.3, 5.0), projected_cell_m: float = 0.002,
+               shuffle: bool = True) -> SynthScene:
+    """Generate a synthetic maize plot sampled like a multi-view-stereo reconstruction.
+
+    Parameters are documented, with defaults and units, in the table of
+    :mod:`laiflow.synth`. ``n_plants`` alone (with the default layout) means one
+    row of ``n_plants``; with ``layout="grid"`` it fills ``rows`` row by row.
+
+    Returns
+    -------
+    SynthScene
+
+    Raises
+    ------
+    UsageError
+        Unknown layout, inconsistent plant counts, or out-of-range parameters.
+    """
+    t_start = time.perf_counter()
+    params = {k: v for k, v in locals().items() if k != "t_start"}
+    if n_plants is not None and layout.startswith("exp"):
+        layout = "row"
+    if (density <= 0 or noise < 0 or not 0 <= holes <= 1 or not 0 <= mismatch < 1 or floaters < 0
+            or not 0 <= ground_keep <= 1):
+        raise UsageError("need density > 0, noise >= 0, 0 <= holes <= 1, 0 <= mismatch < 1, floaters >= 0, "
+                         "0 <= ground_keep <= 1")
+    if n_cameras < 1:
+        raise UsageError(f"n_cameras must be >= 1, got {n_cameras}")
+    ss = dict(zip(_STREAMS, np.random.SeedSequence(int(seed)).spawn(len(_STREAMS))))
+    rngs = {k: np.random.default_rng(v) for k, v in ss.items()}
+    slots = layout_slots(layout, n_plants=n_plants, rows=rows, plants_per_row=plants_per_row)
+    stages = _stages(stage, len(slots), rngs["plants"])
+    plant_seeds = ss["plants"].spawn(len(slots))
+    xy = _place(slots, stages, plant_seeds, rngs["layout"], layout=layout, fold_deg=fold_deg,
+                wave_amp_m=wave_amp_m)
+
+    # Plants on a soil patch larger than their footprint.
+    draft = [make_plant(np.r_[p, 0.0], stage=s, rng=sd, fold_deg=fold_deg, wave_amp_m=wave_amp_m)
+             for p, s, sd in zip(xy, stages, plant_seeds)]
+    reach = max(plant_reach(p) for p in draft)
+    soil = make_soil(xy.min(0) - reach - soil_margin_m, xy.max(0) + reach + soil_margin_m,
+                     rng=rngs["soil"], roughness_m=soil_roughness_m)
+    base_z = soil.height(xy)
+    plants = [make_plant(np.r_[p, z], stage=s, rng=sd, fold_deg=fold_deg, wave_amp_m=wave_amp_m)
+              for p, z, s, sd in zip(xy, base_z, stages, plant_seeds)]
+
+    crng = rngs["colours"]
+    build = SurfaceBuilder()
+    build.add(*soil.mesh(), cls=PointClass.GROUND, color=np.clip([0.42, 0.32, 0.22] + crng.normal(0, 0.03, 3), 0, 1))
+    leaf_rows, leaf_list, plant_rows = [], [], []
+    for pid, pl in enumerate(plants):
+        build.add(*stem_mesh(pl), cls=PointClass.STEM, plant_id=pid,
+                  color=np.clip([0.55, 0.70, 0.38] + crng.normal(0, 0.03, 3), 0, 1))
+        top = pl.base[2] + pl.stem_height_m + 2.5 * 0.45 * pl.stem_radius_m + 0.02
+        for lp in pl.leaves:
+            lid = len(leaf_rows)
+            green = np.clip([0.18, 0.42, 0.10] + crng.normal(0, 1, 3) * [0.03, 0.05, 0.02], 0, 1)
+            m = build.add_leaf(lp, leaf_id=lid, plant_id=pid, color=green, tip_color=[0.55, 0.58, 0.22])
+            leaf_rows.append({"id": lid, "plant_id": pid, **m})
+            leaf_list.append((lid, lp))
+        plant_rows.append({"id": pid, "base_m": [float(c) for c in pl.base], "stage": pl.stage,
+                           "stem_height_m": pl.stem_height_m, "_top": top})
+    build.holes = draw_holes(leaf_list, fraction=holes, rng=rngs["holes"])
+    surf = build.build()
+    scene = RayScene(surf)
+
+    # Cameras around the plot, framing all plants.
+    is_plant = surf.cls != PointClass.GROUND
+    used = np.zeros(len(surf.vertices), dtype=bool)
+    used[surf.triangles[is_plant].ravel()] = True
+    pv = surf.vertices[used]
+    lo, hi = pv.min(0), pv.max(0)
+    target = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.4 * hi[2]])
+    rho = float(np.linalg.norm(pv - target, axis=1).max())
+    radius = float(np.hypot(*(0.5 * (hi[:2] - lo[:2]))) + camera_distance_m)
+    dist = float(np.hypot(radius, max(camera_heights_m) - target[2]))
+    fov = 2.0 * np.degrees(np.arcsin(min(0.95, 1.1 * rho / dist))) * BASE_IMAGE[0] / BASE_IMAGE[1]
+    wpx, hpx = (max(4, int(round(b * np.sqrt(density)))) for b in BASE_IMAGE)
+    cameras = ring_cameras(target, radius_m=radius, heights_m=tuple(camera_heights_m), n_cameras=n_cameras,
+                           fov_deg=min(fov, 150.0), width=wpx, height=hpx, rng=rngs["cameras"])
+
+    hits = sample_views(scene, cameras, noise_m=noise, mismatch=mismatch, min_cos=min_cos,
+                        ground_keep=ground_keep, rng=rngs["sampling"])
+    labels = point_labels(surf, hits["tri"].astype(np.int64), hits["mismatch"].astype(bool))
+    colors = _colours(surf, hits["tri"].astype(np.int64), hits["bary"], hits["shade"], crng)
+    pts = hits["points"]
+
+    frng = rngs["floaters"]
+    n_float = int(round(floaters * len(pts)))
+    f_lo, f_hi = np.r_[lo[:2] - 0.1, 0.02], hi + 0.1
+    pts = np.concatenate([pts, frng.uniform(f_lo, f_hi, (n_float, 3))])
+    colors = np.concatenate([colors, frng.uniform(0.2, 0.8, (n_float, 1)) * [1.0, 1.0, 0.9]])
+    for k, fill in (("cls", PointClass.NOISE), ("leaf_id", -1), ("plant_id", -1)):
+        labels[k] = np.concatenate([labels[k], np.full(n_float, fill, labels[k].dtype)])
+    if shuffle:
+        order = np.random.default_rng(ss["sampling"].spawn(1)[0]).permutation(len(pts))
+        pts, colors = pts[order], colors[order]
+        labels = {k: v[order] for k, v in labels.items()}
+
+    # Metres -> cloud units.
+    trng = rngs["transform"]
+    if transform:
+        rot = _rotation(trng, max_tilt_deg)
+        scale = float(np.exp(trng.uniform(*np.log(scale_range))))
+        shift = trng.uniform(-5.0, 5.0, 3)
+    else:
+        rot, scale, shift = np.eye(3), 1.0, np.zeros(3)
+    mat = np.eye(4)
+    mat[:3, :3], mat[:3, 3] = scale * rot, shift
+    cloud = Cloud.from_input(pts @ mat[:3, :3].T + shift, colors=colors, source=None,
+                             meta={"format": "synth", "notes": [f"laiflow.synth seed={seed}"]})
+    up = rot[:, 2]
+
+    # Truth.
+    areas = surf.areas()
+    vis = _visible_fractions(scene, cameras, surf, areas, [r["id"] for r in leaf_rows])
+    n_leaf_pts = np.bincount(labels["leaf_id"][labels["leaf_id"] >= 0], minlength=len(leaf_rows))
+    leaf_tri = surf.cls == PointClass.LEAF
+    hole_tri = surf.in_hole(np.flatnonzero(leaf_tri), np.full((int(leaf_tri.sum()), 2), 1.0 / 3.0))
+    hole_area = np.bincount(surf.leaf_id[leaf_tri], weights=areas[leaf_tri] * hole_tri, minlength=len(leaf_rows))
+    for r in leaf_rows:
+        r.update(visible_fraction=vis[r["id"]], hole_fraction=float(hole_area[r["id"]] / r["area_m2"]),
+                 n_points=int(n_leaf_pts[r["id"]]))
+    for pid, r in enumerate(plant_rows):
+        mine = surf.triangles[surf.plant_id == pid]
+        r["height_m"] = float(max(surf.vertices[mine][..., 2].max(), r.pop("_top")) - r["base_m"][2])
+        r["leaf_area_m2"] = float(sum(lr["area_m2"] for lr in leaf_rows if lr["plant_id"] == pid))
+        r["n_leaves"] = sum(1 for lr in leaf_rows if lr["plant_id"] == pid)
+    total = float(sum(r["area_m2"] for r in leaf_rows))
+    proj = projected_area(surf.subset(leaf_tri), cell_m=projected_cell_m)
+    params.update(layout=layout, stage=stage if stage is None or np.ndim(stage) == 0 else list(stage),
+                  camera_heights_m=list(camera_heights_m), scale_range=list(scale_range))
+    truth = {
+        "schema": TRUTH_SCHEMA, "units": "m", "seed": int(seed), "params": params,
+        "row_spacing_m": ROW_SPACING_M, "in_row_spacing_m": IN_ROW_SPACING_M,
+        "scale_units_per_m": scale, "transform": mat.tolist(), "up": up.tolist(),
+        "ground_plane": {"normal": up.tolist(), "offset": float(-up @ shift)},
+        "tallest_plant_height_m": max(r["height_m"] for r in plant_rows),
+        "total_leaf_area_m2": total, "projected_leaf_area_m2": proj,
+        "lai_ratio": total / proj if proj > 0 else None,
+        "n_points": int(len(pts)), "n_floaters": n_float,
+        "n_mismatches": int(hits["mismatch"].astype(bool).sum()),
+        "cameras": {"eyes_m": [c.eye.tolist() for c in cameras], "target_m": target.tolist(),
+                    "fov_deg": cameras[0].fov_deg, "image_px": [wpx, hpx]},
+        "plants": plant_rows, "leaves": leaf_rows,
+    }
+    logger.info("synth scene %s seed=%d: %d plants, %d leaves, %d points in %.2f s", layout, seed,
+                len(plants), len(leaf_rows), len(pts), time.perf_counter() - t_start)
+    return SynthScene(cloud=cloud, labels=labels, truth=truth, surfaces=surf, cameras=cameras, plants=plants)
