@@ -7,8 +7,9 @@ curves from 3D scattered data", the family of [27] in Zermas et al. 2017):
    closer than ``graph_radius`` x the surface sampling
    (:func:`surface_sampling`: the measured spacing, corrected upward for
    clumped multi-view clouds; :mod:`laiflow.geometry.graph`).
-2. Geodesic distance from the root(s) (stem bases near the soil; by default
-   the lowest point of every connected component) by Dijkstra. Each point also
+2. Geodesic distance from the root(s) (stem bases near the soil, given by
+   the caller; a connected component without one is rooted at an end of its
+   longest geodesic, found by a double sweep from its lowest point) by Dijkstra. Each point also
    records which root it is nearest to, so the skeleton of a cluster holding
    several plants is a forest with one tree per root.
 3. Level sets: geodesic distance is binned (``bin_width``, default
@@ -252,7 +253,8 @@ def build_skeleton(
         surface sampling (:func:`surface_sampling`).
     roots : (R, 3) array_like of float, optional
         Root positions (stem bases); each is snapped to its nearest point.
-        Connected components without a root get their lowest point as root.
+        Connected components without a root are rooted at an end of their
+        longest geodesic (double sweep from their lowest point).
     graph_radius : float
         Longest graph edge, in multiples of the surface sampling.
     bin_factor : float
@@ -296,10 +298,7 @@ def build_skeleton(
     rooted = np.zeros(n_comp, dtype=bool)
     for s in src_pts:
         rooted[comp_of[s]] = True
-    order = np.lexsort((height, comp_of))
-    first = np.r_[True, comp_of[order][1:] != comp_of[order][:-1]]
-    lowest = order[first]  # lowest point of every component, in component order
-    src_pts += [np.array([p]) for c, p in zip(comp_of[lowest], lowest) if not rooted[c]]
+    src_pts += [np.array([p]) for p in _extremities(graph, comp_of, height, ~rooted)]
     root_arr = np.array([s[0] if len(s) == 1 else s[np.argmin(height[s])] for s in src_pts], dtype=np.int64)
     group = np.concatenate([np.full(len(s), i) for i, s in enumerate(src_pts)])
     geo, root_of = geodesic_from(graph, np.concatenate(src_pts), group)
@@ -359,6 +358,32 @@ def build_skeleton(
     )
 
 
+def _extremities(graph: sparse.csr_matrix, comp_of: np.ndarray, height: np.ndarray, todo: np.ndarray) -> list[int]:
+    """Default root of every component in ``todo``: an end of its longest geodesic.
+
+    Double sweep: from the lowest point go to the farthest point ``b``, and
+    from ``b`` to the farthest point ``c``, which is returned. An interior
+    root (the lowest point of a flat leaf lies anywhere on it) would make
+    concentric level sets and a kinked skeleton there.
+    """
+    order = np.lexsort((height, comp_of))
+    first = np.r_[True, comp_of[order][1:] != comp_of[order][:-1]]
+    lowest = order[first]
+    lowest = lowest[todo[comp_of[lowest]]]
+    if not len(lowest):
+        return []
+    out = lowest.copy()
+    for _ in range(2):
+        d, _ = geodesic_from(graph, out)
+        d = np.where(np.isfinite(d), d, -1.0)
+        o = np.lexsort((-d, comp_of))
+        f = np.r_[True, comp_of[o][1:] != comp_of[o][:-1]]
+        far = o[f]
+        far_of = dict(zip(comp_of[far].tolist(), far.tolist()))
+        out = np.array([far_of[c] for c in comp_of[out].tolist()])
+    return [int(p) for p in out]
+
+
 #: On a uniformly sampled surface the 12th nearest neighbour lies ~2.45 NN
 #: spacings away (jittered grid or Poisson disc sampling alike).
 _K12_OVER_NN = 2.45
@@ -398,11 +423,16 @@ def _add_tips(
 ) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray], int]:
     """Give every endpoint but the given roots a tip node at its far end.
 
-    The tip node holds the far half (by geodesic distance) of the endpoint's
-    points and sits at the centroid of its last quarter bin: the leaf apex for
-    a pointed tip, the middle of the end edge for a blunt one.
+    The tip node holds the outer half (by geodesic distance: the far half, or
+    the near half at a default root, which lies at a geodesic minimum) of the
+    endpoint's points and sits at the centroid of its outermost quarter bin:
+    the leaf apex for a pointed tip, the middle of the end edge for a blunt one.
     """
     deg = np.bincount(pair.ravel(), minlength=m)
+    mean_geo = np.bincount(comp, geo, minlength=m) / np.maximum(np.bincount(comp, minlength=m), 1)
+    other = np.full(m, -1)
+    other[pair[:, 0]] = pair[:, 1]
+    other[pair[:, 1]] = pair[:, 0]
     ends = np.flatnonzero(deg == 1)
     ends = ends[~np.isin(ends, root_nodes)]
     comp = comp.copy()
@@ -416,6 +446,8 @@ def _add_tips(
         if len(members) < 2:
             continue
         g = geo[members]
+        if other[e] >= 0 and mean_geo[other[e]] > mean_geo[e]:
+            g = -g  # the end lies at the geodesic minimum (a default root)
         far = members[g > np.median(g)]
         if len(far) == 0:
             continue

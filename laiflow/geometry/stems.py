@@ -83,6 +83,7 @@ def find_stems(
     slab: float | None = None,
     min_roundness: float = 0.15,
     min_separation: float | None = None,
+    max_tilt: float = 30.0,
 ) -> list[Stem]:
     """Find plant stems standing on the soil.
 
@@ -108,6 +109,8 @@ def find_stems(
         Smallest ratio of the minor to the major 2D eigenvalue of a stem section.
     min_separation : float, optional
         Stems closer than this (horizontally) are one; default ``max_diameter``.
+    max_tilt : float
+        Largest angle between a stem's axis and ``up``, degrees.
 
     Returns
     -------
@@ -154,6 +157,8 @@ def find_stems(
         cen = np.array([c[1][0] * e1 + c[1][1] * e2 + (c[3] - float(offset)) * u for c in ch])
         axis = u if len(cen) < 2 else np.linalg.svd(cen - cen.mean(0), full_matrices=False)[2][0]
         axis = axis if axis @ u >= 0 else -axis
+        if axis @ u < np.cos(np.deg2rad(max_tilt)):
+            continue  # a chain of small sections walking sideways: a sloping leaf, not a stem
         foot = cen[0]
         base = foot - (foot @ u + float(offset)) * u
         stems.append(
@@ -196,6 +201,11 @@ def stems_in_cluster(points: np.ndarray, stems: list[Stem], *, spacing: float) -
     return [i for i, s in enumerate(stems) if d[i] <= s.radius + 3.0 * spacing]
 
 
+def _alignment(d: np.ndarray, u: np.ndarray) -> np.ndarray:
+    nrm = np.linalg.norm(d, axis=1)
+    return np.where(nrm > 0, d @ u / np.maximum(nrm, 1e-300), -1.0)
+
+
 def trunk_nodes(
     skeleton,
     *,
@@ -207,8 +217,10 @@ def trunk_nodes(
     """Nodes of the near-vertical trunk climbed from each root of a skeleton.
 
     From a root, the next node is the unvisited neighbour whose direction from
-    the node ``lookback`` steps back is most aligned with ``up``; the climb
-    stops when that direction tilts more than ``max_tilt`` degrees. A climb
+    the node ``lookback`` steps back is most aligned with ``up``; when it
+    tilts more than ``max_tilt`` degrees, the climb may still pass that node
+    if a node two steps ahead is in line (a junction whose centroid a leaf
+    base pulls sideways), else it stops. A climb
     rising less than ``min_rise`` (input unit) is not a trunk.
 
     Returns
@@ -227,14 +239,22 @@ def trunk_nodes(
             if not cand:
                 break
             ref = pos[path[max(0, len(path) - lookback)]]
-            d = pos[cand] - ref
-            nrm = np.linalg.norm(d, axis=1)
-            score = np.where(nrm > 0, d @ u / np.maximum(nrm, 1e-300), -1.0)
+            score = _alignment(pos[cand] - ref, u)
             j = int(np.argmax(score))
-            if score[j] < cos_max:
+            if score[j] >= cos_max:
+                path.append(cand[j])
+                seen.add(cand[j])
+                continue
+            # a junction centroid pulled sideways by a leaf base: look two nodes ahead
+            two = [(c, int(c2)) for c in cand for c2 in skeleton.neighbours(c) if c2 not in seen and c2 != c]
+            if not two:
                 break
-            path.append(cand[j])
-            seen.add(cand[j])
+            s2 = _alignment(pos[[t[1] for t in two]] - ref, u)
+            k = int(np.argmax(s2))
+            if s2[k] < cos_max:
+                break
+            path.extend(two[k])
+            seen.update(two[k])
         if float((pos[path[-1]] - pos[path[0]]) @ u) >= min_rise and len(path) > 1:
             out[path] = True
     return out

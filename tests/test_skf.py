@@ -1,0 +1,207 @@
+"""Skeleton Kalman Filtering: the filter of Eqs. 2-6 and leaf segmentation on known shapes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from laiflow.geometry.skeleton import Skeleton, build_skeleton
+from laiflow.geometry.skf import instance_scores, kalman_model, segment_leaves, skf_midribs
+from laiflow.geometry.stems import find_stems
+from test_skeleton import UP, arch, cylinder, plant, ribbon
+
+SP = 0.005
+
+
+def test_kalman_matrices_are_eqs_3_to_5():
+    km = kalman_model()
+    i3, z3 = np.eye(3), np.zeros((3, 3))
+    assert np.array_equal(km.F, np.block([[i3, i3], [z3, i3]]))
+    assert np.allclose(km.B @ km.u, np.r_[np.full(3, 0.005), np.full(3, 0.01)])
+    assert np.array_equal(km.H, np.hstack([i3, z3]))
+    assert np.allclose(km.Q, np.block([[i3 / 4, i3 / 2], [i3 / 2, i3]]))
+    assert np.allclose(km.R, 0.01 * i3)
+    km2 = kalman_model(dt=2.0, alpha=0.5, sigma=0.3)
+    assert np.allclose(km2.Q[:3, :3], 4 * i3) and np.allclose(km2.Q[:3, 3:], 4 * i3)
+    assert np.allclose(km2.B @ km2.u, np.r_[np.full(3, 1.0), np.full(3, 1.0)])
+    assert np.allclose(km2.R, 0.09 * i3)
+
+
+def test_one_filter_step_matches_a_hand_computation():
+    km = kalman_model()
+    x = np.array([1.0, 2.0, 3.0, 0.5, 0.0, -0.5])
+    P = np.eye(6)
+    xp, Pp = km.predict(x, P)
+    # x + v + alpha/2 ; v + alpha
+    assert np.allclose(xp, [1.505, 2.005, 2.505, 0.51, 0.01, -0.49])
+    # F P F^T + Q per axis: [[1+1+1/4, 1+1/2], [1+1/2, 1+1]]
+    assert np.allclose(Pp[0, 0], 2.25) and np.allclose(Pp[0, 3], 1.5) and np.allclose(Pp[3, 3], 2.0)
+    z = np.array([2.0, 2.0, 2.0])
+    xu, Pu = km.update(xp, Pp, z)
+    k_pos, k_vel = 2.25 / 2.26, 1.5 / 2.26
+    assert np.allclose(xu[:3], xp[:3] + k_pos * (z - xp[:3]))
+    assert np.allclose(xu[3:], xp[3:] + k_vel * (z - xp[:3]))
+    assert np.allclose(Pu[0, 0], 2.25 - 2.25 * k_pos)
+
+
+def _chain_skeleton(nodes: np.ndarray, edges: np.ndarray) -> Skeleton:
+    m = len(nodes)
+    deg = np.bincount(edges.ravel(), minlength=m)
+    kind = np.where(deg <= 1, 1, np.where(deg >= 3, 2, 0)).astype(np.uint8)
+    return Skeleton(nodes=nodes, edges=edges, kind=kind, point_node=np.arange(m), node_spacing=1.0,
+                    point_geodesic=np.zeros(m), node_geodesic=np.zeros(m), node_root=np.zeros(m, dtype=np.int64),
+                    root_nodes=np.array([0]), root_points=np.array([0]), node_radius=np.zeros(m), bin_width=1.0)
+
+
+@pytest.mark.parametrize(
+    "turn_deg, follows",
+    [(0, True), (20, True), (40, True), (70, False), (90, False), (135, False)],
+)
+def test_trajectory_stops_at_the_first_sharp_turn(turn_deg, follows):
+    a = np.deg2rad(turn_deg)
+    first = np.stack([np.arange(8.0), np.zeros(8), np.zeros(8)], axis=1)
+    d = np.array([np.cos(a), np.sin(a), 0.0])
+    second = first[-1] + np.arange(1, 6)[:, None] * d
+    nodes = np.concatenate([first, second]) * 0.02  # any unit: SKF works in node spacings
+    edges = np.stack([np.arange(12), np.arange(1, 13)], axis=1)
+    sk = _chain_skeleton(nodes, edges)
+    sk = Skeleton(**{**{f: getattr(sk, f) for f in sk.__dataclass_fields__ if f != "_adj"}, "node_spacing": 0.02})
+    md = skf_midribs(sk, starts=[0])[0]
+    assert len(md.nodes) == (13 if follows else 8)
+    assert md.nodes[0] == 0
+
+
+def _segment(points, *, with_stems=True):
+    stems = find_stems(points, up=UP, offset=0.0, spacing=SP) if with_stems else []
+    sk = build_skeleton(points, up=UP, offset=0.0, spacing=SP, roots=[s.foot for s in stems] or None)
+    return segment_leaves(points, sk, up=UP, offset=0.0, spacing=SP)
+
+
+def _strip(start, end, seed, width=0.05):
+    t = np.linspace(0.0, 1.0, 80)[:, None]
+    d = np.asarray(end, float) - np.asarray(start, float)
+    return ribbon(np.asarray(start) + t * d, np.cross(UP, d), width, SP, seed)
+
+
+ACUTE_V = pytest.mark.xfail(
+    strict=True,
+    reason="known weakness: level sets round an acute vertex over several nodes, each turn under d_threshold",
+)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("opening_deg", [pytest.param(40, marks=ACUTE_V), 60, 90])
+def test_v_of_two_touching_strips_is_split(seed, opening_deg):
+    h = np.deg2rad(opening_deg / 2)
+    a = _strip([0, 0, 0.1], [0.35 * np.cos(h), 0.35 * np.sin(h), 0.1], seed)
+    b = _strip([0, 0, 0.1], [0.35 * np.cos(h), -0.35 * np.sin(h), 0.1], seed + 10)
+    p = np.concatenate([a, b])
+    truth = np.r_[np.zeros(len(a)), np.ones(len(b))].astype(int)
+    seg = _segment(p, with_stems=False)
+    sc = instance_scores(seg.leaf, truth, iou=0.8)
+    assert (sc["recall"], sc["precision"]) == (1.0, 1.0)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known weakness: the level set at a crossing swallows the crossing strip far from its midline, "
+    "so the step onto it is several node spacings long and Eq. 6 rejects it",
+)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_x_of_two_crossing_strips_is_split(seed):
+    a = _strip([-0.2, -0.2, 0.1], [0.2, 0.2, 0.1], seed)
+    b = _strip([-0.2, 0.2, 0.103], [0.2, -0.2, 0.103], seed + 5)
+    p = np.concatenate([a, b])
+    truth = np.r_[np.zeros(len(a)), np.ones(len(b))].astype(int)
+    seg = _segment(p, with_stems=False)
+    sc = instance_scores(seg.leaf, truth, iou=0.7)
+    assert (sc["recall"], sc["precision"]) == (1.0, 1.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_single_leaf_stays_whole(seed):
+    rng = np.random.default_rng(seed)
+    cl = arch([0, 0, 0.2], [np.cos(seed), np.sin(seed), 0], rng.uniform(0.3, 0.6), rng.uniform(10, 50), 1.0)
+    p = ribbon(cl, np.cross(UP, [np.cos(seed), np.sin(seed), 0]), rng.uniform(0.04, 0.09), SP, rng)
+    seg = _segment(p, with_stems=False)
+    assert seg.n_leaves == 1
+    assert (seg.leaf == 0).mean() > 0.97
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_l_shaped_stem_and_leaf(seed):
+    stem = cylinder([0, 0, 0], UP, 0.011, 0.45, SP, seed)
+    leaf = _strip([0.012, 0, 0.3], [0.45, 0, 0.32], seed + 1, width=0.06)
+    p = np.concatenate([stem, leaf])
+    seg = _segment(p)
+    assert seg.n_leaves == 1
+    assert seg.stem[: len(stem)].mean() > 0.95
+    assert (seg.leaf[len(stem):] == 0).mean() > 0.95
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_curved_drooping_strip_on_a_vertical_cylinder(seed):
+    stem = cylinder([0, 0, 0], UP, 0.012, 0.5, SP, seed)
+    cl = arch([0.013, 0, 0.35], [1, 0, 0], 0.55, 45, 2.2)  # rises, arches, tip hangs down
+    leaf = ribbon(cl, [0, 1, 0], 0.07, SP, seed + 1)
+    p = np.concatenate([stem, leaf])
+    seg = _segment(p)
+    assert seg.n_leaves == 1
+    assert (seg.leaf[len(stem):] == 0).mean() > 0.95
+    assert seg.stem[: len(stem)].mean() > 0.9
+    tip = leaf[np.argmax(np.linalg.norm(leaf[:, :2], axis=1))]
+    assert np.linalg.norm(seg.midribs[0][0] - tip) < 0.03  # midrib ordered tip to base
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_leaf_with_a_big_hole_is_not_over_segmented(seed):
+    stem = cylinder([0, 0, 0], UP, 0.011, 0.45, SP, seed)
+    cl = arch([0.012, 0, 0.3], [1, 0, 0], 0.5, 20, 0.5)
+    leaf = ribbon(cl, [0, 1, 0], 0.09, SP, seed + 1, hole=((0.25, 0.005 * seed), 0.03))
+    p = np.concatenate([stem, leaf])
+    seg = _segment(p)
+    assert seg.n_leaves == 1
+    assert (seg.leaf[len(stem):] == 0).mean() > 0.95
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_synthetic_plant_recall_and_precision(seed):
+    p, truth = plant(seed, spacing=SP, hole_leaf=seed % 3)
+    seg = _segment(p)
+    sc = instance_scores(seg.leaf, truth)
+    assert sc["recall"] >= 0.9 and sc["precision"] >= 0.9
+    stem = truth < 0
+    assert (seg.stem & stem).sum() / (seg.stem | stem).sum() > 0.8
+
+
+def _same_partition(a, b):
+    pairs = np.unique(np.stack([a, b], axis=1), axis=0)
+    return len(pairs) == len(np.unique(a)) == len(np.unique(b))
+
+
+@settings(max_examples=5, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_row_permutation_gives_the_same_segmentation(seed):
+    p, _ = plant(seed % 7, spacing=0.007, n_leaves=4)
+    perm = np.random.default_rng(seed).permutation(len(p))
+    s1, s2 = _segment(p), _segment(p[perm])
+    assert np.array_equal(s1.leaf[perm], s2.leaf)
+    assert np.array_equal(s1.stem[perm], s2.stem)
+
+
+@pytest.mark.parametrize("scale, angle", [(1.0, 0.7), (1000.0, 2.0), (0.01, -1.1)])
+def test_rotation_and_scale_invariance(scale, angle):
+    p, truth = plant(4, spacing=SP, n_leaves=5)
+    c, s = np.cos(angle), np.sin(angle)
+    tilt = np.array([[1, 0, 0], [0, c, -s], [0, s, c]]) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    q = (p @ tilt.T) * scale + np.array([3.0, -2.0, 5.0]) * scale
+    up = tilt @ UP
+    off = -float(np.array([3.0, -2.0, 5.0]) * scale @ up)
+    stems = find_stems(q, up=up, offset=off, spacing=SP * scale, max_diameter=0.06 * scale,
+                       min_length=0.05 * scale, search_height=0.4 * scale)
+    sk = build_skeleton(q, up=up, offset=off, spacing=SP * scale, roots=[x.foot for x in stems])
+    seg = segment_leaves(q, sk, up=up, offset=off, spacing=SP * scale)
+    ref = _segment(p)
+    assert _same_partition(seg.leaf, ref.leaf)
+    assert instance_scores(seg.leaf, truth)["recall"] == 1.0
