@@ -1,0 +1,128 @@
+"""Stems: finding plants on the soil, the skeleton trunk, and plant assignment."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from laiflow.errors import UsageError
+from laiflow.geometry.skeleton import build_skeleton
+from laiflow.geometry.skf import instance_scores, segment_leaves
+from laiflow.geometry.stems import assign_plants, find_stems, stems_in_cluster, trunk_nodes
+from test_skeleton import UP, arch, plant, ribbon
+
+SP = 0.005
+
+
+def _row(seed, bases, spacing=SP, **kw):
+    parts, leaves, plants = [], [], []
+    for i, b in enumerate(bases):
+        p, t = plant(seed * 10 + i, base=b, spacing=spacing, **kw)
+        parts.append(p)
+        leaves.append(np.where(t >= 0, t + 100 * i, -1))
+        plants.append(np.full(len(p), i))
+    return np.concatenate(parts), np.concatenate(leaves), np.concatenate(plants)
+
+
+@pytest.mark.parametrize(
+    "seed, bases, spacing",
+    [
+        (0, [(0.0, 0.0)], 0.005),
+        (1, [(0.0, 0.0), (0.2, 0.01), (0.4, -0.01)], 0.005),
+        (2, [(0.0, 0.0), (0.18, 0.0), (0.0, 0.56), (0.18, 0.56)], 0.004),
+        (3, [(0.0, 0.0), (0.25, 0.0)], 0.009),
+    ],
+)
+def test_find_stems_counts_plants_and_places_bases(seed, bases, spacing):
+    p, _, _ = _row(seed, bases, spacing)
+    stems = find_stems(p, up=UP, offset=0.0, spacing=spacing)
+    assert len(stems) == len(bases)
+    got = np.array([s.base[:2] for s in stems])
+    for b in bases:
+        assert np.min(np.linalg.norm(got - np.asarray(b), axis=1)) < 0.01
+    for s in stems:
+        assert s.base[2] == pytest.approx(0.0, abs=1e-12)
+        assert s.axis @ UP > np.cos(np.deg2rad(5))
+        assert s.radius == pytest.approx(0.011, abs=0.006)
+
+
+def test_hidden_stem_base_gives_the_lowest_point_of_the_column():
+    p, _ = plant(5, stem_from=0.12, spacing=SP)
+    stems = find_stems(p, up=UP, offset=0.0, spacing=SP)
+    assert len(stems) == 1
+    assert stems[0].foot[2] == pytest.approx(0.12, abs=0.02)
+    assert stems[0].base[2] == pytest.approx(0.0, abs=1e-12)
+    assert np.linalg.norm(stems[0].base[:2]) < 0.01
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_leaf_alone_is_no_plant(seed):
+    cl = arch([0, 0, 0.05], [1, 0, 0], 0.4, 60, 2.5)  # steep, then hanging back down
+    p = ribbon(cl, [0, 1, 0], 0.05, SP, seed)
+    assert find_stems(p, up=UP, offset=0.0, spacing=SP) == []
+
+
+def test_offset_and_tilted_soil_plane():
+    p, _ = plant(7, spacing=SP)
+    a = 0.4
+    rot = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    q = p @ rot.T + [0.0, 0.0, 2.0]
+    up = rot @ UP
+    stems = find_stems(q, up=up, offset=-2.0 * up[2], spacing=SP)
+    assert len(stems) == 1
+    assert stems[0].base @ up - 2.0 * up[2] == pytest.approx(0.0, abs=1e-9)
+    assert stems[0].axis @ up > np.cos(np.deg2rad(5))
+
+
+def _row_pipeline(seed, gap):
+    p, leaves, plants = _row(seed, [(0.0, 0.0), (gap, 0.0), (2 * gap, 0.0)])
+    stems = find_stems(p, up=UP, offset=0.0, spacing=SP)
+    assert len(stems) == 3
+    sk = build_skeleton(p, up=UP, offset=0.0, spacing=SP, roots=[s.foot for s in stems])
+    seg = segment_leaves(p, sk, up=UP, offset=0.0, spacing=SP)
+    pid = assign_plants(p, seg.leaf, stems, spacing=SP)
+    truth_pid = np.argsort([s.base[0] for s in stems])[plants]  # plant i stands at x = gap * i
+    return seg, leaves, pid, truth_pid
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_touching_plants_keep_their_own_leaves(seed):
+    # 0.3 m apart with 0.3-0.5 m leaves: leaves of neighbours overlap and touch
+    seg, leaves, pid, truth_pid = _row_pipeline(seed, 0.3)
+    sc = instance_scores(seg.leaf, leaves)
+    assert sc["recall"] >= 0.9 and sc["precision"] >= 0.85
+    right = []
+    for lf in np.unique(seg.leaf[seg.leaf >= 0]):
+        m = seg.leaf == lf
+        assert len(np.unique(pid[m])) == 1  # a leaf is never split between plants
+        right.append(np.bincount(truth_pid[m]).argmax() == pid[m][0])
+    assert np.mean(right) >= 0.9
+    assert (pid[seg.stem] == truth_pid[seg.stem]).mean() > 0.95
+
+
+@pytest.mark.xfail(strict=True, reason="known weakness: at 0.2 m in-row spacing leaves crossing a neighbour's "
+                   "stem or tree are cut; leaf recall falls to ~0.83-0.89")
+def test_dense_row_leaf_recall():
+    rec = [instance_scores(_row_pipeline(s, 0.2)[0].leaf, _row_pipeline(s, 0.2)[1])["recall"] for s in (0, 2)]
+    assert min(rec) >= 0.9
+
+
+def test_trunk_is_the_stem_and_stems_in_cluster():
+    p, t = plant(3, spacing=SP)
+    stems = find_stems(p, up=UP, offset=0.0, spacing=SP)
+    other = find_stems(p + [1.0, 0.0, 0.0], up=UP, offset=0.0, spacing=SP)
+    assert stems_in_cluster(p, stems + other, spacing=SP) == [0]
+    sk = build_skeleton(p, up=UP, offset=0.0, spacing=SP, roots=[s.foot for s in stems])
+    trunk = trunk_nodes(sk, up=UP)
+    z = sk.nodes[trunk][:, 2]
+    assert z.min() < 0.03 and z.max() > 0.55
+    assert np.linalg.norm(sk.nodes[trunk][:, :2], axis=1).max() < 0.03
+
+
+def test_bad_parameters_raise():
+    p, _ = plant(0, spacing=SP, n_leaves=2)
+    with pytest.raises(UsageError):
+        find_stems(p, up=UP, offset=0.0, spacing=-1.0)
+    with pytest.raises(UsageError):
+        assign_plants(p, np.zeros(3), [], spacing=SP)
+    assert np.all(assign_plants(p, np.full(len(p), -1), [], spacing=SP) == -1)
