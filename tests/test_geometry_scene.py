@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from laiflow.geometry.cluster import euclidean_clusters
-from laiflow.geometry.ground import fit_ground_plane, guess_up
+from laiflow.geometry.ground import fit_ground_plane
 from laiflow.geometry.outliers import radius_outliers, statistical_outliers
 from laiflow.geometry.scale import heights_above_plane, reconstructed_plant_height, scale_from_height
 from laiflow.geometry.spacing import point_spacing
@@ -156,21 +156,9 @@ def test_no_ground_single_plant(seed, tilt):
         assert "soil" in fit.reason
         assert not fit.inliers.any()
         assert np.linalg.norm(fit.normal) == pytest.approx(1.0)
-        if hint is not None:
-            np.testing.assert_allclose(fit.normal, hint, atol=1e-12)
+        np.testing.assert_allclose(fit.normal, Z if hint is None else hint, atol=1e-12)  # fallback base
         h = heights_above_plane(moved, normal=fit.normal, offset=fit.offset)
         assert np.mean(h >= 0) == pytest.approx(0.99, abs=0.002)
-
-
-def test_guess_up_finds_stem_axis():
-    gen = np.random.default_rng(9)
-    pts = plant(gen, 20000, foot=(0.0, 0.0), height=1.6, n_leaves=8)
-    for rotvec in ([0, 0, 0], [0.5, 0, 0], [0, -1.2, 0.3], [0, 2.5, 0.3]):
-        rot = Rotation.from_rotvec(rotvec)
-        up = guess_up(rot.apply(pts))
-        stem = rot.apply(Z)
-        assert angle_deg(up, stem) < 10  # the stem axis, either sign
-        assert up[2] > 0  # sign: the input's +z
 
 
 @settings(max_examples=5, deadline=None)
@@ -187,6 +175,26 @@ def test_ground_rigid_motion_invariance(rotvec, shift):
     assert abs(int(moved.inliers.sum()) - int(base.inliers.sum())) <= 0.01 * base.inliers.sum()
     assert angle_deg(moved.normal, rot.apply(base.normal)) < 0.2
     assert moved.normal @ rot.apply(base.normal) > 0
+
+
+@pytest.mark.parametrize("seed", [12, 13])
+def test_rough_soil_thicker_than_threshold(seed):
+    pts, soil = field_scene(seed, noise=0.006)  # soil sigma equal to the threshold
+    fit = fit_ground_plane(pts, threshold=0.006, rng=seed)
+    assert fit.found, fit.reason
+    assert angle_deg(fit.normal, Z) < 0.5 and fit.normal[2] > 0
+    assert fit.inliers[soil].mean() == pytest.approx(0.68, abs=0.05)  # exactly the points within threshold
+
+
+@pytest.mark.parametrize("seed", [14, 15])
+def test_flat_leaf_patch_at_the_bottom_is_not_ground(seed):
+    gen = np.random.default_rng(seed)
+    pts = plant(gen, 12000, foot=(0.0, 0.0), height=0.9, n_leaves=6)
+    lowest = pts[:, 2].min()
+    patch = np.c_[gen.uniform(-0.25, 0.25, 4000), gen.uniform(0.0, 0.08, 4000), np.full(4000, lowest - 0.01)]
+    fit = fit_ground_plane(np.vstack([pts, patch]), threshold=0.006, rng=seed)
+    assert not fit.found, fit.reason
+    assert not fit.inliers.any()
 
 
 def test_ground_argument_errors():

@@ -12,7 +12,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from laiflow.geometry.projected import plane_basis
 from laiflow.geometry.spacing import as_points, unit_vector
 
-__all__ = ["GroundFit", "fit_ground_plane", "guess_up"]
+__all__ = ["GroundFit", "fit_ground_plane"]
 
 logger = logging.getLogger(__name__)
 
@@ -165,6 +165,21 @@ def _refine(points, normal, offset, thr, up, cos_max, iterations):
     return n, d
 
 
+def _soil_band(dist: np.ndarray, thr: float) -> float:
+    """Half-thickness of the slab the acceptance tests use: the threshold, widened for rough soil.
+
+    2.5 robust standard deviations (1.4826 MAD) of the distances within
+    3 thresholds of the plane, clipped to [thr, 3 thr]. Thin soil keeps the
+    threshold; soil rougher than the threshold is judged as the slab it
+    really fills, not as a surface with most of its points "beside" it.
+    """
+    near = dist[np.abs(dist) <= 3 * thr]
+    if near.size < 3:
+        return thr
+    sigma = 1.4826 * float(np.median(np.abs(near - np.median(near))))
+    return float(np.clip(2.5 * sigma, thr, 3 * thr))
+
+
 def _extent_and_fill(points: np.ndarray, inliers: np.ndarray, normal: np.ndarray) -> tuple[float, float]:
     """How much of the cloud's footprint the inliers span, and how evenly they fill their own span.
 
@@ -197,43 +212,10 @@ def _extent_and_fill(points: np.ndarray, inliers: np.ndarray, normal: np.ndarray
     return extent, occupied / float(np.prod(shape))
 
 
-def guess_up(points: np.ndarray) -> np.ndarray:
-    """Best guess of "up" for a cloud without ground: its longest principal axis.
-
-    A plant is taller than it is wide, so its longest axis is the stem's. The
-    sign follows the input's +z (the convention of LAS files and most
-    scanners) unless the axis is nearly horizontal (``|z| < 0.1``); then the
-    narrower end (smaller spread around the axis in the lowest vs the highest
-    10 % of points, e.g. the stem base) is taken as the bottom. A heuristic:
-    pass ``up_hint`` whenever the up direction is known.
-
-    Parameters
-    ----------
-    points : (N, 3) ndarray of float
-
-    Returns
-    -------
-    (3,) ndarray of float
-        Unit vector.
-    """
-    pts = as_points(points, min_points=1)
-    c = pts - pts.mean(axis=0)
-    _, vecs = np.linalg.eigh(c.T @ c)
-    axis = vecs[:, 2]
-    if abs(axis[2]) >= 0.1:
-        return axis if axis[2] > 0 else -axis
-    h = c @ axis
-    lateral = np.linalg.norm(c - np.outer(h, axis), axis=1)
-    lo, hi = np.percentile(h, [10, 90])
-    spread_low = lateral[h <= lo].mean()
-    spread_high = lateral[h >= hi].mean()
-    return axis if spread_low <= spread_high else -axis
-
-
 def _base_plane(points: np.ndarray, up_hint: np.ndarray | None, reason: str,
                 centre: np.ndarray | None = None) -> GroundFit:
     """The fallback plane: normal up, through the low percentile of heights (`points` minus `centre`)."""
-    up = up_hint if up_hint is not None else (guess_up(points) if len(points) else np.array([0.0, 0.0, 1.0]))
+    up = up_hint if up_hint is not None else np.array([0.0, 0.0, 1.0])
     offset = -float(np.percentile(points @ up, _BASE_PERCENTILE)) if len(points) else 0.0
     if centre is not None:
         offset -= float(up @ centre)
@@ -256,25 +238,29 @@ def fit_ground_plane(
 ) -> GroundFit:
     """Find the soil plane of a scene of plants by RANSAC, or say there is none.
 
-    Planes through random point triples (half global, half local) are scored
+    Planes through random point triples (global, local, and from the lowest
+    points along inward normals of large convex-hull faces) are scored
     in batches on a random sample of at most 20 000 points by ``inliers -
     points below``, each plane oriented towards ``up_hint`` or, without
     it, towards the side holding more points. A leaf has plants (and the
     soil) on both sides, the soil has them on one, so the soil wins even when
     the plants hold most points. The best planes are refined by least squares
     on their inliers (locally optimised RANSAC), first on the sample and then
-    on the whole cloud, and the best-scoring one that looks like soil is kept:
+    on the whole cloud, and the best-scoring one that looks like soil is kept.
+    The tests below use a slab around the plane of half-thickness the
+    threshold, widened up to 3 thresholds when the soil is rougher than the
+    threshold (2.5 robust standard deviations of the nearby distances):
 
-    * extent: along their own narrowest in-plane axis the inliers span at
+    * extent: along their own narrowest in-plane axis the slab's points span at
       least `min_extent` of the cloud's 5-95 % range (a leaf, a stem or a
       leaf strip is narrow beside the scene; soil spans it);
-    * fill: the inliers occupy at least `min_fill` of the cells of their own
-      span (cells sized for ~8 inliers each), so scattered leaf tips touching
+    * fill: they occupy at least `min_fill` of the cells of their own span
+      (cells sized for ~8 points each, at least 64 cells), so scattered leaf tips touching
       a common plane, or a stem line with strays, are not soil;
-    * one-sidedness: at most `max_below` of the other points lie below it;
-    * surface: it holds at least `min_prominence` times as many points as
-      an equally thick slab beside it (mean of the slabs between 1 and 3
-      thresholds above and below), so a plane slicing through scattered
+    * one-sidedness: at most `max_below` of the points off the slab lie below it;
+    * surface: the slab holds at least `min_prominence` times as many points
+      as an equally thick slab beside it (mean of the slabs between 1 and 3
+      half-thicknesses above and below), so a plane slicing through scattered
       noise, or bounding it, is not soil.
 
     Parameters
@@ -300,8 +286,12 @@ def fit_ground_plane(
         When no plane passes (a plant cut out of its pot, a cropped scan, a
         potted plant whose soil disc is small beside its leaves), ``found`` is
         False, `reason` says why, `inliers` is all False and the plane is the
-        fallback base: normal `up_hint` (or :func:`guess_up`), through the 1st
-        percentile of the heights along it.
+        fallback base: normal `up_hint` (or the input's +z, the convention of
+        LAS files and most scanners), through the 1st percentile of the
+        heights along it. No guess of up from the cloud's shape is made: the
+        principal axes of a plant are not reliable (corn leaves at V5-V10
+        often span more than the plant is tall, and their azimuths are
+        uneven), so a cloud whose z is not up needs `up_hint`.
     """
     pts = as_points(points)
     if not threshold > 0:
@@ -355,11 +345,14 @@ def fit_ground_plane(
         n, d, score, n_in, below = n_[0], float(d_[0]), int(s_[0]), int(n_in[0]), int(below[0])
         dist = pts @ n + d
         inl = np.abs(dist) <= threshold
-        shoulder = 0.5 * float(((np.abs(dist) > threshold) & (np.abs(dist) <= 3 * threshold)).sum())
-        below_frac = below / max(len(pts) - n_in, 1)
-        extent, fill = _extent_and_fill(pts, inl, n) if n_in >= 3 else (0.0, 0.0)
+        band = _soil_band(dist, threshold)
+        near = np.abs(dist) <= band
+        n_near = int(near.sum())
+        shoulder = 0.5 * float(((np.abs(dist) > band) & (np.abs(dist) <= 3 * band)).sum())
+        below_frac = float((dist < -band).sum()) / max(len(pts) - n_near, 1)
+        extent, fill = _extent_and_fill(pts, near, n) if n_near >= 3 else (0.0, 0.0)
         facts = (
-            f"{n_in} inliers ({n_in / len(pts):.1%}), fill {fill:.2f}, "
+            f"{n_in} inliers ({n_in / len(pts):.1%}), band {band / threshold:.2g} x threshold, fill {fill:.2f}, "
             f"extent {extent:.2f}, {below_frac:.1%} of other points below, {shoulder:.0f} in each side slab"
         )
         problems = []
@@ -367,8 +360,8 @@ def fit_ground_plane(
             problems.append(f"fill {fill:.2f} < {min_fill:g}")
         if extent < min_extent:
             problems.append(f"extent {extent:.2f} < {min_extent:g}")
-        if n_in < min_prominence * shoulder or n_in < 3:
-            problems.append(f"{n_in} inliers vs {shoulder:.0f} in the slabs beside it: not a surface")
+        if n_near < min_prominence * shoulder or n_in < 3:
+            problems.append(f"{n_near} points in the band vs {shoulder:.0f} in the slabs beside it: not a surface")
         if below_frac > max_below:
             problems.append(f"{below_frac:.1%} below > {max_below:.0%}")
         logger.debug("ground candidate n=%s d=%.6g score=%d: %s", np.round(n, 4), d, score, facts)
