@@ -18,7 +18,7 @@ Geometry, in metres, with the leaf inserted at ``origin``:
 * cross-section: a V fold, each half-blade raised by ``fold_deg`` above the
   flat blade, fading out towards the tip;
 * twist: the blade rotates about the midrib by ``twist_deg`` in total, linear in ``u``;
-* wavy margins: a displacement normal to the blade of amplitude
+* wavy margins: a displacement normal to each half-blade of amplitude
   ``wave_amp_m`` times ``|v|**3`` (zero on the midrib), wavelength ``wave_len_m``.
 """
 
@@ -179,8 +179,11 @@ def leaf_surface(p: LeafParams, n_u: int = 240, n_v: int = 32) -> tuple[np.ndarr
     wave = p.wave_amp_m * np.abs(v)[None, :] ** 3 * rel_w * np.sin(
         2.0 * np.pi * u[:, None] * p.length_m / p.wave_len_m + p.wave_phase
     )
-    a_side = sgn * d * np.cos(fold)[:, None]
-    a_up = d * np.sin(fold)[:, None] + wave
+    cf, sf = np.cos(fold)[:, None], np.sin(fold)[:, None]
+    # Each half-blade runs along (sgn cos f, sin f) in the (side, up) plane; waves
+    # displace it along its own normal (-sgn sin f, cos f), so they only add width.
+    a_side = sgn * (d * cf - wave * sf)
+    a_up = d * sf + wave * cf
     verts = c[:, None, :] + a_side[..., None] * side[:, None, :] + a_up[..., None] * up[:, None, :]
     s_m = np.broadcast_to((u * p.length_m)[:, None], d.shape).copy()
     return verts, s_m, sgn * d

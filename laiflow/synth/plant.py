@@ -103,7 +103,7 @@ def make_plant(base: np.ndarray, *, stage: int, rng: np.random.Generator | int |
             theta_tip_deg=float(150.0 - 55.0 * rank[i] + rng.normal(0.0, 8.0)),
             droop_power=float(rng.uniform(1.6, 2.6)),
             fold_deg=float(max(0.0, fold_deg + rng.uniform(-5.0, 5.0))),
-            twist_deg=float(rng.uniform(-60.0, 60.0)),
+            twist_deg=float(rng.uniform(-35.0, 35.0)),
             wave_amp_m=float(wave_amp_m * rng.uniform(0.5, 1.5)),
             wave_len_m=float(rng.uniform(0.035, 0.07)),
             wave_phase=float(rng.uniform(0.0, 2.0 * np.pi)),
