@@ -267,7 +267,9 @@ def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
     at ``e - A j**p`` with ``p = 1 / (gamma + 1)``. The order statistics
     ``j = k .. m`` (the ``k - 1`` most extreme are skipped, so that many
     floaters cannot move the end) are fitted by least squares for ``p`` on a
-    grid in [0.4, 1] and the best fit's ``e`` is returned.
+    grid in [0.5, 1] and the best fit's ``e`` is returned, capped at
+    ``x_(1) + 1.5 (x_(1) - x_(k))`` (the most an exact law with ``p >= 0.5``
+    allows).
 
     Parameters
     ----------
@@ -285,14 +287,17 @@ def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
         return float(side * v[0])
     j = np.arange(k, m + 1, dtype=float)
     y = v[k - 1:m]
-    p = np.linspace(0.4, 1.0, 13)[:, None]
+    p = np.linspace(0.5, 1.0, 11)[:, None]
     z = j[None, :] ** p  # (P, J)
     zc = z - z.mean(axis=1, keepdims=True)
     slope = -np.sum(zc * (y - y.mean()), axis=1) / np.sum(zc * zc, axis=1)  # A >= 0 expected
     e = y.mean() + slope * z.mean(axis=1)
     res = np.sum((y[None, :] - (e[:, None] - slope[:, None] * z)) ** 2, axis=1)
     best = int(np.argmin(np.where(slope >= 0, res, np.inf))) if np.any(slope >= 0) else 0
-    return float(side * max(e[best], v[k - 1]))
+    # never beyond what the exact law allows from the extremes (p >= 0.5):
+    # a noisy fit must not extrapolate a blunt end past its last points
+    cap = v[0] + 1.5 * (v[0] - v[k - 1])
+    return float(side * np.clip(e[best], v[k - 1], cap))
 
 
 def band_edges(s: np.ndarray, t: np.ndarray, bounds: np.ndarray, *, min_points: int = 8
@@ -300,9 +305,12 @@ def band_edges(s: np.ndarray, t: np.ndarray, bounds: np.ndarray, *, min_points: 
     """Mean left and right margin of the blade in each band of ``s``.
 
     The outer 10 % of a band's points are counted, not trusted one by one: the
-    margin is ``q90 + (q90 - q30) / 6`` (right) and ``q10 - (q70 - q10) / 6``
-    (left), exact in expectation for a locally uniform density and moved by a
-    floater only as much as one point of density.
+    margin is ``q90 + (q90 - q70) / 2`` (right) and ``q10 - (q30 - q10) / 2``
+    (left), with quantiles at the unbiased plotting positions ``p (n + 1)``:
+    exact in expectation for a density that is uniform over the outer 30 % of
+    the band, whatever lies further in (a hole in the middle of the blade does
+    not push the margins out), and moved by a floater only as much as one
+    point of density.
 
     Parameters
     ----------
@@ -338,8 +346,8 @@ def band_edges(s: np.ndarray, t: np.ndarray, bounds: np.ndarray, *, min_points: 
         return tv[lo] + (pos - np.floor(pos)) * (tv[hi] - tv[lo])
 
     q10, q30, q70, q90 = q(0.1), q(0.3), q(0.7), q(0.9)
-    right = q90 + (q90 - q30) / 6.0
-    left = q10 - (q70 - q10) / 6.0
+    right = q90 + 0.5 * (q90 - q70)
+    left = q10 - 0.5 * (q30 - q10)
     bad = count < min_points
     right[bad], left[bad] = np.nan, np.nan
     return left, right, count

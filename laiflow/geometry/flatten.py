@@ -1,0 +1,281 @@
+"""Flattened-Delaunay leaf area: unroll the leaf, triangulate, map back.
+
+The leaf's points are unrolled into their leaf coordinates ``(s, t)``
+(:mod:`laiflow.geometry.leafframe`: arc length along the midrib, and across
+measured along the surface), triangulated in 2-D (scipy Delaunay), and the
+triangles whose circumradius exceeds ``alpha`` (default 6 in-surface point
+spacings) are dropped (the alpha-shape criterion: it carves concave margins
+and tips out of the convex hull). Each kept triangle is mapped back onto the
+leaf frame's smooth mid-surface (``h = 0``, so thickness noise adds no area)
+and the area is the sum of the 3-D triangle areas.
+
+Why 3-D areas: the unrolling preserves area exactly for developable blades
+(bent along the midrib, V-folded: ``t`` is measured along the surface) but
+not for twisted or sideways-curved ones, where ``ds`` stretches with ``t``;
+the 3-D sum is right in both cases (``area_2d_m2`` is reported too).
+
+Boundary correction (the half-cell rule): each sample stands for about one
+cell of area ``1 / density``; the triangulation covers only half the cell
+of every boundary vertex, so the triangle sum misses a strip half a cell
+wide all round the outline (-5 % at 3000 points on a strip, more on sparse
+leaves). The estimator adds, for every boundary vertex, a third of the area
+of its incident triangles (the half it is missing, at its own local
+density). Measured on uniform samples of rectangles, discs and lanceolate
+outlines (500 to 10 000 points), the corrected area is within 0.3 % (vs
+-2 to -15 % uncorrected).
+
+Holes: a group of dropped triangles that does not reach the convex hull is an
+enclosed gap. By default (``holes="fill"``) it is taken as missing texture,
+the usual cause of holes in multi-view-stereo leaves, and filled. With
+``holes="keep"``, gaps larger than an alpha disc are real holes (insect
+damage, hail) and their polygon (through the rim points) is left out,
+without a half-cell correction: on a hole the inward gap of the rim points
+and the outward cut of the chords cancel (measured: hole polygons of
+circular holes 9 spacings wide are within 2 % of the true hole), while on
+the convex outer margin they add up. Smaller gaps are sampling gaps and are
+filled.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import Delaunay
+
+from laiflow.errors import InputError, UsageError
+from laiflow.geometry.graph import as_points
+from laiflow.geometry.lattice import triangle_areas
+from laiflow.geometry.leafframe import LeafFrame, leaf_frame
+
+__all__ = ["Outline", "FlattenResult", "leaf_outline", "outline_edges", "flattened_area"]
+
+logger = logging.getLogger(__name__)
+
+#: Default alpha (largest kept circumradius) in in-surface point spacings.
+ALPHA_SPACINGS = 6.0
+
+
+@dataclass(frozen=True)
+class Outline:
+    """The flattened triangulation of one leaf.
+
+    Attributes
+    ----------
+    st : (n, 2) ndarray of float, metres
+        Leaf coordinates of the triangulated points.
+    triangles : (T, 3) ndarray of int
+        Kept triangles (indices into ``st``), filled holes included, real holes not.
+    area_m2 : float
+        Corrected area: triangle sum plus the half cells of the boundary
+        (on the 3-D surface when a frame was given).
+    area_2d_m2 : float
+        The same in the unrolled plane.
+    triangle_area_m2 : float
+        Plain sum of the kept triangles.
+    hole_area_m2 : float
+        Area of the real holes left out (``holes="keep"``).
+    filled_m2 : float
+        Area of the gaps filled.
+    boundary : (E, 2) ndarray of int
+        Outer boundary edges (holes filled).
+    gap_m : float
+        Mean distance from the outer boundary polyline to the true margin
+        (outer half-cell area over the outer perimeter).
+    """
+
+    st: np.ndarray
+    triangles: np.ndarray
+    area_m2: float
+    area_2d_m2: float
+    triangle_area_m2: float
+    hole_area_m2: float
+    filled_m2: float
+    boundary: np.ndarray
+    gap_m: float
+
+
+@dataclass(frozen=True)
+class FlattenResult:
+    """Area of one leaf by the flattened-Delaunay estimator.
+
+    Attributes
+    ----------
+    area_m2 : float
+        Half-cell-corrected 3-D area of the kept triangles.
+    area_2d_m2 : float
+        The same in the unrolled plane.
+    outline : Outline
+    diagnostics : dict
+        ``n_points``, ``n_used``, ``spacing_m``, ``alpha_m``, ``n_triangles``,
+        ``triangle_area_m2`` (uncorrected), ``hole_area_m2``, ``filled_m2``.
+    """
+
+    area_m2: float
+    area_2d_m2: float
+    outline: Outline
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+
+
+def _edges_of(tri: np.ndarray, nb: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Edges of triangles in ``inside`` whose neighbour across is not in it."""
+    out = []
+    for k in range(3):
+        other = nb[:, k]
+        border = inside & ((other < 0) | ~inside[np.maximum(other, 0)])
+        out.append(tri[border][:, [(k + 1) % 3, (k + 2) % 3]])
+    return np.concatenate(out)
+
+
+def _half_cells(tri: np.ndarray, area: np.ndarray, edges: np.ndarray, n: int) -> float:
+    """Sum over the vertices of ``edges`` of a third of their incident triangle area."""
+    inc = np.bincount(tri.ravel(), np.repeat(area / 3.0, 3), minlength=n)
+    return float(inc[np.unique(edges)].sum()) if len(edges) else 0.0
+
+
+def leaf_outline(s: np.ndarray, t: np.ndarray, *, spacing: float, alpha: float | None = None,
+                 holes: Literal["fill", "keep"] = "fill", frame: LeafFrame | None = None) -> Outline:
+    """Alpha-shape triangulation of a leaf in its unrolled coordinates.
+
+    Parameters
+    ----------
+    s, t : (n,) ndarray of float, metres
+        Leaf coordinates of the leaf's (inlier) points.
+    spacing : float
+        In-surface point spacing, metres.
+    alpha : float, optional
+        Largest kept circumradius, metres (default :data:`ALPHA_SPACINGS` x spacing).
+    holes : {"fill", "keep"}
+        See the module docstring.
+    frame : LeafFrame, optional
+        When given, areas are measured on its smooth 3-D surface, else in the plane.
+
+    Returns
+    -------
+    Outline
+    """
+    if holes not in ("fill", "keep"):
+        raise UsageError(f"holes must be 'fill' or 'keep', got {holes!r}")
+    st = np.column_stack([np.asarray(s, float), np.asarray(t, float)])
+    if len(st) < 3 or spacing <= 0:
+        raise InputError(f"a leaf outline needs at least 3 spread points, got {len(st)}; pass a larger leaf")
+    a_max = ALPHA_SPACINGS * spacing if alpha is None else float(alpha)
+    dt = Delaunay(st)
+    tri, nb = dt.simplices, dt.neighbors
+    p = st[tri]
+    e = np.linalg.norm(p[:, [1, 2, 0]] - p[:, [2, 0, 1]], axis=2)
+    d1, d2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    a2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    keep = e.prod(axis=1) <= 4.0 * a_max * np.maximum(a2, 1e-300)  # circumradius <= alpha
+    if frame is None:
+        area = a2
+    else:
+        xyz = frame.to_world(st[:, 0], st[:, 1])
+        area = triangle_areas(xyz[tri])
+    # groups of dropped triangles; those touching the hull are outside the leaf
+    drop = np.flatnonzero(~keep)
+    pos = np.full(len(tri), -1)
+    pos[drop] = np.arange(len(drop))
+    rows, cols = [], []
+    for k in range(3):
+        o = nb[drop, k]
+        ok = (o >= 0) & ~keep[np.maximum(o, 0)]
+        rows.append(pos[drop[ok]])
+        cols.append(pos[o[ok]])
+    r_, c_ = np.concatenate(rows), np.concatenate(cols)
+    _, comp = connected_components(coo_matrix((np.ones(len(r_)), (r_, c_)), shape=(len(drop),) * 2), directed=False)
+    outer = np.zeros(comp.max() + 1 if len(drop) else 0, bool)
+    outer[comp[(nb[drop] < 0).any(axis=1)]] = True
+    enclosed = np.zeros(len(tri), bool)
+    enclosed[drop] = ~outer[comp]
+    real = np.zeros(len(tri), bool)
+    if holes == "keep" and enclosed.any():
+        size = np.bincount(comp, a2[drop], minlength=len(outer))
+        real[drop] = enclosed[drop] & (size[comp] > np.pi * a_max**2)
+    filled = keep | enclosed
+    final = filled & ~real
+    boundary = _edges_of(tri, nb, filled)
+
+    def measure(ar: np.ndarray) -> tuple[float, float, float, float]:
+        outer_half = _half_cells(tri[filled], ar[filled], boundary, len(st))
+        hole = float(ar[real].sum())
+        tri_sum = float(ar[filled].sum()) - hole
+        return tri_sum + outer_half, tri_sum, hole, outer_half
+
+    corrected, tri_sum, hole, outer_half = measure(area)
+    flat = measure(a2)[0] if frame is not None else corrected
+    perim = float(np.linalg.norm(st[boundary[:, 0]] - st[boundary[:, 1]], axis=1).sum())
+    gap = outer_half / perim if perim > 0 else 0.0
+    return Outline(st, tri[final], corrected, flat, tri_sum, hole,
+                   float(area[enclosed & ~real].sum()), boundary, gap)
+
+
+def outline_edges(outline: Outline, s_query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right margin of the outline at arc lengths ``s_query``.
+
+    The outer boundary polyline is cut by each line ``s = const`` and the
+    extreme cuts are pushed outward by the mean boundary gap, so they stand
+    for the true margin (NaN where the line misses the leaf).
+
+    Parameters
+    ----------
+    outline : Outline
+    s_query : (m,) ndarray of float, metres
+
+    Returns
+    -------
+    left, right : (m,) ndarray of float, metres
+    """
+    q = np.asarray(s_query, float)
+    a, b = outline.st[outline.boundary[:, 0]], outline.st[outline.boundary[:, 1]]
+    lo, hi = np.minimum(a[:, 0], b[:, 0]), np.maximum(a[:, 0], b[:, 0])
+    cut = (lo[:, None] <= q[None, :]) & (q[None, :] < hi[:, None])
+    f = (q[None, :] - a[:, :1]) / np.where(hi > lo, b[:, 0] - a[:, 0], 1.0)[:, None]
+    tq = a[:, 1:2] + f * (b[:, 1] - a[:, 1])[:, None]
+    left = np.where(cut, tq, np.inf).min(axis=0) - outline.gap_m
+    right = np.where(cut, tq, -np.inf).max(axis=0) + outline.gap_m
+    miss = ~cut.any(axis=0)
+    left[miss], right[miss] = np.nan, np.nan
+    return left, right
+
+
+def flattened_area(points: np.ndarray, *, midrib: np.ndarray | None = None, alpha: float | None = None,
+                   holes: Literal["fill", "keep"] = "fill",
+                   rng: np.random.Generator | int | None = 0) -> FlattenResult:
+    """One-sided leaf area by the flattened Delaunay triangulation.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float, metres
+        The leaf's points (thickness noise and floaters allowed).
+    midrib : (M, 3) ndarray of float, optional
+        Midrib polyline from the segmentation, base first.
+    alpha : float, optional
+        Largest kept circumradius in the unrolled plane, metres (default
+        :data:`ALPHA_SPACINGS` in-surface spacings).
+    holes : {"fill", "keep"}
+        Fill enclosed gaps (missing texture) or keep real holes out.
+    rng : numpy.random.Generator or int or None
+        Seeds the leaf frame.
+
+    Returns
+    -------
+    FlattenResult
+    """
+    pts = as_points(points)
+    fr = leaf_frame(pts, midrib=midrib, rng=rng)
+    lc = fr.coords(pts)
+    use = lc.inlier
+    ol = leaf_outline(lc.s[use], lc.t[use], spacing=fr.spacing_m, alpha=alpha, holes=holes, frame=fr)
+    diag = {
+        "n_points": len(pts), "n_used": int(use.sum()), "spacing_m": fr.spacing_m,
+        "alpha_m": ALPHA_SPACINGS * fr.spacing_m if alpha is None else float(alpha),
+        "n_triangles": len(ol.triangles), "triangle_area_m2": ol.triangle_area_m2,
+        "hole_area_m2": ol.hole_area_m2, "filled_m2": ol.filled_m2,
+    }
+    logger.debug("flattened leaf area %.6g m2 (%d triangles)", ol.area_m2, len(ol.triangles))
+    return FlattenResult(ol.area_m2, ol.area_2d_m2, ol, diag)
