@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from laiflow.errors import LaiflowError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
 from laiflow.stages.base import Stage, StageParams, param
@@ -35,10 +36,16 @@ class AreaStage(Stage):
         per_leaf: list[dict[str, Any]] = []
         primary = data.primary_area is None if self.params.primary is None else bool(self.params.primary)
         total = 0.0
+        failed: list[str] = []
         for leaf in ctx.progress(list(data.leaves.values()), what="leaves"):
             lo, hi = np.searchsorted(sorted_ids, [leaf.id, leaf.id + 1])
             pts = data.metric(order[lo:hi])
-            area, mesh, diag = self.estimate(pts, leaf, data, ctx)
+            try:
+                area, mesh, diag = self.estimate(pts, leaf, data, ctx)
+            except LaiflowError as exc:
+                # A degenerate leaf (too few points, too thin) must not sink the whole run.
+                area, mesh, diag = 0.0, None, {"flags": ["unmeasured"]}
+                failed.append(f"leaf {leaf.id} ({len(pts)} points): {exc}")
             area = float(area)
             total += area
             per_leaf.append({"id": int(leaf.id), "area_m2": round(area, 7)})
@@ -48,6 +55,9 @@ class AreaStage(Stage):
                 for flag in diag.get("flags", []):
                     if flag not in leaf.flags:
                         leaf.flags.append(flag)
+        if failed:
+            ctx.warn(f"{len(failed)} leaves could not be measured and count as 0 m2: " + "; ".join(failed[:5])
+                     + (" ..." if len(failed) > 5 else ""), code="leaves_unmeasured")
         data.estimators[self.id] = {"stage": self.name, "leaf_area_m2": round(total, 7), "leaves": per_leaf}
         if primary:
             data.primary_area = self.id

@@ -25,6 +25,7 @@ class Euclidean(Stage):
         tolerance_m: float | None = param(None, "the same gap in metres, instead of the spacing multiple", unit="m", gt=0)
         min_points: int = param(30, "smaller clusters become noise", ge=1)
         min_extent_m: float = param(0.02, "clusters whose largest extent is smaller become noise", unit="m", ge=0)
+        min_height_m: float = param(0.03, "clusters that never rise this high above the soil are soil clods, not plants: they become ground", unit="m", ge=0)
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.cluster import euclidean_clusters
@@ -46,8 +47,15 @@ class Euclidean(Stage):
             ext = (np.maximum.reduceat(sp, starts) - np.minimum.reduceat(sp, starts)).max(axis=1)
             small = sl[starts][ext < p.min_extent_m]
             clusters[idx[np.isin(lab, small)]] = -1
-        noise = idx[clusters[idx] < 0]
+            if data.ground is not None and data.ground.found and p.min_height_m > 0:
+                top = np.maximum.reduceat(data.heights_m(idx[ok][order]), starts)
+                clods = sl[starts][top < p.min_height_m]
+                rows = idx[np.isin(lab, clods)]
+                data.cloud.cls[rows] = PointClass.GROUND
+                clusters[rows] = -2
+        noise = idx[clusters[idx] == -1]
         data.cloud.cls[noise] = PointClass.NOISE
+        clusters[clusters < 0] = -1
         # Renumber 0..C-1 by size.
         ids, inv, counts = np.unique(clusters[clusters >= 0], return_inverse=True, return_counts=True)
         order = np.argsort(-counts, kind="stable")

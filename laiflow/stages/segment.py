@@ -95,6 +95,7 @@ class Skf(Stage):
         alpha: float = param(0.01, "constant acceleration of the motion model (Eq. 2)", ge=0)
         min_leaf_length: float = param(3.0, "shortest midrib counted as a leaf, in node spacings", unit="node spacing", gt=0)
         max_stem_tilt_deg: float = param(30.0, "largest angle from up of the stem's trunk", unit="deg", gt=0, le=90)
+        min_leaf_points: int = param(30, "a midrib holding fewer points is not a leaf (its points stay unassigned)", ge=1)
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.skf import segment_leaves
@@ -112,7 +113,7 @@ class Skf(Stage):
             cloud.cls[rows[seg.stem]] = PointClass.STEM
             for k, midrib in enumerate(seg.midribs):
                 sel = rows[seg.leaf == k]
-                if not len(sel):
+                if len(sel) < p.min_leaf_points:
                     continue
                 cloud.cls[sel] = PointClass.LEAF
                 cloud.leaf_id[sel] = next_id

@@ -1,0 +1,213 @@
+"""Accuracy of laiflow against exact truth, written to docs/accuracy.md.
+
+    python benchmarks/accuracy.py [--flow paper|compare-area] [--seeds 5] [--jobs 2] [--out docs/accuracy.md]
+
+For each of the paper's six experiments (Fig. 8: 1-6 plants, 22-inch rows, experiment 5
+with a seeding gap) and each seed, a synthetic scene is generated (multi-view-stereo-like
+sampling with occlusion, depth noise, holes, floaters, tilt and an arbitrary SfM scale), the
+flow runs with the tallest plant's real height (Eq. 8), and the result is compared with
+the exact truth. Real Label3DMaize clouds (../shared/data/label3dmaize) give leaf-instance
+recall against manual labels when present.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+LABEL3D = REPO.parent / "shared" / "data" / "label3dmaize"
+EXPERIMENTS = ["exp1", "exp2", "exp3", "exp4", "exp5", "exp6"]
+PAPER_ERROR = {"exp1": 6.59, "exp2": 2.82, "exp3": 6.57, "exp4": 7.62, "exp5": 6.81, "exp6": 5.62}
+TARGETS = {"total": 3.0, "leaf_median": 8.0, "recall": 90.0, "precision": 90.0, "lai": 5.0, "scale": 2.0}
+
+
+def run_scene(job: tuple[str, int, str]) -> dict[str, Any]:
+    layout, seed, flow = job
+    import laiflow
+    from laiflow.evaluate import compare_with_truth
+    from laiflow.synth import load_truth, make_scene, write_scene
+
+    scene = make_scene(layout=layout, seed=seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{layout}-{seed}.ply"
+        write_scene(scene, path)
+        truth, labels = load_truth(path)
+        t0 = time.perf_counter()
+        result = laiflow.run(path, flow, plant_height=float(truth["tallest_plant_height_m"]), progress=False)
+        seconds = time.perf_counter() - t0
+    cmp = compare_with_truth(result, truth, labels)
+    cmp.pop("instance_match")
+    # Per-plant table (Table I): match predicted plants to true plants by base position.
+    plants = []
+    inv = np.linalg.inv(np.asarray(truth["transform"], float))
+    s_true = float(truth["scale_units_per_m"])
+    for tp in truth["plants"]:
+        plants.append({"id": tp["id"], "true_area_m2": tp["leaf_area_m2"], "est_area_m2": None})
+    pred_bases = []
+    for p in result.data["plants"]:
+        b = np.r_[np.asarray(p["base"], float), 1.0]
+        pred_bases.append((inv @ b)[:3])
+    for p, b in zip(result.data["plants"], pred_bases):
+        d = [np.hypot(*(np.asarray(tp["base_m"][:2]) - b[:2])) for tp in truth["plants"]]
+        j = int(np.argmin(d)) if d else -1
+        if j >= 0 and d[j] < 0.15:
+            cur = plants[j]["est_area_m2"] or 0.0
+            plants[j]["est_area_m2"] = cur + (p["leaf_area_m2"] or 0.0)
+    estimators = {k: v["leaf_area_m2"] for k, v in result.data["estimators"].items()}
+    est_leaf = {}
+    true_area = {int(l["id"]): float(l["area_m2"]) for l in truth["leaves"]}
+    for k, v in result.data["estimators"].items():
+        per = {int(l["id"]): l["area_m2"] for l in v["leaves"]}
+        errs = [abs(per[m["pred"]] - true_area[m["true"]]) / true_area[m["true"]] for m in cmp["matches"] if m["pred"] in per]
+        est_leaf[k] = float(np.median(errs)) if errs else float("nan")
+    return {
+        "layout": layout, "seed": seed, "seconds": seconds, "n_points": len(result.cloud),
+        "total_true": truth["total_leaf_area_m2"], "total_est": result.leaf_area_m2,
+        "lai_true": truth["lai_ratio"], "lai_est": result.lai, "plants": plants,
+        "estimators": estimators, "estimator_leaf_median": est_leaf,
+        "s_true": 1.0 / s_true, "s_est": result.data["scale_m_per_unit"],
+        **{k: v for k, v in cmp.items() if k != "matches"},
+        "matches": cmp["matches"],
+    }
+
+
+def run_real(path: str) -> dict[str, Any]:
+    import laiflow
+    from laiflow.evaluate import match_instances
+
+    cloud = laiflow.read(path)
+    label = np.asarray(cloud.fields["label"]).astype(int)
+    result = laiflow.run(cloud, "paper", up="z", progress=False)
+    true_leaf = np.where(label >= 2, label, -1)
+    m = match_instances(result.cloud.leaf_id, true_leaf, threshold=0.5, min_points=50)
+    return {"file": Path(path).name, "n_points": len(cloud), "true": m.n_true, "pred": m.n_pred,
+            "recall": m.recall, "precision": m.precision}
+
+
+def pct(x: float | None) -> str:
+    return "–" if x is None or not np.isfinite(x) else f"{100 * x:.1f} %"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--flow", default="paper")
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--experiments", nargs="*", default=EXPERIMENTS)
+    ap.add_argument("--out", default=str(REPO / "docs" / "accuracy.md"))
+    ap.add_argument("--no-real", action="store_true")
+    a = ap.parse_args(argv)
+    jobs = [(e, s, a.flow) for e in a.experiments for s in range(a.seeds)]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(a.jobs) as ex:
+        rows = list(ex.map(run_scene, jobs))
+        real = []
+        if not a.no_real and LABEL3D.is_dir():
+            files = sorted(str(p) for p in (LABEL3D / "multiview").glob("*.txt"))
+            real = list(ex.map(run_real, files))
+    wall = time.perf_counter() - t0
+    (Path(a.out).with_suffix(".json")).write_text(json.dumps({"rows": rows, "real": real}, indent=1, default=float))
+    Path(a.out).write_text(render(rows, real, a, wall))
+    print(Path(a.out).read_text())
+    return 0
+
+
+def render(rows: list[dict], real: list[dict], a: argparse.Namespace, wall: float) -> str:
+    cmd = f"python benchmarks/accuracy.py --flow {a.flow} --seeds {a.seeds}"
+    L = [
+        "# Accuracy",
+        "",
+        f"Measured by `{cmd}` on {platform.node() or 'this machine'} ({os.cpu_count()} cores, Python {platform.python_version()}), "
+        f"{time.strftime('%Y-%m-%d')}, {len(rows)} scenes in {wall:.0f} s. Raw numbers: `{Path(a.out).with_suffix('.json').name}`.",
+        "",
+        "Scenes: `laiflow.synth.make_scene(layout=expN, seed=s)`: maize plants at V5–V10 seen by virtual cameras "
+        "on rings around them (ray-cast visibility, so hidden leaf parts are missing), depth noise along the rays, "
+        "textureless holes, mismatched points and floaters, rough soil, a random tilt, rotation and SfM-style scale. "
+        "The flow gets the tallest plant's real height (`--plant-height`, Eq. 8) and nothing else. "
+        "Truth areas are of whole leaves, including parts no camera saw.",
+        "",
+        f"Targets: total leaf area error ≤ {TARGETS['total']} %, median per-leaf error ≤ {TARGETS['leaf_median']} %, "
+        f"leaf recall and precision ≥ {TARGETS['recall']} % (IoU ≥ 0.5), plant count exact, LAI error ≤ {TARGETS['lai']} %, scale error ≤ {TARGETS['scale']} %.",
+        "",
+        "## Per experiment (mean over seeds; worst seed in brackets)",
+        "",
+        "| experiment | scenes | points | total area error | paper's error | median leaf error | leaf recall | leaf precision | plants exact | LAI error | scale error |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for e in sorted({r["layout"] for r in rows}):
+        rs = [r for r in rows if r["layout"] == e]
+        def agg(key: str, worst=max) -> str:
+            v = np.array([r[key] for r in rs], float)
+            return f"{pct(np.nanmean(v))} ({pct(worst(v))})"
+        exact = sum(r["n_plants"] == r["n_plants_true"] for r in rs)
+        L.append(f"| {e} | {len(rs)} | {int(np.mean([r['n_points'] for r in rs]))} | {agg('total_area_error')} | {PAPER_ERROR.get(e, float('nan')):.2f} % | "
+                 f"{agg('median_leaf_error')} | {agg('leaf_recall', min)} | {agg('leaf_precision', min)} | {exact}/{len(rs)} | {agg('lai_error')} | {agg('scale_error')} |")
+    allr = rows
+    L += ["", f"Over all {len(allr)} scenes: total area error mean {pct(np.mean([r['total_area_error'] for r in allr]))}, "
+          f"median per-leaf error {pct(np.nanmedian([m['error'] for r in allr for m in r['matches']]))} over "
+          f"{sum(len(r['matches']) for r in allr)} matched leaves, recall {pct(np.mean([r['leaf_recall'] for r in allr]))}, "
+          f"precision {pct(np.mean([r['leaf_precision'] for r in allr]))}, mean run time {np.mean([r['seconds'] for r in allr]):.1f} s per scene.", ""]
+    # Table I shape, seed 0.
+    L += ["## Table I shape (seed 0): leaf area per plant, m²", "",
+          "| plant | " + " | ".join(sorted({r['layout'] for r in rows})) + " |", "|---|" + "---|" * len({r['layout'] for r in rows})]
+    s0 = {r["layout"]: r for r in rows if r["seed"] == 0}
+    nmax = max((len(r["plants"]) for r in s0.values()), default=0)
+    for i in range(nmax):
+        cells = []
+        for e in sorted(s0):
+            ps = s0[e]["plants"]
+            if i < len(ps):
+                p = ps[i]
+                est = p["est_area_m2"]
+                cells.append(f"{est:.4f} / {p['true_area_m2']:.4f}" if est is not None else f"– / {p['true_area_m2']:.4f}")
+            else:
+                cells.append("")
+        L.append(f"| {chr(97 + i)} (est / truth) | " + " | ".join(cells) + " |")
+    L.append("| T (est) | " + " | ".join(f"{s0[e]['total_est'] or 0:.4f}" for e in sorted(s0)) + " |")
+    L.append("| GT | " + " | ".join(f"{s0[e]['total_true']:.4f}" for e in sorted(s0)) + " |")
+    L.append("| error | " + " | ".join(pct(s0[e]['total_area_error']) for e in sorted(s0)) + " |")
+    L.append("| LAI (est / truth) | " + " | ".join(f"{s0[e]['lai_est'] or float('nan'):.3f} / {s0[e]['lai_true']:.3f}" for e in sorted(s0)) + " |")
+    # Table II shape.
+    if "exp6" in s0:
+        ms = s0["exp6"]["matches"][:10]
+        L += ["", "## Table II shape (exp6, seed 0, first 10 matched leaves): area, m²", "",
+              "| leaf | " + " | ".join(str(i + 1) for i in range(len(ms))) + " |", "|---|" + "---|" * len(ms),
+              "| area | " + " | ".join(f"{m['area_m2']:.4f}" for m in ms) + " |",
+              "| GT | " + " | ".join(f"{m['true_area_m2']:.4f}" for m in ms) + " |",
+              "| error | " + " | ".join(pct(m['error']) for m in ms) + " |"]
+    ests = sorted({k for r in rows for k in r["estimators"]})
+    if len(ests) > 1:
+        L += ["", "## Estimators side by side (same leaves)", "",
+              "| experiment | " + " | ".join(f"{k}: total error / median leaf error" for k in ests) + " |", "|---|" + "---|" * len(ests)]
+        for e in sorted({r["layout"] for r in rows}):
+            rs = [r for r in rows if r["layout"] == e]
+            cells = []
+            for k in ests:
+                te = np.mean([abs(r["estimators"][k] - r["total_true"]) / r["total_true"] for r in rs if k in r["estimators"]])
+                le = np.nanmean([r["estimator_leaf_median"].get(k, np.nan) for r in rs])
+                cells.append(f"{pct(te)} / {pct(le)}")
+            L.append(f"| {e} | " + " | ".join(cells) + " |")
+    if real:
+        L += ["", "## Real multi-view maize clouds (Label3DMaize, manual organ labels)", "",
+              "The `paper` flow with `--up z` (these clouds have no soil, so the ground stage falls back to the lowest points); "
+              "a predicted leaf matches a labelled organ (label ≥ 2) at IoU ≥ 0.5; organs under 50 points are not counted.", "",
+              "| file | points | labelled leaves | predicted | recall | precision |", "|---|---|---|---|---|---|"]
+        for r in real:
+            L.append(f"| {r['file']} | {r['n_points']} | {r['true']} | {r['pred']} | {pct(r['recall'])} | {pct(r['precision'])} |")
+        L.append(f"| mean | | | | {pct(np.nanmean([r['recall'] for r in real]))} | {pct(np.nanmean([r['precision'] for r in real]))} |")
+    return "\n".join(L) + "\n"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
