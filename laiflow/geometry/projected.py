@@ -19,9 +19,11 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-#: Default occupancy cell for corn leaves, metres. At 3 mm the union area of
-#: corn-like leaves (strips 3-10 cm wide) is within ~0.3 % of the exact value
-#: (see tests/test_geometry_projected.py); a 1 m x 1 m plot is ~1.1e5 cells.
+#: Default occupancy cell for corn leaves, metres. At 3 mm the projected area
+#: of single tapered leaf strips 3-10 cm wide, 30-90 cm long, at random
+#: azimuths is within 0.6 % of the exact area (sd 0.24 %, 60 leaves; 5 mm
+#: gives up to 1.8 %); unions of many leaves do better as errors average.
+#: A 1 m x 1 m plot is ~1.1e5 cells.
 DEFAULT_CELL_SIZE_M = 0.003
 
 #: Largest grid accepted (cells); beyond it ask for a coarser cell.
