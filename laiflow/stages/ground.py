@@ -68,7 +68,7 @@ class RansacPlane(Stage):
         else:
             ctx.warn(
                 f"no ground found ({fit.reason}); using "
-                + ("--up" if data.up is not None else "the estimated up direction")
+                + ("--up" if data.up is not None else "+z as up (pass --up if the cloud's up axis is another)")
                 + " and the lowest plant points as the base",
                 code="no_ground",
             )

@@ -25,7 +25,7 @@ class PlantHeight(Stage):
     provides = ("scale",)
 
     class Params(StageParams):
-        height_quantile: float = param(0.999, "quantile of plant-point heights above the soil taken as the tallest plant's top (robust to floaters)", gt=0.5, le=1.0)
+        height_quantile: float = param(1.0, "quantile of the heights of supported plant points (isolated floaters are ignored first) taken as the tallest plant's top", gt=0.5, le=1.0)
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.scale import reconstructed_plant_height, scale_from_height
