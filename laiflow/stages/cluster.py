@@ -25,7 +25,7 @@ class Euclidean(Stage):
         tolerance_m: float | None = param(None, "the same gap in metres, instead of the spacing multiple", unit="m", gt=0)
         min_points: int = param(30, "smaller clusters become noise", ge=1)
         min_extent_m: float = param(0.02, "clusters whose largest extent is smaller become noise", unit="m", ge=0)
-        min_height_m: float = param(0.03, "clusters that never rise this high above the soil are soil clods, not plants: they become ground", unit="m", ge=0)
+        min_height_m: float = param(0.03, "clusters that never rise this high (nor 3 soil-roughness half-thicknesses) above the soil are soil clods, not plants: they become ground", unit="m", ge=0)
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.cluster import euclidean_clusters
@@ -49,7 +49,9 @@ class Euclidean(Stage):
             clusters[idx[np.isin(lab, small)]] = -1
             if data.ground is not None and data.ground.found and p.min_height_m > 0:
                 top = np.maximum.reduceat(data.heights_m(idx[ok][order]), starts)
-                clods = sl[starts][top < p.min_height_m]
+                # Rough soil: anything that stays within 3 soil half-thicknesses of the plane.
+                band_m = float(data.metrics.get("soil_band_units", 0.0)) * data.scale_m_per_unit
+                clods = sl[starts][top < max(p.min_height_m, 3.0 * band_m)]
                 rows = idx[np.isin(lab, clods)]
                 data.cloud.cls[rows] = PointClass.GROUND
                 clusters[rows] = -2
