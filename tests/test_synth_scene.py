@@ -141,11 +141,11 @@ def _flat(x0, z, length=0.3, width=0.06):
                       max_width_m=width, fold_deg=0, twist_deg=0, wave_amp_m=0)
 
 
-def _two_leaf_views(with_roof: bool, holes=()):
+def _two_leaf_views(roof_length: float, holes=()):
     b = SurfaceBuilder()
     b.add_leaf(_flat(0.0, 0.2), leaf_id=0, plant_id=0, color=(0, 1, 0), tip_color=(0, 1, 0))
-    if with_roof:  # a wide blade above, hiding the first one from cameras looking down
-        b.add_leaf(_flat(-0.25, 0.35, length=0.9, width=0.6), leaf_id=1, plant_id=0,
+    if roof_length:  # a wide blade above, hiding (part of) the first one from cameras looking down
+        b.add_leaf(_flat(-0.25, 0.35, length=roof_length, width=0.6), leaf_id=1, plant_id=0,
                    color=(0, 1, 0), tip_color=(0, 1, 0))
     b.holes = list(holes)
     surf = b.build()
@@ -161,16 +161,19 @@ def _two_leaf_views(with_roof: bool, holes=()):
 
 
 def test_occlusion_removes_hidden_points():
-    n_alone, vis_alone, _ = _two_leaf_views(False)
-    n_hidden, vis_hidden, _ = _two_leaf_views(True)
-    assert vis_alone == pytest.approx(1.0)
-    assert n_alone > 1000
-    assert vis_hidden < 0.5 * vis_alone and n_hidden < 0.5 * n_alone
+    n_alone, vis_alone, _ = _two_leaf_views(0.0)
+    n_half, vis_half, pts_half = _two_leaf_views(0.4)
+    n_hidden, vis_hidden, _ = _two_leaf_views(0.9)
+    assert vis_alone == pytest.approx(1.0) and n_alone > 1000
+    assert 0.1 < vis_half < 0.9 and n_half < 0.9 * n_alone
+    # the roof (reaching x = 0.15, narrowing to its tip) hides the near end, not the far one
+    assert np.mean(pts_half[:, 0] > 0.15) > 0.7
+    assert vis_hidden < 0.05 and n_hidden < 0.05 * n_alone
 
 
 def test_holes_produce_no_points():
     hole = Hole(leaf_id=0, s0=0.15, lat0=0.0, a=0.04, b=0.015, angle=0.0)
-    _, _, pts = _two_leaf_views(False, holes=[hole])
+    _, _, pts = _two_leaf_views(0.0, holes=[hole])
     # the flat blade lies along +x from the origin: s = x, lat = y
     inside = ((pts[:, 0] - 0.15) / 0.04) ** 2 + (pts[:, 1] / 0.015) ** 2
     assert inside.min() > 0.9

@@ -46,9 +46,10 @@ parameter              default        unit      meaning
 ``shuffle``            True           --        random row order (as MVS output has none)
 =====================  =============  ========  =============================================
 
-Point count: the default 6-plant scene (exp6) has about 200 k points
-(~55 % leaf, ~40 % soil) and takes ~5 s; points scale linearly with
-``density``: ``density=5`` gives ~1 M and ``density=15`` ~3 M points.
+Point count: points are proportional to ``density``. The default scene
+(exp6, seed 0) has 193 k points (48 % leaf, 48 % soil, 3 % stem, 1 % noise) and
+takes ~5 s on an idle 2-core machine (~10 s under heavy load); ``density=5``
+gives ~0.97 M points (~16 s loaded) and ``density=15`` ~2.9 M (~45 s loaded).
 
 Truth (``scene.truth``): ``schema``, ``units`` ("m"), ``seed``, ``params``,
 ``scale_units_per_m``, ``transform`` (4 x 4, metres -> cloud input
@@ -61,9 +62,12 @@ coordinates), ``ground_plane`` (``normal``, ``offset``: ``normal . x + offset
 ``stem_height_m``, ``height_m`` = highest point above the soil at the stem
 foot, ``leaf_area_m2``, ``n_leaves``) and ``leaves`` (``id``, ``plant_id``,
 ``area_m2``, ``midrib_length_m``, ``max_width_m``, ``visible_fraction`` = area
-share seen by at least one camera, ``hole_fraction``, ``n_points``). Areas,
+share in the line of sight of at least one camera (occlusion and framing only;
+holes and grazing views are not subtracted), ``hole_fraction`` = area share
+inside textureless holes, ``n_points``). Areas,
 lengths and widths are measured on a 240 x 32-quad triangulation of each exact
-blade surface.
+blade surface (against a 4x finer one: area within 0.02 %, midrib 0.001 %,
+width 0.13 %).
 
 Labels (``scene.labels``): ``cls`` (uint8 PointClass: 0 ground, 1 stem, 2 leaf,
 3 noise = mismatches and floaters), ``leaf_id`` and ``plant_id`` (int32, -1

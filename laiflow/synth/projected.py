@@ -3,9 +3,8 @@
 Vertical rays are cast down through the centre of every cell of a fine raster
 (``cell_m``, default 2 mm) against the leaf triangles only; the projected area is
 the number of cells whose ray hits any leaf times the cell area. With cell
-centres as samples the estimate is unbiased for the union; its error is of the
-order of (perimeter x cell) / sqrt(cells on the outline), about 0.05 % for a
-six-plant plot at 2 mm.
+centres as samples the estimate is unbiased for the union; on the default
+six-plant plot 2 mm and 0.5 mm rasters agree within 0.005 % (0.4634 m^2).
 """
 
 from __future__ import annotations

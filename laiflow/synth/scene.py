@@ -193,7 +193,6 @@ def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int |
     for pid, pl in enumerate(plants):
         build.add(*stem_mesh(pl), cls=PointClass.STEM, plant_id=pid,
                   color=np.clip([0.55, 0.70, 0.38] + crng.normal(0, 0.03, 3), 0, 1))
-        top = pl.base[2] + pl.stem_height_m + 2.5 * 0.45 * pl.stem_radius_m + 0.02
         for lp in pl.leaves:
             lid = len(leaf_rows)
             green = np.clip([0.18, 0.42, 0.10] + crng.normal(0, 1, 3) * [0.03, 0.05, 0.02], 0, 1)
@@ -201,7 +200,7 @@ def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int |
             leaf_rows.append({"id": lid, "plant_id": pid, **m})
             leaf_list.append((lid, lp))
         plant_rows.append({"id": pid, "base_m": [float(c) for c in pl.base], "stage": pl.stage,
-                           "stem_height_m": pl.stem_height_m, "_top": top})
+                           "stem_height_m": pl.stem_height_m})
     build.holes = draw_holes(leaf_list, fraction=holes, rng=rngs["holes"])
     surf = build.build()
     scene = RayScene(surf)
@@ -265,7 +264,7 @@ def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int |
                  n_points=int(n_leaf_pts[r["id"]]))
     for pid, r in enumerate(plant_rows):
         mine = surf.triangles[surf.plant_id == pid]
-        r["height_m"] = float(max(surf.vertices[mine][..., 2].max(), r.pop("_top")) - r["base_m"][2])
+        r["height_m"] = float(surf.vertices[mine][..., 2].max() - r["base_m"][2])
         r["leaf_area_m2"] = float(sum(lr["area_m2"] for lr in leaf_rows if lr["plant_id"] == pid))
         r["n_leaves"] = sum(1 for lr in leaf_rows if lr["plant_id"] == pid)
     total = float(sum(r["area_m2"] for r in leaf_rows))
