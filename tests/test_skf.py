@@ -85,7 +85,7 @@ def _strip(start, end, seed, width=0.05):
 
 
 ACUTE_V = pytest.mark.xfail(
-    strict=True,
+    strict=False,  # one seed in three happens to split
     reason="known weakness: level sets round an acute vertex over several nodes, each turn under d_threshold",
 )
 

@@ -213,6 +213,7 @@ def trunk_nodes(
     max_tilt: float = 30.0,
     min_rise: float = 0.0,
     lookback: int = 3,
+    max_widening: float = 2.5,
 ) -> np.ndarray:
     """Nodes of the near-vertical trunk climbed from each root of a skeleton.
 
@@ -220,8 +221,10 @@ def trunk_nodes(
     the node ``lookback`` steps back is most aligned with ``up``; when it
     tilts more than ``max_tilt`` degrees, the climb may still pass that node
     if a node two steps ahead is in line (a junction whose centroid a leaf
-    base pulls sideways), else it stops. A climb
-    rising less than ``min_rise`` (input unit) is not a trunk.
+    base pulls sideways), else it stops. It also stops where the sections
+    widen past ``max_widening`` times the median half-width of the trunk so
+    far (an unfolded leaf leaving the whorl; rolled leaves stay compact). A
+    climb rising less than ``min_rise`` (input unit) is not a trunk.
 
     Returns
     -------
@@ -230,7 +233,7 @@ def trunk_nodes(
     u = check_up(up)
     cos_max = float(np.cos(np.deg2rad(max_tilt)))
     out = np.zeros(skeleton.n_nodes, dtype=bool)
-    pos = skeleton.nodes
+    pos, rad = skeleton.nodes, skeleton.node_radius
     for r in np.unique(skeleton.root_nodes):
         path = [int(r)]
         seen = {int(r)}
@@ -239,7 +242,9 @@ def trunk_nodes(
             if not cand:
                 break
             ref = pos[path[max(0, len(path) - lookback)]]
-            score = _alignment(pos[cand] - ref, u)
+            # an unfolded leaf is wider than the stem: a section much wider than the trunk so far ends it
+            wide = max_widening * float(np.median(rad[path])) if len(path) >= lookback else np.inf
+            score = np.where(rad[cand] <= wide, _alignment(pos[cand] - ref, u), -1.0)
             j = int(np.argmax(score))
             if score[j] >= cos_max:
                 path.append(cand[j])
@@ -249,7 +254,8 @@ def trunk_nodes(
             two = [(c, int(c2)) for c in cand for c2 in skeleton.neighbours(c) if c2 not in seen and c2 != c]
             if not two:
                 break
-            s2 = _alignment(pos[[t[1] for t in two]] - ref, u)
+            nxt2 = np.array([t[1] for t in two])
+            s2 = np.where(rad[nxt2] <= wide, _alignment(pos[nxt2] - ref, u), -1.0)
             k = int(np.argmax(s2))
             if s2[k] < cos_max:
                 break
