@@ -59,7 +59,7 @@ class LevelSetSkeleton(Stage):
 
     class Params(StageParams):
         bin_width_spacing: float | None = param(None, "geodesic level-set width in multiples of the measured point spacing (default: the geometry function's, 4)", unit="spacing", gt=0)
-        graph_radius_spacing: float = param(2.5, "longest neighbourhood-graph edge in multiples of the measured point spacing", unit="spacing", gt=0)
+        graph_radius_spacing: float | None = param(None, "longest neighbourhood-graph edge in multiples of the measured point spacing (default: the geometry function's)", unit="spacing", gt=0)
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.skeleton import build_skeleton
@@ -74,8 +74,8 @@ class LevelSetSkeleton(Stage):
             pts = data.metric(rows)
             mine = [stems[i] for i in stems_in_cluster(pts, stems, spacing=spacing)]
             roots = np.array([s.foot for s in mine]) if mine else None
-            sk = build_skeleton(pts, up=up, offset=offset, spacing=spacing, bin_width=bw, roots=roots,
-                                graph_radius=self.params.graph_radius_spacing)
+            extra = {} if self.params.graph_radius_spacing is None else {"graph_radius": self.params.graph_radius_spacing}
+            sk = build_skeleton(pts, up=up, offset=offset, spacing=spacing, bin_width=bw, roots=roots, **extra)
             data.skeletons[c] = (rows, sk)
         return data
 
