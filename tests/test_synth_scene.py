@@ -8,6 +8,8 @@ import time
 import numpy as np
 import open3d as o3d
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 import laiflow.io
@@ -15,6 +17,7 @@ from laiflow.cloud import PointClass
 from laiflow.errors import InputError, UsageError
 from laiflow.synth import TRUTH_SCHEMA, load_truth, make_scene, truth_paths, write_scene
 from laiflow.synth.leaf import LeafParams, leaf_surface, leaf_truth
+from laiflow.synth.scene import _rotation
 from laiflow.synth.sampling import RayScene, ring_cameras, sample_views, visible_area
 from laiflow.synth.surfaces import Hole, SurfaceBuilder, leaf_grid
 
@@ -113,6 +116,17 @@ def test_labels_line_up_with_surfaces(clean, scene):
     assert np.median(d) > 1e-4  # the noise is really there
 
 
+def test_noise_is_far_from_every_surface(scene):
+    m = scene.metric_points()
+    d, _ = RayScene(scene.surfaces).closest(m)
+    noise = scene.labels["cls"] == PointClass.NOISE
+    assert noise.sum() >= scene.truth["n_floaters"] // 2
+    assert d[noise].min() > 0.01 - 1e-6
+    eyes = np.array(scene.truth["cameras"]["eyes_m"])
+    far_range = np.linalg.norm(m[:, None] - eyes[None], axis=2).max()
+    assert np.quantile(d[~noise], 0.999) < 4 * 0.002 * far_range  # ordinary depth noise only
+
+
 def test_transform_recorded(scene):
     t = scene.truth
     mat = np.asarray(t["transform"])
@@ -134,6 +148,14 @@ def test_transform_recorded(scene):
     gp = t["ground_plane"]
     gc = scene.cloud.input_points[scene.labels["cls"] == PointClass.GROUND]
     assert abs(np.median(gc @ np.asarray(gp["normal"]) + gp["offset"])) < 0.003 * s
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), max_tilt=st.floats(0.0, 45.0))
+def test_random_rotation_is_proper_and_tilt_bounded(seed, max_tilt):
+    rot = _rotation(np.random.default_rng(seed), max_tilt)
+    assert np.allclose(rot @ rot.T, np.eye(3), atol=1e-12) and np.linalg.det(rot) == pytest.approx(1.0)
+    assert np.degrees(np.arccos(np.clip(rot[2, 2], -1, 1))) <= max_tilt + 1e-6
 
 
 def _flat(x0, z, length=0.3, width=0.06):

@@ -27,7 +27,7 @@ parameter              default        unit      meaning
                                                 range (cameras are ~1.3-2 m away: 3-4 mm)
 ``holes``              0.3            share     share of leaves with 1-3 textureless
                                                 elliptical holes (1-4 cm)
-``mismatch``           0.01           share     hits displaced 3-15 cm along the ray (noise)
+``mismatch``           0.01           share     hits displaced 3-15 cm along the ray
 ``floaters``           0.003          share     uniform floaters in the plant box, relative
                                                 to the number of surface points (noise)
 ``ground_keep``        0.12           share     share of soil hits kept (soil is sparser)
@@ -70,8 +70,9 @@ blade surface (against a 4x finer one: area within 0.02 %, midrib 0.001 %,
 width 0.13 %).
 
 Labels (``scene.labels``): ``cls`` (uint8 PointClass: 0 ground, 1 stem, 2 leaf,
-3 noise = mismatches and floaters), ``leaf_id`` and ``plant_id`` (int32, -1
-none), row-aligned with ``scene.cloud``.
+3 noise = mismatches and floaters more than 1 cm from every surface; those
+closer take the nearest surface's labels), ``leaf_id`` and ``plant_id``
+(int32, -1 none), row-aligned with ``scene.cloud``.
 """
 
 from __future__ import annotations

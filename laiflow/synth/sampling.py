@@ -9,7 +9,8 @@ from that camera. Each hit becomes a point with
 * a miss when it falls in a textureless hole or the surface is seen nearly
   edge-on (``|cos(incidence)| < min_cos``), as stereo matching fails there;
 * with probability ``mismatch`` a gross mismatch: displaced along the ray by
-  3-15 cm (either way), labelled noise.
+  3-15 cm (either way). :func:`point_labels` calls it noise when it ends up
+  more than 1 cm from every surface.
 """
 
 from __future__ import annotations
@@ -129,6 +130,15 @@ class RayScene:
                 "normal": ans["primitive_normals"].numpy().astype(np.float64)}
 
 
+    def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance (M,) to the nearest surface and that surface's triangle (M,) for (M, 3) points."""
+        if not len(self.surfaces.triangles) or not len(points):
+            return np.full(len(points), np.inf), np.zeros(len(points), np.int64)
+        ans = self._scene.compute_closest_points(o3d.core.Tensor(np.ascontiguousarray(points, dtype=np.float32)))
+        near = ans["points"].numpy().astype(np.float64)
+        return np.linalg.norm(near - points, axis=1), ans["primitive_ids"].numpy().astype(np.int64)
+
+
 def sample_views(scene: RayScene, cameras: list[Camera], *, noise_m: float = 0.002, mismatch: float = 0.01,
                  min_cos: float = 0.1, ground_keep: float = 1.0,
                  rng: np.random.Generator | int | None = None) -> dict[str, np.ndarray]:
@@ -213,12 +223,31 @@ def visible_area(scene: RayScene, cameras: list[Camera], points: np.ndarray, *,
     return seen
 
 
-def point_labels(surfaces: SurfaceSet, tri: np.ndarray, mismatch: np.ndarray) -> dict[str, np.ndarray]:
-    """Per-point ``cls``, ``leaf_id``, ``plant_id`` of hits; mismatches become noise (-1 ids)."""
-    cls = surfaces.cls[tri].copy()
-    leaf = surfaces.leaf_id[tri].copy()
-    plant = surfaces.plant_id[tri].copy()
-    cls[mismatch] = PointClass.NOISE
-    leaf[mismatch] = -1
-    plant[mismatch] = -1
+def point_labels(scene: RayScene, tri: np.ndarray, points: np.ndarray, suspect: np.ndarray, *,
+                 far_m: float = 0.01) -> dict[str, np.ndarray]:
+    """Per-point ``cls``, ``leaf_id``, ``plant_id``.
+
+    Parameters
+    ----------
+    scene : RayScene
+    tri : (N,) ndarray of int
+        Triangle each point was sampled from.
+    points : (N, 3) ndarray of float, metres
+    suspect : (N,) ndarray of bool
+        Points that may lie off their surface (mismatches, floaters): they take
+        the labels of the nearest surface when within ``far_m`` of it, else
+        become noise (-1 ids).
+    far_m : float, optional
+        Distance from every surface beyond which a point is noise.
+    """
+    surf = scene.surfaces
+    tri = np.asarray(tri, dtype=np.int64).copy()
+    idx = np.flatnonzero(suspect)
+    dist, near = scene.closest(points[idx])
+    tri[idx] = near
+    cls, leaf, plant = surf.cls[tri].copy(), surf.leaf_id[tri].copy(), surf.plant_id[tri].copy()
+    far = idx[dist > far_m]
+    cls[far] = PointClass.NOISE
+    leaf[far] = -1
+    plant[far] = -1
     return {"cls": cls, "leaf_id": leaf, "plant_id": plant}

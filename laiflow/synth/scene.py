@@ -31,6 +31,8 @@ logger = logging.getLogger(__name__)
 TRUTH_SCHEMA = "laiflow.truth/1"
 #: Pixels per camera at density 1 (width x height, 4:3).
 BASE_IMAGE = (320, 240)
+#: Off-surface points (mismatches, floaters) farther than this from every surface are noise.
+NOISE_FAR_M = 0.01
 _STREAMS = ("plants", "layout", "soil", "holes", "cameras", "sampling", "floaters", "colours", "transform")
 
 
@@ -222,17 +224,15 @@ def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int |
 
     hits = sample_views(scene, cameras, noise_m=noise, mismatch=mismatch, min_cos=min_cos,
                         ground_keep=ground_keep, rng=rngs["sampling"])
-    labels = point_labels(surf, hits["tri"].astype(np.int64), hits["mismatch"].astype(bool))
-    colors = _colours(surf, hits["tri"].astype(np.int64), hits["bary"], hits["shade"], crng)
-    pts = hits["points"]
-
     frng = rngs["floaters"]
-    n_float = int(round(floaters * len(pts)))
+    n_float = int(round(floaters * len(hits["points"])))
     f_lo, f_hi = np.r_[lo[:2] - 0.1, 0.02], hi + 0.1
-    pts = np.concatenate([pts, frng.uniform(f_lo, f_hi, (n_float, 3))])
-    colors = np.concatenate([colors, frng.uniform(0.2, 0.8, (n_float, 1)) * [1.0, 1.0, 0.9]])
-    for k, fill in (("cls", PointClass.NOISE), ("leaf_id", -1), ("plant_id", -1)):
-        labels[k] = np.concatenate([labels[k], np.full(n_float, fill, labels[k].dtype)])
+    pts = np.concatenate([hits["points"], frng.uniform(f_lo, f_hi, (n_float, 3))])
+    tri = np.concatenate([hits["tri"].astype(np.int64), np.zeros(n_float, np.int64)])
+    suspect = np.concatenate([hits["mismatch"].astype(bool), np.ones(n_float, bool)])
+    labels = point_labels(scene, tri, pts, suspect, far_m=NOISE_FAR_M)
+    colors = np.concatenate([_colours(surf, tri[: len(hits["tri"])], hits["bary"], hits["shade"], crng),
+                             frng.uniform(0.2, 0.8, (n_float, 1)) * [1.0, 1.0, 0.9]])
     if shuffle:
         order = np.random.default_rng(ss["sampling"].spawn(1)[0]).permutation(len(pts))
         pts, colors = pts[order], colors[order]
@@ -281,6 +281,7 @@ def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int |
         "lai_ratio": total / proj if proj > 0 else None,
         "n_points": int(len(pts)), "n_floaters": n_float,
         "n_mismatches": int(hits["mismatch"].astype(bool).sum()),
+        "n_noise": int((labels["cls"] == PointClass.NOISE).sum()),
         "cameras": {"eyes_m": [c.eye.tolist() for c in cameras], "target_m": target.tolist(),
                     "fov_deg": cameras[0].fov_deg, "image_px": [wpx, hpx]},
         "plants": plant_rows, "leaves": leaf_rows,
