@@ -86,6 +86,9 @@ class Outline:
     gap_m : float
         Mean distance from the outer boundary polyline to the true margin
         (outer half-cell area over the outer perimeter).
+    vertex_gap_m : (n,) ndarray of float
+        The same locally, at each outer boundary vertex: its half cell over
+        half the length of its two boundary edges (0 off the boundary).
     """
 
     st: np.ndarray
@@ -97,6 +100,7 @@ class Outline:
     filled_m2: float
     boundary: np.ndarray
     gap_m: float
+    vertex_gap_m: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -208,18 +212,24 @@ def leaf_outline(s: np.ndarray, t: np.ndarray, *, spacing: float, alpha: float |
 
     corrected, tri_sum, hole, outer_half = measure(area)
     flat = measure(a2)[0] if frame is not None else corrected
-    perim = float(np.linalg.norm(st[boundary[:, 0]] - st[boundary[:, 1]], axis=1).sum())
+    elen = np.linalg.norm(st[boundary[:, 0]] - st[boundary[:, 1]], axis=1)
+    perim = float(elen.sum())
     gap = outer_half / perim if perim > 0 else 0.0
+    ff = tri[filled]
+    inc = np.bincount(ff.ravel(), np.repeat(area[filled] / 3.0, 3), minlength=len(st))
+    share = np.bincount(boundary.ravel(), np.repeat(0.5 * elen, 2), minlength=len(st))
+    vgap = np.where(share > 0, inc / np.maximum(share, 1e-300), 0.0)
     return Outline(st, tri[final], corrected, flat, tri_sum, hole,
-                   float(area[enclosed & ~real].sum()), boundary, gap)
+                   float(area[enclosed & ~real].sum()), boundary, gap, vgap)
 
 
 def outline_edges(outline: Outline, s_query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Left and right margin of the outline at arc lengths ``s_query``.
 
     The outer boundary polyline is cut by each line ``s = const`` and the
-    extreme cuts are pushed outward by the mean boundary gap, so they stand
-    for the true margin (NaN where the line misses the leaf).
+    extreme cuts are pushed outward by the local boundary gap (interpolated
+    between the edge's two vertices), so they stand for the true margin (NaN
+    where the line misses the leaf).
 
     Parameters
     ----------
@@ -236,8 +246,13 @@ def outline_edges(outline: Outline, s_query: np.ndarray) -> tuple[np.ndarray, np
     cut = (lo[:, None] <= q[None, :]) & (q[None, :] < hi[:, None])
     f = (q[None, :] - a[:, :1]) / np.where(hi > lo, b[:, 0] - a[:, 0], 1.0)[:, None]
     tq = a[:, 1:2] + f * (b[:, 1] - a[:, 1])[:, None]
-    left = np.where(cut, tq, np.inf).min(axis=0) - outline.gap_m
-    right = np.where(cut, tq, -np.inf).max(axis=0) + outline.gap_m
+    vg = outline.vertex_gap_m
+    gq = vg[outline.boundary[:, :1]] + f * (vg[outline.boundary[:, 1]] - vg[outline.boundary[:, 0]])[:, None]
+    il = np.argmin(np.where(cut, tq, np.inf), axis=0)
+    ir = np.argmax(np.where(cut, tq, -np.inf), axis=0)
+    col = np.arange(len(q))
+    left = tq[il, col] - gq[il, col]
+    right = tq[ir, col] + gq[ir, col]
     miss = ~cut.any(axis=0)
     left[miss], right[miss] = np.nan, np.nan
     return left, right

@@ -107,7 +107,10 @@ def _arc(b: np.ndarray, coef: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class LeafCoords:
     """Per-point leaf coordinates (metres): ``s`` along, ``t`` across along the surface,
-    ``h`` off the surface, ``inlier`` (|h| within 3.5 robust sigma)."""
+    ``h`` off the surface, and ``inlier``: on the slab (``|h|`` within 3.5 robust
+    sigma, at least 2 spacings) and not isolated in ``(s, t)`` (nearest neighbour
+    within 3 spacings, second within 6: floaters that land on the slab off
+    the margin fail; so do the last few points of a very sparse pointed tip)."""
 
     s: np.ndarray
     t: np.ndarray
@@ -219,8 +222,8 @@ class LeafFrame:
         inlier = near.copy()
         if near.sum() > 4 and self.spacing_m > 0:
             st = np.column_stack([s[near], t[near]])
-            d4 = cKDTree(st).query(st, k=5, workers=_workers(len(st)))[0][:, -1]
-            inlier[near] = d4 <= 5.0 * self.spacing_m
+            d = cKDTree(st).query(st, k=3, workers=_workers(len(st)))[0]
+            inlier[near] = (d[:, 1] <= 3.0 * self.spacing_m) & (d[:, 2] <= 6.0 * self.spacing_m)
         return LeafCoords(s, t, h, inlier)
 
     def _local(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -268,8 +271,8 @@ def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
     ``j = k .. m`` (the ``k - 1`` most extreme are skipped, so that many
     floaters cannot move the end) are fitted by least squares for ``p`` on a
     grid in [0.5, 1] and the best fit's ``e`` is returned, capped at
-    ``x_(1) + 1.5 (x_(1) - x_(k))`` (the most an exact law with ``p >= 0.5``
-    allows).
+    ``x_(1) + 3 (x_(1) - x_(k))`` (twice what an exact law with ``p >= 0.5``
+    allows, so a noisy fit cannot run away past a blunt end).
 
     Parameters
     ----------
@@ -296,7 +299,7 @@ def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
     best = int(np.argmin(np.where(slope >= 0, res, np.inf))) if np.any(slope >= 0) else 0
     # never beyond what the exact law allows from the extremes (p >= 0.5):
     # a noisy fit must not extrapolate a blunt end past its last points
-    cap = v[0] + 1.5 * (v[0] - v[k - 1])
+    cap = v[0] + 3.0 * (v[0] - v[k - 1])
     return float(side * np.clip(e[best], v[k - 1], cap))
 
 
