@@ -189,7 +189,7 @@ def poisson_sheet(
     d = auto_depth(pts, spacing) if depth is None else int(depth)
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         mesh, dens = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
-            _point_cloud(pts, nrm), depth=d, linear_fit=False)
+            _point_cloud(pts, nrm), depth=d, linear_fit=False, n_threads=1)  # threads make it nondeterministic
     verts = np.asarray(mesh.vertices).copy()
     tris = np.asarray(mesh.triangles).astype(np.int64)
     areas = triangle_areas(verts, tris)
