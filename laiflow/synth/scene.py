@@ -108,8 +108,9 @@ def _rotation(rng: np.random.Generator, max_tilt_deg: float) -> np.ndarray:
 
 def _colours(surf: SurfaceSet, tri: np.ndarray, bary: np.ndarray, shade: np.ndarray,
              rng: np.random.Generator) -> np.ndarray:
-    u = surf.interp_param(tri, bary)[:, 2:3]
-    mix = 0.6 * u**3
+    mix = np.zeros((len(tri), 1))
+    leaf = np.flatnonzero(surf.cls[tri] == PointClass.LEAF)
+    mix[leaf] = 0.6 * surf.interp_param(tri[leaf], bary[leaf])[:, 2:3] ** 3  # yellower toward the tip
     base = (1.0 - mix) * surf.color[tri] + mix * surf.tip_color[tri]
     grain = np.where(surf.cls[tri] == PointClass.GROUND, 0.06, 0.02)[:, None]
     return np.clip(base * shade[:, None] + rng.normal(0.0, 1.0, base.shape) * grain, 0.0, 1.0)
@@ -136,15 +137,75 @@ def _visible_fractions(scene: RayScene, cameras: list[Camera], surf: SurfaceSet,
     return {leaf: float(vis[k] / tot[k]) for k, leaf in enumerate(leaf_ids)}
 
 
+def _build_surfaces(plants: list[Plant], soil, *, holes: float, crng: np.random.Generator,
+                    hrng: np.random.Generator) -> tuple[SurfaceSet, list[dict], list[dict]]:
+    """Mesh soil, stems and blades (with colours and holes); leaf and plant truth rows."""
+    build = SurfaceBuilder()
+    build.add(*soil.mesh(), cls=PointClass.GROUND, color=np.clip([0.42, 0.32, 0.22] + crng.normal(0, 0.03, 3), 0, 1))
+    leaf_rows: list[dict] = []
+    plant_rows: list[dict] = []
+    leaf_list = []
+    for pid, pl in enumerate(plants):
+        build.add(*stem_mesh(pl), cls=PointClass.STEM, plant_id=pid,
+                  color=np.clip([0.55, 0.70, 0.38] + crng.normal(0, 0.03, 3), 0, 1))
+        for lp in pl.leaves:
+            lid = len(leaf_rows)
+            green = np.clip([0.18, 0.42, 0.10] + crng.normal(0, 1, 3) * [0.03, 0.05, 0.02], 0, 1)
+            m = build.add_leaf(lp, leaf_id=lid, plant_id=pid, color=green, tip_color=[0.55, 0.58, 0.22])
+            leaf_rows.append({"id": lid, "plant_id": pid, **m})
+            leaf_list.append((lid, lp))
+        plant_rows.append({"id": pid, "base_m": [float(c) for c in pl.base], "stage": pl.stage,
+                           "stem_height_m": pl.stem_height_m})
+    build.holes = draw_holes(leaf_list, fraction=holes, rng=hrng)
+    return build.build(), leaf_rows, plant_rows
+
+
+def _frame_cameras(surf: SurfaceSet, *, heights_m: tuple[float, ...], distance_m: float, n_cameras: int,
+                   density: float, rng: np.random.Generator) -> tuple[list[Camera], np.ndarray, np.ndarray]:
+    """Ring cameras framing every plant; also the plants' bounding box (2, 3), metres."""
+    used = np.zeros(len(surf.vertices), dtype=bool)
+    used[surf.triangles[surf.cls != PointClass.GROUND].ravel()] = True
+    pv = surf.vertices[used]
+    lo, hi = pv.min(0), pv.max(0)
+    target = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.4 * hi[2]])
+    rho = float(np.linalg.norm(pv - target, axis=1).max())
+    radius = float(np.hypot(*(0.5 * (hi[:2] - lo[:2]))) + distance_m)
+    dist = float(np.hypot(radius, max(heights_m) - target[2]))
+    fov = 2.0 * np.degrees(np.arcsin(min(0.95, 1.1 * rho / dist))) * BASE_IMAGE[0] / BASE_IMAGE[1]
+    wpx, hpx = (max(4, int(round(b * np.sqrt(density)))) for b in BASE_IMAGE)
+    cams = ring_cameras(target, radius_m=radius, heights_m=tuple(heights_m), n_cameras=n_cameras,
+                        fov_deg=min(fov, 150.0), width=wpx, height=hpx, rng=rng)
+    return cams, target, np.stack([lo, hi])
+
+
+def _fill_truth(surf: SurfaceSet, scene: RayScene, cameras: list[Camera], labels: dict[str, np.ndarray],
+                leaf_rows: list[dict], plant_rows: list[dict]) -> None:
+    """Add visibility, holes and point counts to the leaf rows; heights and sums to the plant rows."""
+    areas = surf.areas()
+    vis = _visible_fractions(scene, cameras, surf, areas, [r["id"] for r in leaf_rows])
+    n_leaf_pts = np.bincount(labels["leaf_id"][labels["leaf_id"] >= 0], minlength=len(leaf_rows))
+    leaf_tri = surf.cls == PointClass.LEAF
+    hole_tri = surf.in_hole(np.flatnonzero(leaf_tri), np.full((int(leaf_tri.sum()), 2), 1.0 / 3.0))
+    hole_area = np.bincount(surf.leaf_id[leaf_tri], weights=areas[leaf_tri] * hole_tri, minlength=len(leaf_rows))
+    for r in leaf_rows:
+        r.update(visible_fraction=vis[r["id"]], hole_fraction=float(hole_area[r["id"]] / r["area_m2"]),
+                 n_points=int(n_leaf_pts[r["id"]]))
+    for pid, r in enumerate(plant_rows):
+        mine = surf.triangles[surf.plant_id == pid]
+        r["height_m"] = float(surf.vertices[mine][..., 2].max() - r["base_m"][2])
+        r["leaf_area_m2"] = float(sum(lr["area_m2"] for lr in leaf_rows if lr["plant_id"] == pid))
+        r["n_leaves"] = sum(1 for lr in leaf_rows if lr["plant_id"] == pid)
+
+
 def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int | None = None,
                plants_per_row: int | None = None, seed: int = 0, stage: int | Sequence[int] | None = None,
                density: float = 1.0, noise: float = 0.002, holes: float = 0.3, mismatch: float = 0.01,
-               floaters: float = 0.003, ground_keep: float = 0.12, n_cameras: int = 24, camera_heights_m: tuple[float, ...] = (0.9, 1.6),
-               camera_distance_m: float = 1.2, min_cos: float = 0.1, fold_deg: float = 15.0,
-               wave_amp_m: float = 0.003, soil_roughness_m: float = 0.008, soil_margin_m: float = 0.3,
-               transform: bool = True, max_tilt_deg: float = 30.0,
-               scale_range: tuple[float, float] = (0.3, 5.0), projected_cell_m: float = 0.002,
-               shuffle: bool = True) -> SynthScene:
+               floaters: float = 0.003, ground_keep: float = 0.12, n_cameras: int = 24,
+               camera_heights_m: tuple[float, ...] = (0.9, 1.6), camera_distance_m: float = 1.2,
+               min_cos: float = 0.1, fold_deg: float = 15.0, wave_amp_m: float = 0.003,
+               soil_roughness_m: float = 0.008, soil_margin_m: float = 0.3, transform: bool = True,
+               max_tilt_deg: float = 30.0, scale_range: tuple[float, float] = (0.3, 5.0),
+               projected_cell_m: float = 0.002, shuffle: bool = True) -> SynthScene:
     """Generate a synthetic maize plot sampled like a multi-view-stereo reconstruction.
 
     Parameters are documented, with defaults and units, in the table of
@@ -175,63 +236,31 @@ def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int |
     slots = layout_slots(layout, n_plants=n_plants, rows=rows, plants_per_row=plants_per_row)
     stages = _stages(stage, len(slots), rngs["plants"])
     plant_seeds = ss["plants"].spawn(len(slots))
-    xy = _place(slots, stages, plant_seeds, rngs["layout"], layout=layout, fold_deg=fold_deg,
-                wave_amp_m=wave_amp_m)
+    shape = dict(fold_deg=fold_deg, wave_amp_m=wave_amp_m)
+    xy = _place(slots, stages, plant_seeds, rngs["layout"], layout=layout, **shape)
 
-    # Plants on a soil patch larger than their footprint.
-    draft = [make_plant(np.r_[p, 0.0], stage=s, rng=sd, fold_deg=fold_deg, wave_amp_m=wave_amp_m)
-             for p, s, sd in zip(xy, stages, plant_seeds)]
-    reach = max(plant_reach(p) for p in draft)
+    # Plants on a soil patch larger than their footprint (biometrics depend on the seed only).
+    reach = max(plant_reach(make_plant(np.r_[p, 0.0], stage=s, rng=sd, **shape))
+                for p, s, sd in zip(xy, stages, plant_seeds))
     soil = make_soil(xy.min(0) - reach - soil_margin_m, xy.max(0) + reach + soil_margin_m,
                      rng=rngs["soil"], roughness_m=soil_roughness_m)
-    base_z = soil.height(xy)
-    plants = [make_plant(np.r_[p, z], stage=s, rng=sd, fold_deg=fold_deg, wave_amp_m=wave_amp_m)
-              for p, z, s, sd in zip(xy, base_z, stages, plant_seeds)]
-
-    crng = rngs["colours"]
-    build = SurfaceBuilder()
-    build.add(*soil.mesh(), cls=PointClass.GROUND, color=np.clip([0.42, 0.32, 0.22] + crng.normal(0, 0.03, 3), 0, 1))
-    leaf_rows, leaf_list, plant_rows = [], [], []
-    for pid, pl in enumerate(plants):
-        build.add(*stem_mesh(pl), cls=PointClass.STEM, plant_id=pid,
-                  color=np.clip([0.55, 0.70, 0.38] + crng.normal(0, 0.03, 3), 0, 1))
-        for lp in pl.leaves:
-            lid = len(leaf_rows)
-            green = np.clip([0.18, 0.42, 0.10] + crng.normal(0, 1, 3) * [0.03, 0.05, 0.02], 0, 1)
-            m = build.add_leaf(lp, leaf_id=lid, plant_id=pid, color=green, tip_color=[0.55, 0.58, 0.22])
-            leaf_rows.append({"id": lid, "plant_id": pid, **m})
-            leaf_list.append((lid, lp))
-        plant_rows.append({"id": pid, "base_m": [float(c) for c in pl.base], "stage": pl.stage,
-                           "stem_height_m": pl.stem_height_m})
-    build.holes = draw_holes(leaf_list, fraction=holes, rng=rngs["holes"])
-    surf = build.build()
+    plants = [make_plant(np.r_[p, z], stage=s, rng=sd, **shape)
+              for p, z, s, sd in zip(xy, soil.height(xy), stages, plant_seeds)]
+    surf, leaf_rows, plant_rows = _build_surfaces(plants, soil, holes=holes, crng=rngs["colours"],
+                                                  hrng=rngs["holes"])
     scene = RayScene(surf)
-
-    # Cameras around the plot, framing all plants.
-    is_plant = surf.cls != PointClass.GROUND
-    used = np.zeros(len(surf.vertices), dtype=bool)
-    used[surf.triangles[is_plant].ravel()] = True
-    pv = surf.vertices[used]
-    lo, hi = pv.min(0), pv.max(0)
-    target = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.4 * hi[2]])
-    rho = float(np.linalg.norm(pv - target, axis=1).max())
-    radius = float(np.hypot(*(0.5 * (hi[:2] - lo[:2]))) + camera_distance_m)
-    dist = float(np.hypot(radius, max(camera_heights_m) - target[2]))
-    fov = 2.0 * np.degrees(np.arcsin(min(0.95, 1.1 * rho / dist))) * BASE_IMAGE[0] / BASE_IMAGE[1]
-    wpx, hpx = (max(4, int(round(b * np.sqrt(density)))) for b in BASE_IMAGE)
-    cameras = ring_cameras(target, radius_m=radius, heights_m=tuple(camera_heights_m), n_cameras=n_cameras,
-                           fov_deg=min(fov, 150.0), width=wpx, height=hpx, rng=rngs["cameras"])
+    cameras, target, (lo, hi) = _frame_cameras(surf, heights_m=tuple(camera_heights_m), distance_m=camera_distance_m,
+                                               n_cameras=n_cameras, density=density, rng=rngs["cameras"])
 
     hits = sample_views(scene, cameras, noise_m=noise, mismatch=mismatch, min_cos=min_cos,
                         ground_keep=ground_keep, rng=rngs["sampling"])
     frng = rngs["floaters"]
     n_float = int(round(floaters * len(hits["points"])))
-    f_lo, f_hi = np.r_[lo[:2] - 0.1, 0.02], hi + 0.1
-    pts = np.concatenate([hits["points"], frng.uniform(f_lo, f_hi, (n_float, 3))])
+    pts = np.concatenate([hits["points"], frng.uniform(np.r_[lo[:2] - 0.1, 0.02], hi + 0.1, (n_float, 3))])
     tri = np.concatenate([hits["tri"].astype(np.int64), np.zeros(n_float, np.int64)])
     suspect = np.concatenate([hits["mismatch"].astype(bool), np.ones(n_float, bool)])
     labels = point_labels(scene, tri, pts, suspect, far_m=NOISE_FAR_M)
-    colors = np.concatenate([_colours(surf, tri[: len(hits["tri"])], hits["bary"], hits["shade"], crng),
+    colors = np.concatenate([_colours(surf, tri[: len(hits["tri"])], hits["bary"], hits["shade"], rngs["colours"]),
                              frng.uniform(0.2, 0.8, (n_float, 1)) * [1.0, 1.0, 0.9]])
     if shuffle:
         order = np.random.default_rng(ss["sampling"].spawn(1)[0]).permutation(len(pts))
@@ -252,24 +281,10 @@ def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int |
                              meta={"format": "synth", "notes": [f"laiflow.synth seed={seed}"]})
     up = rot[:, 2]
 
-    # Truth.
-    areas = surf.areas()
-    vis = _visible_fractions(scene, cameras, surf, areas, [r["id"] for r in leaf_rows])
-    n_leaf_pts = np.bincount(labels["leaf_id"][labels["leaf_id"] >= 0], minlength=len(leaf_rows))
-    leaf_tri = surf.cls == PointClass.LEAF
-    hole_tri = surf.in_hole(np.flatnonzero(leaf_tri), np.full((int(leaf_tri.sum()), 2), 1.0 / 3.0))
-    hole_area = np.bincount(surf.leaf_id[leaf_tri], weights=areas[leaf_tri] * hole_tri, minlength=len(leaf_rows))
-    for r in leaf_rows:
-        r.update(visible_fraction=vis[r["id"]], hole_fraction=float(hole_area[r["id"]] / r["area_m2"]),
-                 n_points=int(n_leaf_pts[r["id"]]))
-    for pid, r in enumerate(plant_rows):
-        mine = surf.triangles[surf.plant_id == pid]
-        r["height_m"] = float(surf.vertices[mine][..., 2].max() - r["base_m"][2])
-        r["leaf_area_m2"] = float(sum(lr["area_m2"] for lr in leaf_rows if lr["plant_id"] == pid))
-        r["n_leaves"] = sum(1 for lr in leaf_rows if lr["plant_id"] == pid)
+    _fill_truth(surf, scene, cameras, labels, leaf_rows, plant_rows)
     total = float(sum(r["area_m2"] for r in leaf_rows))
-    proj = projected_area(surf.subset(leaf_tri), cell_m=projected_cell_m)
-    params.update(layout=layout, stage=stage if stage is None or np.ndim(stage) == 0 else list(stage),
+    proj = projected_area(surf.subset(surf.cls == PointClass.LEAF), cell_m=projected_cell_m)
+    params.update(layout=layout, stage=stage if stage is None or np.ndim(stage) == 0 else [int(x) for x in stage],
                   camera_heights_m=list(camera_heights_m), scale_range=list(scale_range))
     truth = {
         "schema": TRUTH_SCHEMA, "units": "m", "seed": int(seed), "params": params,
@@ -283,7 +298,7 @@ def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int |
         "n_mismatches": int(hits["mismatch"].astype(bool).sum()),
         "n_noise": int((labels["cls"] == PointClass.NOISE).sum()),
         "cameras": {"eyes_m": [c.eye.tolist() for c in cameras], "target_m": target.tolist(),
-                    "fov_deg": cameras[0].fov_deg, "image_px": [wpx, hpx]},
+                    "fov_deg": cameras[0].fov_deg, "image_px": [cameras[0].width, cameras[0].height]},
         "plants": plant_rows, "leaves": leaf_rows,
     }
     logger.info("synth scene %s seed=%d: %d plants, %d leaves, %d points in %.2f s", layout, seed,

@@ -89,11 +89,13 @@ class SurfaceSet:
         out = np.zeros(len(tri), dtype=bool)
         if not self.holes:
             return out
-        prm = self.interp_param(tri, bary)
-        lid = self.leaf_id[tri]
+        lid_all = self.leaf_id[tri]
+        cand = np.flatnonzero(np.isin(lid_all, [h.leaf_id for h in self.holes]))
+        prm = self.interp_param(tri[cand], bary[cand])
+        lid = lid_all[cand]
         for h in self.holes:
             sel = np.flatnonzero(lid == h.leaf_id)
-            out[sel] |= h.contains(prm[sel, 0], prm[sel, 1])
+            out[cand[sel]] |= h.contains(prm[sel, 0], prm[sel, 1])
         return out
 
     def interp_param(self, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
