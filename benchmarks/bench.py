@@ -1,0 +1,200 @@
+"""Speed and memory of laiflow against the floor and the hand-glued pipeline -> docs/performance.md.
+
+    python benchmarks/bench.py [--sizes 100k 300k 1m 3m] [--out docs/performance.md] [--quick]
+
+Everything is measured in ONE run on this machine and reported as ratios as well as
+seconds (shared machines are noisy):
+
+- floor: read the cloud file, build a KD-tree, one 16-nearest-neighbour query over all
+  points (scipy cKDTree, workers=-1) — the least any neighbourhood-based method costs;
+- naive: what a user without laiflow glues together — Open3D plane RANSAC, statistical
+  outlier removal, DBSCAN, one MiniSom lattice (PCA-initialised) per cluster, lattice
+  triangle area, Eq. 8 scale — its time and its leaf-area error;
+- laiflow: the `paper` flow, per-stage seconds and peak resident memory.
+
+Each measurement runs in a fresh subprocess so peak memory (ru_maxrss) is its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+SIZES = {"100k": 0.55, "300k": 1.6, "1m": 5.3, "3m": 16.0}
+PAPER_SOM_MS = 520.0
+
+
+def _peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def job_floor(path: str) -> dict[str, Any]:
+    from scipy.spatial import cKDTree
+
+    import laiflow
+
+    t0 = time.perf_counter()
+    cloud = laiflow.read(path)
+    t1 = time.perf_counter()
+    tree = cKDTree(cloud.points)
+    tree.query(cloud.points, k=16, workers=-1)
+    t2 = time.perf_counter()
+    return {"seconds": t2 - t0, "read_s": t1 - t0, "knn_s": t2 - t1, "n_points": len(cloud), "peak_mb": _peak_mb()}
+
+
+def job_laiflow(path: str, height: float) -> dict[str, Any]:
+    import laiflow
+    from laiflow.geometry.som import som_leaf_area
+
+    t0 = time.perf_counter()
+    result = laiflow.run(path, "paper", plant_height=height, progress=False)
+    total = time.perf_counter() - t0
+    fd = result.flow_data
+    peak = _peak_mb()
+    # SOM per-leaf timing on the same leaves (after the run, so it does not change its memory).
+    ms = []
+    order = np.argsort(fd.cloud.leaf_id, kind="stable")
+    ids = fd.cloud.leaf_id[order]
+    for leaf in fd.leaves.values():
+        lo, hi = np.searchsorted(ids, [leaf.id, leaf.id + 1])
+        pts = fd.metric(order[lo:hi])
+        t = time.perf_counter()
+        try:
+            som_leaf_area(pts, midrib=leaf.midrib_m, rng=leaf.id)
+        except Exception:  # noqa: BLE001 - degenerate leaves are skipped in the flow too
+            continue
+        ms.append(1000 * (time.perf_counter() - t))
+    return {"seconds": total, "stages": result.data["timings_s"], "peak_mb": peak, "n_points": len(result.cloud),
+            "leaf_area_m2": result.leaf_area_m2, "n_leaves": result.data["n_leaves"], "som_ms": ms}
+
+
+def job_naive(path: str, height: float) -> dict[str, Any]:
+    import open3d as o3d
+    from minisom import MiniSom
+    from scipy.spatial import cKDTree
+
+    from laiflow.geometry.lattice import lattice_area
+
+    t0 = time.perf_counter()
+    pcd = o3d.io.read_point_cloud(path)
+    pts = np.asarray(pcd.points)
+    d, _ = cKDTree(pts[:: max(1, len(pts) // 20000)]).query(pts[:: max(1, len(pts) // 20000)], k=2)
+    spacing = float(np.median(d[:, 1]))
+    plane, inliers = pcd.segment_plane(distance_threshold=3 * spacing, ransac_n=3, num_iterations=1000)
+    rest = pcd.select_by_index(inliers, invert=True)
+    rest, _ = rest.remove_statistical_outlier(nb_neighbors=16, std_ratio=2.0)
+    n = np.asarray(plane[:3]) / np.linalg.norm(plane[:3])
+    rp = np.asarray(rest.points)
+    h = rp @ n + plane[3] / np.linalg.norm(plane[:3])
+    if np.median(h) < 0:
+        h = -h
+    s = height / float(h.max())
+    labels = np.asarray(rest.cluster_dbscan(eps=4 * spacing, min_points=10))
+    area = 0.0
+    for c in range(labels.max() + 1):
+        cp = rp[labels == c] * s
+        if len(cp) < 50:
+            continue
+        som = MiniSom(10, 10, 3, sigma=1.5, learning_rate=0.5, random_seed=0)
+        som.pca_weights_init(cp)
+        som.train(cp, 2000, random_order=True)
+        area += lattice_area(som.get_weights())
+    return {"seconds": time.perf_counter() - t0, "leaf_area_m2": area, "peak_mb": _peak_mb(), "n_clusters": int(labels.max() + 1)}
+
+
+def child(kind: str, path: str, height: float) -> dict[str, Any]:
+    """Run one measurement in a fresh interpreter and return its JSON."""
+    code = f"import json,sys; sys.path.insert(0, {str(REPO / 'benchmarks')!r}); import bench; print('@@'+json.dumps(bench.job_{kind}({path!r}{'' if kind == 'floor' else f', {height!r}'})))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=3600)
+    line = [l for l in out.stdout.splitlines() if l.startswith("@@")]
+    if not line:
+        raise RuntimeError(f"{kind} on {path} failed:\n{out.stderr[-3000:]}")
+    return json.loads(line[0][2:])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", nargs="*", default=list(SIZES))
+    ap.add_argument("--out", default=str(REPO / "docs" / "performance.md"))
+    ap.add_argument("--quick", action="store_true", help="smoke run: the smallest size only, results not written to docs")
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+    from laiflow.synth import make_scene, write_scene
+
+    sizes = a.sizes[:1] if a.quick else a.sizes
+    rows = []
+    t_start = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        for label in sizes:
+            scene = make_scene(layout="exp6", seed=a.seed, density=SIZES[label])
+            path = str(Path(tmp) / f"scene-{label}.ply")
+            write_scene(scene, path)
+            truth = scene.truth
+            del scene
+            h = float(truth["tallest_plant_height_m"])
+            floor = child("floor", path, h)
+            lf = child("laiflow", path, h)
+            nv = child("naive", path, h)
+            rows.append({"size": label, "truth_area_m2": truth["total_leaf_area_m2"], "floor": floor, "laiflow": lf, "naive": nv})
+            print(f"{label}: {floor['n_points']} points, floor {floor['seconds']:.2f} s, laiflow {lf['seconds']:.2f} s, naive {nv['seconds']:.2f} s", file=sys.stderr)
+    wall = time.perf_counter() - t_start
+    if a.quick:
+        print(json.dumps(rows, indent=1))
+        return 0
+    Path(a.out).with_suffix(".json").write_text(json.dumps(rows, indent=1))
+    Path(a.out).write_text(render(rows, a, wall))
+    print(Path(a.out).read_text())
+    return 0
+
+
+def _slope(ns: list[float], ts: list[float]) -> float:
+    ok = [(n, t) for n, t in zip(ns, ts) if t > 0]
+    if len(ok) < 2:
+        return float("nan")
+    x, y = np.log([o[0] for o in ok]), np.log([o[1] for o in ok])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def render(rows: list[dict], a: argparse.Namespace, wall: float) -> str:
+    cmd = "python benchmarks/bench.py" + (f" --sizes {' '.join(a.sizes)}" if a.sizes != list(SIZES) else "")
+    L = ["# Performance", "",
+         f"Measured by `{cmd}` in one run on this machine ({os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
+         f"Python {platform.python_version()}), {time.strftime('%Y-%m-%d')}, {wall:.0f} s in all. Raw numbers: `performance.json`.",
+         "Scenes: `make_scene(layout='exp6', seed=0, density=...)` written as binary PLY; each measurement in a fresh subprocess (peak RSS its own).", "",
+         "## End to end, with ratios to the floor measured in the same run", "",
+         "| points | floor s (read + KD-tree + 16-NN) | laiflow s | laiflow / floor | naive s | naive / floor | laiflow peak MB | laiflow area error | naive area error |",
+         "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        f, l, n = r["floor"], r["laiflow"], r["naive"]
+        le = abs((l["leaf_area_m2"] or 0) - r["truth_area_m2"]) / r["truth_area_m2"]
+        ne = abs(n["leaf_area_m2"] - r["truth_area_m2"]) / r["truth_area_m2"]
+        L.append(f"| {f['n_points']:,} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× | {n['seconds']:.2f} | "
+                 f"{n['seconds'] / f['seconds']:.1f}× | {l['peak_mb']:.0f} | {100 * le:.1f} % | {100 * ne:.1f} % |")
+    stages = list(rows[0]["laiflow"]["stages"]) if rows else []
+    ns = [r["laiflow"]["n_points"] for r in rows]
+    L += ["", "## Seconds per stage, and growth exponent (slope of log t against log N; N log N ≈ 1.05–1.1)", "",
+          "| stage | " + " | ".join(f"{n:,}" for n in ns) + " | exponent |", "|---|" + "---|" * (len(ns) + 1)]
+    for s in stages:
+        ts = [r["laiflow"]["stages"].get(s, 0.0) for r in rows]
+        L.append(f"| {s} | " + " | ".join(f"{t:.2f}" for t in ts) + f" | {_slope(ns, ts):.2f} |")
+    L += ["", "## SOM per leaf", "", "| points | leaves | median ms | p90 ms | paper (MATLAB) |", "|---|---|---|---|---|"]
+    for r in rows:
+        ms = np.array(r["laiflow"]["som_ms"] or [np.nan])
+        L.append(f"| {r['laiflow']['n_points']:,} | {len(r['laiflow']['som_ms'])} | {np.median(ms):.1f} | {np.percentile(ms, 90):.1f} | {PAPER_SOM_MS:.0f} |")
+    return "\n".join(L) + "\n"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
