@@ -14,6 +14,8 @@ import warnings
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
+from distributed.diagnostics.plugin import WorkerPlugin
+
 from laiflow.batch.inputs import BatchInput, plan_inputs
 from laiflow.batch.progress import BatchProgress
 from laiflow.batch.summary import BatchSummary, InputOutcome, write_summary
@@ -63,6 +65,22 @@ def worker_death_reason(exc: BaseException, memory_limit: int | None = None) -> 
     return f"the task failed on the cluster: {type(exc).__name__}: {text}".rstrip(": ") + "; rerun the batch to retry it"
 
 
+class _StageLogLevel(WorkerPlugin):
+    """Worker plugin: the level of the ``laiflow`` logger on the local workers.
+
+    Stage warnings are in each result.json (and counted in summary.csv); printed by every
+    worker process they would only break the progress bar.
+    """
+
+    name = "laiflow-log-level"
+
+    def __init__(self, level: int) -> None:
+        self.level = level
+
+    def setup(self, worker: Any) -> None:
+        logging.getLogger("laiflow").setLevel(self.level)
+
+
 def _flow_for_workers(flow: Any) -> Any:
     """Built-in names and mappings as they are; a YAML path made absolute for remote workers."""
     from laiflow.flow.spec import builtin_flows
@@ -99,6 +117,8 @@ def _client(workers: int | None, scheduler: str | None, announce: Callable[[str]
         cluster = LocalCluster(dashboard_address=":8787", silence_logs=logging.ERROR, **size)
     try:
         client = Client(cluster)
+        verbose = logging.getLogger("laiflow").isEnabledFor(logging.INFO)
+        client.register_plugin(_StageLogLevel(logging.INFO if verbose else logging.ERROR))
         announce(f"cluster: local, {size['n_workers']} workers x 1 thread, "
                  f"{size['memory_limit'] / 2**30:.1f} GiB each")
         try:
