@@ -44,7 +44,7 @@ def test_thick_leaf_is_measured_once_not_twice(monkeypatch: pytest.MonkeyPatch) 
     """Consistent normals give one sheet through a thick leaf; the one-side test rescues bad ones."""
     import laiflow_poisson.mesh as mesh
 
-    s = P.flat_strip(noise_normal_m=0.002, rng=3)
+    s = P.flat_strip(noise_normal_m=0.002, n_points=2000, rng=3)
     assert poisson_sheet(s.points).area_m2 / s.area_m2 == pytest.approx(1.0, abs=0.04)
     flips = np.where(np.random.default_rng(0).random(len(s.points)) < 0.5, -1.0, 1.0)[:, None]
     monkeypatch.setattr(mesh, "orient_normals", lambda n, i, reference=None: n * flips)
@@ -56,7 +56,7 @@ def test_thick_leaf_is_measured_once_not_twice(monkeypatch: pytest.MonkeyPatch) 
 
 def test_poisson_invariances() -> None:
     """Moving the leaf rigidly does not change the area; the input is never modified."""
-    s = P.maize_blade(n_points=2500, rng=5)
+    s = P.maize_blade(n_points=1500, rng=5)
     rot = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))[0]
     pts = s.points @ rot.T + [10.0, -4.0, 2.0]
     before = pts.copy()
