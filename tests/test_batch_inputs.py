@@ -57,6 +57,15 @@ def test_expand_inputs_lists_every_problem(tree, monkeypatch):
         expand_inputs([])
 
 
+def test_output_folder_is_not_an_input(tree, monkeypatch):
+    monkeypatch.chdir(tree)
+    (tree / "a" / "out" / "p1").mkdir(parents=True)
+    (tree / "a" / "out" / "p1" / "segmented.ply").write_bytes(b"x")
+    assert names(expand_inputs(["."], recursive=True, exclude="a/out")) == ["p1.ply", "p2.laz", "p3.csv", "p1.ply", "x.PCD"]
+    assert "segmented.ply" in names(expand_inputs(["."], recursive=True))
+    assert names(expand_inputs(["a/out/p1/segmented.ply"], exclude="a/out")) == ["segmented.ply"]  # named: kept
+
+
 def test_output_names_disambiguate_equal_stems_stably(tmp_path):
     paths = [tmp_path / "a" / "plot.ply", tmp_path / "b" / "plot.ply", tmp_path / "c" / "Plot.las", tmp_path / "d.ply"]
     got = output_names(paths)

@@ -57,13 +57,17 @@ def _is_glob(text: str) -> bool:
     return any(c in text for c in "*?[")
 
 
-def expand_inputs(items: Sequence[str | os.PathLike[str]], *, recursive: bool = False) -> list[tuple[str, Path]]:
+def expand_inputs(
+    items: Sequence[str | os.PathLike[str]], *, recursive: bool = False, exclude: str | os.PathLike[str] | None = None
+) -> list[tuple[str, Path]]:
     """Expand files, folders and globs into (as given, absolute path) pairs.
 
     A file is taken as it is (a wrong format fails that input when it runs); a folder
     gives every point-cloud file inside it (also in sub-folders with ``recursive``);
     a glob (``*``, ``?``, ``[...]``; ``**`` with ``recursive``) gives the point-cloud
-    files it matches. Duplicates are dropped, the first occurrence kept.
+    files it matches. Duplicates are dropped, the first occurrence kept. Files that
+    folders and globs find below `exclude` (the batch's output folder, whose
+    segmented.ply files are point clouds too) are left out.
 
     Raises
     ------
@@ -71,20 +75,27 @@ def expand_inputs(items: Sequence[str | os.PathLike[str]], *, recursive: bool = 
         Listing every item that is missing, an empty folder or a glob matching nothing.
     """
     suffixes = cloud_suffixes()
+    skip = None if exclude is None else Path(exclude).resolve()
+
+    def wanted(h: Path) -> bool:
+        if not (h.is_file() and h.suffix.lower() in suffixes):
+            return False
+        return skip is None or not h.resolve().is_relative_to(skip)
+
     found: list[tuple[str, Path]] = []
     problems: list[str] = []
     for item in items:
         text = os.fspath(item)
         if _is_glob(text) and not Path(text).exists():
             hits = [Path(h) for h in sorted(glob.glob(text, recursive=recursive))]
-            hits = [h for h in hits if h.is_file() and h.suffix.lower() in suffixes]
+            hits = [h for h in hits if wanted(h)]
             if not hits:
                 problems.append(f"glob {text!r} matches no point-cloud file")
             found.extend((str(h), h) for h in hits)
         elif Path(text).is_dir():
             root = Path(text)
             walk = root.rglob("*") if recursive else root.iterdir()
-            hits = sorted(h for h in walk if h.is_file() and h.suffix.lower() in suffixes)
+            hits = sorted(h for h in walk if wanted(h))
             if not hits:
                 deep = "" if recursive else " (add --recursive for sub-folders)"
                 problems.append(f"folder {text!r} holds no point-cloud file{deep}")
@@ -205,8 +216,9 @@ def plan_inputs(
     plant_height: float | None = None,
     scale: float | None = None,
     heights_csv: str | os.PathLike[str] | None = None,
+    exclude: str | os.PathLike[str] | None = None,
 ) -> list[BatchInput]:
-    """Expand the inputs and give each its scale and output name.
+    """Expand the inputs (:func:`expand_inputs`) and give each its scale and output name.
 
     Raises
     ------
@@ -218,7 +230,7 @@ def plan_inputs(
     given = sum(x is not None for x in (plant_height, scale, heights_csv))
     if given > 1:
         raise UsageError("give one of --plant-height, --scale or --heights, not several (the scale would be set twice)")
-    pairs = expand_inputs(items, recursive=recursive)
+    pairs = expand_inputs(items, recursive=recursive, exclude=exclude)
     names = output_names([p for _, p in pairs])
     if heights_csv is None:
         return [BatchInput(g, p, n, plant_height, scale) for (g, p), n in zip(pairs, names)]

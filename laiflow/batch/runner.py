@@ -216,10 +216,11 @@ def run_batch(
         if v is not None and not v > 0:
             raise UsageError(f"{label} must be a positive number, got {v!r}")
     parse_up(up)  # a bad --up is a usage error before anything runs
-    planned = plan_inputs(inputs, recursive=recursive, plant_height=plant_height, scale=scale, heights_csv=heights_csv)
+    out_dir = Path(out).resolve()
+    planned = plan_inputs(inputs, recursive=recursive, plant_height=plant_height, scale=scale,
+                          heights_csv=heights_csv, exclude=out_dir)
     overrides = list(overrides or [])
     flow_obj = load_flow(flow if not isinstance(flow, os.PathLike) else str(flow), overrides=overrides)
-    out_dir = Path(out).resolve()
     try:
         (out_dir / STATE_DIR).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
