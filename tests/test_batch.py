@@ -106,8 +106,10 @@ def test_batch_records_failures_and_resumes(cluster, plots, tmp_path, capsys):
     out = tmp_path / "out"
     argv = [str(root / "field"), "--flow", str(flow), "--out", str(out), "--scheduler", lc.scheduler_address]
     assert batch_cli(argv) == 2
-    stdout = capsys.readouterr().out
-    assert "5 inputs: 3 ok, 2 failed, 0 skipped" in stdout
+    printed = capsys.readouterr()
+    assert "5 inputs: 3 ok, 2 failed, 0 skipped" in printed.out
+    assert f"cluster: scheduler {lc.scheduler_address}, 2 workers now" in printed.err
+    assert "failed: " in printed.err and "dashboard: " in printed.err
     summary = rows(out / "summary.csv")
     assert {k: r["status"] for k, r in summary.items()} == {
         "plot0.ply": "ok", "plot1.ply": "ok", "plot2.ply": "ok", "corrupt.ply": "failed", "soil.ply": "failed"}

@@ -104,7 +104,7 @@ def _client(workers: int | None, scheduler: str | None, announce: Callable[[str]
         except (OSError, TimeoutError, ValueError) as exc:
             raise UsageError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}; "
                              "check the address and that 'dask scheduler' is running") from None
-        announce(f"cluster: scheduler {scheduler}, {len(client.scheduler_info().get('workers', {}))} workers")
+        announce(f"cluster: scheduler {scheduler}, {len(client.nthreads())} workers now")
         try:
             yield client, None
         finally:
