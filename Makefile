@@ -14,7 +14,8 @@ demo: bootstrap
 
 ## test: the test suite (under 10 minutes on 2 cores)
 test: bootstrap
-	@$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	@$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not bench and not serial"
+	@$(BIN)/python -m pytest -q -m serial
 
 ## accuracy: rewrite docs/accuracy.md (slow)
 accuracy: bootstrap

@@ -25,5 +25,6 @@ dependencies:
   - hypothesis>=6
   - minisom>=2.3
   - mypy>=1.8
+  - wheel
   - pip:
       - open3d-cpu>=0.18

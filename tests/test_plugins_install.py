@@ -30,7 +30,7 @@ PLUGIN = REPO / "plugins" / "laiflow-poisson"
 DIST = "laiflow-poisson"
 LOCK = Path(sys.prefix) / ".laiflow-plugin-install-test.lock"
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.serial]
 
 
 def sh(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
