@@ -7,6 +7,7 @@ complete (``as_completed``); summary.csv and errors.csv are rewritten after each
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import logging
 import os
 import uuid
@@ -235,7 +236,8 @@ def run_batch(
         from distributed import as_completed
 
         summary.dashboard = _dashboard(client)
-        say(f"dashboard: {summary.dashboard or 'not available (install bokeh for the Dask dashboard)'}")
+        hint = "" if importlib.util.find_spec("bokeh") else " (its pages need bokeh: pip install bokeh)"
+        say(f"dashboard: {summary.dashboard or 'not available'}{hint}")
         tag = uuid.uuid4().hex[:8]
         futures = {client.submit(process_input, job, key=f"laiflow-{Path(job.out_dir).name}-{tag}", pure=False): i
                    for i, job in enumerate(jobs)}
