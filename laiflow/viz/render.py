@@ -251,7 +251,7 @@ def place_camera(pl: Any, points: np.ndarray, up: np.ndarray, preset: str | Came
     pl.camera.position = tuple(focal + direction * 4 * radius)
     pl.camera.up = tuple(view_up)
     pl.reset_camera(bounds=bounds)
-    pl.camera.zoom(1.1)
+    pl.camera.zoom(1.3)
 
 
 def screenshot(pl: Any) -> np.ndarray:

@@ -20,7 +20,7 @@ PathLike = str | os.PathLike[str]
 TABLE_CSS = (
     "table.laiflow{border-collapse:collapse;font:13px/1.35 system-ui,sans-serif;margin:6px 0}"
     "table.laiflow th,table.laiflow td{border:1px solid #ccc;padding:3px 8px;text-align:right}"
-    "table.laiflow th{background:#eef3ee}table.laiflow td.t{text-align:left}"
+    "table.laiflow th{background:#eef3ee;text-align:center}table.laiflow td.t{text-align:left}"
     "table.laiflow tr.flag td{background:#fff4e0}table.laiflow span.flag{color:#b35c00;font-weight:600}"
     "table.laiflow caption{text-align:left;font-weight:600;padding:4px 0}"
 )

@@ -1,0 +1,35 @@
+"""What the report notebook displays: figures that explain themselves when a product is missing."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any, Callable
+
+from laiflow.errors import LaiflowError
+
+__all__ = ["figure", "note"]
+
+logger = logging.getLogger(__name__)
+
+
+def note(text: str) -> Any:
+    """A Markdown note for the report (an ``IPython.display.Markdown``)."""
+    from IPython.display import Markdown
+
+    return Markdown(f"> {text}")
+
+
+def figure(fn: Callable[..., Any], result: Any, **kwargs: Any) -> Any:
+    """``show(fn(result, **kwargs))``, or a note saying why the figure is missing.
+
+    A flow without a skeleton or an occupancy grid still gets a report: the figure
+    functions raise :class:`~laiflow.errors.LaiflowError` for a missing product and
+    that message is shown in place of the image.
+    """
+    from laiflow.viz import show
+
+    try:
+        return show(fn(result, **kwargs))
+    except LaiflowError as exc:
+        logger.info("%s", exc)
+        return note(f"not shown: {exc}")

@@ -1,0 +1,289 @@
+"""``laiflow report``: run the report notebook on each input with papermill, export HTML.
+
+For every input the shipped notebook (``laiflow/notebooks/cloud_report.ipynb``) is
+executed in a Jupyter kernel running *this* Python; the folder ``<out>/<name>/``
+receives ``report.ipynb`` (executed), ``report.html`` (self-contained: images as
+base64, code hidden) and the run's ``result.json``, ``leaves.csv``, ``plants.csv``,
+``segmented.ply``. Every file is written atomically; a failed report leaves
+``report.failed.ipynb`` (the notebook up to the failing cell) and the previous
+``report.html`` untouched.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Sequence
+
+from laiflow.errors import LaiflowError, UsageError
+
+__all__ = [
+    "ReportEntry",
+    "report_notebook",
+    "notebook_parameters",
+    "check_parameters",
+    "ensure_kernel",
+    "execute_notebook",
+    "notebook_html",
+    "report_one",
+    "make_reports",
+]
+
+logger = logging.getLogger(__name__)
+
+#: Seconds one notebook cell may run.
+CELL_TIMEOUT_S = 900
+
+
+@dataclass
+class ReportEntry:
+    """One input's report: where it went and its headline numbers (or its error)."""
+
+    input: str
+    name: str
+    folder: Path
+    html: Path | None = None
+    notebook: Path | None = None
+    numbers: dict[str, Any] = field(default_factory=dict)
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+def report_notebook() -> Path:
+    """Path of the report notebook shipped inside the package."""
+    return Path(str(resources.files("laiflow") / "notebooks" / "cloud_report.ipynb"))
+
+
+def notebook_parameters(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Names and defaults of the ``parameters``-tagged cell of a notebook (papermill)."""
+    import papermill
+
+    return {name: info.get("default") for name, info in papermill.inspect_notebook(str(path)).items()}
+
+
+def check_parameters(path: str | os.PathLike[str], params: dict[str, Any]) -> None:
+    """Raise :class:`UsageError` when ``params`` names a parameter the notebook lacks.
+
+    papermill only warns about unknown parameters and runs on with the defaults:
+    a typo would silently give a report of something else.
+    """
+    known = notebook_parameters(path)
+    unknown = sorted(set(params) - set(known))
+    if unknown:
+        raise UsageError(
+            f"{Path(path).name} has no parameter {', '.join(unknown)}; its parameters are {', '.join(sorted(known))}"
+        )
+
+
+def _same_python(argv0: str) -> bool:
+    if argv0 in {"python", "python3", f"python{sys.version_info[0]}.{sys.version_info[1]}"}:
+        return True  # jupyter_client substitutes sys.executable for these
+    try:
+        return Path(argv0).resolve() == Path(sys.executable).resolve() or Path(argv0).samefile(sys.executable)
+    except OSError:
+        return False
+
+
+def ensure_kernel(name: str = "python3") -> str:
+    """A kernel name whose kernelspec runs this interpreter (``sys.executable``).
+
+    ``python3`` is used when it resolves to this Python; otherwise (no such
+    kernelspec, or a user-level one pointing at another Python) a ``laiflow-python3``
+    kernelspec is installed into ``sys.prefix`` (the venv) and used.
+    """
+    from jupyter_client.kernelspec import KernelSpecManager, NoSuchKernel
+
+    ksm = KernelSpecManager()
+    for candidate in (name, "laiflow-python3"):
+        try:
+            spec = ksm.get_kernel_spec(candidate)
+        except NoSuchKernel:
+            continue
+        if spec.argv and _same_python(spec.argv[0]):
+            return candidate
+    from ipykernel.kernelspec import install
+
+    try:
+        install(kernel_name="laiflow-python3", prefix=sys.prefix, display_name="Python 3 (laiflow)")
+    except OSError:
+        install(kernel_name="laiflow-python3", user=True, display_name="Python 3 (laiflow)")
+    logger.info("installed the laiflow-python3 kernelspec for %s", sys.executable)
+    return "laiflow-python3"
+
+
+def execute_notebook(
+    notebook: str | os.PathLike[str],
+    output: str | os.PathLike[str],
+    parameters: dict[str, Any],
+    *,
+    label: str,
+    cwd: str | os.PathLike[str] | None = None,
+    kernel_name: str | None = None,
+) -> Any:
+    """Execute ``notebook`` with ``parameters`` into ``output`` atomically; return the executed node.
+
+    Raises
+    ------
+    UsageError
+        A parameter the notebook does not declare.
+    LaiflowError
+        A cell failed: one line naming ``label``, the cell and the exception; the
+        partial notebook is kept as ``<output stem>.failed.ipynb``.
+    """
+    import papermill
+    from papermill.exceptions import PapermillExecutionError
+
+    check_parameters(notebook, parameters)
+    output = Path(output)
+    partial = output.with_name(f".{output.stem}.partial.ipynb")
+    failed = output.with_name(f"{output.stem}.failed.ipynb")
+    try:
+        nb = papermill.execute_notebook(
+            str(notebook), str(partial), parameters=parameters, kernel_name=kernel_name or ensure_kernel(),
+            progress_bar=False, log_output=False, cwd=None if cwd is None else str(cwd),
+            execution_timeout=CELL_TIMEOUT_S,
+        )
+    except PapermillExecutionError as exc:
+        if partial.exists():
+            os.replace(partial, failed)
+        src = next((ln.strip() for ln in (exc.source or "").splitlines() if ln.strip() and not ln.startswith("#")), "")
+        detail = (str(exc.evalue).strip().splitlines() or [""])[0]
+        raise LaiflowError(
+            f"report {label}: cell {exc.exec_count} ({src[:60]}) failed with {exc.ename}: {detail}; "
+            f"see {failed}"
+        ) from None
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise
+    os.replace(partial, output)
+    failed.unlink(missing_ok=True)
+    return nb
+
+
+def notebook_html(nb: Any) -> str:
+    """Self-contained HTML of an executed notebook: outputs and text only, images inline."""
+    from nbconvert import HTMLExporter
+
+    exporter = HTMLExporter(template_name="lab")
+    exporter.exclude_input = True
+    exporter.exclude_input_prompt = True
+    exporter.exclude_output_prompt = True
+    exporter.embed_images = True
+    exporter.mathjax_url = ""
+    body, _ = exporter.from_notebook_node(nb)
+    return _strip_remote_scripts(body)
+
+
+def _strip_remote_scripts(body: str) -> str:
+    """Drop ``<script src="http...">`` tags (MathJax, require.js): the page needs none."""
+    import re
+
+    return re.sub(r"<script[^>]*\bsrc=\"(?:https?:)?//[^\"]*\"[^>]*>\s*</script>", "", body)
+
+
+def _numbers(result_json: Path) -> dict[str, Any]:
+    d = json.loads(result_json.read_text(encoding="utf-8"))
+    return {
+        "leaf_area_m2": d.get("leaf_area_m2"),
+        "projected_leaf_area_m2": d.get("projected_leaf_area_m2"),
+        "lai": d.get("lai"),
+        "n_plants": d.get("n_plants"),
+        "n_leaves": d.get("n_leaves"),
+        "warnings": [f"{w.get('stage')}: {w.get('message')}" for w in d.get("warnings", [])],
+    }
+
+
+def report_one(
+    input_path: str | os.PathLike[str],
+    folder: str | os.PathLike[str],
+    *,
+    parameters: dict[str, Any] | None = None,
+    notebook: str | os.PathLike[str] | None = None,
+    kernel_name: str | None = None,
+) -> ReportEntry:
+    """Report one input into ``folder``: executed notebook, HTML and the run's results.
+
+    Parameters
+    ----------
+    input_path : path
+        The point cloud.
+    folder : path
+        Created if missing.
+    parameters : dict, optional
+        Notebook parameters besides ``input_path`` and ``out_dir`` (``flow``,
+        ``plant_height``, ``scale``, ``overrides``, ...).
+    """
+    from laiflow.io.atomic import atomic_write_text
+
+    src = Path(input_path)
+    folder = Path(folder)
+    entry = ReportEntry(input=str(src), name=folder.name, folder=folder)
+    if not src.is_file():
+        raise UsageError(f"report {src}: no such file; check the path")
+    folder.mkdir(parents=True, exist_ok=True)
+    nb_path = Path(notebook) if notebook else report_notebook()
+    params = {"input_path": str(src.resolve()), "out_dir": str(folder.resolve()), **(parameters or {})}
+    nb = execute_notebook(nb_path, folder / "report.ipynb", params, label=src.name, cwd=folder,
+                          kernel_name=kernel_name)
+    atomic_write_text(folder / "report.html", notebook_html(nb))
+    entry.html, entry.notebook = folder / "report.html", folder / "report.ipynb"
+    if (folder / "result.json").is_file():
+        entry.numbers = _numbers(folder / "result.json")
+    return entry
+
+
+def _names(inputs: Sequence[str | os.PathLike[str]]) -> list[str]:
+    """Folder names from input stems, made unique (``plot``, ``plot-2``, ...)."""
+    seen: dict[str, int] = {}
+    out = []
+    for p in inputs:
+        stem = Path(p).name.split(".")[0] or "input"
+        seen[stem] = seen.get(stem, 0) + 1
+        out.append(stem if seen[stem] == 1 else f"{stem}-{seen[stem]}")
+    return out
+
+
+def make_reports(
+    inputs: Sequence[str | os.PathLike[str]],
+    out: str | os.PathLike[str],
+    *,
+    parameters: dict[str, Any] | None = None,
+    notebook: str | os.PathLike[str] | None = None,
+) -> tuple[list[ReportEntry], Path]:
+    """Report every input into ``out/<name>/`` and write ``out/index.html``.
+
+    A failing input is recorded (its error shows in the index) and the others go on;
+    a parameter the notebook lacks stops everything before any run.
+
+    Returns
+    -------
+    (list of ReportEntry, Path of index.html)
+    """
+    from laiflow.report.index import write_index
+
+    if not inputs:
+        raise UsageError("laiflow report needs at least one input point cloud")
+    nb_path = Path(notebook) if notebook else report_notebook()
+    check_parameters(nb_path, {"input_path": "", "out_dir": "", **(parameters or {})})
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    kernel = ensure_kernel()
+    entries = []
+    for src, name in zip(inputs, _names(inputs)):
+        folder = out / name
+        try:
+            entry = report_one(src, folder, parameters=parameters, notebook=nb_path, kernel_name=kernel)
+        except LaiflowError as exc:
+            logger.error("%s", exc)
+            entry = ReportEntry(input=str(src), name=name, folder=folder, error=str(exc).splitlines()[0])
+        entries.append(entry)
+        logger.info("report %s: %s", name, "done" if entry.ok else entry.error)
+    return entries, write_index(entries, out)
