@@ -76,15 +76,34 @@ def test_iter_las_chunks(tmp_path: Path, chunk: int) -> None:
     np.testing.assert_allclose(np.concatenate(chunks), truth["stored"], rtol=0, atol=1e-8)
 
 
+def test_corrupt_laz_chunk_table(tmp_path: Path) -> None:
+    """A damaged chunk count would make lazrs abort the whole process: refuse it first."""
+    path = tmp_path / "bad.laz"
+    make_las(path, np.random.default_rng(1), 200)
+    data = bytearray(path.read_bytes())
+    point_offset = int.from_bytes(data[96:100], "little")
+    table = int.from_bytes(data[point_offset : point_offset + 8], "little")
+    data[table + 4 : table + 8] = (1_241_513_984).to_bytes(4, "little")
+    path.write_bytes(bytes(data))
+    with pytest.raises(InputError, match="LAZ chunk table is corrupt"):
+        lio.read(path)
+    data[point_offset : point_offset + 8] = (10**9).to_bytes(8, "little")
+    path.write_bytes(bytes(data))
+    with pytest.raises(InputError, match="chunk table offset points outside the file"):
+        list(lio.iter_las_chunks(path, chunk_size=10))
+
+
 @pytest.mark.parametrize(
     ("mutate", "fragment"),
     [
-        (lambda b: b[:200], "not a readable LAS/LAZ file"),
-        (lambda b: b"LASF" + b"\x00" * 50, "not a readable LAS/LAZ file"),
-        (lambda b: b"NOTLAS" + b[6:], "not a readable LAS/LAZ file"),
-        (lambda b: b[: len(b) - 500], "not a readable LAS/LAZ file"),
+        (lambda b: b[:200], "header too short"),
+        (lambda b: b"LASF" + b"\x00" * 50, "header too short"),
+        (lambda b: b"NOTLAS" + b[6:], "no 'LASF' signature"),
+        (lambda b: b[: len(b) - 500], "LAS declares 300 points but the file holds only 288 (truncated?)"),
+        (lambda b: b[:100] + b"\xff\xff\x00\x00" + b[104:], "65535 VLRs that do not fit"),
+        (lambda b: b[:96] + (10**6).to_bytes(4, "little") + b[100:], "header sizes are inconsistent"),
     ],
-    ids=["header cut", "tiny", "bad signature", "points cut"],
+    ids=["header cut", "tiny", "bad signature", "points cut", "vlr count", "point offset"],
 )
 def test_corrupt_las(tmp_path: Path, mutate, fragment: str) -> None:  # type: ignore[no-untyped-def]
     path = tmp_path / "bad.las"

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from laiflow.cloud import Cloud
 from laiflow.errors import LaiflowError, UsageError
-from laiflow.io._common import check_file, fail
+from laiflow.io._common import check_file, describe, fail
 from laiflow.io.arrays import read_npy, read_npz, write_npz
 from laiflow.io.atomic import atomic_write, atomic_write_json, atomic_write_text
 from laiflow.io.e57 import read_e57
@@ -113,8 +113,7 @@ def read(path: str | os.PathLike[str], *, format: str | None = None) -> Cloud:  
         raise fail(path, "does not fit in memory; for LAS/LAZ use iter_las_chunks") from None
     except Exception as exc:  # a reader missed a damaged-file case: still one clear line
         logger.debug("reader for %s failed unexpectedly", fmt, exc_info=True)
-        detail = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
-        raise fail(path, f"cannot be read as {fmt.upper()} ({detail}); the file may be corrupt") from exc
+        raise fail(path, f"cannot be read as {fmt.upper()} ({describe(exc)}); the file may be corrupt") from exc
     logger.info("read %s: %d points (%s)", os.fspath(path), len(cloud), fmt)
     return cloud
 

@@ -27,6 +27,12 @@ def fail(path: str | os.PathLike[str], message: str) -> InputError:
     return InputError(" ".join(text.split()))
 
 
+def describe(exc: BaseException, *, limit: int = 120) -> str:
+    """First line of an exception's message (or its type name), for one-line errors."""
+    lines = str(exc).strip().splitlines()
+    return lines[0][:limit] if lines else type(exc).__name__
+
+
 def check_file(path: str | os.PathLike[str]) -> Path:
     """Return ``path`` as a :class:`Path` after checking it is a non-empty readable file."""
     p = Path(path)
@@ -197,6 +203,8 @@ def columns_to_cloud(
         xyz = _find_triple(lower, XYZ_NAMES)
     if xyz is None:
         raise fail(path, f"{fmt} has no x, y, z columns (found: {', '.join(columns) or 'none'})")
+    meta = dict(meta or {})
+    meta.setdefault("coord_dtype", np.result_type(*(np.asarray(columns[k]).dtype for k in xyz)).name)
     points = np.column_stack([np.asarray(columns[k], dtype=np.float64) for k in xyz])
     used = set(xyz)
     colors = None
@@ -225,12 +233,18 @@ def make_cloud(
     notes: list[str],
     meta: dict[str, Any] | None = None,
 ) -> Cloud:
-    """:meth:`Cloud.from_input` plus the reader facts; zero points is an :class:`InputError`."""
+    """:meth:`Cloud.from_input` plus the reader facts; zero points is an :class:`InputError`.
+
+    ``meta["coord_dtype"]`` records the stored type of the coordinates (float32 files
+    are quantised, see :func:`laiflow.cloud.coordinate_step`).
+    """
+    coord_dtype = np.asarray(points).dtype.name
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
         raise fail(path, f"{fmt} file holds no points")
     info = dict(meta or {})
     info["format"] = fmt
+    info.setdefault("coord_dtype", coord_dtype)
     info["notes"] = list(notes)
     cloud = Cloud.from_input(
         points, colors=colors, normals=normals, fields=fields, source=os.fspath(path), meta=info

@@ -11,12 +11,11 @@ from __future__ import annotations
 
 import logging
 import os
-import zipfile
 
 import numpy as np
 
 from laiflow.cloud import Cloud
-from laiflow.io._common import check_file, colours_to_unit, columns_to_cloud, fail, make_cloud
+from laiflow.io._common import check_file, colours_to_unit, columns_to_cloud, describe, fail, make_cloud
 from laiflow.io._writers import cloud_columns
 from laiflow.io.atomic import atomic_write
 
@@ -44,9 +43,9 @@ def _load(path: str | os.PathLike[str], what: str):  # type: ignore[no-untyped-d
     except ValueError as exc:
         if "pickle" in str(exc).lower():
             raise fail(path, f"{what} holds Python objects (pickled); save plain numeric arrays") from None
-        raise fail(path, f"not a readable {what} file ({str(exc).splitlines()[0]})") from None
-    except (OSError, EOFError, zipfile.BadZipFile) as exc:
-        raise fail(path, f"not a readable {what} file ({exc}); it may be truncated") from None
+        raise fail(path, f"not a readable {what} file ({describe(exc)})") from None
+    except Exception as exc:  # numpy's header parser raises SyntaxError, TokenError, ...
+        raise fail(path, f"not a readable {what} file ({describe(exc)}); it may be truncated or corrupt") from None
 
 
 def read_npy(path: str | os.PathLike[str]) -> Cloud:
@@ -72,8 +71,8 @@ def read_npz(path: str | os.PathLike[str]) -> Cloud:
     try:
         with archive:
             arrays = {k: archive[k] for k in archive.files}
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
-        raise fail(path, f"NPZ archive is damaged ({str(exc).splitlines()[0]})") from None
+    except Exception as exc:  # zipfile, zlib and numpy's header parser raise many types
+        raise fail(path, f"NPZ archive is damaged ({describe(exc)})") from None
     key = next((k for k in _POINT_KEYS if k in arrays), None)
     if key is None:
         raise fail(path, f"NPZ has no 'points' or 'xyz' array (keys: {', '.join(arrays) or 'none'})")

@@ -8,7 +8,7 @@ import os
 import numpy as np
 
 from laiflow.cloud import Cloud
-from laiflow.io._common import check_file, colours_to_unit, fail, make_cloud
+from laiflow.io._common import check_file, colours_to_unit, describe, fail, make_cloud
 
 __all__ = ["read_e57"]
 
@@ -32,7 +32,7 @@ def read_e57(path: str | os.PathLike[str]) -> Cloud:
             for i in range(e57.scan_count)
         ]
     except Exception as exc:  # pye57 raises its own and libE57 errors
-        raise fail(path, f"not a readable E57 file ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from exc
+        raise fail(path, f"not a readable E57 file ({describe(exc)})") from exc
     if not scans:
         raise fail(path, "E57 file holds no scans")
 

@@ -133,6 +133,8 @@ def _read_compressed(path: str | os.PathLike[str], data: bytes, offset: int, dty
     csize, usize = (int(v) for v in np.frombuffer(data, "<u4", 2, offset))
     if usize != npts * dtype.itemsize:
         raise fail(path, f"binary_compressed PCD: {npts} points need {npts * dtype.itemsize} bytes but the data unpacks to {usize}")
+    if usize > 300 * max(csize, 1):  # LZF expands at most ~132x: the sizes are corrupt
+        raise fail(path, f"binary_compressed PCD sizes are corrupt ({csize} bytes cannot unpack to {usize})")
     comp = data[offset + 8 : offset + 8 + csize]
     if len(comp) < csize:
         raise fail(path, f"binary_compressed PCD is truncated ({len(comp)} of {csize} compressed bytes)")
