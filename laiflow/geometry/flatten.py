@@ -50,7 +50,7 @@ from scipy.spatial import Delaunay
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry.graph import as_points
 from laiflow.geometry.lattice import triangle_areas
-from laiflow.geometry.leafframe import LeafFrame, leaf_frame
+from laiflow.geometry.leafframe import LeafFrame, fit_leaf
 
 __all__ = ["Outline", "FlattenResult", "leaf_outline", "outline_edges", "flattened_area"]
 
@@ -282,8 +282,7 @@ def flattened_area(points: np.ndarray, *, midrib: np.ndarray | None = None, alph
     FlattenResult
     """
     pts = as_points(points)
-    fr = leaf_frame(pts, midrib=midrib, rng=rng)
-    lc = fr.coords(pts)
+    fr, lc = fit_leaf(pts, midrib=midrib, rng=rng)
     use = lc.inlier
     ol = leaf_outline(lc.s[use], lc.t[use], spacing=fr.spacing_m, alpha=alpha, holes=holes, frame=fr)
     diag = {

@@ -41,7 +41,7 @@ from scipy.spatial import cKDTree
 from laiflow.errors import InputError
 from laiflow.geometry.graph import as_points, geodesic_from, graph_components, neighbourhood_graph
 
-__all__ = ["LeafFrame", "LeafCoords", "leaf_frame", "robust_end", "band_edges"]
+__all__ = ["LeafFrame", "LeafCoords", "leaf_frame", "fit_leaf", "robust_end", "band_edges"]
 
 logger = logging.getLogger(__name__)
 
@@ -165,6 +165,7 @@ class LeafFrame:
         object.__setattr__(self, "_ds", ds)
         object.__setattr__(self, "_dc", sp(ds))
         object.__setattr__(self, "_dt", _unit(sp(ds, 1)))
+        object.__setattr__(self, "_tree", cKDTree(self._dc))
 
     def midrib(self, s: np.ndarray | None = None) -> np.ndarray:
         """(M, 3) midrib points at arc lengths ``s`` (default: 64 from base to tip)."""
@@ -198,7 +199,7 @@ class LeafFrame:
         """
         pts = np.asarray(points, float)
         ds, dc, dt = self._ds, self._dc, self._dt
-        _, j = cKDTree(dc).query(pts, workers=_workers(len(pts)))
+        _, j = self._tree.query(pts, workers=_workers(len(pts)))
         h = ds[1] - ds[0]
         best = ds[j] + np.sum((pts - dc[j]) * dt[j], axis=1)
         # refine on the polyline segment on the side the point lies
@@ -378,12 +379,12 @@ def _knots_from(points: np.ndarray, u: np.ndarray, k: int, *, stiffness: float =
     The Whittaker smoother (weights = bin counts, normalised to mean 1)
     penalises third differences with ``stiffness ** 6`` (a smoothing window
     of ``stiffness`` knots that barely shrinks a circular arc) and second
-    differences with ``0.01 stiffness ** 4`` (a window of ``stiffness / 3``
-    knots, so wide blades get straight midribs). It keeps the curve from
+    differences with ``0.16 stiffness ** 4`` (a window of ``0.6 stiffness``
+    knots, so wide blades such as discs get straight midribs). It keeps the curve from
     hooking toward a corner at the ends, the classic principal-curve end
-    bias. :func:`leaf_frame` sets ``stiffness`` to the leaf width in knots:
-    the midrib never bends more sharply than the blade is wide, where the
-    ``(s, t)`` chart would fold.
+    bias. :func:`leaf_frame` sets ``stiffness`` to the half width in knots:
+    the midrib does not bend more sharply than the blade is wide, where the
+    ``(s, t)`` chart would fold, and a circular droop is shrunk by < 0.01 %.
     """
     lo, hi = np.quantile(u, [0.005, 0.995])
     edges = np.linspace(lo, hi, k + 1)
@@ -396,7 +397,7 @@ def _knots_from(points: np.ndarray, u: np.ndarray, k: int, *, stiffness: float =
         return cen
     D2 = np.diff(np.eye(len(cen)), 2, axis=0)
     D3 = np.diff(D2, 1, axis=0)
-    pen = 0.01 * stiffness**4 * D2.T @ D2 + stiffness**6 * D3.T @ D3
+    pen = 0.16 * stiffness**4 * D2.T @ D2 + stiffness**6 * D3.T @ D3
     return np.linalg.solve(np.diag(w) + pen, w[:, None] * cen)
 
 
@@ -417,6 +418,12 @@ def _resample(poly: np.ndarray, k: int, extend: float) -> tuple[np.ndarray, np.n
 
 def leaf_frame(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots: int | None = None,
                iterations: int = 2, rng: np.random.Generator | int | None = 0) -> LeafFrame:
+    """Fit the leaf frame of one leaf; see :func:`fit_leaf` (which also returns the coordinates)."""
+    return fit_leaf(points, midrib=midrib, n_knots=n_knots, iterations=iterations, rng=rng)[0]
+
+
+def fit_leaf(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots: int | None = None,
+             iterations: int = 2, rng: np.random.Generator | int | None = 0) -> tuple[LeafFrame, LeafCoords]:
     """Fit the leaf frame of one leaf.
 
     Parameters
@@ -435,7 +442,9 @@ def leaf_frame(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots:
 
     Returns
     -------
-    LeafFrame
+    frame : LeafFrame
+    coords : LeafCoords
+        The points' coordinates in it (``frame.coords(points)``).
     """
     pts = as_points(points)
     if len(pts) < 12:
@@ -461,7 +470,7 @@ def leaf_frame(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots:
             break
         half_w = float(np.quantile(dist[core], 0.95))
         step = (np.quantile(s[core], 0.995) - np.quantile(s[core], 0.005)) / k
-        poly = _knots_from(pts[core], s[core], k, stiffness=2.0 * half_w / max(step, 1e-12))
+        poly = _knots_from(pts[core], s[core], k, stiffness=half_w / max(step, 1e-12))
         ext = 0.5 * (np.quantile(s[core], 0.995) - np.quantile(s[core], 0.005)) / k
         s_kn, cen = _resample(poly, k, ext)
     ends = np.array([robust_end(s[core], side=-1), robust_end(s[core], side=1)])
@@ -478,7 +487,7 @@ def leaf_frame(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots:
 
 
 def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndarray,
-                 cen: np.ndarray, ends: np.ndarray) -> LeafFrame:
+                 cen: np.ndarray, ends: np.ndarray) -> tuple[LeafFrame, LeafCoords]:
     """Across directions per knot, then the robust cross-section profile."""
     k = len(s_kn)
     zero = np.zeros((k, 3))
@@ -527,7 +536,7 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
     reg = np.kron(D1.T @ D1 + D2.T @ D2, np.eye(5)) + np.kron(np.eye(n_prof), np.diag([0, 0, 0, 1.0, 1.0]))
     wgt = core_o.astype(float)
     bf = bo
-    for _ in range(4):
+    for _ in range(3):
         # errors-in-variables: regress n on the feet of the points on the
         # current profile, not on their noisy b (which flattens a V fold)
         ph = _basis(bf)
@@ -559,6 +568,6 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
     d1 = cKDTree(st).query(st, k=2, workers=_workers(len(st)))[0][:, 1]
     spacing = float(np.median(d1[d1 > 0])) if np.any(d1 > 0) else 0.0
     fr = LeafFrame(s_kn, cen, B, N, s_prof, prof, *ends, spacing, sig_h)
-    lc = fr.coords(pts)
+    lc = fr.coords(pts)  # does not depend on base_s / tip_s
     base, tip = robust_end(lc.s[lc.inlier], side=-1), robust_end(lc.s[lc.inlier], side=1)
-    return LeafFrame(s_kn, cen, B, N, s_prof, prof, base, tip, spacing, sig_h)
+    return LeafFrame(s_kn, cen, B, N, s_prof, prof, base, tip, spacing, sig_h), lc

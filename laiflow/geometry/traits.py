@@ -26,7 +26,7 @@ import numpy as np
 from laiflow.errors import UsageError
 from laiflow.geometry.flatten import leaf_outline, outline_edges
 from laiflow.geometry.graph import as_points, check_up
-from laiflow.geometry.leafframe import leaf_frame
+from laiflow.geometry.leafframe import fit_leaf
 
 __all__ = ["LeafTraits", "leaf_traits", "allometric_area", "BASE_FRACTION"]
 
@@ -85,14 +85,12 @@ def leaf_traits(points: np.ndarray, *, midrib: np.ndarray | None = None,
     """
     pts = as_points(points)
     up_v = check_up(np.asarray(up, dtype=float))
-    fr = leaf_frame(pts, midrib=midrib, rng=rng)
+    fr, lc = fit_leaf(pts, midrib=midrib, rng=rng)
     s_mid = np.linspace(fr.base_s, fr.tip_s, 256)
     line = fr.to_world(s_mid, np.zeros_like(s_mid))
-    length = float(np.linalg.norm(np.diff(line, axis=0), axis=1).sum())
     k = max(int(round(BASE_FRACTION * (len(s_mid) - 1))), 1)
     chord = line[k] - line[0]
     incl = float(np.degrees(np.arccos(np.clip(chord @ up_v / max(np.linalg.norm(chord), 1e-300), -1, 1))))
-    lc = fr.coords(pts)
     use = lc.inlier
     ol = leaf_outline(lc.s[use], lc.t[use], spacing=fr.spacing_m, frame=fr)
     step = 0.5 * fr.spacing_m
@@ -105,6 +103,7 @@ def leaf_traits(points: np.ndarray, *, midrib: np.ndarray | None = None,
     raw = np.where(ok, right - left, 0.0)
     smooth = _moving_mean(raw, ok, max(int(round(0.25 * raw.max() / step)), 1))
     width = _peak(raw, ok, smooth, sq)
+    length = float(np.linalg.norm(np.diff(line, axis=0), axis=1).sum())
     logger.debug("leaf traits: L %.4g m, W %.4g m, inclination %.1f deg", length, width, incl)
     return LeafTraits(length, width, incl, len(pts), sq, smooth)
 
@@ -138,5 +137,26 @@ def _peak(raw: np.ndarray, ok: np.ndarray, smooth: np.ndarray, s: np.ndarray) ->
     c2, c1, c0 = np.polyfit(x, y, 2)
     if c2 < 0 and x.min() <= -c1 / (2 * c2) <= x.max():
         return float(c0 - c1 * c1 / (4 * c2))
-    xs = np.array([x.min(), x.max()])
-    return float(np.max(c0 + c1 * xs + c2 * xs * xs))
+    return float(y.mean())  # flat (or dished) top: its mean width
+
+
+def allometric_area(length_m: float | np.ndarray, max_width_m: float | np.ndarray, k: float = 0.75
+                    ) -> float | np.ndarray:
+    """The manual leaf-area formula ``L x W x k`` (Zermas et al. 2017, Section IV-A).
+
+    Parameters
+    ----------
+    length_m, max_width_m : float or ndarray of float
+        Leaf length (stem to tip) and maximum width, metres.
+    k : float
+        Shape factor (0.75 for maize, after Montgomery 1911).
+
+    Returns
+    -------
+    float or ndarray of float
+        Area, square metres (an array when either input is one).
+    """
+    if not k > 0:
+        raise UsageError(f"allometric factor k must be positive, got {k}; maize uses 0.75")
+    area = np.asarray(length_m, dtype=float) * np.asarray(max_width_m, dtype=float) * float(k)
+    return area if area.ndim else float(area)

@@ -39,6 +39,8 @@ __all__ = [
     "folded_strip",
     "holed_strip",
     "maize_blade",
+    "SUITE",
+    "make_primitive",
 ]
 
 logger = logging.getLogger(__name__)
@@ -320,3 +322,33 @@ def maize_blade(params: LeafParams | None = None, *, n_points: int = 3000,
     midrib = grid[:, n_v // 2]
     return LeafSample(pts, truth["area_m2"], truth["area_m2"], mask, midrib,
                       truth["midrib_length_m"], truth["max_width_m"], "maize_blade")
+
+
+#: The standard primitives (defaults of each function) by name, for tests and benchmarks.
+SUITE: dict[str, Callable[..., LeafSample]] = {
+    "flat": flat_strip,
+    "disc": disc,
+    "bent": bent_strip,
+    "folded": folded_strip,
+    "holes": holed_strip,
+    "maize": maize_blade,
+}
+
+
+def make_primitive(name: str, seed: int, *, noise_normal_m: float = 0.003, outlier_fraction: float = 0.02,
+                   **options: object) -> LeafSample:
+    """One primitive of :data:`SUITE` with its default shape and realistic artefacts.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`SUITE`.
+    seed : int
+    noise_normal_m, outlier_fraction : float
+        Thickness noise (default 3 mm) and floaters (default 2 %).
+    **options
+        Passed to the primitive (shape or other artefacts).
+    """
+    if name not in SUITE:
+        raise ValueError(f"unknown primitive {name!r}; pick one of {sorted(SUITE)}")
+    return SUITE[name](noise_normal_m=noise_normal_m, outlier_fraction=outlier_fraction, rng=seed, **options)

@@ -1,0 +1,178 @@
+"""Leaf frame (s, t, h), outline estimators and the flattened-Delaunay area."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from laiflow.errors import InputError, UsageError
+from laiflow.geometry.flatten import flattened_area, leaf_outline, outline_edges
+from laiflow.geometry.leafframe import band_edges, fit_leaf, leaf_frame, robust_end
+from laiflow.synth import primitives as P
+from laiflow.synth.leaf import LeafParams
+
+NOISE = 0.003
+FLOATERS = 0.02
+
+NAMES = list(P.SUITE) + ["maize_rays"]
+
+
+@lru_cache(maxsize=None)
+def leaf(name: str, seed: int) -> P.LeafSample:
+    if name == "maize_rays":  # MVS-like depth noise along viewing rays, a wider twisted blade
+        return P.make_primitive("maize", seed, noise_normal_m=0.0, noise_along_rays_m=NOISE,
+                                params=LeafParams(length_m=0.8, max_width_m=0.08, twist_deg=60))
+    return P.make_primitive(name, seed, noise_normal_m=NOISE, outlier_fraction=FLOATERS)
+
+
+# --- leaf frame ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_frame_coordinates_on_a_bent_strip(seed):
+    R, L, W = 0.2, 0.5, 0.08
+    lf = P.bent_strip(L, W, radius_m=R, noise_normal_m=0.002, rng=seed)
+    fr, lc = fit_leaf(lf.points)
+    x, y, z = lf.points.T
+    u = R * np.arctan2(x, z + R)  # true arc length along the strip
+    s = lc.s if np.corrcoef(lc.s, u)[0, 1] > 0 else fr.base_s + fr.tip_s - lc.s
+    slope, icpt = np.polyfit(u, s, 1)
+    assert slope == pytest.approx(1.0, abs=5e-3)  # arc length, not chord or projection
+    assert np.std(s - (slope * u + icpt)) < 1e-3
+    k, c0 = np.polyfit(np.abs(y), np.abs(lc.t), 1)  # across, along the surface
+    assert k == pytest.approx(1.0, abs=0.01) and np.std(np.abs(lc.t) - k * np.abs(y) - c0) < 1.5e-3
+    h_true = R - np.hypot(x, z + R)
+    assert np.corrcoef(np.abs(lc.h), np.abs(h_true))[0, 1] > 0.95
+    assert fr.sigma_h_m == pytest.approx(0.002, rel=0.15)
+    assert fr.length_m == pytest.approx(L, rel=5e-3)
+
+
+def test_frame_t_is_measured_along_a_v_fold():
+    lf = P.folded_strip(0.4, 0.1, fold_deg=35, noise_normal_m=0.002, rng=3)
+    _, lc = fit_leaf(lf.points)
+    v = np.abs(lf.points[:, 1]) / np.cos(np.radians(35))
+    # measured 0.98-0.99: the crease is slightly rounded by the fit (not cos(35) = 0.82)
+    assert np.polyfit(v, np.abs(lc.t), 1)[0] == pytest.approx(1.0, abs=0.025)
+
+
+def test_frame_to_world_round_trip_and_midrib_hint():
+    lf = leaf("maize", 0)
+    fr, lc = fit_leaf(lf.points, midrib=lf.midrib)
+    on = fr.to_world(lc.s, lc.t)
+    again = fr.coords(on)
+    ok = lc.inlier
+    assert np.allclose(again.s[ok], lc.s[ok], atol=1e-4) and np.allclose(again.t[ok], lc.t[ok], atol=1e-4)
+    assert np.abs(again.h[ok]).max() < 1e-4
+    # the hint fixes the base: the frame's base is the blade's collar
+    assert np.linalg.norm(fr.midrib()[0] - lf.midrib[0]) < 0.01
+    assert fr.length_m == pytest.approx(lf.length_m, rel=0.03)  # a pointed tip is known to ~1/sqrt(n)
+
+
+def test_frame_errors():
+    with pytest.raises(InputError, match="at least 12"):
+        leaf_frame(np.zeros((5, 3)))
+    with pytest.raises(InputError, match="NaN"):
+        leaf_frame(np.full((20, 3), np.nan))
+
+
+def test_robust_end_blunt_with_floaters():
+    for seed in range(5):
+        x = np.random.default_rng(seed).random(3000)
+        x = np.concatenate([x, [1.02, 1.05]])  # two floaters past the end
+        assert robust_end(x) == pytest.approx(1.0, abs=0.008)
+        assert robust_end(x, side=-1) == pytest.approx(0.0, abs=0.008)
+
+
+def test_robust_end_pointed_beats_the_sample_maximum():
+    # density 2 (1 - x): a tip tapering linearly; its last point sits ~1/sqrt(n) short
+    ends, maxima = [], []
+    for seed in range(12):
+        x = 1.0 - np.sqrt(1.0 - np.random.default_rng(seed).random(3000))
+        ends.append(robust_end(x))
+        maxima.append(x.max())
+    assert abs(np.mean(ends) - 1.0) < 0.5 * abs(np.mean(maxima) - 1.0)
+    assert np.max(np.abs(np.array(ends) - 1.0)) < 0.045
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_band_edges_unbiased_and_blind_to_central_holes(seed):
+    gen = np.random.default_rng(seed)
+    s = gen.uniform(0, 1, 40000)
+    t = gen.uniform(-0.3, 0.5, 40000)
+    hole = (np.abs(t - 0.1) < 0.15)  # a gap in the middle of every band
+    left, right, cnt = band_edges(s[~hole], t[~hole], np.linspace(0, 1, 11))
+    assert np.allclose(left.mean(), -0.3, atol=4e-3) and np.allclose(right.mean(), 0.5, atol=4e-3)
+    # the plain quantile span would be pushed out by the gap: 2 IQR = 1.1 here, not 0.8
+    assert cnt.sum() == (~hole).sum()
+
+
+# --- outline and flattened area --------------------------------------------------
+
+
+@pytest.mark.parametrize("shape", ["rect", "disc"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_half_cell_correction_on_uniform_samples(shape, seed):
+    gen = np.random.default_rng(seed)
+    if shape == "rect":
+        st2 = gen.uniform([0, -0.04], [0.5, 0.04], (3000, 2))
+        true = 0.04
+    else:
+        r, th = 0.1 * np.sqrt(gen.random(3000)), gen.uniform(0, 2 * np.pi, 3000)
+        st2 = np.column_stack([r * np.cos(th), r * np.sin(th)])
+        true = np.pi * 0.01
+    from laiflow.geometry.spacing import point_spacing
+
+    sp = point_spacing(np.column_stack([st2, np.zeros(len(st2))]))
+    ol = leaf_outline(st2[:, 0], st2[:, 1], spacing=sp)
+    assert ol.triangle_area_m2 < 0.98 * true  # the uncorrected triangle sum misses the rim
+    assert ol.area_m2 == pytest.approx(true, rel=0.012)
+    left, right = outline_edges(ol, np.array([0.0 if shape == "disc" else 0.25]))
+    assert right[0] - left[0] == pytest.approx(0.2 if shape == "disc" else 0.08, rel=0.03)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_flattened_within_3_percent(name, seed):
+    lf = leaf(name, seed)
+    res = flattened_area(lf.points)
+    assert res.area_m2 == pytest.approx(lf.area_filled_m2, rel=0.03)
+    assert res.diagnostics["n_used"] <= len(lf.points)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_flattened_keeps_real_holes(seed):
+    lf = leaf("holes", seed)
+    res = flattened_area(lf.points, holes="keep")
+    assert res.area_m2 == pytest.approx(lf.area_m2, rel=0.03)
+    filled = flattened_area(lf.points)
+    assert filled.area_m2 - res.area_m2 == pytest.approx(lf.area_filled_m2 - lf.area_m2, rel=0.15)
+
+
+def test_flattening_is_not_area_preserving_on_a_twisted_leaf():
+    # 3-D triangle areas are used because the unrolled plane loses the stretch of twist and droop
+    lf = P.maize_blade(LeafParams(twist_deg=180, theta_tip_deg=150, max_width_m=0.1))
+    res = flattened_area(lf.points)
+    assert res.area_m2 == pytest.approx(lf.area_m2, rel=0.03)
+    assert res.area_m2 > res.area_2d_m2
+
+
+@settings(max_examples=5, deadline=None)
+@given(seed=st.integers(0, 10**6), shift=st.floats(-100.0, 100.0))
+def test_flattened_rotation_translation_invariant(seed, shift):
+    lf = leaf("bent", 2)
+    rot = Rotation.random(random_state=seed).as_matrix()
+    moved = lf.points @ rot.T + shift
+    assert flattened_area(moved).area_m2 == pytest.approx(flattened_area(lf.points).area_m2, rel=5e-3)
+
+
+def test_flattened_scale_equivariant_and_errors():
+    pts = leaf("maize", 1).points
+    base = flattened_area(pts).area_m2
+    assert flattened_area(pts * 100.0).area_m2 == pytest.approx(base * 1e4, rel=1e-6)
+    with pytest.raises(UsageError, match="holes"):
+        flattened_area(pts, holes="sometimes")

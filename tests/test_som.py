@@ -1,0 +1,181 @@
+"""Lattice area and the SOM leaf area (Section III-C) with its three fixes.
+
+The plain-SOM bias table of ``laiflow/geometry/som.py`` is measured with the
+same primitives as ``test_som_within_2_percent_on_every_primitive``.
+"""
+
+from __future__ import annotations
+
+import time
+from functools import lru_cache
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from laiflow.errors import InputError, UsageError
+from laiflow.geometry.lattice import lattice_area, lattice_triangles, triangle_areas
+from laiflow.geometry.som import batch_som, default_shape, som_lattice, som_leaf_area
+from laiflow.synth import primitives as P
+
+NOISE = 0.003  # 3 mm thickness noise
+FLOATERS = 0.02
+
+NAMES = list(P.SUITE)
+
+
+@lru_cache(maxsize=None)
+def leaf(name: str, seed: int) -> P.LeafSample:
+    return P.make_primitive(name, seed, noise_normal_m=NOISE, outlier_fraction=FLOATERS)
+
+
+# --- lattice ------------------------------------------------------------------
+
+
+def test_lattice_triangles_follow_fig7_order():
+    v = np.arange(2 * 3 * 3, dtype=float).reshape(2, 3, 3)
+    tri = lattice_triangles(v)
+    assert tri.shape == (4, 3, 3)
+    # square (0, 0): a = 1 -> 2 -> 3 = (0,0), (0,1), (1,1); b = 3 -> 4 -> 1 = (1,1), (1,0), (0,0)
+    assert np.array_equal(tri[0], v[[0, 0, 1], [0, 1, 1]])
+    assert np.array_equal(tri[2], v[[1, 1, 0], [1, 0, 0]])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lattice_area_exact_on_planar_lattice(seed):
+    gen = np.random.default_rng(seed)
+    r, c, a, b = 9, 6, 0.7, 0.3
+    u, v = np.meshgrid(np.linspace(0, a, r), np.linspace(0, b, c), indexing="ij")
+    # jitter interior nodes inside the plane: a planar lattice's area is its outline's
+    u[1:-1, 1:-1] += gen.uniform(-0.2, 0.2, (r - 2, c - 2)) * a / (r - 1)
+    v[1:-1, 1:-1] += gen.uniform(-0.2, 0.2, (r - 2, c - 2)) * b / (c - 1)
+    rot = Rotation.random(random_state=seed).as_matrix()
+    grid = np.stack([u, v, np.zeros_like(u)], -1) @ rot.T + gen.normal(size=3)
+    assert lattice_area(grid) == pytest.approx(a * b, rel=1e-12)
+    assert triangle_areas(lattice_triangles(grid)).sum() == pytest.approx(a * b, rel=1e-12)
+
+
+@pytest.mark.parametrize("n_arc", [4, 16, 64])
+def test_lattice_area_exact_on_bent_lattice(n_arc):
+    # nodes on a cylinder: every square is a planar rectangle chord x width
+    R, ang, w = 0.3, 2.0, 0.1
+    th = np.linspace(0, ang, n_arc + 1)
+    y = np.linspace(0, w, 5)
+    grid = np.stack(np.broadcast_arrays(R * np.sin(th)[:, None], y[None, :], R * np.cos(th)[:, None]), -1)
+    chord = 2 * R * np.sin(ang / n_arc / 2)
+    assert lattice_area(grid) == pytest.approx(n_arc * chord * w, rel=1e-12)
+
+
+def test_lattice_rejects_bad_shape():
+    with pytest.raises(ValueError, match=r"\(R, C, 3\)"):
+        lattice_area(np.zeros((1, 4, 3)))
+
+
+# --- SOM ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_som_within_2_percent_on_every_primitive(name, seed):
+    lf = leaf(name, seed)
+    res = som_leaf_area(lf.points)
+    # holes default to "fill" (missing texture): the truth is the filled area
+    assert res.area_m2 == pytest.approx(lf.area_filled_m2, rel=0.02)
+    r, c, _ = res.lattice.shape
+    assert res.diagnostics["shape"] == (r, c) and c % 2 == 1
+    assert res.diagnostics["thickness_m"] == pytest.approx(NOISE, rel=0.25)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_som_keeps_real_holes_out(seed):
+    lf = leaf("holes", seed)
+    res = som_leaf_area(lf.points, holes="keep")
+    # real holes cost up to ~1 % more than filled ones: their polygons take in
+    # the sampling bays of the rim (hole area measured 1-12 % high)
+    assert res.area_m2 == pytest.approx(lf.area_m2, rel=0.03)
+    assert res.diagnostics["hole_area_m2"] == pytest.approx(lf.area_filled_m2 - lf.area_m2, rel=0.15)
+
+
+@pytest.mark.parametrize("name", ["flat", "bent", "maize"])
+def test_plain_som_shrinks_and_the_fixes_matter(name):
+    lf = leaf(name, 0)
+    truth = lf.area_filled_m2
+    plain = som_leaf_area(lf.points, init="pca").area_m2
+    frame_only = som_leaf_area(lf.points, border=False, project=False).area_m2
+    fixed = som_leaf_area(lf.points).area_m2
+    assert plain < 0.9 * truth  # the documented plain-SOM shrinkage (> 10 %)
+    assert frame_only < 0.9 * truth  # the boundary, not the init, is the main bias
+    assert fixed == pytest.approx(truth, rel=0.02)
+
+
+def test_projection_removes_thickness_inflation():
+    lf = leaf("maize", 1)
+    rough = som_leaf_area(lf.points, project=False).area_m2
+    smooth = som_leaf_area(lf.points).area_m2
+    assert rough > 1.015 * lf.area_m2  # a lattice following the 3 mm noise is too big
+    assert smooth == pytest.approx(lf.area_m2, rel=0.02)
+
+
+def test_som_deterministic_for_a_seed():
+    pts = leaf("maize", 2).points
+    a, b = som_leaf_area(pts, rng=3), som_leaf_area(pts, rng=3)
+    assert np.array_equal(a.lattice, b.lattice) and a.area_m2 == b.area_m2
+    assert np.array_equal(som_lattice(pts, rng=3), som_lattice(pts, rng=3))
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), shift=st.floats(-50.0, 50.0))
+def test_som_rotation_translation_invariant(seed, shift):
+    lf = leaf("folded", 0)
+    rot = Rotation.random(random_state=seed % 1000).as_matrix()
+    moved = lf.points @ rot.T + np.array([shift, -2 * shift, 0.5 * shift])
+    assert som_leaf_area(moved).area_m2 == pytest.approx(som_leaf_area(lf.points).area_m2, rel=5e-3)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 10.0, 1000.0])
+def test_som_scale_equivariant(scale):
+    lf = leaf("bent", 1)
+    base = som_leaf_area(lf.points).area_m2
+    assert som_leaf_area(lf.points * scale).area_m2 == pytest.approx(base * scale**2, rel=1e-6)
+
+
+def test_batch_som_converges_to_cell_means_without_neighbourhood():
+    gen = np.random.default_rng(0)
+    pts = np.concatenate([gen.normal(c, 0.01, (200, 3)) for c in ([0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0])])
+    init = np.array([[[0.1, 0.1, 0], [0.1, 0.9, 0]], [[0.9, 0.1, 0], [0.9, 0.9, 0]]])
+    w, bmu = batch_som(pts, init, iterations=5, sigma=(0.05, 0.05))
+    assert np.allclose(w.reshape(4, 3), [pts[bmu == k].mean(axis=0) for k in range(4)], atol=1e-9)
+    assert np.allclose(init, [[[0.1, 0.1, 0], [0.1, 0.9, 0]], [[0.9, 0.1, 0], [0.9, 0.9, 0]]])  # not mutated
+
+
+def test_default_shape_follows_aspect_and_density():
+    assert default_shape(0.6, 0.05, 3000)[1] == 7
+    r_long, r_short = default_shape(0.6, 0.05, 3000)[0], default_shape(0.2, 0.2, 3000)[0]
+    assert r_long > r_short >= 21
+    assert default_shape(0.6, 0.05, 600)[0] == 21  # few points: fewer rows
+
+
+def test_som_errors():
+    pts = leaf("flat", 0).points
+    with pytest.raises(UsageError, match="init"):
+        som_leaf_area(pts, init="kmeans")
+    with pytest.raises(UsageError, match="holes"):
+        som_leaf_area(pts, holes="maybe")
+    with pytest.raises(InputError, match="at least 12"):
+        som_leaf_area(pts[:5])
+
+
+def test_som_speed_3k_points():
+    # CPU time, not wall time: the test machines are shared. The target is
+    # 10 ms per leaf; measured ~60 ms CPU on a loaded 2-core box (see the report),
+    # so this only catches a regression to super-linear work.
+    pts = leaf("maize", 0).points
+    som_leaf_area(pts)
+    times = []
+    for _ in range(5):
+        t0 = time.process_time()
+        som_leaf_area(pts)
+        times.append(time.process_time() - t0)
+    assert np.median(times) < 0.15

@@ -1,0 +1,86 @@
+"""Leaf traits: length, maximum width, base inclination; allometric area."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from laiflow.errors import UsageError
+from laiflow.geometry.traits import allometric_area, leaf_traits
+from laiflow.synth import primitives as P
+from laiflow.synth.leaf import LeafParams
+
+MAKERS = {
+    "flat": lambda seed: P.flat_strip(0.5, 0.08, noise_normal_m=0.003, outlier_fraction=0.02, rng=seed),
+    "bent": lambda seed: P.bent_strip(0.6, 0.06, radius_m=0.25, noise_normal_m=0.003,
+                                      outlier_fraction=0.02, rng=seed),
+    "folded": lambda seed: P.folded_strip(0.4, 0.1, fold_deg=30, noise_normal_m=0.003,
+                                          outlier_fraction=0.02, rng=seed),
+    "disc": lambda seed: P.disc(0.1, noise_normal_m=0.003, outlier_fraction=0.02, rng=seed),
+    "maize": lambda seed: P.maize_blade(LeafParams(length_m=0.7, max_width_m=0.07), noise_normal_m=0.003,
+                                        rng=seed),
+}
+
+
+@lru_cache(maxsize=None)
+def leaf(name: str, seed: int) -> P.LeafSample:
+    return MAKERS[name](seed)
+
+
+@pytest.mark.parametrize("name", list(MAKERS))
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_length_and_width_within_2_percent(name, seed):
+    lf = leaf(name, seed)
+    tr = leaf_traits(lf.points, midrib=lf.midrib)
+    # a pointed tip is located from its last few points: ~1/sqrt(n) of the length
+    assert tr.length_m == pytest.approx(lf.length_m, rel=0.03 if name == "maize" else 0.02)
+    assert tr.max_width_m == pytest.approx(lf.max_width_m, rel=0.02)
+    assert tr.n_points == len(lf.points)
+    assert tr.width_m.shape == tr.width_s_m.shape and tr.width_m.max() <= 1.1 * lf.max_width_m
+
+
+@pytest.mark.parametrize("theta0", [15.0, 35.0, 60.0])
+def test_base_inclination_from_vertical(theta0):
+    p = LeafParams(theta0_deg=theta0, theta_tip_deg=130.0, azimuth_deg=40.0)
+    lf = P.maize_blade(p, noise_normal_m=0.002, rng=int(theta0))
+    tr = leaf_traits(lf.points)  # no hint: the broad end is the base
+    # the first 12 % of a droop theta0 + (tip - theta0) u^2 bends by < 1 degree
+    assert tr.inclination_deg == pytest.approx(theta0, abs=1.5)
+    tilted = leaf_traits(lf.points, up=(0.0, 0.0, -1.0))
+    assert tilted.inclination_deg == pytest.approx(180.0 - tr.inclination_deg, abs=1e-6)
+
+
+def test_midrib_hint_fixes_the_base():
+    lf = leaf("flat", 0)  # a strip has no broad end: the hint decides
+    fwd = leaf_traits(lf.points, midrib=lf.midrib, up=(1.0, 0.0, 0.0))
+    back = leaf_traits(lf.points, midrib=lf.midrib[::-1], up=(1.0, 0.0, 0.0))
+    assert fwd.inclination_deg == pytest.approx(0.0, abs=3.0)
+    assert back.inclination_deg == pytest.approx(180.0, abs=3.0)
+
+
+@pytest.mark.parametrize("scale", [0.01, 1.0, 100.0])
+def test_traits_scale_equivariant(scale):
+    lf = leaf("maize", 0)
+    a, b = leaf_traits(lf.points), leaf_traits(lf.points * scale)
+    assert b.length_m == pytest.approx(a.length_m * scale, rel=1e-6)
+    assert b.max_width_m == pytest.approx(a.max_width_m * scale, rel=1e-6)
+    assert b.inclination_deg == pytest.approx(a.inclination_deg, abs=1e-6)
+
+
+def test_allometric_area():
+    assert allometric_area(0.8, 0.09) == pytest.approx(0.8 * 0.09 * 0.75)
+    assert allometric_area(0.8, 0.09, k=0.7) == pytest.approx(0.8 * 0.09 * 0.7)
+    got = allometric_area(np.array([0.5, 1.0]), np.array([0.1, 0.05]))
+    assert np.allclose(got, [0.0375, 0.0375])
+    # the maize blade's true area against the formula from its true L and W
+    lf = leaf("maize", 0)
+    assert allometric_area(lf.length_m, lf.max_width_m) == pytest.approx(lf.area_m2, rel=0.15)
+    with pytest.raises(UsageError, match="positive"):
+        allometric_area(1.0, 1.0, k=0.0)
+
+
+def test_bad_up_is_a_usage_error():
+    with pytest.raises(UsageError, match="up"):
+        leaf_traits(leaf("flat", 0).points, up=(0.0, 0.0, 0.0))
