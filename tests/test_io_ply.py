@@ -91,6 +91,7 @@ def test_ply_variants_round_trip(tmp_path: Path, encoding: str, ftype: str, seed
     assert cloud.fields["segment"].dtype == np.int32
     assert cloud.meta["format"] == "ply"
     assert cloud.meta["ply_encoding"] == encoding
+    assert cloud.meta["coord_dtype"] == np.dtype(ftype).name  # float32 files are quantised
     assert f"PLY has {len(faces)} face elements: using its {n} vertices only" in cloud.meta["notes"]
 
 
