@@ -137,3 +137,38 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def test_e57_scans_merged_with_a_stand_in_pye57(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The E57 adapter logic, with a stand-in for pye57 (not installed here)."""
+    import sys
+    import types
+
+    rng = np.random.default_rng(6)
+    scans = []
+    for n in (30, 45):
+        xyz = rng.normal(size=(n, 3)) + [7e5, 4e6, 10]
+        scans.append({"cartesianX": xyz[:, 0], "cartesianY": xyz[:, 1], "cartesianZ": xyz[:, 2],
+                      "colorRed": rng.integers(0, 256, n).astype(np.uint8),
+                      "colorGreen": rng.integers(0, 256, n).astype(np.uint8),
+                      "colorBlue": rng.integers(0, 256, n).astype(np.uint8), "intensity": rng.random(n)})  # fmt: skip
+
+    class FakeE57:
+        scan_count = len(scans)
+
+        def __init__(self, path: str) -> None:
+            self.path = path
+
+        def read_scan(self, i: int, **kwargs: bool) -> dict:
+            assert kwargs["transform"] and kwargs["ignore_missing_fields"]
+            return scans[i]
+
+    monkeypatch.setitem(sys.modules, "pye57", types.SimpleNamespace(E57=FakeE57))
+    path = tmp_path / "site.e57"
+    path.write_bytes(b"ASTM-E57")
+    cloud = lio.read(path)
+    expected = np.concatenate([np.column_stack([s["cartesianX"], s["cartesianY"], s["cartesianZ"]]) for s in scans])
+    np.testing.assert_allclose(cloud.input_points, expected, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(cloud.colors[:, 0], np.concatenate([s["colorRed"] for s in scans]) / 255, atol=1e-7)
+    np.testing.assert_array_equal(cloud.fields["intensity"], np.concatenate([s["intensity"] for s in scans]))
+    assert cloud.meta["format"] == "e57" and "E57 holds 2 scans: merged" in cloud.meta["notes"]
