@@ -63,7 +63,7 @@ def report_notebook() -> Path:
 
 
 def notebook_parameters(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Names and defaults of the ``parameters``-tagged cell of a notebook (papermill)."""
+    """Names and defaults (as source text, e.g. ``'"paper"'``) of a notebook's ``parameters`` cell."""
     import papermill
 
     return {name: info.get("default") for name, info in papermill.inspect_notebook(str(path)).items()}

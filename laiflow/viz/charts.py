@@ -14,7 +14,7 @@ from laiflow.viz.render import save_image
 __all__ = ["occupancy_figure", "plant_bar_chart", "match_plants"]
 
 PathLike = str | os.PathLike[str]
-TRUTH_COLOR = (0.45, 0.45, 0.45)
+TRUTH_COLOR = (0.42, 0.48, 0.62)
 EST_COLOR = CLASS_COLORS[2]
 
 
