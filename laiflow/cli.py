@@ -91,6 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
     f = sub.add_parser("flows", help="list the built-in flows")
     f.add_argument("--json", action="store_true")
 
+    from laiflow.batch.cli import add_batch_parser
+    from laiflow.report.cli import add_report_parser
+
+    add_batch_parser(sub)
+    add_report_parser(sub)
+
     v = sub.add_parser("validate", help="validate a flow without reading any data")
     v.add_argument("flow", help="built-in flow name or YAML path")
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="STAGE.PARAM=VALUE")
@@ -230,8 +236,22 @@ def _cmd_demo(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_batch(a: argparse.Namespace) -> int:
+    from laiflow.batch.cli import cmd_batch
+
+    return cmd_batch(a)
+
+
+def _cmd_report(a: argparse.Namespace) -> int:
+    from laiflow.report.cli import cmd_report
+
+    return cmd_report(a)
+
+
 COMMANDS = {
     "demo": _cmd_demo,
+    "batch": _cmd_batch,
+    "report": _cmd_report,
     "run": _cmd_run,
     "synth": _cmd_synth,
     "stages": _cmd_stages,
