@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -82,6 +82,9 @@ class FlowData:
     projected: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
     provided: set[str] = field(default_factory=lambda: {"cloud"})
+    #: Called in reverse order after the last stage (e.g. to carry labels of a downsampled
+    #: cloud back to every input row).
+    finalizers: list[Callable[["FlowData"], "FlowData"]] = field(default_factory=list)
 
     @property
     def spacing_m(self) -> float:

@@ -81,7 +81,12 @@ def run_flow(flow: Flow, cloud: Cloud, options: RunOptions | None = None) -> tup
         except Exception as exc:  # noqa: BLE001 - a stage's bug becomes one line
             log.debug("stage %s failed", fs.id, exc_info=True)
             raise StageFailure(f"{_where(fs)} failed: {type(exc).__name__}: {exc}") from exc
-        data = _check_output(fs, out if out is not None else data, n)
+        out = out if out is not None else data
+        if type(fs.stage).name.startswith("voxel.") and isinstance(out, FlowData):
+            n = len(out.cloud)  # voxel stages may work on a reduced cloud; finalizers restore it
+        data = _check_output(fs, out, n)
         data.provided.update(type(fs.stage).provides)
         timings[fs.id] = round(time.perf_counter() - t0, 4)
+    for finish in reversed(data.finalizers):
+        data = finish(data)
     return data, ctx, timings

@@ -118,6 +118,8 @@ class VoxelDownsample(Stage):
             "n_voxels": len(reduced),
         }
         data.cloud = reduced
+        if restore_full_cloud not in data.finalizers:
+            data.finalizers.append(restore_full_cloud)
         data.spacing = None  # later stages measure the spacing of the cloud they work on
         ctx.info("voxel %.4g units: %d -> %d points", size, len(cloud), len(reduced))
         return data
