@@ -122,13 +122,15 @@ def scene(seed: int, n_soil: int = 12000, per_plant: int = 2500) -> np.ndarray:
 
 
 def run_stages(stages, cloud: Cloud, options: RunOptions) -> FlowData:
-    """What laiflow.flow.runner does, plus the proposed finishing hook."""
+    """What laiflow.flow.runner does: the stages, then the finalizers they registered."""
     ctx = RunContext(options=options)
     data = FlowData(cloud=cloud)
     for s in stages:
         ctx.stage_id = s.id
         data = s.run(data, ctx)
-    return restore_full_cloud(data)
+    for finish in reversed(data.finalizers):
+        data = finish(data)
+    return data
 
 
 PLAIN = [RansacPlane(), StatisticalOutlier(), PlantHeight(), Euclidean()]
@@ -190,3 +192,25 @@ def test_small_cloud_untouched_and_two_stages_compose():
     first = voxel_downsample(pts, voxel_size=0.1, representative="nearest")
     second = voxel_downsample(first.points, voxel_size=0.25)
     np.testing.assert_array_equal(out.cloud.cls, (np.arange(len(small)) % 5)[second.inverse[first.inverse]])
+
+
+def test_through_laiflow_run_every_input_row_is_labelled(tmp_path):
+    from laiflow.api import run
+    from laiflow.io import read, write
+
+    pts = scene(21)
+    path = tmp_path / "plot.ply"
+    write(Cloud(points=pts), path)
+    flow = tmp_path / "flow.yaml"
+    flow.write_text(
+        "laiflow: 1\nname: vox\nstages:\n  - {type: voxel.downsample, size_spacing: 2.5}\n"
+        "  - type: ground.ransac_plane\n  - type: denoise.statistical_outlier\n"
+        "  - type: scale.plant_height\n  - type: cluster.euclidean\n", encoding="utf-8")
+    result = run(path, str(flow), scale=1.0, progress=False)
+    assert len(result.cloud) == len(pts) and sum(result.data["point_classes"].values()) == len(pts)
+    ground = result.cloud.cls == PointClass.GROUND
+    assert (ground == (np.abs(pts[:, 2]) < 0.01)).mean() > 0.97
+    result.write(tmp_path / "out")
+    back = read(tmp_path / "out" / "segmented.ply")
+    assert len(back) == len(pts)
+    np.testing.assert_allclose(back.points + back.offset, pts, atol=1e-9)

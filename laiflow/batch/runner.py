@@ -92,6 +92,19 @@ def _flow_for_workers(flow: Any) -> Any:
 
 
 @contextlib.contextmanager
+def _dask_log_level() -> Iterator[None]:
+    """Dask's own INFO chatter (workers starting, closing) hidden unless laiflow logs at DEBUG."""
+    dask_log = logging.getLogger("distributed")
+    before = dask_log.level
+    if not logging.getLogger("laiflow").isEnabledFor(logging.DEBUG):
+        dask_log.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        dask_log.setLevel(before)
+
+
+@contextlib.contextmanager
 def _client(workers: int | None, scheduler: str | None, announce: Callable[[str], None]) -> Iterator[tuple[Any, int | None]]:
     """A distributed Client on a new LocalCluster or on the scheduler at ``scheduler``."""
     import dask
@@ -232,7 +245,7 @@ def run_batch(
     summary = BatchSummary(out_dir, flow_obj.name, [InputOutcome(j.input, j.out_dir) for j in jobs])
     write_summary(summary)
     bar = BatchProgress(len(jobs), enabled=progress)
-    with _client(workers, scheduler, say) as (client, memory_limit):
+    with _dask_log_level(), _client(workers, scheduler, say) as (client, memory_limit):
         from distributed import as_completed
 
         summary.dashboard = _dashboard(client)

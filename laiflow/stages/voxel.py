@@ -2,8 +2,8 @@
 
 :class:`VoxelDownsample` replaces ``data.cloud`` by a downsampled cloud and keeps
 the full cloud and the row-to-voxel map in ``data.metrics[STATE_KEY]``;
-:func:`restore_full_cloud`, called once after the last stage, carries the labels
-back to every input row (:func:`laiflow.geometry.voxel.expand_labels`), so the
+:func:`restore_full_cloud`, registered in ``data.finalizers`` and so called by the
+runner after the last stage, carries the labels back to every input row (:func:`laiflow.geometry.voxel.expand_labels`), so the
 result still has one labelled row per input row.
 """
 
@@ -128,7 +128,7 @@ class VoxelDownsample(Stage):
 def restore_full_cloud(data: FlowData) -> FlowData:
     """Carry the labels of a downsampled run back to every input row.
 
-    Call once after the last stage (a no-op when no voxel stage ran). The cloud
+    Runs once after the last stage, as a finalizer (a no-op when no voxel stage ran). The cloud
     becomes the full input cloud labelled from its voxels; ``clusters`` is expanded
     the same way and leaf point counts are recounted on the full cloud. The
     metric products (ground plane, leaves, areas) are already in the shared frame.
