@@ -31,11 +31,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry.graph import as_points, check_up
 from laiflow.geometry.skeleton import ENDPOINT, Skeleton
-from laiflow.geometry.stems import trunk_nodes
+from laiflow.geometry.stems import stem_cylinder, trunk_nodes
 
 __all__ = [
     "KalmanModel",
@@ -338,11 +339,12 @@ def segment_leaves(
     if not (np.isfinite(spacing) and spacing > 0):
         raise UsageError(f"spacing must be positive, got {spacing}")
     m, ns = sk.n_nodes, sk.node_spacing
-    stem_nodes = (
+    trunk = (
         trunk_nodes(sk, up=u, max_tilt=max_stem_tilt, min_rise=min_stem_rise * ns)
         if find_stem
         else np.zeros(m, dtype=bool)
     )
+    stem_nodes = trunk.copy()
     deg = sk.degree
     starts = np.flatnonzero((deg == 1) & ~stem_nodes)
     mids = skf_midribs(sk, d_threshold=d_threshold, sigma=sigma, alpha=alpha, starts=starts, barrier=stem_nodes)
@@ -382,6 +384,8 @@ def segment_leaves(
     rows, labs = _contested_points(pts, sk, mids, owners, leaf_of_mid)
     leaf[rows] = labs
     stem = stem_nodes[sk.point_node]
+    if stem.any():
+        leaf, stem = _leaf_bases_off_the_stem(pts, sk, trunk, stem_nodes, leaf, stem, u)
     leaf[stem] = -1
     leaf, leaf_mid, node_leaf = _canonical_order(pts, u, leaf, leaf_mid, node_leaf)
     logger.debug("segment_leaves: %d nodes, %d trajectories, %d leaves", m, len(mids), len(leaf_mid))
@@ -392,6 +396,37 @@ def segment_leaves(
         node_leaf=node_leaf.astype(np.int32),
         stem_nodes=stem_nodes,
     )
+
+
+def _leaf_bases_off_the_stem(
+    pts: np.ndarray,
+    sk: Skeleton,
+    trunk: np.ndarray,
+    stem_nodes: np.ndarray,
+    leaf: np.ndarray,
+    stem: np.ndarray,
+    up: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points of stem nodes outside the stem cylinder join the nearest leaf point.
+
+    Stem nodes are level sets: where a leaf leaves the stem they hold its base
+    too. Only points within the stem cylinder (:func:`stem_cylinder`) stay
+    stem; the others take the leaf of the nearest leaf point within one bin
+    width (else they stay stem: the whorl's tip, no leaf near).
+    """
+    leaf, stem = leaf.copy(), stem.copy()
+    if not trunk.any():
+        return leaf, stem
+    wall = stem_cylinder(pts, sk, trunk, up=up, members=stem_nodes)
+    off = np.flatnonzero(stem & ~wall)
+    has = np.flatnonzero((leaf >= 0) & ~stem)
+    if not len(off) or not len(has):
+        return leaf, stem
+    d, j = cKDTree(pts[has]).query(pts[off], distance_upper_bound=sk.bin_width, workers=-1)
+    hit = np.isfinite(d)
+    leaf[off[hit]] = leaf[has[j[hit]]]
+    stem[off[hit]] = False
+    return leaf, stem
 
 
 def _orphan_leaves(

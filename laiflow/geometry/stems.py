@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 from laiflow.errors import UsageError
 from laiflow.geometry.graph import as_points, check_up, geodesic_from, neighbourhood_graph
 
-__all__ = ["Stem", "assign_plants", "find_stems", "stems_in_cluster", "trunk_nodes"]
+__all__ = ["Stem", "assign_plants", "find_stems", "stem_cylinder", "stems_in_cluster", "trunk_nodes"]
 
 logger = logging.getLogger(__name__)
 
@@ -151,6 +151,7 @@ def find_stems(
         rise = ch[-1][3] - ch[0][3] + dz
         if rise < min_length:
             continue
+        ch = _extend_down(ch, xy, h, level, low)
         foot_xy = ch[0][1]
         if any(np.linalg.norm(foot_xy - (s.foot @ np.stack([e1, e2], 1))) < sep for s in stems):
             continue
@@ -192,6 +193,34 @@ def _chain_sections(sections: list, *, link: float) -> list[list]:
     return chains
 
 
+def _extend_down(
+    chain: list, xy: np.ndarray, h: np.ndarray, level: np.ndarray, low: np.ndarray, *, min_points: int = 5
+) -> list:
+    """Follow a stem column down to the soil where leaf bases hide it from the section test.
+
+    Low on the stem, leaves leave it every few centimetres: a slab's 2D
+    cluster is then the stem ring plus leaf bases, too wide to be a section,
+    and the column found starts above them. Below its lowest section, the
+    points of each slab within 1.25 stem radii of the column's centre (the
+    median of the points there, so leaf bases pull it little) continue it,
+    down to the lowest slab, with at most one empty slab between.
+    """
+    ch = list(chain)
+    r = float(np.median([c[2] for c in ch]))
+    lv, miss = ch[0][0] - 1, 0
+    while lv >= 0 and miss < 2:
+        idx = np.flatnonzero(low & (level == lv))
+        near = idx[np.linalg.norm(xy[idx] - ch[0][1], axis=1) <= 1.25 * r]
+        if len(near) < min_points:
+            miss += 1
+            lv -= 1
+            continue
+        ch.insert(0, (int(lv), np.median(xy[near], axis=0), r, float(h[near].mean())))
+        miss = 0
+        lv -= 1
+    return ch
+
+
 def stems_in_cluster(points: np.ndarray, stems: list[Stem], *, spacing: float) -> list[int]:
     """Indices of the stems whose foot lies on this cluster's points (within radius + 3 spacings)."""
     pts = as_points(points)
@@ -214,6 +243,7 @@ def trunk_nodes(
     min_rise: float = 0.0,
     lookback: int = 3,
     max_widening: float = 2.5,
+    max_offset: float = 1.0,
 ) -> np.ndarray:
     """Nodes of the near-vertical trunk climbed from each root of a skeleton.
 
@@ -223,8 +253,13 @@ def trunk_nodes(
     if a node two steps ahead is in line (a junction whose centroid a leaf
     base pulls sideways), else it stops. It also stops where the sections
     widen past ``max_widening`` times the median half-width of the trunk so
-    far (an unfolded leaf leaving the whorl; rolled leaves stay compact). A
-    climb rising less than ``min_rise`` (input unit) is not a trunk.
+    far (an unfolded leaf leaving the whorl; rolled leaves stay compact), and
+    never takes a node lying farther than ``max_offset`` median half-widths
+    from the straight line fitted through the trunk so far: a leaf leaving
+    the whorl at 20-30 degrees from vertical passes the tilt test, but walks
+    away from the stem's axis (before this the trunk climbed the upright top
+    leaves and the bases of steep leaves). A climb rising less than
+    ``min_rise`` (input unit) is not a trunk.
 
     Returns
     -------
@@ -244,7 +279,9 @@ def trunk_nodes(
             ref = pos[path[max(0, len(path) - lookback)]]
             # an unfolded leaf is wider than the stem: a section much wider than the trunk so far ends it
             wide = max_widening * float(np.median(rad[path])) if len(path) >= lookback else np.inf
-            score = np.where(rad[cand] <= wide, _alignment(pos[cand] - ref, u), -1.0)
+            near = _near_axis(pos, path, u, max_offset * float(np.median(rad[path]))) if len(path) >= lookback else None
+            ok = (rad[cand] <= wide) & (near(cand) if near else True)
+            score = np.where(ok, _alignment(pos[cand] - ref, u), -1.0)
             j = int(np.argmax(score))
             if score[j] >= cos_max:
                 path.append(cand[j])
@@ -255,7 +292,8 @@ def trunk_nodes(
             if not two:
                 break
             nxt2 = np.array([t[1] for t in two])
-            s2 = np.where(rad[nxt2] <= wide, _alignment(pos[nxt2] - ref, u), -1.0)
+            ok2 = (rad[nxt2] <= wide) & (near(nxt2) if near else True)
+            s2 = np.where(ok2, _alignment(pos[nxt2] - ref, u), -1.0)
             k = int(np.argmax(s2))
             if s2[k] < cos_max:
                 break
@@ -263,6 +301,98 @@ def trunk_nodes(
             seen.update(two[k])
         if float((pos[path[-1]] - pos[path[0]]) @ u) >= min_rise and len(path) > 1:
             out[path] = True
+    return out
+
+
+def _axis_line(pos: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid and unit direction (towards ``u``) of the line best fitting ``pos`` (K, 3)."""
+    c = pos.mean(axis=0)
+    a = np.linalg.svd(pos - c, full_matrices=False)[2][0] if len(pos) > 1 else u
+    return c, (a if a @ u >= 0 else -a)
+
+
+def _off_axis(q: np.ndarray, c: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Distance of points ``q`` (K, 3) from the line through ``c`` along unit ``a``."""
+    r = q - c
+    return np.linalg.norm(r - (r @ a)[:, None] * a, axis=1)
+
+
+def _near_axis(pos: np.ndarray, path: list[int], u: np.ndarray, limit: float):
+    """Test of nodes lying within ``limit`` of the line through the trunk ``path`` so far."""
+    c, a = _axis_line(pos[path], u)
+    return lambda nodes: _off_axis(pos[np.asarray(nodes)], c, a) <= limit
+
+
+def stem_cylinder(
+    points: np.ndarray,
+    skeleton,
+    trunk: np.ndarray,
+    *,
+    up: np.ndarray,
+    members: np.ndarray | None = None,
+    window: int = 2,
+    radius_factor: float = 1.6,
+) -> np.ndarray:
+    """Which points of the trunk nodes lie on the stem itself, not on a leaf base.
+
+    A trunk node at a leaf insertion holds the ring of stem points and the
+    base of the leaf leaving it. Each trunk node gets a local axis: the line
+    fitted through the trunk nodes up to ``window`` steps below and above it
+    (trunk nodes ordered by height). The stem radius is the median distance
+    of the trunk points from their local axis (the cylinder wall; leaf bases
+    lie farther out and are a minority); points within ``radius_factor`` x
+    that radius are stem.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float
+        The points the skeleton was built from.
+    skeleton : Skeleton
+    trunk : (M,) ndarray of bool
+        Trunk nodes (:func:`trunk_nodes`), possibly of several roots.
+    up : (3,) array_like of float
+        Soil normal pointing to the plants.
+    members : (M,) ndarray of bool, optional
+        Nodes whose points are tested (default ``trunk``); a node that is not
+        on the trunk is measured against the local axis of the nearest
+        trunk node.
+    window : int
+        Trunk nodes on each side fitting a node's local axis.
+    radius_factor : float
+        Stem points lie within this many stem radii of the axis.
+
+    Returns
+    -------
+    (N,) ndarray of bool
+        True for the points of trunk nodes inside the stem cylinder.
+    """
+    pts = as_points(points)
+    u = check_up(up)
+    out = np.zeros(len(pts), dtype=bool)
+    nodes = np.flatnonzero(trunk)
+    if not len(nodes):
+        return out
+    pos = skeleton.nodes
+    m = len(pos)
+    centre, direction = np.zeros((m, 3)), np.tile(u, (m, 1))
+    # trunks of different roots are separate chains: split them by skeleton root
+    for r in np.unique(skeleton.node_root[nodes]):
+        chain = nodes[skeleton.node_root[nodes] == r]
+        chain = chain[np.argsort(pos[chain] @ u, kind="stable")]
+        for i, nd in enumerate(chain):
+            centre[nd], direction[nd] = _axis_line(pos[chain[max(0, i - window) : i + window + 1]], u)
+    test = trunk if members is None else np.asarray(members, dtype=bool) | trunk
+    ref = np.arange(m)
+    other = np.flatnonzero(test & ~trunk)
+    if len(other):
+        ref[other] = nodes[cKDTree(pos[nodes]).query(pos[other])[1]]
+    idx = np.flatnonzero(test[skeleton.point_node])
+    nd = ref[skeleton.point_node[idx]]
+    rel = pts[idx] - centre[nd]
+    dist = np.linalg.norm(rel - np.einsum("nk,nk->n", rel, direction[nd])[:, None] * direction[nd], axis=1)
+    on_trunk = trunk[skeleton.point_node[idx]]
+    radius = float(np.median(dist[on_trunk]))
+    out[idx] = dist <= radius_factor * radius
     return out
 
 
