@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from laiflow.cloud import PointClass
+from laiflow.errors import StageError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, GroundPlane
 from laiflow.stages._common import require_points
@@ -47,7 +48,12 @@ class RansacPlane(Stage):
         p = self.params
         pts = data.cloud.points
         require_points(self.id, len(pts), 50, "points", "the cloud is too small to find a soil plane")
-        data.spacing = point_spacing(pts, rng=ctx.rng())
+        try:
+            data.spacing = point_spacing(pts, rng=ctx.rng())
+        except ValueError:
+            n_distinct = len(np.unique(pts, axis=0))
+            raise StageError(self.id, f"the {len(pts)} points sit at only {n_distinct} distinct location(s); "
+                             "the cloud holds no surface to measure (check the export)") from None
         if p.threshold_m is not None and ctx.options.scale_m_per_unit is not None:
             threshold = p.threshold_m / ctx.options.scale_m_per_unit
         else:

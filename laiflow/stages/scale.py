@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from laiflow.errors import StageError
+
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
 from laiflow.stages._common import plant_mask, require_points
@@ -41,7 +43,13 @@ class PlantHeight(Stage):
         else:
             normal = data.up_vector()
             offset = -float(np.quantile(pts @ normal, 0.001))
-        h_rec = float(reconstructed_plant_height(pts, normal=normal, offset=offset, quantile=self.params.height_quantile))
+        try:
+            h_rec = float(reconstructed_plant_height(pts, normal=normal, offset=offset, quantile=self.params.height_quantile))
+        except ValueError as exc:  # isolated points only: nothing is supported
+            raise StageError(self.id, f"no plant height can be measured ({exc}); check the ground stage or the cloud") from None
+        if not (np.isfinite(h_rec) and h_rec > 0):
+            raise StageError(self.id, f"the {len(idx)} plant points rise {h_rec:.3g} units above the soil, so the plants "
+                             "have no height (all points on one plane or line?); check the cloud or pass --up")
         if opts.scale_m_per_unit is not None:
             s, source = float(opts.scale_m_per_unit), "--scale"
         elif opts.plant_height_m is not None:
