@@ -238,6 +238,7 @@ def load_flow(flow: str | Path | dict[str, Any] = "paper", *, overrides: list[st
             params = cls.Params(**values)
         except ValidationError as exc:
             problems.extend(_format_pydantic(place, exc, fields))
+            provided.update(cls.provides)  # later stages still get what it would provide: no knock-on problems
             continue
         missing = [r for r in cls.requires if r not in provided]
         if missing:
