@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Cloud", "PointClass"]
+__all__ = ["Cloud", "PointClass", "coordinate_step"]
 
 
 class PointClass(IntEnum):
@@ -143,3 +143,38 @@ class Cloud:
         self.cls[:] = PointClass.UNASSIGNED
         self.leaf_id[:] = -1
         self.plant_id[:] = -1
+
+
+def coordinate_step(cloud: Cloud) -> np.ndarray:
+    """Quantisation step of the stored input coordinates, per axis, in input units.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        With the reader facts in ``meta``: ``las_scale`` (LAS/LAZ integer
+        coordinates) or ``coord_dtype`` (the stored type of x, y, z).
+
+    Returns
+    -------
+    (3,) ndarray of float
+        The LAS scale; for float32 (or float16) coordinates the spacing of
+        representable numbers at the largest magnitude of each axis (float32 at
+        x = 500 000 is quantised to 1/32 unit, at y = 5 000 000 to 1/2 unit);
+        1 for integer coordinates; 0 for float64 (exact for laiflow's purposes)
+        and unknown types.
+    """
+    if cloud.meta.get("las_scale") is not None:
+        return np.abs(np.asarray(cloud.meta["las_scale"], dtype=np.float64).reshape(3))
+    name = cloud.meta.get("coord_dtype")
+    try:
+        dtype = np.dtype(name) if name else None
+    except TypeError:
+        dtype = None
+    if dtype is None or len(cloud) == 0:
+        return np.zeros(3)
+    if dtype.kind in "iu":
+        return np.ones(3)
+    if dtype.kind != "f" or dtype.itemsize >= 8:
+        return np.zeros(3)
+    mag = np.abs(cloud.input_points).max(axis=0)
+    return np.spacing(mag.astype(dtype)).astype(np.float64)

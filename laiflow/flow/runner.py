@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from laiflow.cloud import Cloud
-from laiflow.errors import LaiflowError, StageError, StageFailure
+from laiflow.errors import InputError, LaiflowError, StageError, StageFailure
 from laiflow.flow.context import RunContext, RunOptions
 from laiflow.flow.data import FlowData
 from laiflow.flow.spec import Flow, FlowStage
@@ -38,6 +38,38 @@ def _check_output(fs: FlowStage, out: object, n: int) -> FlowData:
     return out
 
 
+#: Coordinates quantised coarser than these fractions of the point spacing are warned
+#: about / refused (measured: areas move by <= 3 % up to 0.5 spacings, 15 % at 1 spacing;
+#: see docs/robustness.md).
+PRECISION_WARN_SPACINGS = 0.1
+PRECISION_FAIL_SPACINGS = 0.5
+
+
+def _check_precision(data: FlowData, ctx: RunContext) -> None:
+    """Warn about (or refuse) coordinates stored too coarsely for the point spacing."""
+    from laiflow.cloud import coordinate_step
+    from laiflow.geometry.spacing import point_spacing
+
+    step = coordinate_step(data.cloud)
+    q = float(step.max())
+    if not q > 0 or len(data.cloud) < 2:
+        return
+    try:
+        spacing = point_spacing(data.cloud.points, rng=ctx.rng())
+    except ValueError:
+        return  # too few distinct points: the stages say so
+    ratio = q / spacing
+    dtype = data.cloud.meta.get("coord_dtype", "")
+    what = f"LAS scale {q:.3g}" if data.cloud.meta.get("las_scale") is not None else f"{dtype} coordinates"
+    mag = float(np.abs(data.cloud.input_points).max())
+    where = f"{what} (magnitude up to {mag:.4g} units) are quantised to {q:.3g} units, {ratio:.2g} x the point spacing {spacing:.3g}"
+    fix = "store coordinates as double, or subtract a local origin before saving as float32"
+    if ratio > PRECISION_FAIL_SPACINGS:
+        raise InputError(f"{data.cloud.source or 'input'}: {where}; the shapes are lost at file level, so {fix}")
+    if ratio > PRECISION_WARN_SPACINGS:
+        ctx.warn(f"{where}; areas may be off by a few %; {fix}", code="coordinate_precision")
+
+
 def run_flow(flow: Flow, cloud: Cloud, options: RunOptions | None = None) -> tuple[FlowData, RunContext, dict[str, float]]:
     """Run every stage of ``flow`` on ``cloud``.
 
@@ -62,6 +94,8 @@ def run_flow(flow: Flow, cloud: Cloud, options: RunOptions | None = None) -> tup
             code="points_dropped",
         )
     data = FlowData(cloud=cloud)
+    ctx.stage_id = "read"
+    _check_precision(data, ctx)
     if ctx.options.up is not None:
         data.up = np.asarray(ctx.options.up, dtype=float)
     timings: dict[str, float] = {}
