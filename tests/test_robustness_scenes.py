@@ -1,0 +1,294 @@
+"""Odd values and odd scenes: a correct answer or one clear line, never a traceback (issue #8).
+
+One-plant synthetic scenes (~15 k points, metric, z up, ``transform=False``) are shared
+through module fixtures; each case changes one thing and compares with the plain run or
+with the exact truth.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import laiflow
+from laiflow.cli import main
+from laiflow.errors import InputError, LaiflowError, StageError
+from laiflow.flow.runner import PRECISION_FAIL_SPACINGS, PRECISION_WARN_SPACINGS
+from laiflow.geometry.spacing import point_spacing
+from laiflow.synth import make_scene
+from laiflow.synth.primitives import maize_blade
+
+
+def run(points, *args, **kw):
+    return laiflow.run(points, *args, progress=False, **kw)
+
+
+def codes(result) -> list[str]:
+    return [w["code"] for w in result.warnings]
+
+
+@pytest.fixture(scope="module")
+def plant():
+    """(metric points, labels, truth, plain result) of one V-stage plant on soil."""
+    s = make_scene(layout="row", n_plants=1, seed=3, density=0.1, transform=False)
+    pts = s.cloud.input_points
+    h = float(s.truth["tallest_plant_height_m"])
+    return pts, s.labels, s.truth, run(pts, plant_height=h)
+
+
+def write_ply(path: Path, points: np.ndarray, dtype: str) -> Path:
+    """Binary PLY with x, y, z stored as ``dtype`` ("<f4" float or "<f8" double)."""
+    t = {"<f4": "float", "<f8": "double"}[dtype]
+    head = f"ply\nformat binary_little_endian 1.0\nelement vertex {len(points)}\n" + "".join(
+        f"property {t} {c}\n" for c in "xyz") + "end_header\n"
+    path.write_bytes(head.encode() + np.ascontiguousarray(points, dtype=dtype).tobytes())
+    return path
+
+
+# ---------------------------------------------------------------- values
+
+
+def test_plain_run_is_close_to_truth(plant):
+    """The reference every case below compares with (a failing reference would hide nothing)."""
+    _, _, truth, res = plant
+    assert res.data["n_leaves"] == len(truth["leaves"])
+    assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.08)
+    assert res.warnings == []
+
+
+def test_nan_and_inf_rows_are_dropped_counted_and_never_propagated(plant, tmp_path):
+    pts, _, truth, ref = plant
+    bad = pts.copy()
+    rows = np.random.default_rng(7).choice(len(pts), size=300, replace=False)
+    bad[rows[:100], 0] = np.nan
+    bad[rows[100:200], 1] = np.inf
+    bad[rows[200:], 2] = -np.inf
+    res = run(write_ply(tmp_path / "nan.ply", bad, "<f8"), plant_height=truth["tallest_plant_height_m"])
+    assert res.data["input"]["n_dropped_nonfinite"] == 300
+    assert res.data["input"]["n_points"] == len(pts) - 300
+    assert res.data["input"]["n_input_rows"] == len(pts)
+    dropped = [w for w in res.warnings if w["code"] == "points_dropped"]
+    assert len(dropped) == 1 and dropped[0]["stage"] == "read" and "300" in dropped[0]["message"]
+    json.dumps(res.data, allow_nan=False)  # no NaN/Inf anywhere in result.json
+    assert np.isfinite(res.cloud.points).all()
+    keep = np.setdiff1d(np.arange(len(pts)), rows)
+    np.testing.assert_array_equal(res.cloud.row_index, keep)
+    assert res.leaf_area_m2 == pytest.approx(ref.leaf_area_m2, rel=0.05)  # 2 % of the points fewer
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "leaf-area engineer: laiflow/geometry/leafframe.py (~line 568) takes the leaf's in-surface spacing "
+    "from cKDTree.query(k=2)[:, 1], which is 0 when every point is duplicated; every leaf then fails "
+    "('a leaf outline needs at least 3 spread points') and traits.leaf aborts the run; skip zero "
+    "distances (as geometry.spacing.point_spacing does) there and in the inlier test (~line 227)"))
+def test_every_point_twice_gives_the_same_areas(plant):
+    pts, _, truth, ref = plant
+    res = run(np.repeat(pts, 2, axis=0), plant_height=truth["tallest_plant_height_m"])
+    assert res.data["n_leaves"] == ref.data["n_leaves"]
+    assert res.leaf_area_m2 == pytest.approx(ref.leaf_area_m2, rel=0.03)
+
+
+def _degenerate(kind: str) -> np.ndarray:
+    rng = np.random.default_rng(4)
+    u = rng.random((4000, 3))
+    return {
+        "plane": np.c_[u[:, :2], np.zeros(4000)],
+        "tilted plane": np.c_[u[:, :2], u[:, 0] * 0.3 + 2.0],
+        "line": np.c_[u[:, 0], np.zeros(4000), np.zeros(4000)],
+        "vertical line": np.c_[np.zeros(4000), np.zeros(4000), u[:, 0]],
+        "one location": np.ones((1000, 3)),
+        "no points": np.zeros((0, 3)),
+        "one point": u[:1],
+        "20 points": u[:20],
+        "100 points": u[:100],
+    }[kind]
+
+
+DEGENERATE = [
+    ("plane", "only 0 plant points above the soil"),
+    ("tilted plane", "only 0 plant points above the soil"),
+    ("line", "plants have no height"),
+    ("vertical line", "plant"),
+    ("one location", "sit at only 1 distinct location"),
+    ("no points", "only 0 points left, at least 50"),
+    ("one point", "only 1 points left, at least 50"),
+    ("20 points", "only 20 points left, at least 50"),
+    ("100 points", "at least 10 are needed"),
+]
+
+
+@pytest.mark.parametrize("kind, fragment", DEGENERATE, ids=[c[0] for c in DEGENERATE])
+def test_degenerate_clouds_are_one_clear_line(kind, fragment):
+    with pytest.raises(LaiflowError) as exc:
+        run(_degenerate(kind))
+    assert not isinstance(exc.value, laiflow.errors.StageFailure)  # a user error (exit 2), not a crash
+    text = str(exc.value)
+    assert "\n" not in text and fragment in text, text
+
+
+# ------------------------------------------------- large coordinates and float32 files
+
+UTM = np.array([512_345.0, 5_012_345.0, 231.0])
+
+
+def test_utm_double_file_gives_the_areas_of_the_origin_cloud(plant, tmp_path):
+    pts, _, truth, ref = plant
+    res = run(write_ply(tmp_path / "utm64.ply", pts + UTM, "<f8"), plant_height=truth["tallest_plant_height_m"])
+    assert res.data["input"]["offset"][1] > 5e6
+    assert "coordinate_precision" not in codes(res)
+    assert res.data["n_leaves"] == ref.data["n_leaves"]
+    assert res.leaf_area_m2 == pytest.approx(ref.leaf_area_m2, rel=1e-3)
+    base = res.data["plants"][0]["base"]
+    assert base[0] > 5e5 and base[1] > 5e6  # reported back in the file's own frame
+
+
+def test_utm_float32_file_is_refused_naming_file_and_fix(plant, tmp_path, capsys):
+    pts, _, truth, _ = plant
+    path = write_ply(tmp_path / "utm32.ply", pts + UTM, "<f4")
+    with pytest.raises(InputError, match="utm32.ply: float32 coordinates .* quantised to 0.5 units"):
+        run(path, plant_height=truth["tallest_plant_height_m"])
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "store coordinates as double" in err
+    assert not (tmp_path / "o" / "result.json").exists()
+
+
+@pytest.mark.parametrize("target", [0.25, 0.04])
+def test_float32_quantisation_is_warned_about_by_its_size(plant, tmp_path, target):
+    """float32 at a magnitude whose step is ``target`` x the spacing: warned above 0.1, silent below."""
+    pts, _, truth, ref = plant
+    spacing = point_spacing(pts)
+    # np.spacing(float32(m)) = 2**(floor(log2 m) - 23): pick the power of two giving ~target
+    mag = 2.0 ** (np.floor(np.log2(target * spacing)) + 23)
+    step = float(np.spacing(np.float32(mag * 1.5)))
+    assert PRECISION_WARN_SPACINGS / 2 < step / spacing < PRECISION_FAIL_SPACINGS or target < 0.1
+    res = run(write_ply(tmp_path / "f32.ply", pts + [mag * 1.5, 0, 0], "<f4"), plant_height=truth["tallest_plant_height_m"])
+    warned = [w for w in res.warnings if w["code"] == "coordinate_precision"]
+    assert bool(warned) == (step / spacing > PRECISION_WARN_SPACINGS)
+    assert res.leaf_area_m2 == pytest.approx(ref.leaf_area_m2, rel=0.05)
+
+
+# ---------------------------------------------------------------- scenes
+
+
+def test_no_ground_warns_and_still_measures_leaves(plant):
+    pts, labels, truth, _ = plant
+    res = run(pts[labels["cls"] != 0], plant_height=truth["tallest_plant_height_m"], up="z")
+    assert "no_ground" in codes(res)
+    assert res.data["ground_plane"]["found"] is False
+    assert res.data["n_leaves"] == len(truth["leaves"])
+    assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.12)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "geometry/ground.py (known weakness, not fixed): without --up, a single corn plant with its soil cut "
+    "away has its leaves in one vertical plane (distichous), and RANSAC accepts that plane as soil "
+    "(fill 0.46, extent 0.56, 14 % below); the plant becomes one leaf of twice the area"))
+def test_no_ground_without_up_is_not_fooled_by_the_leaf_plane(plant):
+    pts, labels, truth, _ = plant
+    res = run(pts[labels["cls"] != 0], plant_height=truth["tallest_plant_height_m"])
+    assert "no_ground" in codes(res)
+    assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.12)
+
+
+def test_only_ground_is_one_clear_error(plant):
+    pts, labels, truth, _ = plant
+    with pytest.raises(StageError, match="plant points above the soil left.*that the cloud holds plants"):
+        run(pts[labels["cls"] == 0], plant_height=truth["tallest_plant_height_m"])
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_single_leaf_area_within_a_few_percent(seed):
+    leaf = maize_blade(n_points=3000, rng=seed)
+    res = run(leaf.points, up="z")
+    assert res.data["n_leaves"] == 1
+    assert res.leaf_area_m2 == pytest.approx(leaf.area_m2, rel=0.06)  # measured -3.4 .. -4.1 %
+
+
+def test_plant_with_no_visible_stem_base(plant):
+    pts, labels, truth, ref = plant
+    hidden = (labels["cls"] == 1) & (pts[:, 2] < 0.15)  # stem hidden up to 15 cm
+    assert hidden.sum() > 50
+    res = run(pts[~hidden], plant_height=truth["tallest_plant_height_m"])
+    assert res.data["n_plants"] == 1 and res.data["n_leaves"] == ref.data["n_leaves"]
+    assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.1)  # measured +3 .. +8 %
+
+
+def test_plants_across_touching_rows_are_counted():
+    g = make_scene(layout="grid", rows=2, plants_per_row=2, seed=5, density=0.1, transform=False)
+    res = run(g.cloud.input_points, plant_height=g.truth["tallest_plant_height_m"])
+    assert res.data["n_plants"] == 4
+    # measured +16 % (leaves of neighbouring plants merge): loose bound, see docs/robustness.md
+    assert res.leaf_area_m2 == pytest.approx(g.truth["total_leaf_area_m2"], rel=0.25)
+
+
+@pytest.fixture(scope="module")
+def metres(plant):
+    return run(plant[0], scale=1.0)
+
+
+@pytest.mark.parametrize("unit, m_per_unit", [("mm", 0.001), ("ft", 0.3048)])
+def test_other_units_with_scale_give_the_metre_areas(plant, metres, unit, m_per_unit):
+    pts, _, _, _ = plant
+    res = run(pts / m_per_unit, scale=m_per_unit)
+    assert res.data["n_leaves"] == metres.data["n_leaves"] > 0
+    assert res.leaf_area_m2 == pytest.approx(metres.leaf_area_m2, rel=1e-4)
+    assert res.data["scale_source"] == "--scale"
+
+
+SCALE_ONLY = {"laiflow": 1, "name": "scale-only", "stages": [{"type": "ground.ransac_plane"}, {"type": "scale.plant_height"}]}
+
+
+@pytest.mark.parametrize("height", [25.0, 0.02])
+def test_wild_plant_height_warns_with_the_implied_scale(plant, height):
+    pts, _, truth, _ = plant
+    res = run(pts, SCALE_ONLY, plant_height=height)
+    msgs = [w["message"] for w in res.warnings if w["code"] == "scale_implausible"]
+    implied = height / truth["tallest_plant_height_m"]
+    found = [float(x) for m in msgs for x in re.findall(r"implied scale ([0-9.e+-]+) m/unit", m)]
+    assert found and found[0] == pytest.approx(implied, rel=0.01), msgs  # the input is in metres: s = h / h_true
+
+
+ROTATIONS = {
+    "-z": np.diag([1.0, -1.0, -1.0]),  # upside down
+    "x": np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]]),  # z -> x
+    "-y": np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]),  # z -> -y
+}
+
+
+@pytest.mark.parametrize("up", list(ROTATIONS))
+def test_rotated_cloud_with_up_gives_the_same_areas(plant, up):
+    pts, _, truth, ref = plant
+    r = ROTATIONS[up]
+    np.testing.assert_allclose(r @ [0, 0, 1], laiflow.api.parse_up(up), atol=1e-12)
+    res = run(pts @ r.T, plant_height=truth["tallest_plant_height_m"], up=up)
+    assert res.data["n_leaves"] == ref.data["n_leaves"]
+    assert res.leaf_area_m2 == pytest.approx(ref.leaf_area_m2, rel=0.02)
+
+
+def test_sparse_phone_scan_two_thousand_points_per_plant():
+    s = make_scene(layout="row", n_plants=2, seed=4, density=0.085)
+    per_plant = (s.labels["cls"] != 0).sum() / 2
+    assert 1500 < per_plant < 2600
+    res = run(s.cloud.input_points, plant_height=s.truth["tallest_plant_height_m"])
+    assert res.data["n_plants"] == 2
+    assert res.leaf_area_m2 == pytest.approx(s.truth["total_leaf_area_m2"], rel=0.12)  # measured +3.8 %
+
+
+@pytest.mark.slow
+def test_dense_cloud():
+    s = make_scene(layout="row", n_plants=1, seed=3, density=1.5, transform=False)
+    assert len(s.cloud) > 200_000
+    res = run(s.cloud.input_points, plant_height=s.truth["tallest_plant_height_m"])
+    assert res.data["n_leaves"] == len(s.truth["leaves"])
+    assert res.leaf_area_m2 == pytest.approx(s.truth["total_leaf_area_m2"], rel=0.1)  # measured +8 %
+
+
+def test_tiny_plant_height_is_one_line_naming_the_scale(plant):
+    """A plant height 35 x too small: no cluster is large enough, and the error says to check the scale."""
+    with pytest.raises(StageError, match="check the scale"):
+        run(plant[0], plant_height=0.02)
