@@ -143,6 +143,17 @@ def _csv(rows: list[dict[str, Any]], columns: list[str]) -> str:
     return buf.getvalue()
 
 
+def _options(options: Any) -> dict[str, Any] | None:
+    """The run options that shaped the numbers (scale inputs, up, planting geometry, seed)."""
+    if options is None:
+        return None
+    from dataclasses import asdict
+
+    d = asdict(options)
+    d.pop("progress", None)
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
 def build_result(
     data: FlowData,
     *,
@@ -150,6 +161,7 @@ def build_result(
     timings: dict[str, float],
     provenance: dict[str, Any],
     input_info: dict[str, Any],
+    options: Any = None,
 ) -> Result:
     """Assemble result.json content from the final flow data."""
     cloud = data.cloud
@@ -219,6 +231,7 @@ def build_result(
             "platform": platform.platform(),
             "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "flow": provenance,
+            "options": _options(options),
         },
     }
     return Result(content, cloud, data)
