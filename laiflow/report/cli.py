@@ -30,6 +30,9 @@ def add_report_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--param", dest="params", action="append", default=[], metavar="NAME=VALUE",
                    help="another report-notebook parameter, e.g. --param image_width=600 (repeatable)")
     p.add_argument("--notebook", metavar="IPYNB", help="a report notebook of your own instead of the built-in one")
+    p.add_argument("--heights", metavar="CSV",
+                   help="per-input scale, as for laiflow batch: CSV with columns input,plant_height_m (or input,scale_m_per_unit)")
+    p.add_argument("--recursive", action="store_true", help="also take point clouds in sub-folders of folder inputs")
     return p
 
 
@@ -62,7 +65,14 @@ def cmd_report(args: argparse.Namespace) -> int:
         "overrides": list(args.overrides), "seed": args.seed,
     }
     params.update(parse_params(args.params))
-    entries, index = make_reports(args.inputs, args.out, parameters=params, notebook=args.notebook)
+    # Inputs, folders, globs and the heights CSV are read exactly as laiflow batch reads them.
+    from laiflow.batch.inputs import plan_inputs
+
+    plan = plan_inputs(args.inputs, recursive=args.recursive, plant_height=args.plant_height,
+                       scale=args.scale, heights_csv=args.heights, exclude=args.out)
+    per_input = [{"plant_height": b.plant_height, "scale": b.scale} for b in plan]
+    entries, index = make_reports([str(b.path) for b in plan], args.out, parameters=params, notebook=args.notebook,
+                                  names=[b.name for b in plan], per_input=per_input)
     for e in entries:
         if e.ok:
             n = e.numbers

@@ -257,8 +257,13 @@ def make_reports(
     *,
     parameters: dict[str, Any] | None = None,
     notebook: str | os.PathLike[str] | None = None,
+    names: Sequence[str] | None = None,
+    per_input: Sequence[dict[str, Any]] | None = None,
 ) -> tuple[list[ReportEntry], Path]:
     """Report every input into ``out/<name>/`` and write ``out/index.html``.
+
+    ``names`` (output folder names) and ``per_input`` (parameters that differ per input,
+    e.g. each plot's plant height from a heights CSV) are optional, one per input.
 
     A failing input is recorded (its error shows in the index) and the others go on;
     a parameter the notebook lacks stops everything before any run.
@@ -277,10 +282,12 @@ def make_reports(
     out.mkdir(parents=True, exist_ok=True)
     kernel = ensure_kernel()
     entries = []
-    for src, name in zip(inputs, _names(inputs)):
+    names = list(names) if names is not None else _names(inputs)
+    extras = list(per_input) if per_input is not None else [{}] * len(inputs)
+    for src, name, extra in zip(inputs, names, extras):
         folder = out / name
         try:
-            entry = report_one(src, folder, parameters=parameters, notebook=nb_path, kernel_name=kernel)
+            entry = report_one(src, folder, parameters={**(parameters or {}), **extra}, notebook=nb_path, kernel_name=kernel)
         except LaiflowError as exc:
             logger.error("%s", exc)
             entry = ReportEntry(input=str(src), name=name, folder=folder, error=str(exc).splitlines()[0])
