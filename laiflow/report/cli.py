@@ -65,6 +65,12 @@ def cmd_report(args: argparse.Namespace) -> int:
         "overrides": list(args.overrides), "seed": args.seed,
     }
     params.update(parse_params(args.params))
+    # Cheap checks first: an unknown notebook parameter stops everything before the inputs are read.
+    from pathlib import Path
+
+    from laiflow.report.report import check_parameters, report_notebook
+
+    check_parameters(Path(args.notebook) if args.notebook else report_notebook(), {"input_path": "", "out_dir": "", **params})
     # Inputs, folders, globs and the heights CSV are read exactly as laiflow batch reads them.
     from laiflow.batch.inputs import plan_inputs
 
