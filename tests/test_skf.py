@@ -84,14 +84,8 @@ def _strip(start, end, seed, width=0.05):
     return ribbon(np.asarray(start) + t * d, np.cross(UP, d), width, SP, seed)
 
 
-ACUTE_V = pytest.mark.xfail(
-    strict=False,  # one seed in three happens to split
-    reason="known weakness: level sets round an acute vertex over several nodes, each turn under d_threshold",
-)
-
-
 @pytest.mark.parametrize("seed", [0, 1, 2])
-@pytest.mark.parametrize("opening_deg", [pytest.param(40, marks=ACUTE_V), 60, 90])
+@pytest.mark.parametrize("opening_deg", [40, 60, 90])
 def test_v_of_two_touching_strips_is_split(seed, opening_deg):
     h = np.deg2rad(opening_deg / 2)
     a = _strip([0, 0, 0.1], [0.35 * np.cos(h), 0.35 * np.sin(h), 0.1], seed)

@@ -101,7 +101,7 @@ class Midrib:
     start : int
         The endpoint it started from.
     residuals : (K,) ndarray of float
-        ``||x_pred - z||`` of each accepted node, node-spacing units (0 for the first two).
+        ``||x_pred - z||`` of each accepted node, node-spacing units (0 for the first two, NaN for nodes crossed without a measurement).
     """
 
     nodes: np.ndarray
@@ -116,7 +116,13 @@ class Midrib:
 
 
 def _trajectory(
-    sk: Skeleton, start: int, scaled: np.ndarray, model: KalmanModel, d_threshold: float, barrier: np.ndarray
+    sk: Skeleton,
+    start: int,
+    scaled: np.ndarray,
+    model: KalmanModel,
+    d_threshold: float,
+    barrier: np.ndarray,
+    max_skip: int = 0,
 ) -> Midrib:
     path, res = [start], [0.0]
     visited = {start}
@@ -130,7 +136,18 @@ def _trajectory(
         d = np.linalg.norm(scaled[cand] - xp[:3], axis=1)
         j = int(np.argmin(d))
         if len(path) > 1 and d[j] >= d_threshold:
-            break
+            hop = _coast(sk, cand, xp, Pp, scaled, model, d_threshold, visited, barrier, max_skip)
+            if hop is None:
+                break
+            skipped, z, xp, Pp, dz = hop
+            path.extend(skipped)
+            res.extend([np.nan] * len(skipped))
+            visited.update(skipped)
+            x, P = model.update(xp, Pp, scaled[z])
+            path.append(z)
+            res.append(dz)
+            visited.add(z)
+            continue
         z = cand[j]
         x, P = model.update(xp, Pp, scaled[z])
         path.append(z)
@@ -138,6 +155,50 @@ def _trajectory(
         visited.add(z)
     idx = np.asarray(path, dtype=np.int64)
     return Midrib(nodes=idx, points=sk.nodes[idx].copy(), start=int(start), residuals=np.asarray(res))
+
+
+def _coast(
+    sk: Skeleton,
+    cand: list[int],
+    xp: np.ndarray,
+    Pp: np.ndarray,
+    scaled: np.ndarray,
+    model: KalmanModel,
+    d_threshold: float,
+    visited: set,
+    barrier: np.ndarray,
+    max_skip: int,
+) -> tuple[list[int], int, np.ndarray, np.ndarray, float] | None:
+    """Missed measurement: predict on without an update across up to ``max_skip`` nodes.
+
+    Where another leaf crosses, one level set holds both and its centroid is
+    pulled off the midrib, so no neighbour passes Eq. 6. The standard Kalman
+    treatment of a missing measurement is to predict again without updating;
+    the nodes one hop further are then tested (Eq. 6, same threshold) against
+    the prediction one step further. Returns the skipped nodes (the crossing),
+    the accepted node, the a-priori state and covariance there and its
+    residual, or None (the trajectory ends).
+    """
+    frontier = list(cand)
+    chain_of = {c: [c] for c in cand}
+    for _ in range(max_skip):
+        xp, Pp = model.predict(xp, Pp)
+        nxt: list[int] = []
+        for f in frontier:
+            for n in sk.neighbours(f).tolist():
+                if n in visited or barrier[n] or n in chain_of:
+                    continue
+                chain_of[n] = chain_of[f] + [n]
+                nxt.append(n)
+        if not nxt:
+            return None
+        d = np.linalg.norm(scaled[nxt] - xp[:3], axis=1)
+        j = int(np.argmin(d))
+        if d[j] < d_threshold:
+            z = nxt[j]
+            return chain_of[z][:-1], z, xp, Pp, float(d[j])
+        frontier = nxt
+    return None
 
 
 def skf_midribs(
@@ -148,6 +209,7 @@ def skf_midribs(
     alpha: float = 0.01,
     starts: np.ndarray | None = None,
     barrier: np.ndarray | None = None,
+    max_skip: int = 2,
 ) -> list[Midrib]:
     """Follow the smoothest trajectory from every endpoint (Eqs. 2-6).
 
@@ -163,6 +225,9 @@ def skf_midribs(
         Start nodes; default every endpoint.
     barrier : (M,) array_like of bool, optional
         Nodes no trajectory may enter (e.g. the stem).
+    max_skip : int
+        Nodes a trajectory may cross without a measurement passing Eq. 6
+        (a leaf crossing it); 0 stops at the first disagreement, as in the paper.
 
     Returns
     -------
@@ -178,7 +243,10 @@ def skf_midribs(
     scale = skeleton.node_spacing if skeleton.node_spacing > 0 else 1.0
     scaled = skeleton.nodes / scale
     model = kalman_model(alpha=alpha, sigma=sigma)
-    return [_trajectory(skeleton, int(s), scaled, model, d_threshold, block) for s in np.asarray(starts).ravel()]
+    return [
+        _trajectory(skeleton, int(s), scaled, model, d_threshold, block, max_skip)
+        for s in np.asarray(starts).ravel()
+    ]
 
 
 @dataclass(frozen=True)
