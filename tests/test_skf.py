@@ -199,3 +199,45 @@ def test_rotation_and_scale_invariance(scale, angle):
     ref = _segment(p)
     assert _same_partition(seg.leaf, ref.leaf)
     assert instance_scores(seg.leaf, truth)["recall"] == 1.0
+
+
+def _line_fragments(turn_deg, gap, rng):
+    """Two point fragments along x then turning by ``turn_deg``; geodesic grows from the first's start."""
+    rng = np.random.default_rng(rng)
+    t = np.linspace(0.0, 0.2, 40)[:, None]
+    a = np.array([0.0, 0.0, 0.1]) + t * [1.0, 0.0, 0.0]
+    th = np.deg2rad(turn_deg)
+    d = np.array([np.cos(th), np.sin(th), 0.0])
+    b = a[-1] + (gap + t) * d
+    pts = np.concatenate([a, b]) + rng.normal(0.0, 1e-4, (80, 3))
+    geo = np.r_[t.ravel(), 0.2 + gap + t.ravel()]
+    return pts, np.r_[np.zeros(40), np.ones(40)].astype(int), [a[::-1], b[::-1]], geo
+
+
+@pytest.mark.parametrize(
+    "turn_deg, gap_ns, merged",
+    [(0, 0.5, True), (10, 2.0, True), (20, 3.5, True), (0, 6.0, False), (50, 1.0, False), (180, 1.0, False)],
+)
+def test_fragments_continuing_each_other_are_merged(turn_deg, gap_ns, merged):
+    from laiflow.geometry.leafmerge import merge_fragments
+
+    ns = 0.02
+    pts, lab, mids, geo = _line_fragments(turn_deg, gap_ns * ns, turn_deg)
+    out, new_mid, remap = merge_fragments(pts, lab, mids, geo, node_spacing=ns)
+    assert (len(new_mid) == 1) == merged
+    assert len(np.unique(out)) == len(new_mid) and (remap[lab] == out).all()
+    if merged:
+        assert np.allclose(new_mid[0][0], mids[1][0]) and np.allclose(new_mid[0][-1], mids[0][-1])  # tip first
+
+
+def test_two_leaves_leaving_one_junction_are_not_merged():
+    from laiflow.geometry.leafmerge import merge_fragments
+
+    t = np.linspace(0.0, 0.2, 40)[:, None]
+    a = np.array([0.0, 0.0, 0.1]) + t * [1.0, 0.0, 0.0]
+    b = np.array([-0.01, 0.0, 0.1]) - t * [1.0, 0.0, 0.0]
+    pts = np.concatenate([a, b])
+    geo = np.r_[t.ravel(), t.ravel()]  # both grow away from the junction
+    lab = np.r_[np.zeros(40), np.ones(40)].astype(int)
+    out, new_mid, _ = merge_fragments(pts, lab, [a[::-1], b[::-1]], geo, node_spacing=0.02)
+    assert len(new_mid) == 2 and (out == lab).all()

@@ -35,6 +35,7 @@ from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry.graph import as_points, check_up
+from laiflow.geometry.leafmerge import merge_fragments
 from laiflow.geometry.skeleton import ENDPOINT, Skeleton
 from laiflow.geometry.stems import stem_cylinder, trunk_nodes
 
@@ -357,6 +358,7 @@ def segment_leaves(
     find_stem: bool = True,
     max_stem_tilt: float = 30.0,
     min_stem_rise: float = 4.0,
+    merge: bool = True,
 ) -> Segmentation:
     """Split one cluster into leaves and stem with SKF.
 
@@ -394,6 +396,9 @@ def segment_leaves(
         Largest tilt of the trunk from ``up``, degrees.
     min_stem_rise : float
         A trunk rising less than this many node spacings is no stem.
+    merge : bool
+        Join leaf fragments whose midribs continue each other
+        (:func:`laiflow.geometry.leafmerge.merge_fragments`).
 
     Returns
     -------
@@ -455,6 +460,9 @@ def segment_leaves(
     if stem.any():
         leaf, stem = _leaf_bases_off_the_stem(pts, sk, trunk, stem_nodes, leaf, stem, u)
     leaf[stem] = -1
+    if merge:
+        leaf, leaf_mid, remap = merge_fragments(pts, leaf, leaf_mid, sk.point_geodesic, node_spacing=ns)
+        node_leaf = np.where(node_leaf >= 0, remap[np.maximum(node_leaf, 0)], -1)
     leaf, leaf_mid, node_leaf = _canonical_order(pts, u, leaf, leaf_mid, node_leaf)
     logger.debug("segment_leaves: %d nodes, %d trajectories, %d leaves", m, len(mids), len(leaf_mid))
     return Segmentation(
