@@ -7,7 +7,7 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
-from laiflow.geometry.spacing import as_points
+from laiflow.geometry.spacing import as_points, count_own_neighbors, query_own_points
 
 __all__ = ["statistical_outliers", "radius_outliers"]
 
@@ -43,7 +43,7 @@ def statistical_outliers(points: np.ndarray, *, k: int = 16, std_ratio: float = 
     kk = min(int(k), n - 1)
     if kk < 1 or n < 3:
         return np.zeros(n, dtype=bool)
-    dist, _ = cKDTree(pts).query(pts, k=kk + 1, workers=-1)
+    dist, _ = query_own_points(cKDTree(pts), k=kk + 1)
     mean_d = dist[:, 1:].mean(axis=1)
     mu = mean_d.mean()
     sigma = mean_d.std(ddof=1)
@@ -73,7 +73,7 @@ def radius_outliers(points: np.ndarray, *, radius: float, min_neighbors: int) ->
         raise ValueError(f"radius must be > 0, got {radius}")
     if len(pts) == 0:
         return np.zeros(0, dtype=bool)
-    counts = cKDTree(pts).query_ball_point(pts, r=radius, workers=-1, return_length=True)
+    counts = count_own_neighbors(cKDTree(pts), r=radius)
     out = (np.asarray(counts) - 1) < min_neighbors
     logger.debug("radius outliers: %d of %d (r=%g, min=%d)", out.sum(), len(pts), radius, min_neighbors)
     return out

@@ -8,13 +8,13 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
-from laiflow.geometry.spacing import as_points, point_spacing, unit_vector
+from laiflow.geometry.spacing import as_points, count_own_neighbors, point_spacing, unit_vector
 
 __all__ = ["heights_above_plane", "reconstructed_plant_height", "scale_from_height"]
 
 logger = logging.getLogger(__name__)
 
-#: Candidates tested per batch when looking for the highest supported point.
+#: Candidates tested in the first batch when looking for the highest supported point (doubles after).
 _BATCH = 256
 
 
@@ -97,22 +97,29 @@ def reconstructed_plant_height(
         return float(np.quantile(h, quantile))
     if radius is None:
         radius = 4.0 * point_spacing(pts)
-    tree = cKDTree(pts)
     if quantile < 1.0:
-        counts = tree.query_ball_point(pts, r=radius, workers=-1, return_length=True) - 1
+        counts = count_own_neighbors(cKDTree(pts), r=radius) - 1
         kept = h[counts >= min_neighbors]
         if kept.size == 0:
             raise ValueError(f"no point has {min_neighbors} neighbours within {radius:g}; increase radius")
         return float(np.quantile(kept, quantile))
+    # Highest supported point, top down. A neighbour within `radius` of a candidate
+    # is at most `radius` lower, so only the points that high are searched.
     order = np.argsort(-h, kind="stable")
-    for start in range(0, len(order), _BATCH):
-        cand = order[start:start + _BATCH]
-        counts = tree.query_ball_point(pts[cand], r=radius, workers=-1, return_length=True) - 1
+    neg_h = -h[order]  # ascending
+    margin = radius * (1.0 + 1e-9) + 1e-12 * float(np.abs(h).max())
+    start, batch = 0, _BATCH
+    while start < len(order):
+        stop = min(start + batch, len(order))
+        pool = int(np.searchsorted(neg_h, neg_h[stop - 1] + margin, side="right"))
+        tree = cKDTree(pts[order[:pool]])
+        counts = tree.query_ball_point(pts[order[start:stop]], r=radius, workers=-1, return_length=True) - 1
         ok = np.flatnonzero(counts >= min_neighbors)
         if ok.size:
             if start + ok[0]:
                 logger.debug("plant height: skipped %d unsupported top points", start + ok[0])
-            return float(h[cand[ok[0]]])
+            return float(h[order[start + ok[0]]])
+        start, batch = stop, 2 * batch
     raise ValueError(f"no point has {min_neighbors} neighbours within {radius:g}; increase radius")
 
 

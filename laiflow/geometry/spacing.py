@@ -7,7 +7,7 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["point_spacing", "as_points", "unit_vector"]
+__all__ = ["point_spacing", "as_points", "unit_vector", "query_own_points", "count_own_neighbors", "tree_rank"]
 
 logger = logging.getLogger(__name__)
 
@@ -51,6 +51,83 @@ def unit_vector(vector: np.ndarray, *, name: str = "normal") -> np.ndarray:
     if not (norm > 0 and np.isfinite(norm)):
         raise ValueError(f"{name} must be a finite non-zero 3-vector, got {v.tolist()}")
     return v / norm
+
+
+def tree_rank(tree: cKDTree) -> np.ndarray:
+    """Position of every data point of `tree` in the tree's leaf order.
+
+    Parameters
+    ----------
+    tree : scipy.spatial.cKDTree
+        Built on N points.
+
+    Returns
+    -------
+    (N,) ndarray of int64
+        ``rank[i]`` is where point ``i`` sits in ``tree.indices``. Queries sorted
+        by rank visit the tree's leaves in order: neighbouring queries reuse the
+        same nodes from cache, which on clouds of 10^5-10^6 points costs about a
+        third of the time of queries in input (or random) order.
+    """
+    rank = np.empty(tree.n, dtype=np.int64)
+    rank[tree.indices] = np.arange(tree.n, dtype=np.int64)
+    return rank
+
+
+def query_own_points(tree: cKDTree, *, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The `k` nearest neighbours of every data point of `tree`, the point itself included.
+
+    The same answer as ``tree.query(tree.data, k=k, workers=-1)`` (identical
+    distances; among equidistant neighbours the order may differ), computed in
+    the tree's leaf order and scattered back to the input order, which is about
+    three times faster on large clouds (see :func:`tree_rank`).
+
+    Parameters
+    ----------
+    tree : scipy.spatial.cKDTree
+        Built on N points.
+    k : int
+        Neighbours per point (``<= N``).
+
+    Returns
+    -------
+    dist : (N, k) ndarray of float
+        Distances, in the units of the points, ascending along each row.
+    idx : (N, k) ndarray of int
+        Row of each neighbour in the tree's data.
+    """
+    order = tree.indices
+    d, i = tree.query(tree.data[order], k=k, workers=-1)
+    d, i = d.reshape(len(order), k), i.reshape(len(order), k)
+    dist = np.empty_like(d)
+    idx = np.empty_like(i)
+    dist[order] = d
+    idx[order] = i
+    return dist, idx
+
+
+def count_own_neighbors(tree: cKDTree, *, r: float) -> np.ndarray:
+    """Number of data points of `tree` within `r` of each of them (itself included), in input order.
+
+    Same as ``tree.query_ball_point(tree.data, r, return_length=True)``, queried
+    in leaf order (see :func:`tree_rank`).
+
+    Parameters
+    ----------
+    tree : scipy.spatial.cKDTree
+        Built on N points.
+    r : float
+        Radius, in the units of the points (closed ball).
+
+    Returns
+    -------
+    (N,) ndarray of int
+    """
+    order = tree.indices
+    counts = np.asarray(tree.query_ball_point(tree.data[order], r=r, workers=-1, return_length=True))
+    out = np.empty_like(counts)
+    out[order] = counts
+    return out
 
 
 def point_spacing(
@@ -98,12 +175,15 @@ def point_spacing(
         raise ValueError(f"k must be >= 1, got {k}")
     gen = np.random.default_rng(rng)
     n = len(pts)
-    if n > sample:
-        query = pts[gen.choice(n, size=int(sample), replace=False)]
+    pick = gen.choice(n, size=int(sample), replace=False) if n > sample else None
+    # k = 1: skipping zero distances is enough; k > 1: neighbours are distinct locations.
+    # A few queries on many points: the cheap unbalanced build is faster overall.
+    if k == 1:
+        tree = cKDTree(pts, balanced_tree=False, compact_nodes=False)
+        query = pts if pick is None else pts[pick[np.argsort(tree_rank(tree)[pick])]]
     else:
-        query = pts
-    # k = 1: skipping zero distances is enough; k > 1: neighbours are distinct locations
-    tree = cKDTree(pts if k == 1 else np.unique(pts, axis=0))
+        query = pts if pick is None else pts[pick]
+        tree = cKDTree(np.unique(pts, axis=0), balanced_tree=False, compact_nodes=False)
     n = tree.n
     result = np.full(len(query), np.nan)
     todo = np.arange(len(query))
