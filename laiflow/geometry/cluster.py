@@ -10,6 +10,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from laiflow.geometry.spacing import as_points
+from laiflow.geometry.voxel import voxel_index
 
 __all__ = ["euclidean_clusters"]
 
@@ -19,9 +20,14 @@ logger = logging.getLogger(__name__)
 _SLAB_POINTS = 1 << 18
 
 
-def _merge(labels: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Union the components of `labels` joined by edges (a, b); returns new labels."""
-    la, lb = labels[a], labels[b]
+def _merge(labels: np.ndarray, node: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """Union the components of `labels` joined by edges ``(node[pairs[:, 0]], node[pairs[:, 1]])``.
+
+    `labels` (M,) is the component of each graph node, `node` the node of each
+    local point the (E, 2) `pairs` refer to. Returns the new (M,) labels.
+    """
+    local = labels[node]  # component of each local point: one gather per edge end below
+    la, lb = local[pairs[:, 0]], local[pairs[:, 1]]
     keep = la != lb
     if not keep.any():
         return labels
@@ -55,11 +61,16 @@ def euclidean_clusters(points: np.ndarray, *, tolerance: float, min_size: int = 
 
     Notes
     -----
-    The points are sorted along x and cut into slabs; each slab, extended by
-    `tolerance` beyond its end, gets its own :meth:`cKDTree.query_pairs`, so
-    every pair closer than `tolerance` is seen (the graph is exact, not a
-    k-NN approximation) while memory stays bounded. Components are merged
-    slab by slab with :func:`scipy.sparse.csgraph.connected_components`.
+    The points are first grouped in cubic cells of side just under
+    ``tolerance / sqrt(3)``: all points of a cell are within `tolerance` of
+    each other, so a cell is connected and the graph is built on cells, with
+    only the pairs joining two cells as edges (about 8 times cheaper to
+    merge than the point graph). The points are sorted along x and cut into
+    slabs; each slab, extended by `tolerance` beyond its end, gets its own
+    :meth:`cKDTree.query_pairs`, so every pair closer than `tolerance` is seen
+    (the graph is exact, not a k-NN approximation) while memory stays
+    bounded. Components are merged slab by slab with
+    :func:`scipy.sparse.csgraph.connected_components`.
     """
     pts = as_points(points)
     if not tolerance > 0:
@@ -67,7 +78,8 @@ def euclidean_clusters(points: np.ndarray, *, tolerance: float, min_size: int = 
     n = len(pts)
     if n == 0:
         return np.zeros(0, dtype=np.int32)
-    labels = np.arange(n, dtype=np.int64)
+    cell, n_cells = voxel_index(pts, voxel_size=tolerance / np.sqrt(3.0) * (1.0 - 1e-9))
+    labels = np.arange(n_cells, dtype=np.int64)  # component of each cell
     order = np.argsort(pts[:, 0], kind="stable")
     xs = pts[order, 0]
     for lo in range(0, n, _SLAB_POINTS):
@@ -77,7 +89,9 @@ def euclidean_clusters(points: np.ndarray, *, tolerance: float, min_size: int = 
         members = order[lo:stop]
         pairs = cKDTree(pts[members]).query_pairs(tolerance, output_type="ndarray")
         if pairs.size:
-            labels = _merge(labels, members[pairs[:, 0]], members[pairs[:, 1]])
+            labels = _merge(labels, cell[members], pairs)
+        del pairs
+    labels = labels[cell]
     # relabel: size descending, ties by lowest index
     _, first, inverse, counts = np.unique(labels, return_index=True, return_inverse=True, return_counts=True)
     order = np.lexsort((first, -counts))
