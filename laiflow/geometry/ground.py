@@ -19,7 +19,8 @@ logger = logging.getLogger(__name__)
 _BATCH = 256  # hypotheses scored per matrix product
 _SAMPLE = 20000  # points hypotheses are scored on
 _TOP = 16  # best hypotheses refined on the sample (local optimisation)
-_FINAL = 6  # distinct planes evaluated on the whole cloud
+_FINAL = 6  # distinct planes evaluated on the evaluation sample
+_EVAL = 200_000  # points the distinct planes are refined and tested on; the winner is refined on all
 _SLAB = 0.05  # share of the sample, lowest along a direction, that extreme triples come from
 _PER_DIRECTION = 16  # extreme triples per candidate direction
 _BASE_PERCENTILE = 1.0  # fallback base plane: this percentile of heights along up
@@ -149,12 +150,12 @@ def _refine(points, normal, offset, thr, up, cos_max, iterations):
     """Least-squares (PCA) refit on the inliers, keeping the orientation and the tilt limit."""
     n, d = normal, offset
     for _ in range(iterations):
-        mask = np.abs(points @ n + d) <= thr
-        if mask.sum() < 3:
+        q = points[np.abs(points @ n + d) <= thr]
+        if len(q) < 3:
             break
-        q = points[mask]
         c = q.mean(axis=0)
-        _, vecs = np.linalg.eigh((q - c).T @ (q - c))
+        q = q - c
+        _, vecs = np.linalg.eigh(q.T @ q)
         m = vecs[:, 0] * (1.0 if vecs[:, 0] @ n >= 0 else -1.0)
         if up is not None and m @ up < cos_max:
             break
@@ -246,7 +247,11 @@ def fit_ground_plane(
     soil) on both sides, the soil has them on one, so the soil wins even when
     the plants hold most points. The best planes are refined by least squares
     on their inliers (locally optimised RANSAC), first on the sample and then
-    on the whole cloud, and the best-scoring one that looks like soil is kept.
+    on a random evaluation sample of at most 200 000 points (the whole cloud
+    when smaller), where the best-scoring one that looks like soil is kept;
+    that plane gets a last least-squares refinement on the whole cloud, and
+    `inliers` are counted on the whole cloud. The tests are ratios, so
+    testing on a sample changes them only by sampling noise.
     The tests below use a slab around the plane of half-thickness the
     threshold, widened up to 3 thresholds when the soil is rougher than the
     threshold (2.5 robust standard deviations of the nearby distances):
@@ -336,24 +341,25 @@ def fit_ground_plane(
         if len(distinct) == _FINAL:
             break
 
-    # evaluate on the whole cloud
+    # refine and test the distinct planes on an evaluation sample (the whole cloud when small)
+    ev = pts if len(pts) <= _EVAL else pts[gen.choice(len(pts), _EVAL, replace=False)]
     best = None
     failures = []
     for n, d in distinct:
-        n, d = _refine(pts, n, d, threshold, up, cos_max, 3)
-        n_, d_, s_, n_in, below = _score(pts, n[None], np.array([d]), threshold, up)
+        n, d = _refine(ev, n, d, threshold, up, cos_max, 3)
+        n_, d_, s_, n_in, below = _score(ev, n[None], np.array([d]), threshold, up)
         n, d, score, n_in, below = n_[0], float(d_[0]), int(s_[0]), int(n_in[0]), int(below[0])
-        dist = pts @ n + d
-        inl = np.abs(dist) <= threshold
+        dist = ev @ n + d
         band = _soil_band(dist, threshold)
         near = np.abs(dist) <= band
         n_near = int(near.sum())
         shoulder = 0.5 * float(((np.abs(dist) > band) & (np.abs(dist) <= 3 * band)).sum())
-        below_frac = float((dist < -band).sum()) / max(len(pts) - n_near, 1)
-        extent, fill = _extent_and_fill(pts, near, n) if n_near >= 3 else (0.0, 0.0)
+        below_frac = float((dist < -band).sum()) / max(len(ev) - n_near, 1)
+        extent, fill = _extent_and_fill(ev, near, n) if n_near >= 3 else (0.0, 0.0)
         facts = (
-            f"{n_in} inliers ({n_in / len(pts):.1%}), band {band / threshold:.2g} x threshold, fill {fill:.2f}, "
-            f"extent {extent:.2f}, {below_frac:.1%} of other points below, {shoulder:.0f} in each side slab"
+            f"band {band / threshold:.2g} x threshold, fill {fill:.2f}, "
+            f"extent {extent:.2f}, {below_frac:.1%} of other points below, "
+            f"{shoulder * len(pts) / len(ev):.0f} in each side slab"
         )
         problems = []
         if fill < min_fill:
@@ -368,7 +374,7 @@ def fit_ground_plane(
         if problems:
             failures.append("; ".join(problems))
         elif best is None or score > best[0]:
-            best = (score, n, d, inl, facts)
+            best = (score, n, d, facts)
     if best is None:
         why = failures[0] if failures else "no candidate plane"
         return _base_plane(
@@ -376,6 +382,12 @@ def fit_ground_plane(
             f"no plane looks like soil (best candidate: {why}); pass up_hint or a scene with visible soil",
             centre,
         )
-    _, n, d, inl, facts = best
+    _, n, d, facts = best
+    if ev is not pts:  # final least-squares refinement of the winner on every point
+        n, d = _refine(pts, n, d, threshold, up, cos_max, 3)
+    dist = pts @ n + d
+    inl = np.abs(dist) <= threshold
+    n_in = int(inl.sum())
+    facts = f"{n_in} inliers ({n_in / len(pts):.1%}), {facts}"
     logger.info("ground plane found: %s", facts)
     return GroundFit(n, d - float(n @ centre), inl, True, f"ground plane: {facts}")
