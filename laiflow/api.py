@@ -112,7 +112,7 @@ def run(
         cloud.reset_labels()
         input_info = {"path": cloud.source, "sha256": file_sha256(cloud.source) if cloud.source and Path(cloud.source).is_file() else None}
     elif isinstance(cloud_or_path, np.ndarray):
-        cloud = Cloud.from_input(cloud_or_path, meta={"format": "array"})
+        cloud = Cloud.from_input(cloud_or_path, meta={"format": "array", "coord_dtype": cloud_or_path.dtype.name})
         input_info = {"path": None, "sha256": hashlib.sha256(np.ascontiguousarray(cloud_or_path).tobytes()).hexdigest()}
     else:
         from laiflow.io import read
