@@ -107,18 +107,48 @@ class Result:
             tmp = Path(tempfile.mkdtemp(prefix=".laiflow-tmp-", dir=out))
         except OSError as exc:
             raise InputError(f"cannot write to {out}: {exc.strerror or exc}; choose another --out folder") from None
+        names = ("segmented.ply", "leaves.csv", "plants.csv", "result.json")  # result.json last
         try:
             write_segmented_ply(self.cloud, tmp / "segmented.ply")
             (tmp / "leaves.csv").write_text(_csv(self.data.get("leaves", []), LEAF_COLUMNS), encoding="utf-8")
             (tmp / "plants.csv").write_text(_csv(self.data.get("plants", []), PLANT_COLUMNS), encoding="utf-8")
             atomic_write_json(tmp / "result.json", self.data)
-            for name in ("segmented.ply", "leaves.csv", "plants.csv", "result.json"):
-                os.replace(tmp / name, out / name)
+            _swap_in(tmp, out, names)
         except OSError as exc:
             raise InputError(f"cannot write the results to {out}: {exc.strerror or exc}; nothing was overwritten") from None
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         return out
+
+
+def _swap_in(tmp: Path, out: Path, names: tuple[str, ...]) -> None:
+    """Move ``names`` from ``tmp`` into ``out`` as one unit.
+
+    The previous files are first moved aside (result.json first, so the folder never
+    holds a finished-looking result.json beside new files); if any move fails the new
+    files are removed and the previous ones put back before the error propagates.
+    """
+    backup = tmp / ".previous"
+    backup.mkdir()
+    aside: list[str] = []
+    placed: list[str] = []
+    try:
+        for name in (names[-1], *names[:-1]):
+            if (out / name).exists():
+                os.replace(out / name, backup / name)
+                aside.append(name)
+        for name in names:
+            os.replace(tmp / name, out / name)
+            placed.append(name)
+    except OSError:
+        for name in placed:
+            (out / name).unlink(missing_ok=True)
+        for name in reversed(aside):
+            try:
+                os.replace(backup / name, out / name)
+            except OSError:  # the rename back failed too: that previous file is lost, never mixed
+                pass
+        raise
 
 
 def _fmt(x: Any, w: int, nd: int) -> str:
