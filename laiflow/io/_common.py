@@ -205,7 +205,8 @@ def columns_to_cloud(
         raise fail(path, f"{fmt} has no x, y, z columns (found: {', '.join(columns) or 'none'})")
     meta = dict(meta or {})
     meta.setdefault("coord_dtype", np.result_type(*(np.asarray(columns[k]).dtype for k in xyz)).name)
-    points = np.column_stack([np.asarray(columns[k], dtype=np.float64) for k in xyz])
+    with np.errstate(invalid="ignore"):  # signalling NaNs (corrupt floats) become NaN rows, dropped below
+        points = np.column_stack([np.asarray(columns[k], dtype=np.float64) for k in xyz])
     used = set(xyz)
     colors = None
     rgb = _find_triple(lower, COLOUR_NAMES)
