@@ -245,3 +245,18 @@ def test_las_with_scale_and_utm_offset_gives_the_areas_of_the_origin_cloud(scene
     assert res.data["n_leaves"] == ref.data["n_leaves"]
     # LAS stores 0.1 mm integer steps (~1/40 of the spacing): areas move within noise only
     assert res.leaf_area_m2 == pytest.approx(ref.leaf_area_m2, rel=0.02)
+
+
+def test_signalling_nan_floats_are_dropped_without_a_python_warning(tmp_path):
+    """Found by benchmarks/fuzz_readers.py: a flipped bit can make a float32 a signalling NaN,
+    whose cast to float64 printed a RuntimeWarning on stderr beside the CLI's one line."""
+    import warnings
+
+    xyz = np.random.default_rng(2).random((50, 3)).astype("<f4")
+    xyz.view("<u4")[7, 0] = 0x7F800001  # signalling NaN
+    path = tmp_path / "snan.ply"
+    path.write_bytes(_head(50) + xyz.tobytes())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cloud = laiflow.read(path)
+    assert len(cloud) == 49 and cloud.meta["n_dropped_nonfinite"] == 1
