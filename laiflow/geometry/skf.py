@@ -210,7 +210,7 @@ def skf_midribs(
     alpha: float = 0.01,
     starts: np.ndarray | None = None,
     barrier: np.ndarray | None = None,
-    max_skip: int = 2,
+    max_skip: int = 0,
 ) -> list[Midrib]:
     """Follow the smoothest trajectory from every endpoint (Eqs. 2-6).
 
@@ -359,6 +359,7 @@ def segment_leaves(
     max_stem_tilt: float = 30.0,
     min_stem_rise: float = 4.0,
     merge: bool = True,
+    max_skip: int = 0,
 ) -> Segmentation:
     """Split one cluster into leaves and stem with SKF.
 
@@ -399,6 +400,11 @@ def segment_leaves(
     merge : bool
         Join leaf fragments whose midribs continue each other
         (:func:`laiflow.geometry.leafmerge.merge_fragments`).
+    max_skip : int
+        Nodes a trajectory may coast across without a measurement passing
+        Eq. 6 (:func:`skf_midribs`); 0, the paper's rule, is the default
+        (2 helps crossing synthetic leaves but cost the noisy Label3DMaize
+        multi-view clouds 0.05 recall).
 
     Returns
     -------
@@ -420,7 +426,9 @@ def segment_leaves(
     stem_nodes = trunk.copy()
     deg = sk.degree
     starts = np.flatnonzero((deg == 1) & ~stem_nodes)
-    mids = skf_midribs(sk, d_threshold=d_threshold, sigma=sigma, alpha=alpha, starts=starts, barrier=stem_nodes)
+    mids = skf_midribs(
+        sk, d_threshold=d_threshold, sigma=sigma, alpha=alpha, starts=starts, barrier=stem_nodes, max_skip=max_skip
+    )
     order = sorted(
         range(len(mids)), key=lambda i: (-round(mids[i].length / ns, 6), *np.round(mids[i].points[0] / ns, 6))
     )

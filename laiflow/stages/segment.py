@@ -96,6 +96,8 @@ class Skf(Stage):
         min_leaf_length: float = param(3.0, "shortest midrib counted as a leaf, in node spacings", unit="node spacing", gt=0)
         max_stem_tilt_deg: float = param(30.0, "largest angle from up of the stem's trunk", unit="deg", gt=0, le=90)
         min_leaf_points: int = param(30, "a midrib holding fewer points is not a leaf (its points stay unassigned)", ge=1)
+        max_skip: int = param(0, "skeleton nodes a midrib may coast across where no node passes Eq. 6 (a crossing leaf); 0 is the paper's rule", ge=0)
+        merge_fragments: bool = param(True, "join leaf pieces whose midribs continue each other in line, end to end")
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.skf import segment_leaves
@@ -109,7 +111,8 @@ class Skf(Stage):
         for c, (rows, sk) in ctx.progress(list(data.skeletons.items()), what="clusters"):
             seg = segment_leaves(data.metric(rows), sk, up=up, offset=offset, spacing=spacing,
                                  d_threshold=p.d_threshold, sigma=p.sigma, alpha=p.alpha,
-                                 min_leaf_length=p.min_leaf_length, max_stem_tilt=p.max_stem_tilt_deg)
+                                 min_leaf_length=p.min_leaf_length, max_stem_tilt=p.max_stem_tilt_deg,
+                                 max_skip=p.max_skip, merge=p.merge_fragments)
             cloud.cls[rows[seg.stem]] = PointClass.STEM
             for k, midrib in enumerate(seg.midribs):
                 sel = rows[seg.leaf == k]
