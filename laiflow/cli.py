@@ -273,7 +273,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except LaiflowError as exc:
         text = str(exc)
         first, _, rest = text.partition("\n")
-        sys.stderr.write(f"laiflow: error: {first}\n")
+        if exc.exit_code == 1:  # a stage crashed: a bug, not the user's input
+            hint = "" if a.debug else " (rerun with --debug for the traceback)"
+            sys.stderr.write(f"laiflow: internal error: {first}{hint}\n")
+        else:
+            sys.stderr.write(f"laiflow: error: {first}\n")
         if rest:
             sys.stderr.write(rest + "\n")
         if a.debug and exc.__cause__ is not None:

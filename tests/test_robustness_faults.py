@@ -260,7 +260,7 @@ def test_plugin_crash_in_a_real_process_is_exit_1_one_line(scene, plugin_site, t
     proc = subprocess.run([sys.executable, "-m", "laiflow", "run", str(path), "--flow", str(flow), "--out", str(out)],
                           capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 1, proc.stderr
-    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("laiflow: error: stage traits.fault_boom from laiflow-faulty")
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("laiflow: internal error: stage traits.fault_boom from laiflow-faulty")
     assert not (out / "result.json").exists()
 
 
