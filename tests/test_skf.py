@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from laiflow.geometry.skeleton import Skeleton, build_skeleton
-from laiflow.geometry.skf import instance_scores, kalman_model, segment_leaves, skf_midribs
+from laiflow.geometry.leafseg import instance_scores, segment_leaves
+from laiflow.geometry.skf import kalman_model, skf_midribs
 from laiflow.geometry.stems import find_stems
 from test_skeleton import UP, arch, cylinder, plant, ribbon
 

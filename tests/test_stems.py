@@ -7,7 +7,7 @@ import pytest
 
 from laiflow.errors import UsageError
 from laiflow.geometry.skeleton import build_skeleton
-from laiflow.geometry.skf import instance_scores, segment_leaves
+from laiflow.geometry.leafseg import instance_scores, segment_leaves
 from laiflow.geometry.stems import assign_plants, find_stems, stems_in_cluster, trunk_nodes
 from test_skeleton import UP, arch, plant, ribbon
 

@@ -100,7 +100,7 @@ class Skf(Stage):
         merge_fragments: bool = param(True, "join leaf pieces whose midribs continue each other in line, end to end")
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.skf import segment_leaves
+        from laiflow.geometry.leafseg import segment_leaves
 
         p = self.params
         up, offset = metric_plane(data)

@@ -1,0 +1,363 @@
+"""Leaf segmentation of one cluster from its skeleton: SKF midribs become leaves.
+
+:func:`segment_leaves` runs :func:`laiflow.geometry.skf.skf_midribs` from the
+skeleton's endpoints (the stem is a barrier), turns the trajectories into
+leaves, gives leaf bases caught in stem level sets back to their leaves
+(:func:`laiflow.geometry.stems.stem_cylinder`), and joins fragments whose
+midribs continue each other (:mod:`laiflow.geometry.leafmerge`).
+:func:`instance_scores` scores a segmentation against per-point truth.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+
+from laiflow.errors import InputError, UsageError
+from laiflow.geometry.graph import as_points, check_up
+from laiflow.geometry.leafmerge import merge_fragments
+from laiflow.geometry.skeleton import Skeleton
+from laiflow.geometry.skf import Midrib, skf_midribs
+from laiflow.geometry.stems import stem_cylinder, trunk_nodes
+
+__all__ = ["Segmentation", "instance_scores", "segment_leaves"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """Leaves of one cluster.
+
+    Attributes
+    ----------
+    leaf : (N,) ndarray of int32
+        Leaf index of every point, -1 for stem and unassigned points.
+    stem : (N,) ndarray of bool
+        Points of the stem (trunk and top whorl).
+    midribs : list of (K, 3) ndarray of float
+        One midrib per leaf index, ordered tip to base (input unit).
+    node_leaf : (M,) ndarray of int32
+        Leaf of every skeleton node (-1 stem / none).
+    stem_nodes : (M,) ndarray of bool
+        Skeleton nodes of the stem.
+    """
+
+    leaf: np.ndarray
+    stem: np.ndarray
+    midribs: list
+    node_leaf: np.ndarray
+    stem_nodes: np.ndarray
+
+    @property
+    def n_leaves(self) -> int:
+        """Number of leaves found."""
+        return len(self.midribs)
+
+
+def _node_graph(sk: Skeleton, keep: np.ndarray) -> sparse.csr_matrix:
+    e = sk.edges
+    e = e[keep[e[:, 0]] & keep[e[:, 1]]] if len(e) else e
+    w = np.linalg.norm(sk.nodes[e[:, 0]] - sk.nodes[e[:, 1]], axis=1) + 1e-12 if len(e) else np.zeros(0)
+    m = sk.n_nodes
+    g = sparse.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(m, m)).tocsr() if len(e) else sparse.csr_matrix((m, m))
+    return g.maximum(g.T).tocsr()
+
+
+def _spread(sk: Skeleton, node_label: np.ndarray, usable: np.ndarray) -> np.ndarray:
+    """Give unlabelled usable nodes the label of the nearest labelled node along the skeleton."""
+    src = np.flatnonzero((node_label >= 0) & usable)
+    todo = usable & (node_label < 0)
+    if len(src) == 0 or not todo.any():
+        return node_label
+    _, _, origin = dijkstra(
+        _node_graph(sk, usable), directed=False, indices=src, return_predecessors=True, min_only=True
+    )
+    out = node_label.copy()
+    hit = todo & (origin >= 0)
+    out[hit] = node_label[origin[hit]]
+    return out
+
+
+def _contested_points(
+    pts: np.ndarray,
+    sk: Skeleton,
+    mids: list[Midrib],
+    owners: dict[int, list[int]],
+    leaf_of_mid: dict[int, int],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Split the points of nodes on several leaf midribs by their nearest local midrib segment."""
+    rows, labs = [], []
+    order = np.argsort(sk.point_node, kind="stable")
+    starts = np.searchsorted(sk.point_node[order], np.arange(sk.n_nodes + 1))
+    for node, mlist in owners.items():
+        if len(mlist) < 2:
+            continue
+        members = order[starts[node] : starts[node + 1]]
+        if len(members) == 0:
+            continue
+        p = pts[members]
+        dists = []
+        for mi in mlist:
+            path = mids[mi].nodes
+            k = int(np.flatnonzero(path == node)[0])
+            a = sk.nodes[path[max(k - 1, 0)]]
+            b = sk.nodes[path[min(k + 1, len(path) - 1)]]
+            dists.append(_seg_dist(p, a, b))
+        best = np.argmin(np.stack(dists, axis=1), axis=1)
+        rows.append(members)
+        labs.append(np.array([leaf_of_mid[mlist[j]] for j in best], dtype=np.int64))
+    if not rows:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    return np.concatenate(rows), np.concatenate(labs)
+
+
+def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    den = float(ab @ ab)
+    t = np.clip((p - a) @ ab / den, 0.0, 1.0) if den > 0 else np.zeros(len(p))
+    return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
+
+
+def segment_leaves(
+    points: np.ndarray,
+    skeleton: Skeleton,
+    *,
+    up: np.ndarray,
+    offset: float,
+    spacing: float,
+    d_threshold: float = 1.0,
+    sigma: float = 0.1,
+    alpha: float = 0.01,
+    min_leaf_length: float = 3.0,
+    find_stem: bool = True,
+    max_stem_tilt: float = 30.0,
+    min_stem_rise: float = 4.0,
+    merge: bool = True,
+    max_skip: int = 0,
+) -> Segmentation:
+    """Split one cluster into leaves and stem with SKF.
+
+    1. The stem is the near-vertical trunk climbed from each root
+       (:func:`laiflow.geometry.stems.trunk_nodes`), up through the top whorl.
+    2. SKF runs from every endpoint that is not stem; stem nodes stop it.
+    3. Trajectories are taken longest first; each claims the nodes no earlier
+       one holds and is a leaf if that new part spans at least
+       ``min_leaf_length`` node spacings (so duplicates and stubs are not
+       leaves, and a cluster holding one leaf stays whole).
+    4. Points of a node on several leaf midribs go to the leaf whose local
+       midrib segment is nearest.
+    5. Nodes on no midrib join the nearest leaf along the skeleton without
+       crossing the stem, else the stem; a skeleton component with no midrib
+       and no stem is one leaf if it spans ``min_leaf_length`` node spacings.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float
+        The points the skeleton was built from (same rows, same unit).
+    skeleton : Skeleton
+    up : (3,) array_like of float
+        Soil normal pointing to the plants.
+    offset : float
+        Plane offset (height = ``points @ up + offset``).
+    spacing : float
+        Point spacing (unit of ``points``); only checked here.
+    d_threshold, sigma, alpha : float
+        SKF parameters (node spacings), see :func:`skf_midribs`.
+    min_leaf_length : float
+        Shortest leaf midrib, node spacings.
+    find_stem : bool
+        Look for a stem climbing from the roots (False: every root is a leaf end).
+    max_stem_tilt : float
+        Largest tilt of the trunk from ``up``, degrees.
+    min_stem_rise : float
+        A trunk rising less than this many node spacings is no stem.
+    merge : bool
+        Join leaf fragments whose midribs continue each other
+        (:func:`laiflow.geometry.leafmerge.merge_fragments`).
+    max_skip : int
+        Nodes a trajectory may coast across without a measurement passing
+        Eq. 6 (:func:`skf_midribs`); 0, the paper's rule, is the default
+        (2 helps crossing synthetic leaves but cost the noisy Label3DMaize
+        multi-view clouds 0.05 recall).
+
+    Returns
+    -------
+    Segmentation
+    """
+    pts = as_points(points)
+    u = check_up(up)
+    sk = skeleton
+    if len(pts) != len(sk.point_node):
+        raise InputError(f"points have {len(pts)} rows but the skeleton was built from {len(sk.point_node)}; pass the same points")
+    if not (np.isfinite(spacing) and spacing > 0):
+        raise UsageError(f"spacing must be positive, got {spacing}")
+    m, ns = sk.n_nodes, sk.node_spacing
+    trunk = (
+        trunk_nodes(sk, up=u, max_tilt=max_stem_tilt, min_rise=min_stem_rise * ns)
+        if find_stem
+        else np.zeros(m, dtype=bool)
+    )
+    stem_nodes = trunk.copy()
+    deg = sk.degree
+    starts = np.flatnonzero((deg == 1) & ~stem_nodes)
+    mids = skf_midribs(
+        sk, d_threshold=d_threshold, sigma=sigma, alpha=alpha, starts=starts, barrier=stem_nodes, max_skip=max_skip
+    )
+    order = sorted(
+        range(len(mids)), key=lambda i: (-round(mids[i].length / ns, 6), *np.round(mids[i].points[0] / ns, 6))
+    )
+    node_leaf = np.full(m, -1, dtype=np.int64)
+    owners: dict[int, list[int]] = {}
+    leaf_of_mid: dict[int, int] = {}
+    leaf_mid: list[np.ndarray] = []
+    for i in order:
+        md = mids[i]
+        free = node_leaf[md.nodes] < 0
+        if free.sum() - 1 < min_leaf_length:
+            continue
+        lid = len(leaf_mid)
+        leaf_of_mid[i] = lid
+        leaf_mid.append(md.points)
+        node_leaf[md.nodes[free]] = lid
+        for nd in md.nodes.tolist():
+            owners.setdefault(nd, []).append(i)
+    owners = {nd: [i for i in ms if i in leaf_of_mid] for nd, ms in owners.items()}
+
+    usable = ~stem_nodes
+    node_leaf = _spread(sk, node_label=node_leaf, usable=usable)
+    # what no leaf reaches without crossing the stem is stem (if there is one)
+    orphan = usable & (node_leaf < 0)
+    if stem_nodes.any() and orphan.any():
+        lab = np.where(stem_nodes, 0, -1)
+        lab = _spread(sk, node_label=lab, usable=np.ones(m, dtype=bool))
+        stem_nodes = stem_nodes | (orphan & (lab == 0))
+        orphan &= lab != 0
+    if orphan.any():
+        node_leaf, leaf_mid = _orphan_leaves(sk, node_leaf, orphan, leaf_mid, min_leaf_length * ns)
+
+    leaf = node_leaf[sk.point_node]
+    rows, labs = _contested_points(pts, sk, mids, owners, leaf_of_mid)
+    leaf[rows] = labs
+    stem = stem_nodes[sk.point_node]
+    if stem.any():
+        leaf, stem = _leaf_bases_off_the_stem(pts, sk, trunk, stem_nodes, leaf, stem, u)
+    leaf[stem] = -1
+    if merge:
+        leaf, leaf_mid, remap = merge_fragments(pts, leaf, leaf_mid, sk.point_geodesic, node_spacing=ns)
+        node_leaf = np.where(node_leaf >= 0, remap[np.maximum(node_leaf, 0)], -1)
+    leaf, leaf_mid, node_leaf = _canonical_order(pts, u, leaf, leaf_mid, node_leaf)
+    logger.debug("segment_leaves: %d nodes, %d trajectories, %d leaves", m, len(mids), len(leaf_mid))
+    return Segmentation(
+        leaf=leaf.astype(np.int32),
+        stem=stem,
+        midribs=leaf_mid,
+        node_leaf=node_leaf.astype(np.int32),
+        stem_nodes=stem_nodes,
+    )
+
+
+def _leaf_bases_off_the_stem(
+    pts: np.ndarray,
+    sk: Skeleton,
+    trunk: np.ndarray,
+    stem_nodes: np.ndarray,
+    leaf: np.ndarray,
+    stem: np.ndarray,
+    up: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points of stem nodes outside the stem cylinder join the nearest leaf point.
+
+    Stem nodes are level sets: where a leaf leaves the stem they hold its base
+    too. Only points within the stem cylinder (:func:`stem_cylinder`) stay
+    stem; the others take the leaf of the nearest leaf point within one bin
+    width (else they stay stem: the whorl's tip, no leaf near).
+    """
+    leaf, stem = leaf.copy(), stem.copy()
+    if not trunk.any():
+        return leaf, stem
+    wall = stem_cylinder(pts, sk, trunk, up=up, members=stem_nodes)
+    off = np.flatnonzero(stem & ~wall)
+    has = np.flatnonzero((leaf >= 0) & ~stem)
+    if not len(off) or not len(has):
+        return leaf, stem
+    d, j = cKDTree(pts[has]).query(pts[off], distance_upper_bound=sk.bin_width, workers=-1)
+    hit = np.isfinite(d)
+    leaf[off[hit]] = leaf[has[j[hit]]]
+    stem[off[hit]] = False
+    return leaf, stem
+
+
+def _orphan_leaves(
+    sk: Skeleton, node_leaf: np.ndarray, orphan: np.ndarray, leaf_mid: list[np.ndarray], min_len: float
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Skeleton components with no midrib and no stem: one leaf each if long enough."""
+    from scipy.sparse.csgraph import connected_components
+
+    _, comp = connected_components(_node_graph(sk, orphan), directed=False)
+    node_leaf = node_leaf.copy()
+    leaf_mid = list(leaf_mid)
+    for c in np.unique(comp[orphan]):
+        nodes = np.flatnonzero(orphan & (comp == c))
+        pos = sk.nodes[nodes]
+        if np.ptp(pos, axis=0).max() < min_len:
+            continue
+        node_leaf[nodes] = len(leaf_mid)
+        leaf_mid.append(pos[np.argsort(-sk.node_geodesic[nodes], kind="stable")])
+    return node_leaf, leaf_mid
+
+
+def _canonical_order(
+    pts: np.ndarray, up: np.ndarray, leaf: np.ndarray, leaf_mid: list[np.ndarray], node_leaf: np.ndarray
+) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
+    """Number leaves by geometry (base height, then tip) so row order never matters."""
+    present = [i for i in range(len(leaf_mid)) if (leaf == i).any()]
+    key = sorted(present, key=lambda i: (round(float(leaf_mid[i][-1] @ up), 9), *np.round(leaf_mid[i][0], 9)))
+    remap = np.full(len(leaf_mid) + 1, -1, dtype=np.int64)
+    remap[np.asarray(key, dtype=np.int64)] = np.arange(len(key))
+    return remap[leaf], [leaf_mid[i] for i in key], remap[node_leaf]
+
+
+def instance_scores(pred: np.ndarray, truth: np.ndarray, *, iou: float = 0.5) -> dict[str, float]:
+    """Instance recall and precision at an IoU threshold.
+
+    Parameters
+    ----------
+    pred, truth : (N,) array_like of int
+        Instance id per point, negative for none. Above ``iou >= 0.5`` a
+        match is one to one.
+    iou : float
+        Smallest intersection over union of a match.
+
+    Returns
+    -------
+    dict
+        ``n_true``, ``n_pred``, ``matched``, ``recall``, ``precision``.
+    """
+    p = np.asarray(pred).reshape(-1)
+    t = np.asarray(truth).reshape(-1)
+    if len(p) != len(t):
+        raise UsageError(f"pred has {len(p)} rows and truth {len(t)}; pass one id per point for both")
+    pu, pc = np.unique(p[p >= 0], return_counts=True)
+    tu, tc = np.unique(t[t >= 0], return_counts=True)
+    both = (p >= 0) & (t >= 0)
+    pairs, inter = np.unique(np.stack([p[both], t[both]], axis=1), axis=0, return_counts=True)
+    if len(pairs):
+        union = pc[np.searchsorted(pu, pairs[:, 0])] + tc[np.searchsorted(tu, pairs[:, 1])] - inter
+        good = inter / union >= iou
+        matched_t = len(np.unique(pairs[good, 1]))
+        matched_p = len(np.unique(pairs[good, 0]))
+    else:
+        matched_t = matched_p = 0
+    return {
+        "n_true": int(len(tu)),
+        "n_pred": int(len(pu)),
+        "matched": int(matched_t),
+        "recall": matched_t / len(tu) if len(tu) else 1.0,
+        "precision": matched_p / len(pu) if len(pu) else 1.0,
+    }
