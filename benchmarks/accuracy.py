@@ -82,13 +82,22 @@ def run_scene(job: tuple[str, int, str]) -> dict[str, Any]:
     }
 
 
+#: Typical maize height by growth stage (m): the real clouds come without units, so each is
+#: scaled to the typical height of its stage (from its file name) — an assumption, stated.
+STAGE_HEIGHT_M = {"v6": 0.5, "v9": 0.9, "v13": 1.5, "r2": 2.2}
+
+
 def run_real(path: str) -> dict[str, Any]:
+    import re
+
     import laiflow
     from laiflow.evaluate import match_instances
 
     cloud = laiflow.read(path)
     label = np.asarray(cloud.fields["label"]).astype(int)
-    result = laiflow.run(cloud, "paper", up="z", progress=False)
+    stage = re.search(r"-(v\d+|r\d+)-", Path(path).name)
+    height = STAGE_HEIGHT_M.get(stage.group(1) if stage else "", 1.0)
+    result = laiflow.run(cloud, "paper", up="z", plant_height=height, progress=False)
     true_leaf = np.where(label >= 2, label, -1)
     m = match_instances(result.cloud.leaf_id, true_leaf, threshold=0.5, min_points=50)
     return {"file": Path(path).name, "n_points": len(cloud), "true": m.n_true, "pred": m.n_pred,
@@ -200,7 +209,9 @@ def render(rows: list[dict], real: list[dict], a: argparse.Namespace, wall: floa
             L.append(f"| {e} | " + " | ".join(cells) + " |")
     if real:
         L += ["", "## Real multi-view maize clouds (Label3DMaize, manual organ labels)", "",
-              "The `paper` flow with `--up z` (these clouds have no soil, so the ground stage falls back to the lowest points); "
+              "The `paper` flow with `--up z` and `--plant-height` set to a typical height of the file's growth stage "
+              f"({', '.join(f'{k} {v} m' for k, v in STAGE_HEIGHT_M.items())}; the files have no units), "
+              "no soil in most files (the ground stage falls back to the lowest points); "
               "a predicted leaf matches a labelled organ (label ≥ 2) at IoU ≥ 0.5; organs under 50 points are not counted.", "",
               "| file | points | labelled leaves | predicted | recall | precision |", "|---|---|---|---|---|---|"]
         for r in real:
