@@ -176,3 +176,27 @@ def test_flattened_scale_equivariant_and_errors():
     assert flattened_area(pts * 100.0).area_m2 == pytest.approx(base * 1e4, rel=1e-6)
     with pytest.raises(UsageError, match="holes"):
         flattened_area(pts, holes="sometimes")
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize(("width", "n", "blur"), [(0.05, 4000, 0.002), (0.012, 1200, 0.002), (0.05, 4000, 0.0)])
+def test_outline_unbiased_under_margin_blur(seed, width, n, blur):
+    # MVS depth noise along oblique rays blurs points across the margin: the alpha
+    # outline follows the blurred points; the measured blur offset brings it back
+    # (wide strips: plateau inside each margin; narrow ones: plateau in the middle)
+    gen = np.random.default_rng(seed)
+    st2 = gen.uniform([0, -width / 2], [0.3, width / 2], (n, 2))
+    st2[:, 1] += gen.normal(0.0, blur, n)
+    from laiflow.geometry.spacing import point_spacing
+
+    sp = point_spacing(np.column_stack([st2, np.zeros(n)]))
+    ol = leaf_outline(st2[:, 0], st2[:, 1], spacing=sp)
+    true = 0.3 * width
+    # narrow blades (half-width 6 spacings, 3 blurs) use the middle plateau, which
+    # the blur still dents: measured +4 to +8 % (uncorrected: about +30 %)
+    assert ol.area_m2 == pytest.approx(true, rel=0.09 if width < 0.02 else 0.02)
+    if width > 0.02:
+        left, right = outline_edges(ol, np.linspace(0.05, 0.25, 41))
+        assert np.mean(right - left) == pytest.approx(width, rel=0.03)
+    if blur:
+        assert ol.blur.offset_m < -0.25 * blur  # the uncorrected outline is outside the margin

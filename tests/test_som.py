@@ -138,7 +138,9 @@ def test_som_rotation_translation_invariant(seed, shift):
 def test_som_scale_equivariant(scale):
     lf = leaf("bent", 1)
     base = som_leaf_area(lf.points).area_m2
-    assert som_leaf_area(lf.points * scale).area_m2 == pytest.approx(base * scale**2, rel=1e-6)
+    # not 1e-6: the margin-blur measurement counts points in windows, and float
+    # rounding of the frame fit (~4e-7 at 1e-3) can move a point across a window edge
+    assert som_leaf_area(lf.points * scale).area_m2 == pytest.approx(base * scale**2, rel=2e-3)
 
 
 def test_batch_som_converges_to_cell_means_without_neighbourhood():

@@ -39,7 +39,7 @@ filled.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -51,6 +51,7 @@ from laiflow.errors import InputError, UsageError
 from laiflow.geometry.graph import as_points
 from laiflow.geometry.lattice import triangle_areas
 from laiflow.geometry.leafframe import LeafFrame, fit_leaf
+from laiflow.geometry.margins import MarginBlur, margin_blur
 
 __all__ = ["Outline", "FlattenResult", "leaf_outline", "outline_edges", "flattened_area"]
 
@@ -58,6 +59,8 @@ logger = logging.getLogger(__name__)
 
 #: Default alpha (largest kept circumradius) in in-surface point spacings.
 ALPHA_SPACINGS = 6.0
+#: Length of the bands along the midrib on which the margin blur is measured, in spacings.
+BLUR_BAND_SPACINGS = 4.0
 
 
 @dataclass(frozen=True)
@@ -89,6 +92,10 @@ class Outline:
     vertex_gap_m : (n,) ndarray of float
         The same locally, at each outer boundary vertex: its half cell over
         half the length of its two boundary edges (0 off the boundary).
+    blur : MarginBlur
+        Measured blur of the margins; ``blur.offset_m`` is added outward to
+        the gap-corrected boundary by :func:`outline_edges` and, times the
+        outer perimeter, to ``area_m2`` and ``area_2d_m2``.
     """
 
     st: np.ndarray
@@ -101,6 +108,7 @@ class Outline:
     boundary: np.ndarray
     gap_m: float
     vertex_gap_m: np.ndarray
+    blur: MarginBlur = MarginBlur(0.0, float("nan"), 0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -219,27 +227,20 @@ def leaf_outline(s: np.ndarray, t: np.ndarray, *, spacing: float, alpha: float |
     inc = np.bincount(ff.ravel(), np.repeat(area[filled] / 3.0, 3), minlength=len(st))
     share = np.bincount(boundary.ravel(), np.repeat(0.5 * elen, 2), minlength=len(st))
     vgap = np.where(share > 0, inc / np.maximum(share, 1e-300), 0.0)
-    return Outline(st, tri[final], corrected, flat, tri_sum, hole,
-                   float(area[enclosed & ~real].sum()), boundary, gap, vgap)
+    ol = Outline(st, tri[final], corrected, flat, tri_sum, hole,
+                 float(area[enclosed & ~real].sum()), boundary, gap, vgap)
+    # blur of the margins, measured on bands BLUR_BAND_SPACINGS spacings long
+    ds = BLUR_BAND_SPACINGS * spacing
+    bands = np.arange(st[:, 0].min() + 0.5 * ds, st[:, 0].max(), ds)
+    if len(bands) < 2:
+        return ol
+    bl = margin_blur(st[:, 0], st[:, 1], bands, *_gap_edges(ol, bands), spacing=spacing)
+    perim_3d = perim if frame is None else float(np.linalg.norm(xyz[boundary[:, 0]] - xyz[boundary[:, 1]], axis=1).sum())
+    return replace(ol, area_m2=corrected + bl.offset_m * perim_3d, area_2d_m2=flat + bl.offset_m * perim, blur=bl)
 
 
-def outline_edges(outline: Outline, s_query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Left and right margin of the outline at arc lengths ``s_query``.
-
-    The outer boundary polyline is cut by each line ``s = const`` and the
-    extreme cuts are pushed outward by the local boundary gap (interpolated
-    between the edge's two vertices), so they stand for the true margin (NaN
-    where the line misses the leaf).
-
-    Parameters
-    ----------
-    outline : Outline
-    s_query : (m,) ndarray of float, metres
-
-    Returns
-    -------
-    left, right : (m,) ndarray of float, metres
-    """
+def _gap_edges(outline: Outline, s_query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`outline_edges` without the blur offset."""
     q = np.asarray(s_query, float)
     a, b = outline.st[outline.boundary[:, 0]], outline.st[outline.boundary[:, 1]]
     lo, hi = np.minimum(a[:, 0], b[:, 0]), np.maximum(a[:, 0], b[:, 0])
@@ -256,6 +257,28 @@ def outline_edges(outline: Outline, s_query: np.ndarray) -> tuple[np.ndarray, np
     miss = ~cut.any(axis=0)
     left[miss], right[miss] = np.nan, np.nan
     return left, right
+
+
+def outline_edges(outline: Outline, s_query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right margin of the outline at arc lengths ``s_query``.
+
+    The outer boundary polyline is cut by each line ``s = const`` and the
+    extreme cuts are pushed outward by the local boundary gap (interpolated
+    between the edge's two vertices) and by the measured blur offset
+    (``outline.blur.offset_m``, negative when the points are blurred past the
+    margin), so they stand for the true margin (NaN where the line misses the leaf).
+
+    Parameters
+    ----------
+    outline : Outline
+    s_query : (m,) ndarray of float, metres
+
+    Returns
+    -------
+    left, right : (m,) ndarray of float, metres
+    """
+    left, right = _gap_edges(outline, s_query)
+    return left - outline.blur.offset_m, right + outline.blur.offset_m
 
 
 def flattened_area(points: np.ndarray, *, midrib: np.ndarray | None = None, alpha: float | None = None,

@@ -24,9 +24,9 @@ principal-curve iteration (bin by ``s``, centroids, re-project). The base is
 the end with more points in its last 15 % of length (maize blades taper to a
 point at the tip); pass ``midrib`` (base first) to fix it.
 
-Outline estimators (shared by SOM border fix, flattened area and traits):
-:func:`robust_end` (extreme of a 1-D sample, immune to a few floaters) and
-:func:`band_edges` (mean margin position of each band along ``s``).
+The outline estimators shared by the SOM border fix, the flattened area and
+the traits (:func:`robust_end`, :func:`band_edges`, the margin blur) live in
+:mod:`laiflow.geometry.margins` (re-exported here).
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError
 from laiflow.geometry.graph import as_points, geodesic_from, graph_components, neighbourhood_graph
+from laiflow.geometry.margins import band_edges, robust_end
 
 __all__ = ["LeafFrame", "LeafCoords", "leaf_frame", "fit_leaf", "robust_end", "band_edges"]
 
@@ -104,13 +105,55 @@ def _arc(b: np.ndarray, coef: np.ndarray) -> np.ndarray:
     return np.where(small, mid, exact), alpha, beta
 
 
+#: Neighbours (in ``(s, t)``) whose median height is the local surface of a point.
+SLAB_NEIGHBOURS = 12
+
+
+def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float, sigma_h: float) -> np.ndarray:
+    """Points on the leaf's slab and not isolated in ``(s, t)``.
+
+    The slab is local: a point is on it when its height ``h`` is within 3.5
+    robust sigma (at least 2 spacings) of the median height of its
+    :data:`SLAB_NEIGHBOURS` nearest neighbours in ``(s, t)``. Real surface
+    detail that the smooth frame does not follow (wavy margins, a curl at
+    the tip) is shared by the neighbours and kept; floaters and mismatches
+    that land near the blade are not. A slab point is isolated when its
+    nearest slab neighbour is farther than 3 spacings or its second than 6.
+
+    Parameters
+    ----------
+    s, t, h : (n,) ndarray of float, metres
+    spacing : float
+        In-surface point spacing, metres.
+    sigma_h : float
+        Robust sigma of ``h`` (used when there are too few points for neighbours).
+
+    Returns
+    -------
+    (n,) ndarray of bool
+    """
+    n = len(s)
+    if n <= SLAB_NEIGHBOURS or spacing <= 0:
+        return np.abs(h) <= max(3.5 * sigma_h, 2.0 * spacing)
+    st = np.column_stack([s, t])
+    _, nb = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=_workers(n))
+    r = h - np.median(h[nb[:, 1:]], axis=1)
+    sig = 1.4826 * float(np.median(np.abs(r)))
+    near = np.abs(r) <= max(3.5 * sig, 2.0 * spacing)
+    inlier = near.copy()
+    if near.sum() > 4:
+        sn = st[near]
+        d = cKDTree(sn).query(sn, k=3, workers=_workers(len(sn)))[0]
+        inlier[near] = (d[:, 1] <= 3.0 * spacing) & (d[:, 2] <= 6.0 * spacing)
+    return inlier
+
+
 @dataclass(frozen=True)
 class LeafCoords:
     """Per-point leaf coordinates (metres): ``s`` along, ``t`` across along the surface,
-    ``h`` off the surface, and ``inlier``: on the slab (``|h|`` within 3.5 robust
-    sigma, at least 2 spacings) and not isolated in ``(s, t)`` (nearest neighbour
-    within 3 spacings, second within 6: floaters that land on the slab off
-    the margin fail; so do the last few points of a very sparse pointed tip)."""
+    ``h`` off the surface, and ``inlier``: on the local slab and not isolated in
+    ``(s, t)``, see :func:`slab_inliers` (floaters that land on the slab off the
+    margin fail; so do the last few points of a very sparse pointed tip)."""
 
     s: np.ndarray
     t: np.ndarray
@@ -217,17 +260,11 @@ class LeafFrame:
         ----------
         points : (N, 3) ndarray of float, metres
         """
-        s, t, h = self._local(points)
-        lim = max(3.5 * self.sigma_h_m, 2.0 * self.spacing_m)
-        near = np.abs(h) <= lim
-        inlier = near.copy()
-        if near.sum() > 4 and self.spacing_m > 0:
-            st = np.column_stack([s[near], t[near]])
-            d = cKDTree(st).query(st, k=3, workers=_workers(len(st)))[0]
-            inlier[near] = (d[:, 1] <= 3.0 * self.spacing_m) & (d[:, 2] <= 6.0 * self.spacing_m)
-        return LeafCoords(s, t, h, inlier)
+        s, t, h = self.local(points)
+        return LeafCoords(s, t, h, slab_inliers(s, t, h, spacing=self.spacing_m, sigma_h=self.sigma_h_m))
 
-    def _local(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def local(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(s, t, h)`` of every point ((N,) each, metres), without the inlier test."""
         pts = np.asarray(points, float)
         s = self.project(pts)
         c, _, B, N, coef = self._frame(s)
@@ -260,101 +297,6 @@ class LeafFrame:
         if h is not None:
             g = g + np.asarray(h, float).ravel()
         return c + b[:, None] * B + g[:, None] * N
-
-
-def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
-    """Robust extreme of a 1-D sample: where its support ends.
-
-    The ``j``-th most extreme value of a density that vanishes like
-    ``(e - x)**gamma`` at its end ``e`` (``gamma = 0``: a blunt end such as a
-    strip's, ``gamma ~ 1``: a pointed tip whose width shrinks linearly) sits
-    at ``e - A j**p`` with ``p = 1 / (gamma + 1)``. The order statistics
-    ``j = k .. m`` (the ``k - 1`` most extreme are skipped, so that many
-    floaters cannot move the end) are fitted by least squares for ``p`` on a
-    grid in [0.5, 1] and the best fit's ``e`` is returned, capped at
-    ``x_(1) + 3 (x_(1) - x_(k))`` (twice what an exact law with ``p >= 0.5``
-    allows, so a noisy fit cannot run away past a blunt end).
-
-    Parameters
-    ----------
-    x : (n,) ndarray of float
-    side : {1, -1}
-        1 for the upper end, -1 for the lower.
-    k : int
-    """
-    v = np.sort(np.asarray(x, float) * side)[::-1]
-    if v.size == 0:
-        raise InputError("cannot find the end of an empty sample; pass a leaf with points")
-    k = int(min(k, v.size))
-    m = int(min(v.size, max(10 * k, v.size // 40)))
-    if m - k < 3:
-        return float(side * v[0])
-    j = np.arange(k, m + 1, dtype=float)
-    y = v[k - 1:m]
-    p = np.linspace(0.5, 1.0, 11)[:, None]
-    z = j[None, :] ** p  # (P, J)
-    zc = z - z.mean(axis=1, keepdims=True)
-    slope = -np.sum(zc * (y - y.mean()), axis=1) / np.sum(zc * zc, axis=1)  # A >= 0 expected
-    e = y.mean() + slope * z.mean(axis=1)
-    res = np.sum((y[None, :] - (e[:, None] - slope[:, None] * z)) ** 2, axis=1)
-    best = int(np.argmin(np.where(slope >= 0, res, np.inf))) if np.any(slope >= 0) else 0
-    # never beyond what the exact law allows from the extremes (p >= 0.5):
-    # a noisy fit must not extrapolate a blunt end past its last points
-    cap = v[0] + 3.0 * (v[0] - v[k - 1])
-    return float(side * np.clip(e[best], v[k - 1], cap))
-
-
-def band_edges(s: np.ndarray, t: np.ndarray, bounds: np.ndarray, *, min_points: int = 8
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean left and right margin of the blade in each band of ``s``.
-
-    The outer 10 % of a band's points are counted, not trusted one by one: the
-    margin is ``q90 + (q90 - q70) / 2`` (right) and ``q10 - (q30 - q10) / 2``
-    (left), with quantiles at the unbiased plotting positions ``p (n + 1)``:
-    exact in expectation for a density that is uniform over the outer 30 % of
-    the band, whatever lies further in (a hole in the middle of the blade does
-    not push the margins out), and moved by a floater only as much as one
-    point of density.
-
-    Parameters
-    ----------
-    s, t : (n,) ndarray of float, metres
-        Leaf coordinates of the (inlier) points.
-    bounds : (B + 1,) ndarray of float
-        Increasing band limits along ``s``.
-    min_points : int
-        Bands with fewer points get NaN.
-
-    Returns
-    -------
-    left, right : (B,) ndarray of float, metres
-    count : (B,) ndarray of int
-    """
-    nb = len(bounds) - 1
-    band = np.searchsorted(bounds, s, side="right") - 1
-    keep = (band >= 0) & (band < nb)
-    band, tv = band[keep], t[keep]
-    order = np.lexsort((tv, band))
-    tv, band = tv[order], band[order]
-    count = np.bincount(band, minlength=nb)
-    start = np.concatenate([[0], np.cumsum(count)[:-1]])
-
-    def q(p: float) -> np.ndarray:
-        # plotting position p (n + 1): the order statistic whose expectation is the p-quantile
-        pos = start + np.clip(p * (count + 1) - 1, 0, np.maximum(count - 1, 0))
-        lo = np.floor(pos).astype(int)
-        hi = np.minimum(lo + 1, start + np.maximum(count - 1, 0))
-        lo, hi = np.clip(lo, 0, max(len(tv) - 1, 0)), np.clip(hi, 0, max(len(tv) - 1, 0))
-        if len(tv) == 0:
-            return np.full(nb, np.nan)
-        return tv[lo] + (pos - np.floor(pos)) * (tv[hi] - tv[lo])
-
-    q10, q30, q70, q90 = q(0.1), q(0.3), q(0.7), q(0.9)
-    right = q90 + 0.5 * (q90 - q70)
-    left = q10 - 0.5 * (q30 - q10)
-    bad = count < min_points
-    right[bad], left[bad] = np.nan, np.nan
-    return left, right, count
 
 
 def _initial_order(pts: np.ndarray, gen: np.random.Generator) -> np.ndarray:
@@ -533,7 +475,7 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
     # terms (b^2, b|b|, nearly collinear with |b|) toward a straight V
     D1 = np.diff(np.eye(n_prof), 1, axis=0)
     D2 = np.diff(np.eye(n_prof), 2, axis=0)
-    reg = np.kron(D1.T @ D1 + D2.T @ D2, np.eye(5)) + np.kron(np.eye(n_prof), np.diag([0, 0, 0, 1.0, 1.0]))
+    reg = np.kron(D1.T @ D1 + D2.T @ D2, np.eye(5)) + np.kron(np.eye(n_prof), np.diag([0, 0, 0, 1e2, 1e2]))
     wgt = core_o.astype(float)
     bf = bo
     for _ in range(3):
@@ -561,7 +503,7 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
         wgt = np.where((u2 < 1) & core_o, (1 - u2) ** 2, 0.0)
     prof = coef.reshape(n_prof, 5) * w0 ** np.array([1.0, 0.0, 0.0, -1.0, -1.0])
     fr = LeafFrame(s_kn, cen, B, N, s_prof, prof, *ends, 0.0, 1.0)
-    s_, t_, h_ = fr._local(pts)
+    s_, t_, h_ = fr.local(pts)
     sig_h = 1.4826 * float(np.median(np.abs(h_[core]))) + 1e-12
     near = core & (np.abs(h_) <= 3.5 * sig_h)
     st = np.column_stack([s_[near], t_[near]])

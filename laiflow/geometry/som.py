@@ -58,6 +58,19 @@ the noise (+3 % on the maize blade) and, with columns re-spread so one runs
 on the crease, the chord cut of V folds (-1.8 %). Speed (2-core box under
 load): median 27 / 58 / 109 ms for 1000 / 3000 / 5000 points, of which the
 leaf frame is about half; the 10 ms target is not met.
+
+Realistic leaves (``laiflow.synth.make_scene`` exp1-exp6 x seeds 0-4, 714
+leaves with their true labels; MVS depth noise along the rays, holes,
+mismatches, occlusion) showed two more biases, both fixed at their cause:
+depth noise along oblique rays blurs points a few mm past the margins (the
+outline follows them: +14 % on exp1-2), now measured per leaf by
+conservation of mass (:func:`laiflow.geometry.margins.margin_blur`) and
+taken off the outline; and a slab test against the smooth profile dropped
+wavy margins (-7 % without noise), now local
+(:func:`laiflow.geometry.leafframe.slab_inliers`). The cross-section curl
+terms, fitted to noise on narrow blades (+50 %), are now shrunk hard toward
+the V fold. Median |error| / mean signed / p90: 9.0 / +11.7 / 19 % before,
+3.2 / +3.1 / 10.6 % after (flattened: 2.8 / +1.5 / 9.4 %).
 """
 
 from __future__ import annotations
@@ -370,8 +383,8 @@ def som_leaf_area(points: np.ndarray, *, midrib: np.ndarray | None = None,
     if fr is None:
         return SomResult(diag["area_som_m2"], w, diag)
     diag.update(spacing_m=fr.spacing_m, thickness_m=fr.sigma_h_m)
-    nodes = fr.coords(w.reshape(-1, 3))
-    ns, nt = nodes.s.reshape(r, c).copy(), nodes.t.reshape(r, c).copy()
+    ns, nt, _ = fr.local(w.reshape(-1, 3))
+    ns, nt = ns.reshape(r, c), nt.reshape(r, c)
     outline = leaf_outline(lc.s[use], lc.t[use], spacing=fr.spacing_m, holes=holes, frame=fr)
     if border:
         _border_fix(ns, nt, outline, fr.base_s, fr.tip_s)
