@@ -86,3 +86,14 @@ def test_allometric_area():
 def test_bad_up_is_a_usage_error():
     with pytest.raises(UsageError, match="up"):
         leaf_traits(leaf("flat", 0).points, up=(0.0, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_coverage_sees_enclosed_gaps(seed):
+    full = leaf("flat", seed)
+    holed = P.holed_strip(noise_normal_m=0.003, outlier_fraction=0.02, rng=seed)
+    c_full = leaf_traits(full.points).coverage
+    c_holed = leaf_traits(holed.points).coverage
+    missing = 1.0 - holed.area_m2 / holed.area_filled_m2
+    assert c_full > 0.99
+    assert c_holed == pytest.approx(1.0 - missing, abs=0.5 * missing)

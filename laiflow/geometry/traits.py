@@ -52,6 +52,11 @@ class LeafTraits:
         Points of the leaf (all rows given).
     width_s_m, width_m : (M,) ndarray of float
         The smoothed width profile: position along the midrib and width.
+    coverage : float
+        Share of the leaf's outline area that has points: 1 minus the
+        enclosed gaps of the flattened outline (holes, occluded patches inside
+        the blade) over the outline area. Occlusion that cuts the outline
+        itself is not seen.
     """
 
     length_m: float
@@ -60,6 +65,7 @@ class LeafTraits:
     n_points: int
     width_s_m: np.ndarray
     width_m: np.ndarray
+    coverage: float = 1.0
 
 
 def leaf_traits(points: np.ndarray, *, midrib: np.ndarray | None = None,
@@ -105,7 +111,8 @@ def leaf_traits(points: np.ndarray, *, midrib: np.ndarray | None = None,
     width = _peak(raw, ok, smooth, sq)
     length = float(np.linalg.norm(np.diff(line, axis=0), axis=1).sum())
     logger.debug("leaf traits: L %.4g m, W %.4g m, inclination %.1f deg", length, width, incl)
-    return LeafTraits(length, width, incl, len(pts), sq, smooth)
+    cover = float(np.clip(1.0 - ol.filled_m2 / ol.area_m2, 0.0, 1.0)) if ol.area_m2 > 0 else 0.0
+    return LeafTraits(length, width, incl, len(pts), sq, smooth, cover)
 
 
 def _moving_mean(x: np.ndarray, ok: np.ndarray, win: int) -> np.ndarray:
