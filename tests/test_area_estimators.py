@@ -200,3 +200,20 @@ def test_outline_unbiased_under_margin_blur(seed, width, n, blur):
         assert np.mean(right - left) == pytest.approx(width, rel=0.03)
     if blur:
         assert ol.blur.offset_m < -0.25 * blur  # the uncorrected outline is outside the margin
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_duplicated_points_are_one_location(seed):
+    """Every point twice (merged scans): same spacing and inliers, same areas (was spacing 0, every leaf failed)."""
+    from laiflow.geometry.som import som_leaf_area
+
+    pts = leaf("maize", seed).points
+    twice = np.repeat(pts, 2, axis=0)
+    fr1, lc1 = fit_leaf(pts)
+    fr2, lc2 = fit_leaf(twice)
+    assert fr2.spacing_m == pytest.approx(fr1.spacing_m, rel=0.02) and fr2.spacing_m > 0
+    assert abs(lc2.inlier.mean() - lc1.inlier.mean()) < 0.01
+    np.testing.assert_array_equal(lc2.inlier[::2], lc2.inlier[1::2])  # copies agree
+    a1, a2 = flattened_area(pts).area_m2, flattened_area(twice).area_m2
+    assert a2 == pytest.approx(a1, rel=0.02)
+    assert som_leaf_area(twice).area_m2 == pytest.approx(som_leaf_area(pts).area_m2, rel=0.02)

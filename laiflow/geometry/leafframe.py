@@ -144,8 +144,32 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
     if near.sum() > 4:
         sn = st[near]
         d = cKDTree(sn).query(sn, k=3, workers=_workers(len(sn)))[0]
+        if not d[:, 1].all():  # duplicated points: the neighbours are distinct locations
+            loc, inv = np.unique(sn, axis=0, return_inverse=True)
+            d = np.full((len(loc), 3), np.inf)
+            if len(loc) > 2:
+                d = cKDTree(loc).query(loc, k=3, workers=_workers(len(loc)))[0]
+            d = d[inv.ravel()]
         inlier[near] = (d[:, 1] <= 3.0 * spacing) & (d[:, 2] <= 6.0 * spacing)
     return inlier
+
+
+def _spacing_2d(st: np.ndarray) -> float:
+    """Median distance from a point of ``st`` ((n, 2), metres) to its nearest distinct neighbour.
+
+    Duplicated points (merged scans, SfM output) are one location, as in
+    :func:`laiflow.geometry.spacing.point_spacing`; 0 when there are fewer
+    than two distinct points.
+    """
+    if len(st) < 2:
+        return 0.0
+    d1 = cKDTree(st).query(st, k=2, workers=_workers(len(st)))[0][:, 1]
+    if not d1.all():
+        loc = np.unique(st, axis=0)
+        if len(loc) < 2:
+            return 0.0
+        d1 = cKDTree(loc).query(loc, k=2, workers=_workers(len(loc)))[0][:, 1]
+    return float(np.median(d1))
 
 
 @dataclass(frozen=True)
@@ -506,9 +530,7 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
     s_, t_, h_ = fr.local(pts)
     sig_h = 1.4826 * float(np.median(np.abs(h_[core]))) + 1e-12
     near = core & (np.abs(h_) <= 3.5 * sig_h)
-    st = np.column_stack([s_[near], t_[near]])
-    d1 = cKDTree(st).query(st, k=2, workers=_workers(len(st)))[0][:, 1]
-    spacing = float(np.median(d1[d1 > 0])) if np.any(d1 > 0) else 0.0
+    spacing = _spacing_2d(np.column_stack([s_[near], t_[near]]))
     fr = LeafFrame(s_kn, cen, B, N, s_prof, prof, *ends, spacing, sig_h)
     lc = fr.coords(pts)  # does not depend on base_s / tip_s
     base, tip = robust_end(lc.s[lc.inlier], side=-1), robust_end(lc.s[lc.inlier], side=1)
