@@ -137,6 +137,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(REPO / "docs" / "performance.md"))
     ap.add_argument("--quick", action="store_true", help="smoke run: the smallest size only, results not written to docs")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--batch", type=int, default=4, metavar="N",
+                    help="also time laiflow batch on N scenes with 1 and then 2 workers (0: skip)")
+    ap.add_argument("--large", action="store_true",
+                    help="also measure peak memory of the paper-large flow on a ~10 M-point plot")
     a = ap.parse_args(argv)
     from laiflow.synth import make_scene, write_scene
 
@@ -156,12 +160,14 @@ def main(argv: list[str] | None = None) -> int:
             nv = child("naive", path, h)
             rows.append({"size": label, "truth_area_m2": truth["total_leaf_area_m2"], "floor": floor, "laiflow": lf, "naive": nv})
             print(f"{label}: {floor['n_points']} points, floor {floor['seconds']:.2f} s, laiflow {lf['seconds']:.2f} s, naive {nv['seconds']:.2f} s", file=sys.stderr)
+        batch = run_batch_speedup(Path(tmp), a.batch) if a.batch and not a.quick else None
+        large = run_large(Path(tmp)) if a.large and not a.quick else None
     wall = time.perf_counter() - t_start
     if a.quick:
         print(json.dumps(rows, indent=1))
         return 0
-    Path(a.out).with_suffix(".json").write_text(json.dumps(rows, indent=1))
-    Path(a.out).write_text(render(rows, a, wall))
+    Path(a.out).with_suffix(".json").write_text(json.dumps({"rows": rows, "batch": batch, "large": large}, indent=1))
+    Path(a.out).write_text(render(rows, a, wall, batch, large))
     print(Path(a.out).read_text())
     return 0
 
@@ -174,7 +180,50 @@ def _slope(ns: list[float], ts: list[float]) -> float:
     return float(np.polyfit(x, y, 1)[0])
 
 
-def render(rows: list[dict], a: argparse.Namespace, wall: float) -> str:
+def run_batch_speedup(tmp: Path, n: int) -> dict[str, Any]:
+    """Wall time of ``laiflow batch`` over n scenes with 1 and with 2 local workers."""
+    from laiflow.synth import make_scene, write_scene
+
+    folder = tmp / "batch-in"
+    folder.mkdir()
+    heights = ["input,plant_height_m"]
+    for i in range(n):
+        sc = make_scene(layout="exp4", seed=100 + i, density=0.8)
+        write_scene(sc, folder / f"plot{i}.ply")
+        heights.append(f"plot{i}.ply,{sc.truth['tallest_plant_height_m']}")
+    (tmp / "heights.csv").write_text("\n".join(heights) + "\n")
+    out: dict[str, Any] = {"n_inputs": n, "n_points": None}
+    for workers in (1, 2):
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "laiflow", "batch", str(folder), "--heights", str(tmp / "heights.csv"),
+                               "--out", str(tmp / f"batch-out-{workers}"), "--workers", str(workers), "--no-progress"],
+                              capture_output=True, text=True, timeout=3600)
+        out[f"seconds_{workers}"] = time.perf_counter() - t0
+        out[f"exit_{workers}"] = proc.returncode
+    out["speedup"] = out["seconds_1"] / out["seconds_2"]
+    return out
+
+
+def run_large(tmp: Path) -> dict[str, Any]:
+    """Peak memory of the paper-large flow (voxel.downsample first) on a ~10 M-point plot."""
+    from laiflow.synth import make_scene, write_scene
+
+    sc = make_scene(layout="grid", rows=2, plants_per_row=4, seed=7, density=30.0)
+    path = tmp / "large.ply"
+    write_scene(sc, path)
+    n, h = len(sc.cloud), float(sc.truth["tallest_plant_height_m"])
+    del sc
+    code = (f"import json,sys,time; sys.path.insert(0, {str(REPO / 'benchmarks')!r}); import bench, laiflow; t=time.perf_counter(); "
+            f"r=laiflow.run({str(path)!r}, 'paper-large', plant_height={h!r}, progress=False); "
+            "print('@@'+json.dumps({'seconds': time.perf_counter()-t, 'peak_mb': bench._peak_mb(), 'leaf_area_m2': r.leaf_area_m2}))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=7200)
+    line = [l for l in proc.stdout.splitlines() if l.startswith("@@")]
+    res = json.loads(line[0][2:]) if line else {"error": proc.stderr[-500:]}
+    res["n_points"] = n
+    return res
+
+
+def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | None = None, large: dict | None = None) -> str:
     cmd = "python benchmarks/bench.py" + (f" --sizes {' '.join(a.sizes)}" if a.sizes != list(SIZES) else "")
     L = ["# Performance", "",
          f"Measured by `{cmd}` in one run on this machine ({os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
@@ -200,6 +249,20 @@ def render(rows: list[dict], a: argparse.Namespace, wall: float) -> str:
     for r in rows:
         ms = np.array(r["laiflow"]["som_ms"] or [np.nan])
         L.append(f"| {r['laiflow']['n_points']:,} | {len(r['laiflow']['som_ms'])} | {np.median(ms):.1f} | {np.percentile(ms, 90):.1f} | {PAPER_SOM_MS:.0f} |")
+    if batch:
+        L += ["", "## Batches on Dask: 1 against 2 local workers", "",
+              f"`laiflow batch` over {batch['n_inputs']} synthetic 4-plant scenes (exp4, density 0.8) with `--heights`:", "",
+              "| workers | wall s | exit |", "|---|---|---|",
+              f"| 1 | {batch['seconds_1']:.1f} | {batch['exit_1']} |", f"| 2 | {batch['seconds_2']:.1f} | {batch['exit_2']} |",
+              "", f"Speed-up 1 → 2 workers: {batch['speedup']:.2f}×."]
+    if large:
+        L += ["", "## Large clouds", ""]
+        if "error" in large:
+            L.append(f"The ~10 M-point run failed: `{large['error']}`")
+        else:
+            L.append(f"`paper-large` (voxel.downsample, then the paper flow; labels carried back to every row) on a "
+                     f"{large['n_points']:,}-point plot: {large['seconds']:.0f} s, peak resident memory {large['peak_mb'] / 1024:.1f} GB.")
+    L += ["", "Peak memory at each size is the `laiflow peak MB` column above (VmHWM of the run's own process)."]
     return "\n".join(L) + "\n"
 
 

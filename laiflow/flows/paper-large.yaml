@@ -1,0 +1,18 @@
+laiflow: 1
+name: paper-large
+description: the paper flow for large clouds (millions of points) - voxel-grid downsampling first, every input row labelled at the end
+stages:
+  - type: voxel.downsample
+    size_spacing: 1.5
+  - type: ground.ransac_plane
+  - type: denoise.statistical_outlier
+  - type: scale.plant_height
+  - type: cluster.euclidean
+  - type: skeleton.level_set
+  - type: segment.skf
+  - type: plants.stems
+  - type: area.som
+  - type: projected.occupancy_grid
+  - type: lai.ratio
+  - type: traits.leaf
+  - type: traits.plant
