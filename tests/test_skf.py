@@ -236,7 +236,7 @@ def _line_fragments(turn_deg, gap, rng):
 
 @pytest.mark.parametrize(
     "turn_deg, gap_ns, merged",
-    [(0, 0.5, True), (10, 2.0, True), (20, 3.5, True), (0, 6.0, False), (50, 1.0, False), (180, 1.0, False)],
+    [(0, 0.5, True), (10, 2.0, True), (20, 3.5, True), (35, 1.0, True), (0, 6.0, False), (45, 1.0, False), (50, 1.0, False), (180, 1.0, False)],
 )
 def test_fragments_continuing_each_other_are_merged(turn_deg, gap_ns, merged):
     from laiflow.geometry.leafmerge import merge_fragments

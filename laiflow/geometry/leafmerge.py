@@ -48,7 +48,7 @@ def merge_fragments(
     *,
     node_spacing: float,
     max_gap: float = 4.0,
-    max_turn: float = 30.0,
+    max_turn: float = 40.0,
     max_offset: float = 1.5,
     lookback: int = 3,
 ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
