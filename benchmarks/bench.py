@@ -208,7 +208,7 @@ def run_large(tmp: Path) -> dict[str, Any]:
     """Peak memory of the paper-large flow (voxel.downsample first) on a ~10 M-point plot."""
     from laiflow.synth import make_scene, write_scene
 
-    sc = make_scene(layout="grid", rows=2, plants_per_row=4, seed=7, density=30.0)
+    sc = make_scene(layout="grid", rows=2, plants_per_row=4, seed=7, density=68.0)
     path = tmp / "large.ply"
     write_scene(sc, path)
     n, h = len(sc.cloud), float(sc.truth["tallest_plant_height_m"])

@@ -214,3 +214,17 @@ def test_through_laiflow_run_every_input_row_is_labelled(tmp_path):
     back = read(tmp_path / "out" / "segmented.ply")
     assert len(back) == len(pts)
     np.testing.assert_allclose(back.points + back.offset, pts, atol=1e-9)
+
+
+def test_max_points_budget_is_reached():
+    from laiflow.cloud import Cloud
+    from laiflow.flow.context import RunContext
+    from laiflow.flow.data import FlowData
+    from laiflow.stages.voxel import VoxelDownsample
+
+    rng = np.random.default_rng(0)
+    pts = np.c_[rng.uniform(0, 1, 200_000), rng.uniform(0, 1, 200_000), np.zeros(200_000)]
+    data = FlowData(cloud=Cloud.from_input(pts))
+    stage = VoxelDownsample(VoxelDownsample.Params(size_spacing=1.0, max_points=20_000))
+    out = stage.run(data, RunContext())
+    assert 14_000 <= len(out.cloud) <= 22_000

@@ -3,7 +3,8 @@ name: paper-large
 description: the paper flow for large clouds (millions of points) - voxel-grid downsampling first, every input row labelled at the end
 stages:
   - type: voxel.downsample
-    size_spacing: 1.5
+    size_spacing: 1.0
+    max_points: 600000
   - type: ground.ransac_plane
   - type: denoise.statistical_outlier
   - type: scale.plant_height

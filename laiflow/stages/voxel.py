@@ -77,6 +77,7 @@ class VoxelDownsample(Stage):
         size_m: float | None = param(None, "voxel edge in metres, instead of the spacing multiple (needs --scale or metric input)", unit="m", gt=0)
         representative: Literal["centroid", "nearest"] = param("centroid", "the voxel's point: the centroid of its points, or the input point nearest to it")
         min_points: int = param(0, "clouds with fewer points are left as they are", ge=0)
+        max_points: int | None = param(None, "a compute budget: enlarge the voxel until about this many points remain (a surface's point count falls with the square of the voxel edge)", ge=1000)
 
     def _voxel_size(self, data: FlowData, ctx: RunContext) -> float:
         from laiflow.geometry.spacing import point_spacing
@@ -102,6 +103,11 @@ class VoxelDownsample(Stage):
             return data
         size = self._voxel_size(data, ctx)
         red = voxel_downsample(cloud.points, voxel_size=size, representative=p.representative)
+        for _ in range(4):  # a few refinements reach the budget within ~10 %
+            if p.max_points is None or len(red.points) <= 1.1 * p.max_points:
+                break
+            size *= float(np.sqrt(len(red.points) / p.max_points))
+            red = voxel_downsample(cloud.points, voxel_size=size, representative=p.representative)
         reduced = _reduce_cloud(cloud, red.points, red.representative, red.inverse, red.counts,
                                 mean_colors=p.representative == "centroid")
         prev = data.metrics.get(STATE_KEY)
