@@ -217,3 +217,24 @@ def test_duplicated_points_are_one_location(seed):
     a1, a2 = flattened_area(pts).area_m2, flattened_area(twice).area_m2
     assert a2 == pytest.approx(a1, rel=0.02)
     assert som_leaf_area(twice).area_m2 == pytest.approx(som_leaf_area(pts).area_m2, rel=0.02)
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_shared_fit_gives_the_answers_of_a_fresh_fit(seed):
+    """One fit_once per leaf, passed to every estimator, changes no answer; a fit of other points is refused."""
+    from laiflow.geometry.flatten import fit_once
+    from laiflow.geometry.som import som_leaf_area
+    from laiflow.geometry.traits import leaf_traits
+
+    pts = leaf("maize_rays", seed).points
+    fit = fit_once(pts, rng=seed)
+    for _ in range(2):  # the second round reuses the kept outlines
+        assert som_leaf_area(pts, fit=fit, rng=99).area_m2 == som_leaf_area(pts, rng=seed).area_m2
+        assert som_leaf_area(pts, fit=fit, holes="keep").area_m2 == som_leaf_area(pts, holes="keep", rng=seed).area_m2
+        assert flattened_area(pts, fit=fit).area_m2 == flattened_area(pts, rng=seed).area_m2
+        assert flattened_area(pts, fit=fit, alpha=0.02).area_m2 == flattened_area(pts, alpha=0.02, rng=seed).area_m2
+        a, b = leaf_traits(pts, fit=fit), leaf_traits(pts, rng=seed)
+        assert (a.length_m, a.max_width_m, a.inclination_deg, a.coverage) == (
+            b.length_m, b.max_width_m, b.inclination_deg, b.coverage)
+    with pytest.raises(UsageError, match="fit"):
+        flattened_area(pts[1:], fit=fit)

@@ -97,3 +97,18 @@ def test_coverage_sees_enclosed_gaps(seed):
     missing = 1.0 - holed.area_m2 / holed.area_filled_m2
     assert c_full > 0.99
     assert c_holed == pytest.approx(1.0 - missing, abs=0.5 * missing)
+
+
+def test_stages_share_one_leaf_fit_per_leaf():
+    """area.* and traits.leaf fit a leaf's frame once; other points or another midrib refit."""
+    from laiflow.flow.data import Leaf
+    from laiflow.stages.area import leaf_fit
+
+    pts = P.make_primitive("maize", 2, noise_normal_m=0.002).points
+    lf = Leaf(id=1)
+    fit = leaf_fit(pts, lf, rng=5)
+    assert leaf_fit(pts.copy(), lf) is fit
+    other = leaf_fit(pts[:-1], lf)
+    assert other is not fit and other.n_points == len(pts) - 1
+    lf.midrib_m = other.frame.midrib()
+    assert leaf_fit(pts[:-1], lf) is not other

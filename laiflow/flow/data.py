@@ -44,6 +44,8 @@ class Leaf:
     max_width_m: float | None = None
     inclination_deg: float | None = None
     flags: list[str] = field(default_factory=list)
+    #: The leaf's fitted frame, shared by the area and traits stages (``laiflow.stages.area.leaf_fit``).
+    frame: Any = None
 
 
 @dataclass

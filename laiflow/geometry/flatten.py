@@ -50,10 +50,10 @@ from scipy.spatial import Delaunay
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry.graph import as_points
 from laiflow.geometry.lattice import triangle_areas
-from laiflow.geometry.leafframe import LeafFrame, fit_leaf
+from laiflow.geometry.leafframe import LeafCoords, LeafFrame, fit_leaf
 from laiflow.geometry.margins import MarginBlur, margin_blur
 
-__all__ = ["Outline", "FlattenResult", "leaf_outline", "outline_edges", "flattened_area"]
+__all__ = ["Outline", "FlattenResult", "LeafFit", "fit_once", "leaf_outline", "outline_edges", "flattened_area"]
 
 logger = logging.getLogger(__name__)
 
@@ -281,9 +281,70 @@ def outline_edges(outline: Outline, s_query: np.ndarray) -> tuple[np.ndarray, np
     return left - outline.blur.offset_m, right + outline.blur.offset_m
 
 
+@dataclass(frozen=True)
+class LeafFit:
+    """One leaf's fitted frame, its points' coordinates and outlines, fitted once and shared.
+
+    :func:`~laiflow.geometry.som.som_leaf_area`,
+    :func:`flattened_area` and :func:`~laiflow.geometry.traits.leaf_traits`
+    take it as ``fit=`` so the paper flow fits each leaf's frame (and its
+    default outline) once instead of once per estimator; the answers are
+    those of a fresh fit with the same ``midrib`` and ``rng``.
+
+    Attributes
+    ----------
+    frame : LeafFrame
+    coords : LeafCoords
+        Coordinates of the ``n_points`` points the frame was fitted to.
+    """
+
+    frame: LeafFrame
+    coords: LeafCoords
+    _outlines: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def n_points(self) -> int:
+        """Points the frame was fitted to."""
+        return len(self.coords.s)
+
+    def outline(self, *, alpha: float | None = None, holes: Literal["fill", "keep"] = "fill") -> Outline:
+        """:func:`leaf_outline` of the inlier points on the frame's surface (computed once per ``alpha, holes``)."""
+        key = (None if alpha is None else float(alpha), holes)
+        if key not in self._outlines:
+            lc, use = self.coords, self.coords.inlier
+            self._outlines[key] = leaf_outline(lc.s[use], lc.t[use], spacing=self.frame.spacing_m,
+                                               alpha=alpha, holes=holes, frame=self.frame)
+        return self._outlines[key]
+
+    def check(self, n_points: int) -> LeafFit:
+        """Itself, after checking it was fitted to ``n_points`` points."""
+        if self.n_points != n_points:
+            raise UsageError(f"the leaf fit is for {self.n_points} points, not {n_points}; "
+                             "pass the points it was fitted to or fit=None")
+        return self
+
+
+def fit_once(points: np.ndarray, *, midrib: np.ndarray | None = None,
+             rng: np.random.Generator | int | None = 0) -> LeafFit:
+    """Fit the leaf frame of one leaf (:func:`~laiflow.geometry.leafframe.fit_leaf`) for sharing.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float, metres
+    midrib : (M, 3) ndarray of float, optional
+        Midrib polyline, base first.
+    rng : numpy.random.Generator or int or None
+
+    Returns
+    -------
+    LeafFit
+    """
+    return LeafFit(*fit_leaf(as_points(points), midrib=midrib, rng=rng))
+
+
 def flattened_area(points: np.ndarray, *, midrib: np.ndarray | None = None, alpha: float | None = None,
                    holes: Literal["fill", "keep"] = "fill",
-                   rng: np.random.Generator | int | None = 0) -> FlattenResult:
+                   rng: np.random.Generator | int | None = 0, fit: LeafFit | None = None) -> FlattenResult:
     """One-sided leaf area by the flattened Delaunay triangulation.
 
     Parameters
@@ -299,15 +360,20 @@ def flattened_area(points: np.ndarray, *, midrib: np.ndarray | None = None, alph
         Fill enclosed gaps (missing texture) or keep real holes out.
     rng : numpy.random.Generator or int or None
         Seeds the leaf frame.
+    fit : LeafFit, optional
+        The leaf's frame fitted before (:func:`fit_once`; ``midrib`` and ``rng`` are then not used).
 
     Returns
     -------
     FlattenResult
     """
     pts = as_points(points)
-    fr, lc = fit_leaf(pts, midrib=midrib, rng=rng)
+    if holes not in ("fill", "keep"):
+        raise UsageError(f"holes must be 'fill' or 'keep', got {holes!r}")
+    fit = fit_once(pts, midrib=midrib, rng=rng) if fit is None else fit.check(len(pts))
+    fr, lc = fit.frame, fit.coords
     use = lc.inlier
-    ol = leaf_outline(lc.s[use], lc.t[use], spacing=fr.spacing_m, alpha=alpha, holes=holes, frame=fr)
+    ol = fit.outline(alpha=alpha, holes=holes)
     diag = {
         "n_points": len(pts), "n_used": int(use.sum()), "spacing_m": fr.spacing_m,
         "alpha_m": ALPHA_SPACINGS * fr.spacing_m if alpha is None else float(alpha),

@@ -85,8 +85,8 @@ from scipy.spatial import cKDTree
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry.graph import as_points
 from laiflow.geometry.lattice import lattice_area
-from laiflow.geometry.flatten import Outline, leaf_outline, outline_edges
-from laiflow.geometry.leafframe import LeafFrame, band_edges, fit_leaf
+from laiflow.geometry.flatten import LeafFit, Outline, fit_once, outline_edges
+from laiflow.geometry.leafframe import LeafFrame, band_edges
 
 __all__ = ["SomResult", "default_shape", "som_lattice", "som_leaf_area", "batch_som"]
 
@@ -311,8 +311,8 @@ def som_lattice(points: np.ndarray, *, shape: tuple[int, int] | None = None, ite
 
 
 def _train(pts: np.ndarray, *, shape: tuple[int, int] | None, iterations: int, init: str,
-           midrib: np.ndarray | None, rng: np.random.Generator | int | None
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, LeafFrame | None, Any]:
+           midrib: np.ndarray | None, rng: np.random.Generator | int | None, fit: LeafFit | None = None
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, LeafFrame | None, LeafFit | None]:
     if init not in ("frame", "pca"):
         raise UsageError(f"init must be 'frame' or 'pca', got {init!r}")
     if init == "pca":
@@ -322,7 +322,8 @@ def _train(pts: np.ndarray, *, shape: tuple[int, int] | None, iterations: int, i
         w, bmu = batch_som(pts, _pca_grid(pts, shape), iterations=max(iterations, 20),
                            sigma=(max(shape) / 2.0, 1.0))
         return w, bmu, np.ones(len(pts), bool), None, None
-    fr, lc = fit_leaf(pts, midrib=midrib, rng=rng)
+    fit = fit_once(pts, midrib=midrib, rng=rng) if fit is None else fit.check(len(pts))
+    fr, lc = fit.frame, fit.coords
     use = lc.inlier
     if shape is None:
         nb = 12
@@ -334,14 +335,14 @@ def _train(pts: np.ndarray, *, shape: tuple[int, int] | None, iterations: int, i
         raise UsageError(f"lattice shape must be at least (2, 2), got {shape}")
     w0 = _frame_grid(fr, lc.s[use], lc.t[use], (r, c))
     w, bmu = batch_som(pts[use], w0, iterations=iterations)
-    return w, bmu, use, fr, lc
+    return w, bmu, use, fr, fit
 
 
 def som_leaf_area(points: np.ndarray, *, midrib: np.ndarray | None = None,
                   shape: tuple[int, int] | None = None, iterations: int = 6,
                   init: Literal["frame", "pca"] = "frame", border: bool = True, project: bool = True,
                   holes: Literal["fill", "keep"] = "fill",
-                  rng: np.random.Generator | int | None = 0) -> SomResult:
+                  rng: np.random.Generator | int | None = 0, fit: LeafFit | None = None) -> SomResult:
     """One-sided area of a leaf by the SOM lattice, with the three fixes.
 
     Parameters
@@ -364,6 +365,9 @@ def som_leaf_area(points: np.ndarray, *, midrib: np.ndarray | None = None,
     holes : {"fill", "keep"}
         Span interior gaps (missing texture) or subtract them (real holes).
     rng : numpy.random.Generator or int or None
+    fit : LeafFit, optional
+        The leaf's frame fitted before (:func:`~laiflow.geometry.flatten.fit_once`;
+        ``midrib`` and ``rng`` are then not used); it also keeps the outline.
 
     Returns
     -------
@@ -372,7 +376,7 @@ def som_leaf_area(points: np.ndarray, *, midrib: np.ndarray | None = None,
     pts = as_points(points)
     if holes not in ("fill", "keep"):
         raise UsageError(f"holes must be 'fill' or 'keep', got {holes!r}")
-    w, bmu, use, fr, lc = _train(pts, shape=shape, iterations=iterations, init=init, midrib=midrib, rng=rng)
+    w, bmu, use, fr, fit = _train(pts, shape=shape, iterations=iterations, init=init, midrib=midrib, rng=rng, fit=fit)
     r, c, _ = w.shape
     used = pts[use]
     diag: dict[str, Any] = {
@@ -385,7 +389,7 @@ def som_leaf_area(points: np.ndarray, *, midrib: np.ndarray | None = None,
     diag.update(spacing_m=fr.spacing_m, thickness_m=fr.sigma_h_m)
     ns, nt, _ = fr.local(w.reshape(-1, 3))
     ns, nt = ns.reshape(r, c), nt.reshape(r, c)
-    outline = leaf_outline(lc.s[use], lc.t[use], spacing=fr.spacing_m, holes=holes, frame=fr)
+    outline = fit.outline(holes=holes)
     if border:
         _border_fix(ns, nt, outline, fr.base_s, fr.tip_s)
     w_border = w.copy()

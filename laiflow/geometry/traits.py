@@ -24,9 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from laiflow.errors import UsageError
-from laiflow.geometry.flatten import leaf_outline, outline_edges
+from laiflow.geometry.flatten import LeafFit, fit_once, outline_edges
 from laiflow.geometry.graph import as_points, check_up
-from laiflow.geometry.leafframe import fit_leaf
 
 __all__ = ["LeafTraits", "leaf_traits", "allometric_area", "BASE_FRACTION"]
 
@@ -70,7 +69,7 @@ class LeafTraits:
 
 def leaf_traits(points: np.ndarray, *, midrib: np.ndarray | None = None,
                 up: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 1.0),
-                rng: np.random.Generator | int | None = 0) -> LeafTraits:
+                rng: np.random.Generator | int | None = 0, fit: LeafFit | None = None) -> LeafTraits:
     """Length, maximum width and base inclination of one leaf.
 
     Parameters
@@ -84,6 +83,9 @@ def leaf_traits(points: np.ndarray, *, midrib: np.ndarray | None = None,
         Upward direction (the soil plane normal).
     rng : numpy.random.Generator or int or None
         Seeds the leaf frame.
+    fit : LeafFit, optional
+        The leaf's frame fitted before (:func:`~laiflow.geometry.flatten.fit_once`;
+        ``midrib`` and ``rng`` are then not used).
 
     Returns
     -------
@@ -91,14 +93,14 @@ def leaf_traits(points: np.ndarray, *, midrib: np.ndarray | None = None,
     """
     pts = as_points(points)
     up_v = check_up(np.asarray(up, dtype=float))
-    fr, lc = fit_leaf(pts, midrib=midrib, rng=rng)
+    fit = fit_once(pts, midrib=midrib, rng=rng) if fit is None else fit.check(len(pts))
+    fr = fit.frame
     s_mid = np.linspace(fr.base_s, fr.tip_s, 256)
     line = fr.to_world(s_mid, np.zeros_like(s_mid))
     k = max(int(round(BASE_FRACTION * (len(s_mid) - 1))), 1)
     chord = line[k] - line[0]
     incl = float(np.degrees(np.arccos(np.clip(chord @ up_v / max(np.linalg.norm(chord), 1e-300), -1, 1))))
-    use = lc.inlier
-    ol = leaf_outline(lc.s[use], lc.t[use], spacing=fr.spacing_m, frame=fr)
+    ol = fit.outline()
     step = 0.5 * fr.spacing_m
     sq = np.arange(fr.base_s + step, fr.tip_s, step)
     if sq.size == 0:

@@ -7,6 +7,7 @@ Several estimators can run side by side in one flow (distinct ``id``); each land
 
 from __future__ import annotations
 
+import hashlib
 from typing import Any
 
 import numpy as np
@@ -15,6 +16,29 @@ from laiflow.errors import LaiflowError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
 from laiflow.stages.base import Stage, StageParams, param
+
+
+def leaf_fit(points: np.ndarray, leaf: Leaf, *, rng: np.random.Generator | int | None = 0) -> Any:
+    """The leaf's frame (:class:`~laiflow.geometry.flatten.LeafFit`), fitted once per leaf and kept on it.
+
+    Every area estimator and the traits stage of a flow measure the same
+    leaf frame: the first stage to ask fits it (seeded by its ``rng``, which
+    only matters without a midrib), the others get it back as long as the
+    leaf's points and midrib are the same (a fingerprint of both is kept
+    with it).
+    """
+    from laiflow.geometry.flatten import fit_once
+
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    h = hashlib.blake2b(pts.tobytes(), digest_size=16)
+    if leaf.midrib_m is not None:
+        h.update(np.ascontiguousarray(leaf.midrib_m, dtype=np.float64).tobytes())
+    key = (pts.shape, h.digest())
+    if isinstance(leaf.frame, tuple) and len(leaf.frame) == 2 and leaf.frame[0] == key:
+        return leaf.frame[1]
+    fit = fit_once(pts, midrib=leaf.midrib_m, rng=rng)
+    leaf.frame = (key, fit)
+    return fit
 
 
 class AreaStage(Stage):
@@ -85,7 +109,7 @@ class Som(AreaStage):
         kw: dict[str, Any] = {"shape": shape, "rng": ctx.rng(leaf.id)}
         if p.iterations:
             kw["iterations"] = p.iterations
-        res = som_leaf_area(points, midrib=leaf.midrib_m, **kw)
+        res = som_leaf_area(points, fit=leaf_fit(points, leaf, rng=kw.pop("rng")), **kw)
         return res.area_m2, res.lattice, dict(getattr(res, "diagnostics", {}) or {})
 
 
@@ -102,7 +126,7 @@ class Allometric(AreaStage):
     def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
         from laiflow.geometry.traits import allometric_area, leaf_traits
 
-        t = leaf_traits(points, midrib=leaf.midrib_m, up=data.up_vector())
+        t = leaf_traits(points, up=data.up_vector(), fit=leaf_fit(points, leaf))
         return allometric_area(t.length_m, t.max_width_m, k=self.params.k), None, {}
 
 
@@ -120,5 +144,5 @@ class FlattenedDelaunay(AreaStage):
         from laiflow.geometry.flatten import flattened_area
 
         alpha = None if self.params.alpha_spacing is None else self.params.alpha_spacing * data.spacing_m
-        res = flattened_area(points, midrib=leaf.midrib_m, alpha=alpha)
+        res = flattened_area(points, alpha=alpha, fit=leaf_fit(points, leaf))
         return res.area_m2, None, {}

@@ -25,6 +25,7 @@ class LeafTraits(Stage):
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.traits import leaf_traits
+        from laiflow.stages.area import leaf_fit
 
         order = np.argsort(data.cloud.leaf_id, kind="stable")
         ids = data.cloud.leaf_id[order]
@@ -33,7 +34,7 @@ class LeafTraits(Stage):
         for leaf in data.leaves.values():
             lo, hi = np.searchsorted(ids, [leaf.id, leaf.id + 1])
             pts = data.metric(order[lo:hi])
-            t = leaf_traits(pts, midrib=leaf.midrib_m, up=up)
+            t = leaf_traits(pts, up=up, fit=leaf_fit(pts, leaf))
             leaf.length_m, leaf.max_width_m = float(t.length_m), float(t.max_width_m)
             leaf.inclination_deg = float(t.inclination_deg)
             leaf.n_points = int(hi - lo)
