@@ -32,7 +32,7 @@ the traits (:func:`robust_end`, :func:`band_edges`, the margin blur) live in
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -233,6 +233,17 @@ class LeafFrame:
         object.__setattr__(self, "_dc", sp(ds))
         object.__setattr__(self, "_dt", _unit(sp(ds, 1)))
         object.__setattr__(self, "_tree", cKDTree(self._dc))
+
+    def _like(self, **changes: object) -> LeafFrame:
+        """This frame with fields other than the midrib (``s_knots``, ``centre``) changed, its dense tables reused."""
+        fr = object.__new__(LeafFrame)
+        for f in fields(LeafFrame):
+            object.__setattr__(fr, f.name, changes.pop(f.name, getattr(self, f.name)))
+        if changes:
+            raise TypeError(f"not a LeafFrame field or the midrib: {sorted(changes)}")
+        for a in ("_ds", "_dc", "_dt", "_tree"):
+            object.__setattr__(fr, a, getattr(self, a))
+        return fr
 
     def midrib(self, s: np.ndarray | None = None) -> np.ndarray:
         """(M, 3) midrib points at arc lengths ``s`` (default: 64 from base to tip)."""
@@ -457,7 +468,7 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
     """Across directions per knot, then the robust cross-section profile."""
     k = len(s_kn)
     zero = np.zeros((k, 3))
-    fr = LeafFrame(s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), *ends, 0.0, 0.0)
+    fr0 = fr = LeafFrame(s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), *ends, 0.0, 0.0)
     c, T = fr._curve(s)
     r = pts - c
     r -= np.sum(r * T, axis=1, keepdims=True) * T
@@ -481,7 +492,7 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
         B, N = -B, -N
     n_prof = int(np.clip(k // 3, 2, 8))
     s_prof = np.linspace(ends[0], ends[1], n_prof)
-    fr = LeafFrame(s_kn, cen, B, N, s_prof, np.zeros((n_prof, 5)), *ends, 0.0, 0.0)
+    fr = fr0._like(across=B, normal=N, s_profile=s_prof, profile=np.zeros((n_prof, 5)))
     c, _, Bp, Np, _ = fr._frame(s)
     r = pts - c
     b, n = np.sum(r * Bp, axis=1), np.sum(r * Np, axis=1)
@@ -526,12 +537,12 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
         u2 = (res / (4.685 * sig)) ** 2
         wgt = np.where((u2 < 1) & core_o, (1 - u2) ** 2, 0.0)
     prof = coef.reshape(n_prof, 5) * w0 ** np.array([1.0, 0.0, 0.0, -1.0, -1.0])
-    fr = LeafFrame(s_kn, cen, B, N, s_prof, prof, *ends, 0.0, 1.0)
+    fr = fr0._like(across=B, normal=N, s_profile=s_prof, profile=prof, sigma_h_m=1.0)
     s_, t_, h_ = fr.local(pts)
     sig_h = 1.4826 * float(np.median(np.abs(h_[core]))) + 1e-12
     near = core & (np.abs(h_) <= 3.5 * sig_h)
     spacing = _spacing_2d(np.column_stack([s_[near], t_[near]]))
-    fr = LeafFrame(s_kn, cen, B, N, s_prof, prof, *ends, spacing, sig_h)
-    lc = fr.coords(pts)  # does not depend on base_s / tip_s
+    # frame.coords(pts) of the final frame: (s, t, h) do not depend on base_s, tip_s, spacing
+    lc = LeafCoords(s_, t_, h_, slab_inliers(s_, t_, h_, spacing=spacing, sigma_h=sig_h))
     base, tip = robust_end(lc.s[lc.inlier], side=-1), robust_end(lc.s[lc.inlier], side=1)
-    return LeafFrame(s_kn, cen, B, N, s_prof, prof, base, tip, spacing, sig_h), lc
+    return fr._like(base_s=base, tip_s=tip, spacing_m=spacing, sigma_h_m=sig_h), lc
