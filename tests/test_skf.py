@@ -261,3 +261,26 @@ def test_two_leaves_leaving_one_junction_are_not_merged():
     lab = np.r_[np.zeros(40), np.ones(40)].astype(int)
     out, new_mid, _ = merge_fragments(pts, lab, [a[::-1], b[::-1]], geo, node_spacing=0.02)
     assert len(new_mid) == 2 and (out == lab).all()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_leaf_looping_back_onto_the_stem_is_a_leaf_not_stem(seed):
+    # both ends touch the stem: no skeleton endpoint, so SKF has no trajectory on it
+    rng = np.random.default_rng(seed)
+    stem = cylinder([0, 0, 0], UP, 0.011, 0.5, SP, seed)
+    a = np.linspace(0.0, np.pi, 200)
+    r = rng.uniform(0.09, 0.13)
+    centre = np.stack([0.013 + 1.3 * r * np.sin(a), np.zeros_like(a), 0.3 - r * np.cos(a)], axis=1)
+    p = np.concatenate([stem, ribbon(centre, [0, 1, 0], 0.05, SP, seed + 1, taper=False)])
+    seg = _segment(p)
+    assert seg.n_leaves == 1
+    assert (seg.leaf[len(stem):] == 0).mean() > 0.95
+    assert seg.stem[: len(stem)].mean() > 0.95
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_bare_stem_has_no_leaves(seed):
+    p = cylinder([0, 0, 0], UP, 0.011, 0.5, SP, seed)
+    seg = _segment(p)
+    assert seg.n_leaves == 0
+    assert (seg.leaf == -1).all() and seg.stem.mean() > 0.95

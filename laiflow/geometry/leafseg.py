@@ -153,8 +153,10 @@ def segment_leaves(
     4. Points of a node on several leaf midribs go to the leaf whose local
        midrib segment is nearest.
     5. Nodes on no midrib join the nearest leaf along the skeleton without
-       crossing the stem, else the stem; a skeleton component with no midrib
-       and no stem is one leaf if it spans ``min_leaf_length`` node spacings.
+       crossing the stem. Each connected group of the remaining nodes (stem
+       nodes excluded) is one leaf if it spans ``min_leaf_length`` node
+       spacings (a leaf SKF found no trajectory on, e.g. one hanging off the
+       stem), else it joins the stem.
 
     Parameters
     ----------
@@ -233,13 +235,13 @@ def segment_leaves(
     node_leaf = _spread(sk, node_label=node_leaf, usable=usable)
     # what no leaf reaches without crossing the stem is stem (if there is one)
     orphan = usable & (node_leaf < 0)
+    if orphan.any():
+        node_leaf, leaf_mid = _orphan_leaves(sk, node_leaf, orphan, leaf_mid, min_leaf_length * ns)
+        orphan &= node_leaf < 0
     if stem_nodes.any() and orphan.any():
         lab = np.where(stem_nodes, 0, -1)
         lab = _spread(sk, node_label=lab, usable=np.ones(m, dtype=bool))
         stem_nodes = stem_nodes | (orphan & (lab == 0))
-        orphan &= lab != 0
-    if orphan.any():
-        node_leaf, leaf_mid = _orphan_leaves(sk, node_leaf, orphan, leaf_mid, min_leaf_length * ns)
 
     leaf = node_leaf[sk.point_node]
     rows, labs = _contested_points(pts, sk, mids, owners, leaf_of_mid)
@@ -250,7 +252,7 @@ def segment_leaves(
     leaf[stem] = -1
     if merge:
         leaf, leaf_mid, remap = merge_fragments(pts, leaf, leaf_mid, sk.point_geodesic, node_spacing=ns)
-        node_leaf = np.where(node_leaf >= 0, remap[np.maximum(node_leaf, 0)], -1)
+        node_leaf = np.where(node_leaf >= 0, np.r_[remap, -1][node_leaf], -1)
     leaf, leaf_mid, node_leaf = _canonical_order(pts, u, leaf, leaf_mid, node_leaf)
     logger.debug("segment_leaves: %d nodes, %d trajectories, %d leaves", m, len(mids), len(leaf_mid))
     return Segmentation(
@@ -296,7 +298,7 @@ def _leaf_bases_off_the_stem(
 def _orphan_leaves(
     sk: Skeleton, node_leaf: np.ndarray, orphan: np.ndarray, leaf_mid: list[np.ndarray], min_len: float
 ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Skeleton components with no midrib and no stem: one leaf each if long enough."""
+    """Connected groups of orphan (non-stem, unlabelled) nodes: one leaf each if long enough."""
     from scipy.sparse.csgraph import connected_components
 
     _, comp = connected_components(_node_graph(sk, orphan), directed=False)
