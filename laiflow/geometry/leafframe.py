@@ -25,8 +25,9 @@ the end with more points in its last 15 % of length (maize blades taper to a
 point at the tip); pass ``midrib`` (base first) to fix it.
 
 The outline estimators shared by the SOM border fix, the flattened area and
-the traits (:func:`robust_end`, :func:`band_edges`, the margin blur) live in
-:mod:`laiflow.geometry.margins` (re-exported here).
+the traits (:func:`robust_end`, :func:`band_edges`, the margin blur) and the
+slab test (:func:`slab_inliers`) live in :mod:`laiflow.geometry.margins`
+(re-exported here).
 """
 
 from __future__ import annotations
@@ -40,18 +41,14 @@ from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError
 from laiflow.geometry.graph import as_points, geodesic_from, graph_components, neighbourhood_graph
-from laiflow.geometry.margins import band_edges, robust_end
+from laiflow.geometry.margins import SLAB_NEIGHBOURS, _workers, band_edges, robust_end, slab_inliers, surface_spacing
 
-__all__ = ["LeafFrame", "LeafCoords", "leaf_frame", "fit_leaf", "robust_end", "band_edges"]
+__all__ = ["LeafFrame", "LeafCoords", "leaf_frame", "fit_leaf", "robust_end", "band_edges", "slab_inliers",
+           "SLAB_NEIGHBOURS"]
 
 logger = logging.getLogger(__name__)
 
 _Z = np.array([0.0, 0.0, 1.0])
-
-
-def _workers(n: int) -> int:
-    """cKDTree threads: all cores for big queries, one for leaf-sized ones (thread start-up dominates)."""
-    return -1 if n > 20000 else 1
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -103,73 +100,6 @@ def _arc(b: np.ndarray, coef: np.ndarray) -> np.ndarray:
     exact = (F(alpha + beta * b) - F(alpha)) / safe
     mid = b * np.sqrt(1 + (alpha + 0.5 * beta * b) ** 2)
     return np.where(small, mid, exact), alpha, beta
-
-
-#: Neighbours (in ``(s, t)``) whose median height is the local surface of a point.
-SLAB_NEIGHBOURS = 12
-
-
-def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float, sigma_h: float) -> np.ndarray:
-    """Points on the leaf's slab and not isolated in ``(s, t)``.
-
-    The slab is local: a point is on it when its height ``h`` is within 3.5
-    robust sigma (at least 2 spacings) of the median height of its
-    :data:`SLAB_NEIGHBOURS` nearest neighbours in ``(s, t)``. Real surface
-    detail that the smooth frame does not follow (wavy margins, a curl at
-    the tip) is shared by the neighbours and kept; floaters and mismatches
-    that land near the blade are not. A slab point is isolated when its
-    nearest slab neighbour is farther than 3 spacings or its second than 6.
-
-    Parameters
-    ----------
-    s, t, h : (n,) ndarray of float, metres
-    spacing : float
-        In-surface point spacing, metres.
-    sigma_h : float
-        Robust sigma of ``h`` (used when there are too few points for neighbours).
-
-    Returns
-    -------
-    (n,) ndarray of bool
-    """
-    n = len(s)
-    if n <= SLAB_NEIGHBOURS or spacing <= 0:
-        return np.abs(h) <= max(3.5 * sigma_h, 2.0 * spacing)
-    st = np.column_stack([s, t])
-    _, nb = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=_workers(n))
-    r = h - np.median(h[nb[:, 1:]], axis=1)
-    sig = 1.4826 * float(np.median(np.abs(r)))
-    near = np.abs(r) <= max(3.5 * sig, 2.0 * spacing)
-    inlier = near.copy()
-    if near.sum() > 4:
-        sn = st[near]
-        d = cKDTree(sn).query(sn, k=3, workers=_workers(len(sn)))[0]
-        if not d[:, 1].all():  # duplicated points: the neighbours are distinct locations
-            loc, inv = np.unique(sn, axis=0, return_inverse=True)
-            d = np.full((len(loc), 3), np.inf)
-            if len(loc) > 2:
-                d = cKDTree(loc).query(loc, k=3, workers=_workers(len(loc)))[0]
-            d = d[inv.ravel()]
-        inlier[near] = (d[:, 1] <= 3.0 * spacing) & (d[:, 2] <= 6.0 * spacing)
-    return inlier
-
-
-def _spacing_2d(st: np.ndarray) -> float:
-    """Median distance from a point of ``st`` ((n, 2), metres) to its nearest distinct neighbour.
-
-    Duplicated points (merged scans, SfM output) are one location, as in
-    :func:`laiflow.geometry.spacing.point_spacing`; 0 when there are fewer
-    than two distinct points.
-    """
-    if len(st) < 2:
-        return 0.0
-    d1 = cKDTree(st).query(st, k=2, workers=_workers(len(st)))[0][:, 1]
-    if not d1.all():
-        loc = np.unique(st, axis=0)
-        if len(loc) < 2:
-            return 0.0
-        d1 = cKDTree(loc).query(loc, k=2, workers=_workers(len(loc)))[0][:, 1]
-    return float(np.median(d1))
 
 
 @dataclass(frozen=True)
@@ -541,7 +471,7 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
     s_, t_, h_ = fr.local(pts)
     sig_h = 1.4826 * float(np.median(np.abs(h_[core]))) + 1e-12
     near = core & (np.abs(h_) <= 3.5 * sig_h)
-    spacing = _spacing_2d(np.column_stack([s_[near], t_[near]]))
+    spacing = surface_spacing(np.column_stack([s_[near], t_[near]]))
     # frame.coords(pts) of the final frame: (s, t, h) do not depend on base_s, tip_s, spacing
     lc = LeafCoords(s_, t_, h_, slab_inliers(s_, t_, h_, spacing=spacing, sigma_h=sig_h))
     base, tip = robust_end(lc.s[lc.inlier], side=-1), robust_end(lc.s[lc.inlier], side=1)

@@ -6,7 +6,10 @@
 * :func:`margin_blur`: how far a provisional outline lies outside the true
   margin when the points are blurred across it (multi-view-stereo depth
   noise along oblique rays spreads points a few mm past the margin), measured
-  from the points themselves by conservation of mass.
+  from the points themselves by conservation of mass;
+* :func:`slab_inliers`: which points lie on the blade's slab (not floaters,
+  not isolated), and :func:`surface_spacing`, the in-surface point spacing
+  (duplicated points count once).
 """
 
 from __future__ import annotations
@@ -15,12 +18,86 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError
 
-__all__ = ["robust_end", "band_edges", "MarginBlur", "margin_blur"]
+__all__ = ["robust_end", "band_edges", "MarginBlur", "margin_blur", "slab_inliers", "surface_spacing",
+           "SLAB_NEIGHBOURS"]
 
 logger = logging.getLogger(__name__)
+
+
+def _workers(n: int) -> int:
+    """cKDTree threads: all cores for big queries, one for leaf-sized ones (thread start-up dominates)."""
+    return -1 if n > 20000 else 1
+
+
+#: Neighbours (in ``(s, t)``) whose median height is the local surface of a point.
+SLAB_NEIGHBOURS = 12
+
+
+def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float, sigma_h: float) -> np.ndarray:
+    """Points on the leaf's slab and not isolated in ``(s, t)``.
+
+    The slab is local: a point is on it when its height ``h`` is within 3.5
+    robust sigma (at least 2 spacings) of the median height of its
+    :data:`SLAB_NEIGHBOURS` nearest neighbours in ``(s, t)``. Real surface
+    detail that the smooth frame does not follow (wavy margins, a curl at
+    the tip) is shared by the neighbours and kept; floaters and mismatches
+    that land near the blade are not. A slab point is isolated when its
+    nearest slab neighbour is farther than 3 spacings or its second than 6.
+
+    Parameters
+    ----------
+    s, t, h : (n,) ndarray of float, metres
+    spacing : float
+        In-surface point spacing, metres.
+    sigma_h : float
+        Robust sigma of ``h`` (used when there are too few points for neighbours).
+
+    Returns
+    -------
+    (n,) ndarray of bool
+    """
+    n = len(s)
+    if n <= SLAB_NEIGHBOURS or spacing <= 0:
+        return np.abs(h) <= max(3.5 * sigma_h, 2.0 * spacing)
+    st = np.column_stack([s, t])
+    _, nb = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=_workers(n))
+    r = h - np.median(h[nb[:, 1:]], axis=1)
+    sig = 1.4826 * float(np.median(np.abs(r)))
+    near = np.abs(r) <= max(3.5 * sig, 2.0 * spacing)
+    inlier = near.copy()
+    if near.sum() > 4:
+        sn = st[near]
+        d = cKDTree(sn).query(sn, k=3, workers=_workers(len(sn)))[0]
+        if not d[:, 1].all():  # duplicated points: the neighbours are distinct locations
+            loc, inv = np.unique(sn, axis=0, return_inverse=True)
+            d = np.full((len(loc), 3), np.inf)
+            if len(loc) > 2:
+                d = cKDTree(loc).query(loc, k=3, workers=_workers(len(loc)))[0]
+            d = d[inv.ravel()]
+        inlier[near] = (d[:, 1] <= 3.0 * spacing) & (d[:, 2] <= 6.0 * spacing)
+    return inlier
+
+
+def surface_spacing(st: np.ndarray) -> float:
+    """Median distance from a point of ``st`` ((n, 2), metres) to its nearest distinct neighbour.
+
+    Duplicated points (merged scans, SfM output) are one location, as in
+    :func:`laiflow.geometry.spacing.point_spacing`; 0 when there are fewer
+    than two distinct points.
+    """
+    if len(st) < 2:
+        return 0.0
+    d1 = cKDTree(st).query(st, k=2, workers=_workers(len(st)))[0][:, 1]
+    if not d1.all():
+        loc = np.unique(st, axis=0)
+        if len(loc) < 2:
+            return 0.0
+        d1 = cKDTree(loc).query(loc, k=2, workers=_workers(len(loc)))[0][:, 1]
+    return float(np.median(d1))
 
 
 def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:

@@ -55,9 +55,12 @@ defaults.) The shrinkage is the boundary: the leaf-frame init alone removes
 folding but leaves the lattice half a cell inside the outline; the border fix
 removes it; putting the lattice on the mid-surface removes the roughness of
 the noise (+3 % on the maize blade) and, with columns re-spread so one runs
-on the crease, the chord cut of V folds (-1.8 %). Speed (2-core box under
-load): median 27 / 58 / 109 ms for 1000 / 3000 / 5000 points, of which the
-leaf frame is about half; the 10 ms target is not met.
+on the crease, the chord cut of V folds (-1.8 %). Speed (CPU time, 2-core box
+under load, cached exp1-6 leaves): median 25 / 57 / 90 ms for 1000 / 3000 /
+5000 points, of which the leaf frame fit is 15 / 33 / 51 ms and the outline
+about 11 ms at 3000; the 10 ms target is not met. The frame and the outline
+are fitted once per leaf and shared (``fit=``, :class:`~laiflow.geometry.flatten.LeafFit`):
+given them, :func:`~laiflow.geometry.traits.leaf_traits` adds 3 / 8 / 11 ms.
 
 Realistic leaves (``laiflow.synth.make_scene`` exp1-exp6 x seeds 0-4, 714
 leaves with their true labels; MVS depth noise along the rays, holes,
@@ -67,7 +70,7 @@ outline follows them: +14 % on exp1-2), now measured per leaf by
 conservation of mass (:func:`laiflow.geometry.margins.margin_blur`) and
 taken off the outline; and a slab test against the smooth profile dropped
 wavy margins (-7 % without noise), now local
-(:func:`laiflow.geometry.leafframe.slab_inliers`). The cross-section curl
+(:func:`laiflow.geometry.margins.slab_inliers`). The cross-section curl
 terms, fitted to noise on narrow blades (+50 %), are now shrunk hard toward
 the V fold. Median |error| / mean signed / p90: 9.0 / +11.7 / 19 % before,
 3.2 / +3.1 / 10.6 % after (flattened: 2.8 / +1.5 / 9.4 %).
@@ -87,6 +90,7 @@ from laiflow.geometry.graph import as_points
 from laiflow.geometry.lattice import lattice_area
 from laiflow.geometry.flatten import LeafFit, Outline, fit_once, outline_edges
 from laiflow.geometry.leafframe import LeafFrame, band_edges
+from laiflow.geometry.margins import _workers
 
 __all__ = ["SomResult", "default_shape", "som_lattice", "som_leaf_area", "batch_som"]
 
@@ -192,10 +196,6 @@ def batch_som(points: np.ndarray, init: np.ndarray, *, iterations: int = 6,
         w[ok] = num[ok] / den[ok, None]
     _, bmu = cKDTree(w.reshape(k, 3)).query(points, workers=_workers(len(points)))
     return w, bmu
-
-
-def _workers(n: int) -> int:
-    return -1 if n > 20000 else 1
 
 
 def _pca_grid(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
