@@ -179,3 +179,115 @@ def test_no_ground_warns_and_still_measures_leaves(plant):
     assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.12)
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "geometry/ground.py (known weakness, not fixed): without --up, a single corn plant with its soil cut "
+    "away has its leaves in one vertical plane (distichous), and RANSAC accepts that plane as soil "
+    "(fill 0.46, extent 0.56, 14 % below); the plant becomes one leaf of twice the area"))
+def test_no_ground_without_up_is_not_fooled_by_the_leaf_plane(plant):
+    pts, labels, truth, _ = plant
+    res = run(pts[labels["cls"] != 0], plant_height=truth["tallest_plant_height_m"])
+    assert "no_ground" in codes(res)
+    assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.12)
+
+
+def test_only_ground_is_one_clear_error(plant):
+    pts, labels, truth, _ = plant
+    with pytest.raises(StageError, match="plant points above the soil left.*that the cloud holds plants"):
+        run(pts[labels["cls"] == 0], plant_height=truth["tallest_plant_height_m"])
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_single_leaf_area_within_a_few_percent(seed):
+    leaf = maize_blade(n_points=3000, rng=seed)
+    res = run(leaf.points, up="z")
+    assert res.data["n_leaves"] == 1
+    assert res.leaf_area_m2 == pytest.approx(leaf.area_m2, rel=0.06)  # measured -3.4 .. -4.1 %
+
+
+def test_plant_with_no_visible_stem_base(plant):
+    pts, labels, truth, ref = plant
+    hidden = (labels["cls"] == 1) & (pts[:, 2] < 0.15)  # stem hidden up to 15 cm
+    assert hidden.sum() > 50
+    res = run(pts[~hidden], plant_height=truth["tallest_plant_height_m"])
+    assert res.data["n_plants"] == 1 and res.data["n_leaves"] == ref.data["n_leaves"]
+    # measured +7 % (hidden up to 15 cm) / +9 % (10 cm) over the plain run: the stem just above the
+    # hidden base joins the lowest leaf (603 -> 882 points); see docs/robustness.md
+    assert res.leaf_area_m2 == pytest.approx(ref.leaf_area_m2, rel=0.12)
+
+
+def test_plants_across_touching_rows_are_counted():
+    g = make_scene(layout="grid", rows=2, plants_per_row=2, seed=5, density=0.1, transform=False)
+    res = run(g.cloud.input_points, plant_height=g.truth["tallest_plant_height_m"])
+    assert res.data["n_plants"] == 4
+    # measured +16 % (leaves of neighbouring plants merge): loose bound, see docs/robustness.md
+    assert res.leaf_area_m2 == pytest.approx(g.truth["total_leaf_area_m2"], rel=0.25)
+
+
+@pytest.fixture(scope="module")
+def metres(plant):
+    return run(plant[0], scale=1.0)
+
+
+@pytest.mark.parametrize("unit, m_per_unit", [("mm", 0.001), ("ft", 0.3048)])
+def test_other_units_with_scale_give_the_metre_areas(plant, metres, unit, m_per_unit):
+    pts, _, _, _ = plant
+    res = run(pts / m_per_unit, scale=m_per_unit)
+    assert res.data["n_leaves"] == metres.data["n_leaves"] > 0
+    # equivariant up to float rounding of pts / m_per_unit: measured 6e-6, then 6e-4 after the
+    # cell-based clustering and sampled ground refit (a discrete decision flips on rounding)
+    assert res.leaf_area_m2 == pytest.approx(metres.leaf_area_m2, rel=2e-3)
+    assert res.data["scale_source"] == "--scale"
+
+
+SCALE_ONLY = {"laiflow": 1, "name": "scale-only", "stages": [{"type": "ground.ransac_plane"}, {"type": "scale.plant_height"}]}
+
+
+@pytest.mark.parametrize("height", [25.0, 0.02])
+def test_wild_plant_height_warns_with_the_implied_scale(plant, height):
+    pts, _, truth, _ = plant
+    res = run(pts, SCALE_ONLY, plant_height=height)
+    msgs = [w["message"] for w in res.warnings if w["code"] == "scale_implausible"]
+    implied = height / truth["tallest_plant_height_m"]
+    found = [float(x) for m in msgs for x in re.findall(r"implied scale ([0-9.e+-]+) m/unit", m)]
+    assert found and found[0] == pytest.approx(implied, rel=0.01), msgs  # the input is in metres: s = h / h_true
+
+
+ROTATIONS = {
+    "-z": np.diag([1.0, -1.0, -1.0]),  # upside down
+    "x": np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]]),  # z -> x
+    "-y": np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]),  # z -> -y
+}
+
+
+@pytest.mark.parametrize("up", list(ROTATIONS))
+def test_rotated_cloud_with_up_gives_the_same_areas(plant, up):
+    pts, _, truth, ref = plant
+    r = ROTATIONS[up]
+    np.testing.assert_allclose(r @ [0, 0, 1], laiflow.api.parse_up(up), atol=1e-12)
+    res = run(pts @ r.T, plant_height=truth["tallest_plant_height_m"], up=up)
+    assert res.data["n_leaves"] == ref.data["n_leaves"]
+    assert res.leaf_area_m2 == pytest.approx(ref.leaf_area_m2, rel=0.02)
+
+
+def test_sparse_phone_scan_two_thousand_points_per_plant():
+    s = make_scene(layout="row", n_plants=2, seed=4, density=0.085)
+    per_plant = (s.labels["cls"] != 0).sum() / 2
+    assert 1500 < per_plant < 2600
+    res = run(s.cloud.input_points, plant_height=s.truth["tallest_plant_height_m"])
+    assert res.data["n_plants"] == 2
+    assert res.leaf_area_m2 == pytest.approx(s.truth["total_leaf_area_m2"], rel=0.12)  # measured +3.8 %
+
+
+@pytest.mark.slow
+def test_dense_cloud():
+    s = make_scene(layout="row", n_plants=1, seed=3, density=1.5, transform=False)
+    assert len(s.cloud) > 200_000
+    res = run(s.cloud.input_points, plant_height=s.truth["tallest_plant_height_m"])
+    assert res.data["n_leaves"] == len(s.truth["leaves"])
+    assert res.leaf_area_m2 == pytest.approx(s.truth["total_leaf_area_m2"], rel=0.1)  # measured +8 %
+
+
+def test_tiny_plant_height_is_one_line_naming_the_scale(plant):
+    """A plant height 35 x too small: no cluster is large enough, and the error says to check the scale."""
+    with pytest.raises(StageError, match="check the scale"):
+        run(plant[0], plant_height=0.02)
