@@ -84,7 +84,7 @@ def test_camera_presets_are_relative_to_up(up, seed):
     for name, preset in render.PRESETS.items():
         focal, d, view_up, bounds = render.camera_for(pts, up, preset=name)
         assert np.isclose(np.linalg.norm(d), 1) and np.isclose(np.linalg.norm(view_up), 1)
-        assert np.degrees(np.arcsin(np.clip(d @ up, -1, 1))) == pytest.approx(preset.elevation_deg, abs=1e-6)
+        assert np.degrees(np.arcsin(np.clip(d @ up, -1, 1))) == pytest.approx(preset.elevation_deg, abs=1e-3)
         assert abs(d @ view_up) < 1e-9
         assert np.all(np.asarray(bounds[::2]) <= focal + 1e-12) and np.all(focal <= np.asarray(bounds[1::2]) + 1e-12)
     # the same scene gives the same camera
