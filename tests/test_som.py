@@ -181,3 +181,28 @@ def test_som_speed_3k_points():
         som_leaf_area(pts)
         times.append(time.process_time() - t0)
     assert np.median(times) < 0.15
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_lattice_over_two_diverging_leaves_counts_only_the_leaves(seed):
+    """Segmentation may leave a V of two leaves as one: the gap between them is not leaf."""
+    from laiflow.geometry.lattice import lattice_area
+    from laiflow.synth.primitives import flat_strip
+
+    parts = []
+    for sign in (-1, 1):
+        lf = flat_strip(0.4, 0.05, n_points=2500, noise_normal_m=0.001, rng=seed + (sign > 0))
+        p = lf.points - lf.points.min(axis=0) * [1, 0, 0]  # base at x = 0
+        p[:, 1] -= p[:, 1].mean()
+        a = np.radians(25 * sign)
+        rot = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        parts.append((p @ rot.T, lf.area_m2))
+    pts = np.vstack([p for p, _ in parts])
+    truth = sum(a for _, a in parts)
+    # SKF gives the midrib of one of them; the other hangs off it as "width".
+    a = np.radians(-25)
+    midrib = np.outer(np.linspace(0, 0.4, 30), [np.cos(a), np.sin(a), 0.0])
+    res = som_leaf_area(pts, midrib=midrib, rng=seed)
+    assert res.area_m2 == pytest.approx(truth, rel=0.10)
+    assert lattice_area(res.lattice) > 1.3 * truth  # the whole lattice spans the gap
+    assert res.diagnostics["n_unsupported_cells"] > 0

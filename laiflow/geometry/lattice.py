@@ -12,6 +12,9 @@ import numpy as np
 
 __all__ = ["lattice_triangles", "lattice_area", "triangle_areas"]
 
+# A ``cells`` mask, (R-1, C-1) bool, keeps only some squares (e.g. those over the leaf's
+# points); None keeps all.
+
 
 def _check(vertices: np.ndarray) -> np.ndarray:
     v = np.asarray(vertices, dtype=np.float64)
@@ -20,7 +23,7 @@ def _check(vertices: np.ndarray) -> np.ndarray:
     return v
 
 
-def lattice_triangles(vertices: np.ndarray) -> np.ndarray:
+def lattice_triangles(vertices: np.ndarray, cells: np.ndarray | None = None) -> np.ndarray:
     """Split every square of the lattice into its two triangles.
 
     Parameters
@@ -39,6 +42,9 @@ def lattice_triangles(vertices: np.ndarray) -> np.ndarray:
     v3, v4 = v[1:, 1:], v[1:, :-1]
     a = np.stack([v1, v2, v3], axis=-2).reshape(-1, 3, 3)
     b = np.stack([v3, v4, v1], axis=-2).reshape(-1, 3, 3)
+    if cells is not None:
+        keep = np.asarray(cells, dtype=bool).reshape(-1)
+        a, b = a[keep], b[keep]
     return np.concatenate([a, b])
 
 
@@ -58,7 +64,7 @@ def triangle_areas(triangles: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
 
 
-def lattice_area(vertices: np.ndarray) -> float:
+def lattice_area(vertices: np.ndarray, cells: np.ndarray | None = None) -> float:
     """Sum of the areas of the lattice triangles (Section III-C).
 
     Parameters
@@ -76,4 +82,7 @@ def lattice_area(vertices: np.ndarray) -> float:
     d13 = v3 - v1
     a = np.linalg.norm(np.cross(v2 - v1, d13), axis=-1)
     b = np.linalg.norm(np.cross(d13, v4 - v1), axis=-1)
+    if cells is not None:
+        keep = np.asarray(cells, dtype=bool)
+        return 0.5 * float(a[keep].sum() + b[keep].sum())
     return 0.5 * float(a.sum() + b.sum())

@@ -338,6 +338,43 @@ def _train(pts: np.ndarray, *, shape: tuple[int, int] | None, iterations: int, i
     return w, bmu, use, fr, fit
 
 
+def supported_cells(ns: np.ndarray, nt: np.ndarray, outline: Any, *, spacing: float,
+                    reach_spacings: float = 3.0) -> np.ndarray:
+    """Which lattice squares lie over the leaf: (R-1, C-1) bool.
+
+    A square counts when its centre, in the leaf's unrolled (s, t) coordinates, falls
+    inside the leaf's outline triangulation (filled holes included) or within
+    ``reach_spacings`` point spacings of a leaf point (the border squares reach past the
+    last points to the true margin). Squares over empty space are not leaf: a lattice
+    stretched over two leaves that segmentation left together (a V of diverging leaves)
+    would otherwise count the gap between them, and project it onto the soil.
+    """
+    cs = 0.25 * (ns[:-1, :-1] + ns[:-1, 1:] + ns[1:, 1:] + ns[1:, :-1])
+    ct = 0.25 * (nt[:-1, :-1] + nt[:-1, 1:] + nt[1:, 1:] + nt[1:, :-1])
+    q = np.c_[cs.ravel(), ct.ravel()]
+    st = np.asarray(outline.st, dtype=float)
+    tri = np.asarray(outline.triangles, dtype=np.int64)
+    if len(st) < 3:
+        return np.ones(cs.shape, dtype=bool)
+    d, _ = cKDTree(st).query(q, workers=1)
+    ok = d <= reach_spacings * spacing
+    todo = np.flatnonzero(~ok)
+    if len(todo) and len(tri):
+        corners = st[tri]  # (T, 3, 2)
+        centre = corners.mean(axis=1)
+        k = min(16, len(tri))
+        _, near = cKDTree(centre).query(q[todo], k=k, workers=1)
+        near = np.atleast_2d(near).reshape(len(todo), k)
+        a, b, c = corners[near, 0], corners[near, 1], corners[near, 2]  # (n, k, 2)
+        p = q[todo][:, None, :]
+        def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+            return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+        d1, d2, d3 = cross(b - a, p - a), cross(c - b, p - b), cross(a - c, p - c)
+        inside = ((d1 >= 0) & (d2 >= 0) & (d3 >= 0)) | ((d1 <= 0) & (d2 <= 0) & (d3 <= 0))
+        ok[todo] = inside.any(axis=1)
+    return ok.reshape(cs.shape)
+
+
 def som_leaf_area(points: np.ndarray, *, midrib: np.ndarray | None = None,
                   shape: tuple[int, int] | None = None, iterations: int = 6,
                   init: Literal["frame", "pca"] = "frame", border: bool = True, project: bool = True,
@@ -401,7 +438,12 @@ def som_leaf_area(points: np.ndarray, *, midrib: np.ndarray | None = None,
         final = fr.to_world(ns.ravel(), nt.ravel()).reshape(r, c, 3)
     else:
         final = w_border
-    area = lattice_area(final)
+    # Real holes (holes="keep") are subtracted below by their measured area, so the mask
+    # uses the filled outline: it only drops squares over space beyond the leaf.
+    cells = supported_cells(ns, nt, outline if holes == "fill" else fit.outline(holes="fill"), spacing=fr.spacing_m)
+    diag["n_unsupported_cells"] = int((~cells).sum())
+    diag["cells"] = cells
+    area = lattice_area(final, cells)
     hole = outline.hole_area_m2 if holes == "keep" else 0.0
     area -= hole
     diag["hole_area_m2"] = hole

@@ -76,6 +76,7 @@ class AreaStage(Stage):
             if primary:
                 leaf.area_m2 = area
                 leaf.lattice_m = mesh
+                leaf.lattice_cells = diag.get("cells")
                 for flag in diag.get("flags", []):
                     if flag not in leaf.flags:
                         leaf.flags.append(flag)

@@ -25,7 +25,7 @@ class OccupancyGrid(Stage):
         from laiflow.geometry.lattice import lattice_triangles
         from laiflow.geometry.projected import occupancy_area
 
-        tris = [lattice_triangles(l.lattice_m) for l in data.leaves.values() if l.lattice_m is not None]
+        tris = [lattice_triangles(l.lattice_m, l.lattice_cells) for l in data.leaves.values() if l.lattice_m is not None]
         if not tris:
             ctx.warn("no leaf lattice to project (the primary area estimator gives none); A_PGL is unknown", code="no_projection")
             data.metrics["projected_leaf_area_m2"] = None
