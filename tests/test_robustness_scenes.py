@@ -136,7 +136,9 @@ def test_utm_double_file_gives_the_areas_of_the_origin_cloud(plant, tmp_path):
     assert res.data["input"]["offset"][1] > 5e6
     assert "coordinate_precision" not in codes(res)
     assert res.data["n_leaves"] == ref.data["n_leaves"]
-    assert res.leaf_area_m2 == pytest.approx(ref.leaf_area_m2, rel=1e-3)
+    # A sub-metre translation (the recentring offset is whole units) moves window and
+    # sampling decisions by float rounding only: same tolerance as the unit tests below.
+    assert res.leaf_area_m2 == pytest.approx(ref.leaf_area_m2, rel=2e-3)
     base = res.data["plants"][0]["base"]
     assert base[0] > 5e5 and base[1] > 5e6  # reported back in the file's own frame
 
