@@ -140,6 +140,8 @@ def segment_leaves(
     min_stem_rise: float = 4.0,
     merge: bool = True,
     max_skip: int = 0,
+    min_free_leaf_length: float = 8.0,
+    stem_reach: float = 2.0,
 ) -> Segmentation:
     """Split one cluster into leaves and stem with SKF.
 
@@ -149,7 +151,11 @@ def segment_leaves(
     3. Trajectories are taken longest first; each claims the nodes no earlier
        one holds and is a leaf if that new part spans at least
        ``min_leaf_length`` node spacings (so duplicates and stubs are not
-       leaves, and a cluster holding one leaf stays whole).
+       leaves, and a cluster holding one leaf stays whole). Where a stem was
+       found, a new part shorter than ``min_free_leaf_length`` is a leaf only
+       if the trajectory ends within ``stem_reach`` node spacings of the stem
+       (a short leaf leaving it); elsewhere it is a piece of a leaf cut off by
+       a crossing leaf, and its nodes join their neighbours in step 5.
     4. Points of a node on several leaf midribs go to the leaf whose local
        midrib segment is nearest.
     5. Nodes on no midrib join the nearest leaf along the skeleton without
@@ -187,6 +193,12 @@ def segment_leaves(
         Eq. 6 (:func:`skf_midribs`); 0, the paper's rule, is the default
         (2 helps crossing synthetic leaves but cost the noisy Label3DMaize
         multi-view clouds 0.05 recall).
+    min_free_leaf_length : float
+        Node spacings a trajectory ending away from the stem must span to be
+        a leaf of its own (only where a stem was found).
+    stem_reach : float
+        Node spacings from the stem within which a trajectory's base end
+        counts as leaving the stem.
 
     Returns
     -------
@@ -218,11 +230,18 @@ def segment_leaves(
     owners: dict[int, list[int]] = {}
     leaf_of_mid: dict[int, int] = {}
     leaf_mid: list[np.ndarray] = []
+    stem_tree = cKDTree(sk.nodes[stem_nodes]) if stem_nodes.any() else None
     for i in order:
         md = mids[i]
         free = node_leaf[md.nodes] < 0
-        if free.sum() - 1 < min_leaf_length:
+        n_new = free.sum() - 1
+        if n_new < min_leaf_length:
             continue
+        if stem_tree is not None and n_new < min_free_leaf_length:
+            # a short trajectory is a leaf of its own only where it leaves the stem; elsewhere it is
+            # a piece of a leaf cut off by a crossing leaf and its nodes join their neighbours
+            if not np.isfinite(stem_tree.query(sk.nodes[md.nodes[-1]], distance_upper_bound=stem_reach * ns)[0]):
+                continue
         lid = len(leaf_mid)
         leaf_of_mid[i] = lid
         leaf_mid.append(md.points)

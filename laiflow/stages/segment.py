@@ -96,6 +96,7 @@ class Skf(Stage):
         min_leaf_length: float = param(3.0, "shortest midrib counted as a leaf, in node spacings", unit="node spacing", gt=0)
         max_stem_tilt_deg: float = param(30.0, "largest angle from up of the stem's trunk", unit="deg", gt=0, le=90)
         min_leaf_points: int = param(30, "a midrib holding fewer points is not a leaf (its points stay unassigned)", ge=1)
+        min_free_leaf_length: float = param(8.0, "shortest midrib counted as a leaf where its base end is not at the stem (shorter ones away from the stem are pieces of a leaf cut by a crossing leaf), in node spacings", unit="node spacing", gt=0)
         max_skip: int = param(0, "skeleton nodes a midrib may coast across where no node passes Eq. 6 (a crossing leaf); 0 is the paper's rule", ge=0)
         merge_fragments: bool = param(True, "join leaf pieces whose midribs continue each other in line, end to end")
 
@@ -112,7 +113,8 @@ class Skf(Stage):
             seg = segment_leaves(data.metric(rows), sk, up=up, offset=offset, spacing=spacing,
                                  d_threshold=p.d_threshold, sigma=p.sigma, alpha=p.alpha,
                                  min_leaf_length=p.min_leaf_length, max_stem_tilt=p.max_stem_tilt_deg,
-                                 max_skip=p.max_skip, merge=p.merge_fragments)
+                                 max_skip=p.max_skip, merge=p.merge_fragments,
+                                 min_free_leaf_length=p.min_free_leaf_length)
             cloud.cls[rows[seg.stem]] = PointClass.STEM
             for k, midrib in enumerate(seg.midribs):
                 sel = rows[seg.leaf == k]
