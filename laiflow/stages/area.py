@@ -8,7 +8,7 @@ Several estimators can run side by side in one flow (distinct ``id``); each land
 from __future__ import annotations
 
 import hashlib
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -49,6 +49,8 @@ class AreaStage(Stage):
 
     class Params(StageParams):
         primary: bool | None = param(None, "make this estimator the flow's primary one (default: the first area stage)")
+
+    params: Params
 
     def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
         """Return (area in m2, lattice/mesh vertices in metres or None, diagnostics)."""
@@ -102,6 +104,8 @@ class Som(AreaStage):
         cols: int | None = param(None, "lattice nodes across the leaf (default: from the leaf's aspect ratio)", ge=3, le=60)
         iterations: int | None = param(None, "batch-SOM epochs (default: the geometry function's)", ge=1, le=500)
 
+    params: Params
+
     def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
         from laiflow.geometry.som import som_leaf_area
 
@@ -124,11 +128,13 @@ class Allometric(AreaStage):
     class Params(AreaStage.Params):
         k: float = param(0.75, "shape coefficient of maize leaves (the paper's, after its ref. [30])", gt=0, le=1)
 
+    params: Params
+
     def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
         from laiflow.geometry.traits import allometric_area, leaf_traits
 
         t = leaf_traits(points, up=data.up_vector(), fit=leaf_fit(points, leaf))
-        return allometric_area(t.length_m, t.max_width_m, k=self.params.k), None, {}
+        return cast(float, allometric_area(t.length_m, t.max_width_m, k=self.params.k)), None, {}
 
 
 class FlattenedDelaunay(AreaStage):
@@ -140,6 +146,8 @@ class FlattenedDelaunay(AreaStage):
 
     class Params(AreaStage.Params):
         alpha_spacing: float | None = param(None, "alpha-shape radius in multiples of the measured point spacing (default: the geometry function's)", unit="spacing", gt=0)
+
+    params: Params
 
     def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
         from laiflow.geometry.flatten import flattened_area

@@ -23,6 +23,8 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from pydantic import BaseModel, ConfigDict, Field
 
 if TYPE_CHECKING:  # pragma: no cover
+    from pydantic.config import JsonDict
+
     from laiflow.flow.context import RunContext
     from laiflow.flow.data import FlowData
 
@@ -76,7 +78,7 @@ def param(default: Any, description: str, *, unit: str | None = None, **constrai
 
     ``constraints`` are pydantic's (``ge``, ``gt``, ``le``, ``lt``, ...).
     """
-    extra = {"unit": unit} if unit else None
+    extra: JsonDict | None = {"unit": unit} if unit else None
     return Field(default, description=description, json_schema_extra=extra, **constraints)
 
 

@@ -27,6 +27,8 @@ class Euclidean(Stage):
         min_extent_m: float = param(0.02, "clusters whose largest extent is smaller become noise", unit="m", ge=0)
         min_height_m: float = param(0.03, "clusters that never rise this high (nor 3 soil-roughness half-thicknesses) above the soil are soil clods, not plants: they become ground", unit="m", ge=0)
 
+    params: Params
+
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.cluster import euclidean_clusters
 

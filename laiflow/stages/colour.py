@@ -33,6 +33,8 @@ class ExcessGreen(Stage):
         near_spacing: float = param(3.0, "refine: distance from the plane counted as near, in multiples of the measured point spacing", unit="spacing", gt=0)
         far_spacing: float = param(10.0, "refine: soil-coloured points farther than this above the plane stay plant and are flagged (dead leaves, bare stems)", unit="spacing", gt=0)
 
+    params: Params
+
     def _split(self, data: FlowData, ctx: RunContext) -> np.ndarray | None:
         """Boolean 'green' per point, or None when the colours do not separate two classes."""
         from laiflow.geometry.colour import excess_green, otsu_threshold
@@ -73,6 +75,7 @@ class ExcessGreen(Stage):
     def _replace(self, data: FlowData, green: np.ndarray, ctx: RunContext) -> FlowData:
         from laiflow.geometry.ground import fit_ground_plane
 
+        assert data.spacing is not None  # set by run() before it calls this
         cls = data.cloud.cls
         soil = ~green & (cls != PointClass.NOISE)
         require_points(self.id, int(soil.sum()), 3, "soil-coloured points", "the colours show no soil; use ground.ransac_plane")
@@ -102,6 +105,7 @@ class ExcessGreen(Stage):
 
     def _refine(self, data: FlowData, green: np.ndarray, ctx: RunContext) -> FlowData:
         p = self.params
+        assert data.spacing is not None and data.ground is not None  # run() checked the plane and set the spacing
         cls = data.cloud.cls
         h = data.ground.heights(data.cloud.points)
         near = np.abs(h) <= p.near_spacing * float(data.spacing)

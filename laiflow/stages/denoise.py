@@ -24,6 +24,8 @@ class StatisticalOutlier(Stage):
         k: int = param(16, "neighbours per point", ge=2, le=256)
         std_ratio: float = param(2.5, "outlier when the mean neighbour distance exceeds mean + std_ratio x std", gt=0)
 
+    params: Params
+
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.outliers import statistical_outliers
 
@@ -47,6 +49,8 @@ class RadiusOutlier(Stage):
     class Params(StageParams):
         radius_spacing: float = param(4.0, "search radius in multiples of the measured point spacing", unit="spacing", gt=0)
         min_neighbors: int = param(4, "fewest neighbours within the radius to keep a point", ge=1)
+
+    params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.outliers import radius_outliers

@@ -41,6 +41,8 @@ class RansacPlane(Stage):
         max_tilt_deg: float = param(45.0, "with --up: largest angle between the soil normal and up", unit="deg", gt=0, le=90)
         below_as_noise: bool = param(True, "label points more than the threshold below the soil as noise")
 
+    params: Params
+
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.ground import fit_ground_plane
         from laiflow.geometry.spacing import point_spacing

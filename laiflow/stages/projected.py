@@ -21,6 +21,8 @@ class OccupancyGrid(Stage):
     class Params(StageParams):
         cell_size_m: float = param(0.003, "occupancy-grid cell size", unit="m", gt=0)
 
+    params: Params
+
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.lattice import lattice_triangles
         from laiflow.geometry.projected import occupancy_area

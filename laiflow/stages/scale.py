@@ -29,6 +29,8 @@ class PlantHeight(Stage):
     class Params(StageParams):
         height_quantile: float = param(1.0, "quantile of the heights of supported plant points (isolated floaters are ignored first) taken as the tallest plant's top", gt=0.5, le=1.0)
 
+    params: Params
+
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.scale import reconstructed_plant_height, scale_from_height
 

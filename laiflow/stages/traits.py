@@ -23,6 +23,8 @@ class LeafTraits(Stage):
         partial_share: float = param(0.25, "flag a leaf 'partial' when holes or occlusion leave more than this share of its outline without points", gt=0, lt=1)
         min_points: int = param(200, "flag a leaf 'sparse' below this many points", ge=1)
 
+    params: Params
+
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.traits import leaf_traits
         from laiflow.stages.area import leaf_fit
@@ -60,6 +62,8 @@ class PlantTraits(Stage):
 
     class Params(StageParams):
         height_quantile: float = param(0.999, "quantile of the plant's point heights taken as its top (robust to floaters)", gt=0.5, le=1)
+
+    params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         c = data.cloud

@@ -10,7 +10,7 @@ result still has one labelled row per input row.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 
@@ -38,7 +38,7 @@ class VoxelState:
 def _reduce_cloud(cloud: Cloud, points: np.ndarray, rep: np.ndarray, inverse: np.ndarray,
                   counts: np.ndarray, mean_colors: bool) -> Cloud:
     """The downsampled cloud: representative points, attributes of the representative rows."""
-    colors = None
+    colors: np.ndarray | None = None
     if cloud.colors is not None:
         if mean_colors:
             m = len(points)
@@ -53,7 +53,7 @@ def _reduce_cloud(cloud: Cloud, points: np.ndarray, rep: np.ndarray, inverse: np
         normals=None if cloud.normals is None else cloud.normals[rep],
         fields={k: v[rep] for k, v in cloud.fields.items()},
         source=cloud.source,
-        row_index=cloud.row_index[rep],
+        row_index=cast(np.ndarray, cloud.row_index)[rep],  # Cloud.__post_init__ fills it
         meta=dict(cloud.meta),
     )
     # Labels set by earlier stages survive (the representative's).
@@ -78,6 +78,8 @@ class VoxelDownsample(Stage):
         representative: Literal["centroid", "nearest"] = param("centroid", "the voxel's point: the centroid of its points, or the input point nearest to it")
         min_points: int = param(0, "clouds with fewer points are left as they are", ge=0)
         max_points: int | None = param(None, "a compute budget: enlarge the voxel until about this many points remain (a surface's point count falls with the square of the voxel edge)", ge=1000)
+
+    params: Params
 
     def _voxel_size(self, data: FlowData, ctx: RunContext) -> float:
         from laiflow.geometry.spacing import point_spacing
