@@ -324,7 +324,9 @@ def fit_ground_plane(
     for lo in range(0, len(normals), _BATCH):
         nb = normals[lo:lo + _BATCH]
         n_, d_, s_, _, _ = _score(sample32, nb, -np.einsum("ij,ij->i", nb, anchors[lo:lo + _BATCH]), threshold, up)
-        best_n.append(n_), best_d.append(d_), best_s.append(s_)
+        best_n.append(n_)
+        best_d.append(d_)
+        best_s.append(s_)
     normals, offsets, scores = np.vstack(best_n), np.concatenate(best_d), np.concatenate(best_s)
 
     # local optimisation of the best hypotheses on the sample

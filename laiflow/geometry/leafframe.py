@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING, ClassVar, cast
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -86,7 +87,7 @@ def _lerp(values: np.ndarray, i: np.ndarray, w: np.ndarray) -> np.ndarray:
     return values[i] * (1 - w)[:, None] + values[i + 1] * w[:, None]
 
 
-def _arc(b: np.ndarray, coef: np.ndarray) -> np.ndarray:
+def _arc(b: np.ndarray, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Arc length of the profile from 0 to ``b`` (closed form, slope is linear per side)."""
     sg = np.where(b < 0, -1.0, 1.0)
     alpha = coef[:, 1] + sg * coef[:, 2]
@@ -147,6 +148,13 @@ class LeafFrame:
     tip_s: float
     spacing_m: float
     sigma_h_m: float
+    if TYPE_CHECKING:  # pragma: no cover
+        # Dense tables set per instance in __post_init__ (not dataclass fields);
+        # ClassVar only keeps the type checker from treating them as fields.
+        _ds: ClassVar[np.ndarray]
+        _dc: ClassVar[np.ndarray]
+        _dt: ClassVar[np.ndarray]
+        _tree: ClassVar[cKDTree]
 
     @property
     def length_m(self) -> float:
@@ -398,7 +406,7 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
     """Across directions per knot, then the robust cross-section profile."""
     k = len(s_kn)
     zero = np.zeros((k, 3))
-    fr0 = fr = LeafFrame(s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), *ends, 0.0, 0.0)
+    fr0 = fr = LeafFrame(s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), *cast(tuple[float, float], ends), 0.0, 0.0)
     c, T = fr._curve(s)
     r = pts - c
     r -= np.sum(r * T, axis=1, keepdims=True) * T

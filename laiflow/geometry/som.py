@@ -423,6 +423,7 @@ def som_leaf_area(points: np.ndarray, *, midrib: np.ndarray | None = None,
     }
     if fr is None:
         return SomResult(diag["area_som_m2"], w, diag)
+    assert fit is not None  # _train returns a fit whenever it returns a frame
     diag.update(spacing_m=fr.spacing_m, thickness_m=fr.sigma_h_m)
     ns, nt, _ = fr.local(w.reshape(-1, 3))
     ns, nt = ns.reshape(r, c), nt.reshape(r, c)

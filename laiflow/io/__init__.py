@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from laiflow.cloud import Cloud
@@ -67,7 +67,7 @@ WRITE_FORMATS: dict[str, Callable[..., None]] = {
 }
 
 
-def _format(path: str | os.PathLike[str], fmt: str | None, known: dict[str, object], what: str) -> str:
+def _format(path: str | os.PathLike[str], fmt: str | None, known: Mapping[str, object], what: str) -> str:
     if fmt is not None:
         key = fmt.lower().lstrip(".")
         if key not in known:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Mapping
+from typing import Any, cast
 
 import numpy as np
 
@@ -57,7 +59,7 @@ def _layout(path: str | os.PathLike[str], head: dict[str, list[str]]) -> tuple[n
     counts = head.get("COUNT", ["1"] * n)
     if not (len(sizes) == len(types) == len(counts) == n):
         raise fail(path, f"PCD header lists {n} FIELDS but {len(sizes)} SIZE, {len(types)} TYPE and {len(counts)} COUNT entries")
-    parts = []
+    parts: list[tuple[Any, ...]] = []
     for i, (name, size, kind, count) in enumerate(zip(names, sizes, types, counts, strict=True)):
         if kind.upper() not in _KINDS or size not in ("1", "2", "4", "8") or (kind.upper() == "F" and size not in ("4", "8")):
             raise fail(path, f"PCD field {name!r} has unsupported TYPE {kind} SIZE {size}")
@@ -146,20 +148,20 @@ def _read_compressed(path: str | os.PathLike[str], data: bytes, offset: int, dty
     arr = np.empty(npts, dtype=dtype)
     pos = 0
     for name in dtype.names or ():
-        sub = dtype.fields[name][0]
+        sub = cast("Mapping[str, tuple[Any, ...]]", dtype.fields)[name][0]
         arr[name] = np.frombuffer(raw, sub.base, npts * max(1, int(np.prod(sub.shape))), pos).reshape((npts, *sub.shape))
         pos += npts * sub.itemsize
     return arr
 
 
 def _read_ascii(path: str | os.PathLike[str], data: bytes, offset: int, dtype: np.dtype, npts: int) -> np.ndarray:
-    ncols = sum(max(1, int(np.prod(dtype.fields[n][0].shape))) for n in dtype.names or ())
+    ncols = sum(max(1, int(np.prod(cast("Mapping[str, tuple[Any, ...]]", dtype.fields)[n][0].shape))) for n in dtype.names or ())
     first = data[:offset].count(b"\n") + 1
     values = parse_floats(path, data[offset:], ncols=ncols, nrows=npts, what="PCD point", first_line=first)
     arr = np.empty(npts, dtype=dtype)
     j = 0
     for name in dtype.names or ():
-        sub = dtype.fields[name][0]
+        sub = cast("Mapping[str, tuple[Any, ...]]", dtype.fields)[name][0]
         k = max(1, int(np.prod(sub.shape)))
         col = values[:, j : j + k]
         packed_int = col.size and np.isfinite(col).all() and (col == np.round(col)).all() and col.max() >= 1

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import os
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -122,7 +123,9 @@ def _skip_binary(path: str | os.PathLike[str], el: _Element, data: bytes, offset
     while remaining:
         # Row dtype from the list lengths of the row at ``offset``; consume
         # the run of following rows that have the same lengths.
-        parts, lengths, pos = [], [], offset
+        parts: list[tuple[Any, ...]] = []
+        lengths: list[tuple[str, int]] = []
+        pos = offset
         for i, p in enumerate(el.props):
             if p.count_code is None:
                 parts.append((f"v{i}", order + p.code))

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import os
+from typing import cast
 
 import numpy as np
 
@@ -154,9 +155,9 @@ def _named(values: np.ndarray, names: list[str], notes: list[str]) -> dict[str, 
                     used.update(idx)
                 break
     if "colors" in parts:
-        cols = parts["colors"]
-        scale = _rgb_scale(cols) or float(max(255.0, np.nanmax(cols)))  # type: ignore[arg-type]
-        if scale == 1.0 and _integer_valued(cols) and np.nanmax(cols) <= 1:  # type: ignore[arg-type]
+        cols = cast(np.ndarray, parts["colors"])
+        scale = _rgb_scale(cols) or float(max(255.0, np.nanmax(cols)))
+        if scale == 1.0 and _integer_valued(cols) and np.nanmax(cols) <= 1:
             notes.append("RGB columns hold only 0 and 1: read as 0..1")
         parts["colors"] = np.clip(cols / scale, 0.0, 1.0)  # type: ignore[operator]
     parts["fields"] = {names[j]: _as_field(values[:, j]) for j in range(len(names)) if j not in used}
