@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 
@@ -24,7 +25,7 @@ def run_demo(out: str | Path = "laiflow-out/demo", *, seed: int = 0, flow: str =
     cloud_path = out / "scene.ply"
     scene = make_scene(layout="exp6", seed=seed)
     write_scene(scene, cloud_path)
-    truth, labels = load_truth(cloud_path)
+    truth, labels = cast("tuple[dict[str, Any], dict[str, np.ndarray]]", load_truth(cloud_path))  # just written
     height = float(truth["tallest_plant_height_m"])
     result = run(cloud_path, flow, plant_height=height)
     result.write(out)

@@ -107,7 +107,7 @@ def compare_with_truth(result: Any, truth: dict[str, Any], labels: dict[str, np.
     m = match_instances(cloud.leaf_id, t_leaf, threshold=0.5)
     true_area = {int(l["id"]): float(l["area_m2"]) for l in truth["leaves"]}
     pred_area = {int(l["id"]): l["area_m2"] for l in result.data["leaves"]}
-    leaf_rows = []
+    leaf_rows: list[dict[str, Any]] = []
     for p, t, iou in m.pairs:
         leaf_rows.append({"pred": p, "true": t, "iou": iou, "area_m2": pred_area.get(p),
                           "true_area_m2": true_area.get(t),

@@ -15,7 +15,7 @@ import json
 import logging
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -56,7 +56,7 @@ def write_scene(scene: SynthScene, path: str | os.PathLike[str]) -> tuple[Path, 
     json_path, npz_path = truth_paths(path)
     write(scene.cloud, path, labels=False)
     with atomic_write(npz_path, "wb") as f:
-        np.savez_compressed(f, **{k: np.asarray(scene.labels[k]) for k in LABEL_KEYS})
+        np.savez_compressed(f, **cast(dict[str, Any], {k: np.asarray(scene.labels[k]) for k in LABEL_KEYS}))
     atomic_write_json(json_path, scene.truth)
     logger.info("wrote synthetic scene %s (+ truth %s, %s)", path, json_path.name, npz_path.name)
     return path, json_path, npz_path

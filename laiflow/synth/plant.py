@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field, replace
+from typing import cast
 
 import numpy as np
 
@@ -52,7 +53,7 @@ class Plant:
     leaves: list[LeafParams] = field(default_factory=list)
 
 
-def make_plant(base: np.ndarray, *, stage: int, rng: np.random.Generator | int | None = None,
+def make_plant(base: np.ndarray, *, stage: int, rng: np.random.Generator | np.random.SeedSequence | int | None = None,
                fold_deg: float = 15.0, wave_amp_m: float = 0.003) -> Plant:
     """Draw a plant's biometrics.
 
@@ -62,7 +63,7 @@ def make_plant(base: np.ndarray, *, stage: int, rng: np.random.Generator | int |
         Stem foot (x, y on the field, z the soil height there).
     stage : int
         Vegetative stage, 5-10 (other values >= 2 work but are extrapolated).
-    rng : Generator or int, optional
+    rng : Generator, SeedSequence or int, optional
     fold_deg : float, optional
         Mean V-fold angle of the blades, degrees (each leaf +- 5).
     wave_amp_m : float, optional
@@ -93,7 +94,7 @@ def make_plant(base: np.ndarray, *, stage: int, rng: np.random.Generator | int |
         origin = base + np.array([r_at * np.cos(a), r_at * np.sin(a), heights[i]])
         length = float(lengths[i])
         lp = LeafParams(
-            origin=tuple(float(x) for x in origin),
+            origin=cast(tuple[float, float, float], tuple(float(x) for x in origin)),
             azimuth_deg=float(az % 360.0),
             length_m=length,
             max_width_m=float(length * np.clip(rng.normal(0.075, 0.01), 0.05, 0.10)),

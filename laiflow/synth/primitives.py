@@ -26,6 +26,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -272,7 +273,7 @@ def holed_strip(length_m: float = 0.5, width_m: float = 0.08, *, n_holes: int = 
 
     def inside(u: np.ndarray, v: np.ndarray) -> np.ndarray:
         d2 = (u[:, None] - cu[None]) ** 2 + (v[:, None] - cv[None]) ** 2
-        return (d2 > r * r).all(axis=1)
+        return cast(np.ndarray, (d2 > r * r).all(axis=1))
 
     full = length_m * width_m
     return _developable(

@@ -113,8 +113,8 @@ class RayScene:
         self.surfaces = surfaces
         self._scene = o3d.t.geometry.RaycastingScene()
         if len(surfaces.triangles):
-            self._scene.add_triangles(o3d.core.Tensor(surfaces.vertices.astype(np.float32)),
-                                      o3d.core.Tensor(surfaces.triangles.astype(np.uint32)))
+            self._scene.add_triangles(o3d.core.Tensor(surfaces.vertices.astype(np.float32)),  # type: ignore[call-overload]  # open3d stub: dtype/device are optional
+                                      o3d.core.Tensor(surfaces.triangles.astype(np.uint32)))  # type: ignore[call-overload]  # open3d stub: dtype/device are optional
 
     def cast(self, rays: np.ndarray) -> dict[str, np.ndarray]:
         """First hits of (M, 6) rays: ``t`` (inf on a miss), ``tri``, ``bary`` (M, 2), ``normal`` (M, 3)."""
@@ -122,7 +122,7 @@ class RayScene:
             m = len(rays)
             return {"t": np.full(m, np.inf), "tri": np.zeros(m, np.int64), "bary": np.zeros((m, 2)),
                     "normal": np.zeros((m, 3))}
-        ans = self._scene.cast_rays(o3d.core.Tensor(np.ascontiguousarray(rays, dtype=np.float32)))
+        ans = self._scene.cast_rays(o3d.core.Tensor(np.ascontiguousarray(rays, dtype=np.float32)))  # type: ignore[call-overload]  # open3d stub: dtype/device are optional
         tri = ans["primitive_ids"].numpy().astype(np.int64)
         t = ans["t_hit"].numpy().astype(np.float64)
         tri[~np.isfinite(t)] = 0
@@ -134,7 +134,7 @@ class RayScene:
         """Distance (M,) to the nearest surface and that surface's triangle (M,) for (M, 3) points."""
         if not len(self.surfaces.triangles) or not len(points):
             return np.full(len(points), np.inf), np.zeros(len(points), np.int64)
-        ans = self._scene.compute_closest_points(o3d.core.Tensor(np.ascontiguousarray(points, dtype=np.float32)))
+        ans = self._scene.compute_closest_points(o3d.core.Tensor(np.ascontiguousarray(points, dtype=np.float32)))  # type: ignore[call-overload]  # open3d stub: dtype/device are optional
         near = ans["points"].numpy().astype(np.float64)
         return np.linalg.norm(near - points, axis=1), ans["primitive_ids"].numpy().astype(np.int64)
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Sequence, cast
 
 import numpy as np
 
@@ -73,7 +73,7 @@ def _stages(stage: int | Sequence[int] | None, n: int, rng: np.random.Generator)
     if stage is None:
         return [int(rng.integers(5, 11))] * n
     if np.ndim(stage) == 0:
-        st = [int(stage)] * n
+        st = [int(cast(int, stage))] * n
     else:
         st = [int(s) for s in stage]  # type: ignore[union-attr]
         if len(st) != n:
@@ -284,7 +284,7 @@ def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int |
     _fill_truth(surf, scene, cameras, labels, leaf_rows, plant_rows)
     total = float(sum(r["area_m2"] for r in leaf_rows))
     proj = projected_area(surf.subset(surf.cls == PointClass.LEAF), cell_m=projected_cell_m)
-    params.update(layout=layout, stage=stage if stage is None or np.ndim(stage) == 0 else [int(x) for x in stage],
+    params.update(layout=layout, stage=stage if stage is None or np.ndim(stage) == 0 else [int(x) for x in cast(Sequence[int], stage)],
                   camera_heights_m=list(camera_heights_m), scale_range=list(scale_range))
     truth = {
         "schema": TRUTH_SCHEMA, "units": "m", "seed": int(seed), "params": params,

@@ -10,6 +10,7 @@ coloured.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import numpy as np
 
@@ -144,7 +145,7 @@ class SurfaceBuilder:
         if not self._parts:
             return SurfaceSet(holes=list(self.holes))
         cols = [np.concatenate(c) for c in zip(*self._parts)]
-        return SurfaceSet(*cols, holes=list(self.holes))
+        return cast(Any, SurfaceSet)(*cols, holes=list(self.holes))
 
 
 def leaf_grid(lp: LeafParams) -> np.ndarray:

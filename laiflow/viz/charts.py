@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from laiflow.cloud import PointClass
 from laiflow.errors import LaiflowError
 from laiflow.viz.palette import CLASS_COLORS
 from laiflow.viz.render import save_image
@@ -15,7 +16,7 @@ __all__ = ["occupancy_figure", "plant_bar_chart", "match_plants"]
 
 PathLike = str | os.PathLike[str]
 TRUTH_COLOR = (0.42, 0.48, 0.62)
-EST_COLOR = CLASS_COLORS[2]
+EST_COLOR = CLASS_COLORS[PointClass.LEAF]
 
 
 def _figure(size: tuple[int, int]) -> Any:
@@ -56,7 +57,7 @@ def occupancy_figure(
 
     from laiflow.geometry.projected import plane_basis
 
-    fd = getattr(result, "flow_data", None)
+    fd: Any = getattr(result, "flow_data", None)
     proj = getattr(fd, "projected", None) or {}
     if "grid" not in proj:
         raise LaiflowError("occupancy_figure: this run has no occupancy grid (no projected.occupancy_grid stage, or no leaf lattice); use the paper flow")

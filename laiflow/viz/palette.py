@@ -5,6 +5,7 @@ from __future__ import annotations
 import colorsys
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from laiflow.cloud import PointClass
 
@@ -27,7 +28,7 @@ CONTEXT_COLOR = (0.82, 0.82, 0.82)
 _GOLDEN = 0.6180339887498949
 
 
-def instance_colors(ids: np.ndarray) -> np.ndarray:
+def instance_colors(ids: ArrayLike) -> np.ndarray:
     """A distinct, reproducible colour per instance id.
 
     Hues step by the golden ratio, so consecutive ids (neighbouring leaves of one

@@ -236,7 +236,7 @@ def offscreen_plotter(size: tuple[int, int] = (1000, 700)) -> Iterator[Any]:
     import pyvista as pv
 
     pl = pv.Plotter(off_screen=True, window_size=[int(size[0]), int(size[1])])
-    pl.set_background("white")
+    pl.set_background("white")  # type: ignore[arg-type]  # pyvista stub types the wrapped method unbound
     try:
         yield pl
     finally:
