@@ -126,10 +126,57 @@ def main(argv: list[str] | None = None) -> int:
             files = sorted(str(p) for p in (LABEL3D / "multiview").glob("*.txt"))
             real = list(ex.map(run_real, files))
     wall = time.perf_counter() - t0
-    (Path(a.out).with_suffix(".json")).write_text(json.dumps({"rows": rows, "real": real}, indent=1, default=float))
-    Path(a.out).write_text(render(rows, real, a, wall))
-    print(Path(a.out).read_text())
+    out = Path(a.out)
+    previous = out.read_text() if out.exists() else ""
+    if a.flow == "paper":
+        out.with_suffix(".json").write_text(json.dumps({"rows": rows, "real": real}, indent=1, default=float))
+        text = render(rows, real, a, wall)
+        # Keep the estimator comparison of an earlier `--flow compare-area` run.
+        text = _splice(text, _section(previous) or f"{BEGIN}\n{END}\n")
+    else:
+        # Any other flow fills (only) the estimator section of the existing page.
+        out.with_name(f"accuracy-{a.flow}.json").write_text(json.dumps({"rows": rows}, indent=1, default=float))
+        section = f"{BEGIN}\n" + render_estimators(rows, a, wall) + f"{END}\n"
+        text = _splice(previous, section) if previous else section
+    out.write_text(text)
+    print(text)
     return 0
+
+
+BEGIN, END = "<!-- estimators:begin -->", "<!-- estimators:end -->"
+
+
+def _section(text: str) -> str:
+    if BEGIN in text and END in text:
+        return text[text.index(BEGIN): text.index(END) + len(END)] + "\n"
+    return ""
+
+
+def _splice(text: str, section: str) -> str:
+    if BEGIN in text and END in text:
+        return text[: text.index(BEGIN)] + section + text[text.index(END) + len(END):].lstrip("\n")
+    return text.rstrip("\n") + "\n\n" + section
+
+
+def render_estimators(rows: list[dict], a: argparse.Namespace, wall: float) -> str:
+    """The side-by-side table: every area estimator of the flow on the same leaves."""
+    ests = sorted({k for r in rows for k in r["estimators"]})
+    L = ["## Estimators side by side (same leaves)", "",
+         f"Measured by `python benchmarks/accuracy.py --flow {a.flow} --seeds {a.seeds}` ({len(rows)} scenes, {wall:.0f} s): "
+         "every area estimator of the flow on the leaves that segmentation found, against the exact truth. "
+         "Cells: mean total-area error / mean over scenes of the median per-leaf error (matched leaves).", "",
+         "| experiment | " + " | ".join(ests) + " |", "|---|" + "---|" * len(ests)]
+    for e in sorted({r["layout"] for r in rows}):
+        rs = [r for r in rows if r["layout"] == e]
+        cells = []
+        for k in ests:
+            te = np.mean([abs(r["estimators"][k] - r["total_true"]) / r["total_true"] for r in rs if k in r["estimators"]])
+            le = np.nanmean([r["estimator_leaf_median"].get(k, np.nan) for r in rs])
+            cells.append(f"{pct(te)} / {pct(le)}")
+        L.append(f"| {e} | " + " | ".join(cells) + " |")
+    signed = {k: np.mean([(r["estimators"][k] - r["total_true"]) / r["total_true"] for r in rows if k in r["estimators"]]) for k in ests}
+    L += ["", "Mean signed total error: " + ", ".join(f"{k} {100 * v:+.1f} %" for k, v in signed.items()) + ".", ""]
+    return "\n".join(L) + "\n"
 
 
 def render(rows: list[dict], real: list[dict], a: argparse.Namespace, wall: float) -> str:
@@ -195,18 +242,6 @@ def render(rows: list[dict], real: list[dict], a: argparse.Namespace, wall: floa
               "| area | " + " | ".join(f"{m['area_m2']:.4f}" for m in ms) + " |",
               "| GT | " + " | ".join(f"{m['true_area_m2']:.4f}" for m in ms) + " |",
               "| error | " + " | ".join(pct(m['error']) for m in ms) + " |"]
-    ests = sorted({k for r in rows for k in r["estimators"]})
-    if len(ests) > 1:
-        L += ["", "## Estimators side by side (same leaves)", "",
-              "| experiment | " + " | ".join(f"{k}: total error / median leaf error" for k in ests) + " |", "|---|" + "---|" * len(ests)]
-        for e in sorted({r["layout"] for r in rows}):
-            rs = [r for r in rows if r["layout"] == e]
-            cells = []
-            for k in ests:
-                te = np.mean([abs(r["estimators"][k] - r["total_true"]) / r["total_true"] for r in rs if k in r["estimators"]])
-                le = np.nanmean([r["estimator_leaf_median"].get(k, np.nan) for r in rs])
-                cells.append(f"{pct(te)} / {pct(le)}")
-            L.append(f"| {e} | " + " | ".join(cells) + " |")
     if real:
         L += ["", "## Real multi-view maize clouds (Label3DMaize, manual organ labels)", "",
               "The `paper` flow with `--up z` and `--plant-height` set to a typical height of the file's growth stage "

@@ -93,7 +93,8 @@ def merge_fragments(
         return lab, [np.asarray(m, dtype=np.float64).reshape(-1, 3) for m in midribs], np.arange(n_leaf)
     ns = float(node_spacing)
     # orient every midrib inner (root side) end first, by the geodesic distance of the points near each end
-    ends, oriented = [], []
+    ends: list[tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None] = []
+    oriented: list[np.ndarray] = []
     sel_all = lab >= 0
     order = np.argsort(lab[sel_all], kind="stable")
     rows = np.flatnonzero(sel_all)[order]
@@ -117,13 +118,15 @@ def merge_fragments(
     cos_turn = np.cos(np.deg2rad(max_turn))
     cands = []
     for x in range(n_leaf):
-        if ends[x] is None:
+        end_x = ends[x]
+        if end_x is None:
             continue
-        ex, tx = ends[x][1]  # outer end of x, heading out
+        ex, tx = end_x[1]  # outer end of x, heading out
         for y in range(n_leaf):
-            if y == x or ends[y] is None:
+            end_y = ends[y]
+            if y == x or end_y is None:
                 continue
-            ey, ty = ends[y][0]  # inner end of y, heading back towards the root
+            ey, ty = end_y[0]  # inner end of y, heading back towards the root
             v = ey - ex
             gap = float(np.linalg.norm(v))
             if gap > max_gap * ns or float(tx @ -ty) < cos_turn:

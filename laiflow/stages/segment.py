@@ -7,6 +7,8 @@ cluster's points to leaves (class leaf, ``leaf_id``) and stem (class stem).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from laiflow.cloud import PointClass
@@ -61,6 +63,8 @@ class LevelSetSkeleton(Stage):
         bin_width_spacing: float | None = param(None, "geodesic level-set width in multiples of the measured point spacing (default: the geometry function's, 4)", unit="spacing", gt=0)
         graph_radius_spacing: float | None = param(None, "longest neighbourhood-graph edge in multiples of the measured point spacing (default: the geometry function's)", unit="spacing", gt=0)
 
+    params: Params
+
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.skeleton import build_skeleton
         from laiflow.geometry.stems import stems_in_cluster
@@ -74,7 +78,7 @@ class LevelSetSkeleton(Stage):
             pts = data.metric(rows)
             mine = [stems[i] for i in stems_in_cluster(pts, stems, spacing=spacing)]
             roots = np.array([s.foot for s in mine]) if mine else None
-            extra = {} if self.params.graph_radius_spacing is None else {"graph_radius": self.params.graph_radius_spacing}
+            extra: dict[str, Any] = {} if self.params.graph_radius_spacing is None else {"graph_radius": self.params.graph_radius_spacing}
             sk = build_skeleton(pts, up=up, offset=offset, spacing=spacing, bin_width=bw, roots=roots, **extra)
             data.skeletons[c] = (rows, sk)
         return data
@@ -99,6 +103,8 @@ class Skf(Stage):
         min_free_leaf_length: float = param(8.0, "shortest midrib counted as a leaf where its base end is not at the stem (shorter ones away from the stem are pieces of a leaf cut by a crossing leaf), in node spacings", unit="node spacing", gt=0)
         max_skip: int = param(0, "skeleton nodes a midrib may coast across where no node passes Eq. 6 (a crossing leaf); 0 is the paper's rule", ge=0)
         merge_fragments: bool = param(True, "join leaf pieces whose midribs continue each other in line, end to end")
+
+    params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.leafseg import segment_leaves
