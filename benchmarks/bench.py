@@ -137,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(REPO / "docs" / "performance.md"))
     ap.add_argument("--quick", action="store_true", help="smoke run: the smallest size only, results not written to docs")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--naive-max", type=int, default=1_500_000, metavar="N",
+                    help="run the naive pipeline only up to N points (its DBSCAN passed 18 GB at 3 M points here)")
     ap.add_argument("--batch", type=int, default=4, metavar="N",
                     help="also time laiflow batch on N scenes with 1 and then 2 workers (0: skip)")
     ap.add_argument("--large", action="store_true",
@@ -157,9 +159,12 @@ def main(argv: list[str] | None = None) -> int:
             h = float(truth["tallest_plant_height_m"])
             floor = child("floor", path, h)
             lf = child("laiflow", path, h)
-            nv = child("naive", path, h)
+            if floor["n_points"] <= a.naive_max:
+                nv = child("naive", path, h)
+            else:  # measured here: Open3D's DBSCAN passed 18 GB at 3 M points before it was stopped
+                nv = {"seconds": None, "leaf_area_m2": None, "peak_mb": None, "skipped": f"over --naive-max {a.naive_max:,} points"}
             rows.append({"size": label, "truth_area_m2": truth["total_leaf_area_m2"], "floor": floor, "laiflow": lf, "naive": nv})
-            print(f"{label}: {floor['n_points']} points, floor {floor['seconds']:.2f} s, laiflow {lf['seconds']:.2f} s, naive {nv['seconds']:.2f} s", file=sys.stderr)
+            print(f"{label}: {floor['n_points']} points, floor {floor['seconds']:.2f} s, laiflow {lf['seconds']:.2f} s, naive {nv['seconds']} s", file=sys.stderr)
         batch = run_batch_speedup(Path(tmp), a.batch) if a.batch and not a.quick else None
         large = run_large(Path(tmp)) if a.large and not a.quick else None
     wall = time.perf_counter() - t_start
@@ -230,14 +235,17 @@ def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | N
          f"Python {platform.python_version()}), {time.strftime('%Y-%m-%d')}, {wall:.0f} s in all. Raw numbers: `performance.json`.",
          "Scenes: `make_scene(layout='exp6', seed=0, density=...)` written as binary PLY; each measurement in a fresh subprocess (peak RSS its own).", "",
          "## End to end, with ratios to the floor measured in the same run", "",
-         "| points | floor s (read + KD-tree + 16-NN) | laiflow s | laiflow / floor | naive s | naive / floor | laiflow peak MB | laiflow area error | naive area error |",
+         "| points | floor s (read + KD-tree + 16-NN) | laiflow s | laiflow / floor | laiflow peak MB | laiflow area error | naive s | naive / floor | naive area error |",
          "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         f, l, n = r["floor"], r["laiflow"], r["naive"]
         le = abs((l["leaf_area_m2"] or 0) - r["truth_area_m2"]) / r["truth_area_m2"]
-        ne = abs(n["leaf_area_m2"] - r["truth_area_m2"]) / r["truth_area_m2"]
-        L.append(f"| {f['n_points']:,} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× | {n['seconds']:.2f} | "
-                 f"{n['seconds'] / f['seconds']:.1f}× | {l['peak_mb']:.0f} | {100 * le:.1f} % | {100 * ne:.1f} % |")
+        if n.get("seconds") is None:
+            naive_cells = f"not run ({n.get('skipped')}) | – | – |"
+        else:
+            ne = abs(n["leaf_area_m2"] - r["truth_area_m2"]) / r["truth_area_m2"]
+            naive_cells = f"{n['seconds']:.2f} | {n['seconds'] / f['seconds']:.1f}× | {100 * ne:.1f} % |"
+        L.append(f"| {f['n_points']:,} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× | {l['peak_mb']:.0f} | {100 * le:.1f} % | {naive_cells}")
     stages = list(rows[0]["laiflow"]["stages"]) if rows else []
     ns = [r["laiflow"]["n_points"] for r in rows]
     L += ["", "## Seconds per stage, and growth exponent (slope of log t against log N; N log N ≈ 1.05–1.1)", "",
