@@ -175,7 +175,21 @@ def render_estimators(rows: list[dict], a: argparse.Namespace, wall: float) -> s
             cells.append(f"{pct(te)} / {pct(le)}")
         L.append(f"| {e} | " + " | ".join(cells) + " |")
     signed = {k: np.mean([(r["estimators"][k] - r["total_true"]) / r["total_true"] for r in rows if k in r["estimators"]]) for k in ests}
-    L += ["", "Mean signed total error: " + ", ".join(f"{k} {100 * v:+.1f} %" for k, v in signed.items()) + ".", ""]
+    L += ["", "Mean signed total error: " + ", ".join(f"{k} {100 * v:+.1f} %" for k, v in signed.items()) + ".", "",
+          "Reading the table (why the estimators differ):",
+          "",
+          "- `som` and `flattened` share the leaf frame and the outline with its margin-blur correction; they agree "
+          "within a few % per leaf. Both lose what segmentation loses: in dense scenes (exp5, exp6) leaves that cross "
+          "are split into pieces or merged, and their totals come out low (see the per-experiment table above).",
+          "- `allometric` (L × W × 0.75, the paper's manual formula) is only as good as the measured length and width: "
+          "the exact blades of these scenes have area / (L × W) ≈ 0.72, so the formula alone is ~+4 %, but the width "
+          "measured on a noisy, partly merged leaf is too large, and it over-estimates (+10 to +26 %). It is the number "
+          "agronomists know, not an accurate estimator on reconstructed leaves.",
+          "- `poisson` (plugin laiflow-poisson: screened Poisson, trimmed to a one-sided sheet) is within a few % on "
+          "clean analytic leaves (plugins/laiflow-poisson/README.md) but over-estimates these multi-view-stereo-like "
+          "leaves: depth noise along the viewing rays makes them thick and rough, and the trimmed mesh keeps that "
+          "roughness and a rim past the margins. It is also ~50× slower than the SOM.",
+          ""]
     return "\n".join(L) + "\n"
 
 
