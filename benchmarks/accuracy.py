@@ -188,7 +188,7 @@ def render_estimators(rows: list[dict], a: argparse.Namespace, wall: float) -> s
           "- `poisson` (plugin laiflow-poisson: screened Poisson, trimmed to a one-sided sheet) is within a few % on "
           "clean analytic leaves (plugins/laiflow-poisson/README.md) but over-estimates these multi-view-stereo-like "
           "leaves: depth noise along the viewing rays makes them thick and rough, and the trimmed mesh keeps that "
-          "roughness and a rim past the margins. It is also ~50× slower than the SOM.",
+          "roughness and a rim past the margins. It is also about 10× slower than the SOM (6.3 s against 0.7 s on exp1 seed 0).",
           ""]
     return "\n".join(L) + "\n"
 
