@@ -174,3 +174,14 @@ def test_progress_bar():
     bar.close()
     assert buf.getvalue().endswith("\r")
     assert BatchProgress(0, enabled=True).text(0, 0, 0).endswith("remaining 0")
+
+
+def test_folders_skip_synth_truth_label_files(tmp_path):
+    import numpy as np
+
+    from laiflow.batch.inputs import expand_inputs
+
+    np.savez(tmp_path / "scene.truth.npz", leaf_id=np.zeros(3))
+    (tmp_path / "scene.truth.json").write_text("{}")
+    np.save(tmp_path / "scene.npy", np.zeros((4, 3)))
+    assert [p.name for _, p in expand_inputs([tmp_path])] == ["scene.npy"]

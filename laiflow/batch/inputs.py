@@ -67,7 +67,8 @@ def expand_inputs(
     a glob (``*``, ``?``, ``[...]``; ``**`` with ``recursive``) gives the point-cloud
     files it matches. Duplicates are dropped, the first occurrence kept. Files that
     folders and globs find below `exclude` (the batch's output folder, whose
-    segmented.ply files are point clouds too) are left out.
+    segmented.ply files are point clouds too) are left out, and so are the
+    ``*.truth.npz`` label files that ``laiflow synth`` writes beside its clouds.
 
     Raises
     ------
@@ -79,6 +80,8 @@ def expand_inputs(
 
     def wanted(h: Path) -> bool:
         if not (h.is_file() and h.suffix.lower() in suffixes):
+            return False
+        if h.name.lower().endswith(".truth.npz"):  # laiflow synth's per-point truth labels, not a cloud
             return False
         return skip is None or not h.resolve().is_relative_to(skip)
 
