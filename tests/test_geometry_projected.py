@@ -194,7 +194,7 @@ def test_occupancy_speed():
     tris = centres + gen.normal(0, 0.01, (100_000, 3, 3))
     t0 = time.perf_counter()
     res = occupancy_area(tris, normal=Z, cell_size=0.005)
-    assert time.perf_counter() - t0 < 2.0
+    assert time.perf_counter() - t0 < 6.0  # ~0.3 s idle; generous for a loaded 2-core CI
     assert 0.9 < res.area_m2 < 1.2
 
 
