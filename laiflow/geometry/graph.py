@@ -29,13 +29,17 @@ logger = logging.getLogger(__name__)
 
 
 def as_points(points: np.ndarray, *, name: str = "points") -> np.ndarray:
-    """Return ``points`` as a finite (N, 3) float64 array, or raise :class:`InputError`."""
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise InputError(f"{name} must be an (N, 3) array, got shape {pts.shape}; pass x y z columns")
-    if not np.isfinite(pts).all():
-        raise InputError(f"{name} contain NaN or Inf coordinates; drop those rows first")
-    return pts
+    """Return ``points`` as a finite (N, 3) float64 array, or raise :class:`InputError`.
+
+    The checks are :func:`laiflow.geometry.spacing.as_points`'s; segmentation reports
+    them as input errors.
+    """
+    from laiflow.geometry.spacing import as_points as _checked
+
+    try:
+        return _checked(points, name=name)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
 
 
 def check_up(up: np.ndarray) -> np.ndarray:
