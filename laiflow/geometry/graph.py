@@ -16,6 +16,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError, UsageError
+from laiflow.geometry.thinning import workers_for
 
 __all__ = [
     "as_points",
@@ -66,8 +67,16 @@ def neighbourhood_graph(points: np.ndarray, *, radius: float, k: int = 12) -> sp
     Returns
     -------
     (N, N) scipy.sparse.csr_matrix of float
-        Edge lengths; zero-length edges (duplicate points) get a tiny positive
-        length so that they stay edges.
+        Edge lengths, symmetric (pass ``symmetric=True`` to :func:`geodesic_from`
+        and :func:`graph_components` to skip their transposes); zero-length
+        edges (duplicate points) get a tiny positive length so that they stay edges.
+
+    Notes
+    -----
+    The points are queried in the KD-tree's leaf order (see
+    :func:`laiflow.geometry.spacing.tree_rank`): neighbouring queries reuse the
+    same tree nodes, about half the time of queries in input order; small
+    clouds are queried on one thread.
     """
     pts = as_points(points)
     n = len(pts)
@@ -76,23 +85,37 @@ def neighbourhood_graph(points: np.ndarray, *, radius: float, k: int = 12) -> sp
     if n < 2:
         return sparse.csr_matrix((n, n))
     kk = int(min(max(k, 1) + 1, n))
-    dist, idx = cKDTree(pts).query(pts, k=kk, distance_upper_bound=radius, workers=-1)
+    tree = cKDTree(pts)
+    order = tree.indices
+    dist, idx = tree.query(pts[order], k=kk, distance_upper_bound=radius, workers=workers_for(n))
     dist, idx = dist[:, 1:], idx[:, 1:]
     ok = np.isfinite(dist)
-    rows = np.repeat(np.arange(n), kk - 1)[ok.ravel()]
+    rows = np.repeat(order, kk - 1)[ok.ravel()]
     cols = idx[ok]
     w = np.maximum(dist[ok], radius * 1e-9)
     g = sparse.coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
     return g.maximum(g.T).tocsr()
 
 
-def graph_components(graph: sparse.spmatrix) -> tuple[int, np.ndarray]:
-    """Connected components of an undirected graph: ``(count, (N,) label)``."""
-    return connected_components(graph, directed=False)
+def graph_components(graph: sparse.spmatrix, *, symmetric: bool = False) -> tuple[int, np.ndarray]:
+    """Connected components of an undirected graph: ``(count, (N,) label)``.
+
+    ``symmetric=True`` (a graph equal to its transpose, as :func:`neighbourhood_graph`'s)
+    skips the transpose an undirected search builds; the labels are the same
+    (components numbered in the order of their lowest point index).
+    """
+    if not symmetric:
+        return connected_components(graph, directed=False)
+    count, lab = connected_components(graph, directed=True, connection="strong")
+    # number the components by their lowest point, as the undirected search does
+    _, first = np.unique(lab, return_index=True)
+    rank = np.empty(count, dtype=np.int32)
+    rank[np.argsort(first, kind="stable")] = np.arange(count, dtype=np.int32)
+    return count, rank[lab]
 
 
 def geodesic_from(
-    graph: sparse.spmatrix, sources: np.ndarray, group: np.ndarray | None = None
+    graph: sparse.spmatrix, sources: np.ndarray, group: np.ndarray | None = None, *, symmetric: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """Geodesic distance to the nearest source along the graph.
 
@@ -105,6 +128,10 @@ def geodesic_from(
     group : (S,) ndarray of int, optional
         Label of each source (several points may form one source); default
         ``arange(S)``.
+    symmetric : bool
+        The graph equals its transpose (as :func:`neighbourhood_graph`'s): the
+        search follows its rows directly instead of building the transpose an
+        undirected search needs (same distances, about half the time).
 
     Returns
     -------
@@ -118,7 +145,7 @@ def geodesic_from(
     if src.size == 0:
         return np.full(n, np.inf), np.full(n, -1, dtype=np.int64)
     dist, _, origin = dijkstra(
-        graph, directed=False, indices=src, return_predecessors=True, min_only=True
+        graph, directed=symmetric, indices=src, return_predecessors=True, min_only=True
     )
     ordinal = np.full(n, -1, dtype=np.int64)
     reached = origin >= 0

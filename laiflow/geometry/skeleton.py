@@ -38,11 +38,11 @@ Node kinds follow Fig. 6 of the paper: endpoint (degree 1), intersection
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from scipy import sparse
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError, UsageError
@@ -53,6 +53,8 @@ from laiflow.geometry.graph import (
     graph_components,
     neighbourhood_graph,
 )
+from laiflow.geometry.skeleton_nodes import add_tips, centroids, merge_small, node_pairs, node_radius, prune
+from laiflow.geometry.thinning import thin_to_budget
 
 __all__ = ["ENDPOINT", "INTERSECTION", "STANDARD", "Skeleton", "build_skeleton", "surface_sampling"]
 
@@ -134,94 +136,6 @@ def _adjacency(m: int, edges: np.ndarray) -> list[np.ndarray]:
     return [both[starts[i] : starts[i + 1], 1] for i in range(m)]
 
 
-def _centroids(points: np.ndarray, label: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
-    count = np.bincount(label, minlength=m).astype(np.float64)
-    c = np.stack([np.bincount(label, points[:, a], minlength=m) for a in range(3)], axis=1)
-    return c / np.maximum(count, 1)[:, None], count
-
-
-def _merge_small(comp: np.ndarray, rows: np.ndarray, cols: np.ndarray, min_pts: int) -> np.ndarray:
-    """Merge components smaller than ``min_pts`` into their largest neighbour."""
-    for _ in range(3):
-        size = np.bincount(comp)
-        small = size[comp[rows]] < min_pts
-        cand = small & (comp[rows] != comp[cols])
-        if not cand.any():
-            break
-        a, b = comp[rows[cand]], comp[cols[cand]]
-        order = np.lexsort((-size[b], a))
-        a, b = a[order], b[order]
-        first = np.r_[True, a[1:] != a[:-1]]
-        remap = np.arange(len(size))
-        remap[a[first]] = b[first]
-        # resolve chains a->b->c (at most a few hops)
-        for _ in range(4):
-            remap = remap[remap]
-        comp = remap[comp]
-    _, comp = np.unique(comp, return_inverse=True)
-    return comp
-
-
-def _prune(
-    m: int,
-    edges: np.ndarray,
-    radius: np.ndarray,
-    protected: np.ndarray,
-    min_length: float,
-    factor: float,
-    pos: np.ndarray,
-) -> np.ndarray:
-    """Return (M,) map of every node to the node it is merged into."""
-    merged = np.arange(m)
-    edge_set = {tuple(e) for e in edges.tolist()}
-    for _ in range(6):
-        adj: list[set[int]] = [set() for _ in range(m)]
-        for a, b in edge_set:
-            adj[a].add(b)
-            adj[b].add(a)
-        deg = np.array([len(s) for s in adj])
-        branches: dict[int, list[tuple[float, list[int]]]] = {}
-        for e in np.flatnonzero(deg == 1):
-            if protected[e]:
-                continue
-            path, prev, cur, length = [int(e)], -1, int(e), 0.0
-            junction = -1
-            while True:
-                nxt = [n for n in adj[cur] if n != prev]
-                if not nxt:
-                    break
-                n = nxt[0]
-                length += float(np.linalg.norm(pos[n] - pos[cur]))
-                if deg[n] >= 3:
-                    junction = n
-                    break
-                if deg[n] == 1 or protected[n]:
-                    break
-                path.append(n)
-                prev, cur = cur, n
-            if junction < 0:
-                continue
-            if length < max(factor * radius[junction], min_length):
-                branches.setdefault(junction, []).append((length, path))
-        if not branches:
-            break
-        for j, items in branches.items():
-            items.sort(key=lambda t: t[0])
-            keep_deg = len(adj[j])
-            for _, path in items:
-                if keep_deg <= 1:
-                    break
-                keep_deg -= 1
-                for n in path:
-                    merged[n] = j
-                    for nb in list(adj[n]):
-                        edge_set.discard((min(n, nb), max(n, nb)))
-    # chains of merges resolve to their final junction
-    for _ in range(8):
-        merged = merged[merged]
-    return merged
-
-
 def build_skeleton(
     points: np.ndarray,
     *,
@@ -235,6 +149,7 @@ def build_skeleton(
     k: int = 12,
     min_node_points: int = 4,
     prune_factor: float = 1.5,
+    max_points: int | None = None,
 ) -> Skeleton:
     """Geodesic level-set skeleton of one cluster (see the module docstring).
 
@@ -265,35 +180,75 @@ def build_skeleton(
         Level-set components with fewer points are merged into a neighbour.
     prune_factor : float
         Branches shorter than this many intersection half-widths are pruned.
+    max_points : int, optional
+        Point budget: a larger cluster is skeletonised on one point per voxel
+        (:func:`laiflow.geometry.thinning.thin_to_budget`, the voxel as small as
+        the budget allows; the surface sampling, default bin width and graph
+        radius are then those of the thinned points) and every point takes the
+        node and geodesic distance of its nearest kept point. None: every point.
 
     Returns
     -------
     Skeleton
+        Per-point arrays (``point_node``, ``point_geodesic``) have one row per
+        input point; ``root_points`` are input rows.
     """
     pts = as_points(points)
     u = check_up(up)
     if not (np.isfinite(spacing) and spacing > 0):
         raise UsageError(f"spacing must be positive, got {spacing}; measure it first (median NN distance)")
-    n = len(pts)
-    if n == 0:
+    if len(pts) == 0:
         raise InputError("cannot build a skeleton of an empty cluster; drop empty clusters first")
+    if bin_width is not None and not (np.isfinite(bin_width) and bin_width > 0):
+        raise UsageError(f"bin_width must be positive, got {bin_width}")
+    if max_points is not None and max_points < 1:
+        raise UsageError(f"max_points must be at least 1, got {max_points}; pass None to use every point")
+    kw: dict[str, Any] = dict(up=u, offset=float(offset), spacing=float(spacing), bin_width=bin_width, roots=roots,
+              graph_radius=graph_radius, bin_factor=bin_factor, k=k, min_node_points=min_node_points,
+              prune_factor=prune_factor)
+    th = thin_to_budget(pts, max_points=max_points, spacing=spacing)
+    if not th.thinned:
+        return _skeleton(pts, **kw)
+    sk = _skeleton(pts[th.keep], **kw)
+    near = th.nearest
+    logger.debug("skeleton of %d points built on %d (voxel %.3g)", len(pts), len(th.keep), th.voxel_size)
+    return replace(sk, point_node=sk.point_node[near], point_geodesic=sk.point_geodesic[near],
+                   root_points=th.keep[sk.root_points])
+
+
+def _skeleton(
+    pts: np.ndarray,
+    *,
+    up: np.ndarray,
+    offset: float,
+    spacing: float,
+    bin_width: float | None,
+    roots: np.ndarray | None,
+    graph_radius: float,
+    bin_factor: float,
+    k: int,
+    min_node_points: int,
+    prune_factor: float,
+) -> Skeleton:
+    """:func:`build_skeleton` on every point of ``pts`` (checked inputs)."""
+    n = len(pts)
     sampling = surface_sampling(pts, spacing)
     bw = float(bin_factor * sampling if bin_width is None else bin_width)
     if not (np.isfinite(bw) and bw > 0):
-        raise UsageError(f"bin_width must be positive, got {bin_width}")
-    height = pts @ u + float(offset)
+        raise UsageError(f"bin_width must be positive, got {bw}; check spacing and bin_factor")
+    height = pts @ up + offset
 
     graph = neighbourhood_graph(pts, radius=graph_radius * sampling, k=k)
-    n_comp, comp_of = graph_components(graph)
+    n_comp, comp_of = graph_components(graph, symmetric=True)
 
-    tree = cKDTree(pts)
     src_pts: list[np.ndarray] = []
     if roots is not None:
         r = np.asarray(roots, dtype=np.float64).reshape(-1, 3)
-        for q in r:
+        tree = cKDTree(pts)
+        d0, _ = tree.query(r)
+        for q, d in zip(r, np.atleast_1d(d0)):
             # a root is the patch of points around it (a stem foot lies inside its ring)
-            d0, _ = tree.query(q)
-            src_pts.append(np.asarray(tree.query_ball_point(q, d0 + 0.5 * bw), dtype=np.int64))
+            src_pts.append(np.asarray(tree.query_ball_point(q, d + 0.5 * bw), dtype=np.int64))
     n_given = len(src_pts)
     rooted = np.zeros(n_comp, dtype=bool)
     for s in src_pts:
@@ -301,38 +256,38 @@ def build_skeleton(
     src_pts += [np.array([p]) for p in _extremities(graph, comp_of, height, ~rooted)]
     root_arr = np.array([s[0] if len(s) == 1 else s[np.argmin(height[s])] for s in src_pts], dtype=np.int64)
     group = np.concatenate([np.full(len(s), i) for i, s in enumerate(src_pts)])
-    geo, root_of = geodesic_from(graph, np.concatenate(src_pts), group)
+    geo, root_of = geodesic_from(graph, np.concatenate(src_pts), group, symmetric=True)
     geo = np.where(np.isfinite(geo), geo, 0.0)
     level = np.floor(geo / bw).astype(np.int64)
 
-    coo = graph.tocoo()
-    rows, cols = coo.row.astype(np.int64), coo.col.astype(np.int64)
-    same = (level[rows] == level[cols]) & (root_of[rows] == root_of[cols])
-    sub = sparse.coo_matrix((np.ones(int(same.sum())), (rows[same], cols[same])), shape=(n, n))
-    _, comp = connected_components(sub, directed=False)
-    keep_tree = root_of[rows] == root_of[cols]
-    rows, cols = rows[keep_tree], cols[keep_tree]
-    comp = _merge_small(comp, rows, cols, min_node_points)
+    # point edges in CSR order: rows[i], cols[i] is graph entry i (both directions of every edge)
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(graph.indptr))
+    cols = graph.indices.astype(np.int64)
+    same_tree = root_of[rows] == root_of[cols]
+    same = same_tree & (level[rows] == level[cols])
+    sub = sparse.csr_matrix((same.astype(np.int8), graph.indices, graph.indptr), shape=(n, n))
+    sub.eliminate_zeros()
+    _, comp = graph_components(sub, symmetric=True)
+    rows, cols = rows[same_tree], cols[same_tree]
+    comp = merge_small(comp, rows, cols, min_node_points)
     m = int(comp.max()) + 1
 
-    pos, _ = _centroids(pts, comp, m)
-    radius = _node_radius(pts, pos, comp, m)
-    pair = np.stack([comp[rows], comp[cols]], axis=1)
-    pair = np.unique(np.sort(pair[pair[:, 0] != pair[:, 1]], axis=1), axis=0)
+    pos, _ = centroids(pts, comp, m)
+    radius = node_radius(pts, pos, comp, m)
+    pair = node_pairs(comp, rows, cols, m)
 
     protected = np.zeros(m, dtype=bool)
     protected[comp[root_arr[:n_given]]] = True  # given roots (stem bases) are never pruned
-    merged = _prune(m, pair, radius, protected, bw, prune_factor, pos)
+    merged = prune(m, pair, radius, protected, bw, prune_factor, pos)
     _, comp2 = np.unique(merged[comp], return_inverse=True)
-    comp = comp2.astype(np.int64)
+    comp = comp2.astype(np.int64).reshape(-1)
     m = int(comp.max()) + 1
-    pair = np.stack([comp[rows], comp[cols]], axis=1)
-    pair = np.unique(np.sort(pair[pair[:, 0] != pair[:, 1]], axis=1), axis=0)
-    comp, pair, pos_override, m = _add_tips(pts, geo, comp, pair, m, comp[root_arr[:n_given]], bw)
+    pair = node_pairs(comp, rows, cols, m)
+    comp, pair, pos_override, m = add_tips(pts, geo, comp, pair, m, comp[root_arr[:n_given]], bw)
 
-    pos, _ = _centroids(pts, comp, m)
+    pos, _ = centroids(pts, comp, m)
     pos[list(pos_override)] = np.array(list(pos_override.values())).reshape(-1, 3)
-    radius = _node_radius(pts, pos, comp, m)
+    radius = node_radius(pts, pos, comp, m)
     node_geo = np.bincount(comp, geo, minlength=m) / np.maximum(np.bincount(comp, minlength=m), 1)
     node_root = np.zeros(m, dtype=np.int64)
     node_root[comp] = root_of
@@ -374,7 +329,7 @@ def _extremities(graph: sparse.csr_matrix, comp_of: np.ndarray, height: np.ndarr
         return []
     out = lowest.copy()
     for _ in range(2):
-        d, _ = geodesic_from(graph, out)
+        d, _ = geodesic_from(graph, out, symmetric=True)
         d = np.where(np.isfinite(d), d, -1.0)
         o = np.lexsort((-d, comp_of))
         f = np.r_[True, comp_of[o][1:] != comp_of[o][:-1]]
@@ -405,56 +360,3 @@ def surface_sampling(points: np.ndarray, spacing: float) -> float:
     return float(max(spacing, np.median(d[:, 12]) / _K12_OVER_NN))
 
 
-def _node_radius(pts: np.ndarray, pos: np.ndarray, comp: np.ndarray, m: int) -> np.ndarray:
-    d = np.linalg.norm(pts - pos[comp], axis=1)
-    r = np.zeros(m)
-    np.maximum.at(r, comp, d)
-    return r
-
-
-def _add_tips(
-    pts: np.ndarray,
-    geo: np.ndarray,
-    comp: np.ndarray,
-    pair: np.ndarray,
-    m: int,
-    root_nodes: np.ndarray,
-    bin_width: float,
-) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray], int]:
-    """Give every endpoint but the given roots a tip node at its far end.
-
-    The tip node holds the outer half (by geodesic distance: the far half, or
-    the near half at a default root, which lies at a geodesic minimum) of the
-    endpoint's points and sits at the centroid of its outermost quarter bin:
-    the leaf apex for a pointed tip, the middle of the end edge for a blunt one.
-    """
-    deg = np.bincount(pair.ravel(), minlength=m)
-    mean_geo = np.bincount(comp, geo, minlength=m) / np.maximum(np.bincount(comp, minlength=m), 1)
-    other = np.full(m, -1)
-    other[pair[:, 0]] = pair[:, 1]
-    other[pair[:, 1]] = pair[:, 0]
-    ends = np.flatnonzero(deg == 1)
-    ends = ends[~np.isin(ends, root_nodes)]
-    comp = comp.copy()
-    override: dict[int, np.ndarray] = {}
-    new_edges = []
-    order = np.argsort(comp, kind="stable")
-    starts = np.searchsorted(comp[order], np.arange(m + 1))
-    nxt = m
-    for e in ends:
-        members = order[starts[e] : starts[e + 1]]
-        if len(members) < 2:
-            continue
-        g = geo[members]
-        if other[e] >= 0 and mean_geo[other[e]] > mean_geo[e]:
-            g = -g  # the end lies at the geodesic minimum (a default root)
-        far = members[g > np.median(g)]
-        if len(far) == 0:
-            continue
-        comp[far] = nxt
-        override[nxt] = pts[members[g >= g.max() - 0.25 * bin_width]].mean(axis=0)
-        new_edges.append((int(e), nxt))
-        nxt += 1
-    if new_edges:
-        pair = np.concatenate([pair, np.asarray(new_edges, dtype=pair.dtype)])
-    return comp, pair, override, nxt
