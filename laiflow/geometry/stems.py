@@ -7,8 +7,8 @@
   rising at least ``min_length`` is a stem; its base is the lowest section,
   dropped onto the soil plane. A plant whose stem base is hidden still gives
   a chain higher up: its base is then the lowest point of that column.
-* :func:`trunk_nodes` climbs a skeleton from its roots along the most
-  vertical continuation: the stem and the top whorl, which SKF must not enter.
+* :func:`trunk_nodes` and :func:`stem_cylinder` (:mod:`laiflow.geometry.trunk`,
+  re-exported here): the stem and top whorl of a skeleton, and its stem points.
 * :func:`assign_plants` gives every point the plant whose stem base is
   nearest along the neighbourhood graph; a leaf goes, whole, to the plant
   its attachment (the leaf's points nearest to any base along the graph) is
@@ -27,6 +27,9 @@ from scipy.spatial import cKDTree
 
 from laiflow.errors import UsageError
 from laiflow.geometry.graph import as_points, check_up, geodesic_from, neighbourhood_graph
+from laiflow.geometry.spacing import point_spacing
+from laiflow.geometry.thinning import thin_to_budget
+from laiflow.geometry.trunk import stem_cylinder, trunk_nodes
 
 __all__ = ["Stem", "assign_plants", "find_stems", "stem_cylinder", "stems_in_cluster", "trunk_nodes"]
 
@@ -134,9 +137,10 @@ def find_stems(
         return []
     h0 = float(h[low].min())
     level = np.floor((h - h0) / dz).astype(np.int64)
+    slabs = _Slabs(level, low)
     sections = []  # (level, centre xy (2,), radius, mean height)
     for lv in np.unique(level[low]):
-        idx = np.flatnonzero(low & (level == lv))
+        idx = slabs.rows(int(lv))
         lab, cnt = _slab_sections(xy[idx], 3.0 * spacing, 4)
         for s in np.flatnonzero(cnt >= 5):
             q = xy[idx[lab == s]]
@@ -151,7 +155,7 @@ def find_stems(
         rise = ch[-1][3] - ch[0][3] + dz
         if rise < min_length:
             continue
-        ch = _extend_down(ch, xy, h, level, low)
+        ch = _extend_down(ch, xy, h, slabs)
         foot_xy = ch[0][1]
         if any(np.linalg.norm(foot_xy - (s.foot @ np.stack([e1, e2], 1))) < sep for s in stems):
             continue
@@ -193,9 +197,21 @@ def _chain_sections(sections: list, *, link: float) -> list[list]:
     return chains
 
 
-def _extend_down(
-    chain: list, xy: np.ndarray, h: np.ndarray, level: np.ndarray, low: np.ndarray, *, min_points: int = 5
-) -> list:
+class _Slabs:
+    """Rows of each slab (points with ``low`` of one ``level``), ascending, without rescanning every point."""
+
+    def __init__(self, level: np.ndarray, low: np.ndarray) -> None:
+        idx = np.flatnonzero(low)
+        lv = level[idx]
+        order = np.argsort(lv, kind="stable")
+        self._rows, self._lv = idx[order], lv[order]
+
+    def rows(self, lv: int) -> np.ndarray:
+        a, b = np.searchsorted(self._lv, [lv, lv + 1])
+        return self._rows[a:b]
+
+
+def _extend_down(chain: list, xy: np.ndarray, h: np.ndarray, slabs: _Slabs, *, min_points: int = 5) -> list:
     """Follow a stem column down to the soil where leaf bases hide it from the section test.
 
     Low on the stem, leaves leave it every few centimetres: a slab's 2D
@@ -209,7 +225,7 @@ def _extend_down(
     r = float(np.median([c[2] for c in ch]))
     lv, miss = ch[0][0] - 1, 0
     while lv >= 0 and miss < 2:
-        idx = np.flatnonzero(low & (level == lv))
+        idx = slabs.rows(lv)
         near = idx[np.linalg.norm(xy[idx] - ch[0][1], axis=1) <= 1.25 * r]
         if len(near) < min_points:
             miss += 1
@@ -230,172 +246,6 @@ def stems_in_cluster(points: np.ndarray, stems: list[Stem], *, spacing: float) -
     return [i for i, s in enumerate(stems) if d[i] <= s.radius + 3.0 * spacing]
 
 
-def _alignment(d: np.ndarray, u: np.ndarray) -> np.ndarray:
-    nrm = np.linalg.norm(d, axis=1)
-    return np.where(nrm > 0, d @ u / np.maximum(nrm, 1e-300), -1.0)
-
-
-def trunk_nodes(
-    skeleton,
-    *,
-    up: np.ndarray,
-    max_tilt: float = 30.0,
-    min_rise: float = 0.0,
-    lookback: int = 3,
-    max_widening: float = 2.5,
-    max_offset: float = 1.0,
-) -> np.ndarray:
-    """Nodes of the near-vertical trunk climbed from each root of a skeleton.
-
-    From a root, the next node is the unvisited neighbour whose direction from
-    the node ``lookback`` steps back is most aligned with ``up``; when it
-    tilts more than ``max_tilt`` degrees, the climb may still pass that node
-    if a node two steps ahead is in line (a junction whose centroid a leaf
-    base pulls sideways), else it stops. It also stops where the sections
-    widen past ``max_widening`` times the median half-width of the trunk so
-    far (an unfolded leaf leaving the whorl; rolled leaves stay compact), and
-    never takes a node lying farther than ``max_offset`` median half-widths
-    from the straight line fitted through the trunk so far: a leaf leaving
-    the whorl at 20-30 degrees from vertical passes the tilt test, but walks
-    away from the stem's axis (before this the trunk climbed the upright top
-    leaves and the bases of steep leaves). A climb rising less than
-    ``min_rise`` (input unit) is not a trunk.
-
-    Returns
-    -------
-    (M,) ndarray of bool
-    """
-    u = check_up(up)
-    cos_max = float(np.cos(np.deg2rad(max_tilt)))
-    out = np.zeros(skeleton.n_nodes, dtype=bool)
-    pos, rad = skeleton.nodes, skeleton.node_radius
-    for r in np.unique(skeleton.root_nodes):
-        path = [int(r)]
-        seen = {int(r)}
-        while True:
-            cand = [int(c) for c in skeleton.neighbours(path[-1]) if c not in seen]
-            if not cand:
-                break
-            ref = pos[path[max(0, len(path) - lookback)]]
-            # an unfolded leaf is wider than the stem: a section much wider than the trunk so far ends it
-            wide = max_widening * float(np.median(rad[path])) if len(path) >= lookback else np.inf
-            near = _near_axis(pos, path, u, max_offset * float(np.median(rad[path]))) if len(path) >= lookback else None
-            ok = (rad[cand] <= wide) & (near(cand) if near else True)
-            score = np.where(ok, _alignment(pos[cand] - ref, u), -1.0)
-            j = int(np.argmax(score))
-            if score[j] >= cos_max:
-                path.append(cand[j])
-                seen.add(cand[j])
-                continue
-            # a junction centroid pulled sideways by a leaf base: look two nodes ahead
-            two = [(c, int(c2)) for c in cand for c2 in skeleton.neighbours(c) if c2 not in seen and c2 != c]
-            if not two:
-                break
-            nxt2 = np.array([t[1] for t in two])
-            ok2 = (rad[nxt2] <= wide) & (near(nxt2) if near else True)
-            s2 = np.where(ok2, _alignment(pos[nxt2] - ref, u), -1.0)
-            k = int(np.argmax(s2))
-            if s2[k] < cos_max:
-                break
-            path.extend(two[k])
-            seen.update(two[k])
-        if float((pos[path[-1]] - pos[path[0]]) @ u) >= min_rise and len(path) > 1:
-            out[path] = True
-    return out
-
-
-def _axis_line(pos: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centroid and unit direction (towards ``u``) of the line best fitting ``pos`` (K, 3)."""
-    c = pos.mean(axis=0)
-    a = np.linalg.svd(pos - c, full_matrices=False)[2][0] if len(pos) > 1 else u
-    return c, (a if a @ u >= 0 else -a)
-
-
-def _off_axis(q: np.ndarray, c: np.ndarray, a: np.ndarray) -> np.ndarray:
-    """Distance of points ``q`` (K, 3) from the line through ``c`` along unit ``a``."""
-    r = q - c
-    return np.linalg.norm(r - (r @ a)[:, None] * a, axis=1)
-
-
-def _near_axis(pos: np.ndarray, path: list[int], u: np.ndarray, limit: float):
-    """Test of nodes lying within ``limit`` of the line through the trunk ``path`` so far."""
-    c, a = _axis_line(pos[path], u)
-    return lambda nodes: _off_axis(pos[np.asarray(nodes)], c, a) <= limit
-
-
-def stem_cylinder(
-    points: np.ndarray,
-    skeleton,
-    trunk: np.ndarray,
-    *,
-    up: np.ndarray,
-    members: np.ndarray | None = None,
-    window: int = 2,
-    radius_factor: float = 1.6,
-) -> np.ndarray:
-    """Which points of the trunk nodes lie on the stem itself, not on a leaf base.
-
-    A trunk node at a leaf insertion holds the ring of stem points and the
-    base of the leaf leaving it. Each trunk node gets a local axis: the line
-    fitted through the trunk nodes up to ``window`` steps below and above it
-    (trunk nodes ordered by height). The stem radius is the median distance
-    of the trunk points from their local axis (the cylinder wall; leaf bases
-    lie farther out and are a minority); points within ``radius_factor`` x
-    that radius are stem.
-
-    Parameters
-    ----------
-    points : (N, 3) ndarray of float
-        The points the skeleton was built from.
-    skeleton : Skeleton
-    trunk : (M,) ndarray of bool
-        Trunk nodes (:func:`trunk_nodes`), possibly of several roots.
-    up : (3,) array_like of float
-        Soil normal pointing to the plants.
-    members : (M,) ndarray of bool, optional
-        Nodes whose points are tested (default ``trunk``); a node that is not
-        on the trunk is measured against the local axis of the nearest
-        trunk node.
-    window : int
-        Trunk nodes on each side fitting a node's local axis.
-    radius_factor : float
-        Stem points lie within this many stem radii of the axis.
-
-    Returns
-    -------
-    (N,) ndarray of bool
-        True for the points of trunk nodes inside the stem cylinder.
-    """
-    pts = as_points(points)
-    u = check_up(up)
-    out = np.zeros(len(pts), dtype=bool)
-    nodes = np.flatnonzero(trunk)
-    if not len(nodes):
-        return out
-    pos = skeleton.nodes
-    m = len(pos)
-    centre, direction = np.zeros((m, 3)), np.tile(u, (m, 1))
-    # trunks of different roots are separate chains: split them by skeleton root
-    for r in np.unique(skeleton.node_root[nodes]):
-        chain = nodes[skeleton.node_root[nodes] == r]
-        chain = chain[np.argsort(pos[chain] @ u, kind="stable")]
-        for i, nd in enumerate(chain):
-            centre[nd], direction[nd] = _axis_line(pos[chain[max(0, i - window) : i + window + 1]], u)
-    test = trunk if members is None else np.asarray(members, dtype=bool) | trunk
-    ref = np.arange(m)
-    other = np.flatnonzero(test & ~trunk)
-    if len(other):
-        ref[other] = nodes[cKDTree(pos[nodes]).query(pos[other])[1]]
-    idx = np.flatnonzero(test[skeleton.point_node])
-    nd = ref[skeleton.point_node[idx]]
-    rel = pts[idx] - centre[nd]
-    dist = np.linalg.norm(rel - np.einsum("nk,nk->n", rel, direction[nd])[:, None] * direction[nd], axis=1)
-    on_trunk = trunk[skeleton.point_node[idx]]
-    radius = float(np.median(dist[on_trunk]))
-    out[idx] = dist <= radius_factor * radius
-    return out
-
-
 def assign_plants(
     points: np.ndarray,
     leaf_labels: np.ndarray,
@@ -405,6 +255,7 @@ def assign_plants(
     graph_radius: float = 2.5,
     k: int = 12,
     attach_fraction: float = 0.1,
+    max_points: int | None = None,
 ) -> np.ndarray:
     """Plant index of every point.
 
@@ -418,12 +269,17 @@ def assign_plants(
     spacing : float
         Point spacing (unit of ``points``).
     graph_radius : float
-        Longest graph edge, in spacings.
+        Longest graph edge, in spacings (of the thinned points when thinned).
     k : int
         Graph neighbours per point.
     attach_fraction : float
         Fraction of a leaf's points, nearest to a base along the graph, that
         vote for its plant.
+    max_points : int, optional
+        Point budget of the graph: a larger cloud is thinned to one point per
+        voxel (:func:`laiflow.geometry.thinning.thin_to_budget`) and every point
+        takes the plant and geodesic distance of its nearest kept point. None:
+        the graph holds every point.
 
     Returns
     -------
@@ -436,13 +292,19 @@ def assign_plants(
     lab = np.asarray(leaf_labels).reshape(-1)
     if len(lab) != len(pts):
         raise UsageError(f"leaf_labels has {len(lab)} rows, points {len(pts)}; pass one label per point")
+    if not (np.isfinite(spacing) and spacing > 0):
+        raise UsageError(f"spacing must be positive, got {spacing}; measure it first (median NN distance)")
     n = len(pts)
-    if not stems:
+    if not stems or n == 0:
         return np.full(n, -1, dtype=np.int32)
-    graph = neighbourhood_graph(pts, radius=graph_radius * spacing, k=k)
+    th = thin_to_budget(pts, max_points=max_points, spacing=spacing)
+    work = pts[th.keep]
+    step = max(float(spacing), point_spacing(work)) if th.thinned and len(work) > 1 else float(spacing)
+    graph = neighbourhood_graph(work, radius=graph_radius * step, k=k)
     feet = np.array([s.foot for s in stems])
-    _, src = cKDTree(pts).query(feet, workers=-1)
-    geo, plant = geodesic_from(graph, np.atleast_1d(src))
+    _, src = cKDTree(work).query(feet)
+    geo, plant = geodesic_from(graph, np.atleast_1d(src), symmetric=True)
+    geo, plant = geo[th.nearest], plant[th.nearest]
     lost = plant < 0
     if lost.any():
         axes = np.array([s.axis for s in stems])
