@@ -34,22 +34,26 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, fields
+from functools import lru_cache
 from typing import TYPE_CHECKING, ClassVar, cast
 
 import numpy as np
+from scipy import sparse
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError
-from laiflow.geometry.graph import as_points, geodesic_from, graph_components, neighbourhood_graph
-from laiflow.geometry.margins import SLAB_NEIGHBOURS, _workers, band_edges, robust_end, slab_inliers, surface_spacing
+from laiflow.geometry.graph import as_points, geodesic_from, graph_components
+from laiflow.geometry.margins import (SLAB_NEIGHBOURS, WORK_POINTS, _workers, band_edges, robust_end, slab_inliers,
+                                     surface_spacing, working_set)
 
 __all__ = ["LeafFrame", "LeafCoords", "leaf_frame", "fit_leaf", "robust_end", "band_edges", "slab_inliers",
-           "SLAB_NEIGHBOURS"]
+           "SLAB_NEIGHBOURS", "WORK_POINTS", "working_set"]
 
 logger = logging.getLogger(__name__)
 
 _Z = np.array([0.0, 0.0, 1.0])
+
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -101,6 +105,17 @@ def _arc(b: np.ndarray, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     exact = (F(alpha + beta * b) - F(alpha)) / safe
     mid = b * np.sqrt(1 + (alpha + 0.5 * beta * b) ** 2)
     return np.where(small, mid, exact), alpha, beta
+
+
+@lru_cache(maxsize=64)
+def _spline_tables(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Values and slopes (per knot step) of the natural cubic spline through ``k`` equally
+    spaced knots at 16 points per step, as ``(16 (k - 1) + 1, k)`` matrices on the knot values."""
+    sp = CubicSpline(np.arange(k, dtype=float), np.eye(k), bc_type="natural")
+    u = np.linspace(0.0, k - 1.0, 16 * (k - 1) + 1)
+    val, der = sp(u), sp(u, 1)
+    val.flags.writeable = der.flags.writeable = False
+    return val, der
 
 
 @dataclass(frozen=True)
@@ -164,12 +179,18 @@ class LeafFrame:
     def __post_init__(self) -> None:
         # Dense table of the natural cubic spline through the knots: every
         # later evaluation is a cheap linear interpolation in it.
-        m = 16 * (len(self.s_knots) - 1) + 1
-        ds = np.linspace(self.s_knots[0], self.s_knots[-1], m)
-        sp = CubicSpline(self.s_knots, self.centre, bc_type="natural")
+        k = len(self.s_knots)
+        ds = np.linspace(self.s_knots[0], self.s_knots[-1], 16 * (k - 1) + 1)
+        step = np.diff(self.s_knots)
+        if k >= 3 and np.allclose(step, step[0], rtol=1e-9, atol=0.0):
+            val, der = _spline_tables(k)  # equal knot steps (every fitted frame): two small products
+            dc, dt = val @ self.centre, der @ self.centre
+        else:
+            sp = CubicSpline(self.s_knots, self.centre, bc_type="natural")
+            dc, dt = sp(ds), sp(ds, 1)
         object.__setattr__(self, "_ds", ds)
-        object.__setattr__(self, "_dc", sp(ds))
-        object.__setattr__(self, "_dt", _unit(sp(ds, 1)))
+        object.__setattr__(self, "_dc", dc)
+        object.__setattr__(self, "_dt", _unit(dt))
         object.__setattr__(self, "_tree", cKDTree(self._dc))
 
     def _like(self, **changes: object) -> LeafFrame:
@@ -263,9 +284,13 @@ class LeafFrame:
         t = np.asarray(t, float).ravel()
         c, _, B, N, coef = self._frame(s)
         b = t.copy()
-        for _ in range(5):
+        tol = 1e-13 * (1.0 + (float(np.abs(t).max()) if t.size else 0.0))
+        for _ in range(5):  # Newton on the profile's arc length (converged in 1-3 steps)
             arc, alpha, beta = _arc(b, coef)
-            b = b - (arc - t) / np.sqrt(1 + (alpha + beta * b) ** 2)
+            res = arc - t
+            if not t.size or float(np.abs(res).max()) <= tol:
+                break
+            b = b - res / np.sqrt(1 + (alpha + beta * b) ** 2)
         g = np.sum(_basis(b) * coef, axis=1)
         if h is not None:
             g = g + np.asarray(h, float).ravel()
@@ -277,8 +302,14 @@ def _initial_order(pts: np.ndarray, gen: np.random.Generator) -> np.ndarray:
     m = min(len(pts), 500)
     sub = pts[np.sort(gen.choice(len(pts), m, replace=False))] if len(pts) > m else pts
     tree = cKDTree(sub)
-    gap = float(np.median(tree.query(sub, k=4, workers=_workers(m))[0][:, 3]))
-    graph = neighbourhood_graph(sub, radius=3.0 * gap, k=8)
+    # the 8-NN graph capped at 3 gaps (graph.neighbourhood_graph's, on one thread: a
+    # leaf-sized query costs less than starting the threads)
+    dist, idx = tree.query(sub, k=min(9, m), workers=1)
+    gap = float(np.median(dist[:, min(3, m - 1)]))
+    ok = dist[:, 1:] <= 3.0 * gap
+    rows = np.repeat(np.arange(m), dist.shape[1] - 1).reshape(ok.shape)[ok]
+    g = sparse.coo_matrix((np.maximum(dist[:, 1:][ok], 3e-9 * gap), (rows, idx[:, 1:][ok])), shape=(m, m)).tocsr()
+    graph = g.maximum(g.T).tocsr()
     _, lab = graph_components(graph)
     big = np.flatnonzero(lab == np.bincount(lab).argmax())
     d0, _ = geodesic_from(graph, big[:1])
@@ -332,14 +363,23 @@ def _resample(poly: np.ndarray, k: int, extend: float) -> tuple[np.ndarray, np.n
 
 
 def leaf_frame(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots: int | None = None,
-               iterations: int = 2, rng: np.random.Generator | int | None = 0) -> LeafFrame:
+               iterations: int = 2, max_points: int | None = WORK_POINTS,
+               rng: np.random.Generator | int | None = 0) -> LeafFrame:
     """Fit the leaf frame of one leaf; see :func:`fit_leaf` (which also returns the coordinates)."""
-    return fit_leaf(points, midrib=midrib, n_knots=n_knots, iterations=iterations, rng=rng)[0]
+    return fit_leaf(points, midrib=midrib, n_knots=n_knots, iterations=iterations, max_points=max_points,
+                    rng=rng)[0]
 
 
 def fit_leaf(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots: int | None = None,
-             iterations: int = 2, rng: np.random.Generator | int | None = 0) -> tuple[LeafFrame, LeafCoords]:
-    """Fit the leaf frame of one leaf.
+             iterations: int = 2, max_points: int | None = WORK_POINTS,
+             rng: np.random.Generator | int | None = 0) -> tuple[LeafFrame, LeafCoords]:
+    """Fit the leaf frame of one leaf, on its working set.
+
+    A leaf with more than ``max_points`` distinct locations is measured on a
+    uniform random thinning to about that many (:func:`working_set`): the
+    frame is fitted to them, and only they get coordinates and can be
+    inliers, so every estimator that shares the fit (SOM, flattened, traits)
+    costs the same at any density.
 
     Parameters
     ----------
@@ -352,20 +392,40 @@ def fit_leaf(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots: i
         Knots along the midrib (default ``clip(N // 120, 8, 28)``).
     iterations : int
         Principal-curve refinements.
+    max_points : int or None
+        Budget of distinct locations of the working set (None: every point).
     rng : numpy.random.Generator or int or None
-        Seeds the subsample of the geodesic ordering.
+        Seeds the thinning and the subsample of the geodesic ordering.
 
     Returns
     -------
     frame : LeafFrame
     coords : LeafCoords
-        The points' coordinates in it (``frame.coords(points)``).
+        The coordinates of all ``N`` points (``frame.coords(points)``) on the
+        working set; points left out of it have NaN ``s, t, h`` and are not
+        inliers (``frame.coords`` gives theirs).
     """
-    pts = as_points(points)
-    if len(pts) < 12:
-        raise InputError(f"a leaf needs at least 12 points for its frame, got {len(pts)}; merge it or drop it")
+    allpts = as_points(points)
+    if len(allpts) < 12:
+        raise InputError(f"a leaf needs at least 12 points for its frame, got {len(allpts)}; merge it or drop it")
     gen = np.random.default_rng(rng)
+    work = working_set(allpts, max_points=max_points, rng=gen)
+    pts = allpts[work] if len(work) < len(allpts) else allpts
     k = int(n_knots or np.clip(len(pts) // 120, 8, 28))
+    fr, lc = _fit_work(pts, midrib, k, iterations, gen)
+    if len(work) == len(allpts):
+        return fr, lc
+    full = [np.full(len(allpts), np.nan) for _ in range(3)]
+    inl = np.zeros(len(allpts), bool)
+    for a, b in zip(full + [inl], (lc.s, lc.t, lc.h, lc.inlier)):
+        a[work] = b
+    logger.debug("leaf frame on %d of %d points", len(work), len(allpts))
+    return fr, LeafCoords(*full, inl)
+
+
+def _fit_work(pts: np.ndarray, midrib: np.ndarray | None, k: int, iterations: int,
+              gen: np.random.Generator) -> tuple[LeafFrame, LeafCoords]:
+    """:func:`fit_leaf` on ``pts`` with ``k`` knots."""
     core = np.ones(len(pts), bool)
     if midrib is None:
         u = _initial_order(pts, gen)
@@ -401,9 +461,9 @@ def fit_leaf(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots: i
     return _fit_surface(pts, s, core, s_kn, cen, ends)
 
 
-def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndarray,
-                 cen: np.ndarray, ends: np.ndarray) -> tuple[LeafFrame, LeafCoords]:
-    """Across directions per knot, then the robust cross-section profile."""
+def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndarray, cen: np.ndarray,
+                 ends: np.ndarray) -> tuple[LeafFrame, LeafCoords]:
+    """Across directions per knot, then the robust cross-section profile, then :func:`_measure`."""
     k = len(s_kn)
     zero = np.zeros((k, 3))
     fr0 = fr = LeafFrame(s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), *cast(tuple[float, float], ends), 0.0, 0.0)
@@ -475,8 +535,18 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
         u2 = (res / (4.685 * sig)) ** 2
         wgt = np.where((u2 < 1) & core_o, (1 - u2) ** 2, 0.0)
     prof = coef.reshape(n_prof, 5) * w0 ** np.array([1.0, 0.0, 0.0, -1.0, -1.0])
-    fr = fr0._like(across=B, normal=N, s_profile=s_prof, profile=prof, sigma_h_m=1.0)
+    return _measure(fr0._like(across=B, normal=N, s_profile=s_prof, profile=prof, sigma_h_m=1.0), pts, core)
+
+
+def _measure(fr: LeafFrame, pts: np.ndarray, core: np.ndarray | None = None) -> tuple[LeafFrame, LeafCoords]:
+    """Coordinates of ``pts`` in the fitted frame, their thickness, spacing, inliers and the robust ends.
+
+    ``core`` (points near the midrib curve, as in the fit) is recomputed when not given.
+    """
     s_, t_, h_ = fr.local(pts)
+    if core is None:
+        dist = np.linalg.norm(pts - fr._curve(s_)[0], axis=1)
+        core = dist <= 2.0 * np.quantile(dist, 0.9)
     sig_h = 1.4826 * float(np.median(np.abs(h_[core]))) + 1e-12
     near = core & (np.abs(h_) <= 3.5 * sig_h)
     spacing = surface_spacing(np.column_stack([s_[near], t_[near]]))
