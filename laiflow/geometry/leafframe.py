@@ -45,7 +45,7 @@ from scipy.spatial import cKDTree
 from laiflow.errors import InputError
 from laiflow.geometry.graph import as_points, geodesic_from, graph_components
 from laiflow.geometry.margins import (SLAB_NEIGHBOURS, WORK_POINTS, _workers, band_edges, robust_end, slab_inliers,
-                                     surface_spacing, working_set)
+                                     spacing_and_slab, working_set)
 
 __all__ = ["LeafFrame", "LeafCoords", "leaf_frame", "fit_leaf", "robust_end", "band_edges", "slab_inliers",
            "SLAB_NEIGHBOURS", "WORK_POINTS", "working_set"]
@@ -496,13 +496,14 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
     b, n = np.sum(r * Bp, axis=1), np.sum(r * Np, axis=1)
     jj, ww = _hat(s, s_prof)
     w0 = max(float(np.quantile(np.abs(b[core]), 0.9)), 1e-12)
-    # Block-tridiagonal normal equations assembled per knot interval (no large
-    # BLAS call: contended multithreaded BLAS costs more than the fit).
+    # Block-tridiagonal normal equations assembled per knot interval, one small
+    # (10 x n_q) product each (no large BLAS call: contended threads cost more than the fit).
     order = np.argsort(jj, kind="stable")
     jo, wo = jj[order], ww[order]
     bo = b[order] / w0
     n_o, core_o = n[order], core[order]
-    seg_start = np.searchsorted(jj[order], np.arange(n_prof))
+    seg_start = np.searchsorted(jo, np.arange(n_prof))
+    seg_end = np.searchsorted(jo, np.arange(n_prof), side="right")
     present = np.unique(jj)
     # smooth along s (first and second differences) and shrink the curvature
     # terms (b^2, b|b|, nearly collinear with |b|) toward a straight V
@@ -517,13 +518,12 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
         ph = _basis(bf)
         both = np.concatenate([ph * (1 - wo)[:, None], ph * wo[:, None]], axis=1)
         wb = both * wgt[:, None]
-        blocks = np.add.reduceat(wb[:, :, None] * both[:, None, :], seg_start[present], axis=0)
-        rblocks = np.add.reduceat(wb * (n_o / w0)[:, None], seg_start[present], axis=0)
+        rhs = n_o / w0
         AtA = np.zeros((n_prof * 5 + 5, n_prof * 5 + 5))
         Atb = np.zeros(n_prof * 5 + 5)
-        for q, m in enumerate(present):
-            AtA[5 * m:5 * m + 10, 5 * m:5 * m + 10] += blocks[q]
-            Atb[5 * m:5 * m + 10] += rblocks[q]
+        for m, a, b in zip(present, seg_start[present], seg_end[present]):
+            AtA[5 * m:5 * m + 10, 5 * m:5 * m + 10] += wb[a:b].T @ both[a:b]
+            Atb[5 * m:5 * m + 10] += wb[a:b].T @ rhs[a:b]
         AtA, Atb = AtA[:-5, :-5], Atb[:-5]
         lam = 1e-2 * np.trace(AtA) / AtA.shape[0]
         coef = np.linalg.solve(AtA + lam * (reg + 1e-6 * np.eye(AtA.shape[0])), Atb)
@@ -549,8 +549,8 @@ def _measure(fr: LeafFrame, pts: np.ndarray, core: np.ndarray | None = None) -> 
         core = dist <= 2.0 * np.quantile(dist, 0.9)
     sig_h = 1.4826 * float(np.median(np.abs(h_[core]))) + 1e-12
     near = core & (np.abs(h_) <= 3.5 * sig_h)
-    spacing = surface_spacing(np.column_stack([s_[near], t_[near]]))
+    spacing, inlier = spacing_and_slab(s_, t_, h_, near, sigma_h=sig_h)
     # frame.coords(pts) of the final frame: (s, t, h) do not depend on base_s, tip_s, spacing
-    lc = LeafCoords(s_, t_, h_, slab_inliers(s_, t_, h_, spacing=spacing, sigma_h=sig_h))
+    lc = LeafCoords(s_, t_, h_, inlier)
     base, tip = robust_end(lc.s[lc.inlier], side=-1), robust_end(lc.s[lc.inlier], side=1)
     return fr._like(base_s=base, tip_s=tip, spacing_m=spacing, sigma_h_m=sig_h), lc

@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 from laiflow.errors import InputError, UsageError
 
 __all__ = ["robust_end", "band_edges", "MarginBlur", "margin_blur", "slab_inliers", "surface_spacing",
-           "SLAB_NEIGHBOURS", "WORK_POINTS", "working_set"]
+           "SLAB_NEIGHBOURS", "WORK_POINTS", "working_set", "spacing_and_slab"]
 
 logger = logging.getLogger(__name__)
 
@@ -161,6 +161,65 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
             d = d[inv.ravel()]
         inlier[near] = (d[:, 1] <= 3.0 * spacing) & (d[:, 2] <= 6.0 * spacing)
     return inlier
+
+
+def _first_in(dist: np.ndarray, idx: np.ndarray, member: np.ndarray, need: int) -> np.ndarray:
+    """Distances to the ``need`` nearest neighbours (columns 1.. of a kNN table) that are ``member``s; inf if fewer."""
+    d = np.where(member[idx[:, 1:]], dist[:, 1:], np.inf)
+    return np.sort(d, axis=1)[:, :need]
+
+
+def spacing_and_slab(s: np.ndarray, t: np.ndarray, h: np.ndarray, near: np.ndarray, *, sigma_h: float
+                     ) -> tuple[float, np.ndarray]:
+    """:func:`surface_spacing` of the ``near`` points and :func:`slab_inliers` with it, from one kNN query.
+
+    The same numbers as the two functions (which this falls back to when
+    points are duplicated), with every nearest-neighbour distance read off
+    one :data:`SLAB_NEIGHBOURS`-NN table of all points in ``(s, t)``; the few
+    points with no qualifying neighbour among theirs are queried exactly.
+
+    Parameters
+    ----------
+    s, t, h : (n,) ndarray of float, metres
+    near : (n,) ndarray of bool
+        Points whose spacing is measured (close to the surface).
+    sigma_h : float
+        Robust sigma of ``h``.
+
+    Returns
+    -------
+    spacing : float
+    inlier : (n,) ndarray of bool
+    """
+    n = len(s)
+    st = np.column_stack([s, t])
+    if n <= SLAB_NEIGHBOURS + 1:
+        sp = surface_spacing(st[near])
+        return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
+    dist, idx = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=_workers(n))
+    if not dist[:, 1].all():  # duplicated points: the distinct-location rules of the two functions
+        sp = surface_spacing(st[near])
+        return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
+    d1 = _first_in(dist[near], idx[near], near, 1)[:, 0]
+    miss = ~np.isfinite(d1)
+    if miss.any():
+        sn = st[near]
+        d1[miss] = cKDTree(sn).query(sn[miss], k=2, workers=1)[0][:, 1]
+    sp = float(np.median(d1)) if d1.size >= 2 else 0.0
+    if sp <= 0:
+        return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
+    r = h - np.median(h[idx[:, 1:]], axis=1)
+    sig = 1.4826 * float(np.median(np.abs(r)))
+    slab = np.abs(r) <= max(3.5 * sig, 2.0 * sp)
+    inlier = slab.copy()
+    if slab.sum() > 4:
+        d = _first_in(dist[slab], idx[slab], slab, 2)
+        miss = ~np.isfinite(d[:, 1])
+        if miss.any():
+            ss = st[slab]
+            d[miss] = cKDTree(ss).query(ss[miss], k=3, workers=1)[0][:, 1:]
+        inlier[slab] = (d[:, 0] <= 3.0 * sp) & (d[:, 1] <= 6.0 * sp)
+    return sp, inlier
 
 
 def surface_spacing(st: np.ndarray) -> float:
