@@ -181,10 +181,6 @@ def test_no_ground_warns_and_still_measures_leaves(plant):
     assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.12)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "geometry/ground.py (known weakness, not fixed): without --up, a single corn plant with its soil cut "
-    "away has its leaves in one vertical plane (distichous), and RANSAC accepts that plane as soil "
-    "(fill 0.46, extent 0.56, 14 % below); the plant becomes one leaf of twice the area"))
 def test_no_ground_without_up_is_not_fooled_by_the_leaf_plane(plant):
     pts, labels, truth, _ = plant
     res = run(pts[labels["cls"] != 0], plant_height=truth["tallest_plant_height_m"])

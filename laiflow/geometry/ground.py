@@ -24,6 +24,7 @@ _EVAL = 200_000  # points the distinct planes are refined and tested on; the win
 _SLAB = 0.05  # share of the sample, lowest along a direction, that extreme triples come from
 _PER_DIRECTION = 16  # extreme triples per candidate direction
 _BASE_PERCENTILE = 1.0  # fallback base plane: this percentile of heights along up
+_STABLE = 0.95  # median |cos| between neighbouring local normals at which their scale is accepted
 
 
 @dataclass(frozen=True, eq=False)
@@ -213,6 +214,125 @@ def _extent_and_fill(points: np.ndarray, inliers: np.ndarray, normal: np.ndarray
     return extent, occupied / float(np.prod(shape))
 
 
+def _local_normals(points: np.ndarray, tree: cKDTree, idx: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals (M, 3) of the `k`-nearest-neighbour patches of ``points[idx]``, and the neighbours (M, k)."""
+    _, nbr = tree.query(points[idx], k=k, workers=-1)
+    q = points[nbr.reshape(len(idx), k)]
+    q = q - q.mean(axis=1, keepdims=True)
+    return np.linalg.eigh(np.einsum("mki,mkj->mij", q, q))[1][:, :, 0], nbr.reshape(len(idx), k)
+
+
+def _surface_alignment(points: np.ndarray, tree: cKDTree, near: np.ndarray, normal: np.ndarray,
+                       gen: np.random.Generator, count: int = 1000) -> float:
+    """Whether the band's points lie on a surface *in* the plane (soil) or on surfaces crossing it (leaves).
+
+    Median |cos| between `normal` and the local surface normals of at most
+    `count` random band points. A local normal is the smallest principal
+    axis of the point's k nearest neighbours among all `points`, at the
+    smallest k in 16, 32, ..., 256 whose normals are stable (median |cos|
+    >= 0.95 between a point's normal and that of its (k/2)-th neighbour):
+    k = 16 on clean surfaces (a patch a few spacings wide, narrower than a
+    leaf), more where noise is thicker than the spacing.
+    """
+    idx = np.flatnonzero(near)
+    if len(idx) > count:
+        idx = gen.choice(idx, count, replace=False)
+    if len(idx) == 0 or len(points) < 4:
+        return 0.0
+    for k in (16, 32, 64, 128, 256):
+        k = min(k, len(points))
+        v, nbr = _local_normals(points, tree, idx, k)
+        w, _ = _local_normals(points, tree, nbr[:, k // 2], k)
+        if np.median(np.abs(np.einsum("ij,ij->i", v, w))) >= _STABLE or k == len(points):
+            break
+    return float(np.median(np.abs(v @ normal)))
+
+
+def _candidates(sample: np.ndarray, count: int, threshold: float, up: np.ndarray | None, cos_max: float,
+                gen: np.random.Generator) -> list[tuple[np.ndarray, float]]:
+    """Up to `_FINAL` distinct planes ``(normal, offset)``: the best-scoring hypotheses, refined on `sample`."""
+    normals, anchors = _hypotheses(sample, count, up, cos_max, gen)
+    if up is not None:
+        normals = normals * np.where(normals @ up < 0, -1.0, 1.0)[:, None]
+        keep = normals @ up >= cos_max
+        normals, anchors = normals[keep], anchors[keep]
+    if len(normals) == 0:
+        return []
+    best_n, best_d, best_s = [], [], []
+    sample32 = sample.astype(np.float32)
+    for lo in range(0, len(normals), _BATCH):
+        nb = normals[lo:lo + _BATCH]
+        n_, d_, s_, _, _ = _score(sample32, nb, -np.einsum("ij,ij->i", nb, anchors[lo:lo + _BATCH]), threshold, up)
+        best_n.append(n_)
+        best_d.append(d_)
+        best_s.append(s_)
+    normals, offsets, scores = np.vstack(best_n), np.concatenate(best_d), np.concatenate(best_s)
+    refined = []  # local optimisation of the best hypotheses on the sample
+    for i in np.argsort(-scores, kind="stable")[:_TOP]:
+        n, d = _refine(sample, normals[i], float(offsets[i]), threshold, up, cos_max, 5)
+        n2, d2, s2, _, _ = _score(sample, n[None], np.array([d]), threshold, up)
+        refined.append((int(s2[0]), n2[0], float(d2[0])))
+    refined.sort(key=lambda r: -r[0])
+    distinct: list[tuple[np.ndarray, float]] = []
+    for _, n, d in refined:
+        if all(n @ m < math.cos(math.radians(2.0)) or abs(d - e) > threshold for m, e in distinct):
+            distinct.append((n, d))
+        if len(distinct) == _FINAL:
+            break
+    return distinct
+
+
+def _evaluate(ev: np.ndarray, planes: list[tuple[np.ndarray, float]], threshold: float, up: np.ndarray | None,
+              cos_max: float, limits: tuple[float, ...], gen: np.random.Generator, n_all: int):
+    """Refine each plane on `ev` and apply the soil tests of :func:`fit_ground_plane`.
+
+    Returns the best passing ``(score, normal, offset, facts)`` or None, and
+    ``(score, problems)`` of each failing plane.
+    """
+    min_fill, min_extent, max_below, min_prominence, min_alignment = limits
+    best = None
+    failures: list[tuple[int, str]] = []
+    ev_tree: cKDTree | None = None
+    for n, d in planes:
+        n, d = _refine(ev, n, d, threshold, up, cos_max, 3)
+        n_, d_, s_, n_in, below = _score(ev, n[None], np.array([d]), threshold, up)
+        n, d, score, n_in, below = n_[0], float(d_[0]), int(s_[0]), int(n_in[0]), int(below[0])
+        dist = ev @ n + d
+        band = _soil_band(dist, threshold)
+        near = np.abs(dist) <= band
+        n_near = int(near.sum())
+        shoulder = 0.5 * float(((np.abs(dist) > band) & (np.abs(dist) <= 3 * band)).sum())
+        below_frac = float((dist < -band).sum()) / max(len(ev) - n_near, 1)
+        extent, fill = _extent_and_fill(ev, near, n) if n_near >= 3 else (0.0, 0.0)
+        facts = (
+            f"band {band / threshold:.2g} x threshold, fill {fill:.2f}, "
+            f"extent {extent:.2f}, {below_frac:.1%} of other points below, "
+            f"{shoulder * n_all / len(ev):.0f} in each side slab"
+        )
+        problems = []
+        if fill < min_fill:
+            problems.append(f"fill {fill:.2f} < {min_fill:g}")
+        if extent < min_extent:
+            problems.append(f"extent {extent:.2f} < {min_extent:g}")
+        if n_near < min_prominence * shoulder or n_in < 3:
+            problems.append(f"{n_near} points in the band vs {shoulder:.0f} in the slabs beside it: not a surface")
+        if below_frac > max_below:
+            problems.append(f"{below_frac:.1%} below > {max_below:.0%}")
+        if not problems:  # the costlier test last, on planes that pass the others
+            ev_tree = cKDTree(ev) if ev_tree is None else ev_tree
+            align = _surface_alignment(ev, ev_tree, near, n, gen)
+            facts += f", alignment {align:.2f}"
+            if align < min_alignment:
+                problems.append(f"alignment {align:.2f} < {min_alignment:g}: surfaces cross the plane (leaves), "
+                                "not lie in it")
+        logger.debug("ground candidate n=%s d=%.6g score=%d: %s", np.round(n, 4), d, score, facts)
+        if problems:
+            failures.append((score, "; ".join(problems)))
+        elif best is None or score > best[0]:
+            best = (score, n, d, facts)
+    return best, failures
+
+
 def _base_plane(points: np.ndarray, up_hint: np.ndarray | None, reason: str,
                 centre: np.ndarray | None = None) -> GroundFit:
     """The fallback plane: normal up, through the low percentile of heights (`points` minus `centre`)."""
@@ -236,6 +356,7 @@ def fit_ground_plane(
     min_extent: float = 0.4,
     max_below: float = 0.2,
     min_prominence: float = 3.0,
+    min_alignment: float = 0.65,
 ) -> GroundFit:
     """Find the soil plane of a scene of plants by RANSAC, or say there is none.
 
@@ -263,6 +384,14 @@ def fit_ground_plane(
       (cells sized for ~8 points each, at least 64 cells), so scattered leaf tips touching
       a common plane, or a stem line with strays, are not soil;
     * one-sidedness: at most `max_below` of the points off the slab lie below it;
+    * in-plane surface: the median |cos| between the plane normal and the local
+      surface normals of the slab's points is at least `min_alignment` (soil
+      lies in its plane; the leaves of a corn plant, distichous, have their
+      midribs in one vertical plane but their blades cross it, so a plant cut
+      out of its soil is not taken for soil). Local normals come from the
+      k nearest neighbours, k the smallest of 16, 32, ..., 256 at which
+      neighbouring normals agree (a patch a few spacings wide on clean
+      surfaces, narrower than a leaf; wider where noise exceeds the spacing);
     * surface: the slab holds at least `min_prominence` times as many points
       as an equally thick slab beside it (mean of the slabs between 1 and 3
       half-thicknesses above and below), so a plane slicing through scattered
@@ -282,8 +411,10 @@ def fit_ground_plane(
     iterations : int
         Number of RANSAC hypotheses.
     rng : numpy.random.Generator or int or None
-    min_extent, min_fill, max_below, min_prominence : float
-        Acceptance tests above (fractions); a plane failing any is not soil.
+    min_extent, min_fill, max_below, min_prominence, min_alignment : float
+        Acceptance tests above (fractions, ratio, cosine); a plane failing any
+        is not soil. Measured on synthetic scenes: soil aligns 0.91-1.0 (rough,
+        noisy, tilted, plant-dominated), a plant's leaf plane 0.15-0.45.
 
     Returns
     -------
@@ -312,73 +443,25 @@ def fit_ground_plane(
     cos_max = math.cos(math.radians(max_tilt_deg))
     sample = pts if len(pts) <= _SAMPLE else pts[gen.choice(len(pts), _SAMPLE, replace=False)]
 
-    normals, anchors = _hypotheses(sample, max(int(iterations), 3), up, cos_max, gen)
-    if up is not None:
-        normals = normals * np.where(normals @ up < 0, -1.0, 1.0)[:, None]
-        keep = normals @ up >= cos_max
-        normals, anchors = normals[keep], anchors[keep]
-    if len(normals) == 0:
+    distinct = _candidates(sample, max(int(iterations), 3), threshold, up, cos_max, gen)
+    if not distinct:
         return _base_plane(pts, up, f"no plane within {max_tilt_deg:g} deg of up_hint among the hypotheses", centre)
-    best_n, best_d, best_s = [], [], []
-    sample32 = sample.astype(np.float32)
-    for lo in range(0, len(normals), _BATCH):
-        nb = normals[lo:lo + _BATCH]
-        n_, d_, s_, _, _ = _score(sample32, nb, -np.einsum("ij,ij->i", nb, anchors[lo:lo + _BATCH]), threshold, up)
-        best_n.append(n_)
-        best_d.append(d_)
-        best_s.append(s_)
-    normals, offsets, scores = np.vstack(best_n), np.concatenate(best_d), np.concatenate(best_s)
-
-    # local optimisation of the best hypotheses on the sample
-    refined = []
-    for i in np.argsort(-scores, kind="stable")[:_TOP]:
-        n, d = _refine(sample, normals[i], float(offsets[i]), threshold, up, cos_max, 5)
-        n2, d2, s2, _, _ = _score(sample, n[None], np.array([d]), threshold, up)
-        refined.append((int(s2[0]), n2[0], float(d2[0])))
-    refined.sort(key=lambda r: -r[0])
-    distinct: list[tuple[np.ndarray, float]] = []
-    for _, n, d in refined:
-        if all(n @ m < math.cos(math.radians(2.0)) or abs(d - e) > threshold for m, e in distinct):
-            distinct.append((n, d))
-        if len(distinct) == _FINAL:
-            break
-
     # refine and test the distinct planes on an evaluation sample (the whole cloud when small)
     ev = pts if len(pts) <= _EVAL else pts[gen.choice(len(pts), _EVAL, replace=False)]
-    best = None
-    failures = []
-    for n, d in distinct:
-        n, d = _refine(ev, n, d, threshold, up, cos_max, 3)
-        n_, d_, s_, n_in, below = _score(ev, n[None], np.array([d]), threshold, up)
-        n, d, score, n_in, below = n_[0], float(d_[0]), int(s_[0]), int(n_in[0]), int(below[0])
-        dist = ev @ n + d
-        band = _soil_band(dist, threshold)
-        near = np.abs(dist) <= band
-        n_near = int(near.sum())
-        shoulder = 0.5 * float(((np.abs(dist) > band) & (np.abs(dist) <= 3 * band)).sum())
-        below_frac = float((dist < -band).sum()) / max(len(ev) - n_near, 1)
-        extent, fill = _extent_and_fill(ev, near, n) if n_near >= 3 else (0.0, 0.0)
-        facts = (
-            f"band {band / threshold:.2g} x threshold, fill {fill:.2f}, "
-            f"extent {extent:.2f}, {below_frac:.1%} of other points below, "
-            f"{shoulder * len(pts) / len(ev):.0f} in each side slab"
-        )
-        problems = []
-        if fill < min_fill:
-            problems.append(f"fill {fill:.2f} < {min_fill:g}")
-        if extent < min_extent:
-            problems.append(f"extent {extent:.2f} < {min_extent:g}")
-        if n_near < min_prominence * shoulder or n_in < 3:
-            problems.append(f"{n_near} points in the band vs {shoulder:.0f} in the slabs beside it: not a surface")
-        if below_frac > max_below:
-            problems.append(f"{below_frac:.1%} below > {max_below:.0%}")
-        logger.debug("ground candidate n=%s d=%.6g score=%d: %s", np.round(n, 4), d, score, facts)
-        if problems:
-            failures.append("; ".join(problems))
-        elif best is None or score > best[0]:
-            best = (score, n, d, facts)
+    limits = (min_fill, min_extent, max_below, min_prominence, min_alignment)
+    best, failures = _evaluate(ev, distinct, threshold, up, cos_max, limits, gen, len(pts))
     if best is None:
-        why = failures[0] if failures else "no candidate plane"
+        # second pass without the rejected planes' slabs: a plant's leaf plane can outscore a
+        # soil holding a few percent of the points, so that no soil candidate made the list
+        rest = np.ones(len(sample), dtype=bool)
+        for n, d in distinct:
+            rest &= np.abs(sample @ n + d) > 3 * threshold
+        if rest.sum() >= 3:
+            again = _candidates(sample[rest], max(int(iterations), 3), threshold, up, cos_max, gen)
+            best, more = _evaluate(ev, again, threshold, up, cos_max, limits, gen, len(pts))
+            failures += more
+    if best is None:
+        why = max(failures, key=lambda f: f[0])[1] if failures else "no candidate plane"
         return _base_plane(
             pts, up,
             f"no plane looks like soil (best candidate: {why}); pass up_hint or a scene with visible soil",
