@@ -1,0 +1,144 @@
+"""The working set of dense leaves (a Bernoulli thinning) and the one-table spacing/slab test."""
+
+from __future__ import annotations
+
+import time
+from functools import lru_cache
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from laiflow.errors import UsageError
+from laiflow.geometry.flatten import flattened_area
+from laiflow.geometry.leafframe import fit_leaf
+from laiflow.geometry.margins import WORK_POINTS, slab_inliers, spacing_and_slab, surface_spacing, working_set
+from laiflow.geometry.som import som_leaf_area
+from laiflow.synth import primitives as P
+from laiflow.synth.leaf import LeafParams
+
+
+@lru_cache(maxsize=None)
+def dense(seed: int, n: int = 30000) -> P.LeafSample:
+    return P.maize_blade(LeafParams(length_m=0.7, max_width_m=0.08), n_points=n, noise_normal_m=0.002,
+                         outlier_fraction=0.01, rng=seed)
+
+
+# --- working_set ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_working_set_is_a_uniform_thinning_to_the_budget(seed):
+    gen = np.random.default_rng(seed)
+    pts = gen.uniform(-1.0, 1.0, (40000, 3))
+    idx = working_set(pts, max_points=2000, rng=seed)
+    assert np.all(np.diff(idx) > 0) and idx[0] >= 0 and idx[-1] < len(pts)
+    assert abs(len(idx) - 2000) < 5 * np.sqrt(2000)  # binomial(40000, 0.05)
+    # every region keeps the same share (a thinning, not a resampling by density)
+    octant = (pts[idx] > 0) @ np.array([1, 2, 4])
+    share = np.bincount(octant, minlength=8) / len(idx)
+    assert np.all(np.abs(share - 1 / 8) < 5 * np.sqrt((1 / 8) * (7 / 8) / len(idx)))
+    # the salt comes from rng: another seed, another (equally uniform) set
+    assert not np.array_equal(working_set(pts, max_points=2000, rng=seed + 10), idx)
+
+
+def test_working_set_keeps_small_leaves_whole_and_checks_the_budget():
+    pts = np.random.default_rng(0).normal(size=(500, 3))
+    np.testing.assert_array_equal(working_set(pts, max_points=500), np.arange(500))
+    np.testing.assert_array_equal(working_set(pts, max_points=None), np.arange(500))
+    with pytest.raises(UsageError, match="max_points"):
+        working_set(pts, max_points=0)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10**6), scale=st.sampled_from([1e-3, 1.0, 37.0]), shift=st.floats(-100.0, 100.0))
+def test_working_set_ignores_row_order_scale_and_translation(seed, scale, shift):
+    gen = np.random.default_rng(seed)
+    pts = gen.normal(size=(3000, 3))
+    idx = working_set(pts, max_points=400, rng=7)
+    perm = gen.permutation(len(pts))
+    again = perm[working_set(pts[perm], max_points=400, rng=7)]
+    np.testing.assert_array_equal(np.sort(again), idx)
+    # a copy scaled and moved by up to 100 leaf sizes (float rounding may flip a grid
+    # cell of 2**-24 of the extent, far out, where the moved coordinates lose bits)
+    moved = working_set((pts + shift) * scale, max_points=400, rng=7)
+    assert len(np.setxor1d(moved, idx)) <= 2
+
+
+def test_working_set_counts_distinct_locations():
+    pts = np.random.default_rng(3).normal(size=(6000, 3))
+    twice = np.repeat(pts, 2, axis=0)
+    a = working_set(pts, max_points=1000, rng=0)
+    b = working_set(twice, max_points=1000, rng=0)
+    # copies stay together, and the budget counts locations: the same locations are kept
+    np.testing.assert_array_equal(b[::2] // 2, a)
+    np.testing.assert_array_equal(b[1::2] // 2, a)
+
+
+# --- dense leaves ---------------------------------------------------------------
+
+
+def test_dense_leaf_coords_cover_only_the_working_set():
+    lf = dense(0)
+    fr, lc = fit_leaf(lf.points)
+    have = np.isfinite(lc.s)
+    assert abs(have.sum() - WORK_POINTS) < 5 * np.sqrt(WORK_POINTS)
+    assert np.isfinite(lc.t[have]).all() and np.isnan(lc.h[~have]).all()
+    assert not lc.inlier[~have].any() and lc.inlier[have].mean() > 0.95
+    # the frame's spacing is the working set's: sqrt(N / M) times the full set's
+    full = fit_leaf(lf.points, max_points=None)[0]
+    assert fr.spacing_m / full.spacing_m == pytest.approx(np.sqrt(len(lf.points) / have.sum()), rel=0.1)
+    assert fr.length_m == pytest.approx(full.length_m, rel=0.01)
+    assert fr.sigma_h_m == pytest.approx(full.sigma_h_m, rel=0.1)
+
+
+def test_dense_leaf_areas_stay_on_the_truth():
+    """Thinning 30 000 points to the working set moves neither estimator off the truth
+    (measured, seeds 0-5: SOM -2.5 to +0.1 %, flattened -2.6 to -0.2 %; seed 2's blade is
+    -2.0 % on its first 3000 points too)."""
+    err = []
+    for seed in (0, 1, 2):
+        lf = dense(seed)
+        som, flat = som_leaf_area(lf.points, rng=seed).area_m2, flattened_area(lf.points, rng=seed).area_m2
+        err.append([som / lf.area_m2 - 1, flat / lf.area_m2 - 1])
+    e = np.array(err)
+    assert np.abs(e).max() < 0.03
+    assert np.abs(e.mean(axis=0)).max() < 0.015
+
+
+def test_som_cost_does_not_grow_with_density():
+    """Generous guard for a loaded CI: 30 000 points cost about what 3000 do (CPU time, same process)."""
+    small, big = dense(0, 3000).points, dense(0).points
+
+    def cpu(p: np.ndarray) -> float:
+        best = np.inf
+        for _ in range(3):
+            t = time.process_time()
+            som_leaf_area(p)
+            best = min(best, time.process_time() - t)
+        return best
+
+    cpu(small)
+    assert cpu(big) < 3.0 * cpu(small) + 0.05
+
+
+# --- spacing_and_slab -----------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("dupes", [False, True])
+def test_spacing_and_slab_equal_the_two_functions(seed, dupes):
+    gen = np.random.default_rng(seed)
+    n = 1500
+    s, t = gen.uniform(0, 0.4, n), gen.uniform(-0.03, 0.03, n)
+    h = gen.normal(0, 0.002, n)
+    h[gen.random(n) < 0.03] += 0.03  # floaters off the slab
+    s[:40] += 1.0  # an isolated patch: few near neighbours of its own
+    if dupes:
+        s, t, h = np.repeat(s, 2), np.repeat(t, 2), np.repeat(h, 2)
+    near = np.abs(h) <= 0.007
+    sp, inl = spacing_and_slab(s, t, h, near, sigma_h=0.002)
+    sp0 = surface_spacing(np.column_stack([s[near], t[near]]))
+    assert sp == sp0
+    np.testing.assert_array_equal(inl, slab_inliers(s, t, h, spacing=sp0, sigma_h=0.002))
