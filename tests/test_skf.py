@@ -307,3 +307,18 @@ def test_short_piece_away_from_the_stem_is_not_a_leaf_but_a_short_leaf_at_the_st
     assert (seg.leaf[n0:n1] == main).mean() > 0.9 and (seg.leaf[n1:n2] == main).mean() > 0.9
     assert (seg.leaf[n2:] == 1 - main).mean() > 0.8
     assert seg.stem[:n0].mean() > 0.9
+
+
+@pytest.mark.parametrize("seed, offset", [(0, 0.02), (1, -0.02), (2, 0.018)])
+def test_the_far_side_of_a_long_slot_stays_with_its_leaf(seed, offset):
+    # an off-centre slot splits the level sets in two chains for ~10 node spacings; SKF follows the
+    # wide side; the second round must not make the narrow side a leaf (both its ends touch the leaf)
+    stem = cylinder([0, 0, 0], UP, 0.011, 0.45, SP, seed)
+    leaf = ribbon(np.array([[0.012, 0, 0.3], [0.55, 0, 0.3]]), [0, 1, 0], 0.09, SP, seed + 1, taper=False)
+    slot = (leaf[:, 0] > 0.1) & (leaf[:, 0] < 0.42) & (np.abs(leaf[:, 1] - offset) < 0.012)
+    leaf = leaf[~slot]
+    p = np.concatenate([stem, leaf])
+    for rounds in (1, 2):
+        seg = _segment(p, rounds=rounds)
+        assert seg.n_leaves == 1
+        assert (seg.leaf[len(stem):] == 0).mean() > 0.95

@@ -10,10 +10,16 @@ and in line, separated by at most the width of the crossing leaf.
 
 * ``X``'s outer end (the end farther from the root along the surface,
   by geodesic distance) and ``Y``'s inner end are at most ``max_gap`` node
-  spacings apart;
+  spacings or ``gap_widths`` leaf half-widths apart, whichever is larger (the
+  gap is a crossing leaf, about as wide as the leaf it cuts, or a hole);
 * the midrib directions at those ends agree within ``max_turn`` degrees and
-  ``Y``'s end lies ahead of ``X``'s end, within ``max_offset`` node spacings
-  of the line ``X``'s midrib is heading along.
+  ``Y``'s end lies ahead of ``X``'s end (no more than one node spacing or one
+  half-width behind it: pieces either side of a hole overlap), within
+  ``max_offset`` node spacings or ``offset_widths`` half-widths of the
+  wider piece (whichever is larger) of the line ``X``'s midrib is heading along.
+
+Widths make the rule independent of the point density: the skeleton's node
+spacing follows the point spacing, a leaf's width does not.
 
 The geodesic condition keeps two leaves that leave one junction in opposite
 directions (both inner ends meet there) from merging: along one leaf the
@@ -23,12 +29,23 @@ geodesic distance from the root grows from base to tip.
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 __all__ = ["merge_fragments"]
 
 logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class _End:
+    """One end of a fragment: position (3,), outward unit direction (3,), half-width (input unit)."""
+
+    point: np.ndarray
+    direction: np.ndarray
+    half_width: float
 
 
 def _end_frame(mid: np.ndarray, at_first: bool, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -40,6 +57,90 @@ def _end_frame(mid: np.ndarray, at_first: bool, k: int) -> tuple[np.ndarray, np.
     return q[0], (t / n if n > 0 else t)
 
 
+def _half_width(p: np.ndarray, mid: np.ndarray, step: float) -> float:
+    """Half-width of a strip of points ``p`` (P, 3) around its midrib polyline ``mid`` (K, 3).
+
+    The 90th percentile of the point distances from the polyline (resampled
+    every ``step``), over 0.9: for points spread evenly across a strip of
+    half-width ``h`` that quantile is ``0.9 h``.
+    """
+    seg = np.diff(mid, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    keep = length > 0
+    if len(p) < 3 or not keep.any():
+        return 0.0
+    n = np.maximum(np.ceil(length[keep] / step).astype(np.int64), 1)
+    t = np.concatenate([np.arange(k) / k for k in n])
+    start = np.repeat(mid[:-1][keep], n, axis=0)
+    dense = np.vstack([start + t[:, None] * np.repeat(seg[keep], n, axis=0), mid[-1:]])
+    d, _ = cKDTree(dense).query(p, workers=-1)
+    return float(np.quantile(d, 0.9) / 0.9)
+
+
+def fragment_ends(
+    points: np.ndarray,
+    leaf: np.ndarray,
+    midribs: list[np.ndarray],
+    geodesic: np.ndarray,
+    *,
+    node_spacing: float,
+    lookback: int = 3,
+    half_widths: np.ndarray | None = None,
+) -> tuple[list[np.ndarray], list[tuple[_End, _End] | None]]:
+    """Orient every midrib inner (root side) end first; measure both ends.
+
+    Returns the oriented midribs and, per leaf index, ``(inner end, outer end)``
+    (directions pointing out of the fragment) or None for an empty or one-node
+    fragment. ``half_widths`` (L,) gives each fragment's half-width; where it
+    is not given (or not positive) it is measured on the points
+    (:func:`_half_width`).
+    """
+    ns = float(node_spacing)
+    n_leaf = len(midribs)
+    ends: list[tuple[_End, _End] | None] = []
+    oriented: list[np.ndarray] = []
+    sel_all = leaf >= 0
+    order = np.argsort(leaf[sel_all], kind="stable")
+    rows = np.flatnonzero(sel_all)[order]
+    starts = np.searchsorted(leaf[rows], np.arange(n_leaf + 1))
+    for i, mid in enumerate(midribs):
+        mid = np.asarray(mid, dtype=np.float64).reshape(-1, 3)
+        mine = rows[starts[i] : starts[i + 1]]
+        if len(mid) < 2 or len(mine) == 0:
+            ends.append(None)
+            oriented.append(mid)
+            continue
+        p = points[mine]
+        g = geodesic[mine]
+        near0 = np.linalg.norm(p - mid[0], axis=1) <= 1.5 * ns
+        near1 = np.linalg.norm(p - mid[-1], axis=1) <= 1.5 * ns
+        g0 = float(np.mean(g[near0])) if near0.any() else np.inf
+        g1 = float(np.mean(g[near1])) if near1.any() else np.inf
+        mid = mid if g0 <= g1 else mid[::-1]
+        oriented.append(mid)
+        h = float(half_widths[i]) if half_widths is not None and half_widths[i] > 0 else _half_width(p, mid, 0.25 * ns)
+        pair = []
+        for first in (True, False):
+            e, t = _end_frame(mid, first, lookback)
+            pair.append(_End(point=e, direction=t, half_width=h))
+        ends.append((pair[0], pair[1]))
+    return oriented, ends
+
+
+def continuation(x_out: _End, y_in: _End) -> dict[str, float]:
+    """Geometry of ``Y`` continuing ``X``: gap, cosine of the turn, distance ahead and across (input unit)."""
+    v = y_in.point - x_out.point
+    tx = x_out.direction
+    ahead = float(v @ tx)
+    return {
+        "gap": float(np.linalg.norm(v)),
+        "cos": float(tx @ -y_in.direction),
+        "ahead": ahead,
+        "lateral": float(np.linalg.norm(v - ahead * tx)),
+        "half_width": max(x_out.half_width, y_in.half_width),
+    }
+
+
 def merge_fragments(
     points: np.ndarray,
     leaf: np.ndarray,
@@ -47,9 +148,12 @@ def merge_fragments(
     geodesic: np.ndarray,
     *,
     node_spacing: float,
+    half_widths: np.ndarray | None = None,
     max_gap: float = 4.0,
+    gap_widths: float = 6.0,
     max_turn: float = 40.0,
     max_offset: float = 1.5,
+    offset_widths: float = 2.5,
     lookback: int = 3,
 ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
     """Join leaf fragments whose midribs continue each other (see the module docstring).
@@ -66,13 +170,22 @@ def merge_fragments(
         Geodesic distance of every point from its root (the skeleton's).
     node_spacing : float
         Skeleton node spacing (input unit); ``max_gap`` and ``max_offset`` are in it.
+    half_widths : (L,) array_like of float, optional
+        Half-width of every fragment (input unit), e.g. the median radius of
+        its skeleton nodes; default: measured on its points around its midrib.
     max_gap : float
-        Largest distance between the joined ends, node spacings.
+        Largest distance between the joined ends, node spacings ...
+    gap_widths : float
+        ... or half-widths of the wider fragment, whichever is larger (the
+        gap is the crossing leaf, about as wide as the leaf it cuts, seen
+        at an angle).
     max_turn : float
         Largest angle between the two midrib directions, degrees.
     max_offset : float
         Largest distance of the second end from the line the first is heading
-        along, node spacings.
+        along, node spacings ...
+    offset_widths : float
+        ... or half-widths of the wider fragment, whichever is larger.
     lookback : int
         Midrib points back from an end that give its direction.
 
@@ -92,50 +205,25 @@ def merge_fragments(
     if n_leaf < 2:
         return lab, [np.asarray(m, dtype=np.float64).reshape(-1, 3) for m in midribs], np.arange(n_leaf)
     ns = float(node_spacing)
-    # orient every midrib inner (root side) end first, by the geodesic distance of the points near each end
-    ends: list[tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None] = []
-    oriented: list[np.ndarray] = []
-    sel_all = lab >= 0
-    order = np.argsort(lab[sel_all], kind="stable")
-    rows = np.flatnonzero(sel_all)[order]
-    starts = np.searchsorted(lab[rows], np.arange(n_leaf + 1))
-    for i, mid in enumerate(midribs):
-        mid = np.asarray(mid, dtype=np.float64).reshape(-1, 3)
-        mine = rows[starts[i] : starts[i + 1]]
-        if len(mid) < 2 or len(mine) == 0:
-            ends.append(None)
-            oriented.append(mid)
-            continue
-        p = points[mine]
-        g = geodesic[mine]
-        near0 = np.linalg.norm(p - mid[0], axis=1) <= 1.5 * ns
-        near1 = np.linalg.norm(p - mid[-1], axis=1) <= 1.5 * ns
-        g0 = float(np.mean(g[near0])) if near0.any() else np.inf
-        g1 = float(np.mean(g[near1])) if near1.any() else np.inf
-        mid = mid if g0 <= g1 else mid[::-1]
-        oriented.append(mid)
-        ends.append((_end_frame(mid, True, lookback), _end_frame(mid, False, lookback)))
+    hw = None if half_widths is None else np.asarray(half_widths, dtype=np.float64).reshape(n_leaf)
+    oriented, ends = fragment_ends(points, lab, midribs, geodesic, node_spacing=ns, lookback=lookback, half_widths=hw)
     cos_turn = np.cos(np.deg2rad(max_turn))
     cands = []
     for x in range(n_leaf):
         end_x = ends[x]
         if end_x is None:
             continue
-        ex, tx = end_x[1]  # outer end of x, heading out
         for y in range(n_leaf):
             end_y = ends[y]
             if y == x or end_y is None:
                 continue
-            ey, ty = end_y[0]  # inner end of y, heading back towards the root
-            v = ey - ex
-            gap = float(np.linalg.norm(v))
-            if gap > max_gap * ns or float(tx @ -ty) < cos_turn:
+            f = continuation(end_x[1], end_y[0])
+            h = f["half_width"]
+            if f["gap"] > max(max_gap * ns, gap_widths * h) or f["cos"] < cos_turn:
                 continue
-            ahead = float(v @ tx)
-            lateral = float(np.linalg.norm(v - ahead * tx))
-            if ahead < -ns or lateral > max_offset * ns:
+            if f["ahead"] < -max(ns, h) or f["lateral"] > max(max_offset * ns, offset_widths * h):
                 continue
-            cands.append((gap / ns + (1.0 - float(tx @ -ty)), x, y))
+            cands.append((f["gap"] / ns + (1.0 - f["cos"]), x, y))
     if not cands:
         return lab, [m[::-1] for m in oriented], np.arange(n_leaf)
     cands.sort()

@@ -1,0 +1,89 @@
+"""Merging leaf fragments: tolerances in node spacings or in leaf half-widths, whichever is larger."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from laiflow.geometry.leafmerge import fragment_ends, merge_fragments
+
+
+def _strip_pair(*, half_width, spacing, gap, lateral=0.0, turn_deg=0.0, length=0.2, seed=0):
+    """Two flat strips along +x (base piece, then tip piece beyond ``gap``), points every ``spacing``.
+
+    Returns points, labels (0 base, 1 tip), midribs (tip first), geodesic distance from the base.
+    """
+    rng = np.random.default_rng(seed)
+    th = np.deg2rad(turn_deg)
+    d1 = np.array([np.cos(th), np.sin(th), 0.0])
+    across0, across1 = np.array([0.0, 1.0, 0.0]), np.array([-np.sin(th), np.cos(th), 0.0])
+    s = np.arange(0.0, length, spacing)
+    u = np.arange(-half_width, half_width + 1e-12, spacing)
+    ss, uu = (g.ravel() for g in np.meshgrid(s, u))
+    a = ss[:, None] * [1.0, 0.0, 0.0] + uu[:, None] * across0
+    start1 = np.array([length + gap, lateral, 0.0])
+    b = start1 + ss[:, None] * d1 + uu[:, None] * across1
+    pts = np.concatenate([a, b]) + rng.normal(0.0, 0.1 * spacing, (len(a) + len(b), 3))
+    geo = np.r_[ss, length + gap + ss]
+    lab = np.r_[np.zeros(len(a)), np.ones(len(b))].astype(np.int64)
+    mid_a = s[::-1, None] * [1.0, 0.0, 0.0]
+    mid_b = start1 + s[::-1, None] * d1
+    return pts, lab, [mid_a, mid_b], geo
+
+
+HW = 0.03  # half-width of the strips, m
+
+
+@pytest.mark.parametrize(
+    "gap_hw, lateral_hw, turn_deg, merged",
+    [
+        (1.0, 0.0, 0.0, True),
+        (4.0, 0.0, 10.0, True),  # a crossing leaf two widths wide: 12 node spacings at ns = hw / 3
+        (5.5, 1.0, 0.0, True),
+        (2.0, 2.0, 15.0, True),  # the pieces either side of a hole: midribs two half-widths apart
+        (8.0, 0.0, 0.0, False),  # too far: more than 6 half-widths
+        (2.0, 3.5, 0.0, False),  # beside, not ahead: a parallel neighbour
+        (2.0, 0.0, 50.0, False),  # turns away
+    ],
+)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_tolerances_follow_the_leaf_width_on_dense_clouds(gap_hw, lateral_hw, turn_deg, merged, seed):
+    ns = HW / 3  # dense cloud: the node spacing is a third of the half-width
+    pts, lab, mids, geo = _strip_pair(half_width=HW, spacing=ns / 4, gap=gap_hw * HW, lateral=lateral_hw * HW,
+                                      turn_deg=turn_deg, seed=seed)
+    out, new_mid, remap = merge_fragments(pts, lab, mids, geo, node_spacing=ns, half_widths=[HW, HW])
+    assert (len(new_mid) == 1) == merged
+    assert (remap[lab] == out).all()
+    # the same with the half-widths measured on the points
+    out2, new_mid2, _ = merge_fragments(pts, lab, mids, geo, node_spacing=ns)
+    assert (len(new_mid2) == 1) == merged
+
+
+def test_without_widths_the_node_spacing_floors_apply():
+    # zero half-width (lines): only max_gap and max_offset, in node spacings, count
+    ns = 0.02
+    for gap_ns, merged in ((3.5, True), (5.0, False)):
+        pts, lab, mids, geo = _strip_pair(half_width=0.0, spacing=0.005, gap=gap_ns * ns)
+        _, new_mid, _ = merge_fragments(pts, lab, mids, geo, node_spacing=ns, half_widths=[0.0, 0.0])
+        assert (len(new_mid) == 1) == merged
+
+
+@pytest.mark.parametrize("hw", [0.01, 0.02, 0.04])
+def test_measured_half_width_of_a_strip(hw):
+    pts, lab, mids, geo = _strip_pair(half_width=hw, spacing=hw / 10, gap=hw, seed=3)
+    _, ends = fragment_ends(pts, lab, mids, geo, node_spacing=hw)
+    for e in ends:
+        assert e is not None
+        assert abs(e[0].half_width - hw) < 0.1 * hw and e[0].half_width == e[1].half_width
+
+
+@settings(max_examples=25, deadline=None)
+@given(scale=st.floats(0.01, 100.0), seed=st.integers(0, 2**16), gap_hw=st.floats(0.5, 9.0))
+def test_merging_is_scale_free(scale, seed, gap_hw):
+    ns = HW / 3
+    pts, lab, mids, geo = _strip_pair(half_width=HW, spacing=ns / 4, gap=gap_hw * HW, seed=seed)
+    ref = merge_fragments(pts, lab, mids, geo, node_spacing=ns)
+    got = merge_fragments(pts * scale, lab, [m * scale for m in mids], geo * scale, node_spacing=ns * scale)
+    assert np.array_equal(ref[0], got[0]) and len(ref[1]) == len(got[1])
+    assert (len(ref[1]) == 1) == (gap_hw <= 6.0 - 0.3) or 5.7 < gap_hw < 6.3  # 6 half-widths, float margin
