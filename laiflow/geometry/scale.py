@@ -6,11 +6,13 @@ import logging
 import math
 
 import numpy as np
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from laiflow.geometry.spacing import as_points, count_own_neighbors, point_spacing, unit_vector
 
-__all__ = ["heights_above_plane", "reconstructed_plant_height", "scale_from_height"]
+__all__ = ["heights_above_plane", "highest_supported_index", "reconstructed_plant_height", "scale_from_height",
+           "soil_height_at_foot"]
 
 logger = logging.getLogger(__name__)
 
@@ -103,8 +105,36 @@ def reconstructed_plant_height(
         if kept.size == 0:
             raise ValueError(f"no point has {min_neighbors} neighbours within {radius:g}; increase radius")
         return float(np.quantile(kept, quantile))
-    # Highest supported point, top down. A neighbour within `radius` of a candidate
-    # is at most `radius` lower, so only the points that high are searched.
+    return float(h[highest_supported_index(pts, h, radius=radius, min_neighbors=min_neighbors)])
+
+
+def highest_supported_index(points: np.ndarray, heights: np.ndarray, *, radius: float, min_neighbors: int = 4) -> int:
+    """Row of the highest point with at least `min_neighbors` other points within `radius`.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float, any length unit
+    heights : (N,) ndarray of float
+        Height of each point above the soil, same unit.
+    radius : float
+        Support radius, same unit.
+    min_neighbors : int
+        Other points needed within `radius`.
+
+    Returns
+    -------
+    int
+        Row index into `points`.
+
+    Raises
+    ------
+    ValueError
+        If no point is supported.
+    """
+    pts = as_points(points, min_points=1)
+    h = np.asarray(heights, dtype=np.float64).reshape(-1)
+    # Top down. A neighbour within `radius` of a candidate is at most `radius` lower,
+    # so only the points that high are searched.
     order = np.argsort(-h, kind="stable")
     neg_h = -h[order]  # ascending
     margin = radius * (1.0 + 1e-9) + 1e-12 * float(np.abs(h).max())
@@ -118,9 +148,100 @@ def reconstructed_plant_height(
         if ok.size:
             if start + ok[0]:
                 logger.debug("plant height: skipped %d unsupported top points", start + ok[0])
-            return float(h[order[start + ok[0]]])
+            return int(order[start + ok[0]])
         start, batch = stop, 2 * batch
     raise ValueError(f"no point has {min_neighbors} neighbours within {radius:g}; increase radius")
+
+
+def soil_height_at_foot(
+    points: np.ndarray,
+    heights: np.ndarray,
+    *,
+    top: int,
+    soil_points: np.ndarray,
+    soil_heights: np.ndarray,
+    normal: np.ndarray,
+    spacing: float,
+    foot_band: float = 0.08,
+    soil_radius: float = 0.1,
+    min_soil_points: int = 10,
+) -> tuple[float, np.ndarray | None]:
+    """Height of the soil, above the fitted plane, at the stem foot of the plant that holds point `top`.
+
+    A plant's height is measured from the soil at its stem foot to its top. Real
+    soil is not flat: a plant standing on a mound 1.5 cm above the mean soil plane
+    would otherwise look 1.5 cm taller, which moves the scale of Eq. 8 by several
+    per cent (and the areas by twice that). The foot is found by walking down
+    the plant from its top: the plant points are thinned to a voxel grid, joined
+    in a neighbourhood graph, and the foot is the low voxel (within
+    ``foot_band * H`` of the lowest plant point, H the top's height) nearest to
+    the top *along the plant* (geodesic distance), so the foot of the plant the
+    top belongs to, not the nearest foot in plan. The soil height there is the
+    median height of the soil points within ``soil_radius * H`` of the foot,
+    measured in the soil plane.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float
+        Plant points (soil and outliers excluded), any length unit.
+    heights : (N,) ndarray of float
+        Their heights above the soil plane, same unit.
+    top : int
+        Row of the plant's top in `points`.
+    soil_points : (M, 3) ndarray of float
+        Points classified as soil.
+    soil_heights : (M,) ndarray of float
+        Their heights above the plane (about zero, with the soil's relief).
+    normal : (3,) ndarray of float
+        The soil plane's normal.
+    spacing : float
+        Measured point spacing of `points`.
+    foot_band, soil_radius : float
+        Fractions of the top's height H: how high above the lowest plant point a
+        foot may start, and the radius in plan of the soil patch read around it.
+    min_soil_points : int
+        Fewer soil points than this around the foot (soil hidden, or no soil in
+        the cloud) give 0: the plane itself.
+
+    Returns
+    -------
+    soil_height : float
+        Soil height at the foot above the plane, units of `points`; 0.0 when it
+        cannot be read (no foot reachable, too little soil around it, or a
+        relief over `soil_radius` * H, which is not soil relief).
+    foot : (3,) ndarray of float or None
+        The foot voxel's centre, or None when no foot was found.
+    """
+    from laiflow.geometry.graph import neighbourhood_graph
+    from laiflow.geometry.voxel import voxel_downsample
+
+    pts = as_points(points, min_points=1)
+    h = np.asarray(heights, dtype=np.float64).reshape(-1)
+    top_h = float(h[top])
+    if not (top_h > 0 and spacing > 0):
+        return 0.0, None
+    # cells of H / 100 (a few thousand per plant) whatever the density: the cost does not grow with it
+    cell = max(2.0 * float(spacing), top_h / 100.0)
+    red = voxel_downsample(pts, voxel_size=cell)
+    vh = np.bincount(red.inverse, weights=h, minlength=len(red.points)) / red.counts
+    graph = neighbourhood_graph(red.points, radius=3.0 * cell, k=10)
+    dist = dijkstra(graph, directed=False, indices=int(red.inverse[top]))
+    low = np.flatnonzero((vh < float(h.min()) + foot_band * top_h) & np.isfinite(dist))
+    if low.size == 0:
+        return 0.0, None
+    foot = red.points[low[np.argmin(dist[low])]]
+    sp = as_points(soil_points)
+    if len(sp) < min_soil_points:
+        return 0.0, foot
+    n = unit_vector(np.asarray(normal, dtype=np.float64).reshape(3))
+    flat = sp - np.outer((sp - foot) @ n, n)  # soil points moved into the plane through the foot
+    near = np.linalg.norm(flat - foot, axis=1) < soil_radius * top_h
+    if int(near.sum()) < min_soil_points:
+        return 0.0, foot
+    level = float(np.median(np.asarray(soil_heights, dtype=np.float64).reshape(-1)[near]))
+    if abs(level) > soil_radius * top_h:
+        return 0.0, foot
+    return level, foot
 
 
 def scale_from_height(h_real_m: float, h_reconstructed: float) -> float:

@@ -28,6 +28,7 @@ class PlantHeight(Stage):
 
     class Params(StageParams):
         height_quantile: float = param(1.0, "quantile of the heights of supported plant points (isolated floaters are ignored first) taken as the tallest plant's top", gt=0.5, le=1.0)
+        from_foot: bool = param(True, "measure the tallest plant from the soil at its own stem foot, as a ruler does (True), or from the fitted soil plane (False)")
 
     params: Params
 
@@ -49,6 +50,8 @@ class PlantHeight(Stage):
             h_rec = float(reconstructed_plant_height(pts, normal=normal, offset=offset, quantile=self.params.height_quantile))
         except ValueError as exc:  # isolated points only: nothing is supported
             raise StageError(self.id, f"no plant height can be measured ({exc}); check the ground stage or the cloud") from None
+        if self.params.from_foot and g is not None and g.found and np.isfinite(h_rec) and h_rec > 0:
+            h_rec -= self._soil_at_foot(data, pts, normal, offset, h_rec)
         if not (np.isfinite(h_rec) and h_rec > 0):
             raise StageError(self.id, f"the {len(idx)} plant points rise {h_rec:.3g} units above the soil, so the plants "
                              "have no height (all points on one plane or line?); check the cloud or pass --up")
@@ -75,3 +78,20 @@ class PlantHeight(Stage):
             )
         data.metrics["reconstructed_height_units"] = h_rec
         return data
+
+    @staticmethod
+    def _soil_at_foot(data: FlowData, pts: np.ndarray, normal: np.ndarray, offset: float, h_top: float) -> float:
+        """Soil height above the plane at the tallest plant's stem foot (0 when it cannot be read)."""
+        from laiflow.cloud import PointClass
+        from laiflow.geometry.scale import heights_above_plane, soil_height_at_foot
+
+        h = heights_above_plane(pts, normal=normal, offset=offset)
+        top = int(np.argmin(np.abs(h - h_top)))
+        soil = data.cloud.points[data.cloud.cls == PointClass.GROUND]
+        level, foot = soil_height_at_foot(
+            pts, h, top=top, soil_points=soil, soil_heights=heights_above_plane(soil, normal=normal, offset=offset),
+            normal=normal, spacing=data.spacing_m / data.scale_m_per_unit)
+        data.metrics["soil_at_foot_units"] = level
+        if foot is not None:
+            data.metrics["tallest_plant_foot"] = [float(c) for c in foot + data.cloud.offset]
+        return level
