@@ -11,9 +11,12 @@ plane. The cut-out seeds and the sheet seeds are ones the former code accepted a
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
@@ -35,9 +38,14 @@ def fit(points: np.ndarray, **kw):
     return fit_ground_plane(points, threshold=3.0 * point_spacing(points), **kw)
 
 
-def leaf_sheet(seed: int, n: int = 4000, *, n_leaves: int = 12, height: float = 1.5) -> np.ndarray:
-    """One distichous plant without soil: a stem (radius 1 cm) and maize blades alternating
-    between azimuths 0 and 180 deg (+- 8 deg), i.e. midribs near the plane y = 0. (n, 3) metres."""
+def leaf_sheet(seed: int) -> np.ndarray:
+    """One distichous plant without soil: a stem (radius 1 cm) and 12 maize blades alternating
+    between azimuths 0 and 180 deg (+- 8 deg), i.e. midribs near the plane y = 0. (4000, 3) metres."""
+    return _leaf_sheet(seed).copy()
+
+
+@lru_cache(maxsize=None)
+def _leaf_sheet(seed: int, n: int = 4000, *, n_leaves: int = 12, height: float = 1.5) -> np.ndarray:
     gen = np.random.default_rng(seed)
     n_stem = n // 6
     h, a = gen.uniform(0.0, height, n_stem), gen.uniform(0.0, 2 * np.pi, n_stem)
@@ -51,7 +59,9 @@ def leaf_sheet(seed: int, n: int = 4000, *, n_leaves: int = 12, height: float = 
             theta_tip_deg=gen.uniform(100, 140), twist_deg=gen.uniform(0, 40), fold_deg=gen.uniform(5, 20),
         )
         parts.append(maize_blade(p, n_points=per, rng=gen, n_u=200, n_v=16).points)
-    return np.vstack(parts)
+    out = np.vstack(parts)
+    out.flags.writeable = False  # shared between tests (cached)
+    return out
 
 
 def soil_square(seed: int, n: int, *, half: float = 0.8, sigma: float = 0.003) -> np.ndarray:
@@ -142,6 +152,25 @@ def test_leaf_sheet_standing_on_soil_finds_the_soil(seed, tilt):
     assert angle_deg(g.normal, up) < 0.5 and g.normal @ up > 0
     assert g.inliers[: len(soil)].mean() > 0.95
     assert g.inliers[len(soil):].mean() < 0.05
+
+
+@settings(max_examples=5, deadline=None)
+@given(
+    rotvec=st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3),
+    log_scale=st.floats(-2.0, 3.0),  # from centimetre-sized units to millimetres
+    seed=st.sampled_from([0, 1, 3]),
+)
+def test_sheet_verdicts_do_not_depend_on_pose_or_units(rotvec, log_scale, seed):
+    """Rejected alone, found on soil: the same under any rotation and any length unit."""
+    rot, k = Rotation.from_rotvec(rotvec), 10.0 ** log_scale
+    plant = leaf_sheet(seed)
+    soil = soil_square(seed, len(plant) // 3)
+    assert not fit(k * rot.apply(plant), rng=seed).found
+    g = fit(k * rot.apply(np.vstack([soil, plant])), rng=seed)
+    assert g.found, g.reason
+    up = rot.apply(Z)
+    assert angle_deg(g.normal, up) < 0.5 and g.normal @ up > 0
+    assert g.inliers[: len(soil)].mean() > 0.95
 
 
 def test_min_alignment_is_the_test_that_rejects_the_leaf_plane():
