@@ -322,3 +322,17 @@ def test_the_far_side_of_a_long_slot_stays_with_its_leaf(seed, offset):
         seg = _segment(p, rounds=rounds)
         assert seg.n_leaves == 1
         assert (seg.leaf[len(stem):] == 0).mean() > 0.95
+
+
+@pytest.mark.parametrize("bend_deg", [30, 60, 80])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_sharply_bent_leaf_stays_one_leaf_in_every_round(bend_deg, seed):
+    # the level sets round the bend, so the tip trajectory reaches the stem and no base piece is left
+    stem = cylinder([0, 0, 0], UP, 0.011, 0.45, SP, seed)
+    b = np.deg2rad(bend_deg)
+    centre = np.array([[0.012, 0, 0.3], [0.25, 0, 0.3], [0.25 + 0.25 * np.cos(b), 0, 0.3 - 0.25 * np.sin(b)]])
+    p = np.concatenate([stem, ribbon(centre, [0, 1, 0], 0.06, SP, seed + 1)])
+    for rounds in (1, 2):
+        seg = _segment(p, rounds=rounds)
+        assert seg.n_leaves == 1
+        assert (seg.leaf[len(stem):] == 0).mean() > 0.95
