@@ -28,6 +28,11 @@ The outline estimators shared by the SOM border fix, the flattened area and
 the traits (:func:`robust_end`, :func:`band_edges`, the margin blur) and the
 slab test (:func:`slab_inliers`) live in :mod:`laiflow.geometry.margins`
 (re-exported here).
+
+Dense leaves: :func:`fit_leaf` measures a leaf on its working set
+(:func:`~laiflow.geometry.margins.working_set`: at most about
+:data:`~laiflow.geometry.margins.WORK_POINTS` distinct locations, a uniform
+random thinning), so a leaf of 50 000 points costs what one of 3000 does.
 """
 
 from __future__ import annotations
@@ -123,7 +128,9 @@ class LeafCoords:
     """Per-point leaf coordinates (metres): ``s`` along, ``t`` across along the surface,
     ``h`` off the surface, and ``inlier``: on the local slab and not isolated in
     ``(s, t)``, see :func:`slab_inliers` (floaters that land on the slab off the
-    margin fail; so do the last few points of a very sparse pointed tip)."""
+    margin fail; so do the last few points of a very sparse pointed tip). From
+    :func:`fit_leaf`, points left out of a dense leaf's working set have NaN
+    ``s, t, h`` and are not inliers."""
 
     s: np.ndarray
     t: np.ndarray

@@ -359,7 +359,7 @@ class MarginBlur:
 
 
 def margin_blur(s: np.ndarray, t: np.ndarray, s_bands: np.ndarray, left: np.ndarray, right: np.ndarray, *,
-                spacing: float, iterations: int = 4) -> MarginBlur:
+                spacing: float, iterations: int = 10) -> MarginBlur:
     """Measure the offset of provisional margins from the true ones, by conservation of mass.
 
     Depth noise along oblique rays spreads a blade's points past its margins,

@@ -55,12 +55,19 @@ defaults.) The shrinkage is the boundary: the leaf-frame init alone removes
 folding but leaves the lattice half a cell inside the outline; the border fix
 removes it; putting the lattice on the mid-surface removes the roughness of
 the noise (+3 % on the maize blade) and, with columns re-spread so one runs
-on the crease, the chord cut of V folds (-1.8 %). Speed (CPU time, 2-core box
-under load, cached exp1-6 leaves): median 25 / 57 / 90 ms for 1000 / 3000 /
-5000 points, of which the leaf frame fit is 15 / 33 / 51 ms and the outline
-about 11 ms at 3000; the 10 ms target is not met. The frame and the outline
-are fitted once per leaf and shared (``fit=``, :class:`~laiflow.geometry.flatten.LeafFit`):
-given them, :func:`~laiflow.geometry.traits.leaf_traits` adds 3 / 8 / 11 ms.
+on the crease, the chord cut of V folds (-1.8 %). The frame and the outline
+are fitted once per leaf and shared (``fit=``, :class:`~laiflow.geometry.flatten.LeafFit`).
+
+Speed: a dense leaf is measured on its working set
+(:func:`~laiflow.geometry.leafframe.fit_leaf`: above
+:data:`~laiflow.geometry.margins.WORK_POINTS` = 3200 distinct locations, a
+uniform random thinning, :func:`~laiflow.geometry.margins.working_set`), so
+the cost stops growing with density. CPU time per leaf on a loaded 2-core
+box, truth-labelled exp1-6 x seeds 0-2 leaves (420 per density), median:
+55 -> 35 ms at density 1 (median leaf 1800 points), 195 -> 57 ms at density
+5.3 (1 M-point scenes, median leaf 9600 points). Half of it is the leaf frame
+(spacing, slab test, profile), a fifth the outline (its Delaunay alone 10 %),
+a tenth the SOM epochs; the 10 ms target is not met at the working-set size.
 
 Realistic leaves (``laiflow.synth.make_scene`` exp1-exp6 x seeds 0-4, 714
 leaves with their true labels; MVS depth noise along the rays, holes,
@@ -74,6 +81,16 @@ wavy margins (-7 % without noise), now local
 terms, fitted to noise on narrow blades (+50 %), are now shrunk hard toward
 the V fold. Median |error| / mean signed / p90: 9.0 / +11.7 / 19 % before,
 3.2 / +3.1 / 10.6 % after (flattened: 2.8 / +1.5 / 9.4 %).
+
+Sparse and dense leaves (the working set): the margin blur is taken as blur
+from half a spacing (the cut at one spacing zeroed real blur on sparse or
+thinned leaves and left their outlines a blur outside the margin), and its
+window may widen ten times instead of four (a window stopped early fell
+back to the much cruder middle-plateau estimate, ±10 % on some leaves).
+exp1-6 x seeds 0-2 truth leaves, median |error| / mean / p90: density 1
+3.2 / +3.0 / 10.1 % -> 2.3 / +2.1 / 9.7 %, density 5.3 2.0 / +1.4 / 6.7 %
+-> 1.7 / +0.8 / 5.6 %. Leaves under 500 points (narrow top leaves, ~10
+spacings across) stay about +10 %: their blur is a fifth of the half width.
 """
 
 from __future__ import annotations
