@@ -11,6 +11,7 @@ plane. The cut-out seeds and the sheet seeds are ones the former code accepted a
 from __future__ import annotations
 
 import math
+import re
 from functools import lru_cache
 
 import numpy as np
@@ -198,7 +199,8 @@ def test_alignment_of_a_noisy_plane_is_one(noise_spacings, seed):
     pts = np.c_[uv, gen.normal(0.0, noise_spacings * step, len(uv))]
     rot = Rotation.from_rotvec(gen.normal(size=3))
     moved = rot.apply(pts)
-    a = _surface_alignment(moved, cKDTree(moved), np.ones(len(moved), bool), rot.apply(Z), gen)
+    at = moved[gen.choice(len(moved), 1000, replace=False)]
+    a = _surface_alignment(moved, cKDTree(moved), at, rot.apply(Z))
     assert a > 0.97, a
 
 
@@ -210,8 +212,22 @@ def test_alignment_across_parallel_sheets_is_zero(seed):
     sheets = [np.c_[_grid(60, 0.005), np.full(3600, 0.05 * i)] for i in range(6)]
     pts = np.vstack(sheets) + np.c_[np.zeros((21600, 2)), gen.normal(0.0, 0.0005, 21600)]
     near = np.abs(pts[:, 0]) < 0.02
-    a = _surface_alignment(pts, cKDTree(pts), near, np.array([1.0, 0.0, 0.0]), gen)
+    tree = cKDTree(pts)
+    a = _surface_alignment(pts, tree, pts[near], np.array([1.0, 0.0, 0.0]))
     assert a < 0.05, a
     # and the horizontal plane through the lowest sheet aligns fully
-    b = _surface_alignment(pts, cKDTree(pts), pts[:, 2] < 0.01, Z, gen)
+    b = _surface_alignment(pts, tree, pts[pts[:, 2] < 0.01], Z)
     assert b > 0.99, b
+
+
+@pytest.mark.parametrize("copies", [2, 10])
+def test_duplicated_points_do_not_hide_the_soil(copies):
+    """Every point stored `copies` times (a merged export): patches of duplicates are degenerate,
+    so the alignment is measured on the distinct points; the verdicts do not change."""
+    plant = leaf_sheet(0)
+    soil = soil_square(0, len(plant) // 3)
+    g = fit(np.repeat(np.vstack([soil, plant]), copies, axis=0), rng=0)
+    assert g.found, g.reason
+    assert angle_deg(g.normal, Z) < 0.5 and g.normal[2] > 0
+    assert float(re.search(r"alignment ([0-9.]+)", g.reason).group(1)) > 0.95  # 0.69 at 10 copies undeduplicated
+    assert not fit(np.repeat(plant, copies, axis=0), rng=0).found

@@ -25,6 +25,7 @@ _SLAB = 0.05  # share of the sample, lowest along a direction, that extreme trip
 _PER_DIRECTION = 16  # extreme triples per candidate direction
 _BASE_PERCENTILE = 1.0  # fallback base plane: this percentile of heights along up
 _STABLE = 0.95  # median |cos| between neighbouring local normals at which their scale is accepted
+_ALIGN_POINTS = 1000  # band points the surface alignment is measured on
 
 
 @dataclass(frozen=True, eq=False)
@@ -214,36 +215,34 @@ def _extent_and_fill(points: np.ndarray, inliers: np.ndarray, normal: np.ndarray
     return extent, occupied / float(np.prod(shape))
 
 
-def _local_normals(points: np.ndarray, tree: cKDTree, idx: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals (M, 3) of the `k`-nearest-neighbour patches of ``points[idx]``, and the neighbours (M, k)."""
-    _, nbr = tree.query(points[idx], k=k, workers=-1)
-    q = points[nbr.reshape(len(idx), k)]
+def _local_normals(surface: np.ndarray, tree: cKDTree, at: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals (M, 3) of the `k`-nearest-neighbour patches of `surface` around `at` (M, 3),
+    and the neighbours' rows (M, k)."""
+    _, nbr = tree.query(at, k=k, workers=-1)
+    nbr = nbr.reshape(len(at), k)
+    q = surface[nbr]
     q = q - q.mean(axis=1, keepdims=True)
-    return np.linalg.eigh(np.einsum("mki,mkj->mij", q, q))[1][:, :, 0], nbr.reshape(len(idx), k)
+    return np.linalg.eigh(np.einsum("mki,mkj->mij", q, q))[1][:, :, 0], nbr
 
 
-def _surface_alignment(points: np.ndarray, tree: cKDTree, near: np.ndarray, normal: np.ndarray,
-                       gen: np.random.Generator, count: int = 1000) -> float:
-    """Whether the band's points lie on a surface *in* the plane (soil) or on surfaces crossing it (leaves).
+def _surface_alignment(surface: np.ndarray, tree: cKDTree, at: np.ndarray, normal: np.ndarray) -> float:
+    """Whether points lie on a surface *in* the plane (soil) or on surfaces crossing it (leaves).
 
-    Median |cos| between `normal` and the local surface normals of at most
-    `count` random band points. A local normal is the smallest principal
-    axis of the point's k nearest neighbours among all `points`, at the
-    smallest k in 16, 32, ..., 256 whose normals are stable (median |cos|
-    >= 0.95 between a point's normal and that of its (k/2)-th neighbour):
-    k = 16 on clean surfaces (a patch a few spacings wide, narrower than a
-    leaf), more where noise is thicker than the spacing.
+    Median |cos| between `normal` and the local surface normals at `at`
+    ((M, 3), the band's points). A local normal is the smallest principal
+    axis of the k nearest of the distinct points `surface` (`tree` is built
+    on them), at the smallest k in 16, 32, ..., 256 whose normals are stable
+    (median |cos| >= 0.95 between a point's normal and that of its (k/2)-th
+    neighbour): k = 16 on clean surfaces (a patch a few spacings wide,
+    narrower than a leaf), more where noise is thicker than the spacing.
     """
-    idx = np.flatnonzero(near)
-    if len(idx) > count:
-        idx = gen.choice(idx, count, replace=False)
-    if len(idx) == 0 or len(points) < 4:
+    if len(at) == 0 or len(surface) < 4:
         return 0.0
     for k in (16, 32, 64, 128, 256):
-        k = min(k, len(points))
-        v, nbr = _local_normals(points, tree, idx, k)
-        w, _ = _local_normals(points, tree, nbr[:, k // 2], k)
-        if np.median(np.abs(np.einsum("ij,ij->i", v, w))) >= _STABLE or k == len(points):
+        k = min(k, len(surface))
+        v, nbr = _local_normals(surface, tree, at, k)
+        w, _ = _local_normals(surface, tree, surface[nbr[:, k // 2]], k)
+        if np.median(np.abs(np.einsum("ij,ij->i", v, w))) >= _STABLE or k == len(surface):
             break
     return float(np.median(np.abs(v @ normal)))
 
@@ -292,7 +291,7 @@ def _evaluate(ev: np.ndarray, planes: list[tuple[np.ndarray, float]], threshold:
     min_fill, min_extent, max_below, min_prominence, min_alignment = limits
     best = None
     failures: list[tuple[int, str]] = []
-    ev_tree: cKDTree | None = None
+    surf: tuple[np.ndarray, cKDTree] | None = None  # the distinct points of ev and their tree, built once
     for n, d in planes:
         n, d = _refine(ev, n, d, threshold, up, cos_max, 3)
         n_, d_, s_, n_in, below = _score(ev, n[None], np.array([d]), threshold, up)
@@ -319,8 +318,14 @@ def _evaluate(ev: np.ndarray, planes: list[tuple[np.ndarray, float]], threshold:
         if below_frac > max_below:
             problems.append(f"{below_frac:.1%} below > {max_below:.0%}")
         if not problems:  # the costlier test last, on planes that pass the others
-            ev_tree = cKDTree(ev) if ev_tree is None else ev_tree
-            align = _surface_alignment(ev, ev_tree, near, n, gen)
+            at = np.flatnonzero(near)
+            at = gen.choice(at, _ALIGN_POINTS, replace=False) if len(at) > _ALIGN_POINTS else at
+            if surf is None:
+                surf = (ev, cKDTree(ev))
+                if (surf[1].query(ev[at], k=2, workers=-1)[0][:, 1] == 0).any():
+                    uniq = np.unique(ev, axis=0)  # duplicates make degenerate (and falsely stable) patches
+                    surf = (uniq, cKDTree(uniq))
+            align = _surface_alignment(*surf, ev[at], n)
             facts += f", alignment {align:.2f}"
             if align < min_alignment:
                 problems.append(f"alignment {align:.2f} < {min_alignment:g}: surfaces cross the plane (leaves), "
