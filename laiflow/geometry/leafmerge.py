@@ -13,8 +13,9 @@ and in line, separated by at most the width of the crossing leaf.
   spacings or ``gap_widths`` leaf half-widths apart, whichever is larger (the
   gap is a crossing leaf, about as wide as the leaf it cuts, or a hole);
 * the midrib directions at those ends agree within ``max_turn`` degrees and
-  ``Y``'s end lies ahead of ``X``'s end (no more than one node spacing or one
-  half-width behind it: pieces either side of a hole overlap), within
+  ``Y``'s end lies ahead of ``X``'s end (no more than one node spacing or
+  ``overlap_widths`` half-widths behind it: pieces either side of a hole, or
+  cut where a crossing leaf swallowed a few nodes, overlap), within
   ``max_offset`` node spacings or ``offset_widths`` half-widths of the
   wider piece (whichever is larger) of the line ``X``'s midrib is heading along.
 
@@ -154,6 +155,7 @@ def merge_fragments(
     max_turn: float = 40.0,
     max_offset: float = 1.5,
     offset_widths: float = 2.5,
+    overlap_widths: float = 2.0,
     lookback: int = 3,
 ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
     """Join leaf fragments whose midribs continue each other (see the module docstring).
@@ -186,6 +188,10 @@ def merge_fragments(
         along, node spacings ...
     offset_widths : float
         ... or half-widths of the wider fragment, whichever is larger.
+    overlap_widths : float
+        How far ``Y``'s end may lie behind ``X``'s (pieces either side of a
+        hole overlap), half-widths of the wider fragment (at least one node
+        spacing).
     lookback : int
         Midrib points back from an end that give its direction.
 
@@ -221,7 +227,7 @@ def merge_fragments(
             h = f["half_width"]
             if f["gap"] > max(max_gap * ns, gap_widths * h) or f["cos"] < cos_turn:
                 continue
-            if f["ahead"] < -max(ns, h) or f["lateral"] > max(max_offset * ns, offset_widths * h):
+            if f["ahead"] < -max(ns, overlap_widths * h) or f["lateral"] > max(max_offset * ns, offset_widths * h):
                 continue
             cands.append((f["gap"] / ns + (1.0 - f["cos"]), x, y))
     if not cands:
