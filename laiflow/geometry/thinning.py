@@ -23,11 +23,15 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from laiflow.geometry.spacing import as_points
-from laiflow.geometry.voxel import voxel_downsample, voxel_index
+from laiflow.geometry.voxel import voxel_index
 
-__all__ = ["Thinning", "nearest_kept", "thin_to_budget", "workers_for"]
+__all__ = ["WORK_POINTS", "Thinning", "nearest_kept", "thin_to_budget", "workers_for"]
 
 logger = logging.getLogger(__name__)
+
+#: Default point budget of the stages that work on a thinned cloud (skeleton per
+#: cluster, plant graph per scene).
+WORK_POINTS = 150_000
 
 #: Below this many queries a KD-tree query is faster on one thread than on all.
 _PARALLEL_FROM = 20000
@@ -89,8 +93,8 @@ def thin_to_budget(points: np.ndarray, *, max_points: int | None, spacing: float
     Notes
     -----
     Deterministic and invariant to translations and to the order of the rows
-    (up to ties): the grid starts at the points' minimum corner, each voxel
-    keeps the point nearest its centroid (ties: the lower row). The edge is
+    (up to rounding): the grid starts at the points' minimum corner, each voxel
+    keeps the point nearest its centre (ties: the lower row). The edge is
     grown by the square root of the excess (surfaces fill voxels in proportion
     to their area) until the budget holds; it never shrinks below ``spacing``.
     """
@@ -105,14 +109,24 @@ def thin_to_budget(points: np.ndarray, *, max_points: int | None, spacing: float
         raise ValueError(f"spacing must be positive, got {spacing}; measure it first (median NN distance)")
     size = float(spacing) * max(1.0, np.sqrt(n / max_points))
     count = _occupied(pts, size)
+    slope = -2.0  # d log(count) / d log(size) of a surface; refined from the last two grids
     for _ in range(30):
         if count <= max_points:
             break
-        size *= max(1.02, float(np.sqrt(count / max_points)) * 1.01)
-        count = _occupied(pts, size)
-    red = voxel_downsample(pts, voxel_size=size, representative="nearest")
-    keep = np.sort(red.representative)
-    nearest = nearest_kept(pts, keep, order=np.argsort(red.inverse, kind="stable"))
+        grow = max(1.02, (0.99 * max_points / count) ** (1.0 / slope))
+        new_count = _occupied(pts, size * grow)
+        if new_count < count:
+            slope = float(np.clip(np.log(new_count / count) / np.log(grow), -3.0, -0.5))
+        size, count = size * grow, new_count
+    inverse, m = voxel_index(pts, voxel_size=size)
+    # the point nearest its voxel's centre (a near-regular sample; unlike the nearest to
+    # the centroid, no exact ties in two-point voxels for rounding to break either way)
+    frac = (pts - pts.min(axis=0)) / size
+    d2 = ((frac - np.floor(frac) - 0.5) ** 2).sum(axis=1)
+    order = np.lexsort((np.arange(n), d2, inverse))
+    first = np.r_[True, inverse[order][1:] != inverse[order][:-1]]
+    keep = np.sort(order[first]).astype(np.int64)
+    nearest = nearest_kept(pts, keep, order=order)
     logger.debug("thinned %d -> %d points (voxel %.4g = %.2f spacings)", n, len(keep), size, size / spacing)
     return Thinning(keep=keep, nearest=nearest, voxel_size=size)
 

@@ -7,7 +7,8 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Plant
-from laiflow.stages.base import Stage, StageParams
+from laiflow.geometry.thinning import WORK_POINTS
+from laiflow.stages.base import Stage, StageParams, param
 from laiflow.stages.segment import find_scene_stems
 
 
@@ -15,13 +16,15 @@ class Stems(Stage):
     """Stem bases on the soil; each leaf goes whole to the plant its base connects to."""
 
     name = "plants.stems"
-    version = "1.0"
+    version = "1.1"
     summary = "stem bases on the soil; every leaf assigned whole to the plant its attachment connects to"
     requires = ("cloud", "scale", "leaves")
     provides = ("plants",)
 
     class Params(StageParams):
-        pass
+        max_points: int | None = param(WORK_POINTS, "point budget of the plant graph: more leaf and stem points are thinned to one per voxel (the smallest voxel within the budget), every point taking its nearest kept point's plant; null uses every point", ge=1000)
+
+    params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.stems import assign_plants
@@ -31,7 +34,11 @@ class Stems(Stage):
         if not stems:
             ctx.warn("no stem base found; every leaf is given to one plant", code="no_stems")
         rows = np.flatnonzero((cloud.cls == PointClass.LEAF) | (cloud.cls == PointClass.STEM))
-        plant = assign_plants(data.metric(rows), cloud.leaf_id[rows], stems, spacing=data.spacing_m) if stems and len(rows) else np.zeros(len(rows), dtype=np.int32)
+        if stems and len(rows):
+            plant = assign_plants(data.metric(rows), cloud.leaf_id[rows], stems, spacing=data.spacing_m,
+                                  max_points=self.params.max_points)
+        else:
+            plant = np.zeros(len(rows), dtype=np.int32)
         cloud.plant_id[rows] = plant
         data.plants = {}
         if stems:
