@@ -54,7 +54,7 @@ class LevelSetSkeleton(Stage):
     """Geodesic level-set skeleton per cluster: endpoint, intersection and standard nodes."""
 
     name = "skeleton.level_set"
-    version = "1.0"
+    version = "1.1"
     summary = "3D skeleton per cluster from geodesic level sets rooted at the stem base; tips reach the leaf tips"
     requires = ("cloud", "scale", "clusters")
     provides = ("skeleton",)
@@ -62,6 +62,8 @@ class LevelSetSkeleton(Stage):
     class Params(StageParams):
         bin_width_spacing: float | None = param(None, "geodesic level-set width in multiples of the measured point spacing (default: the geometry function's, 4)", unit="spacing", gt=0)
         graph_radius_spacing: float | None = param(None, "longest neighbourhood-graph edge in multiples of the measured point spacing (default: the geometry function's)", unit="spacing", gt=0)
+        # 150_000 is laiflow.geometry.thinning.WORK_POINTS (tests check they agree)
+        max_points: int | None = param(150_000, "point budget per cluster: a larger cluster is skeletonised on one point per voxel (the smallest voxel within the budget), every point taking its nearest kept point's node; null uses every point", ge=1000)
 
     params: Params
 
@@ -79,7 +81,8 @@ class LevelSetSkeleton(Stage):
             mine = [stems[i] for i in stems_in_cluster(pts, stems, spacing=spacing)]
             roots = np.array([s.foot for s in mine]) if mine else None
             extra: dict[str, Any] = {} if self.params.graph_radius_spacing is None else {"graph_radius": self.params.graph_radius_spacing}
-            sk = build_skeleton(pts, up=up, offset=offset, spacing=spacing, bin_width=bw, roots=roots, **extra)
+            sk = build_skeleton(pts, up=up, offset=offset, spacing=spacing, bin_width=bw, roots=roots,
+                                max_points=self.params.max_points, **extra)
             data.skeletons[c] = (rows, sk)
         return data
 
