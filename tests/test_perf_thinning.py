@@ -190,3 +190,21 @@ def test_stage_budgets_are_the_shared_default():
 
     assert LevelSetSkeleton.Params().max_points == WORK_POINTS
     assert Stems.Params().max_points == WORK_POINTS
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(0, 400), n_leaves=st.integers(1, 12), n_plants=st.integers(1, 5))
+def test_leaf_owners_is_the_per_leaf_majority(seed, n, n_leaves, n_plants):
+    from laiflow.stages.plants import leaf_owners
+
+    rng = np.random.default_rng(seed)
+    leaf = rng.integers(-1, n_leaves, n)
+    plant = rng.integers(-1, n_plants, n)
+    got = leaf_owners(leaf, plant)
+    for lf in range(n_leaves):
+        sel = plant[leaf == lf]
+        sel = sel[sel >= 0]
+        if len(sel):
+            assert got[lf] == int(np.bincount(sel).argmax())  # argmax: ties to the lower plant
+        else:
+            assert lf not in got

@@ -12,6 +12,30 @@ from laiflow.stages.base import Stage, StageParams, param
 from laiflow.stages.segment import find_scene_stems
 
 
+def leaf_owners(leaf_id: np.ndarray, plant_id: np.ndarray) -> dict[int, int]:
+    """Most common plant of each leaf's rows (ties: the lower plant id), in one pass.
+
+    Parameters
+    ----------
+    leaf_id, plant_id : (N,) ndarray of int
+        Per-row labels, -1 for none; rows with either label -1 do not vote.
+
+    Returns
+    -------
+    dict of int to int
+        Leaf id to plant id, for every leaf with at least one voting row.
+    """
+    both = np.flatnonzero((leaf_id >= 0) & (plant_id >= 0))
+    if not len(both):
+        return {}
+    n_pl = int(plant_id[both].max()) + 1
+    pairs, votes = np.unique(leaf_id[both].astype(np.int64) * n_pl + plant_id[both], return_counts=True)
+    leaf, plant = pairs // n_pl, pairs % n_pl
+    best = np.lexsort((plant, -votes, leaf))
+    first = best[np.r_[True, leaf[best][1:] != leaf[best][:-1]]]
+    return dict(zip(leaf[first].tolist(), plant[first].tolist()))
+
+
 class Stems(Stage):
     """Stem bases on the soil; each leaf goes whole to the plant its base connects to."""
 
@@ -47,9 +71,9 @@ class Stems(Stage):
         elif len(rows):
             pts = data.metric(rows)
             data.plants[0] = Plant(id=0, base_m=pts[np.argmin(data.heights_m(rows))])
+        owner = leaf_owners(cloud.leaf_id, cloud.plant_id)
         for leaf in data.leaves.values():
-            sel = cloud.plant_id[cloud.leaf_id == leaf.id]
-            leaf.plant_id = int(np.bincount(sel[sel >= 0]).argmax()) if (sel >= 0).any() else -1
+            leaf.plant_id = int(owner.get(leaf.id, -1))
         # Plants that received nothing are not plants (a stem-like clutter column).
         used = {l.plant_id for l in data.leaves.values()}
         data.plants = {k: v for k, v in data.plants.items() if k in used or not data.leaves}
