@@ -282,14 +282,15 @@ def _candidates(sample: np.ndarray, count: int, threshold: float, up: np.ndarray
 
 
 def _evaluate(ev: np.ndarray, planes: list[tuple[np.ndarray, float]], threshold: float, up: np.ndarray | None,
-              cos_max: float, limits: tuple[float, ...], gen: np.random.Generator, n_all: int):
+              cos_max: float, limits: tuple[float, ...], gen: np.random.Generator,
+              n_all: int) -> tuple[tuple[int, np.ndarray, float, str] | None, list[tuple[int, str]]]:
     """Refine each plane on `ev` and apply the soil tests of :func:`fit_ground_plane`.
 
     Returns the best passing ``(score, normal, offset, facts)`` or None, and
     ``(score, problems)`` of each failing plane.
     """
     min_fill, min_extent, max_below, min_prominence, min_alignment = limits
-    best = None
+    best: tuple[int, np.ndarray, float, str] | None = None
     failures: list[tuple[int, str]] = []
     surf: tuple[np.ndarray, cKDTree] | None = None  # the distinct points of ev and their tree, built once
     for n, d in planes:
@@ -377,7 +378,10 @@ def fit_ground_plane(
     when smaller), where the best-scoring one that looks like soil is kept;
     that plane gets a last least-squares refinement on the whole cloud, and
     `inliers` are counted on the whole cloud. The tests are ratios, so
-    testing on a sample changes them only by sampling noise.
+    testing on a sample changes them only by sampling noise. When no plane
+    passes, a second round of hypotheses is drawn from the sample without the
+    rejected planes' slabs (a plant's leaf plane can outscore soil holding a
+    few percent of the points and crowd it out of the first round).
     The tests below use a slab around the plane of half-thickness the
     threshold, widened up to 3 thresholds when the soil is rougher than the
     threshold (2.5 robust standard deviations of the nearby distances):
