@@ -422,12 +422,12 @@ def fit_leaf(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots: i
     fr, lc = _fit_work(pts, midrib, k, iterations, gen)
     if len(work) == len(allpts):
         return fr, lc
-    full = [np.full(len(allpts), np.nan) for _ in range(3)]
+    s, t, h = (np.full(len(allpts), np.nan) for _ in range(3))
     inl = np.zeros(len(allpts), bool)
-    for a, b in zip(full + [inl], (lc.s, lc.t, lc.h, lc.inlier)):
+    for a, b in zip((s, t, h, inl), (lc.s, lc.t, lc.h, lc.inlier)):
         a[work] = b
     logger.debug("leaf frame on %d of %d points", len(work), len(allpts))
-    return fr, LeafCoords(*full, inl)
+    return fr, LeafCoords(s, t, h, inl)
 
 
 def _fit_work(pts: np.ndarray, midrib: np.ndarray | None, k: int, iterations: int,
