@@ -21,7 +21,8 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from laiflow.geometry.ground import _surface_alignment, fit_ground_plane
+from laiflow.geometry.ground import fit_ground_plane
+from laiflow.geometry.soiltests import surface_alignment
 from laiflow.geometry.spacing import point_spacing
 from laiflow.synth import make_scene
 from laiflow.synth.leaf import LeafParams
@@ -200,7 +201,7 @@ def test_alignment_of_a_noisy_plane_is_one(noise_spacings, seed):
     rot = Rotation.from_rotvec(gen.normal(size=3))
     moved = rot.apply(pts)
     at = moved[gen.choice(len(moved), 1000, replace=False)]
-    a = _surface_alignment(moved, cKDTree(moved), at, rot.apply(Z))
+    a = surface_alignment(moved, cKDTree(moved), at, rot.apply(Z))
     assert a > 0.97, a
 
 
@@ -213,10 +214,10 @@ def test_alignment_across_parallel_sheets_is_zero(seed):
     pts = np.vstack(sheets) + np.c_[np.zeros((21600, 2)), gen.normal(0.0, 0.0005, 21600)]
     near = np.abs(pts[:, 0]) < 0.02
     tree = cKDTree(pts)
-    a = _surface_alignment(pts, tree, pts[near], np.array([1.0, 0.0, 0.0]))
+    a = surface_alignment(pts, tree, pts[near], np.array([1.0, 0.0, 0.0]))
     assert a < 0.05, a
     # and the horizontal plane through the lowest sheet aligns fully
-    b = _surface_alignment(pts, tree, pts[pts[:, 2] < 0.01], Z)
+    b = surface_alignment(pts, tree, pts[pts[:, 2] < 0.01], Z)
     assert b > 0.99, b
 
 

@@ -7,9 +7,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError, cKDTree
+from scipy.spatial import cKDTree
 
-from laiflow.geometry.projected import plane_basis
+from laiflow.geometry.ransac import plane_hypotheses, refine_plane, score_planes
+from laiflow.geometry.soiltests import extent_and_fill, soil_band, surface_alignment
 from laiflow.geometry.spacing import as_points, unit_vector
 
 __all__ = ["GroundFit", "fit_ground_plane"]
@@ -21,10 +22,7 @@ _SAMPLE = 20000  # points hypotheses are scored on
 _TOP = 16  # best hypotheses refined on the sample (local optimisation)
 _FINAL = 6  # distinct planes evaluated on the evaluation sample
 _EVAL = 200_000  # points the distinct planes are refined and tested on; the winner is refined on all
-_SLAB = 0.05  # share of the sample, lowest along a direction, that extreme triples come from
-_PER_DIRECTION = 16  # extreme triples per candidate direction
 _BASE_PERCENTILE = 1.0  # fallback base plane: this percentile of heights along up
-_STABLE = 0.95  # median |cos| between neighbouring local normals at which their scale is accepted
 _ALIGN_POINTS = 1000  # band points the surface alignment is measured on
 
 
@@ -54,203 +52,10 @@ class GroundFit:
     reason: str
 
 
-def _extreme_directions(sample: np.ndarray, up: np.ndarray | None, cos_max: float, count: int,
-                        gen: np.random.Generator) -> np.ndarray:
-    """Candidate "up" directions: inward normals of large faces of the convex hull.
-
-    The soil lies at an extremity of the cloud with everything on one side,
-    so its normal is close to the inward normal of a large hull face. Faces
-    are drawn with probability proportional to their area.
-    """
-    try:
-        hull = ConvexHull(sample)
-    except QhullError:
-        return np.zeros((0, 3)) if up is None else up[None]
-    inward = -hull.equations[:, :3]
-    if up is not None:
-        keep = inward @ up >= cos_max
-        inward = inward[keep]
-        area = _facet_areas(sample, hull.simplices[keep])
-        if len(inward) == 0:
-            return up[None]
-    else:
-        area = _facet_areas(sample, hull.simplices)
-    if not area.sum() > 0:
-        return np.zeros((0, 3)) if up is None else up[None]
-    pick = gen.choice(len(inward), size=count, p=area / area.sum())
-    dirs = inward[pick]
-    return dirs if up is None else np.vstack([up, dirs])
-
-
-def _facet_areas(points: np.ndarray, simplices: np.ndarray) -> np.ndarray:
-    a, b, c = points[simplices[:, 0]], points[simplices[:, 1]], points[simplices[:, 2]]
-    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-
-
-def _normals_of(sample: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals (M, 3) of the planes through point triples, and a point on each."""
-    p0, p1, p2 = sample[tri[:, 0]], sample[tri[:, 1]], sample[tri[:, 2]]
-    normals = np.cross(p1 - p0, p2 - p0)
-    norm = np.linalg.norm(normals, axis=1)
-    scale = np.maximum(np.linalg.norm(p1 - p0, axis=1) * np.linalg.norm(p2 - p0, axis=1), 1e-300)
-    ok = norm > 1e-6 * scale
-    return normals[ok] / norm[ok, None], p0[ok]
-
-
-def _hypotheses(sample: np.ndarray, count: int, up: np.ndarray | None, cos_max: float,
-                gen: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Plane normals (M, 3) and a point on each (M, 3) from random triples.
-
-    Three kinds of triples share `count`: global (three random points),
-    local (a random point and two of its nearest neighbours, ~1 % of the
-    sample) and extreme (three of the lowest `_SLAB` of the points along a
-    candidate up direction from :func:`_extreme_directions`). The last two
-    keep hitting the soil likely when it holds only a few percent of the points.
-    """
-    s = len(sample)
-    n_extreme = (2 * count) // 5
-    n_local = (count - n_extreme) // 2
-    n_global = count - n_extreme - n_local
-    parts = [gen.integers(0, s, size=(n_global, 3))]
-    if n_local:
-        k = int(min(s - 1, max(16, s // 100)))
-        seeds = gen.integers(0, s, size=n_local)
-        _, nbr = cKDTree(sample).query(sample[seeds], k=k + 1, workers=-1)
-        pick = gen.integers(1, k + 1, size=(n_local, 2))
-        parts.append(np.c_[seeds, np.take_along_axis(nbr.reshape(n_local, k + 1), pick, axis=1)])
-    n_dirs = max(1, n_extreme // _PER_DIRECTION)
-    dirs = _extreme_directions(sample, up, cos_max, n_dirs, gen) if n_extreme else np.zeros((0, 3))
-    if len(dirs):
-        m = max(3, int(_SLAB * s))
-        per = -(-n_extreme // len(dirs))
-        for d in dirs:
-            low = np.argpartition(sample @ d, min(m, s - 1))[:m]
-            parts.append(low[gen.integers(0, len(low), size=(per, 3))])
-    return _normals_of(sample, np.vstack(parts))
-
-
-def _score(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray, thr: float, up: np.ndarray | None):
-    """Orient planes (towards `up`, or towards the majority side) and score them.
-
-    Score = inliers - points below: the soil has the plants on one side, a
-    leaf has plants (and soil) on both. `points` may be float32 (batch
-    scoring on the recentred sample) or float64.
-    """
-    dist = points @ normals.T.astype(points.dtype) + offsets.astype(points.dtype)
-    above = np.count_nonzero(dist > thr, axis=0)
-    below = np.count_nonzero(dist < -thr, axis=0)
-    n_in = len(points) - above - below
-    if up is None:
-        flip = below > above
-        normals = np.where(flip[:, None], -normals, normals)
-        offsets = np.where(flip, -offsets, offsets)
-        below = np.where(flip, above, below)
-    return normals, offsets, n_in - below, n_in, below
-
-
-def _refine(points, normal, offset, thr, up, cos_max, iterations):
-    """Least-squares (PCA) refit on the inliers, keeping the orientation and the tilt limit."""
-    n, d = normal, offset
-    for _ in range(iterations):
-        q = points[np.abs(points @ n + d) <= thr]
-        if len(q) < 3:
-            break
-        c = q.mean(axis=0)
-        q = q - c
-        _, vecs = np.linalg.eigh(q.T @ q)
-        m = vecs[:, 0] * (1.0 if vecs[:, 0] @ n >= 0 else -1.0)
-        if up is not None and m @ up < cos_max:
-            break
-        converged = abs(m @ n) > 1 - 1e-12 and abs(-(m @ c) - d) < 1e-9 * thr
-        n, d = m, float(-(m @ c))
-        if converged:
-            break
-    return n, d
-
-
-def _soil_band(dist: np.ndarray, thr: float) -> float:
-    """Half-thickness of the slab the acceptance tests use: the threshold, widened for rough soil.
-
-    2.5 robust standard deviations (1.4826 MAD) of the distances within
-    3 thresholds of the plane, clipped to [thr, 3 thr]. Thin soil keeps the
-    threshold; soil rougher than the threshold is judged as the slab it
-    really fills, not as a surface with most of its points "beside" it.
-    """
-    near = dist[np.abs(dist) <= 3 * thr]
-    if near.size < 3:
-        return thr
-    sigma = 1.4826 * float(np.median(np.abs(near - np.median(near))))
-    return float(np.clip(2.5 * sigma, thr, 3 * thr))
-
-
-def _extent_and_fill(points: np.ndarray, inliers: np.ndarray, normal: np.ndarray) -> tuple[float, float]:
-    """How much of the cloud's footprint the inliers span, and how evenly they fill their own span.
-
-    Both are measured on the plane, in the inliers' principal axes. extent:
-    the inliers' 5-95 % range along their minor axis over the whole cloud's
-    5-95 % range along that axis (a leaf, a stem or a strip is narrow).
-    fill: share of the cells of the inliers' 2.5-97.5 % rectangle holding an
-    inlier, with cells sized for ~8 inliers each if they were spread evenly
-    and at least 64 cells (a set of scattered leaf tips, a line with strays,
-    or a handful of points fills little).
-    """
-    uv = points @ plane_basis(normal).T
-    uv_in = uv[inliers]
-    c = uv_in - uv_in.mean(axis=0)
-    _, vecs = np.linalg.eigh(c.T @ c)
-    ab = uv_in @ vecs  # column 0: minor axis, column 1: major axis
-    span_in = np.subtract(*np.percentile(ab[:, 0], [95, 5]))
-    span_all = np.subtract(*np.percentile(uv @ vecs[:, 0], [95, 5]))
-    extent = float(span_in / span_all) if span_all > 0 else 0.0
-    lo = np.percentile(ab, 2.5, axis=0)
-    hi = np.percentile(ab, 97.5, axis=0)
-    inside = ((ab >= lo) & (ab <= hi)).all(axis=1)
-    area = float(np.prod(hi - lo))
-    if not area > 0 or inside.sum() < 8:
-        return extent, 0.0
-    cell = math.sqrt(area / max(inside.sum() / 8.0, 64.0))
-    shape = np.maximum(np.ceil((hi - lo) / cell).astype(np.int64), 1)
-    ij = np.minimum(((ab[inside] - lo) / cell).astype(np.int64), shape - 1)
-    occupied = np.unique(ij[:, 0] * shape[1] + ij[:, 1]).size
-    return extent, occupied / float(np.prod(shape))
-
-
-def _local_normals(surface: np.ndarray, tree: cKDTree, at: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals (M, 3) of the `k`-nearest-neighbour patches of `surface` around `at` (M, 3),
-    and the neighbours' rows (M, k)."""
-    _, nbr = tree.query(at, k=k, workers=-1)
-    nbr = nbr.reshape(len(at), k)
-    q = surface[nbr]
-    q = q - q.mean(axis=1, keepdims=True)
-    return np.linalg.eigh(np.einsum("mki,mkj->mij", q, q))[1][:, :, 0], nbr
-
-
-def _surface_alignment(surface: np.ndarray, tree: cKDTree, at: np.ndarray, normal: np.ndarray) -> float:
-    """Whether points lie on a surface *in* the plane (soil) or on surfaces crossing it (leaves).
-
-    Median |cos| between `normal` and the local surface normals at `at`
-    ((M, 3), the band's points). A local normal is the smallest principal
-    axis of the k nearest of the distinct points `surface` (`tree` is built
-    on them), at the smallest k in 16, 32, ..., 256 whose normals are stable
-    (median |cos| >= 0.95 between a point's normal and that of its (k/2)-th
-    neighbour): k = 16 on clean surfaces (a patch a few spacings wide,
-    narrower than a leaf), more where noise is thicker than the spacing.
-    """
-    if len(at) == 0 or len(surface) < 4:
-        return 0.0
-    for k in (16, 32, 64, 128, 256):
-        k = min(k, len(surface))
-        v, nbr = _local_normals(surface, tree, at, k)
-        w, _ = _local_normals(surface, tree, surface[nbr[:, k // 2]], k)
-        if np.median(np.abs(np.einsum("ij,ij->i", v, w))) >= _STABLE or k == len(surface):
-            break
-    return float(np.median(np.abs(v @ normal)))
-
-
 def _candidates(sample: np.ndarray, count: int, threshold: float, up: np.ndarray | None, cos_max: float,
                 gen: np.random.Generator) -> list[tuple[np.ndarray, float]]:
     """Up to `_FINAL` distinct planes ``(normal, offset)``: the best-scoring hypotheses, refined on `sample`."""
-    normals, anchors = _hypotheses(sample, count, up, cos_max, gen)
+    normals, anchors = plane_hypotheses(sample, count, up, cos_max, gen)
     if up is not None:
         normals = normals * np.where(normals @ up < 0, -1.0, 1.0)[:, None]
         keep = normals @ up >= cos_max
@@ -261,15 +66,15 @@ def _candidates(sample: np.ndarray, count: int, threshold: float, up: np.ndarray
     sample32 = sample.astype(np.float32)
     for lo in range(0, len(normals), _BATCH):
         nb = normals[lo:lo + _BATCH]
-        n_, d_, s_, _, _ = _score(sample32, nb, -np.einsum("ij,ij->i", nb, anchors[lo:lo + _BATCH]), threshold, up)
+        n_, d_, s_, _, _ = score_planes(sample32, nb, -np.einsum("ij,ij->i", nb, anchors[lo:lo + _BATCH]), threshold, up)
         best_n.append(n_)
         best_d.append(d_)
         best_s.append(s_)
     normals, offsets, scores = np.vstack(best_n), np.concatenate(best_d), np.concatenate(best_s)
     refined = []  # local optimisation of the best hypotheses on the sample
     for i in np.argsort(-scores, kind="stable")[:_TOP]:
-        n, d = _refine(sample, normals[i], float(offsets[i]), threshold, up, cos_max, 5)
-        n2, d2, s2, _, _ = _score(sample, n[None], np.array([d]), threshold, up)
+        n, d = refine_plane(sample, normals[i], float(offsets[i]), threshold, up, cos_max, 5)
+        n2, d2, s2, _, _ = score_planes(sample, n[None], np.array([d]), threshold, up)
         refined.append((int(s2[0]), n2[0], float(d2[0])))
     refined.sort(key=lambda r: -r[0])
     distinct: list[tuple[np.ndarray, float]] = []
@@ -294,16 +99,16 @@ def _evaluate(ev: np.ndarray, planes: list[tuple[np.ndarray, float]], threshold:
     failures: list[tuple[int, str]] = []
     surf: tuple[np.ndarray, cKDTree] | None = None  # the distinct points of ev and their tree, built once
     for n, d in planes:
-        n, d = _refine(ev, n, d, threshold, up, cos_max, 3)
-        n_, d_, s_, n_in, below = _score(ev, n[None], np.array([d]), threshold, up)
+        n, d = refine_plane(ev, n, d, threshold, up, cos_max, 3)
+        n_, d_, s_, n_in, below = score_planes(ev, n[None], np.array([d]), threshold, up)
         n, d, score, n_in, below = n_[0], float(d_[0]), int(s_[0]), int(n_in[0]), int(below[0])
         dist = ev @ n + d
-        band = _soil_band(dist, threshold)
+        band = soil_band(dist, threshold)
         near = np.abs(dist) <= band
         n_near = int(near.sum())
         shoulder = 0.5 * float(((np.abs(dist) > band) & (np.abs(dist) <= 3 * band)).sum())
         below_frac = float((dist < -band).sum()) / max(len(ev) - n_near, 1)
-        extent, fill = _extent_and_fill(ev, near, n) if n_near >= 3 else (0.0, 0.0)
+        extent, fill = extent_and_fill(ev, near, n) if n_near >= 3 else (0.0, 0.0)
         facts = (
             f"band {band / threshold:.2g} x threshold, fill {fill:.2f}, "
             f"extent {extent:.2f}, {below_frac:.1%} of other points below, "
@@ -326,7 +131,7 @@ def _evaluate(ev: np.ndarray, planes: list[tuple[np.ndarray, float]], threshold:
                 if (surf[1].query(ev[at], k=2, workers=-1)[0][:, 1] == 0).any():
                     uniq = np.unique(ev, axis=0)  # duplicates make degenerate (and falsely stable) patches
                     surf = (uniq, cKDTree(uniq))
-            align = _surface_alignment(*surf, ev[at], n)
+            align = surface_alignment(*surf, ev[at], n)
             facts += f", alignment {align:.2f}"
             if align < min_alignment:
                 problems.append(f"alignment {align:.2f} < {min_alignment:g}: surfaces cross the plane (leaves), "
@@ -478,7 +283,7 @@ def fit_ground_plane(
         )
     _, n, d, facts = best
     if ev is not pts:  # final least-squares refinement of the winner on every point
-        n, d = _refine(pts, n, d, threshold, up, cos_max, 3)
+        n, d = refine_plane(pts, n, d, threshold, up, cos_max, 3)
     dist = pts @ n + d
     inl = np.abs(dist) <= threshold
     n_in = int(inl.sum())
