@@ -63,9 +63,11 @@ Speed: a dense leaf is measured on its working set
 :data:`~laiflow.geometry.margins.WORK_POINTS` = 3200 distinct locations, a
 uniform random thinning, :func:`~laiflow.geometry.margins.working_set`), so
 the cost stops growing with density. CPU time per leaf on a loaded 2-core
-box, truth-labelled exp1-6 x seeds 0-2 leaves (420 per density), median:
-55 -> 35 ms at density 1 (median leaf 1800 points), 195 -> 57 ms at density
-5.3 (1 M-point scenes, median leaf 9600 points). Half of it is the leaf frame
+box, 30 truth-labelled leaves of the seed-0 exp1-6 scenes, old and new code
+run alternately, median / mean: 30 / 44 -> 26 / 31 ms at density 1 (median
+leaf 1300 points), 127 / 210 -> 57 / 54 ms at density 5.3 (1 M-point scenes);
+in the paper flow on exp6 seed 0 at 1 M points (``midrib`` given) 107 / p90
+305 -> 50 / p90 52 ms, stage ``area.som`` 13.4 -> 3.3 s. Half of it is the leaf frame
 (spacing, slab test, profile), a fifth the outline (its Delaunay alone 10 %),
 a tenth the SOM epochs; the 10 ms target is not met at the working-set size.
 
@@ -91,6 +93,10 @@ exp1-6 x seeds 0-2 truth leaves, median |error| / mean / p90: density 1
 3.2 / +3.0 / 10.1 % -> 2.3 / +2.1 / 9.7 %, density 5.3 2.0 / +1.4 / 6.7 %
 -> 1.7 / +0.8 / 5.6 %. Leaves under 500 points (narrow top leaves, ~10
 spacings across) stay about +10 %: their blur is a fifth of the half width.
+In the whole paper flow the total leaf area is under-counted (leaves and leaf
+parts segmentation or the cameras miss), which the old +3 % hid: exp1-6 x 2
+seeds at density 1, total area error 3.0 -> 3.7 % (signed -2.9 -> -3.6 %),
+matched leaves' median |error| 5.8 -> 5.7 %.
 """
 
 from __future__ import annotations
