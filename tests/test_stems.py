@@ -126,3 +126,23 @@ def test_bad_parameters_raise():
     with pytest.raises(UsageError):
         assign_plants(p, np.zeros(3), [], spacing=SP)
     assert np.all(assign_plants(p, np.full(len(p), -1), [], spacing=SP) == -1)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_short_column_floating_between_plants_is_no_stem(seed):
+    from test_skeleton import cylinder
+
+    rng = np.random.default_rng(seed)
+    p, _, _ = _row(seed, [(0.0, 0.0), (0.2, 0.0), (0.4, 0.0)])
+    # an upright piece 8 cm long starting 9 cm above the soil (two leaves crossing), between plants
+    piece = cylinder(np.array([0.1, 0.12, 0.09]), UP, 0.012, 0.08, SP, rng)
+    # and a plant whose stem is hidden up to 19 cm (a column rising 25 cm): a stem
+    hidden, _ = plant(seed + 7, base=(0.6, 0.0), spacing=SP, stem_from=0.19)
+    pts = np.concatenate([p, piece, hidden])
+    stems = find_stems(pts, up=UP, offset=0.0, spacing=SP)
+    got = np.array([s.base[:2] for s in stems])
+    assert len(stems) == 4, got
+    assert np.min(np.linalg.norm(got - [0.1, 0.12], axis=1)) > 0.05
+    assert np.min(np.linalg.norm(got - [0.6, 0.0], axis=1)) < 0.01
+    # the rule is off with max_foot_rise large: the piece is then a stem
+    assert len(find_stems(pts, up=UP, offset=0.0, spacing=SP, max_foot_rise=10.0)) == 5

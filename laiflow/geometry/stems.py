@@ -87,6 +87,7 @@ def find_stems(
     min_roundness: float = 0.15,
     min_separation: float | None = None,
     max_tilt: float = 30.0,
+    max_foot_rise: float = 0.04,
 ) -> list[Stem]:
     """Find plant stems standing on the soil.
 
@@ -104,6 +105,11 @@ def find_stems(
         Widest stem section, metres.
     min_length : float
         Shortest stem column, metres.
+    max_foot_rise : float
+        Stems stand on the soil: when three or more are found, one whose foot is
+        more than this above the median foot (metres) and whose column rises less
+        than ``2 * min_length`` is a short upright piece of leaf between plants
+        (e.g. where two leaves cross), not a stem, and is dropped.
     search_height : float
         Stems are searched below this height above the soil, metres.
     slab : float, optional
@@ -169,6 +175,14 @@ def find_stems(
         stems.append(
             Stem(base=base, foot=foot, axis=axis, height=float(ch[-1][3]), radius=float(np.mean([c[2] for c in ch])))
         )
+    if len(stems) >= 3:
+        foot_h = np.array([float(s.foot @ u) + float(offset) for s in stems])
+        rise = np.array([s.height for s in stems]) - foot_h
+        keep = (foot_h <= np.median(foot_h) + max_foot_rise) | (rise >= 2.0 * min_length)
+        if not keep.all():
+            logger.debug("find_stems: dropped %d stems standing %s m above the others' feet",
+                         int((~keep).sum()), np.round(foot_h[~keep] - np.median(foot_h), 3))
+        stems = [s for s, k in zip(stems, keep) if k]
     stems.sort(key=lambda s: (round(float(s.base @ e1), 9), round(float(s.base @ e2), 9)))
     logger.debug("find_stems: %d sections, %d chains, %d stems", len(sections), len(chains), len(stems))
     return stems
