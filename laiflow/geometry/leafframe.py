@@ -27,7 +27,9 @@ point at the tip); pass ``midrib`` (base first) to fix it.
 The outline estimators shared by the SOM border fix, the flattened area and
 the traits (:func:`robust_end`, :func:`band_edges`, the margin blur) and the
 slab test (:func:`slab_inliers`) live in :mod:`laiflow.geometry.margins`
-(re-exported here).
+(re-exported here); the frame and coordinate classes in
+:mod:`laiflow.geometry.framemodel`, the working set in
+:mod:`laiflow.geometry.workset`.
 
 Dense leaves: :func:`fit_leaf` measures a leaf on its working set
 (:func:`~laiflow.geometry.margins.working_set`: at most about
@@ -38,270 +40,22 @@ random thinning), so a leaf of 50 000 points costs what one of 3000 does.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, fields
-from functools import lru_cache
-from typing import TYPE_CHECKING, ClassVar, cast
+from typing import cast
 
 import numpy as np
 from scipy import sparse
-from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError
 from laiflow.geometry.graph import as_points, geodesic_from, graph_components
-from laiflow.geometry.margins import (SLAB_NEIGHBOURS, WORK_POINTS, _workers, band_edges, robust_end, slab_inliers,
-                                     spacing_and_slab, working_set)
+from laiflow.geometry.framemodel import _Z, LeafCoords, LeafFrame, _basis, _foot, _hat, _unit
+from laiflow.geometry.margins import band_edges, robust_end
+from laiflow.geometry.workset import SLAB_NEIGHBOURS, WORK_POINTS, _workers, slab_inliers, spacing_and_slab, working_set
 
 __all__ = ["LeafFrame", "LeafCoords", "leaf_frame", "fit_leaf", "robust_end", "band_edges", "slab_inliers",
            "SLAB_NEIGHBOURS", "WORK_POINTS", "working_set"]
 
 logger = logging.getLogger(__name__)
-
-_Z = np.array([0.0, 0.0, 1.0])
-
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
-
-
-def _basis(b: np.ndarray) -> np.ndarray:
-    ab = np.abs(b)
-    return np.stack([np.ones_like(b), b, ab, b * b, b * ab], axis=-1)
-
-
-def _foot(b: np.ndarray, n: np.ndarray, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Foot on the profile ``n = g(b)`` of each (b, n) point (one Gauss-Newton step),
-    and the signed distance to it."""
-    ab = np.abs(b)
-    g = np.sum(_basis(b) * coef, axis=-1)
-    dg = coef[..., 1] + coef[..., 2] * np.sign(b) + 2 * coef[..., 3] * b + 2 * coef[..., 4] * ab
-    q = 1.0 + dg * dg
-    return b + (n - g) * dg / q, (n - g) / np.sqrt(q)
-
-
-def _hat(x: np.ndarray, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Index of the left knot and weight of the right one (linear interpolation, clamped)."""
-    if len(knots) == 1:
-        return np.zeros(len(x), int), np.zeros(len(x))
-    step = knots[1] - knots[0]
-    f = np.clip((x - knots[0]) / step, 0.0, len(knots) - 1 - 1e-12)
-    i = np.floor(f).astype(int)
-    return i, f - i
-
-
-def _lerp(values: np.ndarray, i: np.ndarray, w: np.ndarray) -> np.ndarray:
-    if len(values) == 1:
-        return np.repeat(values, len(i), axis=0)
-    return values[i] * (1 - w)[:, None] + values[i + 1] * w[:, None]
-
-
-def _arc(b: np.ndarray, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Arc length of the profile from 0 to ``b`` (closed form, slope is linear per side)."""
-    sg = np.where(b < 0, -1.0, 1.0)
-    alpha = coef[:, 1] + sg * coef[:, 2]
-    beta = 2.0 * (coef[:, 3] + sg * coef[:, 4])
-
-    def F(x: np.ndarray) -> np.ndarray:
-        return 0.5 * (x * np.sqrt(1 + x * x) + np.arcsinh(x))
-
-    small = np.abs(beta * b) < 1e-6
-    safe = np.where(small, 1.0, beta)
-    exact = (F(alpha + beta * b) - F(alpha)) / safe
-    mid = b * np.sqrt(1 + (alpha + 0.5 * beta * b) ** 2)
-    return np.where(small, mid, exact), alpha, beta
-
-
-@lru_cache(maxsize=64)
-def _spline_tables(k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Values and slopes (per knot step) of the natural cubic spline through ``k`` equally
-    spaced knots at 16 points per step, as ``(16 (k - 1) + 1, k)`` matrices on the knot values."""
-    sp = CubicSpline(np.arange(k, dtype=float), np.eye(k), bc_type="natural")
-    u = np.linspace(0.0, k - 1.0, 16 * (k - 1) + 1)
-    val, der = sp(u), sp(u, 1)
-    val.flags.writeable = der.flags.writeable = False
-    return val, der
-
-
-@dataclass(frozen=True)
-class LeafCoords:
-    """Per-point leaf coordinates (metres): ``s`` along, ``t`` across along the surface,
-    ``h`` off the surface, and ``inlier``: on the local slab and not isolated in
-    ``(s, t)``, see :func:`slab_inliers` (floaters that land on the slab off the
-    margin fail; so do the last few points of a very sparse pointed tip). From
-    :func:`fit_leaf`, points left out of a dense leaf's working set have NaN
-    ``s, t, h`` and are not inliers."""
-
-    s: np.ndarray
-    t: np.ndarray
-    h: np.ndarray
-    inlier: np.ndarray
-
-
-@dataclass(frozen=True)
-class LeafFrame:
-    """Smooth midrib, moving frame and cross-section profile of one leaf.
-
-    Attributes
-    ----------
-    s_knots : (K,) ndarray of float, metres
-        Equally spaced arc lengths of the frame knots (may extend past the data).
-    centre, across, normal : (K, 3) ndarray of float
-        Midrib point, unit across direction and unit normal at each knot.
-    s_profile : (P,) ndarray of float
-        Knots of the profile coefficients.
-    profile : (P, 5) ndarray of float
-        Coefficients of ``g(b)`` at each profile knot.
-    base_s, tip_s : float
-        Robust data extent along the midrib (base and tip), metres.
-    spacing_m : float
-        In-surface point spacing (median nearest-neighbour distance in ``(s, t)``).
-    sigma_h_m : float
-        Robust standard deviation of ``h`` (blade thickness noise).
-    """
-
-    s_knots: np.ndarray
-    centre: np.ndarray
-    across: np.ndarray
-    normal: np.ndarray
-    s_profile: np.ndarray
-    profile: np.ndarray
-    base_s: float
-    tip_s: float
-    spacing_m: float
-    sigma_h_m: float
-    if TYPE_CHECKING:  # pragma: no cover
-        # Dense tables set per instance in __post_init__ (not dataclass fields);
-        # ClassVar only keeps the type checker from treating them as fields.
-        _ds: ClassVar[np.ndarray]
-        _dc: ClassVar[np.ndarray]
-        _dt: ClassVar[np.ndarray]
-        _tree: ClassVar[cKDTree]
-
-    @property
-    def length_m(self) -> float:
-        """Midrib length from base to tip, metres."""
-        return float(self.tip_s - self.base_s)
-
-    def __post_init__(self) -> None:
-        # Dense table of the natural cubic spline through the knots: every
-        # later evaluation is a cheap linear interpolation in it.
-        k = len(self.s_knots)
-        ds = np.linspace(self.s_knots[0], self.s_knots[-1], 16 * (k - 1) + 1)
-        step = np.diff(self.s_knots)
-        if k >= 3 and np.allclose(step, step[0], rtol=1e-9, atol=0.0):
-            val, der = _spline_tables(k)  # equal knot steps (every fitted frame): two small products
-            dc, dt = val @ self.centre, der @ self.centre
-        else:
-            sp = CubicSpline(self.s_knots, self.centre, bc_type="natural")
-            dc, dt = sp(ds), sp(ds, 1)
-        object.__setattr__(self, "_ds", ds)
-        object.__setattr__(self, "_dc", dc)
-        object.__setattr__(self, "_dt", _unit(dt))
-        object.__setattr__(self, "_tree", cKDTree(self._dc))
-
-    def _like(self, **changes: object) -> LeafFrame:
-        """This frame with fields other than the midrib (``s_knots``, ``centre``) changed, its dense tables reused."""
-        fr = object.__new__(LeafFrame)
-        for f in fields(LeafFrame):
-            object.__setattr__(fr, f.name, changes.pop(f.name, getattr(self, f.name)))
-        if changes:
-            raise TypeError(f"not a LeafFrame field or the midrib: {sorted(changes)}")
-        for a in ("_ds", "_dc", "_dt", "_tree"):
-            object.__setattr__(fr, a, getattr(self, a))
-        return fr
-
-    def midrib(self, s: np.ndarray | None = None) -> np.ndarray:
-        """(M, 3) midrib points at arc lengths ``s`` (default: 64 from base to tip)."""
-        s = np.linspace(self.base_s, self.tip_s, 64) if s is None else np.asarray(s, float)
-        return self._curve(s)[0]
-
-    def _curve(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ds, dc, dt = self._ds, self._dc, self._dt
-        i, w = _hat(s, ds)
-        c, T = _lerp(dc, i, w), _unit(_lerp(dt, i, w))
-        sc = np.clip(s, ds[0], ds[-1])
-        out = s != sc
-        if out.any():  # straight beyond the knots
-            c[out] += (s - sc)[out, None] * T[out]
-        return c, T
-
-    def _frame(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        c, T = self._curve(s)
-        i, w = _hat(s, self.s_knots)
-        B = _lerp(self.across, i, w)
-        B = _unit(B - np.sum(B * T, axis=1, keepdims=True) * T)
-        N = np.cross(T, B)
-        j, v = _hat(s, self.s_profile)
-        return c, T, B, N, _lerp(self.profile, j, v)
-
-    def project(self, points: np.ndarray) -> np.ndarray:
-        """Arc length ``s`` of the foot of each point on the midrib, (N,) metres.
-
-        Beyond the ends the midrib continues straight, so ``s`` may be
-        negative or exceed the last knot.
-        """
-        pts = np.asarray(points, float)
-        ds, dc, dt = self._ds, self._dc, self._dt
-        _, j = self._tree.query(pts, workers=_workers(len(pts)))
-        h = ds[1] - ds[0]
-        best = ds[j] + np.sum((pts - dc[j]) * dt[j], axis=1)
-        # refine on the polyline segment on the side the point lies
-        lo = np.clip(np.where(best < ds[j], j - 1, j), 0, len(ds) - 2)
-        seg = dc[lo + 1] - dc[lo]
-        u = np.sum((pts - dc[lo]) * seg, axis=1) / np.maximum(np.sum(seg * seg, axis=1), 1e-300)
-        inner = ((u >= 0) | (lo > 0)) & ((u <= 1) | (lo < len(ds) - 2))
-        u = np.clip(u, 0.0, 1.0)
-        return np.where(inner, ds[lo] + u * h, best)
-
-    def coords(self, points: np.ndarray) -> LeafCoords:
-        """``(s, t, h)`` of every point, see :class:`LeafCoords`.
-
-        Parameters
-        ----------
-        points : (N, 3) ndarray of float, metres
-        """
-        s, t, h = self.local(points)
-        return LeafCoords(s, t, h, slab_inliers(s, t, h, spacing=self.spacing_m, sigma_h=self.sigma_h_m))
-
-    def local(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(s, t, h)`` of every point ((N,) each, metres), without the inlier test."""
-        pts = np.asarray(points, float)
-        s = self.project(pts)
-        c, _, B, N, coef = self._frame(s)
-        r = pts - c
-        b, n = np.sum(r * B, axis=1), np.sum(r * N, axis=1)
-        bf, h = _foot(b, n, coef)
-        return s, _arc(bf, coef)[0], h
-
-    def to_world(self, s: np.ndarray, t: np.ndarray, h: np.ndarray | None = None) -> np.ndarray:
-        """Points of the smooth blade at leaf coordinates ``(s, t)`` (offset ``h``).
-
-        Parameters
-        ----------
-        s, t : (M,) ndarray of float, metres
-        h : (M,) ndarray of float, optional
-            Height off the surface (default 0: on the surface).
-
-        Returns
-        -------
-        (M, 3) ndarray of float, metres
-        """
-        s = np.asarray(s, float).ravel()
-        t = np.asarray(t, float).ravel()
-        c, _, B, N, coef = self._frame(s)
-        b = t.copy()
-        tol = 1e-13 * (1.0 + (float(np.abs(t).max()) if t.size else 0.0))
-        for _ in range(5):  # Newton on the profile's arc length (converged in 1-3 steps)
-            arc, alpha, beta = _arc(b, coef)
-            res = arc - t
-            if not t.size or float(np.abs(res).max()) <= tol:
-                break
-            b = b - res / np.sqrt(1 + (alpha + beta * b) ** 2)
-        g = np.sum(_basis(b) * coef, axis=1)
-        if h is not None:
-            g = g + np.asarray(h, float).ravel()
-        return c + b[:, None] * B + g[:, None] * N
 
 
 def _initial_order(pts: np.ndarray, gen: np.random.Generator) -> np.ndarray:

@@ -6,13 +6,11 @@
 * :func:`margin_blur`: how far a provisional outline lies outside the true
   margin when the points are blurred across it (multi-view-stereo depth
   noise along oblique rays spreads points a few mm past the margin), measured
-  from the points themselves by conservation of mass;
-* :func:`slab_inliers`: which points lie on the blade's slab (not floaters,
-  not isolated), and :func:`surface_spacing`, the in-surface point spacing
-  (duplicated points count once);
-* :func:`working_set`: the points a dense leaf is measured on (an area does
-  not need 20 000 points: a uniform random thinning to a budget keeps every
-  density ratio the estimators rely on, at a fraction of the cost).
+  from the points themselves by conservation of mass.
+
+The working set and the slab test (:func:`working_set`, :func:`slab_inliers`,
+:func:`surface_spacing`, :func:`spacing_and_slab`) live in
+:mod:`laiflow.geometry.workset` (re-exported here).
 """
 
 from __future__ import annotations
@@ -21,9 +19,10 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from laiflow.errors import InputError, UsageError
+from laiflow.errors import InputError
+from laiflow.geometry.workset import (SLAB_NEIGHBOURS, WORK_POINTS, slab_inliers, spacing_and_slab, surface_spacing,
+                                     working_set)
 
 __all__ = ["robust_end", "band_edges", "MarginBlur", "margin_blur", "slab_inliers", "surface_spacing",
            "SLAB_NEIGHBOURS", "WORK_POINTS", "working_set", "spacing_and_slab"]
@@ -31,213 +30,8 @@ __all__ = ["robust_end", "band_edges", "MarginBlur", "margin_blur", "slab_inlier
 logger = logging.getLogger(__name__)
 
 
-def _workers(n: int) -> int:
-    """cKDTree threads: all cores for big queries, one for leaf-sized ones (thread start-up dominates)."""
-    return -1 if n > 20000 else 1
-
-
 #: Smallest measured blur (in spacings) taken as blur rather than sampling, see :func:`margin_blur`.
 BLUR_MIN_SPACINGS = 0.5
-
-#: Distinct point locations a leaf is measured on (denser leaves are thinned to about this many).
-WORK_POINTS = 3200
-
-_M1, _M2, _M3 = np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0x165667B19E3779F9)
-
-
-def _unit_hash(points: np.ndarray, salt: int) -> np.ndarray:
-    """A uniform number in [0, 1) per point, a function of its place in the leaf (and ``salt``) only.
-
-    SplitMix64 finaliser of the mixed grid coordinates: duplicated points get
-    the same number, so a thinning by it keeps or drops every copy of a
-    location together, does not depend on the order of the rows, and picks
-    the same points of a scaled or translated copy of the leaf.
-    """
-    pts = np.asarray(points, dtype=np.float64)
-    lo = pts.min(axis=0)
-    ext = max(float(np.max(pts.max(axis=0) - lo)), 1e-300)
-    # integer coordinates on a grid of 2**-24 of the extent: a scaled or moved copy of
-    # the leaf hashes alike (float rounding is far below the grid step)
-    b = np.floor((pts - lo) * (2.0**24 / ext)).astype(np.int64).view(np.uint64)
-    x = (b[:, 0] * _M1) ^ (b[:, 1] * _M2) ^ (b[:, 2] * _M3) ^ np.uint64(salt)
-    x ^= x >> np.uint64(30)
-    x *= np.uint64(0xBF58476D1CE4E5B9)
-    x ^= x >> np.uint64(27)
-    x *= np.uint64(0x94D049BB133111EB)
-    x ^= x >> np.uint64(31)
-    return (x >> np.uint64(11)).astype(np.float64) * 2.0**-53
-
-
-def working_set(points: np.ndarray, *, max_points: int | None = WORK_POINTS,
-                rng: np.random.Generator | int | None = 0) -> np.ndarray:
-    """The points a leaf is measured on: all of them, or a uniform random thinning to a budget.
-
-    Every distinct location is kept independently with the same probability
-    ``p``, set so that about ``max_points`` distinct locations stay (points
-    beyond them only refine a surface that is already resolved: the lattice
-    has ~150 nodes, the outline a few hundred boundary points). A
-    Bernoulli thinning is a lower-density sample of the same distribution,
-    so the density ratios the estimators rely on (plateau against margin in
-    :func:`margin_blur`, the half cells of the outline, the slab test) hold
-    as they did; only the spacing grows, by ``sqrt(1 / p)``. The choice is
-    by a hash of each point's coordinates salted from ``rng``: copies of a
-    location stay together and the set does not depend on the row order.
-
-    Parameters
-    ----------
-    points : (N, 3) ndarray of float
-    max_points : int or None
-        Budget of distinct locations; None keeps every point.
-    rng : numpy.random.Generator or int or None
-        Draws the salt.
-
-    Returns
-    -------
-    (M,) ndarray of int
-        Increasing row indices (``arange(N)`` when ``N <= max_points``).
-    """
-    pts = np.asarray(points, dtype=np.float64)
-    n = len(pts)
-    salt = int(np.random.default_rng(rng).integers(0, 2**63))
-    if max_points is None or n <= max_points:
-        return np.arange(n)
-    if max_points < 1:
-        raise UsageError(f"max_points must be at least 1, got {max_points}")
-    u = _unit_hash(pts, salt)
-    p = max_points / n
-    keep = u < p
-    # duplicated locations: keep enough *distinct* ones (copies share their number)
-    distinct = np.unique(u[keep]).size
-    if 0 < distinct < keep.sum():
-        p = min(1.0, p * keep.sum() / distinct)
-        keep = u < p
-    return np.flatnonzero(keep)
-
-
-#: Neighbours (in ``(s, t)``) whose median height is the local surface of a point.
-SLAB_NEIGHBOURS = 12
-
-
-def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float, sigma_h: float) -> np.ndarray:
-    """Points on the leaf's slab and not isolated in ``(s, t)``.
-
-    The slab is local: a point is on it when its height ``h`` is within 3.5
-    robust sigma (at least 2 spacings) of the median height of its
-    :data:`SLAB_NEIGHBOURS` nearest neighbours in ``(s, t)``. Real surface
-    detail that the smooth frame does not follow (wavy margins, a curl at
-    the tip) is shared by the neighbours and kept; floaters and mismatches
-    that land near the blade are not. A slab point is isolated when its
-    nearest slab neighbour is farther than 3 spacings or its second than 6.
-
-    Parameters
-    ----------
-    s, t, h : (n,) ndarray of float, metres
-    spacing : float
-        In-surface point spacing, metres.
-    sigma_h : float
-        Robust sigma of ``h`` (used when there are too few points for neighbours).
-
-    Returns
-    -------
-    (n,) ndarray of bool
-    """
-    n = len(s)
-    if n <= SLAB_NEIGHBOURS or spacing <= 0:
-        return np.abs(h) <= max(3.5 * sigma_h, 2.0 * spacing)
-    st = np.column_stack([s, t])
-    _, nb = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=_workers(n))
-    r = h - np.median(h[nb[:, 1:]], axis=1)
-    sig = 1.4826 * float(np.median(np.abs(r)))
-    near = np.abs(r) <= max(3.5 * sig, 2.0 * spacing)
-    inlier = near.copy()
-    if near.sum() > 4:
-        sn = st[near]
-        d = cKDTree(sn).query(sn, k=3, workers=_workers(len(sn)))[0]
-        if not d[:, 1].all():  # duplicated points: the neighbours are distinct locations
-            loc, inv = np.unique(sn, axis=0, return_inverse=True)
-            d = np.full((len(loc), 3), np.inf)
-            if len(loc) > 2:
-                d = cKDTree(loc).query(loc, k=3, workers=_workers(len(loc)))[0]
-            d = d[inv.ravel()]
-        inlier[near] = (d[:, 1] <= 3.0 * spacing) & (d[:, 2] <= 6.0 * spacing)
-    return inlier
-
-
-def _first_in(dist: np.ndarray, idx: np.ndarray, member: np.ndarray, need: int) -> np.ndarray:
-    """Distances to the ``need`` nearest neighbours (columns 1.. of a kNN table) that are ``member``s; inf if fewer."""
-    d = np.where(member[idx[:, 1:]], dist[:, 1:], np.inf)
-    return np.sort(d, axis=1)[:, :need]
-
-
-def spacing_and_slab(s: np.ndarray, t: np.ndarray, h: np.ndarray, near: np.ndarray, *, sigma_h: float
-                     ) -> tuple[float, np.ndarray]:
-    """:func:`surface_spacing` of the ``near`` points and :func:`slab_inliers` with it, from one kNN query.
-
-    The same numbers as the two functions (which this falls back to when
-    points are duplicated), with every nearest-neighbour distance read off
-    one :data:`SLAB_NEIGHBOURS`-NN table of all points in ``(s, t)``; the few
-    points with no qualifying neighbour among theirs are queried exactly.
-
-    Parameters
-    ----------
-    s, t, h : (n,) ndarray of float, metres
-    near : (n,) ndarray of bool
-        Points whose spacing is measured (close to the surface).
-    sigma_h : float
-        Robust sigma of ``h``.
-
-    Returns
-    -------
-    spacing : float
-    inlier : (n,) ndarray of bool
-    """
-    n = len(s)
-    st = np.column_stack([s, t])
-    if n <= SLAB_NEIGHBOURS + 1:
-        sp = surface_spacing(st[near])
-        return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
-    dist, idx = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=_workers(n))
-    if not dist[:, 1].all():  # duplicated points: the distinct-location rules of the two functions
-        sp = surface_spacing(st[near])
-        return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
-    d1 = _first_in(dist[near], idx[near], near, 1)[:, 0]
-    miss = ~np.isfinite(d1)
-    if miss.any():
-        sn = st[near]
-        d1[miss] = cKDTree(sn).query(sn[miss], k=2, workers=1)[0][:, 1]
-    sp = float(np.median(d1)) if d1.size >= 2 else 0.0
-    if sp <= 0:
-        return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
-    r = h - np.median(h[idx[:, 1:]], axis=1)
-    sig = 1.4826 * float(np.median(np.abs(r)))
-    slab = np.abs(r) <= max(3.5 * sig, 2.0 * sp)
-    inlier = slab.copy()
-    if slab.sum() > 4:
-        d = _first_in(dist[slab], idx[slab], slab, 2)
-        miss = ~np.isfinite(d[:, 1])
-        if miss.any():
-            ss = st[slab]
-            d[miss] = cKDTree(ss).query(ss[miss], k=3, workers=1)[0][:, 1:]
-        inlier[slab] = (d[:, 0] <= 3.0 * sp) & (d[:, 1] <= 6.0 * sp)
-    return sp, inlier
-
-
-def surface_spacing(st: np.ndarray) -> float:
-    """Median distance from a point of ``st`` ((n, 2), metres) to its nearest distinct neighbour.
-
-    Duplicated points (merged scans, SfM output) are one location, as in
-    :func:`laiflow.geometry.spacing.point_spacing`; 0 when there are fewer
-    than two distinct points.
-    """
-    if len(st) < 2:
-        return 0.0
-    d1 = cKDTree(st).query(st, k=2, workers=_workers(len(st)))[0][:, 1]
-    if not d1.all():
-        loc = np.unique(st, axis=0)
-        if len(loc) < 2:
-            return 0.0
-        d1 = cKDTree(loc).query(loc, k=2, workers=_workers(len(loc)))[0][:, 1]
-    return float(np.median(d1))
 
 
 def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
