@@ -63,6 +63,7 @@ def job_floor(path: str) -> dict[str, Any]:
 
 def job_laiflow(path: str, height: float) -> dict[str, Any]:
     import laiflow
+    from laiflow.geometry.flatten import fit_once
     from laiflow.geometry.som import som_leaf_area
 
     t0 = time.perf_counter()
@@ -70,8 +71,10 @@ def job_laiflow(path: str, height: float) -> dict[str, Any]:
     total = time.perf_counter() - t0
     fd = result.flow_data
     peak = _peak_mb()
-    # SOM per-leaf timing on the same leaves (after the run, so it does not change its memory).
-    ms = []
+    # SOM per-leaf timing on the same leaves (after the run, so it does not change its memory):
+    # the whole estimator, and its parts: the leaf frame fit and outline (shared with traits.leaf
+    # in the flow) and the SOM lattice on that frame (what the paper's 520 ms measures).
+    ms, frame_ms, outline_ms, lattice_ms = [], [], [], []
     order = np.argsort(fd.cloud.leaf_id, kind="stable")
     ids = fd.cloud.leaf_id[order]
     for leaf in fd.leaves.values():
@@ -80,11 +83,22 @@ def job_laiflow(path: str, height: float) -> dict[str, Any]:
         t = time.perf_counter()
         try:
             som_leaf_area(pts, midrib=leaf.midrib_m, rng=leaf.id)
+            t1 = time.perf_counter()
+            fit = fit_once(pts, midrib=leaf.midrib_m, rng=leaf.id)
+            t2 = time.perf_counter()
+            fit.outline()
+            t2b = time.perf_counter()
+            som_leaf_area(pts, fit=fit)  # the outline is cached on the fit now
+            t3 = time.perf_counter()
         except Exception:  # noqa: BLE001 - degenerate leaves are skipped in the flow too
             continue
-        ms.append(1000 * (time.perf_counter() - t))
+        ms.append(1000 * (t1 - t))
+        frame_ms.append(1000 * (t2 - t1))
+        outline_ms.append(1000 * (t2b - t2))
+        lattice_ms.append(1000 * (t3 - t2b))
     return {"seconds": total, "stages": result.data["timings_s"], "peak_mb": peak, "n_points": len(result.cloud),
-            "leaf_area_m2": result.leaf_area_m2, "n_leaves": result.data["n_leaves"], "som_ms": ms}
+            "leaf_area_m2": result.leaf_area_m2, "n_leaves": result.data["n_leaves"], "som_ms": ms,
+            "som_frame_ms": frame_ms, "som_outline_ms": outline_ms, "som_lattice_ms": lattice_ms}
 
 
 def job_naive(path: str, height: float) -> dict[str, Any]:
@@ -134,7 +148,7 @@ def child(kind: str, path: str, height: float) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", nargs="*", default=list(SIZES))
-    ap.add_argument("--out", default=str(REPO / "docs" / "performance.md"))
+    ap.add_argument("--out", default=None, help="default docs/performance.md; with --quick, nothing is written unless given")
     ap.add_argument("--quick", action="store_true", help="smoke run: the smallest size only, results not written to docs")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--naive-max", type=int, default=1_500_000, metavar="N",
@@ -168,9 +182,10 @@ def main(argv: list[str] | None = None) -> int:
         batch = run_batch_speedup(Path(tmp), a.batch) if a.batch and not a.quick else None
         large = run_large(Path(tmp)) if a.large and not a.quick else None
     wall = time.perf_counter() - t_start
-    if a.quick:
+    if a.quick and a.out is None:
         print(json.dumps(rows, indent=1))
         return 0
+    a.out = a.out or str(REPO / "docs" / "performance.md")
     Path(a.out).with_suffix(".json").write_text(json.dumps({"rows": rows, "batch": batch, "large": large}, indent=1))
     Path(a.out).write_text(render(rows, a, wall, batch, large))
     print(Path(a.out).read_text())
@@ -253,10 +268,20 @@ def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | N
     for s in stages:
         ts = [r["laiflow"]["stages"].get(s, 0.0) for r in rows]
         L.append(f"| {s} | " + " | ".join(f"{t:.2f}" for t in ts) + f" | {_slope(ns, ts):.2f} |")
-    L += ["", "## SOM per leaf", "", "| points | leaves | median ms | p90 ms | paper (MATLAB) |", "|---|---|---|---|---|"]
+    L += ["", "## SOM per leaf", "",
+          "`som_leaf_area` per leaf of the run (wall clock), and its parts timed separately: the leaf frame fit",
+          "(midrib spline and surface) and the leaf outline, both shared with `traits.leaf` in the flow, and the SOM",
+          "lattice on that frame (batch SOM, border fix, supported squares: the step the paper's 520 ms measures).", "",
+          "| points | leaves | whole median ms | whole p90 ms | frame fit median ms | outline median ms | SOM lattice median ms | SOM lattice p90 ms | paper (MATLAB) |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        ms = np.array(r["laiflow"]["som_ms"] or [np.nan])
-        L.append(f"| {r['laiflow']['n_points']:,} | {len(r['laiflow']['som_ms'])} | {np.median(ms):.1f} | {np.percentile(ms, 90):.1f} | {PAPER_SOM_MS:.0f} |")
+        lf = r["laiflow"]
+        ms = np.array(lf["som_ms"] or [np.nan])
+        fr = np.array(lf.get("som_frame_ms") or [np.nan])
+        ol = np.array(lf.get("som_outline_ms") or [np.nan])
+        la = np.array(lf.get("som_lattice_ms") or [np.nan])
+        L.append(f"| {lf['n_points']:,} | {len(lf['som_ms'])} | {np.median(ms):.1f} | {np.percentile(ms, 90):.1f} | "
+                 f"{np.median(fr):.1f} | {np.median(ol):.1f} | {np.median(la):.1f} | {np.percentile(la, 90):.1f} | {PAPER_SOM_MS:.0f} |")
     if batch:
         L += ["", "## Batches on Dask: 1 against 2 local workers", "",
               f"`laiflow batch` over {batch['n_inputs']} synthetic 4-plant scenes (exp4, density 0.8) with `--heights`:", "",
