@@ -199,7 +199,7 @@ def test_single_leaf_area_within_a_few_percent(seed):
     leaf = maize_blade(n_points=3000, rng=seed)
     res = run(leaf.points, up="z")
     assert res.data["n_leaves"] == 1
-    assert res.leaf_area_m2 == pytest.approx(leaf.area_m2, rel=0.06)  # measured -3.4 .. -4.1 %
+    assert res.leaf_area_m2 == pytest.approx(leaf.area_m2, rel=0.06)  # measured -3.7 .. -5.4 %
 
 
 def test_plant_with_no_visible_stem_base(plant):
@@ -208,7 +208,7 @@ def test_plant_with_no_visible_stem_base(plant):
     assert hidden.sum() > 50
     res = run(pts[~hidden], plant_height=truth["tallest_plant_height_m"])
     assert res.data["n_plants"] == 1 and res.data["n_leaves"] == ref.data["n_leaves"]
-    # measured +7 % (hidden up to 15 cm) / +9 % (10 cm) over the plain run: the stem just above the
+    # measured +5.4 % (hidden up to 15 cm) / +7.4 % (10 cm) over the plain run: the stem just above the
     # hidden base joins the lowest leaf (603 -> 882 points); see docs/robustness.md
     assert res.leaf_area_m2 == pytest.approx(ref.leaf_area_m2, rel=0.12)
 
@@ -217,8 +217,8 @@ def test_plants_across_touching_rows_are_counted():
     g = make_scene(layout="grid", rows=2, plants_per_row=2, seed=5, density=0.1, transform=False)
     res = run(g.cloud.input_points, plant_height=g.truth["tallest_plant_height_m"])
     assert res.data["n_plants"] == 4
-    # measured +16 % (leaves of neighbouring plants merge): loose bound, see docs/robustness.md
-    assert res.leaf_area_m2 == pytest.approx(g.truth["total_leaf_area_m2"], rel=0.25)
+    # measured -2.6 % (+16 % before the second SKF round and the width-based merge); see docs/robustness.md
+    assert res.leaf_area_m2 == pytest.approx(g.truth["total_leaf_area_m2"], rel=0.08)
 
 
 @pytest.fixture(scope="module")
