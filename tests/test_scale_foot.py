@@ -105,3 +105,29 @@ def test_scene_on_a_mound_gets_its_scale_from_the_foot():
         errs[from_foot] = res.data["scale_m_per_unit"] / s_true - 1
     assert abs(errs[False]) > 0.025
     assert abs(errs[True]) < 0.018
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_soil_level_near_reads_the_mound_in_plan_and_ignores_far_soil(seed):
+    from laiflow.geometry.scale import soil_level_near
+
+    soil = _soil(np.random.default_rng(seed), mound_at=(0.3, 0.0), mound_m=0.02, width_m=0.08)
+    up = np.array([0.0, 0.0, 1.0])
+    on = soil_level_near(np.array([0.3, 0.0, 0.0]), soil, soil[:, 2], normal=up, radius=0.03)
+    off = soil_level_near(np.array([-0.3, 0.0, 0.0]), soil, soil[:, 2], normal=up, radius=0.03)
+    assert on == pytest.approx(0.0187, abs=0.001)  # median of the Gaussian mound over a 3 cm disc
+    assert abs(off) < 1e-4
+    # a 'level' larger than the radius is no soil relief: the plane is kept
+    assert soil_level_near(np.array([0.3, 0.0, 0.0]), soil, soil[:, 2] + 1.0, normal=up, radius=0.03) == 0.0
+
+
+def test_plant_heights_come_from_each_plants_own_foot():
+    sc = make_scene(layout="exp1", seed=4)  # the plant stands 1.5 cm above the mean soil plane
+    h = sc.truth["tallest_plant_height_m"]
+    got = {}
+    for ff in ("true", "false"):
+        res = laiflow.run(sc.cloud.input_points, "paper", plant_height=h, progress=False,
+                          overrides=[f"traits.plant.from_foot={ff}"])
+        got[ff] = res.data["plants"][0]["height_m"]
+    assert got["true"] == pytest.approx(h, rel=0.02)
+    assert got["false"] - got["true"] > 0.005  # from the plane it stands on the mound

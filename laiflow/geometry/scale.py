@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 from laiflow.geometry.spacing import as_points, count_own_neighbors, point_spacing, unit_vector
 
 __all__ = ["heights_above_plane", "highest_supported_index", "reconstructed_plant_height", "scale_from_height",
-           "soil_height_at_foot"]
+           "soil_height_at_foot", "soil_level_near"]
 
 logger = logging.getLogger(__name__)
 
@@ -230,18 +230,53 @@ def soil_height_at_foot(
     if low.size == 0:
         return 0.0, None
     foot = red.points[low[np.argmin(dist[low])]]
-    sp = as_points(soil_points)
-    if len(sp) < min_soil_points:
-        return 0.0, foot
-    n = unit_vector(np.asarray(normal, dtype=np.float64).reshape(3))
-    flat = sp - np.outer((sp - foot) @ n, n)  # soil points moved into the plane through the foot
-    near = np.linalg.norm(flat - foot, axis=1) < soil_radius * top_h
-    if int(near.sum()) < min_soil_points:
-        return 0.0, foot
-    level = float(np.median(np.asarray(soil_heights, dtype=np.float64).reshape(-1)[near]))
-    if abs(level) > soil_radius * top_h:
-        return 0.0, foot
+    level = soil_level_near(foot, soil_points, soil_heights, normal=normal, radius=soil_radius * top_h,
+                            min_points=min_soil_points)
     return level, foot
+
+
+def soil_level_near(
+    at: np.ndarray,
+    soil_points: np.ndarray,
+    soil_heights: np.ndarray,
+    *,
+    normal: np.ndarray,
+    radius: float,
+    min_points: int = 10,
+) -> float:
+    """Median height above the plane of the soil points within `radius` of `at`, measured in plan.
+
+    Parameters
+    ----------
+    at : (3,) ndarray of float
+        Where (e.g. a stem foot or base), any length unit.
+    soil_points : (M, 3) ndarray of float
+    soil_heights : (M,) ndarray of float
+        Their heights above the soil plane.
+    normal : (3,) ndarray of float
+        The soil plane's normal.
+    radius : float
+        Radius in plan, units of the points.
+    min_points : int
+        Fewer soil points than this within `radius` give 0.0 (the plane).
+
+    Returns
+    -------
+    float
+        The local soil level; 0.0 when too little soil is seen there or when the
+        level exceeds `radius` (not soil relief).
+    """
+    sp = as_points(soil_points)
+    if len(sp) < min_points or not radius > 0:
+        return 0.0
+    p = np.asarray(at, dtype=np.float64).reshape(3)
+    n = unit_vector(np.asarray(normal, dtype=np.float64).reshape(3))
+    flat = sp - np.outer((sp - p) @ n, n)  # soil points moved into the plane through `at`
+    near = np.linalg.norm(flat - p, axis=1) < radius
+    if int(near.sum()) < min_points:
+        return 0.0
+    level = float(np.median(np.asarray(soil_heights, dtype=np.float64).reshape(-1)[near]))
+    return level if abs(level) <= radius else 0.0
 
 
 def scale_from_height(h_real_m: float, h_reconstructed: float) -> float:

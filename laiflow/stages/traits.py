@@ -55,13 +55,14 @@ class PlantTraits(Stage):
     """Per plant: height above the soil, leaf count and leaf area."""
 
     name = "traits.plant"
-    version = "1.0"
+    version = "1.1"
     summary = "per plant: height above the soil, leaf count, leaf area"
     requires = ("cloud", "scale", "plants", "leaf_area")
     provides = ("plant_traits",)
 
     class Params(StageParams):
         height_quantile: float = param(0.999, "quantile of the plant's point heights taken as its top (robust to floaters)", gt=0.5, le=1)
+        from_foot: bool = param(True, "measure each plant from the soil around its own stem base (median soil height within 0.1 x its height, in plan), as a ruler does, rather than from the fitted soil plane")
 
     params: Params
 
@@ -69,9 +70,18 @@ class PlantTraits(Stage):
         c = data.cloud
         plant_rows = (c.plant_id >= 0) & ((c.cls == PointClass.LEAF) | (c.cls == PointClass.STEM))
         h = data.heights_m()
+        soil = c.cls == PointClass.GROUND
+        local = self.params.from_foot and data.ground is not None and data.ground.found and soil.sum() >= 10
+        if local:
+            from laiflow.geometry.scale import soil_level_near
+
+            soil_pts, soil_h, up = data.metric(soil), h[soil], data.up_vector()
         for plant in data.plants.values():
             rows = plant_rows & (c.plant_id == plant.id)
             plant.height_m = float(np.quantile(h[rows], self.params.height_quantile)) if rows.any() else None
+            if local and plant.height_m is not None and plant.base_m is not None:
+                plant.height_m -= soil_level_near(plant.base_m, soil_pts, soil_h, normal=up,
+                                                  radius=0.1 * plant.height_m)
             leaves = [l for l in data.leaves.values() if l.plant_id == plant.id]
             plant.n_leaves = len(leaves)
             areas = [l.area_m2 for l in leaves if l.area_m2 is not None]
