@@ -234,7 +234,10 @@ class LeafFrame:
     def local(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(s, t, h)`` of every point ((N,) each, metres), without the inlier test."""
         pts = np.asarray(points, float)
-        s = self.project(pts)
+        return self._local_at(pts, self.project(pts))
+
+    def _local_at(self, pts: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`local` of ``pts`` whose midrib arc lengths ``s`` are known (a projection on this midrib)."""
         c, _, B, N, coef = self._frame(s)
         r = pts - c
         b, n = np.sum(r * B, axis=1), np.sum(r * N, axis=1)

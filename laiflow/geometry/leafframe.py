@@ -296,15 +296,17 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
         u2 = (res / (4.685 * sig)) ** 2
         wgt = np.where((u2 < 1) & core_o, (1 - u2) ** 2, 0.0)
     prof = coef.reshape(n_prof, 5) * w0 ** np.array([1.0, 0.0, 0.0, -1.0, -1.0])
-    return _measure(fr0._like(across=B, normal=N, s_profile=s_prof, profile=prof, sigma_h_m=1.0), pts, core)
+    return _measure(fr0._like(across=B, normal=N, s_profile=s_prof, profile=prof, sigma_h_m=1.0), pts, core, s)
 
 
-def _measure(fr: LeafFrame, pts: np.ndarray, core: np.ndarray | None = None) -> tuple[LeafFrame, LeafCoords]:
+def _measure(fr: LeafFrame, pts: np.ndarray, core: np.ndarray | None = None, s: np.ndarray | None = None
+             ) -> tuple[LeafFrame, LeafCoords]:
     """Coordinates of ``pts`` in the fitted frame, their thickness, spacing, inliers and the robust ends.
 
-    ``core`` (points near the midrib curve, as in the fit) is recomputed when not given.
+    ``core`` (points near the midrib curve, as in the fit) is recomputed when not given; so
+    is ``s`` (the points' projection on the frame's midrib, which the fit already made).
     """
-    s_, t_, h_ = fr.local(pts)
+    s_, t_, h_ = fr.local(pts) if s is None else fr._local_at(pts, s)
     if core is None:
         dist = np.linalg.norm(pts - fr._curve(s_)[0], axis=1)
         core = dist <= 2.0 * np.quantile(dist, 0.9)
