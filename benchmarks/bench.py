@@ -192,6 +192,35 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _targets(rows: list[dict], stages: list[str], ns: list[int], large: dict | None) -> list[str]:
+    """One line per target of issue #7: the measured value and whether it holds."""
+    def ok(flag: bool) -> str:
+        return "met" if flag else "**not met**"
+    out = []
+    one_m = [r for r in rows if 0.5e6 <= r["laiflow"]["n_points"] <= 2e6]
+    for r in one_m:
+        ratio = r["laiflow"]["seconds"] / r["floor"]["seconds"]
+        out.append(f"- {r['laiflow']['n_points']:,} points end to end within 3× the floor: {ratio:.2f}× — {ok(ratio <= 3.0)}.")
+        mb = r["laiflow"]["peak_mb"]
+        out.append(f"- peak memory at {r['laiflow']['n_points']:,} points ≤ 2 GB: {mb / 1024:.2f} GB — {ok(mb <= 2048)}.")
+    whole = [float(np.median(r["laiflow"]["som_ms"])) for r in rows if r["laiflow"]["som_ms"]]
+    lattice = [float(np.median(r["laiflow"]["som_lattice_ms"])) for r in rows if r["laiflow"].get("som_lattice_ms")]
+    if whole:
+        out.append(f"- SOM median ≤ 10 ms per leaf: the SOM lattice on a fitted frame {min(lattice):.1f}–{max(lattice):.1f} ms — "
+                   f"{ok(max(lattice) <= 10.0)}; the whole per-leaf estimator (frame fit + outline + lattice) "
+                   f"{min(whole):.1f}–{max(whole):.1f} ms — {ok(max(whole) <= 10.0)}.")
+    if len(ns) >= 2:
+        nlogn = _slope(ns, [n * np.log(n) for n in ns])
+        worst = max(stages, key=lambda s: _slope(ns, [r["laiflow"]["stages"].get(s, 0.0) for r in rows]))
+        e = _slope(ns, [r["laiflow"]["stages"].get(worst, 0.0) for r in rows])
+        out.append(f"- no stage grows faster than N log N (exponent {nlogn:.2f} over these sizes, +0.05 for noise): "
+                   f"steepest {worst} {e:.2f} — {ok(e <= nlogn + 0.05)}.")
+    if large and "error" not in large:
+        out.append(f"- {large['n_points']:,} points fit in 24 GB: {large['peak_mb'] / 1024:.1f} GB peak through `paper-large` — "
+                   f"{ok(large['peak_mb'] <= 24 * 1024)}.")
+    return out
+
+
 def _slope(ns: list[float], ts: list[float]) -> float:
     ok = [(n, t) for n, t in zip(ns, ts) if t > 0]
     if len(ok) < 2:
@@ -244,7 +273,8 @@ def run_large(tmp: Path) -> dict[str, Any]:
 
 
 def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | None = None, large: dict | None = None) -> str:
-    cmd = "python benchmarks/bench.py" + (f" --sizes {' '.join(a.sizes)}" if a.sizes != list(SIZES) else "")
+    cmd = ("python benchmarks/bench.py" + (f" --sizes {' '.join(a.sizes)}" if a.sizes != list(SIZES) else "")
+           + (" --large" if getattr(a, "large", False) else ""))
     L = ["# Performance", "",
          f"Measured by `{cmd}` in one run on this machine ({os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
          f"Python {platform.python_version()}), {time.strftime('%Y-%m-%d')}, {wall:.0f} s in all. Raw numbers: `performance.json`.",
@@ -263,6 +293,7 @@ def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | N
         L.append(f"| {f['n_points']:,} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× | {l['peak_mb']:.0f} | {100 * le:.1f} % | {naive_cells}")
     stages = list(rows[0]["laiflow"]["stages"]) if rows else []
     ns = [r["laiflow"]["n_points"] for r in rows]
+    L += ["", "## The issue's targets, as measured in this run", ""] + _targets(rows, stages, ns, large)
     L += ["", "## Seconds per stage, and growth exponent (slope of log t against log N; N log N ≈ 1.05–1.1)", "",
           "| stage | " + " | ".join(f"{n:,}" for n in ns) + " | exponent |", "|---|" + "---|" * (len(ns) + 1)]
     for s in stages:
