@@ -213,8 +213,10 @@ def _targets(rows: list[dict], stages: list[str], ns: list[int], large: dict | N
         nlogn = _slope(ns, [n * np.log(n) for n in ns])
         worst = max(stages, key=lambda s: _slope(ns, [r["laiflow"]["stages"].get(s, 0.0) for r in rows]))
         e = _slope(ns, [r["laiflow"]["stages"].get(worst, 0.0) for r in rows])
+        fl = _slope(ns, [r["floor"]["seconds"] for r in rows])
         out.append(f"- no stage grows faster than N log N (exponent {nlogn:.2f} over these sizes, +0.05 for noise): "
-                   f"steepest {worst} {e:.2f} — {ok(e <= nlogn + 0.05)}.")
+                   f"steepest {worst} {e:.2f} — {ok(e <= nlogn + 0.05)} (the floor's own read + 16-NN query grows "
+                   f"with exponent {fl:.2f} here: memory traffic, not operation count).")
     if large and "error" not in large:
         out.append(f"- {large['n_points']:,} points fit in 24 GB: {large['peak_mb'] / 1024:.1f} GB peak through `paper-large` — "
                    f"{ok(large['peak_mb'] <= 24 * 1024)}.")
