@@ -32,8 +32,8 @@ slab test (:func:`slab_inliers`) live in :mod:`laiflow.geometry.margins`
 :mod:`laiflow.geometry.workset`.
 
 Dense leaves: :func:`fit_leaf` measures a leaf on its working set
-(:func:`~laiflow.geometry.margins.working_set`: at most about
-:data:`~laiflow.geometry.margins.WORK_POINTS` distinct locations, a uniform
+(:func:`~laiflow.geometry.workset.working_set`: at most about
+:data:`~laiflow.geometry.workset.WORK_POINTS` distinct locations, a uniform
 random thinning), so a leaf of 50 000 points costs what one of 3000 does.
 """
 

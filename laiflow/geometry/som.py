@@ -60,16 +60,21 @@ are fitted once per leaf and shared (``fit=``, :class:`~laiflow.geometry.flatten
 
 Speed: a dense leaf is measured on its working set
 (:func:`~laiflow.geometry.leafframe.fit_leaf`: above
-:data:`~laiflow.geometry.margins.WORK_POINTS` = 3200 distinct locations, a
-uniform random thinning, :func:`~laiflow.geometry.margins.working_set`), so
+:data:`~laiflow.geometry.workset.WORK_POINTS` = 3200 distinct locations, a
+uniform random thinning, :func:`~laiflow.geometry.workset.working_set`), so
 the cost stops growing with density. CPU time per leaf on a loaded 2-core
 box, 30 truth-labelled leaves of the seed-0 exp1-6 scenes, old and new code
 run alternately, median / mean: 30 / 44 -> 26 / 31 ms at density 1 (median
 leaf 1300 points), 127 / 210 -> 57 / 54 ms at density 5.3 (1 M-point scenes);
 in the paper flow on exp6 seed 0 at 1 M points (``midrib`` given) 107 / p90
-305 -> 50 / p90 52 ms, stage ``area.som`` 13.4 -> 3.3 s. Half of it is the leaf frame
-(spacing, slab test, profile), a fifth the outline (its Delaunay alone 10 %),
-a tenth the SOM epochs; the 10 ms target is not met at the working-set size.
+305 -> 50 / p90 52 ms, stage ``area.som`` 13.4 -> 3.3 s. At the working-set size
+(53 ms per leaf) about half is the leaf frame (3 principal-curve projections
+8 ms, spacing and slab test 7 ms, geodesic order 3 ms, profile 2.5 ms), the
+outline 12 ms (its Delaunay 6.5 ms), the SOM epochs 7 ms (their KD queries 6
+ms); every part is a nearest-neighbour query or a triangulation of all the
+points, so the 10 ms target needs fewer points, which costs accuracy
+(:data:`~laiflow.geometry.workset.WORK_POINTS`; the midrib refinements on an
+800-point subsample: -8 % time, median error 1.7 -> 1.8 % at density 5.3).
 
 Realistic leaves (``laiflow.synth.make_scene`` exp1-exp6 x seeds 0-4, 714
 leaves with their true labels; MVS depth noise along the rays, holes,
@@ -79,7 +84,7 @@ outline follows them: +14 % on exp1-2), now measured per leaf by
 conservation of mass (:func:`laiflow.geometry.margins.margin_blur`) and
 taken off the outline; and a slab test against the smooth profile dropped
 wavy margins (-7 % without noise), now local
-(:func:`laiflow.geometry.margins.slab_inliers`). The cross-section curl
+(:func:`laiflow.geometry.workset.slab_inliers`). The cross-section curl
 terms, fitted to noise on narrow blades (+50 %), are now shrunk hard toward
 the V fold. Median |error| / mean signed / p90: 9.0 / +11.7 / 19 % before,
 3.2 / +3.1 / 10.6 % after (flattened: 2.8 / +1.5 / 9.4 %).

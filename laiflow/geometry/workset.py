@@ -28,6 +28,9 @@ def _workers(n: int) -> int:
 
 
 #: Distinct point locations a leaf is measured on (denser leaves are thinned to about this many).
+#: 2000 was measured 35 % faster and less accurate (SOM on exp1-6 x seeds 0-2 truth leaves,
+#: median |error| / mean / p90: density 1 2.3 / +2.1 / 9.7 % -> 3.0 / +1.9 / 9.8 %, density
+#: 5.3 1.7 / +0.8 / 5.6 % -> 2.4 / +1.2 / 7.1 %; 3000-point primitives lose 1-2 % to the thinning).
 WORK_POINTS = 3200
 
 _M1, _M2, _M3 = np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0x165667B19E3779F9)
