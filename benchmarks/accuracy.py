@@ -75,6 +75,7 @@ def run_scene(job: tuple[str, int, str]) -> dict[str, Any]:
         "layout": layout, "seed": seed, "seconds": seconds, "n_points": len(result.cloud),
         "total_true": truth["total_leaf_area_m2"], "total_est": result.leaf_area_m2,
         "lai_true": truth["lai_ratio"], "lai_est": result.lai, "plants": plants,
+        "projected_true": truth["projected_leaf_area_m2"], "projected_est": result.data.get("projected_leaf_area_m2"),
         "estimators": estimators, "estimator_leaf_median": est_leaf,
         "s_true": 1.0 / s_true, "s_est": result.data["scale_m_per_unit"],
         **{k: v for k, v in cmp.items() if k != "matches"},
@@ -175,6 +176,11 @@ def render_estimators(rows: list[dict], a: argparse.Namespace, wall: float) -> s
             cells.append(f"{pct(te)} / {pct(le)}")
         L.append(f"| {e} | " + " | ".join(cells) + " |")
     signed = {k: np.mean([(r["estimators"][k] - r["total_true"]) / r["total_true"] for r in rows if k in r["estimators"]]) for k in ests}
+    per_exp = {k: [np.mean([(r["estimators"][k] - r["total_true"]) / r["total_true"] for r in rows
+                            if r["layout"] == e and k in r["estimators"]]) for e in sorted({r["layout"] for r in rows})]
+               for k in ests}
+    allo = per_exp.get("allometric") or [np.nan]
+    allo_range = f"{100 * np.nanmin(allo):+.0f} to {100 * np.nanmax(allo):+.0f} % per experiment, signed"
     L += ["", "Mean signed total error: " + ", ".join(f"{k} {100 * v:+.1f} %" for k, v in signed.items()) + ".", "",
           "Reading the table (why the estimators differ):",
           "",
@@ -183,14 +189,55 @@ def render_estimators(rows: list[dict], a: argparse.Namespace, wall: float) -> s
           "are split into pieces or merged, and their totals come out low (see the per-experiment table above).",
           "- `allometric` (L × W × 0.75, the paper's manual formula) is only as good as the measured length and width: "
           "the exact blades of these scenes have area / (L × W) ≈ 0.72, so the formula alone is ~+4 %, but the width "
-          "measured on a noisy, partly merged leaf is too large, and it over-estimates (+10 to +26 %). It is the number "
+          f"measured on a noisy, partly merged leaf is often too large, and it over-estimates ({allo_range}). It is the number "
           "agronomists know, not an accurate estimator on reconstructed leaves.",
           "- `poisson` (plugin laiflow-poisson: screened Poisson, trimmed to a one-sided sheet) is within a few % on "
           "clean analytic leaves (plugins/laiflow-poisson/README.md) but over-estimates these multi-view-stereo-like "
           "leaves: depth noise along the viewing rays makes them thick and rough, and the trimmed mesh keeps that "
-          "roughness and a rim past the margins. It is also about 10× slower than the SOM (6.3 s against 0.7 s on exp1 seed 0).",
+          "roughness and a rim past the margins. It is also far slower than the SOM (measured once on exp1 seed 0: "
+          "6.3 s against 0.7 s; stage seconds of every run are in each result.json).",
           ""]
     return "\n".join(L) + "\n"
+
+
+def _error_budget(rows: list[dict]) -> list[str]:
+    """Signed errors per experiment, split into what the scale, the segmentation and the estimator contribute."""
+    L = ["## Where the error comes from (signed, mean over seeds)", "",
+         "Total leaf area against the truth as measured; the same at the true scale (the scene's own, instead of "
+         "Eq. 8's: areas scale with s²); the leaves matched with IoU ≥ 0.8 only (est / truth of those leaves, at the "
+         "true scale: what the area estimator does on well-segmented leaves); the truth area of leaves no prediction "
+         "matched (IoU < 0.5); the projected area A_PGL and the LAI ratio.", "",
+         "| experiment | total | total at true scale | leaves matched at IoU ≥ 0.8 | truth share unmatched | projected area | LAI |",
+         "|---|---|---|---|---|---|---|"]
+    def spct(v: float) -> str:
+        return f"{100 * v:+.1f} %"
+    for e in sorted({r["layout"] for r in rows}):
+        rs = [r for r in rows if r["layout"] == e]
+        tot, at_true, good, unmatched, proj, lai = [], [], [], [], [], []
+        for r in rs:
+            k2 = (r["s_true"] / r["s_est"]) ** 2
+            tot.append(r["total_est"] / r["total_true"] - 1)
+            at_true.append(r["total_est"] * k2 / r["total_true"] - 1)
+            ok = [m for m in r["matches"] if m["iou"] >= 0.8]
+            if ok:
+                good.append(sum(m["area_m2"] for m in ok) * k2 / sum(m["true_area_m2"] for m in ok) - 1)
+            unmatched.append(1 - sum(m["true_area_m2"] for m in r["matches"]) / r["total_true"])
+            pe, pt = r.get("projected_est"), r.get("projected_true")
+            proj.append(pe / pt - 1 if pe and pt else np.nan)
+            lai.append(r["lai_est"] / r["lai_true"] - 1 if r["lai_est"] and r["lai_true"] else np.nan)
+        L.append(f"| {e} | {spct(np.mean(tot))} | {spct(np.mean(at_true))} | {spct(np.mean(good)) if good else '–'} | "
+                 f"{100 * max(0.0, float(np.mean(unmatched))):.1f} % | {spct(np.nanmean(proj)) if np.isfinite(np.nanmean(proj)) else '–'} | "
+                 f"{spct(np.nanmean(lai))} |")
+    L += ["", "Reading it: the scale moves the total by twice its own error (Eq. 8 from the tallest plant's height, "
+          "measured from the soil at its stem foot); leaves segmented well are measured within a few per cent; in "
+          "dense scenes the truth share no prediction matched (leaves crossing others, split or merged) is the "
+          "largest loss. On single plants every leaf is matched, and what remains is the estimator on the flow's "
+          "leaves and the top whorl of rolled young leaves, which the trunk climbs and labels stem (as the paper's "
+          "SKF does: the trunk blocks trajectories) while the synthetic truth counts it as leaf. The LAI ratio is "
+          "low by more than the area because the projected area comes out high: the lattice is smoother across "
+          "the blade than the V-folded, wavy truth (measured on truth-labelled leaves: the projection's error is "
+          "a few per cent above the area's, and the gap vanishes without fold and waves)."]
+    return L + [""]
 
 
 def render(rows: list[dict], real: list[dict], a: argparse.Namespace, wall: float) -> str:
@@ -228,6 +275,7 @@ def render(rows: list[dict], real: list[dict], a: argparse.Namespace, wall: floa
           f"median per-leaf error {pct(np.nanmedian([m['error'] for r in allr for m in r['matches']]))} over "
           f"{sum(len(r['matches']) for r in allr)} matched leaves, recall {pct(np.mean([r['leaf_recall'] for r in allr]))}, "
           f"precision {pct(np.mean([r['leaf_precision'] for r in allr]))}, mean run time {np.mean([r['seconds'] for r in allr]):.1f} s per scene.", ""]
+    L += _error_budget(rows)
     # Table I shape, seed 0.
     L += ["## Table I shape (seed 0): leaf area per plant, m²", "",
           "| plant | " + " | ".join(sorted({r['layout'] for r in rows})) + " |", "|---|" + "---|" * len({r['layout'] for r in rows})]
