@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 from laiflow.geometry.spacing import as_points, count_own_neighbors, point_spacing, unit_vector
 
 __all__ = ["heights_above_plane", "highest_supported_index", "reconstructed_plant_height", "scale_from_height",
-           "soil_height_at_foot", "soil_level_near"]
+           "soil_height_at_foot", "soil_level_near", "soil_levels_near"]
 
 logger = logging.getLogger(__name__)
 
@@ -266,17 +266,53 @@ def soil_level_near(
         The local soil level; 0.0 when too little soil is seen there or when the
         level exceeds `radius` (not soil relief).
     """
+    return float(soil_levels_near(np.asarray(at, dtype=np.float64).reshape(1, 3), soil_points, soil_heights,
+                                  normal=normal, radius=np.array([radius]), min_points=min_points)[0])
+
+
+def soil_levels_near(
+    at: np.ndarray,
+    soil_points: np.ndarray,
+    soil_heights: np.ndarray,
+    *,
+    normal: np.ndarray,
+    radius: np.ndarray,
+    min_points: int = 10,
+) -> np.ndarray:
+    """:func:`soil_level_near` for many places at once (one 2-D KD-tree of the soil in plan).
+
+    Parameters
+    ----------
+    at : (P, 3) ndarray of float
+    soil_points, soil_heights, normal, min_points
+        As :func:`soil_level_near`.
+    radius : (P,) ndarray of float
+        Radius in plan for each place.
+
+    Returns
+    -------
+    (P,) ndarray of float
+    """
+    from laiflow.geometry.projected import plane_basis
+
+    places = as_points(at)
+    rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(places),))
+    out = np.zeros(len(places))
     sp = as_points(soil_points)
-    if len(sp) < min_points or not radius > 0:
-        return 0.0
-    p = np.asarray(at, dtype=np.float64).reshape(3)
-    n = unit_vector(np.asarray(normal, dtype=np.float64).reshape(3))
-    flat = sp - np.outer((sp - p) @ n, n)  # soil points moved into the plane through `at`
-    near = np.linalg.norm(flat - p, axis=1) < radius
-    if int(near.sum()) < min_points:
-        return 0.0
-    level = float(np.median(np.asarray(soil_heights, dtype=np.float64).reshape(-1)[near]))
-    return level if abs(level) <= radius else 0.0
+    if len(sp) < min_points or not len(places):
+        return out
+    basis = plane_basis(unit_vector(np.asarray(normal, dtype=np.float64).reshape(3)))  # (2, 3) in-plane axes
+    tree = cKDTree(sp @ basis.T)
+    sh = np.asarray(soil_heights, dtype=np.float64).reshape(-1)
+    for k, (p, r) in enumerate(zip(places @ basis.T, rad)):
+        if not r > 0:
+            continue
+        near = tree.query_ball_point(p, r=float(r))
+        if len(near) < min_points:
+            continue
+        level = float(np.median(sh[near]))
+        out[k] = level if abs(level) <= r else 0.0
+    return out
 
 
 def scale_from_height(h_real_m: float, h_reconstructed: float) -> float:

@@ -68,20 +68,26 @@ class PlantTraits(Stage):
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         c = data.cloud
-        plant_rows = (c.plant_id >= 0) & ((c.cls == PointClass.LEAF) | (c.cls == PointClass.STEM))
-        h = data.heights_m()
-        soil = c.cls == PointClass.GROUND
-        local = self.params.from_foot and data.ground is not None and data.ground.found and soil.sum() >= 10
-        if local:
-            from laiflow.geometry.scale import soil_level_near
+        rows = np.flatnonzero((c.plant_id >= 0) & ((c.cls == PointClass.LEAF) | (c.cls == PointClass.STEM)))
+        rows = rows[np.argsort(c.plant_id[rows], kind="stable")]  # grouped by plant, one sort
+        pid = c.plant_id[rows]
+        h = data.heights_m(rows)
+        soil = np.flatnonzero(c.cls == PointClass.GROUND)
+        local = self.params.from_foot and data.ground is not None and data.ground.found and len(soil) >= 10
+        plants = list(data.plants.values())
+        for plant in plants:
+            lo, hi = np.searchsorted(pid, [plant.id, plant.id + 1])
+            plant.height_m = float(np.quantile(h[lo:hi], self.params.height_quantile)) if hi > lo else None
+        measured = [p for p in plants if p.height_m is not None and p.base_m is not None]
+        if local and measured:
+            from laiflow.geometry.scale import soil_levels_near
 
-            soil_pts, soil_h, up = data.metric(soil), h[soil], data.up_vector()
-        for plant in data.plants.values():
-            rows = plant_rows & (c.plant_id == plant.id)
-            plant.height_m = float(np.quantile(h[rows], self.params.height_quantile)) if rows.any() else None
-            if local and plant.height_m is not None and plant.base_m is not None:
-                plant.height_m -= soil_level_near(plant.base_m, soil_pts, soil_h, normal=up,
-                                                  radius=0.1 * plant.height_m)
+            levels = soil_levels_near(np.array([p.base_m for p in measured]), data.metric(soil), data.heights_m(soil),
+                                      normal=data.up_vector(),
+                                      radius=np.array([0.1 * float(p.height_m or 0.0) for p in measured]))
+            for p, level in zip(measured, levels):
+                p.height_m = float(p.height_m or 0.0) - float(level)
+        for plant in plants:
             leaves = [l for l in data.leaves.values() if l.plant_id == plant.id]
             plant.n_leaves = len(leaves)
             areas = [l.area_m2 for l in leaves if l.area_m2 is not None]
