@@ -234,9 +234,9 @@ def _error_budget(rows: list[dict]) -> list[str]:
           "largest loss. On single plants every leaf is matched, and what remains is the estimator on the flow's "
           "leaves and the top whorl of rolled young leaves, which the trunk climbs and labels stem (as the paper's "
           "SKF does: the trunk blocks trajectories) while the synthetic truth counts it as leaf. The LAI ratio is "
-          "low by more than the area because the projected area comes out high: the lattice is smoother across "
-          "the blade than the V-folded, wavy truth (measured on truth-labelled leaves: the projection's error is "
-          "a few per cent above the area's, and the gap vanishes without fold and waves)."]
+          "low by more than the area because the projected area comes out high: the lattice is smoother than the "
+          "truth's wavy margins (measured on the truth-labelled leaves of exp2 seed 2: the projection's error is "
+          "2-4 % above the area's; the gap vanishes without the 3 mm margin waves, the V-fold alone gives none)."]
     return L + [""]
 
 
