@@ -25,7 +25,7 @@ def _plant(foot, height, *, arch_dx):
     stem = np.c_[np.full_like(t, foot[0]), np.full_like(t, foot[1]), foot[2] + t]
     s = np.linspace(0, 1, 400)
     x = foot[0] + arch_dx * 2 * s
-    z = foot[2] + 0.4 * height + (height - 0.4 * height) * np.sin(np.pi * s * 0.8) - 0.0
+    z = foot[2] + 0.4 * height + 0.6 * height * np.sin(np.pi * s * 0.8)
     leaf = np.concatenate([np.c_[x, np.full_like(x, foot[1] + w), z] for w in np.arange(-0.02, 0.021, STEP)])
     return np.concatenate([stem, leaf])
 
@@ -77,7 +77,6 @@ def test_foot_is_invariant_to_rotation_and_units():
     ang = np.radians(25.0)
     rot = np.array([[1, 0, 0], [0, np.cos(ang), -np.sin(ang)], [0, np.sin(ang), np.cos(ang)]])
     k = 1000.0  # millimetres
-    n = rot @ [0.0, 0.0, 1.0]
     out = []
     for scale, r in ((1.0, np.eye(3)), (k, rot)):
         p, s = scale * a @ r.T, scale * soil @ r.T
@@ -87,7 +86,7 @@ def test_foot_is_invariant_to_rotation_and_units():
                                        soil_heights=heights_above_plane(s, normal=nn, offset=0.0), normal=nn,
                                        spacing=scale * STEP / 2)
         out.append(level / scale)
-    assert n is not None and out[1] == pytest.approx(out[0], abs=1e-4)
+    assert out[1] == pytest.approx(out[0], abs=1e-4)
 
 
 def test_scene_on_a_mound_gets_its_scale_from_the_foot():

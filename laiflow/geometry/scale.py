@@ -6,7 +6,6 @@ import logging
 import math
 
 import numpy as np
-from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from laiflow.geometry.spacing import as_points, count_own_neighbors, point_spacing, unit_vector
@@ -212,7 +211,7 @@ def soil_height_at_foot(
     foot : (3,) ndarray of float or None
         The foot voxel's centre, or None when no foot was found.
     """
-    from laiflow.geometry.graph import neighbourhood_graph
+    from laiflow.geometry.graph import geodesic_from, neighbourhood_graph
     from laiflow.geometry.voxel import voxel_downsample
 
     pts = as_points(points, min_points=1)
@@ -225,7 +224,7 @@ def soil_height_at_foot(
     red = voxel_downsample(pts, voxel_size=cell)
     vh = np.bincount(red.inverse, weights=h, minlength=len(red.points)) / red.counts
     graph = neighbourhood_graph(red.points, radius=3.0 * cell, k=10)
-    dist = dijkstra(graph, directed=False, indices=int(red.inverse[top]))
+    dist, _ = geodesic_from(graph, np.array([red.inverse[top]]), symmetric=True)
     low = np.flatnonzero((vh < float(h.min()) + foot_band * top_h) & np.isfinite(dist))
     if low.size == 0:
         return 0.0, None
