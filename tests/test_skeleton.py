@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from laiflow.errors import InputError, UsageError
-from laiflow.geometry.skeleton import ENDPOINT, INTERSECTION, build_skeleton, surface_sampling
+from laiflow.geometry.skeleton import ENDPOINT, INTERSECTION, build_skeleton, distinct_rows, surface_sampling
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -138,6 +138,34 @@ def test_disconnected_parts_each_get_a_root_and_roots_are_respected():
     assert set(sk.node_root[sk.point_node[: len(a)]]) == {0}
     assert set(sk.node_root[sk.point_node[len(a):]]) == {1}
     assert sk.point_geodesic[: len(a)].max() == pytest.approx(0.4, abs=0.03)
+
+
+def test_duplicated_points_give_the_same_skeleton():
+    # node sizes decide which small level-set pieces merge: a point given three times
+    # must count once (it changed a sparse plant's leaf areas by up to 10 %)
+    sp = 0.005
+    t = np.linspace(0, 1, 60)[:, None]
+    stemline = t * np.array([0, 0, 0.3])
+    arm = np.array([0, 0, 0.3]) + t * np.array([0.25, 0, 0.15])
+    p = np.concatenate([ribbon(c, [0, 1, 0], 0.04, sp, i) for i, c in enumerate([stemline, arm])])
+    rows = np.random.default_rng(0).permutation(np.repeat(np.arange(len(p)), 3))
+    sk1 = build_skeleton(p, up=UP, offset=0.0, spacing=sp)
+    sk3 = build_skeleton(p[rows], up=UP, offset=0.0, spacing=sp)
+    assert sk3.n_nodes == sk1.n_nodes
+    assert np.allclose(np.sort(sk3.nodes, axis=0), np.sort(sk1.nodes, axis=0))
+    assert sk3.point_node.shape == (len(rows),)
+    # copies of a location share its node
+    order = np.argsort(rows, kind="stable")
+    assert (sk3.point_node[order].reshape(-1, 3) == sk3.point_node[order][::3, None]).all()
+
+
+def test_distinct_rows_groups_copies_and_signed_zeros():
+    p = np.array([[0.0, 1, 2], [1, 1, 1], [-0.0, 1, 2], [1, 1, 1], [2, 2, 2]])
+    first, inverse = distinct_rows(p)
+    assert len(first) == 3
+    assert np.array_equal(p[first][inverse] + 0.0, p + 0.0)
+    assert inverse[0] == inverse[2] and inverse[1] == inverse[3] != inverse[4]
+    assert distinct_rows(np.random.default_rng(1).random((50, 3))) == (None, None)
 
 
 @pytest.mark.parametrize("scale", [0.001, 1.0, 250.0])

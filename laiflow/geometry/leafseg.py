@@ -217,6 +217,7 @@ def segment_leaves(
     min_free_leaf_length: float = 8.0,
     stem_reach: float = 2.0,
     rounds: int = 2,
+    leaf_base_reach: float = 1.5,
 ) -> Segmentation:
     """Split one cluster into leaves and stem with SKF.
 
@@ -279,6 +280,13 @@ def segment_leaves(
     stem_reach : float
         Node spacings from the stem within which a trajectory's base end
         counts as leaving the stem.
+    leaf_base_reach : float
+        Points of stem nodes outside the stem cylinder join the nearest leaf point
+        within this many skeleton bin widths (the leaf bases the level sets cut with
+        the stem). 1.5 against 1 moved the mean total-area error on synthetic exp1-6
+        from 3.3 to 2.9 % (seeds 0-4) and the LAI error from 4.0-5.5 to 3.7-5.0 %;
+        on held-out seeds 5-9 the total from 3.5 to 3.2 % (exp4-6). Leaf bases inside
+        the cylinder stay stem: the largest loss left on single plants.
     rounds : int
         SKF rounds (step 3); 1 is the paper's single pass from the endpoints.
         The second round lifted synthetic exp1-6 leaf recall/precision from
@@ -347,7 +355,7 @@ def segment_leaves(
     leaf[rows] = labs
     stem = stem_nodes[sk.point_node]
     if stem.any():
-        leaf, stem = _leaf_bases_off_the_stem(pts, sk, trunk, stem_nodes, leaf, stem, u)
+        leaf, stem = _leaf_bases_off_the_stem(pts, sk, trunk, stem_nodes, leaf, stem, u, reach=leaf_base_reach)
     leaf[stem] = -1
     if merge:
         half = _leaf_half_widths(sk, node_leaf, len(leaf_mid))
@@ -374,13 +382,14 @@ def _leaf_bases_off_the_stem(
     leaf: np.ndarray,
     stem: np.ndarray,
     up: np.ndarray,
+    reach: float = 1.5,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Points of stem nodes outside the stem cylinder join the nearest leaf point.
 
     Stem nodes are level sets: where a leaf leaves the stem they hold its base
     too. Only points within the stem cylinder (:func:`stem_cylinder`) stay
-    stem; the others take the leaf of the nearest leaf point within one bin
-    width (else they stay stem: the whorl's tip, no leaf near).
+    stem; the others take the leaf of the nearest leaf point within ``reach``
+    bin widths (else they stay stem: the whorl's tip, no leaf near).
     """
     leaf, stem = leaf.copy(), stem.copy()
     if not trunk.any():
@@ -390,7 +399,7 @@ def _leaf_bases_off_the_stem(
     has = np.flatnonzero((leaf >= 0) & ~stem)
     if not len(off) or not len(has):
         return leaf, stem
-    d, j = cKDTree(pts[has]).query(pts[off], distance_upper_bound=sk.bin_width, workers=-1)
+    d, j = cKDTree(pts[has]).query(pts[off], distance_upper_bound=reach * sk.bin_width, workers=-1)
     hit = np.isfinite(d)
     leaf[off[hit]] = leaf[has[j[hit]]]
     stem[off[hit]] = False

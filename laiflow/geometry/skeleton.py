@@ -206,14 +206,49 @@ def build_skeleton(
     kw: dict[str, Any] = dict(up=u, offset=float(offset), spacing=float(spacing), bin_width=bin_width, roots=roots,
               graph_radius=graph_radius, bin_factor=bin_factor, k=k, min_node_points=min_node_points,
               prune_factor=prune_factor)
-    th = thin_to_budget(pts, max_points=max_points, spacing=spacing)
-    if not th.thinned:
-        return _skeleton(pts, **kw)
-    sk = _skeleton(pts[th.keep], **kw)
-    near = th.nearest
-    logger.debug("skeleton of %d points built on %d (voxel %.3g)", len(pts), len(th.keep), th.voxel_size)
-    return replace(sk, point_node=sk.point_node[near], point_geodesic=sk.point_geodesic[near],
-                   root_points=th.keep[sk.root_points])
+    # duplicated points (merged scans, SfM output) are one location: node sizes and the
+    # merging of small level-set components must not depend on how often a point repeats
+    first, inverse = distinct_rows(pts)
+    work = pts if first is None else pts[first]
+    th = thin_to_budget(work, max_points=max_points, spacing=spacing)
+    if th.thinned:
+        sk = _skeleton(work[th.keep], **kw)
+        logger.debug("skeleton of %d points built on %d (voxel %.3g)", len(work), len(th.keep), th.voxel_size)
+        sk = replace(sk, point_node=sk.point_node[th.nearest], point_geodesic=sk.point_geodesic[th.nearest],
+                     root_points=th.keep[sk.root_points])
+    else:
+        sk = _skeleton(work, **kw)
+    if first is None:
+        return sk
+    return replace(sk, point_node=sk.point_node[inverse], point_geodesic=sk.point_geodesic[inverse],
+                   root_points=first[sk.root_points])
+
+
+def distinct_rows(pts: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(first row of every distinct location, location of every row), or (None, None) without duplicates.
+
+    Rows are grouped by a 64-bit mix of their coordinates' bits (one int64 sort, several
+    times faster than sorting the rows themselves); a hash collision, checked, falls back
+    to the exact row sort.
+    """
+    c = np.ascontiguousarray(pts, dtype=np.float64)
+    b = (c + 0.0).view(np.uint64)  # + 0.0: -0.0 and 0.0 are one location
+    with np.errstate(over="ignore"):
+        x = (b[:, 0] * np.uint64(0x9E3779B97F4A7C15)) ^ (b[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F))
+        x ^= b[:, 2] * np.uint64(0x165667B19E3779F9)
+        x ^= x >> np.uint64(31)
+        x *= np.uint64(0xBF58476D1CE4E5B9)
+        x ^= x >> np.uint64(29)
+    xs = np.sort(x)
+    if len(xs) < 2 or (xs[1:] != xs[:-1]).all():
+        return None, None  # the common case, one sort
+    _, first, inverse = np.unique(x, return_index=True, return_inverse=True)
+    inverse = inverse.ravel()
+    if not np.array_equal(c[first][inverse], c + 0.0):  # a collision of two distinct locations
+        key = (c + 0.0).view(np.dtype((np.void, 24))).ravel()
+        _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+        inverse = inverse.ravel()
+    return first, inverse
 
 
 def _skeleton(

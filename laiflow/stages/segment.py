@@ -91,7 +91,7 @@ class Skf(Stage):
     """Skeleton Kalman Filtering (Eqs. 2-6): midribs from skeleton tips become leaves."""
 
     name = "segment.skf"
-    version = "1.1"
+    version = "1.2"
     summary = "Skeleton Kalman Filtering: smooth midribs followed from skeleton endpoints become leaves; the stem is labelled stem"
     requires = ("cloud", "scale", "skeleton")
     provides = ("leaves",)
@@ -107,6 +107,8 @@ class Skf(Stage):
         max_skip: int = param(0, "skeleton nodes a midrib may coast across where no node passes Eq. 6 (a crossing leaf); 0 is the paper's rule", ge=0)
         merge_fragments: bool = param(True, "join leaf pieces whose midribs continue each other in line, end to end")
         rounds: int = param(2, "SKF rounds: 1 is the paper's single pass from the skeleton endpoints; 2 adds a pass from the loose ends of the nodes no leaf holds yet (a leaf's base between the stem and a crossing leaf)", ge=1)
+
+        leaf_base_reach: float = param(1.5, "points of stem level sets outside the stem cylinder join the nearest leaf point within this many skeleton bin widths (leaf bases cut with the stem); farther ones stay stem", unit="bin width", gt=0)
 
     params: Params
 
@@ -124,7 +126,8 @@ class Skf(Stage):
                                  d_threshold=p.d_threshold, sigma=p.sigma, alpha=p.alpha,
                                  min_leaf_length=p.min_leaf_length, max_stem_tilt=p.max_stem_tilt_deg,
                                  max_skip=p.max_skip, merge=p.merge_fragments,
-                                 min_free_leaf_length=p.min_free_leaf_length, rounds=p.rounds)
+                                 min_free_leaf_length=p.min_free_leaf_length, rounds=p.rounds,
+                                 leaf_base_reach=p.leaf_base_reach)
             cloud.cls[rows[seg.stem]] = PointClass.STEM
             for k, midrib in enumerate(seg.midribs):
                 sel = rows[seg.leaf == k]
