@@ -7,7 +7,7 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
-from laiflow.geometry.spacing import as_points, count_own_neighbors, query_own_points
+from laiflow.geometry.spacing import as_points, count_own_neighbors
 
 __all__ = ["statistical_outliers", "radius_outliers"]
 
@@ -43,8 +43,14 @@ def statistical_outliers(points: np.ndarray, *, k: int = 16, std_ratio: float = 
     kk = min(int(k), n - 1)
     if kk < 1 or n < 3:
         return np.zeros(n, dtype=bool)
-    dist, _ = query_own_points(cKDTree(pts), k=kk + 1)
-    mean_d = dist[:, 1:].mean(axis=1)
+    # Sliding-midpoint tree (builds faster than the median split, answers the same), queried
+    # in its leaf order; only the (N,) means are scattered back, not the (N, k + 1) rows:
+    # 1.7x faster at 2 M points, 1.5x at 6 M (exp6 scenes; see docs/performance.md).
+    tree = cKDTree(pts, balanced_tree=False)
+    order = tree.indices
+    d, _ = tree.query(tree.data[order], k=kk + 1, workers=-1)
+    mean_d = np.empty(n)
+    mean_d[order] = (d.sum(axis=1) - d[:, 0]) / kk  # d[:, 0]: the point itself (0)
     mu = mean_d.mean()
     sigma = mean_d.std(ddof=1)
     out = mean_d > mu + std_ratio * sigma
