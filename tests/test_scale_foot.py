@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import laiflow
-from laiflow.geometry.scale import heights_above_plane, highest_supported_index, soil_height_at_foot
+from laiflow.geometry.scale import (heights_above_plane, highest_supported_index, soil_height_at_foot,
+                                   soil_level_near, soil_levels_near)
 from laiflow.synth import make_scene
 
 STEP = 0.004  # m, sampling of the toy scenes
@@ -130,3 +131,20 @@ def test_plant_heights_come_from_each_plants_own_foot():
         got[ff] = res.data["plants"][0]["height_m"]
     assert got["true"] == pytest.approx(h, rel=0.02)
     assert got["false"] - got["true"] > 0.005  # from the plane it stands on the mound
+
+
+def test_soil_levels_near_is_soil_level_near_at_every_place():
+    # one tree for all places (of the soil near any of them) must answer as one query per place
+    rng = np.random.default_rng(4)
+    xy = rng.uniform(-1, 1, (20000, 2))
+    soil = np.c_[xy, 0.02 * np.sin(6 * xy[:, 0]) + 0.003 * rng.standard_normal(len(xy))]
+    heights = soil[:, 2]
+    places = np.c_[rng.uniform(-1.2, 1.2, (25, 2)), np.zeros(25)]
+    places[0] = [5.0, 5.0, 0.0]  # no soil near it
+    radius = rng.uniform(0.02, 0.2, 25)
+    radius[1] = 0.0
+    n = np.array([0.0, 0.0, 1.0])
+    got = soil_levels_near(places, soil, heights, normal=n, radius=radius)
+    want = [soil_level_near(p, soil, heights, normal=n, radius=float(r)) if r > 0 else 0.0 for p, r in zip(places, radius)]
+    assert got == pytest.approx(want, abs=1e-12)
+    assert got[0] == 0.0 and np.count_nonzero(got) > 15

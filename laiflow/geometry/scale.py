@@ -301,9 +301,20 @@ def soil_levels_near(
     if len(sp) < min_points or not len(places):
         return out
     basis = plane_basis(unit_vector(np.asarray(normal, dtype=np.float64).reshape(3)))  # (2, 3) in-plane axes
-    tree = cKDTree(sp @ basis.T)
+    plan = sp @ basis.T
     sh = np.asarray(soil_heights, dtype=np.float64).reshape(-1)
-    for k, (p, r) in enumerate(zip(places @ basis.T, rad)):
+    at_plan = places @ basis.T
+    reach = float(np.max(rad, initial=0.0))
+    if np.isfinite(reach) and len(places) < len(plan):
+        # only soil within the largest radius of some place can count: one query against the
+        # few places, then a tree of those alone (a field's soil is millions of points)
+        d, _ = cKDTree(at_plan).query(plan, distance_upper_bound=reach * (1 + 1e-9), workers=-1)  # (the bound is strict)
+        near_any = np.isfinite(d)
+        plan, sh = plan[near_any], sh[near_any]
+        if len(plan) < min_points:
+            return out
+    tree = cKDTree(plan)
+    for k, (p, r) in enumerate(zip(at_plan, rad)):
         if not r > 0:
             continue
         near = tree.query_ball_point(p, r=float(r))

@@ -69,7 +69,10 @@ class PlantTraits(Stage):
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         c = data.cloud
         rows = np.flatnonzero((c.plant_id >= 0) & ((c.cls == PointClass.LEAF) | (c.cls == PointClass.STEM)))
-        rows = rows[np.argsort(c.plant_id[rows], kind="stable")]  # grouped by plant, one sort
+        pids = c.plant_id[rows]
+        if len(pids) and pids.max() < np.iinfo(np.int16).max:
+            pids = pids.astype(np.int16)  # a stable sort of 16-bit keys is a radix sort (3-4x faster)
+        rows = rows[np.argsort(pids, kind="stable")]  # grouped by plant, one sort
         pid = c.plant_id[rows]
         h = data.heights_m(rows)
         soil = np.flatnonzero(c.cls == PointClass.GROUND)
