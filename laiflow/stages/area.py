@@ -8,7 +8,10 @@ Several estimators can run side by side in one flow (distinct ``id``); each land
 from __future__ import annotations
 
 import hashlib
-from typing import Any, cast
+import os
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, TypeVar, cast
 
 import numpy as np
 
@@ -16,6 +19,8 @@ from laiflow.errors import LaiflowError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
 from laiflow.stages.base import Stage, StageParams, param
+
+T = TypeVar("T")
 
 
 def leaf_fit(points: np.ndarray, leaf: Leaf, *, rng: np.random.Generator | int | None = 0) -> Any:
@@ -41,11 +46,30 @@ def leaf_fit(points: np.ndarray, leaf: Leaf, *, rng: np.random.Generator | int |
     return fit
 
 
+#: Leaves are measured on this many threads (each leaf is independent and seeded by its own id,
+#: so the answers do not depend on it); much of the per-leaf work (KD-tree queries, Qhull, numpy
+#: kernels) releases the GIL: 1.25x on 2 cores (55 leaves of a 1 M-point scene).
+LEAF_THREADS = 2
+
+
+def _map_leaves(fn: Callable[[Leaf], T], leaves: list[Leaf], *, threaded: bool = True) -> Iterator[T]:
+    """``map(fn, leaves)`` in order, on :data:`LEAF_THREADS` threads when it pays."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    threads = min(LEAF_THREADS, cores) if threaded else 1
+    if threads < 2 or len(leaves) < 8:
+        yield from map(fn, leaves)
+        return
+    with ThreadPoolExecutor(threads, thread_name_prefix="laiflow-leaf") as ex:
+        yield from ex.map(fn, leaves)
+
+
 class AreaStage(Stage):
     """Shared bookkeeping of leaf-area estimators; subclasses implement ``estimate``."""
 
     requires = ("cloud", "scale", "leaves")
     provides = ("leaf_area",)
+    #: ``estimate`` may run for several leaves at once on threads (False for plugins unless they say so).
+    thread_safe = False
 
     class Params(StageParams):
         primary: bool | None = param(None, "make this estimator the flow's primary one (default: the first area stage)")
@@ -63,15 +87,21 @@ class AreaStage(Stage):
         primary = data.primary_area is None if self.params.primary is None else bool(self.params.primary)
         total = 0.0
         failed: list[str] = []
-        for leaf in ctx.progress(list(data.leaves.values()), what="leaves"):
+        leaves = list(data.leaves.values())
+
+        def measure(leaf: Leaf) -> tuple[Leaf, float, np.ndarray | None, dict[str, Any], str | None]:
             lo, hi = np.searchsorted(sorted_ids, [leaf.id, leaf.id + 1])
             pts = data.metric(order[lo:hi])
             try:
-                area, mesh, diag = self.estimate(pts, leaf, data, ctx)
+                return (leaf, *self.estimate(pts, leaf, data, ctx), None)
             except LaiflowError as exc:
                 # A degenerate leaf (too few points, too thin) must not sink the whole run.
-                area, mesh, diag = 0.0, None, {"flags": ["unmeasured"]}
-                failed.append(f"leaf {leaf.id} ({len(pts)} points): {exc}")
+                return leaf, 0.0, None, {"flags": ["unmeasured"]}, f"leaf {leaf.id} ({len(pts)} points): {exc}"
+
+        for leaf, area, mesh, diag, error in ctx.progress(_map_leaves(measure, leaves, threaded=self.thread_safe),
+                                                             total=len(leaves), what="leaves"):
+            if error is not None:
+                failed.append(error)
             area = float(area)
             total += area
             per_leaf.append({"id": int(leaf.id), "area_m2": round(area, 7)})
@@ -97,6 +127,7 @@ class Som(AreaStage):
 
     name = "area.som"
     version = "1.0"
+    thread_safe = True
     summary = "SOM lattice fitted to each leaf in its own frame, border moved to the outline; area = sum of its triangles"
 
     class Params(AreaStage.Params):
@@ -123,6 +154,7 @@ class Allometric(AreaStage):
 
     name = "area.allometric"
     version = "1.0"
+    thread_safe = True
     summary = "allometric leaf area L x W x k (k = 0.75) from midrib length and max width"
 
     class Params(AreaStage.Params):
@@ -142,6 +174,7 @@ class FlattenedDelaunay(AreaStage):
 
     name = "area.flattened_delaunay"
     version = "1.0"
+    thread_safe = True
     summary = "leaf unrolled along its midrib, 2D alpha-shape Delaunay mapped back to 3D; area = triangle sum"
 
     class Params(AreaStage.Params):
