@@ -146,3 +146,28 @@ def test_a_short_column_floating_between_plants_is_no_stem(seed):
     assert np.min(np.linalg.norm(got - [0.6, 0.0], axis=1)) < 0.01
     # the rule is off with max_foot_rise large: the piece is then a stem
     assert len(find_stems(pts, up=UP, offset=0.0, spacing=SP, max_foot_rise=10.0)) == 5
+
+
+def test_a_plant_whose_foot_point_is_a_stray_keeps_its_leaves():
+    # the point nearest a stem foot can be a stray one off the plant graph (the stem's
+    # lowest ring went to the soil): the plant must still reach its own leaves (at density
+    # 3 on exp4 seed 2 one plant reached only that point and lost every leaf to its neighbour)
+    p, leaves, plants = _row(5, [(0.0, 0.0), (0.2, 0.0)])
+    # a leaf of the first plant touching the second's stem: the plants are one graph
+    t = np.linspace(0.0, 1.0, 40)[:, None]
+    bridge = ribbon(np.array([0.01, 0.0, 0.12]) + t * np.array([0.18, 0.0, 0.02]), [0, 1, 0], 0.03, SP, 3, taper=False)
+    p = np.concatenate([p, bridge])
+    leaves = np.concatenate([leaves, np.full(len(bridge), 99)])
+    plants = np.concatenate([plants, np.zeros(len(bridge), dtype=plants.dtype)])
+    stems = find_stems(p, up=UP, offset=0.0, spacing=SP)
+    assert len(stems) == 2
+    order = np.argsort([s.base[0] for s in stems])
+    foot = stems[order[1]].foot
+    low = (p[:, 2] < foot[2] + 0.03) & (np.linalg.norm(p[:, :2] - foot[:2], axis=1) < 0.04)
+    keep = ~low
+    stray = foot.copy()
+    pts = np.concatenate([p[keep], stray[None]])
+    lab = np.concatenate([leaves[keep], [-1]])
+    pid = assign_plants(pts, lab, stems, spacing=SP)
+    right = plants[keep][lab[:-1] >= 0] == np.argsort(order)[pid[:-1][lab[:-1] >= 0]]
+    assert right.mean() > 0.95

@@ -260,6 +260,27 @@ def stems_in_cluster(points: np.ndarray, stems: list[Stem], *, spacing: float) -
     return [i for i, s in enumerate(stems) if d[i] <= s.radius + 3.0 * spacing]
 
 
+def _stem_sources(work: np.ndarray, stems: list[Stem], step: float, *, up_to: float = 0.06) -> tuple[np.ndarray, np.ndarray]:
+    """Graph sources of every stem: its points along the lowest ``up_to`` (metres) of its axis.
+
+    The point nearest the foot alone can be a stray one off the graph (the
+    stem's lowest ring is soil-labelled), and the plant would then reach
+    nothing and lose its leaves to a neighbour; the column's points are
+    connected to its leaves.
+    """
+    tree = cKDTree(work)
+    src, group = [], []
+    for i, s in enumerate(stems):
+        along = s.foot[None, :] + np.linspace(0.0, up_to, 7)[:, None] * np.asarray(s.axis, float)[None, :]
+        r = max(1.5 * float(s.radius), 3.0 * step)
+        near = np.unique(np.concatenate([np.asarray(x, dtype=np.int64) for x in tree.query_ball_point(along, r)]))
+        if not len(near):
+            near = np.atleast_1d(tree.query(s.foot)[1]).astype(np.int64)
+        src.append(near)
+        group.append(np.full(len(near), i))
+    return np.concatenate(src), np.concatenate(group)
+
+
 def assign_plants(
     points: np.ndarray,
     leaf_labels: np.ndarray,
@@ -316,8 +337,8 @@ def assign_plants(
     step = max(float(spacing), point_spacing(work)) if th.thinned and len(work) > 1 else float(spacing)
     graph = neighbourhood_graph(work, radius=graph_radius * step, k=k)
     feet = np.array([s.foot for s in stems])
-    _, src = cKDTree(work).query(feet)
-    geo, plant = geodesic_from(graph, np.atleast_1d(src), symmetric=True)
+    src, group = _stem_sources(work, stems, step)
+    geo, plant = geodesic_from(graph, src, group, symmetric=True)
     geo, plant = geo[th.nearest], plant[th.nearest]
     lost = plant < 0
     if lost.any():
