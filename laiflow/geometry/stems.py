@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.sparse.csgraph import connected_components
@@ -26,7 +27,7 @@ from scipy import sparse
 from scipy.spatial import cKDTree
 
 from laiflow.errors import UsageError
-from laiflow.geometry.graph import as_points, check_up, geodesic_from, neighbourhood_graph
+from laiflow.geometry.graph import as_points, check_up, geodesic_from, graph_components, neighbourhood_graph
 from laiflow.geometry.spacing import point_spacing
 from laiflow.geometry.thinning import thin_to_budget
 from laiflow.geometry.trunk import stem_cylinder, trunk_nodes
@@ -260,25 +261,19 @@ def stems_in_cluster(points: np.ndarray, stems: list[Stem], *, spacing: float) -
     return [i for i, s in enumerate(stems) if d[i] <= s.radius + 3.0 * spacing]
 
 
-def _stem_sources(work: np.ndarray, stems: list[Stem], step: float, *, up_to: float = 0.06) -> tuple[np.ndarray, np.ndarray]:
-    """Graph sources of every stem: its points along the lowest ``up_to`` (metres) of its axis.
+def _stem_sources(work: np.ndarray, graph: Any, feet: np.ndarray, *, min_part: int = 50) -> np.ndarray:
+    """Graph source of every stem: the point nearest its foot on a part of the graph that holds a plant.
 
-    The point nearest the foot alone can be a stray one off the graph (the
-    stem's lowest ring is soil-labelled), and the plant would then reach
-    nothing and lose its leaves to a neighbour; the column's points are
-    connected to its leaves.
+    The point nearest the foot can be a stray one off the graph (the stem's
+    lowest ring is soil-labelled): the plant would then reach nothing and lose
+    its leaves to a neighbour. Points of graph parts smaller than ``min_part``
+    points are not sources (unless nothing else is left).
     """
-    tree = cKDTree(work)
-    src, group = [], []
-    for i, s in enumerate(stems):
-        along = s.foot[None, :] + np.linspace(0.0, up_to, 7)[:, None] * np.asarray(s.axis, float)[None, :]
-        r = max(1.5 * float(s.radius), 3.0 * step)
-        near = np.unique(np.concatenate([np.asarray(x, dtype=np.int64) for x in tree.query_ball_point(along, r)]))
-        if not len(near):
-            near = np.atleast_1d(tree.query(s.foot)[1]).astype(np.int64)
-        src.append(near)
-        group.append(np.full(len(near), i))
-    return np.concatenate(src), np.concatenate(group)
+    n_comp, comp = graph_components(graph, symmetric=True)
+    size = np.bincount(comp, minlength=n_comp)
+    ok = np.flatnonzero(size[comp] >= min(min_part, int(size.max())))
+    _, j = cKDTree(work[ok]).query(feet)
+    return ok[np.atleast_1d(j)]
 
 
 def assign_plants(
@@ -337,8 +332,7 @@ def assign_plants(
     step = max(float(spacing), point_spacing(work)) if th.thinned and len(work) > 1 else float(spacing)
     graph = neighbourhood_graph(work, radius=graph_radius * step, k=k)
     feet = np.array([s.foot for s in stems])
-    src, group = _stem_sources(work, stems, step)
-    geo, plant = geodesic_from(graph, src, group, symmetric=True)
+    geo, plant = geodesic_from(graph, _stem_sources(work, graph, feet), symmetric=True)
     geo, plant = geo[th.nearest], plant[th.nearest]
     lost = plant < 0
     if lost.any():
