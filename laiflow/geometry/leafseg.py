@@ -284,8 +284,8 @@ def segment_leaves(
         Points of stem nodes outside the stem cylinder join the nearest leaf point
         within this many skeleton bin widths (the leaf bases the level sets cut with
         the stem). 1.5 against 1 moved the mean total-area error on synthetic exp1-6
-        from 3.3 to 2.9 % (seeds 0-4) and the LAI error from 4.0-5.5 to 3.7-5.0 %;
-        on held-out seeds 5-9 the total from 3.5 to 3.2 % (exp4-6). Leaf bases inside
+        from 3.2 to 2.9 % (seeds 0-4) and the LAI error from 4.0-5.5 to 3.7-5.0 %;
+        on held-out seeds 5-9 the total from 3.8 to 3.4 % (exp4-6). Leaf bases inside
         the cylinder stay stem: the largest loss left on single plants.
     rounds : int
         SKF rounds (step 3); 1 is the paper's single pass from the endpoints.
