@@ -22,6 +22,7 @@ from laiflow.batch.progress import BatchProgress
 from laiflow.batch.summary import BatchSummary, InputOutcome, write_summary
 from laiflow.batch.task import STATE_DIR, Job, process_input
 from laiflow.errors import InputError, UsageError
+from laiflow.geometry.thinning import available_cores
 
 __all__ = ["run_batch", "local_cluster_size", "worker_death_reason"]
 
@@ -43,11 +44,7 @@ def local_cluster_size(workers: int | None = None) -> dict[str, Any]:
     """
     import psutil
 
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
-    n = cores if workers is None else int(workers)
+    n = available_cores() if workers is None else int(workers)
     if n < 1:
         raise UsageError(f"--workers must be at least 1, got {workers}")
     total = int(psutil.virtual_memory().total)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from laiflow.geometry.workset import _workers
+from laiflow.geometry.thinning import workers_for
 
 __all__ = ["COLUMNS", "MIN_ROWS", "MIN_POINTS_PER_NODE", "default_shape", "batch_som"]
 
@@ -78,7 +78,7 @@ def batch_som(points: np.ndarray, init: np.ndarray, *, iterations: int = 6,
     s0, s1 = sigma
     for e in range(max(int(iterations), 0)):
         sg = s0 * (s1 / s0) ** (e / max(iterations - 1, 1))
-        _, bmu = cKDTree(w.reshape(k, 3)).query(points, workers=_workers(len(points)))
+        _, bmu = cKDTree(w.reshape(k, 3)).query(points, workers=workers_for(len(points)))
         cnt = np.bincount(bmu, minlength=k).reshape(r, c)
         sums = np.stack([np.bincount(bmu, points[:, d], minlength=k) for d in range(3)], -1).reshape(r, c, 3)
         hr, hc = _gauss(r, sg), _gauss(c, sg)
@@ -89,7 +89,7 @@ def batch_som(points: np.ndarray, init: np.ndarray, *, iterations: int = 6,
         num, den = both[..., :3], both[..., 3]
         ok = den > 1e-12 * den.max()
         w[ok] = num[ok] / den[ok, None]
-    _, bmu = cKDTree(w.reshape(k, 3)).query(points, workers=_workers(len(points)))
+    _, bmu = cKDTree(w.reshape(k, 3)).query(points, workers=workers_for(len(points)))
     return w, bmu
 
 

@@ -19,7 +19,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
-from laiflow.geometry.workset import _workers, slab_inliers
+from laiflow.geometry.thinning import workers_for
+from laiflow.geometry.workset import slab_inliers
 
 __all__ = ["LeafFrame", "LeafCoords"]
 
@@ -210,7 +211,7 @@ class LeafFrame:
         """
         pts = np.asarray(points, float)
         ds, dc, dt = self._ds, self._dc, self._dt
-        _, j = self._tree.query(pts, workers=_workers(len(pts)))
+        _, j = self._tree.query(pts, workers=workers_for(len(pts)))
         h = ds[1] - ds[0]
         best = ds[j] + np.sum((pts - dc[j]) * dt[j], axis=1)
         # refine on the polyline segment on the side the point lies

@@ -50,7 +50,8 @@ from laiflow.errors import InputError
 from laiflow.geometry.graph import as_points, geodesic_from, graph_components
 from laiflow.geometry.framemodel import _Z, LeafCoords, LeafFrame, _basis, _foot, _hat, _unit
 from laiflow.geometry.margins import band_edges, robust_end
-from laiflow.geometry.workset import SLAB_NEIGHBOURS, WORK_POINTS, _workers, slab_inliers, spacing_and_slab, working_set
+from laiflow.geometry.thinning import workers_for
+from laiflow.geometry.workset import SLAB_NEIGHBOURS, WORK_POINTS, slab_inliers, spacing_and_slab, working_set
 
 __all__ = ["LeafFrame", "LeafCoords", "leaf_frame", "fit_leaf", "robust_end", "band_edges", "slab_inliers",
            "SLAB_NEIGHBOURS", "WORK_POINTS", "working_set"]
@@ -76,7 +77,7 @@ def _initial_order(pts: np.ndarray, gen: np.random.Generator) -> np.ndarray:
     d0, _ = geodesic_from(graph, big[:1])
     a = int(np.argmax(np.where(np.isfinite(d0), d0, -1)))
     d, _ = geodesic_from(graph, np.array([a]))
-    _, nn = tree.query(pts, workers=_workers(len(pts)))
+    _, nn = tree.query(pts, workers=workers_for(len(pts)))
     return d[nn]
 
 

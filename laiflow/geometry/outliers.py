@@ -43,9 +43,9 @@ def statistical_outliers(points: np.ndarray, *, k: int = 16, std_ratio: float = 
     kk = min(int(k), n - 1)
     if kk < 1 or n < 3:
         return np.zeros(n, dtype=bool)
-    # Sliding-midpoint tree (builds faster than the median split, answers the same), queried
-    # in its leaf order; only the (N,) means are scattered back, not the (N, k + 1) rows:
-    # 1.7x faster at 2 M points, 1.5x at 6 M (exp6 scenes; see docs/performance.md).
+    # As query_own_points (queried in the tree's leaf order), but on a sliding-midpoint tree
+    # (builds faster than the median split, same answers) and scattering back only the (N,)
+    # means, not the (N, k + 1) rows: 1.7x faster at 2 M points, 1.5x at 6 M (exp6 scenes).
     tree = cKDTree(pts, balanced_tree=False)
     order = tree.indices
     d, _ = tree.query(tree.data[order], k=kk + 1, workers=-1)

@@ -231,8 +231,8 @@ def distinct_rows(pts: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None
     times faster than sorting the rows themselves); a hash collision, checked, falls back
     to the exact row sort.
     """
-    c = np.ascontiguousarray(pts, dtype=np.float64)
-    b = (c + 0.0).view(np.uint64)  # + 0.0: -0.0 and 0.0 are one location
+    c = np.ascontiguousarray(pts, dtype=np.float64) + 0.0  # + 0.0: -0.0 and 0.0 are one location
+    b = c.view(np.uint64)
     with np.errstate(over="ignore"):
         x = (b[:, 0] * np.uint64(0x9E3779B97F4A7C15)) ^ (b[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F))
         x ^= b[:, 2] * np.uint64(0x165667B19E3779F9)
@@ -244,8 +244,8 @@ def distinct_rows(pts: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None
         return None, None  # the common case, one sort
     _, first, inverse = np.unique(x, return_index=True, return_inverse=True)
     inverse = inverse.ravel()
-    if not np.array_equal(c[first][inverse], c + 0.0):  # a collision of two distinct locations
-        key = (c + 0.0).view(np.dtype((np.void, 24))).ravel()
+    if not np.array_equal(c[first][inverse], c):  # a collision of two distinct locations
+        key = c.view(np.dtype((np.void, 24))).ravel()
         _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
         inverse = inverse.ravel()
     return first, inverse

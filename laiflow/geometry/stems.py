@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from scipy.sparse.csgraph import connected_components
@@ -261,7 +260,7 @@ def stems_in_cluster(points: np.ndarray, stems: list[Stem], *, spacing: float) -
     return [i for i, s in enumerate(stems) if d[i] <= s.radius + 3.0 * spacing]
 
 
-def _stem_sources(work: np.ndarray, graph: Any, feet: np.ndarray, *, min_part: int = 50) -> np.ndarray:
+def _stem_sources(work: np.ndarray, graph: sparse.csr_matrix, feet: np.ndarray, *, min_part: int = 50) -> np.ndarray:
     """Graph source of every stem: the point nearest its foot on a part of the graph that holds a plant.
 
     The point nearest the foot can be a stray one off the graph (the stem's

@@ -17,6 +17,7 @@ nearly independent of how densely it was sampled.
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +26,7 @@ from scipy.spatial import cKDTree
 from laiflow.geometry.spacing import as_points
 from laiflow.geometry.voxel import voxel_index
 
-__all__ = ["WORK_POINTS", "Thinning", "nearest_kept", "thin_to_budget", "workers_for"]
+__all__ = ["WORK_POINTS", "Thinning", "available_cores", "nearest_kept", "thin_to_budget", "workers_for"]
 
 logger = logging.getLogger(__name__)
 
@@ -35,6 +36,14 @@ WORK_POINTS = 150_000
 
 #: Below this many queries a KD-tree query is faster on one thread than on all.
 _PARALLEL_FROM = 20000
+
+
+def available_cores() -> int:
+    """Cores this process may run on (its CPU affinity where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
 
 
 def workers_for(n: int) -> int:

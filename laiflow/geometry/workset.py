@@ -17,15 +17,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from laiflow.errors import UsageError
+from laiflow.geometry.thinning import workers_for
 
 __all__ = ["slab_inliers", "surface_spacing", "SLAB_NEIGHBOURS", "WORK_POINTS", "working_set", "spacing_and_slab"]
 
 logger = logging.getLogger(__name__)
-
-def _workers(n: int) -> int:
-    """cKDTree threads: all cores for big queries, one for leaf-sized ones (thread start-up dominates)."""
-    return -1 if n > 20000 else 1
-
 
 #: Distinct point locations a leaf is measured on (denser leaves are thinned to about this many).
 #: 2000 was measured 35 % faster and less accurate (SOM on exp1-6 x seeds 0-2 truth leaves,
@@ -136,19 +132,19 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
     if n <= SLAB_NEIGHBOURS or spacing <= 0:
         return np.abs(h) <= max(3.5 * sigma_h, 2.0 * spacing)
     st = np.column_stack([s, t])
-    _, nb = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=_workers(n))
+    _, nb = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=workers_for(n))
     r = h - np.median(h[nb[:, 1:]], axis=1)
     sig = 1.4826 * float(np.median(np.abs(r)))
     near = np.abs(r) <= max(3.5 * sig, 2.0 * spacing)
     inlier = near.copy()
     if near.sum() > 4:
         sn = st[near]
-        d = cKDTree(sn).query(sn, k=3, workers=_workers(len(sn)))[0]
+        d = cKDTree(sn).query(sn, k=3, workers=workers_for(len(sn)))[0]
         if not d[:, 1].all():  # duplicated points: the neighbours are distinct locations
             loc, inv = np.unique(sn, axis=0, return_inverse=True)
             d = np.full((len(loc), 3), np.inf)
             if len(loc) > 2:
-                d = cKDTree(loc).query(loc, k=3, workers=_workers(len(loc)))[0]
+                d = cKDTree(loc).query(loc, k=3, workers=workers_for(len(loc)))[0]
             d = d[inv.ravel()]
         inlier[near] = (d[:, 1] <= 3.0 * spacing) & (d[:, 2] <= 6.0 * spacing)
     return inlier
@@ -187,7 +183,7 @@ def spacing_and_slab(s: np.ndarray, t: np.ndarray, h: np.ndarray, near: np.ndarr
     if n <= SLAB_NEIGHBOURS + 1:
         sp = surface_spacing(st[near])
         return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
-    dist, idx = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=_workers(n))
+    dist, idx = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=workers_for(n))
     if not dist[:, 1].all():  # duplicated points: the distinct-location rules of the two functions
         sp = surface_spacing(st[near])
         return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
@@ -222,10 +218,10 @@ def surface_spacing(st: np.ndarray) -> float:
     """
     if len(st) < 2:
         return 0.0
-    d1 = cKDTree(st).query(st, k=2, workers=_workers(len(st)))[0][:, 1]
+    d1 = cKDTree(st).query(st, k=2, workers=workers_for(len(st)))[0][:, 1]
     if not d1.all():
         loc = np.unique(st, axis=0)
         if len(loc) < 2:
             return 0.0
-        d1 = cKDTree(loc).query(loc, k=2, workers=_workers(len(loc)))[0][:, 1]
+        d1 = cKDTree(loc).query(loc, k=2, workers=workers_for(len(loc)))[0][:, 1]
     return float(np.median(d1))

@@ -8,7 +8,6 @@ Several estimators can run side by side in one flow (distinct ``id``); each land
 from __future__ import annotations
 
 import hashlib
-import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, TypeVar, cast
@@ -18,6 +17,7 @@ import numpy as np
 from laiflow.errors import LaiflowError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
+from laiflow.geometry.thinning import available_cores
 from laiflow.stages.base import Stage, StageParams, param
 
 T = TypeVar("T")
@@ -54,8 +54,7 @@ LEAF_THREADS = 2
 
 def _map_leaves(fn: Callable[[Leaf], T], leaves: list[Leaf], *, threaded: bool = True) -> Iterator[T]:
     """``map(fn, leaves)`` in order, on :data:`LEAF_THREADS` threads when it pays."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    threads = min(LEAF_THREADS, cores) if threaded else 1
+    threads = min(LEAF_THREADS, available_cores()) if threaded else 1
     if threads < 2 or len(leaves) < 8:
         yield from map(fn, leaves)
         return

@@ -107,7 +107,6 @@ class Skf(Stage):
         max_skip: int = param(0, "skeleton nodes a midrib may coast across where no node passes Eq. 6 (a crossing leaf); 0 is the paper's rule", ge=0)
         merge_fragments: bool = param(True, "join leaf pieces whose midribs continue each other in line, end to end")
         rounds: int = param(2, "SKF rounds: 1 is the paper's single pass from the skeleton endpoints; 2 adds a pass from the loose ends of the nodes no leaf holds yet (a leaf's base between the stem and a crossing leaf)", ge=1)
-
         leaf_base_reach: float = param(1.5, "points of stem level sets outside the stem cylinder join the nearest leaf point within this many skeleton bin widths (leaf bases cut with the stem); farther ones stay stem", unit="bin width", gt=0)
 
     params: Params
