@@ -8,6 +8,7 @@ dependencies:
   - pip
   - numpy>=1.26
   - scipy>=1.11
+  - numba>=0.60
   - pyvista>=0.43
   - pydantic>=2.5
   - pyyaml>=6

@@ -152,6 +152,42 @@ def test_batch_som_converges_to_cell_means_without_neighbourhood():
     assert np.allclose(init, [[[0.1, 0.1, 0], [0.1, 0.9, 0]], [[0.9, 0.1, 0], [0.9, 0.9, 0]]])  # not mutated
 
 
+def test_lattice_walk_finds_the_nearest_node_of_a_smooth_lattice():
+    # on a regular grid the squared distance is convex in (row, column): the walk from any
+    # start must end at the KD-tree's node, with ties broken towards the start only
+    from scipy.spatial import cKDTree
+
+    from laiflow.geometry.batchsom import _walk_bmu
+
+    gen = np.random.default_rng(3)
+    r, c = 40, 7
+    grid = np.stack(np.meshgrid(np.linspace(0, 0.5, r), np.linspace(-0.03, 0.03, c), indexing="ij"), -1)
+    nodes = np.concatenate([grid, np.zeros((r, c, 1))], -1).reshape(-1, 3)
+    pts = np.c_[gen.uniform(-0.02, 0.52, 3000), gen.uniform(-0.04, 0.04, 3000), gen.normal(0, 0.003, 3000)]
+    exact = cKDTree(nodes).query(pts)[1]
+    bmu = gen.integers(0, r * c, len(pts)).astype(np.int64)  # anywhere on the lattice
+    _walk_bmu(pts, nodes, r, c, bmu)
+    d_walk = np.linalg.norm(pts - nodes[bmu], axis=1)
+    d_exact = np.linalg.norm(pts - nodes[exact], axis=1)
+    assert np.allclose(d_walk, d_exact, rtol=0, atol=1e-12)
+
+
+def test_local_batch_som_trains_the_lattice_the_tree_does():
+    lf = leaf("maize", 1)
+    from laiflow.geometry.flatten import fit_once
+    from laiflow.geometry.som import _frame_grid
+
+    fit = fit_once(lf.points, rng=0)
+    use = fit.coords.inlier
+    w0 = _frame_grid(fit.frame, fit.coords.s[use], fit.coords.t[use], default_shape(fit.frame.length_m, 0.05, int(use.sum())))
+    w_tree, b_tree = batch_som(lf.points[use], w0, iterations=6)
+    w_walk, b_walk = batch_som(lf.points[use], w0, iterations=6, local=True)
+    assert (b_walk == b_tree).mean() > 0.95  # measured 0.977 (the floaters far off the leaf differ)
+    cell = np.median(np.linalg.norm(np.diff(w_tree, axis=0), axis=-1))
+    assert np.median(np.linalg.norm(w_walk - w_tree, axis=-1)) < 0.05 * cell
+    assert lattice_area(w_walk) == pytest.approx(lattice_area(w_tree), rel=0.005)
+
+
 def test_default_shape_follows_aspect_and_density():
     assert default_shape(0.6, 0.05, 3000)[1] == 7
     r_long, r_short = default_shape(0.6, 0.05, 3000)[0], default_shape(0.2, 0.2, 3000)[0]

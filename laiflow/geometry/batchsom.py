@@ -5,10 +5,20 @@ each epoch assigns every point to its best-matching unit (a cKDTree over the
 nodes), then sets every node to the Gaussian-neighbourhood-weighted mean of
 the points (separable along rows and columns); the neighbourhood radius
 shrinks geometrically. :func:`default_shape` picks the lattice shape of a leaf.
+
+With ``local=True`` (the leaf-frame SOM) only the first epoch searches the
+cKDTree: later ones walk the lattice from each point's previous unit to the
+nearest of its 8 neighbours until none is nearer (:func:`_walk_bmu`, compiled
+by numba: a per-point loop that numpy cannot express without gathering 9x the
+data, which measured slower than the tree). A lattice initialised on the leaf
+and smoothed moves a fraction of a cell per epoch, so the walk takes a step or
+two; it is the tree's answer wherever the distance to the lattice has a single
+minimum around the point.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -49,8 +59,33 @@ def _gauss(n: int, sigma: float) -> np.ndarray:
     return np.exp(-0.5 * ((i[:, None] - i[None, :]) / sigma) ** 2)
 
 
+@numba.njit(cache=True, nogil=True)
+def _walk_bmu(points: np.ndarray, nodes: np.ndarray, rows: int, cols: int, bmu: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Move every ``bmu[i]`` (flat ``r * cols + c``) to the nearest node of its 3 x 3 lattice neighbourhood until it stays."""
+    for i in range(points.shape[0]):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        b = bmu[i]
+        dx, dy, dz = nodes[b, 0] - px, nodes[b, 1] - py, nodes[b, 2] - pz
+        best = dx * dx + dy * dy + dz * dz
+        while True:
+            r = b // cols
+            c = b - r * cols
+            nb = b
+            for rr in range(max(r - 1, 0), min(r + 2, rows)):
+                for cc in range(max(c - 1, 0), min(c + 2, cols)):
+                    k = rr * cols + cc
+                    dx, dy, dz = nodes[k, 0] - px, nodes[k, 1] - py, nodes[k, 2] - pz
+                    d = dx * dx + dy * dy + dz * dz
+                    if d < best:
+                        best, nb = d, k
+            if nb == b:
+                break
+            b = nb
+        bmu[i] = b
+
+
 def batch_som(points: np.ndarray, init: np.ndarray, *, iterations: int = 6,
-              sigma: tuple[float, float] = (1.0, 0.5)) -> tuple[np.ndarray, np.ndarray]:
+              sigma: tuple[float, float] = (1.0, 0.5), local: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Train a batch SOM lattice.
 
     Parameters
@@ -64,6 +99,10 @@ def batch_som(points: np.ndarray, init: np.ndarray, *, iterations: int = 6,
     sigma : (float, float)
         Neighbourhood radius (in lattice steps) of the first and last epoch;
         geometric in between.
+    local : bool
+        Find the best-matching units of the epochs after the first by walking
+        the lattice from the previous ones (:func:`_walk_bmu`) instead of a
+        cKDTree search (for a lattice initialised on the points' surface).
 
     Returns
     -------
@@ -76,9 +115,11 @@ def batch_som(points: np.ndarray, init: np.ndarray, *, iterations: int = 6,
     r, c, _ = w.shape
     k = r * c
     s0, s1 = sigma
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    bmu = np.empty(0, dtype=np.int64)
     for e in range(max(int(iterations), 0)):
         sg = s0 * (s1 / s0) ** (e / max(iterations - 1, 1))
-        _, bmu = cKDTree(w.reshape(k, 3)).query(points, workers=workers_for(len(points)))
+        bmu = _units(pts, w, bmu, local)
         cnt = np.bincount(bmu, minlength=k).reshape(r, c)
         sums = np.stack([np.bincount(bmu, points[:, d], minlength=k) for d in range(3)], -1).reshape(r, c, 3)
         hr, hc = _gauss(r, sg), _gauss(c, sg)
@@ -89,8 +130,18 @@ def batch_som(points: np.ndarray, init: np.ndarray, *, iterations: int = 6,
         num, den = both[..., :3], both[..., 3]
         ok = den > 1e-12 * den.max()
         w[ok] = num[ok] / den[ok, None]
-    _, bmu = cKDTree(w.reshape(k, 3)).query(points, workers=workers_for(len(points)))
-    return w, bmu
+    return w, _units(pts, w, bmu, local)
+
+
+def _units(points: np.ndarray, w: np.ndarray, prev: np.ndarray, local: bool) -> np.ndarray:
+    """Best-matching unit of every point: walked from ``prev`` when ``local`` and given, else a cKDTree search."""
+    r, c, _ = w.shape
+    if local and len(prev) == len(points):
+        bmu = prev.copy()
+        _walk_bmu(points, np.ascontiguousarray(w.reshape(r * c, 3)), r, c, bmu)
+        return bmu
+    _, bmu = cKDTree(w.reshape(r * c, 3)).query(points, workers=workers_for(len(points)))
+    return bmu.astype(np.int64, copy=False)
 
 
 def _pca_grid(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

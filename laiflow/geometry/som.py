@@ -278,7 +278,7 @@ def _train(pts: np.ndarray, *, shape: tuple[int, int] | None, iterations: int, i
     if r < 2 or c < 2:
         raise UsageError(f"lattice shape must be at least (2, 2), got {shape}")
     w0 = _frame_grid(fr, lc.s[use], lc.t[use], (r, c))
-    w, bmu = batch_som(pts[use], w0, iterations=iterations)
+    w, bmu = batch_som(pts[use], w0, iterations=iterations, local=True)
     return w, bmu, use, fr, fit
 
 
