@@ -273,7 +273,7 @@ def test_sparse_phone_scan_two_thousand_points_per_plant():
     assert 1500 < per_plant < 2600
     res = run(s.cloud.input_points, plant_height=s.truth["tallest_plant_height_m"])
     assert res.data["n_plants"] == 2
-    assert res.leaf_area_m2 == pytest.approx(s.truth["total_leaf_area_m2"], rel=0.12)  # measured +10.3 % (+8.2 % with leaf bases joined within one bin width)
+    assert res.leaf_area_m2 == pytest.approx(s.truth["total_leaf_area_m2"], rel=0.12)  # measured +11.4 % (+10.3 % before the stem-top trim, +8.2 % with leaf bases joined within one bin width)
 
 
 @pytest.mark.slow

@@ -171,3 +171,26 @@ def test_a_plant_whose_foot_point_is_a_stray_keeps_its_leaves():
     pid = assign_plants(pts, lab, stems, spacing=SP)
     right = plants[keep][lab[:-1] >= 0] == np.argsort(order)[pid[:-1][lab[:-1] >= 0]]
     assert right.mean() > 0.95
+
+
+@pytest.mark.parametrize("seed, tilt", [(0, 22.0), (1, 25.0), (2, 28.0)])
+def test_trunk_stops_at_the_top_of_the_stem_where_the_top_leaf_leaves_it(seed, tilt):
+    # the top leaf leaves the stem's top 20-30 degrees from vertical: within the trunk's tilt
+    # limit, so the climb went on up its base (25-60 mm of it labelled stem on synthetic exp1)
+    from test_skeleton import cylinder
+
+    rng = np.random.default_rng(seed)
+    top = 0.4
+    stem = cylinder(np.zeros(3), UP, 0.01, top, SP, rng)
+    a = np.deg2rad(tilt)
+    d = np.array([np.sin(a), 0.0, np.cos(a)])
+    leaf = ribbon(np.array([0.0, 0.0, top]) + np.linspace(0.0, 0.3, 60)[:, None] * d, [0, 1, 0], 0.02, SP, seed,
+                  taper=False)
+    p = np.concatenate([stem, leaf])
+    sk = build_skeleton(p, up=UP, offset=0.0, spacing=SP, roots=[[0.0, 0.0, 0.0]])
+    trunk = sk.nodes[trunk_nodes(sk, up=UP)]
+    along = (trunk[:, :3] - [0.0, 0.0, top]) @ d  # how far up the leaf the trunk climbed
+    assert trunk[:, 2].max() > top - 0.03  # the whole stem
+    assert along.max() < 0.015, f"trunk climbed {1000 * along.max():.0f} mm up the top leaf"
+    before = sk.nodes[trunk_nodes(sk, up=UP, top_offset=0.0)]
+    assert ((before - [0.0, 0.0, top]) @ d).max() > along.max() + 0.01  # the rule is what stops it

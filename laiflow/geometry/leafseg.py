@@ -218,6 +218,7 @@ def segment_leaves(
     stem_reach: float = 2.0,
     rounds: int = 2,
     leaf_base_reach: float = 1.5,
+    stem_top_offset: float = 0.3,
 ) -> Segmentation:
     """Split one cluster into leaves and stem with SKF.
 
@@ -287,6 +288,17 @@ def segment_leaves(
         from 3.2 to 2.9 % (seeds 0-4) and the LAI error from 4.0-5.5 to 3.7-5.0 %;
         on held-out seeds 5-9 the total from 3.8 to 3.4 % (exp4-6). Leaf bases inside
         the cylinder stay stem: the largest loss left on single plants.
+    stem_top_offset : float
+        The trunk ends below its top run of nodes lying farther than this many
+        median trunk half-widths from the axis of the trunk below them
+        (``top_offset`` of :func:`~laiflow.geometry.stems.trunk_nodes`): the top
+        leaf leaves the stem's top 20-30 degrees from vertical, within the climb's
+        tilt limit, and 25-60 mm of its base were labelled stem. 0.3 against 0
+        (no trim) moved the mean total-area error on synthetic exp1-6 from
+        3.8/2.4/3.1/1.2/3.3/3.8 to 2.5/2.8/1.9/0.7/2.8/3.2 % (seeds 0-4, LAI error
+        3.7-5.0 -> 2.6-3.6 %) and from 2.8/2.4/3.9/2.6/3.8/4.0 to
+        1.7/2.5/2.7/1.5/2.2/2.5 % on held-out seeds 5-9; 0.2-0.5 measured within a
+        few tenths of 0.3. Label3DMaize multi-view leaf recall unchanged (74.6 %).
     rounds : int
         SKF rounds (step 3); 1 is the paper's single pass from the endpoints.
         The second round lifted synthetic exp1-6 leaf recall/precision from
@@ -307,7 +319,7 @@ def segment_leaves(
         raise UsageError(f"rounds must be at least 1 (1 is the paper's single SKF pass), got {rounds}")
     m, ns = sk.n_nodes, sk.node_spacing
     trunk = (
-        trunk_nodes(sk, up=u, max_tilt=max_stem_tilt, min_rise=min_stem_rise * ns)
+        trunk_nodes(sk, up=u, max_tilt=max_stem_tilt, min_rise=min_stem_rise * ns, top_offset=stem_top_offset)
         if find_stem
         else np.zeros(m, dtype=bool)
     )

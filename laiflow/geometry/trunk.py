@@ -32,6 +32,7 @@ def trunk_nodes(
     lookback: int = 3,
     max_widening: float = 2.5,
     max_offset: float = 1.0,
+    top_offset: float = 0.3,
 ) -> np.ndarray:
     """Nodes of the near-vertical trunk climbed from each root of a skeleton.
 
@@ -46,7 +47,11 @@ def trunk_nodes(
     from the straight line fitted through the trunk so far: a leaf leaving
     the whorl at 20-30 degrees from vertical passes the tilt test, but walks
     away from the stem's axis (before this the trunk climbed the upright top
-    leaves and the bases of steep leaves). A climb rising less than
+    leaves and the bases of steep leaves). That still lets the climb go a
+    half-width or so up the top leaf, which leaves the stem's top at 20-30
+    degrees: so the climb then drops its top run of nodes lying farther than
+    ``top_offset`` median half-widths from the line fitted through the
+    trunk below them (0: keep them). A climb rising less than
     ``min_rise`` (input unit) is not a trunk.
 
     Returns
@@ -87,9 +92,40 @@ def trunk_nodes(
                 break
             path.extend(two[k])
             seen.update(two[k])
+        path = _trim_top(pos, rad, path, u, top_offset)
         if float((pos[path[-1]] - pos[path[0]]) @ u) >= min_rise and len(path) > 1:
             out[path] = True
     return out
+
+
+def _trim_top(pos: np.ndarray, rad: np.ndarray, path: list[int], u: np.ndarray, limit: float,
+              max_rise: float = 3.0) -> list[int]:
+    """``path`` without its top run of nodes off the axis of the nodes below it (a leaf leaving the stem's top).
+
+    The run is the longest top part whose every node lies farther than ``limit``
+    median half-widths from the line fitted through the nodes below it and that
+    rises at most ``max_rise`` median half-widths (the climb stops about a
+    half-width off the axis, see :func:`trunk_nodes`, which a leaf leaving 20
+    degrees from vertical reaches within 3). Without that bound a sparse plant
+    (2000 points, nodes 3 cm wide) lost the top half of its stems to its leaves:
+    +10.3 -> +15.8 % area. Centroids pulled sideways by leaf insertions mid-stem
+    do not form such a run: only the climb's end is cut.
+    """
+    if limit <= 0 or len(path) < 6:
+        return path
+    hw = float(np.median(rad[path]))
+    h = pos[path] @ u
+    cut = len(path)
+    for m in range(1, len(path) // 2 + 1):
+        k = len(path) - m
+        if h[-1] - h[k] > max_rise * hw:
+            break
+        c, a = _axis_line(pos[path[:k]], u)
+        off = _off_axis(pos[path[k:]], c, a)
+        if not (off > limit * hw).all():
+            break
+        cut = k
+    return path[:cut]
 
 
 def _axis_line(pos: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -91,7 +91,7 @@ class Skf(Stage):
     """Skeleton Kalman Filtering (Eqs. 2-6): midribs from skeleton tips become leaves."""
 
     name = "segment.skf"
-    version = "1.2"
+    version = "1.3"
     summary = "Skeleton Kalman Filtering: smooth midribs followed from skeleton endpoints become leaves; the stem is labelled stem"
     requires = ("cloud", "scale", "skeleton")
     provides = ("leaves",)
@@ -108,6 +108,7 @@ class Skf(Stage):
         merge_fragments: bool = param(True, "join leaf pieces whose midribs continue each other in line, end to end")
         rounds: int = param(2, "SKF rounds: 1 is the paper's single pass from the skeleton endpoints; 2 adds a pass from the loose ends of the nodes no leaf holds yet (a leaf's base between the stem and a crossing leaf)", ge=1)
         leaf_base_reach: float = param(1.5, "points of stem level sets outside the stem cylinder join the nearest leaf point within this many skeleton bin widths (leaf bases cut with the stem); farther ones stay stem", unit="bin width", gt=0)
+        stem_top_offset: float = param(0.3, "the stem ends below its top run of trunk nodes lying farther than this many trunk half-widths from the axis of the trunk below them (the top leaf leaving the stem's top, 20-30 degrees from vertical); 0 keeps the whole climb", unit="half-width", ge=0)
 
     params: Params
 
@@ -126,7 +127,7 @@ class Skf(Stage):
                                  min_leaf_length=p.min_leaf_length, max_stem_tilt=p.max_stem_tilt_deg,
                                  max_skip=p.max_skip, merge=p.merge_fragments,
                                  min_free_leaf_length=p.min_free_leaf_length, rounds=p.rounds,
-                                 leaf_base_reach=p.leaf_base_reach)
+                                 leaf_base_reach=p.leaf_base_reach, stem_top_offset=p.stem_top_offset)
             cloud.cls[rows[seg.stem]] = PointClass.STEM
             for k, midrib in enumerate(seg.midribs):
                 sel = rows[seg.leaf == k]
