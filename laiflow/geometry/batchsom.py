@@ -116,12 +116,12 @@ def batch_som(points: np.ndarray, init: np.ndarray, *, iterations: int = 6,
     k = r * c
     s0, s1 = sigma
     pts = np.ascontiguousarray(points, dtype=np.float64)
-    bmu = np.empty(0, dtype=np.int64)
+    bmu = None
     for e in range(max(int(iterations), 0)):
         sg = s0 * (s1 / s0) ** (e / max(iterations - 1, 1))
-        bmu = _units(pts, w, bmu, local)
+        bmu = _units(pts, w, bmu if local else None)
         cnt = np.bincount(bmu, minlength=k).reshape(r, c)
-        sums = np.stack([np.bincount(bmu, points[:, d], minlength=k) for d in range(3)], -1).reshape(r, c, 3)
+        sums = np.stack([np.bincount(bmu, pts[:, d], minlength=k) for d in range(3)], -1).reshape(r, c, 3)
         hr, hc = _gauss(r, sg), _gauss(c, sg)
         # separable neighbourhood: rows then columns (num = Hr S Hc^T per coordinate)
         both = np.concatenate([sums, cnt[..., None].astype(float)], axis=-1)
@@ -130,16 +130,15 @@ def batch_som(points: np.ndarray, init: np.ndarray, *, iterations: int = 6,
         num, den = both[..., :3], both[..., 3]
         ok = den > 1e-12 * den.max()
         w[ok] = num[ok] / den[ok, None]
-    return w, _units(pts, w, bmu, local)
+    return w, _units(pts, w, bmu if local else None)
 
 
-def _units(points: np.ndarray, w: np.ndarray, prev: np.ndarray, local: bool) -> np.ndarray:
-    """Best-matching unit of every point: walked from ``prev`` when ``local`` and given, else a cKDTree search."""
+def _units(points: np.ndarray, w: np.ndarray, prev: np.ndarray | None) -> np.ndarray:
+    """Best-matching unit of every point: ``prev`` walked in place to the lattice ``w`` when given, else a cKDTree search."""
     r, c, _ = w.shape
-    if local and len(prev) == len(points):
-        bmu = prev.copy()
-        _walk_bmu(points, np.ascontiguousarray(w.reshape(r * c, 3)), r, c, bmu)
-        return bmu
+    if prev is not None:
+        _walk_bmu(points, np.ascontiguousarray(w.reshape(r * c, 3)), r, c, prev)
+        return prev
     _, bmu = cKDTree(w.reshape(r * c, 3)).query(points, workers=workers_for(len(points)))
     return bmu.astype(np.int64, copy=False)
 
