@@ -179,13 +179,23 @@ def test_local_batch_som_trains_the_lattice_the_tree_does():
 
     fit = fit_once(lf.points, rng=0)
     use = fit.coords.inlier
-    w0 = _frame_grid(fit.frame, fit.coords.s[use], fit.coords.t[use], default_shape(fit.frame.length_m, 0.05, int(use.sum())))
+    w0, start = _frame_grid(fit.frame, fit.coords.s[use], fit.coords.t[use],
+                            default_shape(fit.frame.length_m, 0.05, int(use.sum())))
     w_tree, b_tree = batch_som(lf.points[use], w0, iterations=6)
-    w_walk, b_walk = batch_som(lf.points[use], w0, iterations=6, local=True)
-    assert (b_walk == b_tree).mean() > 0.95  # measured 0.977 (the floaters far off the leaf differ)
     cell = np.median(np.linalg.norm(np.diff(w_tree, axis=0), axis=-1))
-    assert np.median(np.linalg.norm(w_walk - w_tree, axis=-1)) < 0.05 * cell
-    assert lattice_area(w_walk) == pytest.approx(lattice_area(w_tree), rel=0.005)
+    # the frame's (s, t) guess of each point's node is already near it: the walk from it
+    # ends where the tree search does for nearly every point, before any training
+    first = batch_som(lf.points[use], w0, iterations=0, local=True, start=start)[1]
+    exact = batch_som(lf.points[use], w0, iterations=0)[1]
+    assert (start == exact).mean() < (first == exact).mean()
+    assert (first == exact).mean() > 0.95
+    for guess in (None, start):
+        w_walk, b_walk = batch_som(lf.points[use], w0, iterations=6, local=True, start=guess)
+        assert (b_walk == b_tree).mean() > 0.95  # measured 0.977 (the floaters far off the leaf differ)
+        assert np.median(np.linalg.norm(w_walk - w_tree, axis=-1)) < 0.05 * cell
+        assert lattice_area(w_walk) == pytest.approx(lattice_area(w_tree), rel=0.005)
+    with pytest.raises(ValueError, match="local"):
+        batch_som(lf.points[use], w0, start=start)
 
 
 def test_default_shape_follows_aspect_and_density():
@@ -243,3 +253,36 @@ def test_lattice_over_two_diverging_leaves_counts_only_the_leaves(seed):
     assert res.area_m2 == pytest.approx(truth, rel=0.10)
     assert lattice_area(res.lattice) > 1.3 * truth  # the whole lattice spans the gap
     assert res.diagnostics["n_unsupported_cells"] > 0
+
+
+def test_supported_cells_is_exact_over_wide_filled_triangles():
+    # a square frame of points around a 6 x 6 cm filled gap (spanned by a few wide
+    # triangles): a square counts when its centre is within the reach of a point or
+    # inside any triangle, however far that triangle's corners are
+    from types import SimpleNamespace
+
+    from scipy.spatial import Delaunay
+
+    from laiflow.geometry.som import supported_cells
+
+    sp = 0.002
+    g = np.arange(-0.05, 0.05 + 1e-9, sp)
+    xx, yy = np.meshgrid(g, g, indexing="ij")
+    st_ = np.c_[xx.ravel(), yy.ravel()]
+    st_ = st_[np.max(np.abs(st_), axis=1) > 0.03]  # the hole
+    dt = Delaunay(st_)
+    outline = SimpleNamespace(st=st_, triangles=dt.simplices)
+    gen = np.random.default_rng(0)
+    ns, nt = np.sort(gen.uniform(-0.07, 0.07, (40, 9)), axis=0), np.sort(gen.uniform(-0.07, 0.07, (40, 9)), axis=1)
+    got = supported_cells(ns, nt, outline, spacing=sp)
+    cs = 0.25 * (ns[:-1, :-1] + ns[:-1, 1:] + ns[1:, 1:] + ns[1:, :-1])
+    ct = 0.25 * (nt[:-1, :-1] + nt[:-1, 1:] + nt[1:, 1:] + nt[1:, :-1])
+    q = np.c_[cs.ravel(), ct.ravel()]
+    near = np.min(np.linalg.norm(q[:, None] - st_[None], axis=2), axis=1) <= 3 * sp
+    want = (near | (dt.find_simplex(q) >= 0)).reshape(cs.shape)
+    assert (want & ~near.reshape(cs.shape)).sum() > 10  # the gap's centres are tested
+    assert (~want).sum() > 10  # and some lie off the leaf
+    np.testing.assert_array_equal(got, want)
+    # without the triangles only the reach counts
+    none = supported_cells(ns, nt, SimpleNamespace(st=st_, triangles=np.zeros((0, 3), int)), spacing=sp)
+    np.testing.assert_array_equal(none, near.reshape(cs.shape))

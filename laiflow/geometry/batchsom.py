@@ -7,7 +7,7 @@ the points (separable along rows and columns); the neighbourhood radius
 shrinks geometrically. :func:`default_shape` picks the lattice shape of a leaf.
 
 With ``local=True`` (the leaf-frame SOM) only the first epoch searches the
-cKDTree: later ones walk the lattice from each point's previous unit to the
+cKDTree (none does when a ``start`` guess of the units is given): later ones walk the lattice from each point's previous unit to the
 nearest of its 8 neighbours until none is nearer (:func:`_walk_bmu`, compiled
 by numba: a per-point loop that numpy cannot express without gathering 9x the
 data, which measured slower than the tree). A lattice initialised on the leaf
@@ -85,7 +85,8 @@ def _walk_bmu(points: np.ndarray, nodes: np.ndarray, rows: int, cols: int, bmu: 
 
 
 def batch_som(points: np.ndarray, init: np.ndarray, *, iterations: int = 6,
-              sigma: tuple[float, float] = (1.0, 0.5), local: bool = False) -> tuple[np.ndarray, np.ndarray]:
+              sigma: tuple[float, float] = (1.0, 0.5), local: bool = False,
+              start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Train a batch SOM lattice.
 
     Parameters
@@ -103,6 +104,10 @@ def batch_som(points: np.ndarray, init: np.ndarray, *, iterations: int = 6,
         Find the best-matching units of the epochs after the first by walking
         the lattice from the previous ones (:func:`_walk_bmu`) instead of a
         cKDTree search (for a lattice initialised on the points' surface).
+    start : (N,) ndarray of int, optional
+        With ``local``: a guess of every point's unit on ``init`` (flat
+        index), walked to the nearest node in the first epoch too (the leaf
+        frame knows each point's row and column), so no epoch searches a tree.
 
     Returns
     -------
@@ -117,6 +122,12 @@ def batch_som(points: np.ndarray, init: np.ndarray, *, iterations: int = 6,
     s0, s1 = sigma
     pts = np.ascontiguousarray(points, dtype=np.float64)
     bmu = None
+    if start is not None:
+        if not local:
+            raise ValueError("start needs local=True")
+        bmu = np.array(start, dtype=np.int64).clip(0, k - 1)
+        if bmu.shape != (len(pts),):
+            raise ValueError(f"start must hold one unit per point ({len(pts)}), got shape {bmu.shape}")
     for e in range(max(int(iterations), 0)):
         sg = s0 * (s1 / s0) ** (e / max(iterations - 1, 1))
         bmu = _units(pts, w, bmu if local else None)

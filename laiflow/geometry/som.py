@@ -165,15 +165,24 @@ def _row_edges(s: np.ndarray, t: np.ndarray, rows: np.ndarray) -> tuple[np.ndarr
     return left, right
 
 
-def _frame_grid(fr: LeafFrame, s: np.ndarray, t: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Lattice on the leaf surface: rows from base to tip, columns between the margins."""
+def _frame_grid(fr: LeafFrame, s: np.ndarray, t: np.ndarray, shape: tuple[int, int]
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Lattice on the leaf surface (rows from base to tip, columns between the margins), and each point's node on it.
+
+    The node of a point (flat index) is the lattice row nearest its ``s`` and
+    the column nearest its ``t`` between that row's margins: the start of the
+    lattice walk in :func:`batch_som`.
+    """
     r, c = shape
     u = np.linspace(0.0, 1.0, r)
     rows = fr.base_s + fr.length_m * (u - GRADING * np.sin(2 * np.pi * u) / (2 * np.pi))
     left, right = _row_edges(s, t, rows)
     tt = left[:, None] + (right - left)[:, None] * np.linspace(0, 1, c)[None, :]
     ss = np.repeat(rows[:, None], c, axis=1)
-    return fr.to_world(ss.ravel(), tt.ravel()).reshape(r, c, 3)
+    i = np.searchsorted(0.5 * (rows[1:] + rows[:-1]), s)
+    width = np.maximum(right - left, 1e-12)[i]
+    j = np.clip(np.rint((c - 1) * (t - left[i]) / width), 0, c - 1).astype(np.int64)
+    return fr.to_world(ss.ravel(), tt.ravel()).reshape(r, c, 3), i * c + j
 
 
 def _respread(nt: np.ndarray) -> np.ndarray:
@@ -277,8 +286,8 @@ def _train(pts: np.ndarray, *, shape: tuple[int, int] | None, iterations: int, i
     r, c = int(shape[0]), int(shape[1])
     if r < 2 or c < 2:
         raise UsageError(f"lattice shape must be at least (2, 2), got {shape}")
-    w0 = _frame_grid(fr, lc.s[use], lc.t[use], (r, c))
-    w, bmu = batch_som(pts[use], w0, iterations=iterations, local=True)
+    w0, start = _frame_grid(fr, lc.s[use], lc.t[use], (r, c))
+    w, bmu = batch_som(pts[use], w0, iterations=iterations, local=True, start=start)
     return w, bmu, use, fr, fit
 
 
@@ -300,22 +309,31 @@ def supported_cells(ns: np.ndarray, nt: np.ndarray, outline: Any, *, spacing: fl
     tri = np.asarray(outline.triangles, dtype=np.int64)
     if len(st) < 3:
         return np.ones(cs.shape, dtype=bool)
-    d, _ = cKDTree(st).query(q, workers=1)
-    ok = d <= reach_spacings * spacing
+    reach = reach_spacings * spacing
+    # one small query: the tree is built unbalanced (faster to build, as fast to ask here)
+    d, _ = cKDTree(st, balanced_tree=False, compact_nodes=False).query(
+        q, workers=1, distance_upper_bound=reach * (1 + 1e-9))
+    ok = d <= reach
     todo = np.flatnonzero(~ok)
     if len(todo) and len(tri):
-        corners = st[tri]  # (T, 3, 2)
-        centre = corners.mean(axis=1)
-        k = min(16, len(tri))
-        _, near = cKDTree(centre).query(q[todo], k=k, workers=1)
-        near = np.atleast_2d(near).reshape(len(todo), k)
-        a, b, c = corners[near, 0], corners[near, 1], corners[near, 2]  # (n, k, 2)
-        p = q[todo][:, None, :]
-        def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-            return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-        d1, d2, d3 = cross(b - a, p - a), cross(c - b, p - b), cross(a - c, p - c)
-        inside = ((d1 >= 0) & (d2 >= 0) & (d3 >= 0)) | ((d1 <= 0) & (d2 <= 0) & (d3 <= 0))
-        ok[todo] = inside.any(axis=1)
+        # a point inside a triangle is no farther from its nearest corner than the
+        # circumradius (e1 e2 e3 / (4 area)): only triangles wider than the reach can hold the rest
+        x, y = st[:, 0][tri], st[:, 1][tri]
+        x0, x1, x2 = x.T
+        y0, y1, y2 = y.T
+        ax, ay, bx, by, cx, cy = x1 - x0, y1 - y0, x2 - x1, y2 - y1, x0 - x2, y0 - y2
+        e2 = (ax * ax + ay * ay) * (bx * bx + by * by) * (cx * cx + cy * cy)
+        a4 = 2.0 * np.abs(ax * by - ay * bx)
+        big = st[tri[e2 > (reach * a4) ** 2]]  # (T', 3, 2)
+        if len(big):
+            a, b, c = big[None, :, 0], big[None, :, 1], big[None, :, 2]  # (1, T', 2)
+            p = q[todo][:, None, :]
+
+            def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+                return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+            c1, c2, c3 = cross(b - a, p - a), cross(c - b, p - b), cross(a - c, p - c)
+            inside = ((c1 >= 0) & (c2 >= 0) & (c3 >= 0)) | ((c1 <= 0) & (c2 <= 0) & (c3 <= 0))
+            ok[todo] = inside.any(axis=1)
     return ok.reshape(cs.shape)
 
 
