@@ -194,3 +194,25 @@ def test_trunk_stops_at_the_top_of_the_stem_where_the_top_leaf_leaves_it(seed, t
     assert along.max() < 0.015, f"trunk climbed {1000 * along.max():.0f} mm up the top leaf"
     before = sk.nodes[trunk_nodes(sk, up=UP, top_offset=0.0)]
     assert ((before - [0.0, 0.0, top]) @ d).max() > along.max() + 0.01  # the rule is what stops it
+
+
+@pytest.mark.parametrize("seed, piece", [(0, False), (1, False), (2, True)])
+def test_a_stem_column_that_runs_on_into_a_slanting_leaf_is_cut_where_it_leaves(seed, piece):
+    from test_skeleton import cylinder
+
+    rng = np.random.default_rng(seed)
+    # a stem 14 cm tall; a rolled leaf base (a thin tube) leaves its top 40 degrees off
+    # vertical; the stem's sections above it are hidden (here: absent), so the chain of
+    # sections runs on up the tube, slab after slab sideways
+    stem = cylinder(np.zeros(3), UP, 0.011, 0.14, SP, rng)
+    d = np.array([np.sin(np.radians(40)), 0.0, np.cos(np.radians(40))])
+    tube = cylinder(np.array([0.0, 0.0, 0.14]), d, 0.008, 0.3, SP, rng)
+    parts = [tube, stem]
+    if piece:  # and an upright piece of another leaf 4 cm aside, standing 20 cm up: not the stem
+        parts.insert(0, cylinder(np.array([-0.04, 0.0, 0.2]), UP, 0.01, 0.14, SP, rng))
+    pts = np.concatenate(parts)
+    stems = find_stems(pts, up=UP, offset=0.0, spacing=SP)
+    assert len(stems) == 1
+    assert np.linalg.norm(stems[0].base[:2]) < 0.01
+    assert stems[0].axis @ UP > np.cos(np.radians(10))
+    assert stems[0].height < 0.2  # the column ends near the top of the stem, not up the leaf

@@ -6,7 +6,10 @@
   upward through consecutive slabs while they stay above each other. A chain
   rising at least ``min_length`` is a stem; its base is the lowest section,
   dropped onto the soil plane. A plant whose stem base is hidden still gives
-  a chain higher up: its base is then the lowest point of that column.
+  a chain higher up: its base is then the lowest point of that column. A
+  chain tilted more than ``max_tilt`` is a sloping leaf, unless its bottom
+  is a straight column (the stem, its chain running on up a slanting leaf
+  where the stem's own sections are hidden): that column is kept.
 * :func:`trunk_nodes` and :func:`stem_cylinder` (:mod:`laiflow.geometry.trunk`,
   re-exported here): the stem and top whorl of a skeleton, and its stem points.
 * :func:`assign_plants` gives every point the plant whose stem base is
@@ -119,7 +122,11 @@ def find_stems(
     min_separation : float, optional
         Stems closer than this (horizontally) are one; default ``max_diameter``.
     max_tilt : float
-        Largest angle between a stem's axis and ``up``, degrees.
+        Largest angle between a stem's axis and ``up``, degrees. A tilted
+        chain whose straight bottom column (:func:`_straight_prefix`) rises
+        ``2 * min_length`` and stands within it is a stem there, where no
+        other stem stands or only ones whose feet are ``max_foot_rise``
+        higher (a piece of leaf up the same plant).
 
     Returns
     -------
@@ -157,24 +164,43 @@ def find_stems(
                 sections.append((int(lv), c, diam / 2.0, float(h[idx[lab == s]].mean())))
     chains = _chain_sections(sections, link=max_diameter / 2.0)
     stems: list[Stem] = []
+    hz = np.stack([e1, e2], 1)
+
+    def stem_of(ch: list, cen: np.ndarray, axis: np.ndarray) -> Stem:
+        foot = cen[0]
+        return Stem(base=foot - (foot @ u + float(offset)) * u, foot=foot, axis=axis, height=float(ch[-1][3]),
+                    radius=float(np.mean([c[2] for c in ch])))
+
+    rescued: list[Stem] = []
     for ch in sorted(chains, key=lambda c: c[0][3]):
         rise = ch[-1][3] - ch[0][3] + dz
         if rise < min_length:
             continue
         ch = _extend_down(ch, xy, h, slabs)
         foot_xy = ch[0][1]
-        if any(np.linalg.norm(foot_xy - (s.foot @ np.stack([e1, e2], 1))) < sep for s in stems):
+        if any(np.linalg.norm(foot_xy - (s.foot @ hz)) < sep for s in stems):
             continue
         cen = np.array([c[1][0] * e1 + c[1][1] * e2 + (c[3] - float(offset)) * u for c in ch])
-        axis = u if len(cen) < 2 else np.linalg.svd(cen - cen.mean(0), full_matrices=False)[2][0]
-        axis = axis if axis @ u >= 0 else -axis
-        if axis @ u < np.cos(np.deg2rad(max_tilt)):
-            continue  # a chain of small sections walking sideways: a sloping leaf, not a stem
-        foot = cen[0]
-        base = foot - (foot @ u + float(offset)) * u
-        stems.append(
-            Stem(base=base, foot=foot, axis=axis, height=float(ch[-1][3]), radius=float(np.mean([c[2] for c in ch])))
-        )
+        axis = _column_axis(cen, u)
+        if axis @ u >= np.cos(np.deg2rad(max_tilt)):
+            stems.append(stem_of(ch, cen, axis))
+            continue
+        # Tilted: a chain of small sections walking sideways (a sloping leaf), or a stem
+        # whose own sections are hidden above a slanting leaf that leaves it (too wide to
+        # pass), so that its chain runs on up the leaf. The straight column below is kept
+        # aside when it is a clear stem (at least twice the shortest).
+        keep = _straight_prefix(cen, tol=max(float(np.median([c[2] for c in ch])), 3.0 * spacing))
+        if keep < len(ch) and ch[keep - 1][3] - ch[0][3] + dz >= 2.0 * min_length:
+            axis = _column_axis(cen[:keep], u)
+            if axis @ u >= np.cos(np.deg2rad(max_tilt)):
+                rescued.append(stem_of(ch[:keep], cen[:keep], axis))
+    # A kept-aside column is a stem where no other stands within ``sep``, or where those
+    # that do stand with their feet ``max_foot_rise`` above its own (pieces of leaf
+    # higher up the same plant, which the lower foot shows are not where it stands).
+    for r in sorted(rescued, key=lambda s: float(s.foot @ u)):
+        near = [i for i, s in enumerate(stems) if np.linalg.norm((r.foot - s.foot) @ hz) < sep]
+        if all(float((stems[i].foot - r.foot) @ u) > max_foot_rise for i in near):
+            stems = [s for i, s in enumerate(stems) if i not in near] + [r]
     if len(stems) >= 3:
         foot_h = np.array([float(s.foot @ u) + float(offset) for s in stems])
         rise = np.array([s.height for s in stems]) - foot_h
@@ -186,6 +212,36 @@ def find_stems(
     stems.sort(key=lambda s: (round(float(s.base @ e1), 9), round(float(s.base @ e2), 9)))
     logger.debug("find_stems: %d sections, %d chains, %d stems", len(sections), len(chains), len(stems))
     return stems
+
+
+def _column_axis(cen: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Unit axis of the line through the section centres ``cen``, pointing up (``up`` for one centre)."""
+    if len(cen) < 2:
+        return up
+    axis = np.linalg.svd(cen - cen.mean(0), full_matrices=False)[2][0]
+    return axis if axis @ up >= 0 else -axis
+
+
+def _straight_prefix(cen: np.ndarray, *, tol: float, start: int = 3, persist: int = 3) -> int:
+    """How many of the section centres ``cen`` (bottom first) stay on one straight column.
+
+    Above the first ``start``, the column ends at the first centre from which
+    the next ``persist`` centres (or all that are left) all lie farther than
+    ``tol`` from the line fitted through the centres below it: where a leaf
+    leaves the stem at a slant and the stem's own sections are hidden (too
+    wide to pass), the chain links on into the leaf's sections, which step
+    sideways slab after slab. One stray centre (a section pulled aside by a
+    leaf base, or half a stem seen from one side) does not end it.
+    """
+    for k in range(start, len(cen)):
+        below = cen[:k]
+        mu = below.mean(axis=0)
+        d = np.linalg.svd(below - mu, full_matrices=False)[2][0]
+        r = cen[k:k + persist] - mu
+        off = np.linalg.norm(r - np.outer(r @ d, d), axis=1)
+        if (off > tol).all():
+            return k
+    return len(cen)
 
 
 def _chain_sections(sections: list, *, link: float) -> list[list]:
