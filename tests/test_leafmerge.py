@@ -44,6 +44,9 @@ HW = 0.03  # half-width of the strips, m
         (2.0, 2.0, 15.0, True),  # the pieces either side of a hole: midribs two half-widths apart
         (-1.5, 2.0, 0.0, True),  # ... overlapping by 1.5 half-widths
         (-3.0, 2.0, 0.0, False),  # ... by 3: side by side, a parallel neighbour
+        (-4.0, 0.0, 0.0, True),  # two trajectories along one leaf: midribs overlapping on each other
+        (-4.0, 0.5, 5.0, True),
+        (-4.0, 1.8, 0.0, False),  # overlapping 1.8 half-widths apart: a neighbour, not the same leaf
         (8.0, 0.0, 0.0, False),  # too far: more than 6 half-widths
         (2.0, 3.5, 0.0, False),  # beside, not ahead: a parallel neighbour
         (2.0, 0.0, 50.0, False),  # turns away

@@ -15,7 +15,10 @@ and in line, separated by at most the width of the crossing leaf.
 * the midrib directions at those ends agree within ``max_turn`` degrees and
   ``Y``'s end lies ahead of ``X``'s end (no more than one node spacing or
   ``overlap_widths`` half-widths behind it: pieces either side of a hole, or
-  cut where a crossing leaf swallowed a few nodes, overlap), within
+  cut where a crossing leaf swallowed a few nodes, overlap; or any distance
+  behind it where the two midribs lie on each other, within ``together_widths``
+  half-widths: two trajectories that followed the same leaf for a stretch,
+  one from its base past where the other, from its tip, stopped), within
   ``max_offset`` node spacings or ``offset_widths`` half-widths of the
   wider piece (whichever is larger) of the line ``X``'s midrib is heading along.
 
@@ -142,6 +145,31 @@ def continuation(x_out: _End, y_in: _End) -> dict[str, float]:
     }
 
 
+def _polyline_distance(q: np.ndarray, mid: np.ndarray) -> np.ndarray:
+    """Distance of every point of ``q`` (P, 3) from the polyline ``mid`` (K, 3)."""
+    a, b = mid[:-1], mid[1:]
+    ab = b - a
+    L2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    t = np.clip(np.einsum("pij,ij->pi", q[:, None, :] - a[None], ab) / L2, 0.0, 1.0)
+    foot = a[None] + t[..., None] * ab[None]
+    return np.linalg.norm(q[:, None, :] - foot, axis=2).min(axis=1)
+
+
+def _run_together(mid_x: np.ndarray, mid_y: np.ndarray, x_out: _End, ns: float, tol: float) -> bool:
+    """Whether ``Y``'s midrib, where it lies behind ``X``'s outer end, runs along ``X``'s midrib.
+
+    Two SKF trajectories can follow one leaf for a stretch, one from the base
+    past where the other, from the tip, stopped: their midribs then overlap
+    lying on each other (within ``tol``, median), which two leaves never do.
+    """
+    if len(mid_x) < 2 or len(mid_y) < 2:
+        return False
+    behind = mid_y[(mid_y - x_out.point) @ x_out.direction <= 0]
+    if len(behind) < 2:
+        return False
+    return bool(np.median(_polyline_distance(behind, mid_x)) <= max(tol, 0.5 * ns))
+
+
 def merge_fragments(
     points: np.ndarray,
     leaf: np.ndarray,
@@ -156,6 +184,7 @@ def merge_fragments(
     max_offset: float = 1.5,
     offset_widths: float = 2.5,
     overlap_widths: float = 2.0,
+    together_widths: float = 1.0,
     lookback: int = 3,
 ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
     """Join leaf fragments whose midribs continue each other (see the module docstring).
@@ -191,7 +220,11 @@ def merge_fragments(
     overlap_widths : float
         How far ``Y``'s end may lie behind ``X``'s (pieces either side of a
         hole overlap), half-widths of the wider fragment (at least one node
-        spacing).
+        spacing) ...
+    together_widths : float
+        ... or any distance, where ``Y``'s midrib runs along ``X``'s there (median
+        distance within this many half-widths, at least half a node spacing): two
+        SKF trajectories that followed one leaf for a stretch.
     lookback : int
         Midrib points back from an end that give its direction.
 
@@ -227,7 +260,10 @@ def merge_fragments(
             h = f["half_width"]
             if f["gap"] > max(max_gap * ns, gap_widths * h) or f["cos"] < cos_turn:
                 continue
-            if f["ahead"] < -max(ns, overlap_widths * h) or f["lateral"] > max(max_offset * ns, offset_widths * h):
+            if f["lateral"] > max(max_offset * ns, offset_widths * h):
+                continue
+            if f["ahead"] < -max(ns, overlap_widths * h) and not _run_together(
+                    oriented[x], oriented[y], end_x[1], ns, together_widths * h):
                 continue
             cands.append((f["gap"] / ns + (1.0 - f["cos"]), x, y))
     if not cands:
