@@ -148,6 +148,24 @@ def test_a_short_column_floating_between_plants_is_no_stem(seed):
     assert len(find_stems(pts, up=UP, offset=0.0, spacing=SP, max_foot_rise=10.0)) == 5
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_tall_piece_floating_higher_than_it_rises_is_no_stem(seed):
+    from test_skeleton import cylinder
+
+    rng = np.random.default_rng(seed)
+    p, _, _ = _row(seed, [(0.0, 0.0), (0.2, 0.0), (0.4, 0.0)])
+    # a steep piece of crossing leaves 16 cm above the soil, rising 14 cm (measured on
+    # exp5 seed 0 at density 3): taller than a short piece, but it stands higher than it rises
+    piece = cylinder(np.array([0.1, 0.12, 0.16]), UP, 0.012, 0.14, SP, rng)
+    # a stem hidden up to 19 cm that rises 25 cm above it stays a stem
+    hidden, _ = plant(seed + 7, base=(0.6, 0.0), spacing=SP, stem_from=0.19)
+    stems = find_stems(np.concatenate([p, piece, hidden]), up=UP, offset=0.0, spacing=SP)
+    got = np.array([s.base[:2] for s in stems])
+    assert len(stems) == 4, got
+    assert np.min(np.linalg.norm(got - [0.1, 0.12], axis=1)) > 0.05
+    assert np.min(np.linalg.norm(got - [0.6, 0.0], axis=1)) < 0.01
+
+
 def test_a_plant_whose_foot_point_is_a_stray_keeps_its_leaves():
     # the point nearest a stem foot can be a stray one off the plant graph (the stem's
     # lowest ring went to the soil): the plant must still reach its own leaves (at density

@@ -111,8 +111,10 @@ def find_stems(
     max_foot_rise : float
         Stems stand on the soil: when three or more are found, one whose foot is
         more than this above the median foot (metres) and whose column rises less
-        than ``2 * min_length`` is a short upright piece of leaf between plants
-        (e.g. where two leaves cross), not a stem, and is dropped.
+        than ``2 * min_length``, or no more than its foot stands above the median
+        foot, is an upright piece of leaf between plants (e.g. where two leaves
+        cross), not a stem, and is dropped: a stem hidden at its base by its
+        leaves rises above where it shows more than it is hidden.
     search_height : float
         Stems are searched below this height above the soil, metres.
     slab : float, optional
@@ -204,10 +206,12 @@ def find_stems(
     if len(stems) >= 3:
         foot_h = np.array([float(s.foot @ u) + float(offset) for s in stems])
         rise = np.array([s.height for s in stems]) - foot_h
-        keep = (foot_h <= np.median(foot_h) + max_foot_rise) | (rise >= 2.0 * min_length)
+        above = foot_h - np.median(foot_h)
+        # a stem hidden at its base rises above where it shows more than it is hidden
+        keep = (above <= max_foot_rise) | ((rise >= 2.0 * min_length) & (rise > above))
         if not keep.all():
             logger.debug("find_stems: dropped %d stems standing %s m above the others' feet",
-                         int((~keep).sum()), np.round(foot_h[~keep] - np.median(foot_h), 3))
+                         int((~keep).sum()), np.round(above[~keep], 3))
         stems = [s for s, k in zip(stems, keep) if k]
     stems.sort(key=lambda s: (round(float(s.base @ e1), 9), round(float(s.base @ e2), 9)))
     logger.debug("find_stems: %d sections, %d chains, %d stems", len(sections), len(chains), len(stems))
