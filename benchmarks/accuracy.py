@@ -1,6 +1,6 @@
 """Accuracy of laiflow against exact truth, written to docs/accuracy.md.
 
-    python benchmarks/accuracy.py [--flow paper|compare-area] [--seeds 5] [--jobs 2] [--out docs/accuracy.md]
+    python benchmarks/accuracy.py [--flow paper|compare-area] [--seeds 5] [--first-seed 0] [--jobs 2] [--out docs/accuracy.md]
 
 For each of the paper's six experiments (Fig. 8: 1-6 plants, 22-inch rows, experiment 5
 with a seeding gap) and each seed, a synthetic scene is generated (multi-view-stereo-like
@@ -113,12 +113,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--flow", default="paper")
     ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="seeds first-seed .. first-seed + seeds - 1 (e.g. 5 for the next five, beside the default page)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--experiments", nargs="*", default=EXPERIMENTS)
     ap.add_argument("--out", default=str(REPO / "docs" / "accuracy.md"))
     ap.add_argument("--no-real", action="store_true")
     a = ap.parse_args(argv)
-    jobs = [(e, s, a.flow) for e in a.experiments for s in range(a.seeds)]
+    if a.seeds < 1 or a.first_seed < 0:
+        ap.error(f"--seeds must be at least 1 and --first-seed at least 0, got {a.seeds} and {a.first_seed}")
+    jobs = [(e, s, a.flow) for e in a.experiments for s in range(a.first_seed, a.first_seed + a.seeds)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(a.jobs) as ex:
         rows = list(ex.map(run_scene, jobs))
@@ -245,11 +249,24 @@ def _error_budget(rows: list[dict]) -> list[str]:
 
 def render(rows: list[dict], real: list[dict], a: argparse.Namespace, wall: float) -> str:
     cmd = f"python benchmarks/accuracy.py --flow {a.flow} --seeds {a.seeds}"
+    if a.first_seed:
+        cmd += f" --first-seed {a.first_seed}"
+    if a.no_real:
+        cmd += " --no-real"
+    if Path(a.out).resolve() != (REPO / "docs" / "accuracy.md").resolve():
+        cmd += f" --out {os.path.relpath(a.out, REPO) if Path(a.out).is_absolute() else a.out}"
+    seeds = f"seeds {a.first_seed}–{a.first_seed + a.seeds - 1}"
     L = [
-        "# Accuracy",
+        "# Accuracy" + (f" on seeds {a.first_seed}–{a.first_seed + a.seeds - 1}" if a.first_seed else ""),
         "",
         f"Measured by `{cmd}` on {platform.node() or 'this machine'} ({os.cpu_count()} cores, Python {platform.python_version()}), "
-        f"{time.strftime('%Y-%m-%d')}, {len(rows)} scenes in {wall:.0f} s. Raw numbers: `{Path(a.out).with_suffix('.json').name}`.",
+        f"{time.strftime('%Y-%m-%d')}, {len(rows)} scenes ({seeds}) in {wall:.0f} s. Raw numbers: `{Path(a.out).with_suffix('.json').name}`.",
+        "",
+        ("The same measured on the next five seeds (5–9) is `accuracy-heldout.md` "
+         "(`python benchmarks/accuracy.py --seeds 5 --first-seed 5 --no-real --out docs/accuracy-heldout.md`): "
+         "read the two together, a target met on one set of seeds only is not met."
+         if not a.first_seed else
+         "The default page (`accuracy.md`) measures seeds 0–4; this one the next seeds, to show how the numbers hold on scenes beyond them."),
         "",
         "Scenes: `laiflow.synth.make_scene(layout=expN, seed=s)`: maize plants at V5–V10 seen by virtual cameras "
         "on rings around them (ray-cast visibility, so hidden leaf parts are missing), depth noise along the rays, "
@@ -279,10 +296,11 @@ def render(rows: list[dict], real: list[dict], a: argparse.Namespace, wall: floa
           f"{sum(len(r['matches']) for r in allr)} matched leaves, recall {pct(np.mean([r['leaf_recall'] for r in allr]))}, "
           f"precision {pct(np.mean([r['leaf_precision'] for r in allr]))}, mean run time {np.mean([r['seconds'] for r in allr]):.1f} s per scene.", ""]
     L += _error_budget(rows)
-    # Table I shape, seed 0.
-    L += ["## Table I shape (seed 0): leaf area per plant, m²", "",
+    # Table I shape, the first seed.
+    f0 = a.first_seed
+    L += [f"## Table I shape (seed {f0}): leaf area per plant, m²", "",
           "| plant | " + " | ".join(sorted({r['layout'] for r in rows})) + " |", "|---|" + "---|" * len({r['layout'] for r in rows})]
-    s0 = {r["layout"]: r for r in rows if r["seed"] == 0}
+    s0 = {r["layout"]: r for r in rows if r["seed"] == f0}
     nmax = max((len(r["plants"]) for r in s0.values()), default=0)
     for i in range(nmax):
         cells = []
@@ -302,7 +320,7 @@ def render(rows: list[dict], real: list[dict], a: argparse.Namespace, wall: floa
     # Table II shape.
     if "exp6" in s0:
         ms = s0["exp6"]["matches"][:10]
-        L += ["", "## Table II shape (exp6, seed 0, first 10 matched leaves): area, m²", "",
+        L += ["", f"## Table II shape (exp6, seed {f0}, first 10 matched leaves): area, m²", "",
               "| leaf | " + " | ".join(str(i + 1) for i in range(len(ms))) + " |", "|---|" + "---|" * len(ms),
               "| area | " + " | ".join(f"{m['area_m2']:.4f}" for m in ms) + " |",
               "| GT | " + " | ".join(f"{m['true_area_m2']:.4f}" for m in ms) + " |",
