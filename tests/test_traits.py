@@ -112,3 +112,27 @@ def test_stages_share_one_leaf_fit_per_leaf():
     assert other is not fit and other.n_points == len(pts) - 1
     lf.midrib_m = other.frame.midrib()
     assert leaf_fit(pts[:-1], lf) is not other
+
+
+def test_width_smoothing_window_longer_than_the_leaf():
+    # exp6 seed 11: a piece whose widest width over four was 1453 samples, on a 481-sample
+    # midrib: np.convolve(..., "same") returned the window's length and traits.leaf failed
+    from laiflow.geometry.traits import _moving_mean
+
+    x = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    ok = np.array([True, True, False, True, True])
+    out = _moving_mean(x, ok, 12)
+    assert out.shape == x.shape
+    assert out[2] == 0.0
+    assert np.array_equal(out, _moving_mean(x, ok, 5))  # the window is clipped to the leaf
+    assert out[ok].min() >= 1.0 and out[ok].max() <= 5.0
+
+
+def test_a_piece_wider_than_four_times_its_length_has_traits():
+    # two crossing leaves left together can give a "leaf" far wider than long: the width
+    # smoothing window (a quarter of the widest width) is then longer than the leaf
+    lf = P.flat_strip(0.05, 0.3, noise_normal_m=0.001, rng=0)
+    tr = leaf_traits(lf.points, midrib=lf.midrib)
+    assert tr.width_m.shape == tr.width_s_m.shape and len(tr.width_m) > 0
+    assert np.isfinite([tr.length_m, tr.max_width_m, tr.inclination_deg]).all()
+    assert 0 < tr.max_width_m <= 0.33 and 0 < tr.length_m

@@ -118,7 +118,13 @@ def leaf_traits(points: np.ndarray, *, midrib: np.ndarray | None = None,
 
 
 def _moving_mean(x: np.ndarray, ok: np.ndarray, win: int) -> np.ndarray:
-    """Mean of the valid samples in a centred window of ``win`` samples (0 where invalid)."""
+    """Mean of the valid samples in a centred window of ``win`` samples (0 where invalid).
+
+    The window is at most as long as ``x`` (a piece wider than four times its length,
+    e.g. two crossing leaves left together, asks for a longer one; ``np.convolve``'s
+    ``"same"`` output would then take the window's length).
+    """
+    win = int(np.clip(win, 1, max(len(x), 1)))
     kern = np.ones(win) / win
     num = np.convolve(np.where(ok, x, 0.0), kern, mode="same")
     den = np.convolve(ok.astype(float), kern, mode="same")
