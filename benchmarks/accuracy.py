@@ -257,7 +257,7 @@ def render(rows: list[dict], real: list[dict], a: argparse.Namespace, wall: floa
         cmd += f" --out {os.path.relpath(a.out, REPO) if Path(a.out).is_absolute() else a.out}"
     seeds = f"seeds {a.first_seed}–{a.first_seed + a.seeds - 1}"
     L = [
-        "# Accuracy" + (f" on seeds {a.first_seed}–{a.first_seed + a.seeds - 1}" if a.first_seed else ""),
+        "# Accuracy" + (f" on {seeds}" if a.first_seed else ""),
         "",
         f"Measured by `{cmd}` on {platform.node() or 'this machine'} ({os.cpu_count()} cores, Python {platform.python_version()}), "
         f"{time.strftime('%Y-%m-%d')}, {len(rows)} scenes ({seeds}) in {wall:.0f} s. Raw numbers: `{Path(a.out).with_suffix('.json').name}`.",
