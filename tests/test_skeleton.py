@@ -195,3 +195,43 @@ def test_bad_inputs_raise_laiflow_errors():
         build_skeleton(np.zeros((5, 3)), up=UP, offset=0.0, spacing=0.0)
     with pytest.raises(UsageError):
         build_skeleton(np.zeros((5, 3)), up=[0, 0, 0], offset=0.0, spacing=0.01)
+
+
+def _t_junction(height: float, step: float = 0.01) -> np.ndarray:
+    """A flat sheet on z = 0 (x 0..0.8) with an upright sheet standing on it at x = 0.5 (up to ``height``)."""
+    g = np.arange(0.0, 0.1 + 1e-9, step)
+    flat = np.array([(x, y, 0.0) for x in np.arange(0.0, 0.8 + 1e-9, step) for y in g])
+    wall = np.array([(0.5, y, z) for z in np.arange(step, height + 1e-9, step) for y in g])
+    return np.vstack([flat, wall])
+
+
+def _root_of_points(sk) -> np.ndarray:
+    return sk.node_root[sk.point_node]
+
+
+@pytest.mark.parametrize("height", [0.48, 0.49])
+def test_a_sheet_running_on_past_another_plant_stays_with_its_own_root(height):
+    """One plant's leaf (the flat sheet, rooted at x = 0) runs on past where another plant (the
+    upright sheet, rooted at its top) stands on it. Plain geodesics hand the far part of the
+    flat sheet to the upright sheet's root, which reaches it a little sooner; stretched across
+    the bend (``normal_weight``) the way over the crease is longer and the sheet stays whole.
+    (The stretch adds a few point spacings over the bend, 3-4 cm here: at height 0.46 the
+    upright sheet's root is 4 cm nearer and still wins: the stretch tips close calls, it
+    does not overrule a clearly shorter way.)"""
+    pts = _t_junction(height)
+    roots = np.array([[0.0, 0.05, 0.0], [0.5, 0.05, height]])
+    kw = dict(up=np.array([0.0, 0.0, 1.0]), offset=0.0, spacing=0.01, roots=roots)
+    far = (pts[:, 2] == 0) & (pts[:, 0] > 0.55)
+    wall = pts[:, 2] > 0.05
+    plain = _root_of_points(build_skeleton(pts, **kw))
+    assert (plain[far] == 1).mean() > 0.9  # the failure the weighting is for
+    bent = _root_of_points(build_skeleton(pts, normal_weight=3.0, **kw))
+    assert (bent[far] == 0).all()
+    assert (bent[wall] == 1).all()  # the upright sheet keeps its own root
+
+
+def test_normal_weight_leaves_a_single_rooted_skeleton_unchanged():
+    pts = _t_junction(0.46)
+    kw = dict(up=np.array([0.0, 0.0, 1.0]), offset=0.0, spacing=0.01, roots=np.array([[0.0, 0.05, 0.0]]))
+    a, b = build_skeleton(pts, **kw), build_skeleton(pts, normal_weight=3.0, **kw)
+    assert np.array_equal(a.point_node, b.point_node) and np.allclose(a.nodes, b.nodes)

@@ -11,7 +11,12 @@ curves from 3D scattered data", the family of [27] in Zermas et al. 2017):
    the caller; a connected component without one is rooted at an end of its
    longest geodesic, found by a double sweep from its lowest point) by Dijkstra. Each point also
    records which root it is nearest to, so the skeleton of a cluster holding
-   several plants is a forest with one tree per root.
+   several plants is a forest with one tree per root. With ``normal_weight``
+   ``w > 0`` that nearest root is found on a graph whose edges are stretched by
+   ``1 + w (1 - |n_i . n_j|)`` (surface normals, :func:`_bend_weighted`): a
+   leaf lying across another plant's leaf is not handed to that plant because
+   its geodesics reach the contact first. The distances the level sets bin are
+   then plain geodesics within each root's tree (:func:`_within_trees`).
 3. Level sets: geodesic distance is binned (``bin_width``, default
    ``bin_factor`` x the surface sampling). Connected components of each (root, bin) level set, through
    graph edges inside the set, become nodes at the centroid of their points.
@@ -54,7 +59,7 @@ from laiflow.geometry.graph import (
     neighbourhood_graph,
 )
 from laiflow.geometry.skeleton_nodes import add_tips, centroids, merge_small, node_pairs, node_radius, prune
-from laiflow.geometry.thinning import thin_to_budget
+from laiflow.geometry.thinning import thin_to_budget, workers_for
 
 __all__ = ["ENDPOINT", "INTERSECTION", "STANDARD", "Skeleton", "build_skeleton", "surface_sampling"]
 
@@ -150,6 +155,7 @@ def build_skeleton(
     min_node_points: int = 4,
     prune_factor: float = 1.5,
     max_points: int | None = None,
+    normal_weight: float = 0.0,
 ) -> Skeleton:
     """Geodesic level-set skeleton of one cluster (see the module docstring).
 
@@ -180,6 +186,10 @@ def build_skeleton(
         Level-set components with fewer points are merged into a neighbour.
     prune_factor : float
         Branches shorter than this many intersection half-widths are pruned.
+    normal_weight : float
+        Bend stretch ``w`` of the graph that shares points out between several
+        roots (see step 2 of the module docstring); 0 uses the plain geodesic,
+        and with one root it changes nothing.
     max_points : int, optional
         Point budget: a larger cluster is skeletonised on one point per voxel
         (:func:`laiflow.geometry.thinning.thin_to_budget`, the voxel as small as
@@ -205,7 +215,7 @@ def build_skeleton(
         raise UsageError(f"max_points must be at least 1, got {max_points}; pass None to use every point")
     kw: dict[str, Any] = dict(up=u, offset=float(offset), spacing=float(spacing), bin_width=bin_width, roots=roots,
               graph_radius=graph_radius, bin_factor=bin_factor, k=k, min_node_points=min_node_points,
-              prune_factor=prune_factor)
+              prune_factor=prune_factor, normal_weight=float(normal_weight))
     # duplicated points (merged scans, SfM output) are one location: node sizes and the
     # merging of small level-set components must not depend on how often a point repeats
     first, inverse = distinct_rows(pts)
@@ -264,6 +274,7 @@ def _skeleton(
     k: int,
     min_node_points: int,
     prune_factor: float,
+    normal_weight: float = 0.0,
 ) -> Skeleton:
     """:func:`build_skeleton` on every point of ``pts`` (checked inputs)."""
     n = len(pts)
@@ -291,7 +302,14 @@ def _skeleton(
     src_pts += [np.array([p]) for p in _extremities(graph, comp_of, height, ~rooted)]
     root_arr = np.array([s[0] if len(s) == 1 else s[np.argmin(height[s])] for s in src_pts], dtype=np.int64)
     group = np.concatenate([np.full(len(s), i) for i, s in enumerate(src_pts)])
-    geo, root_of = geodesic_from(graph, np.concatenate(src_pts), group, symmetric=True)
+    sources = np.concatenate(src_pts)
+    if normal_weight > 0 and len(src_pts) > 1:
+        # which root (plant) a point belongs to: across a bend in the surface, as where one
+        # plant's leaf lies on another's, the way is longer; geodesics within a plant stay plain
+        _, root_of = geodesic_from(_bend_weighted(graph, pts, normal_weight), sources, group, symmetric=True)
+        geo, _ = geodesic_from(_within_trees(graph, root_of), sources, group, symmetric=True)
+    else:
+        geo, root_of = geodesic_from(graph, sources, group, symmetric=True)
     geo = np.where(np.isfinite(geo), geo, 0.0)
     level = np.floor(geo / bw).astype(np.int64)
 
@@ -346,6 +364,46 @@ def _skeleton(
         node_radius=radius,
         bin_width=bw,
     )
+
+
+#: Neighbours whose principal axes give a point's surface normal in :func:`_bend_weighted`.
+NORMAL_NEIGHBOURS = 16
+
+
+def _bend_weighted(graph: sparse.csr_matrix, pts: np.ndarray, weight: float) -> sparse.csr_matrix:
+    """The graph with every edge stretched by ``1 + weight (1 - |n_i . n_j|)``.
+
+    ``n`` is the unit surface normal of each point (least principal axis of its
+    :data:`NORMAL_NEIGHBOURS` nearest points, centred, so large coordinates lose no
+    precision). Along one smooth leaf neighbouring normals agree and edges keep about
+    their length; where a leaf lies across another the normals differ and the step
+    from one to the other costs up to ``1 + weight`` times its length.
+    """
+    n = len(pts)
+    nnz = int(graph.indptr[-1])
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(graph.indptr))
+    cols = graph.indices[:nnz].astype(np.int64)
+    q = pts - pts.mean(axis=0)
+    _, nb = cKDTree(q).query(q, k=min(NORMAL_NEIGHBOURS, n), workers=workers_for(n))
+    x = q[nb]
+    x -= x.mean(axis=1, keepdims=True)
+    _, vec = np.linalg.eigh(np.einsum("nki,nkj->nij", x, x))
+    nrm = vec[:, :, 0]
+    cos = np.abs(np.einsum("ij,ij->i", nrm[rows], nrm[cols]))
+    return sparse.csr_matrix((graph.data[:nnz] * (1.0 + weight * (1.0 - cos)), graph.indices[:nnz].copy(),
+                              graph.indptr.copy()), shape=graph.shape)
+
+
+def _within_trees(graph: sparse.csr_matrix, root_of: np.ndarray) -> sparse.csr_matrix:
+    """The graph without the edges between points of different roots (a copy)."""
+    n = graph.shape[0]
+    nnz = int(graph.indptr[-1])
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(graph.indptr))
+    cols = graph.indices[:nnz]
+    own = sparse.csr_matrix((np.where(root_of[rows] == root_of[cols], graph.data[:nnz], 0.0), cols.copy(),
+                             graph.indptr.copy()), shape=graph.shape)
+    own.eliminate_zeros()
+    return own
 
 
 def _extremities(graph: sparse.csr_matrix, comp_of: np.ndarray, height: np.ndarray, todo: np.ndarray) -> list[int]:

@@ -54,7 +54,7 @@ class LevelSetSkeleton(Stage):
     """Geodesic level-set skeleton per cluster: endpoint, intersection and standard nodes."""
 
     name = "skeleton.level_set"
-    version = "1.1"
+    version = "1.2"
     summary = "3D skeleton per cluster from geodesic level sets rooted at the stem base; tips reach the leaf tips"
     requires = ("cloud", "scale", "clusters")
     provides = ("skeleton",)
@@ -64,6 +64,7 @@ class LevelSetSkeleton(Stage):
         graph_radius_spacing: float | None = param(None, "longest neighbourhood-graph edge in multiples of the measured point spacing (default: the geometry function's)", unit="spacing", gt=0)
         # 150_000 is laiflow.geometry.thinning.WORK_POINTS (tests check they agree)
         max_points: int | None = param(150_000, "point budget per cluster: a larger cluster is skeletonised on one point per voxel (the smallest voxel within the budget), every point taking its nearest kept point's node; null uses every point", ge=1000)
+        normal_weight: float = param(3.0, "where a cluster holds several plants, points go to the stem base nearest along a graph whose edges are stretched by 1 + w(1 - |n_i.n_j|) (surface normals), so a leaf lying across another plant's leaf stays with its own plant; 0 is the plain geodesic; one plant: no effect", ge=0)
 
     params: Params
 
@@ -82,7 +83,7 @@ class LevelSetSkeleton(Stage):
             roots = np.array([s.foot for s in mine]) if mine else None
             extra: dict[str, Any] = {} if self.params.graph_radius_spacing is None else {"graph_radius": self.params.graph_radius_spacing}
             sk = build_skeleton(pts, up=up, offset=offset, spacing=spacing, bin_width=bw, roots=roots,
-                                max_points=self.params.max_points, **extra)
+                                max_points=self.params.max_points, normal_weight=self.params.normal_weight, **extra)
             data.skeletons[c] = (rows, sk)
         return data
 
