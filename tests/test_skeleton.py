@@ -235,3 +235,29 @@ def test_normal_weight_leaves_a_single_rooted_skeleton_unchanged():
     kw = dict(up=np.array([0.0, 0.0, 1.0]), offset=0.0, spacing=0.01, roots=np.array([[0.0, 0.05, 0.0]]))
     a, b = build_skeleton(pts, **kw), build_skeleton(pts, normal_weight=3.0, **kw)
     assert np.array_equal(a.point_node, b.point_node) and np.allclose(a.nodes, b.nodes)
+
+
+def test_least_axis_is_the_smallest_eigenvector():
+    from laiflow.geometry.skeleton import _least_axis
+
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(500, 3, 3))
+    cov = a @ a.transpose(0, 2, 1)
+    cov[:50] = np.diag([4.0, 1.0, 1e-9])  # a flat patch: normal z, two eigenvalues apart
+    cov[50:60] = np.diag([2.0, 2.0, 0.5])  # a repeated largest eigenvalue
+    ref = np.linalg.eigh(cov)[1][:, :, 0]
+    got = _least_axis(cov)
+    assert np.allclose(np.linalg.norm(got, axis=1), 1.0)
+    assert np.abs(np.einsum("ij,ij->i", got, ref)).min() > 1 - 1e-9
+
+
+def test_graph_with_its_nearest_points_is_the_same_graph():
+    from laiflow.geometry.graph import neighbourhood_graph
+
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(size=(3000, 3)) * [1.0, 1.0, 0.01]
+    g = neighbourhood_graph(pts, radius=0.03, k=12)
+    g2, nn = neighbourhood_graph(pts, radius=0.03, k=12, knn=16)
+    assert (g != g2).nnz == 0
+    d = np.linalg.norm(pts[nn] - pts[:, None], axis=2)
+    assert (nn[:, 0] == np.arange(len(pts))).all() and (np.diff(d, axis=1) >= 0).all()

@@ -52,7 +52,8 @@ def check_up(up: np.ndarray) -> np.ndarray:
     return u / n
 
 
-def neighbourhood_graph(points: np.ndarray, *, radius: float, k: int = 12) -> sparse.csr_matrix:
+def neighbourhood_graph(points: np.ndarray, *, radius: float, k: int = 12,
+                        knn: int = 0) -> sparse.csr_matrix | tuple[sparse.csr_matrix, np.ndarray]:
     """Symmetric kNN graph with a distance cap.
 
     Parameters
@@ -63,6 +64,9 @@ def neighbourhood_graph(points: np.ndarray, *, radius: float, k: int = 12) -> sp
         Longest edge, same unit as ``points``.
     k : int
         Neighbours queried per point (the graph is then symmetrised).
+    knn : int
+        Also return the ``knn`` nearest points of every point (itself first, no
+        distance cap), from the same query: (N, knn) int64 indices.
 
     Returns
     -------
@@ -70,6 +74,7 @@ def neighbourhood_graph(points: np.ndarray, *, radius: float, k: int = 12) -> sp
         Edge lengths, symmetric (pass ``symmetric=True`` to :func:`geodesic_from`
         and :func:`graph_components` to skip their transposes); zero-length
         edges (duplicate points) get a tiny positive length so that they stay edges.
+        With ``knn``: ``(graph, nearest)``.
 
     Notes
     -----
@@ -87,14 +92,26 @@ def neighbourhood_graph(points: np.ndarray, *, radius: float, k: int = 12) -> sp
     kk = int(min(max(k, 1) + 1, n))
     tree = cKDTree(pts)
     order = tree.indices
-    dist, idx = tree.query(pts[order], k=kk, distance_upper_bound=radius, workers=workers_for(n))
+    nearest = None
+    if knn > 0:
+        # one uncapped query serves both: the graph keeps the first kk within the radius
+        kq = int(min(max(kk, knn), n))
+        dist, idx = tree.query(pts[order], k=kq, workers=workers_for(n))
+        nearest = np.empty((n, min(knn, kq)), dtype=np.int64)
+        nearest[order] = idx[:, :knn]
+        dist, idx = dist[:, :kk].copy(), idx[:, :kk].copy()
+        far = dist > radius
+        dist[far], idx[far] = np.inf, n
+    else:
+        dist, idx = tree.query(pts[order], k=kk, distance_upper_bound=radius, workers=workers_for(n))
     dist, idx = dist[:, 1:], idx[:, 1:]
     ok = np.isfinite(dist)
     rows = np.repeat(order, kk - 1)[ok.ravel()]
     cols = idx[ok]
     w = np.maximum(dist[ok], radius * 1e-9)
     g = sparse.coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
-    return g.maximum(g.T).tocsr()
+    g = g.maximum(g.T).tocsr()
+    return g if nearest is None else (g, nearest)
 
 
 def graph_components(graph: sparse.spmatrix, *, symmetric: bool = False) -> tuple[int, np.ndarray]:

@@ -284,7 +284,13 @@ def _skeleton(
         raise UsageError(f"bin_width must be positive, got {bw}; check spacing and bin_factor")
     height = pts @ up + offset
 
-    graph = neighbourhood_graph(pts, radius=graph_radius * sampling, k=k)
+    # several plants in the cluster: their points are shared out along a bend-stretched graph
+    share = normal_weight > 0 and roots is not None and len(np.asarray(roots).reshape(-1, 3)) > 1 and n > 3
+    nearest = None
+    if share:
+        graph, nearest = neighbourhood_graph(pts, radius=graph_radius * sampling, k=k, knn=NORMAL_NEIGHBOURS)
+    else:
+        graph = neighbourhood_graph(pts, radius=graph_radius * sampling, k=k)
     n_comp, comp_of = graph_components(graph, symmetric=True)
 
     src_pts: list[np.ndarray] = []
@@ -303,10 +309,11 @@ def _skeleton(
     root_arr = np.array([s[0] if len(s) == 1 else s[np.argmin(height[s])] for s in src_pts], dtype=np.int64)
     group = np.concatenate([np.full(len(s), i) for i, s in enumerate(src_pts)])
     sources = np.concatenate(src_pts)
-    if normal_weight > 0 and len(src_pts) > 1:
+    if nearest is not None:
         # which root (plant) a point belongs to: across a bend in the surface, as where one
         # plant's leaf lies on another's, the way is longer; geodesics within a plant stay plain
-        _, root_of = geodesic_from(_bend_weighted(graph, pts, normal_weight), sources, group, symmetric=True)
+        _, root_of = geodesic_from(_bend_weighted(graph, pts, normal_weight, nearest), sources, group,
+                                   symmetric=True)
         geo, _ = geodesic_from(_within_trees(graph, root_of), sources, group, symmetric=True)
     else:
         geo, root_of = geodesic_from(graph, sources, group, symmetric=True)
@@ -370,12 +377,12 @@ def _skeleton(
 NORMAL_NEIGHBOURS = 16
 
 
-def _bend_weighted(graph: sparse.csr_matrix, pts: np.ndarray, weight: float) -> sparse.csr_matrix:
+def _bend_weighted(graph: sparse.csr_matrix, pts: np.ndarray, weight: float, nearest: np.ndarray) -> sparse.csr_matrix:
     """The graph with every edge stretched by ``1 + weight (1 - |n_i . n_j|)``.
 
-    ``n`` is the unit surface normal of each point (least principal axis of its
-    :data:`NORMAL_NEIGHBOURS` nearest points, centred, so large coordinates lose no
-    precision). Along one smooth leaf neighbouring normals agree and edges keep about
+    ``n`` is the unit surface normal of each point: the least principal axis of its
+    nearest points (``nearest``, (N, K) indices, itself included; :data:`NORMAL_NEIGHBOURS`
+    in the skeleton). Along one smooth leaf neighbouring normals agree and edges keep about
     their length; where a leaf lies across another the normals differ and the step
     from one to the other costs up to ``1 + weight`` times its length.
     """
@@ -383,15 +390,43 @@ def _bend_weighted(graph: sparse.csr_matrix, pts: np.ndarray, weight: float) -> 
     nnz = int(graph.indptr[-1])
     rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(graph.indptr))
     cols = graph.indices[:nnz].astype(np.int64)
-    q = pts - pts.mean(axis=0)
-    _, nb = cKDTree(q).query(q, k=min(NORMAL_NEIGHBOURS, n), workers=workers_for(n))
-    x = q[nb]
-    x -= x.mean(axis=1, keepdims=True)
-    _, vec = np.linalg.eigh(np.einsum("nki,nkj->nij", x, x))
-    nrm = vec[:, :, 0]
+    x = pts[nearest]
+    x -= x.mean(axis=1, keepdims=True)  # centred per neighbourhood: large coordinates lose nothing
+    nrm = _least_axis(np.matmul(x.transpose(0, 2, 1), x))
     cos = np.abs(np.einsum("ij,ij->i", nrm[rows], nrm[cols]))
     return sparse.csr_matrix((graph.data[:nnz] * (1.0 + weight * (1.0 - cos)), graph.indices[:nnz].copy(),
                               graph.indptr.copy()), shape=graph.shape)
+
+
+def _least_axis(cov: np.ndarray) -> np.ndarray:
+    """Unit eigenvector of the smallest eigenvalue of each symmetric 3 x 3 matrix in ``cov`` (n, 3, 3).
+
+    Closed form (trigonometric eigenvalues of a symmetric 3 x 3, then the widest
+    cross product of two rows of ``cov - lambda I``); vectorised, about ten times
+    faster than a stacked ``numpy.linalg.eigh``. Degenerate matrices (a line or a
+    point: no unique normal) give some unit vector.
+    """
+    a = cov
+    tr = np.trace(a, axis1=1, axis2=2)
+    q = tr / 3.0
+    off = a[:, 0, 1] ** 2 + a[:, 0, 2] ** 2 + a[:, 1, 2] ** 2
+    p2 = (a[:, 0, 0] - q) ** 2 + (a[:, 1, 1] - q) ** 2 + (a[:, 2, 2] - q) ** 2 + 2.0 * off
+    p = np.sqrt(np.maximum(p2 / 6.0, 0.0))
+    safe = np.where(p > 0, p, 1.0)
+    b = (a - q[:, None, None] * np.eye(3)) / safe[:, None, None]
+    det = (b[:, 0, 0] * (b[:, 1, 1] * b[:, 2, 2] - b[:, 1, 2] * b[:, 2, 1])
+           - b[:, 0, 1] * (b[:, 1, 0] * b[:, 2, 2] - b[:, 1, 2] * b[:, 2, 0])
+           + b[:, 0, 2] * (b[:, 1, 0] * b[:, 2, 1] - b[:, 1, 1] * b[:, 2, 0]))
+    r = np.clip(det / 2.0, -1.0, 1.0)
+    phi = np.arccos(r) / 3.0
+    lam = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)  # the smallest eigenvalue
+    m = a - lam[:, None, None] * np.eye(3)
+    c = np.stack([np.cross(m[:, 0], m[:, 1]), np.cross(m[:, 0], m[:, 2]), np.cross(m[:, 1], m[:, 2])], axis=1)
+    size = np.einsum("nki,nki->nk", c, c)
+    v = c[np.arange(len(c)), size.argmax(axis=1)]
+    norm = np.sqrt(size.max(axis=1))
+    out = np.where(norm[:, None] > 0, v / np.where(norm > 0, norm, 1.0)[:, None], np.array([0.0, 0.0, 1.0]))
+    return out
 
 
 def _within_trees(graph: sparse.csr_matrix, root_of: np.ndarray) -> sparse.csr_matrix:
