@@ -388,12 +388,11 @@ def _bend_weighted(graph: sparse.csr_matrix, pts: np.ndarray, weight: float, nea
     """
     n = len(pts)
     nnz = int(graph.indptr[-1])
-    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(graph.indptr))
-    cols = graph.indices[:nnz].astype(np.int64)
-    x = pts[nearest]
-    x -= x.mean(axis=1, keepdims=True)  # centred per neighbourhood: large coordinates lose nothing
-    nrm = _least_axis(np.matmul(x.transpose(0, 2, 1), x))
-    cos = np.abs(np.einsum("ij,ij->i", nrm[rows], nrm[cols]))
+    # float32 about the cluster's centre (1e-7 of its size), centred again per neighbourhood
+    x = (pts - pts.mean(axis=0)).astype(np.float32)[nearest]
+    x -= x.mean(axis=1, keepdims=True)
+    nrm = _least_axis(np.matmul(x.transpose(0, 2, 1), x).astype(np.float64)).astype(np.float32)
+    cos = np.abs(np.einsum("ij,ij->i", np.repeat(nrm, np.diff(graph.indptr), axis=0), nrm[graph.indices[:nnz]]))
     return sparse.csr_matrix((graph.data[:nnz] * (1.0 + weight * (1.0 - cos)), graph.indices[:nnz].copy(),
                               graph.indptr.copy()), shape=graph.shape)
 
