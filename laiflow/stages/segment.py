@@ -60,8 +60,8 @@ class LevelSetSkeleton(Stage):
     provides = ("skeleton",)
 
     class Params(StageParams):
-        bin_width_spacing: float | None = param(None, "geodesic level-set width in multiples of the measured point spacing (default: the geometry function's, 4)", unit="spacing", gt=0)
-        graph_radius_spacing: float | None = param(None, "longest neighbourhood-graph edge in multiples of the measured point spacing (default: the geometry function's)", unit="spacing", gt=0)
+        bin_width_spacing: float | None = param(None, "geodesic level-set width in multiples of the measured point spacing (default: 6 x the surface sampling, which is the spacing or, on clumped multi-view clouds, more)", unit="spacing", gt=0)
+        graph_radius_spacing: float | None = param(None, "longest neighbourhood-graph edge in multiples of the surface sampling (the measured spacing or, on clumped multi-view clouds, more; default 4)", unit="spacing", gt=0)
         # 150_000 is laiflow.geometry.thinning.WORK_POINTS (tests check they agree)
         max_points: int | None = param(150_000, "point budget per cluster: a larger cluster is skeletonised on one point per voxel (the smallest voxel within the budget), every point taking its nearest kept point's node; null uses every point", ge=1000)
         normal_weight: float = param(3.0, "where a cluster holds several plants, points go to the stem base nearest along a graph whose edges are stretched by 1 + w(1 - |n_i.n_j|) (surface normals), so a leaf lying across another plant's leaf stays with its own plant; 0 is the plain geodesic; one plant: no effect", ge=0)
