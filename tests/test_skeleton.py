@@ -261,3 +261,26 @@ def test_graph_with_its_nearest_points_is_the_same_graph():
     assert (g != g2).nnz == 0
     d = np.linalg.norm(pts[nn] - pts[:, None], axis=2)
     assert (nn[:, 0] == np.arange(len(pts))).all() and (np.diff(d, axis=1) >= 0).all()
+
+
+@pytest.mark.parametrize("clearance", [0.05, 0.7])
+def test_level_sets_do_not_join_across_a_sharp_bend_away_from_the_stems(clearance):
+    """An upright sheet standing on a flat one, both reached from one root (a second root
+    on a patch of its own makes it a cluster of several plants): the level sets round the
+    crease hold points of one sheet or of the other, not of both; within ``clearance``
+    of a root's vertical (round a stem) they still join across it."""
+    step = 0.01
+    pts = _t_junction(0.2, step)
+    pts = pts[(pts[:, 0] <= 0.5) | (pts[:, 2] == 0)]
+    patch = np.array([(2.0 + x, y, 0.0) for x in np.arange(0, 0.1, step) for y in np.arange(0, 0.1, step)])
+    pts = np.vstack([pts, patch])
+    roots = np.array([[0.0, 0.05, 0.0], [2.05, 0.05, 0.0]])
+    kw = dict(up=np.array([0.0, 0.0, 1.0]), offset=0.0, spacing=step, roots=roots, normal_weight=3.0)
+    sk = build_skeleton(pts, stem_clearance=clearance, **kw)
+    flat = (pts[:, 2] == 0) & (np.abs(pts[:, 0] - 0.5) > 0.03) & (pts[:, 0] < 1.0)
+    wall = pts[:, 2] > 0.03
+    both = np.intersect1d(sk.point_node[flat], sk.point_node[wall])
+    if clearance < 0.5:  # the crease, at x = 0.5, is farther from the root than the clearance
+        assert len(both) == 0
+    else:  # the crease lies within the clearance: joined as without the rule
+        assert len(both) > 0

@@ -16,7 +16,9 @@ curves from 3D scattered data", the family of [27] in Zermas et al. 2017):
    ``1 + w (1 - |n_i . n_j|)`` (surface normals, :func:`_bend_weighted`): a
    leaf lying across another plant's leaf is not handed to that plant because
    its geodesics reach the contact first. The distances the level sets bin are
-   then plain geodesics within each root's tree (:func:`_within_trees`).
+   then plain geodesics within each root's tree (:func:`_within_trees`), and
+   away from the stems a level set does not join across a bend of more than
+   :data:`LEVEL_SET_MAX_BEND_DEG` (two leaves touching at an angle).
 3. Level sets: geodesic distance is binned (``bin_width``, default
    ``bin_factor`` x the surface sampling). Connected components of each (root, bin) level set, through
    graph edges inside the set, become nodes at the centroid of their points.
@@ -156,6 +158,7 @@ def build_skeleton(
     prune_factor: float = 1.5,
     max_points: int | None = None,
     normal_weight: float = 0.0,
+    stem_clearance: float = 0.05,
 ) -> Skeleton:
     """Geodesic level-set skeleton of one cluster (see the module docstring).
 
@@ -189,7 +192,11 @@ def build_skeleton(
     normal_weight : float
         Bend stretch ``w`` of the graph that shares points out between several
         roots (see step 2 of the module docstring); 0 uses the plain geodesic,
-        and with one root it changes nothing.
+        and with one root it changes nothing. With several roots, level sets also
+        do not join across a bend of more than :data:`LEVEL_SET_MAX_BEND_DEG`
+        farther than ``stem_clearance`` from the vertical through every root.
+    stem_clearance : float
+        See ``normal_weight`` (same unit as ``points``; 5 cm in metres).
     max_points : int, optional
         Point budget: a larger cluster is skeletonised on one point per voxel
         (:func:`laiflow.geometry.thinning.thin_to_budget`, the voxel as small as
@@ -215,7 +222,7 @@ def build_skeleton(
         raise UsageError(f"max_points must be at least 1, got {max_points}; pass None to use every point")
     kw: dict[str, Any] = dict(up=u, offset=float(offset), spacing=float(spacing), bin_width=bin_width, roots=roots,
               graph_radius=graph_radius, bin_factor=bin_factor, k=k, min_node_points=min_node_points,
-              prune_factor=prune_factor, normal_weight=float(normal_weight))
+              prune_factor=prune_factor, normal_weight=float(normal_weight), stem_clearance=float(stem_clearance))
     # duplicated points (merged scans, SfM output) are one location: node sizes and the
     # merging of small level-set components must not depend on how often a point repeats
     first, inverse = distinct_rows(pts)
@@ -275,6 +282,7 @@ def _skeleton(
     min_node_points: int,
     prune_factor: float,
     normal_weight: float = 0.0,
+    stem_clearance: float = 0.05,
 ) -> Skeleton:
     """:func:`build_skeleton` on every point of ``pts`` (checked inputs)."""
     n = len(pts)
@@ -312,8 +320,8 @@ def _skeleton(
     if nearest is not None:
         # which root (plant) a point belongs to: across a bend in the surface, as where one
         # plant's leaf lies on another's, the way is longer; geodesics within a plant stay plain
-        _, root_of = geodesic_from(_bend_weighted(graph, pts, normal_weight, nearest), sources, group,
-                                   symmetric=True)
+        bent, edge_cos = _bend_weighted(graph, pts, normal_weight, nearest)
+        _, root_of = geodesic_from(bent, sources, group, symmetric=True)
         geo, _ = geodesic_from(_within_trees(graph, root_of), sources, group, symmetric=True)
     else:
         geo, root_of = geodesic_from(graph, sources, group, symmetric=True)
@@ -325,6 +333,15 @@ def _skeleton(
     cols = graph.indices.astype(np.int64)
     same_tree = root_of[rows] == root_of[cols]
     same = same_tree & (level[rows] == level[cols])
+    if nearest is not None:
+        # nor does a level set run on across a sharp bend (one leaf touching another at an
+        # angle) away from the stems: the two are separate nodes, as where they do not touch.
+        # Round a stem the leaf bases bend off it and must stay joined to it.
+        r = np.asarray(roots, dtype=np.float64).reshape(-1, 3)
+        plan = lambda x: x - np.outer(x @ up, up)  # noqa: E731
+        d, _ = cKDTree(plan(r)).query(plan(pts), distance_upper_bound=stem_clearance, workers=workers_for(n))
+        off_stem = ~np.isfinite(d)
+        same &= ~((edge_cos <= np.cos(np.deg2rad(LEVEL_SET_MAX_BEND_DEG))) & off_stem[rows] & off_stem[cols])
     sub = sparse.csr_matrix((same.astype(np.int8), graph.indices, graph.indptr), shape=(n, n))
     sub.eliminate_zeros()
     _, comp = graph_components(sub, symmetric=True)
@@ -376,6 +393,14 @@ def _skeleton(
 #: Neighbours whose principal axes give a point's surface normal in :func:`_bend_weighted`.
 NORMAL_NEIGHBOURS = 16
 
+#: In a cluster of several plants, graph edges between points whose surface normals differ
+#: by more than this (degrees), farther than ``stem_clearance`` from every stem foot's
+#: vertical, do not join a level set into one node. Measured on exp3 x seeds 0-9 (leaf
+#: recall / precision, none 91.0 / 90.5 %, with no clearance): 46 deg 94.1 / 93.2 %,
+#: 60 deg 93.6 / 92.2 %, 73 deg 91.8 / 91.0 %; with no clearance exp2's total area error
+#: on seeds 0-4 rose 2.8 -> 3.2 % (leaf bases cut off their stem), with 5 cm 2.8 %.
+LEVEL_SET_MAX_BEND_DEG = 60.0
+
 
 def _bend_weighted(graph: sparse.csr_matrix, pts: np.ndarray, weight: float, nearest: np.ndarray) -> sparse.csr_matrix:
     """The graph with every edge stretched by ``1 + weight (1 - |n_i . n_j|)``.
@@ -394,7 +419,7 @@ def _bend_weighted(graph: sparse.csr_matrix, pts: np.ndarray, weight: float, nea
     nrm = _least_axis(np.matmul(x.transpose(0, 2, 1), x).astype(np.float64)).astype(np.float32)
     cos = np.abs(np.einsum("ij,ij->i", np.repeat(nrm, np.diff(graph.indptr), axis=0), nrm[graph.indices[:nnz]]))
     return sparse.csr_matrix((graph.data[:nnz] * (1.0 + weight * (1.0 - cos)), graph.indices[:nnz].copy(),
-                              graph.indptr.copy()), shape=graph.shape)
+                              graph.indptr.copy()), shape=graph.shape), cos
 
 
 def _least_axis(cov: np.ndarray) -> np.ndarray:
