@@ -16,7 +16,7 @@ curves from 3D scattered data", the family of [27] in Zermas et al. 2017):
    ``1 + w (1 - |n_i . n_j|)`` (surface normals, :func:`_bend_weighted`): a
    leaf lying across another plant's leaf is not handed to that plant because
    its geodesics reach the contact first. The distances the level sets bin are
-   then plain geodesics within each root's tree (:func:`_within_trees`), and
+   then plain geodesics within each root's tree, and
    away from the stems a level set does not join across a bend of more than
    :data:`LEVEL_SET_MAX_BEND_DEG` (two leaves touching at an angle).
 3. Level sets: geodesic distance is binned (``bin_width``, default
@@ -317,21 +317,21 @@ def _skeleton(
     root_arr = np.array([s[0] if len(s) == 1 else s[np.argmin(height[s])] for s in src_pts], dtype=np.int64)
     group = np.concatenate([np.full(len(s), i) for i, s in enumerate(src_pts)])
     sources = np.concatenate(src_pts)
+    # point edges in CSR order: rows[i], cols[i] is graph entry i (both directions of every edge)
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(graph.indptr))
+    cols = graph.indices.astype(np.int64)
     if nearest is not None:
         # which root (plant) a point belongs to: across a bend in the surface, as where one
         # plant's leaf lies on another's, the way is longer; geodesics within a plant stay plain
         bent, edge_cos = _bend_weighted(graph, pts, normal_weight, nearest)
         _, root_of = geodesic_from(bent, sources, group, symmetric=True)
-        geo, _ = geodesic_from(_within_trees(graph, root_of), sources, group, symmetric=True)
+        same_tree = root_of[rows] == root_of[cols]
+        geo, _ = geodesic_from(_edges_where(graph, same_tree), sources, group, symmetric=True)
     else:
         geo, root_of = geodesic_from(graph, sources, group, symmetric=True)
+        same_tree = root_of[rows] == root_of[cols]
     geo = np.where(np.isfinite(geo), geo, 0.0)
     level = np.floor(geo / bw).astype(np.int64)
-
-    # point edges in CSR order: rows[i], cols[i] is graph entry i (both directions of every edge)
-    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(graph.indptr))
-    cols = graph.indices.astype(np.int64)
-    same_tree = root_of[rows] == root_of[cols]
     same = same_tree & (level[rows] == level[cols])
     if nearest is not None:
         # nor does a level set run on across a sharp bend (one leaf touching another at an
@@ -402,7 +402,8 @@ NORMAL_NEIGHBOURS = 16
 LEVEL_SET_MAX_BEND_DEG = 60.0
 
 
-def _bend_weighted(graph: sparse.csr_matrix, pts: np.ndarray, weight: float, nearest: np.ndarray) -> sparse.csr_matrix:
+def _bend_weighted(graph: sparse.csr_matrix, pts: np.ndarray, weight: float,
+                   nearest: np.ndarray) -> tuple[sparse.csr_matrix, np.ndarray]:
     """The graph with every edge stretched by ``1 + weight (1 - |n_i . n_j|)``.
 
     ``n`` is the unit surface normal of each point: the least principal axis of its
@@ -410,16 +411,17 @@ def _bend_weighted(graph: sparse.csr_matrix, pts: np.ndarray, weight: float, nea
     in the skeleton). Along one smooth leaf neighbouring normals agree and edges keep about
     their length; where a leaf lies across another the normals differ and the step
     from one to the other costs up to ``1 + weight`` times its length.
+
+    Returns the stretched graph and ``|n_i . n_j|`` of every graph entry (CSR order).
     """
-    n = len(pts)
-    nnz = int(graph.indptr[-1])
     # float32 about the cluster's centre (1e-7 of its size), centred again per neighbourhood
     x = (pts - pts.mean(axis=0)).astype(np.float32)[nearest]
     x -= x.mean(axis=1, keepdims=True)
     nrm = _least_axis(np.matmul(x.transpose(0, 2, 1), x).astype(np.float64)).astype(np.float32)
-    cos = np.abs(np.einsum("ij,ij->i", np.repeat(nrm, np.diff(graph.indptr), axis=0), nrm[graph.indices[:nnz]]))
-    return sparse.csr_matrix((graph.data[:nnz] * (1.0 + weight * (1.0 - cos)), graph.indices[:nnz].copy(),
-                              graph.indptr.copy()), shape=graph.shape), cos
+    cos = np.abs(np.einsum("ij,ij->i", np.repeat(nrm, np.diff(graph.indptr), axis=0), nrm[graph.indices]))
+    bent = sparse.csr_matrix((graph.data * (1.0 + weight * (1.0 - cos)), graph.indices.copy(), graph.indptr.copy()),
+                             shape=graph.shape)
+    return bent, cos
 
 
 def _least_axis(cov: np.ndarray) -> np.ndarray:
@@ -453,16 +455,12 @@ def _least_axis(cov: np.ndarray) -> np.ndarray:
     return out
 
 
-def _within_trees(graph: sparse.csr_matrix, root_of: np.ndarray) -> sparse.csr_matrix:
-    """The graph without the edges between points of different roots (a copy)."""
-    n = graph.shape[0]
-    nnz = int(graph.indptr[-1])
-    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(graph.indptr))
-    cols = graph.indices[:nnz]
-    own = sparse.csr_matrix((np.where(root_of[rows] == root_of[cols], graph.data[:nnz], 0.0), cols.copy(),
-                             graph.indptr.copy()), shape=graph.shape)
-    own.eliminate_zeros()
-    return own
+def _edges_where(graph: sparse.csr_matrix, keep: np.ndarray) -> sparse.csr_matrix:
+    """A copy of the graph with only the entries where ``keep`` (CSR order) is true."""
+    out = sparse.csr_matrix((np.where(keep, graph.data, 0.0), graph.indices.copy(), graph.indptr.copy()),
+                            shape=graph.shape)
+    out.eliminate_zeros()
+    return out
 
 
 def _extremities(graph: sparse.csr_matrix, comp_of: np.ndarray, height: np.ndarray, todo: np.ndarray) -> list[int]:

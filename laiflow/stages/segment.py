@@ -64,7 +64,7 @@ class LevelSetSkeleton(Stage):
         graph_radius_spacing: float | None = param(None, "longest neighbourhood-graph edge in multiples of the surface sampling (the measured spacing or, on clumped multi-view clouds, more; default 4)", unit="spacing", gt=0)
         # 150_000 is laiflow.geometry.thinning.WORK_POINTS (tests check they agree)
         max_points: int | None = param(150_000, "point budget per cluster: a larger cluster is skeletonised on one point per voxel (the smallest voxel within the budget), every point taking its nearest kept point's node; null uses every point", ge=1000)
-        normal_weight: float = param(3.0, "where a cluster holds several plants, points go to the stem base nearest along a graph whose edges are stretched by 1 + w(1 - |n_i.n_j|) (surface normals), so a leaf lying across another plant's leaf stays with its own plant; 0 is the plain geodesic; one plant: no effect", ge=0)
+        normal_weight: float = param(3.0, "where a cluster holds several plants, points go to the stem base nearest along a graph whose edges are stretched by 1 + w(1 - |n_i.n_j|) (surface normals), so a leaf lying across another plant's leaf stays with its own plant, and their level sets do not join across a bend of over 60 deg away from the stems; 0 is the plain geodesic and no bend rule; one plant: no effect", ge=0)
 
     params: Params
 
