@@ -46,6 +46,7 @@ HW = 0.03  # half-width of the strips, m
         (-3.0, 2.0, 0.0, False),  # ... by 3: side by side, a parallel neighbour
         (-4.0, 0.0, 0.0, True),  # two trajectories along one leaf: midribs overlapping on each other
         (-4.0, 0.5, 5.0, True),
+        (-4.0, 1.3, 0.0, True),  # ... run 1.3 half-widths apart (a wide leaf's skeleton): still one leaf
         (-4.0, 1.8, 0.0, False),  # overlapping 1.8 half-widths apart: a neighbour, not the same leaf
         (8.0, 0.0, 0.0, False),  # too far: more than 6 half-widths
         (2.0, 3.5, 0.0, False),  # beside, not ahead: a parallel neighbour
@@ -63,6 +64,34 @@ def test_tolerances_follow_the_leaf_width_on_dense_clouds(gap_hw, lateral_hw, tu
     # the same with the half-widths measured on the points
     out2, new_mid2, _ = merge_fragments(pts, lab, mids, geo, node_spacing=ns)
     assert (len(new_mid2) == 1) == merged
+
+
+@pytest.mark.parametrize("cross_hw, merged", [(None, False), (0.8, False), (1.6, True)])
+@pytest.mark.parametrize("measured", [False, True])
+def test_a_gap_may_be_as_wide_as_the_leaf_crossing_it(cross_hw, merged, measured):
+    # pieces 8 half-widths apart: too far for the cut leaf's own width, not for a crossing
+    # leaf 1.6 times as wide lying across the gap (seen at an angle, it cuts that much out)
+    ns = HW / 3
+    gap = 8.0 * HW
+    pts, lab, mids, geo = _strip_pair(half_width=HW, spacing=ns / 4, gap=gap, seed=5)
+    widths = [HW, HW]
+    if cross_hw is not None:
+        w = cross_hw * HW
+        y = np.arange(-0.12, 0.12, ns / 4)
+        x = np.arange(-w, w + 1e-12, ns / 4)
+        yy, xx = (g.ravel() for g in np.meshgrid(y, x))
+        cross = np.column_stack([0.2 + 0.5 * gap + xx, yy, np.full(len(xx), 0.3 * HW)])
+        pts = np.concatenate([pts, cross])
+        lab = np.r_[lab, np.full(len(cross), 2)]
+        geo = np.r_[geo, 0.12 + yy]
+        mids = mids + [np.column_stack([np.full(20, 0.2 + 0.5 * gap), np.linspace(0.12, -0.12, 20), np.full(20, 0.3 * HW)])]
+        widths.append(w)
+    out, new_mid, remap = merge_fragments(pts, lab, mids, geo, node_spacing=ns,
+                                          half_widths=None if measured else widths)
+    assert (remap[0] == remap[1]) == merged
+    assert len(new_mid) == len(mids) - merged
+    if cross_hw is not None:
+        assert remap[2] not in (remap[0], remap[1])  # the crossing leaf stays itself
 
 
 def test_without_widths_the_node_spacing_floors_apply():
