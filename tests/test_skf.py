@@ -287,9 +287,11 @@ def test_a_bare_stem_has_no_leaves(seed):
 
 
 @pytest.mark.parametrize(
-    "seed, free_len, n_leaves", [(0, 8.0, 2), (1, 8.0, 2), (2, 8.0, 2), (3, 8.0, 2), (0, 1.0, 3), (1, 1.0, 3)]
+    "seed, free_len, stub, n_leaves",
+    [(0, 8.0, 0.0, 2), (1, 8.0, 0.0, 2), (2, 8.0, 0.0, 2), (3, 8.0, 0.0, 2), (0, 1.0, 0.0, 3), (1, 1.0, 0.0, 3),
+     (0, 1.0, 6.0, 2), (1, 1.0, 6.0, 2), (2, 8.0, 6.0, 2)],
 )
-def test_short_piece_away_from_the_stem_is_not_a_leaf_but_a_short_leaf_at_the_stem_is(seed, free_len, n_leaves):
+def test_short_piece_away_from_the_stem_is_not_a_leaf_but_a_short_leaf_at_the_stem_is(seed, free_len, stub, n_leaves):
     # node spacing is 4 point spacings (2 cm): the spur and the short leaf span ~5 node spacings
     rng = np.random.default_rng(seed)
     stem = cylinder([0, 0, 0], UP, 0.011, 0.5, SP, seed)
@@ -298,10 +300,11 @@ def test_short_piece_away_from_the_stem_is_not_a_leaf_but_a_short_leaf_at_the_st
     spur = _strip([x0, 0.02, 0.31], [x0 + 0.03, 0.12, 0.31], seed + 2, width=0.03)
     short = _strip([-0.012, 0, 0.42], [-0.11, 0, 0.44], seed + 3, width=0.04)
     p = np.concatenate([stem, leaf, spur, short])
-    seg = _segment(p, min_free_leaf_length=free_len)
+    # either rule takes the spur: the short-trajectory rule (step 3) or the stub step (7, off with 0)
+    seg = _segment(p, min_free_leaf_length=free_len, max_stub_length=stub)
     n0, n1, n2 = len(stem), len(stem) + len(leaf), len(stem) + len(leaf) + len(spur)
     assert seg.n_leaves == n_leaves
-    if n_leaves == 3:  # without the rule the spur is a leaf of its own
+    if n_leaves == 3:  # without either rule the spur is a leaf of its own
         return
     main = np.bincount(seg.leaf[n0:n1][seg.leaf[n0:n1] >= 0]).argmax()
     assert (seg.leaf[n0:n1] == main).mean() > 0.9 and (seg.leaf[n1:n2] == main).mean() > 0.9

@@ -92,7 +92,7 @@ class Skf(Stage):
     """Skeleton Kalman Filtering (Eqs. 2-6): midribs from skeleton tips become leaves."""
 
     name = "segment.skf"
-    version = "1.3"
+    version = "1.4"
     summary = "Skeleton Kalman Filtering: smooth midribs followed from skeleton endpoints become leaves; the stem is labelled stem"
     requires = ("cloud", "scale", "skeleton")
     provides = ("leaves",)
@@ -109,6 +109,7 @@ class Skf(Stage):
         merge_fragments: bool = param(True, "join leaf pieces whose midribs continue each other in line, end to end")
         rounds: int = param(2, "SKF rounds: 1 is the paper's single pass from the skeleton endpoints; 2 adds a pass from the loose ends of the nodes no leaf holds yet (a leaf's base between the stem and a crossing leaf)", ge=1)
         leaf_base_reach: float = param(1.5, "points of stem level sets outside the stem cylinder join the nearest leaf point within this many skeleton bin widths (leaf bases cut with the stem); farther ones stay stem", unit="bin width", gt=0)
+        max_stub_length: float = param(6.0, "a leaf with a midrib shorter than this, both ends away from the stem, bordering one other leaf only, is a piece of that leaf (holes tear such pieces off real leaves); 0 keeps them", unit="node spacing", ge=0)
         stem_top_offset: float = param(0.3, "the stem ends below its top run of trunk nodes lying farther than this many trunk half-widths from the axis of the trunk below them (the top leaf leaving the stem's top, 20-30 degrees from vertical); 0 keeps the whole climb", unit="half-width", ge=0)
 
     params: Params
@@ -128,7 +129,8 @@ class Skf(Stage):
                                  min_leaf_length=p.min_leaf_length, max_stem_tilt=p.max_stem_tilt_deg,
                                  max_skip=p.max_skip, merge=p.merge_fragments,
                                  min_free_leaf_length=p.min_free_leaf_length, rounds=p.rounds,
-                                 leaf_base_reach=p.leaf_base_reach, stem_top_offset=p.stem_top_offset)
+                                 leaf_base_reach=p.leaf_base_reach, stem_top_offset=p.stem_top_offset,
+                                 max_stub_length=p.max_stub_length)
             cloud.cls[rows[seg.stem]] = PointClass.STEM
             for k, midrib in enumerate(seg.midribs):
                 sel = rows[seg.leaf == k]
