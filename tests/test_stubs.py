@@ -70,3 +70,11 @@ def test_two_stubs_bordering_only_each_other_stay_apart_from_the_rest():
     out, new_mid, _ = _absorb_stubs(sk, lab.copy(), mids, lab.copy(), np.zeros(7, bool), max_length=6,
                                     stem_clearance=3)
     assert len(set(out.tolist())) == 1 and len(new_mid[int(out[0])]) == 4
+
+
+def test_a_whole_leaf_with_a_short_midrib_stays_a_leaf():
+    # SKF crossed only two nodes of this leaf (its midrib), but it holds ten: not a stub
+    sk, leaf, mids, node_leaf, stem = _chain(20, 10)
+    mids[1] = mids[1][:2]
+    out, _, _ = _absorb_stubs(sk, leaf, mids, node_leaf, stem, max_length=6, stem_clearance=3)
+    assert np.array_equal(out, leaf)

@@ -248,10 +248,11 @@ def segment_leaves(
        stem), else it joins the stem.
     6. With ``merge``, fragments whose midribs continue each other join
        (:func:`laiflow.geometry.leafmerge.merge_fragments`).
-    7. A leaf whose midrib is shorter than ``max_stub_length`` node spacings,
-       with both ends more than ``stem_reach + 1`` node spacings from the stem
-       (or in a cluster with no stem), and whose skeleton nodes border those
-       of one other leaf only, is a piece of that leaf and takes its label.
+    7. A leaf whose midrib is shorter than ``max_stub_length`` node spacings
+       and which holds fewer nodes than that, with both midrib ends more than
+       ``stem_reach + 1`` node spacings from the stem (or in a cluster with no
+       stem), and whose skeleton nodes border those of one other leaf only, is
+       a piece of that leaf and takes its label.
 
     Parameters
     ----------
@@ -307,11 +308,15 @@ def segment_leaves(
         1.7/2.5/2.7/1.5/2.2/2.5 % on held-out seeds 5-9; 0.2-0.5 measured within a
         few tenths of 0.3. Label3DMaize multi-view leaf recall unchanged (74.6 %).
     max_stub_length : float
-        Step 7, node spacings; 0 keeps every stub. Real clouds with holes leave
-        pieces of a leaf a few nodes long that no continuation joins: on the 12
-        Label3DMaize multi-view clouds 6 lifted leaf precision from 71.9 to 76.5 %
-        at the same recall (74.4 %); 8 gave 77.7 % at recall 73.8 %. Synthetic
-        exp1-6 x seeds 0-7 were unchanged (their stubs leave the stem).
+        Step 7, node spacings (and nodes); 0 keeps every stub. Real clouds with
+        holes leave pieces of a leaf a few nodes long that no continuation joins:
+        on the 12 Label3DMaize multi-view clouds through the paper flow, 6 lifted
+        leaf precision from 71.9 to 74.6 % at the same recall (74.4 %); through
+        ``benchmarks/segmentation_real.py`` from 64.6 to 68.8 % at the same recall
+        (76.0 %). Without the node limit precision rose further (76.5 / 71.7 %)
+        but three whole leaves with short midribs were absorbed (recall 74.0 %
+        in the second); with 12 nodes, two. Synthetic exp1-6 x seeds 0-9 were
+        unchanged (their stubs leave the stem).
     rounds : int
         SKF rounds (step 3); 1 is the paper's single pass from the endpoints.
         The second round lifted synthetic exp1-6 leaf recall/precision from
@@ -458,12 +463,14 @@ def _absorb_stubs(sk: Skeleton, leaf: np.ndarray, leaf_mid: list[np.ndarray], no
                   ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
     """Stubs join the one leaf they touch: short midribs away from the stem bordering a single leaf.
 
-    A leaf whose midrib is shorter than ``max_length`` node spacings, whose
-    ends are both farther than ``stem_clearance`` node spacings from the stem
-    (or with no stem in the cluster), and whose skeleton nodes border the
-    nodes of exactly one other leaf, is a piece of that leaf (torn off by a
-    hole or a fold, or a margin SKF followed for a few nodes); it takes that
-    leaf's label. The group keeps its longest midrib.
+    A leaf whose midrib is shorter than ``max_length`` node spacings and
+    which holds fewer than ``max_length`` skeleton nodes, whose midrib ends
+    are both farther than ``stem_clearance`` node spacings from the stem (or
+    with no stem in the cluster), and whose nodes border the nodes of exactly
+    one other leaf, is a piece of that leaf (torn off by a hole or a fold, or
+    a margin SKF followed for a few nodes); it takes that leaf's label. The
+    group keeps its longest midrib. (A leaf with a short midrib but many
+    nodes is a whole leaf SKF crossed only a few nodes of: it stays.)
     """
     n_leaf = len(leaf_mid)
     if n_leaf < 2:
@@ -483,10 +490,12 @@ def _absorb_stubs(sk: Skeleton, leaf: np.ndarray, leaf_mid: list[np.ndarray], no
             i = int(parent[i])
         return i
 
+    n_nodes = np.bincount(node_leaf[node_leaf >= 0], minlength=n_leaf)
+    n_pts = np.bincount(leaf[leaf >= 0], minlength=n_leaf)
     for k in np.argsort(length, kind="stable").tolist():
         if length[k] >= max_length * ns:
             break
-        if not (leaf == k).any():
+        if n_pts[k] == 0 or n_nodes[k] >= max_length:  # a leaf SKF followed for a few of its nodes only
             continue
         mid = np.asarray(leaf_mid[k], dtype=np.float64).reshape(-1, 3)
         if stem_tree is not None and float(stem_tree.query(mid[[0, -1]])[0].min()) <= stem_clearance * ns:

@@ -109,7 +109,7 @@ class Skf(Stage):
         merge_fragments: bool = param(True, "join leaf pieces whose midribs continue each other in line, end to end")
         rounds: int = param(2, "SKF rounds: 1 is the paper's single pass from the skeleton endpoints; 2 adds a pass from the loose ends of the nodes no leaf holds yet (a leaf's base between the stem and a crossing leaf)", ge=1)
         leaf_base_reach: float = param(1.5, "points of stem level sets outside the stem cylinder join the nearest leaf point within this many skeleton bin widths (leaf bases cut with the stem); farther ones stay stem", unit="bin width", gt=0)
-        max_stub_length: float = param(6.0, "a leaf with a midrib shorter than this, both ends away from the stem, bordering one other leaf only, is a piece of that leaf (holes tear such pieces off real leaves); 0 keeps them", unit="node spacing", ge=0)
+        max_stub_length: float = param(6.0, "a leaf with a midrib shorter than this and fewer skeleton nodes, both ends away from the stem, bordering one other leaf only, is a piece of that leaf (holes tear such pieces off real leaves); 0 keeps them", unit="node spacing", ge=0)
         stem_top_offset: float = param(0.3, "the stem ends below its top run of trunk nodes lying farther than this many trunk half-widths from the axis of the trunk below them (the top leaf leaving the stem's top, 20-30 degrees from vertical); 0 keeps the whole climb", unit="half-width", ge=0)
 
     params: Params
