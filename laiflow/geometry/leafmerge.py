@@ -173,12 +173,17 @@ def _run_together(mid_x: np.ndarray, mid_y: np.ndarray, x_out: _End, ns: float, 
     return bool(np.median(_polyline_distance(behind, mid_x)) <= max(tol, 0.5 * ns))
 
 
+#: Points (about) a cluster is thinned to for finding the leaf across a gap.
+CROSSING_SAMPLE = 20_000
+
+
 def _crossing_half_width(tree: cKDTree, lab: np.ndarray, ends: list[tuple[_End, _End] | None],
                          a: np.ndarray, b: np.ndarray, h: float, pair: tuple[int, int]) -> float:
     """Half-width of the leaf lying across the gap from ``a`` to ``b`` (0 when none).
 
     The fragment (other than the ``pair`` itself) holding most points within
     1.5 ``h`` of the gap's middle half: the leaf that cut the two pieces apart.
+    ``tree`` holds the points (or a regular subsample of them) and ``lab`` their fragments.
     """
     probes = a + np.array([0.25, 0.5, 0.75])[:, None] * (b - a)
     near = np.unique(np.concatenate([np.asarray(q, dtype=np.int64) for q in tree.query_ball_point(probes, 1.5 * h)]))
@@ -272,6 +277,7 @@ def merge_fragments(
     oriented, ends = fragment_ends(points, lab, midribs, geodesic, node_spacing=ns, lookback=lookback, half_widths=hw)
     cos_turn = np.cos(np.deg2rad(max_turn))
     tree: cKDTree | None = None
+    tree_lab = lab
     cands = []
     for x in range(n_leaf):
         end_x = ends[x]
@@ -290,8 +296,11 @@ def merge_fragments(
                 if f["gap"] > max(max_gap * ns, 2.0 * gap_widths * h):
                     continue
                 if tree is None:
-                    tree = cKDTree(points)
-                hz = _crossing_half_width(tree, lab, ends, end_x[1].point, end_y[0].point, h, (x, y))
+                    # which fragment lies across a gap is a majority of the points there:
+                    # every k-th point of a dense cluster answers it (the tree costs ~20 k points)
+                    every = max(1, len(points) // CROSSING_SAMPLE)
+                    tree, tree_lab = cKDTree(points[::every]), lab[::every]
+                hz = _crossing_half_width(tree, tree_lab, ends, end_x[1].point, end_y[0].point, h, (x, y))
                 if f["gap"] > max(max_gap * ns, gap_widths * max(h, min(hz, 2.0 * h))):
                     continue
             if f["lateral"] > max(max_offset * ns, offset_widths * h):
