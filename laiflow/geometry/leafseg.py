@@ -19,7 +19,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError, UsageError
-from laiflow.geometry.graph import as_points, check_up
+from laiflow.geometry.graph import as_points, check_up, graph_components
 from laiflow.geometry.leafmerge import merge_fragments
 from laiflow.geometry.skeleton import Skeleton
 from laiflow.geometry.skf import Midrib, skf_midribs
@@ -483,38 +483,24 @@ def _absorb_stubs(sk: Skeleton, leaf: np.ndarray, leaf_mid: list[np.ndarray], no
     length = np.array([float(np.linalg.norm(np.diff(m, axis=0), axis=1).sum()) if len(m) > 1 else 0.0
                        for m in leaf_mid])
     stem_tree = cKDTree(sk.nodes[stem_nodes]) if stem_nodes.any() else None
-    parent = np.arange(n_leaf)
-
-    def find(i: int) -> int:
-        while parent[i] != i:
-            i = int(parent[i])
-        return i
-
     n_nodes = np.bincount(node_leaf[node_leaf >= 0], minlength=n_leaf)
     n_pts = np.bincount(leaf[leaf >= 0], minlength=n_leaf)
-    for k in np.argsort(length, kind="stable").tolist():
-        if length[k] >= max_length * ns:
-            break
-        if n_pts[k] == 0 or n_nodes[k] >= max_length:  # a leaf SKF followed for a few of its nodes only
-            continue
+    links = []
+    # few nodes as well as a short midrib: a whole leaf SKF crossed for a few nodes has many
+    for k in np.flatnonzero((length < max_length * ns) & (n_pts > 0) & (n_nodes < max_length)).tolist():
         mid = np.asarray(leaf_mid[k], dtype=np.float64).reshape(-1, 3)
         if stem_tree is not None and float(stem_tree.query(mid[[0, -1]])[0].min()) <= stem_clearance * ns:
             continue
         touching = np.unique(b[a == k])
-        if len(touching) != 1:
-            continue
-        r = find(int(touching[0]))
-        if r != k:
-            parent[k] = r
-    if (parent == np.arange(n_leaf)).all():
+        if len(touching) == 1:
+            links.append((k, int(touching[0])))
+    if not links:
         return leaf, leaf_mid, node_leaf
-    root = np.array([find(i) for i in range(n_leaf)])
-    new_mid = list(leaf_mid)
-    for r in np.unique(root).tolist():
-        group = np.flatnonzero(root == r)
-        new_mid[r] = leaf_mid[int(group[np.argmax(length[group])])]
-    remap = np.r_[root, -1]
-    logger.debug("absorbed %d stubs", int((root != np.arange(n_leaf)).sum()))
+    i, j = np.array(links).T
+    n_group, group = graph_components(sparse.coo_matrix((np.ones(len(i)), (i, j)), shape=(n_leaf, n_leaf)))
+    new_mid = [leaf_mid[int(np.flatnonzero(group == g)[np.argmax(length[group == g])])] for g in range(n_group)]
+    remap = np.r_[group, -1]
+    logger.debug("absorbed %d stubs, %d leaves left", n_leaf - n_group, n_group)
     return remap[leaf], new_mid, remap[node_leaf]
 
 
