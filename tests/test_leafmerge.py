@@ -94,6 +94,50 @@ def test_a_gap_may_be_as_wide_as_the_leaf_crossing_it(cross_hw, merged, measured
         assert remap[2] not in (remap[0], remap[1])  # the crossing leaf stays itself
 
 
+@pytest.mark.parametrize(
+    "gap_hw, lateral_hw, filled, merged",
+    [
+        (7.5, 0.0, True, True),  # past 6 half-widths, but the leaf runs on between the pieces
+        (7.5, 0.0, False, False),  # ... the same gap with nothing in it
+        (4.0, 3.0, True, True),  # 3 half-widths off the heading (a curving leaf), the chord on points
+        (4.0, 3.0, False, False),
+        (10.0, 0.0, True, False),  # too far even so
+        (4.0, 4.0, True, False),  # too far aside even so
+    ],
+)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_gap_the_leaf_runs_on_through_allows_more(gap_hw, lateral_hw, filled, merged, seed):
+    # The share-out gives the points of a leaf where another crosses it to the crossing
+    # leaf: the two pieces' ends then lie farther apart (or, on a curving leaf, farther
+    # off the heading) than a hole would leave them, but the straight chord between
+    # them stays on the cloud. Across air it does not.
+    ns = HW / 3
+    gap, lat = gap_hw * HW, lateral_hw * HW
+    pts, lab, mids, geo = _strip_pair(half_width=HW, spacing=ns / 4, gap=gap, lateral=lat, seed=seed)
+    a, b = np.array([0.2, 0.0, 0.0]), np.array([0.2 + gap, lat, 0.0])
+    # a narrow crossing leaf over the middle of the gap, along y, labelled 2
+    y = np.arange(-0.15, 0.15, ns / 4)
+    x = np.arange(-0.5 * HW, 0.5 * HW + 1e-12, ns / 4)
+    yy, xx = (g.ravel() for g in np.meshgrid(y, x))
+    mid_gap = 0.5 * (a + b)
+    parts = [np.column_stack([mid_gap[0] + xx, yy, np.full(len(xx), 0.1 * HW)])]
+    if filled:  # the cut leaf's own points in the gap, given to the crossing leaf
+        t = np.arange(ns / 4, 1.0, ns / 4 / np.linalg.norm(b - a))
+        u = np.arange(-HW, HW + 1e-12, ns / 4)
+        tt, uu = (g.ravel() for g in np.meshgrid(t, u))
+        d = (b - a) / np.linalg.norm(b - a)
+        side = np.array([-d[1], d[0], 0.0])
+        parts.append(a + tt[:, None] * (b - a) + uu[:, None] * side)
+    fill = np.concatenate(parts)
+    pts = np.concatenate([pts, fill])
+    lab = np.r_[lab, np.full(len(fill), 2)]
+    geo = np.r_[geo, np.full(len(fill), 0.2 + 0.5 * gap)]
+    mids = mids + [np.column_stack([np.full(20, mid_gap[0]), np.linspace(0.15, -0.15, 20), np.full(20, 0.1 * HW)])]
+    out, new_mid, remap = merge_fragments(pts, lab, mids, geo, node_spacing=ns, half_widths=[HW, HW, 0.5 * HW])
+    assert (remap[0] == remap[1]) == merged
+    assert remap[2] not in (remap[0], remap[1])
+
+
 def test_without_widths_the_node_spacing_floors_apply():
     # zero half-width (lines): only max_gap and max_offset, in node spacings, count
     ns = 0.02
