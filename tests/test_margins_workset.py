@@ -142,3 +142,49 @@ def test_spacing_and_slab_equal_the_two_functions(seed, dupes):
     sp0 = surface_spacing(np.column_stack([s[near], t[near]]))
     assert sp == sp0
     np.testing.assert_array_equal(inl, slab_inliers(s, t, h, spacing=sp0, sigma_h=0.002))
+
+
+# --- the grid kNN table and the one-partition quantile ------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 400), st.sampled_from(["square", "strip", "line", "clusters", "lattice"]),
+       st.integers(1, 14))
+def test_grid_knn_is_the_kdtree_table(seed, n, shape, k):
+    from scipy.spatial import cKDTree
+
+    from laiflow.geometry.knn2d import knn_self_2d
+    gen = np.random.default_rng(seed)
+    if shape == "square":
+        pts = gen.random((n, 2))
+    elif shape == "strip":
+        pts = gen.random((n, 2)) * [0.7, 0.01]
+    elif shape == "line":
+        pts = np.c_[gen.random(n), np.zeros(n)]
+    elif shape == "clusters":
+        pts = np.r_[gen.normal(size=(n // 2, 2)) * 1e-3, gen.random((n - n // 2, 2)) * 5.0]
+    else:  # exact ties everywhere
+        m = int(np.ceil(np.sqrt(n)))
+        pts = 0.01 * np.stack(np.meshgrid(np.arange(m), np.arange(m)), -1).reshape(-1, 2)[:n].astype(float)
+    d0, i0 = cKDTree(pts).query(pts, k=k)
+    d0, i0 = d0.reshape(n, k), i0.reshape(n, k)
+    d1, i1 = knn_self_2d(pts, k)
+    assert np.array_equal(d0, d1)  # the same distances, bit for bit
+    fin = np.isfinite(d0)
+    assert np.array_equal(i1[~fin], np.full((~fin).sum(), n))
+    # the same neighbours, up to the order of equal distances
+    for r in np.flatnonzero((i0 != i1).any(axis=1)):
+        assert np.array_equal(np.linalg.norm(pts[i1[r][fin[r]]] - pts[r], axis=1), d0[r][fin[r]])
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 7, 100, 3201])
+def test_one_partition_quantile_is_numpys(n):
+    from laiflow.geometry.framemodel import _quantile
+    gen = np.random.default_rng(n)
+    for x in (gen.normal(size=n), np.round(gen.normal(size=n), 1), gen.exponential(size=n) * 1e-4):
+        for q in (0.0, 0.005, 0.5, 0.9, 0.95, 0.995, 1.0, [0.005, 0.995], [0.1, 0.3, 0.7, 0.9]):
+            a, b = np.quantile(x, q), _quantile(x, q)
+            assert np.array_equal(a, b) and np.shape(a) == np.shape(b)
+    x = gen.normal(size=n)
+    x[0] = np.nan
+    assert np.isnan(_quantile(x, [0.1, 0.9])).all()

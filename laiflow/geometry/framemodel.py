@@ -29,6 +29,31 @@ logger = logging.getLogger(__name__)
 _Z = np.array([0.0, 0.0, 1.0])
 
 
+def _quantile(x: np.ndarray, q: float | list[float]) -> np.ndarray:
+    """``np.quantile(x, q)`` (linear method, bit for bit) by one partition: a tenth of its cost on leaf-sized samples.
+
+    NaN if ``x`` holds one, as in numpy; ``q`` a float or a list of floats in [0, 1].
+    """
+    a = np.array(x, dtype=np.float64).ravel()
+    n = a.size
+    qs = np.asarray(q, dtype=np.float64)
+    if n == 0:
+        return np.quantile(a, qs)
+    v = (n - 1) * qs
+    lo = np.floor(v)
+    gamma = v - lo
+    lo = lo.astype(np.intp)
+    hi = lo + 1
+    top = v >= n - 1
+    lo, hi = np.where(top, n - 1, lo), np.where(top, n - 1, hi)
+    a.partition(np.unique(np.concatenate([lo.ravel(), hi.ravel(), [n - 1]])))
+    if np.isnan(a[-1]):
+        return np.full(qs.shape, np.nan)[()]
+    prev, nxt = a[lo], a[hi]
+    diff = nxt - prev
+    return np.where(gamma >= 0.5, nxt - diff * (1 - gamma), prev + diff * gamma)[()]
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
 

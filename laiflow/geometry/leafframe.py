@@ -48,7 +48,7 @@ from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError
 from laiflow.geometry.graph import as_points, geodesic_from, graph_components
-from laiflow.geometry.framemodel import _Z, LeafCoords, LeafFrame, _basis, _foot, _hat, _unit
+from laiflow.geometry.framemodel import _Z, LeafCoords, LeafFrame, _basis, _foot, _hat, _quantile, _unit
 from laiflow.geometry.margins import band_edges, robust_end
 from laiflow.geometry.thinning import workers_for
 from laiflow.geometry.workset import SLAB_NEIGHBOURS, WORK_POINTS, slab_inliers, spacing_and_slab, working_set
@@ -94,7 +94,7 @@ def _knots_from(points: np.ndarray, u: np.ndarray, k: int, *, stiffness: float =
     the midrib does not bend more sharply than the blade is wide, where the
     ``(s, t)`` chart would fold, and a circular droop is shrunk by < 0.01 %.
     """
-    lo, hi = np.quantile(u, [0.005, 0.995])
+    lo, hi = _quantile(u, [0.005, 0.995])
     edges = np.linspace(lo, hi, k + 1)
     i = np.clip(np.searchsorted(edges, u) - 1, 0, k - 1)
     cnt = np.bincount(i, minlength=k).astype(float)
@@ -202,13 +202,14 @@ def _fit_work(pts: np.ndarray, midrib: np.ndarray | None, k: int, iterations: in
         fr = LeafFrame(s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), 0.0, 1.0, 0.0, 0.0)
         s = fr.project(pts)
         dist = np.linalg.norm(pts - fr._curve(s)[0], axis=1)
-        core = dist <= 2.0 * np.quantile(dist, 0.9)
+        core = dist <= 2.0 * _quantile(dist, 0.9)
         if it == iterations:
             break
-        half_w = float(np.quantile(dist[core], 0.95))
-        step = (np.quantile(s[core], 0.995) - np.quantile(s[core], 0.005)) / k
+        half_w = float(_quantile(dist[core], 0.95))
+        s_lo, s_hi = _quantile(s[core], [0.005, 0.995])
+        step = (s_hi - s_lo) / k
         poly = _knots_from(pts[core], s[core], k, stiffness=half_w / max(step, 1e-12))
-        ext = 0.5 * (np.quantile(s[core], 0.995) - np.quantile(s[core], 0.005)) / k
+        ext = 0.5 * (s_hi - s_lo) / k
         s_kn, cen = _resample(poly, k, ext)
     ends = np.array([robust_end(s[core], side=-1), robust_end(s[core], side=1)])
     if midrib is None:
@@ -257,7 +258,7 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
     r = pts - c
     b, n = np.sum(r * Bp, axis=1), np.sum(r * Np, axis=1)
     jj, ww = _hat(s, s_prof)
-    w0 = max(float(np.quantile(np.abs(b[core]), 0.9)), 1e-12)
+    w0 = max(float(_quantile(np.abs(b[core]), 0.9)), 1e-12)
     # Block-tridiagonal normal equations assembled per knot interval, one small
     # (10 x n_q) product each (no large BLAS call: contended threads cost more than the fit).
     order = np.argsort(jj, kind="stable")
@@ -310,7 +311,7 @@ def _measure(fr: LeafFrame, pts: np.ndarray, core: np.ndarray | None = None, s: 
     s_, t_, h_ = fr.local(pts) if s is None else fr._local_at(pts, s)
     if core is None:
         dist = np.linalg.norm(pts - fr._curve(s_)[0], axis=1)
-        core = dist <= 2.0 * np.quantile(dist, 0.9)
+        core = dist <= 2.0 * _quantile(dist, 0.9)
     sig_h = 1.4826 * float(np.median(np.abs(h_[core]))) + 1e-12
     near = core & (np.abs(h_) <= 3.5 * sig_h)
     spacing, inlier = spacing_and_slab(s_, t_, h_, near, sigma_h=sig_h)

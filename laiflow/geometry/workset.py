@@ -17,6 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from laiflow.errors import UsageError
+from laiflow.geometry.knn2d import knn_self_2d
 from laiflow.geometry.thinning import workers_for
 
 __all__ = ["slab_inliers", "surface_spacing", "SLAB_NEIGHBOURS", "WORK_POINTS", "working_set", "spacing_and_slab"]
@@ -132,7 +133,7 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
     if n <= SLAB_NEIGHBOURS or spacing <= 0:
         return np.abs(h) <= max(3.5 * sigma_h, 2.0 * spacing)
     st = np.column_stack([s, t])
-    _, nb = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=workers_for(n))
+    _, nb = _self_knn(st, SLAB_NEIGHBOURS + 1)
     r = h - np.median(h[nb[:, 1:]], axis=1)
     sig = 1.4826 * float(np.median(np.abs(r)))
     near = np.abs(r) <= max(3.5 * sig, 2.0 * spacing)
@@ -150,10 +151,28 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
     return inlier
 
 
+def _self_knn(st: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """``cKDTree(st).query(st, k=k)`` of a leaf's ``(s, t)``: on a grid (:func:`knn_self_2d`, 2-3x faster, the
+    same distances) unless the coordinates are not all finite."""
+    if np.isfinite(st).all():
+        return knn_self_2d(st, k)
+    return cKDTree(st).query(st, k=k, workers=workers_for(len(st)))
+
+
 def _first_in(dist: np.ndarray, idx: np.ndarray, member: np.ndarray, need: int) -> np.ndarray:
-    """Distances to the ``need`` nearest neighbours (columns 1.. of a kNN table) that are ``member``s; inf if fewer."""
-    d = np.where(member[idx[:, 1:]], dist[:, 1:], np.inf)
-    return np.sort(d, axis=1)[:, :need]
+    """Distances to the ``need`` nearest neighbours (columns 1.. of a kNN table) that are ``member``s; inf if fewer.
+
+    The table's rows are ascending, so these are the first ``need`` member columns of each row.
+    """
+    m = member[idx[:, 1:]]
+    d = dist[:, 1:]
+    c = np.cumsum(m, axis=1, dtype=np.int32)
+    rows = np.arange(len(d))
+    out = np.empty((len(d), need))
+    for q in range(need):
+        hit = c[:, -1] > q
+        out[:, q] = np.where(hit, d[rows, np.argmax(c > q, axis=1)], np.inf)
+    return out
 
 
 def spacing_and_slab(s: np.ndarray, t: np.ndarray, h: np.ndarray, near: np.ndarray, *, sigma_h: float
@@ -183,7 +202,7 @@ def spacing_and_slab(s: np.ndarray, t: np.ndarray, h: np.ndarray, near: np.ndarr
     if n <= SLAB_NEIGHBOURS + 1:
         sp = surface_spacing(st[near])
         return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
-    dist, idx = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=workers_for(n))
+    dist, idx = _self_knn(st, SLAB_NEIGHBOURS + 1)
     if not dist[:, 1].all():  # duplicated points: the distinct-location rules of the two functions
         sp = surface_spacing(st[near])
         return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
