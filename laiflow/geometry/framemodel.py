@@ -19,6 +19,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
+from laiflow.geometry.framekernels import (arc_from, arc_terms, curve_at, foot_at, frame_at, newton_step,
+                                          refine_projection, surface_at)
 from laiflow.geometry.thinning import workers_for
 from laiflow.geometry.workset import slab_inliers
 
@@ -83,26 +85,10 @@ def _hat(x: np.ndarray, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return i, f - i
 
 
-def _lerp(values: np.ndarray, i: np.ndarray, w: np.ndarray) -> np.ndarray:
-    if len(values) == 1:
-        return np.repeat(values, len(i), axis=0)
-    return values[i] * (1 - w)[:, None] + values[i + 1] * w[:, None]
-
-
-def _arc(b: np.ndarray, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Arc length of the profile from 0 to ``b`` (closed form, slope is linear per side)."""
-    sg = np.where(b < 0, -1.0, 1.0)
-    alpha = coef[:, 1] + sg * coef[:, 2]
-    beta = 2.0 * (coef[:, 3] + sg * coef[:, 4])
-
-    def F(x: np.ndarray) -> np.ndarray:
-        return 0.5 * (x * np.sqrt(1 + x * x) + np.arcsinh(x))
-
-    small = np.abs(beta * b) < 1e-6
-    safe = np.where(small, 1.0, beta)
-    exact = (F(alpha + beta * b) - F(alpha)) / safe
-    mid = b * np.sqrt(1 + (alpha + 0.5 * beta * b) ** 2)
-    return np.where(small, mid, exact), alpha, beta
+def _arc(b: np.ndarray, coef: np.ndarray) -> np.ndarray:
+    """Arc length of the profile from 0 to ``b`` (closed form, slope is linear per side; numpy's ``arcsinh``)."""
+    alpha, beta, x = arc_terms(b, coef)
+    return arc_from(b, alpha, beta, x, np.arcsinh(x), np.arcsinh(alpha))
 
 
 @lru_cache(maxsize=64)
@@ -209,24 +195,22 @@ class LeafFrame:
         s = np.linspace(self.base_s, self.tip_s, 64) if s is None else np.asarray(s, float)
         return self._curve(s)[0]
 
+    def _tables(self) -> tuple[np.ndarray, ...]:
+        """The dense midrib table and the frame's knots, contiguous float64, for the compiled loops."""
+        kt = self.__dict__.get("_kt")
+        if kt is None:
+            kt = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in (
+                self._ds, self._dc, self._dt, self.s_knots, self.across, self.s_profile, self.profile))
+            object.__setattr__(self, "_kt", kt)
+        return kt
+
     def _curve(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ds, dc, dt = self._ds, self._dc, self._dt
-        i, w = _hat(s, ds)
-        c, T = _lerp(dc, i, w), _unit(_lerp(dt, i, w))
-        sc = np.clip(s, ds[0], ds[-1])
-        out = s != sc
-        if out.any():  # straight beyond the knots
-            c[out] += (s - sc)[out, None] * T[out]
-        return c, T
+        """Midrib point and unit tangent at every ``s`` (straight beyond the knots)."""
+        return curve_at(np.ascontiguousarray(s, dtype=np.float64), *self._tables()[:3])
 
     def _frame(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        c, T = self._curve(s)
-        i, w = _hat(s, self.s_knots)
-        B = _lerp(self.across, i, w)
-        B = _unit(B - np.sum(B * T, axis=1, keepdims=True) * T)
-        N = np.cross(T, B)
-        j, v = _hat(s, self.s_profile)
-        return c, T, B, N, _lerp(self.profile, j, v)
+        """Midrib point, tangent, across, normal and profile coefficients at every ``s``."""
+        return frame_at(np.ascontiguousarray(s, dtype=np.float64), *self._tables())
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """Arc length ``s`` of the foot of each point on the midrib, (N,) metres.
@@ -234,18 +218,10 @@ class LeafFrame:
         Beyond the ends the midrib continues straight, so ``s`` may be
         negative or exceed the last knot.
         """
-        pts = np.asarray(points, float)
-        ds, dc, dt = self._ds, self._dc, self._dt
+        pts = np.ascontiguousarray(points, dtype=np.float64)
         _, j = self._tree.query(pts, workers=workers_for(len(pts)))
-        h = ds[1] - ds[0]
-        best = ds[j] + np.sum((pts - dc[j]) * dt[j], axis=1)
         # refine on the polyline segment on the side the point lies
-        lo = np.clip(np.where(best < ds[j], j - 1, j), 0, len(ds) - 2)
-        seg = dc[lo + 1] - dc[lo]
-        u = np.sum((pts - dc[lo]) * seg, axis=1) / np.maximum(np.sum(seg * seg, axis=1), 1e-300)
-        inner = ((u >= 0) | (lo > 0)) & ((u <= 1) | (lo < len(ds) - 2))
-        u = np.clip(u, 0.0, 1.0)
-        return np.where(inner, ds[lo] + u * h, best)
+        return refine_projection(pts, np.asarray(j, dtype=np.int64), *self._tables()[:3])
 
     def coords(self, points: np.ndarray) -> LeafCoords:
         """``(s, t, h)`` of every point, see :class:`LeafCoords`.
@@ -265,10 +241,8 @@ class LeafFrame:
     def _local_at(self, pts: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`local` of ``pts`` whose midrib arc lengths ``s`` are known (a projection on this midrib)."""
         c, _, B, N, coef = self._frame(s)
-        r = pts - c
-        b, n = np.sum(r * B, axis=1), np.sum(r * N, axis=1)
-        bf, h = _foot(b, n, coef)
-        return s, _arc(bf, coef)[0], h
+        bf, h = foot_at(np.ascontiguousarray(pts, dtype=np.float64), c, B, N, coef)
+        return s, _arc(bf, coef), h
 
     def to_world(self, s: np.ndarray, t: np.ndarray, h: np.ndarray | None = None) -> np.ndarray:
         """Points of the smooth blade at leaf coordinates ``(s, t)`` (offset ``h``).
@@ -283,18 +257,14 @@ class LeafFrame:
         -------
         (M, 3) ndarray of float, metres
         """
-        s = np.asarray(s, float).ravel()
-        t = np.asarray(t, float).ravel()
+        s, t = np.asarray(s, float).ravel(), np.asarray(t, float).ravel()
+        hh = np.zeros(1) if h is None else np.asarray(h, float).ravel()
+        s, t, hh = (np.ascontiguousarray(a) for a in np.broadcast_arrays(s, t, hh))
         c, _, B, N, coef = self._frame(s)
         b = t.copy()
         tol = 1e-13 * (1.0 + (float(np.abs(t).max()) if t.size else 0.0))
         for _ in range(5):  # Newton on the profile's arc length (converged in 1-3 steps)
-            arc, alpha, beta = _arc(b, coef)
-            res = arc - t
-            if not t.size or float(np.abs(res).max()) <= tol:
+            alpha, beta, x = arc_terms(b, coef)
+            if newton_step(b, t, alpha, beta, x, np.arcsinh(x), np.arcsinh(alpha), tol):
                 break
-            b = b - res / np.sqrt(1 + (alpha + beta * b) ** 2)
-        g = np.sum(_basis(b) * coef, axis=1)
-        if h is not None:
-            g = g + np.asarray(h, float).ravel()
-        return c + b[:, None] * B + g[:, None] * N
+        return surface_at(c, B, N, coef, b, hh, h is not None)

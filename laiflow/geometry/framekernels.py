@@ -1,0 +1,248 @@
+"""Compiled point loops of :class:`~laiflow.geometry.framemodel.LeafFrame` (numba).
+
+Every evaluation of a leaf frame (midrib point and tangent at ``s``, the
+moving frame and the profile coefficients, a point's ``(s, t, h)``, the
+surface point at ``(s, t)``) is a handful of arithmetic operations per point
+on small tables. In numpy each operation is a pass over the points and a
+temporary array, and a leaf asks for about twenty such evaluations (a few
+hundred lattice nodes or a few thousand points each), so the fixed cost of
+the calls dominated. These loops do the same arithmetic, in the same order
+(sums of three terms left to right, as numpy reduces a short last axis; no
+fast-math, so no fused multiply-adds), and give the numpy expressions'
+results bit for bit (the tests compare them).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = ["curve_at", "frame_at", "arc_terms", "arc_from", "foot_at", "newton_step", "surface_at", "refine_projection"]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _hat1(x: float, k0: float, step: float, nk: int) -> tuple[int, float]:  # pragma: no cover - compiled
+    """framemodel._hat for one value (NaN stays NaN, at knot 0)."""
+    if nk == 1:
+        return 0, 0.0
+    f = (x - k0) / step
+    top = (nk - 1) - 1e-12
+    if f < 0.0:
+        f = 0.0
+    elif f > top:
+        f = top
+    if f != f:
+        return 0, f
+    i = int(math.floor(f))
+    return i, f - i
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _lerp_row(values: np.ndarray, i: int, w: float, out: np.ndarray, p: int) -> None:  # pragma: no cover - compiled
+    """framemodel._lerp for one row into ``out[p]``."""
+    if values.shape[0] == 1:
+        for d in range(values.shape[1]):
+            out[p, d] = values[0, d]
+        return
+    a = 1 - w
+    for d in range(values.shape[1]):
+        out[p, d] = values[i, d] * a + values[i + 1, d] * w
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _unit_row(v: np.ndarray, p: int) -> None:  # pragma: no cover - compiled
+    """framemodel._unit of row ``p`` in place."""
+    n = math.sqrt(v[p, 0] * v[p, 0] + v[p, 1] * v[p, 1] + v[p, 2] * v[p, 2])
+    if n < 1e-300:
+        n = 1e-300
+    v[p, 0] = v[p, 0] / n
+    v[p, 1] = v[p, 1] / n
+    v[p, 2] = v[p, 2] / n
+
+
+@numba.njit(cache=True, nogil=True)
+def curve_at(s: np.ndarray, ds: np.ndarray, dc: np.ndarray, dt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """LeafFrame._curve: midrib point and unit tangent at every ``s`` (straight beyond the table)."""
+    n = s.shape[0]
+    c = np.empty((n, 3))
+    T = np.empty((n, 3))
+    step = ds[1] - ds[0]
+    nk = ds.shape[0]
+    lo, hi = ds[0], ds[nk - 1]
+    for p in range(n):
+        i, w = _hat1(s[p], lo, step, nk)
+        _lerp_row(dc, i, w, c, p)
+        _lerp_row(dt, i, w, T, p)
+        _unit_row(T, p)
+        sc = s[p]
+        if sc < lo:
+            sc = lo
+        elif sc > hi:
+            sc = hi
+        if s[p] != sc:
+            e = s[p] - sc
+            for d in range(3):
+                c[p, d] = c[p, d] + e * T[p, d]
+    return c, T
+
+
+@numba.njit(cache=True, nogil=True)
+def frame_at(s: np.ndarray, ds: np.ndarray, dc: np.ndarray, dt: np.ndarray, s_knots: np.ndarray, across: np.ndarray,
+             s_profile: np.ndarray, profile: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """LeafFrame._frame: midrib point, tangent, across, normal and profile coefficients at every ``s``."""
+    n = s.shape[0]
+    c, T = curve_at(s, ds, dc, dt)
+    B = np.empty((n, 3))
+    N = np.empty((n, 3))
+    coef = np.empty((n, profile.shape[1]))
+    nk, np_ = s_knots.shape[0], s_profile.shape[0]
+    kstep = s_knots[1] - s_knots[0] if nk > 1 else 1.0
+    pstep = s_profile[1] - s_profile[0] if np_ > 1 else 1.0
+    for p in range(n):
+        i, w = _hat1(s[p], s_knots[0], kstep, nk)
+        _lerp_row(across, i, w, B, p)
+        dot = B[p, 0] * T[p, 0] + B[p, 1] * T[p, 1] + B[p, 2] * T[p, 2]
+        for d in range(3):
+            B[p, d] = B[p, d] - dot * T[p, d]
+        _unit_row(B, p)
+        N[p, 0] = T[p, 1] * B[p, 2] - T[p, 2] * B[p, 1]
+        N[p, 1] = T[p, 2] * B[p, 0] - T[p, 0] * B[p, 2]
+        N[p, 2] = T[p, 0] * B[p, 1] - T[p, 1] * B[p, 0]
+        j, v = _hat1(s[p], s_profile[0], pstep, np_)
+        _lerp_row(profile, j, v, coef, p)
+    return c, T, B, N, coef
+
+
+@numba.njit(cache=True, nogil=True)
+def arc_terms(b: np.ndarray, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """The slope terms of framemodel's arc length at every ``b``: ``alpha``, ``beta`` and ``alpha + beta b``
+    (the arguments of the two ``arcsinh`` that :func:`arc_from` needs, taken by numpy's own ``arcsinh``,
+    which differs from the C library's in the last bit)."""
+    n = b.shape[0]
+    alpha = np.empty(n)
+    beta = np.empty(n)
+    x = np.empty(n)
+    for p in range(n):
+        sg = -1.0 if b[p] < 0 else 1.0
+        alpha[p] = coef[p, 1] + sg * coef[p, 2]
+        beta[p] = 2.0 * (coef[p, 3] + sg * coef[p, 4])
+        x[p] = alpha[p] + beta[p] * b[p]
+    return alpha, beta, x
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _arc1(b: float, alpha: float, beta: float, x: float, ash_x: float, ash_alpha: float) -> float:  # pragma: no cover - compiled
+    """Arc length of the profile from 0 to ``b`` (closed form), given the two ``arcsinh``."""
+    if abs(beta * b) < 1e-6:
+        m = alpha + 0.5 * beta * b
+        return b * math.sqrt(1 + m * m)
+    f1 = 0.5 * (x * math.sqrt(1 + x * x) + ash_x)
+    f0 = 0.5 * (alpha * math.sqrt(1 + alpha * alpha) + ash_alpha)
+    return (f1 - f0) / beta
+
+
+@numba.njit(cache=True, nogil=True)
+def arc_from(b: np.ndarray, alpha: np.ndarray, beta: np.ndarray, x: np.ndarray, ash_x: np.ndarray,
+             ash_alpha: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """Arc length of the profile from 0 to every ``b`` (:func:`arc_terms`, then numpy's ``arcsinh`` of ``x`` and ``alpha``)."""
+    out = np.empty(b.shape[0])
+    for p in range(b.shape[0]):
+        out[p] = _arc1(b[p], alpha[p], beta[p], x[p], ash_x[p], ash_alpha[p])
+    return out
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _g1(b: float, coef: np.ndarray, p: int) -> float:  # pragma: no cover - compiled
+    """sum(_basis(b) * coef[p]) as numpy sums it (left to right)."""
+    ab = abs(b)
+    return (((1.0 * coef[p, 0] + b * coef[p, 1]) + ab * coef[p, 2]) + (b * b) * coef[p, 3]) + (b * ab) * coef[p, 4]
+
+
+@numba.njit(cache=True, nogil=True)
+def foot_at(pts: np.ndarray, c: np.ndarray, B: np.ndarray, N: np.ndarray, coef: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """framemodel._foot of every point in the frame ``c, B, N, coef`` at its ``s``: across foot ``b`` and height ``h``."""
+    n = pts.shape[0]
+    bf = np.empty(n)
+    h = np.empty(n)
+    for p in range(n):
+        r0, r1, r2 = pts[p, 0] - c[p, 0], pts[p, 1] - c[p, 1], pts[p, 2] - c[p, 2]
+        b = r0 * B[p, 0] + r1 * B[p, 1] + r2 * B[p, 2]
+        nn = r0 * N[p, 0] + r1 * N[p, 1] + r2 * N[p, 2]
+        ab = abs(b)
+        g = _g1(b, coef, p)
+        sgn = 0.0 if b == 0 else (1.0 if b > 0 else (-1.0 if b < 0 else b))
+        dg = ((coef[p, 1] + coef[p, 2] * sgn) + 2 * coef[p, 3] * b) + 2 * coef[p, 4] * ab
+        q = 1.0 + dg * dg
+        bf[p] = b + (nn - g) * dg / q
+        h[p] = (nn - g) / math.sqrt(q)
+    return bf, h
+
+
+@numba.njit(cache=True, nogil=True)
+def newton_step(b: np.ndarray, t: np.ndarray, alpha: np.ndarray, beta: np.ndarray, x: np.ndarray,
+                ash_x: np.ndarray, ash_alpha: np.ndarray, tol: float) -> bool:  # pragma: no cover - compiled
+    """One Newton step on the arc length for every point (``b`` in place), unless the largest residual is within ``tol``
+    (then True and ``b`` untouched: every point takes the same number of steps)."""
+    n = b.shape[0]
+    res = np.empty(n)
+    worst = 0.0
+    for p in range(n):
+        res[p] = _arc1(b[p], alpha[p], beta[p], x[p], ash_x[p], ash_alpha[p]) - t[p]
+        a = abs(res[p])
+        if a > worst or a != a:
+            worst = a
+    if n == 0 or worst <= tol:
+        return True
+    for p in range(n):
+        b[p] = b[p] - res[p] / math.sqrt(1 + x[p] * x[p])
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def surface_at(c: np.ndarray, B: np.ndarray, N: np.ndarray, coef: np.ndarray, b: np.ndarray, h: np.ndarray,
+               use_h: bool) -> np.ndarray:  # pragma: no cover - compiled
+    """``c + b B + (g(b) + h) N`` of every point (``h`` only when ``use_h``)."""
+    n = b.shape[0]
+    out = np.empty((n, 3))
+    for p in range(n):
+        g = _g1(b[p], coef, p)
+        if use_h:
+            g = g + h[p]
+        for d in range(3):
+            out[p, d] = (c[p, d] + b[p] * B[p, d]) + g * N[p, d]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def refine_projection(pts: np.ndarray, j: np.ndarray, ds: np.ndarray, dc: np.ndarray, dt: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """LeafFrame.project after the nearest table point ``j``: the foot on the table's polyline segment."""
+    n = pts.shape[0]
+    m = ds.shape[0]
+    h = ds[1] - ds[0]
+    out = np.empty(n)
+    for p in range(n):
+        k = j[p]
+        best = ds[k] + ((pts[p, 0] - dc[k, 0]) * dt[k, 0] + (pts[p, 1] - dc[k, 1]) * dt[k, 1]
+                        + (pts[p, 2] - dc[k, 2]) * dt[k, 2])
+        lo = k - 1 if best < ds[k] else k
+        if lo < 0:
+            lo = 0
+        elif lo > m - 2:
+            lo = m - 2
+        s0, s1, s2 = dc[lo + 1, 0] - dc[lo, 0], dc[lo + 1, 1] - dc[lo, 1], dc[lo + 1, 2] - dc[lo, 2]
+        num = (pts[p, 0] - dc[lo, 0]) * s0 + (pts[p, 1] - dc[lo, 1]) * s1 + (pts[p, 2] - dc[lo, 2]) * s2
+        den = s0 * s0 + s1 * s1 + s2 * s2
+        if den < 1e-300:
+            den = 1e-300
+        u = num / den
+        inner = (u >= 0 or lo > 0) and (u <= 1 or lo < m - 2)
+        if u < 0.0:
+            u = 0.0
+        elif u > 1.0:
+            u = 1.0
+        out[p] = ds[lo] + u * h if inner else best
+    return out

@@ -1,0 +1,137 @@
+"""The compiled leaf-frame loops give the numpy expressions' results bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from laiflow.geometry.framemodel import LeafFrame, _basis, _foot, _hat, _unit
+from laiflow.geometry.leafframe import fit_leaf
+from laiflow.synth import primitives as P
+
+
+# --- the numpy reference (the LeafFrame methods before they were compiled) -----
+
+
+def _lerp(values, i, w):
+    if len(values) == 1:
+        return np.repeat(values, len(i), axis=0)
+    return values[i] * (1 - w)[:, None] + values[i + 1] * w[:, None]
+
+
+def _arc(b, coef):
+    sg = np.where(b < 0, -1.0, 1.0)
+    alpha = coef[:, 1] + sg * coef[:, 2]
+    beta = 2.0 * (coef[:, 3] + sg * coef[:, 4])
+
+    def F(x):
+        return 0.5 * (x * np.sqrt(1 + x * x) + np.arcsinh(x))
+
+    small = np.abs(beta * b) < 1e-6
+    safe = np.where(small, 1.0, beta)
+    exact = (F(alpha + beta * b) - F(alpha)) / safe
+    mid = b * np.sqrt(1 + (alpha + 0.5 * beta * b) ** 2)
+    return np.where(small, mid, exact), alpha, beta
+
+
+def ref_curve(fr, s):
+    ds, dc, dt = fr._ds, fr._dc, fr._dt
+    i, w = _hat(s, ds)
+    c, T = _lerp(dc, i, w), _unit(_lerp(dt, i, w))
+    sc = np.clip(s, ds[0], ds[-1])
+    out = s != sc
+    if out.any():
+        c[out] += (s - sc)[out, None] * T[out]
+    return c, T
+
+
+def ref_frame(fr, s):
+    c, T = ref_curve(fr, s)
+    i, w = _hat(s, fr.s_knots)
+    B = _lerp(fr.across, i, w)
+    B = _unit(B - np.sum(B * T, axis=1, keepdims=True) * T)
+    N = np.cross(T, B)
+    j, v = _hat(s, fr.s_profile)
+    return c, T, B, N, _lerp(fr.profile, j, v)
+
+
+def ref_project(fr, pts):
+    ds, dc, dt = fr._ds, fr._dc, fr._dt
+    _, j = fr._tree.query(pts)
+    h = ds[1] - ds[0]
+    best = ds[j] + np.sum((pts - dc[j]) * dt[j], axis=1)
+    lo = np.clip(np.where(best < ds[j], j - 1, j), 0, len(ds) - 2)
+    seg = dc[lo + 1] - dc[lo]
+    u = np.sum((pts - dc[lo]) * seg, axis=1) / np.maximum(np.sum(seg * seg, axis=1), 1e-300)
+    inner = ((u >= 0) | (lo > 0)) & ((u <= 1) | (lo < len(ds) - 2))
+    u = np.clip(u, 0.0, 1.0)
+    return np.where(inner, ds[lo] + u * h, best)
+
+
+def ref_local_at(fr, pts, s):
+    c, _, B, N, coef = ref_frame(fr, s)
+    r = pts - c
+    b, n = np.sum(r * B, axis=1), np.sum(r * N, axis=1)
+    bf, h = _foot(b, n, coef)
+    return s, _arc(bf, coef)[0], h
+
+
+def ref_to_world(fr, s, t, h=None):
+    c, _, B, N, coef = ref_frame(fr, s)
+    b = t.copy()
+    tol = 1e-13 * (1.0 + (float(np.abs(t).max()) if t.size else 0.0))
+    for _ in range(5):
+        arc, alpha, beta = _arc(b, coef)
+        res = arc - t
+        if not t.size or float(np.abs(res).max()) <= tol:
+            break
+        b = b - res / np.sqrt(1 + (alpha + beta * b) ** 2)
+    g = np.sum(_basis(b) * coef, axis=1)
+    if h is not None:
+        g = g + h
+    return c + b[:, None] * B + g[:, None] * N
+
+
+def frames(seed: int) -> list[LeafFrame]:
+    out = []
+    for name in ("maize", "folded", "bent", "disc"):
+        sm = P.make_primitive(name, seed, noise_normal_m=0.003, outlier_fraction=0.02)
+        fr, _ = fit_leaf(sm.points, rng=seed)
+        out.append(fr)
+    # a frame on reversed (negative-stride) knot tables, as the base flip makes them
+    fr = out[0]
+    out.append(LeafFrame(-fr.s_knots[::-1], fr.centre[::-1], fr.across[::-1], fr.normal[::-1], fr.s_profile,
+                         fr.profile, fr.base_s, fr.tip_s, fr.spacing_m, fr.sigma_h_m))
+    # the fit's provisional frames: one profile knot, no across directions
+    k = len(fr.s_knots)
+    out.append(LeafFrame(fr.s_knots, fr.centre, np.zeros((k, 3)), np.zeros((k, 3)), np.zeros(1), np.zeros((1, 5)),
+                         0.0, 1.0, 0.0, 0.0))
+    return out
+
+
+def same(a, b):
+    return np.array_equal(a, b, equal_nan=True) and a.shape == b.shape
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_compiled_frame_loops_are_the_numpy_expressions(seed):
+    gen = np.random.default_rng(seed)
+    for fr in frames(seed):
+        lo, hi = fr.s_knots[0], fr.s_knots[-1]
+        span = hi - lo
+        s = np.r_[gen.uniform(lo - 0.2 * span, hi + 0.2 * span, 3000), lo, hi, fr._ds[5], 0.0]
+        t = gen.normal(0.0, 0.03, len(s))
+        t[:4] = [0.0, -0.0, 1e-9, -0.2]
+        h = gen.normal(0.0, 0.003, len(s))
+        for a, b in zip(fr._curve(s), ref_curve(fr, s)):
+            assert same(a, b)
+        for a, b in zip(fr._frame(s), ref_frame(fr, s)):
+            assert same(a, b)
+        pts = ref_to_world(fr, s, t, h) if fr.profile.shape[0] > 1 else fr.centre[0] + gen.normal(0, 0.05, (len(s), 3))
+        assert same(fr.project(pts), ref_project(fr, pts))
+        sp = fr.project(pts)
+        for a, b in zip(fr._local_at(pts, sp), ref_local_at(fr, pts, sp)):
+            assert same(a, b)
+        assert same(fr.to_world(s, t), ref_to_world(fr, s, t))
+        assert same(fr.to_world(s, t, h), ref_to_world(fr, s, t, h))
+        assert fr.to_world(s[:0], t[:0]).shape == (0, 3)
