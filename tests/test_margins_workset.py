@@ -188,3 +188,26 @@ def test_one_partition_quantile_is_numpys(n):
     x = gen.normal(size=n)
     x[0] = np.nan
     assert np.isnan(_quantile(x, [0.1, 0.9])).all()
+
+
+def test_unit_hash_is_the_numpy_splitmix():
+    from laiflow.geometry.workset import _M1, _M2, _M3, _unit_hash
+
+    def ref(pts, salt):
+        lo = pts.min(axis=0)
+        ext = max(float(np.max(pts.max(axis=0) - lo)), 1e-300)
+        b = np.floor((pts - lo) * (2.0**24 / ext)).astype(np.int64).view(np.uint64)
+        x = (b[:, 0] * _M1) ^ (b[:, 1] * _M2) ^ (b[:, 2] * _M3) ^ np.uint64(salt)
+        x ^= x >> np.uint64(30)
+        x *= np.uint64(0xBF58476D1CE4E5B9)
+        x ^= x >> np.uint64(27)
+        x *= np.uint64(0x94D049BB133111EB)
+        x ^= x >> np.uint64(31)
+        return (x >> np.uint64(11)).astype(np.float64) * 2.0**-53
+
+    gen = np.random.default_rng(3)
+    for n in (1, 2, 17, 5000):
+        for scale in (1e-3, 1.0, 1e3):
+            pts = gen.normal(size=(n, 3)) * scale + gen.normal(size=3) * 10
+            for salt in (0, 1, 2**63 - 1):
+                assert np.array_equal(_unit_hash(pts, salt), ref(pts, salt))

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -41,19 +42,48 @@ def _unit_hash(points: np.ndarray, salt: int) -> np.ndarray:
     location together, does not depend on the order of the rows, and picks
     the same points of a scaled or translated copy of the leaf.
     """
-    pts = np.asarray(points, dtype=np.float64)
-    lo = pts.min(axis=0)
-    ext = max(float(np.max(pts.max(axis=0) - lo)), 1e-300)
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    if len(pts) == 0:
+        return np.empty(0)
+    lo, hi = _bounds(pts)
+    ext = max(float(np.max(hi - lo)), 1e-300)
     # integer coordinates on a grid of 2**-24 of the extent: a scaled or moved copy of
     # the leaf hashes alike (float rounding is far below the grid step)
-    b = np.floor((pts - lo) * (2.0**24 / ext)).astype(np.int64).view(np.uint64)
-    x = (b[:, 0] * _M1) ^ (b[:, 1] * _M2) ^ (b[:, 2] * _M3) ^ np.uint64(salt)
-    x ^= x >> np.uint64(30)
-    x *= np.uint64(0xBF58476D1CE4E5B9)
-    x ^= x >> np.uint64(27)
-    x *= np.uint64(0x94D049BB133111EB)
-    x ^= x >> np.uint64(31)
-    return (x >> np.uint64(11)).astype(np.float64) * 2.0**-53
+    return _splitmix(pts, lo, 2.0**24 / ext, np.uint64(salt))
+
+
+@numba.njit(cache=True, nogil=True)
+def _bounds(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """``pts.min(axis=0), pts.max(axis=0)`` in one pass."""
+    lo = pts[0].copy()
+    hi = pts[0].copy()
+    for i in range(1, pts.shape[0]):
+        for d in range(3):
+            v = pts[i, d]
+            if v < lo[d]:
+                lo[d] = v
+            if v > hi[d]:
+                hi[d] = v
+    return lo, hi
+
+
+@numba.njit(cache=True, nogil=True)
+def _splitmix(pts: np.ndarray, lo: np.ndarray, scale: float, salt: np.uint64) -> np.ndarray:  # pragma: no cover - compiled
+    """The SplitMix64 finaliser of each point's grid coordinates ``floor((p - lo) scale)``, as a number in [0, 1)."""
+    n = pts.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        b0 = np.uint64(np.int64(np.floor((pts[i, 0] - lo[0]) * scale)))
+        b1 = np.uint64(np.int64(np.floor((pts[i, 1] - lo[1]) * scale)))
+        b2 = np.uint64(np.int64(np.floor((pts[i, 2] - lo[2]) * scale)))
+        x = (b0 * _M1) ^ (b1 * _M2) ^ (b2 * _M3) ^ salt
+        x ^= x >> np.uint64(30)
+        x *= np.uint64(0xBF58476D1CE4E5B9)
+        x ^= x >> np.uint64(27)
+        x *= np.uint64(0x94D049BB133111EB)
+        x ^= x >> np.uint64(31)
+        out[i] = np.float64(x >> np.uint64(11)) * 2.0**-53
+    return out
 
 
 def working_set(points: np.ndarray, *, max_points: int | None = WORK_POINTS,
