@@ -238,3 +238,57 @@ def test_shared_fit_gives_the_answers_of_a_fresh_fit(seed):
             b.length_m, b.max_width_m, b.inclination_deg, b.coverage)
     with pytest.raises(UsageError, match="fit"):
         flattened_area(pts[1:], fit=fit)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_outline_kernels_are_the_numpy_expressions(seed):
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import Delaunay
+
+    from laiflow.geometry.flatten import _cut_boundary, _dropped_groups, _triangle_shapes
+    gen = np.random.default_rng(seed)
+    st = gen.random((800, 2)) * [0.5, 0.08]
+    st = st[np.hypot((st[:, 0] - 0.25) / 0.05, (st[:, 1] - 0.04) / 0.02) > 1]  # a hole
+    dt = Delaunay(st)
+    tri, nb = dt.simplices.astype(np.int64), dt.neighbors.astype(np.int64)
+    a_max = 0.01
+    p = st[tri]
+    e = np.linalg.norm(p[:, [1, 2, 0]] - p[:, [2, 0, 1]], axis=2)
+    d1, d2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    a2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    keep = e.prod(axis=1) <= 4.0 * a_max * np.maximum(a2, 1e-300)
+    b2, k2 = _triangle_shapes(st, tri, 4.0 * a_max)
+    assert np.array_equal(a2, b2) and np.array_equal(keep, k2) and (~keep).sum() > 10
+    # the same partition of the dropped triangles into groups, and the same groups on the hull
+    drop = np.flatnonzero(~keep)
+    pos = np.full(len(tri), -1)
+    pos[drop] = np.arange(len(drop))
+    o = nb[drop]
+    ok = (o >= 0) & ~keep[np.maximum(o, 0)]
+    r_, c_ = pos[np.repeat(drop, 3).reshape(-1, 3)[ok]], pos[o[ok]]
+    _, ref = connected_components(coo_matrix((np.ones(len(r_)), (r_, c_)), shape=(len(drop),) * 2), directed=False)
+    comp, outer = _dropped_groups(nb, keep)
+    assert np.all(comp[keep] == -1)
+    pairs = np.unique(np.c_[ref, comp[drop]], axis=0)
+    assert len(pairs) == len(np.unique(ref)) == len(np.unique(comp[drop]))
+    ref_outer = np.zeros(ref.max() + 1, bool)
+    ref_outer[ref[(nb[drop] < 0).any(axis=1)]] = True
+    assert np.array_equal(ref_outer[pairs[:, 0]], outer[pairs[:, 1]]) and (~outer).any()
+    # the cuts of a boundary polyline
+    bd = np.c_[np.arange(len(st) - 1), np.arange(1, len(st))][:300]
+    vg = gen.random(len(st)) * 1e-3
+    q = np.r_[np.linspace(-0.01, 0.51, 97), st[bd[:5, 0], 0]]
+    a, b = st[bd[:, 0]], st[bd[:, 1]]
+    lo, hi = np.minimum(a[:, 0], b[:, 0]), np.maximum(a[:, 0], b[:, 0])
+    cut = (lo[:, None] <= q[None, :]) & (q[None, :] < hi[:, None])
+    f = (q[None, :] - a[:, :1]) / np.where(hi > lo, b[:, 0] - a[:, 0], 1.0)[:, None]
+    tq = a[:, 1:2] + f * (b[:, 1] - a[:, 1])[:, None]
+    gq = vg[bd[:, :1]] + f * (vg[bd[:, 1]] - vg[bd[:, 0]])[:, None]
+    il, ir = np.argmin(np.where(cut, tq, np.inf), axis=0), np.argmax(np.where(cut, tq, -np.inf), axis=0)
+    col = np.arange(len(q))
+    left, right = tq[il, col] - gq[il, col], tq[ir, col] + gq[ir, col]
+    miss = ~cut.any(axis=0)
+    left[miss], right[miss] = np.nan, np.nan
+    l2, r2 = _cut_boundary(st, bd, vg, q)
+    assert np.array_equal(left, l2, equal_nan=True) and np.array_equal(right, r2, equal_nan=True) and miss.any()

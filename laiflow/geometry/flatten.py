@@ -42,9 +42,8 @@ import logging
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
+import numba
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay
 
 from laiflow.errors import InputError, UsageError
@@ -143,12 +142,6 @@ def _edges_of(tri: np.ndarray, nb: np.ndarray, inside: np.ndarray) -> np.ndarray
     return np.concatenate(out)
 
 
-def _half_cells(tri: np.ndarray, area: np.ndarray, edges: np.ndarray, n: int) -> float:
-    """Sum over the vertices of ``edges`` of a third of their incident triangle area."""
-    inc = np.bincount(tri.ravel(), np.repeat(area / 3.0, 3), minlength=n)
-    return float(inc[np.unique(edges)].sum()) if len(edges) else 0.0
-
-
 def leaf_outline(s: np.ndarray, t: np.ndarray, *, spacing: float, alpha: float | None = None,
                  holes: Literal["fill", "keep"] = "fill", frame: LeafFrame | None = None) -> Outline:
     """Alpha-shape triangulation of a leaf in its unrolled coordinates.
@@ -178,30 +171,16 @@ def leaf_outline(s: np.ndarray, t: np.ndarray, *, spacing: float, alpha: float |
     a_max = ALPHA_SPACINGS * spacing if alpha is None else float(alpha)
     dt = Delaunay(st)
     tri, nb = dt.simplices, dt.neighbors
-    p = st[tri]
-    e = np.linalg.norm(p[:, [1, 2, 0]] - p[:, [2, 0, 1]], axis=2)
-    d1, d2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
-    a2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
-    keep = e.prod(axis=1) <= 4.0 * a_max * np.maximum(a2, 1e-300)  # circumradius <= alpha
+    a2, keep = _triangle_shapes(st, np.ascontiguousarray(tri, dtype=np.int64), 4.0 * a_max)  # circumradius <= alpha
     if frame is None:
         area = a2
     else:
         xyz = frame.to_world(st[:, 0], st[:, 1])
         area = triangle_areas(xyz[tri])
     # groups of dropped triangles; those touching the hull are outside the leaf
+    comp, outer = _dropped_groups(np.ascontiguousarray(nb, dtype=np.int64), keep)
     drop = np.flatnonzero(~keep)
-    pos = np.full(len(tri), -1)
-    pos[drop] = np.arange(len(drop))
-    rows, cols = [], []
-    for k in range(3):
-        o = nb[drop, k]
-        ok = (o >= 0) & ~keep[np.maximum(o, 0)]
-        rows.append(pos[drop[ok]])
-        cols.append(pos[o[ok]])
-    r_, c_ = np.concatenate(rows), np.concatenate(cols)
-    _, comp = connected_components(coo_matrix((np.ones(len(r_)), (r_, c_)), shape=(len(drop),) * 2), directed=False)
-    outer = np.zeros(comp.max() + 1 if len(drop) else 0, bool)
-    outer[comp[(nb[drop] < 0).any(axis=1)]] = True
+    comp = comp[drop]
     enclosed = np.zeros(len(tri), bool)
     enclosed[drop] = ~outer[comp]
     real = np.zeros(len(tri), bool)
@@ -212,19 +191,21 @@ def leaf_outline(s: np.ndarray, t: np.ndarray, *, spacing: float, alpha: float |
     final = filled & ~real
     boundary = _edges_of(tri, nb, filled)
 
-    def measure(ar: np.ndarray) -> tuple[float, float, float, float]:
-        outer_half = _half_cells(tri[filled], ar[filled], boundary, len(st))
+    ff = tri[filled]
+    rim = np.unique(boundary)
+
+    def measure(ar: np.ndarray) -> tuple[float, float, float, float, np.ndarray]:
+        inc = np.bincount(ff.ravel(), np.repeat(ar[filled] / 3.0, 3), minlength=len(st))
+        outer_half = float(inc[rim].sum()) if len(boundary) else 0.0  # the half cells of the rim
         hole = float(ar[real].sum())
         tri_sum = float(ar[filled].sum()) - hole
-        return tri_sum + outer_half, tri_sum, hole, outer_half
+        return tri_sum + outer_half, tri_sum, hole, outer_half, inc
 
-    corrected, tri_sum, hole, outer_half = measure(area)
+    corrected, tri_sum, hole, outer_half, inc = measure(area)
     flat = measure(a2)[0] if frame is not None else corrected
     elen = np.linalg.norm(st[boundary[:, 0]] - st[boundary[:, 1]], axis=1)
     perim = float(elen.sum())
     gap = outer_half / perim if perim > 0 else 0.0
-    ff = tri[filled]
-    inc = np.bincount(ff.ravel(), np.repeat(area[filled] / 3.0, 3), minlength=len(st))
     share = np.bincount(boundary.ravel(), np.repeat(0.5 * elen, 2), minlength=len(st))
     vgap = np.where(share > 0, inc / np.maximum(share, 1e-300), 0.0)
     ol = Outline(st, tri[final], corrected, flat, tri_sum, hole,
@@ -241,21 +222,92 @@ def leaf_outline(s: np.ndarray, t: np.ndarray, *, spacing: float, alpha: float |
 
 def _gap_edges(outline: Outline, s_query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`outline_edges` without the blur offset."""
-    q = np.asarray(s_query, float)
-    a, b = outline.st[outline.boundary[:, 0]], outline.st[outline.boundary[:, 1]]
-    lo, hi = np.minimum(a[:, 0], b[:, 0]), np.maximum(a[:, 0], b[:, 0])
-    cut = (lo[:, None] <= q[None, :]) & (q[None, :] < hi[:, None])
-    f = (q[None, :] - a[:, :1]) / np.where(hi > lo, b[:, 0] - a[:, 0], 1.0)[:, None]
-    tq = a[:, 1:2] + f * (b[:, 1] - a[:, 1])[:, None]
-    vg = outline.vertex_gap_m
-    gq = vg[outline.boundary[:, :1]] + f * (vg[outline.boundary[:, 1]] - vg[outline.boundary[:, 0]])[:, None]
-    il = np.argmin(np.where(cut, tq, np.inf), axis=0)
-    ir = np.argmax(np.where(cut, tq, -np.inf), axis=0)
-    col = np.arange(len(q))
-    left = tq[il, col] - gq[il, col]
-    right = tq[ir, col] + gq[ir, col]
-    miss = ~cut.any(axis=0)
-    left[miss], right[miss] = np.nan, np.nan
+    q = np.ascontiguousarray(s_query, dtype=np.float64).ravel()
+    return _cut_boundary(outline.st, np.ascontiguousarray(outline.boundary, dtype=np.int64), outline.vertex_gap_m, q)
+
+
+@numba.njit(cache=True, nogil=True)
+def _triangle_shapes(st: np.ndarray, tri: np.ndarray, four_alpha: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Plane area of every triangle and whether its circumradius (``e1 e2 e3 / (4 area)``) is within alpha."""
+    n = tri.shape[0]
+    a2 = np.empty(n)
+    keep = np.empty(n, np.bool_)
+    for i in range(n):
+        x0, y0 = st[tri[i, 0], 0], st[tri[i, 0], 1]
+        x1, y1 = st[tri[i, 1], 0], st[tri[i, 1], 1]
+        x2, y2 = st[tri[i, 2], 0], st[tri[i, 2], 1]
+        dx, dy = x1 - x2, y1 - y2
+        e0 = np.sqrt(dx * dx + dy * dy)
+        dx, dy = x2 - x0, y2 - y0
+        e1 = np.sqrt(dx * dx + dy * dy)
+        dx, dy = x0 - x1, y0 - y1
+        e2 = np.sqrt(dx * dx + dy * dy)
+        d1x, d1y, d2x, d2y = x1 - x0, y1 - y0, x2 - x0, y2 - y0
+        a = 0.5 * abs(d1x * d2y - d1y * d2x)
+        a2[i] = a
+        keep[i] = e0 * e1 * e2 <= four_alpha * max(a, 1e-300)
+    return a2, keep
+
+
+@numba.njit(cache=True, nogil=True)
+def _dropped_groups(nb: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Groups of dropped triangles joined across their edges: group of every triangle (-1 when kept), and
+    whether each group touches the convex hull (a missing neighbour)."""
+    n = keep.shape[0]
+    comp = np.full(n, -1, np.int64)
+    outer = np.zeros(n, np.bool_)
+    stack = np.empty(n, np.int64)
+    count = 0
+    for i in range(n):
+        if keep[i] or comp[i] >= 0:
+            continue
+        comp[i] = count
+        stack[0] = i
+        top = 1
+        hull = False
+        while top > 0:
+            top -= 1
+            j = stack[top]
+            for k in range(3):
+                o = nb[j, k]
+                if o < 0:
+                    hull = True
+                elif not keep[o] and comp[o] < 0:
+                    comp[o] = count
+                    stack[top] = o
+                    top += 1
+        outer[count] = hull
+        count += 1
+    return comp, outer[:count].copy()
+
+
+@numba.njit(cache=True, nogil=True)
+def _cut_boundary(st: np.ndarray, boundary: np.ndarray, vgap: np.ndarray, q: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Leftmost and rightmost cut of the boundary edges by each line ``s = q``, pushed out by the local gap (NaN: no cut)."""
+    m = q.shape[0]
+    left = np.empty(m)
+    right = np.empty(m)
+    for c in range(m):
+        lo_v, hi_v = np.inf, -np.inf
+        lo_x, hi_x = 0.0, 0.0
+        hit = False
+        for e in range(boundary.shape[0]):
+            ia, ib = boundary[e, 0], boundary[e, 1]
+            sa, sb = st[ia, 0], st[ib, 0]
+            lo, hi = min(sa, sb), max(sa, sb)
+            if not (lo <= q[c] and q[c] < hi):
+                continue
+            f = (q[c] - sa) / (sb - sa if hi > lo else 1.0)
+            tq = st[ia, 1] + f * (st[ib, 1] - st[ia, 1])
+            gq = vgap[ia] + f * (vgap[ib] - vgap[ia])
+            hit = True
+            if tq < lo_v:
+                lo_v, lo_x = tq, tq - gq
+            if tq > hi_v:
+                hi_v, hi_x = tq, tq + gq
+        left[c] = lo_x if hit else np.nan
+        right[c] = hi_x if hit else np.nan
     return left, right
 
 
