@@ -57,7 +57,8 @@ def ref_frame(fr, s):
 
 def ref_project(fr, pts):
     ds, dc, dt = fr._ds, fr._dc, fr._dt
-    _, j = fr._tree.query(pts)
+    from scipy.spatial import cKDTree
+    _, j = cKDTree(dc).query(pts)
     h = ds[1] - ds[0]
     best = ds[j] + np.sum((pts - dc[j]) * dt[j], axis=1)
     lo = np.clip(np.where(best < ds[j], j - 1, j), 0, len(ds) - 2)

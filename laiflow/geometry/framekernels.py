@@ -19,7 +19,8 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["curve_at", "frame_at", "arc_terms", "arc_from", "foot_at", "newton_step", "surface_at", "refine_projection"]
+__all__ = ["curve_at", "frame_at", "arc_terms", "arc_from", "foot_at", "newton_step", "surface_at", "refine_projection",
+           "nearest_vertex"]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -245,4 +246,51 @@ def refine_projection(pts: np.ndarray, j: np.ndarray, ds: np.ndarray, dc: np.nda
         elif u > 1.0:
             u = 1.0
         out[p] = ds[lo] + u * h if inner else best
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_vertex(pts: np.ndarray, dc: np.ndarray, block: int = 32) -> np.ndarray:  # pragma: no cover - compiled
+    """Index of the nearest row of ``dc`` (the dense midrib table, a smooth polyline) to every point.
+
+    Exact, as a cKDTree query (up to points at exactly equal distances): the table is cut into runs of
+    ``block`` rows, each bounded by a sphere; a run is searched only when its sphere may hold a row
+    nearer than the best so far, starting with the run whose sphere is nearest.
+    """
+    m = dc.shape[0]
+    nb = (m + block - 1) // block
+    cen = np.empty((nb, 3))
+    rad = np.empty(nb)
+    for b in range(nb):
+        lo, hi = b * block, min((b + 1) * block, m)
+        for d in range(3):
+            cen[b, d] = 0.5 * (dc[lo, d] + dc[hi - 1, d])
+        r = 0.0
+        for k in range(lo, hi):
+            dx, dy, dz = dc[k, 0] - cen[b, 0], dc[k, 1] - cen[b, 1], dc[k, 2] - cen[b, 2]
+            r = max(r, math.sqrt(dx * dx + dy * dy + dz * dz))
+        rad[b] = r * (1.0 + 1e-9) + 1e-300
+    out = np.empty(pts.shape[0], np.int64)
+    lb = np.empty(nb)
+    for p in range(pts.shape[0]):
+        px, py, pz = pts[p, 0], pts[p, 1], pts[p, 2]
+        first = 0
+        for b in range(nb):
+            dx, dy, dz = px - cen[b, 0], py - cen[b, 1], pz - cen[b, 2]
+            lb[b] = math.sqrt(dx * dx + dy * dy + dz * dz) - rad[b]
+            if lb[b] < lb[first]:
+                first = b
+        best = np.inf
+        arg = 0
+        for it in range(nb + 1):
+            b = first if it == 0 else it - 1
+            if it > 0 and (b == first or (lb[b] > 0 and lb[b] * lb[b] > best)):
+                continue
+            for k in range(b * block, min((b + 1) * block, m)):
+                dx, dy, dz = dc[k, 0] - px, dc[k, 1] - py, dc[k, 2] - pz
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 < best or (d2 == best and k < arg):
+                    best = d2
+                    arg = k
+        out[p] = arg
     return out

@@ -17,11 +17,9 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.spatial import cKDTree
 
-from laiflow.geometry.framekernels import (arc_from, arc_terms, curve_at, foot_at, frame_at, newton_step,
-                                          refine_projection, surface_at)
-from laiflow.geometry.thinning import workers_for
+from laiflow.geometry.framekernels import (arc_from, arc_terms, curve_at, foot_at, frame_at, nearest_vertex,
+                                          newton_step, refine_projection, surface_at)
 from laiflow.geometry.workset import slab_inliers
 
 __all__ = ["LeafFrame", "LeafCoords"]
@@ -155,7 +153,6 @@ class LeafFrame:
         _ds: ClassVar[np.ndarray]
         _dc: ClassVar[np.ndarray]
         _dt: ClassVar[np.ndarray]
-        _tree: ClassVar[cKDTree]
 
     @property
     def length_m(self) -> float:
@@ -177,7 +174,6 @@ class LeafFrame:
         object.__setattr__(self, "_ds", ds)
         object.__setattr__(self, "_dc", dc)
         object.__setattr__(self, "_dt", _unit(dt))
-        object.__setattr__(self, "_tree", cKDTree(self._dc))
 
     def _like(self, **changes: object) -> LeafFrame:
         """This frame with fields other than the midrib (``s_knots``, ``centre``) changed, its dense tables reused."""
@@ -186,7 +182,7 @@ class LeafFrame:
             object.__setattr__(fr, f.name, changes.pop(f.name, getattr(self, f.name)))
         if changes:
             raise TypeError(f"not a LeafFrame field or the midrib: {sorted(changes)}")
-        for a in ("_ds", "_dc", "_dt", "_tree"):
+        for a in ("_ds", "_dc", "_dt"):
             object.__setattr__(fr, a, getattr(self, a))
         return fr
 
@@ -219,9 +215,9 @@ class LeafFrame:
         negative or exceed the last knot.
         """
         pts = np.ascontiguousarray(points, dtype=np.float64)
-        _, j = self._tree.query(pts, workers=workers_for(len(pts)))
-        # refine on the polyline segment on the side the point lies
-        return refine_projection(pts, np.asarray(j, dtype=np.int64), *self._tables()[:3])
+        ds, dc, dt = self._tables()[:3]
+        # the nearest point of the dense table, then the foot on the polyline segment on the side the point lies
+        return refine_projection(pts, nearest_vertex(pts, dc), ds, dc, dt)
 
     def coords(self, points: np.ndarray) -> LeafCoords:
         """``(s, t, h)`` of every point, see :class:`LeafCoords`.
