@@ -2,10 +2,12 @@
 
 The leaf's points are unrolled into their leaf coordinates ``(s, t)``
 (:mod:`laiflow.geometry.leafframe`: arc length along the midrib, and across
-measured along the surface), triangulated in 2-D (scipy Delaunay), and the
-triangles whose circumradius exceeds ``alpha`` (default 6 in-surface point
-spacings) are dropped (the alpha-shape criterion: it carves concave margins
-and tips out of the convex hull). Each kept triangle is mapped back onto the
+measured along the surface), triangulated in 2-D (Delaunay:
+:func:`laiflow.geometry.delaunay2d.delaunay`, compiled, with qhull where a
+test is too close to call; the same triangles), and the triangles whose
+circumradius exceeds ``alpha`` (default 6 in-surface point spacings) are
+dropped (the alpha-shape criterion: it carves concave margins and tips out
+of the convex hull). Each kept triangle is mapped back onto the
 leaf frame's smooth mid-surface (``h = 0``, so thickness noise adds no area)
 and the area is the sum of the 3-D triangle areas.
 
@@ -47,6 +49,7 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from laiflow.errors import InputError, UsageError
+from laiflow.geometry.delaunay2d import delaunay
 from laiflow.geometry.graph import as_points
 from laiflow.geometry.lattice import triangle_areas
 from laiflow.geometry.leafframe import LeafCoords, LeafFrame, fit_leaf
@@ -169,8 +172,11 @@ def leaf_outline(s: np.ndarray, t: np.ndarray, *, spacing: float, alpha: float |
     if len(st) < 3 or spacing <= 0:
         raise InputError(f"a leaf outline needs at least 3 spread points, got {len(st)}; pass a larger leaf")
     a_max = ALPHA_SPACINGS * spacing if alpha is None else float(alpha)
-    dt = Delaunay(st)
-    tri, nb = dt.simplices, dt.neighbors
+    tn = delaunay(st)  # compiled Bowyer-Watson; qhull where it cannot decide
+    if tn is None:
+        dt = Delaunay(st)
+        tn = dt.simplices, dt.neighbors
+    tri, nb = tn
     a2, keep = _triangle_shapes(st, np.ascontiguousarray(tri, dtype=np.int64), 4.0 * a_max)  # circumradius <= alpha
     if frame is None:
         area = a2
