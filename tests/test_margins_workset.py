@@ -211,3 +211,43 @@ def test_unit_hash_is_the_numpy_splitmix():
             pts = gen.normal(size=(n, 3)) * scale + gen.normal(size=3) * 10
             for salt in (0, 1, 2**63 - 1):
                 assert np.array_equal(_unit_hash(pts, salt), ref(pts, salt))
+
+
+def test_table_kernels_and_robust_end_are_the_numpy_expressions():
+    from laiflow.geometry.margins import robust_end
+    from laiflow.geometry.workset import _first_in, _neighbour_median
+    gen = np.random.default_rng(5)
+    for k in (2, 3, 13):
+        h = gen.normal(size=4000)
+        h[::7] = np.round(h[::7], 1)  # ties
+        idx = gen.integers(0, 4000, (4000, k))
+        assert np.array_equal(_neighbour_median(h, idx), np.median(h[idx[:, 1:]], axis=1))
+    dist = np.sort(gen.random((3000, 13)), axis=1)
+    idx = gen.integers(0, 3000, (3000, 13))
+    member = gen.random(3000) < 0.2
+    for need in (1, 2):
+        d = np.where(member[idx[:, 1:]], dist[:, 1:], np.inf)
+        assert np.array_equal(_first_in(dist, idx, member, need), np.sort(d, axis=1)[:, :need])
+
+    def end_ref(x, side=1, k=3):  # robust_end as it sorted the whole sample
+        v = np.sort(np.asarray(x, float) * side)[::-1]
+        k = int(min(k, v.size))
+        m = int(min(v.size, max(10 * k, v.size // 40)))
+        if m - k < 3:
+            return float(side * v[0])
+        j = np.arange(k, m + 1, dtype=float)
+        y = v[k - 1:m]
+        p = np.linspace(0.5, 1.0, 11)[:, None]
+        z = j[None, :] ** p
+        zc = z - z.mean(axis=1, keepdims=True)
+        slope = -np.sum(zc * (y - y.mean()), axis=1) / np.sum(zc * zc, axis=1)
+        e = y.mean() + slope * z.mean(axis=1)
+        res = np.sum((y[None, :] - (e[:, None] - slope[:, None] * z)) ** 2, axis=1)
+        best = int(np.argmin(np.where(slope >= 0, res, np.inf))) if np.any(slope >= 0) else 0
+        cap = v[0] + 3.0 * (v[0] - v[k - 1])
+        return float(side * np.clip(e[best], v[k - 1], cap))
+
+    for n in (1, 5, 40, 3000):
+        x = gen.uniform(0, 1, n) ** 0.5
+        for side in (1, -1):
+            assert robust_end(x, side=side) == end_ref(x, side=side)

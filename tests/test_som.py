@@ -286,3 +286,45 @@ def test_supported_cells_is_exact_over_wide_filled_triangles():
     # without the triangles only the reach counts
     none = supported_cells(ns, nt, SimpleNamespace(st=st_, triangles=np.zeros((0, 3), int)), spacing=sp)
     np.testing.assert_array_equal(none, near.reshape(cs.shape))
+
+
+def test_supported_cells_is_the_kdtree_and_triangle_test():
+    """The compiled test answers as the cKDTree query plus the wide-triangle test it replaced."""
+    from scipy.spatial import cKDTree
+
+    from laiflow.geometry.flatten import leaf_outline
+    from laiflow.geometry.som import supported_cells
+
+    def ref(ns, nt, outline, spacing, reach_spacings=3.0):
+        cs = 0.25 * (ns[:-1, :-1] + ns[:-1, 1:] + ns[1:, 1:] + ns[1:, :-1])
+        ct = 0.25 * (nt[:-1, :-1] + nt[:-1, 1:] + nt[1:, 1:] + nt[1:, :-1])
+        q = np.c_[cs.ravel(), ct.ravel()]
+        st, tri = outline.st, outline.triangles
+        reach = reach_spacings * spacing
+        d, _ = cKDTree(st).query(q, distance_upper_bound=reach * (1 + 1e-9))
+        ok = d <= reach
+        todo = np.flatnonzero(~ok)
+        x, y = st[:, 0][tri], st[:, 1][tri]
+        x0, x1, x2 = x.T
+        y0, y1, y2 = y.T
+        ax, ay, bx, by, cx, cy = x1 - x0, y1 - y0, x2 - x1, y2 - y1, x0 - x2, y0 - y2
+        e2 = (ax * ax + ay * ay) * (bx * bx + by * by) * (cx * cx + cy * cy)
+        big = st[tri[e2 > (reach * 2.0 * np.abs(ax * by - ay * bx)) ** 2]]
+        a, b, c = big[None, :, 0], big[None, :, 1], big[None, :, 2]
+        p = q[todo][:, None, :]
+
+        def cross(u, v):
+            return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+        c1, c2, c3 = cross(b - a, p - a), cross(c - b, p - b), cross(a - c, p - c)
+        ok[todo] = (((c1 >= 0) & (c2 >= 0) & (c3 >= 0)) | ((c1 <= 0) & (c2 <= 0) & (c3 <= 0))).any(axis=1)
+        return ok.reshape(cs.shape)
+
+    gen = np.random.default_rng(0)
+    s, t = gen.uniform(0, 0.5, 1500), gen.uniform(-0.04, 0.04, 1500)
+    keep = (np.hypot(s - 0.25, t) > 0.03) & (np.abs(t) < 0.04 * (1 - s))  # a hole and a tapering tip
+    ol = leaf_outline(s[keep], t[keep], spacing=0.005)
+    for spacing in (0.002, 0.005, 0.02):
+        ns, nt = gen.uniform(-0.05, 0.55, (25, 7)), gen.uniform(-0.08, 0.08, (25, 7))
+        got = supported_cells(ns, nt, ol, spacing=spacing)
+        assert np.array_equal(got, ref(ns, nt, ol, spacing))
+        assert got.any() and (spacing > 0.002 or not got.all())

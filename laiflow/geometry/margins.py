@@ -54,11 +54,13 @@ def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
         1 for the upper end, -1 for the lower.
     k : int
     """
-    v = np.sort(np.asarray(x, float) * side)[::-1]
-    if v.size == 0:
+    xs = np.asarray(x, float).ravel() * side
+    if xs.size == 0:
         raise InputError("cannot find the end of an empty sample; pass a leaf with points")
-    k = int(min(k, v.size))
-    m = int(min(v.size, max(10 * k, v.size // 40)))
+    k = int(min(k, xs.size))
+    m = int(min(xs.size, max(10 * k, xs.size // 40)))
+    # only the m most extreme are used: them, in descending order
+    v = np.sort(xs if m == xs.size else np.partition(xs, xs.size - m)[xs.size - m:])[::-1]
     if m - k < 3:
         return float(side * v[0])
     j = np.arange(k, m + 1, dtype=float)

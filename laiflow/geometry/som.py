@@ -110,8 +110,8 @@ import logging
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import numba
 import numpy as np
-from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry.graph import as_points
@@ -304,37 +304,89 @@ def supported_cells(ns: np.ndarray, nt: np.ndarray, outline: Any, *, spacing: fl
     """
     cs = 0.25 * (ns[:-1, :-1] + ns[:-1, 1:] + ns[1:, 1:] + ns[1:, :-1])
     ct = 0.25 * (nt[:-1, :-1] + nt[:-1, 1:] + nt[1:, 1:] + nt[1:, :-1])
-    q = np.c_[cs.ravel(), ct.ravel()]
-    st = np.asarray(outline.st, dtype=float)
-    tri = np.asarray(outline.triangles, dtype=np.int64)
+    q = np.ascontiguousarray(np.c_[cs.ravel(), ct.ravel()])
+    st = np.ascontiguousarray(outline.st, dtype=float)
+    tri = np.ascontiguousarray(outline.triangles, dtype=np.int64)
     if len(st) < 3:
         return np.ones(cs.shape, dtype=bool)
-    reach = reach_spacings * spacing
-    # one small query: the tree is built unbalanced (faster to build, as fast to ask here)
-    d, _ = cKDTree(st, balanced_tree=False, compact_nodes=False).query(
-        q, workers=1, distance_upper_bound=reach * (1 + 1e-9))
-    ok = d <= reach
-    todo = np.flatnonzero(~ok)
-    if len(todo) and len(tri):
-        # a point inside a triangle is no farther from its nearest corner than the
-        # circumradius (e1 e2 e3 / (4 area)): only triangles wider than the reach can hold the rest
-        x, y = st[:, 0][tri], st[:, 1][tri]
-        x0, x1, x2 = x.T
-        y0, y1, y2 = y.T
-        ax, ay, bx, by, cx, cy = x1 - x0, y1 - y0, x2 - x1, y2 - y1, x0 - x2, y0 - y2
-        e2 = (ax * ax + ay * ay) * (bx * bx + by * by) * (cx * cx + cy * cy)
-        a4 = 2.0 * np.abs(ax * by - ay * bx)
-        big = st[tri[e2 > (reach * a4) ** 2]]  # (T', 3, 2)
-        if len(big):
-            a, b, c = big[None, :, 0], big[None, :, 1], big[None, :, 2]  # (1, T', 2)
-            p = q[todo][:, None, :]
+    return _supported(st, tri, q, float(reach_spacings * spacing)).reshape(cs.shape)
 
-            def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-                return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-            c1, c2, c3 = cross(b - a, p - a), cross(c - b, p - b), cross(a - c, p - c)
-            inside = ((c1 >= 0) & (c2 >= 0) & (c3 >= 0)) | ((c1 <= 0) & (c2 <= 0) & (c3 <= 0))
-            ok[todo] = inside.any(axis=1)
-    return ok.reshape(cs.shape)
+
+@numba.njit(cache=True, nogil=True)
+def _supported(st: np.ndarray, tri: np.ndarray, q: np.ndarray, reach: float) -> np.ndarray:  # pragma: no cover - compiled
+    """Whether each query point is within ``reach`` of a point of ``st`` or inside one of the triangles.
+
+    The near test on a grid of cells at least half the reach wide (three cells around each point
+    are searched); the triangle test only over the triangles
+    wider than the reach (a point inside a triangle is no farther from its nearest corner than the
+    circumradius ``e1 e2 e3 / (4 area)``), as numpy evaluated it.
+    """
+    n, m = st.shape[0], q.shape[0]
+    x0, y0 = st[0, 0], st[0, 1]
+    x1, y1 = x0, y0
+    for i in range(n):
+        x0, x1 = min(x0, st[i, 0]), max(x1, st[i, 0])
+        y0, y1 = min(y0, st[i, 1]), max(y1, st[i, 1])
+    cell = reach if reach > 0 else 1.0
+    nx = min(int((x1 - x0) / cell) + 1, 4096)
+    ny = min(int((y1 - y0) / cell) + 1, 4096)
+    cx, cy = (x1 - x0) / nx + 1e-300, (y1 - y0) / ny + 1e-300
+    count = np.zeros(nx * ny + 1, np.int64)
+    cid = np.empty(n, np.int64)
+    for i in range(n):
+        c = min(int((st[i, 0] - x0) / cx), nx - 1) * ny + min(int((st[i, 1] - y0) / cy), ny - 1)
+        cid[i] = c
+        count[c + 1] += 1
+    for c in range(nx * ny):
+        count[c + 1] += count[c]
+    fill = count[:-1].copy()
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        order[fill[cid[i]]] = i
+        fill[cid[i]] += 1
+    ok = np.zeros(m, np.bool_)
+    for j in range(m):
+        px, py = q[j, 0], q[j, 1]
+        ga, gb = int(np.floor((px - x0) / cx)), int(np.floor((py - y0) / cy))
+        for a in range(max(ga - 3, 0), min(ga + 3, nx - 1) + 1):
+            for b in range(max(gb - 3, 0), min(gb + 3, ny - 1) + 1):
+                c = a * ny + b
+                for r in range(count[c], count[c + 1]):
+                    i = order[r]
+                    dx, dy = st[i, 0] - px, st[i, 1] - py
+                    if np.sqrt(dx * dx + dy * dy) <= reach:
+                        ok[j] = True
+                        break
+                if ok[j]:
+                    break
+            if ok[j]:
+                break
+    rest = 0
+    for j in range(m):
+        if not ok[j]:
+            rest += 1
+    if rest == 0:
+        return ok
+    for t in range(tri.shape[0]):
+        i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]
+        ax, ay = st[i1, 0] - st[i0, 0], st[i1, 1] - st[i0, 1]
+        bx, by = st[i2, 0] - st[i1, 0], st[i2, 1] - st[i1, 1]
+        ex, ey = st[i0, 0] - st[i2, 0], st[i0, 1] - st[i2, 1]
+        e2 = (ax * ax + ay * ay) * (bx * bx + by * by) * (ex * ex + ey * ey)
+        a4 = 2.0 * abs(ax * by - ay * bx)
+        ra = reach * a4
+        if not e2 > ra * ra:
+            continue
+        for j in range(m):
+            if ok[j]:
+                continue
+            px, py = q[j, 0], q[j, 1]
+            c1 = (st[i1, 0] - st[i0, 0]) * (py - st[i0, 1]) - (st[i1, 1] - st[i0, 1]) * (px - st[i0, 0])
+            c2 = (st[i2, 0] - st[i1, 0]) * (py - st[i1, 1]) - (st[i2, 1] - st[i1, 1]) * (px - st[i1, 0])
+            c3 = (st[i0, 0] - st[i2, 0]) * (py - st[i2, 1]) - (st[i0, 1] - st[i2, 1]) * (px - st[i2, 0])
+            if (c1 >= 0 and c2 >= 0 and c3 >= 0) or (c1 <= 0 and c2 <= 0 and c3 <= 0):
+                ok[j] = True
+    return ok
 
 
 def som_leaf_area(points: np.ndarray, *, midrib: np.ndarray | None = None,

@@ -164,7 +164,7 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
         return np.abs(h) <= max(3.5 * sigma_h, 2.0 * spacing)
     st = np.column_stack([s, t])
     _, nb = _self_knn(st, SLAB_NEIGHBOURS + 1)
-    r = h - np.median(h[nb[:, 1:]], axis=1)
+    r = h - _neighbour_median(np.ascontiguousarray(h, dtype=np.float64), np.ascontiguousarray(nb, dtype=np.int64))
     sig = 1.4826 * float(np.median(np.abs(r)))
     near = np.abs(r) <= max(3.5 * sig, 2.0 * spacing)
     inlier = near.copy()
@@ -194,14 +194,42 @@ def _first_in(dist: np.ndarray, idx: np.ndarray, member: np.ndarray, need: int) 
 
     The table's rows are ascending, so these are the first ``need`` member columns of each row.
     """
-    m = member[idx[:, 1:]]
-    d = dist[:, 1:]
-    c = np.cumsum(m, axis=1, dtype=np.int32)
-    rows = np.arange(len(d))
-    out = np.empty((len(d), need))
-    for q in range(need):
-        hit = c[:, -1] > q
-        out[:, q] = np.where(hit, d[rows, np.argmax(c > q, axis=1)], np.inf)
+    return _first_members(np.ascontiguousarray(dist), np.ascontiguousarray(idx, dtype=np.int64),
+                          np.ascontiguousarray(member), int(need))
+
+
+@numba.njit(cache=True, nogil=True)
+def _first_members(dist: np.ndarray, idx: np.ndarray, member: np.ndarray, need: int) -> np.ndarray:  # pragma: no cover - compiled
+    out = np.full((dist.shape[0], need), np.inf)
+    for i in range(dist.shape[0]):
+        q = 0
+        for j in range(1, dist.shape[1]):
+            if q == need:
+                break
+            if member[idx[i, j]]:
+                out[i, q] = dist[i, j]
+                q += 1
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _neighbour_median(h: np.ndarray, idx: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """``np.median(h[idx[:, 1:]], axis=1)`` (the middle value, or the mean of the two middle ones)."""
+    n, k = idx.shape[0], idx.shape[1] - 1
+    out = np.empty(n)
+    buf = np.empty(k)
+    for i in range(n):
+        for j in range(k):
+            v = h[idx[i, j + 1]]
+            p = j
+            while p > 0 and buf[p - 1] > v:
+                buf[p] = buf[p - 1]
+                p -= 1
+            buf[p] = v
+        if k % 2 == 1:
+            out[i] = buf[k // 2]
+        else:
+            out[i] = (buf[k // 2 - 1] + buf[k // 2]) / 2.0
     return out
 
 
@@ -244,7 +272,7 @@ def spacing_and_slab(s: np.ndarray, t: np.ndarray, h: np.ndarray, near: np.ndarr
     sp = float(np.median(d1)) if d1.size >= 2 else 0.0
     if sp <= 0:
         return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
-    r = h - np.median(h[idx[:, 1:]], axis=1)
+    r = h - _neighbour_median(np.ascontiguousarray(h, dtype=np.float64), idx)
     sig = 1.4826 * float(np.median(np.abs(r)))
     slab = np.abs(r) <= max(3.5 * sig, 2.0 * sp)
     inlier = slab.copy()
