@@ -255,17 +255,38 @@ def _bowyer_watson(x: np.ndarray, y: np.ndarray, order: np.ndarray) -> tuple[np.
     return simp, neigh, 0
 
 
-def _snake_order(st: np.ndarray) -> np.ndarray:
-    """Points in a boustrophedon order of grid cells along the longer axis (about 4 points a cell)."""
-    lo = st.min(axis=0)
-    ext = np.maximum(st.max(axis=0) - lo, 1e-300)
-    long_ax = int(np.argmax(ext))
-    n = len(st)
-    cell = float(np.sqrt(ext[0] * ext[1] * 4.0 / n)) or float(ext.max())
-    cu = np.floor((st[:, long_ax] - lo[long_ax]) / cell).astype(np.int64)
-    cv = np.floor((st[:, 1 - long_ax] - lo[1 - long_ax]) / cell).astype(np.int64)
-    cv = np.where(cu % 2 == 1, cv.max() - cv, cv)
-    return np.lexsort((st[:, 1 - long_ax] * np.where(cu % 2 == 1, -1.0, 1.0), cv, cu)).astype(np.int64)
+@numba.njit(cache=True, nogil=True)
+def _snake_order(x: np.ndarray, y: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """Points in a boustrophedon order of grid cells along the longer axis (about 4 points a cell;
+    a counting sort, index order within a cell)."""
+    n = x.shape[0]
+    x0, x1, y0, y1 = x[0], x[0], y[0], y[0]
+    for i in range(n):
+        x0, x1 = min(x0, x[i]), max(x1, x[i])
+        y0, y1 = min(y0, y[i]), max(y1, y[i])
+    wx, wy = max(x1 - x0, 1e-300), max(y1 - y0, 1e-300)
+    u, v, u0, v0, wu, wv = (x, y, x0, y0, wx, wy) if wx >= wy else (y, x, y0, x0, wy, wx)
+    cell = np.sqrt(wu * wv * 4.0 / n)
+    if not cell > 0:
+        cell = wu
+    nu = min(int(wu / cell) + 1, n + 1)
+    nv = min(int(wv / cell) + 1, n + 1)
+    key = np.empty(n, np.int64)
+    count = np.zeros(nu * nv + 1, np.int64)
+    for i in range(n):
+        cu = min(int((u[i] - u0) / cell), nu - 1)
+        cv = min(int((v[i] - v0) / cell), nv - 1)
+        if cu % 2 == 1:
+            cv = nv - 1 - cv
+        key[i] = cu * nv + cv
+        count[key[i] + 1] += 1
+    for c in range(nu * nv):
+        count[c + 1] += count[c]
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        order[count[key[i]]] = i
+        count[key[i]] += 1
+    return order
 
 
 def delaunay(st: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -276,5 +297,5 @@ def delaunay(st: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     if p.ndim != 2 or p.shape[1] != 2 or len(p) < 3 or not np.isfinite(p).all():
         return None
     x, y = np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1])
-    simp, neigh, status = _bowyer_watson(x, y, _snake_order(p))
+    simp, neigh, status = _bowyer_watson(x, y, _snake_order(x, y))
     return (simp, neigh) if status == 0 else None

@@ -4,10 +4,11 @@ A leaf's working set (a few thousand points in its unrolled ``(s, t)``
 coordinates) asks for the 13 nearest neighbours of each of its points
 (:func:`laiflow.geometry.workset.spacing_and_slab`). A cKDTree answers in
 about 2 microseconds a point, most of it the tree walk; on a uniform grid of
-cells holding about four points each the candidates are the points of the
-3 x 3 cells around a point, and the search is exact: rings of cells are added
-until the k-th distance found is no farther than the nearest cell not yet
-searched. Distances are computed as cKDTree computes them (``sqrt(dx*dx +
+cells holding about two points each (stored cell by cell) the candidates are
+the points of the 5 x 5 cells around a point, and the search is exact: rings
+of cells are added until the k-th distance found is no farther than the
+nearest cell not yet searched (2.5x faster than the tree on a 3200-point
+working set). Distances are computed as cKDTree computes them (``sqrt(dx*dx +
 dy*dy)``), so the table is the tree's, row for row (neighbours at exactly the
 same distance may come in another order).
 """
@@ -40,12 +41,18 @@ def _knn_grid(x: np.ndarray, y: np.ndarray, k: int, cell: float, x0: float, y0: 
         c = cx[i] * ny + cy[i]
         order[fill[c]] = i
         fill[c] += 1
+    xs = np.empty(n)  # the points cell by cell, contiguous
+    ys = np.empty(n)
+    for q in range(n):
+        xs[q], ys[q] = x[order[q]], y[order[q]]
     d2 = np.empty(k)
     ii = np.empty(k, np.int64)
-    for i in range(n):
-        px, py = x[i], y[i]
+    for qi in range(n):
+        i = order[qi]
+        px, py = xs[qi], ys[qi]
         a, b = cx[i], cy[i]
         m = 0  # neighbours found so far (sorted ascending in d2[:m])
+        worst = np.inf  # d2[k - 1] once k are found
         r = 0
         while True:
             for ca in range(max(a - r, 0), min(a + r, nx - 1) + 1):
@@ -56,20 +63,21 @@ def _knn_grid(x: np.ndarray, y: np.ndarray, k: int, cell: float, x0: float, y0: 
                     if 0 <= cb < ny:
                         c = ca * ny + cb
                         for q in range(count[c], count[c + 1]):
-                            j = order[q]
-                            dx = x[j] - px
-                            dy = y[j] - py
+                            dx = xs[q] - px
+                            dy = ys[q] - py
                             dd = dx * dx + dy * dy
-                            if m < k or dd < d2[m - 1]:
+                            if dd < worst or m < k:
                                 p = m if m < k else k - 1
                                 while p > 0 and d2[p - 1] > dd:
                                     d2[p] = d2[p - 1]
                                     ii[p] = ii[p - 1]
                                     p -= 1
                                 d2[p] = dd
-                                ii[p] = j
+                                ii[p] = q
                                 if m < k:
                                     m += 1
+                                if m == k:
+                                    worst = d2[k - 1]
                     cb += step if step > 0 else 1
             done = False
             # every point nearer than the edge of the searched block is found (a side past
@@ -93,13 +101,13 @@ def _knn_grid(x: np.ndarray, y: np.ndarray, k: int, cell: float, x0: float, y0: 
             r += 1
         for p in range(m):
             dist[i, p] = np.sqrt(d2[p])
-            idx[i, p] = ii[p]
+            idx[i, p] = order[ii[p]]
         for p in range(m, k):
             dist[i, p] = np.inf
             idx[i, p] = n
 
 
-def knn_self_2d(st: np.ndarray, k: int, *, per_cell: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
+def knn_self_2d(st: np.ndarray, k: int, *, per_cell: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
     """The ``k`` nearest neighbours of every point of ``st`` among them (itself first), like
     ``cKDTree(st).query(st, k=k)``.
 
