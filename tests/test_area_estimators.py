@@ -246,7 +246,8 @@ def test_outline_kernels_are_the_numpy_expressions(seed):
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import Delaunay
 
-    from laiflow.geometry.flatten import _cut_boundary, _dropped_groups, _triangle_shapes
+    from laiflow.geometry.flatten import _cut_boundary, _dropped_groups, _surface_areas, _triangle_shapes
+    from laiflow.geometry.lattice import triangle_areas
     gen = np.random.default_rng(seed)
     st = gen.random((800, 2)) * [0.5, 0.08]
     st = st[np.hypot((st[:, 0] - 0.25) / 0.05, (st[:, 1] - 0.04) / 0.02) > 1]  # a hole
@@ -260,6 +261,8 @@ def test_outline_kernels_are_the_numpy_expressions(seed):
     keep = e.prod(axis=1) <= 4.0 * a_max * np.maximum(a2, 1e-300)
     b2, k2 = _triangle_shapes(st, tri, 4.0 * a_max)
     assert np.array_equal(a2, b2) and np.array_equal(keep, k2) and (~keep).sum() > 10
+    xyz = np.c_[st, np.sin(7 * st[:, 0])]
+    assert np.array_equal(_surface_areas(xyz, tri), triangle_areas(xyz[tri]))
     # the same partition of the dropped triangles into groups, and the same groups on the hull
     drop = np.flatnonzero(~keep)
     pos = np.full(len(tri), -1)

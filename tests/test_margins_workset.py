@@ -251,3 +251,16 @@ def test_table_kernels_and_robust_end_are_the_numpy_expressions():
         x = gen.uniform(0, 1, n) ** 0.5
         for side in (1, -1):
             assert robust_end(x, side=side) == end_ref(x, side=side)
+
+
+def test_band_edges_sort_is_the_lexsort():
+    from laiflow.geometry.margins import _sorted_by_band
+    gen = np.random.default_rng(2)
+    for m, nb in ((0, 3), (5, 1), (400, 12), (3000, 40)):
+        band = gen.integers(0, nb, m)
+        t = np.round(gen.normal(0, 0.03, m), 3)  # ties
+        if m:
+            t[0] = np.nan
+        tv, count = _sorted_by_band(band, t, nb)
+        assert np.array_equal(tv, t[np.lexsort((t, band))], equal_nan=True)
+        assert np.array_equal(count, np.bincount(band, minlength=nb))

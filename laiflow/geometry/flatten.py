@@ -51,7 +51,6 @@ from scipy.spatial import Delaunay
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry.delaunay2d import delaunay
 from laiflow.geometry.graph import as_points
-from laiflow.geometry.lattice import triangle_areas
 from laiflow.geometry.leafframe import LeafCoords, LeafFrame, fit_leaf
 from laiflow.geometry.margins import MarginBlur, margin_blur
 
@@ -182,7 +181,7 @@ def leaf_outline(s: np.ndarray, t: np.ndarray, *, spacing: float, alpha: float |
         area = a2
     else:
         xyz = frame.to_world(st[:, 0], st[:, 1])
-        area = triangle_areas(xyz[tri])
+        area = _surface_areas(np.ascontiguousarray(xyz), np.ascontiguousarray(tri, dtype=np.int64))
     # groups of dropped triangles; those touching the hull are outside the leaf
     comp, outer = _dropped_groups(np.ascontiguousarray(nb, dtype=np.int64), keep)
     drop = np.flatnonzero(~keep)
@@ -253,6 +252,19 @@ def _triangle_shapes(st: np.ndarray, tri: np.ndarray, four_alpha: float) -> tupl
         a2[i] = a
         keep[i] = e0 * e1 * e2 <= four_alpha * max(a, 1e-300)
     return a2, keep
+
+
+@numba.njit(cache=True, nogil=True)
+def _surface_areas(xyz: np.ndarray, tri: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """lattice.triangle_areas(xyz[tri]): half the norm of the cross product of two edges, as numpy computes it."""
+    out = np.empty(tri.shape[0])
+    for i in range(tri.shape[0]):
+        a, b, c = tri[i, 0], tri[i, 1], tri[i, 2]
+        u0, u1, u2 = xyz[b, 0] - xyz[a, 0], xyz[b, 1] - xyz[a, 1], xyz[b, 2] - xyz[a, 2]
+        v0, v1, v2 = xyz[c, 0] - xyz[a, 0], xyz[c, 1] - xyz[a, 1], xyz[c, 2] - xyz[a, 2]
+        c0, c1, c2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+        out[i] = 0.5 * np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    return out
 
 
 @numba.njit(cache=True, nogil=True)

@@ -165,7 +165,7 @@ class LeafFrame:
         k = len(self.s_knots)
         ds = np.linspace(self.s_knots[0], self.s_knots[-1], 16 * (k - 1) + 1)
         step = np.diff(self.s_knots)
-        if k >= 3 and np.allclose(step, step[0], rtol=1e-9, atol=0.0):
+        if k >= 3 and bool(np.all(np.abs(step - step[0]) <= 1e-9 * np.abs(step[0]))):  # np.allclose(step, step[0], rtol=1e-9, atol=0)
             val, der = _spline_tables(k)  # equal knot steps (every fitted frame): two small products
             dc, dt = val @ self.centre, der @ self.centre
         else:
