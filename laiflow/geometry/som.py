@@ -62,19 +62,31 @@ Speed: a dense leaf is measured on its working set
 (:func:`~laiflow.geometry.leafframe.fit_leaf`: above
 :data:`~laiflow.geometry.workset.WORK_POINTS` = 3200 distinct locations, a
 uniform random thinning, :func:`~laiflow.geometry.workset.working_set`), so
-the cost stops growing with density. CPU time per leaf on a loaded 2-core
-box, 30 truth-labelled leaves of the seed-0 exp1-6 scenes, old and new code
-run alternately, median / mean: 30 / 44 -> 26 / 31 ms at density 1 (median
-leaf 1300 points), 127 / 210 -> 57 / 54 ms at density 5.3 (1 M-point scenes);
-in the paper flow on exp6 seed 0 at 1 M points (``midrib`` given) 107 / p90
-305 -> 50 / p90 52 ms, stage ``area.som`` 13.4 -> 3.3 s. At the working-set size
-(53 ms per leaf) about half is the leaf frame (3 principal-curve projections
-8 ms, spacing and slab test 7 ms, geodesic order 3 ms, profile 2.5 ms), the
-outline 12 ms (its Delaunay 6.5 ms), the SOM epochs 7 ms (their KD queries 6
-ms); every part is a nearest-neighbour query or a triangulation of all the
-points, so the 10 ms target needs fewer points, which costs accuracy
-(:data:`~laiflow.geometry.workset.WORK_POINTS`; the midrib refinements on an
-800-point subsample: -8 % time, median error 1.7 -> 1.8 % at density 5.3).
+the cost stops growing with density. Its per-point work is compiled (numba):
+the leaf frame's evaluations (:mod:`~laiflow.geometry.framekernels`), the
+13-NN table of the slab test on a grid (:mod:`~laiflow.geometry.knn2d`), the
+outline's Delaunay triangulation (:mod:`~laiflow.geometry.delaunay2d`, qhull
+where a test is too close to call) and triangle tests, the cell support test
+and the band sorts; each gives the numpy / scipy numbers it replaced bit for
+bit, except the Delaunay's triangle order (areas within 2e-15). Per leaf of
+the paper flow on the bench scenes (exp6 seed 0, ``midrib`` given), the
+previous code and this one alternating in one process (3 passes) on a
+2-core box shared with other work, median / p90 ms: 100 k points (median
+leaf 930 points) 21.3 / 40.7 -> 11.0 / 18.4, 300 k 42.6 / 81.2 -> 18.6 /
+34.3, 1 M 46.8 / 51.2 -> 20.9 / 28.1, 3 M 52.1 / 74.3 -> 22.0 / 32.5
+(0.42-0.51x; the previous code measured 16 / 29 / 44 / 46 ms on
+a quiet box). What is left at the working-set size is spread thin (cProfile
+at 3 M points): the 13-NN table ~7 %, the profile fit's normal equations ~6 %
+(BLAS products: compiled loops would sum in another order), the midrib's
+nearest-point search ~5 %, the Delaunay ~4 %, numpy call overhead the rest;
+every part is linear or n log n in the working set, so the 10 ms target at
+1 M and 3 M points needs about half the points, which costs accuracy
+(:data:`~laiflow.geometry.workset.WORK_POINTS`; the midrib refinements on
+an 800-point subsample: median error 1.7 -> 1.8 % at density 5.3). A
+ulp-level change of the leaf coordinates (the C library's arcsinh instead of
+numpy's) moved one bench leaf's area by 12 %:
+some decisions downstream (the margin blur's window and fallback) are
+discontinuous, so results are kept bit for bit.
 
 Realistic leaves (``laiflow.synth.make_scene`` exp1-exp6 x seeds 0-4, 714
 leaves with their true labels; MVS depth noise along the rays, holes,
