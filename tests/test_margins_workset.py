@@ -253,14 +253,30 @@ def test_table_kernels_and_robust_end_are_the_numpy_expressions():
             assert robust_end(x, side=side) == end_ref(x, side=side)
 
 
-def test_band_edges_sort_is_the_lexsort():
-    from laiflow.geometry.margins import _sorted_by_band
+def test_band_edges_are_per_band_order_statistics():
+    """band_edges (one sort for all bands) against each band sorted on its own, ties and NaN included."""
+    from laiflow.geometry.margins import band_edges
+
+    def stat(v, p):  # the plotting-position order statistic of one sorted band
+        pos = min(max(p * (len(v) + 1) - 1, 0), len(v) - 1)
+        lo = int(np.floor(pos))
+        hi = min(lo + 1, len(v) - 1)
+        return v[lo] + (pos - np.floor(pos)) * (v[hi] - v[lo])
+
     gen = np.random.default_rng(2)
-    for m, nb in ((0, 3), (5, 1), (400, 12), (3000, 40)):
-        band = gen.integers(0, nb, m)
-        t = np.round(gen.normal(0, 0.03, m), 3)  # ties
-        if m:
-            t[0] = np.nan
-        tv, count = _sorted_by_band(band, t, nb)
-        assert np.array_equal(tv, t[np.lexsort((t, band))], equal_nan=True)
-        assert np.array_equal(count, np.bincount(band, minlength=nb))
+    for m, nb in ((5, 1), (400, 12), (3000, 40)):
+        s, t = gen.uniform(-0.05, 1.05, m), np.round(gen.normal(0, 0.03, m), 3)
+        t[gen.integers(0, m, 2)] = np.nan
+        bounds = np.linspace(0, 1, nb + 1)
+        left, right, count = band_edges(s, t, bounds, min_points=1)
+        perm = gen.permutation(m)
+        for got, again in zip((left, right, count), band_edges(s[perm], t[perm], bounds, min_points=1)):
+            assert np.array_equal(got, again, equal_nan=True)
+        for b in range(nb):
+            v = np.sort(t[(s >= bounds[b]) & (s < bounds[b + 1])])
+            assert count[b] == len(v)
+            if len(v):
+                q10, q30, q70, q90 = (stat(v, p) for p in (0.1, 0.3, 0.7, 0.9))
+                # (band_edges interpolates at positions offset by the band's start: equal to rounding)
+                assert np.allclose([left[b], right[b]], [q10 - 0.5 * (q30 - q10), q90 + 0.5 * (q90 - q70)],
+                                   rtol=1e-12, atol=1e-15, equal_nan=True)

@@ -30,7 +30,7 @@ _CCW_BOUND = (3.0 + 16.0 * _EPS) * _EPS
 _ICC_BOUND = (10.0 + 96.0 * _EPS) * _EPS
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _orient(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) -> tuple[float, bool]:  # pragma: no cover - compiled
     """Twice the signed area of (a, b, c) (> 0: counter-clockwise), and whether its sign is certain."""
     left = (ax - cx) * (by - cy)
@@ -39,7 +39,7 @@ def _orient(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) ->
     return det, abs(det) > _CCW_BOUND * (abs(left) + abs(right))
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _incircle(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float, dy: float
               ) -> tuple[float, bool]:  # pragma: no cover - compiled
     """> 0 when d is inside the circle through the counter-clockwise (a, b, c), and whether the sign is certain."""
@@ -55,7 +55,7 @@ def _incircle(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, 
     return det, abs(det) > _ICC_BOUND * perm
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _conflict(v: np.ndarray, t: int, x: np.ndarray, y: np.ndarray, px: float, py: float) -> tuple[bool, bool]:  # pragma: no cover - compiled
     """Whether point p is in the circumcircle of triangle t (a ghost's: beyond its hull edge), and whether that is certain."""
     a, b, c = v[t, 0], v[t, 1], v[t, 2]

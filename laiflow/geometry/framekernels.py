@@ -23,7 +23,7 @@ __all__ = ["curve_at", "frame_at", "arc_terms", "arc_from", "foot_at", "newton_s
            "nearest_vertex"]
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _hat1(x: float, k0: float, step: float, nk: int) -> tuple[int, float]:  # pragma: no cover - compiled
     """framemodel._hat for one value (NaN stays NaN, at knot 0)."""
     if nk == 1:
@@ -40,7 +40,7 @@ def _hat1(x: float, k0: float, step: float, nk: int) -> tuple[int, float]:  # pr
     return i, f - i
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _lerp_row(values: np.ndarray, i: int, w: float, out: np.ndarray, p: int) -> None:  # pragma: no cover - compiled
     """framemodel._lerp for one row into ``out[p]``."""
     if values.shape[0] == 1:
@@ -52,7 +52,7 @@ def _lerp_row(values: np.ndarray, i: int, w: float, out: np.ndarray, p: int) -> 
         out[p, d] = values[i, d] * a + values[i + 1, d] * w
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _unit_row(v: np.ndarray, p: int) -> None:  # pragma: no cover - compiled
     """framemodel._unit of row ``p`` in place."""
     n = math.sqrt(v[p, 0] * v[p, 0] + v[p, 1] * v[p, 1] + v[p, 2] * v[p, 2])
@@ -134,7 +134,7 @@ def arc_terms(b: np.ndarray, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return alpha, beta, x
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _arc1(b: float, alpha: float, beta: float, x: float, ash_x: float, ash_alpha: float) -> float:  # pragma: no cover - compiled
     """Arc length of the profile from 0 to ``b`` (closed form), given the two ``arcsinh``."""
     if abs(beta * b) < 1e-6:
@@ -155,7 +155,7 @@ def arc_from(b: np.ndarray, alpha: np.ndarray, beta: np.ndarray, x: np.ndarray, 
     return out
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _g1(b: float, coef: np.ndarray, p: int) -> float:  # pragma: no cover - compiled
     """sum(_basis(b) * coef[p]) as numpy sums it (left to right)."""
     ab = abs(b)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from laiflow.errors import InputError
@@ -108,8 +107,13 @@ def band_edges(s: np.ndarray, t: np.ndarray, bounds: np.ndarray, *, min_points: 
     nb = len(bounds) - 1
     band = np.searchsorted(bounds, s, side="right") - 1
     keep = (band >= 0) & (band < nb)
-    tv, count = _sorted_by_band(np.ascontiguousarray(band[keep], dtype=np.int64),
-                                np.ascontiguousarray(np.asarray(t, dtype=np.float64)[keep]), nb)
+    band, tv = band[keep], np.asarray(t, dtype=np.float64)[keep]
+    # by band, then by t (lexsort's order): sorted by t first, then a stable (radix) sort by band
+    by_t = np.argsort(tv)
+    small = band.astype(np.int16) if nb < 2**15 else band
+    order = by_t[np.argsort(small[by_t], kind="stable")]
+    tv, band = tv[order], band[order]
+    count = np.bincount(band, minlength=nb)
     start = np.concatenate([[0], np.cumsum(count)[:-1]])
 
     def q(p: float) -> np.ndarray:
@@ -128,25 +132,6 @@ def band_edges(s: np.ndarray, t: np.ndarray, bounds: np.ndarray, *, min_points: 
     bad = count < min_points
     right[bad], left[bad] = np.nan, np.nan
     return left, right, count
-
-
-@numba.njit(cache=True, nogil=True)
-def _sorted_by_band(band: np.ndarray, t: np.ndarray, nb: int) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """``t`` ordered by band, then by value within each band (a counting sort, then a sort per band), and the counts."""
-    count = np.zeros(nb, np.int64)
-    for i in range(band.shape[0]):
-        count[band[i]] += 1
-    pos = np.zeros(nb + 1, np.int64)
-    for b in range(nb):
-        pos[b + 1] = pos[b] + count[b]
-    out = np.empty(band.shape[0])
-    fill = pos[:-1].copy()
-    for i in range(band.shape[0]):
-        out[fill[band[i]]] = t[i]
-        fill[band[i]] += 1
-    for b in range(nb):
-        out[pos[b]:pos[b + 1]] = np.sort(out[pos[b]:pos[b + 1]])
-    return out, count
 
 
 @dataclass(frozen=True)
