@@ -66,9 +66,11 @@ the cost stops growing with density. Its per-point work is compiled (numba):
 the leaf frame's evaluations (:mod:`~laiflow.geometry.framekernels`), the
 13-NN table of the slab test on a grid (:mod:`~laiflow.geometry.knn2d`), the
 outline's Delaunay triangulation (:mod:`~laiflow.geometry.delaunay2d`, qhull
-where a test is too close to call) and triangle tests, the cell support test
-and the band sorts; each gives the numpy / scipy numbers it replaced bit for
-bit, except the Delaunay's triangle order (areas within 2e-15). Per leaf of
+where a test is too close to call) and triangle tests, and the cell support
+test; each gives the numpy / scipy numbers it replaced bit for bit, except
+the Delaunay's triangle order (areas within 2e-15). A cold numba cache
+compiles them once (about 20 s on this box; cached beside the sources or in
+the user's numba cache after that). Per leaf of
 the paper flow on the bench scenes (exp6 seed 0, ``midrib`` given), the
 previous code and this one alternating in one process (3 passes) on a
 2-core box shared with other work, median / p90 ms: 100 k points (median
