@@ -142,3 +142,141 @@ def test_spacing_and_slab_equal_the_two_functions(seed, dupes):
     sp0 = surface_spacing(np.column_stack([s[near], t[near]]))
     assert sp == sp0
     np.testing.assert_array_equal(inl, slab_inliers(s, t, h, spacing=sp0, sigma_h=0.002))
+
+
+# --- the grid kNN table and the one-partition quantile ------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 400), st.sampled_from(["square", "strip", "line", "clusters", "lattice"]),
+       st.integers(1, 14))
+def test_grid_knn_is_the_kdtree_table(seed, n, shape, k):
+    from scipy.spatial import cKDTree
+
+    from laiflow.geometry.knn2d import knn_self_2d
+    gen = np.random.default_rng(seed)
+    if shape == "square":
+        pts = gen.random((n, 2))
+    elif shape == "strip":
+        pts = gen.random((n, 2)) * [0.7, 0.01]
+    elif shape == "line":
+        pts = np.c_[gen.random(n), np.zeros(n)]
+    elif shape == "clusters":
+        pts = np.r_[gen.normal(size=(n // 2, 2)) * 1e-3, gen.random((n - n // 2, 2)) * 5.0]
+    else:  # exact ties everywhere
+        m = int(np.ceil(np.sqrt(n)))
+        pts = 0.01 * np.stack(np.meshgrid(np.arange(m), np.arange(m)), -1).reshape(-1, 2)[:n].astype(float)
+    d0, i0 = cKDTree(pts).query(pts, k=k)
+    d0, i0 = d0.reshape(n, k), i0.reshape(n, k)
+    d1, i1 = knn_self_2d(pts, k)
+    assert np.array_equal(d0, d1)  # the same distances, bit for bit
+    fin = np.isfinite(d0)
+    assert np.array_equal(i1[~fin], np.full((~fin).sum(), n))
+    # the same neighbours, up to the order of equal distances
+    for r in np.flatnonzero((i0 != i1).any(axis=1)):
+        assert np.array_equal(np.linalg.norm(pts[i1[r][fin[r]]] - pts[r], axis=1), d0[r][fin[r]])
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 7, 100, 3201])
+def test_one_partition_quantile_is_numpys(n):
+    from laiflow.geometry.framemodel import _quantile
+    gen = np.random.default_rng(n)
+    for x in (gen.normal(size=n), np.round(gen.normal(size=n), 1), gen.exponential(size=n) * 1e-4):
+        for q in (0.0, 0.005, 0.5, 0.9, 0.95, 0.995, 1.0, [0.005, 0.995], [0.1, 0.3, 0.7, 0.9]):
+            a, b = np.quantile(x, q), _quantile(x, q)
+            assert np.array_equal(a, b) and np.shape(a) == np.shape(b)
+    x = gen.normal(size=n)
+    x[0] = np.nan
+    assert np.isnan(_quantile(x, [0.1, 0.9])).all()
+
+
+def test_unit_hash_is_the_numpy_splitmix():
+    from laiflow.geometry.workset import _M1, _M2, _M3, _unit_hash
+
+    def ref(pts, salt):
+        lo = pts.min(axis=0)
+        ext = max(float(np.max(pts.max(axis=0) - lo)), 1e-300)
+        b = np.floor((pts - lo) * (2.0**24 / ext)).astype(np.int64).view(np.uint64)
+        x = (b[:, 0] * _M1) ^ (b[:, 1] * _M2) ^ (b[:, 2] * _M3) ^ np.uint64(salt)
+        x ^= x >> np.uint64(30)
+        x *= np.uint64(0xBF58476D1CE4E5B9)
+        x ^= x >> np.uint64(27)
+        x *= np.uint64(0x94D049BB133111EB)
+        x ^= x >> np.uint64(31)
+        return (x >> np.uint64(11)).astype(np.float64) * 2.0**-53
+
+    gen = np.random.default_rng(3)
+    for n in (1, 2, 17, 5000):
+        for scale in (1e-3, 1.0, 1e3):
+            pts = gen.normal(size=(n, 3)) * scale + gen.normal(size=3) * 10
+            for salt in (0, 1, 2**63 - 1):
+                assert np.array_equal(_unit_hash(pts, salt), ref(pts, salt))
+
+
+def test_table_kernels_and_robust_end_are_the_numpy_expressions():
+    from laiflow.geometry.margins import robust_end
+    from laiflow.geometry.workset import _first_in, _neighbour_median
+    gen = np.random.default_rng(5)
+    for k in (2, 3, 13):
+        h = gen.normal(size=4000)
+        h[::7] = np.round(h[::7], 1)  # ties
+        idx = gen.integers(0, 4000, (4000, k))
+        assert np.array_equal(_neighbour_median(h, idx), np.median(h[idx[:, 1:]], axis=1))
+    dist = np.sort(gen.random((3000, 13)), axis=1)
+    idx = gen.integers(0, 3000, (3000, 13))
+    member = gen.random(3000) < 0.2
+    for need in (1, 2):
+        d = np.where(member[idx[:, 1:]], dist[:, 1:], np.inf)
+        assert np.array_equal(_first_in(dist, idx, member, need), np.sort(d, axis=1)[:, :need])
+
+    def end_ref(x, side=1, k=3):  # robust_end as it sorted the whole sample
+        v = np.sort(np.asarray(x, float) * side)[::-1]
+        k = int(min(k, v.size))
+        m = int(min(v.size, max(10 * k, v.size // 40)))
+        if m - k < 3:
+            return float(side * v[0])
+        j = np.arange(k, m + 1, dtype=float)
+        y = v[k - 1:m]
+        p = np.linspace(0.5, 1.0, 11)[:, None]
+        z = j[None, :] ** p
+        zc = z - z.mean(axis=1, keepdims=True)
+        slope = -np.sum(zc * (y - y.mean()), axis=1) / np.sum(zc * zc, axis=1)
+        e = y.mean() + slope * z.mean(axis=1)
+        res = np.sum((y[None, :] - (e[:, None] - slope[:, None] * z)) ** 2, axis=1)
+        best = int(np.argmin(np.where(slope >= 0, res, np.inf))) if np.any(slope >= 0) else 0
+        cap = v[0] + 3.0 * (v[0] - v[k - 1])
+        return float(side * np.clip(e[best], v[k - 1], cap))
+
+    for n in (1, 5, 40, 3000):
+        x = gen.uniform(0, 1, n) ** 0.5
+        for side in (1, -1):
+            assert robust_end(x, side=side) == end_ref(x, side=side)
+
+
+def test_band_edges_are_per_band_order_statistics():
+    """band_edges (one sort for all bands) against each band sorted on its own, ties and NaN included."""
+    from laiflow.geometry.margins import band_edges
+
+    def stat(v, p):  # the plotting-position order statistic of one sorted band
+        pos = min(max(p * (len(v) + 1) - 1, 0), len(v) - 1)
+        lo = int(np.floor(pos))
+        hi = min(lo + 1, len(v) - 1)
+        return v[lo] + (pos - np.floor(pos)) * (v[hi] - v[lo])
+
+    gen = np.random.default_rng(2)
+    for m, nb in ((5, 1), (400, 12), (3000, 40)):
+        s, t = gen.uniform(-0.05, 1.05, m), np.round(gen.normal(0, 0.03, m), 3)
+        t[gen.integers(0, m, 2)] = np.nan
+        bounds = np.linspace(0, 1, nb + 1)
+        left, right, count = band_edges(s, t, bounds, min_points=1)
+        perm = gen.permutation(m)
+        for got, again in zip((left, right, count), band_edges(s[perm], t[perm], bounds, min_points=1)):
+            assert np.array_equal(got, again, equal_nan=True)
+        for b in range(nb):
+            v = np.sort(t[(s >= bounds[b]) & (s < bounds[b + 1])])
+            assert count[b] == len(v)
+            if len(v):
+                q10, q30, q70, q90 = (stat(v, p) for p in (0.1, 0.3, 0.7, 0.9))
+                # (band_edges interpolates at positions offset by the band's start: equal to rounding)
+                assert np.allclose([left[b], right[b]], [q10 - 0.5 * (q30 - q10), q90 + 0.5 * (q90 - q70)],
+                                   rtol=1e-12, atol=1e-15, equal_nan=True)

@@ -54,11 +54,13 @@ def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
         1 for the upper end, -1 for the lower.
     k : int
     """
-    v = np.sort(np.asarray(x, float) * side)[::-1]
-    if v.size == 0:
+    xs = np.asarray(x, float).ravel() * side
+    if xs.size == 0:
         raise InputError("cannot find the end of an empty sample; pass a leaf with points")
-    k = int(min(k, v.size))
-    m = int(min(v.size, max(10 * k, v.size // 40)))
+    k = int(min(k, xs.size))
+    m = int(min(xs.size, max(10 * k, xs.size // 40)))
+    # only the m most extreme are used: them, in descending order
+    v = np.sort(xs if m == xs.size else np.partition(xs, xs.size - m)[xs.size - m:])[::-1]
     if m - k < 3:
         return float(side * v[0])
     j = np.arange(k, m + 1, dtype=float)
@@ -105,8 +107,11 @@ def band_edges(s: np.ndarray, t: np.ndarray, bounds: np.ndarray, *, min_points: 
     nb = len(bounds) - 1
     band = np.searchsorted(bounds, s, side="right") - 1
     keep = (band >= 0) & (band < nb)
-    band, tv = band[keep], t[keep]
-    order = np.lexsort((tv, band))
+    band, tv = band[keep], np.asarray(t, dtype=np.float64)[keep]
+    # by band, then by t (lexsort's order): sorted by t first, then a stable (radix) sort by band
+    by_t = np.argsort(tv)
+    small = band.astype(np.int16) if nb < 2**15 else band
+    order = by_t[np.argsort(small[by_t], kind="stable")]
     tv, band = tv[order], band[order]
     count = np.bincount(band, minlength=nb)
     start = np.concatenate([[0], np.cumsum(count)[:-1]])

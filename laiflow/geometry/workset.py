@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import logging
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
 from laiflow.errors import UsageError
+from laiflow.geometry.knn2d import knn_self_2d
 from laiflow.geometry.thinning import workers_for
 
 __all__ = ["slab_inliers", "surface_spacing", "SLAB_NEIGHBOURS", "WORK_POINTS", "working_set", "spacing_and_slab"]
@@ -40,19 +42,48 @@ def _unit_hash(points: np.ndarray, salt: int) -> np.ndarray:
     location together, does not depend on the order of the rows, and picks
     the same points of a scaled or translated copy of the leaf.
     """
-    pts = np.asarray(points, dtype=np.float64)
-    lo = pts.min(axis=0)
-    ext = max(float(np.max(pts.max(axis=0) - lo)), 1e-300)
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    if len(pts) == 0:
+        return np.empty(0)
+    lo, hi = _bounds(pts)
+    ext = max(float(np.max(hi - lo)), 1e-300)
     # integer coordinates on a grid of 2**-24 of the extent: a scaled or moved copy of
     # the leaf hashes alike (float rounding is far below the grid step)
-    b = np.floor((pts - lo) * (2.0**24 / ext)).astype(np.int64).view(np.uint64)
-    x = (b[:, 0] * _M1) ^ (b[:, 1] * _M2) ^ (b[:, 2] * _M3) ^ np.uint64(salt)
-    x ^= x >> np.uint64(30)
-    x *= np.uint64(0xBF58476D1CE4E5B9)
-    x ^= x >> np.uint64(27)
-    x *= np.uint64(0x94D049BB133111EB)
-    x ^= x >> np.uint64(31)
-    return (x >> np.uint64(11)).astype(np.float64) * 2.0**-53
+    return _splitmix(pts, lo, 2.0**24 / ext, np.uint64(salt))
+
+
+@numba.njit(cache=True, nogil=True)
+def _bounds(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """``pts.min(axis=0), pts.max(axis=0)`` in one pass."""
+    lo = pts[0].copy()
+    hi = pts[0].copy()
+    for i in range(1, pts.shape[0]):
+        for d in range(3):
+            v = pts[i, d]
+            if v < lo[d]:
+                lo[d] = v
+            if v > hi[d]:
+                hi[d] = v
+    return lo, hi
+
+
+@numba.njit(cache=True, nogil=True)
+def _splitmix(pts: np.ndarray, lo: np.ndarray, scale: float, salt: np.uint64) -> np.ndarray:  # pragma: no cover - compiled
+    """The SplitMix64 finaliser of each point's grid coordinates ``floor((p - lo) scale)``, as a number in [0, 1)."""
+    n = pts.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        b0 = np.uint64(np.int64(np.floor((pts[i, 0] - lo[0]) * scale)))
+        b1 = np.uint64(np.int64(np.floor((pts[i, 1] - lo[1]) * scale)))
+        b2 = np.uint64(np.int64(np.floor((pts[i, 2] - lo[2]) * scale)))
+        x = (b0 * _M1) ^ (b1 * _M2) ^ (b2 * _M3) ^ salt
+        x ^= x >> np.uint64(30)
+        x *= np.uint64(0xBF58476D1CE4E5B9)
+        x ^= x >> np.uint64(27)
+        x *= np.uint64(0x94D049BB133111EB)
+        x ^= x >> np.uint64(31)
+        out[i] = np.float64(x >> np.uint64(11)) * 2.0**-53
+    return out
 
 
 def working_set(points: np.ndarray, *, max_points: int | None = WORK_POINTS,
@@ -132,8 +163,8 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
     if n <= SLAB_NEIGHBOURS or spacing <= 0:
         return np.abs(h) <= max(3.5 * sigma_h, 2.0 * spacing)
     st = np.column_stack([s, t])
-    _, nb = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=workers_for(n))
-    r = h - np.median(h[nb[:, 1:]], axis=1)
+    _, nb = _self_knn(st, SLAB_NEIGHBOURS + 1)
+    r = h - _neighbour_median(np.ascontiguousarray(h, dtype=np.float64), np.ascontiguousarray(nb, dtype=np.int64))
     sig = 1.4826 * float(np.median(np.abs(r)))
     near = np.abs(r) <= max(3.5 * sig, 2.0 * spacing)
     inlier = near.copy()
@@ -150,10 +181,56 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
     return inlier
 
 
+def _self_knn(st: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """``cKDTree(st).query(st, k=k)`` of a leaf's ``(s, t)``: on a grid (:func:`knn_self_2d`, 2-3x faster, the
+    same distances) unless the coordinates are not all finite."""
+    if np.isfinite(st).all():
+        return knn_self_2d(st, k)
+    return cKDTree(st).query(st, k=k, workers=workers_for(len(st)))
+
+
 def _first_in(dist: np.ndarray, idx: np.ndarray, member: np.ndarray, need: int) -> np.ndarray:
-    """Distances to the ``need`` nearest neighbours (columns 1.. of a kNN table) that are ``member``s; inf if fewer."""
-    d = np.where(member[idx[:, 1:]], dist[:, 1:], np.inf)
-    return np.sort(d, axis=1)[:, :need]
+    """Distances to the ``need`` nearest neighbours (columns 1.. of a kNN table) that are ``member``s; inf if fewer.
+
+    The table's rows are ascending, so these are the first ``need`` member columns of each row.
+    """
+    return _first_members(np.ascontiguousarray(dist), np.ascontiguousarray(idx, dtype=np.int64),
+                          np.ascontiguousarray(member), int(need))
+
+
+@numba.njit(cache=True, nogil=True)
+def _first_members(dist: np.ndarray, idx: np.ndarray, member: np.ndarray, need: int) -> np.ndarray:  # pragma: no cover - compiled
+    out = np.full((dist.shape[0], need), np.inf)
+    for i in range(dist.shape[0]):
+        q = 0
+        for j in range(1, dist.shape[1]):
+            if q == need:
+                break
+            if member[idx[i, j]]:
+                out[i, q] = dist[i, j]
+                q += 1
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _neighbour_median(h: np.ndarray, idx: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """``np.median(h[idx[:, 1:]], axis=1)`` (the middle value, or the mean of the two middle ones)."""
+    n, k = idx.shape[0], idx.shape[1] - 1
+    out = np.empty(n)
+    buf = np.empty(k)
+    for i in range(n):
+        for j in range(k):
+            v = h[idx[i, j + 1]]
+            p = j
+            while p > 0 and buf[p - 1] > v:
+                buf[p] = buf[p - 1]
+                p -= 1
+            buf[p] = v
+        if k % 2 == 1:
+            out[i] = buf[k // 2]
+        else:
+            out[i] = (buf[k // 2 - 1] + buf[k // 2]) / 2.0
+    return out
 
 
 def spacing_and_slab(s: np.ndarray, t: np.ndarray, h: np.ndarray, near: np.ndarray, *, sigma_h: float
@@ -183,7 +260,7 @@ def spacing_and_slab(s: np.ndarray, t: np.ndarray, h: np.ndarray, near: np.ndarr
     if n <= SLAB_NEIGHBOURS + 1:
         sp = surface_spacing(st[near])
         return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
-    dist, idx = cKDTree(st).query(st, k=SLAB_NEIGHBOURS + 1, workers=workers_for(n))
+    dist, idx = _self_knn(st, SLAB_NEIGHBOURS + 1)
     if not dist[:, 1].all():  # duplicated points: the distinct-location rules of the two functions
         sp = surface_spacing(st[near])
         return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
@@ -195,7 +272,7 @@ def spacing_and_slab(s: np.ndarray, t: np.ndarray, h: np.ndarray, near: np.ndarr
     sp = float(np.median(d1)) if d1.size >= 2 else 0.0
     if sp <= 0:
         return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
-    r = h - np.median(h[idx[:, 1:]], axis=1)
+    r = h - _neighbour_median(np.ascontiguousarray(h, dtype=np.float64), idx)
     sig = 1.4826 * float(np.median(np.abs(r)))
     slab = np.abs(r) <= max(3.5 * sig, 2.0 * sp)
     inlier = slab.copy()
