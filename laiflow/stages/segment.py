@@ -92,7 +92,7 @@ class Skf(Stage):
     """Skeleton Kalman Filtering (Eqs. 2-6): midribs from skeleton tips become leaves."""
 
     name = "segment.skf"
-    version = "1.4"
+    version = "1.5"
     summary = "Skeleton Kalman Filtering: smooth midribs followed from skeleton endpoints become leaves; the stem is labelled stem"
     requires = ("cloud", "scale", "skeleton")
     provides = ("leaves",)
