@@ -36,9 +36,9 @@ spacings from a point. Between two different leaves it crosses air somewhere.
 Measured over the 6 699 candidate pairs of exp3/5/6 x seeds 0-14: the chord's
 widest void was at most 0.51 node spacings for pairs from one leaf (median
 0.23) and 0.49 in the median for pairs from two; in the stretched band, under
-0.4 for 16 of 17 pairs from one leaf and for 8 of 110 from two. The stretch is only
-granted with a filled chord: a real hole empties it, so the hole case keeps the
-plain limits.
+0.4 for 16 of 17 pairs from one leaf and for 8 of 110 from two. The stretch is
+only granted with a filled chord: a real hole empties it, so the hole case
+keeps the plain limits.
 
 Widths make the rule independent of the point density: the skeleton's node
 spacing follows the point spacing, a leaf's width does not.
@@ -292,7 +292,7 @@ def merge_fragments(
         ... this many node spacings of a point all along (the leaf runs on
         between the pieces). On exp1-6 x seeds 0-14 it lifted held-out exp3
         (seeds 5-9) leaf precision from 88.8 to 93.2 % and recall from 92.2 to
-        94.2 %; Label3DMaize was unchanged. 1 turns it off.
+        94.2 %; Label3DMaize was unchanged. ``filled_widths=1`` turns the stretch off.
     lookback : int
         Midrib points back from an end that give its direction.
 
@@ -318,6 +318,13 @@ def merge_fragments(
     tree: cKDTree | None = None
     tree_lab = lab
     full: cKDTree | None = None
+
+    def full_tree() -> cKDTree:
+        nonlocal full
+        if full is None:
+            full = cKDTree(points, balanced_tree=False)
+        return full
+
     cands = []
     for x in range(n_leaf):
         end_x = ends[x]
@@ -340,7 +347,7 @@ def merge_fragments(
                     # which fragment lies across a gap is a majority of the points there:
                     # every k-th point of a dense cluster answers it (the tree costs ~20 k points)
                     every = max(1, len(points) // CROSSING_SAMPLE)
-                    tree, tree_lab = cKDTree(points[::every]), lab[::every]
+                    tree, tree_lab = (full_tree(), lab) if every == 1 else (cKDTree(points[::every]), lab[::every])
                 hz = _crossing_half_width(tree, tree_lab, ends, end_x[1].point, end_y[0].point, h, (x, y))
                 gap_limit = max(max_gap * ns, gap_widths * max(h, min(hz, 2.0 * h)))
             lateral_limit = max(max_offset * ns, offset_widths * h)
@@ -353,9 +360,7 @@ def merge_fragments(
             if not within:
                 # past the limits by at most filled_widths: only where the chord between the
                 # ends stays on points (the leaf runs on there, given to the leaf crossing it)
-                if full is None:
-                    full = cKDTree(points, balanced_tree=False)
-                if _chord_void(full, end_x[1].point, end_y[0].point, ns) > filled_void:
+                if _chord_void(full_tree(), end_x[1].point, end_y[0].point, ns) > filled_void:
                     continue
             cands.append((f["gap"] / ns + (1.0 - f["cos"]), x, y))
     if not cands:
