@@ -66,6 +66,41 @@ def test_working_set_ignores_row_order_scale_and_translation(seed, scale, shift)
     assert len(np.setxor1d(moved, idx)) <= 2
 
 
+def _rotation(gen):
+    q = gen.normal(size=4)
+    a, b, c, d = q / np.linalg.norm(q)
+    return np.array([[a*a + b*b - c*c - d*d, 2*(b*c - a*d), 2*(b*d + a*c)],
+                     [2*(b*c + a*d), a*a - b*b + c*c - d*d, 2*(c*d - a*b)],
+                     [2*(b*d - a*c), 2*(c*d + a*b), a*a - b*b - c*c + d*d]])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_working_set_ignores_the_pose_of_the_leaf(seed):
+    # an elongated, thin, skewed cloud like a leaf: a rotated and moved copy keeps the same points
+    gen = np.random.default_rng(seed)
+    s = gen.uniform(0.0, 1.0, 9000) ** 1.3
+    pts = np.c_[0.6 * s, 0.05 * np.sin(3 * s) * gen.uniform(-1, 1, 9000), 0.002 * gen.normal(size=9000) + 0.04 * s**2]
+    idx = working_set(pts, max_points=2000, rng=seed)
+    for _ in range(3):
+        moved = pts @ _rotation(gen).T + gen.normal(size=3) * 5.0
+        assert len(np.setxor1d(working_set(moved, max_points=2000, rng=seed), idx)) <= 2
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_dense_leaf_measures_the_same_in_any_pose(seed):
+    # above the working-set budget the area rests on a subset: it must not be redrawn by a
+    # rotation (it was: a median 1.2 % per leaf over truth leaves of 1-6 plant scenes)
+    from laiflow.geometry.som import som_leaf_area
+    from laiflow.synth.primitives import maize_blade
+
+    gen = np.random.default_rng(seed)
+    pts = maize_blade(n_points=4 * WORK_POINTS, noise_normal_m=0.001, rng=seed).points
+    a0 = som_leaf_area(pts, rng=0).area_m2
+    for _ in range(2):
+        a1 = som_leaf_area(pts @ _rotation(gen).T + gen.normal(size=3), rng=0).area_m2
+        assert a1 == pytest.approx(a0, rel=1e-3)  # the same subset; float paths differ by ~1e-4 at most
+
+
 def test_working_set_counts_distinct_locations():
     pts = np.random.default_rng(3).normal(size=(6000, 3))
     twice = np.repeat(pts, 2, axis=0)
@@ -89,7 +124,10 @@ def test_dense_leaf_coords_cover_only_the_working_set():
     # the frame's spacing is the working set's: sqrt(N / M) times the full set's
     full = fit_leaf(lf.points, max_points=None)[0]
     assert fr.spacing_m / full.spacing_m == pytest.approx(np.sqrt(len(lf.points) / have.sum()), rel=0.1)
-    assert fr.length_m == pytest.approx(full.length_m, rel=0.01)
+    # the length from a subset: one draw is within a few per cent (sd 0.8 % over salts), and the
+    # thinning does not shorten the leaf by more than ~1 % on average (measured: -0.5 %)
+    lengths = np.array([fit_leaf(lf.points, rng=k)[0].length_m for k in range(8)]) / full.length_m - 1
+    assert np.abs(lengths).max() < 0.03 and abs(lengths.mean()) < 0.01
     assert fr.sigma_h_m == pytest.approx(full.sigma_h_m, rel=0.1)
 
 
@@ -190,13 +228,13 @@ def test_one_partition_quantile_is_numpys(n):
     assert np.isnan(_quantile(x, [0.1, 0.9])).all()
 
 
-def test_unit_hash_is_the_numpy_splitmix():
-    from laiflow.geometry.workset import _M1, _M2, _M3, _unit_hash
+def test_grid_hash_is_the_numpy_splitmix():
+    from laiflow.geometry.workset import _M1, _M2, _M3, _grid_hash
 
     def ref(pts, salt):
         lo = pts.min(axis=0)
         ext = max(float(np.max(pts.max(axis=0) - lo)), 1e-300)
-        b = np.floor((pts - lo) * (2.0**24 / ext)).astype(np.int64).view(np.uint64)
+        b = np.floor((pts - lo) * ((2.0**24 + 0.5) / ext)).astype(np.int64).view(np.uint64)
         x = (b[:, 0] * _M1) ^ (b[:, 1] * _M2) ^ (b[:, 2] * _M3) ^ np.uint64(salt)
         x ^= x >> np.uint64(30)
         x *= np.uint64(0xBF58476D1CE4E5B9)
@@ -210,7 +248,7 @@ def test_unit_hash_is_the_numpy_splitmix():
         for scale in (1e-3, 1.0, 1e3):
             pts = gen.normal(size=(n, 3)) * scale + gen.normal(size=3) * 10
             for salt in (0, 1, 2**63 - 1):
-                assert np.array_equal(_unit_hash(pts, salt), ref(pts, salt))
+                assert np.array_equal(_grid_hash(pts, salt), ref(pts, salt))
 
 
 def test_table_kernels_and_robust_end_are_the_numpy_expressions():

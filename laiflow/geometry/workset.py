@@ -37,19 +37,63 @@ _M1, _M2, _M3 = np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np
 def _unit_hash(points: np.ndarray, salt: int) -> np.ndarray:
     """A uniform number in [0, 1) per point, a function of its place in the leaf (and ``salt``) only.
 
-    SplitMix64 finaliser of the mixed grid coordinates: duplicated points get
-    the same number, so a thinning by it keeps or drops every copy of a
-    location together, does not depend on the order of the rows, and picks
-    the same points of a scaled or translated copy of the leaf.
+    The points are first put in the leaf's own frame (:func:`_canonical`:
+    centroid and principal axes), so a rotated, moved or scaled copy of the
+    leaf draws the same numbers; then hashed on a grid there (:func:`_grid_hash`).
+    """
+    return _grid_hash(_canonical(points), salt)
+
+
+def _canonical(points: np.ndarray) -> np.ndarray:
+    """Coordinates in the point set's own frame: from its centroid along its principal axes.
+
+    Each axis points where the third moment along it is positive, so the frame
+    (and any function of these coordinates) does not depend on the pose of the
+    input: a rotated or moved copy gives the same coordinates up to float
+    rounding, far below the hash grid of :func:`_grid_hash`. (Axes with equal
+    variances, or a third moment of zero, are not fixed by this; the hash is
+    then as uniform as before, only not pose-free.)
+    """
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    if len(pts) < 2:
+        return pts - pts.mean(axis=0) if len(pts) else pts
+    c = pts.mean(axis=0)
+    d = pts - c
+    _, axes = np.linalg.eigh(d.T @ d)
+    q = _rotate(pts, c, np.ascontiguousarray(axes))  # row by row: equal rows stay equal, bit for bit
+    flip = np.einsum("ij,ij,ij->j", q, q, q) < 0.0
+    q[:, flip] *= -1.0
+    return q
+
+
+@numba.njit(cache=True, nogil=True)
+def _rotate(pts: np.ndarray, c: np.ndarray, axes: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """``(pts - c) @ axes``, each row summed in the same order."""
+    n = pts.shape[0]
+    out = np.empty((n, 3))
+    for i in range(n):
+        d0, d1, d2 = pts[i, 0] - c[0], pts[i, 1] - c[1], pts[i, 2] - c[2]
+        for j in range(3):
+            out[i, j] = d0 * axes[0, j] + d1 * axes[1, j] + d2 * axes[2, j]
+    return out
+
+
+def _grid_hash(points: np.ndarray, salt: int) -> np.ndarray:
+    """SplitMix64 finaliser of each point's cell on a grid of 2**-24 of the extent, as a number in [0, 1).
+
+    Duplicated points get the same number, so a thinning by it keeps or drops
+    every copy of a location together and does not depend on the order of
+    the rows; a scaled or translated copy hashes alike (float rounding is far
+    below the grid step).
     """
     pts = np.ascontiguousarray(points, dtype=np.float64)
     if len(pts) == 0:
         return np.empty(0)
     lo, hi = _bounds(pts)
     ext = max(float(np.max(hi - lo)), 1e-300)
-    # integer coordinates on a grid of 2**-24 of the extent: a scaled or moved copy of
-    # the leaf hashes alike (float rounding is far below the grid step)
-    return _splitmix(pts, lo, 2.0**24 / ext, np.uint64(salt))
+    # (2**24 + 1/2) cells over the extent: the farthest point lands mid-cell, not on a cell edge where
+    # float rounding of the extent would move it by one
+    return _splitmix(pts, lo, (2.0**24 + 0.5) / ext, np.uint64(salt))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -98,8 +142,9 @@ def working_set(points: np.ndarray, *, max_points: int | None = WORK_POINTS,
     so the density ratios the estimators rely on (plateau against margin in
     :func:`margin_blur`, the half cells of the outline, the slab test) hold
     as they did; only the spacing grows, by ``sqrt(1 / p)``. The choice is
-    by a hash of each point's coordinates salted from ``rng``: copies of a
-    location stay together and the set does not depend on the row order.
+    by a hash of each point's coordinates in the leaf's own frame, salted
+    from ``rng``: copies of a location stay together, and the set depends
+    neither on the row order nor on the pose, position or scale of the leaf.
 
     Parameters
     ----------

@@ -125,7 +125,8 @@ class Som(AreaStage):
     """Self-Organized Map lattice per leaf (Section III-C), boundary-corrected; area = triangle sum."""
 
     name = "area.som"
-    version = "1.0"
+    #: 1.1: dense leaves are thinned by a hash in their own frame (pose-free), another subset than 1.0's
+    version = "1.1"
     thread_safe = True
     summary = "SOM lattice fitted to each leaf in its own frame, border moved to the outline; area = sum of its triangles"
 
@@ -172,7 +173,8 @@ class FlattenedDelaunay(AreaStage):
     """Unroll the leaf along its midrib, alpha-shape triangulate in 2D, sum the 3D triangles."""
 
     name = "area.flattened_delaunay"
-    version = "1.0"
+    #: 1.1: dense leaves are thinned by a hash in their own frame (pose-free), another subset than 1.0's
+    version = "1.1"
     thread_safe = True
     summary = "leaf unrolled along its midrib, 2D alpha-shape Delaunay mapped back to 3D; area = triangle sum"
 

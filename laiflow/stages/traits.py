@@ -14,7 +14,8 @@ class LeafTraits(Stage):
     """Midrib length, max width, inclination of the leaf base from vertical, point count, flags."""
 
     name = "traits.leaf"
-    version = "1.0"
+    #: 1.1: dense leaves are thinned by a hash in their own frame (pose-free), another subset than 1.0's
+    version = "1.1"
     summary = "per leaf: midrib length, max width, base inclination from vertical, point count, quality flags"
     requires = ("cloud", "scale", "leaves")
     provides = ("leaf_traits",)
