@@ -239,7 +239,14 @@ def _error_budget(rows: list[dict]) -> list[str]:
           "flow labels stem: leaf bases inside the stem cylinder, where stem and leaf-base points lie at the same "
           "distance from the axis (0.5-1 % of each leaf's points on exp1 seeds 2-4), and the lowest part of the top "
           "leaves' bases (before the stem-top trim of segment.skf the trunk climbed 25-60 mm up the top leaf, 5-12 % "
-          "of its points). With the area estimator alone on the truth's own leaf "
+          "of its points; on exp1 seed 13 it still climbs 80 mm up the upright top leaf, which loses a quarter of its "
+          "points and area). Each scene's total carries about 1.5 % (rms) from the scale alone: the height is read "
+          "from the soil at the stem foot, and over 120 scenes (exp1-6 x seeds 0-19) that soil level is off by 5.7 mm "
+          "rms (the soil's relief under the stem, hidden by the plant; a stem standing in a 2 cm dip, exp1 seed 12, "
+          "moves the scale by 2.7 %), while the top reads 1.8 mm high (depth noise lifts the highest point). Medians "
+          "over other radii, local plane and quadric fits, soil away from the plant's points and the lowest points "
+          "around the stem were measured on those scenes: none brought the height's rms error (0.77 %) down. "
+          "With the area estimator alone on the truth's own leaf "
           "labels the total is within 0-2 % (area-weighted over seeds 0-2: exp1 -0.1 %, exp2 +2.0 %, exp6 +1.4 %). The LAI ratio is "
           "low by more than the area because the projected area comes out high: the lattice is smoother than the "
           "truth's wavy margins (measured on the truth-labelled leaves of exp2 seed 2: the projection's error is "
@@ -263,8 +270,10 @@ def render(rows: list[dict], real: list[dict], a: argparse.Namespace, wall: floa
         f"{time.strftime('%Y-%m-%d')}, {len(rows)} scenes ({seeds}) in {wall:.0f} s. Raw numbers: `{Path(a.out).with_suffix('.json').name}`.",
         "",
         ("The same measured on the next five seeds (5–9) is `accuracy-heldout.md` "
-         "(`python benchmarks/accuracy.py --seeds 5 --first-seed 5 --no-real --out docs/accuracy-heldout.md`): "
-         "read the two together, a target met on one set of seeds only is not met."
+         "(`python benchmarks/accuracy.py --seeds 5 --first-seed 5 --no-real --out docs/accuracy-heldout.md`), "
+         "and on seeds 10–14 `accuracy-seeds10-14.md` (`--first-seed 10`). Five seeds move an experiment's mean "
+         "total error by about a per cent: read the pages together, and the mean over all fifteen seeds in "
+         "`accuracy-pooled.md` (`python benchmarks/accuracy_pooled.py`), which also shows each set's mean."
          if not a.first_seed else
          "The default page (`accuracy.md`) measures seeds 0–4; this one the next seeds, to show how the numbers hold on scenes beyond them."),
         "",
