@@ -234,3 +234,19 @@ def test_a_stem_column_that_runs_on_into_a_slanting_leaf_is_cut_where_it_leaves(
     assert np.linalg.norm(stems[0].base[:2]) < 0.01
     assert stems[0].axis @ UP > np.cos(np.radians(10))
     assert stems[0].height < 0.2  # the column ends near the top of the stem, not up the leaf
+
+
+@pytest.mark.xfail(strict=True, reason="known weakness: the trunk climbs an upright top leaf (exp1 seed 13: 80 mm "
+                   "above the stem top, the leaf loses 24 % of its points to the stem); node direction, width and "
+                   "offset do not tell it from the stem, and a 'hollow section' test separated them too weakly")
+def test_the_trunk_stops_at_the_stem_top_under_an_upright_top_leaf():
+    import laiflow
+    from laiflow.synth import make_scene
+
+    sc = make_scene(layout="exp1", seed=13, transform=False)
+    res = laiflow.run(sc.cloud.input_points, "paper", plant_height=float(sc.truth["tallest_plant_height_m"]),
+                      progress=False)
+    truth_leaf = np.asarray(sc.labels["leaf_id"])[np.asarray(res.cloud.row_index)]
+    stem = np.asarray(res.cloud.cls) == 1
+    lost = [np.mean(stem[truth_leaf == k]) for k in np.unique(truth_leaf[truth_leaf >= 0])]
+    assert max(lost) < 0.1
