@@ -32,6 +32,14 @@ PAPER_ERROR = {"exp1": 6.59, "exp2": 2.82, "exp3": 6.57, "exp4": 7.62, "exp5": 6
 TARGETS = {"total": 3.0, "leaf_median": 8.0, "recall": 90.0, "precision": 90.0, "lai": 5.0, "scale": 2.0}
 
 
+def targets_text() -> str:
+    """The issue's targets in words (shared by every accuracy page)."""
+    t = TARGETS
+    return (f"total leaf area error ≤ {t['total']} %, median per-leaf error ≤ {t['leaf_median']} %, "
+            f"leaf recall and precision ≥ {t['recall']} % (IoU ≥ 0.5), plant count exact, LAI error ≤ {t['lai']} %, "
+            f"scale error ≤ {t['scale']} %")
+
+
 def run_scene(job: tuple[str, int, str]) -> dict[str, Any]:
     layout, seed, flow = job
     import laiflow
@@ -283,8 +291,7 @@ def render(rows: list[dict], real: list[dict], a: argparse.Namespace, wall: floa
         "The flow gets the tallest plant's real height (`--plant-height`, Eq. 8) and nothing else. "
         "Truth areas are of whole leaves, including parts no camera saw.",
         "",
-        f"Targets: total leaf area error ≤ {TARGETS['total']} %, median per-leaf error ≤ {TARGETS['leaf_median']} %, "
-        f"leaf recall and precision ≥ {TARGETS['recall']} % (IoU ≥ 0.5), plant count exact, LAI error ≤ {TARGETS['lai']} %, scale error ≤ {TARGETS['scale']} %.",
+        f"Targets: {targets_text()}.",
         "",
         "## Per experiment (mean over seeds; worst seed in brackets)",
         "",

@@ -22,7 +22,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "benchmarks"))
-from accuracy import TARGETS, pct  # noqa: E402
+from accuracy import TARGETS, pct, targets_text  # noqa: E402
 
 DEFAULT = ["docs/accuracy.json", "docs/accuracy-heldout.json", "docs/accuracy-seeds10-14.json"]
 
@@ -54,9 +54,7 @@ def render(sets: list[tuple[str, list[dict]]], cmd: str) -> str:
          f"({len(rows)} scenes; seeds {', '.join(seeds_of(rs) for _, rs in sets)}).", "",
          "Five seeds move an experiment's mean total error by about a per cent, so this page puts the sets together: "
          "the mean over all seeds (± its standard error), then the mean of each set of five. Same targets as "
-         f"`accuracy.md`: total leaf area error ≤ {TARGETS['total']} %, median per-leaf error ≤ {TARGETS['leaf_median']} %, "
-         f"recall and precision ≥ {TARGETS['recall']} %, plant count exact, LAI error ≤ {TARGETS['lai']} %, "
-         f"scale error ≤ {TARGETS['scale']} %.", "",
+         f"`accuracy.md`: {targets_text()}.", "",
          "| experiment | scenes | total area error | by seed set | median leaf error | leaf recall | leaf precision | plants exact | LAI error | scale error | targets |",
          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in sorted({r["layout"] for r in rows}):
