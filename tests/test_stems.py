@@ -250,3 +250,20 @@ def test_the_trunk_stops_at_the_stem_top_under_an_upright_top_leaf():
     stem = np.asarray(res.cloud.cls) == 1
     lost = [np.mean(stem[truth_leaf == k]) for k in np.unique(truth_leaf[truth_leaf >= 0])]
     assert max(lost) < 0.1
+
+
+def test_the_skeleton_stage_skeletonises_each_cluster_alone():
+    """Cluster rows after the soil and noise rows were cut at the wrong places, so the skeleton of
+    the first cluster held the next ones too (a 30-plot field: one skeleton of 1.2 M points and
+    180 stems, thinned to a coarse one: 525 leaves found of 1308, area -20 %)."""
+    from types import SimpleNamespace
+
+    from laiflow.stages.segment import cluster_rows
+
+    rng = np.random.default_rng(0)
+    cl = rng.integers(-1, 4, 500)
+    cl[:300] = -1  # far more rows of no cluster than of any cluster
+    groups = cluster_rows(SimpleNamespace(clusters=cl))
+    assert [len(g) for g in groups] == [int((cl == c).sum()) for c in range(4)]
+    for c, g in enumerate(groups):
+        assert (cl[g] == c).all() and np.array_equal(g, np.sort(g))

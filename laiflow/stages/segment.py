@@ -34,8 +34,8 @@ def cluster_rows(data: FlowData) -> list[np.ndarray]:
         return []
     order = np.argsort(cl, kind="stable")
     sc = cl[order]
-    start = np.searchsorted(sc, 0)
-    bounds = np.flatnonzero(np.diff(sc[start:])) + 1 + start
+    start = np.searchsorted(sc, 0)  # rows of no cluster (-1) come first
+    bounds = np.flatnonzero(np.diff(sc[start:])) + 1  # where the id changes, in order[start:]
     return [g for g in np.split(order[start:], bounds) if len(g)]
 
 
@@ -54,7 +54,7 @@ class LevelSetSkeleton(Stage):
     """Geodesic level-set skeleton per cluster: endpoint, intersection and standard nodes."""
 
     name = "skeleton.level_set"
-    version = "1.2"
+    version = "1.3"
     summary = "3D skeleton per cluster from geodesic level sets rooted at the stem base; tips reach the leaf tips"
     requires = ("cloud", "scale", "clusters")
     provides = ("skeleton",)
