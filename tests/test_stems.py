@@ -252,6 +252,88 @@ def test_the_trunk_stops_at_the_stem_top_under_an_upright_top_leaf():
     assert max(lost) < 0.1
 
 
+def _chains_by_full_scan(sections, link):
+    """The linking rule of ``_chain_sections``, comparing every section with every one two slabs below."""
+    by_level = {}
+    for i, s in enumerate(sections):
+        by_level.setdefault(s[0], []).append(i)
+    chain_of, chains = [-1] * len(sections), []
+    for lv in sorted(by_level):
+        for i in by_level[lv]:
+            best, bd = -1, link
+            for j in by_level.get(lv - 1, []) + by_level.get(lv - 2, []):
+                d = float(np.linalg.norm(sections[i][1] - sections[j][1]))
+                if d <= bd and chains[chain_of[j]][-1] is sections[j]:
+                    best, bd = j, d
+            if best >= 0:
+                chain_of[i] = chain_of[best]
+                chains[chain_of[i]].append(sections[i])
+            else:
+                chain_of[i] = len(chains)
+                chains.append([sections[i]])
+    return chains
+
+
+def _crowded_sections(seed, n_levels, per_level, *, extent=1.0, link=0.03):
+    """Random sections: columns that wander up the slabs, pieces that appear and vanish, exact ties."""
+    rng = np.random.default_rng(seed)
+    cols = rng.uniform(0, extent, (per_level // 2, 2))
+    out = []
+    for lv in range(n_levels):
+        cols = cols + rng.normal(0, 0.3 * link, cols.shape)
+        pieces = rng.uniform(0, extent, (per_level - len(cols), 2))
+        pts = np.concatenate([cols[rng.random(len(cols)) > 0.1], pieces])
+        if lv % 3 == 0 and len(pts) > 1:  # a section exactly between two below: equal distances
+            pts[0] = np.round(pts[0], 2)
+        for c in pts:
+            out.append((lv, c, 0.005, 0.01 * lv))
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_chained_sections_are_those_of_the_full_scan(seed):
+    from laiflow.geometry.stems import _chain_sections
+
+    secs = _crowded_sections(seed, 12, 120, extent=0.6)
+    got, want = _chain_sections(secs, link=0.03), _chains_by_full_scan(secs, 0.03)
+    assert [[id(s) for s in ch] for ch in got] == [[id(s) for s in ch] for ch in want]
+
+
+def test_chaining_a_field_of_sections_grows_with_its_size_not_its_square():
+    """A field holds thousands of sections per slab: comparing all pairs took minutes (30 plots: 83 s)."""
+    import time
+
+    from laiflow.geometry.stems import _chain_sections
+
+    secs = _crowded_sections(3, 20, 1500, extent=15.0)
+    t = time.perf_counter()
+    chains = _chain_sections(secs, link=0.03)
+    assert time.perf_counter() - t < 5.0  # ~0.3 s here; the full scan: 20 x 1500 x 3000 distances
+    assert sum(len(c) for c in chains) == len(secs)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_column_followed_down_near_it_is_the_one_followed_over_the_whole_slab(seed):
+    from laiflow.geometry.stems import _extend_down, _Slabs
+
+    rng = np.random.default_rng(seed)
+    n = 60_000
+    xy = rng.uniform(0, 3.0, (n, 2))
+    col = rng.uniform(0.5, 2.5, 2)
+    h = rng.uniform(0, 0.4, n)
+    ring = rng.random(n) < 0.05  # a stem column among clutter
+    xy[ring] = col + rng.normal(0, 0.004, (ring.sum(), 2))
+    level = np.floor(h / 0.015).astype(np.int64)
+    low = h < 0.4
+    top = int(level.max())
+    chain = [(top, xy[ring & (level == top)].mean(axis=0), 0.006, 0.39)]
+    a = _extend_down(chain, xy, h, _Slabs(level, low))
+    b = _extend_down(chain, xy, h, _Slabs(level, low, xy))
+    assert len(a) == len(b) > 10
+    for x, y in zip(a, b):
+        assert x[0] == y[0] and np.array_equal(x[1], y[1]) and x[2] == y[2] and x[3] == y[3]
+
+
 def test_the_skeleton_stage_skeletonises_each_cluster_alone():
     """Cluster rows after the soil and noise rows were cut at the wrong places, so the skeleton of
     the first cluster held the next ones too (a 30-plot field: one skeleton of 1.2 M points and

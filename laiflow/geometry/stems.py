@@ -152,7 +152,7 @@ def find_stems(
         return []
     h0 = float(h[low].min())
     level = np.floor((h - h0) / dz).astype(np.int64)
-    slabs = _Slabs(level, low)
+    slabs = _Slabs(level, low, xy)
     sections = []  # (level, centre xy (2,), radius, mean height)
     for lv in np.unique(level[low]):
         idx = slabs.rows(int(lv))
@@ -180,7 +180,7 @@ def find_stems(
             continue
         ch = _extend_down(ch, xy, h, slabs)
         foot_xy = ch[0][1]
-        if any(np.linalg.norm(foot_xy - (s.foot @ hz)) < sep for s in stems):
+        if stems and bool((np.linalg.norm(np.array([s.foot @ hz for s in stems]) - foot_xy, axis=1) < sep).any()):
             continue
         cen = np.array([c[1][0] * e1 + c[1][1] * e2 + (c[3] - float(offset)) * u for c in ch])
         axis = _column_axis(cen, u)
@@ -249,16 +249,31 @@ def _straight_prefix(cen: np.ndarray, *, tol: float, start: int = 3, persist: in
 
 
 def _chain_sections(sections: list, *, link: float) -> list[list]:
-    """Link sections of consecutive slabs lying above each other into chains."""
+    """Link sections of consecutive slabs lying above each other into chains.
+
+    A section links to the nearest section (within ``link``) of the slab
+    below or the one below that which still ends its chain. The candidates
+    come from a KD-tree of those two slabs' centres (a field holds thousands
+    of sections per slab: comparing every pair grew with the square of the
+    plot's area) and are weighed in the same order with the same distances
+    as a scan over all of them, so the chains are the same.
+    """
     by_level: dict[int, list[int]] = {}
     for i, s in enumerate(sections):
         by_level.setdefault(s[0], []).append(i)
+    centre = np.array([s[1] for s in sections], dtype=np.float64).reshape(-1, 2)
     chain_of = [-1] * len(sections)
     chains: list[list] = []
+    reach = link * (1.0 + 1e-9) + 1e-300  # a hair wider than ``link``: the exact test is below
     for lv in sorted(by_level):
-        for i in by_level[lv]:
+        below = np.array(by_level.get(lv - 1, []) + by_level.get(lv - 2, []), dtype=np.int64)
+        cand: list[list[int]] = [[] for _ in by_level[lv]]
+        if len(below):
+            hits = cKDTree(centre[below]).query_ball_point(centre[by_level[lv]], r=reach)
+            cand = [sorted(hh) for hh in hits]  # positions in ``below``: its order, as the full scan
+        for i, near in zip(by_level[lv], cand):
             best, bd = -1, link
-            for j in by_level.get(lv - 1, []) + by_level.get(lv - 2, []):
+            for j in below[near].tolist():
                 d = float(np.linalg.norm(sections[i][1] - sections[j][1]))
                 if d <= bd and chains[chain_of[j]][-1] is sections[j]:
                     best, bd = j, d
@@ -274,15 +289,32 @@ def _chain_sections(sections: list, *, link: float) -> list[list]:
 class _Slabs:
     """Rows of each slab (points with ``low`` of one ``level``), ascending, without rescanning every point."""
 
-    def __init__(self, level: np.ndarray, low: np.ndarray) -> None:
+    def __init__(self, level: np.ndarray, low: np.ndarray, xy: np.ndarray | None = None) -> None:
         idx = np.flatnonzero(low)
         lv = level[idx]
         order = np.argsort(lv, kind="stable")
         self._rows, self._lv = idx[order], lv[order]
+        self._xy = xy
+        self._trees: dict[int, cKDTree] = {}
 
     def rows(self, lv: int) -> np.ndarray:
         a, b = np.searchsorted(self._lv, [lv, lv + 1])
         return self._rows[a:b]
+
+    def rows_near(self, lv: int, centre: np.ndarray, radius: float) -> np.ndarray:
+        """Rows of slab ``lv`` whose ``xy`` may lie within ``radius`` of ``centre`` (a superset, ascending).
+
+        From a KD-tree of the slab's points (built on first use), with a hair of slack: the
+        caller applies the exact test. Without ``xy``, every row of the slab.
+        """
+        rows = self.rows(lv)
+        if self._xy is None or len(rows) < 64:
+            return rows
+        tree = self._trees.get(lv)
+        if tree is None:
+            tree = self._trees[lv] = cKDTree(self._xy[rows])
+        hit = tree.query_ball_point(np.asarray(centre, dtype=np.float64), r=radius * (1.0 + 1e-9) + 1e-300)
+        return rows[np.sort(np.asarray(hit, dtype=np.int64))]
 
 
 def _extend_down(chain: list, xy: np.ndarray, h: np.ndarray, slabs: _Slabs, *, min_points: int = 5) -> list:
@@ -299,7 +331,7 @@ def _extend_down(chain: list, xy: np.ndarray, h: np.ndarray, slabs: _Slabs, *, m
     r = float(np.median([c[2] for c in ch]))
     lv, miss = ch[0][0] - 1, 0
     while lv >= 0 and miss < 2:
-        idx = slabs.rows(lv)
+        idx = slabs.rows_near(lv, ch[0][1], 1.25 * r)  # the slab's points, or those near the column
         near = idx[np.linalg.norm(xy[idx] - ch[0][1], axis=1) <= 1.25 * r]
         if len(near) < min_points:
             miss += 1
