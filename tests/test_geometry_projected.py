@@ -214,3 +214,26 @@ def test_occupancy_rigid_motion_invariance(rotvec, shift, seed):
     assert occupancy_area(moved, normal=rot.apply(normal)).area_m2 == pytest.approx(base, rel=0.01)
     # the sign of the normal does not matter
     assert occupancy_area(moved, normal=-rot.apply(normal)).area_m2 == pytest.approx(base, rel=0.01)
+
+
+def test_counting_spans_sparsely_on_a_wide_grid_adds_the_same_as_densely():
+    from laiflow.geometry.projected import _add_counts
+
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, 1000, 5000)
+    dense, sparse_ = np.zeros(1000, np.int32), np.zeros(10 * 5000 // 4, np.int32)
+    _add_counts(dense, idx, 1)  # grid not much larger than the batch: the dense count
+    _add_counts(sparse_, idx, 1)  # a wide grid: distinct indices counted
+    _add_counts(sparse_, idx[:7], -1)
+    _add_counts(dense, idx[:7], -1)
+    assert np.array_equal(sparse_[:1000], dense) and not sparse_[1000:].any()
+
+
+def test_leaves_metres_apart_on_one_grid_cover_what_each_covers_alone():
+    """A field's grid is mostly empty (the spans are counted sparsely there): the same union as apart."""
+    rng = np.random.default_rng(1)
+    tri = rng.uniform(0, 0.05, (400, 3, 3))
+    far = tri + np.array([12.0, 9.0, 0.0])
+    one = occupancy_area(tri, normal=[0, 0, 1]).area_m2
+    both = occupancy_area(np.concatenate([tri, far]), normal=[0, 0, 1]).area_m2
+    assert both == pytest.approx(2 * one, rel=1e-3)

@@ -119,6 +119,24 @@ def _spans(tri: np.ndarray, yc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return xmin, xmax
 
 
+def _add_counts(diff: np.ndarray, idx: np.ndarray, sign: int) -> None:
+    """``diff[idx] += sign`` for every entry of ``idx`` (repeats add up).
+
+    A dense count over the whole grid costs the grid's size each batch; on a
+    field's grid (tens of millions of cells) far more than the batch, so
+    there the distinct indices are counted instead.
+    """
+    if diff.size <= 8 * idx.size:
+        cnt = np.bincount(idx, minlength=diff.size).astype(np.int32)
+        if sign > 0:
+            diff += cnt
+        else:
+            diff -= cnt
+        return
+    u, c = np.unique(idx, return_counts=True)
+    diff[u] += (sign * c).astype(np.int32)
+
+
 def occupancy_area(
     triangles: np.ndarray,
     *,
@@ -201,8 +219,8 @@ def occupancy_area(
         ok = i1 >= i0
         rows, i0, i1 = rows[ok], i0[ok].astype(np.int64), i1[ok].astype(np.int64)
         base = rows * (width + 1)
-        diff += np.bincount(base + i0, minlength=diff.size).astype(np.int32)
-        diff -= np.bincount(base + i1 + 1, minlength=diff.size).astype(np.int32)
+        _add_counts(diff, base + i0, 1)
+        _add_counts(diff, base + i1 + 1, -1)
     grid = np.cumsum(diff.reshape(height, width + 1), axis=1, dtype=np.int32)[:, :width] > 0
     area = float(grid.sum()) * c * c
     logger.debug("occupancy: %d triangles, %d x %d cells of %g, area %.6g", len(uv), height, width, c, area)
