@@ -33,6 +33,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 SIZES = {"100k": 0.55, "300k": 1.6, "1m": 5.3, "3m": 16.0}
+#: The field series: N grows with the plot, not the sampling density (tiles of the 100k scene's density).
+FIELD_TILES = {"100k": 1, "300k": 3, "1m": 10, "3m": 30}
 PAPER_SOM_MS = 520.0
 
 
@@ -135,6 +137,38 @@ def job_naive(path: str, height: float) -> dict[str, Any]:
     return {"seconds": time.perf_counter() - t0, "leaf_area_m2": area, "peak_mb": _peak_mb(), "n_clusters": int(labels.max() + 1)}
 
 
+def write_field(n_tiles: int, path: Path, *, seed: int = 0, density: float = SIZES["100k"]) -> dict[str, Any]:
+    """A field of ``n_tiles`` 6-plant plots (exp6, seeds ``seed ..``) side by side at one sampling density.
+
+    Each plot is generated in metres without the random pose (``transform=False``, soil at z = 0) and
+    moved to its own place on a grid of plots 0.5 m apart; the rows are shuffled together, as in a
+    single scan. Returns the field's truth: total leaf area and the tallest plant.
+    """
+    from laiflow.cloud import Cloud
+    from laiflow.io import write
+    from laiflow.synth import make_scene
+
+    per_row = int(np.ceil(np.sqrt(n_tiles)))
+    parts, colours, area, tallest = [], [], 0.0, 0.0
+    x0 = y0 = row_depth = 0.0
+    for i in range(n_tiles):
+        sc = make_scene(layout="exp6", seed=seed + i, density=density, transform=False)
+        p = sc.metric_points()
+        lo, hi = p[:, :2].min(axis=0), p[:, :2].max(axis=0)
+        if i and i % per_row == 0:  # next row of plots
+            x0, y0, row_depth = 0.0, y0 + row_depth + 0.5, 0.0
+        parts.append(p + np.r_[x0 - lo[0], y0 - lo[1], 0.0])
+        colours.append(sc.cloud.colors if sc.cloud.colors is not None else np.full((len(p), 3), 0.5, np.float32))
+        x0 += float(hi[0] - lo[0]) + 0.5
+        row_depth = max(row_depth, float(hi[1] - lo[1]))
+        area += float(sc.truth["total_leaf_area_m2"])
+        tallest = max(tallest, float(sc.truth["tallest_plant_height_m"]))
+    pts, col = np.concatenate(parts), np.concatenate(colours)
+    perm = np.random.default_rng(seed).permutation(len(pts))
+    write(Cloud(pts[perm], colors=col[perm]), path, labels=False)
+    return {"total_leaf_area_m2": area, "tallest_plant_height_m": tallest, "n_tiles": n_tiles, "n_points": len(pts)}
+
+
 def child(kind: str, path: str, height: float) -> dict[str, Any]:
     """Run one measurement in a fresh interpreter and return its JSON."""
     code = f"import json,sys; sys.path.insert(0, {str(REPO / 'benchmarks')!r}); import bench; print('@@'+json.dumps(bench.job_{kind}({path!r}{'' if kind == 'floor' else f', {height!r}'})))"
@@ -157,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="also time laiflow batch on N scenes with 1 and then 2 workers (0: skip)")
     ap.add_argument("--large", action="store_true",
                     help="also measure peak memory of the paper-large flow on a ~10 M-point plot")
+    ap.add_argument("--no-field", action="store_true",
+                    help="skip the field series (the same sizes reached by more plots at one sampling density)")
     a = ap.parse_args(argv)
     from laiflow.synth import make_scene, write_scene
 
@@ -179,6 +215,19 @@ def main(argv: list[str] | None = None) -> int:
                 nv = {"seconds": None, "leaf_area_m2": None, "peak_mb": None, "skipped": f"over --naive-max {a.naive_max:,} points"}
             rows.append({"size": label, "truth_area_m2": truth["total_leaf_area_m2"], "floor": floor, "laiflow": lf, "naive": nv})
             print(f"{label}: {floor['n_points']} points, floor {floor['seconds']:.2f} s, laiflow {lf['seconds']:.2f} s, naive {nv['seconds']} s", file=sys.stderr)
+        field = []
+        if not a.quick and not a.no_field:
+            for label in sizes:
+                fpath = Path(tmp) / f"field-{label}.ply"
+                truth = write_field(FIELD_TILES[label], fpath, seed=a.seed)
+                h = float(truth["tallest_plant_height_m"])
+                floor = child("floor", str(fpath), h)
+                lf = child("laiflow", str(fpath), h)
+                fpath.unlink()
+                field.append({"size": label, "n_tiles": truth["n_tiles"], "truth_area_m2": truth["total_leaf_area_m2"],
+                              "floor": floor, "laiflow": lf})
+                print(f"field {label}: {floor['n_points']} points, floor {floor['seconds']:.2f} s, laiflow {lf['seconds']:.2f} s",
+                      file=sys.stderr)
         batch = run_batch_speedup(Path(tmp), a.batch) if a.batch and not a.quick else None
         large = run_large(Path(tmp)) if a.large and not a.quick else None
     wall = time.perf_counter() - t_start
@@ -186,13 +235,23 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(rows, indent=1))
         return 0
     a.out = a.out or str(REPO / "docs" / "performance.md")
-    Path(a.out).with_suffix(".json").write_text(json.dumps({"rows": rows, "batch": batch, "large": large}, indent=1))
-    Path(a.out).write_text(render(rows, a, wall, batch, large))
+    Path(a.out).with_suffix(".json").write_text(json.dumps({"rows": rows, "field": field, "batch": batch, "large": large}, indent=1))
+    Path(a.out).write_text(render(rows, a, wall, batch, large, field))
     print(Path(a.out).read_text())
     return 0
 
 
-def _targets(rows: list[dict], stages: list[str], ns: list[int], large: dict | None) -> list[str]:
+def _steepest(rows: list[dict], stages: list[str]) -> tuple[str, float, float, float]:
+    """The stage growing fastest over ``rows``: its name and exponent, N log N's exponent and the floor's."""
+    ns = [r["laiflow"]["n_points"] for r in rows]
+    nlogn = _slope(ns, [n * np.log(n) for n in ns])
+    worst = max(stages, key=lambda s: _slope(ns, [r["laiflow"]["stages"].get(s, 0.0) for r in rows]))
+    e = _slope(ns, [r["laiflow"]["stages"].get(worst, 0.0) for r in rows])
+    return worst, e, nlogn, _slope(ns, [r["floor"]["seconds"] for r in rows])
+
+
+def _targets(rows: list[dict], stages: list[str], ns: list[int], large: dict | None,
+             field: list[dict] | None = None) -> list[str]:
     """One line per target of issue #7: the measured value and whether it holds."""
     def ok(flag: bool) -> str:
         return "met" if flag else "**not met**"
@@ -210,17 +269,23 @@ def _targets(rows: list[dict], stages: list[str], ns: list[int], large: dict | N
                    f"{ok(max(lattice) <= 10.0)}; the whole per-leaf estimator (frame fit + outline + lattice) "
                    f"{min(whole):.1f}–{max(whole):.1f} ms — {ok(max(whole) <= 10.0)}.")
     if len(ns) >= 2:
-        nlogn = _slope(ns, [n * np.log(n) for n in ns])
-        worst = max(stages, key=lambda s: _slope(ns, [r["laiflow"]["stages"].get(s, 0.0) for r in rows]))
-        e = _slope(ns, [r["laiflow"]["stages"].get(worst, 0.0) for r in rows])
-        fl = _slope(ns, [r["floor"]["seconds"] for r in rows])
-        out.append(f"- no stage grows faster than N log N (exponent {nlogn:.2f} over these sizes, +0.05 for noise): "
-                   f"steepest {worst} {e:.2f} — {ok(e <= nlogn + 0.05)} (the floor's own read + 16-NN query grows "
-                   f"with exponent {fl:.2f} here: memory traffic, not operation count).")
+        worst, e, nlogn, fl = _steepest(rows, stages)
+        out.append(f"- no stage grows faster than N log N (exponent {nlogn:.2f} over these sizes, +0.05 for noise), "
+                   f"on the 6-plant scenes sampled ever denser: steepest {worst} {e:.2f} — {ok(e <= nlogn + 0.05)} "
+                   f"(the floor's own read + 16-NN query grows with exponent {fl:.2f} on the same scenes).")
+    if field and len(field) >= 2:
+        worst, e, nlogn, fl = _steepest(field, stages)
+        out.append(f"- the same, on a field that grows by plots at one sampling density (below): steepest {worst} {e:.2f} "
+                   f"against N log N {nlogn:.2f} + 0.05 — {ok(e <= nlogn + 0.05)} (the floor {fl:.2f}).")
     if large and "error" not in large:
         out.append(f"- {large['n_points']:,} points fit in 24 GB: {large['peak_mb'] / 1024:.1f} GB peak through `paper-large` — "
                    f"{ok(large['peak_mb'] <= 24 * 1024)}.")
     return out
+
+
+def sizes_of(rows: list[dict]) -> list[str]:
+    """The size labels of ``rows``, in order."""
+    return [r["size"] for r in rows]
 
 
 def _slope(ns: list[float], ts: list[float]) -> float:
@@ -274,7 +339,8 @@ def run_large(tmp: Path) -> dict[str, Any]:
     return res
 
 
-def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | None = None, large: dict | None = None) -> str:
+def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | None = None, large: dict | None = None,
+           field: list[dict] | None = None) -> str:
     cmd = ("python benchmarks/bench.py" + (f" --sizes {' '.join(a.sizes)}" if a.sizes != list(SIZES) else "")
            + (" --large" if getattr(a, "large", False) else ""))
     L = ["# Performance", "",
@@ -295,12 +361,33 @@ def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | N
         L.append(f"| {f['n_points']:,} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× | {l['peak_mb']:.0f} | {100 * le:.1f} % | {naive_cells}")
     stages = list(rows[0]["laiflow"]["stages"]) if rows else []
     ns = [r["laiflow"]["n_points"] for r in rows]
-    L += ["", "## The issue's targets, as measured in this run", ""] + _targets(rows, stages, ns, large)
+    L += ["", "## The issue's targets, as measured in this run", ""] + _targets(rows, stages, ns, large, field)
     L += ["", "## Seconds per stage, and growth exponent (slope of log t against log N; N log N ≈ 1.05–1.1)", "",
           "| stage | " + " | ".join(f"{n:,}" for n in ns) + " | exponent |", "|---|" + "---|" * (len(ns) + 1)]
     for s in stages:
         ts = [r["laiflow"]["stages"].get(s, 0.0) for r in rows]
         L.append(f"| {s} | " + " | ".join(f"{t:.2f}" for t in ts) + f" | {_slope(ns, ts):.2f} |")
+    if field:
+        fns = [r["laiflow"]["n_points"] for r in field]
+        L += ["", "## Growth at one sampling density: a field of plots", "",
+              f"The sizes above are reached by sampling the same six plants ever denser (density {', '.join(f'{SIZES[r]:g}' for r in sizes_of(rows))}), "
+              "so a point's neighbourhood changes with N (at the higher densities the 2 mm depth noise is thicker than "
+              "a point's 16-neighbour radius) and a neighbour query costs more per point, the floor's as much as "
+              "laiflow's. Here N grows the way a field does: `write_field` lays out 1, 3, 10 and 30 "
+              f"6-plant plots (exp6, seeds {a.seed}.., density {SIZES['100k']:g}, no random pose) 0.5 m apart in one cloud.", "",
+              "| points | plots | floor s | laiflow s | laiflow / floor | leaves | laiflow area error | whole SOM median ms |",
+              "|---|---|---|---|---|---|---|---|"]
+        for r in field:
+            f, l = r["floor"], r["laiflow"]
+            le = ((l["leaf_area_m2"] or 0) - r["truth_area_m2"]) / r["truth_area_m2"]
+            L.append(f"| {f['n_points']:,} | {r['n_tiles']} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× | "
+                     f"{l['n_leaves']} | {100 * le:+.1f} % | {np.median(l['som_ms'] or [np.nan]):.1f} |")
+        L += ["", "| stage | " + " | ".join(f"{n:,}" for n in fns) + " | exponent |", "|---|" + "---|" * (len(fns) + 1)]
+        for st in stages:
+            ts = [r["laiflow"]["stages"].get(st, 0.0) for r in field]
+            L.append(f"| {st} | " + " | ".join(f"{t:.2f}" for t in ts) + f" | {_slope(fns, ts):.2f} |")
+        L.append("| floor (read + KD-tree + 16-NN) | " + " | ".join(f"{r['floor']['seconds']:.2f}" for r in field)
+                 + f" | {_slope(fns, [r['floor']['seconds'] for r in field]):.2f} |")
     L += ["", "## SOM per leaf", "",
           "`som_leaf_area` per leaf of the run (wall clock), and its parts timed separately: the leaf frame fit",
           "(midrib spline and surface) and the leaf outline, both shared with `traits.leaf` in the flow, and the SOM",
