@@ -80,7 +80,7 @@ def job_laiflow(path: str, height: float) -> dict[str, Any]:
     order = np.argsort(fd.cloud.leaf_id, kind="stable")
     ids = fd.cloud.leaf_id[order]
     for leaf in fd.leaves.values():
-        lo, hi = np.searchsorted(ids, [leaf.id, leaf.id + 1])
+        lo, hi = np.searchsorted(ids, np.array([leaf.id, leaf.id + 1], dtype=ids.dtype))
         pts = fd.metric(order[lo:hi])
         t = time.perf_counter()
         try:

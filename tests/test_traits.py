@@ -136,3 +136,19 @@ def test_a_piece_wider_than_four_times_its_length_has_traits():
     assert tr.width_m.shape == tr.width_s_m.shape and len(tr.width_m) > 0
     assert np.isfinite([tr.length_m, tr.max_width_m, tr.inclination_deg]).all()
     assert 0 < tr.max_width_m <= 0.33 and 0 < tr.length_m
+
+
+def test_the_rows_of_a_leaf_are_found_without_touching_every_row():
+    """Per-leaf stages look their leaf's rows up in the sorted ids; a list of Python ints cast the
+    whole int32 array on each call (1.4 ms at 2.7 M points, seconds over a field's 1300 leaves)."""
+    import time
+
+    from laiflow.stages._common import id_rows
+
+    ids = np.sort(np.random.default_rng(0).integers(-1, 1300, 3_000_000).astype(np.int32))
+    for v in (-1, 0, 7, 1299, 1300, 5000):
+        assert id_rows(ids, v) == tuple(int(x) for x in np.searchsorted(ids, [v, v + 1]))
+    t = time.perf_counter()
+    for v in range(300):
+        id_rows(ids, v)
+    assert time.perf_counter() - t < 0.1  # ~1 ms here; casting the array each time: ~0.4 s

@@ -19,3 +19,14 @@ def require_points(stage: str, n: int, need: int, what: str, hint: str) -> None:
     """Raise a one-line StageError when fewer than ``need`` points are left."""
     if n < need:
         raise StageError(stage, f"only {n} {what} left, at least {need} are needed; {hint}")
+
+
+def id_rows(sorted_ids: np.ndarray, value: int) -> tuple[int, int]:
+    """Rows ``[lo, hi)`` holding ``value`` in the ascending ``sorted_ids``.
+
+    Searched in the array's own dtype: a list of Python ints would cast the
+    whole array on every call (O(N) per leaf: 1.4 ms at 2.7 M points, which
+    made the per-leaf stages grow with N x leaves on a field).
+    """
+    lo, hi = np.searchsorted(sorted_ids, np.array([value, value + 1], dtype=sorted_ids.dtype))
+    return int(lo), int(hi)

@@ -18,6 +18,7 @@ from laiflow.errors import LaiflowError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
 from laiflow.geometry.thinning import available_cores
+from laiflow.stages._common import id_rows
 from laiflow.stages.base import Stage, StageParams, param
 
 T = TypeVar("T")
@@ -89,7 +90,7 @@ class AreaStage(Stage):
         leaves = list(data.leaves.values())
 
         def measure(leaf: Leaf) -> tuple[Leaf, float, np.ndarray | None, dict[str, Any], str | None]:
-            lo, hi = np.searchsorted(sorted_ids, [leaf.id, leaf.id + 1])
+            lo, hi = id_rows(sorted_ids, leaf.id)
             pts = data.metric(order[lo:hi])
             try:
                 return (leaf, *self.estimate(pts, leaf, data, ctx), None)

@@ -7,6 +7,7 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
+from laiflow.stages._common import id_rows
 from laiflow.stages.base import Stage, StageParams, param
 
 
@@ -35,7 +36,7 @@ class LeafTraits(Stage):
         up = data.up_vector()
         n_partial = 0
         for leaf in data.leaves.values():
-            lo, hi = np.searchsorted(ids, [leaf.id, leaf.id + 1])
+            lo, hi = id_rows(ids, leaf.id)
             pts = data.metric(order[lo:hi])
             t = leaf_traits(pts, up=up, fit=leaf_fit(pts, leaf))
             leaf.length_m, leaf.max_width_m = float(t.length_m), float(t.max_width_m)
@@ -80,7 +81,7 @@ class PlantTraits(Stage):
         local = self.params.from_foot and data.ground is not None and data.ground.found and len(soil) >= 10
         plants = list(data.plants.values())
         for plant in plants:
-            lo, hi = np.searchsorted(pid, [plant.id, plant.id + 1])
+            lo, hi = id_rows(pid, plant.id)
             plant.height_m = float(np.quantile(h[lo:hi], self.params.height_quantile)) if hi > lo else None
         measured = [p for p in plants if p.height_m is not None and p.base_m is not None]
         if local and measured:
@@ -91,8 +92,11 @@ class PlantTraits(Stage):
                                       radius=np.array([0.1 * float(p.height_m or 0.0) for p in measured]))
             for p, level in zip(measured, levels):
                 p.height_m = float(p.height_m or 0.0) - float(level)
+        by_plant: dict[int, list] = {}
+        for leaf in data.leaves.values():
+            by_plant.setdefault(leaf.plant_id, []).append(leaf)
         for plant in plants:
-            leaves = [l for l in data.leaves.values() if l.plant_id == plant.id]
+            leaves = by_plant.get(plant.id, [])
             plant.n_leaves = len(leaves)
             areas = [l.area_m2 for l in leaves if l.area_m2 is not None]
             plant.leaf_area_m2 = float(sum(areas)) if areas else None
