@@ -373,8 +373,9 @@ def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | N
               f"The sizes above are reached by sampling the same six plants ever denser (density {', '.join(f'{SIZES[r]:g}' for r in sizes_of(rows))}), "
               "so a point's neighbourhood changes with N (at the higher densities the 2 mm depth noise is thicker than "
               "a point's 16-neighbour radius) and a neighbour query costs more per point, the floor's as much as "
-              "laiflow's. Here N grows the way a field does: `write_field` lays out 1, 3, 10 and 30 "
-              f"6-plant plots (exp6, seeds {a.seed}.., density {SIZES['100k']:g}, no random pose) 0.5 m apart in one cloud.", "",
+              "laiflow's. Here N grows the way a field does: `write_field` lays out "
+              f"{', '.join(str(r['n_tiles']) for r in field)} 6-plant plots (exp6, seeds {a.seed}.., density {SIZES['100k']:g}, "
+              "no random pose) 0.5 m apart in one cloud.", "",
               "| points | plots | floor s | laiflow s | laiflow / floor | leaves | laiflow area error | whole SOM median ms |",
               "|---|---|---|---|---|---|---|---|"]
         for r in field:
