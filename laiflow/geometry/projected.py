@@ -29,7 +29,7 @@ DEFAULT_CELL_SIZE_M = 0.003
 #: Largest grid accepted (cells); beyond it ask for a coarser cell.
 _MAX_CELLS = 400_000_000
 #: (triangle, row) spans rasterised per batch.
-_SPAN_BATCH = 1 << 21
+_SPAN_BATCH = 1 << 18  # 2**21 made ~100 MB temporaries: a 30-plot field took 1.8 s, 0.7 s at 2**18 (same cells)
 
 
 def project_to_plane(points: np.ndarray, *, normal: np.ndarray) -> np.ndarray:
