@@ -67,6 +67,7 @@ def job_laiflow(path: str, height: float) -> dict[str, Any]:
     import laiflow
     from laiflow.geometry.flatten import fit_once
     from laiflow.geometry.som import som_leaf_area
+    from laiflow.stages._common import id_rows
 
     t0 = time.perf_counter()
     result = laiflow.run(path, "paper", plant_height=height, progress=False)
@@ -80,7 +81,7 @@ def job_laiflow(path: str, height: float) -> dict[str, Any]:
     order = np.argsort(fd.cloud.leaf_id, kind="stable")
     ids = fd.cloud.leaf_id[order]
     for leaf in fd.leaves.values():
-        lo, hi = np.searchsorted(ids, np.array([leaf.id, leaf.id + 1], dtype=ids.dtype))
+        lo, hi = id_rows(ids, leaf.id)
         pts = fd.metric(order[lo:hi])
         t = time.perf_counter()
         try:
@@ -250,8 +251,7 @@ def _steepest(rows: list[dict], stages: list[str]) -> tuple[str, float, float, f
     return worst, e, nlogn, _slope(ns, [r["floor"]["seconds"] for r in rows])
 
 
-def _targets(rows: list[dict], stages: list[str], ns: list[int], large: dict | None,
-             field: list[dict] | None = None) -> list[str]:
+def _targets(rows: list[dict], stages: list[str], large: dict | None, field: list[dict] | None = None) -> list[str]:
     """One line per target of issue #7: the measured value and whether it holds."""
     def ok(flag: bool) -> str:
         return "met" if flag else "**not met**"
@@ -268,7 +268,7 @@ def _targets(rows: list[dict], stages: list[str], ns: list[int], large: dict | N
         out.append(f"- SOM median ≤ 10 ms per leaf: the SOM lattice on a fitted frame {min(lattice):.1f}–{max(lattice):.1f} ms — "
                    f"{ok(max(lattice) <= 10.0)}; the whole per-leaf estimator (frame fit + outline + lattice) "
                    f"{min(whole):.1f}–{max(whole):.1f} ms — {ok(max(whole) <= 10.0)}.")
-    if len(ns) >= 2:
+    if len(rows) >= 2:
         worst, e, nlogn, fl = _steepest(rows, stages)
         out.append(f"- no stage grows faster than N log N (exponent {nlogn:.2f} over these sizes, +0.05 for noise), "
                    f"on the 6-plant scenes sampled ever denser: steepest {worst} {e:.2f} — {ok(e <= nlogn + 0.05)} "
@@ -281,11 +281,6 @@ def _targets(rows: list[dict], stages: list[str], ns: list[int], large: dict | N
         out.append(f"- {large['n_points']:,} points fit in 24 GB: {large['peak_mb'] / 1024:.1f} GB peak through `paper-large` — "
                    f"{ok(large['peak_mb'] <= 24 * 1024)}.")
     return out
-
-
-def sizes_of(rows: list[dict]) -> list[str]:
-    """The size labels of ``rows``, in order."""
-    return [r["size"] for r in rows]
 
 
 def _slope(ns: list[float], ts: list[float]) -> float:
@@ -361,7 +356,7 @@ def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | N
         L.append(f"| {f['n_points']:,} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× | {l['peak_mb']:.0f} | {100 * le:.1f} % | {naive_cells}")
     stages = list(rows[0]["laiflow"]["stages"]) if rows else []
     ns = [r["laiflow"]["n_points"] for r in rows]
-    L += ["", "## The issue's targets, as measured in this run", ""] + _targets(rows, stages, ns, large, field)
+    L += ["", "## The issue's targets, as measured in this run", ""] + _targets(rows, stages, large, field)
     L += ["", "## Seconds per stage, and growth exponent (slope of log t against log N; N log N ≈ 1.05–1.1)", "",
           "| stage | " + " | ".join(f"{n:,}" for n in ns) + " | exponent |", "|---|" + "---|" * (len(ns) + 1)]
     for s in stages:
@@ -370,7 +365,7 @@ def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | N
     if field:
         fns = [r["laiflow"]["n_points"] for r in field]
         L += ["", "## Growth at one sampling density: a field of plots", "",
-              f"The sizes above are reached by sampling the same six plants ever denser (density {', '.join(f'{SIZES[r]:g}' for r in sizes_of(rows))}), "
+              f"The sizes above are reached by sampling the same six plants ever denser (density {', '.join(f'{SIZES[r]:g}' for r in (row['size'] for row in rows))}), "
               "so a point's neighbourhood changes with N (at the higher densities the 2 mm depth noise is thicker than "
               "a point's 16-neighbour radius) and a neighbour query costs more per point, the floor's as much as "
               "laiflow's. Here N grows the way a field does: `write_field` lays out "

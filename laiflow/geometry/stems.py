@@ -174,18 +174,20 @@ def find_stems(
                     radius=float(np.mean([c[2] for c in ch])))
 
     rescued: list[Stem] = []
+    stem_xy = np.empty((len(chains), 2))  # feet of ``stems`` in plan, kept as they are found
     for ch in sorted(chains, key=lambda c: c[0][3]):
         rise = ch[-1][3] - ch[0][3] + dz
         if rise < min_length:
             continue
         ch = _extend_down(ch, xy, h, slabs)
         foot_xy = ch[0][1]
-        if stems and bool((np.linalg.norm(np.array([s.foot @ hz for s in stems]) - foot_xy, axis=1) < sep).any()):
+        if stems and bool((np.linalg.norm(stem_xy[:len(stems)] - foot_xy, axis=1) < sep).any()):
             continue
         cen = np.array([c[1][0] * e1 + c[1][1] * e2 + (c[3] - float(offset)) * u for c in ch])
         axis = _column_axis(cen, u)
         if axis @ u >= np.cos(np.deg2rad(max_tilt)):
             stems.append(stem_of(ch, cen, axis))
+            stem_xy[len(stems) - 1] = stems[-1].foot @ hz
             continue
         # Tilted: a chain of small sections walking sideways (a sloping leaf), or a stem
         # whose own sections are hidden above a slanting leaf that leaves it (too wide to
