@@ -216,21 +216,29 @@ def test_occupancy_rigid_motion_invariance(rotvec, shift, seed):
     assert occupancy_area(moved, normal=-rot.apply(normal)).area_m2 == pytest.approx(base, rel=0.01)
 
 
-def test_counting_spans_sparsely_on_a_wide_grid_adds_the_same_as_densely():
-    from laiflow.geometry.projected import _add_counts
+@pytest.mark.parametrize("band_cells", [7, 64, 1 << 18])
+def test_spans_marked_band_by_band_are_the_cells_each_span_covers(monkeypatch, band_cells):
+    """Bands of one row, of a few rows (cut across spans' rows) and one band for all: the same cells."""
+    from laiflow.geometry import projected
 
+    monkeypatch.setattr(projected, "_BAND_CELLS", band_cells)
     rng = np.random.default_rng(0)
-    idx = rng.integers(0, 1000, 5000)
-    dense, sparse_ = np.zeros(1000, np.int32), np.zeros(10 * 5000 // 4, np.int32)
-    _add_counts(dense, idx, 1)  # grid not much larger than the batch: the dense count
-    _add_counts(sparse_, idx, 1)  # a wide grid: distinct indices counted
-    _add_counts(sparse_, idx[:7], -1)
-    _add_counts(dense, idx[:7], -1)
-    assert np.array_equal(sparse_[:1000], dense) and not sparse_[1000:].any()
+    height, width = 40, 23
+    rows = np.sort(rng.integers(0, height, 300)).astype(np.int32)
+    rows[rows == 17] = 18  # an empty row inside the grid
+    i0 = rng.integers(0, width, 300).astype(np.int32)
+    i1 = np.minimum(i0 + rng.integers(1, 9, 300), width).astype(np.int32)  # past the end, <= width
+    expected = np.zeros((height, width), dtype=bool)
+    for r, a, b in zip(rows, i0, i1):
+        expected[r, a:b] = True
+    grid = np.zeros((height, width), dtype=bool)
+    projected._fill_bands(grid, rows, i0, i1)
+    assert np.array_equal(grid, expected)
+    assert not grid[17].any() and grid.any(axis=1).sum() > 30
 
 
 def test_leaves_metres_apart_on_one_grid_cover_what_each_covers_alone():
-    """A field's grid is mostly empty (the spans are counted sparsely there): the same union as apart."""
+    """A field's grid is mostly empty (its empty bands are skipped): the same union as apart."""
     rng = np.random.default_rng(1)
     tri = rng.uniform(0, 0.05, (400, 3, 3))
     far = tri + np.array([12.0, 9.0, 0.0])

@@ -28,8 +28,10 @@ DEFAULT_CELL_SIZE_M = 0.003
 
 #: Largest grid accepted (cells); beyond it ask for a coarser cell.
 _MAX_CELLS = 400_000_000
-#: (triangle, row) spans rasterised per batch.
-_SPAN_BATCH = 1 << 18  # 2**21 made ~100 MB temporaries: a 30-plot field took 1.8 s, 0.7 s at 2**18 (same cells)
+#: (triangle, row) spans cut per batch (2**21 made ~100 MB temporaries, slower on a field).
+_SPAN_BATCH = 1 << 18
+#: Cells per band of the difference array that marks the spans (2 MB of int64).
+_BAND_CELLS = 1 << 18
 
 
 def project_to_plane(points: np.ndarray, *, normal: np.ndarray) -> np.ndarray:
@@ -119,22 +121,26 @@ def _spans(tri: np.ndarray, yc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return xmin, xmax
 
 
-def _add_counts(diff: np.ndarray, idx: np.ndarray, sign: int) -> None:
-    """``diff[idx] += sign`` for every entry of ``idx`` (repeats add up).
+def _fill_bands(grid: np.ndarray, rows: np.ndarray, i0: np.ndarray, i1: np.ndarray) -> None:
+    """Mark the cells ``grid[r, i0:i1]`` of every span, the spans sorted by row.
 
-    A dense count over the whole grid costs the grid's size each batch; on a
-    field's grid (tens of millions of cells) far more than the batch, so
-    there the distinct indices are counted instead.
+    A difference array (+1 at the start of a span, -1 past its end, summed along
+    the row) is made a band of rows at a time, in one buffer of about
+    :data:`_BAND_CELLS` cells: a field's grid is tens of millions of cells and
+    mostly empty, so a whole-grid count array cost more in memory traffic than
+    the spans themselves, and the bands with no span are skipped.
     """
-    if diff.size <= 8 * idx.size:
-        cnt = np.bincount(idx, minlength=diff.size).astype(np.int32)
-        if sign > 0:
-            diff += cnt
-        else:
-            diff -= cnt
-        return
-    u, c = np.unique(idx, return_counts=True)
-    diff[u] += (sign * c).astype(np.int32)
+    height, width = grid.shape
+    band = max(1, _BAND_CELLS // (width + 1))
+    starts = np.searchsorted(rows, np.arange(0, height + band, band), side="left")
+    for r0, s0, s1 in zip(range(0, height, band), starts[:-1], starts[1:]):
+        if s0 == s1:
+            continue
+        nr = min(band, height - r0)
+        size = nr * (width + 1)
+        at = (rows[s0:s1] - r0).astype(np.int64) * (width + 1)
+        diff = np.bincount(at + i0[s0:s1], minlength=size) - np.bincount(at + i1[s0:s1], minlength=size)
+        grid[r0 : r0 + nr] = np.cumsum(diff.reshape(nr, width + 1), axis=1)[:, :width] > 0
 
 
 def occupancy_area(
@@ -201,11 +207,11 @@ def occupancy_area(
     j0 = np.maximum(np.ceil(ymin), 0).astype(np.int64)
     j1 = np.minimum(np.floor(ymax), height - 1).astype(np.int64)
     nrows = np.maximum(j1 - j0 + 1, 0)
-    diff = np.zeros(height * (width + 1), dtype=np.int32)
     cum = np.concatenate([[0], np.cumsum(nrows)])
     # batches of triangles holding about _SPAN_BATCH (triangle, row) spans
     cuts = np.searchsorted(cum, np.arange(0, cum[-1] + _SPAN_BATCH, _SPAN_BATCH), side="left")
     cuts = np.unique(np.clip(cuts, 0, len(nrows)))
+    span_rows, span_lo, span_hi = [], [], []
     for t_lo, t_hi in zip(cuts[:-1], cuts[1:]):
         counts = nrows[t_lo:t_hi]
         if counts.sum() == 0:
@@ -217,11 +223,15 @@ def occupancy_area(
         i0 = np.maximum(np.ceil(xmin), 0)
         i1 = np.minimum(np.floor(xmax), width - 1)
         ok = i1 >= i0
-        rows, i0, i1 = rows[ok], i0[ok].astype(np.int64), i1[ok].astype(np.int64)
-        base = rows * (width + 1)
-        _add_counts(diff, base + i0, 1)
-        _add_counts(diff, base + i1 + 1, -1)
-    grid = np.cumsum(diff.reshape(height, width + 1), axis=1, dtype=np.int32)[:, :width] > 0
+        span_rows.append(rows[ok].astype(np.int32))
+        span_lo.append(i0[ok].astype(np.int32))
+        span_hi.append(i1[ok].astype(np.int32) + 1)
+    grid = np.zeros((height, width), dtype=bool)
+    if span_rows:
+        rows = np.concatenate(span_rows)
+        order = np.argsort(rows, kind="stable")
+        rows, i0, i1 = rows[order], np.concatenate(span_lo)[order], np.concatenate(span_hi)[order]
+        _fill_bands(grid, rows, i0, i1)
     area = float(grid.sum()) * c * c
     logger.debug("occupancy: %d triangles, %d x %d cells of %g, area %.6g", len(uv), height, width, c, area)
     return OccupancyResult(area, grid, lo, c, basis)
