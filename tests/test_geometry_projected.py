@@ -232,7 +232,8 @@ def test_spans_marked_band_by_band_are_the_cells_each_span_covers(monkeypatch, b
     for r, a, b in zip(rows, i0, i1):
         expected[r, a:b] = True
     grid = np.zeros((height, width), dtype=bool)
-    projected._fill_bands(grid, rows, i0, i1)
+    shuffle = rng.permutation(len(rows))  # spans come in triangle order, not row order
+    projected._fill_bands(grid, rows[shuffle], i0[shuffle], i1[shuffle])
     assert np.array_equal(grid, expected)
     assert not grid[17].any() and grid.any(axis=1).sum() > 30
 

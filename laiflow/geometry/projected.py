@@ -28,8 +28,9 @@ DEFAULT_CELL_SIZE_M = 0.003
 
 #: Largest grid accepted (cells); beyond it ask for a coarser cell.
 _MAX_CELLS = 400_000_000
-#: (triangle, row) spans cut per batch (2**21 made ~100 MB temporaries, slower on a field).
-_SPAN_BATCH = 1 << 18
+#: (triangle, row) spans cut per batch (2**21 made ~100 MB temporaries, slower on a field;
+#: 2**16 to 2**18 within 10 % of each other).
+_SPAN_BATCH = 1 << 16
 #: Cells per band of the difference array that marks the spans (2 MB of int64).
 _BAND_CELLS = 1 << 18
 
@@ -122,17 +123,23 @@ def _spans(tri: np.ndarray, yc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _fill_bands(grid: np.ndarray, rows: np.ndarray, i0: np.ndarray, i1: np.ndarray) -> None:
-    """Mark the cells ``grid[r, i0:i1]`` of every span, the spans sorted by row.
+    """Mark the cells ``grid[r, i0:i1]`` of every span (row ``r``), the spans in any order.
 
     A difference array (+1 at the start of a span, -1 past its end, summed along
     the row) is made a band of rows at a time, in one buffer of about
     :data:`_BAND_CELLS` cells: a field's grid is tens of millions of cells and
     mostly empty, so a whole-grid count array cost more in memory traffic than
-    the spans themselves, and the bands with no span are skipped.
+    the spans themselves, and the bands with no span are skipped. The spans are
+    grouped by band with a radix sort of 16-bit band numbers (their order
+    within a band does not matter).
     """
     height, width = grid.shape
     band = max(1, _BAND_CELLS // (width + 1))
-    starts = np.searchsorted(rows, np.arange(0, height + band, band), side="left")
+    n_bands = -(-height // band)
+    which = rows // band
+    order = np.argsort(which.astype(np.uint16) if n_bands <= 1 << 16 else which, kind="stable")
+    rows, i0, i1 = rows[order], i0[order], i1[order]
+    starts = np.searchsorted(which[order], np.arange(n_bands + 1), side="left")
     for r0, s0, s1 in zip(range(0, height, band), starts[:-1], starts[1:]):
         if s0 == s1:
             continue
@@ -228,10 +235,7 @@ def occupancy_area(
         span_hi.append(i1[ok].astype(np.int32) + 1)
     grid = np.zeros((height, width), dtype=bool)
     if span_rows:
-        rows = np.concatenate(span_rows)
-        order = np.argsort(rows, kind="stable")
-        rows, i0, i1 = rows[order], np.concatenate(span_lo)[order], np.concatenate(span_hi)[order]
-        _fill_bands(grid, rows, i0, i1)
+        _fill_bands(grid, np.concatenate(span_rows), np.concatenate(span_lo), np.concatenate(span_hi))
     area = float(grid.sum()) * c * c
     logger.debug("occupancy: %d triangles, %d x %d cells of %g, area %.6g", len(uv), height, width, c, area)
     return OccupancyResult(area, grid, lo, c, basis)
