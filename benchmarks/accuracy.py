@@ -107,10 +107,17 @@ def run_real(path: str) -> dict[str, Any]:
     stage = re.search(r"-(v\d+|r\d+)-", Path(path).name)
     height = STAGE_HEIGHT_M.get(stage.group(1) if stage else "", 1.0)
     result = laiflow.run(cloud, "paper", up="z", plant_height=height, progress=False)
-    true_leaf = np.where(label >= 2, label, -1)
+    # The pot (or soil disc) these greenhouse plants stand in is labelled like an organ: a label
+    # whose median height is below the stem's lowest point is not a leaf (one per file here).
+    z = cloud.points[:, 2]
+    foot = z[label == 1].min() if (label == 1).any() else -np.inf
+    pot = [int(t) for t in np.unique(label[label >= 2]) if np.median(z[label == t]) < foot]
+    true_leaf = np.where((label >= 2) & ~np.isin(label, pot), label, -1)
     m = match_instances(result.cloud.leaf_id, true_leaf, threshold=0.5, min_points=50)
+    pot_rows = np.isin(label, pot)
     return {"file": Path(path).name, "n_points": len(cloud), "true": m.n_true, "pred": m.n_pred,
-            "recall": m.recall, "precision": m.precision}
+            "recall": m.recall, "precision": m.precision, "pot_labels": pot,
+            "pot_as_leaf": float((np.asarray(result.cloud.leaf_id)[pot_rows] >= 0).mean()) if pot_rows.any() else 0.0}
 
 
 def pct(x: float | None) -> str:
@@ -346,11 +353,17 @@ def render(rows: list[dict], real: list[dict], a: argparse.Namespace, wall: floa
               "The `paper` flow with `--up z` and `--plant-height` set to a typical height of the file's growth stage "
               f"({', '.join(f'{k} {v} m' for k, v in STAGE_HEIGHT_M.items())}; the files have no units), "
               "no soil in most files (the ground stage falls back to the lowest points); "
-              "a predicted leaf matches a labelled organ (label ≥ 2) at IoU ≥ 0.5; organs under 50 points are not counted.", "",
-              "| file | points | labelled leaves | predicted | recall | precision |", "|---|---|---|---|---|---|"]
+              "a predicted leaf matches a labelled organ (label ≥ 2) at IoU ≥ 0.5; organs under 50 points are not counted. "
+              "Every file holds the plant's pot, labelled like an organ: the label whose median height is below the "
+              "stem's lowest point is the pot, not a leaf (the last column: the share of its points the flow put in "
+              "leaves; `plants.stems` gives pieces below the lowest stem foot to the ground).", "",
+              "| file | points | labelled leaves | predicted | recall | precision | pot points in leaves |",
+              "|---|---|---|---|---|---|---|"]
         for r in real:
-            L.append(f"| {r['file']} | {r['n_points']} | {r['true']} | {r['pred']} | {pct(r['recall'])} | {pct(r['precision'])} |")
-        L.append(f"| mean | | | | {pct(np.nanmean([r['recall'] for r in real]))} | {pct(np.nanmean([r['precision'] for r in real]))} |")
+            L.append(f"| {r['file']} | {r['n_points']} | {r['true']} | {r['pred']} | {pct(r['recall'])} | {pct(r['precision'])} "
+                     f"| {pct(r.get('pot_as_leaf'))} |")
+        L.append(f"| mean | | | | {pct(np.nanmean([r['recall'] for r in real]))} | {pct(np.nanmean([r['precision'] for r in real]))} "
+                 f"| {pct(np.nanmean([r.get('pot_as_leaf', np.nan) for r in real]))} |")
     return "\n".join(L) + "\n"
 
 

@@ -188,6 +188,65 @@ def test_no_ground_without_up_is_not_fooled_by_the_leaf_plane(plant):
     assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.12)
 
 
+def _pot_under(foot_xy: np.ndarray, spacing: float, rng: np.random.Generator, *, r_top: float = 0.11,
+               r_bottom: float = 0.09, depth: float = 0.18) -> np.ndarray:
+    """A flower pot whose rim is at the soil (z = 0): frustum wall, bottom and the soil disc, at ~`spacing`."""
+    n = int(np.pi * (r_top + r_bottom) * np.hypot(depth, r_top - r_bottom) / spacing**2)
+    t, a = rng.random(n), rng.uniform(0, 2 * np.pi, n)
+    r = r_bottom + (r_top - r_bottom) * t
+    parts = [np.c_[r * np.cos(a), r * np.sin(a), depth * (t - 1)]]
+    for radius, z in ((r_bottom, -depth), (r_top, -0.01)):
+        m = int(np.pi * radius**2 / spacing**2)
+        rr, aa = radius * np.sqrt(rng.random(m)), rng.uniform(0, 2 * np.pi, m)
+        parts.append(np.c_[rr * np.cos(aa), rr * np.sin(aa), np.full(m, z)])
+    pot = np.vstack(parts)
+    pot[:, :2] += foot_xy
+    return pot + rng.normal(0, 0.3 * spacing, pot.shape)
+
+
+def test_a_potted_plant_s_pot_is_not_taken_for_leaves(plant):
+    """Real greenhouse clouds (Label3DMaize) hold the pot: no soil plane passes, the pot became leaves."""
+    pts, labels, truth, _ = plant
+    cut = pts[labels["cls"] != 0]
+    stem = pts[labels["cls"] == 1]
+    foot_xy = stem[stem[:, 2] < stem[:, 2].min() + 0.02, :2].mean(axis=0)
+    pot = _pot_under(foot_xy, point_spacing(cut), np.random.default_rng(0))
+    cloud = np.vstack([cut, pot])
+    in_pot = np.r_[np.zeros(len(cut), bool), np.ones(len(pot), bool)]
+    h = truth["tallest_plant_height_m"]
+    res = run(cloud, plant_height=h, up="z")
+    kept = run(cloud, plant_height=h, up="z", overrides=["plants.stems.below_foot_spacing=null"])
+    plain = run(cut, plant_height=h, up="z")
+    lid, lid_kept = np.asarray(res.cloud.leaf_id), np.asarray(kept.cloud.leaf_id)
+    pot_pieces = sum(in_pot[lid_kept == i].mean() > 0.5 for i in np.unique(lid_kept[lid_kept >= 0]))
+    assert pot_pieces >= 1  # the old answer: the pot was a leaf
+    assert not (in_pot & (lid >= 0)).any() and (np.asarray(res.cloud.cls)[in_pot] == 0).all()
+    assert res.data["n_leaves"] == kept.data["n_leaves"] - pot_pieces  # only the pot went
+    (warn,) = [w["message"] for w in res.warnings if w["code"] == "below_stem_foot"]
+    # Eq. 8 measured the plant from the pot's bottom: said, with how much that costs the areas
+    low = float(re.search(r"the areas are (\d+) % low", warn).group(1)) / 100
+    assert res.leaf_area_m2 / (1 - low) == pytest.approx(plain.leaf_area_m2, rel=0.1)
+    assert "below_stem_foot" not in codes(plain)
+
+
+LABEL3D = Path(__file__).resolve().parents[2] / "shared" / "data" / "label3dmaize" / "multiview"
+
+
+@pytest.mark.skipif(not LABEL3D.is_dir(), reason="needs ../shared/data/label3dmaize (not shipped: GPL-3.0 data)")
+def test_a_real_potted_plant_s_pot_stays_out_of_its_leaves():
+    """xy-v6: the pot is the label below the stem's lowest point; it was one 17 k-point "leaf"."""
+    cloud = laiflow.read(LABEL3D / "xy-v6-4k_34857_r.txt")
+    label = np.asarray(cloud.fields["label"]).astype(int)
+    z = cloud.points[:, 2]
+    pot = np.isin(label, [t for t in np.unique(label[label >= 2]) if np.median(z[label == t]) < z[label == 1].min()])
+    assert 10_000 < pot.sum() < 20_000
+    res = run(cloud, plant_height=0.5, up="z")
+    in_leaves = (np.asarray(res.cloud.leaf_id)[pot] >= 0).mean()
+    kept = run(cloud, plant_height=0.5, up="z", overrides=["plants.stems.below_foot_spacing=null"])
+    assert (np.asarray(kept.cloud.leaf_id)[pot] >= 0).mean() > 0.5 and in_leaves < 0.02
+    assert "below_stem_foot" in codes(res) and res.data["n_leaves"] == kept.data["n_leaves"] - 1
+
+
 def test_only_ground_is_one_clear_error(plant):
     pts, labels, truth, _ = plant
     with pytest.raises(StageError, match="plant points above the soil left.*that the cloud holds plants"):

@@ -40,13 +40,14 @@ class Stems(Stage):
     """Stem bases on the soil; each leaf goes whole to the plant its base connects to."""
 
     name = "plants.stems"
-    version = "1.1"
+    version = "1.2"
     summary = "stem bases on the soil; every leaf assigned whole to the plant its attachment connects to"
     requires = ("cloud", "scale", "leaves")
     provides = ("plants",)
 
     class Params(StageParams):
         max_points: int | None = param(WORK_POINTS, "point budget of the plant graph: more leaf and stem points are thinned to one per voxel (the smallest voxel within the budget), every point taking its nearest kept point's plant; null uses every point", ge=1000)
+        below_foot_spacing: float | None = param(3.0, "a leaf-like piece whose median height is more than this many point spacings below the lowest stem foot lies under the soil the plants stand on: a pot (a potted plant's, where no soil plane was found or the pot's bottom was taken for it) or soil, not a leaf; its points become ground. null keeps every piece", unit="spacing", ge=0)
 
     params: Params
 
@@ -57,6 +58,8 @@ class Stems(Stage):
         stems = find_scene_stems(data)
         if not stems:
             ctx.warn("no stem base found; every leaf is given to one plant", code="no_stems")
+        if stems and self.params.below_foot_spacing is not None:
+            self._drop_below_feet(data, stems, ctx, float(self.params.below_foot_spacing))
         rows = np.flatnonzero((cloud.cls == PointClass.LEAF) | (cloud.cls == PointClass.STEM))
         if stems and len(rows):
             plant = assign_plants(data.metric(rows), cloud.leaf_id[rows], stems, spacing=data.spacing_m,
@@ -78,3 +81,51 @@ class Stems(Stage):
         used = {l.plant_id for l in data.leaves.values()}
         data.plants = {k: v for k, v in data.plants.items() if k in used or not data.leaves}
         return data
+
+    def _drop_below_feet(self, data: FlowData, stems: list, ctx: RunContext, margin: float) -> None:
+        """Pieces lying mostly below every stem foot are the pot or soil: their rows become ground.
+
+        A maize leaf grows from a stem node above the soil: even a lowest leaf
+        drooping to the ground has most of its blade above the foot of the stem
+        it grows from (13.9 spacings or more on the synthetic scenes, exp1-6 x
+        seeds 0-2). The stem search stops where the stem meets the soil (a
+        pot's rim), so what was cut into "leaves" beneath the lowest foot is the
+        pot's wall and bottom, or soil clods, in a cloud whose soil plane was
+        not found or was taken at the pot's bottom.
+        """
+        cloud = data.cloud
+        rows = np.flatnonzero(cloud.leaf_id >= 0)
+        if not len(rows):
+            return
+        u = data.up_vector()
+        lowest = min(float(np.asarray(s.foot, float) @ u) for s in stems)
+        limit = lowest - margin * data.spacing_m
+        h = data.metric(rows) @ u
+        ids = cloud.leaf_id[rows]
+        order = np.lexsort((h, ids))
+        ids_s, h_s = ids[order], h[order]
+        start = np.flatnonzero(np.r_[True, ids_s[1:] != ids_s[:-1]])
+        count = np.diff(np.r_[start, len(ids_s)])
+        median = 0.5 * (h_s[start + (count - 1) // 2] + h_s[start + count // 2])
+        low = ids_s[start][median < limit]
+        if not len(low):
+            return
+        gone = rows[np.isin(ids, low)]
+        cloud.leaf_id[gone] = -1
+        cloud.cls[gone] = PointClass.GROUND
+        for i in low.tolist():
+            data.leaves.pop(int(i), None)
+        msg = (f"{len(low)} leaf-like piece(s) ({len(gone)} points) lie mostly below the lowest stem foot: a pot or "
+               "soil, not leaves; their points are counted as ground (set below_foot_spacing to null to keep them)")
+        # The plant height of Eq. 8 was measured from the base plane, here under the pot.
+        rise_m = min(float((np.asarray(s.foot, float) - np.asarray(s.base, float)) @ u) for s in stems)
+        h_rec = data.metrics.get("reconstructed_height_units")
+        if data.scale_source.startswith("--plant-height") and h_rec and rise_m > 0:
+            rise = rise_m / data.scale_m_per_unit
+            if 0 < rise < h_rec:
+                data.metrics["stem_foot_above_base_m"] = rise_m
+                low_by = 1 - ((h_rec - rise) / h_rec) ** 2
+                msg += (f"; the plant height was measured from {100 * rise_m:.3g} cm (at this scale) below the stem "
+                        f"foot, so if --plant-height is from the soil the areas are {100 * low_by:.0f} % low: give the "
+                        "height from the pot's bottom, or --scale")
+        ctx.warn(msg, code="below_stem_foot")
