@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import hashlib
 from pathlib import Path
 from typing import Any
@@ -139,6 +141,19 @@ def run(
         progress=progress,
     )
     data, ctx, timings = run_flow(flow_obj, cloud, options)
+    plane = data.metrics.get("pot_soil_plane")
+    if plane is not None and options.soil_plane is None and any(s.type == "ground.ransac_plane" for s in flow_obj.stages):
+        # A potted plant: the first pass found the pot below the stem foot. Run again with the soil
+        # through the foot, so that the pot is soil and the plant height (Eq. 8) starts at its rim.
+        first_s, pot_points = sum(timings.values()), int(data.metrics.get("pot_points", 0))
+        a, b, c, d = (float(x) for x in plane)
+        options = replace(options, soil_plane=(a, b, c, d))
+        cloud.reset_labels()
+        data, ctx, timings = run_flow(flow_obj, cloud, options)
+        data.metrics["pot_first_pass_s"] = first_s
+        ctx.warn(f"the plants stand in a pot: {pot_points} points below the stem foot were cut into leaves by a first "
+                 "pass; the flow ran again with the soil at the stem foot (the pot's rim), so the pot is ground and the "
+                 "plant height of Eq. 8 is measured from the rim", code="pot")
     return build_result(
         data,
         warnings=ctx.warnings,

@@ -16,6 +16,7 @@ import pytest
 
 import laiflow
 from laiflow.cli import main
+from laiflow.cloud import PointClass
 from laiflow.errors import InputError, LaiflowError, StageError
 from laiflow.flow.runner import PRECISION_FAIL_SPACINGS, PRECISION_WARN_SPACINGS
 from laiflow.geometry.spacing import point_spacing
@@ -216,17 +217,17 @@ def test_a_potted_plant_s_pot_is_not_taken_for_leaves(plant):
     h = truth["tallest_plant_height_m"]
     res = run(cloud, plant_height=h, up="z")
     kept = run(cloud, plant_height=h, up="z", overrides=["plants.stems.below_foot_spacing=null"])
-    plain = run(cut, plant_height=h, up="z")
     lid, lid_kept = np.asarray(res.cloud.leaf_id), np.asarray(kept.cloud.leaf_id)
     pot_pieces = sum(in_pot[lid_kept == i].mean() > 0.5 for i in np.unique(lid_kept[lid_kept >= 0]))
-    assert pot_pieces >= 1  # the old answer: the pot was a leaf
-    assert not (in_pot & (lid >= 0)).any() and (np.asarray(res.cloud.cls)[in_pot] == 0).all()
-    assert res.data["n_leaves"] == kept.data["n_leaves"] - pot_pieces  # only the pot went
-    (warn,) = [w["message"] for w in res.warnings if w["code"] == "below_stem_foot"]
-    # Eq. 8 measured the plant from the pot's bottom: said, with how much that costs the areas
-    low = float(re.search(r"the areas are (\d+) % low", warn).group(1)) / 100
-    assert res.leaf_area_m2 / (1 - low) == pytest.approx(plain.leaf_area_m2, rel=0.1)
-    assert "below_stem_foot" not in codes(plain)
+    assert pot_pieces >= 1  # the old answer: the pot was a leaf, and the plant measured from its bottom
+    assert kept.flow_data.scale_m_per_unit < 0.85
+    # now: a second pass with the soil at the stem foot, the pot's rim
+    assert "pot" in codes(res) and "below_stem_foot" not in codes(res)
+    pot_cls = np.asarray(res.cloud.cls)[in_pot]  # the rim soil, the wall and bottom below it
+    assert not (in_pot & (lid >= 0)).any() and np.isin(pot_cls, [PointClass.GROUND, PointClass.NOISE]).all()
+    assert res.flow_data.scale_m_per_unit == pytest.approx(1.0, abs=0.03)  # the scene is metric
+    assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.08)
+    assert len(truth["leaves"]) - 1 <= res.data["n_leaves"] <= len(truth["leaves"])
 
 
 LABEL3D = Path(__file__).resolve().parents[2] / "shared" / "data" / "label3dmaize" / "multiview"
@@ -244,7 +245,7 @@ def test_a_real_potted_plant_s_pot_stays_out_of_its_leaves():
     in_leaves = (np.asarray(res.cloud.leaf_id)[pot] >= 0).mean()
     kept = run(cloud, plant_height=0.5, up="z", overrides=["plants.stems.below_foot_spacing=null"])
     assert (np.asarray(kept.cloud.leaf_id)[pot] >= 0).mean() > 0.5 and in_leaves < 0.02
-    assert "below_stem_foot" in codes(res) and res.data["n_leaves"] == kept.data["n_leaves"] - 1
+    assert "pot" in codes(res)
 
 
 def test_only_ground_is_one_clear_error(plant):

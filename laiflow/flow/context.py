@@ -30,6 +30,11 @@ class RunOptions:
     ground_area_m2: float | None = None
     seed: int = 0
     progress: bool | None = None  # None: only on a terminal
+    #: A soil plane ``(nx, ny, nz, d)`` in the cloud's (recentred) input frame that the ground
+    #: stage takes instead of searching (then labelling soil and what lies below as for a plane
+    #: it found): set by :func:`laiflow.run` for its second pass over a potted plant, the plane
+    #: through the stem foot (see ``plants.stems``).
+    soil_plane: tuple[float, float, float, float] | None = None
 
 
 @dataclass

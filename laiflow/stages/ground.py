@@ -60,12 +60,18 @@ class RansacPlane(Stage):
             threshold = p.threshold_m / ctx.options.scale_m_per_unit
         else:
             threshold = p.threshold_spacing * data.spacing
-        fit = fit_ground_plane(
-            pts, threshold=threshold, up_hint=None if data.up is None else np.asarray(data.up),
-            max_tilt_deg=p.max_tilt_deg, iterations=p.iterations, rng=ctx.rng(),
-        )
-        data.ground = GroundPlane(np.asarray(fit.normal, float), float(fit.offset), bool(fit.found), fit.reason)
-        if fit.found:
+        if ctx.options.soil_plane is not None:
+            # second pass over a potted plant: the soil is at the stem foot, on the pot's rim
+            *normal, offset = ctx.options.soil_plane
+            data.ground = GroundPlane(np.asarray(normal, float), float(offset), True,
+                                      "soil at the stem foot (a pot's rim), found by a first pass")
+        else:
+            fit = fit_ground_plane(
+                pts, threshold=threshold, up_hint=None if data.up is None else np.asarray(data.up),
+                max_tilt_deg=p.max_tilt_deg, iterations=p.iterations, rng=ctx.rng(),
+            )
+            data.ground = GroundPlane(np.asarray(fit.normal, float), float(fit.offset), bool(fit.found), fit.reason)
+        if data.ground.found:
             h = data.ground.heights(pts)
             band = soil_band(h, threshold)
             data.cloud.cls[(h >= -2 * band) & (h <= band)] = PointClass.GROUND
@@ -75,7 +81,7 @@ class RansacPlane(Stage):
             ctx.info("soil plane with %d points (band %.3g units)", int((data.cloud.cls == PointClass.GROUND).sum()), band)
         else:
             ctx.warn(
-                f"no ground found ({fit.reason}); using "
+                f"no ground found ({data.ground.reason}); using "
                 + ("--up" if data.up is not None else "+z as up (pass --up if the cloud's up axis is another)")
                 + " and the lowest plant points as the base",
                 code="no_ground",

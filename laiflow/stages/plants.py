@@ -36,6 +36,12 @@ def leaf_owners(leaf_id: np.ndarray, plant_id: np.ndarray) -> dict[int, int]:
     return dict(zip(leaf[first].tolist(), plant[first].tolist()))
 
 
+#: Least rise of the lowest stem foot over the base plane, in point spacings, for the pieces
+#: found below it to be a pot's wall and bottom (not a stem foot a little above rough soil):
+#: the Label3DMaize pots stand 25-80 spacings deep.
+POT_DEPTH_SPACINGS = 10.0
+
+
 class Stems(Stage):
     """Stem bases on the soil; each leaf goes whole to the plant its base connects to."""
 
@@ -119,6 +125,11 @@ class Stems(Stage):
                "soil, not leaves; their points are counted as ground (set below_foot_spacing to null to keep them)")
         # The plant height of Eq. 8 was measured from the base plane, here under the pot.
         rise_m = min(float((np.asarray(s.foot, float) - np.asarray(s.base, float)) @ u) for s in stems)
+        if rise_m > POT_DEPTH_SPACINGS * data.spacing_m:
+            # laiflow.run runs the flow again with the soil through the lowest foot (the pot's rim)
+            foot_units = np.asarray(min(stems, key=lambda s: float(np.asarray(s.foot, float) @ u)).foot) / data.scale_m_per_unit
+            data.metrics["pot_soil_plane"] = [*map(float, u), -float(u @ foot_units)]
+            data.metrics["pot_points"] = int(len(gone))
         h_rec = data.metrics.get("reconstructed_height_units")
         if data.scale_source.startswith("--plant-height") and h_rec and rise_m > 0:
             rise = rise_m / data.scale_m_per_unit
