@@ -96,6 +96,15 @@ def run(
         ``stage.param=value`` items, as ``--set`` on the command line.
     **param_overrides
         Also overrides, with ``__`` for dots: ``run(path, area__som__rows=24)``.
+
+    Notes
+    -----
+    A potted plant is run twice. When ``plants.stems`` finds leaf-like pieces below the
+    lowest stem foot (the pot's wall and bottom) and that foot stands well above the
+    base plane (the pot's bottom, or the lowest points where no soil plane was found), the
+    flow runs again with the soil plane through the foot, so that the pot is not plant and
+    the plant height of Eq. 8 is measured from the pot's rim; the result carries the
+    warning ``pot`` and the first pass's seconds as ``metrics["pot_first_pass_s"]``.
     """
     if plant_height is not None and scale is not None:
         raise UsageError("give either --plant-height or --scale, not both (the scale would be set twice)")
