@@ -248,6 +248,17 @@ def test_a_real_potted_plant_s_pot_stays_out_of_its_leaves():
     assert "pot" in codes(res)
 
 
+@pytest.mark.skipif(not LABEL3D.is_dir(), reason="needs ../shared/data/label3dmaize (not shipped: GPL-3.0 data)")
+def test_below_the_stem_foot_needs_a_known_up():
+    """A handheld scan lying along y, run without --up (+z assumed): "below" means nothing there.
+
+    Before the rule waited for a known up, it took four real leaves of this plant for a pot.
+    """
+    res = run(LABEL3D.parent / "handheld-scanner" / "v-9-1-l-r.txt", plant_height=0.5)
+    assert "no_ground" in codes(res)
+    assert not {"pot", "below_stem_foot"} & set(codes(res))
+
+
 def test_only_ground_is_one_clear_error(plant):
     pts, labels, truth, _ = plant
     with pytest.raises(StageError, match="plant points above the soil left.*that the cloud holds plants"):

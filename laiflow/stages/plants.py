@@ -53,7 +53,7 @@ class Stems(Stage):
 
     class Params(StageParams):
         max_points: int | None = param(WORK_POINTS, "point budget of the plant graph: more leaf and stem points are thinned to one per voxel (the smallest voxel within the budget), every point taking its nearest kept point's plant; null uses every point", ge=1000)
-        below_foot_spacing: float | None = param(3.0, "a leaf-like piece whose median height is more than this many point spacings below the lowest stem foot lies under the soil the plants stand on: a pot (a potted plant's, where no soil plane was found or the pot's bottom was taken for it) or soil, not a leaf; its points become ground. null keeps every piece", unit="spacing", ge=0)
+        below_foot_spacing: float | None = param(3.0, "a leaf-like piece whose median height is more than this many point spacings below the lowest stem foot lies under the soil the plants stand on: a pot (a potted plant's, where no soil plane was found or the pot's bottom was taken for it) or soil, not a leaf; its points become ground. Only where up is known (a soil plane found, or --up). null keeps every piece", unit="spacing", ge=0)
 
     params: Params
 
@@ -64,7 +64,9 @@ class Stems(Stage):
         stems = find_scene_stems(data)
         if not stems:
             ctx.warn("no stem base found; every leaf is given to one plant", code="no_stems")
-        if stems and self.params.below_foot_spacing is not None:
+        # "below" needs a known up: the soil's normal, or --up (not +z assumed for a cloud without soil)
+        up_known = data.up is not None or (data.ground is not None and data.ground.found)
+        if stems and up_known and self.params.below_foot_spacing is not None:
             self._drop_below_feet(data, stems, ctx, float(self.params.below_foot_spacing))
         rows = np.flatnonzero((cloud.cls == PointClass.LEAF) | (cloud.cls == PointClass.STEM))
         if stems and len(rows):
