@@ -110,12 +110,10 @@ class Stems(Stage):
         limit = lowest - margin * data.spacing_m
         h = data.metric(rows) @ u
         ids = cloud.leaf_id[rows]
-        order = np.lexsort((h, ids))
-        ids_s, h_s = ids[order], h[order]
-        start = np.flatnonzero(np.r_[True, ids_s[1:] != ids_s[:-1]])
-        count = np.diff(np.r_[start, len(ids_s)])
-        median = 0.5 * (h_s[start + (count - 1) // 2] + h_s[start + count // 2])
-        low = ids_s[start][median < limit]
+        # median below the limit: more than half of the piece's points are (counted, not sorted)
+        n_all = np.bincount(ids)
+        n_low = np.bincount(ids[h < limit], minlength=len(n_all))
+        low = np.flatnonzero(2 * n_low > n_all)
         if not len(low):
             return
         gone = rows[np.isin(ids, low)]
