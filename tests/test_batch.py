@@ -53,9 +53,8 @@ def put(path: Path, points: np.ndarray) -> Path:
     return path
 
 
-@pytest.fixture(scope="module")
-def cluster():
-    """One real scheduler on 127.0.0.1 with two single-threaded worker processes.
+def _local_cluster(n_workers: int):
+    """A real scheduler on 127.0.0.1 with ``n_workers`` single-threaded worker processes.
 
     A task that kills its worker fails at once (allowed-failures 0) and a worker holds
     only the task it runs (worker-saturation 1), as in laiflow's own local cluster.
@@ -64,9 +63,30 @@ def cluster():
 
     with dask.config.set({"distributed.scheduler.allowed-failures": 0,
                           "distributed.scheduler.worker-saturation": 1.0}):
-        lc = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                      dashboard_address=None, memory_limit="2GiB")
+        lc = distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                      dashboard_address=":0", memory_limit="2GiB")
     client = distributed.Client(lc)
+    return lc, client
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """Two workers, shared by the tests of this module."""
+    lc, client = _local_cluster(2)
+    yield lc, client
+    client.close()
+    lc.close()
+
+
+@pytest.fixture
+def cluster3():
+    """A worker per input of the worker-death test.
+
+    Independent tasks are not queued on the scheduler (only root-ish ones are), so on two
+    workers one of the small inputs could wait on the big input's worker and die with it
+    (seen on a loaded machine).
+    """
+    lc, client = _local_cluster(3)
     yield lc, client
     client.close()
     lc.close()
@@ -182,8 +202,8 @@ def _pid_of(client, key_prefix: str, timeout: float = 60.0) -> int:
     raise AssertionError(f"no task {key_prefix}* ever ran")
 
 
-def test_worker_death_is_recorded_and_resumed(cluster, tmp_path):
-    lc, client = cluster
+def test_worker_death_is_recorded_and_resumed(cluster3, tmp_path):
+    lc, client = cluster3
     slow_flow = tmp_path / "slow.yaml"
     slow_flow.write_text(FLOW.format(iterations=5000), encoding="utf-8")  # seconds on the big cloud
     doomed = put(tmp_path / "in" / "big.ply", scene(1, n_soil=30000, per_plant=3000))
@@ -209,7 +229,7 @@ def test_worker_death_is_recorded_and_resumed(cluster, tmp_path):
     assert rows(out / "errors.csv")["big.ply"]["error"] == "KilledWorker"
     assert not (out / "big" / "result.json").exists()
     # The nanny restarts the worker; rerunning redoes only the killed input.
-    client.wait_for_workers(2, timeout=60)
+    client.wait_for_workers(3, timeout=60)
     again = run_batch([doomed, *others], flow=slow_flow, out=out, scheduler=lc.scheduler_address)
     assert [o.status for o in again.outcomes] == ["ok", "skipped", "skipped"] and again.exit_code == 0
 
