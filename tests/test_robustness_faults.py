@@ -127,18 +127,22 @@ def test_ctrl_c_mid_run_exits_130_and_keeps_the_previous_result(scene, tmp_path)
     path, h, _ = scene
     out = tmp_path / "out"
     before = previous_result(out)
+    # 50 times the RANSAC hypotheses: the ground stage lasts seconds, so the signal lands inside
+    # it even when this process reads the log late (on a loaded machine the whole default run
+    # once ended before the signal was sent).
     proc = subprocess.Popen(
-        [sys.executable, "-m", "laiflow", "-v", "run", str(path), "--plant-height", str(h), "--out", str(out)],
+        [sys.executable, "-m", "laiflow", "-v", "run", str(path), "--plant-height", str(h), "--out", str(out),
+         "--set", "ground.ransac_plane.iterations=50000"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     seen = []
     for line in proc.stderr:  # wait until the flow is really running a stage
         seen.append(line)
-        if "running stage cluster.euclidean" in line:
+        if "running stage ground.ransac_plane" in line:
             proc.send_signal(signal.SIGINT)
             break
     _, rest = proc.communicate(timeout=120)
-    assert any("running stage cluster.euclidean" in s for s in seen), "".join(seen)
+    assert any("running stage ground.ransac_plane" in s for s in seen), "".join(seen)
     assert proc.returncode == 130, "".join(seen) + rest
     assert "laiflow: interrupted; no result was written" in rest and "Traceback" not in rest
     assert unchanged(out, before)
