@@ -106,8 +106,9 @@ class Stems(Stage):
         if not len(rows):
             return
         u = data.up_vector()
-        lowest = min(float(np.asarray(s.foot, float) @ u) for s in stems)
-        limit = lowest - margin * data.spacing_m
+        foot_stem = min(stems, key=lambda s: float(np.asarray(s.foot, float) @ u))
+        foot = np.asarray(foot_stem.foot, float)
+        limit = float(foot @ u) - margin * data.spacing_m
         h = data.metric(rows) @ u
         ids = cloud.leaf_id[rows]
         # median below the limit: more than half of the piece's points are (counted, not sorted)
@@ -123,12 +124,12 @@ class Stems(Stage):
             data.leaves.pop(int(i), None)
         msg = (f"{len(low)} leaf-like piece(s) ({len(gone)} points) lie mostly below the lowest stem foot: a pot or "
                "soil, not leaves; their points are counted as ground (set below_foot_spacing to null to keep them)")
-        # The plant height of Eq. 8 was measured from the base plane, here under the pot.
-        rise_m = min(float((np.asarray(s.foot, float) - np.asarray(s.base, float)) @ u) for s in stems)
+        # The plant height of Eq. 8 was measured from the base plane, here under the pot
+        # (every base lies on that plane, so the lowest foot rises least above it).
+        rise_m = float((foot - np.asarray(foot_stem.base, float)) @ u)
         if rise_m > POT_DEPTH_SPACINGS * data.spacing_m:
             # laiflow.run runs the flow again with the soil through the lowest foot (the pot's rim)
-            foot_units = np.asarray(min(stems, key=lambda s: float(np.asarray(s.foot, float) @ u)).foot) / data.scale_m_per_unit
-            data.metrics["pot_soil_plane"] = [*map(float, u), -float(u @ foot_units)]
+            data.metrics["pot_soil_plane"] = [*map(float, u), -float(u @ foot) / data.scale_m_per_unit]
             data.metrics["pot_points"] = int(len(gone))
         h_rec = data.metrics.get("reconstructed_height_units")
         if data.scale_source.startswith("--plant-height") and h_rec and rise_m > 0:
