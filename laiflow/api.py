@@ -76,7 +76,8 @@ def run(
     Parameters
     ----------
     cloud_or_path : Cloud, path or (N, 3) ndarray
-        The point cloud (any supported file format, or an array in input units).
+        The point cloud (any supported file format, or an array in input units). A Cloud is
+        not changed: the result's ``cloud`` is a new one with the labels, sharing its coordinates.
     flow : str, path, dict or Flow
         A built-in flow name (default ``"paper"``), a YAML path, a parsed mapping or a
         loaded flow.
@@ -118,8 +119,9 @@ def run(
 
     input_info: dict[str, Any]
     if isinstance(cloud_or_path, Cloud):
-        cloud = cloud_or_path
-        cloud.reset_labels()
+        # a Cloud of its own (the caller's coordinates and fields, shared, not copied; fresh labels),
+        # so that the caller's Cloud and earlier results keep their labels
+        cloud = replace(cloud_or_path, fields=dict(cloud_or_path.fields), meta=dict(cloud_or_path.meta))
         input_info = {"path": cloud.source, "sha256": file_sha256(cloud.source) if cloud.source and Path(cloud.source).is_file() else None}
     elif isinstance(cloud_or_path, np.ndarray):
         cloud = Cloud.from_input(cloud_or_path, meta={"format": "array", "coord_dtype": cloud_or_path.dtype.name})

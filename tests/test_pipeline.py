@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import laiflow
+from laiflow.cloud import PointClass
 from laiflow.evaluate import compare_with_truth
 from laiflow.io import read
 from laiflow.synth import load_truth, make_scene, write_scene
@@ -126,3 +127,18 @@ def test_failed_run_keeps_previous_result(cli_run, tmp_path, scene):
     proc = cli("run", str(bad), "--out", str(out))
     assert proc.returncode == 2
     assert (out / "result.json").read_bytes() == before
+
+
+def test_a_cloud_passed_in_is_not_relabelled(scene):
+    # A notebook reads a cloud once and runs flows on it; each result keeps its own labels
+    # and the caller's Cloud stays as it was read.
+    path, truth = scene
+    cloud = read(path)
+    first = laiflow.run(cloud, plant_height=truth["tallest_plant_height_m"], progress=False)
+    assert (cloud.cls == PointClass.UNASSIGNED).all() and (cloud.leaf_id == -1).all() and (cloud.plant_id == -1).all()
+    labels = first.cloud.leaf_id.copy()
+    assert (labels >= 0).any()
+    second = laiflow.run(cloud, plant_height=1.5 * truth["tallest_plant_height_m"], progress=False)
+    assert second.cloud is not first.cloud
+    np.testing.assert_array_equal(first.cloud.leaf_id, labels)
+    assert first.cloud.points is cloud.points  # the coordinates are shared, not copied
