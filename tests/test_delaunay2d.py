@@ -43,9 +43,53 @@ def test_the_triangles_are_qhulls(seed, n, shape):
         return
     simp, nb = out
     ref = Delaunay(pts)
-    assert np.array_equal(_triples(simp), _triples(ref.simplices))
+    ours, theirs = _triples(simp), _triples(ref.simplices)
+    assert len(ours) == len(theirs)
+    if not np.array_equal(ours, theirs):
+        # qhull decides near-cocircular quadruples in floating point (a cluster of 1e-4 noise at
+        # 0.5, seed 9345, n 510: two of its triangles hold a point in their circumcircle): where
+        # the two differ, ours must be the Delaunay triangles in exact arithmetic
+        differ = {tuple(t) for t in ours} - {tuple(t) for t in theirs}
+        assert len(differ) <= 0.01 * len(ours) + 2
+        assert all(_empty_circle(pts, t) for t in differ)
     assert (nb < 0).sum() == (ref.neighbors < 0).sum()
     _check_neighbours(simp, nb)
+
+
+def _empty_circle(pts: np.ndarray, tri: tuple[int, int, int]) -> bool:
+    """No point strictly inside the circumcircle of ``tri``, in exact rational arithmetic."""
+    from fractions import Fraction
+
+    a, b, c = ([Fraction(float(v)) for v in pts[i]] for i in tri)
+    if (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) < 0:
+        b, c = c, b
+    centre = pts[list(tri)].mean(axis=0)
+    near = np.argsort(np.linalg.norm(pts - centre, axis=1))[:60]  # any point inside is among the nearest
+    for i in near:
+        if i in tri:
+            continue
+        d = [Fraction(float(v)) for v in pts[i]]
+        rows = [(p[0] - d[0], p[1] - d[1]) for p in (a, b, c)]
+        lift = [x * x + y * y for x, y in rows]
+        det = (rows[0][0] * (rows[1][1] * lift[2] - lift[1] * rows[2][1])
+               - rows[0][1] * (rows[1][0] * lift[2] - lift[1] * rows[2][0])
+               + lift[0] * (rows[1][0] * rows[2][1] - rows[1][1] * rows[2][0]))
+        if det > 0:
+            return False
+    return True
+
+
+def test_where_qhull_is_not_delaunay_ours_is():
+    gen = np.random.default_rng(9345)
+    n = 510
+    pts = gen.random((n, 2))
+    pts[: n // 2] = 0.5 + 1e-4 * gen.normal(size=(n // 2, 2))
+    simp, _ = delaunay(pts)
+    ours = {tuple(t) for t in _triples(simp)}
+    theirs = {tuple(t) for t in _triples(Delaunay(pts).simplices)}
+    assert ours != theirs
+    assert all(_empty_circle(pts, t) for t in ours - theirs)
+    assert not all(_empty_circle(pts, t) for t in theirs - ours)
 
 
 def test_degenerate_sets_are_left_to_qhull():
