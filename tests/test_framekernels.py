@@ -136,3 +136,46 @@ def test_compiled_frame_loops_are_the_numpy_expressions(seed):
         assert same(fr.to_world(s, t), ref_to_world(fr, s, t))
         assert same(fr.to_world(s, t, h), ref_to_world(fr, s, t, h))
         assert fr.to_world(s[:0], t[:0]).shape == (0, 3)
+
+
+# --- the cross-section profile fit's normal equations and feet ------------------
+
+
+def _profile_sample(seed):
+    rng = np.random.default_rng(seed)
+    n, n_prof = 2000, 6
+    s_prof = np.linspace(0.0, 0.5, n_prof)
+    j, w = _hat(rng.uniform(-0.05, 0.55, n), s_prof)
+    b = rng.normal(0.0, 1.0, n)
+    b[:5] = 0.0  # sign(0) = 0 in the slope
+    wgt = np.where(rng.random(n) < 0.2, 0.0, rng.random(n))
+    return b, w, np.ascontiguousarray(j, dtype=np.int64), wgt, rng.normal(0.0, 0.3, n), n_prof, rng.normal(0, 1, (n_prof, 5))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_profile_normal_equations_are_the_stacked_design_matrix_s(seed):
+    from laiflow.geometry.framekernels import profile_normal_equations
+
+    b, w, j, wgt, rhs, n_prof, _ = _profile_sample(seed)
+    ph = _basis(b)
+    A = np.zeros((len(b), 5 * n_prof + 5))
+    for p in range(len(b)):  # row p: phi (1 - w) at station j, phi w at station j + 1
+        A[p, 5 * j[p]:5 * j[p] + 5] = ph[p] * (1 - w[p])
+        A[p, 5 * j[p] + 5:5 * j[p] + 10] = ph[p] * w[p]
+    AtA, Atb = profile_normal_equations(b, w, j, wgt, rhs, n_prof)
+    np.testing.assert_allclose(AtA, A.T @ (A * wgt[:, None]), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(Atb, A.T @ (wgt * rhs), rtol=1e-12, atol=1e-9)
+    assert np.array_equal(AtA, AtA.T)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_profile_foot_is_the_foot_on_the_interpolated_profile(seed):
+    from laiflow.geometry.framekernels import profile_foot
+
+    b, w, j, _, n, n_prof, cf = _profile_sample(seed)
+    cpt = cf[j] * (1 - w)[:, None] + cf[np.minimum(j + 1, n_prof - 1)] * w[:, None]
+    want_b, want_r = _foot(b, n, cpt)
+    got_b, got_r = profile_foot(b, n, cf, j, w)
+    np.testing.assert_allclose(got_b, want_b, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(got_r, want_r, rtol=1e-13, atol=1e-15)
+

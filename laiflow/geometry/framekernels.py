@@ -294,3 +294,70 @@ def nearest_vertex(pts: np.ndarray, dc: np.ndarray, block: int = 32) -> np.ndarr
                     arg = k
         out[p] = arg
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def profile_normal_equations(bf: np.ndarray, w: np.ndarray, j: np.ndarray, wgt: np.ndarray, rhs: np.ndarray,
+                             n_prof: int) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Weighted normal equations ``A^T W A``, ``A^T W rhs`` of the cross-section profile fit.
+
+    Row ``p`` of ``A`` is ``[phi (1 - w), phi w]`` at columns ``5 j .. 5 j + 9``, with ``phi`` the
+    profile basis ``(1, b, |b|, b^2, b |b|)`` at ``bf[p]``: the profile coefficients are
+    interpolated linearly between stations ``j`` and ``j + 1``. Returns the ``5 n_prof + 5``
+    square system (the last five rows, past the last station, are left for the caller to drop).
+    Points of weight 0 add nothing.
+    """
+    size = 5 * n_prof + 5
+    AtA = np.zeros((size, size))
+    Atb = np.zeros(size)
+    phi = np.empty(10)
+    for p in range(bf.shape[0]):
+        g = wgt[p]
+        if g == 0.0:
+            continue
+        b = bf[p]
+        ab = abs(b)
+        a, c = 1.0 - w[p], w[p]
+        phi[0], phi[1], phi[2], phi[3], phi[4] = a, b * a, ab * a, b * b * a, b * ab * a
+        phi[5], phi[6], phi[7], phi[8], phi[9] = c, b * c, ab * c, b * b * c, b * ab * c
+        o = 5 * j[p]
+        for r in range(10):
+            wr = phi[r] * g
+            Atb[o + r] += wr * rhs[p]
+            for s in range(r, 10):
+                AtA[o + r, o + s] += wr * phi[s]
+    for r in range(size):
+        for s in range(r):
+            AtA[r, s] = AtA[s, r]
+    return AtA, Atb
+
+
+@numba.njit(cache=True, nogil=True)
+def profile_foot(b: np.ndarray, n: np.ndarray, cf: np.ndarray, j: np.ndarray, w: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """framemodel._foot of every ``(b, n)`` on the profile interpolated between stations ``j`` and ``j + 1``
+    (coefficients ``cf[j] (1 - w) + cf[j + 1] w``, the last station held): the foot's ``b`` and the
+    signed distance to it."""
+    m = b.shape[0]
+    last = cf.shape[0] - 1
+    bo = np.empty(m)
+    res = np.empty(m)
+    for p in range(m):
+        i0 = j[p]
+        i1 = i0 + 1 if i0 < last else last
+        a, c = 1.0 - w[p], w[p]
+        c0 = cf[i0, 0] * a + cf[i1, 0] * c
+        c1 = cf[i0, 1] * a + cf[i1, 1] * c
+        c2 = cf[i0, 2] * a + cf[i1, 2] * c
+        c3 = cf[i0, 3] * a + cf[i1, 3] * c
+        c4 = cf[i0, 4] * a + cf[i1, 4] * c
+        x = b[p]
+        ax = abs(x)
+        g = c0 + x * c1 + ax * c2 + x * x * c3 + x * ax * c4
+        sg = 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
+        dg = c1 + c2 * sg + 2.0 * c3 * x + 2.0 * c4 * ax
+        q = 1.0 + dg * dg
+        e = n[p] - g
+        bo[p] = x + e * dg / q
+        res[p] = e / math.sqrt(q)
+    return bo, res

@@ -48,7 +48,8 @@ from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError
 from laiflow.geometry.graph import as_points, geodesic_from, graph_components
-from laiflow.geometry.framemodel import _Z, LeafCoords, LeafFrame, _basis, _foot, _hat, _quantile, _unit
+from laiflow.geometry.framekernels import profile_foot, profile_normal_equations
+from laiflow.geometry.framemodel import _Z, LeafCoords, LeafFrame, _hat, _quantile, _unit
 from laiflow.geometry.margins import band_edges, robust_end
 from laiflow.geometry.thinning import workers_for
 from laiflow.geometry.workset import SLAB_NEIGHBOURS, WORK_POINTS, slab_inliers, spacing_and_slab, working_set
@@ -259,44 +260,32 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
     b, n = np.sum(r * Bp, axis=1), np.sum(r * Np, axis=1)
     jj, ww = _hat(s, s_prof)
     w0 = max(float(_quantile(np.abs(b[core]), 0.9)), 1e-12)
-    # Block-tridiagonal normal equations assembled per knot interval, one small
-    # (10 x n_q) product each (no large BLAS call: contended threads cost more than the fit).
-    order = np.argsort(jj, kind="stable")
-    jo, wo = jj[order], ww[order]
-    bo = b[order] / w0
-    n_o, core_o = n[order], core[order]
-    seg_start = np.searchsorted(jo, np.arange(n_prof))
-    seg_end = np.searchsorted(jo, np.arange(n_prof), side="right")
-    present = np.unique(jj)
+    # The normal equations assembled point by point in one compiled loop (block-tridiagonal:
+    # each point touches the two stations around it); no large BLAS call, whose contended
+    # threads cost more than the fit.
+    jj = np.ascontiguousarray(jj, dtype=np.int64)
+    bo = b / w0
+    rhs = n / w0
     # smooth along s (first and second differences) and shrink the curvature
     # terms (b^2, b|b|, nearly collinear with |b|) toward a straight V
     D1 = np.diff(np.eye(n_prof), 1, axis=0)
     D2 = np.diff(np.eye(n_prof), 2, axis=0)
     reg = np.kron(D1.T @ D1 + D2.T @ D2, np.eye(5)) + np.kron(np.eye(n_prof), np.diag([0, 0, 0, 1e2, 1e2]))
-    wgt = core_o.astype(float)
+    reg += 1e-6 * np.eye(len(reg))
+    wgt = core.astype(float)
     bf = bo
     for _ in range(3):
         # errors-in-variables: regress n on the feet of the points on the
         # current profile, not on their noisy b (which flattens a V fold)
-        ph = _basis(bf)
-        both = np.concatenate([ph * (1 - wo)[:, None], ph * wo[:, None]], axis=1)
-        wb = both * wgt[:, None]
-        rhs = n_o / w0
-        AtA = np.zeros((n_prof * 5 + 5, n_prof * 5 + 5))
-        Atb = np.zeros(n_prof * 5 + 5)
-        for m, a, b in zip(present, seg_start[present], seg_end[present]):
-            AtA[5 * m:5 * m + 10, 5 * m:5 * m + 10] += wb[a:b].T @ both[a:b]
-            Atb[5 * m:5 * m + 10] += wb[a:b].T @ rhs[a:b]
+        AtA, Atb = profile_normal_equations(bf, ww, jj, wgt, rhs, n_prof)
         AtA, Atb = AtA[:-5, :-5], Atb[:-5]
         lam = 1e-2 * np.trace(AtA) / AtA.shape[0]
-        coef = np.linalg.solve(AtA + lam * (reg + 1e-6 * np.eye(AtA.shape[0])), Atb)
-        cf = coef.reshape(n_prof, 5)
-        cpt = cf[jo] * (1 - wo)[:, None] + cf[np.minimum(jo + 1, n_prof - 1)] * wo[:, None]
-        bf, res = _foot(bo, n_o / w0, cpt)
-        res = res * w0
-        sig = 1.4826 * np.median(np.abs(res[core_o])) + 1e-12
+        coef = np.linalg.solve(AtA + lam * reg, Atb)
+        bf, res = profile_foot(bo, rhs, coef.reshape(n_prof, 5), jj, ww)
+        res *= w0
+        sig = 1.4826 * float(np.median(np.abs(res[core]))) + 1e-12
         u2 = (res / (4.685 * sig)) ** 2
-        wgt = np.where((u2 < 1) & core_o, (1 - u2) ** 2, 0.0)
+        wgt = np.where((u2 < 1) & core, (1 - u2) ** 2, 0.0)
     prof = coef.reshape(n_prof, 5) * w0 ** np.array([1.0, 0.0, 0.0, -1.0, -1.0])
     return _measure(fr0._like(across=B, normal=N, s_profile=s_prof, profile=prof, sigma_h_m=1.0), pts, core, s)
 
