@@ -154,11 +154,14 @@ def test_flattened_keeps_real_holes(seed):
 
 
 def test_flattening_is_not_area_preserving_on_a_twisted_leaf():
-    # 3-D triangle areas are used because the unrolled plane loses the stretch of twist and droop
-    lf = P.maize_blade(LeafParams(twist_deg=180, theta_tip_deg=150, max_width_m=0.1))
+    # 3-D triangle areas are used because the unrolled plane loses the stretch of twist: a
+    # blade's margins travel farther than its midrib (measured: half a turn adds < 0.01 %, a
+    # whole turn 2.3 %, which the unrolled plane misses)
+    lf = P.maize_blade(LeafParams(twist_deg=360, theta_tip_deg=150, max_width_m=0.1))
     res = flattened_area(lf.points)
     assert res.area_m2 == pytest.approx(lf.area_m2, rel=0.03)
-    assert res.area_m2 > res.area_2d_m2
+    assert res.area_m2 > 1.01 * res.area_2d_m2
+    assert abs(res.area_m2 / lf.area_m2 - 1) < abs(res.area_2d_m2 / lf.area_m2 - 1)
 
 
 @settings(max_examples=5, deadline=None)

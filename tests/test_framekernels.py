@@ -56,6 +56,7 @@ def ref_frame(fr, s):
 
 
 def ref_project(fr, pts):
+    """The foot on the dense table's polyline (what LeafFrame.project gave before the normal-plane foot)."""
     ds, dc, dt = fr._ds, fr._dc, fr._dt
     from scipy.spatial import cKDTree
     _, j = cKDTree(dc).query(pts)
@@ -129,8 +130,12 @@ def test_compiled_frame_loops_are_the_numpy_expressions(seed):
         for a, b in zip(fr._frame(s), ref_frame(fr, s)):
             assert same(a, b)
         pts = ref_to_world(fr, s, t, h) if fr.profile.shape[0] > 1 else fr.centre[0] + gen.normal(0, 0.05, (len(s), 3))
-        assert same(fr.project(pts), ref_project(fr, pts))
         sp = fr.project(pts)
+        # the foot in the moving frame's normal plane: near the polyline's foot (which differs from
+        # it by less than a table step's turn times the distance), never a table vertex's s for a
+        # whole wedge of points
+        dist = np.linalg.norm(pts - fr._curve(sp)[0], axis=1)
+        assert np.all(np.abs(sp - ref_project(fr, pts)) <= 0.02 * dist + 1e-12)
         for a, b in zip(fr._local_at(pts, sp), ref_local_at(fr, pts, sp)):
             assert same(a, b)
         assert same(fr.to_world(s, t), ref_to_world(fr, s, t))
@@ -179,3 +184,19 @@ def test_profile_foot_is_the_foot_on_the_interpolated_profile(seed):
     np.testing.assert_allclose(got_b, want_b, rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose(got_r, want_r, rtol=1e-13, atol=1e-15)
 
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_projection_recovers_the_s_a_surface_point_was_put_at(seed):
+    gen = np.random.default_rng(seed)
+    for fr in frames(seed)[:5]:
+        s = gen.uniform(fr.base_s, fr.tip_s, 5000)
+        t = gen.normal(0.0, 0.02, len(s))
+        h = gen.normal(0.0, 0.003, len(s))
+        sp = fr.project(fr.to_world(s, t, h))
+        np.testing.assert_allclose(sp, s, rtol=0, atol=1e-12)
+        assert len(np.unique(sp)) == len(sp)  # no wedge of points at one table vertex
+        # beyond the ends the midrib continues straight
+        ds, dc, dt = fr._ds, fr._dc, fr._dt
+        d = gen.uniform(0.001, 0.05, 50)
+        np.testing.assert_allclose(fr.project(dc[0] - d[:, None] * dt[0]), ds[0] - d, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fr.project(dc[-1] + d[:, None] * dt[-1]), ds[-1] + d, rtol=0, atol=1e-12)

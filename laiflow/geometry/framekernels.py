@@ -220,33 +220,73 @@ def surface_at(c: np.ndarray, B: np.ndarray, N: np.ndarray, coef: np.ndarray, b:
 
 @numba.njit(cache=True, nogil=True)
 def refine_projection(pts: np.ndarray, j: np.ndarray, ds: np.ndarray, dc: np.ndarray, dt: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    """LeafFrame.project after the nearest table point ``j``: the foot on the table's polyline segment."""
+    """LeafFrame.project after the nearest table point ``j``: the foot in the moving frame's normal plane.
+
+    Along a table segment ``[lo, lo + 1]`` the midrib point is ``c(u) = dc[lo] + u e`` and the
+    tangent the interpolated ``T(u) = dt[lo] + u (dt[lo + 1] - dt[lo])`` (the frame's own, up to
+    its length), so the foot solves ``(p - c(u)) . T(u) = 0``, a quadratic in ``u`` (solved by
+    Newton steps from its linear part). Its ``s`` is the one :meth:`LeafFrame.to_world` put the
+    point at, and it is continuous: a foot on the polyline would give every point in the wedge
+    outside a table vertex that vertex's ``s`` (equal ``s`` values, exactly collinear points of
+    the unrolled leaf). Beyond the table the midrib continues straight; a point past the
+    curvature centre (where the normal planes cross) takes the foot on the segment.
+    """
     n = pts.shape[0]
     m = ds.shape[0]
     h = ds[1] - ds[0]
     out = np.empty(n)
     for p in range(n):
         k = j[p]
-        best = ds[k] + ((pts[p, 0] - dc[k, 0]) * dt[k, 0] + (pts[p, 1] - dc[k, 1]) * dt[k, 1]
-                        + (pts[p, 2] - dc[k, 2]) * dt[k, 2])
-        lo = k - 1 if best < ds[k] else k
-        if lo < 0:
-            lo = 0
-        elif lo > m - 2:
-            lo = m - 2
-        s0, s1, s2 = dc[lo + 1, 0] - dc[lo, 0], dc[lo + 1, 1] - dc[lo, 1], dc[lo + 1, 2] - dc[lo, 2]
-        num = (pts[p, 0] - dc[lo, 0]) * s0 + (pts[p, 1] - dc[lo, 1]) * s1 + (pts[p, 2] - dc[lo, 2]) * s2
-        den = s0 * s0 + s1 * s1 + s2 * s2
-        if den < 1e-300:
-            den = 1e-300
-        u = num / den
-        inner = (u >= 0 or lo > 0) and (u <= 1 or lo < m - 2)
-        if u < 0.0:
-            u = 0.0
-        elif u > 1.0:
-            u = 1.0
-        out[p] = ds[lo] + u * h if inner else best
+        px, py, pz = pts[p, 0], pts[p, 1], pts[p, 2]
+        fk = (px - dc[k, 0]) * dt[k, 0] + (py - dc[k, 1]) * dt[k, 1] + (pz - dc[k, 2]) * dt[k, 2]
+        lo = k - 1 if fk < 0 else k
+        step = 0  # the direction the walk has taken (a foot past the segment's end is on the next one)
+        while True:
+            if lo < 0 or lo > m - 2:  # on the straight continuation
+                e = 0 if lo < 0 else m - 1
+                out[p] = ds[e] + ((px - dc[e, 0]) * dt[e, 0] + (py - dc[e, 1]) * dt[e, 1] + (pz - dc[e, 2]) * dt[e, 2])
+                break
+            u = _segment_foot(px, py, pz, dc, dt, lo)
+            if u > 1.0 and step >= 0:
+                lo += 1
+                step = 1
+                continue
+            if u < 0.0 and step <= 0:
+                lo -= 1
+                step = -1
+                continue
+            if u < 0.0:
+                u = 0.0
+            elif u > 1.0:
+                u = 1.0
+            out[p] = ds[lo] + u * h
+            break
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _segment_foot(px: float, py: float, pz: float, dc: np.ndarray, dt: np.ndarray, lo: int) -> float:  # pragma: no cover - compiled
+    """``u`` of the foot of ``p`` on table segment ``lo`` (see :func:`refine_projection`; not clamped)."""
+    r0, r1, r2 = px - dc[lo, 0], py - dc[lo, 1], pz - dc[lo, 2]
+    e0, e1, e2 = dc[lo + 1, 0] - dc[lo, 0], dc[lo + 1, 1] - dc[lo, 1], dc[lo + 1, 2] - dc[lo, 2]
+    t0, t1, t2 = dt[lo, 0], dt[lo, 1], dt[lo, 2]
+    d0, d1, d2 = dt[lo + 1, 0] - t0, dt[lo + 1, 1] - t1, dt[lo + 1, 2] - t2
+    a = r0 * t0 + r1 * t1 + r2 * t2
+    b = (r0 * d0 + r1 * d1 + r2 * d2) - (e0 * t0 + e1 * t1 + e2 * t2)
+    c = -(e0 * d0 + e1 * d1 + e2 * d2)
+    if b < 0:
+        u = -a / b
+        for _ in range(3):
+            fp = b + 2.0 * c * u
+            if fp >= 0:
+                break
+            u = u - (a + (b + c * u) * u) / fp
+        return u
+    # past the curvature centre (the normal planes cross): the foot on the segment
+    den = e0 * e0 + e1 * e1 + e2 * e2
+    if den < 1e-300:
+        den = 1e-300
+    return (r0 * e0 + r1 * e1 + r2 * e2) / den
 
 
 @numba.njit(cache=True, nogil=True)
