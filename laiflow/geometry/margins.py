@@ -33,6 +33,13 @@ logger = logging.getLogger(__name__)
 #: Smallest measured blur (in spacings) taken as blur rather than sampling, see :func:`margin_blur`.
 BLUR_MIN_SPACINGS = 0.5
 
+#: Plateau window over three blurs below which :func:`margin_blur` starts handing over to the
+#: middle-of-the-blade plateau (wholly at 0: linear in between, wholly the margin plateau at 1).
+BLEND_FROM = 0.8
+
+#: Band sides over which the margin plateau's offset is taken whole; fewer hand over to the middle.
+FULL_SIDES = 24
+
 
 def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
     """Robust extreme of a 1-D sample: where its support ends.
@@ -177,9 +184,16 @@ def margin_blur(s: np.ndarray, t: np.ndarray, s_bands: np.ndarray, left: np.ndar
     three windows per side (the tip, a narrow base) are left out. When no
     band is wide enough (narrow blades, sparse points), the plateau is taken
     in the middle of each band instead (:func:`_centre_offset`; ``n_sides``
-    is then minus the number of bands used). The offset is applied however
-    small the blur: without blur it is the sampling error of the half-cell gap
-    (zero in expectation), and zeroing blurs below one spacing left the
+    is then minus the number of bands used); so it is, in part, when the
+    widening stops short of ``3 sigma`` (the bands ran out of width): the two
+    offsets are mixed linearly in ``w / (3 sigma)`` from :data:`BLEND_FROM`
+    (the middle's alone) to 1 (the margins' alone), so that the offset does
+    not jump between the two on a float-rounding change of ``sigma``; and in
+    ``(n_sides - 3) / (FULL_SIDES - 3)``, as few band sides give a noisy
+    offset (:data:`FULL_SIDES` and more: the margins' alone). Only a
+    blur under :data:`BLUR_MIN_SPACINGS` spacings is taken as sampling
+    (offset 0): without blur the offset is the sampling error of the half-cell
+    gap (zero in expectation), and zeroing blurs below one spacing left the
     outline a blur outside the margin on sparse or thinned leaves (truth-
     labelled exp1-6 leaves: SOM mean error +3.1 % with the cut, +2.2 % without).
 
@@ -223,7 +237,7 @@ def margin_blur(s: np.ndarray, t: np.ndarray, s_bands: np.ndarray, left: np.ndar
         wide = np.isfinite(half) & (half >= 3.0 * w)
         sel = wide[i] & np.isfinite(u) & (u >= -2.0 * w)
         plate = sel & (u < -w)
-        n_sides = int(np.unique(key[sel]).size)
+        n_sides = int(np.count_nonzero(np.bincount(key[sel], minlength=2 * nb)))  # distinct sides, without a sort
         n_plate = int(plate.sum())
         if n_sides < 3 or n_plate < 12:
             break
@@ -236,12 +250,31 @@ def margin_blur(s: np.ndarray, t: np.ndarray, s_bands: np.ndarray, left: np.ndar
         if 3.0 * sig <= w:
             break
         w = 3.0 * sig
-    if out.n_sides == 0 or 3.0 * out.blur_m > out.window_m:
+    if out.n_sides == 0:
         # too narrow for a plateau inside each margin: the plateau is the middle of the blade
         out = _centre_offset(i, tt, lo, hi, left, right, out)
-    elif out.blur_m < BLUR_MIN_SPACINGS * spacing:
-        # too small to tell from the sampling, which the half-cell gap already models
-        out = MarginBlur(0.0, out.blur_m, out.n_sides, out.window_m)
+    else:
+        if out.blur_m < BLUR_MIN_SPACINGS * spacing:
+            # too small to tell from the sampling, which the half-cell gap already models
+            out = MarginBlur(0.0, out.blur_m, out.n_sides, out.window_m)
+        # A window short of three blurs (the blades ran out of width before the widening held) hands
+        # over to the middle-of-the-blade plateau, gradually: a plain switch at 3 sigma = w let a
+        # leaf's area jump by up to 15 % between two runs differing by float rounding. So does a
+        # plateau pooled over few band sides (a blade barely three windows wide in a few bands
+        # only), whose offset is noisy: a 25 mm strip blurred by 1.35-1.8 mm gave -20 % to +10 %
+        # on 4 sides where all of them, or the middle, gave within 2 %. Truth-labelled exp1-6
+        # leaves, seeds 0-1 / 5-6 / 10-11: median |error| 2.63 / 2.32 / 2.58 % -> 2.43 / 2.29 /
+        # 2.53 %; largest change under a 1e-9 m jitter of the points 14.5 / 10.4 / 2.9 % -> 2.7 /
+        # 10.4 / 2.9 % (the 10.4 % is a leaf over the working-set budget: the jitter draws
+        # another thinning, and the plateau's offset differs between the two samples).
+        ratio = out.window_m / max(3.0 * out.blur_m, 1e-300)
+        lam = float(np.clip((ratio - BLEND_FROM) / (1.0 - BLEND_FROM), 0.0, 1.0))
+        lam *= float(np.clip((out.n_sides - 3) / (FULL_SIDES - 3), 0.0, 1.0))
+        if lam < 1.0:
+            cen = _centre_offset(i, tt, lo, hi, left, right, out)
+            if cen is not out:
+                out = MarginBlur(lam * out.offset_m + (1.0 - lam) * cen.offset_m, out.blur_m,
+                                 out.n_sides if lam > 0 else cen.n_sides, out.window_m if lam > 0 else cen.window_m)
     logger.debug("margin blur %.3g m, offset %.3g m over %d band sides", out.blur_m, out.offset_m, out.n_sides)
     return out
 
