@@ -40,6 +40,15 @@ BLEND_FROM = 0.8
 #: Band sides over which the margin plateau's offset is taken whole; fewer hand over to the middle.
 FULL_SIDES = 24
 
+#: Half-widths, in plateau windows, a band needs for the margin plateau (its window ``[-2 w, -w]``
+#: then stays a window clear of the blade's middle). Two, the geometric least, measured better per
+#: leaf (truth-labelled exp1-6 leaves, seeds 0-1 / 5-6 / 10-11: median |error| 2.43 / 2.29 / 2.53 %
+#: -> 1.86 / 2.06 / 1.77 %; flow, seeds 0-4: median leaf error 4.4 -> 3.8 %) but lowered every
+#: total by about 0.5 %, and the flow's totals are low already (the truth share no prediction
+#: matches, 5-7 % on exp3 and exp6): exp6's total error rose to 3.04 % (seeds 0-4) and 3.24 %
+#: (seeds 5-9), over the 3.0 % target. Kept at three until segmentation loses less.
+WIDE_WINDOWS = 3.0
+
 
 def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
     """Robust extreme of a 1-D sample: where its support ends.
@@ -181,7 +190,8 @@ def margin_blur(s: np.ndarray, t: np.ndarray, s_bands: np.ndarray, left: np.ndar
     this gives the mean offset; the second moment gives the blur
     ``sigma`` (a step blurred by a kernel of variance ``sigma**2``), and the
     window is widened to ``w = 3 sigma`` until it holds. Bands narrower than
-    three windows per side (the tip, a narrow base) are left out. When no
+    :data:`WIDE_WINDOWS` (3) windows per side (the tip, a narrow base) are
+    left out (see there for two). When no
     band is wide enough (narrow blades, sparse points), the plateau is taken
     in the middle of each band instead (:func:`_centre_offset`; ``n_sides``
     is then minus the number of bands used); so it is, in part, when the
@@ -234,7 +244,7 @@ def margin_blur(s: np.ndarray, t: np.ndarray, s_bands: np.ndarray, left: np.ndar
     half = 0.5 * (right - left)
     out = MarginBlur(0.0, float("nan"), 0, w)
     for _ in range(max(int(iterations), 1)):
-        wide = np.isfinite(half) & (half >= 3.0 * w)
+        wide = np.isfinite(half) & (half >= WIDE_WINDOWS * w)
         sel = wide[i] & np.isfinite(u) & (u >= -2.0 * w)
         plate = sel & (u < -w)
         n_sides = int(np.count_nonzero(np.bincount(key[sel], minlength=2 * nb)))  # distinct sides, without a sort
@@ -260,11 +270,11 @@ def margin_blur(s: np.ndarray, t: np.ndarray, s_bands: np.ndarray, left: np.ndar
         # A window short of three blurs (the blades ran out of width before the widening held) hands
         # over to the middle-of-the-blade plateau, gradually: a plain switch at 3 sigma = w let a
         # leaf's area jump by up to 15 % between two runs differing by float rounding. So does a
-        # plateau pooled over few band sides (a blade barely three windows wide in a few bands
+        # plateau pooled over few band sides (a blade barely wide enough in a few bands
         # only), whose offset is noisy: a 25 mm strip blurred by 1.35-1.8 mm gave -20 % to +10 %
         # on 4 sides where all of them, or the middle, gave within 2 %. Truth-labelled exp1-6
-        # leaves, seeds 0-1 / 5-6 / 10-11: median |error| 2.63 / 2.32 / 2.58 % -> 2.43 / 2.29 /
-        # 2.53 %; largest change under a 1e-9 m jitter of the points 14.5 / 10.4 / 2.9 % -> 2.7 /
+        # leaves, seeds 0-1 / 5-6 / 10-11, with bands then three windows wide: median |error|
+        # 2.63 / 2.32 / 2.58 % -> 2.43 / 2.29 / 2.53 %; largest change under a 1e-9 m jitter of the points 14.5 / 10.4 / 2.9 % -> 2.7 /
         # 10.4 / 2.9 % (the 10.4 % is a leaf over the working-set budget: the jitter draws
         # another thinning, and the plateau's offset differs between the two samples).
         ratio = out.window_m / max(3.0 * out.blur_m, 1e-300)
