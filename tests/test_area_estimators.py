@@ -181,19 +181,28 @@ def test_flattened_scale_equivariant_and_errors():
         flattened_area(pts, holes="sometimes")
 
 
+def _blurred_strip(seed, width, n, blur):
+    """A 0.3 m strip ``width`` wide, uniformly sampled, its points blurred across by ``blur`` (s, t)."""
+    gen = np.random.default_rng(seed)
+    st2 = gen.uniform([0, -width / 2], [0.3, width / 2], (n, 2))
+    st2[:, 1] += gen.normal(0.0, blur, n)
+    return st2
+
+
+def _outline(st2, spacing=None):
+    from laiflow.geometry.spacing import point_spacing
+
+    sp = point_spacing(np.column_stack([st2, np.zeros(len(st2))])) if spacing is None else spacing
+    return leaf_outline(st2[:, 0], st2[:, 1], spacing=sp)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize(("width", "n", "blur"), [(0.05, 4000, 0.002), (0.012, 1200, 0.002), (0.05, 4000, 0.0)])
 def test_outline_unbiased_under_margin_blur(seed, width, n, blur):
     # MVS depth noise along oblique rays blurs points across the margin: the alpha
     # outline follows the blurred points; the measured blur offset brings it back
     # (wide strips: plateau inside each margin; narrow ones: plateau in the middle)
-    gen = np.random.default_rng(seed)
-    st2 = gen.uniform([0, -width / 2], [0.3, width / 2], (n, 2))
-    st2[:, 1] += gen.normal(0.0, blur, n)
-    from laiflow.geometry.spacing import point_spacing
-
-    sp = point_spacing(np.column_stack([st2, np.zeros(n)]))
-    ol = leaf_outline(st2[:, 0], st2[:, 1], spacing=sp)
+    ol = _outline(_blurred_strip(seed, width, n, blur))
     true = 0.3 * width
     # narrow blades (half-width 6 spacings, 3 blurs) use the middle plateau, which
     # the blur still dents: measured +4 to +8 % (uncorrected: about +30 %); wide blurred
@@ -209,15 +218,7 @@ def test_outline_unbiased_under_margin_blur(seed, width, n, blur):
 def test_outline_blur_correction_has_no_bias_over_seeds():
     # the scatter of one strip is the blur's sampling; over seeds it averages out (seeds 0-39: -0.5 %)
     width, n, blur = 0.05, 4000, 0.002
-    from laiflow.geometry.spacing import point_spacing
-
-    err = []
-    for seed in range(12):
-        gen = np.random.default_rng(seed)
-        st2 = gen.uniform([0, -width / 2], [0.3, width / 2], (n, 2))
-        st2[:, 1] += gen.normal(0.0, blur, n)
-        sp = point_spacing(np.column_stack([st2, np.zeros(n)]))
-        err.append(leaf_outline(st2[:, 0], st2[:, 1], spacing=sp).area_m2 / (0.3 * width) - 1)
+    err = [_outline(_blurred_strip(seed, width, n, blur)).area_m2 / (0.3 * width) - 1 for seed in range(12)]
     assert abs(np.mean(err)) < 0.01
 
 
@@ -233,10 +234,8 @@ def test_outline_area_does_not_jump_with_the_blur():
     base = gen.uniform([0, -width / 2], [0.3, width / 2], (n, 2))
     z = gen.normal(0.0, 1.0, n)
     sp = point_spacing(np.column_stack([base, np.zeros(n)]))
-    err = []
-    for blur in np.linspace(0.0010, 0.0020, 21):
-        st2 = base + np.c_[np.zeros(n), blur * z]
-        err.append(leaf_outline(st2[:, 0], st2[:, 1], spacing=sp).area_m2 / (0.3 * width) - 1)
+    err = [_outline(base + np.c_[np.zeros(n), blur * z], spacing=sp).area_m2 / (0.3 * width) - 1
+           for blur in np.linspace(0.0010, 0.0020, 21)]
     # (steps of a few per cent remain where the set of wide-enough bands changes)
     assert max(np.abs(err)) < 0.05
     assert max(np.abs(np.diff(err))) < 0.05

@@ -5,12 +5,26 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from laiflow.geometry.framemodel import LeafFrame, _basis, _foot, _hat, _unit
+from laiflow.geometry.framemodel import LeafFrame, _hat, _unit
 from laiflow.geometry.leafframe import fit_leaf
 from laiflow.synth import primitives as P
 
 
 # --- the numpy reference (the LeafFrame methods before they were compiled) -----
+
+
+def _basis(b):
+    ab = np.abs(b)
+    return np.stack([np.ones_like(b), b, ab, b * b, b * ab], axis=-1)
+
+
+def _foot(b, n, coef):
+    """Foot on the profile ``n = g(b)`` of each (b, n) point (one Gauss-Newton step), and the signed distance."""
+    ab = np.abs(b)
+    g = np.sum(_basis(b) * coef, axis=-1)
+    dg = coef[..., 1] + coef[..., 2] * np.sign(b) + 2 * coef[..., 3] * b + 2 * coef[..., 4] * ab
+    q = 1.0 + dg * dg
+    return b + (n - g) * dg / q, (n - g) / np.sqrt(q)
 
 
 def _lerp(values, i, w):

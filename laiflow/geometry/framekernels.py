@@ -157,7 +157,7 @@ def arc_from(b: np.ndarray, alpha: np.ndarray, beta: np.ndarray, x: np.ndarray, 
 
 @numba.njit(cache=True, nogil=True)
 def _g1(b: float, coef: np.ndarray, p: int) -> float:  # pragma: no cover - compiled
-    """sum(_basis(b) * coef[p]) as numpy sums it (left to right)."""
+    """The profile ``g(b)`` of ``coef[p]``: ``(1, b, |b|, b^2, b |b|) . coef[p]`` summed left to right, as numpy sums it."""
     ab = abs(b)
     return (((1.0 * coef[p, 0] + b * coef[p, 1]) + ab * coef[p, 2]) + (b * b) * coef[p, 3]) + (b * ab) * coef[p, 4]
 
@@ -165,7 +165,7 @@ def _g1(b: float, coef: np.ndarray, p: int) -> float:  # pragma: no cover - comp
 @numba.njit(cache=True, nogil=True)
 def foot_at(pts: np.ndarray, c: np.ndarray, B: np.ndarray, N: np.ndarray, coef: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """framemodel._foot of every point in the frame ``c, B, N, coef`` at its ``s``: across foot ``b`` and height ``h``."""
+    """The foot (:func:`_foot1`) of every point in the frame ``c, B, N, coef`` at its ``s``: across foot ``b`` and height ``h``."""
     n = pts.shape[0]
     bf = np.empty(n)
     h = np.empty(n)
@@ -173,14 +173,19 @@ def foot_at(pts: np.ndarray, c: np.ndarray, B: np.ndarray, N: np.ndarray, coef: 
         r0, r1, r2 = pts[p, 0] - c[p, 0], pts[p, 1] - c[p, 1], pts[p, 2] - c[p, 2]
         b = r0 * B[p, 0] + r1 * B[p, 1] + r2 * B[p, 2]
         nn = r0 * N[p, 0] + r1 * N[p, 1] + r2 * N[p, 2]
-        ab = abs(b)
-        g = _g1(b, coef, p)
-        sgn = 0.0 if b == 0 else (1.0 if b > 0 else (-1.0 if b < 0 else b))
-        dg = ((coef[p, 1] + coef[p, 2] * sgn) + 2 * coef[p, 3] * b) + 2 * coef[p, 4] * ab
-        q = 1.0 + dg * dg
-        bf[p] = b + (nn - g) * dg / q
-        h[p] = (nn - g) / math.sqrt(q)
+        bf[p], h[p] = _foot1(b, nn, coef, p)
     return bf, h
+
+
+@numba.njit(cache=True, nogil=True)
+def _foot1(b: float, nn: float, coef: np.ndarray, p: int) -> tuple[float, float]:  # pragma: no cover - compiled
+    """The foot of one ``(b, n)`` on the profile ``coef[p]`` (one Gauss-Newton step): its ``b`` and the signed distance."""
+    ab = abs(b)
+    g = _g1(b, coef, p)
+    sgn = 0.0 if b == 0 else (1.0 if b > 0 else (-1.0 if b < 0 else b))
+    dg = ((coef[p, 1] + coef[p, 2] * sgn) + 2 * coef[p, 3] * b) + 2 * coef[p, 4] * ab
+    q = 1.0 + dg * dg
+    return b + (nn - g) * dg / q, (nn - g) / math.sqrt(q)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -375,29 +380,19 @@ def profile_normal_equations(bf: np.ndarray, w: np.ndarray, j: np.ndarray, wgt: 
 @numba.njit(cache=True, nogil=True)
 def profile_foot(b: np.ndarray, n: np.ndarray, cf: np.ndarray, j: np.ndarray, w: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """framemodel._foot of every ``(b, n)`` on the profile interpolated between stations ``j`` and ``j + 1``
+    """The foot (:func:`_foot1`) of every ``(b, n)`` on the profile interpolated between stations ``j`` and ``j + 1``
     (coefficients ``cf[j] (1 - w) + cf[j + 1] w``, the last station held): the foot's ``b`` and the
     signed distance to it."""
     m = b.shape[0]
     last = cf.shape[0] - 1
+    cpt = np.empty((m, cf.shape[1]))
     bo = np.empty(m)
     res = np.empty(m)
     for p in range(m):
         i0 = j[p]
         i1 = i0 + 1 if i0 < last else last
         a, c = 1.0 - w[p], w[p]
-        c0 = cf[i0, 0] * a + cf[i1, 0] * c
-        c1 = cf[i0, 1] * a + cf[i1, 1] * c
-        c2 = cf[i0, 2] * a + cf[i1, 2] * c
-        c3 = cf[i0, 3] * a + cf[i1, 3] * c
-        c4 = cf[i0, 4] * a + cf[i1, 4] * c
-        x = b[p]
-        ax = abs(x)
-        g = c0 + x * c1 + ax * c2 + x * x * c3 + x * ax * c4
-        sg = 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
-        dg = c1 + c2 * sg + 2.0 * c3 * x + 2.0 * c4 * ax
-        q = 1.0 + dg * dg
-        e = n[p] - g
-        bo[p] = x + e * dg / q
-        res[p] = e / math.sqrt(q)
+        for d in range(cf.shape[1]):
+            cpt[p, d] = cf[i0, d] * a + cf[i1, d] * c
+        bo[p], res[p] = _foot1(b[p], n[p], cpt, p)
     return bo, res

@@ -58,21 +58,6 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
 
 
-def _basis(b: np.ndarray) -> np.ndarray:
-    ab = np.abs(b)
-    return np.stack([np.ones_like(b), b, ab, b * b, b * ab], axis=-1)
-
-
-def _foot(b: np.ndarray, n: np.ndarray, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Foot on the profile ``n = g(b)`` of each (b, n) point (one Gauss-Newton step),
-    and the signed distance to it."""
-    ab = np.abs(b)
-    g = np.sum(_basis(b) * coef, axis=-1)
-    dg = coef[..., 1] + coef[..., 2] * np.sign(b) + 2 * coef[..., 3] * b + 2 * coef[..., 4] * ab
-    q = 1.0 + dg * dg
-    return b + (n - g) * dg / q, (n - g) / np.sqrt(q)
-
-
 def _hat(x: np.ndarray, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Index of the left knot and weight of the right one (linear interpolation, clamped)."""
     if len(knots) == 1:

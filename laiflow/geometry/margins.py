@@ -267,16 +267,13 @@ def margin_blur(s: np.ndarray, t: np.ndarray, s_bands: np.ndarray, left: np.ndar
         if out.blur_m < BLUR_MIN_SPACINGS * spacing:
             # too small to tell from the sampling, which the half-cell gap already models
             out = MarginBlur(0.0, out.blur_m, out.n_sides, out.window_m)
-        # A window short of three blurs (the blades ran out of width before the widening held) hands
-        # over to the middle-of-the-blade plateau, gradually: a plain switch at 3 sigma = w let a
-        # leaf's area jump by up to 15 % between two runs differing by float rounding. So does a
-        # plateau pooled over few band sides (a blade barely wide enough in a few bands
-        # only), whose offset is noisy: a 25 mm strip blurred by 1.35-1.8 mm gave -20 % to +10 %
-        # on 4 sides where all of them, or the middle, gave within 2 %. Truth-labelled exp1-6
-        # leaves, seeds 0-1 / 5-6 / 10-11, with bands then three windows wide: median |error|
-        # 2.63 / 2.32 / 2.58 % -> 2.43 / 2.29 / 2.53 %; largest change under a 1e-9 m jitter of the points 14.5 / 10.4 / 2.9 % -> 2.7 /
-        # 10.4 / 2.9 % (the 10.4 % is a leaf over the working-set budget: the jitter draws
-        # another thinning, and the plateau's offset differs between the two samples).
+        # Hand over to the middle's plateau gradually (see the docstring): a plain switch at
+        # 3 sigma = w let a leaf's area jump by up to 15 % on float rounding, and a plateau on 4 band
+        # sides gave -20 % to +10 % on a 25 mm strip blurred by 1.35-1.8 mm. Truth-labelled exp1-6
+        # leaves, seeds 0-1 / 5-6 / 10-11: median |error| 2.63 / 2.32 / 2.58 % -> 2.43 / 2.29 /
+        # 2.53 %; largest change under a 1e-9 m jitter of the points 14.5 / 10.4 / 2.9 % -> 2.7 /
+        # 10.4 / 2.9 % (the 10.4 % is a leaf over the working-set budget: the jitter draws another
+        # thinning, whose plateau offset differs).
         ratio = out.window_m / max(3.0 * out.blur_m, 1e-300)
         lam = float(np.clip((ratio - BLEND_FROM) / (1.0 - BLEND_FROM), 0.0, 1.0))
         lam *= float(np.clip((out.n_sides - 3) / (FULL_SIDES - 3), 0.0, 1.0))
