@@ -1,6 +1,6 @@
 """Speed and memory of laiflow against the floor and the hand-glued pipeline -> docs/performance.md.
 
-    python benchmarks/bench.py [--sizes 100k 300k 1m 3m] [--out docs/performance.md] [--quick]
+    python benchmarks/bench.py [--sizes 100k 300k 1m 3m] [--out docs/performance.md] [--quick] [--repeat K]
 
 Everything is measured in ONE run on this machine and reported as ratios as well as
 seconds (shared machines are noisy):
@@ -12,7 +12,10 @@ seconds (shared machines are noisy):
   triangle area, Eq. 8 scale — its time and its leaf-area error;
 - laiflow: the `paper` flow, per-stage seconds and peak resident memory.
 
-Each measurement runs in a fresh subprocess so peak memory (ru_maxrss) is its own.
+Each measurement runs in a fresh subprocess so peak memory (ru_maxrss) is its own. The floor
+and laiflow run ``--repeat`` times (default 2) at each size, in passes over all the sizes, and
+each time reported is the fastest of its runs: a slow spell of the machine then has to last a
+whole pass to change a growth exponent.
 """
 
 from __future__ import annotations
@@ -194,41 +197,64 @@ def main(argv: list[str] | None = None) -> int:
                     help="also measure peak memory of the paper-large flow on a ~10 M-point plot")
     ap.add_argument("--no-field", action="store_true",
                     help="skip the field series (the same sizes reached by more plots at one sampling density)")
+    ap.add_argument("--repeat", type=int, default=2, metavar="K",
+                    help="time the floor and laiflow K times at each size, in K passes over the sizes, and keep each "
+                         "size's fastest (the machine's speed wanders by 2x within minutes; --quick: 1)")
     a = ap.parse_args(argv)
     from laiflow.synth import make_scene, write_scene
 
     sizes = a.sizes[:1] if a.quick else a.sizes
+    repeat = 1 if a.quick else max(1, a.repeat)
     rows = []
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
+        scenes = []
         for label in sizes:
             scene = make_scene(layout="exp6", seed=a.seed, density=SIZES[label])
             path = str(Path(tmp) / f"scene-{label}.ply")
             write_scene(scene, path)
-            truth = scene.truth
+            scenes.append((label, path, scene.truth))
             del scene
-            h = float(truth["tallest_plant_height_m"])
-            floor = child("floor", path, h)
-            lf = child("laiflow", path, h)
-            if floor["n_points"] <= a.naive_max:
-                nv = child("naive", path, h)
-            else:  # measured here: Open3D's DBSCAN passed 18 GB at 3 M points before it was stopped
-                nv = {"seconds": None, "leaf_area_m2": None, "peak_mb": None, "skipped": f"over --naive-max {a.naive_max:,} points"}
-            rows.append({"size": label, "truth_area_m2": truth["total_leaf_area_m2"], "floor": floor, "laiflow": lf, "naive": nv})
-            print(f"{label}: {floor['n_points']} points, floor {floor['seconds']:.2f} s, laiflow {lf['seconds']:.2f} s, naive {nv['seconds']} s", file=sys.stderr)
+        # Passes over all sizes, the sizes in turn within a pass: a slow spell of the machine lands on
+        # different sizes in different passes, and each size keeps its fastest pass (see _fastest).
+        floors: dict[str, list] = {label: [] for label in sizes}
+        runs: dict[str, list] = {label: [] for label in sizes}
+        naive: dict[str, dict] = {}
+        for k in range(repeat):
+            for label, path, truth in scenes:
+                h = float(truth["tallest_plant_height_m"])
+                floors[label].append(child("floor", path, h))
+                runs[label].append(child("laiflow", path, h))
+                if k == 0:
+                    if floors[label][0]["n_points"] <= a.naive_max:
+                        naive[label] = child("naive", path, h)
+                    else:  # measured here: Open3D's DBSCAN passed 18 GB at 3 M points before it was stopped
+                        naive[label] = {"seconds": None, "leaf_area_m2": None, "peak_mb": None,
+                                        "skipped": f"over --naive-max {a.naive_max:,} points"}
+                print(f"pass {k + 1}/{repeat} {label}: {floors[label][-1]['n_points']} points, floor {floors[label][-1]['seconds']:.2f} s, "
+                      f"laiflow {runs[label][-1]['seconds']:.2f} s", file=sys.stderr)
+        for label, _, truth in scenes:
+            rows.append({"size": label, "truth_area_m2": truth["total_leaf_area_m2"], "floor": _fastest(floors[label]),
+                         "laiflow": _fastest(runs[label]), "naive": naive[label], "passes": repeat})
         field = []
         if not a.quick and not a.no_field:
+            plots = []
             for label in sizes:
                 fpath = Path(tmp) / f"field-{label}.ply"
-                truth = write_field(FIELD_TILES[label], fpath, seed=a.seed)
-                h = float(truth["tallest_plant_height_m"])
-                floor = child("floor", str(fpath), h)
-                lf = child("laiflow", str(fpath), h)
+                plots.append((label, fpath, write_field(FIELD_TILES[label], fpath, seed=a.seed)))
+            floors = {label: [] for label in sizes}
+            runs = {label: [] for label in sizes}
+            for k in range(repeat):
+                for label, fpath, truth in plots:
+                    h = float(truth["tallest_plant_height_m"])
+                    floors[label].append(child("floor", str(fpath), h))
+                    runs[label].append(child("laiflow", str(fpath), h))
+                    print(f"pass {k + 1}/{repeat} field {label}: {floors[label][-1]['n_points']} points, "
+                          f"floor {floors[label][-1]['seconds']:.2f} s, laiflow {runs[label][-1]['seconds']:.2f} s", file=sys.stderr)
+            for label, fpath, truth in plots:
                 fpath.unlink()
                 field.append({"size": label, "n_tiles": truth["n_tiles"], "truth_area_m2": truth["total_leaf_area_m2"],
-                              "floor": floor, "laiflow": lf})
-                print(f"field {label}: {floor['n_points']} points, floor {floor['seconds']:.2f} s, laiflow {lf['seconds']:.2f} s",
-                      file=sys.stderr)
+                              "floor": _fastest(floors[label]), "laiflow": _fastest(runs[label]), "passes": repeat})
         batch = run_batch_speedup(Path(tmp), a.batch) if a.batch and not a.quick else None
         large = run_large(Path(tmp)) if a.large and not a.quick else None
     wall = time.perf_counter() - t_start
@@ -240,6 +266,27 @@ def main(argv: list[str] | None = None) -> int:
     Path(a.out).write_text(render(rows, a, wall, batch, large, field))
     print(Path(a.out).read_text())
     return 0
+
+
+def _fastest(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One measurement from several of the same job: each time its least over the runs.
+
+    ``seconds`` and every stage's seconds take their own minimum, and the per-leaf lists their
+    element-wise minimum (the flow is deterministic: the same leaves in the same order, which is
+    checked); peak memory takes the largest. ``seconds_runs`` keeps every run's total.
+    """
+    best = dict(min(runs, key=lambda r: r["seconds"]))
+    best["seconds_runs"] = [r["seconds"] for r in runs]
+    best["peak_mb"] = max(r["peak_mb"] for r in runs)
+    if "stages" in best:
+        best["stages"] = {s: min(r["stages"].get(s, np.inf) for r in runs) for s in runs[0]["stages"]}
+    for key in ("som_ms", "som_frame_ms", "som_outline_ms", "som_lattice_ms"):
+        if key in best and len({len(r[key]) for r in runs}) == 1:
+            best[key] = [float(v) for v in np.min([r[key] for r in runs], axis=0)] if best[key] else []
+    for key in ("read_s", "knn_s"):
+        if key in best:
+            best[key] = min(r[key] for r in runs)
+    return best
 
 
 def _steepest(rows: list[dict], stages: list[str]) -> tuple[str, float, float, float]:
@@ -337,11 +384,16 @@ def run_large(tmp: Path) -> dict[str, Any]:
 def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | None = None, large: dict | None = None,
            field: list[dict] | None = None) -> str:
     cmd = ("python benchmarks/bench.py" + (f" --sizes {' '.join(a.sizes)}" if a.sizes != list(SIZES) else "")
-           + (" --large" if getattr(a, "large", False) else ""))
+           + (" --large" if getattr(a, "large", False) else "")
+           + (f" --repeat {a.repeat}" if getattr(a, "repeat", 2) != 2 else ""))
+    passes = rows[0].get("passes", 1) if rows else 1
     L = ["# Performance", "",
          f"Measured by `{cmd}` in one run on this machine ({os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
          f"Python {platform.python_version()}), {time.strftime('%Y-%m-%d')}, {wall:.0f} s in all. Raw numbers: `performance.json`.",
-         "Scenes: `make_scene(layout='exp6', seed=0, density=...)` written as binary PLY; each measurement in a fresh subprocess (peak RSS its own).", "",
+         "Scenes: `make_scene(layout='exp6', seed=0, density=...)` written as binary PLY; each measurement in a fresh subprocess (peak RSS its own).",
+         (f"The floor and laiflow ran {passes} times at each size, in {passes} passes over the sizes; every time below is the fastest "
+          "of its runs (each stage's, and each leaf's, on its own), peak memory the largest. The naive pipeline ran once."
+          if passes > 1 else "Each measurement ran once."), "",
          "## End to end, with ratios to the floor measured in the same run", "",
          "| points | floor s (read + KD-tree + 16-NN) | laiflow s | laiflow / floor | laiflow peak MB | laiflow area error | naive s | naive / floor | naive area error |",
          "|---|---|---|---|---|---|---|---|---|"]
