@@ -63,7 +63,16 @@ def job_floor(path: str) -> dict[str, Any]:
     tree = cKDTree(cloud.points)
     tree.query(cloud.points, k=16, workers=-1)
     t2 = time.perf_counter()
-    return {"seconds": t2 - t0, "read_s": t1 - t0, "knn_s": t2 - t1, "n_points": len(cloud), "peak_mb": _peak_mb()}
+    peak = _peak_mb()
+    # Not part of the floor: the same query asked in the tree's own leaf order (as laiflow's
+    # neighbour stages ask it), cache-friendly, on a tree built as theirs are. How this grows
+    # with N is what the scenes' geometry and this machine's caches leave to any 16-NN stage.
+    t3 = time.perf_counter()
+    otree = cKDTree(cloud.points, balanced_tree=False)
+    otree.query(otree.data[otree.indices], k=16, workers=-1)
+    t4 = time.perf_counter()
+    return {"seconds": t2 - t0, "read_s": t1 - t0, "knn_s": t2 - t1, "knn_ordered_s": t4 - t3, "n_points": len(cloud),
+            "peak_mb": peak}
 
 
 def job_laiflow(path: str, height: float) -> dict[str, Any]:
@@ -283,19 +292,21 @@ def _fastest(runs: list[dict[str, Any]]) -> dict[str, Any]:
     for key in ("som_ms", "som_frame_ms", "som_outline_ms", "som_lattice_ms"):
         if key in best and len({len(r[key]) for r in runs}) == 1:
             best[key] = [float(v) for v in np.min([r[key] for r in runs], axis=0)] if best[key] else []
-    for key in ("read_s", "knn_s"):
+    for key in ("read_s", "knn_s", "knn_ordered_s"):
         if key in best:
             best[key] = min(r[key] for r in runs)
     return best
 
 
-def _steepest(rows: list[dict], stages: list[str]) -> tuple[str, float, float, float]:
-    """The stage growing fastest over ``rows``: its name and exponent, N log N's exponent and the floor's."""
+def _steepest(rows: list[dict], stages: list[str]) -> tuple[str, float, float, float, float]:
+    """The stage growing fastest over ``rows``: its name and exponent, N log N's exponent, the floor's,
+    and that of the floor's 16-NN query asked in the tree's order (nan when not measured)."""
     ns = [r["laiflow"]["n_points"] for r in rows]
     nlogn = _slope(ns, [n * np.log(n) for n in ns])
     worst = max(stages, key=lambda s: _slope(ns, [r["laiflow"]["stages"].get(s, 0.0) for r in rows]))
     e = _slope(ns, [r["laiflow"]["stages"].get(worst, 0.0) for r in rows])
-    return worst, e, nlogn, _slope(ns, [r["floor"]["seconds"] for r in rows])
+    ordered = _slope(ns, [r["floor"].get("knn_ordered_s", 0.0) for r in rows])
+    return worst, e, nlogn, _slope(ns, [r["floor"]["seconds"] for r in rows]), ordered
 
 
 def _targets(rows: list[dict], stages: list[str], large: dict | None, field: list[dict] | None = None) -> list[str]:
@@ -316,17 +327,30 @@ def _targets(rows: list[dict], stages: list[str], large: dict | None, field: lis
                    f"{ok(max(lattice) <= 10.0)}; the whole per-leaf estimator (frame fit + outline + lattice) "
                    f"{min(whole):.1f}–{max(whole):.1f} ms — {ok(max(whole) <= 10.0)}.")
     if len(rows) >= 2:
-        worst, e, nlogn, fl = _steepest(rows, stages)
+        worst, e, nlogn, fl, ordered = _steepest(rows, stages)
         out.append(f"- no stage grows faster than N log N (exponent {nlogn:.2f} over these sizes, +0.05 for noise), "
                    f"on the 6-plant scenes sampled ever denser: steepest {worst} {e:.2f} — {ok(e <= nlogn + 0.05)} "
-                   f"(the floor's own read + 16-NN query grows with exponent {fl:.2f} on the same scenes).")
+                   f"(the floor's own read + 16-NN query grows with exponent {fl:.2f} on the same scenes"
+                   + (f", and the same 16-NN query asked in the tree's order, as laiflow's stages ask it, {ordered:.2f}"
+                      if np.isfinite(ordered) else "") + ").")
     if field and len(field) >= 2:
-        worst, e, nlogn, fl = _steepest(field, stages)
+        worst, e, nlogn, fl, ordered = _steepest(field, stages)
         out.append(f"- the same, on a field that grows by plots at one sampling density (below): steepest {worst} {e:.2f} "
-                   f"against N log N {nlogn:.2f} + 0.05 — {ok(e <= nlogn + 0.05)} (the floor {fl:.2f}).")
+                   f"against N log N {nlogn:.2f} + 0.05 — {ok(e <= nlogn + 0.05)} (the floor {fl:.2f}"
+                   + (f", its query in the tree's order {ordered:.2f}" if np.isfinite(ordered) else "") + ").")
     if large and "error" not in large:
         out.append(f"- {large['n_points']:,} points fit in 24 GB: {large['peak_mb'] / 1024:.1f} GB peak through `paper-large` — "
                    f"{ok(large['peak_mb'] <= 24 * 1024)}.")
+    return out
+
+
+def _reference_rows(rows: list[dict], ns: list[int]) -> list[str]:
+    """The floor, and its 16-NN query asked in the tree's order, as rows of a per-stage table."""
+    out = []
+    for name, key in (("floor (read + KD-tree + 16-NN)", "seconds"), ("reference: 16-NN query in the tree's order", "knn_ordered_s")):
+        if all(key in r["floor"] for r in rows):
+            ts = [r["floor"][key] for r in rows]
+            out.append(f"| {name} | " + " | ".join(f"{t:.2f}" for t in ts) + f" | {_slope(ns, ts):.2f} |")
     return out
 
 
@@ -414,6 +438,7 @@ def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | N
     for s in stages:
         ts = [r["laiflow"]["stages"].get(s, 0.0) for r in rows]
         L.append(f"| {s} | " + " | ".join(f"{t:.2f}" for t in ts) + f" | {_slope(ns, ts):.2f} |")
+    L += _reference_rows(rows, ns)
     if field:
         fns = [r["laiflow"]["n_points"] for r in field]
         L += ["", "## Growth at one sampling density: a field of plots", "",
@@ -434,8 +459,7 @@ def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | N
         for st in stages:
             ts = [r["laiflow"]["stages"].get(st, 0.0) for r in field]
             L.append(f"| {st} | " + " | ".join(f"{t:.2f}" for t in ts) + f" | {_slope(fns, ts):.2f} |")
-        L.append("| floor (read + KD-tree + 16-NN) | " + " | ".join(f"{r['floor']['seconds']:.2f}" for r in field)
-                 + f" | {_slope(fns, [r['floor']['seconds'] for r in field]):.2f} |")
+        L += _reference_rows(field, fns)
     L += ["", "## SOM per leaf", "",
           "`som_leaf_area` per leaf of the run (wall clock), and its parts timed separately: the leaf frame fit",
           "(midrib spline and surface) and the leaf outline, both shared with `traits.leaf` in the flow, and the SOM",
