@@ -216,26 +216,46 @@ def test_occupancy_rigid_motion_invariance(rotvec, shift, seed):
     assert occupancy_area(moved, normal=-rot.apply(normal)).area_m2 == pytest.approx(base, rel=0.01)
 
 
-@pytest.mark.parametrize("band_cells", [7, 64, 1 << 18])
-def test_spans_marked_band_by_band_are_the_cells_each_span_covers(monkeypatch, band_cells):
-    """Bands of one row, of a few rows (cut across spans' rows) and one band for all: the same cells."""
-    from laiflow.geometry import projected
-
-    monkeypatch.setattr(projected, "_BAND_CELLS", band_cells)
-    rng = np.random.default_rng(0)
-    height, width = 40, 23
-    rows = np.sort(rng.integers(0, height, 300)).astype(np.int32)
-    rows[rows == 17] = 18  # an empty row inside the grid
-    i0 = rng.integers(0, width, 300).astype(np.int32)
-    i1 = np.minimum(i0 + rng.integers(1, 9, 300), width).astype(np.int32)  # past the end, <= width
-    expected = np.zeros((height, width), dtype=bool)
-    for r, a, b in zip(rows, i0, i1):
-        expected[r, a:b] = True
+def _reference_grid(local: np.ndarray, height: int, width: int) -> np.ndarray:
+    """The scanline rule in numpy, all (triangle, row) spans at once (the vectorised code
+    ``occupancy_area`` ran before its compiled pass)."""
+    ymin, ymax = local[..., 1].min(axis=1), local[..., 1].max(axis=1)
+    j0 = np.maximum(np.ceil(ymin), 0).astype(np.int64)
+    j1 = np.minimum(np.floor(ymax), height - 1).astype(np.int64)
+    nrows = np.maximum(j1 - j0 + 1, 0)
+    tri = np.repeat(np.arange(len(local)), nrows)
+    rows = j0[tri] + (np.arange(tri.size) - np.repeat(np.cumsum(nrows) - nrows, nrows))
+    p, q = local[tri], np.roll(local[tri], -1, axis=1)
+    y = rows.astype(np.float64)[:, None]
+    valid = (y >= np.minimum(p[..., 1], q[..., 1])) & (y <= np.maximum(p[..., 1], q[..., 1])) & (q[..., 1] != p[..., 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = p[..., 0] + (y - p[..., 1]) / (q[..., 1] - p[..., 1]) * (q[..., 0] - p[..., 0])
+    i0 = np.maximum(np.ceil(np.where(valid, x, np.inf).min(axis=1)), 0)
+    i1 = np.minimum(np.floor(np.where(valid, x, -np.inf).max(axis=1)), width - 1)
     grid = np.zeros((height, width), dtype=bool)
-    shuffle = rng.permutation(len(rows))  # spans come in triangle order, not row order
-    projected._fill_bands(grid, rows[shuffle], i0[shuffle], i1[shuffle])
+    for r, a, b in zip(rows[i1 >= i0], i0[i1 >= i0].astype(int), i1[i1 >= i0].astype(int)):
+        grid[r, a : b + 1] = True
+    return grid
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_compiled_scanline_marks_the_cells_of_the_numpy_rule(seed):
+    """Triangles in cell-centre index space, some with vertices on cell centres, horizontal
+    edges, slivers and parts outside the grid: the same cells, exactly."""
+    from laiflow.geometry.projected import _rasterise
+
+    rng = np.random.default_rng(seed)
+    height, width = 37, 53
+    # triangles a few cells across, as leaf lattices are, some reaching out of the grid
+    local = rng.uniform(-4, [57, 41], (300, 1, 2)) + rng.uniform(-3, 3, (300, 3, 2))
+    local[:60] = np.round(local[:60])  # vertices on cell centres: edges through them
+    local[60:120, 1, 1] = local[60:120, 0, 1]  # a horizontal edge
+    local[120:160, 2] = local[120:160, 0] + 1e-9 * rng.standard_normal((40, 2))  # slivers
+    expected = _reference_grid(local, height, width)
+    grid = np.zeros((height, width), dtype=bool)
+    _rasterise(np.ascontiguousarray(local), grid)
     assert np.array_equal(grid, expected)
-    assert not grid[17].any() and grid.any(axis=1).sum() > 30
+    assert 0.2 < grid.mean() < 0.95
 
 
 def test_leaves_metres_apart_on_one_grid_cover_what_each_covers_alone():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from laiflow.geometry.spacing import unit_vector
@@ -28,11 +29,6 @@ DEFAULT_CELL_SIZE_M = 0.003
 
 #: Largest grid accepted (cells); beyond it ask for a coarser cell.
 _MAX_CELLS = 400_000_000
-#: (triangle, row) spans cut per batch (2**21 made ~100 MB temporaries, slower on a field;
-#: 2**16 to 2**18 within 10 % of each other).
-_SPAN_BATCH = 1 << 16
-#: Cells per band of the difference array that marks the spans (2 MB of int64).
-_BAND_CELLS = 1 << 18
 
 
 def project_to_plane(points: np.ndarray, *, normal: np.ndarray) -> np.ndarray:
@@ -106,48 +102,38 @@ class OccupancyResult:
     basis: np.ndarray
 
 
-def _spans(tri: np.ndarray, yc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """x-interval of each 2-D triangle `tri` (M, 3, 2) cut by the line ``y = yc`` (M,)."""
-    p = tri
-    q = np.roll(tri, -1, axis=1)
-    py, qy = p[..., 1], q[..., 1]
-    y = yc[:, None]
-    lo_y, hi_y = np.minimum(py, qy), np.maximum(py, qy)
-    valid = (y >= lo_y) & (y <= hi_y) & (qy != py)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (y - py) / (qy - py)
-    x = p[..., 0] + t * (q[..., 0] - p[..., 0])
-    xmin = np.where(valid, x, np.inf).min(axis=1)
-    xmax = np.where(valid, x, -np.inf).max(axis=1)
-    return xmin, xmax
+@numba.njit(cache=True, nogil=True)
+def _rasterise(local: np.ndarray, grid: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Mark every cell of `grid` whose centre is inside (or on the edge of) a triangle of `local`.
 
-
-def _fill_bands(grid: np.ndarray, rows: np.ndarray, i0: np.ndarray, i1: np.ndarray) -> None:
-    """Mark the cells ``grid[r, i0:i1]`` of every span (row ``r``), the spans in any order.
-
-    A difference array (+1 at the start of a span, -1 past its end, summed along
-    the row) is made a band of rows at a time, in one buffer of about
-    :data:`_BAND_CELLS` cells: a field's grid is tens of millions of cells and
-    mostly empty, so a whole-grid count array cost more in memory traffic than
-    the spans themselves, and the bands with no span are skipped. The spans are
-    grouped by band with a radix sort of 16-bit band numbers (their order
-    within a band does not matter).
+    `local` (T, 3, 2) is in cell-centre index space (the centre of cell ``(j, i)`` is the point
+    ``(i, j)``). Scanline: each row ``j`` a triangle crosses is cut by its edges at ``y = j``
+    (``t = (y - p_y) / (q_y - p_y)``, ``x = p_x + t (q_x - p_x)``, horizontal edges skipped), and
+    the cells from ``ceil(min x)`` to ``floor(max x)`` are set. One pass over the triangles, the
+    grid written only where a triangle is: a field's grid is tens of millions of cells and mostly
+    empty.
     """
     height, width = grid.shape
-    band = max(1, _BAND_CELLS // (width + 1))
-    n_bands = -(-height // band)
-    which = rows // band
-    order = np.argsort(which.astype(np.uint16) if n_bands <= 1 << 16 else which, kind="stable")
-    rows, i0, i1 = rows[order], i0[order], i1[order]
-    starts = np.searchsorted(which[order], np.arange(n_bands + 1), side="left")
-    for r0, s0, s1 in zip(range(0, height, band), starts[:-1], starts[1:]):
-        if s0 == s1:
-            continue
-        nr = min(band, height - r0)
-        size = nr * (width + 1)
-        at = (rows[s0:s1] - r0).astype(np.int64) * (width + 1)
-        diff = np.bincount(at + i0[s0:s1], minlength=size) - np.bincount(at + i1[s0:s1], minlength=size)
-        grid[r0 : r0 + nr] = np.cumsum(diff.reshape(nr, width + 1), axis=1)[:, :width] > 0
+    for k in range(local.shape[0]):
+        ymin = min(local[k, 0, 1], local[k, 1, 1], local[k, 2, 1])
+        ymax = max(local[k, 0, 1], local[k, 1, 1], local[k, 2, 1])
+        j0 = max(int(np.ceil(ymin)), 0)
+        j1 = min(int(np.floor(ymax)), height - 1)
+        for j in range(j0, j1 + 1):
+            y = float(j)
+            xmin, xmax = np.inf, -np.inf
+            for e in range(3):
+                px, py = local[k, e, 0], local[k, e, 1]
+                qx, qy = local[k, (e + 1) % 3, 0], local[k, (e + 1) % 3, 1]
+                if qy == py or y < min(py, qy) or y > max(py, qy):
+                    continue
+                x = px + (y - py) / (qy - py) * (qx - px)
+                xmin = min(xmin, x)
+                xmax = max(xmax, x)
+            i0 = max(np.ceil(xmin), 0.0)
+            i1 = min(np.floor(xmax), width - 1.0)
+            if i1 >= i0:
+                grid[j, int(i0):int(i1) + 1] = True
 
 
 def occupancy_area(
@@ -180,8 +166,9 @@ def occupancy_area(
 
     Notes
     -----
-    Work and memory are O(T x rows per triangle + H x W); 1e5 leaf triangles
-    at 5 mm take a fraction of a second. Triangles whose projection is
+    Work is O(cells the triangles cover + H x W) in one compiled pass (a
+    field of 30 plots, 3.3e5 triangles on a 5756 x 5106 grid at 3 mm, takes
+    tens of milliseconds), memory one byte per cell. Triangles whose projection is
     degenerate (zero area, e.g. vertical ones) occupy nothing.
     """
     tris = np.asarray(triangles, dtype=np.float64)
@@ -209,33 +196,8 @@ def occupancy_area(
             f"occupancy grid of {width} x {height} cells at cell_size {c:g} is too large; use a larger cell_size"
         )
     local = (uv - lo) / c - 0.5  # cell-centre index space: centre of cell i is at i
-    ymin = local[..., 1].min(axis=1)
-    ymax = local[..., 1].max(axis=1)
-    j0 = np.maximum(np.ceil(ymin), 0).astype(np.int64)
-    j1 = np.minimum(np.floor(ymax), height - 1).astype(np.int64)
-    nrows = np.maximum(j1 - j0 + 1, 0)
-    cum = np.concatenate([[0], np.cumsum(nrows)])
-    # batches of triangles holding about _SPAN_BATCH (triangle, row) spans
-    cuts = np.searchsorted(cum, np.arange(0, cum[-1] + _SPAN_BATCH, _SPAN_BATCH), side="left")
-    cuts = np.unique(np.clip(cuts, 0, len(nrows)))
-    span_rows, span_lo, span_hi = [], [], []
-    for t_lo, t_hi in zip(cuts[:-1], cuts[1:]):
-        counts = nrows[t_lo:t_hi]
-        if counts.sum() == 0:
-            continue
-        tri_idx = np.repeat(np.arange(t_lo, t_hi), counts)
-        first = np.repeat(cum[t_lo:t_hi] - cum[t_lo], counts)
-        rows = j0[tri_idx] + (np.arange(tri_idx.size) - first)
-        xmin, xmax = _spans(local[tri_idx], rows.astype(np.float64))
-        i0 = np.maximum(np.ceil(xmin), 0)
-        i1 = np.minimum(np.floor(xmax), width - 1)
-        ok = i1 >= i0
-        span_rows.append(rows[ok].astype(np.int32))
-        span_lo.append(i0[ok].astype(np.int32))
-        span_hi.append(i1[ok].astype(np.int32) + 1)
     grid = np.zeros((height, width), dtype=bool)
-    if span_rows:
-        _fill_bands(grid, np.concatenate(span_rows), np.concatenate(span_lo), np.concatenate(span_hi))
+    _rasterise(np.ascontiguousarray(local), grid)
     area = float(grid.sum()) * c * c
     logger.debug("occupancy: %d triangles, %d x %d cells of %g, area %.6g", len(uv), height, width, c, area)
     return OccupancyResult(area, grid, lo, c, basis)
