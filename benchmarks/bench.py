@@ -39,6 +39,8 @@ SIZES = {"100k": 0.55, "300k": 1.6, "1m": 5.3, "3m": 16.0}
 #: The field series: N grows with the plot, not the sampling density (tiles of the 100k scene's density).
 FIELD_TILES = {"100k": 1, "300k": 3, "1m": 10, "3m": 30}
 PAPER_SOM_MS = 520.0
+#: Runs of the floor and of laiflow at each size (``--repeat``).
+REPEAT = 2
 
 
 def _peak_mb() -> float:
@@ -206,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="also measure peak memory of the paper-large flow on a ~10 M-point plot")
     ap.add_argument("--no-field", action="store_true",
                     help="skip the field series (the same sizes reached by more plots at one sampling density)")
-    ap.add_argument("--repeat", type=int, default=2, metavar="K",
+    ap.add_argument("--repeat", type=int, default=REPEAT, metavar="K",
                     help="time the floor and laiflow K times at each size, in K passes over the sizes, and keep each "
                          "size's fastest (the machine's speed wanders by 2x within minutes; --quick: 1)")
     a = ap.parse_args(argv)
@@ -224,46 +226,28 @@ def main(argv: list[str] | None = None) -> int:
             write_scene(scene, path)
             scenes.append((label, path, scene.truth))
             del scene
-        # Passes over all sizes, the sizes in turn within a pass: a slow spell of the machine lands on
-        # different sizes in different passes, and each size keeps its fastest pass (see _fastest).
-        floors: dict[str, list] = {label: [] for label in sizes}
-        runs: dict[str, list] = {label: [] for label in sizes}
-        naive: dict[str, dict] = {}
-        for k in range(repeat):
-            for label, path, truth in scenes:
-                h = float(truth["tallest_plant_height_m"])
-                floors[label].append(child("floor", path, h))
-                runs[label].append(child("laiflow", path, h))
-                if k == 0:
-                    if floors[label][0]["n_points"] <= a.naive_max:
-                        naive[label] = child("naive", path, h)
-                    else:  # measured here: Open3D's DBSCAN passed 18 GB at 3 M points before it was stopped
-                        naive[label] = {"seconds": None, "leaf_area_m2": None, "peak_mb": None,
-                                        "skipped": f"over --naive-max {a.naive_max:,} points"}
-                print(f"pass {k + 1}/{repeat} {label}: {floors[label][-1]['n_points']} points, floor {floors[label][-1]['seconds']:.2f} s, "
-                      f"laiflow {runs[label][-1]['seconds']:.2f} s", file=sys.stderr)
-        for label, _, truth in scenes:
-            rows.append({"size": label, "truth_area_m2": truth["total_leaf_area_m2"], "floor": _fastest(floors[label]),
-                         "laiflow": _fastest(runs[label]), "naive": naive[label], "passes": repeat})
+        timed = _timed_passes([(label, path, float(truth["tallest_plant_height_m"])) for label, path, truth in scenes], repeat)
+        for label, path, truth in scenes:
+            if timed[label][0]["n_points"] <= a.naive_max:
+                nv = child("naive", path, float(truth["tallest_plant_height_m"]))
+            else:  # measured here: Open3D's DBSCAN passed 18 GB at 3 M points before it was stopped
+                nv = {"seconds": None, "leaf_area_m2": None, "peak_mb": None, "skipped": f"over --naive-max {a.naive_max:,} points"}
+            floor, lf = timed[label]
+            rows.append({"size": label, "truth_area_m2": truth["total_leaf_area_m2"], "floor": floor, "laiflow": lf, "naive": nv,
+                         "passes": repeat})
         field = []
         if not a.quick and not a.no_field:
             plots = []
             for label in sizes:
                 fpath = Path(tmp) / f"field-{label}.ply"
                 plots.append((label, fpath, write_field(FIELD_TILES[label], fpath, seed=a.seed)))
-            floors = {label: [] for label in sizes}
-            runs = {label: [] for label in sizes}
-            for k in range(repeat):
-                for label, fpath, truth in plots:
-                    h = float(truth["tallest_plant_height_m"])
-                    floors[label].append(child("floor", str(fpath), h))
-                    runs[label].append(child("laiflow", str(fpath), h))
-                    print(f"pass {k + 1}/{repeat} field {label}: {floors[label][-1]['n_points']} points, "
-                          f"floor {floors[label][-1]['seconds']:.2f} s, laiflow {runs[label][-1]['seconds']:.2f} s", file=sys.stderr)
+            timed = _timed_passes([(label, str(fpath), float(truth["tallest_plant_height_m"])) for label, fpath, truth in plots],
+                                  repeat, tag="field ")
             for label, fpath, truth in plots:
                 fpath.unlink()
+                floor, lf = timed[label]
                 field.append({"size": label, "n_tiles": truth["n_tiles"], "truth_area_m2": truth["total_leaf_area_m2"],
-                              "floor": _fastest(floors[label]), "laiflow": _fastest(runs[label]), "passes": repeat})
+                              "floor": floor, "laiflow": lf, "passes": repeat})
         batch = run_batch_speedup(Path(tmp), a.batch) if a.batch and not a.quick else None
         large = run_large(Path(tmp)) if a.large and not a.quick else None
     wall = time.perf_counter() - t_start
@@ -275,6 +259,23 @@ def main(argv: list[str] | None = None) -> int:
     Path(a.out).write_text(render(rows, a, wall, batch, large, field))
     print(Path(a.out).read_text())
     return 0
+
+
+def _timed_passes(inputs: list[tuple[str, str, float]], repeat: int, tag: str = "") -> dict[str, tuple[dict, dict]]:
+    """The floor and laiflow on each ``(label, path, plant height)`` input, in ``repeat`` passes over all of them.
+
+    The inputs in turn within a pass: a slow spell of the machine lands on different inputs in
+    different passes. Returns each label's fastest floor and laiflow runs (:func:`_fastest`).
+    """
+    floors: dict[str, list] = {label: [] for label, _, _ in inputs}
+    runs: dict[str, list] = {label: [] for label, _, _ in inputs}
+    for k in range(repeat):
+        for label, path, h in inputs:
+            floors[label].append(child("floor", path, h))
+            runs[label].append(child("laiflow", path, h))
+            print(f"pass {k + 1}/{repeat} {tag}{label}: {floors[label][-1]['n_points']} points, "
+                  f"floor {floors[label][-1]['seconds']:.2f} s, laiflow {runs[label][-1]['seconds']:.2f} s", file=sys.stderr)
+    return {label: (_fastest(floors[label]), _fastest(runs[label])) for label in floors}
 
 
 def _fastest(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -291,7 +292,7 @@ def _fastest(runs: list[dict[str, Any]]) -> dict[str, Any]:
         best["stages"] = {s: min(r["stages"].get(s, np.inf) for r in runs) for s in runs[0]["stages"]}
     for key in ("som_ms", "som_frame_ms", "som_outline_ms", "som_lattice_ms"):
         if key in best and len({len(r[key]) for r in runs}) == 1:
-            best[key] = [float(v) for v in np.min([r[key] for r in runs], axis=0)] if best[key] else []
+            best[key] = [float(v) for v in np.min([r[key] for r in runs], axis=0)]
     for key in ("read_s", "knn_s", "knn_ordered_s"):
         if key in best:
             best[key] = min(r[key] for r in runs)
@@ -409,7 +410,7 @@ def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | N
            field: list[dict] | None = None) -> str:
     cmd = ("python benchmarks/bench.py" + (f" --sizes {' '.join(a.sizes)}" if a.sizes != list(SIZES) else "")
            + (" --large" if getattr(a, "large", False) else "")
-           + (f" --repeat {a.repeat}" if getattr(a, "repeat", 2) != 2 else ""))
+           + (f" --repeat {a.repeat}" if getattr(a, "repeat", REPEAT) != REPEAT else ""))
     passes = rows[0].get("passes", 1) if rows else 1
     L = ["# Performance", "",
          f"Measured by `{cmd}` in one run on this machine ({os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
