@@ -148,3 +148,35 @@ def test_soil_levels_near_is_soil_level_near_at_every_place():
     want = [soil_level_near(p, soil, heights, normal=n, radius=float(r)) if r > 0 else 0.0 for p, r in zip(places, radius)]
     assert got == pytest.approx(want, abs=1e-12)
     assert got[0] == 0.0 and np.count_nonzero(got) > 15
+
+
+@pytest.mark.parametrize("cells", [None, 0])
+def test_soil_levels_near_is_the_median_of_the_soil_within_each_radius(cells, monkeypatch):
+    """Against brute force, on a field's many places, with soil at their radii; ``cells=0``
+    forces the tree query that places spread too far apart for the grid get."""
+    from laiflow.geometry import scale
+
+    if cells is not None:
+        monkeypatch.setattr(scale, "_NEAR_GRID_CELLS", cells)
+    rng = np.random.default_rng(11)
+    places = np.c_[np.stack(np.meshgrid(np.arange(12) * 0.4, np.arange(15) * 0.5), -1).reshape(-1, 2)
+                   + rng.normal(0, 0.02, (180, 2)), np.zeros(180)]
+    radius = rng.uniform(0.05, 0.15, len(places))
+    xy = rng.uniform([-0.5, -0.5], [5.0, 7.5], (150000, 2))
+    # soil just inside each place's radius, and just outside it (on it, rounding decides)
+    ang = rng.uniform(0, 2 * np.pi, 180)
+    ring = places[:, :2] + 0.99999 * radius[:, None] * np.c_[np.cos(ang), np.sin(ang)]
+    out = places[:, :2] + 1.00001 * radius[:, None] * np.c_[np.cos(ang + 1), np.sin(ang + 1)]
+    xy = np.concatenate([xy, ring, out])
+    soil = np.c_[xy, 0.01 * np.sin(5 * xy[:, 1]) + 0.002 * rng.standard_normal(len(xy))]
+    n = np.array([0.0, 0.0, 1.0])
+    got = soil_levels_near(places, soil, soil[:, 2], normal=n, radius=radius)
+    want = np.zeros(len(places))
+    for k, (p, r) in enumerate(zip(places, radius)):
+        d = np.hypot(*(xy - p[:2]).T)
+        near = d <= r
+        if near.sum() >= 10:
+            level = float(np.median(soil[near, 2]))
+            want[k] = level if abs(level) <= r else 0.0
+    assert np.count_nonzero(want) > 170
+    assert got == pytest.approx(want, abs=1e-12)

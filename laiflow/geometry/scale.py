@@ -305,11 +305,10 @@ def soil_levels_near(
     sh = np.asarray(soil_heights, dtype=np.float64).reshape(-1)
     at_plan = places @ basis.T
     reach = float(np.max(rad, initial=0.0))
-    if np.isfinite(reach) and len(places) < len(plan):
-        # only soil within the largest radius of some place can count: one query against the
-        # few places, then a tree of those alone (a field's soil is millions of points)
-        d, _ = cKDTree(at_plan).query(plan, distance_upper_bound=reach * (1 + 1e-9), workers=-1)  # (the bound is strict)
-        near_any = np.isfinite(d)
+    if np.isfinite(reach) and reach > 0 and len(places) < len(plan):
+        # only soil within the largest radius of some place can count: keep that (and a little
+        # more), then a tree of those alone (a field's soil is millions of points)
+        near_any = _near_any(plan, at_plan, reach)
         plan, sh = plan[near_any], sh[near_any]
         if len(plan) < min_points:
             return out
@@ -322,6 +321,38 @@ def soil_levels_near(
             continue
         level = float(np.median(sh[near]))
         out[k] = level if abs(level) <= r else 0.0
+    return out
+
+
+#: Cells of the grid :func:`_near_any` marks; over it, a tree query of the places decides.
+_NEAR_GRID_CELLS = 4_000_000
+
+
+def _near_any(plan: np.ndarray, at_plan: np.ndarray, reach: float) -> np.ndarray:
+    """Which 2-D points may lie within ``reach`` of some place: every one that does, and a few more.
+
+    A grid of cells ``reach`` wide over the places: a point within ``reach`` of a place lies in the
+    place's cell or one of its 8 neighbours, so the points in those cells are kept, in one pass over
+    the points whatever the number of places (a query of a tree of the places costs ``N log P``,
+    and a field has hundreds of plants). Places spread so far apart that the grid would pass
+    :data:`_NEAR_GRID_CELLS` cells are asked of that tree instead, exactly.
+    """
+    cell = reach * (1.0 + 1e-6)  # a point at exactly reach stays within the neighbour cell
+    lo = at_plan.min(axis=0) - 2.0 * cell  # two cells of margin: a place's neighbours are on the grid
+    shape = np.floor((at_plan.max(axis=0) + 2.0 * cell - lo) / cell).astype(np.int64) + 1
+    if not np.all(np.isfinite(lo)) or float(np.prod(shape.astype(float))) > _NEAR_GRID_CELLS:
+        d, _ = cKDTree(at_plan).query(plan, distance_upper_bound=reach * (1 + 1e-9), workers=-1)  # (the bound is strict)
+        return np.isfinite(d)
+    mark = np.zeros((int(shape[0]), int(shape[1])), bool)
+    pc = np.floor((at_plan - lo) / cell).astype(np.int64)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            mark[pc[:, 0] + di, pc[:, 1] + dj] = True
+    ij = np.floor((plan - lo) / cell)
+    inside = (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < shape[0]) & (ij[:, 1] < shape[1])
+    out = np.zeros(len(plan), bool)
+    k = np.flatnonzero(inside)
+    out[k] = mark[ij[k, 0].astype(np.int64), ij[k, 1].astype(np.int64)]
     return out
 
 

@@ -74,9 +74,10 @@ class PlantTraits(Stage):
         pids = c.plant_id[rows]
         if len(pids) and pids.max() < np.iinfo(np.int16).max:
             pids = pids.astype(np.int16)  # a stable sort of 16-bit keys is a radix sort (3-4x faster)
-        rows = rows[np.argsort(pids, kind="stable")]  # grouped by plant, one sort
-        pid = c.plant_id[rows]
-        h = data.heights_m(rows)
+        order = np.argsort(pids, kind="stable")  # grouped by plant, one sort
+        # read the points in cloud order (a streaming read), then permute the 1-D results
+        pid = c.plant_id[rows][order]
+        h = data.heights_m(rows)[order]
         soil = np.flatnonzero(c.cls == PointClass.GROUND)
         local = self.params.from_foot and data.ground is not None and data.ground.found and len(soil) >= 10
         plants = list(data.plants.values())
