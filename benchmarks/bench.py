@@ -379,7 +379,7 @@ def _stage_table(series: list[dict], stages: list[str]) -> list[str]:
     floor's (how much faster than the floor it grows); then the floor, and its 16-NN query asked in the
     tree's order, as rows of their own. Stages too short to judge (:data:`MIN_JUDGED_S`) are marked."""
     ns = [r["laiflow"]["n_points"] for r in series]
-    floor = _slope(ns, [r["floor"]["seconds"] for r in series])
+    g = _growth(series, stages)
     out = ["| stage | " + " | ".join(f"{n:,}" for n in ns) + " | exponent | against the floor's |",
            "|---|" + "---|" * (len(ns) + 2)]
     rows = [(s, [r["laiflow"]["stages"].get(s, 0.0) for r in series]) for s in stages]
@@ -388,8 +388,8 @@ def _stage_table(series: list[dict], stages: list[str]) -> list[str]:
             rows.append((name, [r["floor"][key] for r in series]))
     for name, ts in rows:
         e = _slope(ns, ts)
-        short = name in stages and max(ts) < MIN_JUDGED_S
-        rel = "not judged (too short)" if short else ("" if name.startswith("floor") else f"{e - floor:+.2f}")
+        rel = ("not judged (too short)" if name in g["skipped"] else
+               "" if name.startswith("floor") else f"{e - g['floor']:+.2f}")
         out.append(f"| {name} | " + " | ".join(f"{t:.2f}" for t in ts) + f" | {e:.2f} | {rel} |")
     return out
 

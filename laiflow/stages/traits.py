@@ -71,12 +71,11 @@ class PlantTraits(Stage):
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         c = data.cloud
         rows = np.flatnonzero((c.plant_id >= 0) & ((c.cls == PointClass.LEAF) | (c.cls == PointClass.STEM)))
-        pids = c.plant_id[rows]
-        if len(pids) and pids.max() < np.iinfo(np.int16).max:
-            pids = pids.astype(np.int16)  # a stable sort of 16-bit keys is a radix sort (3-4x faster)
-        order = np.argsort(pids, kind="stable")  # grouped by plant, one sort
+        pid = c.plant_id[rows]
+        keys = pid.astype(np.int16) if len(pid) and pid.max() < np.iinfo(np.int16).max else pid
+        order = np.argsort(keys, kind="stable")  # grouped by plant, one sort (of 16-bit keys a radix sort, 3-4x faster)
         # read the points in cloud order (a streaming read), then permute the 1-D results
-        pid = c.plant_id[rows][order]
+        pid = pid[order]
         h = data.heights_m(rows)[order]
         soil = np.flatnonzero(c.cls == PointClass.GROUND)
         local = self.params.from_foot and data.ground is not None and data.ground.found and len(soil) >= 10
