@@ -152,8 +152,9 @@ def test_soil_levels_near_is_soil_level_near_at_every_place():
 
 @pytest.mark.parametrize("cells", [None, 0])
 def test_soil_levels_near_is_the_median_of_the_soil_within_each_radius(cells, monkeypatch):
-    """Against brute force, on a field's many places, with soil at their radii; ``cells=0``
-    forces the tree query that places spread too far apart for the grid get."""
+    """Against brute force, on a field's many places, with soil at their radii, given the soil or
+    read from a whole cloud; ``cells=0`` forces the tree query that places spread too far apart for
+    the grid get."""
     from laiflow.geometry import scale
 
     if cells is not None:
@@ -179,4 +180,13 @@ def test_soil_levels_near_is_the_median_of_the_soil_within_each_radius(cells, mo
             level = float(np.median(soil[near, 2]))
             want[k] = level if abs(level) <= r else 0.0
     assert np.count_nonzero(want) > 170
+    assert got == pytest.approx(want, abs=1e-12)
+    # the same soil read in place from a whole cloud in millimetres, among plant rows, plane 5 mm off
+    from laiflow.geometry.scale import cloud_soil_levels_near
+
+    plants = np.c_[rng.uniform([-0.5, -0.5], [5.0, 7.5], (40000, 2)), rng.uniform(0.0, 0.8, 40000)]
+    cloud = np.concatenate([soil, plants]) * 1000.0 - [0.0, 0.0, 5.0]
+    cls = np.concatenate([np.zeros(len(soil), np.uint8), np.full(len(plants), 2, np.uint8)])
+    mix = rng.permutation(len(cloud))
+    got = cloud_soil_levels_near(places, cloud[mix], cls[mix], 0, scale=0.001, normal=n, offset=5.0, radius=radius)
     assert got == pytest.approx(want, abs=1e-12)

@@ -11,7 +11,7 @@ from scipy.spatial import cKDTree
 from laiflow.geometry.spacing import as_points, count_own_neighbors, point_spacing, unit_vector
 
 __all__ = ["heights_above_plane", "highest_supported_index", "reconstructed_plant_height", "scale_from_height",
-           "soil_height_at_foot", "soil_level_near", "soil_levels_near"]
+           "soil_height_at_foot", "soil_level_near", "soil_levels_near", "cloud_soil_levels_near"]
 
 logger = logging.getLogger(__name__)
 
@@ -296,10 +296,9 @@ def soil_levels_near(
 
     places = as_points(at)
     rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(places),))
-    out = np.zeros(len(places))
     sp = as_points(soil_points)
     if len(sp) < min_points or not len(places):
-        return out
+        return np.zeros(len(places))
     basis = plane_basis(unit_vector(np.asarray(normal, dtype=np.float64).reshape(3)))  # (2, 3) in-plane axes
     plan = sp @ basis.T
     sh = np.asarray(soil_heights, dtype=np.float64).reshape(-1)
@@ -310,8 +309,75 @@ def soil_levels_near(
         # more), then a tree of those alone (a field's soil is millions of points)
         near_any = _near_any(plan, at_plan, reach)
         plan, sh = plan[near_any], sh[near_any]
-        if len(plan) < min_points:
-            return out
+    return _levels(plan, sh, at_plan, rad, min_points)
+
+
+def cloud_soil_levels_near(
+    at: np.ndarray,
+    points: np.ndarray,
+    cls: np.ndarray,
+    soil_class: int,
+    *,
+    scale: float,
+    normal: np.ndarray,
+    offset: float,
+    radius: np.ndarray,
+    min_points: int = 10,
+) -> np.ndarray:
+    """:func:`soil_levels_near` of the soil rows of a whole cloud, read in place.
+
+    The same levels as ``soil_levels_near(at, points[soil] * scale, (points[soil] @ normal + offset)
+    * scale, ...)`` with ``soil = cls == soil_class``, without those copies of the soil (at 3 M
+    points, hundreds of MB): one compiled pass keeps only the soil in the grid cells around the
+    places (:func:`laiflow.geometry.cloudpass.soil_in_marked_cells`).
+
+    Parameters
+    ----------
+    at : (P, 3) ndarray of float
+        The places, metres.
+    points : (N, 3) ndarray of float
+        The cloud, input units.
+    cls : (N,) ndarray of int
+        Class of each row; the soil is ``soil_class``.
+    scale : float
+        Metres per input unit.
+    normal, offset
+        The soil plane in input units (``points @ normal + offset`` is a row's height).
+    radius : (P,) ndarray of float
+        Radius in plan for each place, metres.
+    min_points : int
+        As :func:`soil_level_near`.
+
+    Returns
+    -------
+    (P,) ndarray of float
+        Levels in metres.
+    """
+    from laiflow.geometry.cloudpass import soil_in_marked_cells
+    from laiflow.geometry.projected import plane_basis
+
+    places = as_points(at)
+    rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(places),))
+    reach = float(np.max(rad, initial=0.0))
+    normal = np.asarray(normal, dtype=np.float64).reshape(3)
+    grid = _near_grid(places @ plane_basis(unit_vector(normal)).T, reach) if len(places) and np.isfinite(reach) and reach > 0 else None
+    if grid is None:  # no reach, or places too far apart for a grid: gather the soil and ask the tree
+        soil = np.flatnonzero(np.asarray(cls) == soil_class)
+        pts = np.asarray(points)[soil]
+        return soil_levels_near(places, pts * scale, (pts @ normal + offset) * scale, normal=normal, radius=rad,
+                                min_points=min_points)
+    basis = plane_basis(unit_vector(normal))
+    lo, cell, mark = grid
+    plan, sh = soil_in_marked_cells(points, cls, soil_class, scale=scale, basis=basis, normal=normal, offset=offset,
+                                    lo=lo, cell=cell, mark=mark)
+    return _levels(plan, sh, places @ basis.T, rad, min_points)
+
+
+def _levels(plan: np.ndarray, sh: np.ndarray, at_plan: np.ndarray, rad: np.ndarray, min_points: int) -> np.ndarray:
+    """Median soil height within each place's radius (a tree of the soil in plan); 0.0 where unseen."""
+    out = np.zeros(len(at_plan))
+    if len(plan) < min_points:
+        return out
     tree = cKDTree(plan)
     for k, (p, r) in enumerate(zip(at_plan, rad)):
         if not r > 0:
@@ -328,26 +394,39 @@ def soil_levels_near(
 _NEAR_GRID_CELLS = 4_000_000
 
 
-def _near_any(plan: np.ndarray, at_plan: np.ndarray, reach: float) -> np.ndarray:
-    """Which 2-D points may lie within ``reach`` of some place: every one that does, and a few more.
+def _near_grid(at_plan: np.ndarray, reach: float) -> tuple[np.ndarray, float, np.ndarray] | None:
+    """A grid of cells ``reach`` wide, marked in each place's cell and its 8 neighbours: ``(lo, cell, mark)``.
 
-    A grid of cells ``reach`` wide over the places: a point within ``reach`` of a place lies in the
-    place's cell or one of its 8 neighbours, so the points in those cells are kept, in one pass over
-    the points whatever the number of places (a query of a tree of the places costs ``N log P``,
-    and a field has hundreds of plants). Places spread so far apart that the grid would pass
-    :data:`_NEAR_GRID_CELLS` cells are asked of that tree instead, exactly.
+    A point within ``reach`` of a place lies in a marked cell. None when the places are spread over
+    more than :data:`_NEAR_GRID_CELLS` cells.
     """
     cell = reach * (1.0 + 1e-6)  # a point at exactly reach stays within the neighbour cell
     lo = at_plan.min(axis=0) - 2.0 * cell  # two cells of margin: a place's neighbours are on the grid
     shape = np.floor((at_plan.max(axis=0) + 2.0 * cell - lo) / cell).astype(np.int64) + 1
     if not np.all(np.isfinite(lo)) or float(np.prod(shape.astype(float))) > _NEAR_GRID_CELLS:
-        d, _ = cKDTree(at_plan).query(plan, distance_upper_bound=reach * (1 + 1e-9), workers=-1)  # (the bound is strict)
-        return np.isfinite(d)
+        return None
     mark = np.zeros((int(shape[0]), int(shape[1])), bool)
     pc = np.floor((at_plan - lo) / cell).astype(np.int64)
     for di in (-1, 0, 1):
         for dj in (-1, 0, 1):
             mark[pc[:, 0] + di, pc[:, 1] + dj] = True
+    return lo, cell, mark
+
+
+def _near_any(plan: np.ndarray, at_plan: np.ndarray, reach: float) -> np.ndarray:
+    """Which 2-D points may lie within ``reach`` of some place: every one that does, and a few more.
+
+    The points in the cells :func:`_near_grid` marks, in one pass over the points whatever the
+    number of places (a query of a tree of the places costs ``N log P``, and a field has hundreds
+    of plants). Places spread so far apart that the grid would pass :data:`_NEAR_GRID_CELLS` cells
+    are asked of that tree instead, exactly.
+    """
+    grid = _near_grid(at_plan, reach)
+    if grid is None:
+        d, _ = cKDTree(at_plan).query(plan, distance_upper_bound=reach * (1 + 1e-9), workers=-1)  # (the bound is strict)
+        return np.isfinite(d)
+    lo, cell, mark = grid
+    shape = mark.shape
     ij = np.floor((plan - lo) / cell)
     inside = (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < shape[0]) & (ij[:, 1] < shape[1])
     out = np.zeros(len(plan), bool)

@@ -69,27 +69,29 @@ class PlantTraits(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
+        from laiflow.geometry.cloudpass import grouped_heights
+        from laiflow.geometry.scale import cloud_soil_levels_near
+
         c = data.cloud
-        rows = np.flatnonzero((c.plant_id >= 0) & ((c.cls == PointClass.LEAF) | (c.cls == PointClass.STEM)))
-        pid = c.plant_id[rows]
-        keys = pid.astype(np.int16) if len(pid) and pid.max() < np.iinfo(np.int16).max else pid
-        order = np.argsort(keys, kind="stable")  # grouped by plant, one sort (of 16-bit keys a radix sort, 3-4x faster)
-        # read the points in cloud order (a streaming read), then permute the 1-D results
-        pid = pid[order]
-        h = data.heights_m(rows)[order]
-        soil = np.flatnonzero(c.cls == PointClass.GROUND)
-        local = self.params.from_foot and data.ground is not None and data.ground.found and len(soil) >= 10
+        if data.ground is None:
+            normal, offset = data.up_vector(), 0.0
+        else:
+            normal, offset = np.asarray(data.ground.normal, dtype=float), float(data.ground.offset)
+        # one pass over the cloud: each plant's stem and leaf heights, with no copy of its rows
+        ids, h, starts = grouped_heights(c.points, c.cls, c.plant_id, (PointClass.LEAF, PointClass.STEM),
+                                         normal=normal, offset=offset, scale=data.scale_m_per_unit)
         plants = list(data.plants.values())
         for plant in plants:
-            lo, hi = id_rows(pid, plant.id)
+            k = int(np.searchsorted(ids, plant.id))
+            lo, hi = (int(starts[k]), int(starts[k + 1])) if k < len(ids) and ids[k] == plant.id else (0, 0)
             plant.height_m = float(np.quantile(h[lo:hi], self.params.height_quantile)) if hi > lo else None
         measured = [p for p in plants if p.height_m is not None and p.base_m is not None]
+        local = (self.params.from_foot and data.ground is not None and data.ground.found
+                 and np.count_nonzero(c.cls == PointClass.GROUND) >= 10)
         if local and measured:
-            from laiflow.geometry.scale import soil_levels_near
-
-            levels = soil_levels_near(np.array([p.base_m for p in measured]), data.metric(soil), data.heights_m(soil),
-                                      normal=data.up_vector(),
-                                      radius=np.array([0.1 * float(p.height_m or 0.0) for p in measured]))
+            levels = cloud_soil_levels_near(np.array([p.base_m for p in measured]), c.points, c.cls, PointClass.GROUND,
+                                            scale=data.scale_m_per_unit, normal=normal, offset=offset,
+                                            radius=np.array([0.1 * float(p.height_m or 0.0) for p in measured]))
             for p, level in zip(measured, levels):
                 p.height_m = float(p.height_m or 0.0) - float(level)
         by_plant: dict[int, list] = {}
