@@ -133,7 +133,7 @@ def scenes(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_report_two_scenes_gives_two_pages_and_an_index(scenes, tmp_path, capsys):
+def test_report_two_scenes_gives_two_pages_and_an_index(scenes, tmp_path, capfd, caplog):
     from laiflow.synth import load_truth
 
     # Scale from the file's known unit (as a user of an SfM cloud with a ruler would give it).
@@ -142,8 +142,11 @@ def test_report_two_scenes_gives_two_pages_and_an_index(scenes, tmp_path, capsys
     a = _parser().parse_args(["report", str(scenes[0]), str(scenes[1]), "--scale", str(scale[0]),
                               "--out", str(out), "--param", "image_width=400", "--param", "image_height=300"])
     assert cmd_report(a) == 0
-    printed = capsys.readouterr().out
+    printed, said = capfd.readouterr()  # the kernel's own stderr too (a subprocess)
     assert "index:" in printed and printed.count("leaf area") == 2
+    # the kernel over private Unix sockets (no warning of unencrypted TCP), every image described
+    assert "without encryption" not in said and "Alternative text is missing" not in caplog.text + said
+    assert "No handler found for comm target" not in caplog.text + said  # open3d's Dash, no front-end here
     index = (out / "index.html").read_text()
     links = re.findall(r'href="([^"]+)"', index)
     assert sorted(links) == ["exp1/report.html", "exp2/report.html"]
@@ -153,6 +156,8 @@ def test_report_two_scenes_gives_two_pages_and_an_index(scenes, tmp_path, capsys
             assert (folder / f).is_file(), f
         page = (folder / "report.html").read_text()
         assert page.count("data:image/png;base64,") >= 6  # class, leaves, skeleton, lattice, grid, bars
+        alts = re.findall(r'<img [^>]*alt="([^"]*)"', page)
+        assert len(alts) == page.count("<img ") and "The cloud coloured by point class" in " ".join(alts)
         assert not re.search(r"<script[^>]*src=\"https?:", page)  # self-contained
         assert "laiflow.run(" not in page  # code cells hidden
         assert "against the scene" in page  # truth beside the synthetic input
@@ -160,3 +165,21 @@ def test_report_two_scenes_gives_two_pages_and_an_index(scenes, tmp_path, capsys
         assert f"{data['leaf_area_m2']:.4f}" in index
         nb = nbformat.read(folder / "report.ipynb", 4)
         assert not any(o.output_type == "error" for c in nb.cells if c.cell_type == "code" for o in c.outputs)
+
+
+def test_html_report_gives_each_described_image_its_alt_text():
+    from laiflow.report.display import describe
+    from laiflow.report.report import _alt_images
+    from laiflow.viz import cloud_by_class, lattice_figure
+
+    assert describe(cloud_by_class).startswith("The cloud coloured by point class")
+    assert "``" not in describe(lattice_figure) and "Leaf.lattice_m" in describe(lattice_figure)
+    png = {"image/png": "iVBORw0KGgo=\n", "text/plain": "<Image>"}
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(outputs=[
+        nbformat.v4.new_output("display_data", data=dict(png), metadata={"image/png": {"alt": 'leaves "by id" & <stem>'}}),
+        nbformat.v4.new_output("display_data", data=dict(png)),
+    ])])
+    out = _alt_images(nb).cells[0].outputs
+    assert out[0].data["text/html"] == '<img src="data:image/png;base64,iVBORw0KGgo=" alt="leaves &quot;by id&quot; &amp; &lt;stem&gt;">'
+    assert "image/png" not in out[0].data and out[1].data == png  # undescribed: left to nbconvert
+    assert "text/html" not in nb.cells[0].outputs[0].data  # the notebook itself is not changed

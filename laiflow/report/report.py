@@ -119,6 +119,50 @@ def ensure_kernel(name: str = "python3") -> str:
     return "laiflow-python3"
 
 
+class _NoFrontEndComms(logging.Filter):
+    """Drops nbclient's "No handler found for comm target ..." (papermill's logger).
+
+    Libraries open comms to a front-end when imported in a kernel (``import open3d`` imports
+    Dash, which opens a ``dash`` comm); a report has no front-end, so the notice says nothing
+    about the report.
+    """
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("No handler found for comm target")
+
+
+def _kernel_manager_class() -> type | None:
+    """A kernel manager that talks to the kernel over Unix sockets in a private folder.
+
+    Over localhost TCP (jupyter_client's default) the kernel's ports are open to any local
+    user and ipykernel warns on every report that the traffic is unencrypted. Unix sockets
+    in a ``0700`` temporary folder are reachable by this user only. None on Windows (no
+    IPC transport): the default TCP manager.
+    """
+    if os.name == "nt":
+        return None
+    import shutil
+    import tempfile
+
+    from jupyter_client import AsyncKernelManager
+
+    class IPCKernelManager(AsyncKernelManager):  # type: ignore[misc, valid-type]
+        def __init__(self, **kwargs: Any) -> None:
+            super().__init__(**kwargs)
+            self._socket_dir = tempfile.mkdtemp(prefix="laiflow-kernel-")  # mode 0700
+            self.transport = "ipc"
+            self.ip = os.path.join(self._socket_dir, "k")
+
+        async def _async_cleanup_resources(self, restart: bool = False) -> None:
+            await super()._async_cleanup_resources(restart=restart)
+            if not restart:
+                shutil.rmtree(self._socket_dir, ignore_errors=True)
+
+        cleanup_resources = _async_cleanup_resources
+
+    return IPCKernelManager
+
+
 def execute_notebook(
     notebook: str | os.PathLike[str],
     output: str | os.PathLike[str],
@@ -145,11 +189,14 @@ def execute_notebook(
     output = Path(output)
     partial = output.with_name(f".{output.stem}.partial.ipynb")
     failed = output.with_name(f"{output.stem}.failed.ipynb")
+    quiet = _NoFrontEndComms()
+    logging.getLogger("papermill").addFilter(quiet)
     try:
         nb = papermill.execute_notebook(
             str(notebook), str(partial), parameters=parameters, kernel_name=kernel_name or ensure_kernel(),
             progress_bar=False, log_output=False, cwd=None if cwd is None else str(cwd),
             execution_timeout=CELL_TIMEOUT_S,
+            **({"kernel_manager_class": km} if (km := _kernel_manager_class()) is not None else {}),
         )
     except PapermillExecutionError as exc:
         if partial.exists():
@@ -163,6 +210,8 @@ def execute_notebook(
     except BaseException:
         partial.unlink(missing_ok=True)
         raise
+    finally:
+        logging.getLogger("papermill").removeFilter(quiet)
     os.replace(partial, output)
     failed.unlink(missing_ok=True)
     return nb
@@ -178,8 +227,29 @@ def notebook_html(nb: Any) -> str:
     exporter.exclude_output_prompt = True
     exporter.embed_images = True
     exporter.mathjax_url = ""
-    body, _ = exporter.from_notebook_node(nb)
+    body, _ = exporter.from_notebook_node(_alt_images(nb))
     return _strip_remote_scripts(body)
+
+
+def _alt_images(nb: Any) -> Any:
+    """A copy of ``nb`` whose PNG outputs with alternative text are ``<img alt=...>`` HTML.
+
+    nbconvert's lab template writes a PNG output's ``<img>`` without the ``alt`` kept in
+    its metadata (then warns that it is missing); an HTML output keeps it.
+    """
+    import copy
+    import html
+
+    nb = copy.deepcopy(nb)
+    for cell in nb.cells:
+        for out in cell.get("outputs", []) if cell.cell_type == "code" else []:
+            data = out.get("data", {})
+            alt = out.get("metadata", {}).get("image/png", {}).get("alt")
+            if "image/png" in data and alt and "text/html" not in data:
+                src = "".join(data["image/png"]).replace("\n", "")
+                data["text/html"] = f'<img src="data:image/png;base64,{src}" alt="{html.escape(alt)}">'
+                del data["image/png"]
+    return nb
 
 
 def _strip_remote_scripts(body: str) -> str:

@@ -279,11 +279,15 @@ def save_image(image: np.ndarray, path: str | os.PathLike[str]) -> Path:
     return path
 
 
-def show(image: np.ndarray) -> Any:
-    """An ``IPython.display.Image`` of ``image`` (a static PNG in the notebook)."""
+def show(image: np.ndarray, alt: str | None = None) -> Any:
+    """An ``IPython.display.Image`` of ``image`` (a static PNG in the notebook).
+
+    ``alt`` is the image's text for screen readers (kept in the output's metadata; the
+    HTML report writes it as the ``<img>``'s ``alt``).
+    """
     from IPython.display import Image
 
-    return Image(data=to_png(image), format="png")
+    return Image(data=to_png(image), format="png", alt=alt)
 
 
 def draw_legend(
