@@ -390,7 +390,8 @@ def _stage_table(series: list[dict], stages: list[str]) -> list[str]:
         e = _slope(ns, ts)
         rel = ("not judged (too short)" if name in g["skipped"] else
                "" if name.startswith("floor") else f"{e - g['floor']:+.2f}")
-        out.append(f"| {name} | " + " | ".join(f"{t:.2f}" for t in ts) + f" | {e:.2f} | {rel} |")
+        exp = f"{e:.2f}" if np.isfinite(e) else "– (timed as 0 s)"
+        out.append(f"| {name} | " + " | ".join(f"{t:.2f}" for t in ts) + f" | {exp} | {rel} |")
     return out
 
 

@@ -87,3 +87,5 @@ def test_stages_too_short_to_time_are_not_judged(bench):
     table = bench._stage_table(rows, ["tiny", "a"])
     assert any(line.startswith("| tiny |") and "not judged" in line for line in table)
     assert any(line.startswith("| a |") and "| 1.10 | +0.10 |" in line for line in table)
+    zero = bench._stage_table(_series(ns, [1.0, 10.0], {"zero": [0.0, 0.0], "a": [0.2, 2.0]}), ["zero", "a"])
+    assert any(line.startswith("| zero |") and "timed as 0 s" in line and "nan" not in line for line in zero)
