@@ -360,17 +360,18 @@ def cloud_soil_levels_near(
     rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(places),))
     reach = float(np.max(rad, initial=0.0))
     normal = np.asarray(normal, dtype=np.float64).reshape(3)
-    grid = _near_grid(places @ plane_basis(unit_vector(normal)).T, reach) if len(places) and np.isfinite(reach) and reach > 0 else None
+    basis = plane_basis(unit_vector(normal))
+    at_plan = places @ basis.T
+    grid = _near_grid(at_plan, reach) if len(places) and np.isfinite(reach) and reach > 0 else None
     if grid is None:  # no reach, or places too far apart for a grid: gather the soil and ask the tree
         soil = np.flatnonzero(np.asarray(cls) == soil_class)
         pts = np.asarray(points)[soil]
         return soil_levels_near(places, pts * scale, (pts @ normal + offset) * scale, normal=normal, radius=rad,
                                 min_points=min_points)
-    basis = plane_basis(unit_vector(normal))
     lo, cell, mark = grid
     plan, sh = soil_in_marked_cells(points, cls, soil_class, scale=scale, basis=basis, normal=normal, offset=offset,
                                     lo=lo, cell=cell, mark=mark)
-    return _levels(plan, sh, places @ basis.T, rad, min_points)
+    return _levels(plan, sh, at_plan, rad, min_points)
 
 
 def _levels(plan: np.ndarray, sh: np.ndarray, at_plan: np.ndarray, rad: np.ndarray, min_points: int) -> np.ndarray:

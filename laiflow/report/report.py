@@ -11,6 +11,7 @@ base64, code hidden) and the run's ``result.json``, ``leaves.csv``, ``plants.csv
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import os
@@ -131,6 +132,7 @@ class _NoFrontEndComms(logging.Filter):
         return not record.getMessage().startswith("No handler found for comm target")
 
 
+@functools.cache
 def _kernel_manager_class() -> type | None:
     """A kernel manager that talks to the kernel over Unix sockets in a private folder.
 
