@@ -79,8 +79,8 @@ def job_floor(path: str) -> dict[str, Any]:
 
 def job_laiflow(path: str, height: float) -> dict[str, Any]:
     import laiflow
-    from laiflow.geometry.flatten import fit_once
-    from laiflow.geometry.som import som_leaf_area
+    from laiflow.geometry.leaf.outline import fit_once
+    from laiflow.geometry.area.som import som_leaf_area
     from laiflow.stages._common import id_rows
 
     t0 = time.perf_counter()
@@ -123,7 +123,7 @@ def job_naive(path: str, height: float) -> dict[str, Any]:
     from minisom import MiniSom
     from scipy.spatial import cKDTree
 
-    from laiflow.geometry.lattice import lattice_area
+    from laiflow.geometry.area.lattice import lattice_area
 
     t0 = time.perf_counter()
     pcd = o3d.io.read_point_cloud(path)

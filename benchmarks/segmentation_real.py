@@ -6,8 +6,8 @@ Usage::
 
 Each file (``x y z label``; label 1 stem, 2..N organs) is treated as one plant
 cluster: no ground removal, the stem base is found by
-:func:`laiflow.geometry.stems.find_stems` (its lowest compact column), the
-skeleton is rooted there and :func:`laiflow.geometry.leafseg.segment_leaves`
+:func:`laiflow.geometry.plants.stems.find_stems` (its lowest compact column), the
+skeleton is rooted there and :func:`laiflow.geometry.segment.leaves.segment_leaves`
 splits it. A predicted leaf matches a true organ (label >= 2) at IoU >= 0.5.
 
 Units are the files' own, so the metric parameters of ``find_stems`` are given
@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from laiflow.geometry.skeleton import build_skeleton
-from laiflow.geometry.leafseg import instance_scores, segment_leaves
-from laiflow.geometry.stems import find_stems
+from laiflow.geometry.skeleton.level_sets import build_skeleton
+from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
+from laiflow.geometry.plants.stems import find_stems
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "label3dmaize"
 

@@ -11,8 +11,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from laiflow.errors import InputError, UsageError
-from laiflow.geometry.flatten import flattened_area, leaf_outline, outline_edges
-from laiflow.geometry.leafframe import band_edges, fit_leaf, leaf_frame, robust_end
+from laiflow.geometry.leaf.outline import flattened_area, leaf_outline, outline_edges
+from laiflow.geometry.leaf.fit import fit_leaf, leaf_frame
+from laiflow.geometry.leaf.margins import band_edges, robust_end
 from laiflow.synth import primitives as P
 from laiflow.synth.leaf import LeafParams
 
@@ -125,7 +126,7 @@ def test_half_cell_correction_on_uniform_samples(shape, seed):
         r, th = 0.1 * np.sqrt(gen.random(3000)), gen.uniform(0, 2 * np.pi, 3000)
         st2 = np.column_stack([r * np.cos(th), r * np.sin(th)])
         true = np.pi * 0.01
-    from laiflow.geometry.spacing import point_spacing
+    from laiflow.geometry._core.spacing import point_spacing
 
     sp = point_spacing(np.column_stack([st2, np.zeros(len(st2))]))
     ol = leaf_outline(st2[:, 0], st2[:, 1], spacing=sp)
@@ -190,7 +191,7 @@ def _blurred_strip(seed, width, n, blur):
 
 
 def _outline(st2, spacing=None):
-    from laiflow.geometry.spacing import point_spacing
+    from laiflow.geometry._core.spacing import point_spacing
 
     sp = point_spacing(np.column_stack([st2, np.zeros(len(st2))])) if spacing is None else spacing
     return leaf_outline(st2[:, 0], st2[:, 1], spacing=sp)
@@ -227,7 +228,7 @@ def test_outline_area_does_not_jump_with_the_blur():
     # bands only. Taken whole on 4 band sides, or dropped at 3 sigma = w, the area jumped between
     # -20 % and +10 % from one blur to the next (steps of 20 %); it is handed over to the middle's
     # plateau gradually.
-    from laiflow.geometry.spacing import point_spacing
+    from laiflow.geometry._core.spacing import point_spacing
 
     width, n = 0.025, 2500
     gen = np.random.default_rng(0)
@@ -244,7 +245,7 @@ def test_outline_area_does_not_jump_with_the_blur():
 @pytest.mark.parametrize("seed", [0, 1])
 def test_duplicated_points_are_one_location(seed):
     """Every point twice (merged scans): same spacing and inliers, same areas (was spacing 0, every leaf failed)."""
-    from laiflow.geometry.som import som_leaf_area
+    from laiflow.geometry.area.som import som_leaf_area
 
     pts = leaf("maize", seed).points
     twice = np.repeat(pts, 2, axis=0)
@@ -261,9 +262,9 @@ def test_duplicated_points_are_one_location(seed):
 @pytest.mark.parametrize("seed", [0, 3])
 def test_shared_fit_gives_the_answers_of_a_fresh_fit(seed):
     """One fit_once per leaf, passed to every estimator, changes no answer; a fit of other points is refused."""
-    from laiflow.geometry.flatten import fit_once
-    from laiflow.geometry.som import som_leaf_area
-    from laiflow.geometry.traits import leaf_traits
+    from laiflow.geometry.leaf.outline import fit_once
+    from laiflow.geometry.area.som import som_leaf_area
+    from laiflow.geometry.leaf.traits import leaf_traits
 
     pts = leaf("maize_rays", seed).points
     fit = fit_once(pts, rng=seed)
@@ -285,8 +286,8 @@ def test_outline_kernels_are_the_numpy_expressions(seed):
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import Delaunay
 
-    from laiflow.geometry.flatten import _cut_boundary, _dropped_groups, _surface_areas, _triangle_shapes
-    from laiflow.geometry.lattice import triangle_areas
+    from laiflow.geometry.leaf.outline import _cut_boundary, _dropped_groups, _surface_areas, _triangle_shapes
+    from laiflow.geometry.area.lattice import triangle_areas
     gen = np.random.default_rng(seed)
     st = gen.random((800, 2)) * [0.5, 0.08]
     st = st[np.hypot((st[:, 0] - 0.25) / 0.05, (st[:, 1] - 0.04) / 0.02) > 1]  # a hole

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from laiflow.geometry.cloudpass import grouped_heights, soil_in_marked_cells
+from laiflow.geometry.scale.cloud_pass import grouped_heights, soil_in_marked_cells
 
 
 def _cloud(rng, n=20000):

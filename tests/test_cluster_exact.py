@@ -10,8 +10,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-import laiflow.geometry.cluster as cluster
-from laiflow.geometry.cluster import euclidean_clusters
+import laiflow.geometry.filters.clusters as cluster
+from laiflow.geometry.filters.clusters import euclidean_clusters
 from test_geometry_scene import same_partition
 
 

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import Delaunay
 
-from laiflow.geometry.delaunay2d import delaunay
+from laiflow.geometry._core.delaunay2d import delaunay
 
 
 def _triples(simp: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ from laiflow.cloud import Cloud, PointClass
 from laiflow.errors import StageError
 from laiflow.flow.context import RunContext, RunOptions
 from laiflow.flow.data import FlowData
-from laiflow.geometry.colour import excess_green, otsu_threshold
+from laiflow.geometry.filters.colour import excess_green, otsu_threshold
 from laiflow.stages.colour import BROWN_FIELD, ExcessGreen
 from laiflow.stages.ground import RansacPlane
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from laiflow.geometry.framemodel import LeafFrame, _hat, _unit
-from laiflow.geometry.leafframe import fit_leaf
+from laiflow.geometry.leaf.model import LeafFrame, _hat, _unit
+from laiflow.geometry.leaf.fit import fit_leaf
 from laiflow.synth import primitives as P
 
 
@@ -173,7 +173,7 @@ def _profile_sample(seed):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_profile_normal_equations_are_the_stacked_design_matrix_s(seed):
-    from laiflow.geometry.framekernels import profile_normal_equations
+    from laiflow.geometry.leaf.kernels import profile_normal_equations
 
     b, w, j, wgt, rhs, n_prof, _ = _profile_sample(seed)
     ph = _basis(b)
@@ -189,7 +189,7 @@ def test_profile_normal_equations_are_the_stacked_design_matrix_s(seed):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_profile_foot_is_the_foot_on_the_interpolated_profile(seed):
-    from laiflow.geometry.framekernels import profile_foot
+    from laiflow.geometry.leaf.kernels import profile_foot
 
     b, w, j, _, n, n_prof, cf = _profile_sample(seed)
     cpt = cf[j] * (1 - w)[:, None] + cf[np.minimum(j + 1, n_prof - 1)] * w[:, None]

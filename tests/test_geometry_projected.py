@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from laiflow.geometry.projected import (
+from laiflow.geometry.area.projected import (
     DEFAULT_CELL_SIZE_M,
     occupancy_area,
     plane_basis,
@@ -242,7 +242,7 @@ def _reference_grid(local: np.ndarray, height: int, width: int) -> np.ndarray:
 def test_the_compiled_scanline_marks_the_cells_of_the_numpy_rule(seed):
     """Triangles in cell-centre index space, some with vertices on cell centres, horizontal
     edges, slivers and parts outside the grid: the same cells, exactly."""
-    from laiflow.geometry.projected import _rasterise
+    from laiflow.geometry.area.projected import _rasterise
 
     rng = np.random.default_rng(seed)
     height, width = 37, 53

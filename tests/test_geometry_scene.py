@@ -10,11 +10,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from laiflow.geometry.cluster import euclidean_clusters
-from laiflow.geometry.ground import fit_ground_plane
-from laiflow.geometry.outliers import radius_outliers, statistical_outliers
-from laiflow.geometry.scale import heights_above_plane, reconstructed_plant_height, scale_from_height
-from laiflow.geometry.spacing import point_spacing
+from laiflow.geometry.filters.clusters import euclidean_clusters
+from laiflow.geometry.ground.plane import fit_ground_plane
+from laiflow.geometry.filters.outliers import radius_outliers, statistical_outliers
+from laiflow.geometry.scale.height import heights_above_plane, reconstructed_plant_height, scale_from_height
+from laiflow.geometry._core.spacing import point_spacing
 
 Z = np.array([0.0, 0.0, 1.0])
 
@@ -312,7 +312,7 @@ def test_chains_join_at_the_tolerance_and_not_beyond():
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_clusters_match_brute_force_across_slabs(seed, monkeypatch):
-    import laiflow.geometry.cluster as cluster
+    import laiflow.geometry.filters.clusters as cluster
 
     gen = np.random.default_rng(seed)
     pts = gen.uniform(0, 1, (700, 3)) * [1, 1, 0.2]

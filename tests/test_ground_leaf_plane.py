@@ -21,9 +21,9 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from laiflow.geometry.ground import fit_ground_plane
-from laiflow.geometry.soiltests import surface_alignment
-from laiflow.geometry.spacing import point_spacing
+from laiflow.geometry.ground.plane import fit_ground_plane
+from laiflow.geometry.ground.acceptance import surface_alignment
+from laiflow.geometry._core.spacing import point_spacing
 from laiflow.synth import make_scene
 from laiflow.synth.leaf import LeafParams
 from laiflow.synth.primitives import maize_blade

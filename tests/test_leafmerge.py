@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from laiflow.geometry.leafmerge import fragment_ends, merge_fragments
+from laiflow.geometry.segment.fragments import fragment_ends, merge_fragments
 
 
 def _strip_pair(*, half_width, spacing, gap, lateral=0.0, turn_deg=0.0, length=0.2, seed=0):

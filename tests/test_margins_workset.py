@@ -11,10 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from laiflow.errors import UsageError
-from laiflow.geometry.flatten import flattened_area
-from laiflow.geometry.leafframe import fit_leaf
-from laiflow.geometry.margins import WORK_POINTS, slab_inliers, spacing_and_slab, surface_spacing, working_set
-from laiflow.geometry.som import som_leaf_area
+from laiflow.geometry.leaf.outline import flattened_area
+from laiflow.geometry.leaf.fit import fit_leaf
+from laiflow.geometry.leaf.working_set import WORK_POINTS, slab_inliers, spacing_and_slab, surface_spacing, working_set
+from laiflow.geometry.area.som import som_leaf_area
 from laiflow.synth import primitives as P
 from laiflow.synth.leaf import LeafParams
 
@@ -90,7 +90,7 @@ def test_working_set_ignores_the_pose_of_the_leaf(seed):
 def test_a_dense_leaf_measures_the_same_in_any_pose(seed):
     # above the working-set budget the area rests on a subset: it must not be redrawn by a
     # rotation (it was: a median 1.2 % per leaf over truth leaves of 1-6 plant scenes)
-    from laiflow.geometry.som import som_leaf_area
+    from laiflow.geometry.area.som import som_leaf_area
     from laiflow.synth.primitives import maize_blade
 
     gen = np.random.default_rng(seed)
@@ -191,7 +191,7 @@ def test_spacing_and_slab_equal_the_two_functions(seed, dupes):
 def test_grid_knn_is_the_kdtree_table(seed, n, shape, k):
     from scipy.spatial import cKDTree
 
-    from laiflow.geometry.knn2d import knn_self_2d
+    from laiflow.geometry._core.knn2d import knn_self_2d
     gen = np.random.default_rng(seed)
     if shape == "square":
         pts = gen.random((n, 2))
@@ -217,7 +217,7 @@ def test_grid_knn_is_the_kdtree_table(seed, n, shape, k):
 
 @pytest.mark.parametrize("n", [1, 2, 3, 7, 100, 3201])
 def test_one_partition_quantile_is_numpys(n):
-    from laiflow.geometry.framemodel import _quantile
+    from laiflow.geometry.leaf.model import _quantile
     gen = np.random.default_rng(n)
     for x in (gen.normal(size=n), np.round(gen.normal(size=n), 1), gen.exponential(size=n) * 1e-4):
         for q in (0.0, 0.005, 0.5, 0.9, 0.95, 0.995, 1.0, [0.005, 0.995], [0.1, 0.3, 0.7, 0.9]):
@@ -229,7 +229,7 @@ def test_one_partition_quantile_is_numpys(n):
 
 
 def test_grid_hash_is_the_numpy_splitmix():
-    from laiflow.geometry.workset import _M1, _M2, _M3, _grid_hash
+    from laiflow.geometry.leaf.working_set import _M1, _M2, _M3, _grid_hash
 
     def ref(pts, salt):
         lo = pts.min(axis=0)
@@ -252,8 +252,8 @@ def test_grid_hash_is_the_numpy_splitmix():
 
 
 def test_table_kernels_and_robust_end_are_the_numpy_expressions():
-    from laiflow.geometry.margins import robust_end
-    from laiflow.geometry.workset import _first_in, _neighbour_median
+    from laiflow.geometry.leaf.margins import robust_end
+    from laiflow.geometry.leaf.working_set import _first_in, _neighbour_median
     gen = np.random.default_rng(5)
     for k in (2, 3, 13):
         h = gen.normal(size=4000)
@@ -293,7 +293,7 @@ def test_table_kernels_and_robust_end_are_the_numpy_expressions():
 
 def test_band_edges_are_per_band_order_statistics():
     """band_edges (one sort for all bands) against each band sorted on its own, ties and NaN included."""
-    from laiflow.geometry.margins import band_edges
+    from laiflow.geometry.leaf.margins import band_edges
 
     def stat(v, p):  # the plotting-position order statistic of one sorted band
         pos = min(max(p * (len(v) + 1) - 1, 0), len(v) - 1)

@@ -16,11 +16,11 @@ from hypothesis import strategies as st
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
-from laiflow.geometry.graph import geodesic_from, graph_components, neighbourhood_graph
-from laiflow.geometry.leafseg import instance_scores, segment_leaves
-from laiflow.geometry.skeleton import ENDPOINT, INTERSECTION, build_skeleton
-from laiflow.geometry.stems import assign_plants, find_stems
-from laiflow.geometry.thinning import WORK_POINTS, nearest_kept, thin_to_budget
+from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
+from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
+from laiflow.geometry.skeleton.level_sets import ENDPOINT, INTERSECTION, build_skeleton
+from laiflow.geometry.plants.stems import assign_plants, find_stems
+from laiflow.geometry._core.thinning import WORK_POINTS, nearest_kept, thin_to_budget
 from test_skeleton import UP, plant, ribbon, straight_strip
 
 

@@ -23,9 +23,9 @@ from laiflow import registry
 from laiflow.cloud import Cloud
 from laiflow.errors import FlowError
 from laiflow.flow.spec import FLOW_KEYS, Flow, load_flow
-from laiflow.geometry.lattice import lattice_area, lattice_triangles
-from laiflow.geometry.projected import occupancy_area
-from laiflow.geometry.som import som_leaf_area
+from laiflow.geometry.area.lattice import lattice_area, lattice_triangles
+from laiflow.geometry.area.projected import occupancy_area
+from laiflow.geometry.area.som import som_leaf_area
 from laiflow.io import read, write
 from laiflow.synth import make_scene
 from laiflow.synth.primitives import maize_blade

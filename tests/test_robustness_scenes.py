@@ -19,7 +19,7 @@ from laiflow.cli import main
 from laiflow.cloud import PointClass
 from laiflow.errors import InputError, LaiflowError, StageError
 from laiflow.flow.runner import PRECISION_FAIL_SPACINGS, PRECISION_WARN_SPACINGS
-from laiflow.geometry.spacing import point_spacing
+from laiflow.geometry._core.spacing import point_spacing
 from laiflow.synth import make_scene
 from laiflow.synth.primitives import maize_blade
 

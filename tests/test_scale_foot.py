@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import laiflow
-from laiflow.geometry.scale import (heights_above_plane, highest_supported_index, soil_height_at_foot,
+from laiflow.geometry.scale.height import (heights_above_plane, highest_supported_index, soil_height_at_foot,
                                    soil_level_near, soil_levels_near)
 from laiflow.synth import make_scene
 
@@ -109,7 +109,7 @@ def test_scene_on_a_mound_gets_its_scale_from_the_foot():
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_soil_level_near_reads_the_mound_in_plan_and_ignores_far_soil(seed):
-    from laiflow.geometry.scale import soil_level_near
+    from laiflow.geometry.scale.height import soil_level_near
 
     soil = _soil(np.random.default_rng(seed), mound_at=(0.3, 0.0), mound_m=0.02, width_m=0.08)
     up = np.array([0.0, 0.0, 1.0])
@@ -155,7 +155,7 @@ def test_soil_levels_near_is_the_median_of_the_soil_within_each_radius(cells, mo
     """Against brute force, on a field's many places, with soil at their radii, given the soil or
     read from a whole cloud; ``cells=0`` forces the tree query that places spread too far apart for
     the grid get."""
-    from laiflow.geometry import scale
+    from laiflow.geometry.scale import height as scale
 
     if cells is not None:
         monkeypatch.setattr(scale, "_NEAR_GRID_CELLS", cells)
@@ -182,7 +182,7 @@ def test_soil_levels_near_is_the_median_of_the_soil_within_each_radius(cells, mo
     assert np.count_nonzero(want) > 170
     assert got == pytest.approx(want, abs=1e-12)
     # the same soil read in place from a whole cloud in millimetres, among plant rows, plane 5 mm off
-    from laiflow.geometry.scale import cloud_soil_levels_near
+    from laiflow.geometry.scale.height import cloud_soil_levels_near
 
     plants = np.c_[rng.uniform([-0.5, -0.5], [5.0, 7.5], (40000, 2)), rng.uniform(0.0, 0.8, 40000)]
     cloud = np.concatenate([soil, plants]) * 1000.0 - [0.0, 0.0, 5.0]

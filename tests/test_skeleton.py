@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from laiflow.errors import InputError, UsageError
-from laiflow.geometry.skeleton import ENDPOINT, INTERSECTION, build_skeleton, distinct_rows, surface_sampling
+from laiflow.geometry.skeleton.level_sets import ENDPOINT, INTERSECTION, build_skeleton, distinct_rows, surface_sampling
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -238,7 +238,7 @@ def test_normal_weight_leaves_a_single_rooted_skeleton_unchanged():
 
 
 def test_least_axis_is_the_smallest_eigenvector():
-    from laiflow.geometry.skeleton import _least_axis
+    from laiflow.geometry.skeleton.level_sets import _least_axis
 
     rng = np.random.default_rng(4)
     a = rng.normal(size=(500, 3, 3))
@@ -252,7 +252,7 @@ def test_least_axis_is_the_smallest_eigenvector():
 
 
 def test_graph_with_its_nearest_points_is_the_same_graph():
-    from laiflow.geometry.graph import neighbourhood_graph
+    from laiflow.geometry._core.graph import neighbourhood_graph
 
     rng = np.random.default_rng(2)
     pts = rng.uniform(size=(3000, 3)) * [1.0, 1.0, 0.01]

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from laiflow.geometry.skeleton import Skeleton, build_skeleton
-from laiflow.geometry.leafseg import instance_scores, segment_leaves
-from laiflow.geometry.skf import kalman_model, skf_midribs
-from laiflow.geometry.stems import find_stems
+from laiflow.geometry.skeleton.level_sets import Skeleton, build_skeleton
+from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
+from laiflow.geometry.segment.skf import kalman_model, skf_midribs
+from laiflow.geometry.plants.stems import find_stems
 from test_skeleton import UP, arch, cylinder, plant, ribbon
 
 SP = 0.005
@@ -239,7 +239,7 @@ def _line_fragments(turn_deg, gap, rng):
     [(0, 0.5, True), (10, 2.0, True), (20, 3.5, True), (35, 1.0, True), (0, 6.0, False), (45, 1.0, False), (50, 1.0, False), (180, 1.0, False)],
 )
 def test_fragments_continuing_each_other_are_merged(turn_deg, gap_ns, merged):
-    from laiflow.geometry.leafmerge import merge_fragments
+    from laiflow.geometry.segment.fragments import merge_fragments
 
     ns = 0.02
     pts, lab, mids, geo = _line_fragments(turn_deg, gap_ns * ns, turn_deg)
@@ -251,7 +251,7 @@ def test_fragments_continuing_each_other_are_merged(turn_deg, gap_ns, merged):
 
 
 def test_two_leaves_leaving_one_junction_are_not_merged():
-    from laiflow.geometry.leafmerge import merge_fragments
+    from laiflow.geometry.segment.fragments import merge_fragments
 
     t = np.linspace(0.0, 0.2, 40)[:, None]
     a = np.array([0.0, 0.0, 0.1]) + t * [1.0, 0.0, 0.0]

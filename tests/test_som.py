@@ -1,6 +1,6 @@
 """Lattice area and the SOM leaf area (Section III-C) with its three fixes.
 
-The plain-SOM bias table of ``laiflow/geometry/som.py`` is measured with the
+The plain-SOM bias table of ``laiflow/geometry/area/som.py`` is measured with the
 same primitives as ``test_som_within_2_percent_on_every_primitive``.
 """
 
@@ -16,8 +16,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from laiflow.errors import InputError, UsageError
-from laiflow.geometry.lattice import lattice_area, lattice_triangles, triangle_areas
-from laiflow.geometry.som import batch_som, default_shape, som_lattice, som_leaf_area
+from laiflow.geometry.area.lattice import lattice_area, lattice_triangles, triangle_areas
+from laiflow.geometry.area.batch_som import batch_som, default_shape
+from laiflow.geometry.area.som import som_lattice, som_leaf_area
 from laiflow.synth import primitives as P
 
 NOISE = 0.003  # 3 mm thickness noise
@@ -157,7 +158,7 @@ def test_lattice_walk_finds_the_nearest_node_of_a_smooth_lattice():
     # start must end at the KD-tree's node, with ties broken towards the start only
     from scipy.spatial import cKDTree
 
-    from laiflow.geometry.batchsom import _walk_bmu
+    from laiflow.geometry.area.batch_som import _walk_bmu
 
     gen = np.random.default_rng(3)
     r, c = 40, 7
@@ -174,8 +175,8 @@ def test_lattice_walk_finds_the_nearest_node_of_a_smooth_lattice():
 
 def test_local_batch_som_trains_the_lattice_the_tree_does():
     lf = leaf("maize", 1)
-    from laiflow.geometry.flatten import fit_once
-    from laiflow.geometry.som import _frame_grid
+    from laiflow.geometry.leaf.outline import fit_once
+    from laiflow.geometry.area.som import _frame_grid
 
     fit = fit_once(lf.points, rng=0)
     use = fit.coords.inlier
@@ -233,7 +234,7 @@ def test_som_speed_3k_points():
 @pytest.mark.parametrize("seed", [0, 1])
 def test_lattice_over_two_diverging_leaves_counts_only_the_leaves(seed):
     """Segmentation may leave a V of two leaves as one: the gap between them is not leaf."""
-    from laiflow.geometry.lattice import lattice_area
+    from laiflow.geometry.area.lattice import lattice_area
     from laiflow.synth.primitives import flat_strip
 
     parts = []
@@ -263,7 +264,7 @@ def test_supported_cells_is_exact_over_wide_filled_triangles():
 
     from scipy.spatial import Delaunay
 
-    from laiflow.geometry.som import supported_cells
+    from laiflow.geometry.area.som import supported_cells
 
     sp = 0.002
     g = np.arange(-0.05, 0.05 + 1e-9, sp)
@@ -292,8 +293,8 @@ def test_supported_cells_is_the_kdtree_and_triangle_test():
     """The compiled test answers as the cKDTree query plus the wide-triangle test it replaced."""
     from scipy.spatial import cKDTree
 
-    from laiflow.geometry.flatten import leaf_outline
-    from laiflow.geometry.som import supported_cells
+    from laiflow.geometry.leaf.outline import leaf_outline
+    from laiflow.geometry.area.som import supported_cells
 
     def ref(ns, nt, outline, spacing, reach_spacings=3.0):
         cs = 0.25 * (ns[:-1, :-1] + ns[:-1, 1:] + ns[1:, 1:] + ns[1:, :-1])

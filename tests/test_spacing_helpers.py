@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from laiflow.geometry.spacing import count_own_neighbors, query_own_points, tree_rank
+from laiflow.geometry._core.spacing import count_own_neighbors, query_own_points, tree_rank
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

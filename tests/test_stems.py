@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from laiflow.errors import UsageError
-from laiflow.geometry.skeleton import build_skeleton
-from laiflow.geometry.leafseg import instance_scores, segment_leaves
-from laiflow.geometry.stems import assign_plants, find_stems, stems_in_cluster, trunk_nodes
+from laiflow.geometry.skeleton.level_sets import build_skeleton
+from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
+from laiflow.geometry.plants.stems import assign_plants, find_stems, stems_in_cluster
+from laiflow.geometry.segment.trunk import trunk_nodes
 from test_skeleton import UP, arch, plant, ribbon
 
 SP = 0.005
@@ -292,7 +293,7 @@ def _crowded_sections(seed, n_levels, per_level, *, extent=1.0, link=0.03):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_chained_sections_are_those_of_the_full_scan(seed):
-    from laiflow.geometry.stems import _chain_sections
+    from laiflow.geometry.plants.stems import _chain_sections
 
     secs = _crowded_sections(seed, 12, 120, extent=0.6)
     got, want = _chain_sections(secs, link=0.03), _chains_by_full_scan(secs, 0.03)
@@ -303,7 +304,7 @@ def test_chaining_a_field_of_sections_grows_with_its_size_not_its_square():
     """A field holds thousands of sections per slab: comparing all pairs took minutes (30 plots: 83 s)."""
     import time
 
-    from laiflow.geometry.stems import _chain_sections
+    from laiflow.geometry.plants.stems import _chain_sections
 
     secs = _crowded_sections(3, 20, 1500, extent=15.0)
     t = time.perf_counter()
@@ -314,7 +315,7 @@ def test_chaining_a_field_of_sections_grows_with_its_size_not_its_square():
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_a_column_followed_down_near_it_is_the_one_followed_over_the_whole_slab(seed):
-    from laiflow.geometry.stems import _extend_down, _Slabs
+    from laiflow.geometry.plants.stems import _extend_down, _Slabs
 
     rng = np.random.default_rng(seed)
     n = 60_000

@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from laiflow.geometry.leafseg import _absorb_stubs
+from laiflow.geometry.segment.leaves import _absorb_stubs
 
 
 def _chain(n_long: int, n_stub: int, *, stub_at: str = "tip", second_leaf: bool = False, ns: float = 0.01):

@@ -44,9 +44,9 @@ FACTORIES: dict[str, tuple[Callable[[], FlowData], str | None]] = {
     "ground.excess_green": (raw_cloud, None),
     "denoise.statistical_outlier": (raw_cloud, None),
     "denoise.radius_outlier": (raw_cloud, None),
-    "area.som": (segmented, "laiflow.geometry.som:som_leaf_area"),
-    "area.allometric": (segmented, "laiflow.geometry.traits:allometric_area"),
-    "area.flattened_delaunay": (segmented, "laiflow.geometry.flatten:flattened_area"),
+    "area.som": (segmented, "laiflow.geometry.area.som:som_leaf_area"),
+    "area.allometric": (segmented, "laiflow.geometry.leaf.traits:allometric_area"),
+    "area.flattened_delaunay": (segmented, "laiflow.geometry.leaf.outline:flattened_area"),
 }
 
 

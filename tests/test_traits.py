@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from laiflow.errors import UsageError
-from laiflow.geometry.traits import allometric_area, leaf_traits
+from laiflow.geometry.leaf.traits import allometric_area, leaf_traits
 from laiflow.synth import primitives as P
 from laiflow.synth.leaf import LeafParams
 
@@ -117,7 +117,7 @@ def test_stages_share_one_leaf_fit_per_leaf():
 def test_width_smoothing_window_longer_than_the_leaf():
     # exp6 seed 11: a piece whose widest width over four was 1453 samples, on a 481-sample
     # midrib: np.convolve(..., "same") returned the window's length and traits.leaf failed
-    from laiflow.geometry.traits import _moving_mean
+    from laiflow.geometry.leaf.traits import _moving_mean
 
     x = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
     ok = np.array([True, True, False, True, True])

@@ -12,7 +12,7 @@ from laiflow.cloud import Cloud, PointClass
 from laiflow.errors import StageError
 from laiflow.flow.context import RunContext, RunOptions
 from laiflow.flow.data import FlowData
-from laiflow.geometry.voxel import expand_labels, voxel_downsample, voxel_index
+from laiflow.geometry._core.voxel import expand_labels, voxel_downsample, voxel_index
 from laiflow.stages.cluster import Euclidean
 from laiflow.stages.denoise import StatisticalOutlier
 from laiflow.stages.ground import RansacPlane

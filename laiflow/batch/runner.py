@@ -22,7 +22,7 @@ from laiflow.batch.progress import BatchProgress
 from laiflow.batch.summary import BatchSummary, InputOutcome, write_summary
 from laiflow.batch.task import STATE_DIR, Job, process_input
 from laiflow.errors import InputError, UsageError
-from laiflow.geometry.thinning import available_cores
+from laiflow.geometry._core.thinning import available_cores
 
 __all__ = ["run_batch", "local_cluster_size", "worker_death_reason"]
 

@@ -94,7 +94,7 @@ class FlowData:
     def spacing_m(self) -> float:
         """Measured point spacing in metres."""
         if self.spacing is None:
-            from laiflow.geometry.spacing import point_spacing
+            from laiflow.geometry._core.spacing import point_spacing
 
             self.spacing = point_spacing(self.cloud.points)
         return float(self.spacing) * self.scale_m_per_unit

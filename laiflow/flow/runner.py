@@ -48,7 +48,7 @@ PRECISION_FAIL_SPACINGS = 0.5
 def _check_precision(data: FlowData, ctx: RunContext) -> None:
     """Warn about (or refuse) coordinates stored too coarsely for the point spacing."""
     from laiflow.cloud import coordinate_step
-    from laiflow.geometry.spacing import point_spacing
+    from laiflow.geometry._core.spacing import point_spacing
 
     step = coordinate_step(data.cloud)
     q = float(step.max())

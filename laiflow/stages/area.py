@@ -17,7 +17,7 @@ import numpy as np
 from laiflow.errors import LaiflowError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
-from laiflow.geometry.thinning import available_cores
+from laiflow.geometry._core.thinning import available_cores
 from laiflow.stages._common import id_rows
 from laiflow.stages.base import Stage, StageParams, param
 
@@ -25,7 +25,7 @@ T = TypeVar("T")
 
 
 def leaf_fit(points: np.ndarray, leaf: Leaf, *, rng: np.random.Generator | int | None = 0) -> Any:
-    """The leaf's frame (:class:`~laiflow.geometry.flatten.LeafFit`), fitted once per leaf and kept on it.
+    """The leaf's frame (:class:`~laiflow.geometry.leaf.outline.LeafFit`), fitted once per leaf and kept on it.
 
     Every area estimator and the traits stage of a flow measure the same
     leaf frame: the first stage to ask fits it (seeded by its ``rng``, which
@@ -33,7 +33,7 @@ def leaf_fit(points: np.ndarray, leaf: Leaf, *, rng: np.random.Generator | int |
     leaf's points and midrib are the same (a fingerprint of both is kept
     with it).
     """
-    from laiflow.geometry.flatten import fit_once
+    from laiflow.geometry.leaf.outline import fit_once
 
     pts = np.ascontiguousarray(points, dtype=np.float64)
     h = hashlib.blake2b(pts.tobytes(), digest_size=16)
@@ -139,7 +139,7 @@ class Som(AreaStage):
     params: Params
 
     def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
-        from laiflow.geometry.som import som_leaf_area
+        from laiflow.geometry.area.som import som_leaf_area
 
         p = self.params
         shape = (p.rows, p.cols) if p.rows and p.cols else None
@@ -164,7 +164,7 @@ class Allometric(AreaStage):
     params: Params
 
     def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
-        from laiflow.geometry.traits import allometric_area, leaf_traits
+        from laiflow.geometry.leaf.traits import allometric_area, leaf_traits
 
         t = leaf_traits(points, up=data.up_vector(), fit=leaf_fit(points, leaf))
         return cast(float, allometric_area(t.length_m, t.max_width_m, k=self.params.k)), None, {}
@@ -185,7 +185,7 @@ class FlattenedDelaunay(AreaStage):
     params: Params
 
     def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
-        from laiflow.geometry.flatten import flattened_area
+        from laiflow.geometry.leaf.outline import flattened_area
 
         alpha = None if self.params.alpha_spacing is None else self.params.alpha_spacing * data.spacing_m
         res = flattened_area(points, alpha=alpha, fit=leaf_fit(points, leaf))

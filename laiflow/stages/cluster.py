@@ -30,7 +30,7 @@ class Euclidean(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.cluster import euclidean_clusters
+        from laiflow.geometry.filters.clusters import euclidean_clusters
 
         p = self.params
         idx = np.flatnonzero(plant_mask(data))

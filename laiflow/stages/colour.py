@@ -37,7 +37,7 @@ class ExcessGreen(Stage):
 
     def _split(self, data: FlowData, ctx: RunContext) -> np.ndarray | None:
         """Boolean 'green' per point, or None when the colours do not separate two classes."""
-        from laiflow.geometry.colour import excess_green, otsu_threshold
+        from laiflow.geometry.filters.colour import excess_green, otsu_threshold
 
         if data.cloud.colors is None:
             raise StageError(self.id, "the cloud has no RGB colours; use ground.ransac_plane (geometry only) instead")
@@ -51,7 +51,7 @@ class ExcessGreen(Stage):
         return exg > t
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.spacing import point_spacing
+        from laiflow.geometry._core.spacing import point_spacing
 
         p = self.params
         pts = data.cloud.points
@@ -73,7 +73,7 @@ class ExcessGreen(Stage):
         return self._refine(data, green, ctx)
 
     def _replace(self, data: FlowData, green: np.ndarray, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.ground import fit_ground_plane
+        from laiflow.geometry.ground.plane import fit_ground_plane
 
         assert data.spacing is not None  # set by run() before it calls this
         cls = data.cloud.cls

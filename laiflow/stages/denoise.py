@@ -27,7 +27,7 @@ class StatisticalOutlier(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.outliers import statistical_outliers
+        from laiflow.geometry.filters.outliers import statistical_outliers
 
         idx = np.flatnonzero(plant_mask(data))
         if len(idx) > self.params.k:
@@ -53,8 +53,8 @@ class RadiusOutlier(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.outliers import radius_outliers
-        from laiflow.geometry.spacing import point_spacing
+        from laiflow.geometry.filters.outliers import radius_outliers
+        from laiflow.geometry._core.spacing import point_spacing
 
         if data.spacing is None:
             data.spacing = point_spacing(data.cloud.points, rng=ctx.rng())

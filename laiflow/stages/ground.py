@@ -44,8 +44,8 @@ class RansacPlane(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.ground import fit_ground_plane
-        from laiflow.geometry.spacing import point_spacing
+        from laiflow.geometry.ground.plane import fit_ground_plane
+        from laiflow.geometry._core.spacing import point_spacing
 
         p = self.params
         pts = data.cloud.points

@@ -7,7 +7,7 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Plant
-from laiflow.geometry.thinning import WORK_POINTS
+from laiflow.geometry._core.thinning import WORK_POINTS
 from laiflow.stages.base import Stage, StageParams, param
 from laiflow.stages.segment import find_scene_stems
 
@@ -58,7 +58,7 @@ class Stems(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.stems import assign_plants
+        from laiflow.geometry.plants.stems import assign_plants
 
         cloud = data.cloud
         stems = find_scene_stems(data)

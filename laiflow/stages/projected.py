@@ -24,8 +24,8 @@ class OccupancyGrid(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.lattice import lattice_triangles
-        from laiflow.geometry.projected import occupancy_area
+        from laiflow.geometry.area.lattice import lattice_triangles
+        from laiflow.geometry.area.projected import occupancy_area
 
         tris = [lattice_triangles(l.lattice_m, l.lattice_cells) for l in data.leaves.values() if l.lattice_m is not None]
         if not tris:

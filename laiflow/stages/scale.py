@@ -33,7 +33,7 @@ class PlantHeight(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.scale import reconstructed_plant_height, scale_from_height
+        from laiflow.geometry.scale.height import reconstructed_plant_height, scale_from_height
 
         opts = ctx.options
         idx = np.flatnonzero(plant_mask(data))
@@ -83,7 +83,7 @@ class PlantHeight(Stage):
     def _soil_at_foot(data: FlowData, pts: np.ndarray, normal: np.ndarray, offset: float, h_top: float) -> float:
         """Soil height above the plane at the tallest plant's stem foot (0 when it cannot be read)."""
         from laiflow.cloud import PointClass
-        from laiflow.geometry.scale import heights_above_plane, soil_height_at_foot
+        from laiflow.geometry.scale.height import heights_above_plane, soil_height_at_foot
 
         h = heights_above_plane(pts, normal=normal, offset=offset)
         top = int(np.argmin(np.abs(h - h_top)))

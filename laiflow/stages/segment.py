@@ -41,7 +41,7 @@ def cluster_rows(data: FlowData) -> list[np.ndarray]:
 
 def find_scene_stems(data: FlowData) -> list:
     """Stems of every plant standing on the soil, found once per run and shared."""
-    from laiflow.geometry.stems import find_stems
+    from laiflow.geometry.plants.stems import find_stems
 
     if data.stems is None:
         up, offset = metric_plane(data)
@@ -62,15 +62,15 @@ class LevelSetSkeleton(Stage):
     class Params(StageParams):
         bin_width_spacing: float | None = param(None, "geodesic level-set width in multiples of the measured point spacing (default: 6 x the surface sampling, which is the spacing or, on clumped multi-view clouds, more)", unit="spacing", gt=0)
         graph_radius_spacing: float | None = param(None, "longest neighbourhood-graph edge in multiples of the surface sampling (the measured spacing or, on clumped multi-view clouds, more; default 4)", unit="spacing", gt=0)
-        # 150_000 is laiflow.geometry.thinning.WORK_POINTS (tests check they agree)
+        # 150_000 is laiflow.geometry._core.thinning.WORK_POINTS (tests check they agree)
         max_points: int | None = param(150_000, "point budget per cluster: a larger cluster is skeletonised on one point per voxel (the smallest voxel within the budget), every point taking its nearest kept point's node; null uses every point", ge=1000)
         normal_weight: float = param(3.0, "where a cluster holds several plants, points go to the stem base nearest along a graph whose edges are stretched by 1 + w(1 - |n_i.n_j|) (surface normals), so a leaf lying across another plant's leaf stays with its own plant, and their level sets do not join across a bend of over 60 deg away from the stems; 0 is the plain geodesic and no bend rule; one plant: no effect", ge=0)
 
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.skeleton import build_skeleton
-        from laiflow.geometry.stems import stems_in_cluster
+        from laiflow.geometry.skeleton.level_sets import build_skeleton
+        from laiflow.geometry.plants.stems import stems_in_cluster
 
         up, offset = metric_plane(data)
         spacing = data.spacing_m
@@ -115,7 +115,7 @@ class Skf(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.leafseg import segment_leaves
+        from laiflow.geometry.segment.leaves import segment_leaves
 
         p = self.params
         up, offset = metric_plane(data)

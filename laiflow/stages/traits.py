@@ -28,7 +28,7 @@ class LeafTraits(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.traits import leaf_traits
+        from laiflow.geometry.leaf.traits import leaf_traits
         from laiflow.stages.area import leaf_fit
 
         order = np.argsort(data.cloud.leaf_id, kind="stable")
@@ -69,8 +69,8 @@ class PlantTraits(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.cloudpass import grouped_heights
-        from laiflow.geometry.scale import cloud_soil_levels_near
+        from laiflow.geometry.scale.cloud_pass import grouped_heights
+        from laiflow.geometry.scale.height import cloud_soil_levels_near
 
         c = data.cloud
         if data.ground is None:

@@ -3,7 +3,7 @@
 :class:`VoxelDownsample` replaces ``data.cloud`` by a downsampled cloud and keeps
 the full cloud and the row-to-voxel map in ``data.metrics[STATE_KEY]``;
 :func:`restore_full_cloud`, registered in ``data.finalizers`` and so called by the
-runner after the last stage, carries the labels back to every input row (:func:`laiflow.geometry.voxel.expand_labels`), so the
+runner after the last stage, carries the labels back to every input row (:func:`laiflow.geometry._core.voxel.expand_labels`), so the
 result still has one labelled row per input row.
 """
 
@@ -82,7 +82,7 @@ class VoxelDownsample(Stage):
     params: Params
 
     def _voxel_size(self, data: FlowData, ctx: RunContext) -> float:
-        from laiflow.geometry.spacing import point_spacing
+        from laiflow.geometry._core.spacing import point_spacing
 
         p = self.params
         if p.size_m is None:
@@ -96,7 +96,7 @@ class VoxelDownsample(Stage):
         return p.size_m  # no scale given: the input is taken to be in metres
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.voxel import voxel_downsample
+        from laiflow.geometry._core.voxel import voxel_downsample
 
         p = self.params
         cloud = data.cloud
@@ -141,7 +141,7 @@ def restore_full_cloud(data: FlowData) -> FlowData:
     the same way and leaf point counts are recounted on the full cloud. The
     metric products (ground plane, leaves, areas) are already in the shared frame.
     """
-    from laiflow.geometry.voxel import expand_labels
+    from laiflow.geometry._core.voxel import expand_labels
 
     state = data.metrics.pop(STATE_KEY, None)
     if not isinstance(state, VoxelState):

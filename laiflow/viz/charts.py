@@ -44,7 +44,7 @@ def occupancy_figure(
 ) -> np.ndarray:
     """The projected occupancy grid of A_PGL (Eq. 7) in soil-plane metres, stem bases marked.
 
-    Axes are the soil plane's ``(u, v)`` measured from the grid's corner (:func:`laiflow.geometry.projected.plane_basis`
+    Axes are the soil plane's ``(u, v)`` measured from the grid's corner (:func:`laiflow.geometry.area.projected.plane_basis`
     of the up vector), in metres, the frame the ``projected.occupancy_grid`` stage
     rasterised in.
 
@@ -55,7 +55,7 @@ def occupancy_figure(
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
-    from laiflow.geometry.projected import plane_basis
+    from laiflow.geometry.area.projected import plane_basis
 
     fd: Any = getattr(result, "flow_data", None)
     proj = getattr(fd, "projected", None) or {}

@@ -61,7 +61,7 @@ class Csf(Stage):
         return (o.plant_height_m if o.plant_height_m is not None else 1.0) / span
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.spacing import point_spacing
+        from laiflow.geometry import point_spacing
         from laiflow_csf.cloth import cloth_ground
 
         p = self.params

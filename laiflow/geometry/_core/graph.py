@@ -1,0 +1,176 @@
+"""Neighbourhood graphs over point clouds and geodesic distances on them.
+
+Shared helpers of the skeleton, SKF and stem modules. The neighbourhood graph
+links every point to its ``k`` nearest neighbours closer than ``radius``
+(symmetrised), weighted by Euclidean length, so shortest paths on it
+approximate geodesic distances on the sampled surface.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import cKDTree
+
+from laiflow.errors import InputError, UsageError
+from laiflow.geometry._core.thinning import workers_for
+
+__all__ = [
+    "as_points",
+    "check_up",
+    "geodesic_from",
+    "graph_components",
+    "neighbourhood_graph",
+]
+
+logger = logging.getLogger(__name__)
+
+
+def as_points(points: np.ndarray, *, name: str = "points") -> np.ndarray:
+    """Return ``points`` as a finite (N, 3) float64 array, or raise :class:`InputError`.
+
+    The checks are :func:`laiflow.geometry._core.spacing.as_points`'s; segmentation reports
+    them as input errors.
+    """
+    from laiflow.geometry._core.spacing import as_points as _checked
+
+    try:
+        return _checked(points, name=name)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+def check_up(up: np.ndarray) -> np.ndarray:
+    """Return ``up`` as a unit (3,) vector, or raise :class:`UsageError`."""
+    u = np.asarray(up, dtype=np.float64).reshape(-1)
+    n = float(np.linalg.norm(u)) if u.size == 3 else 0.0
+    if u.size != 3 or not np.isfinite(n) or n == 0.0:
+        raise UsageError(f"up must be a non-zero 3-vector, got {up!r}; pass the soil plane normal")
+    return u / n
+
+
+def neighbourhood_graph(points: np.ndarray, *, radius: float, k: int = 12,
+                        knn: int = 0) -> sparse.csr_matrix | tuple[sparse.csr_matrix, np.ndarray]:
+    """Symmetric kNN graph with a distance cap.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float
+        Coordinates, any length unit.
+    radius : float
+        Longest edge, same unit as ``points``.
+    k : int
+        Neighbours queried per point (the graph is then symmetrised).
+    knn : int
+        Also return the ``knn`` nearest points of every point (itself first, no
+        distance cap), from the same query: (N, knn) int64 indices.
+
+    Returns
+    -------
+    (N, N) scipy.sparse.csr_matrix of float
+        Edge lengths, symmetric (pass ``symmetric=True`` to :func:`geodesic_from`
+        and :func:`graph_components` to skip their transposes); zero-length
+        edges (duplicate points) get a tiny positive length so that they stay edges.
+        With ``knn``: ``(graph, nearest)``.
+
+    Notes
+    -----
+    The points are queried in the KD-tree's leaf order (see
+    :func:`laiflow.geometry._core.spacing.tree_rank`): neighbouring queries reuse the
+    same tree nodes, about half the time of queries in input order; small
+    clouds are queried on one thread.
+    """
+    pts = as_points(points)
+    n = len(pts)
+    if radius <= 0 or not np.isfinite(radius):
+        raise UsageError(f"graph radius must be positive and finite, got {radius}")
+    if n < 2:
+        return sparse.csr_matrix((n, n))
+    kk = int(min(max(k, 1) + 1, n))
+    tree = cKDTree(pts)
+    order = tree.indices
+    nearest = None
+    if knn > 0:
+        # one uncapped query serves both: the graph keeps the first kk within the radius
+        kq = int(min(max(kk, knn), n))
+        dist, idx = tree.query(pts[order], k=kq, workers=workers_for(n))
+        nearest = np.empty((n, min(knn, kq)), dtype=np.int64)
+        nearest[order] = idx[:, :knn]
+        dist, idx = dist[:, :kk].copy(), idx[:, :kk].copy()
+        far = dist > radius
+        dist[far], idx[far] = np.inf, n
+    else:
+        dist, idx = tree.query(pts[order], k=kk, distance_upper_bound=radius, workers=workers_for(n))
+    dist, idx = dist[:, 1:], idx[:, 1:]
+    ok = np.isfinite(dist)
+    rows = np.repeat(order, kk - 1)[ok.ravel()]
+    cols = idx[ok]
+    w = np.maximum(dist[ok], radius * 1e-9)
+    g = sparse.coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
+    g = g.maximum(g.T).tocsr()
+    return g if nearest is None else (g, nearest)
+
+
+def graph_components(graph: sparse.spmatrix, *, symmetric: bool = False) -> tuple[int, np.ndarray]:
+    """Connected components of an undirected graph: ``(count, (N,) label)``.
+
+    ``symmetric=True`` (a graph equal to its transpose, as :func:`neighbourhood_graph`'s)
+    skips the transpose an undirected search builds; the labels are the same
+    (components numbered in the order of their lowest point index).
+    """
+    if not symmetric:
+        return connected_components(graph, directed=False)
+    count, lab = connected_components(graph, directed=True, connection="strong")
+    # number the components by their lowest point, as the undirected search does
+    _, first = np.unique(lab, return_index=True)
+    rank = np.empty(count, dtype=np.int32)
+    rank[np.argsort(first, kind="stable")] = np.arange(count, dtype=np.int32)
+    return count, rank[lab]
+
+
+def geodesic_from(
+    graph: sparse.spmatrix, sources: np.ndarray, group: np.ndarray | None = None, *, symmetric: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Geodesic distance to the nearest source along the graph.
+
+    Parameters
+    ----------
+    graph : (N, N) sparse matrix
+        Edge lengths.
+    sources : (S,) ndarray of int
+        Point indices of the sources.
+    group : (S,) ndarray of int, optional
+        Label of each source (several points may form one source); default
+        ``arange(S)``.
+    symmetric : bool
+        The graph equals its transpose (as :func:`neighbourhood_graph`'s): the
+        search follows its rows directly instead of building the transpose an
+        undirected search needs (same distances, about half the time).
+
+    Returns
+    -------
+    dist : (N,) ndarray of float
+        Length of the shortest path to the nearest source (inf if unreachable).
+    nearest : (N,) ndarray of int
+        ``group`` of that source, -1 if unreachable.
+    """
+    src = np.asarray(sources, dtype=np.int64).reshape(-1)
+    n = graph.shape[0]
+    if src.size == 0:
+        return np.full(n, np.inf), np.full(n, -1, dtype=np.int64)
+    dist, _, origin = dijkstra(
+        graph, directed=symmetric, indices=src, return_predecessors=True, min_only=True
+    )
+    ordinal = np.full(n, -1, dtype=np.int64)
+    reached = origin >= 0
+    # several sources may share a point; map point index back to its first ordinal
+    order = np.argsort(src, kind="stable")
+    pos = np.searchsorted(src[order], origin[reached])
+    ordinal[reached] = order[pos]
+    if group is not None:
+        g = np.asarray(group, dtype=np.int64).reshape(-1)
+        ordinal[reached] = g[ordinal[reached]]
+    return dist, ordinal

@@ -1,0 +1,178 @@
+"""Voxel-grid downsampling and carrying labels back to every input row.
+
+Large clouds (field plots of tens of millions of points) are processed on one
+representative point per voxel; :func:`expand_labels` then gives every input
+row the labels of its voxel's representative, so outputs still line up with the
+input row for row.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from laiflow.cloud import Cloud
+from laiflow.geometry._core.spacing import as_points
+
+__all__ = ["VoxelReduction", "voxel_index", "voxel_downsample", "expand_labels"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class VoxelReduction:
+    """One point per occupied voxel, and which voxel every input point fell in.
+
+    Attributes
+    ----------
+    points : (M, 3) ndarray of float64, units of the input
+        The representative point of each occupied voxel.
+    inverse : (N,) ndarray of int64
+        Voxel (row of ``points``) of every input point: ``points[inverse]`` has one
+        row per input point.
+    counts : (M,) ndarray of int64
+        Number of input points in each voxel (``bincount(inverse)``).
+    representative : (M,) ndarray of int64
+        The input row closest to each voxel's centroid (the row whose colours,
+        normals and fields the voxel takes).
+    voxel_size : float
+        Edge length of the cubic voxels, units of the input.
+    """
+
+    points: np.ndarray
+    inverse: np.ndarray
+    counts: np.ndarray
+    representative: np.ndarray
+    voxel_size: float
+
+
+def voxel_index(
+    points: np.ndarray, *, voxel_size: float, origin: np.ndarray | None = None
+) -> tuple[np.ndarray, int]:
+    """Number the occupied voxels of a cubic grid and give each point its voxel.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float, any length unit
+    voxel_size : float
+        Edge of the cubic voxels, units of `points`.
+    origin : (3,) ndarray of float, optional
+        A corner of the grid (default: the minimum of `points`).
+
+    Returns
+    -------
+    inverse : (N,) ndarray of int64
+        Voxel number of each point, ``0 .. M-1`` in lexicographic (i, j, k) order.
+    n_voxels : int
+        M, the number of occupied voxels.
+
+    Raises
+    ------
+    ValueError
+        If `voxel_size` is not a positive finite number or the points are not finite.
+    """
+    pts = as_points(points)
+    if not (np.isfinite(voxel_size) and voxel_size > 0):
+        raise ValueError(f"voxel_size must be a positive number, got {voxel_size!r}")
+    if len(pts) == 0:
+        return np.zeros(0, dtype=np.int64), 0
+    lo = pts.min(axis=0) if origin is None else np.asarray(origin, dtype=np.float64).reshape(3)
+    ijk = np.floor((pts - lo) / voxel_size).astype(np.int64)
+    ijk -= ijk.min(axis=0)
+    dims = ijk.max(axis=0) + 1
+    if float(np.prod(dims.astype(np.float64))) < 2.0**62:
+        key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+        _, inverse = np.unique(key, return_inverse=True)
+    else:  # an absurdly fine grid over a huge extent: unique rows instead of one integer key
+        _, inverse = np.unique(ijk, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1).astype(np.int64)
+    return inverse, int(inverse.max()) + 1
+
+
+def voxel_downsample(
+    points: np.ndarray,
+    *,
+    voxel_size: float,
+    representative: Literal["centroid", "nearest"] = "centroid",
+    origin: np.ndarray | None = None,
+) -> VoxelReduction:
+    """Reduce a cloud to one point per occupied voxel.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float, any length unit
+    voxel_size : float
+        Edge of the cubic voxels, units of `points`.
+    representative : {"centroid", "nearest"}
+        ``"centroid"``: the mean of the voxel's points (smooths noise);
+        ``"nearest"``: the input point closest to that mean (keeps input points).
+    origin : (3,) ndarray of float, optional
+        A corner of the grid (default: the minimum of `points`).
+
+    Returns
+    -------
+    VoxelReduction
+        ``points`` (M, 3), ``inverse`` (N,), ``counts`` (M,), ``representative`` (M,).
+
+    Notes
+    -----
+    Every input point is within ``sqrt(3) * voxel_size`` of its voxel's
+    representative. The reduction is deterministic: voxels are numbered in
+    lexicographic grid order, ties between equally near points go to the lower row.
+    """
+    if representative not in ("centroid", "nearest"):
+        raise ValueError(f"representative must be 'centroid' or 'nearest', got {representative!r}")
+    pts = as_points(points)
+    inverse, m = voxel_index(pts, voxel_size=voxel_size, origin=origin)
+    counts = np.bincount(inverse, minlength=m).astype(np.int64)
+    centroid = np.empty((m, 3))
+    for axis in range(3):
+        centroid[:, axis] = np.bincount(inverse, weights=pts[:, axis], minlength=m) / np.maximum(counts, 1)
+    d2 = ((pts - centroid[inverse]) ** 2).sum(axis=1)
+    order = np.lexsort((np.arange(len(pts)), d2, inverse))
+    starts = np.concatenate(([0], np.cumsum(counts)[:-1])) if m else np.zeros(0, dtype=np.int64)
+    rep = order[starts].astype(np.int64)
+    out = centroid if representative == "centroid" else pts[rep].copy()
+    logger.debug("voxel size %g: %d points -> %d voxels", voxel_size, len(pts), m)
+    return VoxelReduction(out, inverse, counts, rep, float(voxel_size))
+
+
+def expand_labels(full_cloud: Cloud, reduced_cloud: Cloud, inverse: np.ndarray) -> Cloud:
+    """Give every row of the full cloud the labels of its voxel in the reduced cloud.
+
+    Parameters
+    ----------
+    full_cloud : Cloud
+        The cloud before downsampling (N points). Not modified.
+    reduced_cloud : Cloud
+        The labelled downsampled cloud (M points).
+    inverse : (N,) ndarray of int
+        Row of `reduced_cloud` for every row of `full_cloud` (``VoxelReduction.inverse``).
+
+    Returns
+    -------
+    Cloud
+        A new cloud sharing `full_cloud`'s coordinates, colours and fields, with
+        ``cls``, ``leaf_id`` and ``plant_id`` taken from `reduced_cloud` row
+        ``inverse[i]`` for every input row ``i``.
+
+    Raises
+    ------
+    ValueError
+        If `inverse` does not have one entry per full row or points past the reduced cloud.
+    """
+    inv = np.asarray(inverse)
+    n, m = len(full_cloud), len(reduced_cloud)
+    if inv.shape != (n,) or not np.issubdtype(inv.dtype, np.integer):
+        raise ValueError(f"inverse must be ({n},) integers (one voxel per full row), got {inv.dtype} {inv.shape}")
+    if n and (inv.min() < 0 or inv.max() >= m):
+        raise ValueError(f"inverse refers to rows outside the reduced cloud of {m} points")
+    out = dataclasses.replace(full_cloud, meta=dict(full_cloud.meta), fields=dict(full_cloud.fields))
+    out.cls = reduced_cloud.cls[inv].copy()
+    out.leaf_id = reduced_cloud.leaf_id[inv].copy()
+    out.plant_id = reduced_cloud.plant_id[inv].copy()
+    return out

@@ -1,0 +1,21 @@
+"""Section III-A: the soil plane by RANSAC (the paper's [24]), with the tests that accept
+a plane as soil (band, extent and fill, surface alignment) and the fallback base when there is none.
+"""
+
+from __future__ import annotations
+
+from laiflow.geometry.ground.plane import GroundFit, fit_ground_plane
+from laiflow.geometry.ground.ransac import plane_hypotheses, refine_plane, score_planes
+from laiflow.geometry.ground.acceptance import extent_and_fill, local_normals, soil_band, surface_alignment
+
+__all__ = [
+    "GroundFit",
+    "fit_ground_plane",
+    "plane_hypotheses",
+    "refine_plane",
+    "score_planes",
+    "extent_and_fill",
+    "local_normals",
+    "soil_band",
+    "surface_alignment",
+]

@@ -1,0 +1,309 @@
+"""A leaf's own frame: midrib-following coordinates ``(s, t, h)``.
+
+One leaf (its points, and optionally the midrib polyline found by the
+segmentation) gets
+
+* a smooth principal curve (the midrib) from base to tip, parametrised by arc
+  length ``s``;
+* a moving frame along it: tangent ``T(s)``, across direction ``B(s)`` (in the
+  blade) and normal ``N(s) = T x B``;
+* a smooth cross-section profile: the blade is ``X(s, b) = c(s) + b B(s) +
+  g(s, b) N(s)`` with ``g(s, b) = c0 + c1 b + c2 |b| + c3 b^2 + c4 b |b|``
+  (tilt, V fold, curl), coefficients piecewise linear in ``s``;
+
+and every point its coordinates: ``s`` (arc length along the midrib), ``t``
+(signed distance across the blade *measured along the surface*, the arc
+length of the profile from the midrib) and ``h`` (height off the surface: the
+thickness noise of multi-view-stereo clouds). Leaf area, the SOM
+initialisation and the traits all work in these coordinates, so the noise
+never enters an area: surfaces are rebuilt with ``h = 0`` (:meth:`LeafFrame.to_world`).
+
+Midrib without a hint: a geodesic ordering (graph shortest paths from one
+extreme to the other, so hairpin-drooping leaves cannot fold) seeds a
+principal-curve iteration (bin by ``s``, centroids, re-project). The base is
+the end with more points in its last 15 % of length (maize blades taper to a
+point at the tip); pass ``midrib`` (base first) to fix it.
+
+The outline estimators shared by the SOM border fix, the flattened area and
+the traits (:func:`robust_end`, :func:`band_edges`, the margin blur) and the
+slab test (:func:`slab_inliers`) live in :mod:`laiflow.geometry.leaf.margins`
+(re-exported here); the frame and coordinate classes in
+:mod:`laiflow.geometry.leaf.model`, the working set in
+:mod:`laiflow.geometry.leaf.working_set`.
+
+Dense leaves: :func:`fit_leaf` measures a leaf on its working set
+(:func:`~laiflow.geometry.leaf.working_set.working_set`: at most about
+:data:`~laiflow.geometry.leaf.working_set.WORK_POINTS` distinct locations, a uniform
+random thinning), so a leaf of 50 000 points costs what one of 3000 does.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import cast
+
+import numpy as np
+from scipy import sparse
+from scipy.spatial import cKDTree
+
+from laiflow.errors import InputError
+from laiflow.geometry._core.graph import as_points, geodesic_from, graph_components
+from laiflow.geometry.leaf.kernels import profile_foot, profile_normal_equations
+from laiflow.geometry.leaf.model import _Z, LeafCoords, LeafFrame, _hat, _quantile, _unit
+from laiflow.geometry.leaf.margins import band_edges, robust_end
+from laiflow.geometry._core.thinning import workers_for
+from laiflow.geometry.leaf.working_set import SLAB_NEIGHBOURS, WORK_POINTS, slab_inliers, spacing_and_slab, working_set
+
+__all__ = ["leaf_frame", "fit_leaf"]
+
+logger = logging.getLogger(__name__)
+
+
+def _initial_order(pts: np.ndarray, gen: np.random.Generator) -> np.ndarray:
+    """Geodesic distance from one extreme of the leaf, per point (NaN if unreachable)."""
+    m = min(len(pts), 500)
+    sub = pts[np.sort(gen.choice(len(pts), m, replace=False))] if len(pts) > m else pts
+    tree = cKDTree(sub)
+    # the 8-NN graph capped at 3 gaps (graph.neighbourhood_graph's, on one thread: a
+    # leaf-sized query costs less than starting the threads)
+    dist, idx = tree.query(sub, k=min(9, m), workers=1)
+    gap = float(np.median(dist[:, min(3, m - 1)]))
+    ok = dist[:, 1:] <= 3.0 * gap
+    rows = np.repeat(np.arange(m), dist.shape[1] - 1).reshape(ok.shape)[ok]
+    g = sparse.coo_matrix((np.maximum(dist[:, 1:][ok], 3e-9 * gap), (rows, idx[:, 1:][ok])), shape=(m, m)).tocsr()
+    graph = g.maximum(g.T).tocsr()
+    _, lab = graph_components(graph)
+    big = np.flatnonzero(lab == np.bincount(lab).argmax())
+    d0, _ = geodesic_from(graph, big[:1])
+    a = int(np.argmax(np.where(np.isfinite(d0), d0, -1)))
+    d, _ = geodesic_from(graph, np.array([a]))
+    _, nn = tree.query(pts, workers=workers_for(len(pts)))
+    return d[nn]
+
+
+def _knots_from(points: np.ndarray, u: np.ndarray, k: int, *, stiffness: float = 2.0) -> np.ndarray:
+    """Centroids of ``k`` equal bins of ``u``, smoothed by a discrete smoothing spline.
+
+    The Whittaker smoother (weights = bin counts, normalised to mean 1)
+    penalises third differences with ``stiffness ** 6`` (a smoothing window
+    of ``stiffness`` knots that barely shrinks a circular arc) and second
+    differences with ``0.16 stiffness ** 4`` (a window of ``0.6 stiffness``
+    knots, so wide blades such as discs get straight midribs). It keeps the curve from
+    hooking toward a corner at the ends, the classic principal-curve end
+    bias. :func:`leaf_frame` sets ``stiffness`` to the half width in knots:
+    the midrib does not bend more sharply than the blade is wide, where the
+    ``(s, t)`` chart would fold, and a circular droop is shrunk by < 0.01 %.
+    """
+    lo, hi = _quantile(u, [0.005, 0.995])
+    edges = np.linspace(lo, hi, k + 1)
+    i = np.clip(np.searchsorted(edges, u) - 1, 0, k - 1)
+    cnt = np.bincount(i, minlength=k).astype(float)
+    cen = np.stack([np.bincount(i, points[:, d], minlength=k) for d in range(3)], 1)
+    ok = cnt > 0
+    cen, w = cen[ok] / cnt[ok, None], cnt[ok] / cnt[ok].mean()
+    if len(cen) < 5:
+        return cen
+    D2 = np.diff(np.eye(len(cen)), 2, axis=0)
+    D3 = np.diff(D2, 1, axis=0)
+    pen = 0.16 * stiffness**4 * D2.T @ D2 + stiffness**6 * D3.T @ D3
+    return np.linalg.solve(np.diag(w) + pen, w[:, None] * cen)
+
+
+def _resample(poly: np.ndarray, k: int, extend: float) -> tuple[np.ndarray, np.ndarray]:
+    """``k`` points equally spaced along a polyline extended straight by ``extend`` at both ends."""
+    seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+    keep = np.concatenate([[True], seg > 1e-12])
+    poly = poly[keep]
+    if len(poly) < 2:
+        raise InputError("the leaf has no extent along its midrib; pass a leaf with distinct points")
+    t0, t1 = _unit(poly[1] - poly[0]), _unit(poly[-1] - poly[-2])
+    poly = np.concatenate([[poly[0] - extend * t0], poly, [poly[-1] + extend * t1]])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poly, axis=0), axis=1))])
+    s = np.linspace(0.0, arc[-1], k)
+    knots = np.stack([np.interp(s, arc, poly[:, d]) for d in range(3)], 1)
+    return s - extend, knots
+
+
+def leaf_frame(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots: int | None = None,
+               iterations: int = 2, max_points: int | None = WORK_POINTS,
+               rng: np.random.Generator | int | None = 0) -> LeafFrame:
+    """Fit the leaf frame of one leaf; see :func:`fit_leaf` (which also returns the coordinates)."""
+    return fit_leaf(points, midrib=midrib, n_knots=n_knots, iterations=iterations, max_points=max_points,
+                    rng=rng)[0]
+
+
+def fit_leaf(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots: int | None = None,
+             iterations: int = 2, max_points: int | None = WORK_POINTS,
+             rng: np.random.Generator | int | None = 0) -> tuple[LeafFrame, LeafCoords]:
+    """Fit the leaf frame of one leaf, on its working set.
+
+    A leaf with more than ``max_points`` distinct locations is measured on a
+    uniform random thinning to about that many (:func:`working_set`): the
+    frame is fitted to them, and only they get coordinates and can be
+    inliers, so every estimator that shares the fit (SOM, flattened, traits)
+    costs the same at any density.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float, metres
+        The leaf's points (floaters and thickness noise allowed).
+    midrib : (M, 3) ndarray of float, optional
+        Midrib polyline from the segmentation, base first; it seeds the
+        principal curve and fixes which end is the base.
+    n_knots : int, optional
+        Knots along the midrib (default ``clip(N // 120, 8, 28)``).
+    iterations : int
+        Principal-curve refinements.
+    max_points : int or None
+        Budget of distinct locations of the working set (None: every point).
+    rng : numpy.random.Generator or int or None
+        Seeds the thinning and the subsample of the geodesic ordering.
+
+    Returns
+    -------
+    frame : LeafFrame
+    coords : LeafCoords
+        The coordinates of all ``N`` points (``frame.coords(points)``) on the
+        working set; points left out of it have NaN ``s, t, h`` and are not
+        inliers (``frame.coords`` gives theirs).
+    """
+    allpts = as_points(points)
+    if len(allpts) < 12:
+        raise InputError(f"a leaf needs at least 12 points for its frame, got {len(allpts)}; merge it or drop it")
+    gen = np.random.default_rng(rng)
+    work = working_set(allpts, max_points=max_points, rng=gen)
+    pts = allpts[work] if len(work) < len(allpts) else allpts
+    k = int(n_knots or np.clip(len(pts) // 120, 8, 28))
+    fr, lc = _fit_work(pts, midrib, k, iterations, gen)
+    if len(work) == len(allpts):
+        return fr, lc
+    s, t, h = (np.full(len(allpts), np.nan) for _ in range(3))
+    inl = np.zeros(len(allpts), bool)
+    for a, b in zip((s, t, h, inl), (lc.s, lc.t, lc.h, lc.inlier)):
+        a[work] = b
+    logger.debug("leaf frame on %d of %d points", len(work), len(allpts))
+    return fr, LeafCoords(s, t, h, inl)
+
+
+def _fit_work(pts: np.ndarray, midrib: np.ndarray | None, k: int, iterations: int,
+              gen: np.random.Generator) -> tuple[LeafFrame, LeafCoords]:
+    """:func:`fit_leaf` on ``pts`` with ``k`` knots."""
+    core = np.ones(len(pts), bool)
+    if midrib is None:
+        u = _initial_order(pts, gen)
+        core = np.isfinite(u)
+        poly = _knots_from(pts[core], u[core], k)
+    else:
+        poly = np.asarray(midrib, float).reshape(-1, 3)
+    ext = 0.5 * np.linalg.norm(np.diff(poly, axis=0), axis=1).sum() / k
+    s_kn, cen = _resample(poly, k, ext)
+    zero = np.zeros((k, 3))
+    for it in range(iterations + 1):
+        fr = LeafFrame(s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), 0.0, 1.0, 0.0, 0.0)
+        s = fr.project(pts)
+        dist = np.linalg.norm(pts - fr._curve(s)[0], axis=1)
+        core = dist <= 2.0 * _quantile(dist, 0.9)
+        if it == iterations:
+            break
+        half_w = float(_quantile(dist[core], 0.95))
+        s_lo, s_hi = _quantile(s[core], [0.005, 0.995])
+        step = (s_hi - s_lo) / k
+        poly = _knots_from(pts[core], s[core], k, stiffness=half_w / max(step, 1e-12))
+        ext = 0.5 * (s_hi - s_lo) / k
+        s_kn, cen = _resample(poly, k, ext)
+    ends = np.array([robust_end(s[core], side=-1), robust_end(s[core], side=1)])
+    if midrib is None:
+        fifteen = 0.15 * (ends[1] - ends[0])
+        n_lo = np.count_nonzero(core & (s < ends[0] + fifteen))
+        n_hi = np.count_nonzero(core & (s > ends[1] - fifteen))
+        if n_hi > n_lo:  # the base is the broader end
+            s_kn, cen = -s_kn[::-1], cen[::-1]
+            s, ends = -s, -ends[::-1]
+    shift = ends[0]
+    s_kn, s, ends = s_kn - shift, s - shift, ends - shift
+    return _fit_surface(pts, s, core, s_kn, cen, ends)
+
+
+def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndarray, cen: np.ndarray,
+                 ends: np.ndarray) -> tuple[LeafFrame, LeafCoords]:
+    """Across directions per knot, then the robust cross-section profile, then :func:`_measure`."""
+    k = len(s_kn)
+    zero = np.zeros((k, 3))
+    fr0 = fr = LeafFrame(s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), *cast(tuple[float, float], ends), 0.0, 0.0)
+    c, T = fr._curve(s)
+    r = pts - c
+    r -= np.sum(r * T, axis=1, keepdims=True) * T
+    i, w = _hat(s, s_kn)
+    j = np.where(w < 0.5, i, i + 1)[core]
+    rc = r[core]
+    cov = np.zeros((k, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            cov[:, a, b] = cov[:, b, a] = np.bincount(j, rc[:, a] * rc[:, b], minlength=k)
+    pad = np.concatenate([cov[:1], cov, cov[-1:]])
+    cov = 0.25 * pad[:-2] + 0.5 * pad[1:-1] + 0.25 * pad[2:]
+    B = np.linalg.eigh(cov)[1][:, :, 2]
+    for m in range(1, k):
+        if B[m] @ B[m - 1] < 0:
+            B[m] = -B[m]
+    Tk = fr._curve(s_kn)[1]
+    B = _unit(B - np.sum(B * Tk, axis=1, keepdims=True) * Tk)
+    N = np.cross(Tk, B)
+    if np.sum(N @ _Z) < 0:
+        B, N = -B, -N
+    n_prof = int(np.clip(k // 3, 2, 8))
+    s_prof = np.linspace(ends[0], ends[1], n_prof)
+    fr = fr0._like(across=B, normal=N, s_profile=s_prof, profile=np.zeros((n_prof, 5)))
+    c, _, Bp, Np, _ = fr._frame(s)
+    r = pts - c
+    b, n = np.sum(r * Bp, axis=1), np.sum(r * Np, axis=1)
+    jj, ww = _hat(s, s_prof)
+    w0 = max(float(_quantile(np.abs(b[core]), 0.9)), 1e-12)
+    # The normal equations assembled point by point in one compiled loop (block-tridiagonal:
+    # each point touches the two stations around it); no large BLAS call, whose contended
+    # threads cost more than the fit.
+    jj = np.ascontiguousarray(jj, dtype=np.int64)
+    bo = b / w0
+    rhs = n / w0
+    # smooth along s (first and second differences) and shrink the curvature
+    # terms (b^2, b|b|, nearly collinear with |b|) toward a straight V
+    D1 = np.diff(np.eye(n_prof), 1, axis=0)
+    D2 = np.diff(np.eye(n_prof), 2, axis=0)
+    reg = np.kron(D1.T @ D1 + D2.T @ D2, np.eye(5)) + np.kron(np.eye(n_prof), np.diag([0, 0, 0, 1e2, 1e2]))
+    reg += 1e-6 * np.eye(len(reg))
+    wgt = core.astype(float)
+    bf = bo
+    for _ in range(3):
+        # errors-in-variables: regress n on the feet of the points on the
+        # current profile, not on their noisy b (which flattens a V fold)
+        AtA, Atb = profile_normal_equations(bf, ww, jj, wgt, rhs, n_prof)
+        AtA, Atb = AtA[:-5, :-5], Atb[:-5]
+        lam = 1e-2 * np.trace(AtA) / AtA.shape[0]
+        coef = np.linalg.solve(AtA + lam * reg, Atb)
+        bf, res = profile_foot(bo, rhs, coef.reshape(n_prof, 5), jj, ww)
+        res *= w0
+        sig = 1.4826 * float(np.median(np.abs(res[core]))) + 1e-12
+        u2 = (res / (4.685 * sig)) ** 2
+        wgt = np.where((u2 < 1) & core, (1 - u2) ** 2, 0.0)
+    prof = coef.reshape(n_prof, 5) * w0 ** np.array([1.0, 0.0, 0.0, -1.0, -1.0])
+    return _measure(fr0._like(across=B, normal=N, s_profile=s_prof, profile=prof, sigma_h_m=1.0), pts, core, s)
+
+
+def _measure(fr: LeafFrame, pts: np.ndarray, core: np.ndarray | None = None, s: np.ndarray | None = None
+             ) -> tuple[LeafFrame, LeafCoords]:
+    """Coordinates of ``pts`` in the fitted frame, their thickness, spacing, inliers and the robust ends.
+
+    ``core`` (points near the midrib curve, as in the fit) is recomputed when not given; so
+    is ``s`` (the points' projection on the frame's midrib, which the fit already made).
+    """
+    s_, t_, h_ = fr.local(pts) if s is None else fr._local_at(pts, s)
+    if core is None:
+        dist = np.linalg.norm(pts - fr._curve(s_)[0], axis=1)
+        core = dist <= 2.0 * _quantile(dist, 0.9)
+    sig_h = 1.4826 * float(np.median(np.abs(h_[core]))) + 1e-12
+    near = core & (np.abs(h_) <= 3.5 * sig_h)
+    spacing, inlier = spacing_and_slab(s_, t_, h_, near, sigma_h=sig_h)
+    # frame.coords(pts) of the final frame: (s, t, h) do not depend on base_s, tip_s, spacing
+    lc = LeafCoords(s_, t_, h_, inlier)
+    base, tip = robust_end(lc.s[lc.inlier], side=-1), robust_end(lc.s[lc.inlier], side=1)
+    return fr._like(base_s=base, tip_s=tip, spacing_m=spacing, sigma_h_m=sig_h), lc

@@ -1,0 +1,313 @@
+"""Where a leaf ends: robust extremes, band margins and the blur of the margins.
+
+* :func:`robust_end`: extreme of a 1-D sample (base and tip along the
+  midrib), immune to a few floaters;
+* :func:`band_edges`: mean left and right margin of each band along ``s``;
+* :func:`margin_blur`: how far a provisional outline lies outside the true
+  margin when the points are blurred across it (multi-view-stereo depth
+  noise along oblique rays spreads points a few mm past the margin), measured
+  from the points themselves by conservation of mass.
+
+The working set and the slab test (:func:`working_set`, :func:`slab_inliers`,
+:func:`surface_spacing`, :func:`spacing_and_slab`) live in
+:mod:`laiflow.geometry.leaf.working_set` (re-exported here).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from laiflow.errors import InputError
+from laiflow.geometry.leaf.working_set import (SLAB_NEIGHBOURS, WORK_POINTS, slab_inliers, spacing_and_slab, surface_spacing,
+                                     working_set)
+
+__all__ = ["robust_end", "band_edges", "MarginBlur", "margin_blur"]
+
+logger = logging.getLogger(__name__)
+
+
+#: Smallest measured blur (in spacings) taken as blur rather than sampling, see :func:`margin_blur`.
+BLUR_MIN_SPACINGS = 0.5
+
+#: Plateau window over three blurs below which :func:`margin_blur` starts handing over to the
+#: middle-of-the-blade plateau (wholly at 0: linear in between, wholly the margin plateau at 1).
+BLEND_FROM = 0.8
+
+#: Band sides over which the margin plateau's offset is taken whole; fewer hand over to the middle.
+FULL_SIDES = 24
+
+#: Half-widths, in plateau windows, a band needs for the margin plateau (its window ``[-2 w, -w]``
+#: then stays a window clear of the blade's middle). Two, the geometric least, measured better per
+#: leaf (truth-labelled exp1-6 leaves, seeds 0-1 / 5-6 / 10-11: median |error| 2.43 / 2.29 / 2.53 %
+#: -> 1.86 / 2.06 / 1.77 %; flow, seeds 0-4: median leaf error 4.4 -> 3.8 %) but lowered every
+#: total by about 0.5 %, and the flow's totals are low already (the truth share no prediction
+#: matches, 5-7 % on exp3 and exp6): exp6's total error rose to 3.04 % (seeds 0-4) and 3.24 %
+#: (seeds 5-9), over the 3.0 % target. Kept at three until segmentation loses less.
+WIDE_WINDOWS = 3.0
+
+
+def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
+    """Robust extreme of a 1-D sample: where its support ends.
+
+    The ``j``-th most extreme value of a density that vanishes like
+    ``(e - x)**gamma`` at its end ``e`` (``gamma = 0``: a blunt end such as a
+    strip's, ``gamma ~ 1``: a pointed tip whose width shrinks linearly) sits
+    at ``e - A j**p`` with ``p = 1 / (gamma + 1)``. The order statistics
+    ``j = k .. m`` (the ``k - 1`` most extreme are skipped, so that many
+    floaters cannot move the end) are fitted by least squares for ``p`` on a
+    grid in [0.5, 1] and the best fit's ``e`` is returned, capped at
+    ``x_(1) + 3 (x_(1) - x_(k))`` (twice what an exact law with ``p >= 0.5``
+    allows, so a noisy fit cannot run away past a blunt end).
+
+    Parameters
+    ----------
+    x : (n,) ndarray of float
+    side : {1, -1}
+        1 for the upper end, -1 for the lower.
+    k : int
+    """
+    xs = np.asarray(x, float).ravel() * side
+    if xs.size == 0:
+        raise InputError("cannot find the end of an empty sample; pass a leaf with points")
+    k = int(min(k, xs.size))
+    m = int(min(xs.size, max(10 * k, xs.size // 40)))
+    # only the m most extreme are used: them, in descending order
+    v = np.sort(xs if m == xs.size else np.partition(xs, xs.size - m)[xs.size - m:])[::-1]
+    if m - k < 3:
+        return float(side * v[0])
+    j = np.arange(k, m + 1, dtype=float)
+    y = v[k - 1:m]
+    p = np.linspace(0.5, 1.0, 11)[:, None]
+    z = j[None, :] ** p  # (P, J)
+    zc = z - z.mean(axis=1, keepdims=True)
+    slope = -np.sum(zc * (y - y.mean()), axis=1) / np.sum(zc * zc, axis=1)  # A >= 0 expected
+    e = y.mean() + slope * z.mean(axis=1)
+    res = np.sum((y[None, :] - (e[:, None] - slope[:, None] * z)) ** 2, axis=1)
+    best = int(np.argmin(np.where(slope >= 0, res, np.inf))) if np.any(slope >= 0) else 0
+    # never beyond what the exact law allows from the extremes (p >= 0.5):
+    # a noisy fit must not extrapolate a blunt end past its last points
+    cap = v[0] + 3.0 * (v[0] - v[k - 1])
+    return float(side * np.clip(e[best], v[k - 1], cap))
+
+
+def band_edges(s: np.ndarray, t: np.ndarray, bounds: np.ndarray, *, min_points: int = 8
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean left and right margin of the blade in each band of ``s``.
+
+    The outer 10 % of a band's points are counted, not trusted one by one: the
+    margin is ``q90 + (q90 - q70) / 2`` (right) and ``q10 - (q30 - q10) / 2``
+    (left), with quantiles at the unbiased plotting positions ``p (n + 1)``:
+    exact in expectation for a density that is uniform over the outer 30 % of
+    the band, whatever lies further in (a hole in the middle of the blade does
+    not push the margins out), and moved by a floater only as much as one
+    point of density.
+
+    Parameters
+    ----------
+    s, t : (n,) ndarray of float, metres
+        Leaf coordinates of the (inlier) points.
+    bounds : (B + 1,) ndarray of float
+        Increasing band limits along ``s``.
+    min_points : int
+        Bands with fewer points get NaN.
+
+    Returns
+    -------
+    left, right : (B,) ndarray of float, metres
+    count : (B,) ndarray of int
+    """
+    nb = len(bounds) - 1
+    band = np.searchsorted(bounds, s, side="right") - 1
+    keep = (band >= 0) & (band < nb)
+    band, tv = band[keep], np.asarray(t, dtype=np.float64)[keep]
+    # by band, then by t (lexsort's order): sorted by t first, then a stable (radix) sort by band
+    by_t = np.argsort(tv)
+    small = band.astype(np.int16) if nb < 2**15 else band
+    order = by_t[np.argsort(small[by_t], kind="stable")]
+    tv, band = tv[order], band[order]
+    count = np.bincount(band, minlength=nb)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+
+    def q(p: float) -> np.ndarray:
+        # plotting position p (n + 1): the order statistic whose expectation is the p-quantile
+        pos = start + np.clip(p * (count + 1) - 1, 0, np.maximum(count - 1, 0))
+        lo = np.floor(pos).astype(int)
+        hi = np.minimum(lo + 1, start + np.maximum(count - 1, 0))
+        lo, hi = np.clip(lo, 0, max(len(tv) - 1, 0)), np.clip(hi, 0, max(len(tv) - 1, 0))
+        if len(tv) == 0:
+            return np.full(nb, np.nan)
+        return tv[lo] + (pos - np.floor(pos)) * (tv[hi] - tv[lo])
+
+    q10, q30, q70, q90 = q(0.1), q(0.3), q(0.7), q(0.9)
+    right = q90 + 0.5 * (q90 - q70)
+    left = q10 - 0.5 * (q30 - q10)
+    bad = count < min_points
+    right[bad], left[bad] = np.nan, np.nan
+    return left, right, count
+
+
+@dataclass(frozen=True)
+class MarginBlur:
+    """How far a provisional outline lies from the true margin, see :func:`margin_blur`.
+
+    Attributes
+    ----------
+    offset_m : float
+        Distance to move the provisional margins outward (negative: inward), metres.
+    blur_m : float
+        Standard deviation of the blur across the margin, metres (NaN if unmeasured).
+    n_sides : int
+        Band sides (one margin of one band) measured; 0 when the blade is too
+        narrow for the blur and ``offset_m`` is 0.
+    window_m : float
+        Width of the plateau window used (at least three blurs), metres.
+    """
+
+    offset_m: float
+    blur_m: float
+    n_sides: int
+    window_m: float
+
+
+def margin_blur(s: np.ndarray, t: np.ndarray, s_bands: np.ndarray, left: np.ndarray, right: np.ndarray, *,
+                spacing: float, iterations: int = 10) -> MarginBlur:
+    """Measure the offset of provisional margins from the true ones, by conservation of mass.
+
+    Depth noise along oblique rays spreads a blade's points past its margins,
+    so any outline hugging the outermost points (an alpha shape) lies outside
+    the true margin by about a blur. Blurring moves points but keeps their
+    number: with the provisional margin ``e`` of a band side and the
+    coordinate ``u`` of its points measured outward from it, the points with
+    ``u > -w`` are, in units of the plateau density ``lambda`` (points per unit
+    ``t`` measured between ``u = -2 w`` and ``-w``), exactly the width ``w +
+    offset`` of blade beyond ``u = -w``, whatever the shape of the blur, as
+    long as the blur does not reach back to ``-w``. Pooled over every band
+    side (as a ratio of sums: per-side ratios of small counts are biased)
+    this gives the mean offset; the second moment gives the blur
+    ``sigma`` (a step blurred by a kernel of variance ``sigma**2``), and the
+    window is widened to ``w = 3 sigma`` until it holds. Bands narrower than
+    :data:`WIDE_WINDOWS` (3) windows per side (the tip, a narrow base) are
+    left out (see there for two). When no
+    band is wide enough (narrow blades, sparse points), the plateau is taken
+    in the middle of each band instead (:func:`_centre_offset`; ``n_sides``
+    is then minus the number of bands used); so it is, in part, when the
+    widening stops short of ``3 sigma`` (the bands ran out of width): the two
+    offsets are mixed linearly in ``w / (3 sigma)`` from :data:`BLEND_FROM`
+    (the middle's alone) to 1 (the margins' alone), so that the offset does
+    not jump between the two on a float-rounding change of ``sigma``; and in
+    ``(n_sides - 3) / (FULL_SIDES - 3)``, as few band sides give a noisy
+    offset (:data:`FULL_SIDES` and more: the margins' alone). Only a
+    blur under :data:`BLUR_MIN_SPACINGS` spacings is taken as sampling
+    (offset 0): without blur the offset is the sampling error of the half-cell
+    gap (zero in expectation), and zeroing blurs below one spacing left the
+    outline a blur outside the margin on sparse or thinned leaves (truth-
+    labelled exp1-6 leaves: SOM mean error +3.1 % with the cut, +2.2 % without).
+
+    Parameters
+    ----------
+    s, t : (n,) ndarray of float, metres
+        Leaf coordinates of the (inlier) points.
+    s_bands : (B,) ndarray of float, metres
+        Equally spaced band centres along ``s`` (B >= 2).
+    left, right : (B,) ndarray of float, metres
+        Provisional margins at the band centres (NaN where missing).
+    spacing : float
+        In-surface point spacing, metres; the first window is 4 spacings.
+    iterations : int
+        Window widenings.
+
+    Returns
+    -------
+    MarginBlur
+    """
+    nb = len(s_bands)
+    w = 4.0 * float(spacing)
+    if nb < 2 or w <= 0:
+        return MarginBlur(0.0, float("nan"), 0, w)
+    ds = float(s_bands[1] - s_bands[0])
+    i = np.rint((np.asarray(s, float) - s_bands[0]) / ds).astype(np.int64)
+    ok = (i >= 0) & (i < nb)
+    i, tt, ss = i[ok], np.asarray(t, float)[ok], np.asarray(s, float)[ok]
+    # margins interpolated along s (a slanted margin must not smear the profile)
+    fin = np.isfinite(left) & np.isfinite(right)
+    if fin.sum() < 2:
+        return MarginBlur(0.0, float("nan"), 0, w)
+    lo = np.where(fin[i], np.interp(ss, s_bands[fin], left[fin]), np.nan)
+    hi = np.where(fin[i], np.interp(ss, s_bands[fin], right[fin]), np.nan)
+    rside = tt >= 0.5 * (lo + hi)
+    u = np.where(rside, tt - hi, lo - tt)
+    key = 2 * i + rside
+    half = 0.5 * (right - left)
+    out = MarginBlur(0.0, float("nan"), 0, w)
+    for _ in range(max(int(iterations), 1)):
+        wide = np.isfinite(half) & (half >= WIDE_WINDOWS * w)
+        sel = wide[i] & np.isfinite(u) & (u >= -2.0 * w)
+        plate = sel & (u < -w)
+        n_sides = int(np.count_nonzero(np.bincount(key[sel], minlength=2 * nb)))  # distinct sides, without a sort
+        n_plate = int(plate.sum())
+        if n_sides < 3 or n_plate < 12:
+            break
+        # ratio of pooled sums (a per-side ratio of small counts is biased)
+        x = u[sel & ~plate] + w
+        m0 = w * x.size / n_plate
+        m2 = w * float(np.sum(x * x)) / n_plate
+        sig = float(np.sqrt(max(m2 - m0**3 / 3.0, 0.0) / max(m0, 1e-300)))
+        out = MarginBlur(m0 - w, sig, n_sides, w)
+        if 3.0 * sig <= w:
+            break
+        w = 3.0 * sig
+    if out.n_sides == 0:
+        # too narrow for a plateau inside each margin: the plateau is the middle of the blade
+        out = _centre_offset(i, tt, lo, hi, left, right, out)
+    else:
+        if out.blur_m < BLUR_MIN_SPACINGS * spacing:
+            # too small to tell from the sampling, which the half-cell gap already models
+            out = MarginBlur(0.0, out.blur_m, out.n_sides, out.window_m)
+        # Hand over to the middle's plateau gradually (see the docstring): a plain switch at
+        # 3 sigma = w let a leaf's area jump by up to 15 % on float rounding, and a plateau on 4 band
+        # sides gave -20 % to +10 % on a 25 mm strip blurred by 1.35-1.8 mm. Truth-labelled exp1-6
+        # leaves, seeds 0-1 / 5-6 / 10-11: median |error| 2.63 / 2.32 / 2.58 % -> 2.43 / 2.29 /
+        # 2.53 %; largest change under a 1e-9 m jitter of the points 14.5 / 10.4 / 2.9 % -> 2.7 /
+        # 10.4 / 2.9 % (the 10.4 % is a leaf over the working-set budget: the jitter draws another
+        # thinning, whose plateau offset differs).
+        ratio = out.window_m / max(3.0 * out.blur_m, 1e-300)
+        lam = float(np.clip((ratio - BLEND_FROM) / (1.0 - BLEND_FROM), 0.0, 1.0))
+        lam *= float(np.clip((out.n_sides - 3) / (FULL_SIDES - 3), 0.0, 1.0))
+        if lam < 1.0:
+            cen = _centre_offset(i, tt, lo, hi, left, right, out)
+            if cen is not out:
+                out = MarginBlur(lam * out.offset_m + (1.0 - lam) * cen.offset_m, out.blur_m,
+                                 out.n_sides if lam > 0 else cen.n_sides, out.window_m if lam > 0 else cen.window_m)
+    logger.debug("margin blur %.3g m, offset %.3g m over %d band sides", out.blur_m, out.offset_m, out.n_sides)
+    return out
+
+
+def _centre_offset(i: np.ndarray, t: np.ndarray, lo: np.ndarray, hi: np.ndarray, left: np.ndarray,
+                   right: np.ndarray, prev: MarginBlur) -> MarginBlur:
+    """Offset of narrow blades: plateau density in the middle of each band, mass of the whole band.
+
+    A blade of width ``W`` blurred across keeps its ``n`` points and, while
+    the blur stays a few sigma short of its middle, its density ``lambda`` there:
+    ``W = n / lambda``. ``lambda`` is counted within a quarter of the median
+    provisional half-width of each band's middle; pooled over the bands as
+    ratios of sums (density-weighted), the mean width minus the mean
+    provisional width is twice the offset.
+    """
+    half = 0.5 * (right - left)
+    ok = np.isfinite(half)
+    if ok.sum() < 3:
+        return prev
+    c = 0.25 * float(np.median(half[ok]))
+    wide = ok & (half >= 2.0 * c)
+    sel = wide[i]
+    mid = np.abs(t - 0.5 * (lo + hi)) < c
+    n_mid = np.bincount(i[sel & mid], minlength=len(half)).astype(float)
+    n_all = np.bincount(i[sel], minlength=len(half)).astype(float)
+    if n_mid.sum() < 12 or c <= 0:
+        return prev
+    width = 2.0 * c * n_all.sum() / n_mid.sum()
+    width_out = float(np.sum(n_mid[wide] * 2.0 * half[wide]) / n_mid.sum())
+    return MarginBlur(0.5 * (width - width_out), prev.blur_m, -int(wide.sum()), 2.0 * c)

@@ -1,0 +1,14 @@
+"""Plants of a scene (beyond the paper, which counts leaves only): stem columns standing on the soil,
+and every leaf given whole to the plant whose stem it attaches to.
+"""
+
+from __future__ import annotations
+
+from laiflow.geometry.plants.stems import Stem, assign_plants, find_stems, stems_in_cluster
+
+__all__ = [
+    "Stem",
+    "assign_plants",
+    "find_stems",
+    "stems_in_cluster",
+]

@@ -1,0 +1,449 @@
+"""Stems: where plants stand, the trunk of a skeleton, and which plant owns each leaf.
+
+* :func:`find_stems` finds stem columns in horizontal slabs of the plant
+  points: 2D clusters of a slab that are compact (narrower than
+  ``max_diameter``) and round (not the thin section of a leaf), linked
+  upward through consecutive slabs while they stay above each other. A chain
+  rising at least ``min_length`` is a stem; its base is the lowest section,
+  dropped onto the soil plane. A plant whose stem base is hidden still gives
+  a chain higher up: its base is then the lowest point of that column. A
+  chain tilted more than ``max_tilt`` is a sloping leaf, unless its bottom
+  is a straight column (the stem, its chain running on up a slanting leaf
+  where the stem's own sections are hidden): that column is kept.
+* :func:`trunk_nodes` and :func:`stem_cylinder` (:mod:`laiflow.geometry.segment.trunk`,
+  re-exported here): the stem and top whorl of a skeleton, and its stem points.
+* :func:`assign_plants` gives every point the plant whose stem base is
+  nearest along the neighbourhood graph; a leaf goes, whole, to the plant
+  its attachment (the leaf's points nearest to any base along the graph) is
+  connected to, so leaves touching across rows do not merge plants.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse.csgraph import connected_components
+from scipy import sparse
+from scipy.spatial import cKDTree
+
+from laiflow.errors import UsageError
+from laiflow.geometry._core.graph import as_points, check_up, geodesic_from, graph_components, neighbourhood_graph
+from laiflow.geometry._core.spacing import point_spacing
+from laiflow.geometry._core.thinning import thin_to_budget
+from laiflow.geometry.segment.trunk import stem_cylinder, trunk_nodes
+
+__all__ = ["Stem", "assign_plants", "find_stems", "stems_in_cluster"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Stem:
+    """One plant's stem.
+
+    Attributes
+    ----------
+    base : (3,) ndarray of float
+        Foot of the stem on the soil plane (input unit, metres in the pipeline).
+    foot : (3,) ndarray of float
+        Centre of the lowest detected stem section (on the plant points).
+    axis : (3,) ndarray of float
+        Unit direction of the stem, pointing away from the soil.
+    height : float
+        Height above the soil of the top of the detected stem column.
+    radius : float
+        Mean radius of the stem sections.
+    """
+
+    base: np.ndarray
+    foot: np.ndarray
+    axis: np.ndarray
+    height: float
+    radius: float
+
+
+def _slab_sections(
+    xy: np.ndarray, link: float, min_points: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """2D clusters of one slab: (n_sec,) ids per point and counts."""
+    n = len(xy)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    pairs = cKDTree(xy).query_pairs(link, output_type="ndarray")
+    g = sparse.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, lab = connected_components(g, directed=False)
+    return lab, np.bincount(lab)
+
+
+def find_stems(
+    points: np.ndarray,
+    *,
+    up: np.ndarray,
+    offset: float,
+    spacing: float,
+    max_diameter: float = 0.06,
+    min_length: float = 0.05,
+    search_height: float = 0.4,
+    slab: float | None = None,
+    min_roundness: float = 0.15,
+    min_separation: float | None = None,
+    max_tilt: float = 30.0,
+    max_foot_rise: float = 0.04,
+) -> list[Stem]:
+    """Find plant stems standing on the soil.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float, metres
+        Plant points (ground and noise removed).
+    up : (3,) array_like of float
+        Unit soil normal pointing to the plants.
+    offset : float
+        Plane offset: height = ``points @ up + offset`` (metres).
+    spacing : float
+        Point spacing, metres.
+    max_diameter : float
+        Widest stem section, metres.
+    min_length : float
+        Shortest stem column, metres.
+    max_foot_rise : float
+        Stems stand on the soil: when three or more are found, one whose foot is
+        more than this above the median foot (metres) and whose column rises less
+        than ``2 * min_length``, or no more than its foot stands above the median
+        foot, is an upright piece of leaf between plants (e.g. where two leaves
+        cross), not a stem, and is dropped: a stem hidden at its base by its
+        leaves rises above where it shows more than it is hidden.
+    search_height : float
+        Stems are searched below this height above the soil, metres.
+    slab : float, optional
+        Slab thickness, metres; default ``max(3 * spacing, max_diameter / 6)``.
+    min_roundness : float
+        Smallest ratio of the minor to the major 2D eigenvalue of a stem section.
+    min_separation : float, optional
+        Stems closer than this (horizontally) are one; default ``max_diameter``.
+    max_tilt : float
+        Largest angle between a stem's axis and ``up``, degrees. A tilted
+        chain whose straight bottom column (:func:`_straight_prefix`) rises
+        ``2 * min_length`` and stands within it is a stem there, where no
+        other stem stands or only ones whose feet are ``max_foot_rise``
+        higher (a piece of leaf up the same plant).
+
+    Returns
+    -------
+    list of Stem
+        Ordered by base position along the first horizontal axis, then the second.
+    """
+    pts = as_points(points)
+    u = check_up(up)
+    for name, v in (("spacing", spacing), ("max_diameter", max_diameter), ("min_length", min_length)):
+        if not (np.isfinite(v) and v > 0):
+            raise UsageError(f"{name} must be positive, got {v}")
+    h = pts @ u + float(offset)
+    e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    xy = np.stack([pts @ e1, pts @ e2], axis=1)
+    dz = float(slab) if slab else max(3.0 * spacing, max_diameter / 6.0)
+    sep = float(min_separation) if min_separation else max_diameter
+    low = h < search_height
+    if not low.any():
+        return []
+    h0 = float(h[low].min())
+    level = np.floor((h - h0) / dz).astype(np.int64)
+    slabs = _Slabs(level, low, xy)
+    sections = []  # (level, centre xy (2,), radius, mean height)
+    for lv in np.unique(level[low]):
+        idx = slabs.rows(int(lv))
+        lab, cnt = _slab_sections(xy[idx], 3.0 * spacing, 4)
+        for s in np.flatnonzero(cnt >= 5):
+            q = xy[idx[lab == s]]
+            c = q.mean(axis=0)
+            ev = np.linalg.eigvalsh(np.cov((q - c).T))
+            diam = 2.0 * float(np.linalg.norm(q - c, axis=1).max())
+            if diam <= max_diameter and ev[0] >= min_roundness * max(ev[1], 1e-30):
+                sections.append((int(lv), c, diam / 2.0, float(h[idx[lab == s]].mean())))
+    chains = _chain_sections(sections, link=max_diameter / 2.0)
+    stems: list[Stem] = []
+    hz = np.stack([e1, e2], 1)
+
+    def stem_of(ch: list, cen: np.ndarray, axis: np.ndarray) -> Stem:
+        foot = cen[0]
+        return Stem(base=foot - (foot @ u + float(offset)) * u, foot=foot, axis=axis, height=float(ch[-1][3]),
+                    radius=float(np.mean([c[2] for c in ch])))
+
+    rescued: list[Stem] = []
+    stem_xy = np.empty((len(chains), 2))  # feet of ``stems`` in plan, kept as they are found
+    for ch in sorted(chains, key=lambda c: c[0][3]):
+        rise = ch[-1][3] - ch[0][3] + dz
+        if rise < min_length:
+            continue
+        ch = _extend_down(ch, xy, h, slabs)
+        foot_xy = ch[0][1]
+        if stems and bool((np.linalg.norm(stem_xy[:len(stems)] - foot_xy, axis=1) < sep).any()):
+            continue
+        cen = np.array([c[1][0] * e1 + c[1][1] * e2 + (c[3] - float(offset)) * u for c in ch])
+        axis = _column_axis(cen, u)
+        if axis @ u >= np.cos(np.deg2rad(max_tilt)):
+            stems.append(stem_of(ch, cen, axis))
+            stem_xy[len(stems) - 1] = stems[-1].foot @ hz
+            continue
+        # Tilted: a chain of small sections walking sideways (a sloping leaf), or a stem
+        # whose own sections are hidden above a slanting leaf that leaves it (too wide to
+        # pass), so that its chain runs on up the leaf. The straight column below is kept
+        # aside when it is a clear stem (at least twice the shortest).
+        keep = _straight_prefix(cen, tol=max(float(np.median([c[2] for c in ch])), 3.0 * spacing))
+        if keep < len(ch) and ch[keep - 1][3] - ch[0][3] + dz >= 2.0 * min_length:
+            axis = _column_axis(cen[:keep], u)
+            if axis @ u >= np.cos(np.deg2rad(max_tilt)):
+                rescued.append(stem_of(ch[:keep], cen[:keep], axis))
+    # A kept-aside column is a stem where no other stands within ``sep``, or where those
+    # that do stand with their feet ``max_foot_rise`` above its own (pieces of leaf
+    # higher up the same plant, which the lower foot shows are not where it stands).
+    for r in sorted(rescued, key=lambda s: float(s.foot @ u)):
+        near = [i for i, s in enumerate(stems) if np.linalg.norm((r.foot - s.foot) @ hz) < sep]
+        if all(float((stems[i].foot - r.foot) @ u) > max_foot_rise for i in near):
+            stems = [s for i, s in enumerate(stems) if i not in near] + [r]
+    if len(stems) >= 3:
+        foot_h = np.array([float(s.foot @ u) + float(offset) for s in stems])
+        rise = np.array([s.height for s in stems]) - foot_h
+        above = foot_h - np.median(foot_h)
+        # a stem hidden at its base rises above where it shows more than it is hidden
+        keep = (above <= max_foot_rise) | ((rise >= 2.0 * min_length) & (rise > above))
+        if not keep.all():
+            logger.debug("find_stems: dropped %d stems standing %s m above the others' feet",
+                         int((~keep).sum()), np.round(above[~keep], 3))
+        stems = [s for s, k in zip(stems, keep) if k]
+    stems.sort(key=lambda s: (round(float(s.base @ e1), 9), round(float(s.base @ e2), 9)))
+    logger.debug("find_stems: %d sections, %d chains, %d stems", len(sections), len(chains), len(stems))
+    return stems
+
+
+def _column_axis(cen: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Unit axis of the line through the section centres ``cen``, pointing up (``up`` for one centre)."""
+    if len(cen) < 2:
+        return up
+    axis = np.linalg.svd(cen - cen.mean(0), full_matrices=False)[2][0]
+    return axis if axis @ up >= 0 else -axis
+
+
+def _straight_prefix(cen: np.ndarray, *, tol: float, start: int = 3, persist: int = 3) -> int:
+    """How many of the section centres ``cen`` (bottom first) stay on one straight column.
+
+    Above the first ``start``, the column ends at the first centre from which
+    the next ``persist`` centres (or all that are left) all lie farther than
+    ``tol`` from the line fitted through the centres below it: where a leaf
+    leaves the stem at a slant and the stem's own sections are hidden (too
+    wide to pass), the chain links on into the leaf's sections, which step
+    sideways slab after slab. One stray centre (a section pulled aside by a
+    leaf base, or half a stem seen from one side) does not end it.
+    """
+    for k in range(start, len(cen)):
+        below = cen[:k]
+        mu = below.mean(axis=0)
+        d = np.linalg.svd(below - mu, full_matrices=False)[2][0]
+        r = cen[k:k + persist] - mu
+        off = np.linalg.norm(r - np.outer(r @ d, d), axis=1)
+        if (off > tol).all():
+            return k
+    return len(cen)
+
+
+def _chain_sections(sections: list, *, link: float) -> list[list]:
+    """Link sections of consecutive slabs lying above each other into chains.
+
+    A section links to the nearest section (within ``link``) of the slab
+    below or the one below that which still ends its chain. The candidates
+    come from a KD-tree of those two slabs' centres (a field holds thousands
+    of sections per slab: comparing every pair grew with the square of the
+    plot's area) and are weighed in the same order with the same distances
+    as a scan over all of them, so the chains are the same.
+    """
+    by_level: dict[int, list[int]] = {}
+    for i, s in enumerate(sections):
+        by_level.setdefault(s[0], []).append(i)
+    centre = np.array([s[1] for s in sections], dtype=np.float64).reshape(-1, 2)
+    chain_of = [-1] * len(sections)
+    chains: list[list] = []
+    reach = link * (1.0 + 1e-9) + 1e-300  # a hair wider than ``link``: the exact test is below
+    for lv in sorted(by_level):
+        below = np.array(by_level.get(lv - 1, []) + by_level.get(lv - 2, []), dtype=np.int64)
+        cand: list[list[int]] = [[] for _ in by_level[lv]]
+        if len(below):
+            hits = cKDTree(centre[below]).query_ball_point(centre[by_level[lv]], r=reach)
+            cand = [sorted(hh) for hh in hits]  # positions in ``below``: its order, as the full scan
+        for i, near in zip(by_level[lv], cand):
+            best, bd = -1, link
+            for j in below[near].tolist():
+                d = float(np.linalg.norm(sections[i][1] - sections[j][1]))
+                if d <= bd and chains[chain_of[j]][-1] is sections[j]:
+                    best, bd = j, d
+            if best >= 0:
+                chain_of[i] = chain_of[best]
+                chains[chain_of[i]].append(sections[i])
+            else:
+                chain_of[i] = len(chains)
+                chains.append([sections[i]])
+    return chains
+
+
+class _Slabs:
+    """Rows of each slab (points with ``low`` of one ``level``), ascending, without rescanning every point."""
+
+    def __init__(self, level: np.ndarray, low: np.ndarray, xy: np.ndarray | None = None) -> None:
+        idx = np.flatnonzero(low)
+        lv = level[idx]
+        order = np.argsort(lv, kind="stable")
+        self._rows, self._lv = idx[order], lv[order]
+        self._xy = xy
+        self._trees: dict[int, cKDTree] = {}
+
+    def rows(self, lv: int) -> np.ndarray:
+        a, b = np.searchsorted(self._lv, [lv, lv + 1])
+        return self._rows[a:b]
+
+    def rows_near(self, lv: int, centre: np.ndarray, radius: float) -> np.ndarray:
+        """Rows of slab ``lv`` whose ``xy`` may lie within ``radius`` of ``centre`` (a superset, ascending).
+
+        From a KD-tree of the slab's points (built on first use), with a hair of slack: the
+        caller applies the exact test. Without ``xy``, every row of the slab.
+        """
+        rows = self.rows(lv)
+        if self._xy is None or len(rows) < 64:
+            return rows
+        tree = self._trees.get(lv)
+        if tree is None:
+            tree = self._trees[lv] = cKDTree(self._xy[rows])
+        hit = tree.query_ball_point(np.asarray(centre, dtype=np.float64), r=radius * (1.0 + 1e-9) + 1e-300)
+        return rows[np.sort(np.asarray(hit, dtype=np.int64))]
+
+
+def _extend_down(chain: list, xy: np.ndarray, h: np.ndarray, slabs: _Slabs, *, min_points: int = 5) -> list:
+    """Follow a stem column down to the soil where leaf bases hide it from the section test.
+
+    Low on the stem, leaves leave it every few centimetres: a slab's 2D
+    cluster is then the stem ring plus leaf bases, too wide to be a section,
+    and the column found starts above them. Below its lowest section, the
+    points of each slab within 1.25 stem radii of the column's centre (the
+    median of the points there, so leaf bases pull it little) continue it,
+    down to the lowest slab, with at most one empty slab between.
+    """
+    ch = list(chain)
+    r = float(np.median([c[2] for c in ch]))
+    lv, miss = ch[0][0] - 1, 0
+    while lv >= 0 and miss < 2:
+        idx = slabs.rows_near(lv, ch[0][1], 1.25 * r)  # the slab's points, or those near the column
+        near = idx[np.linalg.norm(xy[idx] - ch[0][1], axis=1) <= 1.25 * r]
+        if len(near) < min_points:
+            miss += 1
+            lv -= 1
+            continue
+        ch.insert(0, (int(lv), np.median(xy[near], axis=0), r, float(h[near].mean())))
+        miss = 0
+        lv -= 1
+    return ch
+
+
+def stems_in_cluster(points: np.ndarray, stems: list[Stem], *, spacing: float) -> list[int]:
+    """Indices of the stems whose foot lies on this cluster's points (within radius + 3 spacings)."""
+    pts = as_points(points)
+    if not stems or not len(pts):
+        return []
+    d, _ = cKDTree(pts).query(np.array([s.foot for s in stems]), workers=-1)
+    return [i for i, s in enumerate(stems) if d[i] <= s.radius + 3.0 * spacing]
+
+
+def _stem_sources(work: np.ndarray, graph: sparse.csr_matrix, feet: np.ndarray, *, min_part: int = 50) -> np.ndarray:
+    """Graph source of every stem: the point nearest its foot on a part of the graph that holds a plant.
+
+    The point nearest the foot can be a stray one off the graph (the stem's
+    lowest ring is soil-labelled): the plant would then reach nothing and lose
+    its leaves to a neighbour. Points of graph parts smaller than ``min_part``
+    points are not sources (unless nothing else is left).
+    """
+    n_comp, comp = graph_components(graph, symmetric=True)
+    size = np.bincount(comp, minlength=n_comp)
+    ok = np.flatnonzero(size[comp] >= min(min_part, int(size.max())))
+    _, j = cKDTree(work[ok]).query(feet)
+    return ok[np.atleast_1d(j)]
+
+
+def assign_plants(
+    points: np.ndarray,
+    leaf_labels: np.ndarray,
+    stems: list[Stem],
+    *,
+    spacing: float,
+    graph_radius: float = 2.5,
+    k: int = 12,
+    attach_fraction: float = 0.1,
+    max_points: int | None = None,
+) -> np.ndarray:
+    """Plant index of every point.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float
+        All plant points of the scene.
+    leaf_labels : (N,) array_like of int
+        Leaf id per point, -1 for none (stem, unassigned). Ids are global.
+    stems : list of Stem
+    spacing : float
+        Point spacing (unit of ``points``).
+    graph_radius : float
+        Longest graph edge, in spacings (of the thinned points when thinned).
+    k : int
+        Graph neighbours per point.
+    attach_fraction : float
+        Fraction of a leaf's points, nearest to a base along the graph, that
+        vote for its plant.
+    max_points : int, optional
+        Point budget of the graph: a larger cloud is thinned to one point per
+        voxel (:func:`laiflow.geometry._core.thinning.thin_to_budget`) and every point
+        takes the plant and geodesic distance of its nearest kept point. None:
+        the graph holds every point.
+
+    Returns
+    -------
+    (N,) ndarray of int32
+        Index into ``stems``; every leaf is whole in one plant. Points no base
+        reaches along the graph take the stem nearest horizontally to them
+        (-1 only when there are no stems).
+    """
+    pts = as_points(points)
+    lab = np.asarray(leaf_labels).reshape(-1)
+    if len(lab) != len(pts):
+        raise UsageError(f"leaf_labels has {len(lab)} rows, points {len(pts)}; pass one label per point")
+    if not (np.isfinite(spacing) and spacing > 0):
+        raise UsageError(f"spacing must be positive, got {spacing}; measure it first (median NN distance)")
+    n = len(pts)
+    if not stems or n == 0:
+        return np.full(n, -1, dtype=np.int32)
+    th = thin_to_budget(pts, max_points=max_points, spacing=spacing)
+    work = pts[th.keep]
+    step = max(float(spacing), point_spacing(work)) if th.thinned and len(work) > 1 else float(spacing)
+    graph = neighbourhood_graph(work, radius=graph_radius * step, k=k)
+    feet = np.array([s.foot for s in stems])
+    geo, plant = geodesic_from(graph, _stem_sources(work, graph, feet), symmetric=True)
+    geo, plant = geo[th.nearest], plant[th.nearest]
+    lost = plant < 0
+    if lost.any():
+        axes = np.array([s.axis for s in stems])
+        rel = pts[lost][:, None, :] - feet[None, :, :]
+        along = np.einsum("nsk,sk->ns", rel, axes)
+        perp = np.linalg.norm(rel - along[..., None] * axes[None], axis=2)
+        plant[lost] = np.argmin(perp, axis=1)
+        geo[lost] = np.inf
+    out = plant.astype(np.int32)
+    leaves = np.unique(lab[lab >= 0])
+    if len(leaves):
+        order = np.lexsort((geo, lab))
+        sl = lab[order]
+        starts = np.searchsorted(sl, leaves)
+        ends = np.searchsorted(sl, leaves, side="right")
+        for lf, a, b in zip(leaves, starts, ends):
+            take = order[a : a + max(1, int(np.ceil(attach_fraction * (b - a))))]
+            votes = np.bincount(plant[take], minlength=len(stems))
+            out[order[a:b]] = int(np.argmax(votes))
+    return out

@@ -1,0 +1,23 @@
+"""Section III-B, Eqs. 2-6: Skeleton Kalman Filtering follows midribs from the skeleton's endpoints;
+the trajectories split a cluster into leaves and stem, and pieces of one leaf are joined again.
+"""
+
+from __future__ import annotations
+
+from laiflow.geometry.segment.skf import KalmanModel, Midrib, kalman_model, skf_midribs
+from laiflow.geometry.segment.leaves import Segmentation, instance_scores, segment_leaves
+from laiflow.geometry.segment.fragments import merge_fragments
+from laiflow.geometry.segment.trunk import stem_cylinder, trunk_nodes
+
+__all__ = [
+    "KalmanModel",
+    "Midrib",
+    "kalman_model",
+    "skf_midribs",
+    "Segmentation",
+    "instance_scores",
+    "segment_leaves",
+    "merge_fragments",
+    "stem_cylinder",
+    "trunk_nodes",
+]

@@ -1,0 +1,23 @@
+"""Section III-B, Fig. 6: a 3D curve skeleton per cluster (the paper's [27]; geodesic level sets),
+its nodes typed endpoint, intersection or standard.
+"""
+
+from __future__ import annotations
+
+from laiflow.geometry.skeleton.level_sets import ENDPOINT, INTERSECTION, STANDARD, Skeleton, build_skeleton, surface_sampling
+from laiflow.geometry.skeleton.nodes import add_tips, centroids, merge_small, node_pairs, node_radius, prune
+
+__all__ = [
+    "ENDPOINT",
+    "INTERSECTION",
+    "STANDARD",
+    "Skeleton",
+    "build_skeleton",
+    "surface_sampling",
+    "add_tips",
+    "centroids",
+    "merge_small",
+    "node_pairs",
+    "node_radius",
+    "prune",
+]

@@ -1,0 +1,512 @@
+"""3D curve skeleton of a plant cluster from geodesic level sets.
+
+Method (in the spirit of Verroust & Lazarus 2000, "Extracting skeletal
+curves from 3D scattered data", the family of [27] in Zermas et al. 2017):
+
+1. Neighbourhood graph: every point is linked to its nearest neighbours
+   closer than ``graph_radius`` x the surface sampling
+   (:func:`surface_sampling`: the measured spacing, corrected upward for
+   clumped multi-view clouds; :mod:`laiflow.geometry._core.graph`).
+2. Geodesic distance from the root(s) (stem bases near the soil, given by
+   the caller; a connected component without one is rooted at an end of its
+   longest geodesic, found by a double sweep from its lowest point) by Dijkstra. Each point also
+   records which root it is nearest to, so the skeleton of a cluster holding
+   several plants is a forest with one tree per root. With ``normal_weight``
+   ``w > 0`` that nearest root is found on a graph whose edges are stretched by
+   ``1 + w (1 - |n_i . n_j|)`` (surface normals, :func:`_bend_weighted`): a
+   leaf lying across another plant's leaf is not handed to that plant because
+   its geodesics reach the contact first. The distances the level sets bin are
+   then plain geodesics within each root's tree, and
+   away from the stems a level set does not join across a bend of more than
+   :data:`LEVEL_SET_MAX_BEND_DEG` (two leaves touching at an angle).
+3. Level sets: geodesic distance is binned (``bin_width``, default
+   ``bin_factor`` x the surface sampling). Connected components of each (root, bin) level set, through
+   graph edges inside the set, become nodes at the centroid of their points.
+   Components of fewer than ``min_node_points`` points are merged into their
+   largest neighbour so noise cannot create nodes.
+4. Edges join components that share graph edges (consecutive bins). Holes in
+   a leaf split a level set in two and merge it again: they leave a small
+   loop, which SKF crosses on one side (the other side joins the same leaf).
+5. Pruning: a branch from an endpoint to its first intersection that is
+   shorter than ``prune_factor`` times the half-width of the intersection
+   (the largest distance of its points from its centroid) or than one bin is
+   spurious (the corners of a blunt tip, a notch, the rim of a hole); its
+   points are merged into the intersection. Given roots are never pruned
+   (a default root, the lowest point, may lie mid-leaf and leave a stub).
+6. Tips: the level-set centroid of a leaf's last bin stops up to one bin
+   short of the tip, so every non-root endpoint gets an extra node at the
+   centroid of its points in the last quarter bin of geodesic distance (the
+   apex); the far half of the endpoint's points belong to it. SKF starts there.
+
+Node kinds follow Fig. 6 of the paper: endpoint (degree 1), intersection
+(degree >= 3), standard (degree 2).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from scipy import sparse
+from scipy.spatial import cKDTree
+
+from laiflow.errors import InputError, UsageError
+from laiflow.geometry._core.graph import (
+    as_points,
+    check_up,
+    geodesic_from,
+    graph_components,
+    neighbourhood_graph,
+)
+from laiflow.geometry.skeleton.nodes import add_tips, centroids, merge_small, node_pairs, node_radius, prune
+from laiflow.geometry._core.thinning import thin_to_budget, workers_for
+
+__all__ = ["ENDPOINT", "INTERSECTION", "STANDARD", "Skeleton", "build_skeleton", "surface_sampling"]
+
+logger = logging.getLogger(__name__)
+
+STANDARD, ENDPOINT, INTERSECTION = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class Skeleton:
+    """A curve skeleton: nodes (centroids of point groups) joined by edges.
+
+    Attributes
+    ----------
+    nodes : (M, 3) ndarray of float
+        Node positions, same unit as the input points.
+    edges : (E, 2) ndarray of int64
+        Node index pairs, ``edges[:, 0] < edges[:, 1]``.
+    kind : (M,) ndarray of uint8
+        0 standard (degree 2), 1 endpoint (degree 1), 2 intersection (degree >= 3).
+        Isolated nodes (degree 0) are endpoints.
+    point_node : (N,) ndarray of int64
+        Node represented by every input point.
+    node_spacing : float
+        Mean edge length (input unit); the unit SKF works in.
+    point_geodesic : (N,) ndarray of float
+        Geodesic distance of each point to its root (input unit).
+    node_geodesic : (M,) ndarray of float
+        Mean geodesic distance of each node's points.
+    node_root : (M,) ndarray of int64
+        Ordinal of the root whose tree holds each node.
+    root_nodes : (R,) ndarray of int64
+        Node holding each root.
+    root_points : (R,) ndarray of int64
+        Input point used as each root.
+    node_radius : (M,) ndarray of float
+        Largest distance of a node's points from its centroid (input unit).
+    bin_width : float
+        Geodesic level-set width used (input unit).
+    """
+
+    nodes: np.ndarray
+    edges: np.ndarray
+    kind: np.ndarray
+    point_node: np.ndarray
+    node_spacing: float
+    point_geodesic: np.ndarray
+    node_geodesic: np.ndarray
+    node_root: np.ndarray
+    root_nodes: np.ndarray
+    root_points: np.ndarray
+    node_radius: np.ndarray
+    bin_width: float
+    _adj: list = field(default_factory=list, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_adj", _adjacency(len(self.nodes), self.edges))
+
+    @property
+    def n_nodes(self) -> int:
+        """Number of nodes M."""
+        return len(self.nodes)
+
+    @property
+    def degree(self) -> np.ndarray:
+        """(M,) number of graph neighbours of each node."""
+        return np.array([len(a) for a in self._adj], dtype=np.int64)
+
+    def neighbours(self, node: int) -> np.ndarray:
+        """Indices of the nodes joined to ``node`` by an edge."""
+        return self._adj[node]
+
+
+def _adjacency(m: int, edges: np.ndarray) -> list[np.ndarray]:
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    both = np.concatenate([e, e[:, ::-1]])
+    both = both[np.argsort(both[:, 0], kind="stable")]
+    starts = np.searchsorted(both[:, 0], np.arange(m + 1))
+    return [both[starts[i] : starts[i + 1], 1] for i in range(m)]
+
+
+def build_skeleton(
+    points: np.ndarray,
+    *,
+    up: np.ndarray,
+    offset: float,
+    spacing: float,
+    bin_width: float | None = None,
+    roots: np.ndarray | None = None,
+    graph_radius: float = 4.0,
+    bin_factor: float = 6.0,
+    k: int = 12,
+    min_node_points: int = 4,
+    prune_factor: float = 1.5,
+    max_points: int | None = None,
+    normal_weight: float = 0.0,
+    stem_clearance: float = 0.05,
+) -> Skeleton:
+    """Geodesic level-set skeleton of one cluster (see the module docstring).
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float, metres (or any unit consistent with ``spacing``)
+        Points of one cluster; not modified.
+    up : (3,) array_like of float
+        Unit normal of the soil plane, pointing to the plants.
+    offset : float
+        Plane offset: height above soil is ``points @ up + offset``.
+    spacing : float
+        Measured point spacing (median nearest-neighbour distance), same unit.
+    bin_width : float, optional
+        Width of the geodesic level sets; default ``bin_factor`` x the
+        surface sampling (:func:`surface_sampling`).
+    roots : (R, 3) array_like of float, optional
+        Root positions (stem bases); each is snapped to its nearest point.
+        Connected components without a root are rooted at an end of their
+        longest geodesic (double sweep from their lowest point).
+    graph_radius : float
+        Longest graph edge, in multiples of the surface sampling.
+    bin_factor : float
+        Default level-set width, in multiples of the surface sampling.
+    k : int
+        Nearest neighbours per point in the graph.
+    min_node_points : int
+        Level-set components with fewer points are merged into a neighbour.
+    prune_factor : float
+        Branches shorter than this many intersection half-widths are pruned.
+    normal_weight : float
+        Bend stretch ``w`` of the graph that shares points out between several
+        roots (see step 2 of the module docstring); 0 uses the plain geodesic,
+        and with one root it changes nothing. With several roots, level sets also
+        do not join across a bend of more than :data:`LEVEL_SET_MAX_BEND_DEG`
+        farther than ``stem_clearance`` from the vertical through every root.
+    stem_clearance : float
+        See ``normal_weight`` (same unit as ``points``; 5 cm in metres).
+    max_points : int, optional
+        Point budget: a larger cluster is skeletonised on one point per voxel
+        (:func:`laiflow.geometry._core.thinning.thin_to_budget`, the voxel as small as
+        the budget allows; the surface sampling, default bin width and graph
+        radius are then those of the thinned points) and every point takes the
+        node and geodesic distance of its nearest kept point. None: every point.
+
+    Returns
+    -------
+    Skeleton
+        Per-point arrays (``point_node``, ``point_geodesic``) have one row per
+        input point; ``root_points`` are input rows.
+    """
+    pts = as_points(points)
+    u = check_up(up)
+    if not (np.isfinite(spacing) and spacing > 0):
+        raise UsageError(f"spacing must be positive, got {spacing}; measure it first (median NN distance)")
+    if len(pts) == 0:
+        raise InputError("cannot build a skeleton of an empty cluster; drop empty clusters first")
+    if bin_width is not None and not (np.isfinite(bin_width) and bin_width > 0):
+        raise UsageError(f"bin_width must be positive, got {bin_width}")
+    if max_points is not None and max_points < 1:
+        raise UsageError(f"max_points must be at least 1, got {max_points}; pass None to use every point")
+    kw: dict[str, Any] = dict(up=u, offset=float(offset), spacing=float(spacing), bin_width=bin_width, roots=roots,
+              graph_radius=graph_radius, bin_factor=bin_factor, k=k, min_node_points=min_node_points,
+              prune_factor=prune_factor, normal_weight=float(normal_weight), stem_clearance=float(stem_clearance))
+    # duplicated points (merged scans, SfM output) are one location: node sizes and the
+    # merging of small level-set components must not depend on how often a point repeats
+    first, inverse = distinct_rows(pts)
+    work = pts if first is None else pts[first]
+    th = thin_to_budget(work, max_points=max_points, spacing=spacing)
+    if th.thinned:
+        sk = _skeleton(work[th.keep], **kw)
+        logger.debug("skeleton of %d points built on %d (voxel %.3g)", len(work), len(th.keep), th.voxel_size)
+        sk = replace(sk, point_node=sk.point_node[th.nearest], point_geodesic=sk.point_geodesic[th.nearest],
+                     root_points=th.keep[sk.root_points])
+    else:
+        sk = _skeleton(work, **kw)
+    if first is None:
+        return sk
+    return replace(sk, point_node=sk.point_node[inverse], point_geodesic=sk.point_geodesic[inverse],
+                   root_points=first[sk.root_points])
+
+
+def distinct_rows(pts: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(first row of every distinct location, location of every row), or (None, None) without duplicates.
+
+    Rows are grouped by a 64-bit mix of their coordinates' bits (one int64 sort, several
+    times faster than sorting the rows themselves); a hash collision, checked, falls back
+    to the exact row sort.
+    """
+    c = np.ascontiguousarray(pts, dtype=np.float64) + 0.0  # + 0.0: -0.0 and 0.0 are one location
+    b = c.view(np.uint64)
+    with np.errstate(over="ignore"):
+        x = (b[:, 0] * np.uint64(0x9E3779B97F4A7C15)) ^ (b[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F))
+        x ^= b[:, 2] * np.uint64(0x165667B19E3779F9)
+        x ^= x >> np.uint64(31)
+        x *= np.uint64(0xBF58476D1CE4E5B9)
+        x ^= x >> np.uint64(29)
+    xs = np.sort(x)
+    if len(xs) < 2 or (xs[1:] != xs[:-1]).all():
+        return None, None  # the common case, one sort
+    _, first, inverse = np.unique(x, return_index=True, return_inverse=True)
+    inverse = inverse.ravel()
+    if not np.array_equal(c[first][inverse], c):  # a collision of two distinct locations
+        key = c.view(np.dtype((np.void, 24))).ravel()
+        _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+        inverse = inverse.ravel()
+    return first, inverse
+
+
+def _skeleton(
+    pts: np.ndarray,
+    *,
+    up: np.ndarray,
+    offset: float,
+    spacing: float,
+    bin_width: float | None,
+    roots: np.ndarray | None,
+    graph_radius: float,
+    bin_factor: float,
+    k: int,
+    min_node_points: int,
+    prune_factor: float,
+    normal_weight: float = 0.0,
+    stem_clearance: float = 0.05,
+) -> Skeleton:
+    """:func:`build_skeleton` on every point of ``pts`` (checked inputs)."""
+    n = len(pts)
+    sampling = surface_sampling(pts, spacing)
+    bw = float(bin_factor * sampling if bin_width is None else bin_width)
+    if not (np.isfinite(bw) and bw > 0):
+        raise UsageError(f"bin_width must be positive, got {bw}; check spacing and bin_factor")
+    height = pts @ up + offset
+
+    # several plants in the cluster: their points are shared out along a bend-stretched graph
+    share = normal_weight > 0 and roots is not None and len(np.asarray(roots).reshape(-1, 3)) > 1 and n > 3
+    nearest = None
+    if share:
+        graph, nearest = neighbourhood_graph(pts, radius=graph_radius * sampling, k=k, knn=NORMAL_NEIGHBOURS)
+    else:
+        graph = neighbourhood_graph(pts, radius=graph_radius * sampling, k=k)
+    n_comp, comp_of = graph_components(graph, symmetric=True)
+
+    src_pts: list[np.ndarray] = []
+    if roots is not None:
+        r = np.asarray(roots, dtype=np.float64).reshape(-1, 3)
+        tree = cKDTree(pts)
+        d0, _ = tree.query(r)
+        for q, d in zip(r, np.atleast_1d(d0)):
+            # a root is the patch of points around it (a stem foot lies inside its ring)
+            src_pts.append(np.asarray(tree.query_ball_point(q, d + 0.5 * bw), dtype=np.int64))
+    n_given = len(src_pts)
+    rooted = np.zeros(n_comp, dtype=bool)
+    for s in src_pts:
+        rooted[comp_of[s]] = True
+    src_pts += [np.array([p]) for p in _extremities(graph, comp_of, height, ~rooted)]
+    root_arr = np.array([s[0] if len(s) == 1 else s[np.argmin(height[s])] for s in src_pts], dtype=np.int64)
+    group = np.concatenate([np.full(len(s), i) for i, s in enumerate(src_pts)])
+    sources = np.concatenate(src_pts)
+    # point edges in CSR order: rows[i], cols[i] is graph entry i (both directions of every edge)
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(graph.indptr))
+    cols = graph.indices.astype(np.int64)
+    if nearest is not None:
+        # which root (plant) a point belongs to: across a bend in the surface, as where one
+        # plant's leaf lies on another's, the way is longer; geodesics within a plant stay plain
+        bent, edge_cos = _bend_weighted(graph, pts, normal_weight, nearest)
+        _, root_of = geodesic_from(bent, sources, group, symmetric=True)
+        same_tree = root_of[rows] == root_of[cols]
+        geo, _ = geodesic_from(_edges_where(graph, same_tree), sources, group, symmetric=True)
+    else:
+        geo, root_of = geodesic_from(graph, sources, group, symmetric=True)
+        same_tree = root_of[rows] == root_of[cols]
+    geo = np.where(np.isfinite(geo), geo, 0.0)
+    level = np.floor(geo / bw).astype(np.int64)
+    same = same_tree & (level[rows] == level[cols])
+    if nearest is not None:
+        # nor does a level set run on across a sharp bend (one leaf touching another at an
+        # angle) away from the stems: the two are separate nodes, as where they do not touch.
+        # Round a stem the leaf bases bend off it and must stay joined to it.
+        r = np.asarray(roots, dtype=np.float64).reshape(-1, 3)
+        plan = lambda x: x - np.outer(x @ up, up)  # noqa: E731
+        d, _ = cKDTree(plan(r)).query(plan(pts), distance_upper_bound=stem_clearance, workers=workers_for(n))
+        off_stem = ~np.isfinite(d)
+        same &= ~((edge_cos <= np.cos(np.deg2rad(LEVEL_SET_MAX_BEND_DEG))) & off_stem[rows] & off_stem[cols])
+    sub = sparse.csr_matrix((same.astype(np.int8), graph.indices, graph.indptr), shape=(n, n))
+    sub.eliminate_zeros()
+    _, comp = graph_components(sub, symmetric=True)
+    rows, cols = rows[same_tree], cols[same_tree]
+    comp = merge_small(comp, rows, cols, min_node_points)
+    m = int(comp.max()) + 1
+
+    pos, _ = centroids(pts, comp, m)
+    radius = node_radius(pts, pos, comp, m)
+    pair = node_pairs(comp, rows, cols, m)
+
+    protected = np.zeros(m, dtype=bool)
+    protected[comp[root_arr[:n_given]]] = True  # given roots (stem bases) are never pruned
+    merged = prune(m, pair, radius, protected, bw, prune_factor, pos)
+    _, comp2 = np.unique(merged[comp], return_inverse=True)
+    comp = comp2.astype(np.int64).reshape(-1)
+    m = int(comp.max()) + 1
+    pair = node_pairs(comp, rows, cols, m)
+    comp, pair, pos_override, m = add_tips(pts, geo, comp, pair, m, comp[root_arr[:n_given]], bw)
+
+    pos, _ = centroids(pts, comp, m)
+    pos[list(pos_override)] = np.array(list(pos_override.values())).reshape(-1, 3)
+    radius = node_radius(pts, pos, comp, m)
+    node_geo = np.bincount(comp, geo, minlength=m) / np.maximum(np.bincount(comp, minlength=m), 1)
+    node_root = np.zeros(m, dtype=np.int64)
+    node_root[comp] = root_of
+    edges = pair.astype(np.int64).reshape(-1, 2)
+    deg = np.bincount(edges.ravel(), minlength=m)
+    kind = np.where(deg <= 1, ENDPOINT, np.where(deg >= 3, INTERSECTION, STANDARD)).astype(np.uint8)
+    lengths = np.linalg.norm(pos[edges[:, 0]] - pos[edges[:, 1]], axis=1) if len(edges) else np.array([])
+    node_spacing = float(lengths.mean()) if len(lengths) else bw
+    logger.debug("skeleton: %d points -> %d nodes, %d edges, %d roots", n, m, len(edges), len(root_arr))
+    return Skeleton(
+        nodes=pos,
+        edges=edges,
+        kind=kind,
+        point_node=comp,
+        node_spacing=node_spacing,
+        point_geodesic=geo,
+        node_geodesic=node_geo,
+        node_root=node_root,
+        root_nodes=comp[root_arr],
+        root_points=root_arr,
+        node_radius=radius,
+        bin_width=bw,
+    )
+
+
+#: Neighbours whose principal axes give a point's surface normal in :func:`_bend_weighted`.
+NORMAL_NEIGHBOURS = 16
+
+#: In a cluster of several plants, graph edges between points whose surface normals differ
+#: by more than this (degrees), farther than ``stem_clearance`` from every stem foot's
+#: vertical, do not join a level set into one node. Measured on exp3 x seeds 0-9 (leaf
+#: recall / precision, none 91.0 / 90.5 %, with no clearance): 46 deg 94.1 / 93.2 %,
+#: 60 deg 93.6 / 92.2 %, 73 deg 91.8 / 91.0 %; with no clearance exp2's total area error
+#: on seeds 0-4 rose 2.8 -> 3.2 % (leaf bases cut off their stem), with 5 cm 2.8 %.
+LEVEL_SET_MAX_BEND_DEG = 60.0
+
+
+def _bend_weighted(graph: sparse.csr_matrix, pts: np.ndarray, weight: float,
+                   nearest: np.ndarray) -> tuple[sparse.csr_matrix, np.ndarray]:
+    """The graph with every edge stretched by ``1 + weight (1 - |n_i . n_j|)``.
+
+    ``n`` is the unit surface normal of each point: the least principal axis of its
+    nearest points (``nearest``, (N, K) indices, itself included; :data:`NORMAL_NEIGHBOURS`
+    in the skeleton). Along one smooth leaf neighbouring normals agree and edges keep about
+    their length; where a leaf lies across another the normals differ and the step
+    from one to the other costs up to ``1 + weight`` times its length.
+
+    Returns the stretched graph and ``|n_i . n_j|`` of every graph entry (CSR order).
+    """
+    # float32 about the cluster's centre (1e-7 of its size), centred again per neighbourhood
+    x = (pts - pts.mean(axis=0)).astype(np.float32)[nearest]
+    x -= x.mean(axis=1, keepdims=True)
+    nrm = _least_axis(np.matmul(x.transpose(0, 2, 1), x).astype(np.float64)).astype(np.float32)
+    cos = np.abs(np.einsum("ij,ij->i", np.repeat(nrm, np.diff(graph.indptr), axis=0), nrm[graph.indices]))
+    bent = sparse.csr_matrix((graph.data * (1.0 + weight * (1.0 - cos)), graph.indices.copy(), graph.indptr.copy()),
+                             shape=graph.shape)
+    return bent, cos
+
+
+def _least_axis(cov: np.ndarray) -> np.ndarray:
+    """Unit eigenvector of the smallest eigenvalue of each symmetric 3 x 3 matrix in ``cov`` (n, 3, 3).
+
+    Closed form (trigonometric eigenvalues of a symmetric 3 x 3, then the widest
+    cross product of two rows of ``cov - lambda I``); vectorised, about ten times
+    faster than a stacked ``numpy.linalg.eigh``. Degenerate matrices (a line or a
+    point: no unique normal) give some unit vector.
+    """
+    a = cov
+    tr = np.trace(a, axis1=1, axis2=2)
+    q = tr / 3.0
+    off = a[:, 0, 1] ** 2 + a[:, 0, 2] ** 2 + a[:, 1, 2] ** 2
+    p2 = (a[:, 0, 0] - q) ** 2 + (a[:, 1, 1] - q) ** 2 + (a[:, 2, 2] - q) ** 2 + 2.0 * off
+    p = np.sqrt(np.maximum(p2 / 6.0, 0.0))
+    safe = np.where(p > 0, p, 1.0)
+    b = (a - q[:, None, None] * np.eye(3)) / safe[:, None, None]
+    det = (b[:, 0, 0] * (b[:, 1, 1] * b[:, 2, 2] - b[:, 1, 2] * b[:, 2, 1])
+           - b[:, 0, 1] * (b[:, 1, 0] * b[:, 2, 2] - b[:, 1, 2] * b[:, 2, 0])
+           + b[:, 0, 2] * (b[:, 1, 0] * b[:, 2, 1] - b[:, 1, 1] * b[:, 2, 0]))
+    r = np.clip(det / 2.0, -1.0, 1.0)
+    phi = np.arccos(r) / 3.0
+    lam = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)  # the smallest eigenvalue
+    m = a - lam[:, None, None] * np.eye(3)
+    c = np.stack([np.cross(m[:, 0], m[:, 1]), np.cross(m[:, 0], m[:, 2]), np.cross(m[:, 1], m[:, 2])], axis=1)
+    size = np.einsum("nki,nki->nk", c, c)
+    v = c[np.arange(len(c)), size.argmax(axis=1)]
+    norm = np.sqrt(size.max(axis=1))
+    out = np.where(norm[:, None] > 0, v / np.where(norm > 0, norm, 1.0)[:, None], np.array([0.0, 0.0, 1.0]))
+    return out
+
+
+def _edges_where(graph: sparse.csr_matrix, keep: np.ndarray) -> sparse.csr_matrix:
+    """A copy of the graph with only the entries where ``keep`` (CSR order) is true."""
+    out = sparse.csr_matrix((np.where(keep, graph.data, 0.0), graph.indices.copy(), graph.indptr.copy()),
+                            shape=graph.shape)
+    out.eliminate_zeros()
+    return out
+
+
+def _extremities(graph: sparse.csr_matrix, comp_of: np.ndarray, height: np.ndarray, todo: np.ndarray) -> list[int]:
+    """Default root of every component in ``todo``: an end of its longest geodesic.
+
+    Double sweep: from the lowest point go to the farthest point ``b``, and
+    from ``b`` to the farthest point ``c``, which is returned. An interior
+    root (the lowest point of a flat leaf lies anywhere on it) would make
+    concentric level sets and a kinked skeleton there.
+    """
+    order = np.lexsort((height, comp_of))
+    first = np.r_[True, comp_of[order][1:] != comp_of[order][:-1]]
+    lowest = order[first]
+    lowest = lowest[todo[comp_of[lowest]]]
+    if not len(lowest):
+        return []
+    out = lowest.copy()
+    for _ in range(2):
+        d, _ = geodesic_from(graph, out, symmetric=True)
+        d = np.where(np.isfinite(d), d, -1.0)
+        o = np.lexsort((-d, comp_of))
+        f = np.r_[True, comp_of[o][1:] != comp_of[o][:-1]]
+        far = o[f]
+        far_of = dict(zip(comp_of[far].tolist(), far.tolist()))
+        out = np.array([far_of[c] for c in comp_of[out].tolist()])
+    return [int(p) for p in out]
+
+
+#: On a uniformly sampled surface the 12th nearest neighbour lies ~2.45 NN
+#: spacings away (jittered grid or Poisson disc sampling alike).
+_K12_OVER_NN = 2.45
+
+
+def surface_sampling(points: np.ndarray, spacing: float) -> float:
+    """Effective sampling step of a surface cloud (same unit as ``spacing``).
+
+    ``max(spacing, median 12th-neighbour distance / 2.45)``: equal to the
+    median nearest-neighbour spacing on evenly sampled surfaces, larger on
+    clumped multi-view reconstructions whose duplicated points make the
+    nearest-neighbour distance understate the real sampling of the surface.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) < 13:
+        return float(spacing)
+    sample = pts[:: max(1, len(pts) // 20000)]
+    d, _ = cKDTree(pts).query(sample, k=13, workers=-1)
+    return float(max(spacing, np.median(d[:, 12]) / _K12_OVER_NN))
+
+
