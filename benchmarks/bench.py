@@ -73,14 +73,20 @@ def job_floor(path: str) -> dict[str, Any]:
     otree = cKDTree(cloud.points, balanced_tree=False)
     otree.query(otree.data[otree.indices], k=16, workers=-1)
     t4 = time.perf_counter()
-    return {"seconds": t2 - t0, "read_s": t1 - t0, "knn_s": t2 - t1, "knn_ordered_s": t4 - t3, "n_points": len(cloud),
-            "peak_mb": peak}
+    return {
+        "seconds": t2 - t0,
+        "read_s": t1 - t0,
+        "knn_s": t2 - t1,
+        "knn_ordered_s": t4 - t3,
+        "n_points": len(cloud),
+        "peak_mb": peak,
+    }
 
 
 def job_laiflow(path: str, height: float) -> dict[str, Any]:
     import laiflow
-    from laiflow.geometry.leaf.outline import fit_once
     from laiflow.geometry.area.som import som_leaf_area
+    from laiflow.geometry.leaf.outline import fit_once
     from laiflow.stages._common import id_rows
 
     t0 = time.perf_counter()
@@ -107,15 +113,24 @@ def job_laiflow(path: str, height: float) -> dict[str, Any]:
             t2b = time.perf_counter()
             som_leaf_area(pts, fit=fit)  # the outline is cached on the fit now
             t3 = time.perf_counter()
-        except Exception:  # noqa: BLE001 - degenerate leaves are skipped in the flow too
+        except Exception:
             continue
         ms.append(1000 * (t1 - t))
         frame_ms.append(1000 * (t2 - t1))
         outline_ms.append(1000 * (t2b - t2))
         lattice_ms.append(1000 * (t3 - t2b))
-    return {"seconds": total, "stages": result.data["timings_s"], "peak_mb": peak, "n_points": len(result.cloud),
-            "leaf_area_m2": result.leaf_area_m2, "n_leaves": result.data["n_leaves"], "som_ms": ms,
-            "som_frame_ms": frame_ms, "som_outline_ms": outline_ms, "som_lattice_ms": lattice_ms}
+    return {
+        "seconds": total,
+        "stages": result.data["timings_s"],
+        "peak_mb": peak,
+        "n_points": len(result.cloud),
+        "leaf_area_m2": result.leaf_area_m2,
+        "n_leaves": result.data["n_leaves"],
+        "som_ms": ms,
+        "som_frame_ms": frame_ms,
+        "som_outline_ms": outline_ms,
+        "som_lattice_ms": lattice_ms,
+    }
 
 
 def job_naive(path: str, height: float) -> dict[str, Any]:
@@ -149,7 +164,12 @@ def job_naive(path: str, height: float) -> dict[str, Any]:
         som.pca_weights_init(cp)
         som.train(cp, 2000, random_order=True)
         area += lattice_area(som.get_weights())
-    return {"seconds": time.perf_counter() - t0, "leaf_area_m2": area, "peak_mb": _peak_mb(), "n_clusters": int(labels.max() + 1)}
+    return {
+        "seconds": time.perf_counter() - t0,
+        "leaf_area_m2": area,
+        "peak_mb": _peak_mb(),
+        "n_clusters": int(labels.max() + 1),
+    }
 
 
 def write_field(n_tiles: int, path: Path, *, seed: int = 0, density: float = SIZES["100k"]) -> dict[str, Any]:
@@ -197,20 +217,43 @@ def child(kind: str, path: str, height: float) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", nargs="*", default=list(SIZES))
-    ap.add_argument("--out", default=None, help="default docs/performance.md; with --quick, nothing is written unless given")
-    ap.add_argument("--quick", action="store_true", help="smoke run: the smallest size only, results not written to docs")
+    ap.add_argument(
+        "--out", default=None, help="default docs/performance.md; with --quick, nothing is written unless given"
+    )
+    ap.add_argument(
+        "--quick", action="store_true", help="smoke run: the smallest size only, results not written to docs"
+    )
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--naive-max", type=int, default=1_500_000, metavar="N",
-                    help="run the naive pipeline only up to N points (its DBSCAN passed 18 GB at 3 M points here)")
-    ap.add_argument("--batch", type=int, default=4, metavar="N",
-                    help="also time laiflow batch on N scenes with 1 and then 2 workers (0: skip)")
-    ap.add_argument("--large", action="store_true",
-                    help="also measure peak memory of the paper-large flow on a ~10 M-point plot")
-    ap.add_argument("--no-field", action="store_true",
-                    help="skip the field series (the same sizes reached by more plots at one sampling density)")
-    ap.add_argument("--repeat", type=int, default=REPEAT, metavar="K",
-                    help="time the floor and laiflow K times at each size, in K passes over the sizes, and keep each "
-                         "size's fastest (the machine's speed wanders by 2x within minutes; --quick: 1)")
+    ap.add_argument(
+        "--naive-max",
+        type=int,
+        default=1_500_000,
+        metavar="N",
+        help="run the naive pipeline only up to N points (its DBSCAN passed 18 GB at 3 M points here)",
+    )
+    ap.add_argument(
+        "--batch",
+        type=int,
+        default=4,
+        metavar="N",
+        help="also time laiflow batch on N scenes with 1 and then 2 workers (0: skip)",
+    )
+    ap.add_argument(
+        "--large", action="store_true", help="also measure peak memory of the paper-large flow on a ~10 M-point plot"
+    )
+    ap.add_argument(
+        "--no-field",
+        action="store_true",
+        help="skip the field series (the same sizes reached by more plots at one sampling density)",
+    )
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=REPEAT,
+        metavar="K",
+        help="time the floor and laiflow K times at each size, in K passes over the sizes, and keep each "
+        "size's fastest (the machine's speed wanders by 2x within minutes; --quick: 1)",
+    )
     a = ap.parse_args(argv)
     from laiflow.synth import make_scene, write_scene
 
@@ -226,28 +269,54 @@ def main(argv: list[str] | None = None) -> int:
             write_scene(scene, path)
             scenes.append((label, path, scene.truth))
             del scene
-        timed = _timed_passes([(label, path, float(truth["tallest_plant_height_m"])) for label, path, truth in scenes], repeat)
+        timed = _timed_passes(
+            [(label, path, float(truth["tallest_plant_height_m"])) for label, path, truth in scenes], repeat
+        )
         for label, path, truth in scenes:
             if timed[label][0]["n_points"] <= a.naive_max:
                 nv = child("naive", path, float(truth["tallest_plant_height_m"]))
             else:  # measured here: Open3D's DBSCAN passed 18 GB at 3 M points before it was stopped
-                nv = {"seconds": None, "leaf_area_m2": None, "peak_mb": None, "skipped": f"over --naive-max {a.naive_max:,} points"}
+                nv = {
+                    "seconds": None,
+                    "leaf_area_m2": None,
+                    "peak_mb": None,
+                    "skipped": f"over --naive-max {a.naive_max:,} points",
+                }
             floor, lf = timed[label]
-            rows.append({"size": label, "truth_area_m2": truth["total_leaf_area_m2"], "floor": floor, "laiflow": lf, "naive": nv,
-                         "passes": repeat})
+            rows.append(
+                {
+                    "size": label,
+                    "truth_area_m2": truth["total_leaf_area_m2"],
+                    "floor": floor,
+                    "laiflow": lf,
+                    "naive": nv,
+                    "passes": repeat,
+                }
+            )
         field = []
         if not a.quick and not a.no_field:
             plots = []
             for label in sizes:
                 fpath = Path(tmp) / f"field-{label}.ply"
                 plots.append((label, fpath, write_field(FIELD_TILES[label], fpath, seed=a.seed)))
-            timed = _timed_passes([(label, str(fpath), float(truth["tallest_plant_height_m"])) for label, fpath, truth in plots],
-                                  repeat, tag="field ")
+            timed = _timed_passes(
+                [(label, str(fpath), float(truth["tallest_plant_height_m"])) for label, fpath, truth in plots],
+                repeat,
+                tag="field ",
+            )
             for label, fpath, truth in plots:
                 fpath.unlink()
                 floor, lf = timed[label]
-                field.append({"size": label, "n_tiles": truth["n_tiles"], "truth_area_m2": truth["total_leaf_area_m2"],
-                              "floor": floor, "laiflow": lf, "passes": repeat})
+                field.append(
+                    {
+                        "size": label,
+                        "n_tiles": truth["n_tiles"],
+                        "truth_area_m2": truth["total_leaf_area_m2"],
+                        "floor": floor,
+                        "laiflow": lf,
+                        "passes": repeat,
+                    }
+                )
         batch = run_batch_speedup(Path(tmp), a.batch) if a.batch and not a.quick else None
         large = run_large(Path(tmp)) if a.large and not a.quick else None
     wall = time.perf_counter() - t_start
@@ -255,7 +324,9 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(rows, indent=1))
         return 0
     a.out = a.out or str(REPO / "docs" / "performance.md")
-    Path(a.out).with_suffix(".json").write_text(json.dumps({"rows": rows, "field": field, "batch": batch, "large": large}, indent=1))
+    Path(a.out).with_suffix(".json").write_text(
+        json.dumps({"rows": rows, "field": field, "batch": batch, "large": large}, indent=1)
+    )
     Path(a.out).write_text(render(rows, a, wall, batch, large, field))
     print(Path(a.out).read_text())
     return 0
@@ -273,8 +344,11 @@ def _timed_passes(inputs: list[tuple[str, str, float]], repeat: int, tag: str = 
         for label, path, h in inputs:
             floors[label].append(child("floor", path, h))
             runs[label].append(child("laiflow", path, h))
-            print(f"pass {k + 1}/{repeat} {tag}{label}: {floors[label][-1]['n_points']} points, "
-                  f"floor {floors[label][-1]['seconds']:.2f} s, laiflow {runs[label][-1]['seconds']:.2f} s", file=sys.stderr)
+            print(
+                f"pass {k + 1}/{repeat} {tag}{label}: {floors[label][-1]['n_points']} points, "
+                f"floor {floors[label][-1]['seconds']:.2f} s, laiflow {runs[label][-1]['seconds']:.2f} s",
+                file=sys.stderr,
+            )
     return {label: (_fastest(floors[label]), _fastest(runs[label])) for label in floors}
 
 
@@ -328,49 +402,78 @@ def _growth(rows: list[dict], stages: list[str]) -> dict[str, Any]:
     worst = max(judged, key=lambda s: judged[s]) if judged else None
     e = judged[worst] if worst is not None else float("nan")
     bound = max(nlogn, floor if np.isfinite(floor) else nlogn) + ALLOWANCE
-    return {"worst": worst, "exponent": e, "nlogn": nlogn, "floor": floor, "ordered": ordered, "bound": bound,
-            "met": worst is None or e <= bound, "skipped": [s for s in stages if s not in judged]}
+    return {
+        "worst": worst,
+        "exponent": e,
+        "nlogn": nlogn,
+        "floor": floor,
+        "ordered": ordered,
+        "bound": bound,
+        "met": worst is None or e <= bound,
+        "skipped": [s for s in stages if s not in judged],
+    }
 
 
 def _growth_line(g: dict[str, Any], where: str, ok: Any) -> str:
     """The target line of :func:`_targets` for one series' :func:`_growth`."""
-    head = (f"- no stage grows faster than N log N, {where}: steepest {g['worst']} {g['exponent']:.2f} against "
-            f"{g['bound']:.2f} — {ok(g['met'])}" if g["worst"] is not None else
-            f"- no stage grows faster than N log N, {where}: no stage takes {MIN_JUDGED_S:g} s at any size — met")
-    tail = (f" (the bound: the larger of N log N's own exponent over these sizes, {g['nlogn']:.2f}, and the floor's "
-            f"measured on the same inputs in this run, {g['floor']:.2f}, + {ALLOWANCE:g} for noise"
-            + (f"; the floor's 16-NN query asked in the tree's order, as laiflow's stages ask it, grows {g['ordered']:.2f}"
-               if np.isfinite(g["ordered"]) else "") + ")")
-    skipped = (f"; not judged, under {MIN_JUDGED_S:g} s at every size: {', '.join(g['skipped'])}" if g["skipped"] else "")
+    head = (
+        f"- no stage grows faster than N log N, {where}: steepest {g['worst']} {g['exponent']:.2f} against "
+        f"{g['bound']:.2f} — {ok(g['met'])}"
+        if g["worst"] is not None
+        else f"- no stage grows faster than N log N, {where}: no stage takes {MIN_JUDGED_S:g} s at any size — met"
+    )
+    tail = (
+        f" (the bound: the larger of N log N's own exponent over these sizes, {g['nlogn']:.2f}, and the floor's "
+        f"measured on the same inputs in this run, {g['floor']:.2f}, + {ALLOWANCE:g} for noise"
+        + (
+            f"; the floor's 16-NN query asked in the tree's order, as laiflow's stages ask it, grows {g['ordered']:.2f}"
+            if np.isfinite(g["ordered"])
+            else ""
+        )
+        + ")"
+    )
+    skipped = f"; not judged, under {MIN_JUDGED_S:g} s at every size: {', '.join(g['skipped'])}" if g["skipped"] else ""
     return head + tail + skipped + "."
 
 
 def _targets(rows: list[dict], stages: list[str], large: dict | None, field: list[dict] | None = None) -> list[str]:
     """One line per target of issue #7: the measured value and whether it holds."""
+
     def ok(flag: bool) -> str:
         return "met" if flag else "**not met**"
+
     out = []
     one_m = [r for r in rows if 0.5e6 <= r["laiflow"]["n_points"] <= 2e6]
     for r in one_m:
         ratio = r["laiflow"]["seconds"] / r["floor"]["seconds"]
-        out.append(f"- {r['laiflow']['n_points']:,} points end to end within 3× the floor: {ratio:.2f}× — {ok(ratio <= 3.0)}.")
+        out.append(
+            f"- {r['laiflow']['n_points']:,} points end to end within 3× the floor: {ratio:.2f}× — {ok(ratio <= 3.0)}."
+        )
         mb = r["laiflow"]["peak_mb"]
-        out.append(f"- peak memory at {r['laiflow']['n_points']:,} points ≤ 2 GB: {mb / 1024:.2f} GB — {ok(mb <= 2048)}.")
+        out.append(
+            f"- peak memory at {r['laiflow']['n_points']:,} points ≤ 2 GB: {mb / 1024:.2f} GB — {ok(mb <= 2048)}."
+        )
     whole = [float(np.median(r["laiflow"]["som_ms"])) for r in rows if r["laiflow"]["som_ms"]]
     lattice = [float(np.median(r["laiflow"]["som_lattice_ms"])) for r in rows if r["laiflow"].get("som_lattice_ms")]
     if whole:
-        out.append(f"- SOM median ≤ 10 ms per leaf, against the paper's {PAPER_SOM_MS:.0f} ms for its SOM alone: the SOM lattice "
-                   f"on a fitted frame (the same step) {min(lattice):.1f}–{max(lattice):.1f} ms median per scene — "
-                   f"{ok(max(lattice) <= 10.0)}. Beside it, the whole per-leaf estimator {min(whole):.1f}–{max(whole):.1f} ms "
-                   f"({PAPER_SOM_MS / max(whole):.0f}–{PAPER_SOM_MS / min(whole):.0f}× under the paper's SOM alone): it adds the "
-                   "leaf frame fit and outline, which the paper's SOM has no counterpart to and `traits.leaf` measures on too.")
+        out.append(
+            f"- SOM median ≤ 10 ms per leaf, against the paper's {PAPER_SOM_MS:.0f} ms for its SOM alone: the SOM lattice "
+            f"on a fitted frame (the same step) {min(lattice):.1f}–{max(lattice):.1f} ms median per scene — "
+            f"{ok(max(lattice) <= 10.0)}. Beside it, the whole per-leaf estimator {min(whole):.1f}–{max(whole):.1f} ms "
+            f"({PAPER_SOM_MS / max(whole):.0f}–{PAPER_SOM_MS / min(whole):.0f}× under the paper's SOM alone): it adds the "
+            "leaf frame fit and outline, which the paper's SOM has no counterpart to and `traits.leaf` measures on too."
+        )
     if len(rows) >= 2:
         out.append(_growth_line(_growth(rows, stages), "on the 6-plant scenes sampled ever denser", ok))
     if field and len(field) >= 2:
-        out.append(_growth_line(_growth(field, stages), "on a field that grows by plots at one sampling density (below)", ok))
+        out.append(
+            _growth_line(_growth(field, stages), "on a field that grows by plots at one sampling density (below)", ok)
+        )
     if large and "error" not in large:
-        out.append(f"- {large['n_points']:,} points fit in 24 GB: {large['peak_mb'] / 1024:.1f} GB peak through `paper-large` — "
-                   f"{ok(large['peak_mb'] <= 24 * 1024)}.")
+        out.append(
+            f"- {large['n_points']:,} points fit in 24 GB: {large['peak_mb'] / 1024:.1f} GB peak through `paper-large` — "
+            f"{ok(large['peak_mb'] <= 24 * 1024)}."
+        )
     return out
 
 
@@ -380,16 +483,26 @@ def _stage_table(series: list[dict], stages: list[str]) -> list[str]:
     tree's order, as rows of their own. Stages too short to judge (:data:`MIN_JUDGED_S`) are marked."""
     ns = [r["laiflow"]["n_points"] for r in series]
     g = _growth(series, stages)
-    out = ["| stage | " + " | ".join(f"{n:,}" for n in ns) + " | exponent | against the floor's |",
-           "|---|" + "---|" * (len(ns) + 2)]
+    out = [
+        "| stage | " + " | ".join(f"{n:,}" for n in ns) + " | exponent | against the floor's |",
+        "|---|" + "---|" * (len(ns) + 2),
+    ]
     rows = [(s, [r["laiflow"]["stages"].get(s, 0.0) for r in series]) for s in stages]
-    for name, key in (("floor (read + KD-tree + 16-NN)", "seconds"), ("reference: 16-NN query in the tree's order", "knn_ordered_s")):
+    for name, key in (
+        ("floor (read + KD-tree + 16-NN)", "seconds"),
+        ("reference: 16-NN query in the tree's order", "knn_ordered_s"),
+    ):
         if all(key in r["floor"] for r in series):
             rows.append((name, [r["floor"][key] for r in series]))
     for name, ts in rows:
         e = _slope(ns, ts)
-        rel = ("not judged (too short)" if name in g["skipped"] else
-               "" if name.startswith("floor") else f"{e - g['floor']:+.2f}")
+        rel = (
+            "not judged (too short)"
+            if name in g["skipped"]
+            else ""
+            if name.startswith("floor")
+            else f"{e - g['floor']:+.2f}"
+        )
         exp = f"{e:.2f}" if np.isfinite(e) else "– (timed as 0 s)"
         out.append(f"| {name} | " + " | ".join(f"{t:.2f}" for t in ts) + f" | {exp} | {rel} |")
     return out
@@ -418,9 +531,25 @@ def run_batch_speedup(tmp: Path, n: int) -> dict[str, Any]:
     out: dict[str, Any] = {"n_inputs": n, "n_points": None}
     for workers in (1, 2):
         t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "laiflow", "batch", str(folder), "--heights", str(tmp / "heights.csv"),
-                               "--out", str(tmp / f"batch-out-{workers}"), "--workers", str(workers), "--no-progress"],
-                              capture_output=True, text=True, timeout=3600)
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "laiflow",
+                "batch",
+                str(folder),
+                "--heights",
+                str(tmp / "heights.csv"),
+                "--out",
+                str(tmp / f"batch-out-{workers}"),
+                "--workers",
+                str(workers),
+                "--no-progress",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=3600,
+        )
         out[f"seconds_{workers}"] = time.perf_counter() - t0
         out[f"exit_{workers}"] = proc.returncode
     out["speedup"] = out["seconds_1"] / out["seconds_2"]
@@ -436,9 +565,11 @@ def run_large(tmp: Path) -> dict[str, Any]:
     write_scene(sc, path)
     n, h = len(sc.cloud), float(sc.truth["tallest_plant_height_m"])
     del sc
-    code = (f"import json,sys,time; sys.path.insert(0, {str(REPO / 'benchmarks')!r}); import bench, laiflow; t=time.perf_counter(); "
-            f"r=laiflow.run({str(path)!r}, 'paper-large', plant_height={h!r}, progress=False); "
-            "print('@@'+json.dumps({'seconds': time.perf_counter()-t, 'peak_mb': bench._peak_mb(), 'leaf_area_m2': r.leaf_area_m2}))")
+    code = (
+        f"import json,sys,time; sys.path.insert(0, {str(REPO / 'benchmarks')!r}); import bench, laiflow; t=time.perf_counter(); "
+        f"r=laiflow.run({str(path)!r}, 'paper-large', plant_height={h!r}, progress=False); "
+        "print('@@'+json.dumps({'seconds': time.perf_counter()-t, 'peak_mb': bench._peak_mb(), 'leaf_area_m2': r.leaf_area_m2}))"
+    )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=7200)
     line = [l for l in proc.stdout.splitlines() if l.startswith("@@")]
     res = json.loads(line[0][2:]) if line else {"error": proc.stderr[-500:]}
@@ -446,22 +577,39 @@ def run_large(tmp: Path) -> dict[str, Any]:
     return res
 
 
-def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | None = None, large: dict | None = None,
-           field: list[dict] | None = None) -> str:
-    cmd = ("python benchmarks/bench.py" + (f" --sizes {' '.join(a.sizes)}" if a.sizes != list(SIZES) else "")
-           + (" --large" if getattr(a, "large", False) else "")
-           + (f" --repeat {a.repeat}" if getattr(a, "repeat", REPEAT) != REPEAT else ""))
+def render(
+    rows: list[dict],
+    a: argparse.Namespace,
+    wall: float,
+    batch: dict | None = None,
+    large: dict | None = None,
+    field: list[dict] | None = None,
+) -> str:
+    cmd = (
+        "python benchmarks/bench.py"
+        + (f" --sizes {' '.join(a.sizes)}" if a.sizes != list(SIZES) else "")
+        + (" --large" if getattr(a, "large", False) else "")
+        + (f" --repeat {a.repeat}" if getattr(a, "repeat", REPEAT) != REPEAT else "")
+    )
     passes = rows[0].get("passes", 1) if rows else 1
-    L = ["# Performance", "",
-         f"Measured by `{cmd}` in one run on this machine ({os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
-         f"Python {platform.python_version()}), {time.strftime('%Y-%m-%d')}, {wall:.0f} s in all. Raw numbers: `performance.json`.",
-         "Scenes: `make_scene(layout='exp6', seed=0, density=...)` written as binary PLY; each measurement in a fresh subprocess (peak RSS its own).",
-         (f"The floor and laiflow ran {passes} times at each size, in {passes} passes over the sizes; every time below is the fastest "
-          "of its runs (each stage's, and each leaf's, on its own), peak memory the largest. The naive pipeline ran once."
-          if passes > 1 else "Each measurement ran once."), "",
-         "## End to end, with ratios to the floor measured in the same run", "",
-         "| points | floor s (read + KD-tree + 16-NN) | laiflow s | laiflow / floor | laiflow peak MB | laiflow area error | naive s | naive / floor | naive area error |",
-         "|---|---|---|---|---|---|---|---|---|"]
+    L = [
+        "# Performance",
+        "",
+        f"Measured by `{cmd}` in one run on this machine ({os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
+        f"Python {platform.python_version()}), {time.strftime('%Y-%m-%d')}, {wall:.0f} s in all. Raw numbers: `performance.json`.",
+        "Scenes: `make_scene(layout='exp6', seed=0, density=...)` written as binary PLY; each measurement in a fresh subprocess (peak RSS its own).",
+        (
+            f"The floor and laiflow ran {passes} times at each size, in {passes} passes over the sizes; every time below is the fastest "
+            "of its runs (each stage's, and each leaf's, on its own), peak memory the largest. The naive pipeline ran once."
+            if passes > 1
+            else "Each measurement ran once."
+        ),
+        "",
+        "## End to end, with ratios to the floor measured in the same run",
+        "",
+        "| points | floor s (read + KD-tree + 16-NN) | laiflow s | laiflow / floor | laiflow peak MB | laiflow area error | naive s | naive / floor | naive area error |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         f, l, n = r["floor"], r["laiflow"], r["naive"]
         le = abs((l["leaf_area_m2"] or 0) - r["truth_area_m2"]) / r["truth_area_m2"]
@@ -470,55 +618,86 @@ def render(rows: list[dict], a: argparse.Namespace, wall: float, batch: dict | N
         else:
             ne = abs(n["leaf_area_m2"] - r["truth_area_m2"]) / r["truth_area_m2"]
             naive_cells = f"{n['seconds']:.2f} | {n['seconds'] / f['seconds']:.1f}× | {100 * ne:.1f} % |"
-        L.append(f"| {f['n_points']:,} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× | {l['peak_mb']:.0f} | {100 * le:.1f} % | {naive_cells}")
+        L.append(
+            f"| {f['n_points']:,} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× | {l['peak_mb']:.0f} | {100 * le:.1f} % | {naive_cells}"
+        )
     stages = list(rows[0]["laiflow"]["stages"]) if rows else []
     L += ["", "## The issue's targets, as measured in this run", ""] + _targets(rows, stages, large, field)
-    L += ["", "## Seconds per stage, and growth exponent (slope of log t against log N; N log N ≈ 1.05–1.1)", "",
-          "The last column is the exponent less the floor's in this run: above +0.05 a stage grows faster than the "
-          "floor, an N log N computation on the same inputs, grows on this machine.", ""] + _stage_table(rows, stages)
+    L += [
+        "",
+        "## Seconds per stage, and growth exponent (slope of log t against log N; N log N ≈ 1.05–1.1)",
+        "",
+        "The last column is the exponent less the floor's in this run: above +0.05 a stage grows faster than the "
+        "floor, an N log N computation on the same inputs, grows on this machine.",
+        "",
+    ] + _stage_table(rows, stages)
     if field:
-        L += ["", "## Growth at one sampling density: a field of plots", "",
-              f"The sizes above are reached by sampling the same six plants ever denser (density {', '.join(f'{SIZES[r]:g}' for r in (row['size'] for row in rows))}), "
-              "so a point's neighbourhood changes with N (at the higher densities the 2 mm depth noise is thicker than "
-              "a point's 16-neighbour radius) and a neighbour query costs more per point, the floor's as much as "
-              "laiflow's. Here N grows the way a field does: `write_field` lays out "
-              f"{', '.join(str(r['n_tiles']) for r in field)} 6-plant plots (exp6, seeds {a.seed}.., density {SIZES['100k']:g}, "
-              "no random pose) 0.5 m apart in one cloud.", "",
-              "| points | plots | floor s | laiflow s | laiflow / floor | leaves | laiflow area error | whole SOM median ms |",
-              "|---|---|---|---|---|---|---|---|"]
+        L += [
+            "",
+            "## Growth at one sampling density: a field of plots",
+            "",
+            f"The sizes above are reached by sampling the same six plants ever denser (density {', '.join(f'{SIZES[r]:g}' for r in (row['size'] for row in rows))}), "
+            "so a point's neighbourhood changes with N (at the higher densities the 2 mm depth noise is thicker than "
+            "a point's 16-neighbour radius) and a neighbour query costs more per point, the floor's as much as "
+            "laiflow's. Here N grows the way a field does: `write_field` lays out "
+            f"{', '.join(str(r['n_tiles']) for r in field)} 6-plant plots (exp6, seeds {a.seed}.., density {SIZES['100k']:g}, "
+            "no random pose) 0.5 m apart in one cloud.",
+            "",
+            "| points | plots | floor s | laiflow s | laiflow / floor | leaves | laiflow area error | whole SOM median ms |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for r in field:
             f, l = r["floor"], r["laiflow"]
             le = ((l["leaf_area_m2"] or 0) - r["truth_area_m2"]) / r["truth_area_m2"]
-            L.append(f"| {f['n_points']:,} | {r['n_tiles']} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× | "
-                     f"{l['n_leaves']} | {100 * le:+.1f} % | {np.median(l['som_ms'] or [np.nan]):.1f} |")
+            L.append(
+                f"| {f['n_points']:,} | {r['n_tiles']} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× | "
+                f"{l['n_leaves']} | {100 * le:+.1f} % | {np.median(l['som_ms'] or [np.nan]):.1f} |"
+            )
         L += [""] + _stage_table(field, stages)
-    L += ["", "## SOM per leaf", "",
-          "`som_leaf_area` per leaf of the run (wall clock), and its parts timed separately: the leaf frame fit",
-          "(midrib spline and surface) and the leaf outline, both shared with `traits.leaf` in the flow, and the SOM",
-          "lattice on that frame (batch SOM, border fix, supported squares: the step the paper's 520 ms measures).", "",
-          "| points | leaves | whole median ms | whole p90 ms | frame fit median ms | outline median ms | SOM lattice median ms | SOM lattice p90 ms | paper (MATLAB) |",
-          "|---|---|---|---|---|---|---|---|---|"]
+    L += [
+        "",
+        "## SOM per leaf",
+        "",
+        "`som_leaf_area` per leaf of the run (wall clock), and its parts timed separately: the leaf frame fit",
+        "(midrib spline and surface) and the leaf outline, both shared with `traits.leaf` in the flow, and the SOM",
+        "lattice on that frame (batch SOM, border fix, supported squares: the step the paper's 520 ms measures).",
+        "",
+        "| points | leaves | whole median ms | whole p90 ms | frame fit median ms | outline median ms | SOM lattice median ms | SOM lattice p90 ms | paper (MATLAB) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         lf = r["laiflow"]
         ms = np.array(lf["som_ms"] or [np.nan])
         fr = np.array(lf.get("som_frame_ms") or [np.nan])
         ol = np.array(lf.get("som_outline_ms") or [np.nan])
         la = np.array(lf.get("som_lattice_ms") or [np.nan])
-        L.append(f"| {lf['n_points']:,} | {len(lf['som_ms'])} | {np.median(ms):.1f} | {np.percentile(ms, 90):.1f} | "
-                 f"{np.median(fr):.1f} | {np.median(ol):.1f} | {np.median(la):.1f} | {np.percentile(la, 90):.1f} | {PAPER_SOM_MS:.0f} |")
+        L.append(
+            f"| {lf['n_points']:,} | {len(lf['som_ms'])} | {np.median(ms):.1f} | {np.percentile(ms, 90):.1f} | "
+            f"{np.median(fr):.1f} | {np.median(ol):.1f} | {np.median(la):.1f} | {np.percentile(la, 90):.1f} | {PAPER_SOM_MS:.0f} |"
+        )
     if batch:
-        L += ["", "## Batches on Dask: 1 against 2 local workers", "",
-              f"`laiflow batch` over {batch['n_inputs']} synthetic 4-plant scenes (exp4, density 0.8) with `--heights`:", "",
-              "| workers | wall s | exit |", "|---|---|---|",
-              f"| 1 | {batch['seconds_1']:.1f} | {batch['exit_1']} |", f"| 2 | {batch['seconds_2']:.1f} | {batch['exit_2']} |",
-              "", f"Speed-up 1 → 2 workers: {batch['speedup']:.2f}×."]
+        L += [
+            "",
+            "## Batches on Dask: 1 against 2 local workers",
+            "",
+            f"`laiflow batch` over {batch['n_inputs']} synthetic 4-plant scenes (exp4, density 0.8) with `--heights`:",
+            "",
+            "| workers | wall s | exit |",
+            "|---|---|---|",
+            f"| 1 | {batch['seconds_1']:.1f} | {batch['exit_1']} |",
+            f"| 2 | {batch['seconds_2']:.1f} | {batch['exit_2']} |",
+            "",
+            f"Speed-up 1 → 2 workers: {batch['speedup']:.2f}×.",
+        ]
     if large:
         L += ["", "## Large clouds", ""]
         if "error" in large:
             L.append(f"The ~10 M-point run failed: `{large['error']}`")
         else:
-            L.append(f"`paper-large` (voxel.downsample, then the paper flow; labels carried back to every row) on a "
-                     f"{large['n_points']:,}-point plot: {large['seconds']:.0f} s, peak resident memory {large['peak_mb'] / 1024:.1f} GB.")
+            L.append(
+                f"`paper-large` (voxel.downsample, then the paper flow; labels carried back to every row) on a "
+                f"{large['n_points']:,}-point plot: {large['seconds']:.0f} s, peak resident memory {large['peak_mb'] / 1024:.1f} GB."
+            )
     L += ["", "Peak memory at each size is the `laiflow peak MB` column above (VmHWM of the run's own process)."]
     return "\n".join(L) + "\n"
 

@@ -27,7 +27,8 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, given, seed as hyp_seed, settings
+from hypothesis import HealthCheck, given, settings
+from hypothesis import seed as hyp_seed
 from hypothesis import strategies as st
 
 from laiflow.cloud import Cloud
@@ -37,9 +38,34 @@ from laiflow.io.pcd import write_pcd
 
 logging.disable(logging.WARNING)
 
-HEADER_WORDS = [b"float", b"double", b"uchar", b"int", b"list", b"vertex", b"face", b"ascii", b"binary",
-                b"binary_little_endian", b"binary_big_endian", b"binary_compressed", b"0", b"1", b"-1",
-                b"4294967295", b"99999999999", b"x", b"nan", b"F", b"U", b"I", b"8", b"2", b"end_header", b"DATA"]
+HEADER_WORDS = [
+    b"float",
+    b"double",
+    b"uchar",
+    b"int",
+    b"list",
+    b"vertex",
+    b"face",
+    b"ascii",
+    b"binary",
+    b"binary_little_endian",
+    b"binary_big_endian",
+    b"binary_compressed",
+    b"0",
+    b"1",
+    b"-1",
+    b"4294967295",
+    b"99999999999",
+    b"x",
+    b"nan",
+    b"F",
+    b"U",
+    b"I",
+    b"8",
+    b"2",
+    b"end_header",
+    b"DATA",
+]
 
 
 def corpus(rng: np.random.Generator) -> list[tuple[str, bytes]]:
@@ -55,21 +81,28 @@ def corpus(rng: np.random.Generator) -> list[tuple[str, bytes]]:
         for kind in ("ascii", "binary"):
             write_pcd(cloud, p / f"{kind}.pcd", data=kind)
             files.append(("pcd", (p / f"{kind}.pcd").read_bytes()))
-    head = "ply\nformat {fmt} 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\n" \
-           "property uchar red\nproperty uchar green\nproperty uchar blue\nelement face 2\n" \
-           "property list uchar int vertex_indices\nend_header\n"
-    asc = head.format(fmt="ascii", n=n).encode() + b"".join(
-        f"{a:.5f} {b:.5f} {c:.5f} 1 2 3\n".encode() for a, b, c in pts) + b"3 0 1 2\n4 0 1 2 3\n"
+    head = (
+        "ply\nformat {fmt} 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
+        "property uchar red\nproperty uchar green\nproperty uchar blue\nelement face 2\n"
+        "property list uchar int vertex_indices\nend_header\n"
+    )
+    asc = (
+        head.format(fmt="ascii", n=n).encode()
+        + b"".join(f"{a:.5f} {b:.5f} {c:.5f} 1 2 3\n".encode() for a, b, c in pts)
+        + b"3 0 1 2\n4 0 1 2 3\n"
+    )
     files.append(("ply", asc))
     for fmt, bo in (("binary_little_endian", "<"), ("binary_big_endian", ">")):
-        v = np.zeros(n, dtype=[("x", bo + "f4"), ("y", bo + "f4"), ("z", bo + "f4"), ("r", "u1"), ("g", "u1"), ("b", "u1")])
+        v = np.zeros(
+            n, dtype=[("x", bo + "f4"), ("y", bo + "f4"), ("z", bo + "f4"), ("r", "u1"), ("g", "u1"), ("b", "u1")]
+        )
         v["x"], v["y"], v["z"] = pts.T
         faces = np.array([3], "u1").tobytes() + np.array([0, 1, 2], bo + "i4").tobytes()
         faces += np.array([4], "u1").tobytes() + np.array([0, 1, 2, 3], bo + "i4").tobytes()
         files.append(("ply", head.format(fmt=fmt, n=n).encode() + v.tobytes() + faces))
     # binary_compressed PCD by hand (LZF literal runs only: valid liblzf output)
     raw = b"".join(np.ascontiguousarray(pts[:, k], "<f4").tobytes() for k in range(3))
-    lzf = b"".join(bytes([len(raw[i:i + 32]) - 1]) + raw[i:i + 32] for i in range(0, len(raw), 32))
+    lzf = b"".join(bytes([len(raw[i : i + 32]) - 1]) + raw[i : i + 32] for i in range(0, len(raw), 32))
     hdr = f"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nPOINTS {n}\nDATA binary_compressed\n"
     files.append(("pcd", hdr.encode() + np.array([len(lzf), len(raw)], "<u4").tobytes() + lzf))
     return files
@@ -91,7 +124,7 @@ def mutated(draw, files: list[tuple[str, bytes]]) -> tuple[str, bytes]:
         elif op == "insert":
             b[i:i] = draw(st.binary(min_size=1, max_size=8))
         elif op == "delete":
-            del b[i:i + draw(st.integers(1, 16))]
+            del b[i : i + draw(st.integers(1, 16))]
         elif op == "word":  # replace a header word by another plausible one
             words = [m.span() for m in re.finditer(rb"[A-Za-z_0-9.\-]+", bytes(b[:400]))]
             if words:
@@ -121,8 +154,13 @@ def main(argv: list[str] | None = None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="laiflow-fuzz-"))
 
     @hyp_seed(a.seed)
-    @settings(max_examples=a.examples, deadline=None, database=None, derandomize=False,
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=a.examples,
+        deadline=None,
+        database=None,
+        derandomize=False,
+        suppress_health_check=list(HealthCheck),
+    )
     @given(case=mutated(files))
     def one(case: tuple[str, bytes]) -> None:
         ext, data = case
@@ -134,7 +172,9 @@ def main(argv: list[str] | None = None) -> int:
                 warnings.simplefilter("always")
                 cloud = read(path)
             for w in caught:  # would print on stderr beside the CLI's one line
-                findings.setdefault(f"{w.category.__name__} at {Path(w.filename).name}:{w.lineno}: {w.message}", data[:200].hex())
+                findings.setdefault(
+                    f"{w.category.__name__} at {Path(w.filename).name}:{w.lineno}: {w.message}", data[:200].hex()
+                )
             if caught:
                 counts["finding"] += 1
                 return
@@ -148,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
             key = "input_error" if good else "finding"
             if not good:
                 findings.setdefault(f"badly formed InputError: {msg[:120]!r}", data[:200].hex())
-        except Exception as exc:  # noqa: BLE001 - that is what we are looking for
+        except Exception as exc:
             key = "finding"
             findings.setdefault(f"{type(exc).__name__}: {str(exc)[:120]}", data[:200].hex())
         dt = time.perf_counter() - t0
@@ -159,9 +199,11 @@ def main(argv: list[str] | None = None) -> int:
     t = time.perf_counter()
     one()
     total = time.perf_counter() - t
-    print(f"{sum(counts.values())} mutated files in {total:.1f} s (seed {a.seed}): "
-          f"{counts['read']} read, {counts['input_error']} one-line InputError, {counts['finding']} findings; "
-          f"slowest read {slowest[0] * 1000:.1f} ms ({slowest[1]})")
+    print(
+        f"{sum(counts.values())} mutated files in {total:.1f} s (seed {a.seed}): "
+        f"{counts['read']} read, {counts['input_error']} one-line InputError, {counts['finding']} findings; "
+        f"slowest read {slowest[0] * 1000:.1f} ms ({slowest[1]})"
+    )
     for msg, head in findings.items():
         print(f"FINDING {msg}\n  first bytes: {head}")
     return 1 if findings else 0

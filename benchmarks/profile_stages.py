@@ -74,9 +74,15 @@ def run_flow(path: Path, height: float, *, profiler: Any = None) -> dict[str, An
     if profiler is not None:
         profiler.stop()
     d = result.data
-    return {"seconds": total, "stages": dict(d["timings_s"]), "leaf_area_m2": d["leaf_area_m2"],
-            "n_leaves": d["n_leaves"], "n_plants": d["n_plants"], "ground_normal": d["ground_plane"],
-            "point_classes": d["point_classes"]}
+    return {
+        "seconds": total,
+        "stages": dict(d["timings_s"]),
+        "leaf_area_m2": d["leaf_area_m2"],
+        "n_leaves": d["n_leaves"],
+        "n_plants": d["n_plants"],
+        "ground_normal": d["ground_plane"],
+        "point_classes": d["point_classes"],
+    }
 
 
 def report(label: str, floor: dict[str, float], runs: list[dict[str, Any]]) -> str:
@@ -84,16 +90,20 @@ def report(label: str, floor: dict[str, float], runs: list[dict[str, Any]]) -> s
     best = min(runs, key=lambda r: r["seconds"])
     stages = {s: min(r["stages"][s] for r in runs) for s in best["stages"]}
     total = best["seconds"]
-    lines = [f"== {label}: {floor['n_points']:,} points; floor {floor['seconds']:.2f} s "
-             f"(read {floor['read_s']:.2f} + kd/16-NN {floor['knn_s']:.2f}); paper {total:.2f} s "
-             f"= {total / floor['seconds']:.2f} x floor (best of {len(runs)})",
-             f"   {'stage':<30} {'s':>8} {'share':>7} {'x floor':>8}"]
+    lines = [
+        f"== {label}: {floor['n_points']:,} points; floor {floor['seconds']:.2f} s "
+        f"(read {floor['read_s']:.2f} + kd/16-NN {floor['knn_s']:.2f}); paper {total:.2f} s "
+        f"= {total / floor['seconds']:.2f} x floor (best of {len(runs)})",
+        f"   {'stage':<30} {'s':>8} {'share':>7} {'x floor':>8}",
+    ]
     for s, t in sorted(stages.items(), key=lambda kv: -kv[1]):
         lines.append(f"   {s:<30} {t:8.2f} {100 * t / total:6.1f}% {t / floor['seconds']:8.2f}")
     rest = total - sum(stages.values())
     lines.append(f"   {'(read, result, outside stages)':<30} {rest:8.2f} {100 * rest / total:6.1f}%")
-    lines.append(f"   leaf area {best['leaf_area_m2']} m2, {best['n_leaves']} leaves, {best['n_plants']} plants, "
-                 f"classes {best['point_classes']}")
+    lines.append(
+        f"   leaf area {best['leaf_area_m2']} m2, {best['n_leaves']} leaves, {best['n_plants']} plants, "
+        f"classes {best['point_classes']}"
+    )
     return "\n".join(lines)
 
 
@@ -103,7 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=1, help="flow runs per size (best one reported)")
     ap.add_argument("--cache", type=Path, default=Path("/tmp/perf"))
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--pyinstrument", action="store_true", help="profile one extra run with pyinstrument (not a dependency)")
+    ap.add_argument(
+        "--pyinstrument", action="store_true", help="profile one extra run with pyinstrument (not a dependency)"
+    )
     ap.add_argument("--html", type=Path, default=None, help="with --pyinstrument: also write DIR/profile-<size>.html")
     ap.add_argument("--json", type=Path, default=None, help="write all measurements to this JSON file")
     a = ap.parse_args(argv)

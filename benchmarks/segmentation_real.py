@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from laiflow.geometry.skeleton.level_sets import build_skeleton
-from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
 from laiflow.geometry.plants.stems import find_stems
+from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
+from laiflow.geometry.skeleton.level_sets import build_skeleton
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "label3dmaize"
 
@@ -64,8 +64,13 @@ def run_file(path: Path, kind: str) -> dict:
     offset = -float(h.min())
     height = float(np.ptp(h))
     stems = find_stems(
-        pts, up=up, offset=offset, spacing=spacing,
-        max_diameter=0.08 * height, min_length=0.05 * height, search_height=0.5 * height,
+        pts,
+        up=up,
+        offset=offset,
+        spacing=spacing,
+        max_diameter=0.08 * height,
+        min_length=0.05 * height,
+        search_height=0.5 * height,
     )
     # one plant per file: keep its longest stem column
     stems = sorted(stems, key=lambda s: s.height - float(s.foot @ up + offset))[-1:]
@@ -76,8 +81,15 @@ def run_file(path: Path, kind: str) -> dict:
     sc = instance_scores(seg.leaf, truth)
     stem_true = lab == 1
     stem_iou = float((seg.stem & stem_true).sum() / max((seg.stem | stem_true).sum(), 1))
-    return {**sc, "file": path.name, "n": len(pts), "stems": len(stems), "up": how,
-            "stem_iou": stem_iou, "seconds": seconds}
+    return {
+        **sc,
+        "file": path.name,
+        "n": len(pts),
+        "stems": len(stems),
+        "up": how,
+        "stem_iou": stem_iou,
+        "seconds": seconds,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -89,23 +101,29 @@ def main(argv: list[str] | None = None) -> int:
     if not args.data.is_dir():
         print(f"no data at {args.data}; pass --data", file=sys.stderr)
         return 2
-    print(f"{'file':28s} {'points':>7s} {'true':>5s} {'pred':>5s} {'match':>5s} "
-          f"{'recall':>6s} {'prec':>6s} {'stemIoU':>7s} {'sec':>5s}  up")
+    print(
+        f"{'file':28s} {'points':>7s} {'true':>5s} {'pred':>5s} {'match':>5s} "
+        f"{'recall':>6s} {'prec':>6s} {'stemIoU':>7s} {'sec':>5s}  up"
+    )
     for sub in sets[args.set]:
         tot = {"n_true": 0, "n_pred": 0, "matched": 0, "matched_p": 0.0}
         kind = "multiview" if sub == "multiview" else "handheld"
         for f in sorted((args.data / sub).glob("*.txt")):
             r = run_file(f, kind)
-            print(f"{r['file']:28s} {r['n']:7d} {r['n_true']:5d} {r['n_pred']:5d} {r['matched']:5d} "
-                  f"{r['recall']:6.2f} {r['precision']:6.2f} {r['stem_iou']:7.2f} {r['seconds']:5.1f}  {r['up']}")
+            print(
+                f"{r['file']:28s} {r['n']:7d} {r['n_true']:5d} {r['n_pred']:5d} {r['matched']:5d} "
+                f"{r['recall']:6.2f} {r['precision']:6.2f} {r['stem_iou']:7.2f} {r['seconds']:5.1f}  {r['up']}"
+            )
             tot["n_true"] += r["n_true"]
             tot["n_pred"] += r["n_pred"]
             tot["matched"] += r["matched"]
             tot["matched_p"] += r["precision"] * r["n_pred"]
         if tot["n_true"]:
-            print(f"{sub}: leaf-instance recall {tot['matched'] / tot['n_true']:.3f}, "
-                  f"precision {tot['matched_p'] / max(tot['n_pred'], 1):.3f} "
-                  f"({tot['matched']}/{tot['n_true']} true organs, {tot['n_pred']} predicted)")
+            print(
+                f"{sub}: leaf-instance recall {tot['matched'] / tot['n_true']:.3f}, "
+                f"precision {tot['matched_p'] / max(tot['n_pred'], 1):.3f} "
+                f"({tot['matched']}/{tot['n_true']} true organs, {tot['n_pred']} predicted)"
+            )
     return 0
 
 

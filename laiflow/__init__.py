@@ -7,7 +7,8 @@
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version as _version
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
 from typing import Any
 
 try:
@@ -17,7 +18,7 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
 
 from laiflow.errors import LaiflowError
 
-__all__ = ["__version__", "LaiflowError", "run", "read", "load_flow"]
+__all__ = ["LaiflowError", "__version__", "load_flow", "read", "run"]
 
 
 def __getattr__(name: str) -> Any:

@@ -16,7 +16,7 @@ from laiflow.flow.runner import run_flow
 from laiflow.flow.spec import Flow, load_flow
 from laiflow.result import Result, build_result
 
-__all__ = ["run", "file_sha256", "parse_up"]
+__all__ = ["file_sha256", "parse_up", "run"]
 
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
@@ -108,8 +108,13 @@ def run(
     """
     if plant_height is not None and scale is not None:
         raise UsageError("give either --plant-height or --scale, not both (the scale would be set twice)")
-    for label, v in (("plant height", plant_height), ("scale", scale), ("row spacing", row_spacing),
-                     ("plant spacing", plant_spacing), ("ground area", ground_area)):
+    for label, v in (
+        ("plant height", plant_height),
+        ("scale", scale),
+        ("row spacing", row_spacing),
+        ("plant spacing", plant_spacing),
+        ("ground area", ground_area),
+    ):
         if v is not None and not (np.isfinite(v) and v > 0):
             raise UsageError(f"{label} must be a positive number, got {v!r}")
     if (row_spacing is None) != (plant_spacing is None):
@@ -122,7 +127,10 @@ def run(
         # a Cloud of its own (the caller's coordinates and fields, shared, not copied; fresh labels),
         # so that the caller's Cloud and earlier results keep their labels
         cloud = replace(cloud_or_path, fields=dict(cloud_or_path.fields), meta=dict(cloud_or_path.meta))
-        input_info = {"path": cloud.source, "sha256": file_sha256(cloud.source) if cloud.source and Path(cloud.source).is_file() else None}
+        input_info = {
+            "path": cloud.source,
+            "sha256": file_sha256(cloud.source) if cloud.source and Path(cloud.source).is_file() else None,
+        }
     elif isinstance(cloud_or_path, np.ndarray):
         cloud = Cloud.from_input(cloud_or_path, meta={"format": "array", "coord_dtype": cloud_or_path.dtype.name})
         input_info = {"path": None, "sha256": hashlib.sha256(np.ascontiguousarray(cloud_or_path).tobytes()).hexdigest()}
@@ -152,7 +160,11 @@ def run(
     )
     data, ctx, timings = run_flow(flow_obj, cloud, options)
     plane = data.metrics.get("pot_soil_plane")
-    if plane is not None and options.soil_plane is None and any(s.type == "ground.ransac_plane" for s in flow_obj.stages):
+    if (
+        plane is not None
+        and options.soil_plane is None
+        and any(s.type == "ground.ransac_plane" for s in flow_obj.stages)
+    ):
         # A potted plant: the first pass found the pot below the stem foot. Run again with the soil
         # through the foot, so that the pot is soil and the plant height (Eq. 8) starts at its rim.
         first_s, pot_points = sum(timings.values()), int(data.metrics.get("pot_points", 0))
@@ -161,9 +173,12 @@ def run(
         cloud.reset_labels()
         data, ctx, timings = run_flow(flow_obj, cloud, options)
         data.metrics["pot_first_pass_s"] = first_s
-        ctx.warn(f"the plants stand in a pot: {pot_points} points below the stem foot were cut into leaves by a first "
-                 "pass; the flow ran again with the soil at the stem foot (the pot's rim), so the pot is ground and the "
-                 "plant height of Eq. 8 is measured from the rim", code="pot")
+        ctx.warn(
+            f"the plants stand in a pot: {pot_points} points below the stem foot were cut into leaves by a first "
+            "pass; the flow ran again with the soil at the stem foot (the pot's rim), so the pot is ground and the "
+            "plant height of Eq. 8 is measured from the rim",
+            code="pot",
+        )
     return build_result(
         data,
         warnings=ctx.warnings,

@@ -10,8 +10,9 @@ import argparse
 import json
 import logging
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn, Sequence
+from typing import Any, NoReturn
 
 from laiflow.errors import LaiflowError
 
@@ -37,20 +38,38 @@ def _positive(text: str) -> float:
 
 def _add_scale_options(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--plant-height", type=_positive, metavar="M",
-                   help="real height in metres of the tallest plant above the soil (Eq. 8 scaling)")
-    g.add_argument("--scale", type=_positive, metavar="M_PER_UNIT",
-                   help="metres per input unit, when known (e.g. 0.001 for millimetres)")
+    g.add_argument(
+        "--plant-height",
+        type=_positive,
+        metavar="M",
+        help="real height in metres of the tallest plant above the soil (Eq. 8 scaling)",
+    )
+    g.add_argument(
+        "--scale",
+        type=_positive,
+        metavar="M_PER_UNIT",
+        help="metres per input unit, when known (e.g. 0.001 for millimetres)",
+    )
     p.add_argument("--up", metavar="AXIS", help="up direction in input axes: x, y, z, -x, -y or -z")
     p.add_argument("--row-spacing", type=_positive, metavar="M", help="row spacing in metres (agronomic LAI)")
-    p.add_argument("--plant-spacing", type=_positive, metavar="M", help="in-row plant spacing in metres (agronomic LAI)")
-    p.add_argument("--ground-area", type=_positive, metavar="M2", help="ground area in m2 the plants occupy (agronomic LAI)")
+    p.add_argument(
+        "--plant-spacing", type=_positive, metavar="M", help="in-row plant spacing in metres (agronomic LAI)"
+    )
+    p.add_argument(
+        "--ground-area", type=_positive, metavar="M2", help="ground area in m2 the plants occupy (agronomic LAI)"
+    )
 
 
 def _flow_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--flow", default="paper", help="built-in flow name or YAML path (default: paper)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="STAGE.PARAM=VALUE",
-                   help="override a stage parameter, e.g. --set area.som.rows=24 (repeatable)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="STAGE.PARAM=VALUE",
+        help="override a stage parameter, e.g. --set area.som.rows=24 (repeatable)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -74,7 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("synth", help="generate a synthetic corn scene with exact ground truth")
     s.add_argument("out", help="output cloud path (.ply, .csv or .npz); truth files go beside it")
     s.add_argument("--plants", type=int, default=None, help="number of plants (default: the layout's)")
-    s.add_argument("--layout", default=None, help="exp1..exp6 (the paper's Fig. 8) or grid (default exp6, or row with --plants)")
+    s.add_argument(
+        "--layout", default=None, help="exp1..exp6 (the paper's Fig. 8) or grid (default exp6, or row with --plants)"
+    )
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--density", type=_positive, default=1.0, help="point density factor (default 1)")
 
@@ -154,13 +175,15 @@ def _param_rows(cls: Any) -> list[dict[str, Any]]:
     for name, fld in cls.Params.model_fields.items():
         extra = fld.json_schema_extra if isinstance(fld.json_schema_extra, dict) else {}
         ann = fld.annotation
-        rows.append({
-            "name": name,
-            "type": getattr(ann, "__name__", str(ann)).replace("typing.", ""),
-            "default": fld.default,
-            "unit": extra.get("unit"),
-            "description": fld.description or "",
-        })
+        rows.append(
+            {
+                "name": name,
+                "type": getattr(ann, "__name__", str(ann)).replace("typing.", ""),
+                "default": fld.default,
+                "unit": extra.get("unit"),
+                "description": fld.description or "",
+            }
+        )
     return rows
 
 
@@ -173,9 +196,13 @@ def _cmd_stages(a: argparse.Namespace) -> int:
             raise UsageError("'laiflow stages show' needs a stage name, e.g. laiflow stages show area.som")
         cls = registry.get_stage(a.name)
         info = {
-            "name": cls.name, "version": cls.version, "summary": cls.summary,
-            "distribution": cls.distribution, "requires": list(cls.requires),
-            "provides": list(cls.provides), "params": _param_rows(cls),
+            "name": cls.name,
+            "version": cls.version,
+            "summary": cls.summary,
+            "distribution": cls.distribution,
+            "requires": list(cls.requires),
+            "provides": list(cls.provides),
+            "params": _param_rows(cls),
         }
         if a.json:
             print(json.dumps(info, indent=2, default=str))
@@ -211,8 +238,13 @@ def _cmd_flows(a: argparse.Namespace) -> int:
     rows = []
     for name, path in sorted(builtin_flows().items()):
         doc = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-        rows.append({"name": name, "description": doc.get("description", ""),
-                     "stages": [s.get("id", s.get("type")) for s in doc.get("stages", [])]})
+        rows.append(
+            {
+                "name": name,
+                "description": doc.get("description", ""),
+                "stages": [s.get("id", s.get("type")) for s in doc.get("stages", [])],
+            }
+        )
     if a.json:
         print(json.dumps(rows, indent=2))
     else:
@@ -288,10 +320,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("laiflow: interrupted; no result was written\n")
         return 130
-    except Exception as exc:  # noqa: BLE001 - the last line of defence: one line, exit 1
+    except Exception as exc:
         if a.debug:
             raise
-        sys.stderr.write(f"laiflow: internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)\n")
+        sys.stderr.write(
+            f"laiflow: internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)\n"
+        )
         return 1
 
 

@@ -97,7 +97,7 @@ class Cloud:
         fields: dict[str, np.ndarray] | None = None,
         source: str | None = None,
         meta: dict[str, Any] | None = None,
-    ) -> "Cloud":
+    ) -> Cloud:
         """Build a cloud from raw input coordinates.
 
         Drops rows with NaN or Inf coordinates (counted in
@@ -110,7 +110,7 @@ class Cloud:
         meta = dict(meta or {})
         finite = np.isfinite(raw).all(axis=1)
         n_bad = int((~finite).sum())
-        meta.setdefault("n_input_rows", int(len(raw)))
+        meta.setdefault("n_input_rows", len(raw))
         meta["n_dropped_nonfinite"] = n_bad
         keep = np.flatnonzero(finite)
         pts = raw[keep]

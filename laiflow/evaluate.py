@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-__all__ = ["InstanceMatch", "match_instances", "relative_error", "compare_with_truth"]
+__all__ = ["InstanceMatch", "compare_with_truth", "match_instances", "relative_error"]
 
 
 @dataclass
@@ -69,8 +69,7 @@ def match_instances(
     p_size = dict(zip(p_ids.tolist(), p_counts.tolist()))
     both = (pred >= 0) & (true >= 0)
     if not len(keep_t) or not len(p_ids):
-        return InstanceMatch([], int(len(keep_t)), int(len(p_ids)), threshold,
-                             keep_t.tolist(), p_ids.tolist())
+        return InstanceMatch([], len(keep_t), len(p_ids), threshold, keep_t.tolist(), p_ids.tolist())
     pairs, inter = np.unique(np.stack([pred[both], true[both]], axis=1), axis=0, return_counts=True)
     pi = {v: i for i, v in enumerate(p_ids.tolist())}
     ti = {v: i for i, v in enumerate(keep_t.tolist())}
@@ -83,8 +82,12 @@ def match_instances(
     mt = {m[1] for m in matched}
     mp = {m[0] for m in matched}
     return InstanceMatch(
-        matched, int(len(keep_t)), int(len(p_ids)), threshold,
-        [int(t) for t in keep_t if t not in mt], [int(p) for p in p_ids if p not in mp],
+        matched,
+        len(keep_t),
+        len(p_ids),
+        threshold,
+        [int(t) for t in keep_t if t not in mt],
+        [int(p) for p in p_ids if p not in mp],
     )
 
 
@@ -109,9 +112,16 @@ def compare_with_truth(result: Any, truth: dict[str, Any], labels: dict[str, np.
     pred_area = {int(l["id"]): l["area_m2"] for l in result.data["leaves"]}
     leaf_rows: list[dict[str, Any]] = []
     for p, t, iou in m.pairs:
-        leaf_rows.append({"pred": p, "true": t, "iou": iou, "area_m2": pred_area.get(p),
-                          "true_area_m2": true_area.get(t),
-                          "error": relative_error(pred_area.get(p), true_area.get(t))})
+        leaf_rows.append(
+            {
+                "pred": p,
+                "true": t,
+                "iou": iou,
+                "area_m2": pred_area.get(p),
+                "true_area_m2": true_area.get(t),
+                "error": relative_error(pred_area.get(p), true_area.get(t)),
+            }
+        )
     errs = np.array([r["error"] for r in leaf_rows if np.isfinite(r["error"])])
     d = result.data
     true_scale = 1.0 / float(truth["scale_units_per_m"]) if truth.get("scale_units_per_m") else None

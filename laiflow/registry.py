@@ -16,7 +16,7 @@ import difflib
 import logging
 import warnings
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache, lru_cache
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
@@ -103,10 +103,7 @@ def available_names() -> list[str]:
 
 def _conflict_error(name: str, offers: tuple[StageEntry, ...]) -> PluginError:
     who = " and ".join(f"{o.distribution} {o.dist_version} ({o.value})" for o in offers)
-    return PluginError(
-        f"stage '{name}' is offered by more than one distribution: {who}; "
-        "uninstall one of them"
-    )
+    return PluginError(f"stage '{name}' is offered by more than one distribution: {who}; uninstall one of them")
 
 
 def unknown_stage_message(name: str) -> str:
@@ -125,7 +122,7 @@ def unknown_stage_message(name: str) -> str:
     return f"{msg}; run 'laiflow stages' to list the installed ones"
 
 
-@lru_cache(maxsize=None)
+@cache
 def _load(name: str) -> type[Stage]:
     e, c = _discover()
     if name in c:
@@ -135,7 +132,7 @@ def _load(name: str) -> type[Stage]:
     entry = e[name]
     try:
         obj: Any = entry.entry_point.load()
-    except Exception as exc:  # noqa: BLE001 - any import failure of a plugin
+    except Exception as exc:
         raise PluginError(
             f"stage '{name}' from distribution {entry.distribution} {entry.dist_version} "
             f"failed to import ({entry.value}): {type(exc).__name__}: {exc}"
@@ -143,8 +140,7 @@ def _load(name: str) -> type[Stage]:
     problem = _contract_problem(name, obj)
     if problem:
         raise PluginError(
-            f"stage '{name}' from distribution {entry.distribution} does not follow the "
-            f"stage contract: {problem}"
+            f"stage '{name}' from distribution {entry.distribution} does not follow the stage contract: {problem}"
         )
     obj.distribution = entry.distribution
     return obj  # type: ignore[no-any-return]

@@ -14,7 +14,7 @@ import shutil
 import sys
 import tempfile
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +27,7 @@ from laiflow.flow.data import FlowData
 
 SCHEMA = "laiflow.result/1"
 
-__all__ = ["Result", "SCHEMA", "build_result"]
+__all__ = ["SCHEMA", "Result", "build_result"]
 
 
 def _f(x: Any, nd: int = 6) -> float | None:
@@ -81,7 +81,9 @@ class Result:
                 f"{p['id']:>5} {p['n_leaves']:>6} {_fmt(p.get('height_m'), 9, 3)} {_fmt(p.get('leaf_area_m2'), 13, 4)}"
             )
         lines.append("")
-        lines.append(f"leaf area A_GL        {_fmt(d.get('leaf_area_m2'), 10, 4)} m2 ({len(d.get('leaves', []))} leaves)")
+        lines.append(
+            f"leaf area A_GL        {_fmt(d.get('leaf_area_m2'), 10, 4)} m2 ({len(d.get('leaves', []))} leaves)"
+        )
         lines.append(f"projected area A_PGL  {_fmt(d.get('projected_leaf_area_m2'), 10, 4)} m2")
         lines.append(f"LAI = A_GL / A_PGL    {_fmt(d.get('lai'), 10, 3)}")
         if d.get("lai_ground") is not None:
@@ -115,7 +117,9 @@ class Result:
             atomic_write_json(tmp / "result.json", self.data)
             _swap_in(tmp, out, names)
         except OSError as exc:
-            raise InputError(f"cannot write the results to {out}: {exc.strerror or exc}; nothing was overwritten") from None
+            raise InputError(
+                f"cannot write the results to {out}: {exc.strerror or exc}; nothing was overwritten"
+            ) from None
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         return out
@@ -259,7 +263,7 @@ def build_result(
             "laiflow_version": __version__,
             "python": sys.version.split()[0],
             "platform": platform.platform(),
-            "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "created": datetime.now(UTC).isoformat(timespec="seconds"),
             "flow": provenance,
             "options": _options(options),
         },

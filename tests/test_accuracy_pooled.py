@@ -22,8 +22,18 @@ def pooled():
 
 
 def _row(layout, seed, total, recall=1.0):
-    return {"layout": layout, "seed": seed, "total_area_error": total, "median_leaf_error": 0.04, "leaf_recall": recall,
-            "leaf_precision": 1.0, "lai_error": 0.03, "scale_error": 0.005, "n_plants": 1, "n_plants_true": 1}
+    return {
+        "layout": layout,
+        "seed": seed,
+        "total_area_error": total,
+        "median_leaf_error": 0.04,
+        "leaf_recall": recall,
+        "leaf_precision": 1.0,
+        "lai_error": 0.03,
+        "scale_error": 0.005,
+        "n_plants": 1,
+        "n_plants_true": 1,
+    }
 
 
 def _page(path, rows):
@@ -32,8 +42,13 @@ def _page(path, rows):
 
 
 def test_pooled_means_and_each_set_against_the_targets(pooled, tmp_path):
-    a = _page(tmp_path / "a.json", [_row("exp1", s, 0.02) for s in range(5)] + [_row("exp2", s, 0.01) for s in range(5)])
-    b = _page(tmp_path / "b.json", [_row("exp1", s, 0.05) for s in range(5, 10)] + [_row("exp2", s, 0.01, 0.8) for s in range(5, 10)])
+    a = _page(
+        tmp_path / "a.json", [_row("exp1", s, 0.02) for s in range(5)] + [_row("exp2", s, 0.01) for s in range(5)]
+    )
+    b = _page(
+        tmp_path / "b.json",
+        [_row("exp1", s, 0.05) for s in range(5, 10)] + [_row("exp2", s, 0.01, 0.8) for s in range(5, 10)],
+    )
     out = tmp_path / "pooled.md"
     assert pooled.main([a, b, "--out", str(out)]) == 0
     text = out.read_text()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from laiflow.errors import InputError, UsageError
-from laiflow.geometry.leaf.outline import flattened_area, leaf_outline, outline_edges
 from laiflow.geometry.leaf.fit import fit_leaf, leaf_frame
 from laiflow.geometry.leaf.margins import band_edges, robust_end
+from laiflow.geometry.leaf.outline import flattened_area, leaf_outline, outline_edges
 from laiflow.synth import primitives as P
 from laiflow.synth.leaf import LeafParams
 
@@ -23,11 +23,16 @@ FLOATERS = 0.02
 NAMES = list(P.SUITE) + ["maize_rays"]
 
 
-@lru_cache(maxsize=None)
+@cache
 def leaf(name: str, seed: int) -> P.LeafSample:
     if name == "maize_rays":  # MVS-like depth noise along viewing rays, a wider twisted blade
-        return P.make_primitive("maize", seed, noise_normal_m=0.0, noise_along_rays_m=NOISE,
-                                params=LeafParams(length_m=0.8, max_width_m=0.08, twist_deg=60))
+        return P.make_primitive(
+            "maize",
+            seed,
+            noise_normal_m=0.0,
+            noise_along_rays_m=NOISE,
+            params=LeafParams(length_m=0.8, max_width_m=0.08, twist_deg=60),
+        )
     return P.make_primitive(name, seed, noise_normal_m=NOISE, outlier_fraction=FLOATERS)
 
 
@@ -105,7 +110,7 @@ def test_band_edges_unbiased_and_blind_to_central_holes(seed):
     gen = np.random.default_rng(seed)
     s = gen.uniform(0, 1, 40000)
     t = gen.uniform(-0.3, 0.5, 40000)
-    hole = (np.abs(t - 0.1) < 0.15)  # a gap in the middle of every band
+    hole = np.abs(t - 0.1) < 0.15  # a gap in the middle of every band
     left, right, cnt = band_edges(s[~hole], t[~hole], np.linspace(0, 1, 11))
     assert np.allclose(left.mean(), -0.3, atol=4e-3) and np.allclose(right.mean(), 0.5, atol=4e-3)
     # the plain quantile span would be pushed out by the gap: 2 IQR = 1.1 here, not 0.8
@@ -235,8 +240,10 @@ def test_outline_area_does_not_jump_with_the_blur():
     base = gen.uniform([0, -width / 2], [0.3, width / 2], (n, 2))
     z = gen.normal(0.0, 1.0, n)
     sp = point_spacing(np.column_stack([base, np.zeros(n)]))
-    err = [_outline(base + np.c_[np.zeros(n), blur * z], spacing=sp).area_m2 / (0.3 * width) - 1
-           for blur in np.linspace(0.0010, 0.0020, 21)]
+    err = [
+        _outline(base + np.c_[np.zeros(n), blur * z], spacing=sp).area_m2 / (0.3 * width) - 1
+        for blur in np.linspace(0.0010, 0.0020, 21)
+    ]
     # (steps of a few per cent remain where the set of wide-enough bands changes)
     assert max(np.abs(err)) < 0.05
     assert max(np.abs(np.diff(err))) < 0.05
@@ -262,8 +269,8 @@ def test_duplicated_points_are_one_location(seed):
 @pytest.mark.parametrize("seed", [0, 3])
 def test_shared_fit_gives_the_answers_of_a_fresh_fit(seed):
     """One fit_once per leaf, passed to every estimator, changes no answer; a fit of other points is refused."""
-    from laiflow.geometry.leaf.outline import fit_once
     from laiflow.geometry.area.som import som_leaf_area
+    from laiflow.geometry.leaf.outline import fit_once
     from laiflow.geometry.leaf.traits import leaf_traits
 
     pts = leaf("maize_rays", seed).points
@@ -275,7 +282,11 @@ def test_shared_fit_gives_the_answers_of_a_fresh_fit(seed):
         assert flattened_area(pts, fit=fit, alpha=0.02).area_m2 == flattened_area(pts, alpha=0.02, rng=seed).area_m2
         a, b = leaf_traits(pts, fit=fit), leaf_traits(pts, rng=seed)
         assert (a.length_m, a.max_width_m, a.inclination_deg, a.coverage) == (
-            b.length_m, b.max_width_m, b.inclination_deg, b.coverage)
+            b.length_m,
+            b.max_width_m,
+            b.inclination_deg,
+            b.coverage,
+        )
     with pytest.raises(UsageError, match="fit"):
         flattened_area(pts[1:], fit=fit)
 
@@ -286,8 +297,9 @@ def test_outline_kernels_are_the_numpy_expressions(seed):
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import Delaunay
 
-    from laiflow.geometry.leaf.outline import _cut_boundary, _dropped_groups, _surface_areas, _triangle_shapes
     from laiflow.geometry.area.lattice import triangle_areas
+    from laiflow.geometry.leaf.outline import _cut_boundary, _dropped_groups, _surface_areas, _triangle_shapes
+
     gen = np.random.default_rng(seed)
     st = gen.random((800, 2)) * [0.5, 0.08]
     st = st[np.hypot((st[:, 0] - 0.25) / 0.05, (st[:, 1] - 0.04) / 0.02) > 1]  # a hole

@@ -61,10 +61,15 @@ def _local_cluster(n_workers: int):
     """
     import dask
 
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0,
-                          "distributed.scheduler.worker-saturation": 1.0}):
-        lc = distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                      dashboard_address=":0", memory_limit="2GiB")
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0, "distributed.scheduler.worker-saturation": 1.0}):
+        lc = distributed.LocalCluster(
+            n_workers=n_workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=":0",
+            memory_limit="2GiB",
+        )
     client = distributed.Client(lc)
     return lc, client
 
@@ -132,14 +137,24 @@ def test_batch_records_failures_and_resumes(cluster, plots, tmp_path, capsys):
     assert "failed: " in printed.err and "dashboard: " in printed.err
     summary = rows(out / "summary.csv")
     assert {k: r["status"] for k, r in summary.items()} == {
-        "plot0.ply": "ok", "plot1.ply": "ok", "plot2.ply": "ok", "corrupt.ply": "failed", "soil.ply": "failed"}
+        "plot0.ply": "ok",
+        "plot1.ply": "ok",
+        "plot2.ply": "ok",
+        "corrupt.ply": "failed",
+        "soil.ply": "failed",
+    }
     assert all(r["flow"] == "small" and r["laiflow_version"] for r in summary.values())
     errors = rows(out / "errors.csv")
     assert set(errors) == {"corrupt.ply", "soil.ply"}
     assert errors["corrupt.ply"]["error"] == "InputError" and "corrupt.ply" in errors["corrupt.ply"]["reason"]
     assert errors["soil.ply"]["error"] == "StageError" and "scale.plant_height" in errors["soil.ply"]["reason"]
     # Each input's folder holds exactly what laiflow run writes, with the same numbers.
-    assert sorted(p.name for p in (out / "plot1").iterdir()) == ["leaves.csv", "plants.csv", "result.json", "segmented.ply"]
+    assert sorted(p.name for p in (out / "plot1").iterdir()) == [
+        "leaves.csv",
+        "plants.csv",
+        "result.json",
+        "segmented.ply",
+    ]
     direct = run(good[1], str(flow), progress=False).data
     batch = json.loads((out / "plot1" / "result.json").read_text())
     assert batch["point_classes"] == direct["point_classes"] and batch["input"]["sha256"] == direct["input"]["sha256"]
@@ -157,13 +172,22 @@ def test_batch_records_failures_and_resumes(cluster, plots, tmp_path, capsys):
     (out / "plot2" / "result.json").unlink()
     summary = run_batch([root / "field"], flow=flow, out=out, scheduler=lc.scheduler_address)
     assert {Path(o.input).name: o.status for o in summary.outcomes if o.status != "failed"} == {
-        "plot0.ply": "skipped", "plot1.ply": "skipped", "plot2.ply": "ok"}
+        "plot0.ply": "skipped",
+        "plot1.ply": "skipped",
+        "plot2.ply": "ok",
+    }
     after = mtimes(out)
     assert after["plot0"] == before["plot0"] and after["plot1"] == before["plot1"] and after["plot2"] > before["plot2"]
 
     # Another plant height or --set changes the results: everything is redone.
-    summary = run_batch([good[0]], flow=flow, out=out, scheduler=lc.scheduler_address, plant_height=1.9,
-                        overrides=["cluster.euclidean.min_points=20"])
+    summary = run_batch(
+        [good[0]],
+        flow=flow,
+        out=out,
+        scheduler=lc.scheduler_address,
+        plant_height=1.9,
+        overrides=["cluster.euclidean.min_points=20"],
+    )
     assert [o.status for o in summary.outcomes] == ["ok"] and summary.exit_code == 0
     data = json.loads((out / "plot0" / "result.json").read_text())
     assert "--plant-height 1.9 m" in data["scale_source"]

@@ -61,7 +61,13 @@ def test_output_folder_is_not_an_input(tree, monkeypatch):
     monkeypatch.chdir(tree)
     (tree / "a" / "out" / "p1").mkdir(parents=True)
     (tree / "a" / "out" / "p1" / "segmented.ply").write_bytes(b"x")
-    assert names(expand_inputs(["."], recursive=True, exclude="a/out")) == ["p1.ply", "p2.laz", "p3.csv", "p1.ply", "x.PCD"]
+    assert names(expand_inputs(["."], recursive=True, exclude="a/out")) == [
+        "p1.ply",
+        "p2.laz",
+        "p3.csv",
+        "p1.ply",
+        "x.PCD",
+    ]
     assert "segmented.ply" in names(expand_inputs(["."], recursive=True))
     assert names(expand_inputs(["a/out/p1/segmented.ply"], exclude="a/out")) == ["segmented.ply"]  # named: kept
 
@@ -103,7 +109,9 @@ def test_heights_csv_errors(tmp_path, text, match):
 def test_heights_csv_values_and_bom(tmp_path):
     text = "\ufeffInput, Plant_Height_m ,scale_m_per_unit\nplots/a.ply,1.85,\nb.ply,,0.001\n\n"
     assert read_heights_csv(write(tmp_path / "h.csv", text)) == {
-        "plots/a.ply": ("plant_height", 1.85), "b.ply": ("scale", 0.001)}
+        "plots/a.ply": ("plant_height", 1.85),
+        "b.ply": ("scale", 0.001),
+    }
     with pytest.raises(InputError, match="cannot read"):
         read_heights_csv(tmp_path / "nope.csv")
 
@@ -112,8 +120,11 @@ def test_plan_inputs_matches_heights_by_path_or_name(tree, monkeypatch):
     monkeypatch.chdir(tree)
     csv_path = write(tree / "h.csv", "input,plant_height_m\na/p1.ply,1.5\np2.laz,2.0\nb/p1.ply,1.1\n")
     plan = plan_inputs(["a", "b/p1.ply"], heights_csv=csv_path)
-    assert [(b.path.name, b.plant_height, b.scale) for b in plan] == [("p1.ply", 1.5, None), ("p2.laz", 2.0, None),
-                                                                        ("p1.ply", 1.1, None)]
+    assert [(b.path.name, b.plant_height, b.scale) for b in plan] == [
+        ("p1.ply", 1.5, None),
+        ("p2.laz", 2.0, None),
+        ("p1.ply", 1.1, None),
+    ]
     assert len({b.name for b in plan}) == 3
     # Keys relative to the CSV's folder match from anywhere.
     monkeypatch.chdir(tree / "a")
@@ -140,7 +151,10 @@ def test_plan_inputs_matches_heights_by_path_or_name(tree, monkeypatch):
     ],
 )
 def test_exit_code(tmp_path, statuses, codes, expected):
-    outs = [InputOutcome(f"i{k}", str(tmp_path / f"i{k}"), status=s, exit_code=c) for k, (s, c) in enumerate(zip(statuses, codes))]
+    outs = [
+        InputOutcome(f"i{k}", str(tmp_path / f"i{k}"), status=s, exit_code=c)
+        for k, (s, c) in enumerate(zip(statuses, codes))
+    ]
     assert BatchSummary(tmp_path, "f", outs).exit_code == expected
 
 

@@ -21,8 +21,16 @@ def bench():
 
 
 def _run(seconds, peak, stages, som):
-    return {"seconds": seconds, "peak_mb": peak, "stages": stages, "n_points": 10, "som_ms": som,
-            "som_frame_ms": [s / 2 for s in som], "som_outline_ms": [s / 4 for s in som], "som_lattice_ms": [s / 4 for s in som]}
+    return {
+        "seconds": seconds,
+        "peak_mb": peak,
+        "stages": stages,
+        "n_points": 10,
+        "som_ms": som,
+        "som_frame_ms": [s / 2 for s in som],
+        "som_outline_ms": [s / 4 for s in som],
+        "som_lattice_ms": [s / 4 for s in som],
+    }
 
 
 def test_each_time_is_its_own_fastest_and_memory_the_largest(bench):
@@ -52,14 +60,16 @@ def test_one_run_is_reported_as_it_is(bench):
 
 def _series(ns, floor, stages):
     """Rows of a series: laiflow's stage seconds and the floor's seconds at each size."""
-    return [{"laiflow": {"n_points": n, "stages": {s: ts[i] for s, ts in stages.items()}}, "floor": {"seconds": floor[i]}}
-            for i, n in enumerate(ns)]
+    return [
+        {"laiflow": {"n_points": n, "stages": {s: ts[i] for s, ts in stages.items()}}, "floor": {"seconds": floor[i]}}
+        for i, n in enumerate(ns)
+    ]
 
 
 def test_stages_are_judged_against_the_floor_when_it_grows_faster_than_n_log_n(bench):
     ns = [100_000, 1_000_000]
     # floor exponent 1.3; "a" grows like it, "b" at 1.4 (faster than the floor by more than the allowance)
-    rows = _series(ns, [1.0, 10 ** 1.3], {"a": [0.5, 0.5 * 10 ** 1.3], "b": [0.5, 0.5 * 10 ** 1.4]})
+    rows = _series(ns, [1.0, 10**1.3], {"a": [0.5, 0.5 * 10**1.3], "b": [0.5, 0.5 * 10**1.4]})
     g = bench._growth(rows, ["a", "b"])
     assert g["floor"] == pytest.approx(1.3) and g["bound"] == pytest.approx(1.3 + bench.ALLOWANCE)
     assert g["worst"] == "b" and g["exponent"] == pytest.approx(1.4) and not g["met"]
@@ -69,7 +79,7 @@ def test_stages_are_judged_against_the_floor_when_it_grows_faster_than_n_log_n(b
 
 def test_a_floor_slower_than_n_log_n_does_not_lower_the_bound(bench):
     ns = [100_000, 1_000_000]
-    rows = _series(ns, [1.0, 10 ** 0.9], {"a": [1.0, 10 ** 1.1]})
+    rows = _series(ns, [1.0, 10**0.9], {"a": [1.0, 10**1.1]})
     g = bench._growth(rows, ["a"])
     assert g["bound"] == pytest.approx(g["nlogn"] + bench.ALLOWANCE) and g["nlogn"] > 1.0
     assert g["met"]  # 1.1 is within N log N's 1.08 + 0.05, though 0.2 over this floor
@@ -78,7 +88,7 @@ def test_a_floor_slower_than_n_log_n_does_not_lower_the_bound(bench):
 def test_stages_too_short_to_time_are_not_judged(bench):
     ns = [100_000, 1_000_000]
     # "tiny" grows at 2 but never takes 0.1 s: timer noise, listed as not judged
-    rows = _series(ns, [1.0, 10.0], {"tiny": [1e-5, 1e-3], "a": [0.2, 0.2 * 10 ** 1.1]})
+    rows = _series(ns, [1.0, 10.0], {"tiny": [1e-5, 1e-3], "a": [0.2, 0.2 * 10**1.1]})
     g = bench._growth(rows, ["tiny", "a"])
     assert g["worst"] == "a" and g["skipped"] == ["tiny"] and g["met"]
     assert "not judged" in bench._growth_line(g, "here", str) and "tiny" in bench._growth_line(g, "here", str)

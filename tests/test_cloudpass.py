@@ -32,14 +32,16 @@ def test_grouped_heights_are_each_groups_rows_in_cloud_order(ids):
     assert starts[0] == 0 and starts[-1] == counted.sum() == len(h)
     for k, g in enumerate(got_ids):
         rows = np.flatnonzero(counted & (group == g))  # in cloud order
-        assert h[starts[k]:starts[k + 1]] == pytest.approx((pts[rows] @ normal + 0.3) * 0.01, rel=0, abs=1e-15)
+        assert h[starts[k] : starts[k + 1]] == pytest.approx((pts[rows] @ normal + 0.3) * 0.01, rel=0, abs=1e-15)
     if ids == "sparse":
         assert len(got_ids) == len(present)
 
 
 def test_grouped_heights_of_no_counted_rows_are_empty():
     pts = np.zeros((5, 3))
-    ids, h, starts = grouped_heights(pts, np.zeros(5, np.uint8), np.full(5, -1), (2, 1), normal=[0, 0, 1], offset=0, scale=1)
+    ids, h, starts = grouped_heights(
+        pts, np.zeros(5, np.uint8), np.full(5, -1), (2, 1), normal=[0, 0, 1], offset=0, scale=1
+    )
     assert len(ids) == 0 and len(h) == 0 and list(starts) == [0]
     with pytest.raises(ValueError, match="differ in length"):
         grouped_heights(pts, np.zeros(4, np.uint8), np.zeros(5, int), (2, 1), normal=[0, 0, 1], offset=0, scale=1)
@@ -51,8 +53,9 @@ def test_soil_in_marked_cells_keeps_the_soil_in_those_cells_only():
     basis = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     mark = rng.random((8, 9)) < 0.3
     lo, cell, scale = np.array([-3.0, -4.0]), 0.7, 2.0
-    plan, h = soil_in_marked_cells(pts, cls, 0, scale=scale, basis=basis, normal=[0, 0, 1], offset=-0.1, lo=lo,
-                                   cell=cell, mark=mark)
+    plan, h = soil_in_marked_cells(
+        pts, cls, 0, scale=scale, basis=basis, normal=[0, 0, 1], offset=-0.1, lo=lo, cell=cell, mark=mark
+    )
     m = pts * scale @ basis.T
     ij = np.floor((m - lo) / cell)
     inside = (ij >= 0).all(1) & (ij[:, 0] < 8) & (ij[:, 1] < 9)

@@ -9,10 +9,10 @@ from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
+from test_geometry_scene import same_partition
 
 import laiflow.geometry.filters.clusters as cluster
 from laiflow.geometry.filters.clusters import euclidean_clusters
-from test_geometry_scene import same_partition
 
 
 def brute_partition(pts: np.ndarray, tol: float) -> np.ndarray:
@@ -70,8 +70,10 @@ def test_first_pass_pieces_are_rejoined(monkeypatch):
 def test_matches_the_full_radius_graph_on_mixed_densities(seed, n_clumps, tol, slab, reps):
     # dense clumps, sparse scatter and thin bridges: every pass has something to do
     rng = np.random.default_rng(seed)
-    parts = [c + rng.normal(0, rng.uniform(0.005, 0.05), (int(rng.integers(20, 300)), 3))
-             for c in rng.uniform(0, 1, (n_clumps, 3))]
+    parts = [
+        c + rng.normal(0, rng.uniform(0.005, 0.05), (int(rng.integers(20, 300)), 3))
+        for c in rng.uniform(0, 1, (n_clumps, 3))
+    ]
     a, b = rng.uniform(0, 1, (2, 3))
     parts.append(a + np.linspace(0, 1, 40)[:, None] * (b - a))
     parts.append(rng.uniform(0, 1, (int(rng.integers(0, 200)), 3)))

@@ -71,9 +71,11 @@ def _empty_circle(pts: np.ndarray, tri: tuple[int, int, int]) -> bool:
         d = [Fraction(float(v)) for v in pts[i]]
         rows = [(p[0] - d[0], p[1] - d[1]) for p in (a, b, c)]
         lift = [x * x + y * y for x, y in rows]
-        det = (rows[0][0] * (rows[1][1] * lift[2] - lift[1] * rows[2][1])
-               - rows[0][1] * (rows[1][0] * lift[2] - lift[1] * rows[2][0])
-               + lift[0] * (rows[1][0] * rows[2][1] - rows[1][1] * rows[2][0]))
+        det = (
+            rows[0][0] * (rows[1][1] * lift[2] - lift[1] * rows[2][1])
+            - rows[0][1] * (rows[1][0] * lift[2] - lift[1] * rows[2][0])
+            + lift[0] * (rows[1][0] * rows[2][1] - rows[1][1] * rows[2][0])
+        )
         if det > 0:
             return False
     return True

@@ -19,10 +19,16 @@ SOIL_RGB = np.array([0.45, 0.35, 0.25])
 LEAF_RGB = np.array([0.22, 0.50, 0.15])
 
 
-@pytest.mark.parametrize("rgb, exg", [
-    ([0.0, 1.0, 0.0], 2.0), ([1.0, 0.0, 0.0], -1.0), ([0.5, 0.5, 0.5], 0.0),
-    ([0.0, 0.0, 0.0], 0.0), ([60, 120, 20], 2 * 0.6 - 0.3 - 0.1),
-])
+@pytest.mark.parametrize(
+    "rgb, exg",
+    [
+        ([0.0, 1.0, 0.0], 2.0),
+        ([1.0, 0.0, 0.0], -1.0),
+        ([0.5, 0.5, 0.5], 0.0),
+        ([0.0, 0.0, 0.0], 0.0),
+        ([60, 120, 20], 2 * 0.6 - 0.3 - 0.1),
+    ],
+)
 def test_excess_green_values(rgb: list[float], exg: float) -> None:
     assert excess_green(np.array([rgb], float))[0] == pytest.approx(exg)
 
@@ -62,7 +68,9 @@ def scene(seed: int, *, bumps: float = 0.0, colours: bool = True, unit: float = 
         # a leaf starting at the soil surface (touching it) rising outwards, plus a stem
         leaf = np.column_stack([c[0] + 0.3 * t * d[0], c[1] + 0.3 * t * d[1], 0.004 + 0.3 * t])
         leaf[:, :2] += rng.normal(0, 0.02, (m, 2))
-        stem = np.column_stack([c[0] + rng.normal(0, 0.005, m // 2), c[1] + rng.normal(0, 0.005, m // 2), rng.uniform(0.003, 0.6, m // 2)])
+        stem = np.column_stack(
+            [c[0] + rng.normal(0, 0.005, m // 2), c[1] + rng.normal(0, 0.005, m // 2), rng.uniform(0.003, 0.6, m // 2)]
+        )
         plants += [leaf, stem]
     pts = np.concatenate([soil, *plants])
     truth = np.r_[np.ones(ns, bool), np.zeros(len(pts) - ns, bool)]

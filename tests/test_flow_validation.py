@@ -15,17 +15,51 @@ def flow(*stages, **top):
 
 
 INVALID = [
-    ("unknown top key", flow({"type": "ground.ransac_plane"}, stagez=[]), ["stagez: unknown key; did you mean 'stages'?"]),
+    (
+        "unknown top key",
+        flow({"type": "ground.ransac_plane"}, stagez=[]),
+        ["stagez: unknown key; did you mean 'stages'?"],
+    ),
     ("wrong format version", flow({"type": "ground.ransac_plane"}, laiflow=2), ["laiflow: must be 1"]),
     ("no stages", flow(), ["stages: required"]),
     ("stage without type", flow({"threshold_spacing": 2}), ["stages[0]: missing 'type'"]),
-    ("unknown stage type", flow({"type": "ground.ransac_plan"}), ["stages[0] (ground.ransac_plan): unknown stage type", "did you mean 'ground.ransac_plane'"]),
-    ("unknown parameter", flow({"type": "ground.ransac_plane", "threshold_spacin": 2}), ["stages[0] (ground.ransac_plane).threshold_spacin: unknown parameter; did you mean 'threshold_spacing'?"]),
-    ("wrong type", flow({"type": "ground.ransac_plane", "iterations": "many"}), ["stages[0] (ground.ransac_plane).iterations:", "'many'"]),
-    ("out of range", flow({"type": "ground.ransac_plane", "threshold_spacing": -1}), ["threshold_spacing: Input should be greater than 0"]),
-    ("missing input product", flow({"type": "area.som"}), ["stages[0] (area.som): needs scale, leaves but no earlier stage provides them"]),
-    ("duplicate id", flow({"type": "ground.ransac_plane"}, {"type": "ground.ransac_plane"}), ["stages[1] (ground.ransac_plane).id: 'ground.ransac_plane' is used twice"]),
-    ("inputs to a later stage", flow({"type": "ground.ransac_plane", "inputs": ["later"]}, {"type": "denoise.statistical_outlier", "id": "later"}), ["inputs: 'later' is not the id of an earlier stage"]),
+    (
+        "unknown stage type",
+        flow({"type": "ground.ransac_plan"}),
+        ["stages[0] (ground.ransac_plan): unknown stage type", "did you mean 'ground.ransac_plane'"],
+    ),
+    (
+        "unknown parameter",
+        flow({"type": "ground.ransac_plane", "threshold_spacin": 2}),
+        ["stages[0] (ground.ransac_plane).threshold_spacin: unknown parameter; did you mean 'threshold_spacing'?"],
+    ),
+    (
+        "wrong type",
+        flow({"type": "ground.ransac_plane", "iterations": "many"}),
+        ["stages[0] (ground.ransac_plane).iterations:", "'many'"],
+    ),
+    (
+        "out of range",
+        flow({"type": "ground.ransac_plane", "threshold_spacing": -1}),
+        ["threshold_spacing: Input should be greater than 0"],
+    ),
+    (
+        "missing input product",
+        flow({"type": "area.som"}),
+        ["stages[0] (area.som): needs scale, leaves but no earlier stage provides them"],
+    ),
+    (
+        "duplicate id",
+        flow({"type": "ground.ransac_plane"}, {"type": "ground.ransac_plane"}),
+        ["stages[1] (ground.ransac_plane).id: 'ground.ransac_plane' is used twice"],
+    ),
+    (
+        "inputs to a later stage",
+        flow(
+            {"type": "ground.ransac_plane", "inputs": ["later"]}, {"type": "denoise.statistical_outlier", "id": "later"}
+        ),
+        ["inputs: 'later' is not the id of an earlier stage"],
+    ),
     ("not a mapping", ["a", "b"], ["a flow is a YAML mapping"]),
 ]
 
@@ -90,4 +124,6 @@ def test_provenance_carries_versions_and_params():
     prov = load_flow("paper").provenance()
     assert prov["name"] == "paper" and len(prov["sha256"]) == 64
     st = prov["stages"][0]
-    assert st["type"] == "ground.ransac_plane" and st["distribution"] == "laiflow" and "threshold_spacing" in st["params"]
+    assert (
+        st["type"] == "ground.ransac_plane" and st["distribution"] == "laiflow" and "threshold_spacing" in st["params"]
+    )

@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from laiflow.geometry.leaf.model import LeafFrame, _hat, _unit
 from laiflow.geometry.leaf.fit import fit_leaf
+from laiflow.geometry.leaf.model import LeafFrame, _hat, _unit
 from laiflow.synth import primitives as P
-
 
 # --- the numpy reference (the LeafFrame methods before they were compiled) -----
 
@@ -73,6 +72,7 @@ def ref_project(fr, pts):
     """The foot on the dense table's polyline (what LeafFrame.project gave before the normal-plane foot)."""
     ds, dc, dt = fr._ds, fr._dc, fr._dt
     from scipy.spatial import cKDTree
+
     _, j = cKDTree(dc).query(pts)
     h = ds[1] - ds[0]
     best = ds[j] + np.sum((pts - dc[j]) * dt[j], axis=1)
@@ -116,12 +116,27 @@ def frames(seed: int) -> list[LeafFrame]:
         out.append(fr)
     # a frame on reversed (negative-stride) knot tables, as the base flip makes them
     fr = out[0]
-    out.append(LeafFrame(-fr.s_knots[::-1], fr.centre[::-1], fr.across[::-1], fr.normal[::-1], fr.s_profile,
-                         fr.profile, fr.base_s, fr.tip_s, fr.spacing_m, fr.sigma_h_m))
+    out.append(
+        LeafFrame(
+            -fr.s_knots[::-1],
+            fr.centre[::-1],
+            fr.across[::-1],
+            fr.normal[::-1],
+            fr.s_profile,
+            fr.profile,
+            fr.base_s,
+            fr.tip_s,
+            fr.spacing_m,
+            fr.sigma_h_m,
+        )
+    )
     # the fit's provisional frames: one profile knot, no across directions
     k = len(fr.s_knots)
-    out.append(LeafFrame(fr.s_knots, fr.centre, np.zeros((k, 3)), np.zeros((k, 3)), np.zeros(1), np.zeros((1, 5)),
-                         0.0, 1.0, 0.0, 0.0))
+    out.append(
+        LeafFrame(
+            fr.s_knots, fr.centre, np.zeros((k, 3)), np.zeros((k, 3)), np.zeros(1), np.zeros((1, 5)), 0.0, 1.0, 0.0, 0.0
+        )
+    )
     return out
 
 
@@ -168,7 +183,15 @@ def _profile_sample(seed):
     b = rng.normal(0.0, 1.0, n)
     b[:5] = 0.0  # sign(0) = 0 in the slope
     wgt = np.where(rng.random(n) < 0.2, 0.0, rng.random(n))
-    return b, w, np.ascontiguousarray(j, dtype=np.int64), wgt, rng.normal(0.0, 0.3, n), n_prof, rng.normal(0, 1, (n_prof, 5))
+    return (
+        b,
+        w,
+        np.ascontiguousarray(j, dtype=np.int64),
+        wgt,
+        rng.normal(0.0, 0.3, n),
+        n_prof,
+        rng.normal(0, 1, (n_prof, 5)),
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -179,8 +202,8 @@ def test_profile_normal_equations_are_the_stacked_design_matrix_s(seed):
     ph = _basis(b)
     A = np.zeros((len(b), 5 * n_prof + 5))
     for p in range(len(b)):  # row p: phi (1 - w) at station j, phi w at station j + 1
-        A[p, 5 * j[p]:5 * j[p] + 5] = ph[p] * (1 - w[p])
-        A[p, 5 * j[p] + 5:5 * j[p] + 10] = ph[p] * w[p]
+        A[p, 5 * j[p] : 5 * j[p] + 5] = ph[p] * (1 - w[p])
+        A[p, 5 * j[p] + 5 : 5 * j[p] + 10] = ph[p] * w[p]
     AtA, Atb = profile_normal_equations(b, w, j, wgt, rhs, n_prof)
     np.testing.assert_allclose(AtA, A.T @ (A * wgt[:, None]), rtol=1e-12, atol=1e-9)
     np.testing.assert_allclose(Atb, A.T @ (wgt * rhs), rtol=1e-12, atol=1e-9)

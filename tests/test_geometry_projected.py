@@ -19,9 +19,7 @@ from laiflow.geometry.area.projected import (
 )
 
 Z = np.array([0.0, 0.0, 1.0])
-unit_vectors = st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).filter(
-    lambda v: np.linalg.norm(v) > 1e-3
-)
+unit_vectors = st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 1e-3)
 
 
 def square(side, tilt_deg, *, centre=(0.0, 0.0, 0.0), axis=(1.0, 0.0, 0.0)):
@@ -151,10 +149,14 @@ def test_leaf_strips_at_default_cell():
 
 def test_union_semantics_and_degenerate_triangles():
     sq = square(0.2, 0.0)
-    split = np.stack([  # the same square cut into 4 triangles around its centre
-        [[-0.1, -0.1, 0], [0.1, -0.1, 0], [0, 0, 0]], [[0.1, -0.1, 0], [0.1, 0.1, 0], [0, 0, 0]],
-        [[0.1, 0.1, 0], [-0.1, 0.1, 0], [0, 0, 0]], [[-0.1, 0.1, 0], [-0.1, -0.1, 0], [0, 0, 0]],
-    ]).astype(float)
+    split = np.stack(
+        [  # the same square cut into 4 triangles around its centre
+            [[-0.1, -0.1, 0], [0.1, -0.1, 0], [0, 0, 0]],
+            [[0.1, -0.1, 0], [0.1, 0.1, 0], [0, 0, 0]],
+            [[0.1, 0.1, 0], [-0.1, 0.1, 0], [0, 0, 0]],
+            [[-0.1, 0.1, 0], [-0.1, -0.1, 0], [0, 0, 0]],
+        ]
+    ).astype(float)
     base = occupancy_area(sq, normal=Z).area_m2
     assert occupancy_area(split, normal=Z).area_m2 == pytest.approx(base, abs=4 * DEFAULT_CELL_SIZE_M**2)
     assert occupancy_area(np.vstack([sq, sq, sq[::-1]]), normal=Z).area_m2 == base

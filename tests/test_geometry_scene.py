@@ -10,11 +10,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from laiflow.geometry.filters.clusters import euclidean_clusters
-from laiflow.geometry.ground.plane import fit_ground_plane
-from laiflow.geometry.filters.outliers import radius_outliers, statistical_outliers
-from laiflow.geometry.scale.height import heights_above_plane, reconstructed_plant_height, scale_from_height
 from laiflow.geometry._core.spacing import point_spacing
+from laiflow.geometry.filters.clusters import euclidean_clusters
+from laiflow.geometry.filters.outliers import radius_outliers, statistical_outliers
+from laiflow.geometry.ground.plane import fit_ground_plane
+from laiflow.geometry.scale.height import heights_above_plane, reconstructed_plant_height, scale_from_height
 
 Z = np.array([0.0, 0.0, 1.0])
 
@@ -42,11 +42,18 @@ def plant(gen, n, *, foot, height, n_leaves=6, height_base=0.0):
     per = (n - n_stem) // n_leaves
     for i in range(n_leaves):
         base = np.array([foot[0], foot[1], height_base + height * (0.25 + 0.65 * i / max(n_leaves - 1, 1))])
-        parts.append(curved_strip(
-            gen, per if i < n_leaves - 1 else n - n_stem - per * (n_leaves - 1),
-            base=base, azimuth=gen.uniform(0, 2 * np.pi), length=gen.uniform(0.3, 0.5),
-            width=gen.uniform(0.05, 0.09), rise=gen.uniform(0.05, 0.15), droop=gen.uniform(0.2, 0.35),
-        ))
+        parts.append(
+            curved_strip(
+                gen,
+                per if i < n_leaves - 1 else n - n_stem - per * (n_leaves - 1),
+                base=base,
+                azimuth=gen.uniform(0, 2 * np.pi),
+                length=gen.uniform(0.3, 0.5),
+                width=gen.uniform(0.05, 0.09),
+                rise=gen.uniform(0.05, 0.15),
+                droop=gen.uniform(0.2, 0.35),
+            )
+        )
     return np.vstack(parts)
 
 
@@ -61,10 +68,12 @@ def field_scene(seed, n=20000, soil_frac=0.1, outlier_frac=0.2, noise=0.002):
     n_plant = n - n_soil - n_out
     soil = np.c_[gen.uniform(-0.6, 0.6, (n_soil, 2)), gen.normal(0, noise, n_soil)]
     feet = [(-0.3, -0.3), (0.3, -0.3), (-0.3, 0.3), (0.3, 0.3)]
-    plants = np.vstack([
-        plant(gen, n_plant // 4 + (n_plant % 4 if i == 0 else 0), foot=f, height=gen.uniform(0.8, 1.0))
-        for i, f in enumerate(feet)
-    ])
+    plants = np.vstack(
+        [
+            plant(gen, n_plant // 4 + (n_plant % 4 if i == 0 else 0), foot=f, height=gen.uniform(0.8, 1.0))
+            for i, f in enumerate(feet)
+        ]
+    )
     outliers = np.c_[gen.uniform(-0.7, 0.7, (n_out, 2)), gen.uniform(-0.1, 1.1, n_out)]
     pts = np.vstack([soil, plants, outliers])
     truth = np.zeros(len(pts), dtype=bool)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import re
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -21,9 +21,9 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from laiflow.geometry.ground.plane import fit_ground_plane
-from laiflow.geometry.ground.acceptance import surface_alignment
 from laiflow.geometry._core.spacing import point_spacing
+from laiflow.geometry.ground.acceptance import surface_alignment
+from laiflow.geometry.ground.plane import fit_ground_plane
 from laiflow.synth import make_scene
 from laiflow.synth.leaf import LeafParams
 from laiflow.synth.primitives import maize_blade
@@ -46,7 +46,7 @@ def leaf_sheet(seed: int) -> np.ndarray:
     return _leaf_sheet(seed).copy()
 
 
-@lru_cache(maxsize=None)
+@cache
 def _leaf_sheet(seed: int, n: int = 4000, *, n_leaves: int = 12, height: float = 1.5) -> np.ndarray:
     gen = np.random.default_rng(seed)
     n_stem = n // 6
@@ -56,9 +56,13 @@ def _leaf_sheet(seed: int, n: int = 4000, *, n_leaves: int = 12, height: float =
     for i in range(n_leaves):
         p = LeafParams(
             origin=(0.0, 0.0, height * (0.15 + 0.7 * i / (n_leaves - 1))),
-            azimuth_deg=180.0 * (i % 2) + gen.uniform(-8.0, 8.0), length_m=gen.uniform(0.5, 0.8),
-            max_width_m=gen.uniform(0.08, 0.11), theta0_deg=gen.uniform(25, 45),
-            theta_tip_deg=gen.uniform(100, 140), twist_deg=gen.uniform(0, 40), fold_deg=gen.uniform(5, 20),
+            azimuth_deg=180.0 * (i % 2) + gen.uniform(-8.0, 8.0),
+            length_m=gen.uniform(0.5, 0.8),
+            max_width_m=gen.uniform(0.08, 0.11),
+            theta0_deg=gen.uniform(25, 45),
+            theta_tip_deg=gen.uniform(100, 140),
+            twist_deg=gen.uniform(0, 40),
+            fold_deg=gen.uniform(5, 20),
         )
         parts.append(maize_blade(p, n_points=per, rng=gen, n_u=200, n_v=16).points)
     out = np.vstack(parts)
@@ -153,7 +157,7 @@ def test_leaf_sheet_standing_on_soil_finds_the_soil(seed, tilt):
     assert g.found, g.reason
     assert angle_deg(g.normal, up) < 0.5 and g.normal @ up > 0
     assert g.inliers[: len(soil)].mean() > 0.95
-    assert g.inliers[len(soil):].mean() < 0.05
+    assert g.inliers[len(soil) :].mean() < 0.05
 
 
 @settings(max_examples=5, deadline=None)
@@ -164,7 +168,7 @@ def test_leaf_sheet_standing_on_soil_finds_the_soil(seed, tilt):
 )
 def test_sheet_verdicts_do_not_depend_on_pose_or_units(rotvec, log_scale, seed):
     """Rejected alone, found on soil: the same under any rotation and any length unit."""
-    rot, k = Rotation.from_rotvec(rotvec), 10.0 ** log_scale
+    rot, k = Rotation.from_rotvec(rotvec), 10.0**log_scale
     plant = leaf_sheet(seed)
     soil = soil_square(seed, len(plant) // 3)
     assert not fit(k * rot.apply(plant), rng=seed).found

@@ -29,7 +29,9 @@ def test_npy_plain_arrays(tmp_path: Path, ncols: int, dtype: type) -> None:
 
 def test_npy_structured(tmp_path: Path) -> None:
     rng = np.random.default_rng(1)
-    arr = np.zeros(40, dtype=[("x", "f8"), ("y", "f8"), ("z", "f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1"), ("t", "i2")])
+    arr = np.zeros(
+        40, dtype=[("x", "f8"), ("y", "f8"), ("z", "f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1"), ("t", "i2")]
+    )
     for name in ("x", "y", "z"):
         arr[name] = rng.normal(size=40)
     for name in ("red", "green", "blue"):

@@ -82,7 +82,11 @@ def test_pcd_organised_nan_points_dropped(tmp_path: Path) -> None:
     xyz = np.arange(24, dtype=np.float32).reshape(8, 3)
     xyz[[1, 6]] = np.nan
     path = tmp_path / "org.pcd"
-    path.write_bytes(make_pcd({"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]}, "binary").replace(b"WIDTH 8\nHEIGHT 1", b"WIDTH 4\nHEIGHT 2"))
+    path.write_bytes(
+        make_pcd({"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]}, "binary").replace(
+            b"WIDTH 8\nHEIGHT 1", b"WIDTH 4\nHEIGHT 2"
+        )
+    )
     cloud = lio.read(path)
     assert len(cloud) == 6 and cloud.meta["n_dropped_nonfinite"] == 2
     np.testing.assert_array_equal(cloud.row_index, [0, 2, 3, 4, 5, 7])
@@ -121,7 +125,9 @@ def test_write_pcd_round_trip_with_labels(tmp_path: Path, data: str) -> None:
     rng = np.random.default_rng(4)
     n = 300
     raw = rng.normal(size=(n, 3)) * 20 + [3.2e5, 5.1e6, 80.0]
-    cloud = Cloud.from_input(raw, colors=rng.random((n, 3)), normals=rng.normal(size=(n, 3)), fields={"w": rng.random(n)})
+    cloud = Cloud.from_input(
+        raw, colors=rng.random((n, 3)), normals=rng.normal(size=(n, 3)), fields={"w": rng.random(n)}
+    )
     cloud.leaf_id[:] = rng.integers(-1, 12, n)
     path = tmp_path / "w.pcd"
     write_pcd(cloud, path, data=data)

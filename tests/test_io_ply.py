@@ -80,7 +80,9 @@ def test_ply_variants_round_trip(tmp_path: Path, encoding: str, ftype: str, seed
     ids = rng.integers(-1000, 1000, n).astype(np.int32)
     cols = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "confidence": conf,
             "red": rgb[:, 0], "green": rgb[:, 1], "blue": rgb[:, 2], "segment": ids}  # fmt: skip
-    faces = [[int(a) for a in rng.integers(0, n, size=int(rng.integers(3, 6)))] for _ in range(int(rng.integers(1, 30)))]
+    faces = [
+        [int(a) for a in rng.integers(0, n, size=int(rng.integers(3, 6)))] for _ in range(int(rng.integers(1, 30)))
+    ]
     path = tmp_path / "scene.PLY"
     path.write_bytes(make_ply(cols, encoding, faces=faces, before=int(rng.integers(0, 4))))
     cloud = lio.read(path)
@@ -133,7 +135,9 @@ def test_write_ply_labels_and_fields_utm(tmp_path: Path, labels: bool) -> None:
     rng = np.random.default_rng(5)
     n = 500
     raw = _points(rng, n, offset=0.0) + [512345.678, 4987654.321, 250.0]
-    cloud = Cloud.from_input(raw, colors=rng.random((n, 3)), fields={"t": rng.random(n), "k": np.arange(n, dtype=np.int64)})
+    cloud = Cloud.from_input(
+        raw, colors=rng.random((n, 3)), fields={"t": rng.random(n), "k": np.arange(n, dtype=np.int64)}
+    )
     cloud.cls[:] = rng.integers(0, 5, n)
     cloud.leaf_id[:] = rng.integers(-1, 9, n)
     cloud.plant_id[:] = rng.integers(-1, 3, n)
@@ -163,7 +167,9 @@ def test_nan_rows_dropped_and_counted(tmp_path: Path) -> None:
     xyz[bad[0], 0], xyz[bad[1], 2], xyz[bad[2], 1] = np.nan, np.inf, -np.inf
     path = tmp_path / "nan.ply"
     for encoding in ("ascii", "binary_little_endian"):
-        path.write_bytes(make_ply({"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "i": np.arange(50, dtype=np.int32)}, encoding))
+        path.write_bytes(
+            make_ply({"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "i": np.arange(50, dtype=np.int32)}, encoding)
+        )
         cloud = lio.read(path)
         assert len(cloud) == 47
         assert cloud.meta["n_dropped_nonfinite"] == 3 and cloud.meta["n_input_rows"] == 50
@@ -224,7 +230,9 @@ finite = st.floats(min_value=-1e4, max_value=1e4, allow_nan=False, allow_infinit
     colours=st.booleans(),
     values=st.lists(finite, min_size=3, max_size=3),
 )
-def test_ply_round_trip_property(tmp_path: Path, n: int, seed: int, offset: float, colours: bool, values: list[float]) -> None:
+def test_ply_round_trip_property(
+    tmp_path: Path, n: int, seed: int, offset: float, colours: bool, values: list[float]
+) -> None:
     rng = np.random.default_rng(seed)
     raw = rng.normal(scale=rng.uniform(1e-3, 1e3), size=(n, 3)) + offset
     raw[0] = values

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from laiflow.geometry.segment.fragments import fragment_ends, merge_fragments
 
@@ -56,8 +57,9 @@ HW = 0.03  # half-width of the strips, m
 @pytest.mark.parametrize("seed", [0, 1])
 def test_tolerances_follow_the_leaf_width_on_dense_clouds(gap_hw, lateral_hw, turn_deg, merged, seed):
     ns = HW / 3  # dense cloud: the node spacing is a third of the half-width
-    pts, lab, mids, geo = _strip_pair(half_width=HW, spacing=ns / 4, gap=gap_hw * HW, lateral=lateral_hw * HW,
-                                      turn_deg=turn_deg, seed=seed)
+    pts, lab, mids, geo = _strip_pair(
+        half_width=HW, spacing=ns / 4, gap=gap_hw * HW, lateral=lateral_hw * HW, turn_deg=turn_deg, seed=seed
+    )
     out, new_mid, remap = merge_fragments(pts, lab, mids, geo, node_spacing=ns, half_widths=[HW, HW])
     assert (len(new_mid) == 1) == merged
     assert (remap[lab] == out).all()
@@ -84,10 +86,13 @@ def test_a_gap_may_be_as_wide_as_the_leaf_crossing_it(cross_hw, merged, measured
         pts = np.concatenate([pts, cross])
         lab = np.r_[lab, np.full(len(cross), 2)]
         geo = np.r_[geo, 0.12 + yy]
-        mids = mids + [np.column_stack([np.full(20, 0.2 + 0.5 * gap), np.linspace(0.12, -0.12, 20), np.full(20, 0.3 * HW)])]
+        mids = mids + [
+            np.column_stack([np.full(20, 0.2 + 0.5 * gap), np.linspace(0.12, -0.12, 20), np.full(20, 0.3 * HW)])
+        ]
         widths.append(w)
-    out, new_mid, remap = merge_fragments(pts, lab, mids, geo, node_spacing=ns,
-                                          half_widths=None if measured else widths)
+    out, new_mid, remap = merge_fragments(
+        pts, lab, mids, geo, node_spacing=ns, half_widths=None if measured else widths
+    )
     assert (remap[0] == remap[1]) == merged
     assert len(new_mid) == len(mids) - merged
     if cross_hw is not None:

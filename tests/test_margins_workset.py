@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -11,18 +11,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from laiflow.errors import UsageError
-from laiflow.geometry.leaf.outline import flattened_area
-from laiflow.geometry.leaf.fit import fit_leaf
-from laiflow.geometry.leaf.working_set import WORK_POINTS, slab_inliers, spacing_and_slab, surface_spacing, working_set
 from laiflow.geometry.area.som import som_leaf_area
+from laiflow.geometry.leaf.fit import fit_leaf
+from laiflow.geometry.leaf.outline import flattened_area
+from laiflow.geometry.leaf.working_set import WORK_POINTS, slab_inliers, spacing_and_slab, surface_spacing, working_set
 from laiflow.synth import primitives as P
 from laiflow.synth.leaf import LeafParams
 
 
-@lru_cache(maxsize=None)
+@cache
 def dense(seed: int, n: int = 30000) -> P.LeafSample:
-    return P.maize_blade(LeafParams(length_m=0.7, max_width_m=0.08), n_points=n, noise_normal_m=0.002,
-                         outlier_fraction=0.01, rng=seed)
+    return P.maize_blade(
+        LeafParams(length_m=0.7, max_width_m=0.08), n_points=n, noise_normal_m=0.002, outlier_fraction=0.01, rng=seed
+    )
 
 
 # --- working_set ----------------------------------------------------------------
@@ -69,9 +70,13 @@ def test_working_set_ignores_row_order_scale_and_translation(seed, scale, shift)
 def _rotation(gen):
     q = gen.normal(size=4)
     a, b, c, d = q / np.linalg.norm(q)
-    return np.array([[a*a + b*b - c*c - d*d, 2*(b*c - a*d), 2*(b*d + a*c)],
-                     [2*(b*c + a*d), a*a - b*b + c*c - d*d, 2*(c*d - a*b)],
-                     [2*(b*d - a*c), 2*(c*d + a*b), a*a - b*b - c*c + d*d]])
+    return np.array(
+        [
+            [a * a + b * b - c * c - d * d, 2 * (b * c - a * d), 2 * (b * d + a * c)],
+            [2 * (b * c + a * d), a * a - b * b + c * c - d * d, 2 * (c * d - a * b)],
+            [2 * (b * d - a * c), 2 * (c * d + a * b), a * a - b * b - c * c + d * d],
+        ]
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
@@ -186,12 +191,17 @@ def test_spacing_and_slab_equal_the_two_functions(seed, dupes):
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.integers(0, 10_000), st.integers(1, 400), st.sampled_from(["square", "strip", "line", "clusters", "lattice"]),
-       st.integers(1, 14))
+@given(
+    st.integers(0, 10_000),
+    st.integers(1, 400),
+    st.sampled_from(["square", "strip", "line", "clusters", "lattice"]),
+    st.integers(1, 14),
+)
 def test_grid_knn_is_the_kdtree_table(seed, n, shape, k):
     from scipy.spatial import cKDTree
 
     from laiflow.geometry._core.knn2d import knn_self_2d
+
     gen = np.random.default_rng(seed)
     if shape == "square":
         pts = gen.random((n, 2))
@@ -218,6 +228,7 @@ def test_grid_knn_is_the_kdtree_table(seed, n, shape, k):
 @pytest.mark.parametrize("n", [1, 2, 3, 7, 100, 3201])
 def test_one_partition_quantile_is_numpys(n):
     from laiflow.geometry.leaf.model import _quantile
+
     gen = np.random.default_rng(n)
     for x in (gen.normal(size=n), np.round(gen.normal(size=n), 1), gen.exponential(size=n) * 1e-4):
         for q in (0.0, 0.005, 0.5, 0.9, 0.95, 0.995, 1.0, [0.005, 0.995], [0.1, 0.3, 0.7, 0.9]):
@@ -254,6 +265,7 @@ def test_grid_hash_is_the_numpy_splitmix():
 def test_table_kernels_and_robust_end_are_the_numpy_expressions():
     from laiflow.geometry.leaf.margins import robust_end
     from laiflow.geometry.leaf.working_set import _first_in, _neighbour_median
+
     gen = np.random.default_rng(5)
     for k in (2, 3, 13):
         h = gen.normal(size=4000)
@@ -274,7 +286,7 @@ def test_table_kernels_and_robust_end_are_the_numpy_expressions():
         if m - k < 3:
             return float(side * v[0])
         j = np.arange(k, m + 1, dtype=float)
-        y = v[k - 1:m]
+        y = v[k - 1 : m]
         p = np.linspace(0.5, 1.0, 11)[:, None]
         z = j[None, :] ** p
         zc = z - z.mean(axis=1, keepdims=True)
@@ -316,5 +328,10 @@ def test_band_edges_are_per_band_order_statistics():
             if len(v):
                 q10, q30, q70, q90 = (stat(v, p) for p in (0.1, 0.3, 0.7, 0.9))
                 # (band_edges interpolates at positions offset by the band's start: equal to rounding)
-                assert np.allclose([left[b], right[b]], [q10 - 0.5 * (q30 - q10), q90 + 0.5 * (q90 - q70)],
-                                   rtol=1e-12, atol=1e-15, equal_nan=True)
+                assert np.allclose(
+                    [left[b], right[b]],
+                    [q10 - 0.5 * (q30 - q10), q90 + 0.5 * (q90 - q70)],
+                    rtol=1e-12,
+                    atol=1e-15,
+                    equal_nan=True,
+                )

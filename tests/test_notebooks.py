@@ -53,8 +53,16 @@ def _html(nb) -> str:
 
 
 def test_quickstart_runs_small(tmp_path):
-    nb = _run("01_quickstart.ipynb", tmp_path, layout="exp1", density=0.15, seed=4, image_width=400,
-              image_height=300, work_dir=str(tmp_path / "w"))
+    nb = _run(
+        "01_quickstart.ipynb",
+        tmp_path,
+        layout="exp1",
+        density=0.15,
+        seed=4,
+        image_width=400,
+        image_height=300,
+        work_dir=str(tmp_path / "w"),
+    )
     assert _images(nb) == 7  # classes, leaves, skeleton x2, lattices, grid, bars
     assert "against the scene" in _html(nb)
     assert json.loads((tmp_path / "w" / "result.json").read_text())["n_leaves"] >= 1
@@ -62,8 +70,15 @@ def test_quickstart_runs_small(tmp_path):
 
 @pytest.mark.slow
 def test_paper_experiments_run_small(tmp_path):
-    nb = _run("02_paper_experiments.ipynb", tmp_path, layouts=["exp1", "exp3"], seed=2, density=0.15,
-              image_width=400, image_height=300)
+    nb = _run(
+        "02_paper_experiments.ipynb",
+        tmp_path,
+        layouts=["exp1", "exp3"],
+        seed=2,
+        density=0.15,
+        image_width=400,
+        image_height=300,
+    )
     html = _html(nb)
     assert "Table I" in html and "Table II" in html
     assert "6.59" in html and "6.57" in html and "1.6954" in html  # the paper's numbers beside
@@ -73,8 +88,9 @@ def test_paper_experiments_run_small(tmp_path):
 def test_compare_estimators_runs_small(tmp_path):
     from laiflow.report.estimators import compare_area_flow
 
-    nb = _run("03_compare_estimators.ipynb", tmp_path, layout="exp1", density=0.15, seed=6,
-              work_dir=str(tmp_path / "w"))
+    nb = _run(
+        "03_compare_estimators.ipynb", tmp_path, layout="exp1", density=0.15, seed=6, work_dir=str(tmp_path / "w")
+    )
     html = _html(nb)
     for stage in compare_area_flow()["stages"]:
         if isinstance(stage, dict) and stage["type"].startswith("area."):

@@ -15,13 +15,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
+from test_skeleton import UP, plant, straight_strip
 
 from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
+from laiflow.geometry._core.thinning import WORK_POINTS, nearest_kept, thin_to_budget
+from laiflow.geometry.plants.stems import assign_plants, find_stems
 from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
 from laiflow.geometry.skeleton.level_sets import ENDPOINT, INTERSECTION, build_skeleton
-from laiflow.geometry.plants.stems import assign_plants, find_stems
-from laiflow.geometry._core.thinning import WORK_POINTS, nearest_kept, thin_to_budget
-from test_skeleton import UP, plant, ribbon, straight_strip
 
 
 def surface(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -149,7 +149,7 @@ def test_thinned_skeleton_roots_are_input_rows():
     assert len(sk.root_points) == 2
     assert np.linalg.norm(p[sk.root_points[0]] - [0.4, 0.0, 0.2]) < 0.02
     assert set(sk.node_root[sk.point_node[: len(a)]]) == {0}
-    assert set(sk.node_root[sk.point_node[len(a):]]) == {1}
+    assert set(sk.node_root[sk.point_node[len(a) :]]) == {1}
 
 
 @pytest.mark.parametrize("seed", [0, 1])

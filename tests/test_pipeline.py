@@ -18,7 +18,9 @@ from laiflow.synth import load_truth, make_scene, write_scene
 
 
 def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "laiflow", *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "laiflow", *args], capture_output=True, text=True, cwd=cwd, timeout=600
+    )
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +114,9 @@ def test_stages_and_flows_commands():
 
 def test_invalid_flow_file_exit_2(tmp_path):
     f = tmp_path / "f.yaml"
-    f.write_text("laiflow: 1\nname: x\nstages:\n  - type: ground.ransac_plane\n    threshold_spacin: 2\n  - type: area.soom\n")
+    f.write_text(
+        "laiflow: 1\nname: x\nstages:\n  - type: ground.ransac_plane\n    threshold_spacin: 2\n  - type: area.soom\n"
+    )
     proc = cli("validate", str(f))
     assert proc.returncode == 2
     assert "threshold_spacin: unknown parameter; did you mean 'threshold_spacing'?" in proc.stderr

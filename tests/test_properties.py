@@ -72,11 +72,24 @@ def test_every_format_round_trips_the_same_cloud(seed, n, offset, colours):
 
 # ---------------------------------------------------------------- flow validator
 
-scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True),
-                    st.text(max_size=12), st.sampled_from(["ground.ransac_plane", "area.som", "1", "", "nan"]))
-anything = st.recursive(scalars, lambda c: st.one_of(st.lists(c, max_size=4),
-                                                     st.dictionaries(st.text(max_size=8) | scalars.filter(lambda x: x is not None and not isinstance(x, float)), c, max_size=4)),
-                        max_leaves=12)
+scalars = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**6), 10**6),
+    st.floats(allow_nan=True),
+    st.text(max_size=12),
+    st.sampled_from(["ground.ransac_plane", "area.som", "1", "", "nan"]),
+)
+anything = st.recursive(
+    scalars,
+    lambda c: st.one_of(
+        st.lists(c, max_size=4),
+        st.dictionaries(
+            st.text(max_size=8) | scalars.filter(lambda x: x is not None and not isinstance(x, float)), c, max_size=4
+        ),
+    ),
+    max_leaves=12,
+)
 stage_names = st.sampled_from(sorted(registry.available_names()) + ["area.nope", "nope", ""])
 
 
@@ -92,8 +105,26 @@ def flow_docs(draw):
         stages = []
         for _ in range(draw(st.integers(0, 5))):
             stage = {"type": draw(stage_names)}
-            stage.update(draw(st.dictionaries(st.sampled_from(["id", "inputs", "rows", "iterations", "threshold_spacing",
-                                                               "cell_m", "bogus", "max_tilt_deg"]), scalars, max_size=3)))
+            stage.update(
+                draw(
+                    st.dictionaries(
+                        st.sampled_from(
+                            [
+                                "id",
+                                "inputs",
+                                "rows",
+                                "iterations",
+                                "threshold_spacing",
+                                "cell_m",
+                                "bogus",
+                                "max_tilt_deg",
+                            ]
+                        ),
+                        scalars,
+                        max_size=3,
+                    )
+                )
+            )
             stages.append(stage if draw(st.integers(0, 9)) else draw(anything))
         doc["stages"] = stages
     return doc
@@ -118,8 +149,12 @@ def test_flow_validator_raises_only_flow_error_on_documents(doc, overrides):
 
 
 @FAST
-@given(text=st.lists(st.sampled_from(list("laiflow:1 stages-type[]{}\n\t\"'&*!|>%@`#,?.") + ["ground.ransac_plane", "\n  - "]),
-                     max_size=60).map("".join))
+@given(
+    text=st.lists(
+        st.sampled_from(list("laiflow:1 stages-type[]{}\n\t\"'&*!|>%@`#,?.") + ["ground.ransac_plane", "\n  - "]),
+        max_size=60,
+    ).map("".join)
+)
 def test_flow_validator_raises_only_flow_error_on_yaml_text(text):
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "f.yaml"
@@ -198,7 +233,9 @@ def small_plant():
     return s.cloud.input_points, h, laiflow.run(s.cloud.input_points, plant_height=h, progress=False)
 
 
-@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=2, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
+)
 @given(seed=seeds)
 def test_row_permutation_changes_nothing_beyond_noise(small_plant, seed):
     pts, h, ref = small_plant

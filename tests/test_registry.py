@@ -13,7 +13,7 @@ from laiflow import registry
 from laiflow.errors import FlowError, PluginError
 from laiflow.flow.spec import load_flow
 
-GOOD = '''
+GOOD = """
 from laiflow.stages.base import Stage, StageParams, param
 
 class Shout(Stage):
@@ -27,7 +27,7 @@ class Shout(Stage):
 
     def run(self, data, ctx):
         return data
-'''
+"""
 
 
 def make_dist(root: Path, dist: str, module: str, source: str, entries: dict[str, str]) -> None:
@@ -67,8 +67,13 @@ def test_discovery_imports_nothing(fake_site):
 
 
 def test_plugin_failing_to_import_warns_at_listing_and_errors_in_a_flow(fake_site):
-    make_dist(fake_site, "fake-broken", "fake_broken", "raise RuntimeError('boom at import')\n",
-              {"traits.broken": "fake_broken:Nope"})
+    make_dist(
+        fake_site,
+        "fake-broken",
+        "fake_broken",
+        "raise RuntimeError('boom at import')\n",
+        {"traits.broken": "fake_broken:Nope"},
+    )
     registry.refresh()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -94,8 +99,13 @@ def test_two_distributions_offering_one_name(fake_site):
 
 
 def test_contract_violations_are_reported(fake_site):
-    make_dist(fake_site, "fake-bad", "fake_bad", GOOD.replace('name = "traits.shout"', 'name = "other.name"'),
-              {"traits.shout": "fake_bad:Shout", "badfamily.x": "fake_bad:Shout"})
+    make_dist(
+        fake_site,
+        "fake-bad",
+        "fake_bad",
+        GOOD.replace('name = "traits.shout"', 'name = "other.name"'),
+        {"traits.shout": "fake_bad:Shout", "badfamily.x": "fake_bad:Shout"},
+    )
     registry.refresh()
     with pytest.raises(PluginError, match="entry point is named"):
         registry.get_stage("traits.shout")

@@ -54,8 +54,10 @@ def test_unknown_param_on_the_command_line_stops_before_any_run(tmp_path):
     assert not (tmp_path / "o" / "x").exists()
 
 
-@pytest.mark.parametrize("text, value", [("image_width=600", 600), ("flow=compare-area", "compare-area"),
-                                         ("scale=null", None), ("seed=3", 3)])
+@pytest.mark.parametrize(
+    "text, value",
+    [("image_width=600", 600), ("flow=compare-area", "compare-area"), ("scale=null", None), ("seed=3", 3)],
+)
 def test_parse_params(text, value):
     assert parse_params([text]) == {text.split("=")[0]: value}
 
@@ -67,8 +69,21 @@ def test_parse_params_rejects_malformed(bad):
 
 
 def test_parser_options():
-    a = _parser().parse_args(["report", "a.ply", "b.ply", "--plant-height", "1.2", "--set", "area.som.rows=12",
-                              "--out", "r", "--flow", "compare-area"])
+    a = _parser().parse_args(
+        [
+            "report",
+            "a.ply",
+            "b.ply",
+            "--plant-height",
+            "1.2",
+            "--set",
+            "area.som.rows=12",
+            "--out",
+            "r",
+            "--flow",
+            "compare-area",
+        ]
+    )
     assert a.inputs == ["a.ply", "b.ply"] and a.plant_height == 1.2 and a.overrides == ["area.som.rows=12"]
     with pytest.raises(SystemExit):
         _parser().parse_args(["report", "a.ply", "--plant-height", "1", "--scale", "2"])
@@ -110,9 +125,19 @@ def test_failing_cell_is_one_line_and_keeps_the_previous_output(tmp_path):
 
 
 def test_index_links_reports_and_shows_failures(tmp_path):
-    ok = ReportEntry("in/a.ply", "a", tmp_path / "a", html=tmp_path / "a" / "report.html",
-                     numbers={"leaf_area_m2": 0.12345, "lai": 2.5, "n_plants": 2, "n_leaves": 11,
-                              "warnings": ["ground.ransac_plane: <tilted> soil"]})
+    ok = ReportEntry(
+        "in/a.ply",
+        "a",
+        tmp_path / "a",
+        html=tmp_path / "a" / "report.html",
+        numbers={
+            "leaf_area_m2": 0.12345,
+            "lai": 2.5,
+            "n_plants": 2,
+            "n_leaves": 11,
+            "warnings": ["ground.ransac_plane: <tilted> soil"],
+        },
+    )
     bad = ReportEntry("in/b.ply", "b", tmp_path / "b", error="report b.ply: cell 3 failed with InputError: empty")
     text = index_html([ok, bad], base=tmp_path)
     assert 'href="a/report.html"' in text and "b/report.html" not in text
@@ -139,8 +164,21 @@ def test_report_two_scenes_gives_two_pages_and_an_index(scenes, tmp_path, capfd,
     # Scale from the file's known unit (as a user of an SfM cloud with a ruler would give it).
     scale = [1.0 / load_truth(p)[0]["scale_units_per_m"] for p in scenes]
     out = tmp_path / "rep"
-    a = _parser().parse_args(["report", str(scenes[0]), str(scenes[1]), "--scale", str(scale[0]),
-                              "--out", str(out), "--param", "image_width=400", "--param", "image_height=300"])
+    a = _parser().parse_args(
+        [
+            "report",
+            str(scenes[0]),
+            str(scenes[1]),
+            "--scale",
+            str(scale[0]),
+            "--out",
+            str(out),
+            "--param",
+            "image_width=400",
+            "--param",
+            "image_height=300",
+        ]
+    )
     assert cmd_report(a) == 0
     printed, said = capfd.readouterr()  # the kernel's own stderr too (a subprocess)
     assert "index:" in printed and printed.count("leaf area") == 2
@@ -175,11 +213,22 @@ def test_html_report_gives_each_described_image_its_alt_text():
     assert describe(cloud_by_class).startswith("The cloud coloured by point class")
     assert "``" not in describe(lattice_figure) and "Leaf.lattice_m" in describe(lattice_figure)
     png = {"image/png": "iVBORw0KGgo=\n", "text/plain": "<Image>"}
-    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(outputs=[
-        nbformat.v4.new_output("display_data", data=dict(png), metadata={"image/png": {"alt": 'leaves "by id" & <stem>'}}),
-        nbformat.v4.new_output("display_data", data=dict(png)),
-    ])])
+    nb = nbformat.v4.new_notebook(
+        cells=[
+            nbformat.v4.new_code_cell(
+                outputs=[
+                    nbformat.v4.new_output(
+                        "display_data", data=dict(png), metadata={"image/png": {"alt": 'leaves "by id" & <stem>'}}
+                    ),
+                    nbformat.v4.new_output("display_data", data=dict(png)),
+                ]
+            )
+        ]
+    )
     out = _alt_images(nb).cells[0].outputs
-    assert out[0].data["text/html"] == '<img src="data:image/png;base64,iVBORw0KGgo=" alt="leaves &quot;by id&quot; &amp; &lt;stem&gt;">'
+    assert (
+        out[0].data["text/html"]
+        == '<img src="data:image/png;base64,iVBORw0KGgo=" alt="leaves &quot;by id&quot; &amp; &lt;stem&gt;">'
+    )
     assert "image/png" not in out[0].data and out[1].data == png  # undescribed: left to nbconvert
     assert "text/html" not in nb.cells[0].outputs[0].data  # the notebook itself is not changed

@@ -105,7 +105,9 @@ def test_full_disk_never_touches_the_previous_result(scene, tmp_path, monkeypatc
             return real(src, dst)
 
         monkeypatch.setattr(result_mod.os, "replace", replace)
-    with pytest.raises(InputError, match=f"cannot write the results to {out}: No space left on device; nothing was overwritten"):
+    with pytest.raises(
+        InputError, match=f"cannot write the results to {out}: No space left on device; nothing was overwritten"
+    ):
         res.write(out)
     assert unchanged(out, before)
 
@@ -131,9 +133,23 @@ def test_ctrl_c_mid_run_exits_130_and_keeps_the_previous_result(scene, tmp_path)
     # it even when this process reads the log late (on a loaded machine the whole default run
     # once ended before the signal was sent).
     proc = subprocess.Popen(
-        [sys.executable, "-m", "laiflow", "-v", "run", str(path), "--plant-height", str(h), "--out", str(out),
-         "--set", "ground.ransac_plane.iterations=50000"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "laiflow",
+            "-v",
+            "run",
+            str(path),
+            "--plant-height",
+            str(h),
+            "--out",
+            str(out),
+            "--set",
+            "ground.ransac_plane.iterations=50000",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     seen = []
     for line in proc.stderr:  # wait until the flow is really running a stage
@@ -150,7 +166,7 @@ def test_ctrl_c_mid_run_exits_130_and_keeps_the_previous_result(scene, tmp_path)
 
 # ---------------------------------------------------------------- misbehaving plugins
 
-PLUGIN = '''
+PLUGIN = """
 import numpy as np
 from laiflow.errors import InputError
 from laiflow.stages.base import Stage, StageParams
@@ -200,9 +216,14 @@ class Warn(_Base):
     def run(self, data, ctx):
         ctx.warn("a plugin warning", code="plugin_said")
         return data
-'''
-STAGES = {"traits.fault_boom": "Boom", "traits.fault_garbage": "Garbage", "traits.fault_drop_rows": "DropRows",
-          "traits.fault_refuse": "Refuse", "traits.fault_warn": "Warn"}
+"""
+STAGES = {
+    "traits.fault_boom": "Boom",
+    "traits.fault_garbage": "Garbage",
+    "traits.fault_drop_rows": "DropRows",
+    "traits.fault_refuse": "Refuse",
+    "traits.fault_warn": "Warn",
+}
 
 
 def make_plugin(root: Path) -> Path:
@@ -232,9 +253,24 @@ def flow_with(stage: str) -> dict:
 
 
 PLUGIN_FAULTS = [
-    ("traits.fault_boom", StageFailure, 1, "stage traits.fault_boom from laiflow-faulty failed: ZeroDivisionError: division by zero"),
-    ("traits.fault_garbage", StageFailure, 1, "stage traits.fault_garbage from laiflow-faulty returned int, not FlowData; the result is not written"),
-    ("traits.fault_drop_rows", StageFailure, 1, "stage traits.fault_drop_rows from laiflow-faulty broke the per-point label 'cls'"),
+    (
+        "traits.fault_boom",
+        StageFailure,
+        1,
+        "stage traits.fault_boom from laiflow-faulty failed: ZeroDivisionError: division by zero",
+    ),
+    (
+        "traits.fault_garbage",
+        StageFailure,
+        1,
+        "stage traits.fault_garbage from laiflow-faulty returned int, not FlowData; the result is not written",
+    ),
+    (
+        "traits.fault_drop_rows",
+        StageFailure,
+        1,
+        "stage traits.fault_drop_rows from laiflow-faulty broke the per-point label 'cls'",
+    ),
     ("traits.fault_refuse", StageError, 2, "traits.fault_refuse (from laiflow-faulty): this cloud has no colours"),
 ]
 
@@ -261,10 +297,17 @@ def test_plugin_crash_in_a_real_process_is_exit_1_one_line(scene, plugin_site, t
     flow.write_text(json.dumps(flow_with("traits.fault_boom")))
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(plugin_site), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.run([sys.executable, "-m", "laiflow", "run", str(path), "--flow", str(flow), "--out", str(out)],
-                          capture_output=True, text=True, env=env, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "laiflow", "run", str(path), "--flow", str(flow), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert proc.returncode == 1, proc.stderr
-    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("laiflow: internal error: stage traits.fault_boom from laiflow-faulty")
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith(
+        "laiflow: internal error: stage traits.fault_boom from laiflow-faulty"
+    )
     assert not (out / "result.json").exists()
 
 

@@ -44,13 +44,29 @@ BAD_FILES = [
     ("count_too_high.ply", _head(N + 40) + _BODY, "declares 100 vertices but the file holds only 60"),
     ("count_too_low.ply", _head(N - 20) + _BODY, "fix the vertex count in the header"),
     ("unknown_type.ply", _head(t="quad") + _BODY, "unknown property type 'quad'"),
-    ("stray_text.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
-     b"property float z\nend_header\n1 2 3\n4 5 six\n7 8 9\n", "line 9: PLY vertex row is not numbers"),
-    ("latin1_header.ply", b"ply\nformat ascii 1.0\ncomment caf\xe9\nelement vertex 1\nproperty float x\n"
-     b"property float y\nproperty float z\nend_header\n1 2 3\n", "PLY header is not UTF-8"),
+    (
+        "stray_text.ply",
+        b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+        b"property float z\nend_header\n1 2 3\n4 5 six\n7 8 9\n",
+        "line 9: PLY vertex row is not numbers",
+    ),
+    (
+        "latin1_header.ply",
+        b"ply\nformat ascii 1.0\ncomment caf\xe9\nelement vertex 1\nproperty float x\n"
+        b"property float y\nproperty float z\nend_header\n1 2 3\n",
+        "PLY header is not UTF-8",
+    ),
     ("random_bytes.ply", np.random.default_rng(1).integers(0, 256, 3000, dtype=np.uint8).tobytes(), "not a PLY file"),
-    ("latin1_header.pcd", b"# \xff\xfe\n" + _PCD.format(n=1, d="ascii").encode() + b"1 2 3\n", "PCD header is not UTF-8"),
-    ("truncated.pcd", _PCD.format(n=N, d="binary").encode() + _BODY[:100], "declares 60 points but the file holds only 8"),
+    (
+        "latin1_header.pcd",
+        b"# \xff\xfe\n" + _PCD.format(n=1, d="ascii").encode() + b"1 2 3\n",
+        "PCD header is not UTF-8",
+    ),
+    (
+        "truncated.pcd",
+        _PCD.format(n=N, d="binary").encode() + _BODY[:100],
+        "declares 60 points but the file holds only 8",
+    ),
     ("no_data_line.pcd", b"VERSION 0.7\nFIELDS x y z\n", "PCD header has no DATA line"),
     ("random_bytes.las", b"LASF" + bytes(300), "LAS"),
     ("only_nan.xyz", b"nan nan nan\ninf 1 2\n", "none has finite x, y, z"),
@@ -67,17 +83,32 @@ BAD_FLOWS = [
     ("not_a_mapping", "- ground.ransac_plane\n", "a flow is a YAML mapping", None),
     ("unknown_key", GOOD_FLOW + "stagse: []\n", "1 problem(s)", "stagse: unknown key"),
     ("wrong_type", GOOD_FLOW + "    iterations: many\n", "1 problem(s)", "iterations: Input should be a valid integer"),
-    ("out_of_range", GOOD_FLOW + "    max_tilt_deg: 200\n", "1 problem(s)", "max_tilt_deg: Input should be less than or equal to 90"),
-    ("requires_mismatch", "laiflow: 1\nname: t\nstages:\n  - type: ground.ransac_plane\n  - type: segment.skf\n",
-     "1 problem(s)", "segment.skf): needs"),
+    (
+        "out_of_range",
+        GOOD_FLOW + "    max_tilt_deg: 200\n",
+        "1 problem(s)",
+        "max_tilt_deg: Input should be less than or equal to 90",
+    ),
+    (
+        "requires_mismatch",
+        "laiflow: 1\nname: t\nstages:\n  - type: ground.ransac_plane\n  - type: segment.skf\n",
+        "1 problem(s)",
+        "segment.skf): needs",
+    ),
     ("binary", "\xff\xfe\x00", "not a UTF-8 text file", None),
 ]
 
 
 def _cli(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     """The real command in a subprocess (exit code of the process itself)."""
-    return subprocess.run([sys.executable, "-m", "laiflow", *args], capture_output=True, text=True,
-                          cwd=cwd, timeout=300, env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    return subprocess.run(
+        [sys.executable, "-m", "laiflow", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+        env={**os.environ, "PYTHONWARNINGS": "ignore"},
+    )
 
 
 def _main(args: list[str]) -> subprocess.CompletedProcess:
@@ -204,9 +235,11 @@ def test_bad_option_is_exit_2(runs, name):
 
 def _mesh_ply(points: np.ndarray, n_faces: int) -> bytes:
     """Binary PLY with double vertices and a face list (a mesh)."""
-    head = (f"ply\nformat binary_little_endian 1.0\ncomment a mesh\nelement vertex {len(points)}\n"
-            "property double x\nproperty double y\nproperty double z\n"
-            f"element face {n_faces}\nproperty list uchar int vertex_indices\nend_header\n").encode()
+    head = (
+        f"ply\nformat binary_little_endian 1.0\ncomment a mesh\nelement vertex {len(points)}\n"
+        "property double x\nproperty double y\nproperty double z\n"
+        f"element face {n_faces}\nproperty list uchar int vertex_indices\nend_header\n"
+    ).encode()
     faces = np.zeros(n_faces, dtype=[("n", "u1"), ("v", "<i4", (3,))])
     faces["n"] = 3
     faces["v"] = np.arange(3 * n_faces).reshape(-1, 3) % len(points)

@@ -44,8 +44,11 @@ def plant():
 def write_ply(path: Path, points: np.ndarray, dtype: str) -> Path:
     """Binary PLY with x, y, z stored as ``dtype`` ("<f4" float or "<f8" double)."""
     t = {"<f4": "float", "<f8": "double"}[dtype]
-    head = f"ply\nformat binary_little_endian 1.0\nelement vertex {len(points)}\n" + "".join(
-        f"property {t} {c}\n" for c in "xyz") + "end_header\n"
+    head = (
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(points)}\n"
+        + "".join(f"property {t} {c}\n" for c in "xyz")
+        + "end_header\n"
+    )
     path.write_bytes(head.encode() + np.ascontiguousarray(points, dtype=dtype).tobytes())
     return path
 
@@ -164,7 +167,9 @@ def test_float32_quantisation_is_warned_about_by_its_size(plant, tmp_path, targe
     mag = 2.0 ** (np.floor(np.log2(target * spacing)) + 23)
     step = float(np.spacing(np.float32(mag * 1.5)))
     assert PRECISION_WARN_SPACINGS / 2 < step / spacing < PRECISION_FAIL_SPACINGS or target < 0.1
-    res = run(write_ply(tmp_path / "f32.ply", pts + [mag * 1.5, 0, 0], "<f4"), plant_height=truth["tallest_plant_height_m"])
+    res = run(
+        write_ply(tmp_path / "f32.ply", pts + [mag * 1.5, 0, 0], "<f4"), plant_height=truth["tallest_plant_height_m"]
+    )
     warned = [w for w in res.warnings if w["code"] == "coordinate_precision"]
     assert bool(warned) == (step / spacing > PRECISION_WARN_SPACINGS)
     assert res.leaf_area_m2 == pytest.approx(ref.leaf_area_m2, rel=0.05)
@@ -189,8 +194,15 @@ def test_no_ground_without_up_is_not_fooled_by_the_leaf_plane(plant):
     assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.12)
 
 
-def _pot_under(foot_xy: np.ndarray, spacing: float, rng: np.random.Generator, *, r_top: float = 0.11,
-               r_bottom: float = 0.09, depth: float = 0.18) -> np.ndarray:
+def _pot_under(
+    foot_xy: np.ndarray,
+    spacing: float,
+    rng: np.random.Generator,
+    *,
+    r_top: float = 0.11,
+    r_bottom: float = 0.09,
+    depth: float = 0.18,
+) -> np.ndarray:
     """A flower pot whose rim is at the soil (z = 0): frustum wall, bottom and the soil disc, at ~`spacing`."""
     n = int(np.pi * (r_top + r_bottom) * np.hypot(depth, r_top - r_bottom) / spacing**2)
     t, a = rng.random(n), rng.uniform(0, 2 * np.pi, n)
@@ -311,7 +323,11 @@ def test_other_units_with_scale_give_the_metre_areas(plant, metres, unit, m_per_
     assert res.data["scale_source"] == "--scale"
 
 
-SCALE_ONLY = {"laiflow": 1, "name": "scale-only", "stages": [{"type": "ground.ransac_plane"}, {"type": "scale.plant_height"}]}
+SCALE_ONLY = {
+    "laiflow": 1,
+    "name": "scale-only",
+    "stages": [{"type": "ground.ransac_plane"}, {"type": "scale.plant_height"}],
+}
 
 
 @pytest.mark.parametrize("height", [25.0, 0.02])

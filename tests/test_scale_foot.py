@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 
 import laiflow
-from laiflow.geometry.scale.height import (heights_above_plane, highest_supported_index, soil_height_at_foot,
-                                   soil_level_near, soil_levels_near)
+from laiflow.geometry.scale.height import (
+    heights_above_plane,
+    highest_supported_index,
+    soil_height_at_foot,
+    soil_level_near,
+    soil_levels_near,
+)
 from laiflow.synth import make_scene
 
 STEP = 0.004  # m, sampling of the toy scenes
@@ -43,8 +48,9 @@ def test_the_soil_at_the_tallest_plants_own_foot_is_read(seed):
     h = heights_above_plane(pts, normal=n, offset=off)
     top = highest_supported_index(pts, h, radius=4 * STEP)
     assert top < len(a)
-    level, foot = soil_height_at_foot(pts, h, top=top, soil_points=soil, soil_heights=soil[:, 2], normal=n,
-                                      spacing=STEP / 2)
+    level, foot = soil_height_at_foot(
+        pts, h, top=top, soil_points=soil, soil_heights=soil[:, 2], normal=n, spacing=STEP / 2
+    )
     assert np.hypot(*foot[:2]) < 0.03  # A's foot, not B's
     assert level == pytest.approx(0.017, abs=0.004)  # median of the mound within 0.1 H = 5.5 cm of the foot
     # the height a ruler gives, from the soil at the foot
@@ -56,8 +62,15 @@ def test_the_foot_of_the_lower_plant_on_flat_soil_reads_zero():
     soil = _soil(rng)
     b = _plant((0.35, 0.0, 0.0), 0.40, arch_dx=-0.12)
     h = b[:, 2]
-    level, foot = soil_height_at_foot(b, h, top=int(np.argmax(h)), soil_points=soil, soil_heights=soil[:, 2],
-                                      normal=np.array([0.0, 0.0, 1.0]), spacing=STEP / 2)
+    level, foot = soil_height_at_foot(
+        b,
+        h,
+        top=int(np.argmax(h)),
+        soil_points=soil,
+        soil_heights=soil[:, 2],
+        normal=np.array([0.0, 0.0, 1.0]),
+        spacing=STEP / 2,
+    )
     assert abs(foot[0] - 0.35) < 0.03
     assert abs(level) < 0.002
 
@@ -66,8 +79,15 @@ def test_the_foot_of_the_lower_plant_on_flat_soil_reads_zero():
 def test_no_soil_near_the_foot_falls_back_to_the_plane(case):
     b = _plant((0.0, 0.0, 0.0), 0.40, arch_dx=0.1)
     soil = np.zeros((0, 3)) if case == "no soil" else np.array([[5.0 + i * 0.01, 5.0, 0.3] for i in range(50)])
-    level, _ = soil_height_at_foot(b, b[:, 2], top=int(np.argmax(b[:, 2])), soil_points=soil,
-                                   soil_heights=soil[:, 2], normal=np.array([0.0, 0.0, 1.0]), spacing=STEP / 2)
+    level, _ = soil_height_at_foot(
+        b,
+        b[:, 2],
+        top=int(np.argmax(b[:, 2])),
+        soil_points=soil,
+        soil_heights=soil[:, 2],
+        normal=np.array([0.0, 0.0, 1.0]),
+        spacing=STEP / 2,
+    )
     assert level == 0.0
 
 
@@ -83,9 +103,15 @@ def test_foot_is_invariant_to_rotation_and_units():
         p, s = scale * a @ r.T, scale * soil @ r.T
         nn = r @ [0.0, 0.0, 1.0]
         h = heights_above_plane(p, normal=nn, offset=0.0)
-        level, _ = soil_height_at_foot(p, h, top=int(np.argmax(h)), soil_points=s,
-                                       soil_heights=heights_above_plane(s, normal=nn, offset=0.0), normal=nn,
-                                       spacing=scale * STEP / 2)
+        level, _ = soil_height_at_foot(
+            p,
+            h,
+            top=int(np.argmax(h)),
+            soil_points=s,
+            soil_heights=heights_above_plane(s, normal=nn, offset=0.0),
+            normal=nn,
+            spacing=scale * STEP / 2,
+        )
         out.append(level / scale)
     assert out[1] == pytest.approx(out[0], abs=1e-4)
 
@@ -126,8 +152,9 @@ def test_plant_heights_come_from_each_plants_own_foot():
     h = sc.truth["tallest_plant_height_m"]
     got = {}
     for ff in ("true", "false"):
-        res = laiflow.run(sc.cloud.input_points, "paper", plant_height=h, progress=False,
-                          overrides=[f"traits.plant.from_foot={ff}"])
+        res = laiflow.run(
+            sc.cloud.input_points, "paper", plant_height=h, progress=False, overrides=[f"traits.plant.from_foot={ff}"]
+        )
         got[ff] = res.data["plants"][0]["height_m"]
     assert got["true"] == pytest.approx(h, rel=0.02)
     assert got["false"] - got["true"] > 0.005  # from the plane it stands on the mound
@@ -145,7 +172,9 @@ def test_soil_levels_near_is_soil_level_near_at_every_place():
     radius[1] = 0.0
     n = np.array([0.0, 0.0, 1.0])
     got = soil_levels_near(places, soil, heights, normal=n, radius=radius)
-    want = [soil_level_near(p, soil, heights, normal=n, radius=float(r)) if r > 0 else 0.0 for p, r in zip(places, radius)]
+    want = [
+        soil_level_near(p, soil, heights, normal=n, radius=float(r)) if r > 0 else 0.0 for p, r in zip(places, radius)
+    ]
     assert got == pytest.approx(want, abs=1e-12)
     assert got[0] == 0.0 and np.count_nonzero(got) > 15
 
@@ -160,8 +189,11 @@ def test_soil_levels_near_is_the_median_of_the_soil_within_each_radius(cells, mo
     if cells is not None:
         monkeypatch.setattr(scale, "_NEAR_GRID_CELLS", cells)
     rng = np.random.default_rng(11)
-    places = np.c_[np.stack(np.meshgrid(np.arange(12) * 0.4, np.arange(15) * 0.5), -1).reshape(-1, 2)
-                   + rng.normal(0, 0.02, (180, 2)), np.zeros(180)]
+    places = np.c_[
+        np.stack(np.meshgrid(np.arange(12) * 0.4, np.arange(15) * 0.5), -1).reshape(-1, 2)
+        + rng.normal(0, 0.02, (180, 2)),
+        np.zeros(180),
+    ]
     radius = rng.uniform(0.05, 0.15, len(places))
     xy = rng.uniform([-0.5, -0.5], [5.0, 7.5], (150000, 2))
     # soil just inside each place's radius, and just outside it (on it, rounding decides)

@@ -51,8 +51,11 @@ def cylinder(base, axis, radius, height, spacing, rng):
     b = np.cross(axis, a)
     th = np.linspace(0, 2 * np.pi, max(int(2 * np.pi * radius / spacing), 6), endpoint=False)
     hh, tt = np.meshgrid(np.arange(0.0, height, spacing), th)
-    p = (np.asarray(base, float) + hh.ravel()[:, None] * axis
-         + radius * (np.cos(tt.ravel())[:, None] * a + np.sin(tt.ravel())[:, None] * b))
+    p = (
+        np.asarray(base, float)
+        + hh.ravel()[:, None] * axis
+        + radius * (np.cos(tt.ravel())[:, None] * a + np.sin(tt.ravel())[:, None] * b)
+    )
     return p + rng.normal(0.0, 0.15 * spacing, p.shape)
 
 
@@ -136,7 +139,7 @@ def test_disconnected_parts_each_get_a_root_and_roots_are_respected():
     assert len(sk.root_nodes) == 2
     assert sk.nodes[sk.root_nodes[0]][0] > 0.35  # the given root, at the far end
     assert set(sk.node_root[sk.point_node[: len(a)]]) == {0}
-    assert set(sk.node_root[sk.point_node[len(a):]]) == {1}
+    assert set(sk.node_root[sk.point_node[len(a) :]]) == {1}
     assert sk.point_geodesic[: len(a)].max() == pytest.approx(0.4, abs=0.03)
 
 

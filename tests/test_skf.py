@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_skeleton import UP, arch, cylinder, plant, ribbon
 
-from laiflow.geometry.skeleton.level_sets import Skeleton, build_skeleton
+from laiflow.geometry.plants.stems import find_stems
 from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
 from laiflow.geometry.segment.skf import kalman_model, skf_midribs
-from laiflow.geometry.plants.stems import find_stems
-from test_skeleton import UP, arch, cylinder, plant, ribbon
+from laiflow.geometry.skeleton.level_sets import Skeleton, build_skeleton
 
 SP = 0.005
 
@@ -50,9 +51,20 @@ def _chain_skeleton(nodes: np.ndarray, edges: np.ndarray) -> Skeleton:
     m = len(nodes)
     deg = np.bincount(edges.ravel(), minlength=m)
     kind = np.where(deg <= 1, 1, np.where(deg >= 3, 2, 0)).astype(np.uint8)
-    return Skeleton(nodes=nodes, edges=edges, kind=kind, point_node=np.arange(m), node_spacing=1.0,
-                    point_geodesic=np.zeros(m), node_geodesic=np.zeros(m), node_root=np.zeros(m, dtype=np.int64),
-                    root_nodes=np.array([0]), root_points=np.array([0]), node_radius=np.zeros(m), bin_width=1.0)
+    return Skeleton(
+        nodes=nodes,
+        edges=edges,
+        kind=kind,
+        point_node=np.arange(m),
+        node_spacing=1.0,
+        point_geodesic=np.zeros(m),
+        node_geodesic=np.zeros(m),
+        node_root=np.zeros(m, dtype=np.int64),
+        root_nodes=np.array([0]),
+        root_points=np.array([0]),
+        node_radius=np.zeros(m),
+        bin_width=1.0,
+    )
 
 
 @pytest.mark.parametrize(
@@ -151,7 +163,7 @@ def test_l_shaped_stem_and_leaf(seed):
     seg = _segment(p)
     assert seg.n_leaves == 1
     assert seg.stem[: len(stem)].mean() > 0.95
-    assert (seg.leaf[len(stem):] == 0).mean() > 0.95
+    assert (seg.leaf[len(stem) :] == 0).mean() > 0.95
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -162,7 +174,7 @@ def test_curved_drooping_strip_on_a_vertical_cylinder(seed):
     p = np.concatenate([stem, leaf])
     seg = _segment(p)
     assert seg.n_leaves == 1
-    assert (seg.leaf[len(stem):] == 0).mean() > 0.95
+    assert (seg.leaf[len(stem) :] == 0).mean() > 0.95
     assert seg.stem[: len(stem)].mean() > 0.9
     tip = leaf[np.argmax(np.linalg.norm(leaf[:, :2], axis=1))]
     assert np.linalg.norm(seg.midribs[0][0] - tip) < 0.03  # midrib ordered tip to base
@@ -176,7 +188,7 @@ def test_leaf_with_a_big_hole_is_not_over_segmented(seed):
     p = np.concatenate([stem, leaf])
     seg = _segment(p)
     assert seg.n_leaves == 1
-    assert (seg.leaf[len(stem):] == 0).mean() > 0.95
+    assert (seg.leaf[len(stem) :] == 0).mean() > 0.95
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -212,8 +224,15 @@ def test_rotation_and_scale_invariance(scale, angle):
     q = (p @ tilt.T) * scale + np.array([3.0, -2.0, 5.0]) * scale
     up = tilt @ UP
     off = -float(np.array([3.0, -2.0, 5.0]) * scale @ up)
-    stems = find_stems(q, up=up, offset=off, spacing=SP * scale, max_diameter=0.06 * scale,
-                       min_length=0.05 * scale, search_height=0.4 * scale)
+    stems = find_stems(
+        q,
+        up=up,
+        offset=off,
+        spacing=SP * scale,
+        max_diameter=0.06 * scale,
+        min_length=0.05 * scale,
+        search_height=0.4 * scale,
+    )
     sk = build_skeleton(q, up=up, offset=off, spacing=SP * scale, roots=[x.foot for x in stems])
     seg = segment_leaves(q, sk, up=up, offset=off, spacing=SP * scale)
     ref = _segment(p)
@@ -236,7 +255,16 @@ def _line_fragments(turn_deg, gap, rng):
 
 @pytest.mark.parametrize(
     "turn_deg, gap_ns, merged",
-    [(0, 0.5, True), (10, 2.0, True), (20, 3.5, True), (35, 1.0, True), (0, 6.0, False), (45, 1.0, False), (50, 1.0, False), (180, 1.0, False)],
+    [
+        (0, 0.5, True),
+        (10, 2.0, True),
+        (20, 3.5, True),
+        (35, 1.0, True),
+        (0, 6.0, False),
+        (45, 1.0, False),
+        (50, 1.0, False),
+        (180, 1.0, False),
+    ],
 )
 def test_fragments_continuing_each_other_are_merged(turn_deg, gap_ns, merged):
     from laiflow.geometry.segment.fragments import merge_fragments
@@ -274,7 +302,7 @@ def test_leaf_looping_back_onto_the_stem_is_a_leaf_not_stem(seed):
     p = np.concatenate([stem, ribbon(centre, [0, 1, 0], 0.05, SP, seed + 1, taper=False)])
     seg = _segment(p)
     assert seg.n_leaves == 1
-    assert (seg.leaf[len(stem):] == 0).mean() > 0.95
+    assert (seg.leaf[len(stem) :] == 0).mean() > 0.95
     assert seg.stem[: len(stem)].mean() > 0.95
 
 
@@ -288,8 +316,17 @@ def test_a_bare_stem_has_no_leaves(seed):
 
 @pytest.mark.parametrize(
     "seed, free_len, stub, n_leaves",
-    [(0, 8.0, 0.0, 2), (1, 8.0, 0.0, 2), (2, 8.0, 0.0, 2), (3, 8.0, 0.0, 2), (0, 1.0, 0.0, 3), (1, 1.0, 0.0, 3),
-     (0, 1.0, 6.0, 2), (1, 1.0, 6.0, 2), (2, 8.0, 6.0, 2)],
+    [
+        (0, 8.0, 0.0, 2),
+        (1, 8.0, 0.0, 2),
+        (2, 8.0, 0.0, 2),
+        (3, 8.0, 0.0, 2),
+        (0, 1.0, 0.0, 3),
+        (1, 1.0, 0.0, 3),
+        (0, 1.0, 6.0, 2),
+        (1, 1.0, 6.0, 2),
+        (2, 8.0, 6.0, 2),
+    ],
 )
 def test_short_piece_away_from_the_stem_is_not_a_leaf_but_a_short_leaf_at_the_stem_is(seed, free_len, stub, n_leaves):
     # node spacing is 4 point spacings (2 cm): the spur and the short leaf span ~5 node spacings
@@ -324,7 +361,7 @@ def test_the_far_side_of_a_long_slot_stays_with_its_leaf(seed, offset):
     for rounds in (1, 2):
         seg = _segment(p, rounds=rounds)
         assert seg.n_leaves == 1
-        assert (seg.leaf[len(stem):] == 0).mean() > 0.95
+        assert (seg.leaf[len(stem) :] == 0).mean() > 0.95
 
 
 @pytest.mark.parametrize("bend_deg", [30, 60, 80])
@@ -338,4 +375,4 @@ def test_a_sharply_bent_leaf_stays_one_leaf_in_every_round(bend_deg, seed):
     for rounds in (1, 2):
         seg = _segment(p, rounds=rounds)
         assert seg.n_leaves == 1
-        assert (seg.leaf[len(stem):] == 0).mean() > 0.95
+        assert (seg.leaf[len(stem) :] == 0).mean() > 0.95

@@ -7,7 +7,7 @@ same primitives as ``test_som_within_2_percent_on_every_primitive``.
 from __future__ import annotations
 
 import time
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from laiflow.errors import InputError, UsageError
-from laiflow.geometry.area.lattice import lattice_area, lattice_triangles, triangle_areas
 from laiflow.geometry.area.batch_som import batch_som, default_shape
+from laiflow.geometry.area.lattice import lattice_area, lattice_triangles, triangle_areas
 from laiflow.geometry.area.som import som_lattice, som_leaf_area
 from laiflow.synth import primitives as P
 
@@ -27,7 +27,7 @@ FLOATERS = 0.02
 NAMES = list(P.SUITE)
 
 
-@lru_cache(maxsize=None)
+@cache
 def leaf(name: str, seed: int) -> P.LeafSample:
     return P.make_primitive(name, seed, noise_normal_m=NOISE, outlier_fraction=FLOATERS)
 
@@ -175,13 +175,14 @@ def test_lattice_walk_finds_the_nearest_node_of_a_smooth_lattice():
 
 def test_local_batch_som_trains_the_lattice_the_tree_does():
     lf = leaf("maize", 1)
-    from laiflow.geometry.leaf.outline import fit_once
     from laiflow.geometry.area.som import _frame_grid
+    from laiflow.geometry.leaf.outline import fit_once
 
     fit = fit_once(lf.points, rng=0)
     use = fit.coords.inlier
-    w0, start = _frame_grid(fit.frame, fit.coords.s[use], fit.coords.t[use],
-                            default_shape(fit.frame.length_m, 0.05, int(use.sum())))
+    w0, start = _frame_grid(
+        fit.frame, fit.coords.s[use], fit.coords.t[use], default_shape(fit.frame.length_m, 0.05, int(use.sum()))
+    )
     w_tree, b_tree = batch_som(lf.points[use], w0, iterations=6)
     cell = np.median(np.linalg.norm(np.diff(w_tree, axis=0), axis=-1))
     # the frame's (s, t) guess of each point's node is already near it: the walk from it
@@ -293,8 +294,8 @@ def test_supported_cells_is_the_kdtree_and_triangle_test():
     """The compiled test answers as the cKDTree query plus the wide-triangle test it replaced."""
     from scipy.spatial import cKDTree
 
-    from laiflow.geometry.leaf.outline import leaf_outline
     from laiflow.geometry.area.som import supported_cells
+    from laiflow.geometry.leaf.outline import leaf_outline
 
     def ref(ns, nt, outline, spacing, reach_spacings=3.0):
         cs = 0.25 * (ns[:-1, :-1] + ns[:-1, 1:] + ns[1:, 1:] + ns[1:, :-1])
@@ -316,6 +317,7 @@ def test_supported_cells_is_the_kdtree_and_triangle_test():
 
         def cross(u, v):
             return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
         c1, c2, c3 = cross(b - a, p - a), cross(c - b, p - b), cross(a - c, p - c)
         ok[todo] = (((c1 >= 0) & (c2 >= 0) & (c3 >= 0)) | ((c1 <= 0) & (c2 <= 0) & (c3 <= 0))).any(axis=1)
         return ok.reshape(cs.shape)

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_skeleton import UP, arch, plant, ribbon
 
 from laiflow.errors import UsageError
-from laiflow.geometry.skeleton.level_sets import build_skeleton
-from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
 from laiflow.geometry.plants.stems import assign_plants, find_stems, stems_in_cluster
+from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
 from laiflow.geometry.segment.trunk import trunk_nodes
-from test_skeleton import UP, arch, plant, ribbon
+from laiflow.geometry.skeleton.level_sets import build_skeleton
 
 SP = 0.005
 
@@ -101,8 +101,11 @@ def test_touching_plants_keep_their_own_leaves(seed):
     assert (pid[seg.stem] == truth_pid[seg.stem]).mean() > 0.95
 
 
-@pytest.mark.xfail(strict=True, reason="known weakness: at 0.2 m in-row spacing leaves crossing a neighbour's "
-                   "stem or tree are cut; leaf recall falls to ~0.83-0.89")
+@pytest.mark.xfail(
+    strict=True,
+    reason="known weakness: at 0.2 m in-row spacing leaves crossing a neighbour's "
+    "stem or tree are cut; leaf recall falls to ~0.83-0.89",
+)
 def test_dense_row_leaf_recall():
     rec = [instance_scores(_row_pipeline(s, 0.2)[0].leaf, _row_pipeline(s, 0.2)[1])["recall"] for s in (0, 2)]
     assert min(rec) >= 0.9
@@ -203,8 +206,9 @@ def test_trunk_stops_at_the_top_of_the_stem_where_the_top_leaf_leaves_it(seed, t
     stem = cylinder(np.zeros(3), UP, 0.01, top, SP, rng)
     a = np.deg2rad(tilt)
     d = np.array([np.sin(a), 0.0, np.cos(a)])
-    leaf = ribbon(np.array([0.0, 0.0, top]) + np.linspace(0.0, 0.3, 60)[:, None] * d, [0, 1, 0], 0.02, SP, seed,
-                  taper=False)
+    leaf = ribbon(
+        np.array([0.0, 0.0, top]) + np.linspace(0.0, 0.3, 60)[:, None] * d, [0, 1, 0], 0.02, SP, seed, taper=False
+    )
     p = np.concatenate([stem, leaf])
     sk = build_skeleton(p, up=UP, offset=0.0, spacing=SP, roots=[[0.0, 0.0, 0.0]])
     trunk = sk.nodes[trunk_nodes(sk, up=UP)]
@@ -237,16 +241,20 @@ def test_a_stem_column_that_runs_on_into_a_slanting_leaf_is_cut_where_it_leaves(
     assert stems[0].height < 0.2  # the column ends near the top of the stem, not up the leaf
 
 
-@pytest.mark.xfail(strict=True, reason="known weakness: the trunk climbs an upright top leaf (exp1 seed 13: 80 mm "
-                   "above the stem top, the leaf loses 24 % of its points to the stem); node direction, width and "
-                   "offset do not tell it from the stem, and a 'hollow section' test separated them too weakly")
+@pytest.mark.xfail(
+    strict=True,
+    reason="known weakness: the trunk climbs an upright top leaf (exp1 seed 13: 80 mm "
+    "above the stem top, the leaf loses 24 % of its points to the stem); node direction, width and "
+    "offset do not tell it from the stem, and a 'hollow section' test separated them too weakly",
+)
 def test_the_trunk_stops_at_the_stem_top_under_an_upright_top_leaf():
     import laiflow
     from laiflow.synth import make_scene
 
     sc = make_scene(layout="exp1", seed=13, transform=False)
-    res = laiflow.run(sc.cloud.input_points, "paper", plant_height=float(sc.truth["tallest_plant_height_m"]),
-                      progress=False)
+    res = laiflow.run(
+        sc.cloud.input_points, "paper", plant_height=float(sc.truth["tallest_plant_height_m"]), progress=False
+    )
     truth_leaf = np.asarray(sc.labels["leaf_id"])[np.asarray(res.cloud.row_index)]
     stem = np.asarray(res.cloud.cls) == 1
     lost = [np.mean(stem[truth_leaf == k]) for k in np.unique(truth_leaf[truth_leaf >= 0])]

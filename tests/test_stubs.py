@@ -23,13 +23,13 @@ def _chain(n_long: int, n_stub: int, *, stub_at: str = "tip", second_leaf: bool 
     stem = np.zeros(len(xs), bool)
     stem[0] = True
     if stub_at == "tip":
-        lab[1:1 + n_long] = 0
-        lab[1 + n_long:1 + n_long + n_stub] = 1
+        lab[1 : 1 + n_long] = 0
+        lab[1 + n_long : 1 + n_long + n_stub] = 1
     else:
-        lab[1:1 + n_stub] = 1
-        lab[1 + n_stub:1 + n_stub + n_long] = 0
+        lab[1 : 1 + n_stub] = 1
+        lab[1 + n_stub : 1 + n_stub + n_long] = 0
     if second_leaf:
-        lab[1 + n_long + n_stub:] = 2
+        lab[1 + n_long + n_stub :] = 2
     edges = np.column_stack([np.arange(len(xs) - 1), np.arange(1, len(xs))])
     sk = SimpleNamespace(nodes=nodes, edges=edges, node_spacing=ns)
     mids = [nodes[lab == k][::-1] for k in range(lab.max() + 1)]
@@ -47,10 +47,12 @@ def test_a_stub_beyond_a_leaf_tip_joins_that_leaf():
 @pytest.mark.parametrize("case", ["long", "near_stem", "two_neighbours", "disabled"])
 def test_stubs_that_stay_leaves(case):
     n_stub = 8 if case == "long" else 4
-    sk, leaf, mids, node_leaf, stem = _chain(20, n_stub, stub_at="stem" if case == "near_stem" else "tip",
-                                             second_leaf=case == "two_neighbours")
-    out, _, _ = _absorb_stubs(sk, leaf, mids, node_leaf, stem, max_length=0 if case == "disabled" else 6,
-                              stem_clearance=3)
+    sk, leaf, mids, node_leaf, stem = _chain(
+        20, n_stub, stub_at="stem" if case == "near_stem" else "tip", second_leaf=case == "two_neighbours"
+    )
+    out, _, _ = _absorb_stubs(
+        sk, leaf, mids, node_leaf, stem, max_length=0 if case == "disabled" else 6, stem_clearance=3
+    )
     assert np.array_equal(out, leaf)
 
 
@@ -67,8 +69,7 @@ def test_two_stubs_bordering_only_each_other_stay_apart_from_the_rest():
     lab = np.array([0, 0, 0, 1, 1, 1, 1])
     sk = SimpleNamespace(nodes=nodes, edges=np.column_stack([np.arange(6), np.arange(1, 7)]), node_spacing=ns)
     mids = [nodes[:3], nodes[3:]]
-    out, new_mid, _ = _absorb_stubs(sk, lab.copy(), mids, lab.copy(), np.zeros(7, bool), max_length=6,
-                                    stem_clearance=3)
+    out, new_mid, _ = _absorb_stubs(sk, lab.copy(), mids, lab.copy(), np.zeros(7, bool), max_length=6, stem_clearance=3)
     assert len(set(out.tolist())) == 1 and len(new_mid[int(out[0])]) == 4
 
 

@@ -37,12 +37,25 @@ def test_width_profile_shape():
 
 
 @settings(max_examples=25, deadline=None)
-@given(length=st.floats(0.2, 1.0), wfrac=st.floats(0.05, 0.10), th0=st.floats(20, 50),
-       th1=st.floats(60, 160), umax=st.floats(0.55, 0.65), az=st.floats(0, 360))
+@given(
+    length=st.floats(0.2, 1.0),
+    wfrac=st.floats(0.05, 0.10),
+    th0=st.floats(20, 50),
+    th1=st.floats(60, 160),
+    umax=st.floats(0.55, 0.65),
+    az=st.floats(0, 360),
+)
 def test_untwisted_flat_blade_area_is_exact(length, wfrac, th0, th1, umax, az):
     # Without fold, twist or waves the blade is a developable strip: area = L W int(f).
-    lp = LeafParams(length_m=length, max_width_m=wfrac * length, theta0_deg=th0, theta_tip_deg=th1,
-                    u_max=umax, azimuth_deg=az, **FLAT)
+    lp = LeafParams(
+        length_m=length,
+        max_width_m=wfrac * length,
+        theta0_deg=th0,
+        theta_tip_deg=th1,
+        u_max=umax,
+        azimuth_deg=az,
+        **FLAT,
+    )
     m = leaf_truth(leaf_surface(lp, LEAF_NU, LEAF_NV)[0])
     exact = length * wfrac * length * _profile_integral(lp)
     assert m["area_m2"] == pytest.approx(exact, rel=2e-3)
@@ -53,9 +66,15 @@ def test_untwisted_flat_blade_area_is_exact(length, wfrac, th0, th1, umax, az):
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_truth_area_matches_finer_triangulation(seed):
     rng = np.random.default_rng(seed)
-    lp = LeafParams(length_m=rng.uniform(0.3, 0.9), max_width_m=0.06, fold_deg=rng.uniform(0, 30),
-                    twist_deg=rng.uniform(-35, 35), wave_amp_m=rng.uniform(0, 0.006),
-                    wave_len_m=rng.uniform(0.035, 0.07), theta_tip_deg=rng.uniform(90, 150))
+    lp = LeafParams(
+        length_m=rng.uniform(0.3, 0.9),
+        max_width_m=0.06,
+        fold_deg=rng.uniform(0, 30),
+        twist_deg=rng.uniform(-35, 35),
+        wave_amp_m=rng.uniform(0, 0.006),
+        wave_len_m=rng.uniform(0.035, 0.07),
+        theta_tip_deg=rng.uniform(90, 150),
+    )
     coarse = leaf_truth(leaf_grid(lp))
     fine = leaf_truth(leaf_surface(lp, 4 * LEAF_NU, 4 * LEAF_NV)[0])
     for k in ("area_m2", "midrib_length_m", "max_width_m"):
@@ -138,8 +157,7 @@ def test_plant_reach_bounds_leaves():
 
 
 def _flat_leaf(z: float, x0: float = 0.0, length: float = 0.5) -> LeafParams:
-    return LeafParams(origin=(x0, 0.0, z), theta0_deg=90, theta_tip_deg=90, length_m=length,
-                      max_width_m=0.05, **FLAT)
+    return LeafParams(origin=(x0, 0.0, z), theta0_deg=90, theta_tip_deg=90, length_m=length, max_width_m=0.05, **FLAT)
 
 
 def _surfaces(leaves):
@@ -149,11 +167,14 @@ def _surfaces(leaves):
     return b.build()
 
 
-@pytest.mark.parametrize("leaves,expected", [
-    ([_flat_leaf(0.2)], "one"),
-    ([_flat_leaf(0.2), _flat_leaf(0.4)], "one"),          # stacked: the union is one blade
-    ([_flat_leaf(0.2), _flat_leaf(0.3, x0=2.0)], "sum"),  # apart: the union is the sum
-])
+@pytest.mark.parametrize(
+    "leaves,expected",
+    [
+        ([_flat_leaf(0.2)], "one"),
+        ([_flat_leaf(0.2), _flat_leaf(0.4)], "one"),  # stacked: the union is one blade
+        ([_flat_leaf(0.2), _flat_leaf(0.3, x0=2.0)], "sum"),  # apart: the union is the sum
+    ],
+)
 def test_projected_area_of_flat_blades(leaves, expected):
     surf = _surfaces(leaves)
     one = leaf_truth(leaf_grid(leaves[0]))["area_m2"]

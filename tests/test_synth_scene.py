@@ -17,9 +17,9 @@ from laiflow.cloud import PointClass
 from laiflow.errors import InputError, UsageError
 from laiflow.synth import TRUTH_SCHEMA, load_truth, make_scene, truth_paths, write_scene
 from laiflow.synth.leaf import LeafParams, leaf_surface, leaf_truth
-from laiflow.synth.scene import _rotation
 from laiflow.synth.sampling import RayScene, ring_cameras, sample_views, visible_area
-from laiflow.synth.surfaces import Hole, SurfaceBuilder, leaf_grid
+from laiflow.synth.scene import _rotation
+from laiflow.synth.surfaces import Hole, SurfaceBuilder
 
 FAST = dict(density=0.08, projected_cell_m=0.004)
 
@@ -32,8 +32,16 @@ def scene():
 @pytest.fixture(scope="module")
 def clean():
     """No noise of any kind, no transform: points lie exactly on the surfaces."""
-    return make_scene(layout="exp1", seed=4, density=0.1, noise=0.0, mismatch=0.0, floaters=0.0,
-                      transform=False, projected_cell_m=0.004)
+    return make_scene(
+        layout="exp1",
+        seed=4,
+        density=0.1,
+        noise=0.0,
+        mismatch=0.0,
+        floaters=0.0,
+        transform=False,
+        projected_cell_m=0.004,
+    )
 
 
 def test_same_seed_same_cloud_other_seed_differs(scene):
@@ -94,8 +102,9 @@ def test_exp2_plants_do_not_overlap(scene):
 def _distance_to_leaf(surf, leaf_id, pts):
     sel = surf.leaf_id == leaf_id
     rs = o3d.t.geometry.RaycastingScene()
-    rs.add_triangles(o3d.core.Tensor(surf.vertices.astype(np.float32)),
-                     o3d.core.Tensor(surf.triangles[sel].astype(np.uint32)))
+    rs.add_triangles(
+        o3d.core.Tensor(surf.vertices.astype(np.float32)), o3d.core.Tensor(surf.triangles[sel].astype(np.uint32))
+    )
     return rs.compute_distance(o3d.core.Tensor(pts.astype(np.float32))).numpy()
 
 
@@ -159,20 +168,34 @@ def test_random_rotation_is_proper_and_tilt_bounded(seed, max_tilt):
 
 
 def _flat(x0, z, length=0.3, width=0.06):
-    return LeafParams(origin=(x0, 0.0, z), theta0_deg=90, theta_tip_deg=90, length_m=length,
-                      max_width_m=width, fold_deg=0, twist_deg=0, wave_amp_m=0)
+    return LeafParams(
+        origin=(x0, 0.0, z),
+        theta0_deg=90,
+        theta_tip_deg=90,
+        length_m=length,
+        max_width_m=width,
+        fold_deg=0,
+        twist_deg=0,
+        wave_amp_m=0,
+    )
 
 
 def _two_leaf_views(roof_length: float, holes=()):
     b = SurfaceBuilder()
     b.add_leaf(_flat(0.0, 0.2), leaf_id=0, plant_id=0, color=(0, 1, 0), tip_color=(0, 1, 0))
     if roof_length:  # a wide blade above, hiding (part of) the first one from cameras looking down
-        b.add_leaf(_flat(-0.25, 0.35, length=roof_length, width=0.6), leaf_id=1, plant_id=0,
-                   color=(0, 1, 0), tip_color=(0, 1, 0))
+        b.add_leaf(
+            _flat(-0.25, 0.35, length=roof_length, width=0.6),
+            leaf_id=1,
+            plant_id=0,
+            color=(0, 1, 0),
+            tip_color=(0, 1, 0),
+        )
     b.holes = list(holes)
     surf = b.build()
-    cams = ring_cameras([0.15, 0.0, 0.2], radius_m=0.2, heights_m=(1.2,), n_cameras=8, fov_deg=30,
-                        width=120, height=90, rng=0)
+    cams = ring_cameras(
+        [0.15, 0.0, 0.2], radius_m=0.2, heights_m=(1.2,), n_cameras=8, fov_deg=30, width=120, height=90, rng=0
+    )
     rs = RayScene(surf)
     hits = sample_views(rs, cams, noise_m=0.0, mismatch=0.0, rng=0)
     target = surf.leaf_id[hits["tri"]] == 0
@@ -210,10 +233,15 @@ def test_visible_fraction_and_holes_in_truth(clean):
     assert np.mean([lf["visible_fraction"] for lf in t["leaves"]]) > 0.8
 
 
-@pytest.mark.parametrize("layout,kw,n", [
-    ("exp5", {}, 5), ("exp6", {}, 6),
-    ("grid", dict(rows=1, plants_per_row=2), 2), ("exp6", dict(n_plants=1), 1),
-])
+@pytest.mark.parametrize(
+    "layout,kw,n",
+    [
+        ("exp5", {}, 5),
+        ("exp6", {}, 6),
+        ("grid", dict(rows=1, plants_per_row=2), 2),
+        ("exp6", dict(n_plants=1), 1),
+    ],
+)
 def test_layouts_make_the_stated_plants(layout, kw, n):
     sc = make_scene(layout=layout, seed=2, stage=5, density=0.01, projected_cell_m=0.01, **kw)
     assert len(sc.truth["plants"]) == n

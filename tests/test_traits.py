@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -14,17 +14,14 @@ from laiflow.synth.leaf import LeafParams
 
 MAKERS = {
     "flat": lambda seed: P.flat_strip(0.5, 0.08, noise_normal_m=0.003, outlier_fraction=0.02, rng=seed),
-    "bent": lambda seed: P.bent_strip(0.6, 0.06, radius_m=0.25, noise_normal_m=0.003,
-                                      outlier_fraction=0.02, rng=seed),
-    "folded": lambda seed: P.folded_strip(0.4, 0.1, fold_deg=30, noise_normal_m=0.003,
-                                          outlier_fraction=0.02, rng=seed),
+    "bent": lambda seed: P.bent_strip(0.6, 0.06, radius_m=0.25, noise_normal_m=0.003, outlier_fraction=0.02, rng=seed),
+    "folded": lambda seed: P.folded_strip(0.4, 0.1, fold_deg=30, noise_normal_m=0.003, outlier_fraction=0.02, rng=seed),
     "disc": lambda seed: P.disc(0.1, noise_normal_m=0.003, outlier_fraction=0.02, rng=seed),
-    "maize": lambda seed: P.maize_blade(LeafParams(length_m=0.7, max_width_m=0.07), noise_normal_m=0.003,
-                                        rng=seed),
+    "maize": lambda seed: P.maize_blade(LeafParams(length_m=0.7, max_width_m=0.07), noise_normal_m=0.003, rng=seed),
 }
 
 
-@lru_cache(maxsize=None)
+@cache
 def leaf(name: str, seed: int) -> P.LeafSample:
     return MAKERS[name](seed)
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -115,8 +114,10 @@ def test_cloud_by_class_shows_each_class(run, tmp_path):
     for cls in (PointClass.GROUND, PointClass.LEAF, PointClass.STEM):
         assert (result.cloud.cls == cls).any()
         assert _count(img, CLASS_COLORS[cls]) > 20, cls
-    assert _count(img, CLASS_COLORS[PointClass.UNASSIGNED]) < 0.02 * img.shape[0] * img.shape[1] or \
-        (result.cloud.cls == PointClass.UNASSIGNED).mean() > 0.01
+    assert (
+        _count(img, CLASS_COLORS[PointClass.UNASSIGNED]) < 0.02 * img.shape[0] * img.shape[1]
+        or (result.cloud.cls == PointClass.UNASSIGNED).mean() > 0.01
+    )
     from PIL import Image
 
     assert np.array_equal(np.asarray(Image.open(tmp_path / "c.png").convert("RGB")), img)

@@ -61,8 +61,9 @@ def test_nearest_keeps_input_points_and_is_closest():
 
 @settings(max_examples=40, deadline=None)
 @given(
-    pts=arrays(np.float64, st.tuples(st.integers(1, 300), st.just(3)),
-               elements=st.floats(-50, 50, allow_nan=False, width=64)),
+    pts=arrays(
+        np.float64, st.tuples(st.integers(1, 300), st.just(3)), elements=st.floats(-50, 50, allow_nan=False, width=64)
+    ),
     size=st.floats(0.05, 20),
     how=st.sampled_from(["centroid", "nearest"]),
 )
@@ -168,7 +169,8 @@ def test_size_in_metres_and_units():
     assert len(data.cloud) == len(ref.points)
     with pytest.raises(StageError, match="size_m needs the input units"):
         VoxelDownsample(VoxelDownsample.Params(size_m=0.02)).run(
-            FlowData(cloud=Cloud.from_input(pts)), RunContext(options=RunOptions(plant_height_m=0.8)))
+            FlowData(cloud=Cloud.from_input(pts)), RunContext(options=RunOptions(plant_height_m=0.8))
+        )
 
 
 def test_small_cloud_untouched_and_two_stages_compose():
@@ -182,7 +184,9 @@ def test_small_cloud_untouched_and_two_stages_compose():
     b = VoxelDownsample(VoxelDownsample.Params(size_m=0.25), id="coarse")
     data = b.run(a.run(FlowData(cloud=cloud), ctx), ctx)
     small = data.cloud
-    assert len(small) == len(voxel_downsample(voxel_downsample(pts, voxel_size=0.1, representative="nearest").points, voxel_size=0.25).points)
+    assert len(small) == len(
+        voxel_downsample(voxel_downsample(pts, voxel_size=0.1, representative="nearest").points, voxel_size=0.25).points
+    )
     assert small.fields["intensity"].shape == (len(small),) and (small.colors >= 0).all() and (small.colors <= 1).all()
     small.cls[:] = np.arange(len(small)) % 5
     out = restore_full_cloud(data)
@@ -205,7 +209,9 @@ def test_through_laiflow_run_every_input_row_is_labelled(tmp_path):
     flow.write_text(
         "laiflow: 1\nname: vox\nstages:\n  - {type: voxel.downsample, size_spacing: 2.5}\n"
         "  - type: ground.ransac_plane\n  - type: denoise.statistical_outlier\n"
-        "  - type: scale.plant_height\n  - type: cluster.euclidean\n", encoding="utf-8")
+        "  - type: scale.plant_height\n  - type: cluster.euclidean\n",
+        encoding="utf-8",
+    )
     result = run(path, str(flow), scale=1.0, progress=False)
     assert len(result.cloud) == len(pts) and sum(result.data["point_classes"].values()) == len(pts)
     ground = result.cloud.cls == PointClass.GROUND

@@ -22,16 +22,27 @@ def add_batch_parser(subparsers: Any) -> argparse.ArgumentParser:
     b.add_argument("inputs", nargs="+", metavar="INPUT", help="point-cloud files, folders and globs (quote globs)")
     _flow_options(b)
     _add_scale_options(b)
-    b.add_argument("--heights", metavar="CSV",
-                   help="per-input scale: CSV with columns input,plant_height_m (or input,scale_m_per_unit)")
-    b.add_argument("--out", default="laiflow-out", metavar="DIR",
-                   help="output folder: DIR/<input stem>/, DIR/summary.csv, DIR/errors.csv (default laiflow-out)")
+    b.add_argument(
+        "--heights",
+        metavar="CSV",
+        help="per-input scale: CSV with columns input,plant_height_m (or input,scale_m_per_unit)",
+    )
+    b.add_argument(
+        "--out",
+        default="laiflow-out",
+        metavar="DIR",
+        help="output folder: DIR/<input stem>/, DIR/summary.csv, DIR/errors.csv (default laiflow-out)",
+    )
     b.add_argument("--workers", type=int, metavar="N", help="workers of the local Dask cluster (default: one per core)")
     b.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
     b.add_argument("--recursive", action="store_true", help="also take point clouds in sub-folders of folder inputs")
     b.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
-    b.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="draw the progress bar (default: when stderr is a terminal)")
+    b.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="draw the progress bar (default: when stderr is a terminal)",
+    )
     return b
 
 

@@ -11,13 +11,13 @@ import hashlib
 import logging
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 from laiflow.errors import InputError, UsageError
 
-__all__ = ["BatchInput", "cloud_suffixes", "expand_inputs", "read_heights_csv", "output_names", "plan_inputs"]
+__all__ = ["BatchInput", "cloud_suffixes", "expand_inputs", "output_names", "plan_inputs", "read_heights_csv"]
 
 logger = logging.getLogger(__name__)
 
@@ -108,8 +108,11 @@ def expand_inputs(
         else:
             problems.append(f"{text!r} does not exist")
     if problems:
-        raise InputError(f"{len(problems)} input problem(s): {'; '.join(problems[:_SHOWN])}"
-                         + ("; ..." if len(problems) > _SHOWN else "") + "; fix the paths and rerun")
+        raise InputError(
+            f"{len(problems)} input problem(s): {'; '.join(problems[:_SHOWN])}"
+            + ("; ..." if len(problems) > _SHOWN else "")
+            + "; fix the paths and rerun"
+        )
     if not found:
         raise UsageError("no inputs given; pass point-cloud files, folders or globs")
     out: list[tuple[str, Path]] = []
@@ -150,13 +153,17 @@ def read_heights_csv(path: str | os.PathLike[str]) -> dict[str, tuple[str, float
     try:
         text = p.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"--heights {p}: cannot read it ({getattr(exc, 'strerror', None) or exc}); give a UTF-8 CSV file") from None
+        raise InputError(
+            f"--heights {p}: cannot read it ({getattr(exc, 'strerror', None) or exc}); give a UTF-8 CSV file"
+        ) from None
     reader = csv.reader(text.splitlines())
     header = [h.strip().lower() for h in next(reader, [])]
     values = [c for c in VALUE_COLUMNS if c in header]
     if "input" not in header or not values:
-        raise InputError(f"--heights {p}: needs a header with columns input and plant_height_m "
-                         f"(or scale_m_per_unit), got {','.join(header) or 'nothing'}")
+        raise InputError(
+            f"--heights {p}: needs a header with columns input and plant_height_m "
+            f"(or scale_m_per_unit), got {','.join(header) or 'nothing'}"
+        )
     col = {name: header.index(name) for name in ["input", *values]}
     table: dict[str, tuple[str, float]] = {}
     for line, row in enumerate(reader, start=2):
@@ -192,8 +199,7 @@ class _KeyIndex:
 
     def match(self, given: str, path: Path) -> list[str]:
         """Keys naming this input: the path as given, else the same file, else its file name."""
-        return (self.by_text.get(os.path.normpath(given)) or self.by_file.get(path)
-                or self.by_name.get(path.name) or [])
+        return self.by_text.get(os.path.normpath(given)) or self.by_file.get(path) or self.by_name.get(path.name) or []
 
 
 def output_names(paths: Sequence[Path]) -> list[str]:
@@ -251,9 +257,13 @@ def plan_inputs(
         kind, value = table[keys[0]]
         out.append(BatchInput(g, p, n, value if kind == "plant_height" else None, value if kind == "scale" else None))
     if missing:
-        raise InputError(f"--heights {heights_csv}: no row for {len(missing)} input(s): {_listing(missing)}; "
-                         "add a row for each (input as given or its file name)")
+        raise InputError(
+            f"--heights {heights_csv}: no row for {len(missing)} input(s): {_listing(missing)}; "
+            "add a row for each (input as given or its file name)"
+        )
     if ambiguous:
-        raise InputError(f"--heights {heights_csv}: several rows match {_listing(ambiguous)}; "
-                         "use the path as given instead of the file name")
+        raise InputError(
+            f"--heights {heights_csv}: several rows match {_listing(ambiguous)}; "
+            "use the path as given instead of the file name"
+        )
     return out

@@ -23,7 +23,9 @@ class BatchProgress:
         Characters of the bar itself.
     """
 
-    def __init__(self, total: int, *, enabled: bool | None = None, stream: TextIO | None = None, width: int = 30) -> None:
+    def __init__(
+        self, total: int, *, enabled: bool | None = None, stream: TextIO | None = None, width: int = 30
+    ) -> None:
         self.total = int(total)
         self.stream = stream if stream is not None else sys.stderr
         isatty = getattr(self.stream, "isatty", None)
@@ -35,8 +37,10 @@ class BatchProgress:
         """The bar for these counts (what :meth:`update` draws)."""
         finished = done + failed + skipped
         fill = int(self.width * finished / self.total) if self.total else self.width
-        return (f"batch [{'#' * fill}{'.' * (self.width - fill)}] {finished}/{self.total}  "
-                f"done {done}  failed {failed}  skipped {skipped}  remaining {self.total - finished}")
+        return (
+            f"batch [{'#' * fill}{'.' * (self.width - fill)}] {finished}/{self.total}  "
+            f"done {done}  failed {failed}  skipped {skipped}  remaining {self.total - finished}"
+        )
 
     def update(self, done: int, failed: int, skipped: int) -> None:
         if not self.enabled:

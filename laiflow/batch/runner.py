@@ -12,8 +12,9 @@ import logging
 import os
 import uuid
 import warnings
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
@@ -24,7 +25,7 @@ from laiflow.batch.task import STATE_DIR, Job, process_input
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.thinning import available_cores
 
-__all__ = ["run_batch", "local_cluster_size", "worker_death_reason"]
+__all__ = ["local_cluster_size", "run_batch", "worker_death_reason"]
 
 logger = logging.getLogger(__name__)
 
@@ -57,10 +58,15 @@ def worker_death_reason(exc: BaseException, memory_limit: int | None = None) -> 
 
     if isinstance(exc, KilledWorker):
         limit = f" (limit {memory_limit / 2**30:.1f} GiB per worker)" if memory_limit else ""
-        return ("the worker died while processing it: killed, or out of memory" + limit
-                + "; rerun with fewer --workers (more memory each) or add a voxel.downsample stage")
+        return (
+            "the worker died while processing it: killed, or out of memory"
+            + limit
+            + "; rerun with fewer --workers (more memory each) or add a voxel.downsample stage"
+        )
     text = str(exc).splitlines()[0] if str(exc) else ""
-    return f"the task failed on the cluster: {type(exc).__name__}: {text}".rstrip(": ") + "; rerun the batch to retry it"
+    return (
+        f"the task failed on the cluster: {type(exc).__name__}: {text}".rstrip(": ") + "; rerun the batch to retry it"
+    )
 
 
 class _StageLogLevel(WorkerPlugin):
@@ -102,19 +108,25 @@ def _dask_log_level() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _client(workers: int | None, scheduler: str | None, announce: Callable[[str], None]) -> Iterator[tuple[Any, int | None]]:
+def _client(
+    workers: int | None, scheduler: str | None, announce: Callable[[str], None]
+) -> Iterator[tuple[Any, int | None]]:
     """A distributed Client on a new LocalCluster or on the scheduler at ``scheduler``."""
     import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
         if workers is not None:
-            raise UsageError("--workers sizes the local cluster; with --scheduler the cluster's own workers run the batch")
+            raise UsageError(
+                "--workers sizes the local cluster; with --scheduler the cluster's own workers run the batch"
+            )
         try:
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError, ValueError) as exc:
-            raise UsageError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}; "
-                             "check the address and that 'dask scheduler' is running") from None
+            raise UsageError(
+                f"cannot connect to the Dask scheduler at {scheduler}: {exc}; "
+                "check the address and that 'dask scheduler' is running"
+            ) from None
         announce(f"cluster: scheduler {scheduler}, {len(client.nthreads())} workers now")
         try:
             yield client, None
@@ -130,8 +142,7 @@ def _client(workers: int | None, scheduler: str | None, announce: Callable[[str]
         client = Client(cluster)
         verbose = logging.getLogger("laiflow").isEnabledFor(logging.INFO)
         client.register_plugin(_StageLogLevel(logging.INFO if verbose else logging.ERROR))
-        announce(f"cluster: local, {size['n_workers']} workers x 1 thread, "
-                 f"{size['memory_limit'] / 2**30:.1f} GiB each")
+        announce(f"cluster: local, {size['n_workers']} workers x 1 thread, {size['memory_limit'] / 2**30:.1f} GiB each")
         try:
             yield client, size["memory_limit"]
         finally:
@@ -149,12 +160,22 @@ def _dashboard(client: Any) -> str | None:
     return None
 
 
-def _jobs(planned: list[BatchInput], out: Path, flow: Any, flow_sha: str, overrides: list[str],
-          options: dict[str, Any]) -> list[Job]:
+def _jobs(
+    planned: list[BatchInput], out: Path, flow: Any, flow_sha: str, overrides: list[str], options: dict[str, Any]
+) -> list[Job]:
     return [
-        Job(input=b.given, path=str(b.path), out_dir=str(out / b.name),
-            state_file=str(out / STATE_DIR / f"{b.name}.json"), flow=flow, flow_sha256=flow_sha,
-            overrides=tuple(overrides), plant_height=b.plant_height, scale=b.scale, options=dict(options))
+        Job(
+            input=b.given,
+            path=str(b.path),
+            out_dir=str(out / b.name),
+            state_file=str(out / STATE_DIR / f"{b.name}.json"),
+            flow=flow,
+            flow_sha256=flow_sha,
+            overrides=tuple(overrides),
+            plant_height=b.plant_height,
+            scale=b.scale,
+            options=dict(options),
+        )
         for b in planned
     ]
 
@@ -228,15 +249,24 @@ def run_batch(
             raise UsageError(f"{label} must be a positive number, got {v!r}")
     parse_up(up)  # a bad --up is a usage error before anything runs
     out_dir = Path(out).resolve()
-    planned = plan_inputs(inputs, recursive=recursive, plant_height=plant_height, scale=scale,
-                          heights_csv=heights_csv, exclude=out_dir)
+    planned = plan_inputs(
+        inputs, recursive=recursive, plant_height=plant_height, scale=scale, heights_csv=heights_csv, exclude=out_dir
+    )
     overrides = list(overrides or [])
     flow_obj = load_flow(flow if not isinstance(flow, os.PathLike) else str(flow), overrides=overrides)
     try:
         (out_dir / STATE_DIR).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise InputError(f"cannot create the output folder {out_dir}: {exc.strerror or exc}; choose another --out") from None
-    options = {"seed": seed, "up": up, "row_spacing": row_spacing, "plant_spacing": plant_spacing, "ground_area": ground_area}
+        raise InputError(
+            f"cannot create the output folder {out_dir}: {exc.strerror or exc}; choose another --out"
+        ) from None
+    options = {
+        "seed": seed,
+        "up": up,
+        "row_spacing": row_spacing,
+        "plant_spacing": plant_spacing,
+        "ground_area": ground_area,
+    }
     options = {k: v for k, v in options.items() if v is not None}
     jobs = _jobs(planned, out_dir, _flow_for_workers(flow), flow_obj.sha256, overrides, options)
     summary = BatchSummary(out_dir, flow_obj.name, [InputOutcome(j.input, j.out_dir) for j in jobs])
@@ -249,18 +279,26 @@ def run_batch(
         hint = "" if importlib.util.find_spec("bokeh") else " (its pages need bokeh: pip install bokeh)"
         say(f"dashboard: {summary.dashboard or 'not available'}{hint}")
         tag = uuid.uuid4().hex[:8]
-        futures = {client.submit(process_input, job, key=f"laiflow-{Path(job.out_dir).name}-{tag}", pure=False): i
-                   for i, job in enumerate(jobs)}
+        futures = {
+            client.submit(process_input, job, key=f"laiflow-{Path(job.out_dir).name}-{tag}", pure=False): i
+            for i, job in enumerate(jobs)
+        }
         bar.update(0, 0, 0)
         try:
             for fut in as_completed(list(futures)):
                 i = futures[fut]
                 try:
                     outcome = fut.result()
-                except Exception as exc:  # noqa: BLE001 - the worker died or the cluster failed this task
-                    outcome = InputOutcome(jobs[i].input, jobs[i].out_dir, status="failed", error=type(exc).__name__,
-                                           reason=worker_death_reason(exc, memory_limit), exit_code=1,
-                                           numbers={"laiflow_version": __version__})
+                except Exception as exc:
+                    outcome = InputOutcome(
+                        jobs[i].input,
+                        jobs[i].out_dir,
+                        status="failed",
+                        error=type(exc).__name__,
+                        reason=worker_death_reason(exc, memory_limit),
+                        exit_code=1,
+                        numbers={"laiflow_version": __version__},
+                    )
                 summary.outcomes[i] = outcome
                 write_summary(summary)
                 bar.update(summary.n_ok, summary.n_failed, summary.n_skipped)

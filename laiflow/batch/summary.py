@@ -13,13 +13,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["InputOutcome", "BatchSummary", "SUMMARY_COLUMNS", "ERROR_COLUMNS", "write_summary", "outcome_numbers"]
+__all__ = ["ERROR_COLUMNS", "SUMMARY_COLUMNS", "BatchSummary", "InputOutcome", "outcome_numbers", "write_summary"]
 
 logger = logging.getLogger(__name__)
 
 SUMMARY_COLUMNS = [
-    "input", "status", "leaf_area_m2", "projected_leaf_area_m2", "lai", "n_plants", "n_leaves",
-    "n_warnings", "seconds", "flow", "laiflow_version", "output",
+    "input",
+    "status",
+    "leaf_area_m2",
+    "projected_leaf_area_m2",
+    "lai",
+    "n_plants",
+    "n_leaves",
+    "n_warnings",
+    "seconds",
+    "flow",
+    "laiflow_version",
+    "output",
 ]
 ERROR_COLUMNS = ["input", "error", "reason", "output"]
 #: Statuses of an input: finished ones, and ``pending`` while the batch runs.
@@ -45,8 +55,13 @@ class InputOutcome:
     exit_code: int = 0
 
     def row(self, flow: str) -> dict[str, Any]:
-        row = {"input": self.input, "status": self.status, "output": self.output,
-               "seconds": None if self.seconds is None else round(self.seconds, 3), "flow": flow}
+        row = {
+            "input": self.input,
+            "status": self.status,
+            "output": self.output,
+            "seconds": None if self.seconds is None else round(self.seconds, 3),
+            "flow": flow,
+        }
         row.update(self.numbers)
         return row
 
@@ -123,8 +138,10 @@ class BatchSummary:
 
     def line(self) -> str:
         """One line: counts and where the summary is."""
-        text = (f"{len(self.outcomes)} inputs: {self.n_ok} ok, {self.n_failed} failed, {self.n_skipped} skipped; "
-                f"wrote {self.summary_csv}")
+        text = (
+            f"{len(self.outcomes)} inputs: {self.n_ok} ok, {self.n_failed} failed, {self.n_skipped} skipped; "
+            f"wrote {self.summary_csv}"
+        )
         return text + (f" (reasons in {self.errors_csv})" if self.n_failed else "")
 
 

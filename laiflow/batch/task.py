@@ -17,7 +17,7 @@ from typing import Any
 from laiflow.batch.summary import InputOutcome, outcome_numbers
 from laiflow.errors import InputError, LaiflowError
 
-__all__ = ["Job", "process_input", "resume_key", "finished_result"]
+__all__ = ["Job", "finished_result", "process_input", "resume_key"]
 
 logger = logging.getLogger(__name__)
 
@@ -104,8 +104,15 @@ def process_input(job: Job) -> InputOutcome:
         if done is not None:
             outcome.status, outcome.numbers = "skipped", outcome_numbers(done)
             return outcome
-        result = run(job.path, job.flow, plant_height=job.plant_height, scale=job.scale,
-                     overrides=list(job.overrides), progress=False, **job.options)
+        result = run(
+            job.path,
+            job.flow,
+            plant_height=job.plant_height,
+            scale=job.scale,
+            overrides=list(job.overrides),
+            progress=False,
+            **job.options,
+        )
         result.write(job.out_dir)
         written = (Path(job.out_dir) / "result.json").read_bytes()
         Path(job.state_file).parent.mkdir(parents=True, exist_ok=True)
@@ -117,11 +124,12 @@ def process_input(job: Job) -> InputOutcome:
     except MemoryError:
         outcome.status, outcome.error, outcome.exit_code = "failed", "MemoryError", 1
         outcome.reason = "out of memory; give each worker more memory (fewer --workers) or add a voxel.downsample stage"
-    except Exception as exc:  # noqa: BLE001 - one input's crash must not stop the batch
+    except Exception as exc:
         logger.debug("input %s crashed", job.input, exc_info=True)
         outcome.status, outcome.error, outcome.exit_code = "failed", type(exc).__name__, 1
-        outcome.reason = f"internal error: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}".rstrip(": ")
+        outcome.reason = f"internal error: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}".rstrip(
+            ": "
+        )
     finally:
         outcome.seconds = time.perf_counter() - t0
     return outcome
-

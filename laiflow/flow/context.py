@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import logging
 import sys
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Iterator, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
 T = TypeVar("T")
 log = logging.getLogger("laiflow")
 
-__all__ = ["RunOptions", "RunContext"]
+__all__ = ["RunContext", "RunOptions"]
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -88,7 +89,7 @@ class FlowData:
     provided: set[str] = field(default_factory=lambda: {"cloud"})
     #: Called in reverse order after the last stage (e.g. to carry labels of a downsampled
     #: cloud back to every input row).
-    finalizers: list[Callable[["FlowData"], "FlowData"]] = field(default_factory=list)
+    finalizers: list[Callable[[FlowData], FlowData]] = field(default_factory=list)
 
     @property
     def spacing_m(self) -> float:

@@ -31,7 +31,9 @@ def _check_output(fs: FlowStage, out: object, n: int) -> FlowData:
     for name in ("cls", "leaf_id", "plant_id"):
         arr = getattr(c, name)
         if not isinstance(arr, np.ndarray) or arr.shape != (n,):
-            raise StageFailure(f"{_where(fs)} broke the per-point label '{name}' (rows must never be dropped); the result is not written")
+            raise StageFailure(
+                f"{_where(fs)} broke the per-point label '{name}' (rows must never be dropped); the result is not written"
+            )
     for leaf in out.leaves.values():
         if leaf.area_m2 is not None and not np.isfinite(leaf.area_m2):
             raise StageFailure(f"{_where(fs)} produced a non-finite area for leaf {leaf.id}; the result is not written")
@@ -70,7 +72,9 @@ def _check_precision(data: FlowData, ctx: RunContext) -> None:
         ctx.warn(f"{where}; areas may be off by a few %; {fix}", code="coordinate_precision")
 
 
-def run_flow(flow: Flow, cloud: Cloud, options: RunOptions | None = None) -> tuple[FlowData, RunContext, dict[str, float]]:
+def run_flow(
+    flow: Flow, cloud: Cloud, options: RunOptions | None = None
+) -> tuple[FlowData, RunContext, dict[str, float]]:
     """Run every stage of ``flow`` on ``cloud``.
 
     Returns the final data, the context (with its warnings) and per-stage seconds.
@@ -112,7 +116,7 @@ def run_flow(flow: Flow, cloud: Cloud, options: RunOptions | None = None) -> tup
             raise StageError(fs.id, str(exc), type(fs.stage).distribution) from exc
         except (KeyboardInterrupt, MemoryError):
             raise
-        except Exception as exc:  # noqa: BLE001 - a stage's bug becomes one line
+        except Exception as exc:
             log.debug("stage %s failed", fs.id, exc_info=True)
             raise StageFailure(f"{_where(fs)} failed: {type(exc).__name__}: {exc}") from exc
         out = out if out is not None else data

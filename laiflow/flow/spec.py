@@ -31,7 +31,7 @@ from laiflow import registry
 from laiflow.errors import FlowError, PluginError
 from laiflow.stages.base import Stage
 
-__all__ = ["Flow", "FlowStage", "load_flow", "builtin_flows", "parse_overrides", "FLOW_KEYS"]
+__all__ = ["FLOW_KEYS", "Flow", "FlowStage", "builtin_flows", "load_flow", "parse_overrides"]
 
 FLOW_KEYS = ("laiflow", "name", "description", "stages")
 STAGE_KEYS = ("type", "id", "inputs")
@@ -86,11 +86,7 @@ class Flow:
 def builtin_flows() -> dict[str, Path]:
     """Built-in flows shipped in ``laiflow/flows/*.yaml`` by name."""
     root = resources.files("laiflow") / "flows"
-    return {
-        Path(str(p)).stem: Path(str(p))
-        for p in root.iterdir()
-        if str(p).endswith((".yaml", ".yml"))
-    }
+    return {Path(str(p)).stem: Path(str(p)) for p in root.iterdir() if str(p).endswith((".yaml", ".yml"))}
 
 
 def _did_you_mean(word: str, options: list[str] | tuple[str, ...]) -> str:
@@ -109,8 +105,7 @@ def _read_flow_text(flow: str | Path) -> tuple[str, str]:
     if not path.exists():
         hint = _did_you_mean(str(flow), list(flows))
         raise FlowError(
-            f"flow {str(flow)!r} is neither a built-in flow ({', '.join(sorted(flows))}) "
-            f"nor an existing file{hint}"
+            f"flow {str(flow)!r} is neither a built-in flow ({', '.join(sorted(flows))}) nor an existing file{hint}"
         )
     try:
         return path.read_text(encoding="utf-8"), str(path)
@@ -221,7 +216,9 @@ def load_flow(flow: str | Path | dict[str, Any] = "paper", *, overrides: list[st
             inputs = []
         for ref in inputs:
             if ref not in seen_ids:
-                problems.append(f"{place}.inputs: {ref!r} is not the id of an earlier stage{_did_you_mean(ref, sorted(seen_ids))}")
+                problems.append(
+                    f"{place}.inputs: {ref!r} is not the id of an earlier stage{_did_you_mean(ref, sorted(seen_ids))}"
+                )
         seen_ids.add(sid)
         try:
             cls = registry.get_stage(stype)

@@ -7,9 +7,19 @@ from __future__ import annotations
 
 import warnings
 
-from laiflow.geometry._core.spacing import as_points, count_own_neighbors, point_spacing, query_own_points, tree_rank, unit_vector
+from laiflow.geometry._core.spacing import (
+    as_points,
+    count_own_neighbors,
+    point_spacing,
+    query_own_points,
+    tree_rank,
+    unit_vector,
+)
 
 __all__ = ["as_points", "count_own_neighbors", "point_spacing", "query_own_points", "tree_rank", "unit_vector"]
 
-warnings.warn("laiflow.geometry.spacing moved: import point_spacing from laiflow.geometry "
-              "(this module goes in the next release)", DeprecationWarning, stacklevel=2)
+warnings.warn(
+    "laiflow.geometry.spacing moved: import point_spacing from laiflow.geometry (this module goes in the next release)",
+    DeprecationWarning,
+    stacklevel=2,
+)

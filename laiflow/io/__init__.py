@@ -80,7 +80,7 @@ def _format(path: str | os.PathLike[str], fmt: str | None, known: Mapping[str, o
     return ext
 
 
-def read(path: str | os.PathLike[str], *, format: str | None = None) -> Cloud:  # noqa: A002
+def read(path: str | os.PathLike[str], *, format: str | None = None) -> Cloud:
     """Read a point-cloud file.
 
     Parameters
@@ -118,7 +118,7 @@ def read(path: str | os.PathLike[str], *, format: str | None = None) -> Cloud:  
     return cloud
 
 
-def write(cloud: Cloud, path: str | os.PathLike[str], *, format: str | None = None, labels: bool = True) -> None:  # noqa: A002
+def write(cloud: Cloud, path: str | os.PathLike[str], *, format: str | None = None, labels: bool = True) -> None:
     """Write ``cloud`` atomically.
 
     Parameters
@@ -138,9 +138,13 @@ def write(cloud: Cloud, path: str | os.PathLike[str], *, format: str | None = No
     """
     ext = (format or Path(path).suffix).lower().lstrip(".")
     if ext == "json":
-        raise UsageError(f"{os.fspath(path)}: JSON is not a point-cloud format; write clouds as .ply, .pcd, .csv or .npz")
+        raise UsageError(
+            f"{os.fspath(path)}: JSON is not a point-cloud format; write clouds as .ply, .pcd, .csv or .npz"
+        )
     if format is None and ext not in WRITE_FORMATS:
-        raise UsageError(f"{os.fspath(path)}: cannot write '.{ext}' files; use .ply, .pcd, .csv or .npz (or pass format=)")
+        raise UsageError(
+            f"{os.fspath(path)}: cannot write '.{ext}' files; use .ply, .pcd, .csv or .npz (or pass format=)"
+        )
     fmt = _format(path, format, WRITE_FORMATS, "write")
     WRITE_FORMATS[fmt](cloud, path, labels=labels)
     logger.info("wrote %s: %d points (%s)", os.fspath(path), len(cloud), fmt)

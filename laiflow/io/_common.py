@@ -64,7 +64,8 @@ def decode_header(path: str | os.PathLike[str], raw: bytes, what: str) -> str:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise fail(
-            path, f"{what} header is not UTF-8 text (bad byte at offset {exc.start}); the file is corrupt or not a {what} file"
+            path,
+            f"{what} header is not UTF-8 text (bad byte at offset {exc.start}); the file is corrupt or not a {what} file",
         ) from exc
 
 
@@ -247,9 +248,7 @@ def make_cloud(
     info["format"] = fmt
     info.setdefault("coord_dtype", coord_dtype)
     info["notes"] = list(notes)
-    cloud = Cloud.from_input(
-        points, colors=colors, normals=normals, fields=fields, source=os.fspath(path), meta=info
-    )
+    cloud = Cloud.from_input(points, colors=colors, normals=normals, fields=fields, source=os.fspath(path), meta=info)
     if len(cloud) == 0:
         raise fail(path, f"{fmt} file holds {len(points)} points but none has finite x, y, z")
     if cloud.meta["n_dropped_nonfinite"]:

@@ -60,7 +60,9 @@ def read_npy(path: str | os.PathLike[str]) -> Cloud:
                 cols[name] = np.ascontiguousarray(sub)
         return columns_to_cloud(cols, path=path, fmt="npy", notes=[])
     if arr.ndim != 2 or arr.shape[1] < 3 or arr.dtype.kind not in "iuf":
-        raise fail(path, f"NPY array has shape {arr.shape} and dtype {arr.dtype}; expected a numeric (N, 3) or (N, >=3) array")
+        raise fail(
+            path, f"NPY array has shape {arr.shape} and dtype {arr.dtype}; expected a numeric (N, 3) or (N, >=3) array"
+        )
     fields = {f"col{j}": arr[:, j] for j in range(3, arr.shape[1])}
     return make_cloud(arr[:, :3], fields=fields, path=path, fmt="npy", notes=[])
 

@@ -12,7 +12,7 @@ import numpy as np
 from laiflow.cloud import Cloud
 from laiflow.io._common import check_file, columns_to_cloud, describe, fail
 
-__all__ = ["read_las", "iter_las_chunks"]
+__all__ = ["iter_las_chunks", "read_las"]
 
 logger = logging.getLogger(__name__)
 
@@ -51,7 +51,9 @@ def _check_header(path: str | os.PathLike[str]) -> None:
         evlr_start, n_evlrs, n_points14 = struct.unpack_from("<QIQ", head, 235)
         n_points = max(n_points, n_points14)
         if n_evlrs and (evlr_start > size or n_evlrs * 60 > size - evlr_start):
-            raise fail(path, f"LAS header declares {n_evlrs} extended VLRs that the file cannot hold (corrupt or truncated)")
+            raise fail(
+                path, f"LAS header declares {n_evlrs} extended VLRs that the file cannot hold (corrupt or truncated)"
+            )
     if header_size < 227 or point_offset > size or point_offset < header_size:
         raise fail(path, "LAS header sizes are inconsistent (corrupt or truncated file)")
     if n_vlrs * 54 > point_offset - header_size:
@@ -61,7 +63,9 @@ def _check_header(path: str | os.PathLike[str]) -> None:
     if not compressed and record and n_points * record > held:
         raise fail(path, f"LAS declares {n_points} points but the file holds only {held // record} (truncated?)")
     if compressed and n_points * record > 1000 * max(held, 1):
-        raise fail(path, f"LAZ declares {n_points} points, far more than {held} compressed bytes can hold (corrupt header)")
+        raise fail(
+            path, f"LAZ declares {n_points} points, far more than {held} compressed bytes can hold (corrupt header)"
+        )
     if compressed and n_points:
         _check_chunk_table(path, size, point_offset, n_points)
 

@@ -19,7 +19,7 @@ from laiflow.io._common import columns_to_cloud, decode_header, fail, parse_floa
 from laiflow.io._writers import cloud_columns, write_table
 from laiflow.io.atomic import atomic_write
 
-__all__ = ["read_pcd", "write_pcd", "lzf_decompress"]
+__all__ = ["lzf_decompress", "read_pcd", "write_pcd"]
 
 logger = logging.getLogger(__name__)
 
@@ -58,10 +58,17 @@ def _layout(path: str | os.PathLike[str], head: dict[str, list[str]]) -> tuple[n
     sizes, types = head.get("SIZE", []), head.get("TYPE", [])
     counts = head.get("COUNT", ["1"] * n)
     if not (len(sizes) == len(types) == len(counts) == n):
-        raise fail(path, f"PCD header lists {n} FIELDS but {len(sizes)} SIZE, {len(types)} TYPE and {len(counts)} COUNT entries")
+        raise fail(
+            path,
+            f"PCD header lists {n} FIELDS but {len(sizes)} SIZE, {len(types)} TYPE and {len(counts)} COUNT entries",
+        )
     parts: list[tuple[Any, ...]] = []
     for i, (name, size, kind, count) in enumerate(zip(names, sizes, types, counts, strict=True)):
-        if kind.upper() not in _KINDS or size not in ("1", "2", "4", "8") or (kind.upper() == "F" and size not in ("4", "8")):
+        if (
+            kind.upper() not in _KINDS
+            or size not in ("1", "2", "4", "8")
+            or (kind.upper() == "F" and size not in ("4", "8"))
+        ):
             raise fail(path, f"PCD field {name!r} has unsupported TYPE {kind} SIZE {size}")
         if not count.isdigit() or int(count) < 1:
             raise fail(path, f"PCD field {name!r} has bad COUNT {count!r}")
@@ -134,7 +141,10 @@ def _read_compressed(path: str | os.PathLike[str], data: bytes, offset: int, dty
         raise fail(path, "binary_compressed PCD is truncated (no size words after the header)")
     csize, usize = (int(v) for v in np.frombuffer(data, "<u4", 2, offset))
     if usize != npts * dtype.itemsize:
-        raise fail(path, f"binary_compressed PCD: {npts} points need {npts * dtype.itemsize} bytes but the data unpacks to {usize}")
+        raise fail(
+            path,
+            f"binary_compressed PCD: {npts} points need {npts * dtype.itemsize} bytes but the data unpacks to {usize}",
+        )
     if usize > 300 * max(csize, 1):  # LZF expands at most ~132x: the sizes are corrupt
         raise fail(path, f"binary_compressed PCD sizes are corrupt ({csize} bytes cannot unpack to {usize})")
     comp = data[offset + 8 : offset + 8 + csize]
@@ -149,13 +159,17 @@ def _read_compressed(path: str | os.PathLike[str], data: bytes, offset: int, dty
     pos = 0
     for name in dtype.names or ():
         sub = cast("Mapping[str, tuple[Any, ...]]", dtype.fields)[name][0]
-        arr[name] = np.frombuffer(raw, sub.base, npts * max(1, int(np.prod(sub.shape))), pos).reshape((npts, *sub.shape))
+        arr[name] = np.frombuffer(raw, sub.base, npts * max(1, int(np.prod(sub.shape))), pos).reshape(
+            (npts, *sub.shape)
+        )
         pos += npts * sub.itemsize
     return arr
 
 
 def _read_ascii(path: str | os.PathLike[str], data: bytes, offset: int, dtype: np.dtype, npts: int) -> np.ndarray:
-    ncols = sum(max(1, int(np.prod(cast("Mapping[str, tuple[Any, ...]]", dtype.fields)[n][0].shape))) for n in dtype.names or ())
+    ncols = sum(
+        max(1, int(np.prod(cast("Mapping[str, tuple[Any, ...]]", dtype.fields)[n][0].shape))) for n in dtype.names or ()
+    )
     first = data[:offset].count(b"\n") + 1
     values = parse_floats(path, data[offset:], ncols=ncols, nrows=npts, what="PCD point", first_line=first)
     arr = np.empty(npts, dtype=dtype)
@@ -186,7 +200,9 @@ def _columns(arr: np.ndarray) -> dict[str, np.ndarray]:
             cols["green"] = ((bits >> 8) & 0xFF).astype(np.uint8)
             cols["blue"] = (bits & 0xFF).astype(np.uint8)
         elif values.ndim == 2:
-            cols.update({f"{name}_{k}": values[:, k].astype(values.dtype.newbyteorder("=")) for k in range(values.shape[1])})
+            cols.update(
+                {f"{name}_{k}": values[:, k].astype(values.dtype.newbyteorder("=")) for k in range(values.shape[1])}
+            )
         else:
             cols[name] = values.astype(values.dtype.newbyteorder("="))
     return cols

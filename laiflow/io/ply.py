@@ -75,11 +75,17 @@ def _header(path: str | os.PathLike[str], data: bytes) -> tuple[str, list[_Eleme
         key = words[0]
         if key == "format":
             if len(words) < 2 or words[1] not in _ENCODINGS:
-                raise fail(path, f"PLY header line {lineno}: unknown format {line.strip()!r} (expected ascii, binary_little_endian or binary_big_endian)")
+                raise fail(
+                    path,
+                    f"PLY header line {lineno}: unknown format {line.strip()!r} (expected ascii, binary_little_endian or binary_big_endian)",
+                )
             encoding = words[1]
         elif key == "element":
             if len(words) != 3 or not words[2].isdigit():
-                raise fail(path, f"PLY header line {lineno}: bad element line {line.strip()!r} (expected 'element <name> <count>')")
+                raise fail(
+                    path,
+                    f"PLY header line {lineno}: bad element line {line.strip()!r} (expected 'element <name> <count>')",
+                )
             elements.append(_Element(words[1], int(words[2])))
         elif key == "property":
             if not elements:
@@ -156,7 +162,13 @@ def _skip_binary(path: str | os.PathLike[str], el: _Element, data: bytes, offset
 
 
 def _read_binary(
-    path: str | os.PathLike[str], data: bytes, elements: list[_Element], vi: int, offset: int, order: str, notes: list[str]
+    path: str | os.PathLike[str],
+    data: bytes,
+    elements: list[_Element],
+    vi: int,
+    offset: int,
+    order: str,
+    notes: list[str],
 ) -> np.ndarray:
     for el in elements[:vi]:
         offset = _skip_binary(path, el, data, offset, order)
@@ -216,7 +228,10 @@ def _read_ascii(
         if p.code[0] in "iu" and np.isfinite(col).all():
             info = np.iinfo(p.code)
             if (col != np.round(col)).any() or col.min(initial=0) < info.min or col.max(initial=0) > info.max:
-                raise fail(path, f"ascii PLY property '{p.name}' is declared {p.code} but holds non-integer or out-of-range values")
+                raise fail(
+                    path,
+                    f"ascii PLY property '{p.name}' is declared {p.code} but holds non-integer or out-of-range values",
+                )
         arr[p.name] = col
     return arr
 

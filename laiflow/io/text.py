@@ -233,7 +233,9 @@ def read_text(path: str | os.PathLike[str], *, fmt: str = "xyz") -> Cloud:
     values = parse_floats(path, body, ncols=ncols, what="text", first_line=lineno)
     if header is not None:
         if len(header) != ncols:
-            raise fail(path, f"header names {len(header)} columns but the rows hold {ncols} values; fix the header line")
+            raise fail(
+                path, f"header names {len(header)} columns but the rows hold {ncols} values; fix the header line"
+            )
         parts = _named(values, header, notes)
     else:
         parts = _guessed(values, notes, pts=fmt == "pts")

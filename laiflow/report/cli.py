@@ -17,21 +17,33 @@ def add_report_parser(subparsers: Any) -> argparse.ArgumentParser:
     from laiflow.cli import _add_scale_options, _flow_options
 
     p = subparsers.add_parser(
-        "report", help="run the report notebook on each input: HTML pages with figures, tables and an index",
+        "report",
+        help="run the report notebook on each input: HTML pages with figures, tables and an index",
         description="For each input: run the flow in the report notebook (papermill), write the executed "
-                    "notebook, a self-contained HTML page and the run's results into OUT/<name>/, and "
-                    "OUT/index.html linking them with their headline numbers.",
+        "notebook, a self-contained HTML page and the run's results into OUT/<name>/, and "
+        "OUT/index.html linking them with their headline numbers.",
     )
-    p.add_argument("inputs", nargs="+", metavar="INPUT", help="point clouds (a truth file beside a synthetic one adds its errors)")
+    p.add_argument(
+        "inputs", nargs="+", metavar="INPUT", help="point clouds (a truth file beside a synthetic one adds its errors)"
+    )
     _flow_options(p)
     _add_scale_options(p)
     p.add_argument("--out", default="laiflow-report", metavar="DIR", help="output folder (default ./laiflow-report)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
-    p.add_argument("--param", dest="params", action="append", default=[], metavar="NAME=VALUE",
-                   help="another report-notebook parameter, e.g. --param image_width=600 (repeatable)")
+    p.add_argument(
+        "--param",
+        dest="params",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="another report-notebook parameter, e.g. --param image_width=600 (repeatable)",
+    )
     p.add_argument("--notebook", metavar="IPYNB", help="a report notebook of your own instead of the built-in one")
-    p.add_argument("--heights", metavar="CSV",
-                   help="per-input scale, as for laiflow batch: CSV with columns input,plant_height_m (or input,scale_m_per_unit)")
+    p.add_argument(
+        "--heights",
+        metavar="CSV",
+        help="per-input scale, as for laiflow batch: CSV with columns input,plant_height_m (or input,scale_m_per_unit)",
+    )
     p.add_argument("--recursive", action="store_true", help="also take point clouds in sub-folders of folder inputs")
     return p
 
@@ -60,9 +72,15 @@ def cmd_report(args: argparse.Namespace) -> int:
     from laiflow.report.report import make_reports
 
     params: dict[str, Any] = {
-        "flow": args.flow, "plant_height": args.plant_height, "scale": args.scale, "up": args.up,
-        "row_spacing": args.row_spacing, "plant_spacing": args.plant_spacing, "ground_area": args.ground_area,
-        "overrides": list(args.overrides), "seed": args.seed,
+        "flow": args.flow,
+        "plant_height": args.plant_height,
+        "scale": args.scale,
+        "up": args.up,
+        "row_spacing": args.row_spacing,
+        "plant_spacing": args.plant_spacing,
+        "ground_area": args.ground_area,
+        "overrides": list(args.overrides),
+        "seed": args.seed,
     }
     params.update(parse_params(args.params))
     # Cheap checks first: an unknown notebook parameter stops everything before the inputs are read.
@@ -70,22 +88,38 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     from laiflow.report.report import check_parameters, report_notebook
 
-    check_parameters(Path(args.notebook) if args.notebook else report_notebook(), {"input_path": "", "out_dir": "", **params})
+    check_parameters(
+        Path(args.notebook) if args.notebook else report_notebook(), {"input_path": "", "out_dir": "", **params}
+    )
     # Inputs, folders, globs and the heights CSV are read exactly as laiflow batch reads them.
     from laiflow.batch.inputs import plan_inputs
 
-    plan = plan_inputs(args.inputs, recursive=args.recursive, plant_height=args.plant_height,
-                       scale=args.scale, heights_csv=args.heights, exclude=args.out)
+    plan = plan_inputs(
+        args.inputs,
+        recursive=args.recursive,
+        plant_height=args.plant_height,
+        scale=args.scale,
+        heights_csv=args.heights,
+        exclude=args.out,
+    )
     per_input = [{"plant_height": b.plant_height, "scale": b.scale} for b in plan]
-    entries, index = make_reports([str(b.path) for b in plan], args.out, parameters=params, notebook=args.notebook,
-                                  names=[b.name for b in plan], per_input=per_input)
+    entries, index = make_reports(
+        [str(b.path) for b in plan],
+        args.out,
+        parameters=params,
+        notebook=args.notebook,
+        names=[b.name for b in plan],
+        per_input=per_input,
+    )
     for e in entries:
         if e.ok:
             n = e.numbers
             lai = "-" if n.get("lai") is None else f"{n['lai']:.3f}"
             area = "-" if n.get("leaf_area_m2") is None else f"{n['leaf_area_m2']:.4f}"
-            print(f"{e.name}: leaf area {area} m2, LAI {lai}, {n.get('n_plants')} plants, "
-                  f"{n.get('n_leaves')} leaves -> {e.html}")
+            print(
+                f"{e.name}: leaf area {area} m2, LAI {lai}, {n.get('n_plants')} plants, "
+                f"{n.get('n_leaves')} leaves -> {e.html}"
+            )
         else:
             print(f"{e.name}: FAILED: {e.error}", file=sys.stderr)
     print(f"index: {index}")

@@ -15,7 +15,7 @@ import numpy as np
 
 from laiflow.viz.tables import HtmlTable, _cell, html_table
 
-__all__ = ["compare_area_flow", "estimator_errors", "estimator_table", "estimator_summary"]
+__all__ = ["compare_area_flow", "estimator_errors", "estimator_summary", "estimator_table"]
 
 
 def _installed(stage: str) -> bool:
@@ -83,16 +83,34 @@ def estimator_summary(result: Any, truth: tuple[dict[str, Any], dict[str, np.nda
     t_total = None if truth is None else truth[0].get("total_leaf_area_m2")
     body = []
     for n in e["estimators"]:
-        errs = np.array([abs(r["areas"][n] - r["true"]) / r["true"] for r in e["rows"]
-                         if r["true"] and r["areas"][n] is not None])
+        errs = np.array(
+            [abs(r["areas"][n] - r["true"]) / r["true"] for r in e["rows"] if r["true"] and r["areas"][n] is not None]
+        )
         total = e["totals"].get(n)
         tot_err = None if (t_total is None or total is None) else abs(total - t_total) / t_total
         med = float(np.median(errs)) * 100 if len(errs) else math.nan
         p90 = float(np.quantile(errs, 0.9)) * 100 if len(errs) else math.nan
-        body.append([html_escape(n), _cell(total, 4), _cell(None if tot_err is None else 100 * tot_err, 1),
-                     _cell(med, 1), _cell(p90, 1), _cell(len(errs))])
-    header = ["estimator", "total (m²)", "total error (%)", "median leaf error (%)", "90 % leaf error (%)", "leaves compared"]
-    return html_table(header, body, text_columns=(0,), caption="estimators against the truth" if truth else "estimators")
+        body.append(
+            [
+                html_escape(n),
+                _cell(total, 4),
+                _cell(None if tot_err is None else 100 * tot_err, 1),
+                _cell(med, 1),
+                _cell(p90, 1),
+                _cell(len(errs)),
+            ]
+        )
+    header = [
+        "estimator",
+        "total (m²)",
+        "total error (%)",
+        "median leaf error (%)",
+        "90 % leaf error (%)",
+        "leaves compared",
+    ]
+    return html_table(
+        header, body, text_columns=(0,), caption="estimators against the truth" if truth else "estimators"
+    )
 
 
 def html_escape(text: str) -> str:

@@ -10,8 +10,9 @@ scene, so the comparison is of *errors*, not of areas.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -27,8 +28,20 @@ PAPER_TABLE_I: dict[str, dict[str, Any]] = {
     "exp2": {"plants": [0.1062, 0.1241], "T": 0.2303, "GT": 0.2238, "error": 0.0282, "lai": 1.6667},
     "exp3": {"plants": [0.1205, 0.1137, 0.1251], "T": 0.3593, "GT": 0.3357, "error": 0.0657, "lai": 2.6882},
     "exp4": {"plants": [0.1392, 0.1361, 0.1103, 0.0989], "T": 0.4845, "GT": 0.4476, "error": 0.0762, "lai": 2.6994},
-    "exp5": {"plants": [0.1328, 0.1294, 0.1405, 0.1002, 0.0975], "T": 0.6004, "GT": 0.5595, "error": 0.0681, "lai": 1.8296},
-    "exp6": {"plants": [0.1216, 0.1090, 0.1377, 0.1150, 0.1281, 0.1000], "T": 0.7114, "GT": 0.6714, "error": 0.0562, "lai": 2.7205},
+    "exp5": {
+        "plants": [0.1328, 0.1294, 0.1405, 0.1002, 0.0975],
+        "T": 0.6004,
+        "GT": 0.5595,
+        "error": 0.0681,
+        "lai": 1.8296,
+    },
+    "exp6": {
+        "plants": [0.1216, 0.1090, 0.1377, 0.1150, 0.1281, 0.1000],
+        "T": 0.7114,
+        "GT": 0.6714,
+        "error": 0.0562,
+        "lai": 2.7205,
+    },
 }
 #: Table II: estimated and true areas (m2) of ten leaves of experiment 6.
 PAPER_TABLE_II: dict[str, list[float]] = {
@@ -87,9 +100,16 @@ def run_experiment(
     plants = sorted(result.plants, key=lambda p: p["id"])
     logger.info("%s seed %d: leaf area %s vs %s", layout, seed, result.leaf_area_m2, truth["total_leaf_area_m2"])
     return ExperimentRow(
-        layout=layout, seed=seed, plant_areas=[p.get("leaf_area_m2") or 0.0 for p in plants],
-        total_m2=result.leaf_area_m2, truth_total_m2=float(truth["total_leaf_area_m2"]), lai=result.lai,
-        truth_lai=float(truth["lai_ratio"]), comparison=cmp, result=result, truth=(truth, scene.labels),
+        layout=layout,
+        seed=seed,
+        plant_areas=[p.get("leaf_area_m2") or 0.0 for p in plants],
+        total_m2=result.leaf_area_m2,
+        truth_total_m2=float(truth["total_leaf_area_m2"]),
+        lai=result.lai,
+        truth_lai=float(truth["lai_ratio"]),
+        comparison=cmp,
+        result=result,
+        truth=(truth, scene.labels),
     )
 
 
@@ -103,11 +123,17 @@ def table_i(rows: Sequence[ExperimentRow]) -> HtmlTable:
     Rows: per-plant leaf area, total T, truth GT, error = |T - GT| / GT, LAI and the
     scene's true LAI (the paper had no true projected area, hence no true LAI).
     """
-    n = max([len(r.plant_areas) for r in rows] + [len(PAPER_TABLE_I.get(r.layout, {}).get("plants", [])) for r in rows] + [1])
+    n = max(
+        [len(r.plant_areas) for r in rows]
+        + [len(PAPER_TABLE_I.get(r.layout, {}).get("plants", [])) for r in rows]
+        + [1]
+    )
     header = [""] + [f"{r.layout} (seed {r.seed})" for r in rows]
     body: list[list[str]] = []
     for k in range(n):
-        body.append([f"plant {chr(97 + k)}"] + [_cell(r.plant_areas[k], 4) if k < len(r.plant_areas) else "–" for r in rows])
+        body.append(
+            [f"plant {chr(97 + k)}"] + [_cell(r.plant_areas[k], 4) if k < len(r.plant_areas) else "–" for r in rows]
+        )
     body.append(["T laiflow (m²)"] + [_cell(r.total_m2, 4) for r in rows])
     body.append(["GT scene truth (m²)"] + [_cell(r.truth_total_m2, 4) for r in rows])
     body.append(["error laiflow (%)"] + [_pct(r.error) for r in rows])
@@ -116,8 +142,13 @@ def table_i(rows: Sequence[ExperimentRow]) -> HtmlTable:
     body.append(["LAI scene truth"] + [_cell(r.truth_lai, 4) for r in rows])
     body.append(["LAI paper"] + [_cell(PAPER_TABLE_I.get(r.layout, {}).get("lai"), 4) for r in rows])
     bold = {n + 2, n + 3}
-    return html_table(header, body, text_columns=(0,), caption="Table I: leaf area per plant, total, error and LAI",
-                      row_classes=["flag" if i in bold else "" for i in range(len(body))])
+    return html_table(
+        header,
+        body,
+        text_columns=(0,),
+        caption="Table I: leaf area per plant, total, error and LAI",
+        row_classes=["flag" if i in bold else "" for i in range(len(body))],
+    )
 
 
 def table_ii(row: ExperimentRow, *, n_leaves: int = 10) -> HtmlTable:
@@ -131,8 +162,26 @@ def table_ii(row: ExperimentRow, *, n_leaves: int = 10) -> HtmlTable:
         pa = PAPER_TABLE_II["area"][k] if k < len(PAPER_TABLE_II["area"]) else None
         pg = PAPER_TABLE_II["gt"][k] if k < len(PAPER_TABLE_II["gt"]) else None
         perr = None if pa is None or pg is None else abs(pa - pg) / pg
-        body.append([_cell(k + 1), _cell(m["pred"]), _cell(m["area_m2"], 4), _cell(m["true_area_m2"], 4),
-                     _pct(m["error"]), _cell(pa, 4), _cell(pg, 4), _pct(perr)])
-    header = ["#", "laiflow leaf", "area laiflow (m²)", "GT truth (m²)", "error (%)",
-              "area paper (m²)", "GT paper (m²)", "error paper (%)"]
+        body.append(
+            [
+                _cell(k + 1),
+                _cell(m["pred"]),
+                _cell(m["area_m2"], 4),
+                _cell(m["true_area_m2"], 4),
+                _pct(m["error"]),
+                _cell(pa, 4),
+                _cell(pg, 4),
+                _pct(perr),
+            ]
+        )
+    header = [
+        "#",
+        "laiflow leaf",
+        "area laiflow (m²)",
+        "GT truth (m²)",
+        "error (%)",
+        "area paper (m²)",
+        "GT paper (m²)",
+        "error paper (%)",
+    ]
     return html_table(header, body, caption=f"Table II: single leaves of {row.layout} (the largest true leaves found)")

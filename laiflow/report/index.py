@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import html
 import os
-from datetime import datetime, timezone
+from collections.abc import Sequence
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 __all__ = ["index_html", "write_index"]
 
@@ -38,14 +39,15 @@ def index_html(entries: Sequence[Any], *, base: str | os.PathLike[str], title: s
         name = html.escape(e.name)
         if e.ok and e.html is not None:
             href = html.escape(Path(os.path.relpath(e.html, base)).as_posix(), quote=True)
-            link = f"<a href=\"{href}\">{name}</a>"
+            link = f'<a href="{href}">{name}</a>'
         else:
             link = name
         n = e.numbers
         warns = n.get("warnings") or []
         if e.ok:
-            status = (f"<ul class='warn'>{''.join(f'<li>{html.escape(w)}</li>' for w in warns)}</ul>"
-                      if warns else "none")
+            status = (
+                f"<ul class='warn'>{''.join(f'<li>{html.escape(w)}</li>' for w in warns)}</ul>" if warns else "none"
+            )
         else:
             status = f"<span class='err'>failed: {html.escape(e.error or '')}</span>"
         rows.append(
@@ -56,7 +58,7 @@ def index_html(entries: Sequence[Any], *, base: str | os.PathLike[str], title: s
             f"<td class='t'>{status}</td></tr>"
         )
     n_ok = sum(1 for e in entries if e.ok)
-    when = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    when = datetime.now(UTC).isoformat(timespec="seconds")
     return (
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
         f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>"
@@ -65,9 +67,7 @@ def index_html(entries: Sequence[Any], *, base: str | os.PathLike[str], title: s
         "class, the leaves, skeleton and midribs, SOM lattices, the projected occupancy grid, per-plant and "
         "per-leaf numbers, and errors against the truth for synthetic scenes.</p>"
         "<table><tr><th>report</th><th>input</th><th>leaf area A_GL (m²)</th><th>projected A_PGL (m²)</th>"
-        "<th>LAI</th><th>plants</th><th>leaves</th><th>warnings</th></tr>"
-        + "".join(rows)
-        + "</table></body></html>\n"
+        "<th>LAI</th><th>plants</th><th>leaves</th><th>warnings</th></tr>" + "".join(rows) + "</table></body></html>\n"
     )
 
 

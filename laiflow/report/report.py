@@ -16,23 +16,24 @@ import json
 import logging
 import os
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from laiflow.errors import LaiflowError, UsageError
 
 __all__ = [
     "ReportEntry",
-    "report_notebook",
-    "notebook_parameters",
     "check_parameters",
     "ensure_kernel",
     "execute_notebook",
-    "notebook_html",
-    "report_one",
     "make_reports",
+    "notebook_html",
+    "notebook_parameters",
+    "report_notebook",
+    "report_one",
 ]
 
 logger = logging.getLogger(__name__)
@@ -195,8 +196,13 @@ def execute_notebook(
     logging.getLogger("papermill").addFilter(quiet)
     try:
         nb = papermill.execute_notebook(
-            str(notebook), str(partial), parameters=parameters, kernel_name=kernel_name or ensure_kernel(),
-            progress_bar=False, log_output=False, cwd=None if cwd is None else str(cwd),
+            str(notebook),
+            str(partial),
+            parameters=parameters,
+            kernel_name=kernel_name or ensure_kernel(),
+            progress_bar=False,
+            log_output=False,
+            cwd=None if cwd is None else str(cwd),
             execution_timeout=CELL_TIMEOUT_S,
             **({"kernel_manager_class": km} if (km := _kernel_manager_class()) is not None else {}),
         )
@@ -206,8 +212,7 @@ def execute_notebook(
         src = next((ln.strip() for ln in (exc.source or "").splitlines() if ln.strip() and not ln.startswith("#")), "")
         detail = (str(exc.evalue).strip().splitlines() or [""])[0]
         raise LaiflowError(
-            f"report {label}: cell {exc.exec_count} ({src[:60]}) failed with {exc.ename}: {detail}; "
-            f"see {failed}"
+            f"report {label}: cell {exc.exec_count} ({src[:60]}) failed with {exc.ename}: {detail}; see {failed}"
         ) from None
     except BaseException:
         partial.unlink(missing_ok=True)
@@ -303,8 +308,7 @@ def report_one(
     folder.mkdir(parents=True, exist_ok=True)
     nb_path = Path(notebook) if notebook else report_notebook()
     params = {"input_path": str(src.resolve()), "out_dir": str(folder.resolve()), **(parameters or {})}
-    nb = execute_notebook(nb_path, folder / "report.ipynb", params, label=src.name, cwd=folder,
-                          kernel_name=kernel_name)
+    nb = execute_notebook(nb_path, folder / "report.ipynb", params, label=src.name, cwd=folder, kernel_name=kernel_name)
     atomic_write_text(folder / "report.html", notebook_html(nb))
     entry.html, entry.notebook = folder / "report.html", folder / "report.ipynb"
     if (folder / "result.json").is_file():
@@ -359,7 +363,9 @@ def make_reports(
     for src, name, extra in zip(inputs, names, extras):
         folder = out / name
         try:
-            entry = report_one(src, folder, parameters={**(parameters or {}), **extra}, notebook=nb_path, kernel_name=kernel)
+            entry = report_one(
+                src, folder, parameters={**(parameters or {}), **extra}, notebook=nb_path, kernel_name=kernel
+            )
         except LaiflowError as exc:
             logger.error("%s", exc)
             entry = ReportEntry(input=str(src), name=name, folder=folder, error=str(exc).splitlines()[0])

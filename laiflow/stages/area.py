@@ -76,7 +76,9 @@ class AreaStage(Stage):
 
     params: Params
 
-    def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
+    def estimate(
+        self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext
+    ) -> tuple[float, np.ndarray | None, dict[str, Any]]:
         """Return (area in m2, lattice/mesh vertices in metres or None, diagnostics)."""
         raise NotImplementedError
 
@@ -98,8 +100,9 @@ class AreaStage(Stage):
                 # A degenerate leaf (too few points, too thin) must not sink the whole run.
                 return leaf, 0.0, None, {"flags": ["unmeasured"]}, f"leaf {leaf.id} ({len(pts)} points): {exc}"
 
-        for leaf, area, mesh, diag, error in ctx.progress(_map_leaves(measure, leaves, threaded=self.thread_safe),
-                                                             total=len(leaves), what="leaves"):
+        for leaf, area, mesh, diag, error in ctx.progress(
+            _map_leaves(measure, leaves, threaded=self.thread_safe), total=len(leaves), what="leaves"
+        ):
             if error is not None:
                 failed.append(error)
             area = float(area)
@@ -113,8 +116,12 @@ class AreaStage(Stage):
                     if flag not in leaf.flags:
                         leaf.flags.append(flag)
         if failed:
-            ctx.warn(f"{len(failed)} leaves could not be measured and count as 0 m2: " + "; ".join(failed[:5])
-                     + (" ..." if len(failed) > 5 else ""), code="leaves_unmeasured")
+            ctx.warn(
+                f"{len(failed)} leaves could not be measured and count as 0 m2: "
+                + "; ".join(failed[:5])
+                + (" ..." if len(failed) > 5 else ""),
+                code="leaves_unmeasured",
+            )
         data.estimators[self.id] = {"stage": self.name, "leaf_area_m2": round(total, 7), "leaves": per_leaf}
         if primary:
             data.primary_area = self.id
@@ -129,16 +136,24 @@ class Som(AreaStage):
     #: 1.1: dense leaves are thinned by a hash in their own frame (pose-free), another subset than 1.0's
     version = "1.1"
     thread_safe = True
-    summary = "SOM lattice fitted to each leaf in its own frame, border moved to the outline; area = sum of its triangles"
+    summary = (
+        "SOM lattice fitted to each leaf in its own frame, border moved to the outline; area = sum of its triangles"
+    )
 
     class Params(AreaStage.Params):
-        rows: int | None = param(None, "lattice nodes along the leaf (default: from the leaf's aspect ratio)", ge=3, le=200)
-        cols: int | None = param(None, "lattice nodes across the leaf (default: from the leaf's aspect ratio)", ge=3, le=60)
+        rows: int | None = param(
+            None, "lattice nodes along the leaf (default: from the leaf's aspect ratio)", ge=3, le=200
+        )
+        cols: int | None = param(
+            None, "lattice nodes across the leaf (default: from the leaf's aspect ratio)", ge=3, le=60
+        )
         iterations: int | None = param(None, "batch-SOM epochs (default: the geometry function's)", ge=1, le=500)
 
     params: Params
 
-    def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
+    def estimate(
+        self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext
+    ) -> tuple[float, np.ndarray | None, dict[str, Any]]:
         from laiflow.geometry.area.som import som_leaf_area
 
         p = self.params
@@ -163,7 +178,9 @@ class Allometric(AreaStage):
 
     params: Params
 
-    def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
+    def estimate(
+        self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext
+    ) -> tuple[float, np.ndarray | None, dict[str, Any]]:
         from laiflow.geometry.leaf.traits import allometric_area, leaf_traits
 
         t = leaf_traits(points, up=data.up_vector(), fit=leaf_fit(points, leaf))
@@ -180,11 +197,18 @@ class FlattenedDelaunay(AreaStage):
     summary = "leaf unrolled along its midrib, 2D alpha-shape Delaunay mapped back to 3D; area = triangle sum"
 
     class Params(AreaStage.Params):
-        alpha_spacing: float | None = param(None, "alpha-shape radius in multiples of the measured point spacing (default: the geometry function's)", unit="spacing", gt=0)
+        alpha_spacing: float | None = param(
+            None,
+            "alpha-shape radius in multiples of the measured point spacing (default: the geometry function's)",
+            unit="spacing",
+            gt=0,
+        )
 
     params: Params
 
-    def estimate(self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext) -> tuple[float, np.ndarray | None, dict[str, Any]]:
+    def estimate(
+        self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext
+    ) -> tuple[float, np.ndarray | None, dict[str, Any]]:
         from laiflow.geometry.leaf.outline import flattened_area
 
         alpha = None if self.params.alpha_spacing is None else self.params.alpha_spacing * data.spacing_m

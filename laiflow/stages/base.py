@@ -28,7 +28,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from laiflow.flow.context import RunContext
     from laiflow.flow.data import FlowData
 
-__all__ = ["FAMILIES", "PRODUCTS", "Stage", "StageParams", "param", "NAME_PATTERN"]
+__all__ = ["FAMILIES", "NAME_PATTERN", "PRODUCTS", "Stage", "StageParams", "param"]
 
 #: The fixed set of stage families, in pipeline order.
 FAMILIES: tuple[str, ...] = (
@@ -98,7 +98,7 @@ class Stage:
         self.params = params if params is not None else self.Params()
         self.id = id or self.name
 
-    def run(self, data: "FlowData", ctx: "RunContext") -> "FlowData":  # pragma: no cover
+    def run(self, data: FlowData, ctx: RunContext) -> FlowData:  # pragma: no cover
         raise NotImplementedError
 
     @property

@@ -21,11 +21,20 @@ class Euclidean(Stage):
     provides = ("clusters",)
 
     class Params(StageParams):
-        tolerance_spacing: float = param(4.0, "largest gap inside a cluster, in multiples of the measured point spacing", unit="spacing", gt=0)
-        tolerance_m: float | None = param(None, "the same gap in metres, instead of the spacing multiple", unit="m", gt=0)
+        tolerance_spacing: float = param(
+            4.0, "largest gap inside a cluster, in multiples of the measured point spacing", unit="spacing", gt=0
+        )
+        tolerance_m: float | None = param(
+            None, "the same gap in metres, instead of the spacing multiple", unit="m", gt=0
+        )
         min_points: int = param(30, "smaller clusters become noise", ge=1)
         min_extent_m: float = param(0.02, "clusters whose largest extent is smaller become noise", unit="m", ge=0)
-        min_height_m: float = param(0.03, "clusters that never rise this high (nor 3 soil-roughness half-thicknesses) above the soil are soil clods, not plants: they become ground", unit="m", ge=0)
+        min_height_m: float = param(
+            0.03,
+            "clusters that never rise this high (nor 3 soil-roughness half-thicknesses) above the soil are soil clods, not plants: they become ground",
+            unit="m",
+            ge=0,
+        )
 
     params: Params
 
@@ -67,6 +76,8 @@ class Euclidean(Stage):
         rank[order] = np.arange(len(order))
         clusters[clusters >= 0] = rank[inv]
         data.clusters = clusters
-        require_points(self.id, len(ids), 1, "clusters", "no plant cluster is large enough; lower min_points or check the scale")
+        require_points(
+            self.id, len(ids), 1, "clusters", "no plant cluster is large enough; lower min_points or check the scale"
+        )
         ctx.info("%d clusters", len(ids))
         return data

@@ -27,11 +27,34 @@ class ExcessGreen(Stage):
     provides = ("ground",)
 
     class Params(StageParams):
-        mode: Literal["replace", "refine"] = param("replace", "replace: colour alone labels the soil and fits the soil plane; refine: after ground.ransac_plane, green points near the plane stop being soil and non-green points near it become soil")
-        threshold: float | None = param(None, "excess-green value above which a point is plant (default: Otsu's threshold of the cloud)", ge=-1, le=2)
-        min_separation: float = param(0.05, "smallest difference of mean excess green between the plant and soil classes for the colours to be trusted", gt=0, le=3)
-        near_spacing: float = param(3.0, "refine: distance from the plane counted as near, in multiples of the measured point spacing", unit="spacing", gt=0)
-        far_spacing: float = param(10.0, "refine: soil-coloured points farther than this above the plane stay plant and are flagged (dead leaves, bare stems)", unit="spacing", gt=0)
+        mode: Literal["replace", "refine"] = param(
+            "replace",
+            "replace: colour alone labels the soil and fits the soil plane; refine: after ground.ransac_plane, green points near the plane stop being soil and non-green points near it become soil",
+        )
+        threshold: float | None = param(
+            None,
+            "excess-green value above which a point is plant (default: Otsu's threshold of the cloud)",
+            ge=-1,
+            le=2,
+        )
+        min_separation: float = param(
+            0.05,
+            "smallest difference of mean excess green between the plant and soil classes for the colours to be trusted",
+            gt=0,
+            le=3,
+        )
+        near_spacing: float = param(
+            3.0,
+            "refine: distance from the plane counted as near, in multiples of the measured point spacing",
+            unit="spacing",
+            gt=0,
+        )
+        far_spacing: float = param(
+            10.0,
+            "refine: soil-coloured points farther than this above the plane stay plant and are flagged (dead leaves, bare stems)",
+            unit="spacing",
+            gt=0,
+        )
 
     params: Params
 
@@ -57,11 +80,16 @@ class ExcessGreen(Stage):
         pts = data.cloud.points
         require_points(self.id, len(pts), 50, "points", "the cloud is too small to find the soil")
         if p.mode == "refine" and (data.ground is None or not data.ground.found):
-            raise StageError(self.id, "mode refine needs a soil plane from an earlier stage; put ground.ransac_plane before it or use mode: replace")
+            raise StageError(
+                self.id,
+                "mode refine needs a soil plane from an earlier stage; put ground.ransac_plane before it or use mode: replace",
+            )
         green = self._split(data, ctx)
         if green is None:
-            msg = (f"the colours do not separate plants from soil (excess-green classes less than "
-                   f"{p.min_separation} apart)")
+            msg = (
+                f"the colours do not separate plants from soil (excess-green classes less than "
+                f"{p.min_separation} apart)"
+            )
             if p.mode == "replace":
                 raise StageError(self.id, msg + "; use ground.ransac_plane, or give threshold explicitly")
             ctx.warn(msg + "; soil labels left as the plane set them", code="colour_ambiguous")
@@ -78,12 +106,18 @@ class ExcessGreen(Stage):
         assert data.spacing is not None  # set by run() before it calls this
         cls = data.cloud.cls
         soil = ~green & (cls != PointClass.NOISE)
-        require_points(self.id, int(soil.sum()), 3, "soil-coloured points", "the colours show no soil; use ground.ransac_plane")
+        require_points(
+            self.id, int(soil.sum()), 3, "soil-coloured points", "the colours show no soil; use ground.ransac_plane"
+        )
         pts = data.cloud.points
         up = None if data.up is None else np.asarray(data.up, dtype=float)
         fit = fit_ground_plane(pts[soil], threshold=3.0 * float(data.spacing), up_hint=up, rng=ctx.rng())
         if fit.found:
-            normal, offset, reason = np.asarray(fit.normal, float), float(fit.offset), "plane through the soil-coloured points"
+            normal, offset, reason = (
+                np.asarray(fit.normal, float),
+                float(fit.offset),
+                "plane through the soil-coloured points",
+            )
         else:
             c = pts[soil] - pts[soil].mean(axis=0)
             normal = np.linalg.eigh(c.T @ c)[1][:, 0]
@@ -117,8 +151,14 @@ class ExcessGreen(Stage):
         brown_far = ~green & (h > p.far_spacing * float(data.spacing)) & (cls != PointClass.NOISE)
         data.cloud.fields[BROWN_FIELD] = brown_far.astype(np.uint8)
         if brown_far.any():
-            ctx.warn(f"{int(brown_far.sum())} soil-coloured points lie far above the soil (dead leaves or "
-                     f"bare stems?); they stay plant, flagged in the field '{BROWN_FIELD}'", code="brown_plant")
-        ctx.info("colour refine: %d green points freed from the soil, %d soil-coloured points added",
-                 int(freed.sum()), int(added.sum()))
+            ctx.warn(
+                f"{int(brown_far.sum())} soil-coloured points lie far above the soil (dead leaves or "
+                f"bare stems?); they stay plant, flagged in the field '{BROWN_FIELD}'",
+                code="brown_plant",
+            )
+        ctx.info(
+            "colour refine: %d green points freed from the soil, %d soil-coloured points added",
+            int(freed.sum()),
+            int(added.sum()),
+        )
         return data

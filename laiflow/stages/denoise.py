@@ -47,20 +47,25 @@ class RadiusOutlier(Stage):
     provides = ("noise",)
 
     class Params(StageParams):
-        radius_spacing: float = param(4.0, "search radius in multiples of the measured point spacing", unit="spacing", gt=0)
+        radius_spacing: float = param(
+            4.0, "search radius in multiples of the measured point spacing", unit="spacing", gt=0
+        )
         min_neighbors: int = param(4, "fewest neighbours within the radius to keep a point", ge=1)
 
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.filters.outliers import radius_outliers
         from laiflow.geometry._core.spacing import point_spacing
+        from laiflow.geometry.filters.outliers import radius_outliers
 
         if data.spacing is None:
             data.spacing = point_spacing(data.cloud.points, rng=ctx.rng())
         idx = np.flatnonzero(plant_mask(data))
         if len(idx):
-            bad = radius_outliers(data.cloud.points[idx], radius=self.params.radius_spacing * data.spacing,
-                                  min_neighbors=self.params.min_neighbors)
+            bad = radius_outliers(
+                data.cloud.points[idx],
+                radius=self.params.radius_spacing * data.spacing,
+                min_neighbors=self.params.min_neighbors,
+            )
             data.cloud.cls[idx[bad]] = PointClass.NOISE
         return data

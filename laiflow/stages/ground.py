@@ -35,17 +35,29 @@ class RansacPlane(Stage):
     provides = ("ground",)
 
     class Params(StageParams):
-        threshold_spacing: float = param(3.0, "distance from the plane counted as soil, in multiples of the measured point spacing", unit="spacing", gt=0)
-        threshold_m: float | None = param(None, "the same distance in metres; used instead when the input is known to be metric (--scale or metric input)", unit="m", gt=0)
+        threshold_spacing: float = param(
+            3.0,
+            "distance from the plane counted as soil, in multiples of the measured point spacing",
+            unit="spacing",
+            gt=0,
+        )
+        threshold_m: float | None = param(
+            None,
+            "the same distance in metres; used instead when the input is known to be metric (--scale or metric input)",
+            unit="m",
+            gt=0,
+        )
         iterations: int = param(1000, "RANSAC hypotheses", ge=10, le=100000)
-        max_tilt_deg: float = param(45.0, "with --up: largest angle between the soil normal and up", unit="deg", gt=0, le=90)
+        max_tilt_deg: float = param(
+            45.0, "with --up: largest angle between the soil normal and up", unit="deg", gt=0, le=90
+        )
         below_as_noise: bool = param(True, "label points more than the threshold below the soil as noise")
 
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.ground.plane import fit_ground_plane
         from laiflow.geometry._core.spacing import point_spacing
+        from laiflow.geometry.ground.plane import fit_ground_plane
 
         p = self.params
         pts = data.cloud.points
@@ -54,8 +66,11 @@ class RansacPlane(Stage):
             data.spacing = point_spacing(pts, rng=ctx.rng())
         except ValueError:
             n_distinct = len(np.unique(pts, axis=0))
-            raise StageError(self.id, f"the {len(pts)} points sit at only {n_distinct} distinct location(s); "
-                             "the cloud holds no surface to measure (check the export)") from None
+            raise StageError(
+                self.id,
+                f"the {len(pts)} points sit at only {n_distinct} distinct location(s); "
+                "the cloud holds no surface to measure (check the export)",
+            ) from None
         if p.threshold_m is not None and ctx.options.scale_m_per_unit is not None:
             threshold = p.threshold_m / ctx.options.scale_m_per_unit
         else:
@@ -63,12 +78,20 @@ class RansacPlane(Stage):
         if ctx.options.soil_plane is not None:
             # second pass over a potted plant: the soil is at the stem foot, on the pot's rim
             *normal, offset = ctx.options.soil_plane
-            data.ground = GroundPlane(np.asarray(normal, float), float(offset), True,
-                                      "soil at the stem foot (a pot's rim), found by a first pass")
+            data.ground = GroundPlane(
+                np.asarray(normal, float),
+                float(offset),
+                True,
+                "soil at the stem foot (a pot's rim), found by a first pass",
+            )
         else:
             fit = fit_ground_plane(
-                pts, threshold=threshold, up_hint=None if data.up is None else np.asarray(data.up),
-                max_tilt_deg=p.max_tilt_deg, iterations=p.iterations, rng=ctx.rng(),
+                pts,
+                threshold=threshold,
+                up_hint=None if data.up is None else np.asarray(data.up),
+                max_tilt_deg=p.max_tilt_deg,
+                iterations=p.iterations,
+                rng=ctx.rng(),
             )
             data.ground = GroundPlane(np.asarray(fit.normal, float), float(fit.offset), bool(fit.found), fit.reason)
         if data.ground.found:
@@ -78,7 +101,9 @@ class RansacPlane(Stage):
             if p.below_as_noise:
                 data.cloud.cls[h < -2 * band] = PointClass.NOISE
             data.metrics["soil_band_units"] = band
-            ctx.info("soil plane with %d points (band %.3g units)", int((data.cloud.cls == PointClass.GROUND).sum()), band)
+            ctx.info(
+                "soil plane with %d points (band %.3g units)", int((data.cloud.cls == PointClass.GROUND).sum()), band
+            )
         else:
             ctx.warn(
                 f"no ground found ({data.ground.reason}); using "

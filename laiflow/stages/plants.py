@@ -52,8 +52,17 @@ class Stems(Stage):
     provides = ("plants",)
 
     class Params(StageParams):
-        max_points: int | None = param(WORK_POINTS, "point budget of the plant graph: more leaf and stem points are thinned to one per voxel (the smallest voxel within the budget), every point taking its nearest kept point's plant; null uses every point", ge=1000)
-        below_foot_spacing: float | None = param(3.0, "a leaf-like piece whose median height is more than this many point spacings below the lowest stem foot lies under the soil the plants stand on: a pot (a potted plant's, where no soil plane was found or the pot's bottom was taken for it) or soil, not a leaf; its points become ground. Only where up is known (a soil plane found, or --up). null keeps every piece", unit="spacing", ge=0)
+        max_points: int | None = param(
+            WORK_POINTS,
+            "point budget of the plant graph: more leaf and stem points are thinned to one per voxel (the smallest voxel within the budget), every point taking its nearest kept point's plant; null uses every point",
+            ge=1000,
+        )
+        below_foot_spacing: float | None = param(
+            3.0,
+            "a leaf-like piece whose median height is more than this many point spacings below the lowest stem foot lies under the soil the plants stand on: a pot (a potted plant's, where no soil plane was found or the pot's bottom was taken for it) or soil, not a leaf; its points become ground. Only where up is known (a soil plane found, or --up). null keeps every piece",
+            unit="spacing",
+            ge=0,
+        )
 
     params: Params
 
@@ -70,8 +79,9 @@ class Stems(Stage):
             self._drop_below_feet(data, stems, ctx, float(self.params.below_foot_spacing))
         rows = np.flatnonzero((cloud.cls == PointClass.LEAF) | (cloud.cls == PointClass.STEM))
         if stems and len(rows):
-            plant = assign_plants(data.metric(rows), cloud.leaf_id[rows], stems, spacing=data.spacing_m,
-                                  max_points=self.params.max_points)
+            plant = assign_plants(
+                data.metric(rows), cloud.leaf_id[rows], stems, spacing=data.spacing_m, max_points=self.params.max_points
+            )
         else:
             plant = np.zeros(len(rows), dtype=np.int32)
         cloud.plant_id[rows] = plant
@@ -122,22 +132,26 @@ class Stems(Stage):
         cloud.cls[gone] = PointClass.GROUND
         for i in low.tolist():
             data.leaves.pop(int(i), None)
-        msg = (f"{len(low)} leaf-like piece(s) ({len(gone)} points) lie mostly below the lowest stem foot: a pot or "
-               "soil, not leaves; their points are counted as ground (set below_foot_spacing to null to keep them)")
+        msg = (
+            f"{len(low)} leaf-like piece(s) ({len(gone)} points) lie mostly below the lowest stem foot: a pot or "
+            "soil, not leaves; their points are counted as ground (set below_foot_spacing to null to keep them)"
+        )
         # The plant height of Eq. 8 was measured from the base plane, here under the pot
         # (every base lies on that plane, so the lowest foot rises least above it).
         rise_m = float((foot - np.asarray(foot_stem.base, float)) @ u)
         if rise_m > POT_DEPTH_SPACINGS * data.spacing_m:
             # laiflow.run runs the flow again with the soil through the lowest foot (the pot's rim)
             data.metrics["pot_soil_plane"] = [*map(float, u), -float(u @ foot) / data.scale_m_per_unit]
-            data.metrics["pot_points"] = int(len(gone))
+            data.metrics["pot_points"] = len(gone)
         h_rec = data.metrics.get("reconstructed_height_units")
         if data.scale_source.startswith("--plant-height") and h_rec and rise_m > 0:
             rise = rise_m / data.scale_m_per_unit
             if 0 < rise < h_rec:
                 data.metrics["stem_foot_above_base_m"] = rise_m
                 low_by = 1 - ((h_rec - rise) / h_rec) ** 2
-                msg += (f"; the plant height was measured from {100 * rise_m:.3g} cm (at this scale) below the stem "
-                        f"foot, so if --plant-height is from the soil the areas are {100 * low_by:.0f} % low: give the "
-                        "height from the pot's bottom, or --scale")
+                msg += (
+                    f"; the plant height was measured from {100 * rise_m:.3g} cm (at this scale) below the stem "
+                    f"foot, so if --plant-height is from the soil the areas are {100 * low_by:.0f} % low: give the "
+                    "height from the pot's bottom, or --scale"
+                )
         ctx.warn(msg, code="below_stem_foot")

@@ -27,9 +27,14 @@ class OccupancyGrid(Stage):
         from laiflow.geometry.area.lattice import lattice_triangles
         from laiflow.geometry.area.projected import occupancy_area
 
-        tris = [lattice_triangles(l.lattice_m, l.lattice_cells) for l in data.leaves.values() if l.lattice_m is not None]
+        tris = [
+            lattice_triangles(l.lattice_m, l.lattice_cells) for l in data.leaves.values() if l.lattice_m is not None
+        ]
         if not tris:
-            ctx.warn("no leaf lattice to project (the primary area estimator gives none); A_PGL is unknown", code="no_projection")
+            ctx.warn(
+                "no leaf lattice to project (the primary area estimator gives none); A_PGL is unknown",
+                code="no_projection",
+            )
             data.metrics["projected_leaf_area_m2"] = None
             return data
         res = occupancy_area(np.concatenate(tris), normal=data.up_vector(), cell_size=self.params.cell_size_m)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from laiflow.errors import StageError
-
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
 from laiflow.stages._common import plant_mask, require_points
@@ -27,8 +26,16 @@ class PlantHeight(Stage):
     provides = ("scale",)
 
     class Params(StageParams):
-        height_quantile: float = param(1.0, "quantile of the heights of supported plant points (isolated floaters are ignored first) taken as the tallest plant's top", gt=0.5, le=1.0)
-        from_foot: bool = param(True, "measure the tallest plant from the soil at its own stem foot, as a ruler does (True), or from the fitted soil plane (False)")
+        height_quantile: float = param(
+            1.0,
+            "quantile of the heights of supported plant points (isolated floaters are ignored first) taken as the tallest plant's top",
+            gt=0.5,
+            le=1.0,
+        )
+        from_foot: bool = param(
+            True,
+            "measure the tallest plant from the soil at its own stem foot, as a ruler does (True), or from the fitted soil plane (False)",
+        )
 
     params: Params
 
@@ -37,8 +44,13 @@ class PlantHeight(Stage):
 
         opts = ctx.options
         idx = np.flatnonzero(plant_mask(data))
-        require_points(self.id, len(idx), 10, "plant points above the soil",
-                       "check the ground stage's threshold or that the cloud holds plants")
+        require_points(
+            self.id,
+            len(idx),
+            10,
+            "plant points above the soil",
+            "check the ground stage's threshold or that the cloud holds plants",
+        )
         pts = data.cloud.points[idx]
         g = data.ground
         if g is not None and g.found:
@@ -47,22 +59,34 @@ class PlantHeight(Stage):
             normal = data.up_vector()
             offset = -float(np.quantile(pts @ normal, 0.001))
         try:
-            h_rec = float(reconstructed_plant_height(pts, normal=normal, offset=offset, quantile=self.params.height_quantile))
+            h_rec = float(
+                reconstructed_plant_height(pts, normal=normal, offset=offset, quantile=self.params.height_quantile)
+            )
         except ValueError as exc:  # isolated points only: nothing is supported
-            raise StageError(self.id, f"no plant height can be measured ({exc}); check the ground stage or the cloud") from None
+            raise StageError(
+                self.id, f"no plant height can be measured ({exc}); check the ground stage or the cloud"
+            ) from None
         if self.params.from_foot and g is not None and g.found and np.isfinite(h_rec) and h_rec > 0:
             h_rec -= self._soil_at_foot(data, pts, normal, offset, h_rec)
         if not (np.isfinite(h_rec) and h_rec > 0):
-            raise StageError(self.id, f"the {len(idx)} plant points rise {h_rec:.3g} units above the soil, so the plants "
-                             "have no height (all points on one plane or line?); check the cloud or pass --up")
+            raise StageError(
+                self.id,
+                f"the {len(idx)} plant points rise {h_rec:.3g} units above the soil, so the plants "
+                "have no height (all points on one plane or line?); check the cloud or pass --up",
+            )
         if opts.scale_m_per_unit is not None:
             s, source = float(opts.scale_m_per_unit), "--scale"
         elif opts.plant_height_m is not None:
             s = float(scale_from_height(opts.plant_height_m, h_rec))
-            source = f"--plant-height {opts.plant_height_m:g} m over a reconstructed height of {h_rec:.6g} units (Eq. 8)"
+            source = (
+                f"--plant-height {opts.plant_height_m:g} m over a reconstructed height of {h_rec:.6g} units (Eq. 8)"
+            )
             lo, hi = PLAUSIBLE_HEIGHT_M
             if not lo <= opts.plant_height_m <= hi:
-                ctx.warn(f"--plant-height {opts.plant_height_m:g} m is outside {lo}-{hi} m, unusual for corn; implied scale {s:.6g} m/unit", code="scale_implausible")
+                ctx.warn(
+                    f"--plant-height {opts.plant_height_m:g} m is outside {lo}-{hi} m, unusual for corn; implied scale {s:.6g} m/unit",
+                    code="scale_implausible",
+                )
         else:
             s, source = 1.0, "assumed metres (no --plant-height or --scale given)"
         data.scale_m_per_unit = s
@@ -70,7 +94,11 @@ class PlantHeight(Stage):
         spacing_m = data.spacing_m
         lo, hi = PLAUSIBLE_SPACING_M
         if not lo <= spacing_m <= hi or not PLAUSIBLE_HEIGHT_M[0] / 2 <= h_rec * s <= PLAUSIBLE_HEIGHT_M[1] * 1.5:
-            hint = "pass --plant-height or --scale" if opts.scale_m_per_unit is None and opts.plant_height_m is None else "check --plant-height/--scale"
+            hint = (
+                "pass --plant-height or --scale"
+                if opts.scale_m_per_unit is None and opts.plant_height_m is None
+                else "check --plant-height/--scale"
+            )
             ctx.warn(
                 f"with scale {s:.6g} m/unit the tallest plant is {h_rec * s:.4g} m and the point spacing "
                 f"{spacing_m * 1000:.3g} mm, which is implausible for corn; {hint}",
@@ -89,8 +117,14 @@ class PlantHeight(Stage):
         top = int(np.argmin(np.abs(h - h_top)))
         soil = data.cloud.points[data.cloud.cls == PointClass.GROUND]
         level, foot = soil_height_at_foot(
-            pts, h, top=top, soil_points=soil, soil_heights=heights_above_plane(soil, normal=normal, offset=offset),
-            normal=normal, spacing=data.spacing_m / data.scale_m_per_unit)
+            pts,
+            h,
+            top=top,
+            soil_points=soil,
+            soil_heights=heights_above_plane(soil, normal=normal, offset=offset),
+            normal=normal,
+            spacing=data.spacing_m / data.scale_m_per_unit,
+        )
         data.metrics["soil_at_foot_units"] = level
         if foot is not None:
             data.metrics["tallest_plant_foot"] = [float(c) for c in foot + data.cloud.offset]

@@ -60,17 +60,35 @@ class LevelSetSkeleton(Stage):
     provides = ("skeleton",)
 
     class Params(StageParams):
-        bin_width_spacing: float | None = param(None, "geodesic level-set width in multiples of the measured point spacing (default: 6 x the surface sampling, which is the spacing or, on clumped multi-view clouds, more)", unit="spacing", gt=0)
-        graph_radius_spacing: float | None = param(None, "longest neighbourhood-graph edge in multiples of the surface sampling (the measured spacing or, on clumped multi-view clouds, more; default 4)", unit="spacing", gt=0)
+        bin_width_spacing: float | None = param(
+            None,
+            "geodesic level-set width in multiples of the measured point spacing (default: 6 x the surface sampling, which is the spacing or, on clumped multi-view clouds, more)",
+            unit="spacing",
+            gt=0,
+        )
+        graph_radius_spacing: float | None = param(
+            None,
+            "longest neighbourhood-graph edge in multiples of the surface sampling (the measured spacing or, on clumped multi-view clouds, more; default 4)",
+            unit="spacing",
+            gt=0,
+        )
         # 150_000 is laiflow.geometry._core.thinning.WORK_POINTS (tests check they agree)
-        max_points: int | None = param(150_000, "point budget per cluster: a larger cluster is skeletonised on one point per voxel (the smallest voxel within the budget), every point taking its nearest kept point's node; null uses every point", ge=1000)
-        normal_weight: float = param(3.0, "where a cluster holds several plants, points go to the stem base nearest along a graph whose edges are stretched by 1 + w(1 - |n_i.n_j|) (surface normals), so a leaf lying across another plant's leaf stays with its own plant, and their level sets do not join across a bend of over 60 deg away from the stems; 0 is the plain geodesic and no bend rule; one plant: no effect", ge=0)
+        max_points: int | None = param(
+            150_000,
+            "point budget per cluster: a larger cluster is skeletonised on one point per voxel (the smallest voxel within the budget), every point taking its nearest kept point's node; null uses every point",
+            ge=1000,
+        )
+        normal_weight: float = param(
+            3.0,
+            "where a cluster holds several plants, points go to the stem base nearest along a graph whose edges are stretched by 1 + w(1 - |n_i.n_j|) (surface normals), so a leaf lying across another plant's leaf stays with its own plant, and their level sets do not join across a bend of over 60 deg away from the stems; 0 is the plain geodesic and no bend rule; one plant: no effect",
+            ge=0,
+        )
 
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.skeleton.level_sets import build_skeleton
         from laiflow.geometry.plants.stems import stems_in_cluster
+        from laiflow.geometry.skeleton.level_sets import build_skeleton
 
         up, offset = metric_plane(data)
         spacing = data.spacing_m
@@ -81,9 +99,20 @@ class LevelSetSkeleton(Stage):
             pts = data.metric(rows)
             mine = [stems[i] for i in stems_in_cluster(pts, stems, spacing=spacing)]
             roots = np.array([s.foot for s in mine]) if mine else None
-            extra: dict[str, Any] = {} if self.params.graph_radius_spacing is None else {"graph_radius": self.params.graph_radius_spacing}
-            sk = build_skeleton(pts, up=up, offset=offset, spacing=spacing, bin_width=bw, roots=roots,
-                                max_points=self.params.max_points, normal_weight=self.params.normal_weight, **extra)
+            extra: dict[str, Any] = (
+                {} if self.params.graph_radius_spacing is None else {"graph_radius": self.params.graph_radius_spacing}
+            )
+            sk = build_skeleton(
+                pts,
+                up=up,
+                offset=offset,
+                spacing=spacing,
+                bin_width=bw,
+                roots=roots,
+                max_points=self.params.max_points,
+                normal_weight=self.params.normal_weight,
+                **extra,
+            )
             data.skeletons[c] = (rows, sk)
         return data
 
@@ -98,19 +127,58 @@ class Skf(Stage):
     provides = ("leaves",)
 
     class Params(StageParams):
-        d_threshold: float = param(1.0, "largest distance between the Kalman prediction and the next node (Eq. 6), in skeleton node spacings", unit="node spacing", gt=0)
-        sigma: float = param(0.1, "measurement noise sigma of R = sigma^2 I (Eq. 5), in node spacings", unit="node spacing", gt=0)
+        d_threshold: float = param(
+            1.0,
+            "largest distance between the Kalman prediction and the next node (Eq. 6), in skeleton node spacings",
+            unit="node spacing",
+            gt=0,
+        )
+        sigma: float = param(
+            0.1, "measurement noise sigma of R = sigma^2 I (Eq. 5), in node spacings", unit="node spacing", gt=0
+        )
         alpha: float = param(0.01, "constant acceleration of the motion model (Eq. 2)", ge=0)
-        min_leaf_length: float = param(3.0, "shortest midrib counted as a leaf, in node spacings", unit="node spacing", gt=0)
+        min_leaf_length: float = param(
+            3.0, "shortest midrib counted as a leaf, in node spacings", unit="node spacing", gt=0
+        )
         max_stem_tilt_deg: float = param(30.0, "largest angle from up of the stem's trunk", unit="deg", gt=0, le=90)
-        min_leaf_points: int = param(30, "a midrib holding fewer points is not a leaf (its points stay unassigned)", ge=1)
-        min_free_leaf_length: float = param(8.0, "shortest midrib counted as a leaf where its base end is not at the stem (shorter ones away from the stem are pieces of a leaf cut by a crossing leaf), in node spacings", unit="node spacing", gt=0)
-        max_skip: int = param(0, "skeleton nodes a midrib may coast across where no node passes Eq. 6 (a crossing leaf); 0 is the paper's rule", ge=0)
+        min_leaf_points: int = param(
+            30, "a midrib holding fewer points is not a leaf (its points stay unassigned)", ge=1
+        )
+        min_free_leaf_length: float = param(
+            8.0,
+            "shortest midrib counted as a leaf where its base end is not at the stem (shorter ones away from the stem are pieces of a leaf cut by a crossing leaf), in node spacings",
+            unit="node spacing",
+            gt=0,
+        )
+        max_skip: int = param(
+            0,
+            "skeleton nodes a midrib may coast across where no node passes Eq. 6 (a crossing leaf); 0 is the paper's rule",
+            ge=0,
+        )
         merge_fragments: bool = param(True, "join leaf pieces whose midribs continue each other in line, end to end")
-        rounds: int = param(2, "SKF rounds: 1 is the paper's single pass from the skeleton endpoints; 2 adds a pass from the loose ends of the nodes no leaf holds yet (a leaf's base between the stem and a crossing leaf)", ge=1)
-        leaf_base_reach: float = param(1.5, "points of stem level sets outside the stem cylinder join the nearest leaf point within this many skeleton bin widths (leaf bases cut with the stem); farther ones stay stem", unit="bin width", gt=0)
-        max_stub_length: float = param(6.0, "a leaf with a midrib shorter than this and fewer skeleton nodes, both ends away from the stem, bordering one other leaf only, is a piece of that leaf (holes tear such pieces off real leaves); 0 keeps them", unit="node spacing", ge=0)
-        stem_top_offset: float = param(0.3, "the stem ends below its top run of trunk nodes lying farther than this many trunk half-widths from the axis of the trunk below them (the top leaf leaving the stem's top, 20-30 degrees from vertical); 0 keeps the whole climb", unit="half-width", ge=0)
+        rounds: int = param(
+            2,
+            "SKF rounds: 1 is the paper's single pass from the skeleton endpoints; 2 adds a pass from the loose ends of the nodes no leaf holds yet (a leaf's base between the stem and a crossing leaf)",
+            ge=1,
+        )
+        leaf_base_reach: float = param(
+            1.5,
+            "points of stem level sets outside the stem cylinder join the nearest leaf point within this many skeleton bin widths (leaf bases cut with the stem); farther ones stay stem",
+            unit="bin width",
+            gt=0,
+        )
+        max_stub_length: float = param(
+            6.0,
+            "a leaf with a midrib shorter than this and fewer skeleton nodes, both ends away from the stem, bordering one other leaf only, is a piece of that leaf (holes tear such pieces off real leaves); 0 keeps them",
+            unit="node spacing",
+            ge=0,
+        )
+        stem_top_offset: float = param(
+            0.3,
+            "the stem ends below its top run of trunk nodes lying farther than this many trunk half-widths from the axis of the trunk below them (the top leaf leaving the stem's top, 20-30 degrees from vertical); 0 keeps the whole climb",
+            unit="half-width",
+            ge=0,
+        )
 
     params: Params
 
@@ -124,13 +192,25 @@ class Skf(Stage):
         data.leaves = {}
         next_id = 0
         for c, (rows, sk) in ctx.progress(list(data.skeletons.items()), what="clusters"):
-            seg = segment_leaves(data.metric(rows), sk, up=up, offset=offset, spacing=spacing,
-                                 d_threshold=p.d_threshold, sigma=p.sigma, alpha=p.alpha,
-                                 min_leaf_length=p.min_leaf_length, max_stem_tilt=p.max_stem_tilt_deg,
-                                 max_skip=p.max_skip, merge=p.merge_fragments,
-                                 min_free_leaf_length=p.min_free_leaf_length, rounds=p.rounds,
-                                 leaf_base_reach=p.leaf_base_reach, stem_top_offset=p.stem_top_offset,
-                                 max_stub_length=p.max_stub_length)
+            seg = segment_leaves(
+                data.metric(rows),
+                sk,
+                up=up,
+                offset=offset,
+                spacing=spacing,
+                d_threshold=p.d_threshold,
+                sigma=p.sigma,
+                alpha=p.alpha,
+                min_leaf_length=p.min_leaf_length,
+                max_stem_tilt=p.max_stem_tilt_deg,
+                max_skip=p.max_skip,
+                merge=p.merge_fragments,
+                min_free_leaf_length=p.min_free_leaf_length,
+                rounds=p.rounds,
+                leaf_base_reach=p.leaf_base_reach,
+                stem_top_offset=p.stem_top_offset,
+                max_stub_length=p.max_stub_length,
+            )
             cloud.cls[rows[seg.stem]] = PointClass.STEM
             for k, midrib in enumerate(seg.midribs):
                 sel = rows[seg.leaf == k]
@@ -138,9 +218,12 @@ class Skf(Stage):
                     continue
                 cloud.cls[sel] = PointClass.LEAF
                 cloud.leaf_id[sel] = next_id
-                data.leaves[next_id] = Leaf(id=next_id, n_points=len(sel),
-                                            midrib_m=np.asarray(midrib, float)[::-1].copy())
+                data.leaves[next_id] = Leaf(
+                    id=next_id, n_points=len(sel), midrib_m=np.asarray(midrib, float)[::-1].copy()
+                )
                 next_id += 1
         if not data.leaves:
-            ctx.warn("no leaf was found in any cluster; check the scale and that the cloud holds plants", code="no_leaves")
+            ctx.warn(
+                "no leaf was found in any cluster; check the scale and that the cloud holds plants", code="no_leaves"
+            )
         return data

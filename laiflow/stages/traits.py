@@ -22,7 +22,12 @@ class LeafTraits(Stage):
     provides = ("leaf_traits",)
 
     class Params(StageParams):
-        partial_share: float = param(0.25, "flag a leaf 'partial' when holes or occlusion leave more than this share of its outline without points", gt=0, lt=1)
+        partial_share: float = param(
+            0.25,
+            "flag a leaf 'partial' when holes or occlusion leave more than this share of its outline without points",
+            gt=0,
+            lt=1,
+        )
         min_points: int = param(200, "flag a leaf 'sparse' below this many points", ge=1)
 
     params: Params
@@ -49,7 +54,10 @@ class LeafTraits(Stage):
                 leaf.flags.append("sparse")
             n_partial += "partial" in leaf.flags
         if n_partial:
-            ctx.warn(f"{n_partial} of {len(data.leaves)} leaves are partial (holes or occlusion); their areas are lower bounds", code="partial_leaves")
+            ctx.warn(
+                f"{n_partial} of {len(data.leaves)} leaves are partial (holes or occlusion); their areas are lower bounds",
+                code="partial_leaves",
+            )
         return data
 
 
@@ -63,8 +71,13 @@ class PlantTraits(Stage):
     provides = ("plant_traits",)
 
     class Params(StageParams):
-        height_quantile: float = param(0.999, "quantile of the plant's point heights taken as its top (robust to floaters)", gt=0.5, le=1)
-        from_foot: bool = param(True, "measure each plant from the soil around its own stem base (median soil height within 0.1 x its height, in plan), as a ruler does, rather than from the fitted soil plane")
+        height_quantile: float = param(
+            0.999, "quantile of the plant's point heights taken as its top (robust to floaters)", gt=0.5, le=1
+        )
+        from_foot: bool = param(
+            True,
+            "measure each plant from the soil around its own stem base (median soil height within 0.1 x its height, in plan), as a ruler does, rather than from the fitted soil plane",
+        )
 
     params: Params
 
@@ -78,20 +91,38 @@ class PlantTraits(Stage):
         else:
             normal, offset = np.asarray(data.ground.normal, dtype=float), float(data.ground.offset)
         # one pass over the cloud: each plant's stem and leaf heights, with no copy of its rows
-        ids, h, starts = grouped_heights(c.points, c.cls, c.plant_id, (PointClass.LEAF, PointClass.STEM),
-                                         normal=normal, offset=offset, scale=data.scale_m_per_unit)
+        ids, h, starts = grouped_heights(
+            c.points,
+            c.cls,
+            c.plant_id,
+            (PointClass.LEAF, PointClass.STEM),
+            normal=normal,
+            offset=offset,
+            scale=data.scale_m_per_unit,
+        )
         plants = list(data.plants.values())
         for plant in plants:
             k = int(np.searchsorted(ids, plant.id))
             lo, hi = (int(starts[k]), int(starts[k + 1])) if k < len(ids) and ids[k] == plant.id else (0, 0)
             plant.height_m = float(np.quantile(h[lo:hi], self.params.height_quantile)) if hi > lo else None
         measured = [p for p in plants if p.height_m is not None and p.base_m is not None]
-        local = (self.params.from_foot and data.ground is not None and data.ground.found
-                 and np.count_nonzero(c.cls == PointClass.GROUND) >= 10)
+        local = (
+            self.params.from_foot
+            and data.ground is not None
+            and data.ground.found
+            and np.count_nonzero(c.cls == PointClass.GROUND) >= 10
+        )
         if local and measured:
-            levels = cloud_soil_levels_near(np.array([p.base_m for p in measured]), c.points, c.cls, PointClass.GROUND,
-                                            scale=data.scale_m_per_unit, normal=normal, offset=offset,
-                                            radius=np.array([0.1 * float(p.height_m or 0.0) for p in measured]))
+            levels = cloud_soil_levels_near(
+                np.array([p.base_m for p in measured]),
+                c.points,
+                c.cls,
+                PointClass.GROUND,
+                scale=data.scale_m_per_unit,
+                normal=normal,
+                offset=offset,
+                radius=np.array([0.1 * float(p.height_m or 0.0) for p in measured]),
+            )
             for p, level in zip(measured, levels):
                 p.height_m = float(p.height_m or 0.0) - float(level)
         by_plant: dict[int, list] = {}

@@ -20,7 +20,7 @@ from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
 from laiflow.stages.base import Stage, StageParams, param
 
-__all__ = ["VoxelDownsample", "VoxelState", "STATE_KEY", "restore_full_cloud"]
+__all__ = ["STATE_KEY", "VoxelDownsample", "VoxelState", "restore_full_cloud"]
 
 #: Where the stage keeps its :class:`VoxelState` in ``FlowData.metrics``.
 STATE_KEY = "voxel.state"
@@ -35,8 +35,9 @@ class VoxelState:
     voxel_size: float
 
 
-def _reduce_cloud(cloud: Cloud, points: np.ndarray, rep: np.ndarray, inverse: np.ndarray,
-                  counts: np.ndarray, mean_colors: bool) -> Cloud:
+def _reduce_cloud(
+    cloud: Cloud, points: np.ndarray, rep: np.ndarray, inverse: np.ndarray, counts: np.ndarray, mean_colors: bool
+) -> Cloud:
     """The downsampled cloud: representative points, attributes of the representative rows."""
     colors: np.ndarray | None = None
     if cloud.colors is not None:
@@ -74,10 +75,21 @@ class VoxelDownsample(Stage):
 
     class Params(StageParams):
         size_spacing: float = param(2.0, "voxel edge in multiples of the measured point spacing", unit="spacing", gt=0)
-        size_m: float | None = param(None, "voxel edge in metres, instead of the spacing multiple (needs --scale or metric input)", unit="m", gt=0)
-        representative: Literal["centroid", "nearest"] = param("centroid", "the voxel's point: the centroid of its points, or the input point nearest to it")
+        size_m: float | None = param(
+            None,
+            "voxel edge in metres, instead of the spacing multiple (needs --scale or metric input)",
+            unit="m",
+            gt=0,
+        )
+        representative: Literal["centroid", "nearest"] = param(
+            "centroid", "the voxel's point: the centroid of its points, or the input point nearest to it"
+        )
         min_points: int = param(0, "clouds with fewer points are left as they are", ge=0)
-        max_points: int | None = param(None, "a compute budget: enlarge the voxel until about this many points remain (a surface's point count falls with the square of the voxel edge)", ge=1000)
+        max_points: int | None = param(
+            None,
+            "a compute budget: enlarge the voxel until about this many points remain (a surface's point count falls with the square of the voxel edge)",
+            ge=1000,
+        )
 
     params: Params
 
@@ -91,8 +103,11 @@ class VoxelDownsample(Stage):
         if opts.scale_m_per_unit is not None:
             return p.size_m / opts.scale_m_per_unit
         if opts.plant_height_m is not None:
-            raise StageError(self.id, "size_m needs the input units, unknown before --plant-height scaling; "
-                             "give --scale, or use size_spacing instead")
+            raise StageError(
+                self.id,
+                "size_m needs the input units, unknown before --plant-height scaling; "
+                "give --scale, or use size_spacing instead",
+            )
         return p.size_m  # no scale given: the input is taken to be in metres
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
@@ -110,8 +125,9 @@ class VoxelDownsample(Stage):
                 break
             size *= float(np.sqrt(len(red.points) / p.max_points))
             red = voxel_downsample(cloud.points, voxel_size=size, representative=p.representative)
-        reduced = _reduce_cloud(cloud, red.points, red.representative, red.inverse, red.counts,
-                                mean_colors=p.representative == "centroid")
+        reduced = _reduce_cloud(
+            cloud, red.points, red.representative, red.inverse, red.counts, mean_colors=p.representative == "centroid"
+        )
         prev = data.metrics.get(STATE_KEY)
         if isinstance(prev, VoxelState):  # a second voxel stage: compose the maps
             state = VoxelState(prev.full_cloud, red.inverse[prev.inverse], size)

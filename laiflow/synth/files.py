@@ -22,7 +22,7 @@ import numpy as np
 from laiflow.errors import InputError
 from laiflow.synth.scene import TRUTH_SCHEMA, SynthScene
 
-__all__ = ["write_scene", "load_truth", "truth_paths"]
+__all__ = ["load_truth", "truth_paths", "write_scene"]
 
 logger = logging.getLogger(__name__)
 

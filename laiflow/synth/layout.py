@@ -27,7 +27,7 @@ import numpy as np
 
 from laiflow.errors import UsageError
 
-__all__ = ["ROW_SPACING_M", "IN_ROW_SPACING_M", "LAYOUTS", "layout_slots", "layout_positions"]
+__all__ = ["IN_ROW_SPACING_M", "LAYOUTS", "ROW_SPACING_M", "layout_positions", "layout_slots"]
 
 ROW_SPACING_M = 22 * 0.0254
 IN_ROW_SPACING_M = 0.2
@@ -43,8 +43,9 @@ _EXP_SLOTS = {  # (row, position in row)
 }
 
 
-def layout_slots(layout: str, *, n_plants: int | None = None, rows: int | None = None,
-                 plants_per_row: int | None = None) -> list[tuple[int, int]]:
+def layout_slots(
+    layout: str, *, n_plants: int | None = None, rows: int | None = None, plants_per_row: int | None = None
+) -> list[tuple[int, int]]:
     """(row, position) of each plant of a layout.
 
     Raises
@@ -76,10 +77,16 @@ def layout_slots(layout: str, *, n_plants: int | None = None, rows: int | None =
     raise UsageError(f"unknown layout {layout!r}; use one of {', '.join(LAYOUTS)}")
 
 
-def layout_positions(slots: list[tuple[int, int]], *, rng: np.random.Generator | int | None = None,
-                     spacing_m: float = IN_ROW_SPACING_M, row_spacing_m: float = ROW_SPACING_M,
-                     along_jitter_m: float = 0.03, across_jitter_m: float = 0.015,
-                     row_shift_m: float = 0.0) -> np.ndarray:
+def layout_positions(
+    slots: list[tuple[int, int]],
+    *,
+    rng: np.random.Generator | int | None = None,
+    spacing_m: float = IN_ROW_SPACING_M,
+    row_spacing_m: float = ROW_SPACING_M,
+    along_jitter_m: float = 0.03,
+    across_jitter_m: float = 0.015,
+    row_shift_m: float = 0.0,
+) -> np.ndarray:
     """Horizontal plant positions, centred on the origin.
 
     Parameters

@@ -31,12 +31,12 @@ import numpy as np
 
 __all__ = [
     "LeafParams",
-    "width_profile",
-    "midrib_curve",
-    "leaf_surface",
     "grid_triangles",
-    "triangle_areas",
+    "leaf_surface",
     "leaf_truth",
+    "midrib_curve",
+    "triangle_areas",
+    "width_profile",
 ]
 
 logger = logging.getLogger(__name__)
@@ -176,8 +176,11 @@ def leaf_surface(p: LeafParams, n_u: int = 240, n_v: int = 32) -> tuple[np.ndarr
     d = np.abs(v)[None, :] * half_w[:, None]  # distance along the surface from the midrib
     sgn = np.sign(v)[None, :]
     rel_w = (half_w / max(half_w.max(), 1e-12))[:, None]
-    wave = p.wave_amp_m * np.abs(v)[None, :] ** 3 * rel_w * np.sin(
-        2.0 * np.pi * u[:, None] * p.length_m / p.wave_len_m + p.wave_phase
+    wave = (
+        p.wave_amp_m
+        * np.abs(v)[None, :] ** 3
+        * rel_w
+        * np.sin(2.0 * np.pi * u[:, None] * p.length_m / p.wave_len_m + p.wave_phase)
     )
     cf, sf = np.cos(fold)[:, None], np.sin(fold)[:, None]
     # Each half-blade runs along (sgn cos f, sin f) in the (side, up) plane; waves

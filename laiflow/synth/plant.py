@@ -25,7 +25,7 @@ import numpy as np
 
 from laiflow.synth.leaf import LeafParams, grid_triangles, leaf_surface, midrib_curve
 
-__all__ = ["Plant", "make_plant", "stem_mesh", "plant_reach"]
+__all__ = ["Plant", "make_plant", "plant_reach", "stem_mesh"]
 
 logger = logging.getLogger(__name__)
 
@@ -53,8 +53,14 @@ class Plant:
     leaves: list[LeafParams] = field(default_factory=list)
 
 
-def make_plant(base: np.ndarray, *, stage: int, rng: np.random.Generator | np.random.SeedSequence | int | None = None,
-               fold_deg: float = 15.0, wave_amp_m: float = 0.003) -> Plant:
+def make_plant(
+    base: np.ndarray,
+    *,
+    stage: int,
+    rng: np.random.Generator | np.random.SeedSequence | int | None = None,
+    fold_deg: float = 15.0,
+    wave_amp_m: float = 0.003,
+) -> Plant:
     """Draw a plant's biometrics.
 
     Parameters
@@ -123,8 +129,9 @@ def _clear_soil(lp: LeafParams, *, base_z: float, clearance_m: float = 0.04) -> 
     return lp
 
 
-def stem_mesh(plant: Plant, *, n_around: int = 24, n_along: int = 24,
-              below_m: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+def stem_mesh(
+    plant: Plant, *, n_around: int = 24, n_along: int = 24, below_m: float = 0.02
+) -> tuple[np.ndarray, np.ndarray]:
     """Triangulated stem: a truncated cone closed by a pointed whorl.
 
     Parameters
@@ -145,8 +152,10 @@ def stem_mesh(plant: Plant, *, n_around: int = 24, n_along: int = 24,
     r = r0 * (1.0 - 0.55 * np.clip(z, 0.0, None) / h)
     a = np.linspace(0.0, 2.0 * np.pi, n_around + 1)  # seam duplicated, closed below
     ca, sa = np.cos(a), np.sin(a)
-    ring = np.stack([r[:, None] * ca[None, :], r[:, None] * sa[None, :],
-                     np.broadcast_to(z[:, None], (n_along + 1, n_around + 1))], axis=-1)
+    ring = np.stack(
+        [r[:, None] * ca[None, :], r[:, None] * sa[None, :], np.broadcast_to(z[:, None], (n_along + 1, n_around + 1))],
+        axis=-1,
+    )
     tris = grid_triangles(n_along, n_around)
     apex = np.array([[0.0, 0.0, h + 2.5 * r[-1] + 0.02]])
     verts = np.concatenate([ring.reshape(-1, 3), apex])

@@ -33,14 +33,14 @@ import numpy as np
 from laiflow.synth.leaf import LeafParams, grid_triangles, leaf_surface, leaf_truth, triangle_areas
 
 __all__ = [
+    "SUITE",
     "LeafSample",
-    "flat_strip",
-    "disc",
     "bent_strip",
+    "disc",
+    "flat_strip",
     "folded_strip",
     "holed_strip",
     "maize_blade",
-    "SUITE",
     "make_primitive",
 ]
 
@@ -164,9 +164,19 @@ def _art(scope: dict) -> dict:
 
 def _strip(name: str, embed: Embed, length_m: float, width_m: float, art: dict) -> LeafSample:
     """A full ``L x W`` strip under an isometric embedding."""
-    return _developable(name, embed, length_m * width_m, length_m * width_m, (0.0, length_m),
-                        (-width_m / 2, width_m / 2), lambda u, v: np.ones(u.shape, bool),
-                        _axis(length_m), length_m, width_m, art)
+    return _developable(
+        name,
+        embed,
+        length_m * width_m,
+        length_m * width_m,
+        (0.0, length_m),
+        (-width_m / 2, width_m / 2),
+        lambda u, v: np.ones(u.shape, bool),
+        _axis(length_m),
+        length_m,
+        width_m,
+        art,
+    )
 
 
 def _plane(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -179,10 +189,17 @@ def _axis(length_m: float, m: int = 64) -> tuple[np.ndarray, np.ndarray]:
     return u, np.zeros_like(u)
 
 
-def flat_strip(length_m: float = 0.5, width_m: float = 0.08, *, n_points: int = 3000,
-               noise_normal_m: float = 0.0, noise_along_rays_m: float = 0.0,
-               view_point: np.ndarray | None = None, outlier_fraction: float = 0.0,
-               rng: np.random.Generator | int | None = 0) -> LeafSample:
+def flat_strip(
+    length_m: float = 0.5,
+    width_m: float = 0.08,
+    *,
+    n_points: int = 3000,
+    noise_normal_m: float = 0.0,
+    noise_along_rays_m: float = 0.0,
+    view_point: np.ndarray | None = None,
+    outlier_fraction: float = 0.0,
+    rng: np.random.Generator | int | None = 0,
+) -> LeafSample:
     """Rectangle ``[0, L] x [-W/2, W/2]`` in the plane z = 0; area ``L W``.
 
     Parameters
@@ -197,9 +214,16 @@ def flat_strip(length_m: float = 0.5, width_m: float = 0.08, *, n_points: int = 
     return _strip("flat_strip", _plane, length_m, width_m, _art(locals()))
 
 
-def disc(radius_m: float = 0.1, *, n_points: int = 3000, noise_normal_m: float = 0.0,
-         noise_along_rays_m: float = 0.0, view_point: np.ndarray | None = None,
-         outlier_fraction: float = 0.0, rng: np.random.Generator | int | None = 0) -> LeafSample:
+def disc(
+    radius_m: float = 0.1,
+    *,
+    n_points: int = 3000,
+    noise_normal_m: float = 0.0,
+    noise_along_rays_m: float = 0.0,
+    view_point: np.ndarray | None = None,
+    outlier_fraction: float = 0.0,
+    rng: np.random.Generator | int | None = 0,
+) -> LeafSample:
     """Disc of radius ``r`` centred at ``(r, 0, 0)`` in z = 0; area ``pi r^2``.
 
     Its "midrib" is the diameter along x (length and width ``2 r``). Other
@@ -207,14 +231,32 @@ def disc(radius_m: float = 0.1, *, n_points: int = 3000, noise_normal_m: float =
     """
     r = radius_m
     return _developable(
-        "disc", _plane, np.pi * r * r, np.pi * r * r, (0.0, 2 * r), (-r, r),
-        lambda u, v: (u - r) ** 2 + v**2 <= r * r, _axis(2 * r), 2 * r, 2 * r, _art(locals()))
+        "disc",
+        _plane,
+        np.pi * r * r,
+        np.pi * r * r,
+        (0.0, 2 * r),
+        (-r, r),
+        lambda u, v: (u - r) ** 2 + v**2 <= r * r,
+        _axis(2 * r),
+        2 * r,
+        2 * r,
+        _art(locals()),
+    )
 
 
-def bent_strip(length_m: float = 0.5, width_m: float = 0.08, *, radius_m: float = 0.25,
-               n_points: int = 3000, noise_normal_m: float = 0.0, noise_along_rays_m: float = 0.0,
-               view_point: np.ndarray | None = None, outlier_fraction: float = 0.0,
-               rng: np.random.Generator | int | None = 0) -> LeafSample:
+def bent_strip(
+    length_m: float = 0.5,
+    width_m: float = 0.08,
+    *,
+    radius_m: float = 0.25,
+    n_points: int = 3000,
+    noise_normal_m: float = 0.0,
+    noise_along_rays_m: float = 0.0,
+    view_point: np.ndarray | None = None,
+    outlier_fraction: float = 0.0,
+    rng: np.random.Generator | int | None = 0,
+) -> LeafSample:
     """Strip whose length follows a circular arc of radius ``R`` (a cylinder patch).
 
     The arc lies in the x-z plane, bending downward like a drooping leaf
@@ -232,10 +274,18 @@ def bent_strip(length_m: float = 0.5, width_m: float = 0.08, *, radius_m: float 
     return _strip("bent_strip", embed, length_m, width_m, _art(locals()))
 
 
-def folded_strip(length_m: float = 0.5, width_m: float = 0.08, *, fold_deg: float = 30.0,
-                 n_points: int = 3000, noise_normal_m: float = 0.0, noise_along_rays_m: float = 0.0,
-                 view_point: np.ndarray | None = None, outlier_fraction: float = 0.0,
-                 rng: np.random.Generator | int | None = 0) -> LeafSample:
+def folded_strip(
+    length_m: float = 0.5,
+    width_m: float = 0.08,
+    *,
+    fold_deg: float = 30.0,
+    n_points: int = 3000,
+    noise_normal_m: float = 0.0,
+    noise_along_rays_m: float = 0.0,
+    view_point: np.ndarray | None = None,
+    outlier_fraction: float = 0.0,
+    rng: np.random.Generator | int | None = 0,
+) -> LeafSample:
     """Strip folded in a V along its axis, each half raised by ``fold_deg``.
 
     ``fold_deg = 0`` is flat; the angle between the halves is
@@ -253,11 +303,19 @@ def folded_strip(length_m: float = 0.5, width_m: float = 0.08, *, fold_deg: floa
     return _strip("folded_strip", embed, length_m, width_m, _art(locals()))
 
 
-def holed_strip(length_m: float = 0.5, width_m: float = 0.08, *, n_holes: int = 3,
-                hole_radius_m: float | None = None, n_points: int = 3000,
-                noise_normal_m: float = 0.0, noise_along_rays_m: float = 0.0,
-                view_point: np.ndarray | None = None, outlier_fraction: float = 0.0,
-                rng: np.random.Generator | int | None = 0) -> LeafSample:
+def holed_strip(
+    length_m: float = 0.5,
+    width_m: float = 0.08,
+    *,
+    n_holes: int = 3,
+    hole_radius_m: float | None = None,
+    n_points: int = 3000,
+    noise_normal_m: float = 0.0,
+    noise_along_rays_m: float = 0.0,
+    view_point: np.ndarray | None = None,
+    outlier_fraction: float = 0.0,
+    rng: np.random.Generator | int | None = 0,
+) -> LeafSample:
     """Flat strip with ``n_holes`` circular holes; area ``L W - n pi r^2``.
 
     Hole centres are spread evenly along the strip, alternately a little left
@@ -277,14 +335,32 @@ def holed_strip(length_m: float = 0.5, width_m: float = 0.08, *, n_holes: int = 
 
     full = length_m * width_m
     return _developable(
-        "holed_strip", _plane, full - n_holes * np.pi * r * r, full, (0.0, length_m),
-        (-width_m / 2, width_m / 2), inside, _axis(length_m), length_m, width_m, _art(locals()))
+        "holed_strip",
+        _plane,
+        full - n_holes * np.pi * r * r,
+        full,
+        (0.0, length_m),
+        (-width_m / 2, width_m / 2),
+        inside,
+        _axis(length_m),
+        length_m,
+        width_m,
+        _art(locals()),
+    )
 
 
-def maize_blade(params: LeafParams | None = None, *, n_points: int = 3000,
-                noise_normal_m: float = 0.0, noise_along_rays_m: float = 0.0,
-                view_point: np.ndarray | None = None, outlier_fraction: float = 0.0,
-                rng: np.random.Generator | int | None = 0, n_u: int = 400, n_v: int = 32) -> LeafSample:
+def maize_blade(
+    params: LeafParams | None = None,
+    *,
+    n_points: int = 3000,
+    noise_normal_m: float = 0.0,
+    noise_along_rays_m: float = 0.0,
+    view_point: np.ndarray | None = None,
+    outlier_fraction: float = 0.0,
+    rng: np.random.Generator | int | None = 0,
+    n_u: int = 400,
+    n_v: int = 32,
+) -> LeafSample:
     """Maize-like lanceolate blade: width profile, drooping midrib, V fold, twist.
 
     The surface is :func:`laiflow.synth.leaf.leaf_surface` (one blade model
@@ -317,12 +393,26 @@ def maize_blade(params: LeafParams | None = None, *, n_points: int = 3000,
     surface = p0 + a[:, None] * (p1 - p0) + b[:, None] * (p2 - p0)
     nrm = np.cross(p1 - p0, p2 - p0)
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
-    pts, mask = _finish(surface, nrm, gen, noise_normal_m=noise_normal_m,
-                        noise_along_rays_m=noise_along_rays_m, view_point=view_point,
-                        outlier_fraction=outlier_fraction)
+    pts, mask = _finish(
+        surface,
+        nrm,
+        gen,
+        noise_normal_m=noise_normal_m,
+        noise_along_rays_m=noise_along_rays_m,
+        view_point=view_point,
+        outlier_fraction=outlier_fraction,
+    )
     midrib = grid[:, n_v // 2]
-    return LeafSample(pts, truth["area_m2"], truth["area_m2"], mask, midrib,
-                      truth["midrib_length_m"], truth["max_width_m"], "maize_blade")
+    return LeafSample(
+        pts,
+        truth["area_m2"],
+        truth["area_m2"],
+        mask,
+        midrib,
+        truth["midrib_length_m"],
+        truth["max_width_m"],
+        "maize_blade",
+    )
 
 
 #: The standard primitives (defaults of each function) by name, for tests and benchmarks.
@@ -336,8 +426,9 @@ SUITE: dict[str, Callable[..., LeafSample]] = {
 }
 
 
-def make_primitive(name: str, seed: int, *, noise_normal_m: float = 0.003, outlier_fraction: float = 0.02,
-                   **options: object) -> LeafSample:
+def make_primitive(
+    name: str, seed: int, *, noise_normal_m: float = 0.003, outlier_fraction: float = 0.02, **options: object
+) -> LeafSample:
     """One primitive of :data:`SUITE` with its default shape and realistic artefacts.
 
     Parameters

@@ -48,7 +48,7 @@ def projected_area(surfaces: SurfaceSet, *, cell_m: float = 0.002, chunk: int = 
     rows_per_chunk = max(1, chunk // ny)
     hits = 0
     for i in range(0, nx, rows_per_chunk):
-        gx, gy = np.meshgrid(xs[i:i + rows_per_chunk], ys, indexing="ij")
+        gx, gy = np.meshgrid(xs[i : i + rows_per_chunk], ys, indexing="ij")
         m = gx.size
         rays = np.empty((m, 6), dtype=np.float32)
         rays[:, 0], rays[:, 1], rays[:, 2] = gx.ravel(), gy.ravel(), top

@@ -24,7 +24,7 @@ import open3d as o3d
 from laiflow.cloud import PointClass
 from laiflow.synth.surfaces import SurfaceSet
 
-__all__ = ["Camera", "ring_cameras", "RayScene", "sample_views", "visible_area", "point_labels"]
+__all__ = ["Camera", "RayScene", "point_labels", "ring_cameras", "sample_views", "visible_area"]
 
 logger = logging.getLogger(__name__)
 
@@ -74,9 +74,17 @@ class Camera:
         return (q[:, 2] > 0) & (np.abs(q[:, 0] / z) <= lim_x) & (np.abs(q[:, 1] / z) <= lim_y)
 
 
-def ring_cameras(target: np.ndarray, *, radius_m: float, heights_m: tuple[float, ...], n_cameras: int,
-                 fov_deg: float, width: int, height: int,
-                 rng: np.random.Generator | int | None = None) -> list[Camera]:
+def ring_cameras(
+    target: np.ndarray,
+    *,
+    radius_m: float,
+    heights_m: tuple[float, ...],
+    n_cameras: int,
+    fov_deg: float,
+    width: int,
+    height: int,
+    rng: np.random.Generator | int | None = None,
+) -> list[Camera]:
     """Cameras evenly spread over rings around ``target`` (a handheld walk-around).
 
     Parameters
@@ -113,22 +121,31 @@ class RayScene:
         self.surfaces = surfaces
         self._scene = o3d.t.geometry.RaycastingScene()
         if len(surfaces.triangles):
-            self._scene.add_triangles(o3d.core.Tensor(surfaces.vertices.astype(np.float32)),  # type: ignore[call-overload]  # open3d stub: dtype/device are optional
-                                      o3d.core.Tensor(surfaces.triangles.astype(np.uint32)))  # type: ignore[call-overload]  # open3d stub: dtype/device are optional
+            # open3d's stub makes dtype and device of Tensor required; they are optional
+            vertices = o3d.core.Tensor(surfaces.vertices.astype(np.float32))  # type: ignore[call-overload]
+            triangles = o3d.core.Tensor(surfaces.triangles.astype(np.uint32))  # type: ignore[call-overload]
+            self._scene.add_triangles(vertices, triangles)
 
     def cast(self, rays: np.ndarray) -> dict[str, np.ndarray]:
         """First hits of (M, 6) rays: ``t`` (inf on a miss), ``tri``, ``bary`` (M, 2), ``normal`` (M, 3)."""
         if not len(self.surfaces.triangles):
             m = len(rays)
-            return {"t": np.full(m, np.inf), "tri": np.zeros(m, np.int64), "bary": np.zeros((m, 2)),
-                    "normal": np.zeros((m, 3))}
+            return {
+                "t": np.full(m, np.inf),
+                "tri": np.zeros(m, np.int64),
+                "bary": np.zeros((m, 2)),
+                "normal": np.zeros((m, 3)),
+            }
         ans = self._scene.cast_rays(o3d.core.Tensor(np.ascontiguousarray(rays, dtype=np.float32)))  # type: ignore[call-overload]  # open3d stub: dtype/device are optional
         tri = ans["primitive_ids"].numpy().astype(np.int64)
         t = ans["t_hit"].numpy().astype(np.float64)
         tri[~np.isfinite(t)] = 0
-        return {"t": t, "tri": tri, "bary": ans["primitive_uvs"].numpy().astype(np.float64),
-                "normal": ans["primitive_normals"].numpy().astype(np.float64)}
-
+        return {
+            "t": t,
+            "tri": tri,
+            "bary": ans["primitive_uvs"].numpy().astype(np.float64),
+            "normal": ans["primitive_normals"].numpy().astype(np.float64),
+        }
 
     def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distance (M,) to the nearest surface and that surface's triangle (M,) for (M, 3) points."""
@@ -139,9 +156,16 @@ class RayScene:
         return np.linalg.norm(near - points, axis=1), ans["primitive_ids"].numpy().astype(np.int64)
 
 
-def sample_views(scene: RayScene, cameras: list[Camera], *, noise_m: float = 0.002, mismatch: float = 0.01,
-                 min_cos: float = 0.1, ground_keep: float = 1.0,
-                 rng: np.random.Generator | int | None = None) -> dict[str, np.ndarray]:
+def sample_views(
+    scene: RayScene,
+    cameras: list[Camera],
+    *,
+    noise_m: float = 0.002,
+    mismatch: float = 0.01,
+    min_cos: float = 0.1,
+    ground_keep: float = 1.0,
+    rng: np.random.Generator | int | None = None,
+) -> dict[str, np.ndarray]:
     """Points seen by the cameras, with their labels.
 
     Parameters
@@ -193,8 +217,7 @@ def sample_views(scene: RayScene, cameras: list[Camera], *, noise_m: float = 0.0
     return {k: np.concatenate(v) if v else np.zeros(0) for k, v in out.items()}
 
 
-def visible_area(scene: RayScene, cameras: list[Camera], points: np.ndarray, *,
-                 tol_m: float = 5e-4) -> np.ndarray:
+def visible_area(scene: RayScene, cameras: list[Camera], points: np.ndarray, *, tol_m: float = 5e-4) -> np.ndarray:
     """Whether surface points are seen (not occluded, inside the image) by at least one camera.
 
     Parameters
@@ -223,8 +246,9 @@ def visible_area(scene: RayScene, cameras: list[Camera], points: np.ndarray, *,
     return seen
 
 
-def point_labels(scene: RayScene, tri: np.ndarray, points: np.ndarray, suspect: np.ndarray, *,
-                 far_m: float = 0.01) -> dict[str, np.ndarray]:
+def point_labels(
+    scene: RayScene, tri: np.ndarray, points: np.ndarray, suspect: np.ndarray, *, far_m: float = 0.01
+) -> dict[str, np.ndarray]:
     """Per-point ``cls``, ``leaf_id``, ``plant_id``.
 
     Parameters

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence, cast
+from typing import Any, cast
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from laiflow.synth.sampling import Camera, RayScene, point_labels, ring_cameras,
 from laiflow.synth.soil import make_soil
 from laiflow.synth.surfaces import LEAF_NU, LEAF_NV, SurfaceBuilder, SurfaceSet, draw_holes
 
-__all__ = ["SynthScene", "make_scene", "TRUTH_SCHEMA"]
+__all__ = ["TRUTH_SCHEMA", "SynthScene", "make_scene"]
 
 logger = logging.getLogger(__name__)
 
@@ -87,8 +88,10 @@ def _place(slots, stages, plant_seeds, rng, *, layout: str, fold_deg: float, wav
     """Horizontal positions; ``exp2`` is shifted along the row until the two plants cannot overlap."""
     shift = 0.0
     if layout == "exp2":
-        reach = [plant_reach(make_plant(np.zeros(3), stage=s, rng=sd, fold_deg=fold_deg, wave_amp_m=wave_amp_m))
-                 for s, sd in zip(stages, plant_seeds)]
+        reach = [
+            plant_reach(make_plant(np.zeros(3), stage=s, rng=sd, fold_deg=fold_deg, wave_amp_m=wave_amp_m))
+            for s, sd in zip(stages, plant_seeds)
+        ]
         need = sum(reach) + 0.05
         across = ROW_SPACING_M - 0.03
         shift = float(np.sqrt(max(0.0, need**2 - across**2))) + 0.06
@@ -106,8 +109,9 @@ def _rotation(rng: np.random.Generator, max_tilt_deg: float) -> np.ndarray:
     return r_tilt @ r_yaw
 
 
-def _colours(surf: SurfaceSet, tri: np.ndarray, bary: np.ndarray, shade: np.ndarray,
-             rng: np.random.Generator) -> np.ndarray:
+def _colours(
+    surf: SurfaceSet, tri: np.ndarray, bary: np.ndarray, shade: np.ndarray, rng: np.random.Generator
+) -> np.ndarray:
     mix = np.zeros((len(tri), 1))
     leaf = np.flatnonzero(surf.cls[tri] == PointClass.LEAF)
     mix[leaf] = 0.6 * surf.interp_param(tri[leaf], bary[leaf])[:, 2:3] ** 3  # yellower toward the tip
@@ -116,8 +120,9 @@ def _colours(surf: SurfaceSet, tri: np.ndarray, bary: np.ndarray, shade: np.ndar
     return np.clip(base * shade[:, None] + rng.normal(0.0, 1.0, base.shape) * grain, 0.0, 1.0)
 
 
-def _visible_fractions(scene: RayScene, cameras: list[Camera], surf: SurfaceSet, areas: np.ndarray,
-                       leaf_ids: list[int]) -> dict[int, float]:
+def _visible_fractions(
+    scene: RayScene, cameras: list[Camera], surf: SurfaceSet, areas: np.ndarray, leaf_ids: list[int]
+) -> dict[int, float]:
     """Area share of each leaf seen by a camera, from one sample per 4 x 4 block of quads."""
     n_quads = LEAF_NU * LEAF_NV
     pts, w, lid = [], [], []
@@ -137,8 +142,9 @@ def _visible_fractions(scene: RayScene, cameras: list[Camera], surf: SurfaceSet,
     return {leaf: float(vis[k] / tot[k]) for k, leaf in enumerate(leaf_ids)}
 
 
-def _build_surfaces(plants: list[Plant], soil, *, holes: float, crng: np.random.Generator,
-                    hrng: np.random.Generator) -> tuple[SurfaceSet, list[dict], list[dict]]:
+def _build_surfaces(
+    plants: list[Plant], soil, *, holes: float, crng: np.random.Generator, hrng: np.random.Generator
+) -> tuple[SurfaceSet, list[dict], list[dict]]:
     """Mesh soil, stems and blades (with colours and holes); leaf and plant truth rows."""
     build = SurfaceBuilder()
     build.add(*soil.mesh(), cls=PointClass.GROUND, color=np.clip([0.42, 0.32, 0.22] + crng.normal(0, 0.03, 3), 0, 1))
@@ -146,22 +152,34 @@ def _build_surfaces(plants: list[Plant], soil, *, holes: float, crng: np.random.
     plant_rows: list[dict] = []
     leaf_list = []
     for pid, pl in enumerate(plants):
-        build.add(*stem_mesh(pl), cls=PointClass.STEM, plant_id=pid,
-                  color=np.clip([0.55, 0.70, 0.38] + crng.normal(0, 0.03, 3), 0, 1))
+        build.add(
+            *stem_mesh(pl),
+            cls=PointClass.STEM,
+            plant_id=pid,
+            color=np.clip([0.55, 0.70, 0.38] + crng.normal(0, 0.03, 3), 0, 1),
+        )
         for lp in pl.leaves:
             lid = len(leaf_rows)
             green = np.clip([0.18, 0.42, 0.10] + crng.normal(0, 1, 3) * [0.03, 0.05, 0.02], 0, 1)
             m = build.add_leaf(lp, leaf_id=lid, plant_id=pid, color=green, tip_color=[0.55, 0.58, 0.22])
             leaf_rows.append({"id": lid, "plant_id": pid, **m})
             leaf_list.append((lid, lp))
-        plant_rows.append({"id": pid, "base_m": [float(c) for c in pl.base], "stage": pl.stage,
-                           "stem_height_m": pl.stem_height_m})
+        plant_rows.append(
+            {"id": pid, "base_m": [float(c) for c in pl.base], "stage": pl.stage, "stem_height_m": pl.stem_height_m}
+        )
     build.holes = draw_holes(leaf_list, fraction=holes, rng=hrng)
     return build.build(), leaf_rows, plant_rows
 
 
-def _frame_cameras(surf: SurfaceSet, *, heights_m: tuple[float, ...], distance_m: float, n_cameras: int,
-                   density: float, rng: np.random.Generator) -> tuple[list[Camera], np.ndarray, np.ndarray]:
+def _frame_cameras(
+    surf: SurfaceSet,
+    *,
+    heights_m: tuple[float, ...],
+    distance_m: float,
+    n_cameras: int,
+    density: float,
+    rng: np.random.Generator,
+) -> tuple[list[Camera], np.ndarray, np.ndarray]:
     """Ring cameras framing every plant; also the plants' bounding box (2, 3), metres."""
     used = np.zeros(len(surf.vertices), dtype=bool)
     used[surf.triangles[surf.cls != PointClass.GROUND].ravel()] = True
@@ -173,13 +191,27 @@ def _frame_cameras(surf: SurfaceSet, *, heights_m: tuple[float, ...], distance_m
     dist = float(np.hypot(radius, max(heights_m) - target[2]))
     fov = 2.0 * np.degrees(np.arcsin(min(0.95, 1.1 * rho / dist))) * BASE_IMAGE[0] / BASE_IMAGE[1]
     wpx, hpx = (max(4, int(round(b * np.sqrt(density)))) for b in BASE_IMAGE)
-    cams = ring_cameras(target, radius_m=radius, heights_m=tuple(heights_m), n_cameras=n_cameras,
-                        fov_deg=min(fov, 150.0), width=wpx, height=hpx, rng=rng)
+    cams = ring_cameras(
+        target,
+        radius_m=radius,
+        heights_m=tuple(heights_m),
+        n_cameras=n_cameras,
+        fov_deg=min(fov, 150.0),
+        width=wpx,
+        height=hpx,
+        rng=rng,
+    )
     return cams, target, np.stack([lo, hi])
 
 
-def _fill_truth(surf: SurfaceSet, scene: RayScene, cameras: list[Camera], labels: dict[str, np.ndarray],
-                leaf_rows: list[dict], plant_rows: list[dict]) -> None:
+def _fill_truth(
+    surf: SurfaceSet,
+    scene: RayScene,
+    cameras: list[Camera],
+    labels: dict[str, np.ndarray],
+    leaf_rows: list[dict],
+    plant_rows: list[dict],
+) -> None:
     """Add visibility, holes and point counts to the leaf rows; heights and sums to the plant rows."""
     areas = surf.areas()
     vis = _visible_fractions(scene, cameras, surf, areas, [r["id"] for r in leaf_rows])
@@ -188,8 +220,11 @@ def _fill_truth(surf: SurfaceSet, scene: RayScene, cameras: list[Camera], labels
     hole_tri = surf.in_hole(np.flatnonzero(leaf_tri), np.full((int(leaf_tri.sum()), 2), 1.0 / 3.0))
     hole_area = np.bincount(surf.leaf_id[leaf_tri], weights=areas[leaf_tri] * hole_tri, minlength=len(leaf_rows))
     for r in leaf_rows:
-        r.update(visible_fraction=vis[r["id"]], hole_fraction=float(hole_area[r["id"]] / r["area_m2"]),
-                 n_points=int(n_leaf_pts[r["id"]]))
+        r.update(
+            visible_fraction=vis[r["id"]],
+            hole_fraction=float(hole_area[r["id"]] / r["area_m2"]),
+            n_points=int(n_leaf_pts[r["id"]]),
+        )
     for pid, r in enumerate(plant_rows):
         mine = surf.triangles[surf.plant_id == pid]
         r["height_m"] = float(surf.vertices[mine][..., 2].max() - r["base_m"][2])
@@ -197,15 +232,34 @@ def _fill_truth(surf: SurfaceSet, scene: RayScene, cameras: list[Camera], labels
         r["n_leaves"] = sum(1 for lr in leaf_rows if lr["plant_id"] == pid)
 
 
-def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int | None = None,
-               plants_per_row: int | None = None, seed: int = 0, stage: int | Sequence[int] | None = None,
-               density: float = 1.0, noise: float = 0.002, holes: float = 0.3, mismatch: float = 0.01,
-               floaters: float = 0.003, ground_keep: float = 0.12, n_cameras: int = 24,
-               camera_heights_m: tuple[float, ...] = (0.9, 1.6), camera_distance_m: float = 1.2,
-               min_cos: float = 0.1, fold_deg: float = 15.0, wave_amp_m: float = 0.003,
-               soil_roughness_m: float = 0.008, soil_margin_m: float = 0.3, transform: bool = True,
-               max_tilt_deg: float = 30.0, scale_range: tuple[float, float] = (0.3, 5.0),
-               projected_cell_m: float = 0.002, shuffle: bool = True) -> SynthScene:
+def make_scene(
+    *,
+    layout: str = "exp6",
+    n_plants: int | None = None,
+    rows: int | None = None,
+    plants_per_row: int | None = None,
+    seed: int = 0,
+    stage: int | Sequence[int] | None = None,
+    density: float = 1.0,
+    noise: float = 0.002,
+    holes: float = 0.3,
+    mismatch: float = 0.01,
+    floaters: float = 0.003,
+    ground_keep: float = 0.12,
+    n_cameras: int = 24,
+    camera_heights_m: tuple[float, ...] = (0.9, 1.6),
+    camera_distance_m: float = 1.2,
+    min_cos: float = 0.1,
+    fold_deg: float = 15.0,
+    wave_amp_m: float = 0.003,
+    soil_roughness_m: float = 0.008,
+    soil_margin_m: float = 0.3,
+    transform: bool = True,
+    max_tilt_deg: float = 30.0,
+    scale_range: tuple[float, float] = (0.3, 5.0),
+    projected_cell_m: float = 0.002,
+    shuffle: bool = True,
+) -> SynthScene:
     """Generate a synthetic maize plot sampled like a multi-view-stereo reconstruction.
 
     Parameters are documented, with defaults and units, in the table of
@@ -225,10 +279,17 @@ def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int |
     params = {k: v for k, v in locals().items() if k != "t_start"}
     if n_plants is not None and layout.startswith("exp"):
         layout = "row"
-    if (density <= 0 or noise < 0 or not 0 <= holes <= 1 or not 0 <= mismatch < 1 or floaters < 0
-            or not 0 <= ground_keep <= 1):
-        raise UsageError("need density > 0, noise >= 0, 0 <= holes <= 1, 0 <= mismatch < 1, floaters >= 0, "
-                         "0 <= ground_keep <= 1")
+    if (
+        density <= 0
+        or noise < 0
+        or not 0 <= holes <= 1
+        or not 0 <= mismatch < 1
+        or floaters < 0
+        or not 0 <= ground_keep <= 1
+    ):
+        raise UsageError(
+            "need density > 0, noise >= 0, 0 <= holes <= 1, 0 <= mismatch < 1, floaters >= 0, 0 <= ground_keep <= 1"
+        )
     if n_cameras < 1:
         raise UsageError(f"n_cameras must be >= 1, got {n_cameras}")
     ss = dict(zip(_STREAMS, np.random.SeedSequence(int(seed)).spawn(len(_STREAMS))))
@@ -240,28 +301,45 @@ def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int |
     xy = _place(slots, stages, plant_seeds, rngs["layout"], layout=layout, **shape)
 
     # Plants on a soil patch larger than their footprint (biometrics depend on the seed only).
-    reach = max(plant_reach(make_plant(np.r_[p, 0.0], stage=s, rng=sd, **shape))
-                for p, s, sd in zip(xy, stages, plant_seeds))
-    soil = make_soil(xy.min(0) - reach - soil_margin_m, xy.max(0) + reach + soil_margin_m,
-                     rng=rngs["soil"], roughness_m=soil_roughness_m)
-    plants = [make_plant(np.r_[p, z], stage=s, rng=sd, **shape)
-              for p, z, s, sd in zip(xy, soil.height(xy), stages, plant_seeds)]
-    surf, leaf_rows, plant_rows = _build_surfaces(plants, soil, holes=holes, crng=rngs["colours"],
-                                                  hrng=rngs["holes"])
+    reach = max(
+        plant_reach(make_plant(np.r_[p, 0.0], stage=s, rng=sd, **shape)) for p, s, sd in zip(xy, stages, plant_seeds)
+    )
+    soil = make_soil(
+        xy.min(0) - reach - soil_margin_m,
+        xy.max(0) + reach + soil_margin_m,
+        rng=rngs["soil"],
+        roughness_m=soil_roughness_m,
+    )
+    plants = [
+        make_plant(np.r_[p, z], stage=s, rng=sd, **shape)
+        for p, z, s, sd in zip(xy, soil.height(xy), stages, plant_seeds)
+    ]
+    surf, leaf_rows, plant_rows = _build_surfaces(plants, soil, holes=holes, crng=rngs["colours"], hrng=rngs["holes"])
     scene = RayScene(surf)
-    cameras, target, (lo, hi) = _frame_cameras(surf, heights_m=tuple(camera_heights_m), distance_m=camera_distance_m,
-                                               n_cameras=n_cameras, density=density, rng=rngs["cameras"])
+    cameras, target, (lo, hi) = _frame_cameras(
+        surf,
+        heights_m=tuple(camera_heights_m),
+        distance_m=camera_distance_m,
+        n_cameras=n_cameras,
+        density=density,
+        rng=rngs["cameras"],
+    )
 
-    hits = sample_views(scene, cameras, noise_m=noise, mismatch=mismatch, min_cos=min_cos,
-                        ground_keep=ground_keep, rng=rngs["sampling"])
+    hits = sample_views(
+        scene, cameras, noise_m=noise, mismatch=mismatch, min_cos=min_cos, ground_keep=ground_keep, rng=rngs["sampling"]
+    )
     frng = rngs["floaters"]
     n_float = int(round(floaters * len(hits["points"])))
     pts = np.concatenate([hits["points"], frng.uniform(np.r_[lo[:2] - 0.1, 0.02], hi + 0.1, (n_float, 3))])
     tri = np.concatenate([hits["tri"].astype(np.int64), np.zeros(n_float, np.int64)])
     suspect = np.concatenate([hits["mismatch"].astype(bool), np.ones(n_float, bool)])
     labels = point_labels(scene, tri, pts, suspect, far_m=NOISE_FAR_M)
-    colors = np.concatenate([_colours(surf, tri[: len(hits["tri"])], hits["bary"], hits["shade"], rngs["colours"]),
-                             frng.uniform(0.2, 0.8, (n_float, 1)) * [1.0, 1.0, 0.9]])
+    colors = np.concatenate(
+        [
+            _colours(surf, tri[: len(hits["tri"])], hits["bary"], hits["shade"], rngs["colours"]),
+            frng.uniform(0.2, 0.8, (n_float, 1)) * [1.0, 1.0, 0.9],
+        ]
+    )
     if shuffle:
         order = np.random.default_rng(ss["sampling"].spawn(1)[0]).permutation(len(pts))
         pts, colors = pts[order], colors[order]
@@ -277,30 +355,58 @@ def make_scene(*, layout: str = "exp6", n_plants: int | None = None, rows: int |
         rot, scale, shift = np.eye(3), 1.0, np.zeros(3)
     mat = np.eye(4)
     mat[:3, :3], mat[:3, 3] = scale * rot, shift
-    cloud = Cloud.from_input(pts @ mat[:3, :3].T + shift, colors=colors, source=None,
-                             meta={"format": "synth", "notes": [f"laiflow.synth seed={seed}"]})
+    cloud = Cloud.from_input(
+        pts @ mat[:3, :3].T + shift,
+        colors=colors,
+        source=None,
+        meta={"format": "synth", "notes": [f"laiflow.synth seed={seed}"]},
+    )
     up = rot[:, 2]
 
     _fill_truth(surf, scene, cameras, labels, leaf_rows, plant_rows)
     total = float(sum(r["area_m2"] for r in leaf_rows))
     proj = projected_area(surf.subset(surf.cls == PointClass.LEAF), cell_m=projected_cell_m)
-    params.update(layout=layout, stage=stage if stage is None or np.ndim(stage) == 0 else [int(x) for x in cast(Sequence[int], stage)],
-                  camera_heights_m=list(camera_heights_m), scale_range=list(scale_range))
+    params.update(
+        layout=layout,
+        stage=stage if stage is None or np.ndim(stage) == 0 else [int(x) for x in cast(Sequence[int], stage)],
+        camera_heights_m=list(camera_heights_m),
+        scale_range=list(scale_range),
+    )
     truth = {
-        "schema": TRUTH_SCHEMA, "units": "m", "seed": int(seed), "params": params,
-        "row_spacing_m": ROW_SPACING_M, "in_row_spacing_m": IN_ROW_SPACING_M,
-        "scale_units_per_m": scale, "transform": mat.tolist(), "up": up.tolist(),
+        "schema": TRUTH_SCHEMA,
+        "units": "m",
+        "seed": int(seed),
+        "params": params,
+        "row_spacing_m": ROW_SPACING_M,
+        "in_row_spacing_m": IN_ROW_SPACING_M,
+        "scale_units_per_m": scale,
+        "transform": mat.tolist(),
+        "up": up.tolist(),
         "ground_plane": {"normal": up.tolist(), "offset": float(-up @ shift)},
         "tallest_plant_height_m": max(r["height_m"] for r in plant_rows),
-        "total_leaf_area_m2": total, "projected_leaf_area_m2": proj,
+        "total_leaf_area_m2": total,
+        "projected_leaf_area_m2": proj,
         "lai_ratio": total / proj if proj > 0 else None,
-        "n_points": int(len(pts)), "n_floaters": n_float,
+        "n_points": len(pts),
+        "n_floaters": n_float,
         "n_mismatches": int(hits["mismatch"].astype(bool).sum()),
         "n_noise": int((labels["cls"] == PointClass.NOISE).sum()),
-        "cameras": {"eyes_m": [c.eye.tolist() for c in cameras], "target_m": target.tolist(),
-                    "fov_deg": cameras[0].fov_deg, "image_px": [cameras[0].width, cameras[0].height]},
-        "plants": plant_rows, "leaves": leaf_rows,
+        "cameras": {
+            "eyes_m": [c.eye.tolist() for c in cameras],
+            "target_m": target.tolist(),
+            "fov_deg": cameras[0].fov_deg,
+            "image_px": [cameras[0].width, cameras[0].height],
+        },
+        "plants": plant_rows,
+        "leaves": leaf_rows,
     }
-    logger.info("synth scene %s seed=%d: %d plants, %d leaves, %d points in %.2f s", layout, seed,
-                len(plants), len(leaf_rows), len(pts), time.perf_counter() - t_start)
+    logger.info(
+        "synth scene %s seed=%d: %d plants, %d leaves, %d points in %.2f s",
+        layout,
+        seed,
+        len(plants),
+        len(leaf_rows),
+        len(pts),
+        time.perf_counter() - t_start,
+    )
     return SynthScene(cloud=cloud, labels=labels, truth=truth, surfaces=surf, cameras=cameras, plants=plants)

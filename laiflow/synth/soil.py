@@ -46,8 +46,14 @@ class Soil:
         return verts, grid_triangles(len(self.x) - 1, len(self.y) - 1)
 
 
-def make_soil(lo: np.ndarray, hi: np.ndarray, *, rng: np.random.Generator | int | None = None,
-              roughness_m: float = 0.008, cell_m: float = 0.02) -> Soil:
+def make_soil(
+    lo: np.ndarray,
+    hi: np.ndarray,
+    *,
+    rng: np.random.Generator | int | None = None,
+    roughness_m: float = 0.008,
+    cell_m: float = 0.02,
+) -> Soil:
     """Draw a rough soil patch covering the rectangle ``lo``-``hi``.
 
     Parameters

@@ -15,10 +15,9 @@ from typing import Any, cast
 import numpy as np
 
 from laiflow.cloud import PointClass
-from laiflow.synth.leaf import (LeafParams, grid_triangles, leaf_surface, leaf_truth, triangle_areas,
-                               width_profile)
+from laiflow.synth.leaf import LeafParams, grid_triangles, leaf_surface, leaf_truth, triangle_areas, width_profile
 
-__all__ = ["SurfaceSet", "SurfaceBuilder", "Hole", "leaf_grid", "draw_holes", "LEAF_NU", "LEAF_NV"]
+__all__ = ["LEAF_NU", "LEAF_NV", "Hole", "SurfaceBuilder", "SurfaceSet", "draw_holes", "leaf_grid"]
 
 #: Quads along and across each leaf blade (truth and rendering share this mesh).
 LEAF_NU, LEAF_NV = 240, 32
@@ -71,11 +70,19 @@ class SurfaceSet:
     tip_color: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     holes: list[Hole] = field(default_factory=list)
 
-    def subset(self, mask: np.ndarray) -> "SurfaceSet":
+    def subset(self, mask: np.ndarray) -> SurfaceSet:
         """The triangles selected by ``mask`` ((T,) bool), sharing this set's vertices."""
-        return SurfaceSet(self.vertices, self.triangles[mask], self.cls[mask], self.leaf_id[mask],
-                          self.plant_id[mask], self.vparam, self.color[mask], self.tip_color[mask],
-                          list(self.holes))
+        return SurfaceSet(
+            self.vertices,
+            self.triangles[mask],
+            self.cls[mask],
+            self.leaf_id[mask],
+            self.plant_id[mask],
+            self.vparam,
+            self.color[mask],
+            self.tip_color[mask],
+            list(self.holes),
+        )
 
     def in_hole(self, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
         """Whether surface points fall in a textureless hole.
@@ -118,9 +125,18 @@ class SurfaceBuilder:
         self._n_vertices = 0
         self.holes: list[Hole] = []
 
-    def add(self, vertices: np.ndarray, triangles: np.ndarray, *, cls: int, leaf_id: int = -1,
-            plant_id: int = -1, color=(0.5, 0.5, 0.5), tip_color=None,
-            vparam: np.ndarray | None = None) -> None:
+    def add(
+        self,
+        vertices: np.ndarray,
+        triangles: np.ndarray,
+        *,
+        cls: int,
+        leaf_id: int = -1,
+        plant_id: int = -1,
+        color=(0.5, 0.5, 0.5),
+        tip_color=None,
+        vparam: np.ndarray | None = None,
+    ) -> None:
         """Append one mesh with uniform labels (``vertices`` (V, 3) metres, ``triangles`` (T, 3))."""
         v = np.asarray(vertices, dtype=float).reshape(-1, 3)
         t = np.asarray(triangles, dtype=np.int64) + self._n_vertices
@@ -128,16 +144,34 @@ class SurfaceBuilder:
         vp = np.zeros((len(v), 3)) if vparam is None else np.asarray(vparam, float).reshape(-1, 3)
         col = np.broadcast_to(np.asarray(color, float), (n, 3))
         tip = col if tip_color is None else np.broadcast_to(np.asarray(tip_color, float), (n, 3))
-        self._parts.append((v, t, np.full(n, cls, np.uint8), np.full(n, leaf_id, np.int32),
-                            np.full(n, plant_id, np.int32), vp, col, tip))
+        self._parts.append(
+            (
+                v,
+                t,
+                np.full(n, cls, np.uint8),
+                np.full(n, leaf_id, np.int32),
+                np.full(n, plant_id, np.int32),
+                vp,
+                col,
+                tip,
+            )
+        )
         self._n_vertices += len(v)
 
     def add_leaf(self, lp: LeafParams, *, leaf_id: int, plant_id: int, color, tip_color) -> dict:
         """Append a blade meshed at the truth resolution; return its :func:`leaf_truth`."""
         verts, s, lat = leaf_surface(lp, LEAF_NU, LEAF_NV)
         vparam = np.stack([s, lat, s / lp.length_m], axis=-1)
-        self.add(verts, grid_triangles(LEAF_NU, LEAF_NV), cls=PointClass.LEAF, leaf_id=leaf_id,
-                 plant_id=plant_id, color=color, tip_color=tip_color, vparam=vparam)
+        self.add(
+            verts,
+            grid_triangles(LEAF_NU, LEAF_NV),
+            cls=PointClass.LEAF,
+            leaf_id=leaf_id,
+            plant_id=plant_id,
+            color=color,
+            tip_color=tip_color,
+            vparam=vparam,
+        )
         return leaf_truth(verts)
 
     def build(self) -> SurfaceSet:
@@ -153,8 +187,9 @@ def leaf_grid(lp: LeafParams) -> np.ndarray:
     return leaf_surface(lp, LEAF_NU, LEAF_NV)[0]
 
 
-def draw_holes(leaves: list[tuple[int, LeafParams]], *, fraction: float,
-               rng: np.random.Generator | int | None = None) -> list[Hole]:
+def draw_holes(
+    leaves: list[tuple[int, LeafParams]], *, fraction: float, rng: np.random.Generator | int | None = None
+) -> list[Hole]:
     """Draw textureless holes on a share ``fraction`` of the leaves.
 
     Each chosen leaf gets 1-3 ellipses with semi-axes 1-4 cm along and
@@ -167,9 +202,19 @@ def draw_holes(leaves: list[tuple[int, LeafParams]], *, fraction: float,
             continue
         for _ in range(int(rng.integers(1, 4))):
             u0 = rng.uniform(0.15, 0.85)
-            half = 0.5 * lp.max_width_m * float(width_profile(np.array([u0]), u_max=lp.u_max,
-                                                              base_frac=lp.base_width_frac)[0])
-            holes.append(Hole(leaf_id=leaf_id, s0=u0 * lp.length_m, lat0=rng.uniform(-0.5, 0.5) * half,
-                              a=rng.uniform(0.01, 0.04), b=rng.uniform(0.2, 0.45) * half,
-                              angle=rng.uniform(-0.2, 0.2)))
+            half = (
+                0.5
+                * lp.max_width_m
+                * float(width_profile(np.array([u0]), u_max=lp.u_max, base_frac=lp.base_width_frac)[0])
+            )
+            holes.append(
+                Hole(
+                    leaf_id=leaf_id,
+                    s0=u0 * lp.length_m,
+                    lat0=rng.uniform(-0.5, 0.5) * half,
+                    a=rng.uniform(0.01, 0.04),
+                    b=rng.uniform(0.2, 0.45) * half,
+                    angle=rng.uniform(-0.2, 0.2),
+                )
+            )
     return holes

@@ -14,4 +14,11 @@ from __future__ import annotations
 from laiflow.testing.contract import assert_stage_contract, contract_problems
 from laiflow.testing.fixtures import PRIMITIVES, LeafScene, make_flow_data, make_run_context
 
-__all__ = ["assert_stage_contract", "contract_problems", "PRIMITIVES", "LeafScene", "make_flow_data", "make_run_context"]
+__all__ = [
+    "PRIMITIVES",
+    "LeafScene",
+    "assert_stage_contract",
+    "contract_problems",
+    "make_flow_data",
+    "make_run_context",
+]

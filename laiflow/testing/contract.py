@@ -53,7 +53,7 @@ def _static_problems(cls: Any) -> list[str]:
             out.append(f"parameter {fname!r} has no description; declare it with param(default, 'what it does')")
     try:
         params()
-    except Exception as exc:  # noqa: BLE001 - any failure of the defaults is a finding
+    except Exception as exc:
         out.append(f"Params() with the defaults fails: {type(exc).__name__}: {_one_line(exc)}")
     return out
 
@@ -62,9 +62,14 @@ def _fingerprint(data: FlowData) -> dict[str, Any]:
     c = data.cloud
     g = data.ground
     return {
-        "cls": c.cls.copy(), "leaf_id": c.leaf_id.copy(), "plant_id": c.plant_id.copy(),
-        "ground": None if g is None else (np.round(np.asarray(g.normal, float), 9).tolist(), round(float(g.offset), 9), g.found),
-        "scale": data.scale_m_per_unit, "estimators": copy.deepcopy(data.estimators),
+        "cls": c.cls.copy(),
+        "leaf_id": c.leaf_id.copy(),
+        "plant_id": c.plant_id.copy(),
+        "ground": None
+        if g is None
+        else (np.round(np.asarray(g.normal, float), 9).tolist(), round(float(g.offset), 9), g.found),
+        "scale": data.scale_m_per_unit,
+        "estimators": copy.deepcopy(data.estimators),
         "metrics": {k: v for k, v in data.metrics.items() if isinstance(v, (int, float, str, bool))},
         "leaves": {i: (lf.area_m2, lf.length_m, lf.max_width_m) for i, lf in data.leaves.items()},
     }
@@ -89,7 +94,7 @@ def _run_problems(cls: type[Stage], factory: DataFactory, seed: int) -> list[str
         ctx = RunContext(options=RunOptions(seed=seed, progress=False), stage_id=cls.name)
         try:
             res = cls().run(data, ctx)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             return [f"run() on the synthetic input raised {type(exc).__name__}: {_one_line(exc)}"]
         res = data if res is None else res
         if not isinstance(res, FlowData):

@@ -22,8 +22,15 @@ from laiflow.flow.context import RunContext, RunOptions
 from laiflow.flow.data import FlowData, GroundPlane, Leaf, Plant
 from laiflow.synth import primitives as P
 
-__all__ = ["PRIMITIVES", "LeafScene", "make_flow_data", "make_run_context",
-           "synthetic_leaf", "flow_data_factory", "run_context"]
+__all__ = [
+    "PRIMITIVES",
+    "LeafScene",
+    "flow_data_factory",
+    "make_flow_data",
+    "make_run_context",
+    "run_context",
+    "synthetic_leaf",
+]
 
 #: Leaf primitives with exactly known one-sided area, by name: ``make(rng, n_points)``.
 PRIMITIVES: dict[str, Callable[..., P.LeafSample]] = {
@@ -63,9 +70,15 @@ class LeafScene:
     offsets: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
-def make_flow_data(primitives: Sequence[str] = ("flat_strip", "disc", "maize_blade"), *,
-                   n_points: int = 1500, soil_points: int = 2000, height_m: float = 0.3,
-                   colours: bool = True, rng: np.random.Generator | int | None = 0) -> LeafScene:
+def make_flow_data(
+    primitives: Sequence[str] = ("flat_strip", "disc", "maize_blade"),
+    *,
+    n_points: int = 1500,
+    soil_points: int = 2000,
+    height_m: float = 0.3,
+    colours: bool = True,
+    rng: np.random.Generator | int | None = 0,
+) -> LeafScene:
     """A FlowData with one labelled leaf per primitive, side by side above flat soil.
 
     Parameters
@@ -101,8 +114,13 @@ def make_flow_data(primitives: Sequence[str] = ("flat_strip", "disc", "maize_bla
         x += float(hi[0] - lo[0]) + 0.2
     leaf_pts = np.concatenate(chunks) if chunks else np.zeros((0, 3))
     lo, hi = (leaf_pts.min(axis=0), leaf_pts.max(axis=0)) if len(leaf_pts) else (np.zeros(3), np.ones(3))
-    soil = np.column_stack([gen.uniform(lo[0] - 0.1, hi[0] + 0.1, soil_points),
-                            gen.uniform(lo[1] - 0.1, hi[1] + 0.1, soil_points), np.zeros(soil_points)])
+    soil = np.column_stack(
+        [
+            gen.uniform(lo[0] - 0.1, hi[0] + 0.1, soil_points),
+            gen.uniform(lo[1] - 0.1, hi[1] + 0.1, soil_points),
+            np.zeros(soil_points),
+        ]
+    )
     pts = np.concatenate([leaf_pts, soil])
     n_leaf = len(leaf_pts)
     col = None

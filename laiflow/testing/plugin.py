@@ -9,4 +9,4 @@ from __future__ import annotations
 
 from laiflow.testing.fixtures import flow_data_factory, run_context, synthetic_leaf
 
-__all__ = ["synthetic_leaf", "flow_data_factory", "run_context"]
+__all__ = ["flow_data_factory", "run_context", "synthetic_leaf"]

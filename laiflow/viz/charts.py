@@ -12,7 +12,7 @@ from laiflow.errors import LaiflowError
 from laiflow.viz.palette import CLASS_COLORS
 from laiflow.viz.render import save_image
 
-__all__ = ["occupancy_figure", "plant_bar_chart", "match_plants"]
+__all__ = ["match_plants", "occupancy_figure", "plant_bar_chart"]
 
 PathLike = str | os.PathLike[str]
 TRUTH_COLOR = (0.42, 0.48, 0.62)
@@ -60,15 +60,24 @@ def occupancy_figure(
     fd: Any = getattr(result, "flow_data", None)
     proj = getattr(fd, "projected", None) or {}
     if "grid" not in proj:
-        raise LaiflowError("occupancy_figure: this run has no occupancy grid (no projected.occupancy_grid stage, or no leaf lattice); use the paper flow")
+        raise LaiflowError(
+            "occupancy_figure: this run has no occupancy grid (no projected.occupancy_grid stage, or no leaf lattice); use the paper flow"
+        )
     grid = np.asarray(proj["grid"], bool)
     u0, v0 = (float(x) for x in proj["origin"])
     cell = float(proj["cell_size_m"])
     h, w = grid.shape
     fig = _figure(size)
     ax = fig.add_subplot(1, 1, 1)
-    ax.imshow(grid, origin="lower", extent=(0.0, w * cell, 0.0, h * cell),
-              cmap=ListedColormap([(1, 1, 1), EST_COLOR]), vmin=0, vmax=1, interpolation="nearest")
+    ax.imshow(
+        grid,
+        origin="lower",
+        extent=(0.0, w * cell, 0.0, h * cell),
+        cmap=ListedColormap([(1, 1, 1), EST_COLOR]),
+        vmin=0,
+        vmax=1,
+        interpolation="nearest",
+    )
     basis = plane_basis(fd.up_vector())
     handles = [Patch(color=EST_COLOR, label=f"occupied cell ({cell * 1000:.1f} mm)")]
     bases = [(p.id, np.asarray(p.base_m) @ basis.T) for p in fd.plants.values() if p.base_m is not None]
@@ -79,8 +88,11 @@ def occupancy_figure(
             ax.annotate(f"plant {pid}", b - (u0, v0), textcoords="offset points", xytext=(6, 6), fontsize=9)
         handles.append(ax.lines[-1])
     area = result.data.get("projected_leaf_area_m2")
-    ax.set_title(f"projected leaf area A_PGL = {area:.4f} m² ({int(grid.sum()):,} cells)" if area is not None
-                 else "projected occupancy grid")
+    ax.set_title(
+        f"projected leaf area A_PGL = {area:.4f} m² ({int(grid.sum()):,} cells)"
+        if area is not None
+        else "projected occupancy grid"
+    )
     ax.set_xlabel("u along the soil plane, from the grid corner (m)")
     ax.set_ylabel("v along the soil plane (m)")
     ax.set_aspect("equal")

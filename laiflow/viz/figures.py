@@ -21,7 +21,7 @@ from laiflow.errors import LaiflowError
 from laiflow.viz.palette import CLASS_COLORS, CONTEXT_COLOR, KIND_COLORS, KIND_NAMES, instance_colors
 from laiflow.viz.render import CameraPreset, draw_legend, offscreen_plotter, place_camera, save_image, screenshot
 
-__all__ = ["cloud_by_class", "leaves_by_instance", "skeleton_figure", "lattice_figure"]
+__all__ = ["cloud_by_class", "lattice_figure", "leaves_by_instance", "skeleton_figure"]
 
 logger = logging.getLogger(__name__)
 
@@ -33,7 +33,9 @@ MAX_DRAWN_POINTS = 400_000
 def _flow(result: Any, what: str) -> Any:
     fd = getattr(result, "flow_data", None)
     if fd is None:
-        raise LaiflowError(f"{what} needs the Result returned by laiflow.run (a result read from disk has no flow data); rerun the flow")
+        raise LaiflowError(
+            f"{what} needs the Result returned by laiflow.run (a result read from disk has no flow data); rerun the flow"
+        )
     return fd
 
 
@@ -47,8 +49,9 @@ def _point_size(size: tuple[int, int], factor: float = 1.0) -> float:
     return max(1.0, round(factor * 3.0 * size[0] / 1000.0, 1))
 
 
-def _add_points(pl: Any, pts: np.ndarray, colors: np.ndarray | tuple[float, float, float], ps: float,
-                opacity: float = 1.0) -> None:
+def _add_points(
+    pl: Any, pts: np.ndarray, colors: np.ndarray | tuple[float, float, float], ps: float, opacity: float = 1.0
+) -> None:
     import pyvista as pv
 
     if len(pts) == 0:
@@ -56,15 +59,30 @@ def _add_points(pl: Any, pts: np.ndarray, colors: np.ndarray | tuple[float, floa
     cloud = pv.PolyData(np.ascontiguousarray(pts, dtype=np.float64))
     if isinstance(colors, np.ndarray) and colors.ndim == 2:
         cloud["rgb"] = np.ascontiguousarray((np.clip(colors, 0, 1) * 255).astype(np.uint8))
-        pl.add_mesh(cloud, scalars="rgb", rgb=True, point_size=ps, lighting=False, opacity=opacity,
-                    style="points", show_scalar_bar=False)
+        pl.add_mesh(
+            cloud,
+            scalars="rgb",
+            rgb=True,
+            point_size=ps,
+            lighting=False,
+            opacity=opacity,
+            style="points",
+            show_scalar_bar=False,
+        )
     else:
         pl.add_mesh(cloud, color=colors, point_size=ps, lighting=False, opacity=opacity, style="points")
 
 
-def _finish(pl: Any, fd: Any, fit: np.ndarray, preset: str | CameraPreset, title: str | None,
-            legend: list[tuple[str, tuple[float, float, float]]] | None, size: tuple[int, int],
-            save: PathLike | None) -> np.ndarray:
+def _finish(
+    pl: Any,
+    fd: Any,
+    fit: np.ndarray,
+    preset: str | CameraPreset,
+    title: str | None,
+    legend: list[tuple[str, tuple[float, float, float]]] | None,
+    size: tuple[int, int],
+    save: PathLike | None,
+) -> np.ndarray:
     if title:
         pl.add_text(title, position="upper_left", font_size=max(8, int(14 * size[0] / 1000)), color="black")
     place_camera(pl, fit, fd.up_vector(), preset)
@@ -168,9 +186,16 @@ def leaves_by_instance(
         _add_points(pl, pts[sel], lut[cloud.leaf_id[sel]], ps)
         if labels and len(ids):
             cent = _centroids(pts[leaf], cloud.leaf_id[leaf], ids)
-            pl.add_point_labels(cent, [str(i) for i in ids], font_size=max(8, int(13 * size[0] / 1000)),
-                                show_points=False, shape_opacity=0.75, shape_color="white",
-                                text_color="black", always_visible=True)
+            pl.add_point_labels(
+                cent,
+                [str(i) for i in ids],
+                font_size=max(8, int(13 * size[0] / 1000)),
+                show_points=False,
+                shape_opacity=0.75,
+                shape_color="white",
+                text_color="black",
+                always_visible=True,
+            )
         fit = pts[np.concatenate([leaf, ctx_rows])] if len(leaf) + len(ctx_rows) else pts
         items = [(f"{len(ids)} leaves (one colour each, id at centroid)", tuple(instance_colors([0])[0]))]
         if show_context and len(ctx_rows):
@@ -216,7 +241,9 @@ def skeleton_figure(
 
     fd = _flow(result, "skeleton_figure")
     if not fd.skeletons:
-        raise LaiflowError("skeleton_figure: this run has no skeleton (its flow has no skeleton.* stage); use the paper flow")
+        raise LaiflowError(
+            "skeleton_figure: this run has no skeleton (its flow has no skeleton.* stage); use the paper flow"
+        )
     cloud = result.cloud
     pts = cloud.points * fd.scale_m_per_unit
     ps = point_size or _point_size(size)
@@ -225,29 +252,47 @@ def skeleton_figure(
     kinds = np.concatenate([sk.kind for _, sk in fd.skeletons.values()])
     offsets = np.cumsum([0] + [len(n) for n in nodes])
     all_nodes = np.concatenate(nodes)
-    edges = np.concatenate([sk.edges + o for (_, sk), o in zip(fd.skeletons.values(), offsets)]) \
-        if len(all_nodes) else np.zeros((0, 2), np.int64)
+    edges = (
+        np.concatenate([sk.edges + o for (_, sk), o in zip(fd.skeletons.values(), offsets)])
+        if len(all_nodes)
+        else np.zeros((0, 2), np.int64)
+    )
     with offscreen_plotter(size) as pl:
         if show_points:
             _add_points(pl, pts[_thin(plant, MAX_DRAWN_POINTS // 2)], CONTEXT_COLOR, max(1.0, ps * 0.6), opacity=0.5)
         if len(edges):
             lines = np.hstack([np.full((len(edges), 1), 2), edges]).ravel()
-            pl.add_mesh(pv.PolyData(all_nodes, lines=lines), color=(0.3, 0.3, 0.3),
-                        line_width=max(1.0, size[0] / 700), lighting=False)
+            pl.add_mesh(
+                pv.PolyData(all_nodes, lines=lines),
+                color=(0.3, 0.3, 0.3),
+                line_width=max(1.0, size[0] / 700),
+                lighting=False,
+            )
         items = []
         for k in (0, 2, 1):
             sel = kinds == k
             if sel.any():
-                pl.add_mesh(pv.PolyData(np.ascontiguousarray(all_nodes[sel])), color=KIND_COLORS[k],
-                            point_size=ps * (3.0 if k else 1.8), render_points_as_spheres=True,
-                            style="points", ambient=0.6, diffuse=0.5, specular=0.0)
+                pl.add_mesh(
+                    pv.PolyData(np.ascontiguousarray(all_nodes[sel])),
+                    color=KIND_COLORS[k],
+                    point_size=ps * (3.0 if k else 1.8),
+                    render_points_as_spheres=True,
+                    style="points",
+                    ambient=0.6,
+                    diffuse=0.5,
+                    specular=0.0,
+                )
                 items.append((f"{KIND_NAMES[k]} ({int(sel.sum())})", KIND_COLORS[k]))
         n_mid = 0
         if midribs:
             for lid, lf in sorted(fd.leaves.items()):
                 if lf.midrib_m is not None and len(lf.midrib_m) >= 2:
-                    pl.add_mesh(_polyline(lf.midrib_m), color=tuple(instance_colors([lid])[0]),
-                                line_width=max(2.0, 3 * size[0] / 1000), render_lines_as_tubes=True)
+                    pl.add_mesh(
+                        _polyline(lf.midrib_m),
+                        color=tuple(instance_colors([lid])[0]),
+                        line_width=max(2.0, 3 * size[0] / 1000),
+                        render_lines_as_tubes=True,
+                    )
                     n_mid += 1
             if n_mid:
                 items.append((f"SKF midribs ({n_mid}, leaf colours)", tuple(instance_colors([0])[0])))
@@ -293,8 +338,10 @@ def lattice_figure(
             grid = pv.StructuredGrid(*(np.ascontiguousarray(lat[..., k]) for k in range(3)))
             pl.add_mesh(grid, style="wireframe", color="black", line_width=max(1.0, size[0] / 1000), lighting=False)
             n_lat += 1
-        items = [(f"SOM lattice ({n_lat})", (0.0, 0.0, 0.0)),
-                 (f"leaf points ({len(ids)} leaves)", tuple(instance_colors([0])[0]))]
+        items = [
+            (f"SOM lattice ({n_lat})", (0.0, 0.0, 0.0)),
+            (f"leaf points ({len(ids)} leaves)", tuple(instance_colors([0])[0])),
+        ]
         if n_lat == 0:
             logger.warning("lattice_figure: no leaf has a SOM lattice (is area.som in the flow?)")
         fit = pts[leaf] if len(leaf) else pts

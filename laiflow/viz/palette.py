@@ -9,7 +9,7 @@ from numpy.typing import ArrayLike
 
 from laiflow.cloud import PointClass
 
-__all__ = ["CLASS_COLORS", "KIND_COLORS", "KIND_NAMES", "CONTEXT_COLOR", "instance_colors"]
+__all__ = ["CLASS_COLORS", "CONTEXT_COLOR", "KIND_COLORS", "KIND_NAMES", "instance_colors"]
 
 #: RGB in [0, 1] per point class.
 CLASS_COLORS: dict[PointClass, tuple[float, float, float]] = {

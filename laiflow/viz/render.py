@@ -20,10 +20,11 @@ import logging
 import os
 import subprocess
 import sys
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -31,18 +32,18 @@ from laiflow.errors import LaiflowError
 
 __all__ = [
     "BACKENDS",
-    "backend",
-    "select_backend",
-    "probe_backend",
     "CameraPreset",
+    "backend",
     "camera_for",
-    "offscreen_plotter",
-    "screenshot",
-    "to_png",
-    "save_image",
-    "show",
     "draw_legend",
+    "offscreen_plotter",
     "place_camera",
+    "probe_backend",
+    "save_image",
+    "screenshot",
+    "select_backend",
+    "show",
+    "to_png",
 ]
 
 logger = logging.getLogger(__name__)
@@ -92,14 +93,16 @@ def probe_backend(window_class: str, *, timeout: float = 120.0) -> bool:
     env = dict(os.environ)
     env[ENV] = window_class
     try:
-        proc = subprocess.run([sys.executable, "-c", _PROBE, window_class], env=env,
-                              capture_output=True, timeout=timeout, check=False)
+        proc = subprocess.run(
+            [sys.executable, "-c", _PROBE, window_class], env=env, capture_output=True, timeout=timeout, check=False
+        )
     except (OSError, subprocess.TimeoutExpired) as exc:
         logger.debug("render probe %s failed: %s", window_class, exc)
         return False
     if proc.returncode != 0:
-        logger.debug("render probe %s: exit %s: %s", window_class, proc.returncode,
-                     proc.stderr.decode(errors="replace")[-500:])
+        logger.debug(
+            "render probe %s: exit %s: %s", window_class, proc.returncode, proc.stderr.decode(errors="replace")[-500:]
+        )
     return proc.returncode == 0
 
 

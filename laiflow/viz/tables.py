@@ -9,11 +9,12 @@ from __future__ import annotations
 import html
 import math
 import os
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
-__all__ = ["HtmlTable", "html_table", "leaf_table", "summary_table", "truth_table", "TABLE_CSS"]
+__all__ = ["TABLE_CSS", "HtmlTable", "html_table", "leaf_table", "summary_table", "truth_table"]
 
 PathLike = str | os.PathLike[str]
 
@@ -97,15 +98,22 @@ def leaf_table(
     for lf in leaves:
         flags = lf.get("flags") or []
         row = [
-            _cell(lf["id"]), _cell(lf.get("plant_id")), _cell(cm(lf.get("area_m2"), 1e4), 1),
-            _cell(cm(lf.get("length_m"), 100), 1), _cell(cm(lf.get("max_width_m"), 100), 1),
-            _cell(lf.get("inclination_deg"), 1), _cell(lf.get("n_points")),
+            _cell(lf["id"]),
+            _cell(lf.get("plant_id")),
+            _cell(cm(lf.get("area_m2"), 1e4), 1),
+            _cell(cm(lf.get("length_m"), 100), 1),
+            _cell(cm(lf.get("max_width_m"), 100), 1),
+            _cell(lf.get("inclination_deg"), 1),
+            _cell(lf.get("n_points")),
             " ".join(f"<span class='flag'>{html.escape(f)}</span>" for f in flags) or "",
         ]
         if truth is not None:
             m = match.get(int(lf["id"]))
-            row += ["not matched", "–", "–"] if m is None else [
-                _cell(m["true"]), _cell(cm(m["true_area_m2"], 1e4), 1), _cell(cm(m["error"], 100), 1)]
+            row += (
+                ["not matched", "–", "–"]
+                if m is None
+                else [_cell(m["true"]), _cell(cm(m["true_area_m2"], 1e4), 1), _cell(cm(m["error"], 100), 1)]
+            )
         rows.append(row)
         classes.append("flag" if flags else "")
     cap = f"{len(leaves)} leaves" + (f", {sum(1 for c in classes if c)} flagged" if any(classes) else "")
@@ -148,14 +156,34 @@ def truth_table(
         return _cell(None if v is None else 100 * v, 1)
 
     rows = [
-        ["total leaf area (m²)", _cell(d.get("leaf_area_m2"), 4), _cell(t.get("total_leaf_area_m2"), 4), pct(c["total_area_error"])],
-        ["projected leaf area (m²)", _cell(d.get("projected_leaf_area_m2"), 4), _cell(t.get("projected_leaf_area_m2"), 4), pct(c["projected_area_error"])],
+        [
+            "total leaf area (m²)",
+            _cell(d.get("leaf_area_m2"), 4),
+            _cell(t.get("total_leaf_area_m2"), 4),
+            pct(c["total_area_error"]),
+        ],
+        [
+            "projected leaf area (m²)",
+            _cell(d.get("projected_leaf_area_m2"), 4),
+            _cell(t.get("projected_leaf_area_m2"), 4),
+            pct(c["projected_area_error"]),
+        ],
         ["LAI", _cell(d.get("lai"), 3), _cell(t.get("lai_ratio"), 3), pct(c["lai_error"])],
         ["scale (m per unit)", _cell(d.get("scale_m_per_unit"), 6), _cell(true_scale, 6), pct(c["scale_error"])],
         ["plants", _cell(d.get("n_plants")), _cell(c["n_plants_true"]), "–"],
-        ["leaves found (recall, IoU ≥ 0.5)", _cell(len(c["matches"])), _cell(c["instance_match"].n_true), pct(c["leaf_recall"])],
+        [
+            "leaves found (recall, IoU ≥ 0.5)",
+            _cell(len(c["matches"])),
+            _cell(c["instance_match"].n_true),
+            pct(c["leaf_recall"]),
+        ],
         ["leaf precision", _cell(c["instance_match"].n_pred), "–", pct(c["leaf_precision"])],
         ["median per-leaf area error", "–", "–", pct(c["median_leaf_error"])],
     ]
-    return html_table(["quantity", "laiflow", "truth", "error or rate (%)"], rows, text_columns=(0,),
-                      caption="against the scene's exact truth", save=save)
+    return html_table(
+        ["quantity", "laiflow", "truth", "error or rate (%)"],
+        rows,
+        text_columns=(0,),
+        caption="against the scene's exact truth",
+        save=save,
+    )

@@ -4,34 +4,48 @@ voxel thinning, planes, 2-D neighbours and triangulation, and thread helpers (no
 
 from __future__ import annotations
 
-from laiflow.geometry._core.spacing import as_points, unit_vector, point_spacing, query_own_points, count_own_neighbors, tree_rank
-from laiflow.geometry._core.graph import check_up, geodesic_from, graph_components, neighbourhood_graph
-from laiflow.geometry._core.thinning import WORK_POINTS, Thinning, available_cores, nearest_kept, thin_to_budget, workers_for
-from laiflow.geometry._core.voxel import VoxelReduction, voxel_index, voxel_downsample, expand_labels
-from laiflow.geometry._core.knn2d import knn_self_2d
 from laiflow.geometry._core.delaunay2d import delaunay
+from laiflow.geometry._core.graph import check_up, geodesic_from, graph_components, neighbourhood_graph
+from laiflow.geometry._core.knn2d import knn_self_2d
+from laiflow.geometry._core.spacing import (
+    as_points,
+    count_own_neighbors,
+    point_spacing,
+    query_own_points,
+    tree_rank,
+    unit_vector,
+)
+from laiflow.geometry._core.thinning import (
+    WORK_POINTS,
+    Thinning,
+    available_cores,
+    nearest_kept,
+    thin_to_budget,
+    workers_for,
+)
+from laiflow.geometry._core.voxel import VoxelReduction, expand_labels, voxel_downsample, voxel_index
 
 __all__ = [
-    "as_points",
-    "unit_vector",
-    "point_spacing",
-    "query_own_points",
-    "count_own_neighbors",
-    "tree_rank",
-    "check_up",
-    "geodesic_from",
-    "graph_components",
-    "neighbourhood_graph",
     "WORK_POINTS",
     "Thinning",
-    "available_cores",
-    "nearest_kept",
-    "thin_to_budget",
-    "workers_for",
     "VoxelReduction",
-    "voxel_index",
-    "voxel_downsample",
-    "expand_labels",
-    "knn_self_2d",
+    "as_points",
+    "available_cores",
+    "check_up",
+    "count_own_neighbors",
     "delaunay",
+    "expand_labels",
+    "geodesic_from",
+    "graph_components",
+    "knn_self_2d",
+    "nearest_kept",
+    "neighbourhood_graph",
+    "point_spacing",
+    "query_own_points",
+    "thin_to_budget",
+    "tree_rank",
+    "unit_vector",
+    "voxel_downsample",
+    "voxel_index",
+    "workers_for",
 ]

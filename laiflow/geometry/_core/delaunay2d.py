@@ -31,7 +31,9 @@ _ICC_BOUND = (10.0 + 96.0 * _EPS) * _EPS
 
 
 @numba.njit(cache=True, nogil=True)
-def _orient(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) -> tuple[float, bool]:  # pragma: no cover - compiled
+def _orient(
+    ax: float, ay: float, bx: float, by: float, cx: float, cy: float
+) -> tuple[float, bool]:  # pragma: no cover - compiled
     """Twice the signed area of (a, b, c) (> 0: counter-clockwise), and whether its sign is certain."""
     left = (ax - cx) * (by - cy)
     right = (ay - cy) * (bx - cx)
@@ -40,8 +42,9 @@ def _orient(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) ->
 
 
 @numba.njit(cache=True, nogil=True)
-def _incircle(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float, dy: float
-              ) -> tuple[float, bool]:  # pragma: no cover - compiled
+def _incircle(
+    ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float, dy: float
+) -> tuple[float, bool]:  # pragma: no cover - compiled
     """> 0 when d is inside the circle through the counter-clockwise (a, b, c), and whether the sign is certain."""
     adx, ady, bdx, bdy, cdx, cdy = ax - dx, ay - dy, bx - dx, by - dy, cx - dx, cy - dy
     bc, cb = bdx * cdy, cdx * bdy
@@ -56,7 +59,9 @@ def _incircle(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, 
 
 
 @numba.njit(cache=True, nogil=True)
-def _conflict(v: np.ndarray, t: int, x: np.ndarray, y: np.ndarray, px: float, py: float) -> tuple[bool, bool]:  # pragma: no cover - compiled
+def _conflict(
+    v: np.ndarray, t: int, x: np.ndarray, y: np.ndarray, px: float, py: float
+) -> tuple[bool, bool]:  # pragma: no cover - compiled
     """Whether point p is in the circumcircle of triangle t (a ghost's: beyond its hull edge), and whether that is certain."""
     a, b, c = v[t, 0], v[t, 1], v[t, 2]
     if a >= 0 and b >= 0 and c >= 0:
@@ -74,7 +79,9 @@ def _conflict(v: np.ndarray, t: int, x: np.ndarray, y: np.ndarray, px: float, py
 
 
 @numba.njit(cache=True, nogil=True)
-def _bowyer_watson(x: np.ndarray, y: np.ndarray, order: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:  # pragma: no cover - compiled
+def _bowyer_watson(
+    x: np.ndarray, y: np.ndarray, order: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, int]:  # pragma: no cover - compiled
     """Triangles, neighbours and 0, or empty tables and the number of the check that failed."""
     n = x.shape[0]
     cap = 2 * n + 16

@@ -52,8 +52,9 @@ def check_up(up: np.ndarray) -> np.ndarray:
     return u / n
 
 
-def neighbourhood_graph(points: np.ndarray, *, radius: float, k: int = 12,
-                        knn: int = 0) -> sparse.csr_matrix | tuple[sparse.csr_matrix, np.ndarray]:
+def neighbourhood_graph(
+    points: np.ndarray, *, radius: float, k: int = 12, knn: int = 0
+) -> sparse.csr_matrix | tuple[sparse.csr_matrix, np.ndarray]:
     """Symmetric kNN graph with a distance cap.
 
     Parameters
@@ -161,9 +162,7 @@ def geodesic_from(
     n = graph.shape[0]
     if src.size == 0:
         return np.full(n, np.inf), np.full(n, -1, dtype=np.int64)
-    dist, _, origin = dijkstra(
-        graph, directed=symmetric, indices=src, return_predecessors=True, min_only=True
-    )
+    dist, _, origin = dijkstra(graph, directed=symmetric, indices=src, return_predecessors=True, min_only=True)
     ordinal = np.full(n, -1, dtype=np.int64)
     reached = origin >= 0
     # several sources may share a point; map point index back to its first ordinal

@@ -22,8 +22,18 @@ __all__ = ["knn_self_2d"]
 
 
 @numba.njit(cache=True, nogil=True)
-def _knn_grid(x: np.ndarray, y: np.ndarray, k: int, cell: float, x0: float, y0: float, nx: int, ny: int,
-              dist: np.ndarray, idx: np.ndarray) -> None:  # pragma: no cover - compiled
+def _knn_grid(
+    x: np.ndarray,
+    y: np.ndarray,
+    k: int,
+    cell: float,
+    x0: float,
+    y0: float,
+    nx: int,
+    ny: int,
+    dist: np.ndarray,
+    idx: np.ndarray,
+) -> None:  # pragma: no cover - compiled
     n = x.shape[0]
     cx = np.empty(n, np.int64)
     cy = np.empty(n, np.int64)

@@ -7,7 +7,7 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["point_spacing", "as_points", "unit_vector", "query_own_points", "count_own_neighbors", "tree_rank"]
+__all__ = ["as_points", "count_own_neighbors", "point_spacing", "query_own_points", "tree_rank", "unit_vector"]
 
 logger = logging.getLogger(__name__)
 

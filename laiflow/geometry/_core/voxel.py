@@ -18,7 +18,7 @@ import numpy as np
 from laiflow.cloud import Cloud
 from laiflow.geometry._core.spacing import as_points
 
-__all__ = ["VoxelReduction", "voxel_index", "voxel_downsample", "expand_labels"]
+__all__ = ["VoxelReduction", "expand_labels", "voxel_downsample", "voxel_index"]
 
 logger = logging.getLogger(__name__)
 
@@ -50,9 +50,7 @@ class VoxelReduction:
     voxel_size: float
 
 
-def voxel_index(
-    points: np.ndarray, *, voxel_size: float, origin: np.ndarray | None = None
-) -> tuple[np.ndarray, int]:
+def voxel_index(points: np.ndarray, *, voxel_size: float, origin: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Number the occupied voxels of a cubic grid and give each point its voxel.
 
     Parameters

@@ -4,28 +4,34 @@ and other estimators), and the projected area A_PGL on an occupancy grid (Eq. 7)
 
 from __future__ import annotations
 
-from laiflow.geometry.area.batch_som import COLUMNS, MIN_ROWS, MIN_POINTS_PER_NODE, default_shape, batch_som
-from laiflow.geometry.area.som import SomResult, som_lattice, som_leaf_area, supported_cells, GRADING
-from laiflow.geometry.area.lattice import lattice_triangles, lattice_area, triangle_areas
-from laiflow.geometry.area.projected import DEFAULT_CELL_SIZE_M, OccupancyResult, occupancy_area, plane_basis, project_to_plane
+from laiflow.geometry.area.batch_som import COLUMNS, MIN_POINTS_PER_NODE, MIN_ROWS, batch_som, default_shape
+from laiflow.geometry.area.lattice import lattice_area, lattice_triangles, triangle_areas
+from laiflow.geometry.area.projected import (
+    DEFAULT_CELL_SIZE_M,
+    OccupancyResult,
+    occupancy_area,
+    plane_basis,
+    project_to_plane,
+)
+from laiflow.geometry.area.som import GRADING, SomResult, som_lattice, som_leaf_area, supported_cells
 
 __all__ = [
     "COLUMNS",
-    "MIN_ROWS",
-    "MIN_POINTS_PER_NODE",
-    "default_shape",
-    "batch_som",
-    "SomResult",
-    "som_lattice",
-    "som_leaf_area",
-    "supported_cells",
-    "GRADING",
-    "lattice_triangles",
-    "lattice_area",
-    "triangle_areas",
     "DEFAULT_CELL_SIZE_M",
+    "GRADING",
+    "MIN_POINTS_PER_NODE",
+    "MIN_ROWS",
     "OccupancyResult",
+    "SomResult",
+    "batch_som",
+    "default_shape",
+    "lattice_area",
+    "lattice_triangles",
     "occupancy_area",
     "plane_basis",
     "project_to_plane",
+    "som_lattice",
+    "som_leaf_area",
+    "supported_cells",
+    "triangle_areas",
 ]

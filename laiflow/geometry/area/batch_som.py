@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 
 from laiflow.geometry._core.thinning import workers_for
 
-__all__ = ["COLUMNS", "MIN_ROWS", "MIN_POINTS_PER_NODE", "default_shape", "batch_som"]
+__all__ = ["COLUMNS", "MIN_POINTS_PER_NODE", "MIN_ROWS", "batch_som", "default_shape"]
 
 #: Columns across the blade (odd: the middle column runs on the midrib, the crease of a V fold).
 COLUMNS = 7
@@ -60,7 +60,9 @@ def _gauss(n: int, sigma: float) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _walk_bmu(points: np.ndarray, nodes: np.ndarray, rows: int, cols: int, bmu: np.ndarray) -> None:  # pragma: no cover - compiled
+def _walk_bmu(
+    points: np.ndarray, nodes: np.ndarray, rows: int, cols: int, bmu: np.ndarray
+) -> None:  # pragma: no cover - compiled
     """Move every ``bmu[i]`` (flat ``r * cols + c``) to the nearest node of its 3 x 3 lattice neighbourhood until it stays."""
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
@@ -84,9 +86,15 @@ def _walk_bmu(points: np.ndarray, nodes: np.ndarray, rows: int, cols: int, bmu: 
         bmu[i] = b
 
 
-def batch_som(points: np.ndarray, init: np.ndarray, *, iterations: int = 6,
-              sigma: tuple[float, float] = (1.0, 0.5), local: bool = False,
-              start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def batch_som(
+    points: np.ndarray,
+    init: np.ndarray,
+    *,
+    iterations: int = 6,
+    sigma: tuple[float, float] = (1.0, 0.5),
+    local: bool = False,
+    start: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Train a batch SOM lattice.
 
     Parameters

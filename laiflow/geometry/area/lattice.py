@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["lattice_triangles", "lattice_area", "triangle_areas"]
+__all__ = ["lattice_area", "lattice_triangles", "triangle_areas"]
 
 # A ``cells`` mask, (R-1, C-1) bool, keeps only some squares (e.g. those over the leaf's
 # points); None keeps all.

@@ -133,7 +133,7 @@ def _rasterise(local: np.ndarray, grid: np.ndarray) -> None:  # pragma: no cover
             i0 = max(np.ceil(xmin), 0.0)
             i1 = min(np.floor(xmax), width - 1.0)
             if i1 >= i0:
-                grid[j, int(i0):int(i1) + 1] = True
+                grid[j, int(i0) : int(i1) + 1] = True
 
 
 def occupancy_area(

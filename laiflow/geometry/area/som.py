@@ -129,13 +129,13 @@ import numpy as np
 
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.graph import as_points
+from laiflow.geometry.area.batch_som import _pca_grid, batch_som, default_shape
 from laiflow.geometry.area.lattice import lattice_area
-from laiflow.geometry.leaf.outline import LeafFit, Outline, fit_once, outline_edges
 from laiflow.geometry.leaf.margins import band_edges
 from laiflow.geometry.leaf.model import LeafFrame
-from laiflow.geometry.area.batch_som import COLUMNS, MIN_POINTS_PER_NODE, MIN_ROWS, _pca_grid, batch_som, default_shape
+from laiflow.geometry.leaf.outline import LeafFit, Outline, fit_once, outline_edges
 
-__all__ = ["SomResult", "som_lattice", "som_leaf_area", "supported_cells", "GRADING"]
+__all__ = ["GRADING", "SomResult", "som_lattice", "som_leaf_area", "supported_cells"]
 
 logger = logging.getLogger(__name__)
 
@@ -179,8 +179,7 @@ def _row_edges(s: np.ndarray, t: np.ndarray, rows: np.ndarray) -> tuple[np.ndarr
     return left, right
 
 
-def _frame_grid(fr: LeafFrame, s: np.ndarray, t: np.ndarray, shape: tuple[int, int]
-                ) -> tuple[np.ndarray, np.ndarray]:
+def _frame_grid(fr: LeafFrame, s: np.ndarray, t: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Lattice on the leaf surface (rows from base to tip, columns between the margins), and each point's node on it.
 
     The node of a point (flat index) is the lattice row nearest its ``s`` and
@@ -251,9 +250,15 @@ def _border_fix(ns: np.ndarray, nt: np.ndarray, outline: Outline, base_s: float,
         nt[row, :] = np.linspace(lo, hi, c)
 
 
-def som_lattice(points: np.ndarray, *, shape: tuple[int, int] | None = None, iterations: int = 6,
-                init: Literal["frame", "pca"] = "frame", midrib: np.ndarray | None = None,
-                rng: np.random.Generator | int | None = 0) -> np.ndarray:
+def som_lattice(
+    points: np.ndarray,
+    *,
+    shape: tuple[int, int] | None = None,
+    iterations: int = 6,
+    init: Literal["frame", "pca"] = "frame",
+    midrib: np.ndarray | None = None,
+    rng: np.random.Generator | int | None = 0,
+) -> np.ndarray:
     """Train the SOM lattice of one leaf (no border fix, no projection).
 
     Parameters
@@ -277,17 +282,23 @@ def som_lattice(points: np.ndarray, *, shape: tuple[int, int] | None = None, ite
     return _train(as_points(points), shape=shape, iterations=iterations, init=init, midrib=midrib, rng=rng)[0]
 
 
-def _train(pts: np.ndarray, *, shape: tuple[int, int] | None, iterations: int, init: str,
-           midrib: np.ndarray | None, rng: np.random.Generator | int | None, fit: LeafFit | None = None
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, LeafFrame | None, LeafFit | None]:
+def _train(
+    pts: np.ndarray,
+    *,
+    shape: tuple[int, int] | None,
+    iterations: int,
+    init: str,
+    midrib: np.ndarray | None,
+    rng: np.random.Generator | int | None,
+    fit: LeafFit | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, LeafFrame | None, LeafFit | None]:
     if init not in ("frame", "pca"):
         raise UsageError(f"init must be 'frame' or 'pca', got {init!r}")
     if init == "pca":
         if shape is None:
             ext = np.sqrt(np.maximum(np.linalg.eigvalsh(np.cov(pts.T))[::-1][:2], 1e-30) * 12)
             shape = default_shape(ext[0], ext[1], len(pts))
-        w, bmu = batch_som(pts, _pca_grid(pts, shape), iterations=max(iterations, 20),
-                           sigma=(max(shape) / 2.0, 1.0))
+        w, bmu = batch_som(pts, _pca_grid(pts, shape), iterations=max(iterations, 20), sigma=(max(shape) / 2.0, 1.0))
         return w, bmu, np.ones(len(pts), bool), None, None
     fit = fit_once(pts, midrib=midrib, rng=rng) if fit is None else fit.check(len(pts))
     fr, lc = fit.frame, fit.coords
@@ -305,8 +316,9 @@ def _train(pts: np.ndarray, *, shape: tuple[int, int] | None, iterations: int, i
     return w, bmu, use, fr, fit
 
 
-def supported_cells(ns: np.ndarray, nt: np.ndarray, outline: Any, *, spacing: float,
-                    reach_spacings: float = 3.0) -> np.ndarray:
+def supported_cells(
+    ns: np.ndarray, nt: np.ndarray, outline: Any, *, spacing: float, reach_spacings: float = 3.0
+) -> np.ndarray:
     """Which lattice squares lie over the leaf: (R-1, C-1) bool.
 
     A square counts when its centre, in the leaf's unrolled (s, t) coordinates, falls
@@ -327,7 +339,9 @@ def supported_cells(ns: np.ndarray, nt: np.ndarray, outline: Any, *, spacing: fl
 
 
 @numba.njit(cache=True, nogil=True)
-def _supported(st: np.ndarray, tri: np.ndarray, q: np.ndarray, reach: float) -> np.ndarray:  # pragma: no cover - compiled
+def _supported(
+    st: np.ndarray, tri: np.ndarray, q: np.ndarray, reach: float
+) -> np.ndarray:  # pragma: no cover - compiled
     """Whether each query point is within ``reach`` of a point of ``st`` or inside one of the triangles.
 
     The near test on a grid of cells at least half the reach wide (three cells around each point
@@ -403,11 +417,19 @@ def _supported(st: np.ndarray, tri: np.ndarray, q: np.ndarray, reach: float) -> 
     return ok
 
 
-def som_leaf_area(points: np.ndarray, *, midrib: np.ndarray | None = None,
-                  shape: tuple[int, int] | None = None, iterations: int = 6,
-                  init: Literal["frame", "pca"] = "frame", border: bool = True, project: bool = True,
-                  holes: Literal["fill", "keep"] = "fill",
-                  rng: np.random.Generator | int | None = 0, fit: LeafFit | None = None) -> SomResult:
+def som_leaf_area(
+    points: np.ndarray,
+    *,
+    midrib: np.ndarray | None = None,
+    shape: tuple[int, int] | None = None,
+    iterations: int = 6,
+    init: Literal["frame", "pca"] = "frame",
+    border: bool = True,
+    project: bool = True,
+    holes: Literal["fill", "keep"] = "fill",
+    rng: np.random.Generator | int | None = 0,
+    fit: LeafFit | None = None,
+) -> SomResult:
     """One-sided area of a leaf by the SOM lattice, with the three fixes.
 
     Parameters
@@ -445,7 +467,9 @@ def som_leaf_area(points: np.ndarray, *, midrib: np.ndarray | None = None,
     r, c, _ = w.shape
     used = pts[use]
     diag: dict[str, Any] = {
-        "shape": (r, c), "n_points": len(pts), "n_used": int(use.sum()),
+        "shape": (r, c),
+        "n_points": len(pts),
+        "n_used": int(use.sum()),
         "area_som_m2": lattice_area(w),
         "quantisation_m": float(np.mean(np.linalg.norm(used - w.reshape(-1, 3)[bmu], axis=1))),
     }

@@ -4,14 +4,14 @@
 
 from __future__ import annotations
 
-from laiflow.geometry.filters.outliers import statistical_outliers, radius_outliers
 from laiflow.geometry.filters.clusters import euclidean_clusters
 from laiflow.geometry.filters.colour import excess_green, otsu_threshold
+from laiflow.geometry.filters.outliers import radius_outliers, statistical_outliers
 
 __all__ = [
-    "statistical_outliers",
-    "radius_outliers",
     "euclidean_clusters",
     "excess_green",
     "otsu_threshold",
+    "radius_outliers",
+    "statistical_outliers",
 ]

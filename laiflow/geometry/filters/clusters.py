@@ -120,7 +120,13 @@ def euclidean_clusters(points: np.ndarray, *, tolerance: float, min_size: int = 
     logger.debug(
         "euclidean clusters: %d clusters (%d kept with >= %d points) from %d points, tolerance %g; "
         "%d cell pieces, %d points re-checked",
-        counts.size, int((counts >= min_size).sum()), min_size, n, tolerance, n_pieces, len(todo),
+        counts.size,
+        int((counts >= min_size).sum()),
+        min_size,
+        n,
+        tolerance,
+        n_pieces,
+        len(todo),
     )
     return out
 

@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 
 from laiflow.geometry._core.spacing import as_points, count_own_neighbors
 
-__all__ = ["statistical_outliers", "radius_outliers"]
+__all__ = ["radius_outliers", "statistical_outliers"]
 
 logger = logging.getLogger(__name__)
 

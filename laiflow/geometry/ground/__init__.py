@@ -4,18 +4,18 @@ a plane as soil (band, extent and fill, surface alignment) and the fallback base
 
 from __future__ import annotations
 
+from laiflow.geometry.ground.acceptance import extent_and_fill, local_normals, soil_band, surface_alignment
 from laiflow.geometry.ground.plane import GroundFit, fit_ground_plane
 from laiflow.geometry.ground.ransac import plane_hypotheses, refine_plane, score_planes
-from laiflow.geometry.ground.acceptance import extent_and_fill, local_normals, soil_band, surface_alignment
 
 __all__ = [
     "GroundFit",
+    "extent_and_fill",
     "fit_ground_plane",
+    "local_normals",
     "plane_hypotheses",
     "refine_plane",
     "score_planes",
-    "extent_and_fill",
-    "local_normals",
     "soil_band",
     "surface_alignment",
 ]

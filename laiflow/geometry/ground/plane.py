@@ -9,9 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from laiflow.geometry.ground.ransac import plane_hypotheses, refine_plane, score_planes
-from laiflow.geometry.ground.acceptance import extent_and_fill, soil_band, surface_alignment
 from laiflow.geometry._core.spacing import as_points, unit_vector
+from laiflow.geometry.ground.acceptance import extent_and_fill, soil_band, surface_alignment
+from laiflow.geometry.ground.ransac import plane_hypotheses, refine_plane, score_planes
 
 __all__ = ["GroundFit", "fit_ground_plane"]
 
@@ -52,8 +52,9 @@ class GroundFit:
     reason: str
 
 
-def _candidates(sample: np.ndarray, count: int, threshold: float, up: np.ndarray | None, cos_max: float,
-                gen: np.random.Generator) -> list[tuple[np.ndarray, float]]:
+def _candidates(
+    sample: np.ndarray, count: int, threshold: float, up: np.ndarray | None, cos_max: float, gen: np.random.Generator
+) -> list[tuple[np.ndarray, float]]:
     """Up to `_FINAL` distinct planes ``(normal, offset)``: the best-scoring hypotheses, refined on `sample`."""
     normals, anchors = plane_hypotheses(sample, count, up, cos_max, gen)
     if up is not None:
@@ -65,8 +66,10 @@ def _candidates(sample: np.ndarray, count: int, threshold: float, up: np.ndarray
     best_n, best_d, best_s = [], [], []
     sample32 = sample.astype(np.float32)
     for lo in range(0, len(normals), _BATCH):
-        nb = normals[lo:lo + _BATCH]
-        n_, d_, s_, _, _ = score_planes(sample32, nb, -np.einsum("ij,ij->i", nb, anchors[lo:lo + _BATCH]), threshold, up)
+        nb = normals[lo : lo + _BATCH]
+        n_, d_, s_, _, _ = score_planes(
+            sample32, nb, -np.einsum("ij,ij->i", nb, anchors[lo : lo + _BATCH]), threshold, up
+        )
         best_n.append(n_)
         best_d.append(d_)
         best_s.append(s_)
@@ -86,9 +89,16 @@ def _candidates(sample: np.ndarray, count: int, threshold: float, up: np.ndarray
     return distinct
 
 
-def _evaluate(ev: np.ndarray, planes: list[tuple[np.ndarray, float]], threshold: float, up: np.ndarray | None,
-              cos_max: float, limits: tuple[float, ...], gen: np.random.Generator,
-              n_all: int) -> tuple[tuple[int, np.ndarray, float, str] | None, list[tuple[int, str]]]:
+def _evaluate(
+    ev: np.ndarray,
+    planes: list[tuple[np.ndarray, float]],
+    threshold: float,
+    up: np.ndarray | None,
+    cos_max: float,
+    limits: tuple[float, ...],
+    gen: np.random.Generator,
+    n_all: int,
+) -> tuple[tuple[int, np.ndarray, float, str] | None, list[tuple[int, str]]]:
     """Refine each plane on `ev` and apply the soil tests of :func:`fit_ground_plane`.
 
     Returns the best passing ``(score, normal, offset, facts)`` or None, and
@@ -134,8 +144,9 @@ def _evaluate(ev: np.ndarray, planes: list[tuple[np.ndarray, float]], threshold:
             align = surface_alignment(*surf, ev[at], n)
             facts += f", alignment {align:.2f}"
             if align < min_alignment:
-                problems.append(f"alignment {align:.2f} < {min_alignment:g}: surfaces cross the plane (leaves), "
-                                "not lie in it")
+                problems.append(
+                    f"alignment {align:.2f} < {min_alignment:g}: surfaces cross the plane (leaves), not lie in it"
+                )
         logger.debug("ground candidate n=%s d=%.6g score=%d: %s", np.round(n, 4), d, score, facts)
         if problems:
             failures.append((score, "; ".join(problems)))
@@ -144,8 +155,9 @@ def _evaluate(ev: np.ndarray, planes: list[tuple[np.ndarray, float]], threshold:
     return best, failures
 
 
-def _base_plane(points: np.ndarray, up_hint: np.ndarray | None, reason: str,
-                centre: np.ndarray | None = None) -> GroundFit:
+def _base_plane(
+    points: np.ndarray, up_hint: np.ndarray | None, reason: str, centre: np.ndarray | None = None
+) -> GroundFit:
     """The fallback plane: normal up, through the low percentile of heights (`points` minus `centre`)."""
     up = up_hint if up_hint is not None else np.array([0.0, 0.0, 1.0])
     offset = -float(np.percentile(points @ up, _BASE_PERCENTILE)) if len(points) else 0.0
@@ -277,7 +289,8 @@ def fit_ground_plane(
     if best is None:
         why = max(failures, key=lambda f: f[0])[1] if failures else "no candidate plane"
         return _base_plane(
-            pts, up,
+            pts,
+            up,
             f"no plane looks like soil (best candidate: {why}); pass up_hint or a scene with visible soil",
             centre,
         )

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
@@ -13,8 +11,9 @@ _SLAB = 0.05  # share of the sample, lowest along a direction, that extreme trip
 _PER_DIRECTION = 16  # extreme triples per candidate direction
 
 
-def _extreme_directions(sample: np.ndarray, up: np.ndarray | None, cos_max: float, count: int,
-                        gen: np.random.Generator) -> np.ndarray:
+def _extreme_directions(
+    sample: np.ndarray, up: np.ndarray | None, cos_max: float, count: int, gen: np.random.Generator
+) -> np.ndarray:
     """Candidate "up" directions: inward normals of large faces of the convex hull.
 
     The soil lies at an extremity of the cloud with everything on one side,
@@ -56,8 +55,9 @@ def _normals_of(sample: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.nda
     return normals[ok] / norm[ok, None], p0[ok]
 
 
-def plane_hypotheses(sample: np.ndarray, count: int, up: np.ndarray | None, cos_max: float,
-                gen: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def plane_hypotheses(
+    sample: np.ndarray, count: int, up: np.ndarray | None, cos_max: float, gen: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Plane normals (M, 3) and a point on each (M, 3) from random triples.
 
     Three kinds of triples share `count`: global (three random points),

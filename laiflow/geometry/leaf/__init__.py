@@ -4,47 +4,72 @@ midrib and mid-surface, the points' (s, t, h) coordinates, the outline and its m
 
 from __future__ import annotations
 
-from laiflow.geometry.leaf.model import LeafFrame, LeafCoords
-from laiflow.geometry.leaf.fit import leaf_frame, fit_leaf
-from laiflow.geometry.leaf.kernels import curve_at, frame_at, arc_terms, arc_from, foot_at, newton_step, surface_at, refine_projection, nearest_vertex
-from laiflow.geometry.leaf.working_set import slab_inliers, surface_spacing, SLAB_NEIGHBOURS, WORK_POINTS, working_set, spacing_and_slab
-from laiflow.geometry.leaf.margins import robust_end, band_edges, MarginBlur, margin_blur
-from laiflow.geometry.leaf.outline import Outline, FlattenResult, LeafFit, fit_once, leaf_outline, outline_edges, flattened_area
-from laiflow.geometry.leaf.traits import LeafTraits, leaf_traits, allometric_area, BASE_FRACTION
+from laiflow.geometry.leaf.fit import fit_leaf, leaf_frame
+from laiflow.geometry.leaf.kernels import (
+    arc_from,
+    arc_terms,
+    curve_at,
+    foot_at,
+    frame_at,
+    nearest_vertex,
+    newton_step,
+    refine_projection,
+    surface_at,
+)
+from laiflow.geometry.leaf.margins import MarginBlur, band_edges, margin_blur, robust_end
+from laiflow.geometry.leaf.model import LeafCoords, LeafFrame
+from laiflow.geometry.leaf.outline import (
+    FlattenResult,
+    LeafFit,
+    Outline,
+    fit_once,
+    flattened_area,
+    leaf_outline,
+    outline_edges,
+)
+from laiflow.geometry.leaf.traits import BASE_FRACTION, LeafTraits, allometric_area, leaf_traits
+from laiflow.geometry.leaf.working_set import (
+    SLAB_NEIGHBOURS,
+    WORK_POINTS,
+    slab_inliers,
+    spacing_and_slab,
+    surface_spacing,
+    working_set,
+)
 
 __all__ = [
-    "LeafFrame",
-    "LeafCoords",
-    "leaf_frame",
-    "fit_leaf",
-    "curve_at",
-    "frame_at",
-    "arc_terms",
-    "arc_from",
-    "foot_at",
-    "newton_step",
-    "surface_at",
-    "refine_projection",
-    "nearest_vertex",
-    "slab_inliers",
-    "surface_spacing",
+    "BASE_FRACTION",
     "SLAB_NEIGHBOURS",
     "WORK_POINTS",
-    "working_set",
-    "spacing_and_slab",
-    "robust_end",
-    "band_edges",
-    "MarginBlur",
-    "margin_blur",
-    "Outline",
     "FlattenResult",
+    "LeafCoords",
     "LeafFit",
-    "fit_once",
-    "leaf_outline",
-    "outline_edges",
-    "flattened_area",
+    "LeafFrame",
     "LeafTraits",
-    "leaf_traits",
+    "MarginBlur",
+    "Outline",
     "allometric_area",
-    "BASE_FRACTION",
+    "arc_from",
+    "arc_terms",
+    "band_edges",
+    "curve_at",
+    "fit_leaf",
+    "fit_once",
+    "flattened_area",
+    "foot_at",
+    "frame_at",
+    "leaf_frame",
+    "leaf_outline",
+    "leaf_traits",
+    "margin_blur",
+    "nearest_vertex",
+    "newton_step",
+    "outline_edges",
+    "refine_projection",
+    "robust_end",
+    "slab_inliers",
+    "spacing_and_slab",
+    "surface_at",
+    "surface_spacing",
+    "working_set",
 ]

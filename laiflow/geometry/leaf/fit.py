@@ -48,13 +48,13 @@ from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError
 from laiflow.geometry._core.graph import as_points, geodesic_from, graph_components
-from laiflow.geometry.leaf.kernels import profile_foot, profile_normal_equations
-from laiflow.geometry.leaf.model import _Z, LeafCoords, LeafFrame, _hat, _quantile, _unit
-from laiflow.geometry.leaf.margins import band_edges, robust_end
 from laiflow.geometry._core.thinning import workers_for
-from laiflow.geometry.leaf.working_set import SLAB_NEIGHBOURS, WORK_POINTS, slab_inliers, spacing_and_slab, working_set
+from laiflow.geometry.leaf.kernels import profile_foot, profile_normal_equations
+from laiflow.geometry.leaf.margins import robust_end
+from laiflow.geometry.leaf.model import _Z, LeafCoords, LeafFrame, _hat, _quantile, _unit
+from laiflow.geometry.leaf.working_set import WORK_POINTS, spacing_and_slab, working_set
 
-__all__ = ["leaf_frame", "fit_leaf"]
+__all__ = ["fit_leaf", "leaf_frame"]
 
 logger = logging.getLogger(__name__)
 
@@ -124,17 +124,28 @@ def _resample(poly: np.ndarray, k: int, extend: float) -> tuple[np.ndarray, np.n
     return s - extend, knots
 
 
-def leaf_frame(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots: int | None = None,
-               iterations: int = 2, max_points: int | None = WORK_POINTS,
-               rng: np.random.Generator | int | None = 0) -> LeafFrame:
+def leaf_frame(
+    points: np.ndarray,
+    *,
+    midrib: np.ndarray | None = None,
+    n_knots: int | None = None,
+    iterations: int = 2,
+    max_points: int | None = WORK_POINTS,
+    rng: np.random.Generator | int | None = 0,
+) -> LeafFrame:
     """Fit the leaf frame of one leaf; see :func:`fit_leaf` (which also returns the coordinates)."""
-    return fit_leaf(points, midrib=midrib, n_knots=n_knots, iterations=iterations, max_points=max_points,
-                    rng=rng)[0]
+    return fit_leaf(points, midrib=midrib, n_knots=n_knots, iterations=iterations, max_points=max_points, rng=rng)[0]
 
 
-def fit_leaf(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots: int | None = None,
-             iterations: int = 2, max_points: int | None = WORK_POINTS,
-             rng: np.random.Generator | int | None = 0) -> tuple[LeafFrame, LeafCoords]:
+def fit_leaf(
+    points: np.ndarray,
+    *,
+    midrib: np.ndarray | None = None,
+    n_knots: int | None = None,
+    iterations: int = 2,
+    max_points: int | None = WORK_POINTS,
+    rng: np.random.Generator | int | None = 0,
+) -> tuple[LeafFrame, LeafCoords]:
     """Fit the leaf frame of one leaf, on its working set.
 
     A leaf with more than ``max_points`` distinct locations is measured on a
@@ -185,8 +196,9 @@ def fit_leaf(points: np.ndarray, *, midrib: np.ndarray | None = None, n_knots: i
     return fr, LeafCoords(s, t, h, inl)
 
 
-def _fit_work(pts: np.ndarray, midrib: np.ndarray | None, k: int, iterations: int,
-              gen: np.random.Generator) -> tuple[LeafFrame, LeafCoords]:
+def _fit_work(
+    pts: np.ndarray, midrib: np.ndarray | None, k: int, iterations: int, gen: np.random.Generator
+) -> tuple[LeafFrame, LeafCoords]:
     """:func:`fit_leaf` on ``pts`` with ``k`` knots."""
     core = np.ones(len(pts), bool)
     if midrib is None:
@@ -224,12 +236,15 @@ def _fit_work(pts: np.ndarray, midrib: np.ndarray | None, k: int, iterations: in
     return _fit_surface(pts, s, core, s_kn, cen, ends)
 
 
-def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndarray, cen: np.ndarray,
-                 ends: np.ndarray) -> tuple[LeafFrame, LeafCoords]:
+def _fit_surface(
+    pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndarray, cen: np.ndarray, ends: np.ndarray
+) -> tuple[LeafFrame, LeafCoords]:
     """Across directions per knot, then the robust cross-section profile, then :func:`_measure`."""
     k = len(s_kn)
     zero = np.zeros((k, 3))
-    fr0 = fr = LeafFrame(s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), *cast(tuple[float, float], ends), 0.0, 0.0)
+    fr0 = fr = LeafFrame(
+        s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), *cast(tuple[float, float], ends), 0.0, 0.0
+    )
     c, T = fr._curve(s)
     r = pts - c
     r -= np.sum(r * T, axis=1, keepdims=True) * T
@@ -289,8 +304,9 @@ def _fit_surface(pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndar
     return _measure(fr0._like(across=B, normal=N, s_profile=s_prof, profile=prof, sigma_h_m=1.0), pts, core, s)
 
 
-def _measure(fr: LeafFrame, pts: np.ndarray, core: np.ndarray | None = None, s: np.ndarray | None = None
-             ) -> tuple[LeafFrame, LeafCoords]:
+def _measure(
+    fr: LeafFrame, pts: np.ndarray, core: np.ndarray | None = None, s: np.ndarray | None = None
+) -> tuple[LeafFrame, LeafCoords]:
     """Coordinates of ``pts`` in the fitted frame, their thickness, spacing, inliers and the robust ends.
 
     ``core`` (points near the midrib curve, as in the fit) is recomputed when not given; so

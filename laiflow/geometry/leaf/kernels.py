@@ -19,8 +19,17 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["curve_at", "frame_at", "arc_terms", "arc_from", "foot_at", "newton_step", "surface_at", "refine_projection",
-           "nearest_vertex"]
+__all__ = [
+    "arc_from",
+    "arc_terms",
+    "curve_at",
+    "foot_at",
+    "frame_at",
+    "nearest_vertex",
+    "newton_step",
+    "refine_projection",
+    "surface_at",
+]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -64,7 +73,9 @@ def _unit_row(v: np.ndarray, p: int) -> None:  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def curve_at(s: np.ndarray, ds: np.ndarray, dc: np.ndarray, dt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+def curve_at(
+    s: np.ndarray, ds: np.ndarray, dc: np.ndarray, dt: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """LeafFrame._curve: midrib point and unit tangent at every ``s`` (straight beyond the table)."""
     n = s.shape[0]
     c = np.empty((n, 3))
@@ -90,9 +101,16 @@ def curve_at(s: np.ndarray, ds: np.ndarray, dc: np.ndarray, dt: np.ndarray) -> t
 
 
 @numba.njit(cache=True, nogil=True)
-def frame_at(s: np.ndarray, ds: np.ndarray, dc: np.ndarray, dt: np.ndarray, s_knots: np.ndarray, across: np.ndarray,
-             s_profile: np.ndarray, profile: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+def frame_at(
+    s: np.ndarray,
+    ds: np.ndarray,
+    dc: np.ndarray,
+    dt: np.ndarray,
+    s_knots: np.ndarray,
+    across: np.ndarray,
+    s_profile: np.ndarray,
+    profile: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """LeafFrame._frame: midrib point, tangent, across, normal and profile coefficients at every ``s``."""
     n = s.shape[0]
     c, T = curve_at(s, ds, dc, dt)
@@ -118,7 +136,9 @@ def frame_at(s: np.ndarray, ds: np.ndarray, dc: np.ndarray, dt: np.ndarray, s_kn
 
 
 @numba.njit(cache=True, nogil=True)
-def arc_terms(b: np.ndarray, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+def arc_terms(
+    b: np.ndarray, coef: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """The slope terms of framemodel's arc length at every ``b``: ``alpha``, ``beta`` and ``alpha + beta b``
     (the arguments of the two ``arcsinh`` that :func:`arc_from` needs, taken by numpy's own ``arcsinh``,
     which differs from the C library's in the last bit)."""
@@ -135,7 +155,9 @@ def arc_terms(b: np.ndarray, coef: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
 
 
 @numba.njit(cache=True, nogil=True)
-def _arc1(b: float, alpha: float, beta: float, x: float, ash_x: float, ash_alpha: float) -> float:  # pragma: no cover - compiled
+def _arc1(
+    b: float, alpha: float, beta: float, x: float, ash_x: float, ash_alpha: float
+) -> float:  # pragma: no cover - compiled
     """Arc length of the profile from 0 to ``b`` (closed form), given the two ``arcsinh``."""
     if abs(beta * b) < 1e-6:
         m = alpha + 0.5 * beta * b
@@ -146,8 +168,9 @@ def _arc1(b: float, alpha: float, beta: float, x: float, ash_x: float, ash_alpha
 
 
 @numba.njit(cache=True, nogil=True)
-def arc_from(b: np.ndarray, alpha: np.ndarray, beta: np.ndarray, x: np.ndarray, ash_x: np.ndarray,
-             ash_alpha: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+def arc_from(
+    b: np.ndarray, alpha: np.ndarray, beta: np.ndarray, x: np.ndarray, ash_x: np.ndarray, ash_alpha: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
     """Arc length of the profile from 0 to every ``b`` (:func:`arc_terms`, then numpy's ``arcsinh`` of ``x`` and ``alpha``)."""
     out = np.empty(b.shape[0])
     for p in range(b.shape[0]):
@@ -163,8 +186,9 @@ def _g1(b: float, coef: np.ndarray, p: int) -> float:  # pragma: no cover - comp
 
 
 @numba.njit(cache=True, nogil=True)
-def foot_at(pts: np.ndarray, c: np.ndarray, B: np.ndarray, N: np.ndarray, coef: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+def foot_at(
+    pts: np.ndarray, c: np.ndarray, B: np.ndarray, N: np.ndarray, coef: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """The foot (:func:`_foot1`) of every point in the frame ``c, B, N, coef`` at its ``s``: across foot ``b`` and height ``h``."""
     n = pts.shape[0]
     bf = np.empty(n)
@@ -189,8 +213,16 @@ def _foot1(b: float, nn: float, coef: np.ndarray, p: int) -> tuple[float, float]
 
 
 @numba.njit(cache=True, nogil=True)
-def newton_step(b: np.ndarray, t: np.ndarray, alpha: np.ndarray, beta: np.ndarray, x: np.ndarray,
-                ash_x: np.ndarray, ash_alpha: np.ndarray, tol: float) -> bool:  # pragma: no cover - compiled
+def newton_step(
+    b: np.ndarray,
+    t: np.ndarray,
+    alpha: np.ndarray,
+    beta: np.ndarray,
+    x: np.ndarray,
+    ash_x: np.ndarray,
+    ash_alpha: np.ndarray,
+    tol: float,
+) -> bool:  # pragma: no cover - compiled
     """One Newton step on the arc length for every point (``b`` in place), unless the largest residual is within ``tol``
     (then True and ``b`` untouched: every point takes the same number of steps)."""
     n = b.shape[0]
@@ -209,8 +241,9 @@ def newton_step(b: np.ndarray, t: np.ndarray, alpha: np.ndarray, beta: np.ndarra
 
 
 @numba.njit(cache=True, nogil=True)
-def surface_at(c: np.ndarray, B: np.ndarray, N: np.ndarray, coef: np.ndarray, b: np.ndarray, h: np.ndarray,
-               use_h: bool) -> np.ndarray:  # pragma: no cover - compiled
+def surface_at(
+    c: np.ndarray, B: np.ndarray, N: np.ndarray, coef: np.ndarray, b: np.ndarray, h: np.ndarray, use_h: bool
+) -> np.ndarray:  # pragma: no cover - compiled
     """``c + b B + (g(b) + h) N`` of every point (``h`` only when ``use_h``)."""
     n = b.shape[0]
     out = np.empty((n, 3))
@@ -224,7 +257,9 @@ def surface_at(c: np.ndarray, B: np.ndarray, N: np.ndarray, coef: np.ndarray, b:
 
 
 @numba.njit(cache=True, nogil=True)
-def refine_projection(pts: np.ndarray, j: np.ndarray, ds: np.ndarray, dc: np.ndarray, dt: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+def refine_projection(
+    pts: np.ndarray, j: np.ndarray, ds: np.ndarray, dc: np.ndarray, dt: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
     """LeafFrame.project after the nearest table point ``j``: the foot in the moving frame's normal plane.
 
     Along a table segment ``[lo, lo + 1]`` the midrib point is ``c(u) = dc[lo] + u e`` and the
@@ -270,7 +305,9 @@ def refine_projection(pts: np.ndarray, j: np.ndarray, ds: np.ndarray, dc: np.nda
 
 
 @numba.njit(cache=True, nogil=True)
-def _segment_foot(px: float, py: float, pz: float, dc: np.ndarray, dt: np.ndarray, lo: int) -> float:  # pragma: no cover - compiled
+def _segment_foot(
+    px: float, py: float, pz: float, dc: np.ndarray, dt: np.ndarray, lo: int
+) -> float:  # pragma: no cover - compiled
     """``u`` of the foot of ``p`` on table segment ``lo`` (see :func:`refine_projection`; not clamped)."""
     r0, r1, r2 = px - dc[lo, 0], py - dc[lo, 1], pz - dc[lo, 2]
     e0, e1, e2 = dc[lo + 1, 0] - dc[lo, 0], dc[lo + 1, 1] - dc[lo, 1], dc[lo + 1, 2] - dc[lo, 2]
@@ -342,8 +379,9 @@ def nearest_vertex(pts: np.ndarray, dc: np.ndarray, block: int = 32) -> np.ndarr
 
 
 @numba.njit(cache=True, nogil=True)
-def profile_normal_equations(bf: np.ndarray, w: np.ndarray, j: np.ndarray, wgt: np.ndarray, rhs: np.ndarray,
-                             n_prof: int) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+def profile_normal_equations(
+    bf: np.ndarray, w: np.ndarray, j: np.ndarray, wgt: np.ndarray, rhs: np.ndarray, n_prof: int
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """Weighted normal equations ``A^T W A``, ``A^T W rhs`` of the cross-section profile fit.
 
     Row ``p`` of ``A`` is ``[phi (1 - w), phi w]`` at columns ``5 j .. 5 j + 9``, with ``phi`` the
@@ -378,8 +416,9 @@ def profile_normal_equations(bf: np.ndarray, w: np.ndarray, j: np.ndarray, wgt: 
 
 
 @numba.njit(cache=True, nogil=True)
-def profile_foot(b: np.ndarray, n: np.ndarray, cf: np.ndarray, j: np.ndarray, w: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+def profile_foot(
+    b: np.ndarray, n: np.ndarray, cf: np.ndarray, j: np.ndarray, w: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """The foot (:func:`_foot1`) of every ``(b, n)`` on the profile interpolated between stations ``j`` and ``j + 1``
     (coefficients ``cf[j] (1 - w) + cf[j + 1] w``, the last station held): the foot's ``b`` and the
     signed distance to it."""

@@ -21,10 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from laiflow.errors import InputError
-from laiflow.geometry.leaf.working_set import (SLAB_NEIGHBOURS, WORK_POINTS, slab_inliers, spacing_and_slab, surface_spacing,
-                                     working_set)
 
-__all__ = ["robust_end", "band_edges", "MarginBlur", "margin_blur"]
+__all__ = ["MarginBlur", "band_edges", "margin_blur", "robust_end"]
 
 logger = logging.getLogger(__name__)
 
@@ -75,11 +73,11 @@ def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
     k = int(min(k, xs.size))
     m = int(min(xs.size, max(10 * k, xs.size // 40)))
     # only the m most extreme are used: them, in descending order
-    v = np.sort(xs if m == xs.size else np.partition(xs, xs.size - m)[xs.size - m:])[::-1]
+    v = np.sort(xs if m == xs.size else np.partition(xs, xs.size - m)[xs.size - m :])[::-1]
     if m - k < 3:
         return float(side * v[0])
     j = np.arange(k, m + 1, dtype=float)
-    y = v[k - 1:m]
+    y = v[k - 1 : m]
     p = np.linspace(0.5, 1.0, 11)[:, None]
     z = j[None, :] ** p  # (P, J)
     zc = z - z.mean(axis=1, keepdims=True)
@@ -93,8 +91,9 @@ def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
     return float(side * np.clip(e[best], v[k - 1], cap))
 
 
-def band_edges(s: np.ndarray, t: np.ndarray, bounds: np.ndarray, *, min_points: int = 8
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def band_edges(
+    s: np.ndarray, t: np.ndarray, bounds: np.ndarray, *, min_points: int = 8
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean left and right margin of the blade in each band of ``s``.
 
     The outer 10 % of a band's points are counted, not trusted one by one: the
@@ -172,8 +171,16 @@ class MarginBlur:
     window_m: float
 
 
-def margin_blur(s: np.ndarray, t: np.ndarray, s_bands: np.ndarray, left: np.ndarray, right: np.ndarray, *,
-                spacing: float, iterations: int = 10) -> MarginBlur:
+def margin_blur(
+    s: np.ndarray,
+    t: np.ndarray,
+    s_bands: np.ndarray,
+    left: np.ndarray,
+    right: np.ndarray,
+    *,
+    spacing: float,
+    iterations: int = 10,
+) -> MarginBlur:
     """Measure the offset of provisional margins from the true ones, by conservation of mass.
 
     Depth noise along oblique rays spreads a blade's points past its margins,
@@ -279,14 +286,19 @@ def margin_blur(s: np.ndarray, t: np.ndarray, s_bands: np.ndarray, left: np.ndar
         if lam < 1.0:
             cen = _centre_offset(i, tt, lo, hi, left, right, out)
             if cen is not out:
-                out = MarginBlur(lam * out.offset_m + (1.0 - lam) * cen.offset_m, out.blur_m,
-                                 out.n_sides if lam > 0 else cen.n_sides, out.window_m if lam > 0 else cen.window_m)
+                out = MarginBlur(
+                    lam * out.offset_m + (1.0 - lam) * cen.offset_m,
+                    out.blur_m,
+                    out.n_sides if lam > 0 else cen.n_sides,
+                    out.window_m if lam > 0 else cen.window_m,
+                )
     logger.debug("margin blur %.3g m, offset %.3g m over %d band sides", out.blur_m, out.offset_m, out.n_sides)
     return out
 
 
-def _centre_offset(i: np.ndarray, t: np.ndarray, lo: np.ndarray, hi: np.ndarray, left: np.ndarray,
-                   right: np.ndarray, prev: MarginBlur) -> MarginBlur:
+def _centre_offset(
+    i: np.ndarray, t: np.ndarray, lo: np.ndarray, hi: np.ndarray, left: np.ndarray, right: np.ndarray, prev: MarginBlur
+) -> MarginBlur:
     """Offset of narrow blades: plateau density in the middle of each band, mass of the whole band.
 
     A blade of width ``W`` blurred across keeps its ``n`` points and, while

@@ -18,11 +18,20 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from laiflow.geometry.leaf.kernels import (arc_from, arc_terms, curve_at, foot_at, frame_at, nearest_vertex,
-                                          newton_step, refine_projection, surface_at)
+from laiflow.geometry.leaf.kernels import (
+    arc_from,
+    arc_terms,
+    curve_at,
+    foot_at,
+    frame_at,
+    nearest_vertex,
+    newton_step,
+    refine_projection,
+    surface_at,
+)
 from laiflow.geometry.leaf.working_set import slab_inliers
 
-__all__ = ["LeafFrame", "LeafCoords"]
+__all__ = ["LeafCoords", "LeafFrame"]
 
 logger = logging.getLogger(__name__)
 
@@ -150,7 +159,9 @@ class LeafFrame:
         k = len(self.s_knots)
         ds = np.linspace(self.s_knots[0], self.s_knots[-1], 16 * (k - 1) + 1)
         step = np.diff(self.s_knots)
-        if k >= 3 and bool(np.all(np.abs(step - step[0]) <= 1e-9 * np.abs(step[0]))):  # np.allclose(step, step[0], rtol=1e-9, atol=0)
+        if k >= 3 and bool(
+            np.all(np.abs(step - step[0]) <= 1e-9 * np.abs(step[0]))
+        ):  # np.allclose(step, step[0], rtol=1e-9, atol=0)
             val, der = _spline_tables(k)  # equal knot steps (every fitted frame): two small products
             dc, dt = val @ self.centre, der @ self.centre
         else:
@@ -180,8 +191,10 @@ class LeafFrame:
         """The dense midrib table and the frame's knots, contiguous float64, for the compiled loops."""
         kt = self.__dict__.get("_kt")
         if kt is None:
-            kt = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in (
-                self._ds, self._dc, self._dt, self.s_knots, self.across, self.s_profile, self.profile))
+            kt = tuple(
+                np.ascontiguousarray(a, dtype=np.float64)
+                for a in (self._ds, self._dc, self._dt, self.s_knots, self.across, self.s_profile, self.profile)
+            )
             object.__setattr__(self, "_kt", kt)
         return kt
 

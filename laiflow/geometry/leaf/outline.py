@@ -52,10 +52,10 @@ from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.delaunay2d import delaunay
 from laiflow.geometry._core.graph import as_points
 from laiflow.geometry.leaf.fit import fit_leaf
-from laiflow.geometry.leaf.model import LeafCoords, LeafFrame
 from laiflow.geometry.leaf.margins import MarginBlur, margin_blur
+from laiflow.geometry.leaf.model import LeafCoords, LeafFrame
 
-__all__ = ["Outline", "FlattenResult", "LeafFit", "fit_once", "leaf_outline", "outline_edges", "flattened_area"]
+__all__ = ["FlattenResult", "LeafFit", "Outline", "fit_once", "flattened_area", "leaf_outline", "outline_edges"]
 
 logger = logging.getLogger(__name__)
 
@@ -145,8 +145,15 @@ def _edges_of(tri: np.ndarray, nb: np.ndarray, inside: np.ndarray) -> np.ndarray
     return np.concatenate(out)
 
 
-def leaf_outline(s: np.ndarray, t: np.ndarray, *, spacing: float, alpha: float | None = None,
-                 holes: Literal["fill", "keep"] = "fill", frame: LeafFrame | None = None) -> Outline:
+def leaf_outline(
+    s: np.ndarray,
+    t: np.ndarray,
+    *,
+    spacing: float,
+    alpha: float | None = None,
+    holes: Literal["fill", "keep"] = "fill",
+    frame: LeafFrame | None = None,
+) -> Outline:
     """Alpha-shape triangulation of a leaf in its unrolled coordinates.
 
     Parameters
@@ -214,15 +221,18 @@ def leaf_outline(s: np.ndarray, t: np.ndarray, *, spacing: float, alpha: float |
     gap = outer_half / perim if perim > 0 else 0.0
     share = np.bincount(boundary.ravel(), np.repeat(0.5 * elen, 2), minlength=len(st))
     vgap = np.where(share > 0, inc / np.maximum(share, 1e-300), 0.0)
-    ol = Outline(st, tri[final], corrected, flat, tri_sum, hole,
-                 float(area[enclosed & ~real].sum()), boundary, gap, vgap)
+    ol = Outline(
+        st, tri[final], corrected, flat, tri_sum, hole, float(area[enclosed & ~real].sum()), boundary, gap, vgap
+    )
     # blur of the margins, measured on bands BLUR_BAND_SPACINGS spacings long
     ds = BLUR_BAND_SPACINGS * spacing
     bands = np.arange(st[:, 0].min() + 0.5 * ds, st[:, 0].max(), ds)
     if len(bands) < 2:
         return ol
     bl = margin_blur(st[:, 0], st[:, 1], bands, *_gap_edges(ol, bands), spacing=spacing)
-    perim_3d = perim if frame is None else float(np.linalg.norm(xyz[boundary[:, 0]] - xyz[boundary[:, 1]], axis=1).sum())
+    perim_3d = (
+        perim if frame is None else float(np.linalg.norm(xyz[boundary[:, 0]] - xyz[boundary[:, 1]], axis=1).sum())
+    )
     return replace(ol, area_m2=corrected + bl.offset_m * perim_3d, area_2d_m2=flat + bl.offset_m * perim, blur=bl)
 
 
@@ -233,7 +243,9 @@ def _gap_edges(outline: Outline, s_query: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 @numba.njit(cache=True, nogil=True)
-def _triangle_shapes(st: np.ndarray, tri: np.ndarray, four_alpha: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+def _triangle_shapes(
+    st: np.ndarray, tri: np.ndarray, four_alpha: float
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """Plane area of every triangle and whether its circumradius (``e1 e2 e3 / (4 area)``) is within alpha."""
     n = tri.shape[0]
     a2 = np.empty(n)
@@ -301,8 +313,9 @@ def _dropped_groups(nb: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 @numba.njit(cache=True, nogil=True)
-def _cut_boundary(st: np.ndarray, boundary: np.ndarray, vgap: np.ndarray, q: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+def _cut_boundary(
+    st: np.ndarray, boundary: np.ndarray, vgap: np.ndarray, q: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """Leftmost and rightmost cut of the boundary edges by each line ``s = q``, pushed out by the local gap (NaN: no cut)."""
     m = q.shape[0]
     left = np.empty(m)
@@ -383,20 +396,24 @@ class LeafFit:
         key = (None if alpha is None else float(alpha), holes)
         if key not in self._outlines:
             lc, use = self.coords, self.coords.inlier
-            self._outlines[key] = leaf_outline(lc.s[use], lc.t[use], spacing=self.frame.spacing_m,
-                                               alpha=alpha, holes=holes, frame=self.frame)
+            self._outlines[key] = leaf_outline(
+                lc.s[use], lc.t[use], spacing=self.frame.spacing_m, alpha=alpha, holes=holes, frame=self.frame
+            )
         return self._outlines[key]
 
     def check(self, n_points: int) -> LeafFit:
         """Itself, after checking it was fitted to ``n_points`` points."""
         if self.n_points != n_points:
-            raise UsageError(f"the leaf fit is for {self.n_points} points, not {n_points}; "
-                             "pass the points it was fitted to or fit=None")
+            raise UsageError(
+                f"the leaf fit is for {self.n_points} points, not {n_points}; "
+                "pass the points it was fitted to or fit=None"
+            )
         return self
 
 
-def fit_once(points: np.ndarray, *, midrib: np.ndarray | None = None,
-             rng: np.random.Generator | int | None = 0) -> LeafFit:
+def fit_once(
+    points: np.ndarray, *, midrib: np.ndarray | None = None, rng: np.random.Generator | int | None = 0
+) -> LeafFit:
     """Fit the leaf frame of one leaf (:func:`~laiflow.geometry.leaf.fit.fit_leaf`) for sharing.
 
     Parameters
@@ -413,9 +430,15 @@ def fit_once(points: np.ndarray, *, midrib: np.ndarray | None = None,
     return LeafFit(*fit_leaf(as_points(points), midrib=midrib, rng=rng))
 
 
-def flattened_area(points: np.ndarray, *, midrib: np.ndarray | None = None, alpha: float | None = None,
-                   holes: Literal["fill", "keep"] = "fill",
-                   rng: np.random.Generator | int | None = 0, fit: LeafFit | None = None) -> FlattenResult:
+def flattened_area(
+    points: np.ndarray,
+    *,
+    midrib: np.ndarray | None = None,
+    alpha: float | None = None,
+    holes: Literal["fill", "keep"] = "fill",
+    rng: np.random.Generator | int | None = 0,
+    fit: LeafFit | None = None,
+) -> FlattenResult:
     """One-sided leaf area by the flattened Delaunay triangulation.
 
     Parameters
@@ -446,10 +469,14 @@ def flattened_area(points: np.ndarray, *, midrib: np.ndarray | None = None, alph
     use = lc.inlier
     ol = fit.outline(alpha=alpha, holes=holes)
     diag = {
-        "n_points": len(pts), "n_used": int(use.sum()), "spacing_m": fr.spacing_m,
+        "n_points": len(pts),
+        "n_used": int(use.sum()),
+        "spacing_m": fr.spacing_m,
         "alpha_m": ALPHA_SPACINGS * fr.spacing_m if alpha is None else float(alpha),
-        "n_triangles": len(ol.triangles), "triangle_area_m2": ol.triangle_area_m2,
-        "hole_area_m2": ol.hole_area_m2, "filled_m2": ol.filled_m2,
+        "n_triangles": len(ol.triangles),
+        "triangle_area_m2": ol.triangle_area_m2,
+        "hole_area_m2": ol.hole_area_m2,
+        "filled_m2": ol.filled_m2,
     }
     logger.debug("flattened leaf area %.6g m2 (%d triangles)", ol.area_m2, len(ol.triangles))
     return FlattenResult(ol.area_m2, ol.area_2d_m2, ol, diag)

@@ -24,10 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from laiflow.errors import UsageError
-from laiflow.geometry.leaf.outline import LeafFit, fit_once, outline_edges
 from laiflow.geometry._core.graph import as_points, check_up
+from laiflow.geometry.leaf.outline import LeafFit, fit_once, outline_edges
 
-__all__ = ["LeafTraits", "leaf_traits", "allometric_area", "BASE_FRACTION"]
+__all__ = ["BASE_FRACTION", "LeafTraits", "allometric_area", "leaf_traits"]
 
 logger = logging.getLogger(__name__)
 
@@ -67,9 +67,14 @@ class LeafTraits:
     coverage: float = 1.0
 
 
-def leaf_traits(points: np.ndarray, *, midrib: np.ndarray | None = None,
-                up: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 1.0),
-                rng: np.random.Generator | int | None = 0, fit: LeafFit | None = None) -> LeafTraits:
+def leaf_traits(
+    points: np.ndarray,
+    *,
+    midrib: np.ndarray | None = None,
+    up: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 1.0),
+    rng: np.random.Generator | int | None = 0,
+    fit: LeafFit | None = None,
+) -> LeafTraits:
     """Length, maximum width and base inclination of one leaf.
 
     Parameters
@@ -141,7 +146,7 @@ def _peak(raw: np.ndarray, ok: np.ndarray, smooth: np.ndarray, s: np.ndarray) ->
     """
     top = int(np.argmax(smooth))
     high = smooth >= 0.9 * smooth[top]
-    lo = top - int(np.argmin(high[top::-1])) if not high[:top + 1].all() else 0
+    lo = top - int(np.argmin(high[top::-1])) if not high[: top + 1].all() else 0
     hi = top + int(np.argmin(high[top:])) if not high[top:].all() else len(high)
     sel = np.zeros(len(raw), bool)
     sel[lo:hi] = True
@@ -155,8 +160,9 @@ def _peak(raw: np.ndarray, ok: np.ndarray, smooth: np.ndarray, s: np.ndarray) ->
     return float(y.mean())  # flat (or dished) top: its mean width
 
 
-def allometric_area(length_m: float | np.ndarray, max_width_m: float | np.ndarray, k: float = 0.75
-                    ) -> float | np.ndarray:
+def allometric_area(
+    length_m: float | np.ndarray, max_width_m: float | np.ndarray, k: float = 0.75
+) -> float | np.ndarray:
     """The manual leaf-area formula ``L x W x k`` (Zermas et al. 2017, Section IV-A).
 
     Parameters

@@ -21,7 +21,7 @@ from laiflow.errors import UsageError
 from laiflow.geometry._core.knn2d import knn_self_2d
 from laiflow.geometry._core.thinning import workers_for
 
-__all__ = ["slab_inliers", "surface_spacing", "SLAB_NEIGHBOURS", "WORK_POINTS", "working_set", "spacing_and_slab"]
+__all__ = ["SLAB_NEIGHBOURS", "WORK_POINTS", "slab_inliers", "spacing_and_slab", "surface_spacing", "working_set"]
 
 logger = logging.getLogger(__name__)
 
@@ -112,7 +112,9 @@ def _bounds(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cov
 
 
 @numba.njit(cache=True, nogil=True)
-def _splitmix(pts: np.ndarray, lo: np.ndarray, scale: float, salt: np.uint64) -> np.ndarray:  # pragma: no cover - compiled
+def _splitmix(
+    pts: np.ndarray, lo: np.ndarray, scale: float, salt: np.uint64
+) -> np.ndarray:  # pragma: no cover - compiled
     """The SplitMix64 finaliser of each point's grid coordinates ``floor((p - lo) scale)``, as a number in [0, 1)."""
     n = pts.shape[0]
     out = np.empty(n)
@@ -130,8 +132,9 @@ def _splitmix(pts: np.ndarray, lo: np.ndarray, scale: float, salt: np.uint64) ->
     return out
 
 
-def working_set(points: np.ndarray, *, max_points: int | None = WORK_POINTS,
-                rng: np.random.Generator | int | None = 0) -> np.ndarray:
+def working_set(
+    points: np.ndarray, *, max_points: int | None = WORK_POINTS, rng: np.random.Generator | int | None = 0
+) -> np.ndarray:
     """The points a leaf is measured on: all of them, or a uniform random thinning to a budget.
 
     Every distinct location is kept independently with the same probability
@@ -239,12 +242,15 @@ def _first_in(dist: np.ndarray, idx: np.ndarray, member: np.ndarray, need: int) 
 
     The table's rows are ascending, so these are the first ``need`` member columns of each row.
     """
-    return _first_members(np.ascontiguousarray(dist), np.ascontiguousarray(idx, dtype=np.int64),
-                          np.ascontiguousarray(member), int(need))
+    return _first_members(
+        np.ascontiguousarray(dist), np.ascontiguousarray(idx, dtype=np.int64), np.ascontiguousarray(member), int(need)
+    )
 
 
 @numba.njit(cache=True, nogil=True)
-def _first_members(dist: np.ndarray, idx: np.ndarray, member: np.ndarray, need: int) -> np.ndarray:  # pragma: no cover - compiled
+def _first_members(
+    dist: np.ndarray, idx: np.ndarray, member: np.ndarray, need: int
+) -> np.ndarray:  # pragma: no cover - compiled
     out = np.full((dist.shape[0], need), np.inf)
     for i in range(dist.shape[0]):
         q = 0
@@ -278,8 +284,9 @@ def _neighbour_median(h: np.ndarray, idx: np.ndarray) -> np.ndarray:  # pragma: 
     return out
 
 
-def spacing_and_slab(s: np.ndarray, t: np.ndarray, h: np.ndarray, near: np.ndarray, *, sigma_h: float
-                     ) -> tuple[float, np.ndarray]:
+def spacing_and_slab(
+    s: np.ndarray, t: np.ndarray, h: np.ndarray, near: np.ndarray, *, sigma_h: float
+) -> tuple[float, np.ndarray]:
     """:func:`surface_spacing` of the ``near`` points and :func:`slab_inliers` with it, from one kNN query.
 
     The same numbers as the two functions (which this falls back to when

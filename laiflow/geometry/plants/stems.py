@@ -24,15 +24,14 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse.csgraph import connected_components
 from scipy import sparse
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from laiflow.errors import UsageError
 from laiflow.geometry._core.graph import as_points, check_up, geodesic_from, graph_components, neighbourhood_graph
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.geometry._core.thinning import thin_to_budget
-from laiflow.geometry.segment.trunk import stem_cylinder, trunk_nodes
 
 __all__ = ["Stem", "assign_plants", "find_stems", "stems_in_cluster"]
 
@@ -64,9 +63,7 @@ class Stem:
     radius: float
 
 
-def _slab_sections(
-    xy: np.ndarray, link: float, min_points: int
-) -> tuple[np.ndarray, np.ndarray]:
+def _slab_sections(xy: np.ndarray, link: float, min_points: int) -> tuple[np.ndarray, np.ndarray]:
     """2D clusters of one slab: (n_sec,) ids per point and counts."""
     n = len(xy)
     if n == 0:
@@ -170,8 +167,13 @@ def find_stems(
 
     def stem_of(ch: list, cen: np.ndarray, axis: np.ndarray) -> Stem:
         foot = cen[0]
-        return Stem(base=foot - (foot @ u + float(offset)) * u, foot=foot, axis=axis, height=float(ch[-1][3]),
-                    radius=float(np.mean([c[2] for c in ch])))
+        return Stem(
+            base=foot - (foot @ u + float(offset)) * u,
+            foot=foot,
+            axis=axis,
+            height=float(ch[-1][3]),
+            radius=float(np.mean([c[2] for c in ch])),
+        )
 
     rescued: list[Stem] = []
     stem_xy = np.empty((len(chains), 2))  # feet of ``stems`` in plan, kept as they are found
@@ -181,7 +183,7 @@ def find_stems(
             continue
         ch = _extend_down(ch, xy, h, slabs)
         foot_xy = ch[0][1]
-        if stems and bool((np.linalg.norm(stem_xy[:len(stems)] - foot_xy, axis=1) < sep).any()):
+        if stems and bool((np.linalg.norm(stem_xy[: len(stems)] - foot_xy, axis=1) < sep).any()):
             continue
         cen = np.array([c[1][0] * e1 + c[1][1] * e2 + (c[3] - float(offset)) * u for c in ch])
         axis = _column_axis(cen, u)
@@ -212,8 +214,11 @@ def find_stems(
         # a stem hidden at its base rises above where it shows more than it is hidden
         keep = (above <= max_foot_rise) | ((rise >= 2.0 * min_length) & (rise > above))
         if not keep.all():
-            logger.debug("find_stems: dropped %d stems standing %s m above the others' feet",
-                         int((~keep).sum()), np.round(above[~keep], 3))
+            logger.debug(
+                "find_stems: dropped %d stems standing %s m above the others' feet",
+                int((~keep).sum()),
+                np.round(above[~keep], 3),
+            )
         stems = [s for s, k in zip(stems, keep) if k]
     stems.sort(key=lambda s: (round(float(s.base @ e1), 9), round(float(s.base @ e2), 9)))
     logger.debug("find_stems: %d sections, %d chains, %d stems", len(sections), len(chains), len(stems))
@@ -243,7 +248,7 @@ def _straight_prefix(cen: np.ndarray, *, tol: float, start: int = 3, persist: in
         below = cen[:k]
         mu = below.mean(axis=0)
         d = np.linalg.svd(below - mu, full_matrices=False)[2][0]
-        r = cen[k:k + persist] - mu
+        r = cen[k : k + persist] - mu
         off = np.linalg.norm(r - np.outer(r @ d, d), axis=1)
         if (off > tol).all():
             return k

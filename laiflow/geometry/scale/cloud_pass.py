@@ -45,8 +45,16 @@ def _grouped_heights(points, cls, group, c1, c2, normal, offset, scale, n_groups
     return h, starts
 
 
-def grouped_heights(points: np.ndarray, cls: np.ndarray, group: np.ndarray, classes: tuple[int, int], *,
-                    normal: np.ndarray, offset: float, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def grouped_heights(
+    points: np.ndarray,
+    cls: np.ndarray,
+    group: np.ndarray,
+    classes: tuple[int, int],
+    *,
+    normal: np.ndarray,
+    offset: float,
+    scale: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Heights above a plane of the rows of two classes, grouped by a non-negative id.
 
     Parameters
@@ -85,14 +93,24 @@ def grouped_heights(points: np.ndarray, cls: np.ndarray, group: np.ndarray, clas
         ids, dense = np.unique(group, return_inverse=True)
         dense = dense.reshape(-1) - int(np.searchsorted(ids, 0))  # negative ids stay negative
         ids = ids[ids >= 0].astype(np.int64)
-    h, starts = _grouped_heights(pts, cls, dense, cls.dtype.type(classes[0]), cls.dtype.type(classes[1]),
-                                 np.asarray(normal, dtype=np.float64).reshape(3), float(offset), float(scale),
-                                 len(ids))
+    h, starts = _grouped_heights(
+        pts,
+        cls,
+        dense,
+        cls.dtype.type(classes[0]),
+        cls.dtype.type(classes[1]),
+        np.asarray(normal, dtype=np.float64).reshape(3),
+        float(offset),
+        float(scale),
+        len(ids),
+    )
     return ids, h, starts
 
 
 @numba.njit(cache=True, nogil=True)
-def _soil_in_marked_cells(points, cls, want, scale, basis, normal, offset, lo0, lo1, cell, mark):  # pragma: no cover - compiled
+def _soil_in_marked_cells(
+    points, cls, want, scale, basis, normal, offset, lo0, lo1, cell, mark
+):  # pragma: no cover - compiled
     n = points.shape[0]
     nx, ny = mark.shape
     b00, b01, b02 = basis[0, 0], basis[0, 1], basis[0, 2]
@@ -124,9 +142,19 @@ def _soil_in_marked_cells(points, cls, want, scale, basis, normal, offset, lo0, 
     return plan, h
 
 
-def soil_in_marked_cells(points: np.ndarray, cls: np.ndarray, soil_class: int, *, scale: float, basis: np.ndarray,
-                         normal: np.ndarray, offset: float, lo: np.ndarray, cell: float,
-                         mark: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def soil_in_marked_cells(
+    points: np.ndarray,
+    cls: np.ndarray,
+    soil_class: int,
+    *,
+    scale: float,
+    basis: np.ndarray,
+    normal: np.ndarray,
+    offset: float,
+    lo: np.ndarray,
+    cell: float,
+    mark: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """The rows of ``soil_class`` whose plan position falls in a marked cell: plan coordinates and heights.
 
     Parameters
@@ -157,7 +185,16 @@ def soil_in_marked_cells(points: np.ndarray, cls: np.ndarray, soil_class: int, *
     pts = np.ascontiguousarray(points, dtype=np.float64)
     cls = np.asarray(cls)
     lo = np.asarray(lo, dtype=np.float64).reshape(2)
-    return _soil_in_marked_cells(pts, cls, cls.dtype.type(soil_class), float(scale),
-                                 np.ascontiguousarray(basis, dtype=np.float64).reshape(2, 3),
-                                 np.asarray(normal, dtype=np.float64).reshape(3), float(offset),
-                                 float(lo[0]), float(lo[1]), float(cell), np.ascontiguousarray(mark, dtype=np.bool_))
+    return _soil_in_marked_cells(
+        pts,
+        cls,
+        cls.dtype.type(soil_class),
+        float(scale),
+        np.ascontiguousarray(basis, dtype=np.float64).reshape(2, 3),
+        np.asarray(normal, dtype=np.float64).reshape(3),
+        float(offset),
+        float(lo[0]),
+        float(lo[1]),
+        float(cell),
+        np.ascontiguousarray(mark, dtype=np.bool_),
+    )

@@ -10,8 +10,16 @@ from scipy.spatial import cKDTree
 
 from laiflow.geometry._core.spacing import as_points, count_own_neighbors, point_spacing, unit_vector
 
-__all__ = ["heights_above_plane", "highest_supported_index", "reconstructed_plant_height", "scale_from_height",
-           "soil_height_at_foot", "soil_level_near", "soil_levels_near", "cloud_soil_levels_near"]
+__all__ = [
+    "cloud_soil_levels_near",
+    "heights_above_plane",
+    "highest_supported_index",
+    "reconstructed_plant_height",
+    "scale_from_height",
+    "soil_height_at_foot",
+    "soil_level_near",
+    "soil_levels_near",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -229,8 +237,9 @@ def soil_height_at_foot(
     if low.size == 0:
         return 0.0, None
     foot = red.points[low[np.argmin(dist[low])]]
-    level = soil_level_near(foot, soil_points, soil_heights, normal=normal, radius=soil_radius * top_h,
-                            min_points=min_soil_points)
+    level = soil_level_near(
+        foot, soil_points, soil_heights, normal=normal, radius=soil_radius * top_h, min_points=min_soil_points
+    )
     return level, foot
 
 
@@ -265,8 +274,16 @@ def soil_level_near(
         The local soil level; 0.0 when too little soil is seen there or when the
         level exceeds `radius` (not soil relief).
     """
-    return float(soil_levels_near(np.asarray(at, dtype=np.float64).reshape(1, 3), soil_points, soil_heights,
-                                  normal=normal, radius=np.array([radius]), min_points=min_points)[0])
+    return float(
+        soil_levels_near(
+            np.asarray(at, dtype=np.float64).reshape(1, 3),
+            soil_points,
+            soil_heights,
+            normal=normal,
+            radius=np.array([radius]),
+            min_points=min_points,
+        )[0]
+    )
 
 
 def soil_levels_near(
@@ -353,8 +370,8 @@ def cloud_soil_levels_near(
     (P,) ndarray of float
         Levels in metres.
     """
-    from laiflow.geometry.scale.cloud_pass import soil_in_marked_cells
     from laiflow.geometry.area.projected import plane_basis
+    from laiflow.geometry.scale.cloud_pass import soil_in_marked_cells
 
     places = as_points(at)
     rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(places),))
@@ -366,11 +383,13 @@ def cloud_soil_levels_near(
     if grid is None:  # no reach, or places too far apart for a grid: gather the soil and ask the tree
         soil = np.flatnonzero(np.asarray(cls) == soil_class)
         pts = np.asarray(points)[soil]
-        return soil_levels_near(places, pts * scale, (pts @ normal + offset) * scale, normal=normal, radius=rad,
-                                min_points=min_points)
+        return soil_levels_near(
+            places, pts * scale, (pts @ normal + offset) * scale, normal=normal, radius=rad, min_points=min_points
+        )
     lo, cell, mark = grid
-    plan, sh = soil_in_marked_cells(points, cls, soil_class, scale=scale, basis=basis, normal=normal, offset=offset,
-                                    lo=lo, cell=cell, mark=mark)
+    plan, sh = soil_in_marked_cells(
+        points, cls, soil_class, scale=scale, basis=basis, normal=normal, offset=offset, lo=lo, cell=cell, mark=mark
+    )
     return _levels(plan, sh, at_plan, rad, min_points)
 
 
@@ -424,7 +443,9 @@ def _near_any(plan: np.ndarray, at_plan: np.ndarray, reach: float) -> np.ndarray
     """
     grid = _near_grid(at_plan, reach)
     if grid is None:
-        d, _ = cKDTree(at_plan).query(plan, distance_upper_bound=reach * (1 + 1e-9), workers=-1)  # (the bound is strict)
+        d, _ = cKDTree(at_plan).query(
+            plan, distance_upper_bound=reach * (1 + 1e-9), workers=-1
+        )  # (the bound is strict)
         return np.isfinite(d)
     lo, cell, mark = grid
     shape = mark.shape

@@ -4,20 +4,20 @@ the trajectories split a cluster into leaves and stem, and pieces of one leaf ar
 
 from __future__ import annotations
 
-from laiflow.geometry.segment.skf import KalmanModel, Midrib, kalman_model, skf_midribs
-from laiflow.geometry.segment.leaves import Segmentation, instance_scores, segment_leaves
 from laiflow.geometry.segment.fragments import merge_fragments
+from laiflow.geometry.segment.leaves import Segmentation, instance_scores, segment_leaves
+from laiflow.geometry.segment.skf import KalmanModel, Midrib, kalman_model, skf_midribs
 from laiflow.geometry.segment.trunk import stem_cylinder, trunk_nodes
 
 __all__ = [
     "KalmanModel",
     "Midrib",
-    "kalman_model",
-    "skf_midribs",
     "Segmentation",
     "instance_scores",
-    "segment_leaves",
+    "kalman_model",
     "merge_fragments",
+    "segment_leaves",
+    "skf_midribs",
     "stem_cylinder",
     "trunk_nodes",
 ]

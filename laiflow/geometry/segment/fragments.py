@@ -206,8 +206,15 @@ def _chord_void(tree: cKDTree, a: np.ndarray, b: np.ndarray, ns: float) -> float
 CROSSING_SAMPLE = 20_000
 
 
-def _crossing_half_width(tree: cKDTree, lab: np.ndarray, ends: list[tuple[_End, _End] | None],
-                         a: np.ndarray, b: np.ndarray, h: float, pair: tuple[int, int]) -> float:
+def _crossing_half_width(
+    tree: cKDTree,
+    lab: np.ndarray,
+    ends: list[tuple[_End, _End] | None],
+    a: np.ndarray,
+    b: np.ndarray,
+    h: float,
+    pair: tuple[int, int],
+) -> float:
     """Half-width of the leaf lying across the gap from ``a`` to ``b`` (0 when none).
 
     The fragment (other than the ``pair`` itself) holding most points within
@@ -355,7 +362,8 @@ def merge_fragments(
             if not within and (f["gap"] > filled_widths * gap_limit or f["lateral"] > filled_widths * lateral_limit):
                 continue
             if f["ahead"] < -max(ns, overlap_widths * h) and not _run_together(
-                    oriented[x], oriented[y], end_x[1], ns, together_widths * h):
+                oriented[x], oriented[y], end_x[1], ns, together_widths * h
+            ):
                 continue
             if not within:
                 # past the limits by at most filled_widths: only where the chord between the

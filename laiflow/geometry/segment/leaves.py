@@ -21,9 +21,9 @@ from scipy.spatial import cKDTree
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.graph import as_points, check_up, graph_components
 from laiflow.geometry.segment.fragments import merge_fragments
-from laiflow.geometry.skeleton.level_sets import Skeleton
 from laiflow.geometry.segment.skf import Midrib, skf_midribs
 from laiflow.geometry.segment.trunk import stem_cylinder, trunk_nodes
+from laiflow.geometry.skeleton.level_sets import Skeleton
 
 __all__ = ["Segmentation", "instance_scores", "segment_leaves"]
 
@@ -330,7 +330,9 @@ def segment_leaves(
     u = check_up(up)
     sk = skeleton
     if len(pts) != len(sk.point_node):
-        raise InputError(f"points have {len(pts)} rows but the skeleton was built from {len(sk.point_node)}; pass the same points")
+        raise InputError(
+            f"points have {len(pts)} rows but the skeleton was built from {len(sk.point_node)}; pass the same points"
+        )
     if not (np.isfinite(spacing) and spacing > 0):
         raise UsageError(f"spacing must be positive, got {spacing}")
     if int(rounds) < 1:
@@ -358,8 +360,17 @@ def segment_leaves(
         first = len(mids)
         mids.extend(new)
         _claim(
-            sk, mids, range(first, len(mids)), node_leaf, owners, leaf_of_mid, leaf_mid, stem_tree,
-            min_leaf_length=min_leaf_length, min_free_leaf_length=min_free_leaf_length, stem_reach=stem_reach,
+            sk,
+            mids,
+            range(first, len(mids)),
+            node_leaf,
+            owners,
+            leaf_of_mid,
+            leaf_mid,
+            stem_tree,
+            min_leaf_length=min_leaf_length,
+            min_free_leaf_length=min_free_leaf_length,
+            stem_reach=stem_reach,
             loops=r > 0,
         )
         # the next round starts from the ends of what no leaf holds yet (pieces beyond a crossing)
@@ -394,8 +405,9 @@ def segment_leaves(
         )
         node_leaf = np.where(node_leaf >= 0, np.r_[remap, -1][node_leaf], -1)
     if max_stub_length > 0:
-        leaf, leaf_mid, node_leaf = _absorb_stubs(sk, leaf, leaf_mid, node_leaf, stem_nodes,
-                                                  max_length=max_stub_length, stem_clearance=stem_reach + 1.0)
+        leaf, leaf_mid, node_leaf = _absorb_stubs(
+            sk, leaf, leaf_mid, node_leaf, stem_nodes, max_length=max_stub_length, stem_clearance=stem_reach + 1.0
+        )
     leaf, leaf_mid, node_leaf = _canonical_order(pts, u, leaf, leaf_mid, node_leaf)
     logger.debug("segment_leaves: %d nodes, %d trajectories, %d leaves", m, len(mids), len(leaf_mid))
     return Segmentation(
@@ -458,9 +470,16 @@ def _orphan_leaves(
     return node_leaf, leaf_mid
 
 
-def _absorb_stubs(sk: Skeleton, leaf: np.ndarray, leaf_mid: list[np.ndarray], node_leaf: np.ndarray,
-                  stem_nodes: np.ndarray, *, max_length: float, stem_clearance: float
-                  ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
+def _absorb_stubs(
+    sk: Skeleton,
+    leaf: np.ndarray,
+    leaf_mid: list[np.ndarray],
+    node_leaf: np.ndarray,
+    stem_nodes: np.ndarray,
+    *,
+    max_length: float,
+    stem_clearance: float,
+) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
     """Stubs join the one leaf they touch: short midribs away from the stem bordering a single leaf.
 
     A leaf whose midrib is shorter than ``max_length`` node spacings and
@@ -480,8 +499,9 @@ def _absorb_stubs(sk: Skeleton, leaf: np.ndarray, leaf_mid: list[np.ndarray], no
     a, b = (node_leaf[e[:, 0]], node_leaf[e[:, 1]]) if len(e) else (np.zeros(0, np.int64),) * 2
     cross = (a >= 0) & (b >= 0) & (a != b)
     a, b = np.r_[a[cross], b[cross]], np.r_[b[cross], a[cross]]
-    length = np.array([float(np.linalg.norm(np.diff(m, axis=0), axis=1).sum()) if len(m) > 1 else 0.0
-                       for m in leaf_mid])
+    length = np.array(
+        [float(np.linalg.norm(np.diff(m, axis=0), axis=1).sum()) if len(m) > 1 else 0.0 for m in leaf_mid]
+    )
     stem_tree = cKDTree(sk.nodes[stem_nodes]) if stem_nodes.any() else None
     n_nodes = np.bincount(node_leaf[node_leaf >= 0], minlength=n_leaf)
     n_pts = np.bincount(leaf[leaf >= 0], minlength=n_leaf)
@@ -547,8 +567,8 @@ def instance_scores(pred: np.ndarray, truth: np.ndarray, *, iou: float = 0.5) ->
     else:
         matched_t = matched_p = 0
     return {
-        "n_true": int(len(tu)),
-        "n_pred": int(len(pu)),
+        "n_true": len(tu),
+        "n_pred": len(pu),
         "matched": int(matched_t),
         "recall": matched_t / len(tu) if len(tu) else 1.0,
         "precision": matched_p / len(pu) if len(pu) else 1.0,

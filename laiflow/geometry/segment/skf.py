@@ -231,6 +231,5 @@ def skf_midribs(
     scaled = skeleton.nodes / scale
     model = kalman_model(alpha=alpha, sigma=sigma)
     return [
-        _trajectory(skeleton, int(s), scaled, model, d_threshold, block, max_skip)
-        for s in np.asarray(starts).ravel()
+        _trajectory(skeleton, int(s), scaled, model, d_threshold, block, max_skip) for s in np.asarray(starts).ravel()
     ]

@@ -98,8 +98,9 @@ def trunk_nodes(
     return out
 
 
-def _trim_top(pos: np.ndarray, rad: np.ndarray, path: list[int], u: np.ndarray, limit: float,
-              max_rise: float = 3.0) -> list[int]:
+def _trim_top(
+    pos: np.ndarray, rad: np.ndarray, path: list[int], u: np.ndarray, limit: float, max_rise: float = 3.0
+) -> list[int]:
     """``path`` without its top run of nodes off the axis of the nodes below it (a leaf leaving the stem's top).
 
     The run is the longest top part whose every node lies farther than ``limit``

@@ -4,7 +4,14 @@ its nodes typed endpoint, intersection or standard.
 
 from __future__ import annotations
 
-from laiflow.geometry.skeleton.level_sets import ENDPOINT, INTERSECTION, STANDARD, Skeleton, build_skeleton, surface_sampling
+from laiflow.geometry.skeleton.level_sets import (
+    ENDPOINT,
+    INTERSECTION,
+    STANDARD,
+    Skeleton,
+    build_skeleton,
+    surface_sampling,
+)
 from laiflow.geometry.skeleton.nodes import add_tips, centroids, merge_small, node_pairs, node_radius, prune
 
 __all__ = [
@@ -12,12 +19,12 @@ __all__ = [
     "INTERSECTION",
     "STANDARD",
     "Skeleton",
-    "build_skeleton",
-    "surface_sampling",
     "add_tips",
+    "build_skeleton",
     "centroids",
     "merge_small",
     "node_pairs",
     "node_radius",
     "prune",
+    "surface_sampling",
 ]

@@ -60,8 +60,8 @@ from laiflow.geometry._core.graph import (
     graph_components,
     neighbourhood_graph,
 )
-from laiflow.geometry.skeleton.nodes import add_tips, centroids, merge_small, node_pairs, node_radius, prune
 from laiflow.geometry._core.thinning import thin_to_budget, workers_for
+from laiflow.geometry.skeleton.nodes import add_tips, centroids, merge_small, node_pairs, node_radius, prune
 
 __all__ = ["ENDPOINT", "INTERSECTION", "STANDARD", "Skeleton", "build_skeleton", "surface_sampling"]
 
@@ -220,9 +220,20 @@ def build_skeleton(
         raise UsageError(f"bin_width must be positive, got {bin_width}")
     if max_points is not None and max_points < 1:
         raise UsageError(f"max_points must be at least 1, got {max_points}; pass None to use every point")
-    kw: dict[str, Any] = dict(up=u, offset=float(offset), spacing=float(spacing), bin_width=bin_width, roots=roots,
-              graph_radius=graph_radius, bin_factor=bin_factor, k=k, min_node_points=min_node_points,
-              prune_factor=prune_factor, normal_weight=float(normal_weight), stem_clearance=float(stem_clearance))
+    kw: dict[str, Any] = dict(
+        up=u,
+        offset=float(offset),
+        spacing=float(spacing),
+        bin_width=bin_width,
+        roots=roots,
+        graph_radius=graph_radius,
+        bin_factor=bin_factor,
+        k=k,
+        min_node_points=min_node_points,
+        prune_factor=prune_factor,
+        normal_weight=float(normal_weight),
+        stem_clearance=float(stem_clearance),
+    )
     # duplicated points (merged scans, SfM output) are one location: node sizes and the
     # merging of small level-set components must not depend on how often a point repeats
     first, inverse = distinct_rows(pts)
@@ -231,14 +242,22 @@ def build_skeleton(
     if th.thinned:
         sk = _skeleton(work[th.keep], **kw)
         logger.debug("skeleton of %d points built on %d (voxel %.3g)", len(work), len(th.keep), th.voxel_size)
-        sk = replace(sk, point_node=sk.point_node[th.nearest], point_geodesic=sk.point_geodesic[th.nearest],
-                     root_points=th.keep[sk.root_points])
+        sk = replace(
+            sk,
+            point_node=sk.point_node[th.nearest],
+            point_geodesic=sk.point_geodesic[th.nearest],
+            root_points=th.keep[sk.root_points],
+        )
     else:
         sk = _skeleton(work, **kw)
     if first is None:
         return sk
-    return replace(sk, point_node=sk.point_node[inverse], point_geodesic=sk.point_geodesic[inverse],
-                   root_points=first[sk.root_points])
+    return replace(
+        sk,
+        point_node=sk.point_node[inverse],
+        point_geodesic=sk.point_geodesic[inverse],
+        root_points=first[sk.root_points],
+    )
 
 
 def distinct_rows(pts: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -402,8 +421,9 @@ NORMAL_NEIGHBOURS = 16
 LEVEL_SET_MAX_BEND_DEG = 60.0
 
 
-def _bend_weighted(graph: sparse.csr_matrix, pts: np.ndarray, weight: float,
-                   nearest: np.ndarray) -> tuple[sparse.csr_matrix, np.ndarray]:
+def _bend_weighted(
+    graph: sparse.csr_matrix, pts: np.ndarray, weight: float, nearest: np.ndarray
+) -> tuple[sparse.csr_matrix, np.ndarray]:
     """The graph with every edge stretched by ``1 + weight (1 - |n_i . n_j|)``.
 
     ``n`` is the unit surface normal of each point: the least principal axis of its
@@ -419,8 +439,9 @@ def _bend_weighted(graph: sparse.csr_matrix, pts: np.ndarray, weight: float,
     x -= x.mean(axis=1, keepdims=True)
     nrm = _least_axis(np.matmul(x.transpose(0, 2, 1), x).astype(np.float64)).astype(np.float32)
     cos = np.abs(np.einsum("ij,ij->i", np.repeat(nrm, np.diff(graph.indptr), axis=0), nrm[graph.indices]))
-    bent = sparse.csr_matrix((graph.data * (1.0 + weight * (1.0 - cos)), graph.indices.copy(), graph.indptr.copy()),
-                             shape=graph.shape)
+    bent = sparse.csr_matrix(
+        (graph.data * (1.0 + weight * (1.0 - cos)), graph.indices.copy(), graph.indptr.copy()), shape=graph.shape
+    )
     return bent, cos
 
 
@@ -440,9 +461,11 @@ def _least_axis(cov: np.ndarray) -> np.ndarray:
     p = np.sqrt(np.maximum(p2 / 6.0, 0.0))
     safe = np.where(p > 0, p, 1.0)
     b = (a - q[:, None, None] * np.eye(3)) / safe[:, None, None]
-    det = (b[:, 0, 0] * (b[:, 1, 1] * b[:, 2, 2] - b[:, 1, 2] * b[:, 2, 1])
-           - b[:, 0, 1] * (b[:, 1, 0] * b[:, 2, 2] - b[:, 1, 2] * b[:, 2, 0])
-           + b[:, 0, 2] * (b[:, 1, 0] * b[:, 2, 1] - b[:, 1, 1] * b[:, 2, 0]))
+    det = (
+        b[:, 0, 0] * (b[:, 1, 1] * b[:, 2, 2] - b[:, 1, 2] * b[:, 2, 1])
+        - b[:, 0, 1] * (b[:, 1, 0] * b[:, 2, 2] - b[:, 1, 2] * b[:, 2, 0])
+        + b[:, 0, 2] * (b[:, 1, 0] * b[:, 2, 1] - b[:, 1, 1] * b[:, 2, 0])
+    )
     r = np.clip(det / 2.0, -1.0, 1.0)
     phi = np.arccos(r) / 3.0
     lam = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)  # the smallest eigenvalue
@@ -457,8 +480,9 @@ def _least_axis(cov: np.ndarray) -> np.ndarray:
 
 def _edges_where(graph: sparse.csr_matrix, keep: np.ndarray) -> sparse.csr_matrix:
     """A copy of the graph with only the entries where ``keep`` (CSR order) is true."""
-    out = sparse.csr_matrix((np.where(keep, graph.data, 0.0), graph.indices.copy(), graph.indptr.copy()),
-                            shape=graph.shape)
+    out = sparse.csr_matrix(
+        (np.where(keep, graph.data, 0.0), graph.indices.copy(), graph.indptr.copy()), shape=graph.shape
+    )
     out.eliminate_zeros()
     return out
 
@@ -508,5 +532,3 @@ def surface_sampling(points: np.ndarray, spacing: float) -> float:
     sample = pts[:: max(1, len(pts) // 20000)]
     d, _ = cKDTree(pts).query(sample, k=13, workers=-1)
     return float(max(spacing, np.median(d[:, 12]) / _K12_OVER_NN))
-
-

@@ -12,8 +12,16 @@ from laiflow_csf.cloth import cloth_ground, fit_plane, rotation_to_z
 from laiflow_csf.stages import Csf
 
 
-def bumpy_scene(seed: int, *, amplitude: float, wavelength: float, spacing: float = 0.01,
-                tilt_deg: float = 0.0, unit: float = 1.0, shadow_m: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def bumpy_scene(
+    seed: int,
+    *,
+    amplitude: float,
+    wavelength: float,
+    spacing: float = 0.01,
+    tilt_deg: float = 0.0,
+    unit: float = 1.0,
+    shadow_m: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sinusoidal soil over 2 x 2 m plus four vertical stems with leaves; returns points, is_soil, up.
 
     ``shadow_m``: radius of the soil left unseen around each stem (occluded by the leaves).
@@ -24,7 +32,11 @@ def bumpy_scene(seed: int, *, amplitude: float, wavelength: float, spacing: floa
     phase = rng.uniform(0, 2 * np.pi, 2)
 
     def height(q: np.ndarray) -> np.ndarray:
-        return amplitude * np.sin(2 * np.pi * q[:, 0] / wavelength + phase[0]) * np.cos(2 * np.pi * q[:, 1] / wavelength + phase[1])
+        return (
+            amplitude
+            * np.sin(2 * np.pi * q[:, 0] / wavelength + phase[0])
+            * np.cos(2 * np.pi * q[:, 1] / wavelength + phase[1])
+        )
 
     soil = np.column_stack([xy, height(xy)])
     centres = rng.uniform(-0.7, 0.7, (4, 2))

@@ -81,8 +81,11 @@ def test_orientation_is_consistent_on_a_bent_leaf() -> None:
     s = P.bent_strip(radius_m=0.08, n_points=2000, rng=2)  # bent by more than pi
     nrm, idx = pca_normals(s.points, k=16)
     out = orient_normals(nrm, idx)
-    agree = np.einsum("ij,ij->i", out[idx[:, 0]][:, None, :].repeat(idx.shape[1] - 1, 1).reshape(-1, 3),
-                      out[idx[:, 1:]].reshape(-1, 3))
+    agree = np.einsum(
+        "ij,ij->i",
+        out[idx[:, 0]][:, None, :].repeat(idx.shape[1] - 1, 1).reshape(-1, 3),
+        out[idx[:, 1:]].reshape(-1, 3),
+    )
     assert (agree > 0).mean() > 0.995
 
 
@@ -101,7 +104,7 @@ def _two_leaf_data(seed: int) -> tuple[FlowData, list[float]]:
     data = FlowData(cloud=Cloud(pts))
     data.cloud.cls[:] = PointClass.LEAF
     data.cloud.leaf_id[: len(a.points)] = 0
-    data.cloud.leaf_id[len(a.points):] = 1
+    data.cloud.leaf_id[len(a.points) :] = 1
     data.leaves = {0: Leaf(0, n_points=len(a.points)), 1: Leaf(1, n_points=len(b.points))}
     return data, [a.area_m2, b.area_m2]
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["CsfGround", "cloth_ground", "rotation_to_z", "fit_plane"]
+__all__ = ["CsfGround", "cloth_ground", "fit_plane", "rotation_to_z"]
 
 log = logging.getLogger(__name__)
 

@@ -23,11 +23,30 @@ class Csf(Stage):
     provides = ("ground",)
 
     class Params(StageParams):
-        cloth_resolution_spacing: float = param(10.0, "cloth particle spacing in multiples of the measured point spacing (finer follows smaller bumps, coarser bridges gaps under the canopy)", unit="spacing", gt=0)
-        cloth_resolution_m: float | None = param(None, "the same in metres; used instead when the input is known to be metric (--scale)", unit="m", gt=0)
-        class_threshold_spacing: float = param(3.0, "distance from the settled cloth counted as soil, in multiples of the measured point spacing", unit="spacing", gt=0)
-        class_threshold_m: float | None = param(None, "the same distance in metres; used instead when the input is known to be metric (--scale)", unit="m", gt=0)
-        rigidness: int = param(1, "cloth rigidness: 1 bumpy or steep soil (this plugin's use), 2 gentle relief, 3 flat", ge=1, le=3)
+        cloth_resolution_spacing: float = param(
+            10.0,
+            "cloth particle spacing in multiples of the measured point spacing (finer follows smaller bumps, coarser bridges gaps under the canopy)",
+            unit="spacing",
+            gt=0,
+        )
+        cloth_resolution_m: float | None = param(
+            None, "the same in metres; used instead when the input is known to be metric (--scale)", unit="m", gt=0
+        )
+        class_threshold_spacing: float = param(
+            3.0,
+            "distance from the settled cloth counted as soil, in multiples of the measured point spacing",
+            unit="spacing",
+            gt=0,
+        )
+        class_threshold_m: float | None = param(
+            None,
+            "the same distance in metres; used instead when the input is known to be metric (--scale)",
+            unit="m",
+            gt=0,
+        )
+        rigidness: int = param(
+            1, "cloth rigidness: 1 bumpy or steep soil (this plugin's use), 2 gentle relief, 3 flat", ge=1, le=3
+        )
         iterations: int = param(500, "cloth simulation steps", ge=10, le=10000)
         time_step: float = param(0.65, "cloth simulation step size", gt=0, le=2)
         slope_smooth: bool = param(False, "CSF's post-processing of steep slopes")
@@ -71,22 +90,35 @@ class Csf(Stage):
         threshold = self._length(p.class_threshold_spacing, p.class_threshold_m, data.spacing, ctx)
         resolution = self._length(p.cloth_resolution_spacing, p.cloth_resolution_m, data.spacing, ctx)
         up = self._up(data, threshold, ctx)
-        res = cloth_ground(pts, up=up, frame_scale=self._frame_scale(pts, up, ctx), cloth_resolution=resolution, class_threshold=threshold,
-                           rigidness=p.rigidness, iterations=p.iterations, time_step=p.time_step,
-                           slope_smooth=p.slope_smooth)
+        res = cloth_ground(
+            pts,
+            up=up,
+            frame_scale=self._frame_scale(pts, up, ctx),
+            cloth_resolution=resolution,
+            class_threshold=threshold,
+            rigidness=p.rigidness,
+            iterations=p.iterations,
+            time_step=p.time_step,
+            slope_smooth=p.slope_smooth,
+        )
         n_ground = int(res.is_ground.sum())
         if n_ground < 3:
-            data.ground = GroundPlane(up, -float(np.percentile(pts @ up, 1.0)), False,
-                                      "the cloth touched no soil points")
+            data.ground = GroundPlane(
+                up, -float(np.percentile(pts @ up, 1.0)), False, "the cloth touched no soil points"
+            )
             ctx.warn("no ground found by the cloth; using the lowest points as the base", code="no_ground")
             return data
-        reason = (f"uneven soil: plane through the {n_ground} cloth-simulation ground points, "
-                  f"their rms height over it is {res.rms:.4g} input units")
+        reason = (
+            f"uneven soil: plane through the {n_ground} cloth-simulation ground points, "
+            f"their rms height over it is {res.rms:.4g} input units"
+        )
         data.ground = GroundPlane(np.asarray(res.normal, float), float(res.offset), True, reason)
         data.cloud.cls[res.is_ground] = PointClass.GROUND
         if res.rms > threshold:
-            ctx.warn(f"the soil is uneven (rms {res.rms:.3g} input units over its best plane, more "
-                     f"than the {threshold:.3g} soil threshold); heights above the plane are approximate",
-                     code="uneven_soil")
+            ctx.warn(
+                f"the soil is uneven (rms {res.rms:.3g} input units over its best plane, more "
+                f"than the {threshold:.3g} soil threshold); heights above the plane are approximate",
+                code="uneven_soil",
+            )
         ctx.info("cloth simulation: %d ground points, plane rms %.4g", n_ground, res.rms)
         return data

@@ -34,7 +34,7 @@ from scipy.spatial import cKDTree
 
 from laiflow_poisson.normals import inside_footprint, orient_normals, pca_normals
 
-__all__ = ["SheetMesh", "poisson_sheet", "ball_pivoting_sheet", "triangle_areas", "auto_depth"]
+__all__ = ["SheetMesh", "auto_depth", "ball_pivoting_sheet", "poisson_sheet", "triangle_areas"]
 
 log = logging.getLogger(__name__)
 
@@ -107,8 +107,7 @@ def auto_depth(points: np.ndarray, spacing: float, *, lo: int = 5, hi: int = 10)
 
 
 def _empty(spacing: float, reason: str) -> SheetMesh:
-    return SheetMesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), 0.0, 0.0, spacing,
-                     {"flags": [reason]})
+    return SheetMesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), 0.0, 0.0, spacing, {"flags": [reason]})
 
 
 def _oriented(points: np.ndarray, tree: cKDTree, k: int, reference: np.ndarray | None) -> np.ndarray:
@@ -120,7 +119,9 @@ def _oriented(points: np.ndarray, tree: cKDTree, k: int, reference: np.ndarray |
     return orient_normals(nrm, idx, reference=reference)
 
 
-def _prepare(points: np.ndarray, k: int, reference: np.ndarray | None) -> SheetMesh | tuple[np.ndarray, cKDTree, float, np.ndarray]:
+def _prepare(
+    points: np.ndarray, k: int, reference: np.ndarray | None
+) -> SheetMesh | tuple[np.ndarray, cKDTree, float, np.ndarray]:
     """Points, their tree, spacing and oriented normals, or an empty result when unusable."""
     pts = np.ascontiguousarray(points, dtype=float)
     if len(pts) < 10:
@@ -189,12 +190,13 @@ def poisson_sheet(
     d = auto_depth(pts, spacing) if depth is None else int(depth)
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         mesh, dens = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
-            _point_cloud(pts, nrm), depth=d, linear_fit=False, n_threads=1)  # threads make it nondeterministic
+            _point_cloud(pts, nrm), depth=d, linear_fit=False, n_threads=1
+        )  # threads make it nondeterministic
     verts = np.asarray(mesh.vertices).copy()
     tris = np.asarray(mesh.triangles).astype(np.int64)
     areas = triangle_areas(verts, tris)
     full = float(areas.sum())
-    diag: dict[str, Any] = {"depth": d, "n_triangles": int(len(tris)), "flags": []}
+    diag: dict[str, Any] = {"depth": d, "n_triangles": len(tris), "flags": []}
     if not trim or len(tris) == 0:
         return SheetMesh(verts, tris, full, full, spacing, diag)
     dens = np.asarray(dens)
@@ -215,8 +217,7 @@ def poisson_sheet(
     diag["dropped_footprint"] = int((~inside).sum())
     keep[sel[~inside]] = False
     area = float(areas[keep].sum())
-    log.debug("poisson depth %d: %d of %d triangles kept, %.5g of %.5g m2",
-              d, int(keep.sum()), len(tris), area, full)
+    log.debug("poisson depth %d: %d of %d triangles kept, %.5g of %.5g m2", d, int(keep.sum()), len(tris), area, full)
     return SheetMesh(verts, tris[keep], area, full, spacing, diag)
 
 
@@ -259,4 +260,4 @@ def ball_pivoting_sheet(
     verts = np.asarray(mesh.vertices).copy()
     tris = np.asarray(mesh.triangles).astype(np.int64)
     area = float(triangle_areas(verts, tris).sum())
-    return SheetMesh(verts, tris, area, area, spacing, {"n_triangles": int(len(tris)), "flags": []})
+    return SheetMesh(verts, tris, area, area, spacing, {"n_triangles": len(tris), "flags": []})

@@ -11,7 +11,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 from scipy.spatial import cKDTree
 
-__all__ = ["pca_normals", "orient_normals", "inside_footprint"]
+__all__ = ["inside_footprint", "orient_normals", "pca_normals"]
 
 
 def pca_normals(points: np.ndarray, *, k: int = 20, tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -106,8 +106,15 @@ def orient_normals(normals: np.ndarray, neighbours: np.ndarray, *, reference: np
     return out * agree[label][:, None]
 
 
-def inside_footprint(query: np.ndarray, normals: np.ndarray, points: np.ndarray, *, k: int = 16,
-                     tree: cKDTree | None = None, max_gap_deg: float = 180.0) -> np.ndarray:
+def inside_footprint(
+    query: np.ndarray,
+    normals: np.ndarray,
+    points: np.ndarray,
+    *,
+    k: int = 16,
+    tree: cKDTree | None = None,
+    max_gap_deg: float = 180.0,
+) -> np.ndarray:
     """Whether each query lies inside the local hull of its ``k`` nearest points.
 
     The neighbours are projected on the plane normal to ``normals``; a query is inside
