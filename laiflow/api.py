@@ -69,6 +69,8 @@ def run(
     overrides: list[str] | None = None,
     format: str | None = None,
     progress: bool | None = None,
+    mesh_points: int | None = None,
+    mesh_spacing: float | None = None,
     **param_overrides: Any,
 ) -> Result:
     """Run a flow on a cloud and return its :class:`~laiflow.result.Result`.
@@ -94,6 +96,11 @@ def run(
         Ground area in m2 the plants occupy, instead of the planting geometry.
     overrides : list of str, optional
         ``stage.param=value`` items, as ``--set`` on the command line.
+    mesh_points, mesh_spacing : int or float, optional
+        For a mesh file (OBJ, glTF/GLB, PLY with faces): sample exactly this many points,
+        or one per square of side ``mesh_spacing`` (input units) of surface, instead of one
+        per square of the mesh's median edge length (``seed`` seeds the draw; see
+        :mod:`laiflow.io.mesh`).
     **param_overrides
         Also overrides, with ``__`` for dots: ``run(path, area__som__rows=24)``.
 
@@ -135,9 +142,10 @@ def run(
         cloud = Cloud.from_input(cloud_or_path, meta={"format": "array", "coord_dtype": cloud_or_path.dtype.name})
         input_info = {"path": None, "sha256": hashlib.sha256(np.ascontiguousarray(cloud_or_path).tobytes()).hexdigest()}
     else:
-        from laiflow.io import read
+        from laiflow.io import MeshSampling, read
 
-        cloud = read(cloud_or_path, format=format)
+        sampling = MeshSampling(points=mesh_points, spacing=mesh_spacing, seed=seed)
+        cloud = read(cloud_or_path, format=format, mesh=sampling)
         input_info = {"path": str(cloud_or_path), "sha256": file_sha256(cloud_or_path)}
     input_info.update(
         {
@@ -146,6 +154,7 @@ def run(
             "n_input_rows": int(cloud.meta.get("n_input_rows", len(cloud))),
             "n_dropped_nonfinite": int(cloud.meta.get("n_dropped_nonfinite", 0)),
             "offset": [float(x) for x in cloud.offset],
+            "mesh": cloud.meta.get("mesh"),
         }
     )
     options = RunOptions(

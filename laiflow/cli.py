@@ -82,13 +82,18 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     r = sub.add_parser("run", help="run a flow on a point cloud and write its results")
-    r.add_argument("input", help="point cloud: PLY, PCD, XYZ/TXT/CSV, LAS/LAZ, NPY/NPZ, E57")
+    r.add_argument(
+        "input", help="point cloud (PLY, PCD, XYZ/TXT/CSV, LAS/LAZ, NPY/NPZ, E57) or mesh (OBJ, GLB/glTF, PLY)"
+    )
     _flow_options(r)
     _add_scale_options(r)
     r.add_argument("--out", metavar="DIR", help="output folder (default ./laiflow-out/<input stem>/)")
     r.add_argument("--format", help="input format, overriding the file extension")
     r.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
     r.add_argument("--json", action="store_true", help="print result.json instead of the table")
+    m = r.add_mutually_exclusive_group()
+    m.add_argument("--mesh-points", type=int, metavar="N", help="a mesh input: sample N points on its surface")
+    m.add_argument("--mesh-spacing", type=_positive, metavar="UNITS", help="a mesh input: one point per UNITS^2")
 
     s = sub.add_parser("synth", help="generate a synthetic corn scene with exact ground truth")
     s.add_argument("out", help="output cloud path (.ply, .csv or .npz); truth files go beside it")
@@ -140,6 +145,8 @@ def _cmd_run(a: argparse.Namespace) -> int:
         seed=a.seed,
         overrides=a.overrides,
         format=a.format,
+        mesh_points=a.mesh_points,
+        mesh_spacing=a.mesh_spacing,
     )
     result.write(out)
     if a.json:

@@ -39,8 +39,8 @@ def test_format_override(tmp_path: Path) -> None:
     np.testing.assert_array_equal(lio.read(path, format="XYZ").points, [[1, 2, 3], [4, 5, 6]])
     lio.write(_cloud(), tmp_path / "out.bin", format="ply")
     assert lio.read(tmp_path / "out.bin", format=".ply").meta["format"] == "ply"
-    with pytest.raises(UsageError, match="unknown read format 'obj'"):
-        lio.read(path, format="obj")
+    with pytest.raises(UsageError, match="unknown read format 'dwg'"):
+        lio.read(path, format="dwg")
 
 
 @pytest.mark.parametrize("ext", sorted(lio.READ_FORMATS))

@@ -24,11 +24,14 @@ def make_ply(
     *,
     faces: list[list[int]] | None = None,
     before: int = 0,
+    face_element: str = "face",
 ) -> bytes:
     """Hand-made PLY bytes: vertex ``columns`` (name -> typed array), optional faces.
 
     ``before`` > 0 puts a ``camera`` element with that many rows and a list
-    property ahead of the vertices.
+    property ahead of the vertices. ``faces`` go into an element named
+    ``face_element`` (a ``face`` element makes the file a mesh; another name,
+    e.g. ``range_grid``, is a list element the point-cloud reader skips).
     """
     n = len(next(iter(columns.values())))
     order = {"ascii": "<", "binary_little_endian": "<", "binary_big_endian": ">"}[encoding]
@@ -37,7 +40,11 @@ def make_ply(
         head += [f"element camera {before}", "property float focal", "property list uchar int tags"]
     head += [f"element vertex {n}"] + [f"property {_FOR_NUMPY[v.dtype.str[1:]]} {k}" for k, v in columns.items()]
     if faces is not None:
-        head += [f"element face {len(faces)}", "property list uchar int vertex_indices", "property uchar flag"]
+        head += [
+            f"element {face_element} {len(faces)}",
+            "property list uchar int vertex_indices",
+            "property uchar flag",
+        ]
     head.append("end_header")
     out = [("\n".join(head) + "\n").encode()]
     cams = [(1.5, list(range(i % 3))) for i in range(before)]
@@ -84,7 +91,7 @@ def test_ply_variants_round_trip(tmp_path: Path, encoding: str, ftype: str, seed
         [int(a) for a in rng.integers(0, n, size=int(rng.integers(3, 6)))] for _ in range(int(rng.integers(1, 30)))
     ]
     path = tmp_path / "scene.PLY"
-    path.write_bytes(make_ply(cols, encoding, faces=faces, before=int(rng.integers(0, 4))))
+    path.write_bytes(make_ply(cols, encoding, faces=faces, before=int(rng.integers(0, 4)), face_element="range_grid"))
     cloud = lio.read(path)
     np.testing.assert_array_equal(cloud.input_points, xyz.astype(np.float64))
     np.testing.assert_allclose(cloud.colors, rgb / 255.0, atol=1e-7)
@@ -94,7 +101,7 @@ def test_ply_variants_round_trip(tmp_path: Path, encoding: str, ftype: str, seed
     assert cloud.meta["format"] == "ply"
     assert cloud.meta["ply_encoding"] == encoding
     assert cloud.meta["coord_dtype"] == np.dtype(ftype).name  # float32 files are quantised
-    assert f"PLY has {len(faces)} face elements: using its {n} vertices only" in cloud.meta["notes"]
+    assert f"PLY has {len(faces)} range_grid elements: using its {n} vertices only" in cloud.meta["notes"]
 
 
 def test_ply_float_colours_and_normals(tmp_path: Path) -> None:
@@ -113,19 +120,23 @@ def test_ply_float_colours_and_normals(tmp_path: Path) -> None:
     assert cloud.fields == {}
 
 
-def test_ply_large_variable_faces_are_skipped_exactly(tmp_path: Path) -> None:
-    """Mixed triangles/quads in long runs, then a trailing element that must still line up."""
+def test_ply_large_variable_lists_are_skipped_exactly(tmp_path: Path) -> None:
+    """Mixed list lengths in long runs, then a trailing element that must still line up.
+
+    (A ``face`` element would make the file a mesh: tests/test_io_mesh.py.)
+    """
     rng = np.random.default_rng(11)
     n = 300
     xyz = _points(rng, n)
     sizes = np.repeat(rng.integers(3, 5, 60), rng.integers(1, 200, 60))
     faces = [list(range(s)) for s in sizes]
-    data = make_ply({"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]}, "binary_little_endian", faces=faces)
-    path = tmp_path / "mesh.ply"
+    columns = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]}
+    data = make_ply(columns, "binary_little_endian", faces=faces, face_element="range_grid")
+    path = tmp_path / "grid.ply"
     path.write_bytes(data)
     cloud = read_ply(path)
     np.testing.assert_array_equal(cloud.points, xyz)
-    assert cloud.meta["notes"] == [f"PLY has {len(faces)} face elements: using its {n} vertices only"]
+    assert cloud.meta["notes"] == [f"PLY has {len(faces)} range_grid elements: using its {n} vertices only"]
     path.write_bytes(data + b"\x00" * 5)  # faces end 5 bytes early: reported, not an error
     assert read_ply(path).meta["notes"][-1] == "ignored 5 bytes after the last PLY element"
 
@@ -187,7 +198,11 @@ def _valid_ply() -> bytes:
 _HEAD = b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
 CORRUPT_PLY = [
     ("truncated binary", _valid_ply()[:-60], "binary PLY declares 10 vertices but the file holds only 6 (truncated?)"),
-    ("header only", _valid_ply().split(b"end_header")[0] + b"end_header\n", "declares 10 vertices but the file holds only 0"),
+    (
+        "header only",
+        _valid_ply().split(b"end_header")[0] + b"end_header\n",
+        "declares 10 vertices but the file holds only 0",
+    ),
     ("no end_header", b"ply\nformat ascii 1.0\nelement vertex 1\n", "no 'end_header'"),
     ("not ply", b"plx\n1 2 3\n", "not a PLY file"),
     ("unknown type", _HEAD.replace(b"float y", b"float128 y") + b"1 2 3\n4 5 6\n", "unknown property type 'float128'"),
@@ -275,7 +290,10 @@ def test_ply_fuzz_only_input_error(tmp_path: Path, encoding: str, cut: int, flip
 
 def test_every_ply_type_name_is_readable(tmp_path: Path) -> None:
     for name, code in PLY_TYPES.items():
-        head = f"ply\nformat binary_little_endian 1.0\nelement vertex 2\nproperty {name} x\nproperty {name} y\nproperty {name} z\nend_header\n"
+        head = (
+            "ply\nformat binary_little_endian 1.0\nelement vertex 2\n"
+            f"property {name} x\nproperty {name} y\nproperty {name} z\nend_header\n"
+        )
         path = tmp_path / f"{name}.ply"
         path.write_bytes(head.encode() + np.array([[1, 2, 3], [4, 5, 6]], dtype="<" + code).tobytes())
         np.testing.assert_array_equal(lio.read(path).points, [[1, 2, 3], [4, 5, 6]])

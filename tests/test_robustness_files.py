@@ -3,7 +3,8 @@
 Every case goes through the CLI entry point (``laiflow.cli.main``; a few also as real
 ``python -m laiflow`` processes, to check the process exit code) and must end with exit code 2, exactly one stderr line
 ``laiflow: error: ...`` naming the culprit, and no result.json. Good-but-odd files
-(a mesh PLY, a LAS with scale and UTM offset) must run and say what they did.
+(a mesh PLY, a LAS with scale and UTM offset) must run and say what they did; bad meshes
+are in tests/test_io_mesh.py.
 """
 
 from __future__ import annotations
@@ -27,7 +28,10 @@ from laiflow.synth import make_scene
 
 N = 60
 _XYZ = np.random.default_rng(0).random((N, 3))
-_HEAD = "ply\nformat binary_little_endian 1.0\nelement vertex {n}\nproperty {t} x\nproperty {t} y\nproperty {t} z\nend_header\n"
+_HEAD = (
+    "ply\nformat binary_little_endian 1.0\nelement vertex {n}\n"
+    "property {t} x\nproperty {t} y\nproperty {t} z\nend_header\n"
+)
 _BODY = _XYZ.astype("<f4").tobytes()
 _PCD = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nPOINTS {n}\nDATA {d}\n"
 
@@ -212,7 +216,9 @@ OPTION_CASES = [
     ("set_without_equals", ["--set", "area.som.rows"]),
     ("set_unknown_stage", ["--set", "area.soom.rows=3"]),
     ("set_out_of_range", ["--set", "area.som.rows=0"]),
-    ("unknown_format", ["--format", "obj"]),
+    ("unknown_format", ["--format", "dwg"]),
+    ("mesh_points_and_spacing", ["--mesh-points", "10", "--mesh-spacing", "0.1"]),
+    ("mesh_points_zero", ["--mesh-points", "0"]),
 ]
 OPTION_FRAGMENTS = {
     "scale_and_height": "not allowed with argument",
@@ -223,7 +229,9 @@ OPTION_FRAGMENTS = {
     "set_without_equals": "--set 'area.som.rows': expected stage.param=value",
     "set_unknown_stage": "1 problem(s)",
     "set_out_of_range": "1 problem(s)",
-    "unknown_format": "unknown read format 'obj'",
+    "unknown_format": "unknown read format 'dwg'",
+    "mesh_points_and_spacing": "not allowed with argument",
+    "mesh_points_zero": "--mesh-points must be a whole number >= 1, got 0",
 }
 
 
@@ -233,32 +241,30 @@ def test_bad_option_is_exit_2(runs, name):
     _assert_one_line_exit_2(proc, out, OPTION_FRAGMENTS[name])
 
 
-def _mesh_ply(points: np.ndarray, n_faces: int) -> bytes:
-    """Binary PLY with double vertices and a face list (a mesh)."""
-    head = (
-        f"ply\nformat binary_little_endian 1.0\ncomment a mesh\nelement vertex {len(points)}\n"
-        "property double x\nproperty double y\nproperty double z\n"
-        f"element face {n_faces}\nproperty list uchar int vertex_indices\nend_header\n"
-    ).encode()
-    faces = np.zeros(n_faces, dtype=[("n", "u1"), ("v", "<i4", (3,))])
-    faces["n"] = 3
-    faces["v"] = np.arange(3 * n_faces).reshape(-1, 3) % len(points)
-    return head + points.astype("<f8").tobytes() + faces.tobytes()
+@pytest.mark.slow
+def test_mesh_ply_is_sampled_and_says_how(tmp_path):
+    """A PLY with faces is a mesh: its surface is sampled (here at --mesh-spacing 4 mm), not its vertices taken."""
+    from test_io_mesh import plant_mesh
 
-
-def test_mesh_ply_uses_its_vertices_and_says_so(scene_ply, tmp_path):
-    path, pts, height = scene_ply
-    mesh = tmp_path / "mesh.ply"
-    mesh.write_bytes(_mesh_ply(pts, 500))
+    mesh, truth = plant_mesh(seed=1)
+    path = tmp_path / "plant.ply"
+    mesh.export(path)
     out = tmp_path / "out"
-    proc = _cli(["run", str(mesh), "--plant-height", str(height), "--out", str(out), "--json"], tmp_path)
+    height = str(truth["tallest_plant_height_m"])
+    proc = _cli(["run", str(path), "--plant-height", height, "--mesh-spacing", "0.004", "--out", str(out)], tmp_path)
     assert proc.returncode == 0, proc.stderr
     res = json.loads((out / "result.json").read_text())
-    assert res["input"]["n_points"] == len(pts)
-    said = [w for w in res["warnings"] if w["stage"] == "read" and w["code"] == "input"]
-    assert [w["message"] for w in said] == [f"PLY has 500 face elements: using its {len(pts)} vertices only"]
-    ref = laiflow.run(path, plant_height=height, progress=False)
-    assert res["leaf_area_m2"] == pytest.approx(ref.leaf_area_m2, rel=1e-6)
+    m = res["input"]["mesh"]
+    assert res["input"]["n_points"] == m["sampling"]["n_points"] == int(np.ceil(mesh.area / 0.004**2))
+    assert (m["n_faces"], m["sampling"]["spacing"], m["sampling"]["spacing_source"]) == (
+        len(mesh.faces),
+        0.004,
+        "mesh_spacing",
+    )
+    assert m["colours"] == "vertex" and not m["watertight"]
+    assert not [w for w in res["warnings"] if w["stage"] == "read"]
+    # measured -6.8 % (seed 1, 4 mm): reported in docs/robustness.md, not tuned
+    assert abs(res["leaf_area_m2"] / truth["total_leaf_area_m2"] - 1) < 0.10
 
 
 def test_las_with_scale_and_utm_offset_gives_the_areas_of_the_origin_cloud(scene_ply, tmp_path):

@@ -1,8 +1,9 @@
 """Point-cloud files in and out: :func:`read` any supported format into a
 :class:`~laiflow.cloud.Cloud`, :func:`write` a (labelled) cloud.
 
-Readers: PLY, PCD, XYZ/TXT/CSV/PTS, LAS/LAZ, NPY/NPZ, E57 (optional extra).
-Every problem with an input file is an :class:`~laiflow.errors.InputError`
+Readers: PLY, PCD, XYZ/TXT/CSV/PTS, LAS/LAZ, NPY/NPZ, E57 (optional extra), and
+meshes (OBJ, glTF/GLB, PLY with faces), whose surface is sampled into points
+(:mod:`laiflow.io.mesh`). Every problem with an input file is an :class:`~laiflow.errors.InputError`
 whose one-line message names the file and says what is wrong.
 """
 
@@ -20,13 +21,16 @@ from laiflow.io.arrays import read_npy, read_npz, write_npz
 from laiflow.io.atomic import atomic_write, atomic_write_json, atomic_write_text
 from laiflow.io.e57 import read_e57
 from laiflow.io.las import iter_las_chunks, read_las
+from laiflow.io.mesh import MeshSampling, read_glb, read_gltf, read_obj
 from laiflow.io.pcd import read_pcd, write_pcd
 from laiflow.io.ply import read_ply, write_ply
 from laiflow.io.text import read_text, write_csv
 
 __all__ = [
+    "MESH_FORMATS",
     "READ_FORMATS",
     "WRITE_FORMATS",
+    "MeshSampling",
     "atomic_write",
     "atomic_write_json",
     "atomic_write_text",
@@ -56,7 +60,13 @@ READ_FORMATS: dict[str, Callable[[str | os.PathLike[str]], Cloud]] = {
     "npy": read_npy,
     "npz": read_npz,
     "e57": read_e57,
+    "obj": read_obj,
+    "glb": read_glb,
+    "gltf": read_gltf,
 }
+
+#: Formats that may hold a mesh; their readers take ``sampling=`` (:class:`MeshSampling`).
+MESH_FORMATS = frozenset({"ply", "obj", "glb", "gltf"})
 
 #: Format name to writer ``(cloud, path, *, labels)``.
 WRITE_FORMATS: dict[str, Callable[..., None]] = {
@@ -80,8 +90,8 @@ def _format(path: str | os.PathLike[str], fmt: str | None, known: Mapping[str, o
     return ext
 
 
-def read(path: str | os.PathLike[str], *, format: str | None = None) -> Cloud:
-    """Read a point-cloud file.
+def read(path: str | os.PathLike[str], *, format: str | None = None, mesh: MeshSampling | None = None) -> Cloud:
+    """Read a point-cloud file, or sample a mesh file's surface.
 
     Parameters
     ----------
@@ -89,24 +99,32 @@ def read(path: str | os.PathLike[str], *, format: str | None = None) -> Cloud:
     format : str, optional
         One of :data:`READ_FORMATS`; by default from the extension
         (case-insensitive).
+    mesh : MeshSampling, optional
+        Point count or spacing and seed for meshes (OBJ, glTF/GLB, PLY with faces);
+        by default one point per square of the mesh's median edge length, seed 0.
+        Ignored, with a note, for point clouds.
 
     Returns
     -------
     Cloud
         Rows with NaN/Inf coordinates dropped (``meta["n_dropped_nonfinite"]``),
         large coordinates recentred (``cloud.offset``), ``meta["format"]``
-        and ``meta["notes"]`` (things the user should know) set.
+        and ``meta["notes"]`` (things the user should know) set; for a mesh
+        ``meta["mesh"]`` (its facts and how it was sampled).
 
     Raises
     ------
     InputError
         The file is missing, a directory, empty, corrupt, truncated, holds
-        no points, or is of an unknown format.
+        no points, is of an unknown format, or is a degenerate mesh.
     """
     fmt = _format(path, format, READ_FORMATS, "read")
     check_file(path)
     try:
-        cloud = READ_FORMATS[fmt](path)
+        if fmt in MESH_FORMATS and mesh is not None:
+            cloud = READ_FORMATS[fmt](path, sampling=mesh)  # type: ignore[call-arg]
+        else:
+            cloud = READ_FORMATS[fmt](path)
     except LaiflowError:
         raise
     except MemoryError:
@@ -114,6 +132,8 @@ def read(path: str | os.PathLike[str], *, format: str | None = None) -> Cloud:
     except Exception as exc:  # a reader missed a damaged-file case: still one clear line
         logger.debug("reader for %s failed unexpectedly", fmt, exc_info=True)
         raise fail(path, f"cannot be read as {fmt.upper()} ({describe(exc)}); the file may be corrupt") from exc
+    if mesh is not None and not mesh.is_default and cloud.meta.get("mesh") is None:
+        cloud.meta["notes"].append("--mesh-points / --mesh-spacing ignored: the input is a point cloud, not a mesh")
     logger.info("read %s: %d points (%s)", os.fspath(path), len(cloud), fmt)
     return cloud
 

@@ -2,8 +2,10 @@
 
 The reader is a small vectorised parser: every element without list
 properties is one numpy structured dtype read with :func:`numpy.frombuffer`;
-elements with list properties (faces) are skipped in runs of rows with equal
-list lengths. Only the ``vertex`` element is used.
+elements with list properties are read or skipped in runs of rows with equal
+list lengths. A file with a ``face`` element (``vertex_indices``) is a mesh: its
+surface is sampled (:func:`laiflow.io.mesh.mesh_to_cloud`); otherwise only the
+``vertex`` element is used.
 """
 
 from __future__ import annotations
@@ -16,9 +18,20 @@ from typing import Any
 import numpy as np
 
 from laiflow.cloud import Cloud
-from laiflow.io._common import columns_to_cloud, decode_header, fail, parse_floats, read_bytes
+from laiflow.io._common import (
+    COLOUR_NAMES,
+    XYZ_NAMES,
+    _find_triple,
+    colours_to_unit,
+    columns_to_cloud,
+    decode_header,
+    fail,
+    parse_floats,
+    read_bytes,
+)
 from laiflow.io._writers import cloud_columns
 from laiflow.io.atomic import atomic_write
+from laiflow.io.mesh import MeshSampling, TriangleMesh, _Part, fan_triangles, mesh_to_cloud, vertex_colour_fn
 
 __all__ = ["read_ply", "write_ply"]
 
@@ -77,7 +90,8 @@ def _header(path: str | os.PathLike[str], data: bytes) -> tuple[str, list[_Eleme
             if len(words) < 2 or words[1] not in _ENCODINGS:
                 raise fail(
                     path,
-                    f"PLY header line {lineno}: unknown format {line.strip()!r} (expected ascii, binary_little_endian or binary_big_endian)",
+                    f"PLY header line {lineno}: unknown format {line.strip()!r} "
+                    "(expected ascii, binary_little_endian or binary_big_endian)",
                 )
             encoding = words[1]
         elif key == "element":
@@ -118,8 +132,20 @@ def _property(path: str | os.PathLike[str], words: list[str], lineno: int) -> _P
     return _Property(words[2], code(words[1]))
 
 
-def _skip_binary(path: str | os.PathLike[str], el: _Element, data: bytes, offset: int, order: str) -> int:
-    """Offset just after element ``el`` that starts at ``offset`` (binary)."""
+def _skip_binary(
+    path: str | os.PathLike[str],
+    el: _Element,
+    data: bytes,
+    offset: int,
+    order: str,
+    collect: int | None = None,
+    out: list[np.ndarray] | None = None,
+) -> int:
+    """Offset just after element ``el`` that starts at ``offset`` (binary).
+
+    With ``collect`` (the index of a list property), the values of that list are appended
+    to ``out`` as (rows, length) arrays, one per run of rows of equal list lengths.
+    """
     if not el.has_list:
         need = el.count * el.dtype(order).itemsize
         if offset + need > len(data):
@@ -155,6 +181,8 @@ def _skip_binary(path: str | os.PathLike[str], el: _Element, data: bytes, offset
         for name, n in lengths:
             same &= rows[name] == n
         run = take if same.all() else int(np.argmin(same))
+        if collect is not None and out is not None:
+            out.append(np.array(rows[f"v{collect}"][:run]).reshape(run, -1))
         offset += run * row.itemsize
         remaining -= run
         window = window * 2 if run == take else 1024
@@ -236,15 +264,185 @@ def _read_ascii(
     return arr
 
 
-def read_ply(path: str | os.PathLike[str]) -> Cloud:
+#: Names of the face element's list of vertex indices.
+FACE_LISTS = ("vertex_indices", "vertex_index")
+
+
+def _face_list(el: _Element) -> int | None:
+    """Index of the vertex-index list property of a ``face`` element, or None."""
+    for i, p in enumerate(el.props):
+        if p.count_code is not None and p.name in FACE_LISTS:
+            return i
+    return None
+
+
+def _read_binary_mesh(
+    path: str | os.PathLike[str],
+    data: bytes,
+    elements: list[_Element],
+    vi: int,
+    fi: int,
+    offset: int,
+    order: str,
+    notes: list[str],
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The vertex rows and the face lists (runs of equal length) of a binary PLY mesh."""
+    arr = np.empty(0)
+    chunks: list[np.ndarray] = []
+    li = _face_list(elements[fi])
+    for i, el in enumerate(elements):
+        if i == vi:
+            dtype = el.dtype(order)
+            held = (len(data) - offset) // dtype.itemsize if dtype.itemsize else 0
+            if held < el.count:
+                raise fail(path, f"binary PLY declares {el.count} vertices but the file holds only {held} (truncated?)")
+            arr = np.frombuffer(data, dtype, el.count, offset)
+            offset += el.count * dtype.itemsize
+        elif i == fi:
+            offset = _skip_binary(path, el, data, offset, order, collect=li, out=chunks)
+        elif i < max(vi, fi):
+            offset = _skip_binary(path, el, data, offset, order)
+        else:
+            try:
+                offset = _skip_binary(path, el, data, offset, order)
+            except Exception:
+                notes.append(f"PLY element '{el.name}' after the mesh is truncated or corrupt; the mesh is complete")
+                return arr, chunks
+    if len(data) > offset:
+        notes.append(f"ignored {len(data) - offset} bytes after the last PLY element")
+    return arr, chunks
+
+
+def _read_ascii_faces(
+    path: str | os.PathLike[str], data: bytes, elements: list[_Element], fi: int, offset: int
+) -> list[np.ndarray]:
+    """The face lists of an ascii PLY mesh, as (rows, length) arrays of equal-length runs."""
+    el = elements[fi]
+    skip = sum(e.count for e in elements[:fi])
+    lines = data[offset:].split(b"\n", skip + el.count)
+    block = lines[skip : skip + el.count]
+    if len(block) < el.count or (el.count and not block[-1].strip()):
+        held = sum(1 for b in block if b.strip())
+        raise fail(path, f"ascii PLY declares {el.count} faces but the file holds only {held} (truncated?)")
+    first = data[:offset].count(b"\n") + skip + 1
+    li = _face_list(el)
+    if len(el.props) == 1:  # fast path: the list alone, every face of one length
+        try:
+            flat = np.array(b" ".join(block).split()).astype(np.float64)
+        except ValueError:
+            flat = None
+        if flat is not None and flat.size:
+            k = int(flat[0])
+            if k >= 0 and flat.size == el.count * (k + 1) and (flat[:: k + 1] == k).all():
+                return [_integers(path, flat.reshape(el.count, k + 1)[:, 1:], first)]
+    rows: dict[int, list[list[float]]] = {}
+    order: list[int] = []
+    for n, line in enumerate(block):
+        tokens = line.split()
+        pos, got = 0, None
+        try:
+            for j, p in enumerate(el.props):
+                if p.count_code is None:
+                    pos += 1
+                    continue
+                length = int(tokens[pos])
+                if j == li:
+                    got = [float(t) for t in tokens[pos + 1 : pos + 1 + length]]
+                    if len(got) != length:
+                        raise IndexError
+                pos += 1 + length
+        except (ValueError, IndexError):
+            shown = line.decode("utf-8", "replace")[:60]
+            raise fail(
+                path, f"line {first + n}: PLY face row is not a valid face: {shown!r}; fix or remove it"
+            ) from None
+        k = len(got or [])
+        if k not in rows:
+            rows[k] = []
+            order.append(k)
+        rows[k].append(got or [])
+    return [_integers(path, np.array(rows[k], dtype=np.float64).reshape(len(rows[k]), k), first) for k in order]
+
+
+def _integers(path: str | os.PathLike[str], values: np.ndarray, first: int) -> np.ndarray:
+    if not np.isfinite(values).all() or (values != np.round(values)).any():
+        raise fail(path, f"ascii PLY faces (from line {first}) hold vertex indices that are not whole numbers")
+    return values.astype(np.int64)
+
+
+def _mesh_faces(path: str | os.PathLike[str], chunks: list[np.ndarray]) -> tuple[np.ndarray, int]:
+    """Triangles from the face lists (polygons fanned) and the number of polygons split."""
+    tris: list[np.ndarray] = []
+    n_polygons = seen = 0
+    for c in chunks:
+        k = c.shape[1]
+        if k < 3 and len(c):
+            raise fail(
+                path,
+                f"PLY face {seen} has {k} corner(s); laiflow samples faces of 3 or more corners: "
+                "remove such faces (or export the vertices alone as a point cloud)",
+            )
+        tris.append(fan_triangles(c.astype(np.int64, copy=False)))
+        n_polygons += len(c) if k > 3 else 0
+        seen += len(c)
+    return (np.concatenate(tris) if tris else np.zeros((0, 3), np.int64)), n_polygons
+
+
+def _mesh_cloud(
+    path: str | os.PathLike[str],
+    arr: np.ndarray,
+    vertex: _Element,
+    face: _Element,
+    chunks: list[np.ndarray],
+    *,
+    encoding: str,
+    notes: list[str],
+    sampling: MeshSampling | None,
+) -> Cloud:
+    lower = {p.name.lower(): p.name for p in vertex.props}
+    xyz = _find_triple(lower, XYZ_NAMES)
+    if xyz is None:
+        raise fail(path, f"ply has no x, y, z columns (found: {', '.join(lower.values()) or 'none'})")
+    with np.errstate(invalid="ignore"):
+        vertices = np.column_stack([np.asarray(arr[k], dtype=np.float64) for k in xyz])
+    used = set(xyz)
+    rgb = _find_triple(lower, COLOUR_NAMES)
+    faces, n_polygons = _mesh_faces(path, chunks)
+    parts = None
+    if rgb is not None:
+        colours = colours_to_unit(np.column_stack([np.asarray(arr[k]) for k in rgb]), name="ply", notes=notes)
+        parts = [_Part(0, len(faces), "vertex", vertex_colour_fn(faces, colours.astype(np.float64)))]
+        used.update(rgb)
+    dropped = [p.name for p in vertex.props if p.name not in used and not (rgb and p.name.lower() in ("alpha", "a"))]
+    if dropped:
+        notes.append(f"vertex properties {', '.join(dropped)} are not carried to the points sampled on the mesh")
+    face_extra = [p.name for p in face.props if p.name not in FACE_LISTS]
+    if face_extra:
+        what = "texture coordinates are" if "texcoord" in face_extra else f"face properties {', '.join(face_extra)} are"
+        notes.append(f"PLY {what} not read; for colours export vertex colours (or read a textured OBJ/GLB)")
+    coord_dtype = np.result_type(*(np.dtype(next(p.code for p in vertex.props if p.name == k)) for k in xyz)).name
+    mesh = TriangleMesh(vertices, faces, parts or [], n_polygons=n_polygons)
+    meta = {"ply_encoding": encoding, "coord_dtype": coord_dtype}
+    return mesh_to_cloud(mesh, path=path, fmt="ply", sampling=sampling, notes=notes, meta=meta)
+
+
+def read_ply(path: str | os.PathLike[str], *, sampling: MeshSampling | None = None) -> Cloud:
     """Read a PLY file (ascii or binary, any numeric property types).
+
+    Parameters
+    ----------
+    path : str or path-like
+    sampling : MeshSampling, optional
+        How to sample the surface when the file is a mesh (a ``face`` element with
+        ``vertex_indices``); see :func:`laiflow.io.mesh.mesh_to_cloud`.
 
     Returns
     -------
     Cloud
-        ``red/green/blue`` become colours in [0, 1], ``nx/ny/nz`` normals,
-        every other vertex property a field. Other elements (faces, edges)
-        are skipped, with a note in ``meta["notes"]``.
+        A point cloud: ``red/green/blue`` become colours in [0, 1], ``nx/ny/nz`` normals,
+        every other vertex property a field; other elements are skipped, with a note in
+        ``meta["notes"]``. A mesh: points sampled on its faces (polygons split into
+        triangles), colours interpolated from the vertex colours, ``meta["mesh"]`` set.
     """
     data = read_bytes(path)
     encoding, elements, offset = _header(path, data)
@@ -257,11 +455,22 @@ def read_ply(path: str | os.PathLike[str]) -> Cloud:
         raise fail(path, "PLY vertex element has list properties; laiflow reads scalar vertex properties only")
     if vertex.count == 0:
         raise fail(path, "PLY declares 0 vertices; the file holds no points")
+    fi = next(
+        (i for i, el in enumerate(elements) if el.name == "face" and el.count and _face_list(el) is not None), None
+    )
     notes = [
         f"PLY has {el.count} {el.name} elements: using its {vertex.count} vertices only"
-        for el in elements
-        if el.name != "vertex" and el.count
+        for i, el in enumerate(elements)
+        if el.name != "vertex" and el.count and i != fi
     ]
+    if fi is not None:
+        if encoding == "ascii":
+            arr = _read_ascii(path, data, elements, vi, offset, notes)
+            chunks = _read_ascii_faces(path, data, elements, fi, offset)
+        else:
+            arr, chunks = _read_binary_mesh(path, data, elements, vi, fi, offset, _ENCODINGS[encoding], notes)
+        notes = [n for n in notes if "after the vertices is truncated" not in n]
+        return _mesh_cloud(path, arr, vertex, elements[fi], chunks, encoding=encoding, notes=notes, sampling=sampling)
     if encoding == "ascii":
         arr = _read_ascii(path, data, elements, vi, offset, notes)
     else:
