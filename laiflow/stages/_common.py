@@ -6,6 +6,7 @@ import numpy as np
 
 from laiflow.cloud import PointClass
 from laiflow.errors import StageError
+from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
 
 
@@ -30,3 +31,15 @@ def id_rows(sorted_ids: np.ndarray, value: int) -> tuple[int, int]:
     """
     lo, hi = np.searchsorted(sorted_ids, np.array([value, value + 1], dtype=sorted_ids.dtype))
     return int(lo), int(hi)
+
+
+def warn_unmeasured(ctx: RunContext, failed: list[str], what: str) -> None:
+    """One warning ``leaves_unmeasured`` for the leaves in ``failed`` (``"leaf 3 (5 points): why"``), if any.
+
+    ``what`` says what became of them (``"count as 0 m2"``); the first five are named.
+    """
+    if failed:
+        ctx.warn(
+            f"{len(failed)} leaves {what}: " + "; ".join(failed[:5]) + (" ..." if len(failed) > 5 else ""),
+            code="leaves_unmeasured",
+        )

@@ -18,7 +18,7 @@ from laiflow.errors import LaiflowError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
 from laiflow.geometry._core.thinning import available_cores
-from laiflow.stages._common import id_rows
+from laiflow.stages._common import id_rows, warn_unmeasured
 from laiflow.stages.base import Stage, StageParams, param
 
 T = TypeVar("T")
@@ -115,13 +115,7 @@ class AreaStage(Stage):
                 for flag in diag.get("flags", []):
                     if flag not in leaf.flags:
                         leaf.flags.append(flag)
-        if failed:
-            ctx.warn(
-                f"{len(failed)} leaves could not be measured and count as 0 m2: "
-                + "; ".join(failed[:5])
-                + (" ..." if len(failed) > 5 else ""),
-                code="leaves_unmeasured",
-            )
+        warn_unmeasured(ctx, failed, "could not be measured and count as 0 m2")
         data.estimators[self.id] = {"stage": self.name, "leaf_area_m2": round(total, 7), "leaves": per_leaf}
         if primary:
             data.primary_area = self.id

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from laiflow.errors import StageError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
 from laiflow.stages.base import Stage, StageParams, param
@@ -37,7 +38,14 @@ class OccupancyGrid(Stage):
             )
             data.metrics["projected_leaf_area_m2"] = None
             return data
-        res = occupancy_area(np.concatenate(tris), normal=data.up_vector(), cell_size=self.params.cell_size_m)
+        try:
+            res = occupancy_area(np.concatenate(tris), normal=data.up_vector(), cell_size=self.params.cell_size_m)
+        except ValueError as exc:  # a grid too large: the input is not in metres and no scale was given
+            raise StageError(
+                self.id,
+                f"{exc} (at {data.scale_m_per_unit:.6g} m/unit, {data.scale_source}); "
+                "pass --plant-height or --scale if the input is not in metres",
+            ) from None
         data.metrics["projected_leaf_area_m2"] = float(res.area_m2)
         data.projected = {"grid": res.grid, "origin": res.origin, "cell_size_m": res.cell_size}
         return data

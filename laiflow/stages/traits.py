@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from laiflow.cloud import PointClass
+from laiflow.errors import LaiflowError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
-from laiflow.stages._common import id_rows
+from laiflow.stages._common import id_rows, warn_unmeasured
 from laiflow.stages.base import Stage, StageParams, param
 
 
@@ -40,19 +41,27 @@ class LeafTraits(Stage):
         ids = data.cloud.leaf_id[order]
         up = data.up_vector()
         n_partial = 0
+        failed: list[str] = []
         for leaf in data.leaves.values():
             lo, hi = id_rows(ids, leaf.id)
             pts = data.metric(order[lo:hi])
-            t = leaf_traits(pts, up=up, fit=leaf_fit(pts, leaf))
+            leaf.n_points = int(hi - lo)
+            try:
+                t = leaf_traits(pts, up=up, fit=leaf_fit(pts, leaf))
+            except LaiflowError as exc:  # a degenerate leaf (a few points) must not sink the whole run
+                failed.append(f"leaf {leaf.id} ({leaf.n_points} points): {exc}")
+                if "unmeasured" not in leaf.flags:
+                    leaf.flags.append("unmeasured")
+                continue
             leaf.length_m, leaf.max_width_m = float(t.length_m), float(t.max_width_m)
             leaf.inclination_deg = float(t.inclination_deg)
-            leaf.n_points = int(hi - lo)
             coverage = getattr(t, "coverage", None)
             if coverage is not None and coverage < 1 - self.params.partial_share and "partial" not in leaf.flags:
                 leaf.flags.append("partial")
             if leaf.n_points < self.params.min_points and "sparse" not in leaf.flags:
                 leaf.flags.append("sparse")
             n_partial += "partial" in leaf.flags
+        warn_unmeasured(ctx, failed, "have no traits (too few points for a leaf frame)")
         if n_partial:
             ctx.warn(
                 f"{n_partial} of {len(data.leaves)} leaves are partial (holes or occlusion); their areas are lower bounds",
