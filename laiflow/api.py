@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -55,6 +56,19 @@ def _overrides_from_kwargs(kwargs: dict[str, Any]) -> list[str]:
     return out
 
 
+def _with_labels(flow: Any, flow_obj: Flow, labels: str, overrides: list[str]) -> Flow:
+    """``flow_obj`` loaded again with ``segment.given_labels.column`` set to ``labels``."""
+    if not any(s.type == "segment.given_labels" for s in flow_obj.stages):
+        raise UsageError(
+            f"--labels {labels}: the flow {flow_obj.name!r} finds the leaves itself and reads no label column; "
+            "use --flow measure (or a flow with the stage segment.given_labels)"
+        )
+    if isinstance(flow, Flow):
+        raise UsageError("labels= needs the flow by name, path or mapping, not a loaded Flow (set its column instead)")
+    # JSON text is a YAML string: a column named 1 or true stays a name
+    return load_flow(flow, overrides=[*overrides, f"segment.given_labels.column={json.dumps(labels)}"])
+
+
 def run(
     cloud_or_path: Cloud | str | Path | np.ndarray,
     flow: str | Path | dict[str, Any] | Flow = "paper",
@@ -69,6 +83,7 @@ def run(
     overrides: list[str] | None = None,
     format: str | None = None,
     progress: bool | None = None,
+    labels: str | None = None,
     **param_overrides: Any,
 ) -> Result:
     """Run a flow on a cloud and return its :class:`~laiflow.result.Result`.
@@ -94,6 +109,9 @@ def run(
         Ground area in m2 the plants occupy, instead of the planting geometry.
     overrides : list of str, optional
         ``stage.param=value`` items, as ``--set`` on the command line.
+    labels : str, optional
+        The integer column holding each point's leaf id (``--labels``), for a flow that takes
+        its leaves from the input (``segment.given_labels``, e.g. ``flow="measure"``).
     **param_overrides
         Also overrides, with ``__`` for dots: ``run(path, area__som__rows=24)``.
 
@@ -121,6 +139,8 @@ def run(
         raise UsageError("give both --row-spacing and --plant-spacing (or --ground-area) for the agronomic LAI")
     all_overrides = list(overrides or []) + _overrides_from_kwargs(param_overrides)
     flow_obj = flow if isinstance(flow, Flow) else load_flow(flow, overrides=all_overrides)
+    if labels is not None:
+        flow_obj = _with_labels(flow, flow_obj, labels, all_overrides)
 
     input_info: dict[str, Any]
     if isinstance(cloud_or_path, Cloud):

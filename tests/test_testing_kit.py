@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from laiflow import registry
-from laiflow.cloud import PointClass
+from laiflow.cloud import Cloud, PointClass
 from laiflow.flow.data import FlowData
 from laiflow.stages.base import Stage, StageParams, param
 from laiflow.stages.colour import ExcessGreen
@@ -30,6 +30,12 @@ def segmented() -> FlowData:
     return make_flow_data(("flat_strip", "disc"), n_points=800, rng=5).data
 
 
+def given_labels() -> FlowData:
+    """Soil and leaves, unlabelled, with the leaf ids and classes as columns of the input (the measure flow's)."""
+    c = make_flow_data(("flat_strip", "disc"), n_points=800, soil_points=3000, rng=4).data.cloud
+    return FlowData(cloud=Cloud(c.points, fields={"leaf_id": c.leaf_id.copy(), "class": c.cls.copy()}))
+
+
 def _needs(target: str) -> bool:
     """Whether ``module:attribute`` can be imported (other engineers' geometry may be missing)."""
     module, _, attr = target.partition(":")
@@ -47,6 +53,9 @@ FACTORIES: dict[str, tuple[Callable[[], FlowData], str | None]] = {
     "area.som": (segmented, "laiflow.geometry.area.som:som_leaf_area"),
     "area.allometric": (segmented, "laiflow.geometry.leaf.traits:allometric_area"),
     "area.flattened_delaunay": (segmented, "laiflow.geometry.leaf.outline:flattened_area"),
+    "ground.given_labels": (given_labels, None),
+    "segment.given_labels": (given_labels, None),
+    "plants.given_labels": (segmented, None),
 }
 
 
