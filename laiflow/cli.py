@@ -94,6 +94,11 @@ def build_parser() -> argparse.ArgumentParser:
     m = r.add_mutually_exclusive_group()
     m.add_argument("--mesh-points", type=int, metavar="N", help="a mesh input: sample N points on its surface")
     m.add_argument("--mesh-spacing", type=_positive, metavar="UNITS", help="a mesh input: one point per UNITS^2")
+    r.add_argument(
+        "--labels",
+        metavar="COLUMN",
+        help="with --flow measure: the integer column of each point's leaf id (default leaf_id; negative: no leaf)",
+    )
 
     s = sub.add_parser("synth", help="generate a synthetic corn scene with exact ground truth")
     s.add_argument("out", help="output cloud path (.ply, .csv or .npz); truth files go beside it")
@@ -147,6 +152,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
         format=a.format,
         mesh_points=a.mesh_points,
         mesh_spacing=a.mesh_spacing,
+        labels=a.labels,
     )
     result.write(out)
     if a.json:
