@@ -1,5 +1,8 @@
-"""Section III-B, Fig. 6: a 3D curve skeleton per cluster (the paper's [27]; geodesic level sets),
-its nodes typed endpoint, intersection or standard.
+"""Section III-B, Fig. 6: a 3D curve skeleton per cluster (the paper's [27]; the geodesic level sets of
+Verroust & Lazarus 2000), its nodes typed endpoint, intersection or standard.
+
+:func:`build_skeleton` is the entry point; the node steps (merging, pruning, tips) are in
+:mod:`~laiflow.geometry.skeleton.nodes`.
 """
 
 from __future__ import annotations

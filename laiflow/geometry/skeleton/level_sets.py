@@ -1,52 +1,57 @@
-"""3D curve skeleton of a plant cluster from geodesic level sets.
+"""3D curve skeleton of a plant cluster from geodesic level sets (Zermas et al. 2017, Section III-B, Fig. 6).
 
-Method (in the spirit of Verroust & Lazarus 2000, "Extracting skeletal
-curves from 3D scattered data", the family of [27] in Zermas et al. 2017):
+The paper skeletonises each cluster with [27]; this is the geodesic level-set
+skeleton of Verroust & Lazarus (2000), in six steps (:func:`build_skeleton`):
 
-1. Neighbourhood graph: every point is linked to its nearest neighbours
-   closer than ``graph_radius`` x the surface sampling
-   (:func:`surface_sampling`: the measured spacing, corrected upward for
-   clumped multi-view clouds; :mod:`laiflow.geometry._core.graph`).
-2. Geodesic distance from the root(s) (stem bases near the soil, given by
-   the caller; a connected component without one is rooted at an end of its
-   longest geodesic, found by a double sweep from its lowest point) by Dijkstra. Each point also
-   records which root it is nearest to, so the skeleton of a cluster holding
-   several plants is a forest with one tree per root. With ``normal_weight``
-   ``w > 0`` that nearest root is found on a graph whose edges are stretched by
-   ``1 + w (1 - |n_i . n_j|)`` (surface normals, :func:`_bend_weighted`): a
-   leaf lying across another plant's leaf is not handed to that plant because
-   its geodesics reach the contact first. The distances the level sets bin are
-   then plain geodesics within each root's tree, and
-   away from the stems a level set does not join across a bend of more than
-   :data:`LEVEL_SET_MAX_BEND_DEG` (two leaves touching at an angle).
-3. Level sets: geodesic distance is binned (``bin_width``, default
-   ``bin_factor`` x the surface sampling). Connected components of each (root, bin) level set, through
-   graph edges inside the set, become nodes at the centroid of their points.
-   Components of fewer than ``min_node_points`` points are merged into their
-   largest neighbour so noise cannot create nodes.
-4. Edges join components that share graph edges (consecutive bins). Holes in
-   a leaf split a level set in two and merge it again: they leave a small
-   loop, which SKF crosses on one side (the other side joins the same leaf).
-5. Pruning: a branch from an endpoint to its first intersection that is
-   shorter than ``prune_factor`` times the half-width of the intersection
-   (the largest distance of its points from its centroid) or than one bin is
-   spurious (the corners of a blunt tip, a notch, the rim of a hole); its
-   points are merged into the intersection. Given roots are never pruned
-   (a default root, the lowest point, may lie mid-leaf and leave a stub).
-6. Tips: the level-set centroid of a leaf's last bin stops up to one bin
-   short of the tip, so every non-root endpoint gets an extra node at the
-   centroid of its points in the last quarter bin of geodesic distance (the
-   apex); the far half of the endpoint's points belong to it. SKF starts there.
+1. Neighbourhood graph: every point is linked to its ``k`` nearest neighbours
+   closer than ``graph_radius`` x the surface sampling (:func:`surface_sampling`:
+   the measured spacing, larger on clumped multi-view clouds;
+   :func:`~laiflow.geometry._core.graph.neighbourhood_graph`).
+2. Geodesic distance from the roots (the stem bases, given by the caller; a
+   connected component without one is rooted at an end of its longest geodesic,
+   found by a double sweep from its lowest point) by Dijkstra. Each point records
+   its nearest root, so a cluster holding several plants gives a forest, one tree
+   per root. With ``normal_weight`` ``w > 0`` that nearest root is found on a graph
+   whose edges are stretched by ``1 + w (1 - |n_i . n_j|)`` (surface normals,
+   :func:`_bend_weighted`), so a leaf lying across another plant's leaf is not
+   handed to that plant; the distances binned below are plain geodesics within
+   each tree.
+3. Level sets: the geodesic distance is binned (``bin_width``, default
+   ``bin_factor`` x the surface sampling); the connected components of each
+   (root, bin) set, through graph edges inside it, are the nodes, at the centroid
+   of their points. Components of fewer than ``min_node_points`` points join their
+   largest neighbour. With several roots a level set does not join across a bend
+   of more than :data:`LEVEL_SET_MAX_BEND_DEG` away from the stems (two leaves
+   touching at an angle).
+4. Edges join nodes that share graph edges (consecutive bins). A hole in a leaf
+   splits a level set and merges it again, leaving a small loop that SKF crosses
+   on one side.
+5. Pruning: a branch from an endpoint to its first intersection shorter than
+   ``prune_factor`` intersection half-widths (the largest distance of its points
+   from its centroid), or than one bin, is spurious (a blunt tip's corners, a
+   notch, a hole's rim) and merges into the intersection. Given roots are never
+   pruned.
+6. Tips: the last level set's centroid stops up to a bin short of the leaf tip, so
+   every endpoint but a given root gets a tip node at the centroid of its points in
+   the last quarter bin of geodesic distance (the apex); SKF starts there.
 
-Node kinds follow Fig. 6 of the paper: endpoint (degree 1), intersection
-(degree >= 3), standard (degree 2).
+Node kinds follow Fig. 6: endpoint (degree 1), intersection (degree >= 3),
+standard (degree 2). The measurements behind ``normal_weight`` and the bend rule
+are in ``docs/method.md`` (Skeleton).
+
+References
+----------
+.. [1] A. Verroust and F. Lazarus, "Extracting skeletal curves from 3D scattered
+   data," *The Visual Computer*, vol. 16, no. 1, pp. 15-25, 2000.
+.. [2] D. Zermas, V. Morellas, D. Mulla and N. Papanikolopoulos, "Estimating the
+   leaf area index of crops through the evaluation of 3D models," in *Proc.
+   IEEE/RSJ Int. Conf. Intelligent Robots and Systems (IROS)*, 2017, pp. 6155-6162.
 """
 
 from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 from scipy import sparse
@@ -160,7 +165,7 @@ def build_skeleton(
     normal_weight: float = 0.0,
     stem_clearance: float = 0.05,
 ) -> Skeleton:
-    """Geodesic level-set skeleton of one cluster (see the module docstring).
+    """Geodesic level-set skeleton of one cluster (steps 1-6 of the module docstring).
 
     Parameters
     ----------
@@ -169,16 +174,16 @@ def build_skeleton(
     up : (3,) array_like of float
         Unit normal of the soil plane, pointing to the plants.
     offset : float
-        Plane offset: height above soil is ``points @ up + offset``.
+        Plane offset: height above soil is ``points @ up + offset``, unit of ``points``.
     spacing : float
-        Measured point spacing (median nearest-neighbour distance), same unit.
+        Measured point spacing (median nearest-neighbour distance), unit of ``points``.
     bin_width : float, optional
-        Width of the geodesic level sets; default ``bin_factor`` x the
-        surface sampling (:func:`surface_sampling`).
+        Width of the geodesic level sets, unit of ``points``; default ``bin_factor`` x
+        the surface sampling (:func:`surface_sampling`).
     roots : (R, 3) array_like of float, optional
-        Root positions (stem bases); each is snapped to its nearest point.
-        Connected components without a root are rooted at an end of their
-        longest geodesic (double sweep from their lowest point).
+        Root positions (stem feet), unit of ``points``; each becomes the patch of points
+        around its nearest point. Components without a root get one at an end of their
+        longest geodesic.
     graph_radius : float
         Longest graph edge, in multiples of the surface sampling.
     bin_factor : float
@@ -189,26 +194,39 @@ def build_skeleton(
         Level-set components with fewer points are merged into a neighbour.
     prune_factor : float
         Branches shorter than this many intersection half-widths are pruned.
-    normal_weight : float
-        Bend stretch ``w`` of the graph that shares points out between several
-        roots (see step 2 of the module docstring); 0 uses the plain geodesic,
-        and with one root it changes nothing. With several roots, level sets also
-        do not join across a bend of more than :data:`LEVEL_SET_MAX_BEND_DEG`
-        farther than ``stem_clearance`` from the vertical through every root.
-    stem_clearance : float
-        See ``normal_weight`` (same unit as ``points``; 5 cm in metres).
     max_points : int, optional
         Point budget: a larger cluster is skeletonised on one point per voxel
-        (:func:`laiflow.geometry._core.thinning.thin_to_budget`, the voxel as small as
-        the budget allows; the surface sampling, default bin width and graph
-        radius are then those of the thinned points) and every point takes the
-        node and geodesic distance of its nearest kept point. None: every point.
+        (:func:`~laiflow.geometry._core.thinning.thin_to_budget`; the surface sampling
+        is then the thinned points') and every point takes the node and geodesic
+        distance of its nearest kept point. None: every point.
+    normal_weight : float
+        Bend stretch ``w`` of the graph that shares points out between several roots
+        (step 2); 0 is the plain geodesic and no bend rule (step 3). No effect with one root.
+    stem_clearance : float
+        Distance in plan from the vertical through a root within which the bend rule
+        does not apply (the leaf bases bending off the stem), unit of ``points``.
 
     Returns
     -------
     Skeleton
-        Per-point arrays (``point_node``, ``point_geodesic``) have one row per
-        input point; ``root_points`` are input rows.
+        Per-point arrays (``point_node``, ``point_geodesic``) have one row per input
+        point; ``root_points`` are input rows.
+
+    Notes
+    -----
+    Exact duplicate points are one location: the skeleton is built on the distinct
+    rows, which every copy then follows.
+
+    Examples
+    --------
+    A straight strip 30 cm long and 3 cm wide (5 mm spacing), rising along x, is a
+    chain of nodes between two endpoints:
+
+    >>> x, y = np.meshgrid(np.arange(0, 0.3, 0.005), np.arange(0, 0.03, 0.005))
+    >>> strip = np.c_[x.ravel(), y.ravel(), 0.2 * x.ravel()]
+    >>> sk = build_skeleton(strip, up=np.array([0.0, 0.0, 1.0]), offset=0.0, spacing=0.005)
+    >>> sk.n_nodes, int((sk.kind == ENDPOINT).sum()), int(sk.degree.max())
+    (13, 2, 2)
     """
     pts = as_points(points)
     u = check_up(up)
@@ -220,12 +238,11 @@ def build_skeleton(
         raise UsageError(f"bin_width must be positive, got {bin_width}")
     if max_points is not None and max_points < 1:
         raise UsageError(f"max_points must be at least 1, got {max_points}; pass None to use every point")
-    kw: dict[str, Any] = dict(
+    opt = _Options(
         up=u,
         offset=float(offset),
         spacing=float(spacing),
         bin_width=bin_width,
-        roots=roots,
         graph_radius=graph_radius,
         bin_factor=bin_factor,
         k=k,
@@ -240,7 +257,7 @@ def build_skeleton(
     work = pts if first is None else pts[first]
     th = thin_to_budget(work, max_points=max_points, spacing=spacing)
     if th.thinned:
-        sk = _skeleton(work[th.keep], **kw)
+        sk = _skeleton(work[th.keep], roots, opt)
         logger.debug("skeleton of %d points built on %d (voxel %.3g)", len(work), len(th.keep), th.voxel_size)
         sk = replace(
             sk,
@@ -249,7 +266,7 @@ def build_skeleton(
             root_points=th.keep[sk.root_points],
         )
     else:
-        sk = _skeleton(work, **kw)
+        sk = _skeleton(work, roots, opt)
     if first is None:
         return sk
     return replace(
@@ -287,46 +304,65 @@ def distinct_rows(pts: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None
     return first, inverse
 
 
-def _skeleton(
-    pts: np.ndarray,
-    *,
-    up: np.ndarray,
-    offset: float,
-    spacing: float,
-    bin_width: float | None,
-    roots: np.ndarray | None,
-    graph_radius: float,
-    bin_factor: float,
-    k: int,
-    min_node_points: int,
-    prune_factor: float,
-    normal_weight: float = 0.0,
-    stem_clearance: float = 0.05,
-) -> Skeleton:
-    """:func:`build_skeleton` on every point of ``pts`` (checked inputs)."""
+@dataclass(frozen=True)
+class _Options:
+    """The checked options of :func:`build_skeleton` (lengths in the unit of the points)."""
+
+    up: np.ndarray
+    offset: float
+    spacing: float
+    bin_width: float | None
+    graph_radius: float
+    bin_factor: float
+    k: int
+    min_node_points: int
+    prune_factor: float
+    normal_weight: float
+    stem_clearance: float
+
+
+def _skeleton(pts: np.ndarray, roots: np.ndarray | None, opt: _Options) -> Skeleton:
+    """:func:`build_skeleton` on every point of ``pts`` (checked inputs): steps 1-6 of the module docstring."""
     n = len(pts)
-    sampling = surface_sampling(pts, spacing)
-    bw = float(bin_factor * sampling if bin_width is None else bin_width)
+    sampling = surface_sampling(pts, opt.spacing)
+    bw = float(opt.bin_factor * sampling if opt.bin_width is None else opt.bin_width)
     if not (np.isfinite(bw) and bw > 0):
         raise UsageError(f"bin_width must be positive, got {bw}; check spacing and bin_factor")
-    height = pts @ up + offset
-
     # several plants in the cluster: their points are shared out along a bend-stretched graph
-    share = normal_weight > 0 and roots is not None and len(np.asarray(roots).reshape(-1, 3)) > 1 and n > 3
-    nearest = None
-    if share:
-        graph, nearest = neighbourhood_graph(pts, radius=graph_radius * sampling, k=k, knn=NORMAL_NEIGHBOURS)
-    else:
-        graph = neighbourhood_graph(pts, radius=graph_radius * sampling, k=k)
-    n_comp, comp_of = graph_components(graph, symmetric=True)
+    share = opt.normal_weight > 0 and roots is not None and len(np.asarray(roots).reshape(-1, 3)) > 1 and n > 3
+    graph, nearest = _graph(pts, radius=opt.graph_radius * sampling, k=opt.k, normals=share)
+    src_pts, root_arr, n_given = _sources(pts, graph, pts @ opt.up + opt.offset, roots, bw)
+    geo, root_of, same_tree, edge_cos = _geodesics(graph, pts, src_pts, nearest, opt.normal_weight)
+    comp, rows, cols = _level_sets(pts, graph, geo, bw, same_tree, edge_cos, roots, opt)
+    comp, pair, m = _prune_spurs(pts, comp, rows, cols, root_arr[:n_given], bw, opt.prune_factor)
+    comp, pair, pos_override, m = add_tips(pts, geo, comp, pair, m, comp[root_arr[:n_given]], bw)
+    return _assemble(pts, geo, comp, pair, pos_override, m, root_of, root_arr, bw)
 
+
+def _graph(pts: np.ndarray, *, radius: float, k: int, normals: bool) -> tuple[sparse.csr_matrix, np.ndarray | None]:
+    """Step 1: the neighbourhood graph, and each point's :data:`NORMAL_NEIGHBOURS` nearest when ``normals``."""
+    if normals:
+        return neighbourhood_graph(pts, radius=radius, k=k, knn=NORMAL_NEIGHBOURS)
+    return neighbourhood_graph(pts, radius=radius, k=k), None
+
+
+def _sources(
+    pts: np.ndarray, graph: sparse.csr_matrix, height: np.ndarray, roots: np.ndarray | None, bw: float
+) -> tuple[list[np.ndarray], np.ndarray, int]:
+    """Step 2, the roots: the points of each given root, then a default root per component without one.
+
+    A given root is the patch of points within half a bin beyond its nearest point (a stem foot lies
+    inside its ring); a component without one is rooted at an end of its longest geodesic
+    (:func:`_extremities`). Returns the source points of every root, the lowest of them (the
+    root's point, an input row) and how many roots were given.
+    """
+    n_comp, comp_of = graph_components(graph, symmetric=True)
     src_pts: list[np.ndarray] = []
     if roots is not None:
         r = np.asarray(roots, dtype=np.float64).reshape(-1, 3)
         tree = cKDTree(pts)
         d0, _ = tree.query(r)
         for q, d in zip(r, np.atleast_1d(d0)):
-            # a root is the patch of points around it (a stem foot lies inside its ring)
             src_pts.append(np.asarray(tree.query_ball_point(q, d + 0.5 * bw), dtype=np.int64))
     n_given = len(src_pts)
     rooted = np.zeros(n_comp, dtype=bool)
@@ -334,53 +370,124 @@ def _skeleton(
         rooted[comp_of[s]] = True
     src_pts += [np.array([p]) for p in _extremities(graph, comp_of, height, ~rooted)]
     root_arr = np.array([s[0] if len(s) == 1 else s[np.argmin(height[s])] for s in src_pts], dtype=np.int64)
+    return src_pts, root_arr, n_given
+
+
+def _csr_pairs(graph: sparse.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
+    """Point edges in CSR order: ``rows[i], cols[i]`` is graph entry ``i`` (both directions of every edge)."""
+    rows = np.repeat(np.arange(graph.shape[0], dtype=np.int64), np.diff(graph.indptr))
+    return rows, graph.indices.astype(np.int64)
+
+
+def _geodesics(
+    graph: sparse.csr_matrix,
+    pts: np.ndarray,
+    src_pts: list[np.ndarray],
+    nearest: np.ndarray | None,
+    weight: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """Step 2, the distances: geodesic distance of every point from its root, and which root that is.
+
+    With ``nearest`` (several plants), the root is the nearest along the bend-stretched graph
+    (:func:`_bend_weighted`) and the distances are plain geodesics within each root's tree.
+    Returns the distances (0 where unreachable), the root ordinal of every point, whether each
+    graph entry (CSR order) joins two points of one tree, and ``|n_i . n_j|`` of every graph entry
+    (None without ``nearest``).
+    """
     group = np.concatenate([np.full(len(s), i) for i, s in enumerate(src_pts)])
     sources = np.concatenate(src_pts)
-    # point edges in CSR order: rows[i], cols[i] is graph entry i (both directions of every edge)
-    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(graph.indptr))
-    cols = graph.indices.astype(np.int64)
+    rows, cols = _csr_pairs(graph)
+    edge_cos = None
     if nearest is not None:
         # which root (plant) a point belongs to: across a bend in the surface, as where one
         # plant's leaf lies on another's, the way is longer; geodesics within a plant stay plain
-        bent, edge_cos = _bend_weighted(graph, pts, normal_weight, nearest)
+        bent, edge_cos = _bend_weighted(graph, pts, weight, nearest)
         _, root_of = geodesic_from(bent, sources, group, symmetric=True)
         same_tree = root_of[rows] == root_of[cols]
         geo, _ = geodesic_from(_edges_where(graph, same_tree), sources, group, symmetric=True)
     else:
         geo, root_of = geodesic_from(graph, sources, group, symmetric=True)
         same_tree = root_of[rows] == root_of[cols]
-    geo = np.where(np.isfinite(geo), geo, 0.0)
+    return np.where(np.isfinite(geo), geo, 0.0), root_of, same_tree, edge_cos
+
+
+def _level_sets(
+    pts: np.ndarray,
+    graph: sparse.csr_matrix,
+    geo: np.ndarray,
+    bw: float,
+    same_tree: np.ndarray,
+    edge_cos: np.ndarray | None,
+    roots: np.ndarray | None,
+    opt: _Options,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step 3: connected components of every (root, bin) level set, small ones merged into a neighbour.
+
+    With ``edge_cos`` (several plants) a level set does not join across a bend of more than
+    :data:`LEVEL_SET_MAX_BEND_DEG` farther than ``stem_clearance`` from the vertical through every
+    root. Returns the component (node) of every point and the point edges within one tree
+    (``rows``, ``cols``), which steps 4-5 join nodes along.
+    """
+    n = len(pts)
+    rows, cols = _csr_pairs(graph)
     level = np.floor(geo / bw).astype(np.int64)
     same = same_tree & (level[rows] == level[cols])
-    if nearest is not None:
+    if edge_cos is not None:
         # nor does a level set run on across a sharp bend (one leaf touching another at an
         # angle) away from the stems: the two are separate nodes, as where they do not touch.
         # Round a stem the leaf bases bend off it and must stay joined to it.
+        up = opt.up
         r = np.asarray(roots, dtype=np.float64).reshape(-1, 3)
         plan = lambda x: x - np.outer(x @ up, up)  # noqa: E731
-        d, _ = cKDTree(plan(r)).query(plan(pts), distance_upper_bound=stem_clearance, workers=workers_for(n))
+        d, _ = cKDTree(plan(r)).query(plan(pts), distance_upper_bound=opt.stem_clearance, workers=workers_for(n))
         off_stem = ~np.isfinite(d)
         same &= ~((edge_cos <= np.cos(np.deg2rad(LEVEL_SET_MAX_BEND_DEG))) & off_stem[rows] & off_stem[cols])
     sub = sparse.csr_matrix((same.astype(np.int8), graph.indices, graph.indptr), shape=(n, n))
     sub.eliminate_zeros()
     _, comp = graph_components(sub, symmetric=True)
     rows, cols = rows[same_tree], cols[same_tree]
-    comp = merge_small(comp, rows, cols, min_node_points)
-    m = int(comp.max()) + 1
+    return merge_small(comp, rows, cols, opt.min_node_points), rows, cols
 
+
+def _prune_spurs(
+    pts: np.ndarray,
+    comp: np.ndarray,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    given_roots: np.ndarray,
+    bw: float,
+    prune_factor: float,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Steps 4-5: nodes joined along the point edges, then short spurs merged into their junction.
+
+    The nodes holding ``given_roots`` (input rows of the stem bases) are never pruned. Returns the
+    renumbered node of every point, the node pairs (E, 2) and the number of nodes.
+    """
+    m = int(comp.max()) + 1
     pos, _ = centroids(pts, comp, m)
     radius = node_radius(pts, pos, comp, m)
     pair = node_pairs(comp, rows, cols, m)
-
     protected = np.zeros(m, dtype=bool)
-    protected[comp[root_arr[:n_given]]] = True  # given roots (stem bases) are never pruned
+    protected[comp[given_roots]] = True  # given roots (stem bases) are never pruned
     merged = prune(m, pair, radius, protected, bw, prune_factor, pos)
     _, comp2 = np.unique(merged[comp], return_inverse=True)
     comp = comp2.astype(np.int64).reshape(-1)
     m = int(comp.max()) + 1
-    pair = node_pairs(comp, rows, cols, m)
-    comp, pair, pos_override, m = add_tips(pts, geo, comp, pair, m, comp[root_arr[:n_given]], bw)
+    return comp, node_pairs(comp, rows, cols, m), m
 
+
+def _assemble(
+    pts: np.ndarray,
+    geo: np.ndarray,
+    comp: np.ndarray,
+    pair: np.ndarray,
+    pos_override: dict[int, np.ndarray],
+    m: int,
+    root_of: np.ndarray,
+    root_arr: np.ndarray,
+    bw: float,
+) -> Skeleton:
+    """The :class:`Skeleton` of the final nodes: positions (tips at their apex), kinds, spacing."""
     pos, _ = centroids(pts, comp, m)
     pos[list(pos_override)] = np.array(list(pos_override.values())).reshape(-1, 3)
     radius = node_radius(pts, pos, comp, m)
@@ -392,7 +499,7 @@ def _skeleton(
     kind = np.where(deg <= 1, ENDPOINT, np.where(deg >= 3, INTERSECTION, STANDARD)).astype(np.uint8)
     lengths = np.linalg.norm(pos[edges[:, 0]] - pos[edges[:, 1]], axis=1) if len(edges) else np.array([])
     node_spacing = float(lengths.mean()) if len(lengths) else bw
-    logger.debug("skeleton: %d points -> %d nodes, %d edges, %d roots", n, m, len(edges), len(root_arr))
+    logger.debug("skeleton: %d points -> %d nodes, %d edges, %d roots", len(pts), m, len(edges), len(root_arr))
     return Skeleton(
         nodes=pos,
         edges=edges,
@@ -414,10 +521,7 @@ NORMAL_NEIGHBOURS = 16
 
 #: In a cluster of several plants, graph edges between points whose surface normals differ
 #: by more than this (degrees), farther than ``stem_clearance`` from every stem foot's
-#: vertical, do not join a level set into one node. Measured on exp3 x seeds 0-9 (leaf
-#: recall / precision, none 91.0 / 90.5 %, with no clearance): 46 deg 94.1 / 93.2 %,
-#: 60 deg 93.6 / 92.2 %, 73 deg 91.8 / 91.0 %; with no clearance exp2's total area error
-#: on seeds 0-4 rose 2.8 -> 3.2 % (leaf bases cut off their stem), with 5 cm 2.8 %.
+#: vertical, do not join a level set into one node (measured in docs/method.md, Skeleton).
 LEVEL_SET_MAX_BEND_DEG = 60.0
 
 

@@ -34,7 +34,22 @@ def centroids(points: np.ndarray, label: np.ndarray, m: int) -> tuple[np.ndarray
 
 
 def merge_small(comp: np.ndarray, rows: np.ndarray, cols: np.ndarray, min_pts: int) -> np.ndarray:
-    """Merge components smaller than ``min_pts`` into their largest neighbour."""
+    """Merge components smaller than ``min_pts`` points into their largest neighbour.
+
+    Parameters
+    ----------
+    comp : (N,) ndarray of int
+        Component of every point.
+    rows, cols : (E,) ndarray of int
+        Point edges (both directions of every undirected edge).
+    min_pts : int
+        Smallest component kept on its own.
+
+    Returns
+    -------
+    (N,) ndarray of int
+        Component of every point after merging, renumbered ``0 .. M-1``.
+    """
     for _ in range(3):
         size = np.bincount(comp)
         small = size[comp[rows]] < min_pts
@@ -64,7 +79,34 @@ def prune(
     factor: float,
     pos: np.ndarray,
 ) -> np.ndarray:
-    """Return (M,) map of every node to the node it is merged into."""
+    """Merge spurious short branches into their junction (step 5 of the skeleton).
+
+    A branch runs from an endpoint to its first intersection; it is spurious when shorter
+    than ``factor`` times the junction's radius or than ``min_length``. The shortest go first,
+    never all of a junction's edges; up to six passes (a merge can leave a new spur).
+
+    Parameters
+    ----------
+    m : int
+        Number of nodes.
+    edges : (E, 2) ndarray of int
+        Node pairs.
+    radius : (M,) ndarray of float
+        Largest distance of a node's points from its centroid (unit of ``pos``).
+    protected : (M,) ndarray of bool
+        Nodes never merged (given roots); a branch reaching one is kept.
+    min_length : float
+        Branches shorter than this are spurious whatever the junction (unit of ``pos``).
+    factor : float
+        Branches shorter than this many junction radii are spurious.
+    pos : (M, 3) ndarray of float
+        Node positions.
+
+    Returns
+    -------
+    (M,) ndarray of int
+        The node every node is merged into (itself when kept).
+    """
     merged = np.arange(m)
     edge_set = {tuple(e) for e in edges.tolist()}
     for _ in range(6):
