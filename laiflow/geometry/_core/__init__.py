@@ -1,5 +1,7 @@
-"""What the geometry subpackages share: input checks, point spacing, neighbourhood graphs,
-voxel thinning, planes, 2-D neighbours and triangulation, and thread helpers (no paper step of its own).
+"""What the geometry subpackages share: input checks, point spacing, neighbourhood graphs and geodesics,
+voxel grids and thinning, 2-D neighbours and triangulation, and thread helpers (no paper step of its own).
+
+The point spacing (:func:`point_spacing`) is the unit of every density-dependent default.
 """
 
 from __future__ import annotations

@@ -1,21 +1,32 @@
 """2-D Delaunay triangulation of a leaf's unrolled points, compiled (numba), with qhull as the fallback.
 
 :func:`laiflow.geometry.leaf.outline.leaf_outline` triangulates a few thousand
-points in ``(s, t)``; qhull (``scipy.spatial.Delaunay``: a 3-D convex hull
-of the lifted points) was half the outline's time. This is the incremental
-Bowyer-Watson algorithm with ghost triangles (Shewchuk's formulation: a
-triangle ``(u, w, ghost)`` on every hull edge, "in its circumcircle" when
-left of ``u -> w``), points inserted in a snake order of grid cells so each
-walk to the next point is short.
+points in ``(s, t)``. This is the incremental Bowyer-Watson algorithm [1]_ [2]_
+with ghost triangles (Shewchuk's formulation: a triangle ``(u, w, ghost)`` on
+every hull edge, "in its circumcircle" when left of ``u -> w``), points inserted
+in a snake order of grid cells so each walk to the next point is short; it
+replaces qhull (``scipy.spatial.Delaunay``, a 3-D convex hull of the lifted
+points) where that would decide the same.
 
-The predicates are plain floating point with Shewchuk's static error bounds:
+The predicates are plain floating point with Shewchuk's static error bounds [3]_:
 a test too close to call (four nearly cocircular points, a point nearly on a
 hull edge), a duplicated point, or a triangle count off ``2 n - 2 - h``
 returns None and the caller uses qhull, so the answer is always a Delaunay
 triangulation of the points, and the same one as qhull's wherever it is
 unique (points in general position). Triangles come in another order (and
-may be oriented otherwise) than qhull's; leaf areas then differ by float
-rounding (measured on the bench leaves: < 2e-15 relative).
+may be oriented otherwise) than qhull's, so areas summed over them differ by
+float rounding (``docs/method.md``, Shared helpers).
+
+References
+----------
+.. [1] A. Bowyer, "Computing Dirichlet tessellations," *The Computer Journal*,
+   vol. 24, no. 2, pp. 162-166, 1981.
+.. [2] D. F. Watson, "Computing the n-dimensional Delaunay tessellation with
+   application to Voronoi polytopes," *The Computer Journal*, vol. 24, no. 2,
+   pp. 167-172, 1981.
+.. [3] J. R. Shewchuk, "Adaptive precision floating-point arithmetic and fast
+   robust geometric predicates," *Discrete & Computational Geometry*, vol. 18,
+   no. 3, pp. 305-363, 1997.
 """
 
 from __future__ import annotations
@@ -62,7 +73,7 @@ def _incircle(
 def _conflict(
     v: np.ndarray, t: int, x: np.ndarray, y: np.ndarray, px: float, py: float
 ) -> tuple[bool, bool]:  # pragma: no cover - compiled
-    """Whether point p is in the circumcircle of triangle t (a ghost's: beyond its hull edge), and whether that is certain."""
+    """Whether point p is in the circumcircle of triangle t (a ghost's: beyond its hull edge), and if that is sure."""
     a, b, c = v[t, 0], v[t, 1], v[t, 2]
     if a >= 0 and b >= 0 and c >= 0:
         det, ok = _incircle(x[a], y[a], x[b], y[b], x[c], y[c], px, py)
@@ -297,9 +308,29 @@ def _snake_order(x: np.ndarray, y: np.ndarray) -> np.ndarray:  # pragma: no cove
 
 
 def delaunay(st: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """Delaunay triangles of 2-D points and their neighbours (opposite each vertex, -1 on the hull), as
-    ``scipy.spatial.Delaunay``'s ``simplices`` and ``neighbors``; None when qhull must decide
-    (duplicated points, near-degenerate tests, fewer than 3 points or all on a line)."""
+    """Delaunay triangles of 2-D points and their neighbours, or None when qhull must decide.
+
+    Parameters
+    ----------
+    st : (n, 2) ndarray of float
+        The points (any length unit).
+
+    Returns
+    -------
+    (simplices, neighbors) or None
+        As ``scipy.spatial.Delaunay``'s: (T, 3) int vertex indices of every triangle,
+        counter-clockwise, and (T, 3) int the triangle opposite each vertex (-1 on the hull).
+        None for duplicated points, a test too close to call, fewer than 3 points or all
+        on a line.
+
+    Examples
+    --------
+    A unit square with a point inside: four triangles, each with one edge on the hull.
+
+    >>> tri, nb = delaunay(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [0.5, 0.4]]))
+    >>> len(tri), int((nb < 0).sum())
+    (4, 4)
+    """
     p = np.asarray(st, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2 or len(p) < 3 or not np.isfinite(p).all():
         return None

@@ -80,9 +80,16 @@ def neighbourhood_graph(
     Notes
     -----
     The points are queried in the KD-tree's leaf order (see
-    :func:`laiflow.geometry._core.spacing.tree_rank`): neighbouring queries reuse the
-    same tree nodes, about half the time of queries in input order; small
-    clouds are queried on one thread.
+    :func:`laiflow.geometry._core.spacing.tree_rank`), small clouds on one thread.
+
+    Examples
+    --------
+    Five points 1 cm apart on a line, linked to their neighbours within 1.5 cm:
+
+    >>> line = np.c_[np.arange(5) * 0.01, np.zeros(5), np.zeros(5)]
+    >>> g = neighbourhood_graph(line, radius=0.015, k=2)
+    >>> g.nnz, round(float(g.sum()), 6)  # 4 edges, both directions
+    (8, 0.08)
     """
     pts = as_points(points)
     n = len(pts)
@@ -149,7 +156,7 @@ def geodesic_from(
     symmetric : bool
         The graph equals its transpose (as :func:`neighbourhood_graph`'s): the
         search follows its rows directly instead of building the transpose an
-        undirected search needs (same distances, about half the time).
+        undirected search needs (same distances).
 
     Returns
     -------
@@ -157,6 +164,13 @@ def geodesic_from(
         Length of the shortest path to the nearest source (inf if unreachable).
     nearest : (N,) ndarray of int
         ``group`` of that source, -1 if unreachable.
+
+    Examples
+    --------
+    >>> line = np.c_[np.arange(5) * 0.01, np.zeros(5), np.zeros(5)]
+    >>> dist, nearest = geodesic_from(neighbourhood_graph(line, radius=0.015), np.array([0, 4]), symmetric=True)
+    >>> np.round(dist, 3).tolist(), nearest.tolist()
+    ([0.0, 0.01, 0.02, 0.01, 0.0], [0, 0, 0, 1, 1])
     """
     src = np.asarray(sources, dtype=np.int64).reshape(-1)
     n = graph.shape[0]

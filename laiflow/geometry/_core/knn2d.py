@@ -2,13 +2,12 @@
 
 A leaf's working set (a few thousand points in its unrolled ``(s, t)``
 coordinates) asks for the 13 nearest neighbours of each of its points
-(:func:`laiflow.geometry.leaf.working_set.spacing_and_slab`). A cKDTree answers in
-about 2 microseconds a point, most of it the tree walk; on a uniform grid of
+(:func:`laiflow.geometry.leaf.working_set.spacing_and_slab`). On a uniform grid of
 cells holding about two points each (stored cell by cell) the candidates are
 the points of the 5 x 5 cells around a point, and the search is exact: rings
 of cells are added until the k-th distance found is no farther than the
-nearest cell not yet searched (2.5x faster than the tree on a 3200-point
-working set). Distances are computed as cKDTree computes them (``sqrt(dx*dx +
+nearest cell not yet searched (timed against cKDTree in ``docs/method.md``, Shared
+helpers). Distances are computed as cKDTree computes them (``sqrt(dx*dx +
 dy*dy)``), so the table is the tree's, row for row (neighbours at exactly the
 same distance may come in another order).
 """
@@ -133,6 +132,12 @@ def knn_self_2d(st: np.ndarray, k: int, *, per_cell: float = 2.0) -> tuple[np.nd
     dist : (n, k) ndarray of float
         Ascending distances (inf, with index ``n``, where fewer than ``k`` points exist).
     idx : (n, k) ndarray of int64
+
+    Examples
+    --------
+    >>> dist, idx = knn_self_2d(np.array([[0.0, 0.0], [0.0, 1.0], [3.0, 0.0]]), 2)
+    >>> dist.tolist(), idx.tolist()
+    ([[0.0, 1.0], [0.0, 1.0], [0.0, 3.0]], [[0, 1], [1, 0], [2, 0]])
     """
     p = np.asarray(st, dtype=np.float64)
     n = len(p)

@@ -65,9 +65,8 @@ def tree_rank(tree: cKDTree) -> np.ndarray:
     -------
     (N,) ndarray of int64
         ``rank[i]`` is where point ``i`` sits in ``tree.indices``. Queries sorted
-        by rank visit the tree's leaves in order: neighbouring queries reuse the
-        same nodes from cache, which on clouds of 10^5-10^6 points costs about a
-        third of the time of queries in input (or random) order.
+        by rank visit the tree's leaves in order, so neighbouring queries reuse the
+        same tree nodes from cache (timed in ``docs/method.md``, Shared helpers).
     """
     rank = np.empty(tree.n, dtype=np.int64)
     rank[tree.indices] = np.arange(tree.n, dtype=np.int64)
@@ -79,8 +78,7 @@ def query_own_points(tree: cKDTree, *, k: int) -> tuple[np.ndarray, np.ndarray]:
 
     The same answer as ``tree.query(tree.data, k=k, workers=-1)`` (identical
     distances; among equidistant neighbours the order may differ), computed in
-    the tree's leaf order and scattered back to the input order, which is about
-    three times faster on large clouds (see :func:`tree_rank`).
+    the tree's leaf order and scattered back to the input order (see :func:`tree_rank`).
 
     Parameters
     ----------
@@ -169,6 +167,17 @@ def point_spacing(
     ------
     ValueError
         If there are fewer than two distinct points or `k` < 1.
+
+    Examples
+    --------
+    A 10 x 10 grid of 1 cm steps, given once or twice (duplicates do not count):
+
+    >>> x, y = np.meshgrid(np.arange(10) * 0.01, np.arange(10) * 0.01)
+    >>> grid = np.c_[x.ravel(), y.ravel(), np.zeros(100)]
+    >>> round(point_spacing(grid), 6), round(point_spacing(np.vstack([grid, grid])), 6)
+    (0.01, 0.01)
+    >>> round(point_spacing(grid, k=5), 6)  # the diagonal neighbour
+    0.014142
     """
     pts = as_points(points, min_points=2)
     if k < 1:

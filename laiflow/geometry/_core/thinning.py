@@ -47,7 +47,7 @@ def available_cores() -> int:
 
 
 def workers_for(n: int) -> int:
-    """``workers`` for a cKDTree query of ``n`` points: 1 for small queries (thread start-up dominates), else all cores."""
+    """``workers`` for a cKDTree query of ``n`` points: 1 below 20 000 (thread start-up dominates), else all cores."""
     return 1 if n < _PARALLEL_FROM else -1
 
 
@@ -106,6 +106,15 @@ def thin_to_budget(points: np.ndarray, *, max_points: int | None, spacing: float
     keeps the point nearest its centre (ties: the lower row). The edge is
     grown by the square root of the excess (surfaces fill voxels in proportion
     to their area) until the budget holds; it never shrinks below ``spacing``.
+
+    Examples
+    --------
+    A 10 x 10 grid of 1 cm steps thinned to at most 30 points:
+
+    >>> x, y = np.meshgrid(np.arange(10) * 0.01, np.arange(10) * 0.01)
+    >>> th = thin_to_budget(np.c_[x.ravel(), y.ravel(), np.zeros(100)], max_points=30, spacing=0.01)
+    >>> len(th.keep), th.thinned, len(th.nearest)
+    (25, True, 100)
     """
     pts = as_points(points)
     n = len(pts)
@@ -127,7 +136,7 @@ def thin_to_budget(points: np.ndarray, *, max_points: int | None, spacing: float
         if new_count < count:
             slope = float(np.clip(np.log(new_count / count) / np.log(grow), -3.0, -0.5))
         size, count = size * grow, new_count
-    inverse, m = voxel_index(pts, voxel_size=size)
+    inverse, _ = voxel_index(pts, voxel_size=size)
     # the point nearest its voxel's centre (a near-regular sample; unlike the nearest to
     # the centroid, no exact ties in two-point voxels for rounding to break either way)
     frac = (pts - pts.min(axis=0)) / size

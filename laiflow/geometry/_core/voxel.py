@@ -121,6 +121,15 @@ def voxel_downsample(
     Every input point is within ``sqrt(3) * voxel_size`` of its voxel's
     representative. The reduction is deterministic: voxels are numbered in
     lexicographic grid order, ties between equally near points go to the lower row.
+
+    Examples
+    --------
+    A 10 x 10 grid of 1 cm steps on 2 cm voxels: four points a voxel.
+
+    >>> x, y = np.meshgrid(np.arange(10) * 0.01, np.arange(10) * 0.01)
+    >>> red = voxel_downsample(np.c_[x.ravel(), y.ravel(), np.zeros(100)], voxel_size=0.02)
+    >>> len(red.points), red.counts.tolist() == [4] * 25, np.round(red.points[0], 3).tolist()
+    (25, True, [0.005, 0.005, 0.0])
     """
     if representative not in ("centroid", "nearest"):
         raise ValueError(f"representative must be 'centroid' or 'nearest', got {representative!r}")
