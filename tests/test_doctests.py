@@ -31,6 +31,11 @@ ENTRY_POINTS = [
     ("_core.voxel", "voxel_downsample"),
     ("_core.delaunay2d", "delaunay"),
     ("_core.knn2d", "knn_self_2d"),
+    ("filters.clusters", "euclidean_clusters"),
+    ("filters.outliers", "statistical_outliers"),
+    ("filters.outliers", "radius_outliers"),
+    ("filters.colour", "excess_green"),
+    ("filters.colour", "otsu_threshold"),
     ("skeleton.level_sets", "build_skeleton"),
 ]
 

@@ -1,4 +1,16 @@
-"""Euclidean cluster extraction: connected components of the radius graph (PCL semantics)."""
+"""Euclidean cluster extraction: connected components of the radius graph (PCL semantics).
+
+The paper's first segmentation step (Zermas et al. 2017, Section III-B, its [26]) is PCL's
+``EuclideanClusterExtraction`` (Rusu 2009; Rusu & Cousins 2011); this gives the
+same clusters exactly, without listing every close pair of a dense cloud (:func:`euclidean_clusters`).
+
+References
+----------
+.. [1] R. B. Rusu, "Semantic 3D object maps for everyday manipulation in human living
+   environments," Ph.D. dissertation, Technische Universität München, 2009.
+.. [2] R. B. Rusu and S. Cousins, "3D is here: Point Cloud Library (PCL)," in *Proc. IEEE
+   Int. Conf. Robotics and Automation (ICRA)*, 2011, pp. 1-4.
+"""
 
 from __future__ import annotations
 
@@ -80,8 +92,18 @@ def euclidean_clusters(points: np.ndarray, *, tolerance: float, min_size: int = 
        extended by `tolerance` so memory stays bounded), and the pieces those
        pairs join are merged with :func:`scipy.sparse.csgraph.connected_components`.
 
-    On a 533 k-point plant cloud (tolerance 4 spacings, 19.6 M close pairs)
-    the second pass queries 35 k points: 2.9 -> ~1 s CPU against listing all pairs.
+    The cost is timed in ``docs/method.md`` (Clusters).
+
+    Examples
+    --------
+    Two 10 x 10 grids of 1 cm steps, 20 cm apart, and a lone point:
+
+    >>> x, y = np.meshgrid(np.arange(10) * 0.01, np.arange(10) * 0.01)
+    >>> grid = np.c_[x.ravel(), y.ravel(), np.zeros(100)]
+    >>> cloud = np.vstack([grid, grid + [0.3, 0, 0], [[0.6, 0.6, 0.6]]])
+    >>> labels = euclidean_clusters(cloud, tolerance=0.015, min_size=5)
+    >>> np.bincount(labels[labels >= 0]).tolist(), int(labels[-1])
+    ([100, 100], -1)
     """
     pts = as_points(points)
     if not tolerance > 0:

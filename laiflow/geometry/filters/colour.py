@@ -1,9 +1,17 @@
 """Colour indices that tell green plant material from soil.
 
-Excess green (Woebbecke et al. 1995) on chromatic coordinates: with
+Excess green [1]_ on chromatic coordinates: with
 ``r, g, b = R, G, B / (R + G + B)``, ``ExG = 2 g - r - b`` (= ``3 g - 1``). It does not
 depend on brightness, so shadowed and sunlit leaves score alike; soil scores about 0
-or below, green leaves clearly above. :func:`otsu_threshold` splits the two modes.
+or below, green leaves clearly above. :func:`otsu_threshold` splits the two modes [2]_.
+
+References
+----------
+.. [1] D. M. Woebbecke, G. E. Meyer, K. Von Bargen and D. A. Mortensen, "Color indices
+   for weed identification under various soil, residue, and lighting conditions,"
+   *Transactions of the ASAE*, vol. 38, no. 1, pp. 259-269, 1995.
+.. [2] N. Otsu, "A threshold selection method from gray-level histograms," *IEEE Trans.
+   Systems, Man, and Cybernetics*, vol. 9, no. 1, pp. 62-66, 1979.
 """
 
 from __future__ import annotations
@@ -29,6 +37,13 @@ def excess_green(colors: np.ndarray) -> np.ndarray:
     -------
     (N,) ndarray of float64 in [-1, 2]
         ``2 g - r - b`` on chromatic coordinates; 0 for black (no chromaticity).
+
+    Examples
+    --------
+    A green leaf, brown soil and black:
+
+    >>> np.round(excess_green(np.array([[40, 200, 30], [140, 100, 70], [0, 0, 0]])), 3).tolist()
+    [1.222, -0.032, 0.0]
     """
     c = np.asarray(colors, dtype=np.float64)
     if c.ndim != 2 or c.shape[1] != 3:
@@ -56,6 +71,12 @@ def otsu_threshold(values: np.ndarray, *, bins: int = 256) -> tuple[float, float
         Values above it form the upper class. Maximises the between-class variance.
     separation : float
         Difference of the two classes' means (0 when the sample is constant).
+
+    Examples
+    --------
+    >>> t, separation = otsu_threshold(np.r_[np.linspace(-0.1, 0.05, 50), np.linspace(0.3, 0.5, 50)])
+    >>> 0.05 <= t < 0.3, round(separation, 3)
+    (True, 0.425)
     """
     v = np.asarray(values, dtype=np.float64).ravel()
     v = v[np.isfinite(v)]

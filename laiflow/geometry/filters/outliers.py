@@ -1,4 +1,16 @@
-"""Outlier tests on point clouds (statistical and radius), as in PCL and Open3D."""
+"""Outlier tests on point clouds (statistical and radius), as in PCL and Open3D.
+
+The paper combines its Euclidean clusters with PCL's statistical outlier removal
+(Zermas et al. 2017, Section III-B, its [26]; Rusu 2009); the radius test is
+PCL's ``RadiusOutlierRemoval``.
+
+References
+----------
+.. [1] R. B. Rusu, "Semantic 3D object maps for everyday manipulation in human living
+   environments," Ph.D. dissertation, Technische Universität München, 2009.
+.. [2] R. B. Rusu and S. Cousins, "3D is here: Point Cloud Library (PCL)," in *Proc. IEEE
+   Int. Conf. Robotics and Automation (ICRA)*, 2011, pp. 1-4.
+"""
 
 from __future__ import annotations
 
@@ -35,6 +47,15 @@ def statistical_outliers(points: np.ndarray, *, k: int = 16, std_ratio: float = 
     -------
     (N,) ndarray of bool
         True for outliers. All False when N < 3.
+
+    Examples
+    --------
+    A 10 x 10 grid of 1 cm steps and one point 20 cm above it:
+
+    >>> x, y = np.meshgrid(np.arange(10) * 0.01, np.arange(10) * 0.01)
+    >>> cloud = np.vstack([np.c_[x.ravel(), y.ravel(), np.zeros(100)], [[0.05, 0.05, 0.2]]])
+    >>> np.flatnonzero(statistical_outliers(cloud, k=8)).tolist()
+    [100]
     """
     pts = as_points(points)
     n = len(pts)
@@ -45,7 +66,7 @@ def statistical_outliers(points: np.ndarray, *, k: int = 16, std_ratio: float = 
         return np.zeros(n, dtype=bool)
     # As query_own_points (queried in the tree's leaf order), but on a sliding-midpoint tree
     # (builds faster than the median split, same answers) and scattering back only the (N,)
-    # means, not the (N, k + 1) rows: 1.7x faster at 2 M points, 1.5x at 6 M (exp6 scenes).
+    # means, not the (N, k + 1) rows (timed in docs/method.md, Outliers).
     tree = cKDTree(pts, balanced_tree=False)
     order = tree.indices
     d, _ = tree.query(tree.data[order], k=kk + 1, workers=-1)
@@ -73,6 +94,13 @@ def radius_outliers(points: np.ndarray, *, radius: float, min_neighbors: int) ->
     -------
     (N,) ndarray of bool
         True for outliers.
+
+    Examples
+    --------
+    >>> x, y = np.meshgrid(np.arange(10) * 0.01, np.arange(10) * 0.01)
+    >>> cloud = np.vstack([np.c_[x.ravel(), y.ravel(), np.zeros(100)], [[0.05, 0.05, 0.2]]])
+    >>> np.flatnonzero(radius_outliers(cloud, radius=0.015, min_neighbors=2)).tolist()
+    [100]
     """
     pts = as_points(points)
     if not radius > 0:
