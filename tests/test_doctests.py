@@ -36,6 +36,7 @@ ENTRY_POINTS = [
     ("filters.outliers", "radius_outliers"),
     ("filters.colour", "excess_green"),
     ("filters.colour", "otsu_threshold"),
+    ("ground.plane", "fit_ground_plane"),
     ("skeleton.level_sets", "build_skeleton"),
 ]
 

@@ -1,5 +1,7 @@
-"""Section III-A: the soil plane by RANSAC (the paper's [24]), with the tests that accept
-a plane as soil (band, extent and fill, surface alignment) and the fallback base when there is none.
+"""Section III-A: the soil plane by RANSAC (the paper's [24], Fischler & Bolles 1981), with the tests that
+accept a plane as soil (band, extent and fill, surface alignment) and the fallback base when there is none.
+
+:func:`fit_ground_plane` is the entry point.
 """
 
 from __future__ import annotations

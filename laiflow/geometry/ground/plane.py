@@ -1,4 +1,16 @@
-"""Ground (soil) plane by RANSAC (Zermas et al. 2017, Section III-A), robust to plant-dominated scenes."""
+"""Ground (soil) plane by RANSAC (Zermas et al. 2017, Section III-A), robust to plant-dominated scenes.
+
+References
+----------
+.. [1] M. A. Fischler and R. C. Bolles, "Random sample consensus: a paradigm for model
+   fitting with applications to image analysis and automated cartography,"
+   *Communications of the ACM*, vol. 24, no. 6, pp. 381-395, 1981.
+.. [2] O. Chum, J. Matas and J. Kittler, "Locally optimized RANSAC," in *Pattern
+   Recognition (DAGM 2003)*, LNCS 2781, pp. 236-243, 2003.
+.. [3] D. Zermas, V. Morellas, D. Mulla and N. Papanikolopoulos, "Estimating the leaf area
+   index of crops through the evaluation of 3D models," in *Proc. IEEE/RSJ Int. Conf.
+   Intelligent Robots and Systems (IROS)*, 2017, pp. 6155-6162.
+"""
 
 from __future__ import annotations
 
@@ -183,46 +195,6 @@ def fit_ground_plane(
 ) -> GroundFit:
     """Find the soil plane of a scene of plants by RANSAC, or say there is none.
 
-    Planes through random point triples (global, local, and from the lowest
-    points along inward normals of large convex-hull faces) are scored
-    in batches on a random sample of at most 20 000 points by ``inliers -
-    points below``, each plane oriented towards ``up_hint`` or, without
-    it, towards the side holding more points. A leaf has plants (and the
-    soil) on both sides, the soil has them on one, so the soil wins even when
-    the plants hold most points. The best planes are refined by least squares
-    on their inliers (locally optimised RANSAC), first on the sample and then
-    on a random evaluation sample of at most 200 000 points (the whole cloud
-    when smaller), where the best-scoring one that looks like soil is kept;
-    that plane gets a last least-squares refinement on the whole cloud, and
-    `inliers` are counted on the whole cloud. The tests are ratios, so
-    testing on a sample changes them only by sampling noise. When no plane
-    passes, a second round of hypotheses is drawn from the sample without the
-    rejected planes' slabs (a plant's leaf plane can outscore soil holding a
-    few percent of the points and crowd it out of the first round).
-    The tests below use a slab around the plane of half-thickness the
-    threshold, widened up to 3 thresholds when the soil is rougher than the
-    threshold (2.5 robust standard deviations of the nearby distances):
-
-    * extent: along their own narrowest in-plane axis the slab's points span at
-      least `min_extent` of the cloud's 5-95 % range (a leaf, a stem or a
-      leaf strip is narrow beside the scene; soil spans it);
-    * fill: they occupy at least `min_fill` of the cells of their own span
-      (cells sized for ~8 points each, at least 64 cells), so scattered leaf tips touching
-      a common plane, or a stem line with strays, are not soil;
-    * one-sidedness: at most `max_below` of the points off the slab lie below it;
-    * in-plane surface: the median |cos| between the plane normal and the local
-      surface normals of the slab's points is at least `min_alignment` (soil
-      lies in its plane; the leaves of a corn plant, distichous, have their
-      midribs in one vertical plane but their blades cross it, so a plant cut
-      out of its soil is not taken for soil). Local normals come from the
-      k nearest neighbours, k the smallest of 16, 32, ..., 256 at which
-      neighbouring normals agree (a patch a few spacings wide on clean
-      surfaces, narrower than a leaf; wider where noise exceeds the spacing);
-    * surface: the slab holds at least `min_prominence` times as many points
-      as an equally thick slab beside it (mean of the slabs between 1 and 3
-      half-thicknesses above and below), so a plane slicing through scattered
-      noise, or bounding it, is not soil.
-
     Parameters
     ----------
     points : (N, 3) ndarray of float, any length unit
@@ -237,10 +209,11 @@ def fit_ground_plane(
     iterations : int
         Number of RANSAC hypotheses.
     rng : numpy.random.Generator or int or None
+        Seeds the hypotheses and the samples.
     min_extent, min_fill, max_below, min_prominence, min_alignment : float
-        Acceptance tests above (fractions, ratio, cosine); a plane failing any
-        is not soil. Measured on synthetic scenes: soil aligns 0.91-1.0 (rough,
-        noisy, tilted, plant-dominated), a plant's leaf plane 0.15-0.45.
+        The acceptance tests (Notes): fractions of the cloud's range and of the
+        inliers' span, a fraction of the other points, a ratio of point counts, a
+        median cosine. A plane failing any is not soil.
 
     Returns
     -------
@@ -254,6 +227,58 @@ def fit_ground_plane(
         principal axes of a plant are not reliable (corn leaves at V5-V10
         often span more than the plant is tall, and their azimuths are
         uneven), so a cloud whose z is not up needs `up_hint`.
+
+    Notes
+    -----
+    Planes through random point triples (global, local, and from the lowest
+    points along inward normals of large convex-hull faces) [1]_ are scored in
+    batches on a random sample of at most 20 000 points by ``inliers - points
+    below``, each plane oriented towards ``up_hint`` or, without it, towards the
+    side holding more points: a leaf has plants (and the soil) on both sides, the
+    soil has them on one, so the soil wins even when the plants hold most points.
+    The best planes are refined by least squares on their inliers (locally
+    optimised RANSAC [2]_), first on the sample, then on a random evaluation sample
+    of at most 200 000 points (the whole cloud when smaller), where the
+    best-scoring one that looks like soil is kept; it gets a last least-squares
+    refinement on the whole cloud, on which `inliers` are counted. When no plane
+    passes, a second round of hypotheses is drawn without the rejected planes'
+    slabs (a leaf plane can outscore soil holding a few percent of the points).
+
+    The tests use a slab around the plane of half-thickness the threshold,
+    widened up to 3 thresholds when the soil is rougher (2.5 robust standard
+    deviations of the nearby distances); they are ratios, so a sample changes
+    them only by sampling noise:
+
+    * extent: along their own narrowest in-plane axis the slab's points span at
+      least `min_extent` of the cloud's 5-95 % range (a leaf, a stem or a leaf
+      strip is narrow beside the scene; soil spans it);
+    * fill: they occupy at least `min_fill` of the cells of their own span
+      (cells for ~8 points each, at least 64), so scattered leaf tips touching
+      a common plane, or a stem line with strays, are not soil;
+    * one-sidedness: at most `max_below` of the points off the slab lie below it;
+    * in-plane surface: the median |cos| between the plane normal and the local
+      surface normals of the slab's points is at least `min_alignment` (soil
+      lies in its plane; a corn plant's blades cross the vertical plane of its
+      midribs, so a plant cut out of its soil is not taken for soil); the local
+      normals come from the k nearest neighbours, k the smallest of 16, 32, ...,
+      256 at which neighbouring normals agree;
+    * surface: the slab holds at least `min_prominence` times as many points as
+      an equally thick slab beside it (the mean of the slabs between 1 and 3
+      half-thicknesses above and below), so a plane slicing through scattered
+      noise, or bounding it, is not soil.
+
+    Examples
+    --------
+    A 1 m x 1 m soil patch 10 cm up (2 cm grid, 2 mm of roughness) and a stem rising from it:
+
+    >>> gen = np.random.default_rng(0)
+    >>> x, y = np.meshgrid(np.arange(50) * 0.02, np.arange(50) * 0.02)
+    >>> soil = np.c_[x.ravel(), y.ravel(), 0.1 + 0.002 * gen.standard_normal(2500)]
+    >>> z = np.linspace(0.1, 0.6, 200)
+    >>> stem = np.c_[0.5 + 0.01 * np.cos(300 * z), 0.5 + 0.01 * np.sin(300 * z), z]
+    >>> fit = fit_ground_plane(np.vstack([soil, stem]), threshold=0.01, rng=0)
+    >>> fit.found, round(float(fit.normal[2]), 3), round(fit.offset, 3)
+    (True, 1.0, -0.1)
     """
     pts = as_points(points)
     if not threshold > 0:

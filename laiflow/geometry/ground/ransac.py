@@ -1,4 +1,9 @@
-"""RANSAC plane hypotheses for the soil: random and extreme point triples, scored and refined in batches."""
+"""RANSAC plane hypotheses for the soil: random and extreme point triples, scored and refined in batches.
+
+The hypothesise-and-score loop of Fischler & Bolles (1981) with the local least-squares
+refinement of Chum et al. (2003), as :func:`~laiflow.geometry.ground.plane.fit_ground_plane`
+uses them (references there).
+"""
 
 from __future__ import annotations
 
@@ -65,6 +70,18 @@ def plane_hypotheses(
     sample) and extreme (three of the lowest `_SLAB` of the points along a
     candidate up direction from :func:`_extreme_directions`). The last two
     keep hitting the soil likely when it holds only a few percent of the points.
+
+    Parameters
+    ----------
+    sample : (S, 3) ndarray of float
+        The points the triples are drawn from.
+    count : int
+        Triples to draw (degenerate ones are dropped, so M <= count).
+    up : (3,) ndarray of float or None
+        Known up direction: extreme triples are taken along it and hull normals near it.
+    cos_max : float
+        Cosine of the largest tilt from ``up`` of a hull normal used.
+    gen : numpy.random.Generator
     """
     s = len(sample)
     n_extreme = (2 * count) // 5
@@ -92,8 +109,25 @@ def score_planes(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray, t
     """Orient planes (towards `up`, or towards the majority side) and score them.
 
     Score = inliers - points below: the soil has the plants on one side, a
-    leaf has plants (and soil) on both. `points` may be float32 (batch
-    scoring on the recentred sample) or float64.
+    leaf has plants (and soil) on both.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float32 or float64
+        Float32 for batch scoring on the recentred sample.
+    normals : (P, 3) ndarray of float
+        Unit normals of the planes ``normal . x + offset = 0``.
+    offsets : (P,) ndarray of float
+    thr : float
+        Inlier distance, unit of `points`.
+    up : (3,) ndarray of float or None
+
+    Returns
+    -------
+    normals, offsets : (P, 3), (P,) ndarray
+        The planes, oriented.
+    score, n_in, below : (P,) ndarray of int
+        Inliers minus points below, inliers, points below.
     """
     dist = points @ normals.T.astype(points.dtype) + offsets.astype(points.dtype)
     above = np.count_nonzero(dist > thr, axis=0)
@@ -108,7 +142,27 @@ def score_planes(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray, t
 
 
 def refine_plane(points, normal, offset, thr, up, cos_max, iterations):
-    """Least-squares (PCA) refit on the inliers, keeping the orientation and the tilt limit."""
+    """Least-squares (PCA) refit of a plane on its inliers, keeping the orientation and the tilt limit.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float
+    normal : (3,) ndarray of float
+    offset : float
+        The plane ``normal . x + offset = 0``.
+    thr : float
+        Inlier distance, unit of `points`.
+    up : (3,) ndarray of float or None
+        Known up: a refit tilted past ``cos_max`` from it stops the refinement.
+    cos_max : float
+    iterations : int
+        Largest number of refits (it stops when the plane no longer moves).
+
+    Returns
+    -------
+    normal : (3,) ndarray of float
+    offset : float
+    """
     n, d = normal, offset
     for _ in range(iterations):
         q = points[np.abs(points @ n + d) <= thr]
