@@ -37,6 +37,10 @@ ENTRY_POINTS = [
     ("filters.colour", "excess_green"),
     ("filters.colour", "otsu_threshold"),
     ("ground.plane", "fit_ground_plane"),
+    ("scale.height", "heights_above_plane"),
+    ("scale.height", "reconstructed_plant_height"),
+    ("scale.height", "scale_from_height"),
+    ("scale.height", "soil_level_near"),
     ("skeleton.level_sets", "build_skeleton"),
 ]
 

@@ -1,5 +1,8 @@
 """Eq. 8: the metric scale s = h_real / h_reconstructed, with the plant height measured above
 the soil at the stem foot; heights above the soil plane for every later step.
+
+:func:`reconstructed_plant_height`, :func:`soil_height_at_foot` and :func:`scale_from_height` make the
+scale; :mod:`~laiflow.geometry.scale.cloud_pass` reads a whole cloud's rows in one pass for ``traits.plant``.
 """
 
 from __future__ import annotations

@@ -4,12 +4,10 @@ The late per-plant stage (``traits.plant``) needs two small things from a cloud
 of millions of points: the heights of each plant's points, grouped by plant,
 and the soil points near the stem feet. Gathering the rows with numpy first
 (``points[rows]``, then ``* scale``, then ``@ normal``, then a sort by plant)
-makes four or five ``(N, 3)`` or ``(N,)`` temporaries: at 3 M points a few
-hundred MB, freed and faulted again stage after stage, which is where the
-stage's time went (0.7 s at 3 M points, of which 0.05 s was arithmetic). Here
-each row is read once and only what is kept is written: the per-plant heights
-(a counting sort by plant id) and the soil near the feet (the cells of a grid
-marked around them).
+makes four or five ``(N, 3)`` or ``(N,)`` temporaries, which is where the stage's
+time went (``docs/method.md``, Traits). Here each row is read once and only what
+is kept is written: the per-plant heights (a counting sort by plant id) and the
+soil near the feet (the cells of a grid marked around them).
 
 The arithmetic is numpy's, in the same order: a height is
 ``(x * n0 + y * n1 + z * n2 + offset) * scale`` and a soil point's plan

@@ -1,4 +1,15 @@
-"""Heights above the ground plane and the metric scale of a reconstruction (Eq. 8)."""
+"""Heights above the ground plane and the metric scale of a reconstruction (Eq. 8).
+
+The paper scales its SfM reconstruction by the ratio of a plant's real to reconstructed height
+(Zermas et al. 2017, Section III-C, Eq. 8); here the reconstructed height is the highest
+supported point above the soil at that plant's own stem foot, as a ruler measures it.
+
+References
+----------
+.. [1] D. Zermas, V. Morellas, D. Mulla and N. Papanikolopoulos, "Estimating the leaf area
+   index of crops through the evaluation of 3D models," in *Proc. IEEE/RSJ Int. Conf.
+   Intelligent Robots and Systems (IROS)*, 2017, pp. 6155-6162.
+"""
 
 from __future__ import annotations
 
@@ -46,6 +57,11 @@ def heights_above_plane(points: np.ndarray, *, normal: np.ndarray, offset: float
     (N,) ndarray of float
         Signed heights, in the units of `points`; positive on the side `normal`
         points to.
+
+    Examples
+    --------
+    >>> heights_above_plane(np.array([[0.0, 0.0, 0.5], [1.0, 2.0, 1.5]]), normal=np.array([0, 0, 2.0]), offset=-1.0)
+    array([0., 1.])
     """
     pts = as_points(points)
     n = np.asarray(normal, dtype=np.float64).reshape(3)
@@ -97,6 +113,15 @@ def reconstructed_plant_height(
     ------
     ValueError
         If no point is supported or the quantile is out of range.
+
+    Examples
+    --------
+    A column of points 1 cm apart up to 49 cm, and a floater at 90 cm:
+
+    >>> x, y, z = np.meshgrid(np.arange(5) * 0.01, np.arange(5) * 0.01, np.arange(50) * 0.01)
+    >>> plant = np.vstack([np.c_[x.ravel(), y.ravel(), z.ravel()], [[0.02, 0.02, 0.9]]])
+    >>> round(reconstructed_plant_height(plant, normal=np.array([0, 0, 1.0]), offset=0.0), 6)
+    0.49
     """
     pts = as_points(points, min_points=1)
     if not 0.0 < quantile <= 1.0:
@@ -273,6 +298,15 @@ def soil_level_near(
     float
         The local soil level; 0.0 when too little soil is seen there or when the
         level exceeds `radius` (not soil relief).
+
+    Examples
+    --------
+    Soil 1 cm above the plane around the origin, and a 6 cm ridge beyond x = 5 cm:
+
+    >>> x, y = np.meshgrid(np.arange(-10, 11) * 0.01, np.arange(-10, 11) * 0.01)
+    >>> soil = np.c_[x.ravel(), y.ravel(), 0.01 + 0.05 * (x.ravel() > 0.05)]
+    >>> round(soil_level_near(np.zeros(3), soil, soil[:, 2], normal=np.array([0, 0, 1.0]), radius=0.05), 6)
+    0.01
     """
     return float(
         soil_levels_near(
@@ -344,9 +378,9 @@ def cloud_soil_levels_near(
     """:func:`soil_levels_near` of the soil rows of a whole cloud, read in place.
 
     The same levels as ``soil_levels_near(at, points[soil] * scale, (points[soil] @ normal + offset)
-    * scale, ...)`` with ``soil = cls == soil_class``, without those copies of the soil (at 3 M
-    points, hundreds of MB): one compiled pass keeps only the soil in the grid cells around the
-    places (:func:`laiflow.geometry.scale.cloud_pass.soil_in_marked_cells`).
+    * scale, ...)`` with ``soil = cls == soil_class``, without those copies of the soil: one
+    compiled pass keeps only the soil in the grid cells around the places
+    (:func:`laiflow.geometry.scale.cloud_pass.soil_in_marked_cells`).
 
     Parameters
     ----------
@@ -477,6 +511,13 @@ def scale_from_height(h_real_m: float, h_reconstructed: float) -> float:
     ------
     ValueError
         If either height is not a finite positive number.
+
+    Examples
+    --------
+    A 1.2 m plant that is 0.48 units tall in the reconstruction:
+
+    >>> scale_from_height(1.2, 0.48)
+    2.5
     """
     for name, value in (("h_real_m", h_real_m), ("h_reconstructed", h_reconstructed)):
         if not (isinstance(value, (int, float, np.number)) and math.isfinite(value) and value > 0):
