@@ -42,6 +42,11 @@ ENTRY_POINTS = [
     ("scale.height", "scale_from_height"),
     ("scale.height", "soil_level_near"),
     ("skeleton.level_sets", "build_skeleton"),
+    ("segment.skf", "kalman_model"),
+    ("segment.skf", "skf_midribs"),
+    ("segment.leaves", "segment_leaves"),
+    ("segment.leaves", "instance_scores"),
+    ("segment.fragments", "merge_fragments"),
 ]
 
 

@@ -1,5 +1,8 @@
 """Section III-B, Eqs. 2-6: Skeleton Kalman Filtering follows midribs from the skeleton's endpoints;
 the trajectories split a cluster into leaves and stem, and pieces of one leaf are joined again.
+
+:func:`segment_leaves` is the entry point (:func:`skf_midribs` the filter of Eqs. 2-6,
+:func:`merge_fragments` the joining, :func:`trunk_nodes` the stem SKF does not enter).
 """
 
 from __future__ import annotations

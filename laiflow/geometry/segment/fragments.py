@@ -1,4 +1,4 @@
-"""Post-merging of leaf fragments whose midribs continue each other smoothly.
+"""Post-merging of leaf fragments whose midribs continue each other smoothly (beyond the paper).
 
 SKF ends a trajectory where the skeleton stops being smooth. Where another
 leaf crosses, or a hole or fold breaks the level sets, one leaf then comes out
@@ -32,13 +32,10 @@ crossing leaf, so its pieces end farther apart than a hole would leave them,
 and on a curving leaf the next piece lies farther off the straight heading.
 The straight chord between the two ends then stays on the cloud: no probe on
 it (every quarter node spacing) is more than ``filled_void`` (0.4) node
-spacings from a point. Between two different leaves it crosses air somewhere.
-Measured over the 6 699 candidate pairs of exp3/5/6 x seeds 0-14: the chord's
-widest void was at most 0.51 node spacings for pairs from one leaf (median
-0.23) and 0.49 in the median for pairs from two; in the stretched band, under
-0.4 for 16 of 17 pairs from one leaf and for 8 of 110 from two. The stretch is
-only granted with a filled chord: a real hole empties it, so the hole case
-keeps the plain limits.
+spacings from a point. Between two different leaves it crosses air somewhere
+(the chords' voids were measured over the candidate pairs of synthetic scenes,
+``docs/method.md``, SKF). The stretch is only granted with a filled chord: a
+real hole empties it, so the hole case keeps the plain limits.
 
 Widths make the rule independent of the point density: the skeleton's node
 spacing follows the point spacing, a leaf's width does not.
@@ -273,8 +270,7 @@ def merge_fragments(
         ... or half-widths of the wider fragment, whichever is larger (the
         gap is the crossing leaf, about as wide as the leaf it cuts, seen
         at an angle); of the leaf lying across the gap where that is wider
-        (at most twice the fragment's). Measured on exp1-6 x seeds 0-9: six
-        exp3/5/6 scenes gained 1.6-5.3 points of leaf precision, none lost.
+        (at most twice the fragment's).
     max_turn : float
         Largest angle between the two midrib directions, degrees.
     max_offset : float
@@ -289,17 +285,13 @@ def merge_fragments(
     together_widths : float
         ... or any distance, where ``Y``'s midrib runs along ``X``'s there (median
         distance within this many half-widths, at least half a node spacing): two
-        SKF trajectories that followed one leaf for a stretch. They were measured
-        up to 1.26 half-widths apart on wide leaves; a neighbouring leaf beside it
-        lies two or more away (blades do not pass through each other), so 1.5.
+        SKF trajectories that followed one leaf for a stretch.
     filled_widths : float
         Factor on the gap and offset limits (after the crossing allowance) for
         pairs whose straight chord stays on points, within ...
     filled_void : float
         ... this many node spacings of a point all along (the leaf runs on
-        between the pieces). On exp1-6 x seeds 0-14 it lifted held-out exp3
-        (seeds 5-9) leaf precision from 88.8 to 93.2 % and recall from 92.2 to
-        94.2 %; Label3DMaize was unchanged. ``filled_widths=1`` turns the stretch off.
+        between the pieces). ``filled_widths=1`` turns the stretch off.
     lookback : int
         Midrib points back from an end that give its direction.
 
@@ -313,6 +305,23 @@ def merge_fragments(
         the fragments' polylines joined in geodesic order.
     remap : (L_in,) ndarray of int64
         New index of every input leaf index.
+
+    Notes
+    -----
+    The defaults were measured on synthetic and Label3DMaize clouds (``docs/method.md``, SKF).
+
+    Examples
+    --------
+    A 30 cm strip cut in two pieces by a 2 cm gap, their midribs end to end:
+
+    >>> x, y = np.meshgrid(np.arange(0, 0.3, 0.005), np.arange(0, 0.03, 0.005))
+    >>> strip = np.c_[x.ravel(), y.ravel(), 0.2 * x.ravel()]
+    >>> leaf = np.where(strip[:, 0] < 0.14, 0, np.where(strip[:, 0] > 0.16, 1, -1))
+    >>> s0, s1 = np.linspace(0, 0.135, 6), np.linspace(0.165, 0.295, 6)
+    >>> mids = [np.c_[s, np.full(6, 0.0125), 0.2 * s] for s in (s0, s1)]
+    >>> lab, merged, remap = merge_fragments(strip, leaf, mids, strip[:, 0], node_spacing=0.025)
+    >>> len(merged), remap.tolist()
+    (1, [0, 0])
     """
     lab = np.asarray(leaf, dtype=np.int64).copy()
     n_leaf = len(midribs)

@@ -1,11 +1,17 @@
-"""Leaf segmentation of one cluster from its skeleton: SKF midribs become leaves.
+"""Leaf segmentation of one cluster from its skeleton: SKF midribs become leaves (Section III-B).
 
 :func:`segment_leaves` runs :func:`laiflow.geometry.segment.skf.skf_midribs` from the
 skeleton's endpoints (the stem is a barrier), turns the trajectories into
 leaves, gives leaf bases caught in stem level sets back to their leaves
-(:func:`laiflow.geometry.plants.stems.stem_cylinder`), and joins fragments whose
+(:func:`laiflow.geometry.segment.trunk.stem_cylinder`), and joins fragments whose
 midribs continue each other (:mod:`laiflow.geometry.segment.fragments`).
 :func:`instance_scores` scores a segmentation against per-point truth.
+
+References
+----------
+.. [1] D. Zermas, V. Morellas, D. Mulla and N. Papanikolopoulos, "Estimating the leaf area
+   index of crops through the evaluation of 3D models," in *Proc. IEEE/RSJ Int. Conf.
+   Intelligent Robots and Systems (IROS)*, 2017, pp. 6155-6162.
 """
 
 from __future__ import annotations
@@ -139,7 +145,7 @@ def _claim(
     stem_reach: float,
     loops: bool = False,
 ) -> None:
-    """Trajectories ``which`` claim nodes longest first (in place); see :func:`segment_leaves` step 3.
+    """Trajectories ``which`` claim nodes longest first (in place); see :func:`segment_leaves`, Notes, step 3.
 
     With ``loops``, a trajectory whose two ends both touch one leaf is skipped: it
     runs along the far side of a hole in that leaf (its nodes join the leaf later).
@@ -221,10 +227,63 @@ def segment_leaves(
     stem_top_offset: float = 0.3,
     max_stub_length: float = 6.0,
 ) -> Segmentation:
-    """Split one cluster into leaves and stem with SKF.
+    """Split one cluster into leaves and stem with SKF (Zermas et al. 2017, Section III-B).
 
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float
+        The points the skeleton was built from (same rows, same unit).
+    skeleton : Skeleton
+        Their skeleton (:func:`~laiflow.geometry.skeleton.level_sets.build_skeleton`).
+    up : (3,) array_like of float
+        Soil normal pointing to the plants.
+    offset : float
+        Plane offset (height = ``points @ up + offset``), unit of ``points``.
+    spacing : float
+        Point spacing, unit of ``points``; only checked here.
+    d_threshold, sigma, alpha : float
+        SKF parameters, node spacings (:func:`~laiflow.geometry.segment.skf.skf_midribs`).
+    min_leaf_length : float
+        Shortest leaf midrib, node spacings.
+    find_stem : bool
+        Look for a stem climbing from the roots (False: every root is a leaf end).
+    max_stem_tilt : float
+        Largest tilt of the trunk from ``up``, degrees.
+    min_stem_rise : float
+        A trunk rising less than this many node spacings is no stem.
+    merge : bool
+        Join leaf fragments whose midribs continue each other (step 6).
+    max_skip : int
+        Nodes a trajectory may coast across without a measurement passing
+        Eq. 6; 0 is the paper's rule.
+    min_free_leaf_length : float
+        Node spacings a trajectory ending away from the stem must span to be
+        a leaf of its own (only where a stem was found).
+    stem_reach : float
+        Node spacings from the stem within which a trajectory's base end
+        counts as leaving the stem.
+    rounds : int
+        SKF rounds (step 3); 1 is the paper's single pass from the endpoints.
+    leaf_base_reach : float
+        Points of stem nodes outside the stem cylinder join the nearest leaf point
+        within this many skeleton bin widths (the leaf bases the level sets cut with
+        the stem); farther ones stay stem.
+    stem_top_offset : float
+        The trunk ends below its top run of nodes lying farther than this many
+        median trunk half-widths from the axis of the trunk below them (the top leaf
+        leaving the stem's top; ``top_offset`` of
+        :func:`~laiflow.geometry.segment.trunk.trunk_nodes`); 0 keeps the whole climb.
+    max_stub_length : float
+        Step 7, node spacings (and nodes); 0 keeps every stub.
+
+    Returns
+    -------
+    Segmentation
+
+    Notes
+    -----
     1. The stem is the near-vertical trunk climbed from each root
-       (:func:`laiflow.geometry.plants.stems.trunk_nodes`), up through the top whorl.
+       (:func:`~laiflow.geometry.segment.trunk.trunk_nodes`), up through the top whorl.
     2. SKF runs from every endpoint that is not stem; stem nodes stop it.
     3. Trajectories are taken longest first; each claims the nodes no earlier
        one holds and is a leaf if that new part spans at least
@@ -245,86 +304,32 @@ def segment_leaves(
        crossing the stem. Each connected group of the remaining nodes (stem
        nodes excluded) is one leaf if it spans ``min_leaf_length`` node
        spacings (a leaf SKF found no trajectory on, e.g. one hanging off the
-       stem), else it joins the stem.
+       stem), else it joins the stem. Points of stem nodes outside the stem
+       cylinder (:func:`~laiflow.geometry.segment.trunk.stem_cylinder`) join the
+       nearest leaf point within ``leaf_base_reach`` bin widths.
     6. With ``merge``, fragments whose midribs continue each other join
-       (:func:`laiflow.geometry.segment.fragments.merge_fragments`).
+       (:func:`~laiflow.geometry.segment.fragments.merge_fragments`).
     7. A leaf whose midrib is shorter than ``max_stub_length`` node spacings
        and which holds fewer nodes than that, with both midrib ends more than
        ``stem_reach + 1`` node spacings from the stem (or in a cluster with no
        stem), and whose skeleton nodes border those of one other leaf only, is
        a piece of that leaf and takes its label.
 
-    Parameters
-    ----------
-    points : (N, 3) ndarray of float
-        The points the skeleton was built from (same rows, same unit).
-    skeleton : Skeleton
-    up : (3,) array_like of float
-        Soil normal pointing to the plants.
-    offset : float
-        Plane offset (height = ``points @ up + offset``).
-    spacing : float
-        Point spacing (unit of ``points``); only checked here.
-    d_threshold, sigma, alpha : float
-        SKF parameters (node spacings), see :func:`skf_midribs`.
-    min_leaf_length : float
-        Shortest leaf midrib, node spacings.
-    find_stem : bool
-        Look for a stem climbing from the roots (False: every root is a leaf end).
-    max_stem_tilt : float
-        Largest tilt of the trunk from ``up``, degrees.
-    min_stem_rise : float
-        A trunk rising less than this many node spacings is no stem.
-    merge : bool
-        Join leaf fragments whose midribs continue each other
-        (:func:`laiflow.geometry.segment.fragments.merge_fragments`).
-    max_skip : int
-        Nodes a trajectory may coast across without a measurement passing
-        Eq. 6 (:func:`skf_midribs`); 0, the paper's rule, is the default
-        (2 helps crossing synthetic leaves but cost the noisy Label3DMaize
-        multi-view clouds 0.05 recall).
-    min_free_leaf_length : float
-        Node spacings a trajectory ending away from the stem must span to be
-        a leaf of its own (only where a stem was found).
-    stem_reach : float
-        Node spacings from the stem within which a trajectory's base end
-        counts as leaving the stem.
-    leaf_base_reach : float
-        Points of stem nodes outside the stem cylinder join the nearest leaf point
-        within this many skeleton bin widths (the leaf bases the level sets cut with
-        the stem). 1.5 against 1 moved the mean total-area error on synthetic exp1-6
-        from 3.2 to 2.9 % (seeds 0-4) and the LAI error from 4.0-5.5 to 3.7-5.0 %;
-        on held-out seeds 5-9 the total from 3.8 to 3.4 % (exp4-6). Leaf bases inside
-        the cylinder stay stem: the largest loss left on single plants.
-    stem_top_offset : float
-        The trunk ends below its top run of nodes lying farther than this many
-        median trunk half-widths from the axis of the trunk below them
-        (``top_offset`` of :func:`~laiflow.geometry.plants.stems.trunk_nodes`): the top
-        leaf leaves the stem's top 20-30 degrees from vertical, within the climb's
-        tilt limit, and 25-60 mm of its base were labelled stem. 0.3 against 0
-        (no trim) moved the mean total-area error on synthetic exp1-6 from
-        3.8/2.4/3.1/1.2/3.3/3.8 to 2.5/2.8/1.9/0.7/2.8/3.2 % (seeds 0-4, LAI error
-        3.7-5.0 -> 2.6-3.6 %) and from 2.8/2.4/3.9/2.6/3.8/4.0 to
-        1.7/2.5/2.7/1.5/2.2/2.5 % on held-out seeds 5-9; 0.2-0.5 measured within a
-        few tenths of 0.3. Label3DMaize multi-view leaf recall unchanged (74.6 %).
-    max_stub_length : float
-        Step 7, node spacings (and nodes); 0 keeps every stub. Real clouds with
-        holes leave pieces of a leaf a few nodes long that no continuation joins:
-        on the 12 Label3DMaize multi-view clouds through the paper flow, 6 lifted
-        leaf precision from 71.9 to 74.6 % at the same recall (74.4 %); through
-        ``benchmarks/segmentation_real.py`` from 64.6 to 68.8 % at the same recall
-        (76.0 %). Without the node limit precision rose further (76.5 / 71.7 %)
-        but three whole leaves with short midribs were absorbed (recall 74.0 %
-        in the second); with 12 nodes, two. Synthetic exp1-6 x seeds 0-9 were
-        unchanged (their stubs leave the stem).
-    rounds : int
-        SKF rounds (step 3); 1 is the paper's single pass from the endpoints.
-        The second round lifted synthetic exp1-6 leaf recall/precision from
-        .933/.933 to .961/.954 (merging with leaf-width tolerances, step 6).
+    The defaults were measured on synthetic and Label3DMaize clouds
+    (``docs/method.md``, SKF).
 
-    Returns
-    -------
-    Segmentation
+    Examples
+    --------
+    A straight strip, 30 cm by 3 cm, is one leaf (no stem climbs from its root):
+
+    >>> from laiflow.geometry.skeleton.level_sets import build_skeleton
+    >>> x, y = np.meshgrid(np.arange(0, 0.3, 0.005), np.arange(0, 0.03, 0.005))
+    >>> strip = np.c_[x.ravel(), y.ravel(), 0.2 * x.ravel()]
+    >>> up = np.array([0.0, 0.0, 1.0])
+    >>> sk = build_skeleton(strip, up=up, offset=0.0, spacing=0.005)
+    >>> seg = segment_leaves(strip, sk, up=up, offset=0.0, spacing=0.005)
+    >>> seg.n_leaves, int((seg.leaf == 0).sum()) == len(strip), int(seg.stem.sum())
+    (1, True, 0)
     """
     pts = as_points(points)
     u = check_up(up)
@@ -550,6 +555,14 @@ def instance_scores(pred: np.ndarray, truth: np.ndarray, *, iou: float = 0.5) ->
     -------
     dict
         ``n_true``, ``n_pred``, ``matched``, ``recall``, ``precision``.
+
+    Examples
+    --------
+    Two true leaves; the prediction gives one point of the first to the second (IoU 0.75 and 0.67):
+
+    >>> scores = instance_scores(np.array([0, 0, 0, 1, 1, 1]), np.array([0, 0, 0, 0, 1, 1]))
+    >>> scores["matched"], scores["recall"], scores["precision"]
+    (2, 1.0, 1.0)
     """
     p = np.asarray(pred).reshape(-1)
     t = np.asarray(truth).reshape(-1)

@@ -18,9 +18,18 @@ unconditionally (with zero velocity there is no prediction to test it
 against). Then at every step the candidates are the unvisited neighbours of
 the current node; the one nearest the prediction is the measurement and is
 accepted while ``||x_pred - z|| < d_threshold`` (Eq. 6); the trajectory ends
-at the first disagreement.
+at the first disagreement. The paper's filter [1]_ is the standard Kalman
+predict-update cycle [2]_.
 
 :func:`laiflow.geometry.segment.leaves.segment_leaves` turns the trajectories into leaves.
+
+References
+----------
+.. [1] D. Zermas, V. Morellas, D. Mulla and N. Papanikolopoulos, "Estimating the leaf area
+   index of crops through the evaluation of 3D models," in *Proc. IEEE/RSJ Int. Conf.
+   Intelligent Robots and Systems (IROS)*, 2017, pp. 6155-6162.
+.. [2] R. E. Kalman, "A new approach to linear filtering and prediction problems,"
+   *Journal of Basic Engineering*, vol. 82, no. 1, pp. 35-45, 1960.
 """
 
 from __future__ import annotations
@@ -64,7 +73,27 @@ class KalmanModel:
 
 
 def kalman_model(*, dt: float = 1.0, alpha: float = 0.01, sigma: float = 0.1) -> KalmanModel:
-    """Build the SKF filter of Eqs. 3-5 (unitless: node spacings and steps)."""
+    """Build the SKF filter of Eqs. 3-5 (unitless: node spacings and steps).
+
+    Parameters
+    ----------
+    dt : float
+        Time step between nodes.
+    alpha : float
+        Constant acceleration of the motion model (Eq. 2), node spacings per step squared.
+    sigma : float
+        Measurement noise, node spacings (R = sigma^2 I).
+
+    Returns
+    -------
+    KalmanModel
+
+    Examples
+    --------
+    >>> km = kalman_model()
+    >>> km.F.shape, km.H.shape, round(float(km.R[0, 0]), 6)
+    ((6, 6), (3, 6), 0.01)
+    """
     i3, z3 = np.eye(3), np.zeros((3, 3))
     F = np.block([[i3, i3 * dt], [z3, i3]])
     B = np.vstack([i3 * dt**2 / 2, i3 * dt])
@@ -88,7 +117,8 @@ class Midrib:
     start : int
         The endpoint it started from.
     residuals : (K,) ndarray of float
-        ``||x_pred - z||`` of each accepted node, node-spacing units (0 for the first two, NaN for nodes crossed without a measurement).
+        ``||x_pred - z||`` of each accepted node, node-spacing units (0 for the first two,
+        NaN for nodes crossed without a measurement).
     """
 
     nodes: np.ndarray
@@ -220,6 +250,17 @@ def skf_midribs(
     -------
     list of Midrib
         One per start, in the order of ``starts``.
+
+    Examples
+    --------
+    The skeleton of a straight strip is followed from each endpoint to the other:
+
+    >>> from laiflow.geometry.skeleton.level_sets import build_skeleton
+    >>> x, y = np.meshgrid(np.arange(0, 0.3, 0.005), np.arange(0, 0.03, 0.005))
+    >>> strip = np.c_[x.ravel(), y.ravel(), 0.2 * x.ravel()]
+    >>> sk = build_skeleton(strip, up=np.array([0.0, 0.0, 1.0]), offset=0.0, spacing=0.005)
+    >>> [len(m.nodes) == sk.n_nodes for m in skf_midribs(sk)]
+    [True, True]
     """
     if not (np.isfinite(d_threshold) and d_threshold > 0):
         raise UsageError(f"d_threshold must be positive (node spacings), got {d_threshold}")

@@ -5,7 +5,8 @@
 * :func:`stem_cylinder` keeps, of the trunk nodes' points, those inside the
   stem cylinder (not the leaf bases leaving it).
 
-Both are re-exported by :mod:`laiflow.geometry.plants.stems`.
+Beyond the paper, whose SKF starts from every endpoint: the stem is a barrier SKF does not
+enter (:func:`laiflow.geometry.segment.leaves.segment_leaves`).
 """
 
 from __future__ import annotations
@@ -46,17 +47,35 @@ def trunk_nodes(
     never takes a node lying farther than ``max_offset`` median half-widths
     from the straight line fitted through the trunk so far: a leaf leaving
     the whorl at 20-30 degrees from vertical passes the tilt test, but walks
-    away from the stem's axis (before this the trunk climbed the upright top
-    leaves and the bases of steep leaves). That still lets the climb go a
-    half-width or so up the top leaf, which leaves the stem's top at 20-30
-    degrees: so the climb then drops its top run of nodes lying farther than
-    ``top_offset`` median half-widths from the line fitted through the
-    trunk below them (0: keep them). A climb rising less than
-    ``min_rise`` (input unit) is not a trunk.
+    away from the stem's axis. That still lets the climb go a half-width or
+    so up the top leaf, which leaves the stem's top at 20-30 degrees: so the
+    climb then drops its top run of nodes lying farther than ``top_offset``
+    median half-widths from the line fitted through the trunk below them
+    (0: keep them). A climb rising less than ``min_rise`` is not a trunk.
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+        The cluster's skeleton; the climb starts at its ``root_nodes``.
+    up : (3,) array_like of float
+        Soil normal pointing to the plants.
+    max_tilt : float
+        Largest tilt of a step from ``up``, degrees.
+    min_rise : float
+        Shortest rise of a trunk, unit of the skeleton.
+    lookback : int
+        Nodes back from the head whose position a step's direction is taken from.
+    max_widening : float
+        Widest section, in median half-widths of the trunk so far.
+    max_offset : float
+        Farthest a node may lie from the trunk's axis, in median half-widths.
+    top_offset : float
+        The top run off the axis below it by more than this many median half-widths is dropped.
 
     Returns
     -------
     (M,) ndarray of bool
+        True for the trunk nodes of every root.
     """
     u = check_up(up)
     cos_max = float(np.cos(np.deg2rad(max_tilt)))
@@ -107,10 +126,9 @@ def _trim_top(
     median half-widths from the line fitted through the nodes below it and that
     rises at most ``max_rise`` median half-widths (the climb stops about a
     half-width off the axis, see :func:`trunk_nodes`, which a leaf leaving 20
-    degrees from vertical reaches within 3). Without that bound a sparse plant
-    (2000 points, nodes 3 cm wide) lost the top half of its stems to its leaves:
-    +10.3 -> +15.8 % area. Centroids pulled sideways by leaf insertions mid-stem
-    do not form such a run: only the climb's end is cut.
+    degrees from vertical reaches within 3; without that bound a sparse plant
+    lost the top of its stems, ``docs/method.md``, SKF). Centroids pulled sideways
+    by leaf insertions mid-stem do not form such a run: only the climb's end is cut.
     """
     if limit <= 0 or len(path) < 6:
         return path
