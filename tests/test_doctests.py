@@ -47,6 +47,8 @@ ENTRY_POINTS = [
     ("segment.leaves", "segment_leaves"),
     ("segment.leaves", "instance_scores"),
     ("segment.fragments", "merge_fragments"),
+    ("plants.stems", "find_stems"),
+    ("plants.stems", "assign_plants"),
 ]
 
 

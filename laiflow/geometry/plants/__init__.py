@@ -1,5 +1,5 @@
-"""Plants of a scene (beyond the paper, which counts leaves only): stem columns standing on the soil,
-and every leaf given whole to the plant whose stem it attaches to.
+"""Plants of a scene (beyond the paper, which counts leaves only): stem columns standing on the soil
+(:func:`find_stems`), and every leaf given whole to the plant whose stem it attaches to (:func:`assign_plants`).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Stems: where plants stand, the trunk of a skeleton, and which plant owns each leaf.
+"""Stems: where plants stand, and which plant owns each leaf (beyond the paper, which counts leaves only).
 
 * :func:`find_stems` finds stem columns in horizontal slabs of the plant
   points: 2D clusters of a slab that are compact (narrower than
@@ -10,12 +10,13 @@
   chain tilted more than ``max_tilt`` is a sloping leaf, unless its bottom
   is a straight column (the stem, its chain running on up a slanting leaf
   where the stem's own sections are hidden): that column is kept.
-* :func:`trunk_nodes` and :func:`stem_cylinder` (:mod:`laiflow.geometry.segment.trunk`,
-  re-exported here): the stem and top whorl of a skeleton, and its stem points.
 * :func:`assign_plants` gives every point the plant whose stem base is
   nearest along the neighbourhood graph; a leaf goes, whole, to the plant
   its attachment (the leaf's points nearest to any base along the graph) is
   connected to, so leaves touching across rows do not merge plants.
+
+The trunk a skeleton's SKF does not enter is :mod:`laiflow.geometry.segment.trunk`. The
+measurements behind the stem tests are in ``docs/method.md`` (Plants).
 """
 
 from __future__ import annotations
@@ -106,12 +107,12 @@ def find_stems(
     min_length : float
         Shortest stem column, metres.
     max_foot_rise : float
-        Stems stand on the soil: when three or more are found, one whose foot is
-        more than this above the median foot (metres) and whose column rises less
+        Stems stand on the soil, metres: when three or more are found, one whose
+        foot is more than this above the median foot and whose column rises less
         than ``2 * min_length``, or no more than its foot stands above the median
-        foot, is an upright piece of leaf between plants (e.g. where two leaves
-        cross), not a stem, and is dropped: a stem hidden at its base by its
-        leaves rises above where it shows more than it is hidden.
+        foot, is an upright piece of leaf between plants (where two leaves cross),
+        not a stem: a stem hidden at its base by its leaves rises above where it
+        shows more than it is hidden.
     search_height : float
         Stems are searched below this height above the soil, metres.
     slab : float, optional
@@ -131,6 +132,16 @@ def find_stems(
     -------
     list of Stem
         Ordered by base position along the first horizontal axis, then the second.
+
+    Examples
+    --------
+    Two stems of 1 cm radius, 30 cm tall and 30 cm apart, standing on the plane z = 0:
+
+    >>> a, z = np.meshgrid(np.linspace(0, 2 * np.pi, 24, endpoint=False), np.arange(0, 0.3, 0.004))
+    >>> stem = np.c_[0.01 * np.cos(a.ravel()), 0.01 * np.sin(a.ravel()), z.ravel()]
+    >>> stems = find_stems(np.vstack([stem, stem + [0.3, 0, 0]]), up=np.array([0, 0, 1.0]), offset=0.0, spacing=0.003)
+    >>> sorted(round(float(s.base[0]), 3) + 0.0 for s in stems), round(stems[0].radius, 3)
+    ([0.0, 0.3], 0.01)
     """
     pts = as_points(points)
     u = check_up(up)
@@ -351,7 +362,21 @@ def _extend_down(chain: list, xy: np.ndarray, h: np.ndarray, slabs: _Slabs, *, m
 
 
 def stems_in_cluster(points: np.ndarray, stems: list[Stem], *, spacing: float) -> list[int]:
-    """Indices of the stems whose foot lies on this cluster's points (within radius + 3 spacings)."""
+    """Indices of the stems whose foot lies on this cluster's points (within radius + 3 spacings).
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float
+        The cluster's points.
+    stems : list of Stem
+        The scene's stems (:func:`find_stems`), same unit.
+    spacing : float
+        Point spacing, unit of ``points``.
+
+    Returns
+    -------
+    list of int
+    """
     pts = as_points(points)
     if not stems or not len(pts):
         return []
@@ -415,6 +440,21 @@ def assign_plants(
         Index into ``stems``; every leaf is whole in one plant. Points no base
         reaches along the graph take the stem nearest horizontally to them
         (-1 only when there are no stems).
+
+    Examples
+    --------
+    Two stems and a leaf (id 0) leaving the one at x = 0 towards the other:
+
+    >>> a, z = np.meshgrid(np.linspace(0, 2 * np.pi, 24, endpoint=False), np.arange(0, 0.3, 0.004))
+    >>> stem = np.c_[0.01 * np.cos(a.ravel()), 0.01 * np.sin(a.ravel()), z.ravel()]
+    >>> x, y = np.meshgrid(np.arange(0.012, 0.2, 0.003), np.arange(-0.01, 0.011, 0.003))
+    >>> leaf = np.c_[x.ravel(), y.ravel(), np.full(x.size, 0.2)]
+    >>> pts = np.vstack([stem, stem + [0.3, 0, 0], leaf])
+    >>> stems = find_stems(pts, up=np.array([0, 0, 1.0]), offset=0.0, spacing=0.003)
+    >>> labels = np.r_[np.full(2 * len(stem), -1), np.zeros(len(leaf), int)]
+    >>> owner = assign_plants(pts, labels, stems, spacing=0.003)[-len(leaf):]
+    >>> [round(float(stems[i].base[0]), 3) + 0.0 for i in np.unique(owner)]
+    [0.0]
     """
     pts = as_points(points)
     lab = np.asarray(leaf_labels).reshape(-1)
@@ -447,7 +487,7 @@ def assign_plants(
         sl = lab[order]
         starts = np.searchsorted(sl, leaves)
         ends = np.searchsorted(sl, leaves, side="right")
-        for lf, a, b in zip(leaves, starts, ends):
+        for a, b in zip(starts, ends):
             take = order[a : a + max(1, int(np.ceil(attach_fraction * (b - a))))]
             votes = np.bincount(plant[take], minlength=len(stems))
             out[order[a:b]] = int(np.argmax(votes))
