@@ -49,6 +49,14 @@ ENTRY_POINTS = [
     ("segment.fragments", "merge_fragments"),
     ("plants.stems", "find_stems"),
     ("plants.stems", "assign_plants"),
+    ("leaf.fit", "fit_leaf"),
+    ("leaf.working_set", "working_set"),
+    ("leaf.margins", "robust_end"),
+    ("leaf.margins", "band_edges"),
+    ("leaf.outline", "fit_once"),
+    ("leaf.outline", "flattened_area"),
+    ("leaf.traits", "leaf_traits"),
+    ("leaf.traits", "allometric_area"),
 ]
 
 

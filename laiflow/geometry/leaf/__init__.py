@@ -1,5 +1,8 @@
 """The leaf's own frame, shared by the area estimators (Section III-C) and the leaf traits: a fitted
 midrib and mid-surface, the points' (s, t, h) coordinates, the outline and its margins.
+
+Entry points: :func:`fit_once` (the frame and outline of a leaf, fitted once and shared),
+:func:`flattened_area`, :func:`leaf_traits` and :func:`allometric_area`.
 """
 
 from __future__ import annotations

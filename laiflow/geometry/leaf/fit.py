@@ -25,16 +25,28 @@ the end with more points in its last 15 % of length (maize blades taper to a
 point at the tip); pass ``midrib`` (base first) to fix it.
 
 The outline estimators shared by the SOM border fix, the flattened area and
-the traits (:func:`robust_end`, :func:`band_edges`, the margin blur) and the
-slab test (:func:`slab_inliers`) live in :mod:`laiflow.geometry.leaf.margins`
-(re-exported here); the frame and coordinate classes in
-:mod:`laiflow.geometry.leaf.model`, the working set in
+the traits (:func:`~laiflow.geometry.leaf.margins.robust_end`,
+:func:`~laiflow.geometry.leaf.margins.band_edges`, the margin blur) live in
+:mod:`laiflow.geometry.leaf.margins`; the frame and coordinate classes in
+:mod:`laiflow.geometry.leaf.model`; the working set and the slab test in
 :mod:`laiflow.geometry.leaf.working_set`.
 
 Dense leaves: :func:`fit_leaf` measures a leaf on its working set
 (:func:`~laiflow.geometry.leaf.working_set.working_set`: at most about
 :data:`~laiflow.geometry.leaf.working_set.WORK_POINTS` distinct locations, a uniform
-random thinning), so a leaf of 50 000 points costs what one of 3000 does.
+random thinning), so its cost stops growing with the density.
+
+The midrib is a principal curve (Hastie & Stuetzle 1989) started from a geodesic
+ordering, smoothed by a Whittaker smoother (Whittaker 1923; Eilers 2003).
+
+References
+----------
+.. [1] T. Hastie and W. Stuetzle, "Principal curves," *Journal of the American
+   Statistical Association*, vol. 84, no. 406, pp. 502-516, 1989.
+.. [2] E. T. Whittaker, "On a new method of graduation," *Proceedings of the Edinburgh
+   Mathematical Society*, vol. 41, pp. 63-75, 1923.
+.. [3] P. H. C. Eilers, "A perfect smoother," *Analytical Chemistry*, vol. 75, no. 14,
+   pp. 3631-3636, 2003.
 """
 
 from __future__ import annotations
@@ -177,6 +189,17 @@ def fit_leaf(
         The coordinates of all ``N`` points (``frame.coords(points)``) on the
         working set; points left out of it have NaN ``s, t, h`` and are not
         inliers (``frame.coords`` gives theirs).
+
+    Examples
+    --------
+    3000 points spread evenly over a 50 x 8 cm blade that bends up along its length:
+
+    >>> gen = np.random.default_rng(0)
+    >>> u = gen.random((3000, 2)) * [0.5, 0.08] - [0.0, 0.04]
+    >>> leaf = np.c_[u, 0.1 * u[:, 0] ** 2]
+    >>> frame, coords = fit_leaf(leaf, rng=0)
+    >>> round(frame.length_m, 2), round(frame.spacing_m, 4), bool(coords.inlier.mean() > 0.99)
+    (0.5, 0.0017, True)
     """
     allpts = as_points(points)
     if len(allpts) < 12:

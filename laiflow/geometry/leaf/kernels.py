@@ -34,7 +34,7 @@ __all__ = [
 
 @numba.njit(cache=True, nogil=True)
 def _hat1(x: float, k0: float, step: float, nk: int) -> tuple[int, float]:  # pragma: no cover - compiled
-    """framemodel._hat for one value (NaN stays NaN, at knot 0)."""
+    """model._hat for one value (NaN stays NaN, at knot 0)."""
     if nk == 1:
         return 0, 0.0
     f = (x - k0) / step
@@ -45,13 +45,13 @@ def _hat1(x: float, k0: float, step: float, nk: int) -> tuple[int, float]:  # pr
         f = top
     if f != f:
         return 0, f
-    i = int(math.floor(f))
+    i = math.floor(f)
     return i, f - i
 
 
 @numba.njit(cache=True, nogil=True)
 def _lerp_row(values: np.ndarray, i: int, w: float, out: np.ndarray, p: int) -> None:  # pragma: no cover - compiled
-    """framemodel._lerp for one row into ``out[p]``."""
+    """Linear interpolation between rows ``i`` and ``i + 1`` of ``values`` (weight ``w``) into ``out[p]``."""
     if values.shape[0] == 1:
         for d in range(values.shape[1]):
             out[p, d] = values[0, d]
@@ -63,7 +63,7 @@ def _lerp_row(values: np.ndarray, i: int, w: float, out: np.ndarray, p: int) -> 
 
 @numba.njit(cache=True, nogil=True)
 def _unit_row(v: np.ndarray, p: int) -> None:  # pragma: no cover - compiled
-    """framemodel._unit of row ``p`` in place."""
+    """model._unit of row ``p`` in place."""
     n = math.sqrt(v[p, 0] * v[p, 0] + v[p, 1] * v[p, 1] + v[p, 2] * v[p, 2])
     if n < 1e-300:
         n = 1e-300
@@ -139,7 +139,7 @@ def frame_at(
 def arc_terms(
     b: np.ndarray, coef: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """The slope terms of framemodel's arc length at every ``b``: ``alpha``, ``beta`` and ``alpha + beta b``
+    """The slope terms of model._arc at every ``b``: ``alpha``, ``beta`` and ``alpha + beta b``
     (the arguments of the two ``arcsinh`` that :func:`arc_from` needs, taken by numpy's own ``arcsinh``,
     which differs from the C library's in the last bit)."""
     n = b.shape[0]
@@ -171,7 +171,10 @@ def _arc1(
 def arc_from(
     b: np.ndarray, alpha: np.ndarray, beta: np.ndarray, x: np.ndarray, ash_x: np.ndarray, ash_alpha: np.ndarray
 ) -> np.ndarray:  # pragma: no cover - compiled
-    """Arc length of the profile from 0 to every ``b`` (:func:`arc_terms`, then numpy's ``arcsinh`` of ``x`` and ``alpha``)."""
+    """Arc length of the profile from 0 to every ``b``.
+
+    From :func:`arc_terms` and numpy's ``arcsinh`` of its ``x`` and ``alpha``.
+    """
     out = np.empty(b.shape[0])
     for p in range(b.shape[0]):
         out[p] = _arc1(b[p], alpha[p], beta[p], x[p], ash_x[p], ash_alpha[p])
@@ -180,7 +183,7 @@ def arc_from(
 
 @numba.njit(cache=True, nogil=True)
 def _g1(b: float, coef: np.ndarray, p: int) -> float:  # pragma: no cover - compiled
-    """The profile ``g(b)`` of ``coef[p]``: ``(1, b, |b|, b^2, b |b|) . coef[p]`` summed left to right, as numpy sums it."""
+    """The profile ``g(b)`` of ``coef[p]``: ``(1, b, |b|, b^2, b |b|) . coef[p]``, summed left to right as numpy."""
     ab = abs(b)
     return (((1.0 * coef[p, 0] + b * coef[p, 1]) + ab * coef[p, 2]) + (b * b) * coef[p, 3]) + (b * ab) * coef[p, 4]
 
@@ -189,7 +192,10 @@ def _g1(b: float, coef: np.ndarray, p: int) -> float:  # pragma: no cover - comp
 def foot_at(
     pts: np.ndarray, c: np.ndarray, B: np.ndarray, N: np.ndarray, coef: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """The foot (:func:`_foot1`) of every point in the frame ``c, B, N, coef`` at its ``s``: across foot ``b`` and height ``h``."""
+    """The foot (:func:`_foot1`) of every point in the frame ``c, B, N, coef`` at its ``s``.
+
+    Returns the across coordinate ``b`` of the foot and the height ``h`` of every point.
+    """
     n = pts.shape[0]
     bf = np.empty(n)
     h = np.empty(n)
@@ -203,7 +209,7 @@ def foot_at(
 
 @numba.njit(cache=True, nogil=True)
 def _foot1(b: float, nn: float, coef: np.ndarray, p: int) -> tuple[float, float]:  # pragma: no cover - compiled
-    """The foot of one ``(b, n)`` on the profile ``coef[p]`` (one Gauss-Newton step): its ``b`` and the signed distance."""
+    """The foot of one ``(b, n)`` on the profile ``coef[p]`` (one Gauss-Newton step): its ``b``, the signed distance."""
     ab = abs(b)
     g = _g1(b, coef, p)
     sgn = 0.0 if b == 0 else (1.0 if b > 0 else (-1.0 if b < 0 else b))

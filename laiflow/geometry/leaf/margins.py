@@ -8,9 +8,8 @@
   noise along oblique rays spreads points a few mm past the margin), measured
   from the points themselves by conservation of mass.
 
-The working set and the slab test (:func:`working_set`, :func:`slab_inliers`,
-:func:`surface_spacing`, :func:`spacing_and_slab`) live in
-:mod:`laiflow.geometry.leaf.working_set` (re-exported here).
+The working set and the slab test live in :mod:`laiflow.geometry.leaf.working_set`.
+The measurements behind the constants below are in ``docs/method.md`` (Leaf area, Margin blur).
 """
 
 from __future__ import annotations
@@ -38,12 +37,7 @@ BLEND_FROM = 0.8
 FULL_SIDES = 24
 
 #: Half-widths, in plateau windows, a band needs for the margin plateau (its window ``[-2 w, -w]``
-#: then stays a window clear of the blade's middle). Two, the geometric least, measured better per
-#: leaf (truth-labelled exp1-6 leaves, seeds 0-1 / 5-6 / 10-11: median |error| 2.43 / 2.29 / 2.53 %
-#: -> 1.86 / 2.06 / 1.77 %; flow, seeds 0-4: median leaf error 4.4 -> 3.8 %) but lowered every
-#: total by about 0.5 %, and the flow's totals are low already (the truth share no prediction
-#: matches, 5-7 % on exp3 and exp6): exp6's total error rose to 3.04 % (seeds 0-4) and 3.24 %
-#: (seeds 5-9), over the 3.0 % target. Kept at three until segmentation loses less.
+#: then stays a window clear of the blade's middle); two is the geometric least.
 WIDE_WINDOWS = 3.0
 
 
@@ -66,6 +60,20 @@ def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
     side : {1, -1}
         1 for the upper end, -1 for the lower.
     k : int
+        Order statistic the fit starts at (the ``k - 1`` most extreme values are skipped).
+
+    Returns
+    -------
+    float
+        The end, in the unit of ``x``.
+
+    Examples
+    --------
+    The upper end of 2000 uniform values on [0, 1], and of the same with two floaters:
+
+    >>> x = np.random.default_rng(0).random(2000)
+    >>> round(robust_end(x), 2), round(robust_end(np.r_[x, 1.3, 1.6]), 2)
+    (1.0, 1.0)
     """
     xs = np.asarray(x, float).ravel() * side
     if xs.size == 0:
@@ -117,6 +125,15 @@ def band_edges(
     -------
     left, right : (B,) ndarray of float, metres
     count : (B,) ndarray of int
+
+    Examples
+    --------
+    A blade 8 cm wide, evenly filled, in two bands:
+
+    >>> u = np.random.default_rng(0).random((4000, 2)) * [0.5, 0.08] - [0.0, 0.04]
+    >>> left, right, count = band_edges(u[:, 0], u[:, 1], np.array([0.0, 0.25, 0.5]))
+    >>> np.round(left, 2).tolist(), np.round(right, 2).tolist(), count.tolist()
+    ([-0.04, -0.04], [0.04, 0.04], [1993, 2007])
     """
     nb = len(bounds) - 1
     band = np.searchsorted(bounds, s, side="right") - 1
@@ -209,9 +226,7 @@ def margin_blur(
     offset (:data:`FULL_SIDES` and more: the margins' alone). Only a
     blur under :data:`BLUR_MIN_SPACINGS` spacings is taken as sampling
     (offset 0): without blur the offset is the sampling error of the half-cell
-    gap (zero in expectation), and zeroing blurs below one spacing left the
-    outline a blur outside the margin on sparse or thinned leaves (truth-
-    labelled exp1-6 leaves: SOM mean error +3.1 % with the cut, +2.2 % without).
+    gap (zero in expectation).
 
     Parameters
     ----------
@@ -274,12 +289,7 @@ def margin_blur(
             # too small to tell from the sampling, which the half-cell gap already models
             out = MarginBlur(0.0, out.blur_m, out.n_sides, out.window_m)
         # Hand over to the middle's plateau gradually (see the docstring): a plain switch at
-        # 3 sigma = w let a leaf's area jump by up to 15 % on float rounding, and a plateau on 4 band
-        # sides gave -20 % to +10 % on a 25 mm strip blurred by 1.35-1.8 mm. Truth-labelled exp1-6
-        # leaves, seeds 0-1 / 5-6 / 10-11: median |error| 2.63 / 2.32 / 2.58 % -> 2.43 / 2.29 /
-        # 2.53 %; largest change under a 1e-9 m jitter of the points 14.5 / 10.4 / 2.9 % -> 2.7 /
-        # 10.4 / 2.9 % (the 10.4 % is a leaf over the working-set budget: the jitter draws another
-        # thinning, whose plateau offset differs).
+        # 3 sigma = w let an area jump on a float-rounding change (docs/method.md, Margin blur).
         ratio = out.window_m / max(3.0 * out.blur_m, 1e-300)
         lam = float(np.clip((ratio - BLEND_FROM) / (1.0 - BLEND_FROM), 0.0, 1.0))
         lam *= float(np.clip((out.n_sides - 3) / (FULL_SIDES - 3), 0.0, 1.0))

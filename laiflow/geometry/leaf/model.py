@@ -4,8 +4,7 @@
 directions per knot, the cross-section profile) and maps points to and from
 leaf coordinates ``(s, t, h)`` (:meth:`LeafFrame.local`,
 :meth:`LeafFrame.to_world`); :class:`LeafCoords` holds the coordinates of a
-leaf's points. The fit itself is :func:`laiflow.geometry.leaf.fit.fit_leaf`
-(both re-exported there).
+leaf's points. The fit itself is :func:`laiflow.geometry.leaf.fit.fit_leaf`.
 """
 
 from __future__ import annotations
@@ -39,7 +38,7 @@ _Z = np.array([0.0, 0.0, 1.0])
 
 
 def _quantile(x: np.ndarray, q: float | list[float]) -> np.ndarray:
-    """``np.quantile(x, q)`` (linear method, bit for bit) by one partition: a tenth of its cost on leaf-sized samples.
+    """``np.quantile(x, q)`` (linear method, bit for bit) by one partition, cheaper on leaf-sized samples.
 
     NaN if ``x`` holds one, as in numpy; ``q`` a float or a list of floats in [0, 1].
     """

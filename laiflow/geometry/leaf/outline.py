@@ -6,8 +6,8 @@ measured along the surface), triangulated in 2-D (Delaunay:
 :func:`laiflow.geometry._core.delaunay2d.delaunay`, compiled, with qhull where a
 test is too close to call; the same triangles), and the triangles whose
 circumradius exceeds ``alpha`` (default 6 in-surface point spacings) are
-dropped (the alpha-shape criterion: it carves concave margins and tips out
-of the convex hull). Each kept triangle is mapped back onto the
+dropped (the alpha-shape criterion of Edelsbrunner et al. 1983: it carves
+concave margins and tips out of the convex hull). Each kept triangle is mapped back onto the
 leaf frame's smooth mid-surface (``h = 0``, so thickness noise adds no area)
 and the area is the sum of the 3-D triangle areas.
 
@@ -19,12 +19,9 @@ the 3-D sum is right in both cases (``area_2d_m2`` is reported too).
 Boundary correction (the half-cell rule): each sample stands for about one
 cell of area ``1 / density``; the triangulation covers only half the cell
 of every boundary vertex, so the triangle sum misses a strip half a cell
-wide all round the outline (-5 % at 3000 points on a strip, more on sparse
-leaves). The estimator adds, for every boundary vertex, a third of the area
-of its incident triangles (the half it is missing, at its own local
-density). Measured on uniform samples of rectangles, discs and lanceolate
-outlines (500 to 10 000 points), the corrected area is within 0.3 % (vs
--2 to -15 % uncorrected).
+wide all round the outline. The estimator adds, for every boundary vertex, a
+third of the area of its incident triangles (the half it is missing, at its
+own local density); measured in ``docs/method.md`` (Leaf area, Flattened Delaunay).
 
 Holes: a group of dropped triangles that does not reach the convex hull is an
 enclosed gap. By default (``holes="fill"``) it is taken as missing texture,
@@ -32,10 +29,13 @@ the usual cause of holes in multi-view-stereo leaves, and filled. With
 ``holes="keep"``, gaps larger than an alpha disc are real holes (insect
 damage, hail) and their polygon (through the rim points) is left out,
 without a half-cell correction: on a hole the inward gap of the rim points
-and the outward cut of the chords cancel (measured: hole polygons of
-circular holes 9 spacings wide are within 2 % of the true hole), while on
-the convex outer margin they add up. Smaller gaps are sampling gaps and are
-filled.
+and the outward cut of the chords cancel, while on the convex outer margin
+they add up. Smaller gaps are sampling gaps and are filled.
+
+References
+----------
+.. [1] H. Edelsbrunner, D. G. Kirkpatrick and R. Seidel, "On the shape of a set of points
+   in the plane," *IEEE Trans. Information Theory*, vol. 29, no. 4, pp. 551-559, 1983.
 """
 
 from __future__ import annotations
@@ -63,6 +63,8 @@ logger = logging.getLogger(__name__)
 ALPHA_SPACINGS = 6.0
 #: Length of the bands along the midrib on which the margin blur is measured, in spacings.
 BLUR_BAND_SPACINGS = 4.0
+#: The blur of an outline on which none was measured.
+_NO_BLUR = MarginBlur(0.0, float("nan"), 0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -110,7 +112,7 @@ class Outline:
     boundary: np.ndarray
     gap_m: float
     vertex_gap_m: np.ndarray
-    blur: MarginBlur = MarginBlur(0.0, float("nan"), 0, 0.0)
+    blur: MarginBlur = _NO_BLUR
 
 
 @dataclass(frozen=True)
@@ -316,7 +318,10 @@ def _dropped_groups(nb: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.nd
 def _cut_boundary(
     st: np.ndarray, boundary: np.ndarray, vgap: np.ndarray, q: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """Leftmost and rightmost cut of the boundary edges by each line ``s = q``, pushed out by the local gap (NaN: no cut)."""
+    """Leftmost and rightmost cut of the boundary edges by each line ``s = q``, pushed out by the local gap.
+
+    NaN where the line cuts no edge.
+    """
     m = q.shape[0]
     left = np.empty(m)
     right = np.empty(m)
@@ -426,6 +431,14 @@ def fit_once(
     Returns
     -------
     LeafFit
+
+    Examples
+    --------
+    >>> gen = np.random.default_rng(0)
+    >>> u = gen.random((3000, 2)) * [0.5, 0.08] - [0.0, 0.04]
+    >>> fit = fit_once(np.c_[u, 0.1 * u[:, 0] ** 2], rng=0)
+    >>> fit.n_points, round(fit.outline().area_m2, 4)
+    (3000, 0.04)
     """
     return LeafFit(*fit_leaf(as_points(points), midrib=midrib, rng=rng))
 
@@ -460,6 +473,16 @@ def flattened_area(
     Returns
     -------
     FlattenResult
+
+    Examples
+    --------
+    3000 points spread evenly over a 50 x 8 cm blade (0.04 m2) that bends up along its length:
+
+    >>> gen = np.random.default_rng(0)
+    >>> u = gen.random((3000, 2)) * [0.5, 0.08] - [0.0, 0.04]
+    >>> leaf = np.c_[u, 0.1 * u[:, 0] ** 2]
+    >>> round(flattened_area(leaf, rng=0).area_m2, 4)
+    0.04
     """
     pts = as_points(points)
     if holes not in ("fill", "keep"):

@@ -95,6 +95,17 @@ def leaf_traits(
     Returns
     -------
     LeafTraits
+
+    Examples
+    --------
+    A 50 x 8 cm blade lying nearly flat:
+
+    >>> gen = np.random.default_rng(0)
+    >>> u = gen.random((3000, 2)) * [0.5, 0.08] - [0.0, 0.04]
+    >>> leaf = np.c_[u, 0.1 * u[:, 0] ** 2]
+    >>> t = leaf_traits(leaf, rng=0)
+    >>> round(t.length_m, 2), round(t.max_width_m, 2), round(t.inclination_deg)
+    (0.5, 0.08, 90)
     """
     pts = as_points(points)
     up_v = check_up(np.asarray(up, dtype=float))
@@ -102,7 +113,7 @@ def leaf_traits(
     fr = fit.frame
     s_mid = np.linspace(fr.base_s, fr.tip_s, 256)
     line = fr.to_world(s_mid, np.zeros_like(s_mid))
-    k = max(int(round(BASE_FRACTION * (len(s_mid) - 1))), 1)
+    k = max(round(BASE_FRACTION * (len(s_mid) - 1)), 1)
     chord = line[k] - line[0]
     incl = float(np.degrees(np.arccos(np.clip(chord @ up_v / max(np.linalg.norm(chord), 1e-300), -1, 1))))
     ol = fit.outline()
@@ -114,7 +125,7 @@ def leaf_traits(
     ok = np.isfinite(left) & np.isfinite(right)
     # width along the surface: arc length of the profile is t itself
     raw = np.where(ok, right - left, 0.0)
-    smooth = _moving_mean(raw, ok, max(int(round(0.25 * raw.max() / step)), 1))
+    smooth = _moving_mean(raw, ok, max(round(0.25 * raw.max() / step), 1))
     width = _peak(raw, ok, smooth, sq)
     length = float(np.linalg.norm(np.diff(line, axis=0), axis=1).sum())
     logger.debug("leaf traits: L %.4g m, W %.4g m, inclination %.1f deg", length, width, incl)
@@ -170,12 +181,22 @@ def allometric_area(
     length_m, max_width_m : float or ndarray of float
         Leaf length (stem to tip) and maximum width, metres.
     k : float
-        Shape factor (0.75 for maize, after Montgomery 1911).
+        Shape factor (0.75 for maize [1]_, the paper's ref. [30]).
 
     Returns
     -------
     float or ndarray of float
         Area, square metres (an array when either input is one).
+
+    References
+    ----------
+    .. [1] E. G. Montgomery, "Correlation studies in corn," *Annual Report of the Nebraska
+       Agricultural Experiment Station*, vol. 24, pp. 108-159, 1911.
+
+    Examples
+    --------
+    >>> round(allometric_area(0.8, 0.1), 6)
+    0.06
     """
     if not k > 0:
         raise UsageError(f"allometric factor k must be positive, got {k}; maize uses 0.75")

@@ -25,10 +25,8 @@ __all__ = ["SLAB_NEIGHBOURS", "WORK_POINTS", "slab_inliers", "spacing_and_slab",
 
 logger = logging.getLogger(__name__)
 
-#: Distinct point locations a leaf is measured on (denser leaves are thinned to about this many).
-#: 2000 was measured 35 % faster and less accurate (SOM on exp1-6 x seeds 0-2 truth leaves,
-#: median |error| / mean / p90: density 1 2.3 / +2.1 / 9.7 % -> 3.0 / +1.9 / 9.8 %, density
-#: 5.3 1.7 / +0.8 / 5.6 % -> 2.4 / +1.2 / 7.1 %; 3000-point primitives lose 1-2 % to the thinning).
+#: Distinct point locations a leaf is measured on (denser leaves are thinned to about this many;
+#: the budget's measured cost and accuracy are in docs/method.md, Leaf area, Working set).
 WORK_POINTS = 3200
 
 _M1, _M2, _M3 = np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0x165667B19E3779F9)
@@ -161,6 +159,14 @@ def working_set(
     -------
     (M,) ndarray of int
         Increasing row indices (``arange(N)`` when ``N <= max_points``).
+
+    Examples
+    --------
+    10 000 points thinned to about 3200; every copy of a point goes with it:
+
+    >>> pts = np.random.default_rng(0).random((10000, 3))
+    >>> len(working_set(pts, max_points=3200, rng=0)), len(working_set(np.vstack([pts, pts]), max_points=3200, rng=0))
+    (3148, 6296)
     """
     pts = np.asarray(points, dtype=np.float64)
     n = len(pts)
@@ -230,8 +236,8 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
 
 
 def _self_knn(st: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """``cKDTree(st).query(st, k=k)`` of a leaf's ``(s, t)``: on a grid (:func:`knn_self_2d`, 2-3x faster, the
-    same distances) unless the coordinates are not all finite."""
+    """``cKDTree(st).query(st, k=k)`` of a leaf's ``(s, t)``: on a grid (:func:`knn_self_2d`, the same
+    distances) unless the coordinates are not all finite."""
     if np.isfinite(st).all():
         return knn_self_2d(st, k)
     return cKDTree(st).query(st, k=k, workers=workers_for(len(st)))
