@@ -57,6 +57,11 @@ ENTRY_POINTS = [
     ("leaf.outline", "flattened_area"),
     ("leaf.traits", "leaf_traits"),
     ("leaf.traits", "allometric_area"),
+    ("area.som", "som_leaf_area"),
+    ("area.lattice", "lattice_area"),
+    ("area.batch_som", "default_shape"),
+    ("area.projected", "project_to_plane"),
+    ("area.projected", "occupancy_area"),
 ]
 
 

@@ -1,5 +1,9 @@
-"""Sections III-C and III-D: one-sided leaf area A_GL (the SOM lattice of Fig. 7 and its triangle sum,
-and other estimators), and the projected area A_PGL on an occupancy grid (Eq. 7).
+"""Section III-C: one-sided leaf area A_GL (the SOM lattice of Fig. 7 and its triangle sum), and the
+projected area A_PGL on an occupancy grid (Eq. 7).
+
+Entry points: :func:`som_leaf_area` (the ``area.som`` stage), :func:`lattice_area` and
+:func:`occupancy_area` (``projected.occupancy_grid``); the other estimators' areas are in
+:mod:`laiflow.geometry.leaf`.
 """
 
 from __future__ import annotations

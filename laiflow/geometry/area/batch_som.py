@@ -7,13 +7,17 @@ the points (separable along rows and columns); the neighbourhood radius
 shrinks geometrically. :func:`default_shape` picks the lattice shape of a leaf.
 
 With ``local=True`` (the leaf-frame SOM) only the first epoch searches the
-cKDTree (none does when a ``start`` guess of the units is given): later ones walk the lattice from each point's previous unit to the
-nearest of its 8 neighbours until none is nearer (:func:`_walk_bmu`, compiled
-by numba: a per-point loop that numpy cannot express without gathering 9x the
-data, which measured slower than the tree). A lattice initialised on the leaf
-and smoothed moves a fraction of a cell per epoch, so the walk takes a step or
-two; it is the tree's answer wherever the distance to the lattice has a single
-minimum around the point.
+cKDTree (none does when a ``start`` guess of the units is given): later ones walk the
+lattice from each point's previous unit to the nearest of its 8 neighbours until none is
+nearer (:func:`_walk_bmu`, compiled by numba: a per-point loop that numpy cannot express
+without gathering 9x the data). A lattice initialised on the leaf and smoothed moves a
+fraction of a cell per epoch, so the walk takes a step or two; it is the tree's answer
+wherever the distance to the lattice has a single minimum around the point (how often,
+and what it saves, in ``docs/method.md``, Leaf area).
+
+References
+----------
+.. [1] T. Kohonen, *Self-Organizing Maps*, 3rd ed. Berlin: Springer, 2001 (the batch map).
 """
 
 from __future__ import annotations
@@ -28,8 +32,7 @@ __all__ = ["COLUMNS", "MIN_POINTS_PER_NODE", "MIN_ROWS", "batch_som", "default_s
 
 #: Columns across the blade (odd: the middle column runs on the midrib, the crease of a V fold).
 COLUMNS = 7
-#: Fewest rows along the blade (a disc's ends need them: with the grading below the
-#: trapezoid error of 21 rows on a disc is -0.45 %, -1.2 % with 21 even rows).
+#: Fewest rows along the blade (a disc's ends need them, see docs/method.md, Leaf area).
 MIN_ROWS = 21
 #: Fewest points per node on average (fewer and the nodes follow the sampling noise).
 MIN_POINTS_PER_NODE = 8
@@ -47,9 +50,20 @@ def default_shape(length_m: float, width_m: float, n_points: int) -> tuple[int, 
     length_m, width_m : float
         Midrib length and mean width, metres.
     n_points : int
+        Points the lattice is trained on.
+
+    Returns
+    -------
+    (int, int)
+        Rows R and columns C.
+
+    Examples
+    --------
+    >>> default_shape(0.5, 0.08, 3000), default_shape(0.1, 0.1, 100)
+    ((39, 7), (21, 7))
     """
     c = COLUMNS
-    want = 1 + int(round((c - 1) * length_m / max(width_m, 1e-12)))
+    want = 1 + round((c - 1) * length_m / max(width_m, 1e-12))
     cap = max(MIN_ROWS, n_points // (MIN_POINTS_PER_NODE * c))
     return int(np.clip(want, MIN_ROWS, cap)), c
 
@@ -63,7 +77,7 @@ def _gauss(n: int, sigma: float) -> np.ndarray:
 def _walk_bmu(
     points: np.ndarray, nodes: np.ndarray, rows: int, cols: int, bmu: np.ndarray
 ) -> None:  # pragma: no cover - compiled
-    """Move every ``bmu[i]`` (flat ``r * cols + c``) to the nearest node of its 3 x 3 lattice neighbourhood until it stays."""
+    """Move every ``bmu[i]`` (flat ``r * cols + c``) to the nearest node of its 3 x 3 neighbourhood until it stays."""
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
         b = bmu[i]
@@ -153,7 +167,7 @@ def batch_som(
 
 
 def _units(points: np.ndarray, w: np.ndarray, prev: np.ndarray | None) -> np.ndarray:
-    """Best-matching unit of every point: ``prev`` walked in place to the lattice ``w`` when given, else a cKDTree search."""
+    """Best-matching unit of every point: ``prev`` walked in place on the lattice ``w``, else a cKDTree search."""
     r, c, _ = w.shape
     if prev is not None:
         _walk_bmu(points, np.ascontiguousarray(w.reshape(r * c, 3)), r, c, prev)

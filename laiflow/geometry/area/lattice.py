@@ -1,9 +1,16 @@
-"""Area of a quadrilateral lattice (the SOM "membrane" of Zermas et al. 2017, Fig. 7).
+"""Area of a quadrilateral lattice (the SOM "membrane" of Zermas et al. 2017, Section III-C, Fig. 7).
 
 A lattice is an ``(R, C, 3)`` array of vertices, row ``i`` and column ``j``.
 Each square ``(i, j)`` has its four vertices numbered clockwise from the top
 left: 1 = ``(i, j)``, 2 = ``(i, j+1)``, 3 = ``(i+1, j+1)``, 4 = ``(i+1, j)``,
-and is split into triangle a = 1 -> 2 -> 3 and triangle b = 3 -> 4 -> 1.
+and is split into triangle a = 1 -> 2 -> 3 and triangle b = 3 -> 4 -> 1, as in the paper.
+A ``cells`` mask, (R-1, C-1) bool, keeps only some squares (those over the leaf); None keeps all.
+
+References
+----------
+.. [1] D. Zermas, V. Morellas, D. Mulla and N. Papanikolopoulos, "Estimating the leaf area
+   index of crops through the evaluation of 3D models," in *Proc. IEEE/RSJ Int. Conf.
+   Intelligent Robots and Systems (IROS)*, 2017, pp. 6155-6162.
 """
 
 from __future__ import annotations
@@ -11,9 +18,6 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["lattice_area", "lattice_triangles", "triangle_areas"]
-
-# A ``cells`` mask, (R-1, C-1) bool, keeps only some squares (e.g. those over the leaf's
-# points); None keeps all.
 
 
 def _check(vertices: np.ndarray) -> np.ndarray:
@@ -30,6 +34,8 @@ def lattice_triangles(vertices: np.ndarray, cells: np.ndarray | None = None) -> 
     ----------
     vertices : (R, C, 3) ndarray of float
         Lattice vertex positions (any length unit).
+    cells : (R-1, C-1) ndarray of bool, optional
+        Squares to keep (default all).
 
     Returns
     -------
@@ -71,11 +77,22 @@ def lattice_area(vertices: np.ndarray, cells: np.ndarray | None = None) -> float
     ----------
     vertices : (R, C, 3) ndarray of float
         Lattice vertex positions, metres (or any unit).
+    cells : (R-1, C-1) ndarray of bool, optional
+        Squares to count (default all).
 
     Returns
     -------
     float
         Area in squared units of `vertices`.
+
+    Examples
+    --------
+    A flat 3 x 3 lattice of unit squares' corners, and its first square alone:
+
+    >>> x, y = np.meshgrid(np.arange(3.0), np.arange(3.0))
+    >>> lattice = np.stack([x, y, np.zeros_like(x)], axis=-1)
+    >>> lattice_area(lattice), lattice_area(lattice, np.array([[True, False], [False, False]]))
+    (4.0, 1.0)
     """
     v = _check(vertices)
     v1, v2, v3, v4 = v[:-1, :-1], v[:-1, 1:], v[1:, 1:], v[1:, :-1]

@@ -1,4 +1,15 @@
-"""Projection on the ground plane (Eq. 7) and the projected leaf area A_PGL on an occupancy grid."""
+"""Projection on the ground plane (Eq. 7) and the projected leaf area A_PGL on an occupancy grid.
+
+Zermas et al. 2017, Section III-C: the lattice vertices are projected with ``T = I - n n^T``
+and the projected area is the occupied cells of a grid laid over them (here the lattice
+triangles are rasterised, so the union of the projected leaves counts once).
+
+References
+----------
+.. [1] D. Zermas, V. Morellas, D. Mulla and N. Papanikolopoulos, "Estimating the leaf area
+   index of crops through the evaluation of 3D models," in *Proc. IEEE/RSJ Int. Conf.
+   Intelligent Robots and Systems (IROS)*, 2017, pp. 6155-6162.
+"""
 
 from __future__ import annotations
 
@@ -20,11 +31,7 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-#: Default occupancy cell for corn leaves, metres. At 3 mm the projected area
-#: of single tapered leaf strips 3-10 cm wide, 30-90 cm long, at random
-#: azimuths is within 0.6 % of the exact area (sd 0.24 %, 60 leaves; 5 mm
-#: gives up to 1.8 %); unions of many leaves do better as errors average.
-#: A 1 m x 1 m plot is ~1.1e5 cells.
+#: Default occupancy cell for corn leaves, metres (its accuracy: docs/method.md, Projected area).
 DEFAULT_CELL_SIZE_M = 0.003
 
 #: Largest grid accepted (cells); beyond it ask for a coarser cell.
@@ -45,6 +52,11 @@ def project_to_plane(points: np.ndarray, *, normal: np.ndarray) -> np.ndarray:
     -------
     (N, 3) ndarray of float
         Projected points (a new array), in the units of `points`.
+
+    Examples
+    --------
+    >>> project_to_plane(np.array([[1.0, 2.0, 3.0]]), normal=np.array([0.0, 0.0, 2.0]))
+    array([[1., 2., 0.]])
     """
     pts = np.asarray(points, dtype=np.float64)
     n = unit_vector(normal)
@@ -166,10 +178,21 @@ def occupancy_area(
 
     Notes
     -----
-    Work is O(cells the triangles cover + H x W) in one compiled pass (a
-    field of 30 plots, 3.3e5 triangles on a 5756 x 5106 grid at 3 mm, takes
-    tens of milliseconds), memory one byte per cell. Triangles whose projection is
-    degenerate (zero area, e.g. vertical ones) occupy nothing.
+    Work is O(cells the triangles cover + H x W) in one compiled pass, memory one
+    byte per cell. Triangles whose projection is degenerate (zero area, e.g.
+    vertical ones) occupy nothing.
+
+    Examples
+    --------
+    A unit square tilted up along x, as two triangles, and the same overlapping a
+    copy shifted by half its side (the overlap counts once):
+
+    >>> sq = np.array([[[0, 0, 0.0], [1, 0, 0.5], [1, 1, 0.5]], [[0, 0, 0.0], [1, 1, 0.5], [0, 1, 0.0]]])
+    >>> up = np.array([0.0, 0.0, 1.0])
+    >>> round(occupancy_area(sq, normal=up, cell_size=0.01).area_m2, 4)
+    1.0
+    >>> round(occupancy_area(np.vstack([sq, sq + [0.5, 0, 0]]), normal=up, cell_size=0.01).area_m2, 4)
+    1.5
     """
     tris = np.asarray(triangles, dtype=np.float64)
     if tris.ndim != 3 or tris.shape[1:] != (3, 3):

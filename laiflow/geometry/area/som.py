@@ -1,7 +1,7 @@
 """Leaf area by a Self-Organized Map lattice (Zermas et al. 2017, Section III-C), done right.
 
-The paper fits an ``R x C`` SOM lattice to a leaf's points and sums the
-areas of its triangles (:func:`laiflow.geometry.area.lattice.lattice_area`). A
+The paper fits an ``R x C`` SOM lattice [2]_ to a leaf's points and sums the
+areas of its triangles (:func:`laiflow.geometry.area.lattice.lattice_area`) [1]_. A
 plain SOM gets that area wrong in three ways, each fixed here at its cause:
 
 1. *Folding.* A flat PCA grid cannot follow a drooping or curved blade: the
@@ -18,7 +18,7 @@ plain SOM gets that area wrong in three ways, each fixed here at its cause:
    leaf outline (the alpha-shape boundary of the unrolled points pushed out
    by its mean half-cell gap, :func:`laiflow.geometry.leaf.outline.outline_edges`),
    the end rows go to the robust base and tip
-   (:func:`~laiflow.geometry.leaf.fit.robust_end`, immune to a few floaters).
+   (:func:`~laiflow.geometry.leaf.margins.robust_end`, immune to a few floaters).
 3. *Thickness.* Multi-view-stereo leaves are slabs a few mm thick; a lattice
    that follows the noise measures a rough surface. Fix: points off the slab
    are not used, the batch SOM sits at the middle of the slab (nodes are
@@ -27,95 +27,31 @@ plain SOM gets that area wrong in three ways, each fixed here at its cause:
    between the corrected margins with the middle one on the midrib (the
    crease of a V fold), so the area is the surface's, not the noise's.
 
-The SOM itself (:mod:`laiflow.geometry.area.batch_som`) is a vectorised batch SOM: each epoch assigns every point to
-its best-matching unit (a cKDTree over the nodes), then sets every node to
-the Gaussian-neighbourhood-weighted mean of the points (separable along rows
-and columns); the neighbourhood radius shrinks geometrically.
+The SOM itself (:mod:`laiflow.geometry.area.batch_som`) is a vectorised batch SOM [3]_:
+each epoch assigns every point to its best-matching unit, then sets every node to the
+Gaussian-neighbourhood-weighted mean of the points (separable along rows and columns);
+the neighbourhood radius shrinks geometrically. The frame and the outline are fitted
+once per leaf and shared (``fit=``, :class:`~laiflow.geometry.leaf.outline.LeafFit`); a
+dense leaf is measured on its working set
+(:func:`~laiflow.geometry.leaf.working_set.working_set`), so the cost stops growing with
+density.
 
 Holes: by default (``holes="fill"``) gaps inside the leaf are taken as
 missing texture (the common case in MVS clouds) and the lattice spans them,
 as in the paper. ``holes="keep"`` subtracts the interior gaps found by
 :func:`laiflow.geometry.leaf.outline.leaf_outline` (holes wider than its alpha disc).
 
-Measured on the primitives of :mod:`laiflow.synth.primitives` (defaults:
-0.5 x 0.08 m strips, bend radius 0.25 m, fold 30 deg, r = 0.1 m disc,
-0.6 m maize blade; 3000 points, 3 mm thickness noise, 2 % floaters), area
-error relative to the (hole-filled) truth, median [min, max] over seeds 0-4::
+What each fix is worth, on primitives and on the synthetic scenes' leaves, and the
+timings, are in ``docs/method.md`` (Leaf area).
 
-    primitive    plain SOM (PCA)         frame init only        + border fix          + mid-surface (default)
-    flat strip   -34.1 [-34.3, -33.2] %  -20.4 [-20.8, -19.7]   +1.1 [-1.3, +1.4]     +0.5 [-1.9, +1.0]
-    disc         -40.4 [-41.8, -37.0] %  -22.2 [-23.4, -22.0]   +0.5 [-0.2, +1.0]     +0.3 [-0.4, +0.6]
-    bent strip   -38.5 [-39.3, -37.5] %  -20.6 [-21.0, -19.3]   +0.9 [-1.1, +1.6]     +0.3 [-1.8, +0.9]
-    folded       -37.1 [-37.3, -36.7] %  -23.0 [-23.1, -21.8]   -1.8 [-3.6, -0.6]     +0.7 [-1.3, +1.2]
-    holed strip  -32.8 [-33.1, -31.9] %  -19.7 [-20.2, -19.3]   +0.7 [-0.8, +1.1]     +0.1 [-1.5, +0.6]
-    maize blade  -31.6 [-34.2, -10.0] %  -18.6 [-19.8, -17.7]   +3.1 [+2.2, +4.7]     +0.1 [-0.5, +1.3]
-
-(``init="pca"``; ``border=False, project=False``; ``project=False``; the
-defaults.) The shrinkage is the boundary: the leaf-frame init alone removes
-folding but leaves the lattice half a cell inside the outline; the border fix
-removes it; putting the lattice on the mid-surface removes the roughness of
-the noise (+3 % on the maize blade) and, with columns re-spread so one runs
-on the crease, the chord cut of V folds (-1.8 %). The frame and the outline
-are fitted once per leaf and shared (``fit=``, :class:`~laiflow.geometry.leaf.outline.LeafFit`).
-
-Speed: a dense leaf is measured on its working set
-(:func:`~laiflow.geometry.leaf.fit.fit_leaf`: above
-:data:`~laiflow.geometry.leaf.working_set.WORK_POINTS` = 3200 distinct locations, a
-uniform random thinning, :func:`~laiflow.geometry.leaf.working_set.working_set`), so
-the cost stops growing with density. Its per-point work is compiled (numba):
-the leaf frame's evaluations (:mod:`~laiflow.geometry.leaf.kernels`), the
-13-NN table of the slab test on a grid (:mod:`~laiflow.geometry._core.knn2d`), the
-outline's Delaunay triangulation (:mod:`~laiflow.geometry._core.delaunay2d`, qhull
-where a test is too close to call) and triangle tests, and the cell support
-test; each gives the numpy / scipy numbers it replaced bit for bit, except
-the Delaunay's triangle order (areas within 2e-15). A cold numba cache
-compiles them once (about 20 s on this box; cached beside the sources or in
-the user's numba cache after that). Per leaf of
-the paper flow on the bench scenes (exp6 seed 0, ``midrib`` given), the
-previous code and this one alternating in one process (3 passes) on a
-2-core box shared with other work, median / p90 ms: 100 k points (median
-leaf 930 points) 21.3 / 40.7 -> 11.0 / 18.4, 300 k 42.6 / 81.2 -> 18.6 /
-34.3, 1 M 46.8 / 51.2 -> 20.9 / 28.1, 3 M 52.1 / 74.3 -> 22.0 / 32.5
-(0.42-0.51x; the previous code measured 16 / 29 / 44 / 46 ms on
-a quiet box). What is left at the working-set size is spread thin (cProfile
-at 3 M points): the 13-NN table ~7 %, the profile fit's normal equations ~6 %
-(BLAS products: compiled loops would sum in another order), the midrib's
-nearest-point search ~5 %, the Delaunay ~4 %, numpy call overhead the rest;
-every part is linear or n log n in the working set, so the 10 ms target at
-1 M and 3 M points needs about half the points, which costs accuracy
-(:data:`~laiflow.geometry.leaf.working_set.WORK_POINTS`; the midrib refinements on
-an 800-point subsample: median error 1.7 -> 1.8 % at density 5.3). A
-ulp-level change of the leaf coordinates (the C library's arcsinh instead of
-numpy's) moved one bench leaf's area by 12 %:
-some decisions downstream (the margin blur's window and fallback) are
-discontinuous, so results are kept bit for bit.
-
-Realistic leaves (``laiflow.synth.make_scene`` exp1-exp6 x seeds 0-4, 714
-leaves with their true labels; MVS depth noise along the rays, holes,
-mismatches, occlusion) showed two more biases, both fixed at their cause:
-depth noise along oblique rays blurs points a few mm past the margins (the
-outline follows them: +14 % on exp1-2), now measured per leaf by
-conservation of mass (:func:`laiflow.geometry.leaf.margins.margin_blur`) and
-taken off the outline; and a slab test against the smooth profile dropped
-wavy margins (-7 % without noise), now local
-(:func:`laiflow.geometry.leaf.working_set.slab_inliers`). The cross-section curl
-terms, fitted to noise on narrow blades (+50 %), are now shrunk hard toward
-the V fold. Median |error| / mean signed / p90: 9.0 / +11.7 / 19 % before,
-3.2 / +3.1 / 10.6 % after (flattened: 2.8 / +1.5 / 9.4 %).
-
-Sparse and dense leaves (the working set): the margin blur is taken as blur
-from half a spacing (the cut at one spacing zeroed real blur on sparse or
-thinned leaves and left their outlines a blur outside the margin), and its
-window may widen ten times instead of four (a window stopped early fell
-back to the much cruder middle-plateau estimate, ±10 % on some leaves).
-exp1-6 x seeds 0-2 truth leaves, median |error| / mean / p90: density 1
-3.2 / +3.0 / 10.1 % -> 2.3 / +2.1 / 9.7 %, density 5.3 2.0 / +1.4 / 6.7 %
--> 1.7 / +0.8 / 5.6 %. Leaves under 500 points (narrow top leaves, ~10
-spacings across) stay about +10 %: their blur is a fifth of the half width.
-In the whole paper flow the total leaf area is under-counted (leaves and leaf
-parts segmentation or the cameras miss), which the old +3 % hid: exp1-6 x 2
-seeds at density 1, total area error 3.0 -> 3.7 % (signed -2.9 -> -3.6 %),
-matched leaves' median |error| 5.8 -> 5.7 %.
+References
+----------
+.. [1] D. Zermas, V. Morellas, D. Mulla and N. Papanikolopoulos, "Estimating the leaf area
+   index of crops through the evaluation of 3D models," in *Proc. IEEE/RSJ Int. Conf.
+   Intelligent Robots and Systems (IROS)*, 2017, pp. 6155-6162.
+.. [2] T. Kohonen, "Self-organized formation of topologically correct feature maps,"
+   *Biological Cybernetics*, vol. 43, no. 1, pp. 59-69, 1982.
+.. [3] T. Kohonen, *Self-Organizing Maps*, 3rd ed. Berlin: Springer, 2001 (the batch map).
 """
 
 from __future__ import annotations
@@ -205,7 +141,7 @@ def _respread(nt: np.ndarray) -> np.ndarray:
     keep the chords short, and a column on the midrib keeps the crease of a
     V fold (where the profile has its kink) out of the middle of a cell.
     """
-    r, c = nt.shape
+    c = nt.shape[1]
     left, right = nt[:, :1], nt[:, -1:]
     if c % 2 == 0:
         return left + (right - left) * np.linspace(0.0, 1.0, c)[None, :]
@@ -274,6 +210,7 @@ def som_lattice(
     midrib : (M, 3) ndarray of float, optional
         Midrib polyline, base first.
     rng : numpy.random.Generator or int or None
+        Seeds the leaf frame.
 
     Returns
     -------
@@ -452,6 +389,7 @@ def som_leaf_area(
     holes : {"fill", "keep"}
         Span interior gaps (missing texture) or subtract them (real holes).
     rng : numpy.random.Generator or int or None
+        Seeds the leaf frame.
     fit : LeafFit, optional
         The leaf's frame fitted before (:func:`~laiflow.geometry.leaf.outline.fit_once`;
         ``midrib`` and ``rng`` are then not used); it also keeps the outline.
@@ -459,6 +397,20 @@ def som_leaf_area(
     Returns
     -------
     SomResult
+
+    Examples
+    --------
+    3000 points spread evenly over a 50 x 8 cm blade (0.04 m2) that bends up along its length,
+    measured with the three fixes and by the plain SOM of the paper:
+
+    >>> gen = np.random.default_rng(0)
+    >>> u = gen.random((3000, 2)) * [0.5, 0.08] - [0.0, 0.04]
+    >>> leaf = np.c_[u, 0.1 * u[:, 0] ** 2]
+    >>> res = som_leaf_area(leaf, rng=0)
+    >>> round(res.area_m2, 3), res.lattice.shape
+    (0.04, (39, 7, 3))
+    >>> round(som_leaf_area(leaf, init="pca", rng=0).area_m2, 3)
+    0.025
     """
     pts = as_points(points)
     if holes not in ("fill", "keep"):
