@@ -280,9 +280,8 @@ def build_skeleton(
 def distinct_rows(pts: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
     """(first row of every distinct location, location of every row), or (None, None) without duplicates.
 
-    Rows are grouped by a 64-bit mix of their coordinates' bits (one int64 sort, several
-    times faster than sorting the rows themselves); a hash collision, checked, falls back
-    to the exact row sort.
+    Rows are grouped by a 64-bit mix of their coordinates' bits (one int64 sort, not a sort
+    of the rows themselves); a hash collision, checked, falls back to the exact row sort.
     """
     c = np.ascontiguousarray(pts, dtype=np.float64) + 0.0  # + 0.0: -0.0 and 0.0 are one location
     b = c.view(np.uint64)
@@ -553,9 +552,9 @@ def _least_axis(cov: np.ndarray) -> np.ndarray:
     """Unit eigenvector of the smallest eigenvalue of each symmetric 3 x 3 matrix in ``cov`` (n, 3, 3).
 
     Closed form (trigonometric eigenvalues of a symmetric 3 x 3, then the widest
-    cross product of two rows of ``cov - lambda I``); vectorised, about ten times
-    faster than a stacked ``numpy.linalg.eigh``. Degenerate matrices (a line or a
-    point: no unique normal) give some unit vector.
+    cross product of two rows of ``cov - lambda I``), vectorised over the matrices instead
+    of a stacked ``numpy.linalg.eigh``. Degenerate matrices (a line or a point: no unique
+    normal) give some unit vector.
     """
     a = cov
     tr = np.trace(a, axis1=1, axis2=2)

@@ -17,8 +17,8 @@ def node_pairs(comp: np.ndarray, rows: np.ndarray, cols: np.ndarray, m: int) -> 
 
     ``rows``/``cols`` are the point edges of a symmetric graph (each undirected
     edge in both directions), so every pair shows up as ``a < b`` once at least.
-    Pairs are deduplicated through the 1-D key ``a * m + b`` (a sort of int64,
-    several times cheaper than ``np.unique(axis=0)`` on rows).
+    Pairs are deduplicated through the 1-D key ``a * m + b`` (a sort of int64, not
+    ``np.unique(axis=0)`` on rows).
     """
     a, b = comp[rows], comp[cols]
     keep = a < b
