@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import sys
 import textwrap
 import warnings
@@ -55,6 +56,22 @@ def test_builtins_are_entry_points_of_laiflow():
     for name in ("ground.ransac_plane", "segment.skf", "area.som", "lai.ratio"):
         assert e[name].distribution == "laiflow"
     assert registry.get_stage("area.som").distribution == "laiflow"
+
+
+#: A parameter's description is one sentence (what it is, its unit); the why goes to docs/method.md.
+MAX_DESCRIPTION = 110
+
+
+def test_builtin_parameter_descriptions_are_one_short_sentence():
+    long = []
+    for name, entry in registry.entries().items():
+        if entry.distribution != "laiflow":
+            continue
+        for field, info in registry.get_stage(name).Params.model_fields.items():
+            text = info.description or ""
+            if len(text) > MAX_DESCRIPTION or re.search(r"[a-z)]\. +[A-Z]", text):
+                long.append(f"{name}.{field} ({len(text)} characters)")
+    assert not long, "descriptions longer than one short sentence: " + ", ".join(long)
 
 
 def test_discovery_imports_nothing(fake_site):
@@ -112,7 +129,7 @@ def test_contract_violations_are_reported(fake_site):
 
 
 def test_unknown_and_known_provider_messages():
-    with pytest.raises(PluginError, match="did you mean 'area.som'"):
+    with pytest.raises(PluginError, match=r"did you mean 'area\.som'"):
         registry.get_stage("area.somm")
     msg = registry.unknown_stage_message("area.poisson_mesh")
     if "area.poisson_mesh" not in registry.entries():

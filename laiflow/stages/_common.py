@@ -25,8 +25,8 @@ def id_rows(sorted_ids: np.ndarray, value: int) -> tuple[int, int]:
     """Rows ``[lo, hi)`` holding ``value`` in the ascending ``sorted_ids``.
 
     Searched in the array's own dtype: a list of Python ints would cast the
-    whole array on every call (O(N) per leaf: 1.4 ms at 2.7 M points, which
-    made the per-leaf stages grow with N x leaves on a field).
+    whole array on every call (O(N) per leaf, so the per-leaf stages would grow
+    with N x leaves on a field; docs/method.md, Leaf area).
     """
     lo, hi = np.searchsorted(sorted_ids, np.array([value, value + 1], dtype=sorted_ids.dtype))
     return int(lo), int(hi)

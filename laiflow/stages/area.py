@@ -49,7 +49,7 @@ def leaf_fit(points: np.ndarray, leaf: Leaf, *, rng: np.random.Generator | int |
 
 #: Leaves are measured on this many threads (each leaf is independent and seeded by its own id,
 #: so the answers do not depend on it); much of the per-leaf work (KD-tree queries, Qhull, numpy
-#: kernels) releases the GIL: 1.25x on 2 cores (55 leaves of a 1 M-point scene).
+#: kernels) releases the GIL (measured in docs/method.md, Leaf area).
 LEAF_THREADS = 2
 
 
@@ -137,7 +137,8 @@ class Som(AreaStage):
     version = "1.1"
     thread_safe = True
     summary = (
-        "SOM lattice fitted to each leaf in its own frame, border moved to the outline; area = sum of its triangles"
+        "one-sided area of each leaf (A_GL, Section III-C): a SOM lattice fitted in the leaf's own frame, "
+        "its border on the outline, summed over its triangles"
     )
 
     class Params(AreaStage.Params):
@@ -171,10 +172,10 @@ class Allometric(AreaStage):
     name = "area.allometric"
     version = "1.0"
     thread_safe = True
-    summary = "allometric leaf area L x W x k (k = 0.75) from midrib length and max width"
+    summary = "one-sided area of each leaf as L x W x k (k = 0.75) from its midrib length and max width"
 
     class Params(AreaStage.Params):
-        k: float = param(0.75, "shape coefficient of maize leaves (the paper's, after its ref. [30])", gt=0, le=1)
+        k: float = param(0.75, "shape coefficient of maize leaves (the paper's, after its reference [30])", gt=0, le=1)
 
     params: Params
 
@@ -194,7 +195,7 @@ class FlattenedDelaunay(AreaStage):
     #: 1.1: dense leaves are thinned by a hash in their own frame (pose-free), another subset than 1.0's
     version = "1.1"
     thread_safe = True
-    summary = "leaf unrolled along its midrib, 2D alpha-shape Delaunay mapped back to 3D; area = triangle sum"
+    summary = "one-sided area of each leaf: unrolled along its midrib, alpha-shape triangulated, summed in 3D"
 
     class Params(AreaStage.Params):
         alpha_spacing: float | None = param(

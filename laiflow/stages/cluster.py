@@ -16,7 +16,7 @@ class Euclidean(Stage):
 
     name = "cluster.euclidean"
     version = "1.0"
-    summary = "Euclidean clusters of plant points; clusters too small to be a leaf become noise"
+    summary = "Euclidean clusters of the plant points (Section III-B); specks become noise, low soil clods ground"
     requires = ("cloud", "scale")
     provides = ("clusters",)
 
@@ -31,7 +31,7 @@ class Euclidean(Stage):
         min_extent_m: float = param(0.02, "clusters whose largest extent is smaller become noise", unit="m", ge=0)
         min_height_m: float = param(
             0.03,
-            "clusters that never rise this high (nor 3 soil-roughness half-thicknesses) above the soil are soil clods, not plants: they become ground",
+            "height above the soil that a cluster must reach not to be a soil clod (which becomes ground)",
             unit="m",
             ge=0,
         )

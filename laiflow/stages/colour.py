@@ -22,14 +22,17 @@ class ExcessGreen(Stage):
 
     name = "ground.excess_green"
     version = "1.0"
-    summary = "excess-green colour index (Otsu threshold) splits plants from soil; alone (replace) or refining a soil plane (refine)"
+    summary = (
+        "soil and plants by colour: the excess-green index, Otsu-thresholded, labels the soil alone (replace) "
+        "or corrects a soil plane's labels (refine)"
+    )
     requires = ("cloud",)
     provides = ("ground",)
 
     class Params(StageParams):
         mode: Literal["replace", "refine"] = param(
             "replace",
-            "replace: colour alone labels the soil and fits the soil plane; refine: after ground.ransac_plane, green points near the plane stop being soil and non-green points near it become soil",
+            "replace: colour alone labels the soil and fits its plane; refine: it corrects ground.ransac_plane's soil",
         )
         threshold: float | None = param(
             None,
@@ -39,7 +42,7 @@ class ExcessGreen(Stage):
         )
         min_separation: float = param(
             0.05,
-            "smallest difference of mean excess green between the plant and soil classes for the colours to be trusted",
+            "smallest difference of the plant and soil classes' mean excess green for the colours to be trusted",
             gt=0,
             le=3,
         )
@@ -51,7 +54,7 @@ class ExcessGreen(Stage):
         )
         far_spacing: float = param(
             10.0,
-            "refine: soil-coloured points farther than this above the plane stay plant and are flagged (dead leaves, bare stems)",
+            "refine: height above the plane, in point spacings, above which soil-coloured points stay plant",
             unit="spacing",
             gt=0,
         )
@@ -82,7 +85,8 @@ class ExcessGreen(Stage):
         if p.mode == "refine" and (data.ground is None or not data.ground.found):
             raise StageError(
                 self.id,
-                "mode refine needs a soil plane from an earlier stage; put ground.ransac_plane before it or use mode: replace",
+                "mode refine needs a soil plane from an earlier stage; "
+                "put ground.ransac_plane before it or use mode: replace",
             )
         green = self._split(data, ctx)
         if green is None:

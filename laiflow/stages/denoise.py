@@ -16,7 +16,7 @@ class StatisticalOutlier(Stage):
 
     name = "denoise.statistical_outlier"
     version = "1.0"
-    summary = "statistical outlier removal on plant points; outliers become class noise"
+    summary = "statistical outliers of the plant points (mean k-neighbour distance far above the cloud's) become noise"
     requires = ("cloud",)
     provides = ("noise",)
 
@@ -42,7 +42,7 @@ class RadiusOutlier(Stage):
 
     name = "denoise.radius_outlier"
     version = "1.0"
-    summary = "radius outlier removal on plant points; outliers become class noise"
+    summary = "plant points with too few neighbours within a radius become class noise"
     requires = ("cloud",)
     provides = ("noise",)
 

@@ -30,7 +30,7 @@ class RansacPlane(Stage):
 
     name = "ground.ransac_plane"
     version = "1.0"
-    summary = "RANSAC soil plane; soil points become class ground, the normal points to the plants"
+    summary = "soil plane by RANSAC (Section III-A): its points become class ground, its normal points to the plants"
     requires = ("cloud",)
     provides = ("ground",)
 
@@ -43,7 +43,7 @@ class RansacPlane(Stage):
         )
         threshold_m: float | None = param(
             None,
-            "the same distance in metres; used instead when the input is known to be metric (--scale or metric input)",
+            "the same distance in metres, used instead when the input is known to be metric (--scale or metric input)",
             unit="m",
             gt=0,
         )

@@ -13,7 +13,7 @@ class Ratio(Stage):
     name = "lai.ratio"
     version = "1.0"
     summary = (
-        "LAI = A_GL / A_PGL (Eq. 1); with --row-spacing/--plant-spacing or --ground-area also leaf area per ground area"
+        "LAI = A_GL / A_PGL (Eq. 1), and leaf area per ground area given --row-spacing/--plant-spacing or --ground-area"
     )
     requires = ("cloud", "leaf_area", "projected_area")
     provides = ("lai",)

@@ -37,8 +37,8 @@ def leaf_owners(leaf_id: np.ndarray, plant_id: np.ndarray) -> dict[int, int]:
 
 
 #: Least rise of the lowest stem foot over the base plane, in point spacings, for the pieces
-#: found below it to be a pot's wall and bottom (not a stem foot a little above rough soil):
-#: the Label3DMaize pots stand 25-80 spacings deep.
+#: found below it to be a pot's wall and bottom (not a stem foot a little above rough soil;
+#: docs/method.md, Plants).
 POT_DEPTH_SPACINGS = 10.0
 
 
@@ -47,19 +47,19 @@ class Stems(Stage):
 
     name = "plants.stems"
     version = "1.2"
-    summary = "stem bases on the soil; every leaf assigned whole to the plant its attachment connects to"
+    summary = "plants: stem bases on the soil, and each leaf given whole to the plant whose stem it attaches to"
     requires = ("cloud", "scale", "leaves")
     provides = ("plants",)
 
     class Params(StageParams):
         max_points: int | None = param(
             WORK_POINTS,
-            "point budget of the plant graph: more leaf and stem points are thinned to one per voxel (the smallest voxel within the budget), every point taking its nearest kept point's plant; null uses every point",
+            "point budget of the plant graph above which it is built on a voxel thinning (null: every point)",
             ge=1000,
         )
         below_foot_spacing: float | None = param(
             3.0,
-            "a leaf-like piece whose median height is more than this many point spacings below the lowest stem foot lies under the soil the plants stand on: a pot (a potted plant's, where no soil plane was found or the pot's bottom was taken for it) or soil, not a leaf; its points become ground. Only where up is known (a soil plane found, or --up). null keeps every piece",
+            "depth below the lowest stem foot, in point spacings, past which a leaf-like piece is ground (null: off)",
             unit="spacing",
             ge=0,
         )
@@ -105,11 +105,10 @@ class Stems(Stage):
 
         A maize leaf grows from a stem node above the soil: even a lowest leaf
         drooping to the ground has most of its blade above the foot of the stem
-        it grows from (13.9 spacings or more on the synthetic scenes, exp1-6 x
-        seeds 0-2). The stem search stops where the stem meets the soil (a
-        pot's rim), so what was cut into "leaves" beneath the lowest foot is the
-        pot's wall and bottom, or soil clods, in a cloud whose soil plane was
-        not found or was taken at the pot's bottom.
+        it grows from (docs/method.md, Plants). The stem search stops where the
+        stem meets the soil (a pot's rim), so what was cut into "leaves" beneath
+        the lowest foot is the pot's wall and bottom, or soil clods, in a cloud
+        whose soil plane was not found or was taken at the pot's bottom.
         """
         cloud = data.cloud
         rows = np.flatnonzero(cloud.leaf_id >= 0)

@@ -14,7 +14,7 @@ class OccupancyGrid(Stage):
 
     name = "projected.occupancy_grid"
     version = "1.0"
-    summary = "leaf lattices projected on the soil plane (Eq. 7) and counted on an occupancy grid: A_PGL"
+    summary = "projected leaf area A_PGL: the leaf lattices projected on the soil (Eq. 7), counted on an occupancy grid"
     requires = ("cloud", "scale", "leaf_area")
     provides = ("projected_area",)
 

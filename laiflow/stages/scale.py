@@ -21,20 +21,20 @@ class PlantHeight(Stage):
 
     name = "scale.plant_height"
     version = "1.0"
-    summary = "scale from the tallest plant's real height (Eq. 8), or --scale, or metres"
+    summary = "metres per input unit: the tallest plant's real over reconstructed height (Eq. 8), or --scale, or 1"
     requires = ("cloud", "ground")
     provides = ("scale",)
 
     class Params(StageParams):
         height_quantile: float = param(
             1.0,
-            "quantile of the heights of supported plant points (isolated floaters are ignored first) taken as the tallest plant's top",
+            "quantile of the supported plant points' heights taken as the tallest plant's top",
             gt=0.5,
             le=1.0,
         )
         from_foot: bool = param(
             True,
-            "measure the tallest plant from the soil at its own stem foot, as a ruler does (True), or from the fitted soil plane (False)",
+            "measure the tallest plant from the soil at its own stem foot (True) or from the fitted soil plane (False)",
         )
 
     params: Params
@@ -84,7 +84,8 @@ class PlantHeight(Stage):
             lo, hi = PLAUSIBLE_HEIGHT_M
             if not lo <= opts.plant_height_m <= hi:
                 ctx.warn(
-                    f"--plant-height {opts.plant_height_m:g} m is outside {lo}-{hi} m, unusual for corn; implied scale {s:.6g} m/unit",
+                    f"--plant-height {opts.plant_height_m:g} m is outside {lo}-{hi} m, unusual for corn; "
+                    f"implied scale {s:.6g} m/unit",
                     code="scale_implausible",
                 )
         else:

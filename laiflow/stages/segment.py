@@ -55,32 +55,32 @@ class LevelSetSkeleton(Stage):
 
     name = "skeleton.level_set"
     version = "1.3"
-    summary = "3D skeleton per cluster from geodesic level sets rooted at the stem base; tips reach the leaf tips"
+    summary = "3D skeleton of each cluster from geodesic level sets rooted at the stem bases (Section III-B, Fig. 6)"
     requires = ("cloud", "scale", "clusters")
     provides = ("skeleton",)
 
     class Params(StageParams):
         bin_width_spacing: float | None = param(
             None,
-            "geodesic level-set width in multiples of the measured point spacing (default: 6 x the surface sampling, which is the spacing or, on clumped multi-view clouds, more)",
+            "geodesic level-set width, in measured point spacings (default: 6 surface samplings)",
             unit="spacing",
             gt=0,
         )
         graph_radius_spacing: float | None = param(
             None,
-            "longest neighbourhood-graph edge in multiples of the surface sampling (the measured spacing or, on clumped multi-view clouds, more; default 4)",
+            "longest neighbourhood-graph edge, in surface samplings (default 4)",
             unit="spacing",
             gt=0,
         )
         # 150_000 is laiflow.geometry._core.thinning.WORK_POINTS (tests check they agree)
         max_points: int | None = param(
             150_000,
-            "point budget per cluster: a larger cluster is skeletonised on one point per voxel (the smallest voxel within the budget), every point taking its nearest kept point's node; null uses every point",
+            "point budget per cluster above which it is skeletonised on a voxel thinning (null: every point)",
             ge=1000,
         )
         normal_weight: float = param(
             3.0,
-            "where a cluster holds several plants, points go to the stem base nearest along a graph whose edges are stretched by 1 + w(1 - |n_i.n_j|) (surface normals), so a leaf lying across another plant's leaf stays with its own plant, and their level sets do not join across a bend of over 60 deg away from the stems; 0 is the plain geodesic and no bend rule; one plant: no effect",
+            "bend stretch w of the graph edges, 1 + w (1 - |n_i.n_j|), that shares a cluster out between its plants",
             ge=0,
         )
 
@@ -122,7 +122,10 @@ class Skf(Stage):
 
     name = "segment.skf"
     version = "1.5"
-    summary = "Skeleton Kalman Filtering: smooth midribs followed from skeleton endpoints become leaves; the stem is labelled stem"
+    summary = (
+        "leaves and stem of each cluster: smooth midribs followed from the skeleton endpoints by Skeleton "
+        "Kalman Filtering (Eqs. 2-6)"
+    )
     requires = ("cloud", "scale", "skeleton")
     provides = ("leaves",)
 
@@ -146,36 +149,36 @@ class Skf(Stage):
         )
         min_free_leaf_length: float = param(
             8.0,
-            "shortest midrib counted as a leaf where its base end is not at the stem (shorter ones away from the stem are pieces of a leaf cut by a crossing leaf), in node spacings",
+            "shortest midrib counted as a leaf where its base end is away from the stem, in node spacings",
             unit="node spacing",
             gt=0,
         )
         max_skip: int = param(
             0,
-            "skeleton nodes a midrib may coast across where no node passes Eq. 6 (a crossing leaf); 0 is the paper's rule",
+            "skeleton nodes a midrib may coast across where no node passes Eq. 6 (0: the paper's rule)",
             ge=0,
         )
         merge_fragments: bool = param(True, "join leaf pieces whose midribs continue each other in line, end to end")
         rounds: int = param(
             2,
-            "SKF rounds: 1 is the paper's single pass from the skeleton endpoints; 2 adds a pass from the loose ends of the nodes no leaf holds yet (a leaf's base between the stem and a crossing leaf)",
+            "SKF passes: 1 is the paper's, from the skeleton endpoints; 2 adds one from the nodes no leaf holds yet",
             ge=1,
         )
         leaf_base_reach: float = param(
             1.5,
-            "points of stem level sets outside the stem cylinder join the nearest leaf point within this many skeleton bin widths (leaf bases cut with the stem); farther ones stay stem",
+            "reach, in skeleton bin widths, within which stem points off the stem cylinder join the nearest leaf",
             unit="bin width",
             gt=0,
         )
         max_stub_length: float = param(
             6.0,
-            "a leaf with a midrib shorter than this and fewer skeleton nodes, both ends away from the stem, bordering one other leaf only, is a piece of that leaf (holes tear such pieces off real leaves); 0 keeps them",
+            "midrib length, in node spacings, under which a stub bordering one other leaf joins it (0: keep stubs)",
             unit="node spacing",
             ge=0,
         )
         stem_top_offset: float = param(
             0.3,
-            "the stem ends below its top run of trunk nodes lying farther than this many trunk half-widths from the axis of the trunk below them (the top leaf leaving the stem's top, 20-30 degrees from vertical); 0 keeps the whole climb",
+            "offset from the trunk's axis, in trunk half-widths, beyond which its top nodes are leaf (0: keep all)",
             unit="half-width",
             ge=0,
         )
@@ -191,7 +194,7 @@ class Skf(Stage):
         cloud = data.cloud
         data.leaves = {}
         next_id = 0
-        for c, (rows, sk) in ctx.progress(list(data.skeletons.items()), what="clusters"):
+        for _, (rows, sk) in ctx.progress(list(data.skeletons.items()), what="clusters"):
             seg = segment_leaves(
                 data.metric(rows),
                 sk,

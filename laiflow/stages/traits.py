@@ -55,7 +55,8 @@ class LeafTraits(Stage):
             n_partial += "partial" in leaf.flags
         if n_partial:
             ctx.warn(
-                f"{n_partial} of {len(data.leaves)} leaves are partial (holes or occlusion); their areas are lower bounds",
+                f"{n_partial} of {len(data.leaves)} leaves are partial (holes or occlusion); "
+                "their areas are lower bounds",
                 code="partial_leaves",
             )
         return data
@@ -76,7 +77,7 @@ class PlantTraits(Stage):
         )
         from_foot: bool = param(
             True,
-            "measure each plant from the soil around its own stem base (median soil height within 0.1 x its height, in plan), as a ruler does, rather than from the fitted soil plane",
+            "measure each plant from the soil around its own stem base (True) or from the fitted soil plane (False)",
         )
 
     params: Params

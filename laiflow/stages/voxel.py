@@ -3,8 +3,9 @@
 :class:`VoxelDownsample` replaces ``data.cloud`` by a downsampled cloud and keeps
 the full cloud and the row-to-voxel map in ``data.metrics[STATE_KEY]``;
 :func:`restore_full_cloud`, registered in ``data.finalizers`` and so called by the
-runner after the last stage, carries the labels back to every input row (:func:`laiflow.geometry._core.voxel.expand_labels`), so the
-result still has one labelled row per input row.
+runner after the last stage, carries the labels back to every input row
+(:func:`laiflow.geometry._core.voxel.expand_labels`), so the result still has one
+labelled row per input row.
 """
 
 from __future__ import annotations
@@ -87,7 +88,7 @@ class VoxelDownsample(Stage):
         min_points: int = param(0, "clouds with fewer points are left as they are", ge=0)
         max_points: int | None = param(
             None,
-            "a compute budget: enlarge the voxel until about this many points remain (a surface's point count falls with the square of the voxel edge)",
+            "point budget: the voxel is enlarged until about this many points remain (null: the voxel size alone)",
             ge=1000,
         )
 
