@@ -1,6 +1,6 @@
 """Section III-B, first step: statistical outlier removal and Euclidean cluster extraction
-(PCL semantics, the paper's [26]: Rusu 2009), and the excess-green colour index (Woebbecke et al. 1995)
-with Otsu's threshold (1979) that tells plants from soil.
+(PCL semantics, the paper's [26]: Rusu et al. 2008, Rusu 2009), and the excess-green colour index
+(Woebbecke et al. 1995) with Otsu's threshold (1979) that tells plants from soil.
 """
 
 from __future__ import annotations

@@ -1,13 +1,14 @@
 """Outlier tests on point clouds (statistical and radius), as in PCL and Open3D.
 
 The paper combines its Euclidean clusters with PCL's statistical outlier removal
-(Zermas et al. 2017, Section III-B, its [26]; Rusu 2009); the radius test is
-PCL's ``RadiusOutlierRemoval``.
+(Zermas et al. 2017, Section III-B, its [26]), the filter of Rusu et al. (2008); the
+radius test is PCL's ``RadiusOutlierRemoval`` (Rusu & Cousins 2011).
 
 References
 ----------
-.. [1] R. B. Rusu, "Semantic 3D object maps for everyday manipulation in human living
-   environments," Ph.D. dissertation, Technische Universität München, 2009.
+.. [1] R. B. Rusu, Z. C. Marton, N. Blodow, M. Dolha and M. Beetz, "Towards 3D point cloud
+   based object maps for household environments," *Robotics and Autonomous Systems*,
+   vol. 56, no. 11, pp. 927-941, 2008.
 .. [2] R. B. Rusu and S. Cousins, "3D is here: Point Cloud Library (PCL)," in *Proc. IEEE
    Int. Conf. Robotics and Automation (ICRA)*, 2011, pp. 1-4.
 """
