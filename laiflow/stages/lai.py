@@ -8,7 +8,14 @@ from laiflow.stages.base import Stage, StageParams
 
 
 class Ratio(Stage):
-    """The paper's LAI (Eq. 1) and, with planting geometry, leaf area per unit ground area."""
+    """The paper's LAI (Eq. 1) and, with planting geometry, leaf area per unit ground area.
+
+    References
+    ----------
+    .. [1] D. Zermas, V. Morellas, D. Mulla and N. Papanikolopoulos, "Estimating the leaf area
+       index of crops through the evaluation of 3D models," in *Proc. IEEE/RSJ Int. Conf.
+       Intelligent Robots and Systems (IROS)*, 2017, pp. 6155-6162 (Section III-A, Eq. 1).
+    """
 
     name = "lai.ratio"
     version = "1.0"
