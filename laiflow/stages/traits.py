@@ -64,7 +64,8 @@ class LeafTraits(Stage):
         warn_unmeasured(ctx, failed, "have no traits (too few points for a leaf frame)")
         if n_partial:
             ctx.warn(
-                f"{n_partial} of {len(data.leaves)} leaves are partial (holes or occlusion); their areas are lower bounds",
+                f"{n_partial} of {len(data.leaves)} leaves are partial (holes or occlusion); "
+                "their areas are lower bounds",
                 code="partial_leaves",
             )
         return data
@@ -85,7 +86,7 @@ class PlantTraits(Stage):
         )
         from_foot: bool = param(
             True,
-            "measure each plant from the soil around its own stem base (median soil height within 0.1 x its height, in plan), as a ruler does, rather than from the fitted soil plane",
+            "measure each plant from the soil around its own stem base (True) or from the fitted soil plane (False)",
         )
 
     params: Params
