@@ -122,8 +122,7 @@ class GivenGround(Stage):
     class Params(StageParams):
         column: str | None = param(
             None,
-            "integer column whose ground_values mark the soil (e.g. class of laiflow's segmented.ply, "
-            "classification of a LAS file); null: no point is soil",
+            "integer column whose ground_values mark the soil (class, LAS classification); null: no soil points",
         )
         ground_values: list[int] = param(
             [0], "values of column that are soil (laiflow's class code 0; 2 in the ASPRS classification of LAS files)"
@@ -207,8 +206,7 @@ class GivenLeaves(Stage):
         )
         stem: list[int] = param(
             [],
-            "values of column that mark the stem (e.g. [1], Label3DMaize's): class stem, part of its plant "
-            "(height, base), not measured as a leaf",
+            "values of column that mark the stem (e.g. [1] for Label3DMaize): stem points, not measured as a leaf",
         )
 
     params: Params
@@ -264,8 +262,7 @@ class GivenPlants(Stage):
     class Params(StageParams):
         column: str | None = param(
             None,
-            "integer column holding each point's plant id (negative: none); null: plant_id when the input has it, "
-            "else every leaf is one plant, id 0",
+            "integer column of each point's plant id (negative: none); null: plant_id if present, else one plant",
         )
 
     params: Params
