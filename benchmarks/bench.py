@@ -87,7 +87,6 @@ def job_laiflow(path: str, height: float) -> dict[str, Any]:
     import laiflow
     from laiflow.geometry.area.som import som_leaf_area
     from laiflow.geometry.leaf.outline import fit_once
-    from laiflow.stages._common import id_rows
 
     t0 = time.perf_counter()
     result = laiflow.run(path, "paper", plant_height=height, progress=False)
@@ -98,11 +97,9 @@ def job_laiflow(path: str, height: float) -> dict[str, Any]:
     # the whole estimator, and its parts: the leaf frame fit and outline (shared with traits.leaf
     # in the flow) and the SOM lattice on that frame (what the paper's 520 ms measures).
     ms, frame_ms, outline_ms, lattice_ms = [], [], [], []
-    order = np.argsort(fd.cloud.leaf_id, kind="stable")
-    ids = fd.cloud.leaf_id[order]
+    leaf_rows = fd.leaf_rows()
     for leaf in fd.leaves.values():
-        lo, hi = id_rows(ids, leaf.id)
-        pts = fd.metric(order[lo:hi])
+        pts = fd.metric(leaf_rows(leaf.id))
         t = time.perf_counter()
         try:
             som_leaf_area(pts, midrib=leaf.midrib_m, rng=leaf.id)

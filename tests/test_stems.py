@@ -347,14 +347,13 @@ def test_the_skeleton_stage_skeletonises_each_cluster_alone():
     """Cluster rows after the soil and noise rows were cut at the wrong places, so the skeleton of
     the first cluster held the next ones too (a 30-plot field: one skeleton of 1.2 M points and
     180 stems, thinned to a coarse one: 525 leaves found of 1308, area -20 %)."""
-    from types import SimpleNamespace
-
-    from laiflow.stages.segment import cluster_rows
+    from laiflow.cloud import Cloud
+    from laiflow.flow.data import FlowData
 
     rng = np.random.default_rng(0)
     cl = rng.integers(-1, 4, 500)
     cl[:300] = -1  # far more rows of no cluster than of any cluster
-    groups = cluster_rows(SimpleNamespace(clusters=cl))
+    groups = FlowData(cloud=Cloud(points=np.zeros((500, 3))), clusters=cl).cluster_rows()
     assert [len(g) for g in groups] == [int((cl == c).sum()) for c in range(4)]
     for c, g in enumerate(groups):
         assert (cl[g] == c).all() and np.array_equal(g, np.sort(g))

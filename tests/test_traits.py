@@ -99,16 +99,15 @@ def test_coverage_sees_enclosed_gaps(seed):
 def test_stages_share_one_leaf_fit_per_leaf():
     """area.* and traits.leaf fit a leaf's frame once; other points or another midrib refit."""
     from laiflow.flow.data import Leaf
-    from laiflow.stages.area import leaf_fit
 
     pts = P.make_primitive("maize", 2, noise_normal_m=0.002).points
     lf = Leaf(id=1)
-    fit = leaf_fit(pts, lf, rng=5)
-    assert leaf_fit(pts.copy(), lf) is fit
-    other = leaf_fit(pts[:-1], lf)
+    fit = lf.fit(pts, rng=5)
+    assert lf.fit(pts.copy()) is fit
+    other = lf.fit(pts[:-1])
     assert other is not fit and other.n_points == len(pts) - 1
     lf.midrib_m = other.frame.midrib()
-    assert leaf_fit(pts[:-1], lf) is not other
+    assert lf.fit(pts[:-1]) is not other
 
 
 def test_width_smoothing_window_longer_than_the_leaf():
@@ -140,12 +139,14 @@ def test_the_rows_of_a_leaf_are_found_without_touching_every_row():
     whole int32 array on each call (1.4 ms at 2.7 M points, seconds over a field's 1300 leaves)."""
     import time
 
-    from laiflow.stages._common import id_rows
+    from laiflow.flow.data import RowsById
 
-    ids = np.sort(np.random.default_rng(0).integers(-1, 1300, 3_000_000).astype(np.int32))
+    ids = np.random.default_rng(0).integers(-1, 1300, 3_000_000).astype(np.int32)
+    rows = RowsById(ids)
     for v in (-1, 0, 7, 1299, 1300, 5000):
-        assert id_rows(ids, v) == tuple(int(x) for x in np.searchsorted(ids, [v, v + 1]))
+        assert rows.span(v) == tuple(int(x) for x in np.searchsorted(np.sort(ids), [v, v + 1]))
+        assert np.array_equal(rows(v), np.flatnonzero(ids == v))
     t = time.perf_counter()
     for v in range(300):
-        id_rows(ids, v)
+        rows(v)
     assert time.perf_counter() - t < 0.1  # ~1 ms here; casting the array each time: ~0.4 s

@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from laiflow.cloud import Cloud
+from laiflow.cloud import Cloud, PointClass
 
-__all__ = ["FlowData", "GroundPlane", "Leaf", "Plant"]
+__all__ = ["FlowData", "GroundPlane", "Leaf", "Plant", "RowsById"]
 
 
 @dataclass
@@ -47,8 +48,30 @@ class Leaf:
     max_width_m: float | None = None
     inclination_deg: float | None = None
     flags: list[str] = field(default_factory=list)
-    #: The leaf's fitted frame, shared by the area and traits stages (``laiflow.stages.area.leaf_fit``).
+    #: The leaf's fitted frame, shared by the area and traits stages (:meth:`fit`).
     frame: Any = None
+
+    def fit(self, points: np.ndarray, *, rng: np.random.Generator | int | None = 0) -> Any:
+        """The leaf's frame (:class:`~laiflow.geometry.leaf.outline.LeafFit`), fitted once per leaf and kept on it.
+
+        Every area estimator and the traits stage of a flow measure the same
+        leaf frame: the first stage to ask fits it (seeded by its ``rng``, which
+        only matters without a midrib), the others get it back as long as the
+        leaf's points and midrib are the same (a fingerprint of both is kept
+        with it).
+        """
+        from laiflow.geometry.leaf.outline import fit_once
+
+        pts = np.ascontiguousarray(points, dtype=np.float64)
+        h = hashlib.blake2b(pts.tobytes(), digest_size=16)
+        if self.midrib_m is not None:
+            h.update(np.ascontiguousarray(self.midrib_m, dtype=np.float64).tobytes())
+        key = (pts.shape, h.digest())
+        if isinstance(self.frame, tuple) and len(self.frame) == 2 and self.frame[0] == key:
+            return self.frame[1]
+        fit = fit_once(pts, midrib=self.midrib_m, rng=rng)
+        self.frame = (key, fit)
+        return fit
 
 
 @dataclass
@@ -60,6 +83,35 @@ class Plant:
     height_m: float | None = None
     leaf_area_m2: float | None = None
     n_leaves: int = 0
+
+
+class RowsById:
+    """The rows holding each value of a per-row id label (``leaf_id``, ...), from one stable sort.
+
+    Parameters
+    ----------
+    ids : (N,) ndarray of int
+        One id per row.
+    """
+
+    def __init__(self, ids: np.ndarray) -> None:
+        self.order = np.argsort(ids, kind="stable")
+        self.sorted_ids = ids[self.order]
+
+    def span(self, value: int) -> tuple[int, int]:
+        """Positions ``[lo, hi)`` of ``value`` in the sorted ids: its rows are ``order[lo:hi]``.
+
+        Searched in the array's own dtype: a list of Python ints would cast the
+        whole array on every call (O(N) per leaf: 1.4 ms at 2.7 M points, which
+        made the per-leaf stages grow with N x leaves on a field).
+        """
+        lo, hi = np.searchsorted(self.sorted_ids, np.array([value, value + 1], dtype=self.sorted_ids.dtype))
+        return int(lo), int(hi)
+
+    def __call__(self, value: int) -> np.ndarray:
+        """(K,) ndarray of int: the rows holding ``value``, ascending."""
+        lo, hi = self.span(value)
+        return self.order[lo:hi]
 
 
 @dataclass
@@ -119,3 +171,42 @@ class FlowData:
         if self.ground is None:
             return (pts @ self.up_vector()) * self.scale_m_per_unit
         return self.ground.heights(pts) * self.scale_m_per_unit
+
+    def plant_mask(self) -> np.ndarray:
+        """Rows still candidates for plant material: not ground, not noise."""
+        c = self.cloud.cls
+        return (c != PointClass.GROUND) & (c != PointClass.NOISE)
+
+    def metric_plane(self) -> tuple[np.ndarray, float]:
+        """(up, offset) of the soil in metric coordinates: height = x_m @ up + offset."""
+        up = self.up_vector()
+        if self.ground is not None and self.ground.found:
+            return up, float(self.ground.offset) * self.scale_m_per_unit
+        plant = self.cloud.cls != PointClass.NOISE
+        h = self.metric(plant) @ up
+        return up, -float(np.quantile(h, 0.001)) if len(h) else 0.0
+
+    def cluster_rows(self) -> list[np.ndarray]:
+        """Row indices of every cluster, largest first."""
+        cl = self.clusters
+        if cl is None:
+            return []
+        order = np.argsort(cl, kind="stable")
+        sc = cl[order]
+        start = np.searchsorted(sc, 0)  # rows of no cluster (-1) come first
+        bounds = np.flatnonzero(np.diff(sc[start:])) + 1  # where the id changes, in order[start:]
+        return [g for g in np.split(order[start:], bounds) if len(g)]
+
+    def leaf_rows(self) -> RowsById:
+        """The rows of each leaf id (``leaf_rows()(leaf.id)``), from one sort of ``cloud.leaf_id``."""
+        return RowsById(self.cloud.leaf_id)
+
+    def scene_stems(self) -> list:
+        """Stems of every plant standing on the soil, found once per run and shared."""
+        from laiflow.geometry.plants.stems import find_stems
+
+        if self.stems is None:
+            up, offset = self.metric_plane()
+            rows = self.clusters >= 0 if self.clusters is not None else self.cloud.cls != PointClass.NOISE
+            self.stems = find_stems(self.metric(rows), up=up, offset=offset, spacing=self.spacing_m)
+        return self.stems

@@ -1,32 +1,19 @@
-"""Small helpers shared by the built-in stages."""
+"""Deprecated home of :func:`require_points`, kept for one release (laiflow-csf 0.1 imports it).
+
+Import :func:`laiflow.stages.base.require_points` instead.
+"""
 
 from __future__ import annotations
 
-import numpy as np
+import warnings
 
-from laiflow.cloud import PointClass
-from laiflow.errors import StageError
-from laiflow.flow.data import FlowData
+from laiflow.stages.base import require_points
 
+__all__ = ["require_points"]
 
-def plant_mask(data: FlowData) -> np.ndarray:
-    """Rows still candidates for plant material: not ground, not noise."""
-    c = data.cloud.cls
-    return (c != PointClass.GROUND) & (c != PointClass.NOISE)
-
-
-def require_points(stage: str, n: int, need: int, what: str, hint: str) -> None:
-    """Raise a one-line StageError when fewer than ``need`` points are left."""
-    if n < need:
-        raise StageError(stage, f"only {n} {what} left, at least {need} are needed; {hint}")
-
-
-def id_rows(sorted_ids: np.ndarray, value: int) -> tuple[int, int]:
-    """Rows ``[lo, hi)`` holding ``value`` in the ascending ``sorted_ids``.
-
-    Searched in the array's own dtype: a list of Python ints would cast the
-    whole array on every call (O(N) per leaf: 1.4 ms at 2.7 M points, which
-    made the per-leaf stages grow with N x leaves on a field).
-    """
-    lo, hi = np.searchsorted(sorted_ids, np.array([value, value + 1], dtype=sorted_ids.dtype))
-    return int(lo), int(hi)
+warnings.warn(
+    "laiflow.stages._common moved: import require_points from laiflow.stages.base "
+    "(this module goes in the next release)",
+    DeprecationWarning,
+    stacklevel=2,
+)

@@ -7,7 +7,6 @@ Several estimators can run side by side in one flow (distinct ``id``); each land
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, TypeVar, cast
@@ -18,33 +17,9 @@ from laiflow.errors import LaiflowError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
 from laiflow.geometry._core.thinning import available_cores
-from laiflow.stages._common import id_rows
 from laiflow.stages.base import Stage, StageParams, param
 
 T = TypeVar("T")
-
-
-def leaf_fit(points: np.ndarray, leaf: Leaf, *, rng: np.random.Generator | int | None = 0) -> Any:
-    """The leaf's frame (:class:`~laiflow.geometry.leaf.outline.LeafFit`), fitted once per leaf and kept on it.
-
-    Every area estimator and the traits stage of a flow measure the same
-    leaf frame: the first stage to ask fits it (seeded by its ``rng``, which
-    only matters without a midrib), the others get it back as long as the
-    leaf's points and midrib are the same (a fingerprint of both is kept
-    with it).
-    """
-    from laiflow.geometry.leaf.outline import fit_once
-
-    pts = np.ascontiguousarray(points, dtype=np.float64)
-    h = hashlib.blake2b(pts.tobytes(), digest_size=16)
-    if leaf.midrib_m is not None:
-        h.update(np.ascontiguousarray(leaf.midrib_m, dtype=np.float64).tobytes())
-    key = (pts.shape, h.digest())
-    if isinstance(leaf.frame, tuple) and len(leaf.frame) == 2 and leaf.frame[0] == key:
-        return leaf.frame[1]
-    fit = fit_once(pts, midrib=leaf.midrib_m, rng=rng)
-    leaf.frame = (key, fit)
-    return fit
 
 
 #: Leaves are measured on this many threads (each leaf is independent and seeded by its own id,
@@ -83,8 +58,7 @@ class AreaStage(Stage):
         raise NotImplementedError
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        order = np.argsort(data.cloud.leaf_id, kind="stable")
-        sorted_ids = data.cloud.leaf_id[order]
+        leaf_rows = data.leaf_rows()
         per_leaf: list[dict[str, Any]] = []
         primary = data.primary_area is None if self.params.primary is None else bool(self.params.primary)
         total = 0.0
@@ -92,8 +66,7 @@ class AreaStage(Stage):
         leaves = list(data.leaves.values())
 
         def measure(leaf: Leaf) -> tuple[Leaf, float, np.ndarray | None, dict[str, Any], str | None]:
-            lo, hi = id_rows(sorted_ids, leaf.id)
-            pts = data.metric(order[lo:hi])
+            pts = data.metric(leaf_rows(leaf.id))
             try:
                 return (leaf, *self.estimate(pts, leaf, data, ctx), None)
             except LaiflowError as exc:
@@ -161,7 +134,7 @@ class Som(AreaStage):
         kw: dict[str, Any] = {"shape": shape, "rng": ctx.rng(leaf.id)}
         if p.iterations:
             kw["iterations"] = p.iterations
-        res = som_leaf_area(points, fit=leaf_fit(points, leaf, rng=kw.pop("rng")), **kw)
+        res = som_leaf_area(points, fit=leaf.fit(points, rng=kw.pop("rng")), **kw)
         return res.area_m2, res.lattice, dict(getattr(res, "diagnostics", {}) or {})
 
 
@@ -183,7 +156,7 @@ class Allometric(AreaStage):
     ) -> tuple[float, np.ndarray | None, dict[str, Any]]:
         from laiflow.geometry.leaf.traits import allometric_area, leaf_traits
 
-        t = leaf_traits(points, up=data.up_vector(), fit=leaf_fit(points, leaf))
+        t = leaf_traits(points, up=data.up_vector(), fit=leaf.fit(points))
         return cast(float, allometric_area(t.length_m, t.max_width_m, k=self.params.k)), None, {}
 
 
@@ -212,5 +185,5 @@ class FlattenedDelaunay(AreaStage):
         from laiflow.geometry.leaf.outline import flattened_area
 
         alpha = None if self.params.alpha_spacing is None else self.params.alpha_spacing * data.spacing_m
-        res = flattened_area(points, alpha=alpha, fit=leaf_fit(points, leaf))
+        res = flattened_area(points, alpha=alpha, fit=leaf.fit(points))
         return res.area_m2, None, {}

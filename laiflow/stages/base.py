@@ -22,13 +22,15 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from laiflow.errors import StageError
+
 if TYPE_CHECKING:  # pragma: no cover
     from pydantic.config import JsonDict
 
     from laiflow.flow.context import RunContext
     from laiflow.flow.data import FlowData
 
-__all__ = ["FAMILIES", "NAME_PATTERN", "PRODUCTS", "Stage", "StageParams", "param"]
+__all__ = ["FAMILIES", "NAME_PATTERN", "PRODUCTS", "Stage", "StageParams", "param", "require_points"]
 
 #: The fixed set of stage families, in pipeline order.
 FAMILIES: tuple[str, ...] = (
@@ -80,6 +82,12 @@ def param(default: Any, description: str, *, unit: str | None = None, **constrai
     """
     extra: JsonDict | None = {"unit": unit} if unit else None
     return Field(default, description=description, json_schema_extra=extra, **constraints)
+
+
+def require_points(stage: str, n: int, need: int, what: str, hint: str) -> None:
+    """Raise a one-line StageError when fewer than ``need`` points are left."""
+    if n < need:
+        raise StageError(stage, f"only {n} {what} left, at least {need} are needed; {hint}")
 
 
 class Stage:

@@ -7,8 +7,7 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
-from laiflow.stages._common import plant_mask, require_points
-from laiflow.stages.base import Stage, StageParams, param
+from laiflow.stages.base import Stage, StageParams, param, require_points
 
 
 class Euclidean(Stage):
@@ -42,7 +41,7 @@ class Euclidean(Stage):
         from laiflow.geometry.filters.clusters import euclidean_clusters
 
         p = self.params
-        idx = np.flatnonzero(plant_mask(data))
+        idx = np.flatnonzero(data.plant_mask())
         require_points(self.id, len(idx), p.min_points, "plant points", "check the ground and denoise stages")
         pts = data.metric(idx)
         tol = p.tolerance_m if p.tolerance_m is not None else p.tolerance_spacing * data.spacing_m

@@ -10,8 +10,7 @@ from laiflow.cloud import PointClass
 from laiflow.errors import StageError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, GroundPlane
-from laiflow.stages._common import require_points
-from laiflow.stages.base import Stage, StageParams, param
+from laiflow.stages.base import Stage, StageParams, param, require_points
 
 #: Per-point field set by mode ``refine``: soil-coloured points kept as plant (far above the soil).
 BROWN_FIELD = "soil_coloured_plant"

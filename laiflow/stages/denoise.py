@@ -7,7 +7,6 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
-from laiflow.stages._common import plant_mask
 from laiflow.stages.base import Stage, StageParams, param
 
 
@@ -29,7 +28,7 @@ class StatisticalOutlier(Stage):
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.filters.outliers import statistical_outliers
 
-        idx = np.flatnonzero(plant_mask(data))
+        idx = np.flatnonzero(data.plant_mask())
         if len(idx) > self.params.k:
             bad = statistical_outliers(data.cloud.points[idx], k=self.params.k, std_ratio=self.params.std_ratio)
             data.cloud.cls[idx[bad]] = PointClass.NOISE
@@ -60,7 +59,7 @@ class RadiusOutlier(Stage):
 
         if data.spacing is None:
             data.spacing = point_spacing(data.cloud.points, rng=ctx.rng())
-        idx = np.flatnonzero(plant_mask(data))
+        idx = np.flatnonzero(data.plant_mask())
         if len(idx):
             bad = radius_outliers(
                 data.cloud.points[idx],

@@ -8,8 +8,7 @@ from laiflow.cloud import PointClass
 from laiflow.errors import StageError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, GroundPlane
-from laiflow.stages._common import require_points
-from laiflow.stages.base import Stage, StageParams, param
+from laiflow.stages.base import Stage, StageParams, param, require_points
 
 
 def soil_band(h: np.ndarray, threshold: float) -> float:

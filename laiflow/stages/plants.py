@@ -9,7 +9,6 @@ from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Plant
 from laiflow.geometry._core.thinning import WORK_POINTS
 from laiflow.stages.base import Stage, StageParams, param
-from laiflow.stages.segment import find_scene_stems
 
 
 def leaf_owners(leaf_id: np.ndarray, plant_id: np.ndarray) -> dict[int, int]:
@@ -70,7 +69,7 @@ class Stems(Stage):
         from laiflow.geometry.plants.stems import assign_plants
 
         cloud = data.cloud
-        stems = find_scene_stems(data)
+        stems = data.scene_stems()
         if not stems:
             ctx.warn("no stem base found; every leaf is given to one plant", code="no_stems")
         # "below" needs a known up: the soil's normal, or --up (not +z assumed for a cloud without soil)

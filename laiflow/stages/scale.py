@@ -7,8 +7,7 @@ import numpy as np
 from laiflow.errors import StageError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
-from laiflow.stages._common import plant_mask, require_points
-from laiflow.stages.base import Stage, StageParams, param
+from laiflow.stages.base import Stage, StageParams, param, require_points
 
 #: Plausible measured point spacing of a plant reconstruction, metres.
 PLAUSIBLE_SPACING_M = (5e-5, 0.03)
@@ -43,7 +42,7 @@ class PlantHeight(Stage):
         from laiflow.geometry.scale.height import reconstructed_plant_height, scale_from_height
 
         opts = ctx.options
-        idx = np.flatnonzero(plant_mask(data))
+        idx = np.flatnonzero(data.plant_mask())
         require_points(
             self.id,
             len(idx),

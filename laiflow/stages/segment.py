@@ -17,39 +17,6 @@ from laiflow.flow.data import FlowData, Leaf
 from laiflow.stages.base import Stage, StageParams, param
 
 
-def metric_plane(data: FlowData) -> tuple[np.ndarray, float]:
-    """(up, offset) of the soil in metric coordinates: height = x_m @ up + offset."""
-    up = data.up_vector()
-    if data.ground is not None and data.ground.found:
-        return up, float(data.ground.offset) * data.scale_m_per_unit
-    plant = data.cloud.cls != PointClass.NOISE
-    h = data.metric(plant) @ up
-    return up, -float(np.quantile(h, 0.001)) if len(h) else 0.0
-
-
-def cluster_rows(data: FlowData) -> list[np.ndarray]:
-    """Row indices of every cluster, largest first."""
-    cl = data.clusters
-    if cl is None:
-        return []
-    order = np.argsort(cl, kind="stable")
-    sc = cl[order]
-    start = np.searchsorted(sc, 0)  # rows of no cluster (-1) come first
-    bounds = np.flatnonzero(np.diff(sc[start:])) + 1  # where the id changes, in order[start:]
-    return [g for g in np.split(order[start:], bounds) if len(g)]
-
-
-def find_scene_stems(data: FlowData) -> list:
-    """Stems of every plant standing on the soil, found once per run and shared."""
-    from laiflow.geometry.plants.stems import find_stems
-
-    if data.stems is None:
-        up, offset = metric_plane(data)
-        rows = data.clusters >= 0 if data.clusters is not None else data.cloud.cls != PointClass.NOISE
-        data.stems = find_stems(data.metric(rows), up=up, offset=offset, spacing=data.spacing_m)
-    return data.stems
-
-
 class LevelSetSkeleton(Stage):
     """Geodesic level-set skeleton per cluster: endpoint, intersection and standard nodes."""
 
@@ -90,12 +57,12 @@ class LevelSetSkeleton(Stage):
         from laiflow.geometry.plants.stems import stems_in_cluster
         from laiflow.geometry.skeleton.level_sets import build_skeleton
 
-        up, offset = metric_plane(data)
+        up, offset = data.metric_plane()
         spacing = data.spacing_m
         bw = None if self.params.bin_width_spacing is None else self.params.bin_width_spacing * spacing
-        stems = find_scene_stems(data)
+        stems = data.scene_stems()
         data.skeletons = {}
-        for c, rows in enumerate(ctx.progress(cluster_rows(data), what="clusters")):
+        for c, rows in enumerate(ctx.progress(data.cluster_rows(), what="clusters")):
             pts = data.metric(rows)
             mine = [stems[i] for i in stems_in_cluster(pts, stems, spacing=spacing)]
             roots = np.array([s.foot for s in mine]) if mine else None
@@ -186,7 +153,7 @@ class Skf(Stage):
         from laiflow.geometry.segment.leaves import segment_leaves
 
         p = self.params
-        up, offset = metric_plane(data)
+        up, offset = data.metric_plane()
         spacing = data.spacing_m
         cloud = data.cloud
         data.leaves = {}

@@ -7,7 +7,6 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
-from laiflow.stages._common import id_rows
 from laiflow.stages.base import Stage, StageParams, param
 
 
@@ -34,19 +33,17 @@ class LeafTraits(Stage):
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.leaf.traits import leaf_traits
-        from laiflow.stages.area import leaf_fit
 
-        order = np.argsort(data.cloud.leaf_id, kind="stable")
-        ids = data.cloud.leaf_id[order]
+        leaf_rows = data.leaf_rows()
         up = data.up_vector()
         n_partial = 0
         for leaf in data.leaves.values():
-            lo, hi = id_rows(ids, leaf.id)
-            pts = data.metric(order[lo:hi])
-            t = leaf_traits(pts, up=up, fit=leaf_fit(pts, leaf))
+            rows = leaf_rows(leaf.id)
+            pts = data.metric(rows)
+            t = leaf_traits(pts, up=up, fit=leaf.fit(pts))
             leaf.length_m, leaf.max_width_m = float(t.length_m), float(t.max_width_m)
             leaf.inclination_deg = float(t.inclination_deg)
-            leaf.n_points = int(hi - lo)
+            leaf.n_points = len(rows)
             coverage = getattr(t, "coverage", None)
             if coverage is not None and coverage < 1 - self.params.partial_share and "partial" not in leaf.flags:
                 leaf.flags.append("partial")

@@ -7,8 +7,7 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, GroundPlane
-from laiflow.stages._common import require_points
-from laiflow.stages.base import Stage, StageParams, param
+from laiflow.stages.base import Stage, StageParams, param, require_points
 
 __all__ = ["Csf"]
 
