@@ -40,6 +40,7 @@ def _needs(target: str) -> bool:
 
 # Stages that can run on a small synthetic input (the others are checked statically).
 FACTORIES: dict[str, tuple[Callable[[], FlowData], str | None]] = {
+    "voxel.downsample": (raw_cloud, None),
     "ground.ransac_plane": (raw_cloud, None),
     "ground.excess_green": (raw_cloud, None),
     "denoise.statistical_outlier": (raw_cloud, None),

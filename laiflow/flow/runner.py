@@ -32,7 +32,8 @@ def _check_output(fs: FlowStage, out: object, n: int) -> FlowData:
         arr = getattr(c, name)
         if not isinstance(arr, np.ndarray) or arr.shape != (n,):
             raise StageFailure(
-                f"{_where(fs)} broke the per-point label '{name}' (rows must never be dropped); the result is not written"
+                f"{_where(fs)} broke the per-point label '{name}' (rows must never be dropped; a stage that works "
+                "on other rows declares changes_rows = True); the result is not written"
             )
     for leaf in out.leaves.values():
         if leaf.area_m2 is not None and not np.isfinite(leaf.area_m2):
@@ -104,6 +105,7 @@ def run_flow(
         data.up = np.asarray(ctx.options.up, dtype=float)
     timings: dict[str, float] = {}
     n = len(cloud)
+    changed_rows: FlowStage | None = None
     for fs in flow.stages:
         ctx.stage_id = fs.id
         log.info("running %s", _where(fs))
@@ -120,11 +122,17 @@ def run_flow(
             log.debug("stage %s failed", fs.id, exc_info=True)
             raise StageFailure(f"{_where(fs)} failed: {type(exc).__name__}: {exc}") from exc
         out = out if out is not None else data
-        if type(fs.stage).name.startswith("voxel.") and isinstance(out, FlowData):
-            n = len(out.cloud)  # voxel stages may work on a reduced cloud; finalizers restore it
+        if type(fs.stage).changes_rows and isinstance(out, FlowData) and len(out.cloud) != n:
+            n = len(out.cloud)  # it works on other rows from here on; its finalizer maps them back
+            changed_rows = fs
         data = _check_output(fs, out, n)
         data.provided.update(type(fs.stage).provides)
         timings[fs.id] = round(time.perf_counter() - t0, 4)
     for finish in reversed(data.finalizers):
         data = finish(data)
+    if changed_rows is not None and len(data.cloud) != len(cloud):
+        raise StageFailure(
+            f"{_where(changed_rows)} changed the cloud's rows ({len(cloud)} -> {len(data.cloud)} after the "
+            "finalizers) and registered no finalizer that restores them; the result is not written"
+        )
     return data, ctx, timings

@@ -9,6 +9,8 @@ A stage is a class with
   description, and a unit where it has one — use :func:`param`);
 - ``requires`` / ``provides``: the products it reads and writes (see :data:`PRODUCTS`),
   which flow validation checks before any data is read;
+- ``changes_rows``: False (the default) unless it works on a cloud of other rows, which
+  its finalizer maps back to the input rows (``voxel.downsample``);
 - ``run(data, ctx)``: does the work on a :class:`~laiflow.flow.data.FlowData` and returns it.
 
 Stage modules must import nothing heavy at module level (open3d, pyvista, ...): listing
@@ -99,6 +101,10 @@ class Stage:
     Params: ClassVar[type[StageParams]] = StageParams
     requires: ClassVar[tuple[str, ...]] = ("cloud",)
     provides: ClassVar[tuple[str, ...]] = ()
+    #: True for a stage that may replace ``data.cloud`` by a cloud of other rows (e.g. one point
+    #: per voxel); it must append to ``data.finalizers`` a function that gives the result one
+    #: labelled row per input row again. Every other stage keeps the rows it was given.
+    changes_rows: ClassVar[bool] = False
     #: Set by the registry on load: the distribution that provides this stage.
     distribution: ClassVar[str | None] = None
 

@@ -72,6 +72,7 @@ class VoxelDownsample(Stage):
     summary = "voxel-grid downsampling for large clouds; labels are carried back to every input row"
     requires = ("cloud",)
     provides = ()
+    changes_rows = True  # later stages see one row per voxel; restore_full_cloud maps them back
 
     class Params(StageParams):
         size_spacing: float = param(2.0, "voxel edge in multiples of the measured point spacing", unit="spacing", gt=0)

@@ -37,6 +37,8 @@ def _static_problems(cls: Any) -> list[str]:
         out.append("summary is empty; give a one-line summary")
     elif "\n" in cls.summary:
         out.append("summary spans several lines; keep it to one")
+    if not isinstance(cls.changes_rows, bool):
+        out.append(f"changes_rows is {cls.changes_rows!r}; set it to True or False")
     for attr in ("requires", "provides"):
         for product in getattr(cls, attr):
             if product not in PRODUCTS:
@@ -99,9 +101,24 @@ def _run_problems(cls: type[Stage], factory: DataFactory, seed: int) -> list[str
         res = data if res is None else res
         if not isinstance(res, FlowData):
             return [f"run() returned {type(res).__name__}, not FlowData"]
+        if cls.changes_rows:
+            # it may work on other rows; after its finalizers every input row has its labels again
+            try:
+                for finish in reversed(res.finalizers):
+                    res = finish(res)
+            except Exception as exc:
+                return [f"a finalizer of run() raised {type(exc).__name__}: {_one_line(exc)}"]
+            if not isinstance(res, FlowData):
+                return [f"a finalizer of run() returned {type(res).__name__}, not FlowData"]
         for label in ("cls", "leaf_id", "plant_id"):
             if getattr(res.cloud, label).shape != (n,):
-                out.append(f"run() changed the length of the label {label!r}; stages never drop rows")
+                out.append(
+                    f"run() changed the length of the label {label!r}; a stage never drops rows"
+                    if not cls.changes_rows
+                    else f"the label {label!r} has {len(getattr(res.cloud, label))} rows, not {n}, after the "
+                    "finalizers; a stage with changes_rows = True appends to data.finalizers one that "
+                    "restores every input row"
+                )
         if out:
             return out
         prints.append(_fingerprint(res))
@@ -137,7 +154,8 @@ def assert_stage_contract(stage_cls: type[Stage], *, data_factory: DataFactory |
     Checks: ``name`` is ``family.name`` with a known family; ``version`` and ``summary``
     (one line) are set; ``Params`` forbids unknown keys, every parameter has a default and
     a description, the defaults validate; ``requires``/``provides`` name known products;
-    and, given ``data_factory``, two runs with one seed agree and keep every row.
+    ``changes_rows`` is a bool; and, given ``data_factory``, two runs with one seed agree
+    and keep every row (a stage with ``changes_rows = True``: once its finalizers ran).
 
     Raises
     ------
