@@ -103,8 +103,10 @@ def run(
     lowest stem foot (the pot's wall and bottom) and that foot stands well above the
     base plane (the pot's bottom, or the lowest points where no soil plane was found), the
     flow runs again with the soil plane through the foot, so that the pot is not plant and
-    the plant height of Eq. 8 is measured from the pot's rim; the result carries the
-    warning ``pot`` and the first pass's seconds as ``metrics["pot_first_pass_s"]``.
+    the plant height of Eq. 8 is measured from the pot's rim (``FlowData.pot`` of the first
+    pass is the plane, given to the flow's ground stage as ``RunOptions.soil_plane``); the
+    result carries the warning ``pot`` and the first pass's seconds as
+    ``metrics["pot_first_pass_s"]``. A flow without a stage that provides ``ground`` runs once.
     """
     if plant_height is not None and scale is not None:
         raise UsageError("give either --plant-height or --scale, not both (the scale would be set twice)")
@@ -159,17 +161,13 @@ def run(
         progress=progress,
     )
     data, ctx, timings = run_flow(flow_obj, cloud, options)
-    plane = data.metrics.get("pot_soil_plane")
-    if (
-        plane is not None
-        and options.soil_plane is None
-        and any(s.type == "ground.ransac_plane" for s in flow_obj.stages)
-    ):
+    pot = data.pot
+    if pot is not None and options.soil_plane is None and any("ground" in s.stage.provides for s in flow_obj.stages):
         # A potted plant: the first pass found the pot below the stem foot. Run again with the soil
-        # through the foot, so that the pot is soil and the plant height (Eq. 8) starts at its rim.
-        first_s, pot_points = sum(timings.values()), int(data.metrics.get("pot_points", 0))
-        a, b, c, d = (float(x) for x in plane)
-        options = replace(options, soil_plane=(a, b, c, d))
+        # through the foot (every ground stage takes RunOptions.soil_plane), so that the pot is soil
+        # and the plant height (Eq. 8) starts at its rim.
+        first_s, pot_points = sum(timings.values()), pot.n_points
+        options = replace(options, soil_plane=pot.plane.coefficients())
         cloud.reset_labels()
         data, ctx, timings = run_flow(flow_obj, cloud, options)
         data.metrics["pot_first_pass_s"] = first_s

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,7 @@ from laiflow.flow.runner import PRECISION_FAIL_SPACINGS, PRECISION_WARN_SPACINGS
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.synth import make_scene
 from laiflow.synth.primitives import maize_blade
+from laiflow.testing.shapes import in_a_pot
 
 
 def run(points, *args, **kw):
@@ -194,38 +196,10 @@ def test_no_ground_without_up_is_not_fooled_by_the_leaf_plane(plant):
     assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.12)
 
 
-def _pot_under(
-    foot_xy: np.ndarray,
-    spacing: float,
-    rng: np.random.Generator,
-    *,
-    r_top: float = 0.11,
-    r_bottom: float = 0.09,
-    depth: float = 0.18,
-) -> np.ndarray:
-    """A flower pot whose rim is at the soil (z = 0): frustum wall, bottom and the soil disc, at ~`spacing`."""
-    n = int(np.pi * (r_top + r_bottom) * np.hypot(depth, r_top - r_bottom) / spacing**2)
-    t, a = rng.random(n), rng.uniform(0, 2 * np.pi, n)
-    r = r_bottom + (r_top - r_bottom) * t
-    parts = [np.c_[r * np.cos(a), r * np.sin(a), depth * (t - 1)]]
-    for radius, z in ((r_bottom, -depth), (r_top, -0.01)):
-        m = int(np.pi * radius**2 / spacing**2)
-        rr, aa = radius * np.sqrt(rng.random(m)), rng.uniform(0, 2 * np.pi, m)
-        parts.append(np.c_[rr * np.cos(aa), rr * np.sin(aa), np.full(m, z)])
-    pot = np.vstack(parts)
-    pot[:, :2] += foot_xy
-    return pot + rng.normal(0, 0.3 * spacing, pot.shape)
-
-
 def test_a_potted_plant_s_pot_is_not_taken_for_leaves(plant):
     """Real greenhouse clouds (Label3DMaize) hold the pot: no soil plane passes, the pot became leaves."""
     pts, labels, truth, _ = plant
-    cut = pts[labels["cls"] != 0]
-    stem = pts[labels["cls"] == 1]
-    foot_xy = stem[stem[:, 2] < stem[:, 2].min() + 0.02, :2].mean(axis=0)
-    pot = _pot_under(foot_xy, point_spacing(cut), np.random.default_rng(0))
-    cloud = np.vstack([cut, pot])
-    in_pot = np.r_[np.zeros(len(cut), bool), np.ones(len(pot), bool)]
+    cloud, in_pot = in_a_pot(pts, labels["cls"], rng=np.random.default_rng(0))
     h = truth["tallest_plant_height_m"]
     res = run(cloud, plant_height=h, up="z")
     kept = run(cloud, plant_height=h, up="z", overrides=["plants.stems.below_foot_spacing=null"])
@@ -240,6 +214,27 @@ def test_a_potted_plant_s_pot_is_not_taken_for_leaves(plant):
     assert res.flow_data.scale_m_per_unit == pytest.approx(1.0, abs=0.03)  # the scene is metric
     assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.08)
     assert len(truth["leaves"]) - 1 <= res.data["n_leaves"] <= len(truth["leaves"])
+
+
+def test_the_pot_is_a_product_of_plants_stems_not_a_metric(plant):
+    """One pass: plants.stems leaves the pot's rim plane on FlowData.pot, which laiflow.run's second pass takes."""
+    from laiflow.cloud import Cloud
+    from laiflow.flow.context import RunOptions
+    from laiflow.flow.data import Pot
+    from laiflow.flow.runner import run_flow
+
+    pts, labels, truth, _ = plant
+    cloud, in_pot = in_a_pot(pts, labels["cls"], rng=np.random.default_rng(0))
+    opts = RunOptions(plant_height_m=truth["tallest_plant_height_m"], up=(0.0, 0.0, 1.0))
+    data, _, _ = run_flow(laiflow.load_flow("paper"), Cloud.from_input(cloud), opts)
+    assert isinstance(data.pot, Pot) and 0.3 * in_pot.sum() < data.pot.n_points <= in_pot.sum()
+    assert not [k for k in data.metrics if k.startswith("pot")]
+    rim = data.pot.plane.heights(cloud[in_pot])  # the rim through the stem foot, the pot below it
+    assert np.median(rim) < 0 and np.quantile(rim, 0.99) < 0.05
+    again, _, _ = run_flow(
+        laiflow.load_flow("paper"), Cloud.from_input(cloud), replace(opts, soil_plane=data.pot.plane.coefficients())
+    )
+    assert again.pot is None and again.ground.coefficients() == data.pot.plane.coefficients()
 
 
 LABEL3D = Path(__file__).resolve().parents[2] / "shared" / "data" / "label3dmaize" / "multiview"

@@ -11,7 +11,7 @@ import numpy as np
 
 from laiflow.cloud import Cloud, PointClass
 
-__all__ = ["FlowData", "GroundPlane", "Leaf", "Plant", "RowsById"]
+__all__ = ["FlowData", "GroundPlane", "Leaf", "Plant", "Pot", "RowsById"]
 
 
 @dataclass
@@ -30,6 +30,37 @@ class GroundPlane:
     def heights(self, points: np.ndarray) -> np.ndarray:
         """Signed distance of ``points`` (recentred input units) above the plane."""
         return points @ self.normal + self.offset
+
+    @classmethod
+    def given(cls, plane: tuple[float, float, float, float]) -> GroundPlane:
+        """The plane ``(nx, ny, nz, offset)`` of ``RunOptions.soil_plane``, which a ground stage takes as the soil."""
+        *normal, offset = plane
+        return cls(
+            np.asarray(normal, float), float(offset), True, "soil at the stem foot (a pot's rim), found by a first pass"
+        )
+
+    def coefficients(self) -> tuple[float, float, float, float]:
+        """``(nx, ny, nz, offset)``, the form of ``RunOptions.soil_plane``."""
+        nx, ny, nz = (float(x) for x in np.asarray(self.normal, float))
+        return nx, ny, nz, float(self.offset)
+
+
+@dataclass(frozen=True)
+class Pot:
+    """The pot the plants stand in, found by ``plants.stems``: the soil is at its rim, not below.
+
+    Attributes
+    ----------
+    plane : GroundPlane
+        The soil through the lowest stem foot (the pot's rim), recentred input units;
+        :func:`laiflow.run` runs the flow again with it as ``RunOptions.soil_plane``.
+    n_points : int
+        Points below the foot (the pot's wall and bottom) that this pass had cut into
+        leaves and ``plants.stems`` gave to the ground.
+    """
+
+    plane: GroundPlane
+    n_points: int
 
 
 @dataclass
@@ -130,6 +161,8 @@ class FlowData:
     scale_m_per_unit: float = 1.0
     scale_source: str = "assumed metres (no --plant-height or --scale given)"
     clusters: np.ndarray | None = None
+    #: Set by ``plants.stems`` when the plants stand in a pot whose bottom was taken for the soil.
+    pot: Pot | None = None
     stems: list[Any] | None = None
     skeletons: dict[int, Any] = field(default_factory=dict)
     leaves: dict[int, Leaf] = field(default_factory=dict)

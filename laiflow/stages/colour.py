@@ -20,7 +20,8 @@ class ExcessGreen(Stage):
     """Excess green ``2g - r - b`` on chromatic coordinates, Otsu-thresholded: green is plant, the rest soil."""
 
     name = "ground.excess_green"
-    version = "1.0"
+    #: 1.1: mode replace takes RunOptions.soil_plane (laiflow.run's second pass over a potted plant)
+    version = "1.1"
     summary = "excess-green colour index (Otsu threshold) splits plants from soil; alone (replace) or refining a soil plane (refine)"
     requires = ("cloud",)
     provides = ("ground",)
@@ -100,11 +101,30 @@ class ExcessGreen(Stage):
         return self._refine(data, green, ctx)
 
     def _replace(self, data: FlowData, green: np.ndarray, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.ground.plane import fit_ground_plane
-
         assert data.spacing is not None  # set by run() before it calls this
         cls = data.cloud.cls
         soil = ~green & (cls != PointClass.NOISE)
+        if ctx.options.soil_plane is not None:
+            # laiflow.run's second pass over a potted plant: the soil is at the pot's rim, and what
+            # lies below it (the pot's wall and bottom) is noise whatever its colour, as
+            # ground.ransac_plane labels it (so that no soil level is taken inside the pot)
+            data.ground = GroundPlane.given(ctx.options.soil_plane)
+            below = data.ground.heights(data.cloud.points) < -3.0 * float(data.spacing)
+            cls[below] = PointClass.NOISE
+            soil &= ~below
+            green = green & ~below
+        else:
+            data.ground = self._colour_plane(data, soil, green, ctx)
+        cls[soil] = PointClass.GROUND
+        cls[green & (cls == PointClass.GROUND)] = PointClass.UNASSIGNED
+        ctx.info("colour: %d soil points, %d plant points", int(soil.sum()), int(green.sum()))
+        return data
+
+    def _colour_plane(self, data: FlowData, soil: np.ndarray, green: np.ndarray, ctx: RunContext) -> GroundPlane:
+        """The soil plane through the soil-coloured points, its normal towards the green ones."""
+        from laiflow.geometry.ground.plane import fit_ground_plane
+
+        assert data.spacing is not None  # set by run()
         require_points(
             self.id, int(soil.sum()), 3, "soil-coloured points", "the colours show no soil; use ground.ransac_plane"
         )
@@ -130,11 +150,7 @@ class ExcessGreen(Stage):
             flip = normal[2] < 0
         if flip:
             normal, offset = -normal, -offset
-        data.ground = GroundPlane(normal, offset, True, reason)
-        cls[soil] = PointClass.GROUND
-        cls[green & (cls == PointClass.GROUND)] = PointClass.UNASSIGNED
-        ctx.info("colour: %d soil points, %d plant points", int(soil.sum()), int(green.sum()))
-        return data
+        return GroundPlane(normal, offset, True, reason)
 
     def _refine(self, data: FlowData, green: np.ndarray, ctx: RunContext) -> FlowData:
         p = self.params

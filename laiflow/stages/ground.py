@@ -76,13 +76,7 @@ class RansacPlane(Stage):
             threshold = p.threshold_spacing * data.spacing
         if ctx.options.soil_plane is not None:
             # second pass over a potted plant: the soil is at the stem foot, on the pot's rim
-            *normal, offset = ctx.options.soil_plane
-            data.ground = GroundPlane(
-                np.asarray(normal, float),
-                float(offset),
-                True,
-                "soil at the stem foot (a pot's rim), found by a first pass",
-            )
+            data.ground = GroundPlane.given(ctx.options.soil_plane)
         else:
             fit = fit_ground_plane(
                 pts,

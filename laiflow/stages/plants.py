@@ -6,7 +6,7 @@ import numpy as np
 
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
-from laiflow.flow.data import FlowData, Plant
+from laiflow.flow.data import FlowData, GroundPlane, Plant, Pot
 from laiflow.geometry._core.thinning import WORK_POINTS
 from laiflow.stages.base import Stage, StageParams, param
 
@@ -140,8 +140,9 @@ class Stems(Stage):
         rise_m = float((foot - np.asarray(foot_stem.base, float)) @ u)
         if rise_m > POT_DEPTH_SPACINGS * data.spacing_m:
             # laiflow.run runs the flow again with the soil through the lowest foot (the pot's rim)
-            data.metrics["pot_soil_plane"] = [*map(float, u), -float(u @ foot) / data.scale_m_per_unit]
-            data.metrics["pot_points"] = len(gone)
+            ux, uy, uz = (float(x) for x in u)
+            rim = GroundPlane.given((ux, uy, uz, -float(u @ foot) / data.scale_m_per_unit))
+            data.pot = Pot(plane=rim, n_points=len(gone))
         h_rec = data.metrics.get("reconstructed_height_units")
         if data.scale_source.startswith("--plant-height") and h_rec and rise_m > 0:
             rise = rise_m / data.scale_m_per_unit

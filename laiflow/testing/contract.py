@@ -125,7 +125,31 @@ def _run_problems(cls: type[Stage], factory: DataFactory, seed: int) -> list[str
     diff = [k for k in prints[0] if not _same(prints[0][k], prints[1][k])]
     if diff:
         out.append(f"two runs with seed {seed} differ in {', '.join(diff)}; draw every random number from ctx.rng()")
+    if "ground" in cls.provides:
+        out += _soil_plane_problems(cls, factory, seed)
     return out
+
+
+def _soil_plane_problems(cls: type[Stage], factory: DataFactory, seed: int) -> list[str]:
+    """A stage that provides ``ground`` takes ``RunOptions.soil_plane`` when it is given."""
+    data = factory()
+    pts = data.cloud.points
+    normal = np.array([0.05, 0.02, 1.0]) / np.linalg.norm([0.05, 0.02, 1.0])
+    # a plane no search would find: tilted, through the middle of the cloud
+    nx, ny, nz = (float(x) for x in normal)
+    plane = (nx, ny, nz, -float(normal @ pts.mean(axis=0)))
+    ctx = RunContext(options=RunOptions(seed=seed, progress=False, soil_plane=plane), stage_id=cls.name)
+    try:
+        res = cls().run(data, ctx)
+    except Exception as exc:
+        return [f"run() with RunOptions.soil_plane given raised {type(exc).__name__}: {_one_line(exc)}"]
+    g = (data if res is None else res).ground
+    if g is None or not g.found or not np.allclose([*np.asarray(g.normal, float), g.offset], plane, rtol=0, atol=1e-9):
+        return [
+            "given RunOptions.soil_plane, run() did not take it as data.ground; a stage that provides ground "
+            "takes the given plane (laiflow.run's second pass over a potted plant): GroundPlane.given(plane)"
+        ]
+    return []
 
 
 def contract_problems(stage_cls: type[Stage], *, data_factory: DataFactory | None = None, seed: int = 0) -> list[str]:
@@ -155,7 +179,8 @@ def assert_stage_contract(stage_cls: type[Stage], *, data_factory: DataFactory |
     (one line) are set; ``Params`` forbids unknown keys, every parameter has a default and
     a description, the defaults validate; ``requires``/``provides`` name known products;
     ``changes_rows`` is a bool; and, given ``data_factory``, two runs with one seed agree
-    and keep every row (a stage with ``changes_rows = True``: once its finalizers ran).
+    and keep every row (a stage with ``changes_rows = True``: once its finalizers ran), and
+    a stage that provides ``ground`` takes ``RunOptions.soil_plane`` as ``data.ground``.
 
     Raises
     ------

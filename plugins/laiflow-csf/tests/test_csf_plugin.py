@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from importlib import resources
+
 import numpy as np
 import pytest
+import yaml
 
 from laiflow.cloud import Cloud, PointClass
 from laiflow.flow.context import RunContext, RunOptions
@@ -148,3 +151,29 @@ def test_params_are_validated() -> None:
         Csf.Params(rigidness=4)
     with pytest.raises(ValidationError):
         Csf.Params(cloth_resolution=1.0)
+
+
+def test_a_potted_plant_runs_again_with_the_soil_at_the_pot_s_rim() -> None:
+    """laiflow.run's second pass over a potted plant gives ground.csf the pot's rim as RunOptions.soil_plane."""
+    import laiflow
+    from laiflow.synth import make_scene
+    from laiflow.testing.shapes import in_a_pot
+
+    s = make_scene(layout="row", n_plants=1, seed=3, density=0.1, transform=False)
+    cloud, in_pot = in_a_pot(s.cloud.input_points, s.labels["cls"], rng=np.random.default_rng(0))
+    flow = yaml.safe_load((resources.files("laiflow") / "flows" / "paper.yaml").read_text())
+    flow["stages"][0] = {"type": "ground.csf"}
+    h = float(s.truth["tallest_plant_height_m"])
+    res = laiflow.run(cloud, flow, plant_height=h, up="z", progress=False)
+    one = laiflow.run(cloud, flow, plant_height=h, up="z", progress=False, plants__stems__below_foot_spacing="null")
+    codes = [w["code"] for w in res.warnings]
+    assert "pot" in codes and "below_stem_foot" not in codes and "pot" not in [w["code"] for w in one.warnings]
+    given = res.data["provenance"]["options"]["soil_plane"]
+    g = res.flow_data.ground
+    assert given is not None and np.allclose([*g.normal, g.offset], given, rtol=0, atol=1e-12) and g.found
+    lid, cls = np.asarray(res.cloud.leaf_id), np.asarray(res.cloud.cls)
+    assert not (in_pot & (lid >= 0)).any() and np.isin(cls[in_pot], [PointClass.GROUND, PointClass.NOISE]).all()
+    assert (np.asarray(one.cloud.leaf_id)[in_pot] >= 0).mean() > 0.5  # one pass: the pot is a leaf
+    # the scene is metric: measured from the rim, not the pot's bottom, the scale is nearer 1
+    # (ground.csf's plane through a pot tilts, so the rim plane does too: not as near as RANSAC's)
+    assert abs(res.flow_data.scale_m_per_unit - 1) < abs(one.flow_data.scale_m_per_unit - 1) - 0.03

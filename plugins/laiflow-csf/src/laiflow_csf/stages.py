@@ -16,7 +16,8 @@ class Csf(Stage):
     """Cloth simulation filter (Zhang et al. 2016): ground that need not be a plane."""
 
     name = "ground.csf"
-    version = "1.0"
+    #: 1.1: takes RunOptions.soil_plane (laiflow.run's second pass over a potted plant) instead of the cloth
+    version = "1.1"
     summary = "cloth-simulation ground filter for uneven soil; soil points become class ground, data.ground is the best plane through them"
     requires = ("cloud",)
     provides = ("ground",)
@@ -87,6 +88,16 @@ class Csf(Stage):
         require_points(self.id, len(pts), 50, "points", "the cloud is too small to find the soil")
         data.spacing = point_spacing(pts, rng=ctx.rng())
         threshold = self._length(p.class_threshold_spacing, p.class_threshold_m, data.spacing, ctx)
+        if ctx.options.soil_plane is not None:
+            # laiflow.run's second pass over a potted plant: the soil is the given plane (the pot's
+            # rim); the points near it are ground, those below it (the pot's wall and bottom) noise,
+            # as ground.ransac_plane labels them (so that no soil level is taken inside the pot)
+            data.ground = GroundPlane.given(ctx.options.soil_plane)
+            h = data.ground.heights(pts)
+            data.cloud.cls[np.abs(h) <= threshold] = PointClass.GROUND
+            data.cloud.cls[h < -threshold] = PointClass.NOISE
+            ctx.info("soil plane given by the run options: %d ground points", int((np.abs(h) <= threshold).sum()))
+            return data
         resolution = self._length(p.cloth_resolution_spacing, p.cloth_resolution_m, data.spacing, ctx)
         up = self._up(data, threshold, ctx)
         res = cloth_ground(
