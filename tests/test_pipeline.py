@@ -79,6 +79,17 @@ def test_api_matches_truth_reasonably(scene):
     assert cmp["scale_error"] < 0.03
     assert cmp["leaf_recall"] > 0.6
     assert cmp["n_plants"] == cmp["n_plants_true"]
+    # what flowed between the stages is typed (the viz and report code read it)
+    from laiflow.flow.data import ClusterSkeleton, LeafFitCache
+    from laiflow.geometry.plants import Stem
+    from laiflow.geometry.skeleton import Skeleton
+
+    fd = result.flow_data
+    assert fd.stems and all(isinstance(s, Stem) for s in fd.stems)
+    assert fd.skeletons and all(
+        isinstance(cs, ClusterSkeleton) and isinstance(cs.skeleton, Skeleton) for cs in fd.skeletons.values()
+    )
+    assert all(isinstance(leaf.fit_cache, LeafFitCache) for leaf in fd.leaves.values())
 
 
 def test_bad_input_is_one_line_exit_2(tmp_path):

@@ -98,11 +98,12 @@ def test_coverage_sees_enclosed_gaps(seed):
 
 def test_stages_share_one_leaf_fit_per_leaf():
     """area.* and traits.leaf fit a leaf's frame once; other points or another midrib refit."""
-    from laiflow.flow.data import Leaf
+    from laiflow.flow.data import Leaf, LeafFitCache
 
     pts = P.make_primitive("maize", 2, noise_normal_m=0.002).points
     lf = Leaf(id=1)
     fit = lf.fit(pts, rng=5)
+    assert isinstance(lf.fit_cache, LeafFitCache) and lf.fit_cache.fit is fit
     assert lf.fit(pts.copy()) is fit
     other = lf.fit(pts[:-1])
     assert other is not fit and other.n_points == len(pts) - 1

@@ -147,7 +147,7 @@ def test_leaves_by_instance_shows_each_leaf_colour(run):
 def test_skeleton_figure_marks_endpoints_and_intersections(run):
     result, _ = run
     img = viz.skeleton_figure(result, size=SIZE, title=None, show_points=False, midribs=False)
-    kinds = np.concatenate([sk.kind for _, sk in result.flow_data.skeletons.values()])
+    kinds = np.concatenate([cs.skeleton.kind for cs in result.flow_data.skeletons.values()])
     for k in (1, 2):
         assert (kinds == k).any()
         assert _count(img, KIND_COLORS[k], tol=60) > 0, k

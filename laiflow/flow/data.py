@@ -5,13 +5,18 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from laiflow.cloud import Cloud, PointClass
 
-__all__ = ["FlowData", "GroundPlane", "Leaf", "Plant", "Pot", "RowsById"]
+if TYPE_CHECKING:  # pragma: no cover - geometry is imported where it computes
+    from laiflow.geometry.leaf.outline import LeafFit
+    from laiflow.geometry.plants.stems import Stem
+    from laiflow.geometry.skeleton.level_sets import Skeleton
+
+__all__ = ["ClusterSkeleton", "FlowData", "GroundPlane", "Leaf", "LeafFitCache", "Plant", "Pot", "RowsById"]
 
 
 @dataclass
@@ -63,6 +68,38 @@ class Pot:
     n_points: int
 
 
+@dataclass(frozen=True)
+class LeafFitCache:
+    """A leaf's fitted frame and the fingerprint of what it was fitted to (see :meth:`Leaf.fit`).
+
+    Attributes
+    ----------
+    key : tuple
+        ``(points.shape, digest)``: a blake2b digest of the points and the midrib.
+    fit : LeafFit
+        The frame fitted to them.
+    """
+
+    key: tuple[tuple[int, ...], bytes]
+    fit: LeafFit
+
+
+@dataclass(frozen=True)
+class ClusterSkeleton:
+    """The skeleton of one Euclidean cluster (``skeleton.*``), read by ``segment.*``.
+
+    Attributes
+    ----------
+    rows : (K,) ndarray of int
+        The cluster's rows of ``FlowData.cloud``, ascending.
+    skeleton : Skeleton
+        Its skeleton, in metric coordinates (``FlowData.metric(rows)``).
+    """
+
+    rows: np.ndarray
+    skeleton: Skeleton
+
+
 @dataclass
 class Leaf:
     """One leaf instance. Coordinates are metric (``cloud.points * scale``)."""
@@ -80,9 +117,9 @@ class Leaf:
     inclination_deg: float | None = None
     flags: list[str] = field(default_factory=list)
     #: The leaf's fitted frame, shared by the area and traits stages (:meth:`fit`).
-    frame: Any = None
+    fit_cache: LeafFitCache | None = None
 
-    def fit(self, points: np.ndarray, *, rng: np.random.Generator | int | None = 0) -> Any:
+    def fit(self, points: np.ndarray, *, rng: np.random.Generator | int | None = 0) -> LeafFit:
         """The leaf's frame (:class:`~laiflow.geometry.leaf.outline.LeafFit`), fitted once per leaf and kept on it.
 
         Every area estimator and the traits stage of a flow measure the same
@@ -98,10 +135,10 @@ class Leaf:
         if self.midrib_m is not None:
             h.update(np.ascontiguousarray(self.midrib_m, dtype=np.float64).tobytes())
         key = (pts.shape, h.digest())
-        if isinstance(self.frame, tuple) and len(self.frame) == 2 and self.frame[0] == key:
-            return self.frame[1]
+        if self.fit_cache is not None and self.fit_cache.key == key:
+            return self.fit_cache.fit
         fit = fit_once(pts, midrib=self.midrib_m, rng=rng)
-        self.frame = (key, fit)
+        self.fit_cache = LeafFitCache(key, fit)
         return fit
 
 
@@ -163,8 +200,10 @@ class FlowData:
     clusters: np.ndarray | None = None
     #: Set by ``plants.stems`` when the plants stand in a pot whose bottom was taken for the soil.
     pot: Pot | None = None
-    stems: list[Any] | None = None
-    skeletons: dict[int, Any] = field(default_factory=dict)
+    #: Every plant's stem (``plants.stems``' and ``skeleton.*``'s, see :meth:`scene_stems`).
+    stems: list[Stem] | None = None
+    #: The skeleton of each cluster, by cluster id (``skeleton.*``).
+    skeletons: dict[int, ClusterSkeleton] = field(default_factory=dict)
     leaves: dict[int, Leaf] = field(default_factory=dict)
     plants: dict[int, Plant] = field(default_factory=dict)
     estimators: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -234,7 +273,7 @@ class FlowData:
         """The rows of each leaf id (``leaf_rows()(leaf.id)``), from one sort of ``cloud.leaf_id``."""
         return RowsById(self.cloud.leaf_id)
 
-    def scene_stems(self) -> list:
+    def scene_stems(self) -> list[Stem]:
         """Stems of every plant standing on the soil, found once per run and shared."""
         from laiflow.geometry.plants.stems import find_stems
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from laiflow.cloud import PointClass
@@ -9,6 +11,9 @@ from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, GroundPlane, Plant, Pot
 from laiflow.geometry._core.thinning import WORK_POINTS
 from laiflow.stages.base import Stage, StageParams, param
+
+if TYPE_CHECKING:  # pragma: no cover
+    from laiflow.geometry.plants.stems import Stem
 
 
 def leaf_owners(leaf_id: np.ndarray, plant_id: np.ndarray) -> dict[int, int]:
@@ -99,7 +104,7 @@ class Stems(Stage):
         data.plants = {k: v for k, v in data.plants.items() if k in used or not data.leaves}
         return data
 
-    def _drop_below_feet(self, data: FlowData, stems: list, ctx: RunContext, margin: float) -> None:
+    def _drop_below_feet(self, data: FlowData, stems: list[Stem], ctx: RunContext, margin: float) -> None:
         """Pieces lying mostly below every stem foot are the pot or soil: their rows become ground.
 
         A maize leaf grows from a stem node above the soil: even a lowest leaf

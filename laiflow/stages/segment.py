@@ -13,7 +13,7 @@ import numpy as np
 
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
-from laiflow.flow.data import FlowData, Leaf
+from laiflow.flow.data import ClusterSkeleton, FlowData, Leaf
 from laiflow.stages.base import Stage, StageParams, param
 
 
@@ -80,7 +80,7 @@ class LevelSetSkeleton(Stage):
                 normal_weight=self.params.normal_weight,
                 **extra,
             )
-            data.skeletons[c] = (rows, sk)
+            data.skeletons[c] = ClusterSkeleton(rows, sk)
         return data
 
 
@@ -158,10 +158,11 @@ class Skf(Stage):
         cloud = data.cloud
         data.leaves = {}
         next_id = 0
-        for c, (rows, sk) in ctx.progress(list(data.skeletons.items()), what="clusters"):
+        for cs in ctx.progress(list(data.skeletons.values()), what="clusters"):
+            rows = cs.rows
             seg = segment_leaves(
                 data.metric(rows),
-                sk,
+                cs.skeleton,
                 up=up,
                 offset=offset,
                 spacing=spacing,

@@ -248,12 +248,12 @@ def skeleton_figure(
     pts = cloud.points * fd.scale_m_per_unit
     ps = point_size or _point_size(size)
     plant = np.flatnonzero(np.isin(cloud.cls, [PointClass.STEM, PointClass.LEAF, PointClass.UNASSIGNED]))
-    nodes = [sk.nodes for _, sk in fd.skeletons.values()]
-    kinds = np.concatenate([sk.kind for _, sk in fd.skeletons.values()])
+    nodes = [cs.skeleton.nodes for cs in fd.skeletons.values()]
+    kinds = np.concatenate([cs.skeleton.kind for cs in fd.skeletons.values()])
     offsets = np.cumsum([0] + [len(n) for n in nodes])
     all_nodes = np.concatenate(nodes)
     edges = (
-        np.concatenate([sk.edges + o for (_, sk), o in zip(fd.skeletons.values(), offsets)])
+        np.concatenate([cs.skeleton.edges + o for cs, o in zip(fd.skeletons.values(), offsets)])
         if len(all_nodes)
         else np.zeros((0, 2), np.int64)
     )
