@@ -298,7 +298,7 @@ def test_outline_kernels_are_the_numpy_expressions(seed):
     from scipy.spatial import Delaunay
 
     from laiflow.geometry.area.lattice import triangle_areas
-    from laiflow.geometry.leaf.outline import _cut_boundary, _dropped_groups, _surface_areas, _triangle_shapes
+    from laiflow.geometry.leaf.outline import cut_boundary, dropped_groups, surface_areas, triangle_shapes
 
     gen = np.random.default_rng(seed)
     st = gen.random((800, 2)) * [0.5, 0.08]
@@ -311,10 +311,10 @@ def test_outline_kernels_are_the_numpy_expressions(seed):
     d1, d2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
     a2 = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
     keep = e.prod(axis=1) <= 4.0 * a_max * np.maximum(a2, 1e-300)
-    b2, k2 = _triangle_shapes(st, tri, 4.0 * a_max)
+    b2, k2 = triangle_shapes(st, tri, 4.0 * a_max)
     assert np.array_equal(a2, b2) and np.array_equal(keep, k2) and (~keep).sum() > 10
     xyz = np.c_[st, np.sin(7 * st[:, 0])]
-    assert np.array_equal(_surface_areas(xyz, tri), triangle_areas(xyz[tri]))
+    assert np.array_equal(surface_areas(xyz, tri), triangle_areas(xyz[tri]))
     # the same partition of the dropped triangles into groups, and the same groups on the hull
     drop = np.flatnonzero(~keep)
     pos = np.full(len(tri), -1)
@@ -323,7 +323,7 @@ def test_outline_kernels_are_the_numpy_expressions(seed):
     ok = (o >= 0) & ~keep[np.maximum(o, 0)]
     r_, c_ = pos[np.repeat(drop, 3).reshape(-1, 3)[ok]], pos[o[ok]]
     _, ref = connected_components(coo_matrix((np.ones(len(r_)), (r_, c_)), shape=(len(drop),) * 2), directed=False)
-    comp, outer = _dropped_groups(nb, keep)
+    comp, outer = dropped_groups(nb, keep)
     assert np.all(comp[keep] == -1)
     pairs = np.unique(np.c_[ref, comp[drop]], axis=0)
     assert len(pairs) == len(np.unique(ref)) == len(np.unique(comp[drop]))
@@ -345,5 +345,5 @@ def test_outline_kernels_are_the_numpy_expressions(seed):
     left, right = tq[il, col] - gq[il, col], tq[ir, col] + gq[ir, col]
     miss = ~cut.any(axis=0)
     left[miss], right[miss] = np.nan, np.nan
-    l2, r2 = _cut_boundary(st, bd, vg, q)
+    l2, r2 = cut_boundary(st, bd, vg, q)
     assert np.array_equal(left, l2, equal_nan=True) and np.array_equal(right, r2, equal_nan=True) and miss.any()

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 
 import laiflow
 import laiflow.stages.area as area
 from laiflow.synth import make_scene
+from laiflow.testing import make_flow_data, make_run_context
 
 
 @pytest.fixture(scope="module")
@@ -28,15 +30,29 @@ def test_threaded_leaves_give_the_serial_answers(scene, monkeypatch):
     assert threaded.leaf_area_m2 == serial.leaf_area_m2
 
 
-def test_map_leaves_keeps_order_and_runs_unsafe_estimators_on_one_thread():
-    leaves = [laiflow.flow.data.Leaf(id=i) for i in range(20)]
-    seen: set[int] = set()
+class _Counting(area.AreaStage):
+    """An estimator that records the thread of each leaf it measures; area = its leaf's id."""
 
-    def fn(leaf):
-        seen.add(threading.get_ident())
-        return leaf.id
+    name = "area.counting"
+    version = "1.0"
+    summary = "test estimator"
 
-    assert list(area._map_leaves(fn, leaves, threaded=False)) == list(range(20))
-    assert seen == {threading.get_ident()}
-    assert list(area._map_leaves(fn, leaves, threaded=True)) == list(range(20))
+    def estimate(self, points, leaf, data, ctx):  # type: ignore[no-untyped-def]
+        self.seen.add(threading.get_ident())
+        time.sleep(0.001)  # long enough for a second thread to take a leaf
+        return float(leaf.id), None, {}
+
+
+@pytest.mark.parametrize("thread_safe", [False, True])
+def test_leaves_keep_their_order_and_unsafe_estimators_run_on_one_thread(thread_safe, monkeypatch):
+    monkeypatch.setattr(area, "LEAF_THREADS", 2)
+    monkeypatch.setattr(area, "available_cores", lambda: 2)
+    data = make_flow_data(("disc",) * 20, n_points=50, rng=0).data
+    stage = type("Counting", (_Counting,), {"thread_safe": thread_safe})(id="count")
+    stage.seen = set()
+    out = stage.run(data, make_run_context())
+    assert [l["id"] for l in out.estimators["count"]["leaves"]] == list(range(20))
+    assert [l["area_m2"] for l in out.estimators["count"]["leaves"]] == [float(i) for i in range(20)]
+    assert len(stage.seen) == (2 if thread_safe else 1)
+    assert (stage.seen == {threading.get_ident()}) is not thread_safe
     assert area.AreaStage.thread_safe is False and area.Som.thread_safe is True

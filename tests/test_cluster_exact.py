@@ -9,10 +9,10 @@ from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
-from test_geometry_scene import same_partition
 
 import laiflow.geometry.filters.clusters as cluster
 from laiflow.geometry.filters.clusters import euclidean_clusters
+from laiflow.testing.shapes import same_partition
 
 
 def brute_partition(pts: np.ndarray, tol: float) -> np.ndarray:
@@ -47,13 +47,13 @@ def test_dense_parallel_sheets_join_only_within_the_tolerance(seed, gap_over_tol
 def test_first_pass_pieces_are_rejoined(monkeypatch):
     # With one neighbour per cell the first pass leaves many pieces; the second
     # pass alone must rebuild the clusters of the full radius graph.
-    monkeypatch.setattr(cluster, "_REP_NEIGHBOURS", 1)
+    monkeypatch.setattr(cluster, "REP_NEIGHBOURS", 1)
     rng = np.random.default_rng(5)
     tol = 0.05
     slab = np.vstack([sheet(rng, z, 0.01, side=0.2) for z in np.arange(0.0, 0.06, 0.01)])
     pts = np.vstack([slab, slab + [0.0, 0.0, 0.05 + 0.97 * tol], slab + [0.0, 0.0, 0.5]])
     cell, m = cluster.voxel_index(pts, voxel_size=tol / np.sqrt(3.0) * (1.0 - 1e-9))
-    assert len(np.unique(cluster._cell_pieces(pts, cell, m, tol))) > 3
+    assert len(np.unique(cluster.cell_pieces(pts, cell, m, tol))) > 3
     lab = euclidean_clusters(pts, tolerance=tol)
     assert len(np.unique(lab)) == 2
     assert same_partition(lab, brute_partition(pts, tol))
@@ -78,12 +78,12 @@ def test_matches_the_full_radius_graph_on_mixed_densities(seed, n_clumps, tol, s
     parts.append(a + np.linspace(0, 1, 40)[:, None] * (b - a))
     parts.append(rng.uniform(0, 1, (int(rng.integers(0, 200)), 3)))
     pts = np.vstack(parts)
-    old = cluster._SLAB_POINTS, cluster._REP_NEIGHBOURS
-    cluster._SLAB_POINTS, cluster._REP_NEIGHBOURS = slab, reps
+    old = cluster.SLAB_POINTS, cluster.REP_NEIGHBOURS
+    cluster.SLAB_POINTS, cluster.REP_NEIGHBOURS = slab, reps
     try:
         lab = euclidean_clusters(pts, tolerance=tol)
     finally:
-        cluster._SLAB_POINTS, cluster._REP_NEIGHBOURS = old
+        cluster.SLAB_POINTS, cluster.REP_NEIGHBOURS = old
     assert same_partition(lab, brute_partition(pts, tol))
     sizes = np.bincount(lab)
     assert np.all(np.diff(sizes) <= 0)

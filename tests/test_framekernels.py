@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from laiflow.geometry.leaf.fit import fit_leaf
-from laiflow.geometry.leaf.model import LeafFrame, _hat, _unit
+from laiflow.geometry.leaf.model import LeafFrame, hat_weights, unit_rows
 from laiflow.synth import primitives as P
 
 # --- the numpy reference (the LeafFrame methods before they were compiled) -----
@@ -49,8 +49,8 @@ def _arc(b, coef):
 
 def ref_curve(fr, s):
     ds, dc, dt = fr._ds, fr._dc, fr._dt
-    i, w = _hat(s, ds)
-    c, T = _lerp(dc, i, w), _unit(_lerp(dt, i, w))
+    i, w = hat_weights(s, ds)
+    c, T = _lerp(dc, i, w), unit_rows(_lerp(dt, i, w))
     sc = np.clip(s, ds[0], ds[-1])
     out = s != sc
     if out.any():
@@ -60,11 +60,11 @@ def ref_curve(fr, s):
 
 def ref_frame(fr, s):
     c, T = ref_curve(fr, s)
-    i, w = _hat(s, fr.s_knots)
+    i, w = hat_weights(s, fr.s_knots)
     B = _lerp(fr.across, i, w)
-    B = _unit(B - np.sum(B * T, axis=1, keepdims=True) * T)
+    B = unit_rows(B - np.sum(B * T, axis=1, keepdims=True) * T)
     N = np.cross(T, B)
-    j, v = _hat(s, fr.s_profile)
+    j, v = hat_weights(s, fr.s_profile)
     return c, T, B, N, _lerp(fr.profile, j, v)
 
 
@@ -179,7 +179,7 @@ def _profile_sample(seed):
     rng = np.random.default_rng(seed)
     n, n_prof = 2000, 6
     s_prof = np.linspace(0.0, 0.5, n_prof)
-    j, w = _hat(rng.uniform(-0.05, 0.55, n), s_prof)
+    j, w = hat_weights(rng.uniform(-0.05, 0.55, n), s_prof)
     b = rng.normal(0.0, 1.0, n)
     b[:5] = 0.0  # sign(0) = 0 in the slope
     wgt = np.where(rng.random(n) < 0.2, 0.0, rng.random(n))

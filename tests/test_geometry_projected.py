@@ -244,7 +244,7 @@ def _reference_grid(local: np.ndarray, height: int, width: int) -> np.ndarray:
 def test_the_compiled_scanline_marks_the_cells_of_the_numpy_rule(seed):
     """Triangles in cell-centre index space, some with vertices on cell centres, horizontal
     edges, slivers and parts outside the grid: the same cells, exactly."""
-    from laiflow.geometry.area.projected import _rasterise
+    from laiflow.geometry.area.projected import rasterise
 
     rng = np.random.default_rng(seed)
     height, width = 37, 53
@@ -255,7 +255,7 @@ def test_the_compiled_scanline_marks_the_cells_of_the_numpy_rule(seed):
     local[120:160, 2] = local[120:160, 0] + 1e-9 * rng.standard_normal((40, 2))  # slivers
     expected = _reference_grid(local, height, width)
     grid = np.zeros((height, width), dtype=bool)
-    _rasterise(np.ascontiguousarray(local), grid)
+    rasterise(np.ascontiguousarray(local), grid)
     assert np.array_equal(grid, expected)
     assert 0.2 < grid.mean() < 0.95
 

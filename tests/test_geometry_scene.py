@@ -15,6 +15,7 @@ from laiflow.geometry.filters.clusters import euclidean_clusters
 from laiflow.geometry.filters.outliers import radius_outliers, statistical_outliers
 from laiflow.geometry.ground.plane import fit_ground_plane
 from laiflow.geometry.scale.height import heights_above_plane, reconstructed_plant_height, scale_from_height
+from laiflow.testing.shapes import same_partition
 
 Z = np.array([0.0, 0.0, 1.0])
 
@@ -284,11 +285,6 @@ def brute_force_partition(pts, tol):
     return connected_components(csr_matrix(d <= tol), directed=False)[1]
 
 
-def same_partition(a, b):
-    pairs = set(zip(a.tolist(), b.tolist()))
-    return len(pairs) == len(set(a.tolist())) == len(set(b.tolist()))
-
-
 def test_clusters_of_separated_blobs():
     gen = np.random.default_rng(0)
     sizes = [50, 400, 5, 120, 250]
@@ -328,7 +324,7 @@ def test_clusters_match_brute_force_across_slabs(seed, monkeypatch):
     tol = gen.uniform(0.04, 0.08)
     truth = brute_force_partition(pts, tol)
     for slab in (1 << 18, 64, 7):
-        monkeypatch.setattr(cluster, "_SLAB_POINTS", slab)
+        monkeypatch.setattr(cluster, "SLAB_POINTS", slab)
         labels = euclidean_clusters(pts, tolerance=tol)
         assert same_partition(labels, truth)
         sizes = np.bincount(labels)

@@ -227,26 +227,29 @@ def test_grid_knn_is_the_kdtree_table(seed, n, shape, k):
 
 @pytest.mark.parametrize("n", [1, 2, 3, 7, 100, 3201])
 def test_one_partition_quantile_is_numpys(n):
-    from laiflow.geometry.leaf.model import _quantile
+    from laiflow.geometry.leaf.model import partition_quantile
 
     gen = np.random.default_rng(n)
     for x in (gen.normal(size=n), np.round(gen.normal(size=n), 1), gen.exponential(size=n) * 1e-4):
         for q in (0.0, 0.005, 0.5, 0.9, 0.95, 0.995, 1.0, [0.005, 0.995], [0.1, 0.3, 0.7, 0.9]):
-            a, b = np.quantile(x, q), _quantile(x, q)
+            a, b = np.quantile(x, q), partition_quantile(x, q)
             assert np.array_equal(a, b) and np.shape(a) == np.shape(b)
     x = gen.normal(size=n)
     x[0] = np.nan
-    assert np.isnan(_quantile(x, [0.1, 0.9])).all()
+    assert np.isnan(partition_quantile(x, [0.1, 0.9])).all()
 
 
 def test_grid_hash_is_the_numpy_splitmix():
-    from laiflow.geometry.leaf.working_set import _M1, _M2, _M3, _grid_hash
+    from laiflow.geometry.leaf.working_set import grid_hash
+
+    # SplitMix64's odd multipliers, one per axis
+    m1, m2, m3 = np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0x165667B19E3779F9)
 
     def ref(pts, salt):
         lo = pts.min(axis=0)
         ext = max(float(np.max(pts.max(axis=0) - lo)), 1e-300)
         b = np.floor((pts - lo) * ((2.0**24 + 0.5) / ext)).astype(np.int64).view(np.uint64)
-        x = (b[:, 0] * _M1) ^ (b[:, 1] * _M2) ^ (b[:, 2] * _M3) ^ np.uint64(salt)
+        x = (b[:, 0] * m1) ^ (b[:, 1] * m2) ^ (b[:, 2] * m3) ^ np.uint64(salt)
         x ^= x >> np.uint64(30)
         x *= np.uint64(0xBF58476D1CE4E5B9)
         x ^= x >> np.uint64(27)
@@ -259,25 +262,25 @@ def test_grid_hash_is_the_numpy_splitmix():
         for scale in (1e-3, 1.0, 1e3):
             pts = gen.normal(size=(n, 3)) * scale + gen.normal(size=3) * 10
             for salt in (0, 1, 2**63 - 1):
-                assert np.array_equal(_grid_hash(pts, salt), ref(pts, salt))
+                assert np.array_equal(grid_hash(pts, salt), ref(pts, salt))
 
 
 def test_table_kernels_and_robust_end_are_the_numpy_expressions():
     from laiflow.geometry.leaf.margins import robust_end
-    from laiflow.geometry.leaf.working_set import _first_in, _neighbour_median
+    from laiflow.geometry.leaf.working_set import first_in, neighbour_median
 
     gen = np.random.default_rng(5)
     for k in (2, 3, 13):
         h = gen.normal(size=4000)
         h[::7] = np.round(h[::7], 1)  # ties
         idx = gen.integers(0, 4000, (4000, k))
-        assert np.array_equal(_neighbour_median(h, idx), np.median(h[idx[:, 1:]], axis=1))
+        assert np.array_equal(neighbour_median(h, idx), np.median(h[idx[:, 1:]], axis=1))
     dist = np.sort(gen.random((3000, 13)), axis=1)
     idx = gen.integers(0, 3000, (3000, 13))
     member = gen.random(3000) < 0.2
     for need in (1, 2):
         d = np.where(member[idx[:, 1:]], dist[:, 1:], np.inf)
-        assert np.array_equal(_first_in(dist, idx, member, need), np.sort(d, axis=1)[:, :need])
+        assert np.array_equal(first_in(dist, idx, member, need), np.sort(d, axis=1)[:, :need])
 
     def end_ref(x, side=1, k=3):  # robust_end as it sorted the whole sample
         v = np.sort(np.asarray(x, float) * side)[::-1]

@@ -15,13 +15,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
-from test_skeleton import UP, plant, straight_strip
 
 from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
 from laiflow.geometry._core.thinning import WORK_POINTS, nearest_kept, thin_to_budget
 from laiflow.geometry.plants.stems import assign_plants, find_stems
 from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
 from laiflow.geometry.skeleton.level_sets import ENDPOINT, INTERSECTION, build_skeleton
+from laiflow.testing.shapes import UP, plant, straight_strip
 
 
 def surface(rng: np.random.Generator, n: int) -> np.ndarray:

@@ -207,7 +207,7 @@ def test_report_two_scenes_gives_two_pages_and_an_index(scenes, tmp_path, capfd,
 
 def test_html_report_gives_each_described_image_its_alt_text():
     from laiflow.report.display import describe
-    from laiflow.report.report import _alt_images
+    from laiflow.report.report import notebook_html
     from laiflow.viz import cloud_by_class, lattice_figure
 
     assert describe(cloud_by_class).startswith("The cloud coloured by point class")
@@ -225,10 +225,20 @@ def test_html_report_gives_each_described_image_its_alt_text():
             )
         ]
     )
-    out = _alt_images(nb).cells[0].outputs
-    assert (
-        out[0].data["text/html"]
-        == '<img src="data:image/png;base64,iVBORw0KGgo=" alt="leaves &quot;by id&quot; &amp; &lt;stem&gt;">'
-    )
-    assert "image/png" not in out[0].data and out[1].data == png  # undescribed: left to nbconvert
+    from html.parser import HTMLParser
+
+    class Images(HTMLParser):
+        def __init__(self) -> None:
+            super().__init__()
+            self.found: list[dict[str, str | None]] = []
+
+        def handle_starttag(self, tag, attrs):  # type: ignore[no-untyped-def]
+            if tag == "img":
+                self.found.append(dict(attrs))
+
+    parser = Images()
+    parser.feed(notebook_html(nb))
+    assert [i["src"].strip() for i in parser.found] == ["data:image/png;base64,iVBORw0KGgo="] * 2
+    assert parser.found[0]["alt"] == 'leaves "by id" & <stem>'
+    assert parser.found[1]["alt"] == "No description has been provided for this image"  # undescribed: nbconvert's
     assert "text/html" not in nb.cells[0].outputs[0].data  # the notebook itself is not changed

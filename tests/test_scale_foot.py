@@ -187,7 +187,7 @@ def test_soil_levels_near_is_the_median_of_the_soil_within_each_radius(cells, mo
     from laiflow.geometry.scale import height as scale
 
     if cells is not None:
-        monkeypatch.setattr(scale, "_NEAR_GRID_CELLS", cells)
+        monkeypatch.setattr(scale, "NEAR_GRID_CELLS", cells)
     rng = np.random.default_rng(11)
     places = np.c_[
         np.stack(np.meshgrid(np.arange(12) * 0.4, np.arange(15) * 0.5), -1).reshape(-1, 2)

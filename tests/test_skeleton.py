@@ -1,8 +1,4 @@
-"""Geodesic level-set skeleton: topology, tips, roots, invariances.
-
-Also home of the small synthetic shapes (strips, cylinders, plants) the SKF
-and stem tests import.
-"""
+"""Geodesic level-set skeleton: topology, tips, roots, invariances."""
 
 from __future__ import annotations
 
@@ -11,89 +7,7 @@ import pytest
 
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry.skeleton.level_sets import ENDPOINT, INTERSECTION, build_skeleton, distinct_rows, surface_sampling
-
-UP = np.array([0.0, 0.0, 1.0])
-
-
-def ribbon(centre, width_dir, width, spacing, rng, *, taper=True, hole=None):
-    """Points on a strip of ``width`` around a polyline ``centre`` (K, 3), metres.
-
-    ``hole``: ((s, v), r) removes a disc of radius r at arc length s, offset v across.
-    """
-    rng = np.random.default_rng(rng)
-    centre = np.asarray(centre, dtype=float)
-    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(centre, axis=0), axis=1))]
-    ts = np.arange(0.0, s[-1], spacing)
-    c = np.stack([np.interp(ts, s, centre[:, a]) for a in range(3)], axis=1)
-    tan = np.gradient(c, axis=0)
-    tan /= np.linalg.norm(tan, axis=1)[:, None]
-    b = np.asarray(width_dir, float) - (tan @ np.asarray(width_dir, float))[:, None] * tan
-    b /= np.linalg.norm(b, axis=1)[:, None]
-    f = ts / s[-1]
-    w = width * (np.clip(np.sin(np.pi * f) ** 0.5, 0.15, 1.0) if taper else np.ones_like(f))
-    out = []
-    for i in range(len(ts)):
-        us = np.arange(-w[i] / 2, w[i] / 2 + 1e-12, spacing)
-        if hole is not None:
-            (hs, hv), hr = hole
-            us = us[np.hypot(ts[i] - hs, us - hv) > hr]
-        out.append(c[i] + us[:, None] * b[i])
-    p = np.concatenate(out)
-    return p + rng.normal(0.0, 0.15 * spacing, p.shape)
-
-
-def cylinder(base, axis, radius, height, spacing, rng):
-    """Points on a cylinder surface standing on ``base`` along ``axis``, metres."""
-    rng = np.random.default_rng(rng)
-    axis = np.asarray(axis, float) / np.linalg.norm(axis)
-    a = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
-    a /= np.linalg.norm(a)
-    b = np.cross(axis, a)
-    th = np.linspace(0, 2 * np.pi, max(int(2 * np.pi * radius / spacing), 6), endpoint=False)
-    hh, tt = np.meshgrid(np.arange(0.0, height, spacing), th)
-    p = (
-        np.asarray(base, float)
-        + hh.ravel()[:, None] * axis
-        + radius * (np.cos(tt.ravel())[:, None] * a + np.sin(tt.ravel())[:, None] * b)
-    )
-    return p + rng.normal(0.0, 0.15 * spacing, p.shape)
-
-
-def arch(start, direction, length, elevation_deg, droop, n=300):
-    """Centre line of a leaf leaving ``start`` horizontally along ``direction``, rising then drooping."""
-    s = np.linspace(0.0, length, n)[:, None]
-    el = np.deg2rad(elevation_deg)
-    d = np.asarray(direction, float) / np.linalg.norm(direction)
-    return np.asarray(start, float) + s * np.cos(el) * d + (s * np.sin(el) - droop * s**2) * UP
-
-
-def plant(rng, *, base=(0.0, 0.0), spacing=0.005, n_leaves=6, height=0.6, hole_leaf=None, stem_from=0.0):
-    """A maize-like plant: vertical stem cylinder and alternating arched leaves.
-
-    Returns points (N, 3) and truth (N,): leaf index, -1 for stem.
-    """
-    rng = np.random.default_rng(rng)
-    b = np.array([base[0], base[1], 0.0])
-    stem = cylinder(b + stem_from * UP, UP, 0.011, height - stem_from, spacing, rng)
-    parts, truth = [stem], [np.full(len(stem), -1)]
-    az0 = rng.uniform(0.0, 2 * np.pi)
-    for i in range(n_leaves):
-        h = max(0.08, stem_from + 0.03) + (height - 0.15 - max(0.0, stem_from - 0.05)) * i / max(n_leaves - 1, 1)
-        az = az0 + np.pi * i + rng.normal(0.0, 0.3)
-        d = np.array([np.cos(az), np.sin(az), 0.0])
-        length = rng.uniform(0.3, 0.5) * (1 - 0.4 * i / n_leaves)
-        w = rng.uniform(0.05, 0.08)
-        cl = arch(b + 0.012 * d + h * UP, d, length, rng.uniform(25, 55), rng.uniform(0.6, 1.2))
-        hole = ((0.5 * length, 0.0), 0.3 * w) if hole_leaf == i else None
-        q = ribbon(cl, np.cross(UP, d), w, spacing, rng, hole=hole)
-        parts.append(q)
-        truth.append(np.full(len(q), i))
-    return np.concatenate(parts), np.concatenate(truth)
-
-
-def straight_strip(rng, spacing=0.005, length=0.4, width=0.06):
-    t = np.linspace(0.0, 1.0, 50)[:, None]
-    return ribbon(np.array([0.0, 0.0, 0.2]) + t * np.array([length, 0.0, 0.0]), [0, 1, 0], width, spacing, rng)
+from laiflow.testing.shapes import UP, ribbon, straight_strip
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -241,7 +155,7 @@ def test_normal_weight_leaves_a_single_rooted_skeleton_unchanged():
 
 
 def test_least_axis_is_the_smallest_eigenvector():
-    from laiflow.geometry.skeleton.level_sets import _least_axis
+    from laiflow.geometry.skeleton.level_sets import least_axis
 
     rng = np.random.default_rng(4)
     a = rng.normal(size=(500, 3, 3))
@@ -249,7 +163,7 @@ def test_least_axis_is_the_smallest_eigenvector():
     cov[:50] = np.diag([4.0, 1.0, 1e-9])  # a flat patch: normal z, two eigenvalues apart
     cov[50:60] = np.diag([2.0, 2.0, 0.5])  # a repeated largest eigenvalue
     ref = np.linalg.eigh(cov)[1][:, :, 0]
-    got = _least_axis(cov)
+    got = least_axis(cov)
     assert np.allclose(np.linalg.norm(got, axis=1), 1.0)
     assert np.abs(np.einsum("ij,ij->i", got, ref)).min() > 1 - 1e-9
 

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_skeleton import UP, arch, cylinder, plant, ribbon
 
 from laiflow.geometry.plants.stems import find_stems
 from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
 from laiflow.geometry.segment.skf import kalman_model, skf_midribs
 from laiflow.geometry.skeleton.level_sets import Skeleton, build_skeleton
+from laiflow.testing.shapes import UP, arch, cylinder, plant, ribbon, same_partition
 
 SP = 0.005
 
@@ -201,11 +201,6 @@ def test_synthetic_plant_recall_and_precision(seed):
     assert (seg.stem & stem).sum() / (seg.stem | stem).sum() > 0.8
 
 
-def _same_partition(a, b):
-    pairs = np.unique(np.stack([a, b], axis=1), axis=0)
-    return len(pairs) == len(np.unique(a)) == len(np.unique(b))
-
-
 @settings(max_examples=5, deadline=None)
 @given(seed=st.integers(0, 10_000))
 def test_row_permutation_gives_the_same_segmentation(seed):
@@ -236,7 +231,7 @@ def test_rotation_and_scale_invariance(scale, angle):
     sk = build_skeleton(q, up=up, offset=off, spacing=SP * scale, roots=[x.foot for x in stems])
     seg = segment_leaves(q, sk, up=up, offset=off, spacing=SP * scale)
     ref = _segment(p)
-    assert _same_partition(seg.leaf, ref.leaf)
+    assert same_partition(seg.leaf, ref.leaf)
     assert instance_scores(seg.leaf, truth)["recall"] == 1.0
 
 

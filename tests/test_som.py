@@ -158,7 +158,7 @@ def test_lattice_walk_finds_the_nearest_node_of_a_smooth_lattice():
     # start must end at the KD-tree's node, with ties broken towards the start only
     from scipy.spatial import cKDTree
 
-    from laiflow.geometry.area.batch_som import _walk_bmu
+    from laiflow.geometry.area.batch_som import walk_bmu
 
     gen = np.random.default_rng(3)
     r, c = 40, 7
@@ -167,7 +167,7 @@ def test_lattice_walk_finds_the_nearest_node_of_a_smooth_lattice():
     pts = np.c_[gen.uniform(-0.02, 0.52, 3000), gen.uniform(-0.04, 0.04, 3000), gen.normal(0, 0.003, 3000)]
     exact = cKDTree(nodes).query(pts)[1]
     bmu = gen.integers(0, r * c, len(pts)).astype(np.int64)  # anywhere on the lattice
-    _walk_bmu(pts, nodes, r, c, bmu)
+    walk_bmu(pts, nodes, r, c, bmu)
     d_walk = np.linalg.norm(pts - nodes[bmu], axis=1)
     d_exact = np.linalg.norm(pts - nodes[exact], axis=1)
     assert np.allclose(d_walk, d_exact, rtol=0, atol=1e-12)
@@ -175,12 +175,12 @@ def test_lattice_walk_finds_the_nearest_node_of_a_smooth_lattice():
 
 def test_local_batch_som_trains_the_lattice_the_tree_does():
     lf = leaf("maize", 1)
-    from laiflow.geometry.area.som import _frame_grid
+    from laiflow.geometry.area.som import frame_grid
     from laiflow.geometry.leaf.outline import fit_once
 
     fit = fit_once(lf.points, rng=0)
     use = fit.coords.inlier
-    w0, start = _frame_grid(
+    w0, start = frame_grid(
         fit.frame, fit.coords.s[use], fit.coords.t[use], default_shape(fit.frame.length_m, 0.05, int(use.sum()))
     )
     w_tree, b_tree = batch_som(lf.points[use], w0, iterations=6)

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_skeleton import UP, arch, plant, ribbon
 
 from laiflow.errors import UsageError
 from laiflow.geometry.plants.stems import assign_plants, find_stems, stems_in_cluster
 from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
 from laiflow.geometry.segment.trunk import trunk_nodes
 from laiflow.geometry.skeleton.level_sets import build_skeleton
+from laiflow.testing.shapes import UP, arch, cylinder, plant, ribbon
 
 SP = 0.005
 
@@ -134,8 +134,6 @@ def test_bad_parameters_raise():
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_short_column_floating_between_plants_is_no_stem(seed):
-    from test_skeleton import cylinder
-
     rng = np.random.default_rng(seed)
     p, _, _ = _row(seed, [(0.0, 0.0), (0.2, 0.0), (0.4, 0.0)])
     # an upright piece 8 cm long starting 9 cm above the soil (two leaves crossing), between plants
@@ -154,8 +152,6 @@ def test_a_short_column_floating_between_plants_is_no_stem(seed):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_a_tall_piece_floating_higher_than_it_rises_is_no_stem(seed):
-    from test_skeleton import cylinder
-
     rng = np.random.default_rng(seed)
     p, _, _ = _row(seed, [(0.0, 0.0), (0.2, 0.0), (0.4, 0.0)])
     # a steep piece of crossing leaves 16 cm above the soil, rising 14 cm (measured on
@@ -199,8 +195,6 @@ def test_a_plant_whose_foot_point_is_a_stray_keeps_its_leaves():
 def test_trunk_stops_at_the_top_of_the_stem_where_the_top_leaf_leaves_it(seed, tilt):
     # the top leaf leaves the stem's top 20-30 degrees from vertical: within the trunk's tilt
     # limit, so the climb went on up its base (25-60 mm of it labelled stem on synthetic exp1)
-    from test_skeleton import cylinder
-
     rng = np.random.default_rng(seed)
     top = 0.4
     stem = cylinder(np.zeros(3), UP, 0.01, top, SP, rng)
@@ -221,8 +215,6 @@ def test_trunk_stops_at_the_top_of_the_stem_where_the_top_leaf_leaves_it(seed, t
 
 @pytest.mark.parametrize("seed, piece", [(0, False), (1, False), (2, True)])
 def test_a_stem_column_that_runs_on_into_a_slanting_leaf_is_cut_where_it_leaves(seed, piece):
-    from test_skeleton import cylinder
-
     rng = np.random.default_rng(seed)
     # a stem 14 cm tall; a rolled leaf base (a thin tube) leaves its top 40 degrees off
     # vertical; the stem's sections above it are hidden (here: absent), so the chain of
@@ -262,7 +254,7 @@ def test_the_trunk_stops_at_the_stem_top_under_an_upright_top_leaf():
 
 
 def _chains_by_full_scan(sections, link):
-    """The linking rule of ``_chain_sections``, comparing every section with every one two slabs below."""
+    """The linking rule of ``chain_sections``, comparing every section with every one two slabs below."""
     by_level = {}
     for i, s in enumerate(sections):
         by_level.setdefault(s[0], []).append(i)
@@ -301,10 +293,10 @@ def _crowded_sections(seed, n_levels, per_level, *, extent=1.0, link=0.03):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_chained_sections_are_those_of_the_full_scan(seed):
-    from laiflow.geometry.plants.stems import _chain_sections
+    from laiflow.geometry.plants.stems import chain_sections
 
     secs = _crowded_sections(seed, 12, 120, extent=0.6)
-    got, want = _chain_sections(secs, link=0.03), _chains_by_full_scan(secs, 0.03)
+    got, want = chain_sections(secs, link=0.03), _chains_by_full_scan(secs, 0.03)
     assert [[id(s) for s in ch] for ch in got] == [[id(s) for s in ch] for ch in want]
 
 
@@ -312,18 +304,18 @@ def test_chaining_a_field_of_sections_grows_with_its_size_not_its_square():
     """A field holds thousands of sections per slab: comparing all pairs took minutes (30 plots: 83 s)."""
     import time
 
-    from laiflow.geometry.plants.stems import _chain_sections
+    from laiflow.geometry.plants.stems import chain_sections
 
     secs = _crowded_sections(3, 20, 1500, extent=15.0)
     t = time.perf_counter()
-    chains = _chain_sections(secs, link=0.03)
+    chains = chain_sections(secs, link=0.03)
     assert time.perf_counter() - t < 5.0  # ~0.3 s here; the full scan: 20 x 1500 x 3000 distances
     assert sum(len(c) for c in chains) == len(secs)
 
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_a_column_followed_down_near_it_is_the_one_followed_over_the_whole_slab(seed):
-    from laiflow.geometry.plants.stems import _extend_down, _Slabs
+    from laiflow.geometry.plants.stems import Slabs, extend_down
 
     rng = np.random.default_rng(seed)
     n = 60_000
@@ -336,8 +328,8 @@ def test_a_column_followed_down_near_it_is_the_one_followed_over_the_whole_slab(
     low = h < 0.4
     top = int(level.max())
     chain = [(top, xy[ring & (level == top)].mean(axis=0), 0.006, 0.39)]
-    a = _extend_down(chain, xy, h, _Slabs(level, low))
-    b = _extend_down(chain, xy, h, _Slabs(level, low, xy))
+    a = extend_down(chain, xy, h, Slabs(level, low))
+    b = extend_down(chain, xy, h, Slabs(level, low, xy))
     assert len(a) == len(b) > 10
     for x, y in zip(a, b):
         assert x[0] == y[0] and np.array_equal(x[1], y[1]) and x[2] == y[2] and x[3] == y[3]

@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from laiflow.geometry.segment.leaves import _absorb_stubs
+from laiflow.geometry.segment.leaves import absorb_stubs
 
 
 def _chain(n_long: int, n_stub: int, *, stub_at: str = "tip", second_leaf: bool = False, ns: float = 0.01):
@@ -38,7 +38,7 @@ def _chain(n_long: int, n_stub: int, *, stub_at: str = "tip", second_leaf: bool 
 
 def test_a_stub_beyond_a_leaf_tip_joins_that_leaf():
     sk, leaf, mids, node_leaf, stem = _chain(20, 4)
-    out, new_mid, new_nodes = _absorb_stubs(sk, leaf, mids, node_leaf, stem, max_length=6, stem_clearance=3)
+    out, new_mid, new_nodes = absorb_stubs(sk, leaf, mids, node_leaf, stem, max_length=6, stem_clearance=3)
     assert set(out[out >= 0].tolist()) == {0}
     assert (new_nodes[1:] == 0).all()
     assert len(new_mid[0]) == 20  # the group keeps its longest midrib
@@ -50,7 +50,7 @@ def test_stubs_that_stay_leaves(case):
     sk, leaf, mids, node_leaf, stem = _chain(
         20, n_stub, stub_at="stem" if case == "near_stem" else "tip", second_leaf=case == "two_neighbours"
     )
-    out, _, _ = _absorb_stubs(
+    out, _, _ = absorb_stubs(
         sk, leaf, mids, node_leaf, stem, max_length=0 if case == "disabled" else 6, stem_clearance=3
     )
     assert np.array_equal(out, leaf)
@@ -58,7 +58,7 @@ def test_stubs_that_stay_leaves(case):
 
 def test_without_a_stem_the_clearance_does_not_apply():
     sk, leaf, mids, node_leaf, stem = _chain(20, 4, stub_at="stem")
-    out, _, _ = _absorb_stubs(sk, leaf, mids, node_leaf, np.zeros_like(stem), max_length=6, stem_clearance=3)
+    out, _, _ = absorb_stubs(sk, leaf, mids, node_leaf, np.zeros_like(stem), max_length=6, stem_clearance=3)
     assert set(out[out >= 0].tolist()) == {0}
 
 
@@ -69,7 +69,7 @@ def test_two_stubs_bordering_only_each_other_stay_apart_from_the_rest():
     lab = np.array([0, 0, 0, 1, 1, 1, 1])
     sk = SimpleNamespace(nodes=nodes, edges=np.column_stack([np.arange(6), np.arange(1, 7)]), node_spacing=ns)
     mids = [nodes[:3], nodes[3:]]
-    out, new_mid, _ = _absorb_stubs(sk, lab.copy(), mids, lab.copy(), np.zeros(7, bool), max_length=6, stem_clearance=3)
+    out, new_mid, _ = absorb_stubs(sk, lab.copy(), mids, lab.copy(), np.zeros(7, bool), max_length=6, stem_clearance=3)
     assert len(set(out.tolist())) == 1 and len(new_mid[int(out[0])]) == 4
 
 
@@ -77,5 +77,5 @@ def test_a_whole_leaf_with_a_short_midrib_stays_a_leaf():
     # SKF crossed only two nodes of this leaf (its midrib), but it holds ten: not a stub
     sk, leaf, mids, node_leaf, stem = _chain(20, 10)
     mids[1] = mids[1][:2]
-    out, _, _ = _absorb_stubs(sk, leaf, mids, node_leaf, stem, max_length=6, stem_clearance=3)
+    out, _, _ = absorb_stubs(sk, leaf, mids, node_leaf, stem, max_length=6, stem_clearance=3)
     assert np.array_equal(out, leaf)

@@ -18,7 +18,7 @@ from laiflow.errors import InputError, UsageError
 from laiflow.synth import TRUTH_SCHEMA, load_truth, make_scene, truth_paths, write_scene
 from laiflow.synth.leaf import LeafParams, leaf_surface, leaf_truth
 from laiflow.synth.sampling import RayScene, ring_cameras, sample_views, visible_area
-from laiflow.synth.scene import _rotation
+from laiflow.synth.scene import random_rotation
 from laiflow.synth.surfaces import Hole, SurfaceBuilder
 
 FAST = dict(density=0.08, projected_cell_m=0.004)
@@ -162,7 +162,7 @@ def test_transform_recorded(scene):
 @settings(max_examples=50, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), max_tilt=st.floats(0.0, 45.0))
 def test_random_rotation_is_proper_and_tilt_bounded(seed, max_tilt):
-    rot = _rotation(np.random.default_rng(seed), max_tilt)
+    rot = random_rotation(np.random.default_rng(seed), max_tilt)
     assert np.allclose(rot @ rot.T, np.eye(3), atol=1e-12) and np.linalg.det(rot) == pytest.approx(1.0)
     assert np.degrees(np.arccos(np.clip(rot[2, 2], -1, 1))) <= max_tilt + 1e-6
 

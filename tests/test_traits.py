@@ -114,14 +114,14 @@ def test_stages_share_one_leaf_fit_per_leaf():
 def test_width_smoothing_window_longer_than_the_leaf():
     # exp6 seed 11: a piece whose widest width over four was 1453 samples, on a 481-sample
     # midrib: np.convolve(..., "same") returned the window's length and traits.leaf failed
-    from laiflow.geometry.leaf.traits import _moving_mean
+    from laiflow.geometry.leaf.traits import moving_mean
 
     x = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
     ok = np.array([True, True, False, True, True])
-    out = _moving_mean(x, ok, 12)
+    out = moving_mean(x, ok, 12)
     assert out.shape == x.shape
     assert out[2] == 0.0
-    assert np.array_equal(out, _moving_mean(x, ok, 5))  # the window is clipped to the leaf
+    assert np.array_equal(out, moving_mean(x, ok, 5))  # the window is clipped to the leaf
     assert out[ok].min() >= 1.0 and out[ok].max() <= 5.0
 
 

@@ -98,7 +98,14 @@ def _place(slots, stages, plant_seeds, rng, *, layout: str, fold_deg: float, wav
     return layout_positions(slots, rng=rng, row_shift_m=shift)
 
 
-def _rotation(rng: np.random.Generator, max_tilt_deg: float) -> np.ndarray:
+def random_rotation(rng: np.random.Generator, max_tilt_deg: float) -> np.ndarray:
+    """A random proper rotation: any yaw about z, then a tilt of at most ``max_tilt_deg`` about a horizontal axis.
+
+    Returns
+    -------
+    (3, 3) ndarray of float
+        Orthonormal, determinant 1; it moves z at most ``max_tilt_deg`` degrees.
+    """
     yaw = rng.uniform(0.0, 2.0 * np.pi)
     tilt = np.radians(rng.uniform(0.0, max_tilt_deg))
     ax = rng.uniform(0.0, 2.0 * np.pi)
@@ -348,7 +355,7 @@ def make_scene(
     # Metres -> cloud units.
     trng = rngs["transform"]
     if transform:
-        rot = _rotation(trng, max_tilt_deg)
+        rot = random_rotation(trng, max_tilt_deg)
         scale = float(np.exp(trng.uniform(*np.log(scale_range))))
         shift = trng.uniform(-5.0, 5.0, 3)
     else:

@@ -8,7 +8,7 @@ shrinks geometrically. :func:`default_shape` picks the lattice shape of a leaf.
 
 With ``local=True`` (the leaf-frame SOM) only the first epoch searches the
 cKDTree (none does when a ``start`` guess of the units is given): later ones walk the lattice from each point's previous unit to the
-nearest of its 8 neighbours until none is nearer (:func:`_walk_bmu`, compiled
+nearest of its 8 neighbours until none is nearer (:func:`walk_bmu`, compiled
 by numba: a per-point loop that numpy cannot express without gathering 9x the
 data, which measured slower than the tree). A lattice initialised on the leaf
 and smoothed moves a fraction of a cell per epoch, so the walk takes a step or
@@ -60,7 +60,7 @@ def _gauss(n: int, sigma: float) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _walk_bmu(
+def walk_bmu(
     points: np.ndarray, nodes: np.ndarray, rows: int, cols: int, bmu: np.ndarray
 ) -> None:  # pragma: no cover - compiled
     """Move every ``bmu[i]`` (flat ``r * cols + c``) to the nearest node of its 3 x 3 lattice neighbourhood until it stays."""
@@ -110,7 +110,7 @@ def batch_som(
         geometric in between.
     local : bool
         Find the best-matching units of the epochs after the first by walking
-        the lattice from the previous ones (:func:`_walk_bmu`) instead of a
+        the lattice from the previous ones (:func:`walk_bmu`) instead of a
         cKDTree search (for a lattice initialised on the points' surface).
     start : (N,) ndarray of int, optional
         With ``local``: a guess of every point's unit on ``init`` (flat
@@ -156,7 +156,7 @@ def _units(points: np.ndarray, w: np.ndarray, prev: np.ndarray | None) -> np.nda
     """Best-matching unit of every point: ``prev`` walked in place to the lattice ``w`` when given, else a cKDTree search."""
     r, c, _ = w.shape
     if prev is not None:
-        _walk_bmu(points, np.ascontiguousarray(w.reshape(r * c, 3)), r, c, prev)
+        walk_bmu(points, np.ascontiguousarray(w.reshape(r * c, 3)), r, c, prev)
         return prev
     _, bmu = cKDTree(w.reshape(r * c, 3)).query(points, workers=workers_for(len(points)))
     return bmu.astype(np.int64, copy=False)

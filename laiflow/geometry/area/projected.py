@@ -103,7 +103,7 @@ class OccupancyResult:
 
 
 @numba.njit(cache=True, nogil=True)
-def _rasterise(local: np.ndarray, grid: np.ndarray) -> None:  # pragma: no cover - compiled
+def rasterise(local: np.ndarray, grid: np.ndarray) -> None:  # pragma: no cover - compiled
     """Mark every cell of `grid` whose centre is inside (or on the edge of) a triangle of `local`.
 
     `local` (T, 3, 2) is in cell-centre index space (the centre of cell ``(j, i)`` is the point
@@ -197,7 +197,7 @@ def occupancy_area(
         )
     local = (uv - lo) / c - 0.5  # cell-centre index space: centre of cell i is at i
     grid = np.zeros((height, width), dtype=bool)
-    _rasterise(np.ascontiguousarray(local), grid)
+    rasterise(np.ascontiguousarray(local), grid)
     area = float(grid.sum()) * c * c
     logger.debug("occupancy: %d triangles, %d x %d cells of %g, area %.6g", len(uv), height, width, c, area)
     return OccupancyResult(area, grid, lo, c, basis)

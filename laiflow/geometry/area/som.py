@@ -179,7 +179,7 @@ def _row_edges(s: np.ndarray, t: np.ndarray, rows: np.ndarray) -> tuple[np.ndarr
     return left, right
 
 
-def _frame_grid(fr: LeafFrame, s: np.ndarray, t: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+def frame_grid(fr: LeafFrame, s: np.ndarray, t: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Lattice on the leaf surface (rows from base to tip, columns between the margins), and each point's node on it.
 
     The node of a point (flat index) is the lattice row nearest its ``s`` and
@@ -311,7 +311,7 @@ def _train(
     r, c = int(shape[0]), int(shape[1])
     if r < 2 or c < 2:
         raise UsageError(f"lattice shape must be at least (2, 2), got {shape}")
-    w0, start = _frame_grid(fr, lc.s[use], lc.t[use], (r, c))
+    w0, start = frame_grid(fr, lc.s[use], lc.t[use], (r, c))
     w, bmu = batch_som(pts[use], w0, iterations=iterations, local=True, start=start)
     return w, bmu, use, fr, fit
 

@@ -18,10 +18,10 @@ __all__ = ["euclidean_clusters"]
 logger = logging.getLogger(__name__)
 
 #: Points per x-slab whose radius pairs are held in memory at once.
-_SLAB_POINTS = 1 << 18
+SLAB_POINTS = 1 << 18
 
 #: Nearest neighbours of each cell's first point that join cells in the first pass.
-_REP_NEIGHBOURS = 8
+REP_NEIGHBOURS = 8
 
 
 def _merge(labels: np.ndarray, node: np.ndarray, pairs: np.ndarray) -> np.ndarray:
@@ -90,7 +90,7 @@ def euclidean_clusters(points: np.ndarray, *, tolerance: float, min_size: int = 
     if n == 0:
         return np.zeros(0, dtype=np.int32)
     cell, n_cells = voxel_index(pts, voxel_size=tolerance / np.sqrt(3.0) * (1.0 - 1e-9))
-    piece = _cell_pieces(pts, cell, n_cells, tolerance)[cell]  # stage 1: (N,) piece of every point
+    piece = cell_pieces(pts, cell, n_cells, tolerance)[cell]  # stage 1: (N,) piece of every point
     n_pieces = int(piece.max()) + 1
     labels = np.arange(n_pieces, dtype=np.int64)  # cluster of each piece
     todo = _contested(pts, piece, tolerance) if n_pieces > 1 else np.zeros(0, dtype=np.int64)
@@ -99,8 +99,8 @@ def euclidean_clusters(points: np.ndarray, *, tolerance: float, min_size: int = 
         order = todo[np.argsort(sub[:, 0], kind="stable")]
         xs = pts[order, 0]
         m = len(order)
-        for lo in range(0, m, _SLAB_POINTS):
-            hi = min(lo + _SLAB_POINTS, m)
+        for lo in range(0, m, SLAB_POINTS):
+            hi = min(lo + SLAB_POINTS, m)
             # core points [lo, hi) plus every point within tolerance beyond the core in x
             stop = int(np.searchsorted(xs, xs[hi - 1] + tolerance, side="right"))
             members = order[lo:stop]
@@ -131,14 +131,14 @@ def euclidean_clusters(points: np.ndarray, *, tolerance: float, min_size: int = 
     return out
 
 
-def _cell_pieces(pts: np.ndarray, cell: np.ndarray, n_cells: int, tolerance: float) -> np.ndarray:
+def cell_pieces(pts: np.ndarray, cell: np.ndarray, n_cells: int, tolerance: float) -> np.ndarray:
     """Stage 1: (n_cells,) piece of every cell, joining cells whose first points are near neighbours."""
     first = np.full(n_cells, len(pts), dtype=np.int64)
     np.minimum.at(first, cell, np.arange(len(pts), dtype=np.int64))
     rep = pts[first]
     if n_cells < 2:
         return np.zeros(n_cells, dtype=np.int64)
-    kk = min(_REP_NEIGHBOURS + 1, n_cells)
+    kk = min(REP_NEIGHBOURS + 1, n_cells)
     tree = cKDTree(rep)
     order = tree.indices
     bound = float(np.nextafter(tolerance, np.inf))

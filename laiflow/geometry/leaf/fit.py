@@ -51,7 +51,7 @@ from laiflow.geometry._core.graph import as_points, geodesic_from, graph_compone
 from laiflow.geometry._core.thinning import workers_for
 from laiflow.geometry.leaf.kernels import profile_foot, profile_normal_equations
 from laiflow.geometry.leaf.margins import robust_end
-from laiflow.geometry.leaf.model import _Z, LeafCoords, LeafFrame, _hat, _quantile, _unit
+from laiflow.geometry.leaf.model import _Z, LeafCoords, LeafFrame, hat_weights, partition_quantile, unit_rows
 from laiflow.geometry.leaf.working_set import WORK_POINTS, spacing_and_slab, working_set
 
 __all__ = ["fit_leaf", "leaf_frame"]
@@ -94,7 +94,7 @@ def _knots_from(points: np.ndarray, u: np.ndarray, k: int, *, stiffness: float =
     the midrib does not bend more sharply than the blade is wide, where the
     ``(s, t)`` chart would fold, and a circular droop is shrunk by < 0.01 %.
     """
-    lo, hi = _quantile(u, [0.005, 0.995])
+    lo, hi = partition_quantile(u, [0.005, 0.995])
     edges = np.linspace(lo, hi, k + 1)
     i = np.clip(np.searchsorted(edges, u) - 1, 0, k - 1)
     cnt = np.bincount(i, minlength=k).astype(float)
@@ -116,7 +116,7 @@ def _resample(poly: np.ndarray, k: int, extend: float) -> tuple[np.ndarray, np.n
     poly = poly[keep]
     if len(poly) < 2:
         raise InputError("the leaf has no extent along its midrib; pass a leaf with distinct points")
-    t0, t1 = _unit(poly[1] - poly[0]), _unit(poly[-1] - poly[-2])
+    t0, t1 = unit_rows(poly[1] - poly[0]), unit_rows(poly[-1] - poly[-2])
     poly = np.concatenate([[poly[0] - extend * t0], poly, [poly[-1] + extend * t1]])
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poly, axis=0), axis=1))])
     s = np.linspace(0.0, arc[-1], k)
@@ -214,11 +214,11 @@ def _fit_work(
         fr = LeafFrame(s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), 0.0, 1.0, 0.0, 0.0)
         s = fr.project(pts)
         dist = np.linalg.norm(pts - fr._curve(s)[0], axis=1)
-        core = dist <= 2.0 * _quantile(dist, 0.9)
+        core = dist <= 2.0 * partition_quantile(dist, 0.9)
         if it == iterations:
             break
-        half_w = float(_quantile(dist[core], 0.95))
-        s_lo, s_hi = _quantile(s[core], [0.005, 0.995])
+        half_w = float(partition_quantile(dist[core], 0.95))
+        s_lo, s_hi = partition_quantile(s[core], [0.005, 0.995])
         step = (s_hi - s_lo) / k
         poly = _knots_from(pts[core], s[core], k, stiffness=half_w / max(step, 1e-12))
         ext = 0.5 * (s_hi - s_lo) / k
@@ -248,7 +248,7 @@ def _fit_surface(
     c, T = fr._curve(s)
     r = pts - c
     r -= np.sum(r * T, axis=1, keepdims=True) * T
-    i, w = _hat(s, s_kn)
+    i, w = hat_weights(s, s_kn)
     j = np.where(w < 0.5, i, i + 1)[core]
     rc = r[core]
     cov = np.zeros((k, 3, 3))
@@ -262,7 +262,7 @@ def _fit_surface(
         if B[m] @ B[m - 1] < 0:
             B[m] = -B[m]
     Tk = fr._curve(s_kn)[1]
-    B = _unit(B - np.sum(B * Tk, axis=1, keepdims=True) * Tk)
+    B = unit_rows(B - np.sum(B * Tk, axis=1, keepdims=True) * Tk)
     N = np.cross(Tk, B)
     if np.sum(N @ _Z) < 0:
         B, N = -B, -N
@@ -272,8 +272,8 @@ def _fit_surface(
     c, _, Bp, Np, _ = fr._frame(s)
     r = pts - c
     b, n = np.sum(r * Bp, axis=1), np.sum(r * Np, axis=1)
-    jj, ww = _hat(s, s_prof)
-    w0 = max(float(_quantile(np.abs(b[core]), 0.9)), 1e-12)
+    jj, ww = hat_weights(s, s_prof)
+    w0 = max(float(partition_quantile(np.abs(b[core]), 0.9)), 1e-12)
     # The normal equations assembled point by point in one compiled loop (block-tridiagonal:
     # each point touches the two stations around it); no large BLAS call, whose contended
     # threads cost more than the fit.
@@ -315,7 +315,7 @@ def _measure(
     s_, t_, h_ = fr.local(pts) if s is None else fr._local_at(pts, s)
     if core is None:
         dist = np.linalg.norm(pts - fr._curve(s_)[0], axis=1)
-        core = dist <= 2.0 * _quantile(dist, 0.9)
+        core = dist <= 2.0 * partition_quantile(dist, 0.9)
     sig_h = 1.4826 * float(np.median(np.abs(h_[core]))) + 1e-12
     near = core & (np.abs(h_) <= 3.5 * sig_h)
     spacing, inlier = spacing_and_slab(s_, t_, h_, near, sigma_h=sig_h)

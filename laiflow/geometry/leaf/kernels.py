@@ -34,7 +34,7 @@ __all__ = [
 
 @numba.njit(cache=True, nogil=True)
 def _hat1(x: float, k0: float, step: float, nk: int) -> tuple[int, float]:  # pragma: no cover - compiled
-    """framemodel._hat for one value (NaN stays NaN, at knot 0)."""
+    """model.hat_weights for one value (NaN stays NaN, at knot 0)."""
     if nk == 1:
         return 0, 0.0
     f = (x - k0) / step
@@ -63,7 +63,7 @@ def _lerp_row(values: np.ndarray, i: int, w: float, out: np.ndarray, p: int) -> 
 
 @numba.njit(cache=True, nogil=True)
 def _unit_row(v: np.ndarray, p: int) -> None:  # pragma: no cover - compiled
-    """framemodel._unit of row ``p`` in place."""
+    """model.unit_rows of row ``p`` in place."""
     n = math.sqrt(v[p, 0] * v[p, 0] + v[p, 1] * v[p, 1] + v[p, 2] * v[p, 2])
     if n < 1e-300:
         n = 1e-300

@@ -38,7 +38,7 @@ logger = logging.getLogger(__name__)
 _Z = np.array([0.0, 0.0, 1.0])
 
 
-def _quantile(x: np.ndarray, q: float | list[float]) -> np.ndarray:
+def partition_quantile(x: np.ndarray, q: float | list[float]) -> np.ndarray:
     """``np.quantile(x, q)`` (linear method, bit for bit) by one partition: a tenth of its cost on leaf-sized samples.
 
     NaN if ``x`` holds one, as in numpy; ``q`` a float or a list of floats in [0, 1].
@@ -63,11 +63,12 @@ def _quantile(x: np.ndarray, q: float | list[float]) -> np.ndarray:
     return np.where(gamma >= 0.5, nxt - diff * (1 - gamma), prev + diff * gamma)[()]
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
+def unit_rows(v: np.ndarray) -> np.ndarray:
+    """``v`` (..., 3) scaled to unit length along its last axis (zero rows stay zero)."""
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
 
 
-def _hat(x: np.ndarray, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def hat_weights(x: np.ndarray, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Index of the left knot and weight of the right one (linear interpolation, clamped)."""
     if len(knots) == 1:
         return np.zeros(len(x), int), np.zeros(len(x))
@@ -169,7 +170,7 @@ class LeafFrame:
             dc, dt = sp(ds), sp(ds, 1)
         object.__setattr__(self, "_ds", ds)
         object.__setattr__(self, "_dc", dc)
-        object.__setattr__(self, "_dt", _unit(dt))
+        object.__setattr__(self, "_dt", unit_rows(dt))
 
     def _like(self, **changes: object) -> LeafFrame:
         """This frame with fields other than the midrib (``s_knots``, ``centre``) changed, its dense tables reused."""

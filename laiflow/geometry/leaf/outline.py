@@ -184,14 +184,14 @@ def leaf_outline(
         dt = Delaunay(st)
         tn = dt.simplices, dt.neighbors
     tri, nb = tn
-    a2, keep = _triangle_shapes(st, np.ascontiguousarray(tri, dtype=np.int64), 4.0 * a_max)  # circumradius <= alpha
+    a2, keep = triangle_shapes(st, np.ascontiguousarray(tri, dtype=np.int64), 4.0 * a_max)  # circumradius <= alpha
     if frame is None:
         area = a2
     else:
         xyz = frame.to_world(st[:, 0], st[:, 1])
-        area = _surface_areas(np.ascontiguousarray(xyz), np.ascontiguousarray(tri, dtype=np.int64))
+        area = surface_areas(np.ascontiguousarray(xyz), np.ascontiguousarray(tri, dtype=np.int64))
     # groups of dropped triangles; those touching the hull are outside the leaf
-    comp, outer = _dropped_groups(np.ascontiguousarray(nb, dtype=np.int64), keep)
+    comp, outer = dropped_groups(np.ascontiguousarray(nb, dtype=np.int64), keep)
     drop = np.flatnonzero(~keep)
     comp = comp[drop]
     enclosed = np.zeros(len(tri), bool)
@@ -239,11 +239,11 @@ def leaf_outline(
 def _gap_edges(outline: Outline, s_query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`outline_edges` without the blur offset."""
     q = np.ascontiguousarray(s_query, dtype=np.float64).ravel()
-    return _cut_boundary(outline.st, np.ascontiguousarray(outline.boundary, dtype=np.int64), outline.vertex_gap_m, q)
+    return cut_boundary(outline.st, np.ascontiguousarray(outline.boundary, dtype=np.int64), outline.vertex_gap_m, q)
 
 
 @numba.njit(cache=True, nogil=True)
-def _triangle_shapes(
+def triangle_shapes(
     st: np.ndarray, tri: np.ndarray, four_alpha: float
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """Plane area of every triangle and whether its circumradius (``e1 e2 e3 / (4 area)``) is within alpha."""
@@ -268,7 +268,7 @@ def _triangle_shapes(
 
 
 @numba.njit(cache=True, nogil=True)
-def _surface_areas(xyz: np.ndarray, tri: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+def surface_areas(xyz: np.ndarray, tri: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """lattice.triangle_areas(xyz[tri]): half the norm of the cross product of two edges, as numpy computes it."""
     out = np.empty(tri.shape[0])
     for i in range(tri.shape[0]):
@@ -281,7 +281,7 @@ def _surface_areas(xyz: np.ndarray, tri: np.ndarray) -> np.ndarray:  # pragma: n
 
 
 @numba.njit(cache=True, nogil=True)
-def _dropped_groups(nb: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+def dropped_groups(nb: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """Groups of dropped triangles joined across their edges: group of every triangle (-1 when kept), and
     whether each group touches the convex hull (a missing neighbour)."""
     n = keep.shape[0]
@@ -313,7 +313,7 @@ def _dropped_groups(nb: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 @numba.njit(cache=True, nogil=True)
-def _cut_boundary(
+def cut_boundary(
     st: np.ndarray, boundary: np.ndarray, vgap: np.ndarray, q: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """Leftmost and rightmost cut of the boundary edges by each line ``s = q``, pushed out by the local gap (NaN: no cut)."""

@@ -114,7 +114,7 @@ def leaf_traits(
     ok = np.isfinite(left) & np.isfinite(right)
     # width along the surface: arc length of the profile is t itself
     raw = np.where(ok, right - left, 0.0)
-    smooth = _moving_mean(raw, ok, max(int(round(0.25 * raw.max() / step)), 1))
+    smooth = moving_mean(raw, ok, max(int(round(0.25 * raw.max() / step)), 1))
     width = _peak(raw, ok, smooth, sq)
     length = float(np.linalg.norm(np.diff(line, axis=0), axis=1).sum())
     logger.debug("leaf traits: L %.4g m, W %.4g m, inclination %.1f deg", length, width, incl)
@@ -122,7 +122,7 @@ def leaf_traits(
     return LeafTraits(length, width, incl, len(pts), sq, smooth, cover)
 
 
-def _moving_mean(x: np.ndarray, ok: np.ndarray, win: int) -> np.ndarray:
+def moving_mean(x: np.ndarray, ok: np.ndarray, win: int) -> np.ndarray:
     """Mean of the valid samples in a centred window of ``win`` samples (0 where invalid).
 
     The window is at most as long as ``x`` (a piece wider than four times its length,

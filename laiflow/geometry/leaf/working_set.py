@@ -39,9 +39,9 @@ def _unit_hash(points: np.ndarray, salt: int) -> np.ndarray:
 
     The points are first put in the leaf's own frame (:func:`_canonical`:
     centroid and principal axes), so a rotated, moved or scaled copy of the
-    leaf draws the same numbers; then hashed on a grid there (:func:`_grid_hash`).
+    leaf draws the same numbers; then hashed on a grid there (:func:`grid_hash`).
     """
-    return _grid_hash(_canonical(points), salt)
+    return grid_hash(_canonical(points), salt)
 
 
 def _canonical(points: np.ndarray) -> np.ndarray:
@@ -50,7 +50,7 @@ def _canonical(points: np.ndarray) -> np.ndarray:
     Each axis points where the third moment along it is positive, so the frame
     (and any function of these coordinates) does not depend on the pose of the
     input: a rotated or moved copy gives the same coordinates up to float
-    rounding, far below the hash grid of :func:`_grid_hash`. (Axes with equal
+    rounding, far below the hash grid of :func:`grid_hash`. (Axes with equal
     variances, or a third moment of zero, are not fixed by this; the hash is
     then as uniform as before, only not pose-free.)
     """
@@ -78,7 +78,7 @@ def _rotate(pts: np.ndarray, c: np.ndarray, axes: np.ndarray) -> np.ndarray:  # 
     return out
 
 
-def _grid_hash(points: np.ndarray, salt: int) -> np.ndarray:
+def grid_hash(points: np.ndarray, salt: int) -> np.ndarray:
     """SplitMix64 finaliser of each point's cell on a grid of 2**-24 of the extent, as a number in [0, 1).
 
     Duplicated points get the same number, so a thinning by it keeps or drops
@@ -212,7 +212,7 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
         return np.abs(h) <= max(3.5 * sigma_h, 2.0 * spacing)
     st = np.column_stack([s, t])
     _, nb = _self_knn(st, SLAB_NEIGHBOURS + 1)
-    r = h - _neighbour_median(np.ascontiguousarray(h, dtype=np.float64), np.ascontiguousarray(nb, dtype=np.int64))
+    r = h - neighbour_median(np.ascontiguousarray(h, dtype=np.float64), np.ascontiguousarray(nb, dtype=np.int64))
     sig = 1.4826 * float(np.median(np.abs(r)))
     near = np.abs(r) <= max(3.5 * sig, 2.0 * spacing)
     inlier = near.copy()
@@ -237,7 +237,7 @@ def _self_knn(st: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     return cKDTree(st).query(st, k=k, workers=workers_for(len(st)))
 
 
-def _first_in(dist: np.ndarray, idx: np.ndarray, member: np.ndarray, need: int) -> np.ndarray:
+def first_in(dist: np.ndarray, idx: np.ndarray, member: np.ndarray, need: int) -> np.ndarray:
     """Distances to the ``need`` nearest neighbours (columns 1.. of a kNN table) that are ``member``s; inf if fewer.
 
     The table's rows are ascending, so these are the first ``need`` member columns of each row.
@@ -264,7 +264,7 @@ def _first_members(
 
 
 @numba.njit(cache=True, nogil=True)
-def _neighbour_median(h: np.ndarray, idx: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+def neighbour_median(h: np.ndarray, idx: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """``np.median(h[idx[:, 1:]], axis=1)`` (the middle value, or the mean of the two middle ones)."""
     n, k = idx.shape[0], idx.shape[1] - 1
     out = np.empty(n)
@@ -316,7 +316,7 @@ def spacing_and_slab(
     if not dist[:, 1].all():  # duplicated points: the distinct-location rules of the two functions
         sp = surface_spacing(st[near])
         return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
-    d1 = _first_in(dist[near], idx[near], near, 1)[:, 0]
+    d1 = first_in(dist[near], idx[near], near, 1)[:, 0]
     miss = ~np.isfinite(d1)
     if miss.any():
         sn = st[near]
@@ -324,12 +324,12 @@ def spacing_and_slab(
     sp = float(np.median(d1)) if d1.size >= 2 else 0.0
     if sp <= 0:
         return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
-    r = h - _neighbour_median(np.ascontiguousarray(h, dtype=np.float64), idx)
+    r = h - neighbour_median(np.ascontiguousarray(h, dtype=np.float64), idx)
     sig = 1.4826 * float(np.median(np.abs(r)))
     slab = np.abs(r) <= max(3.5 * sig, 2.0 * sp)
     inlier = slab.copy()
     if slab.sum() > 4:
-        d = _first_in(dist[slab], idx[slab], slab, 2)
+        d = first_in(dist[slab], idx[slab], slab, 2)
         miss = ~np.isfinite(d[:, 1])
         if miss.any():
             ss = st[slab]

@@ -149,7 +149,7 @@ def find_stems(
         return []
     h0 = float(h[low].min())
     level = np.floor((h - h0) / dz).astype(np.int64)
-    slabs = _Slabs(level, low, xy)
+    slabs = Slabs(level, low, xy)
     sections = []  # (level, centre xy (2,), radius, mean height)
     for lv in np.unique(level[low]):
         idx = slabs.rows(int(lv))
@@ -161,7 +161,7 @@ def find_stems(
             diam = 2.0 * float(np.linalg.norm(q - c, axis=1).max())
             if diam <= max_diameter and ev[0] >= min_roundness * max(ev[1], 1e-30):
                 sections.append((int(lv), c, diam / 2.0, float(h[idx[lab == s]].mean())))
-    chains = _chain_sections(sections, link=max_diameter / 2.0)
+    chains = chain_sections(sections, link=max_diameter / 2.0)
     stems: list[Stem] = []
     hz = np.stack([e1, e2], 1)
 
@@ -181,7 +181,7 @@ def find_stems(
         rise = ch[-1][3] - ch[0][3] + dz
         if rise < min_length:
             continue
-        ch = _extend_down(ch, xy, h, slabs)
+        ch = extend_down(ch, xy, h, slabs)
         foot_xy = ch[0][1]
         if stems and bool((np.linalg.norm(stem_xy[: len(stems)] - foot_xy, axis=1) < sep).any()):
             continue
@@ -255,7 +255,7 @@ def _straight_prefix(cen: np.ndarray, *, tol: float, start: int = 3, persist: in
     return len(cen)
 
 
-def _chain_sections(sections: list, *, link: float) -> list[list]:
+def chain_sections(sections: list, *, link: float) -> list[list]:
     """Link sections of consecutive slabs lying above each other into chains.
 
     A section links to the nearest section (within ``link``) of the slab
@@ -293,7 +293,7 @@ def _chain_sections(sections: list, *, link: float) -> list[list]:
     return chains
 
 
-class _Slabs:
+class Slabs:
     """Rows of each slab (points with ``low`` of one ``level``), ascending, without rescanning every point."""
 
     def __init__(self, level: np.ndarray, low: np.ndarray, xy: np.ndarray | None = None) -> None:
@@ -324,7 +324,7 @@ class _Slabs:
         return rows[np.sort(np.asarray(hit, dtype=np.int64))]
 
 
-def _extend_down(chain: list, xy: np.ndarray, h: np.ndarray, slabs: _Slabs, *, min_points: int = 5) -> list:
+def extend_down(chain: list, xy: np.ndarray, h: np.ndarray, slabs: Slabs, *, min_points: int = 5) -> list:
     """Follow a stem column down to the soil where leaf bases hide it from the section test.
 
     Low on the stem, leaves leave it every few centimetres: a slab's 2D

@@ -411,19 +411,19 @@ def _levels(plan: np.ndarray, sh: np.ndarray, at_plan: np.ndarray, rad: np.ndarr
 
 
 #: Cells of the grid :func:`_near_any` marks; over it, a tree query of the places decides.
-_NEAR_GRID_CELLS = 4_000_000
+NEAR_GRID_CELLS = 4_000_000
 
 
 def _near_grid(at_plan: np.ndarray, reach: float) -> tuple[np.ndarray, float, np.ndarray] | None:
     """A grid of cells ``reach`` wide, marked in each place's cell and its 8 neighbours: ``(lo, cell, mark)``.
 
     A point within ``reach`` of a place lies in a marked cell. None when the places are spread over
-    more than :data:`_NEAR_GRID_CELLS` cells.
+    more than :data:`NEAR_GRID_CELLS` cells.
     """
     cell = reach * (1.0 + 1e-6)  # a point at exactly reach stays within the neighbour cell
     lo = at_plan.min(axis=0) - 2.0 * cell  # two cells of margin: a place's neighbours are on the grid
     shape = np.floor((at_plan.max(axis=0) + 2.0 * cell - lo) / cell).astype(np.int64) + 1
-    if not np.all(np.isfinite(lo)) or float(np.prod(shape.astype(float))) > _NEAR_GRID_CELLS:
+    if not np.all(np.isfinite(lo)) or float(np.prod(shape.astype(float))) > NEAR_GRID_CELLS:
         return None
     mark = np.zeros((int(shape[0]), int(shape[1])), bool)
     pc = np.floor((at_plan - lo) / cell).astype(np.int64)
@@ -438,7 +438,7 @@ def _near_any(plan: np.ndarray, at_plan: np.ndarray, reach: float) -> np.ndarray
 
     The points in the cells :func:`_near_grid` marks, in one pass over the points whatever the
     number of places (a query of a tree of the places costs ``N log P``, and a field has hundreds
-    of plants). Places spread so far apart that the grid would pass :data:`_NEAR_GRID_CELLS` cells
+    of plants). Places spread so far apart that the grid would pass :data:`NEAR_GRID_CELLS` cells
     are asked of that tree instead, exactly.
     """
     grid = _near_grid(at_plan, reach)

@@ -405,7 +405,7 @@ def segment_leaves(
         )
         node_leaf = np.where(node_leaf >= 0, np.r_[remap, -1][node_leaf], -1)
     if max_stub_length > 0:
-        leaf, leaf_mid, node_leaf = _absorb_stubs(
+        leaf, leaf_mid, node_leaf = absorb_stubs(
             sk, leaf, leaf_mid, node_leaf, stem_nodes, max_length=max_stub_length, stem_clearance=stem_reach + 1.0
         )
     leaf, leaf_mid, node_leaf = _canonical_order(pts, u, leaf, leaf_mid, node_leaf)
@@ -470,7 +470,7 @@ def _orphan_leaves(
     return node_leaf, leaf_mid
 
 
-def _absorb_stubs(
+def absorb_stubs(
     sk: Skeleton,
     leaf: np.ndarray,
     leaf_mid: list[np.ndarray],

@@ -437,7 +437,7 @@ def _bend_weighted(
     # float32 about the cluster's centre (1e-7 of its size), centred again per neighbourhood
     x = (pts - pts.mean(axis=0)).astype(np.float32)[nearest]
     x -= x.mean(axis=1, keepdims=True)
-    nrm = _least_axis(np.matmul(x.transpose(0, 2, 1), x).astype(np.float64)).astype(np.float32)
+    nrm = least_axis(np.matmul(x.transpose(0, 2, 1), x).astype(np.float64)).astype(np.float32)
     cos = np.abs(np.einsum("ij,ij->i", np.repeat(nrm, np.diff(graph.indptr), axis=0), nrm[graph.indices]))
     bent = sparse.csr_matrix(
         (graph.data * (1.0 + weight * (1.0 - cos)), graph.indices.copy(), graph.indptr.copy()), shape=graph.shape
@@ -445,7 +445,7 @@ def _bend_weighted(
     return bent, cos
 
 
-def _least_axis(cov: np.ndarray) -> np.ndarray:
+def least_axis(cov: np.ndarray) -> np.ndarray:
     """Unit eigenvector of the smallest eigenvalue of each symmetric 3 x 3 matrix in ``cov`` (n, 3, 3).
 
     Closed form (trigonometric eigenvalues of a symmetric 3 x 3, then the widest
