@@ -7,15 +7,9 @@
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as _version
 from typing import Any
 
-try:
-    __version__ = _version("laiflow")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+unknown"
-
+from laiflow._version import __version__
 from laiflow.errors import LaiflowError
 
 __all__ = ["LaiflowError", "__version__", "load_flow", "read", "run"]

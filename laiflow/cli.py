@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+from laiflow.cli_options import add_flow_options, add_scale_options, positive
 from laiflow.errors import LaiflowError
 
 __all__ = ["main"]
@@ -26,54 +27,8 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not v > 0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
-
-
-def _add_scale_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_mutually_exclusive_group()
-    g.add_argument(
-        "--plant-height",
-        type=_positive,
-        metavar="M",
-        help="real height in metres of the tallest plant above the soil (Eq. 8 scaling)",
-    )
-    g.add_argument(
-        "--scale",
-        type=_positive,
-        metavar="M_PER_UNIT",
-        help="metres per input unit, when known (e.g. 0.001 for millimetres)",
-    )
-    p.add_argument("--up", metavar="AXIS", help="up direction in input axes: x, y, z, -x, -y or -z")
-    p.add_argument("--row-spacing", type=_positive, metavar="M", help="row spacing in metres (agronomic LAI)")
-    p.add_argument(
-        "--plant-spacing", type=_positive, metavar="M", help="in-row plant spacing in metres (agronomic LAI)"
-    )
-    p.add_argument(
-        "--ground-area", type=_positive, metavar="M2", help="ground area in m2 the plants occupy (agronomic LAI)"
-    )
-
-
-def _flow_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--flow", default="paper", help="built-in flow name or YAML path (default: paper)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="STAGE.PARAM=VALUE",
-        help="override a stage parameter, e.g. --set area.som.rows=24 (repeatable)",
-    )
-
-
 def build_parser() -> argparse.ArgumentParser:
-    from laiflow import __version__
+    from laiflow._version import __version__
 
     p = _Parser(prog="laiflow", description="Leaf area and LAI of corn plants from 3D point clouds.")
     p.add_argument("--version", action="version", version=f"laiflow {__version__}")
@@ -83,12 +38,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run a flow on a point cloud and write its results")
     r.add_argument("input", help="point cloud: PLY, PCD, XYZ/TXT/CSV, LAS/LAZ, NPY/NPZ, E57")
-    _flow_options(r)
-    _add_scale_options(r)
+    add_flow_options(r)
+    add_scale_options(r)
     r.add_argument("--out", metavar="DIR", help="output folder (default ./laiflow-out/<input stem>/)")
     r.add_argument("--format", help="input format, overriding the file extension")
     r.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
     r.add_argument("--json", action="store_true", help="print result.json instead of the table")
+    r.set_defaults(func=_cmd_run)
 
     s = sub.add_parser("synth", help="generate a synthetic corn scene with exact ground truth")
     s.add_argument("out", help="output cloud path (.ply, .csv or .npz); truth files go beside it")
@@ -97,30 +53,35 @@ def build_parser() -> argparse.ArgumentParser:
         "--layout", default=None, help="exp1..exp6 (the paper's Fig. 8) or grid (default exp6, or row with --plants)"
     )
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--density", type=_positive, default=1.0, help="point density factor (default 1)")
+    s.add_argument("--density", type=positive, default=1.0, help="point density factor (default 1)")
+    s.set_defaults(func=_cmd_synth)
 
     st = sub.add_parser("stages", help="list installed stages, or 'stages show NAME'")
     st.add_argument("action", nargs="?", choices=["show"], help="show one stage's parameters")
     st.add_argument("name", nargs="?", help="stage name for 'show'")
     st.add_argument("--json", action="store_true")
+    st.set_defaults(func=_cmd_stages)
 
     d = sub.add_parser("demo", help="synthetic 6-plant scene through the default flow, compared with its truth")
     d.add_argument("--out", default="laiflow-out/demo", metavar="DIR")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--flow", default="paper")
+    d.set_defaults(func=_cmd_demo)
 
     f = sub.add_parser("flows", help="list the built-in flows")
     f.add_argument("--json", action="store_true")
+    f.set_defaults(func=_cmd_flows)
 
     from laiflow.batch.cli import add_batch_parser
     from laiflow.report.cli import add_report_parser
 
-    add_batch_parser(sub)
+    add_batch_parser(sub)  # each sets its own func
     add_report_parser(sub)
 
     v = sub.add_parser("validate", help="validate a flow without reading any data")
     v.add_argument("flow", help="built-in flow name or YAML path")
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="STAGE.PARAM=VALUE")
+    v.set_defaults(func=_cmd_validate)
     return p
 
 
@@ -268,30 +229,6 @@ def _cmd_demo(a: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_batch(a: argparse.Namespace) -> int:
-    from laiflow.batch.cli import cmd_batch
-
-    return cmd_batch(a)
-
-
-def _cmd_report(a: argparse.Namespace) -> int:
-    from laiflow.report.cli import cmd_report
-
-    return cmd_report(a)
-
-
-COMMANDS = {
-    "demo": _cmd_demo,
-    "batch": _cmd_batch,
-    "report": _cmd_report,
-    "run": _cmd_run,
-    "synth": _cmd_synth,
-    "stages": _cmd_stages,
-    "flows": _cmd_flows,
-    "validate": _cmd_validate,
-}
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     a = parser.parse_args(argv)
@@ -301,7 +238,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return COMMANDS[a.command](a)
+        return a.func(a)
     except LaiflowError as exc:
         text = str(exc)
         first, _, rest = text.partition("\n")

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from laiflow import __version__
+from laiflow._version import __version__
 from laiflow.cloud import Cloud, PointClass
 from laiflow.errors import InputError
 from laiflow.flow.data import FlowData

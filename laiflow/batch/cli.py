@@ -11,17 +11,17 @@ import argparse
 import sys
 from typing import Any
 
+from laiflow.cli_options import add_flow_options, add_scale_options
+
 __all__ = ["add_batch_parser", "cmd_batch"]
 
 
 def add_batch_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add the ``batch`` sub-command to ``laiflow``'s sub-parsers and return it."""
-    from laiflow.cli import _add_scale_options, _flow_options
-
+    """Add the ``batch`` sub-command to ``laiflow``'s sub-parsers and return it (``func``: :func:`cmd_batch`)."""
     b = subparsers.add_parser("batch", help="run a flow on many point clouds on Dask (resumable)")
     b.add_argument("inputs", nargs="+", metavar="INPUT", help="point-cloud files, folders and globs (quote globs)")
-    _flow_options(b)
-    _add_scale_options(b)
+    add_flow_options(b)
+    add_scale_options(b)
     b.add_argument(
         "--heights",
         metavar="CSV",
@@ -43,6 +43,7 @@ def add_batch_parser(subparsers: Any) -> argparse.ArgumentParser:
         default=None,
         help="draw the progress bar (default: when stderr is a terminal)",
     )
+    b.set_defaults(func=cmd_batch)
     return b
 
 

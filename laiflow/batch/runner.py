@@ -239,7 +239,7 @@ def run_batch(
     LaiflowError
         Before anything runs: bad inputs, a bad heights CSV or an invalid flow.
     """
-    from laiflow import __version__
+    from laiflow._version import __version__
     from laiflow.api import parse_up
     from laiflow.flow.spec import load_flow
 

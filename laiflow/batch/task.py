@@ -88,7 +88,7 @@ def process_input(job: Job) -> InputOutcome:
     A :class:`~laiflow.errors.LaiflowError` (corrupt file, a stage that cannot work on
     this input) and any crash become a failed outcome with a one-line reason.
     """
-    from laiflow import __version__
+    from laiflow._version import __version__
     from laiflow.api import file_sha256, run
     from laiflow.io.atomic import atomic_write_json
 

@@ -1,6 +1,7 @@
-"""``laiflow report`` argument parsing; wired into :mod:`laiflow.cli` by two lines.
+"""``laiflow report`` argument parsing; wired into :mod:`laiflow.cli` by one line.
 
-``add_report_parser(sub)`` in ``build_parser`` and ``"report": cmd_report`` in ``COMMANDS``.
+``add_report_parser(sub)`` in ``build_parser``: the sub-command sets ``func`` to :func:`cmd_report`,
+which ``main`` calls.
 """
 
 from __future__ import annotations
@@ -9,13 +10,13 @@ import argparse
 import sys
 from typing import Any
 
+from laiflow.cli_options import add_flow_options, add_scale_options
+
 __all__ = ["add_report_parser", "cmd_report", "parse_params"]
 
 
 def add_report_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add the ``report`` sub-command to ``subparsers`` and return its parser."""
-    from laiflow.cli import _add_scale_options, _flow_options
-
+    """Add the ``report`` sub-command to ``subparsers`` and return its parser (``func``: :func:`cmd_report`)."""
     p = subparsers.add_parser(
         "report",
         help="run the report notebook on each input: HTML pages with figures, tables and an index",
@@ -26,8 +27,8 @@ def add_report_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "inputs", nargs="+", metavar="INPUT", help="point clouds (a truth file beside a synthetic one adds its errors)"
     )
-    _flow_options(p)
-    _add_scale_options(p)
+    add_flow_options(p)
+    add_scale_options(p)
     p.add_argument("--out", default="laiflow-report", metavar="DIR", help="output folder (default ./laiflow-report)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
     p.add_argument(
@@ -45,6 +46,7 @@ def add_report_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="per-input scale, as for laiflow batch: CSV with columns input,plant_height_m (or input,scale_m_per_unit)",
     )
     p.add_argument("--recursive", action="store_true", help="also take point clouds in sub-folders of folder inputs")
+    p.set_defaults(func=cmd_report)
     return p
 
 
