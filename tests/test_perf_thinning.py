@@ -15,13 +15,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
-from test_skeleton import UP, plant, straight_strip
 
 from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
 from laiflow.geometry._core.thinning import WORK_POINTS, nearest_kept, thin_to_budget
 from laiflow.geometry.plants.stems import assign_plants, find_stems
 from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
 from laiflow.geometry.skeleton.level_sets import ENDPOINT, INTERSECTION, build_skeleton
+from laiflow.testing.shapes import UP, plant, straight_strip
 
 
 def surface(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -195,7 +195,7 @@ def test_stage_budgets_are_the_shared_default():
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), n=st.integers(0, 400), n_leaves=st.integers(1, 12), n_plants=st.integers(1, 5))
 def test_leaf_owners_is_the_per_leaf_majority(seed, n, n_leaves, n_plants):
-    from laiflow.stages.plants import leaf_owners
+    from laiflow.geometry.plants.owners import leaf_owners
 
     rng = np.random.default_rng(seed)
     leaf = rng.integers(-1, n_leaves, n)

@@ -98,30 +98,30 @@ def test_coverage_sees_enclosed_gaps(seed):
 
 def test_stages_share_one_leaf_fit_per_leaf():
     """area.* and traits.leaf fit a leaf's frame once; other points or another midrib refit."""
-    from laiflow.flow.data import Leaf
-    from laiflow.stages.area import leaf_fit
+    from laiflow.flow.data import Leaf, LeafFitCache
 
     pts = P.make_primitive("maize", 2, noise_normal_m=0.002).points
     lf = Leaf(id=1)
-    fit = leaf_fit(pts, lf, rng=5)
-    assert leaf_fit(pts.copy(), lf) is fit
-    other = leaf_fit(pts[:-1], lf)
+    fit = lf.fit(pts, rng=5)
+    assert isinstance(lf.fit_cache, LeafFitCache) and lf.fit_cache.fit is fit
+    assert lf.fit(pts.copy()) is fit
+    other = lf.fit(pts[:-1])
     assert other is not fit and other.n_points == len(pts) - 1
     lf.midrib_m = other.frame.midrib()
-    assert leaf_fit(pts[:-1], lf) is not other
+    assert lf.fit(pts[:-1]) is not other
 
 
 def test_width_smoothing_window_longer_than_the_leaf():
     # exp6 seed 11: a piece whose widest width over four was 1453 samples, on a 481-sample
     # midrib: np.convolve(..., "same") returned the window's length and traits.leaf failed
-    from laiflow.geometry.leaf.traits import _moving_mean
+    from laiflow.geometry.leaf.traits import moving_mean
 
     x = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
     ok = np.array([True, True, False, True, True])
-    out = _moving_mean(x, ok, 12)
+    out = moving_mean(x, ok, 12)
     assert out.shape == x.shape
     assert out[2] == 0.0
-    assert np.array_equal(out, _moving_mean(x, ok, 5))  # the window is clipped to the leaf
+    assert np.array_equal(out, moving_mean(x, ok, 5))  # the window is clipped to the leaf
     assert out[ok].min() >= 1.0 and out[ok].max() <= 5.0
 
 
@@ -140,12 +140,14 @@ def test_the_rows_of_a_leaf_are_found_without_touching_every_row():
     whole int32 array on each call (1.4 ms at 2.7 M points, seconds over a field's 1300 leaves)."""
     import time
 
-    from laiflow.stages._common import id_rows
+    from laiflow.flow.data import RowsById
 
-    ids = np.sort(np.random.default_rng(0).integers(-1, 1300, 3_000_000).astype(np.int32))
+    ids = np.random.default_rng(0).integers(-1, 1300, 3_000_000).astype(np.int32)
+    rows = RowsById(ids)
     for v in (-1, 0, 7, 1299, 1300, 5000):
-        assert id_rows(ids, v) == tuple(int(x) for x in np.searchsorted(ids, [v, v + 1]))
+        assert rows.span(v) == tuple(int(x) for x in np.searchsorted(np.sort(ids), [v, v + 1]))
+        assert np.array_equal(rows(v), np.flatnonzero(ids == v))
     t = time.perf_counter()
     for v in range(300):
-        id_rows(ids, v)
+        rows(v)
     assert time.perf_counter() - t < 0.1  # ~1 ms here; casting the array each time: ~0.4 s

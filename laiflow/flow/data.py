@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from laiflow.cloud import Cloud
+from laiflow.cloud import Cloud, PointClass
 
-__all__ = ["FlowData", "GroundPlane", "Leaf", "Plant"]
+if TYPE_CHECKING:  # pragma: no cover - geometry is imported where it computes
+    from laiflow.geometry.leaf.outline import LeafFit
+    from laiflow.geometry.plants.stems import Stem
+    from laiflow.geometry.skeleton.level_sets import Skeleton
+
+__all__ = ["ClusterSkeleton", "FlowData", "GroundPlane", "Leaf", "LeafFitCache", "Plant", "Pot", "RowsById"]
 
 
 @dataclass
@@ -30,6 +36,69 @@ class GroundPlane:
         """Signed distance of ``points`` (recentred input units) above the plane."""
         return points @ self.normal + self.offset
 
+    @classmethod
+    def given(cls, plane: tuple[float, float, float, float]) -> GroundPlane:
+        """The plane ``(nx, ny, nz, offset)`` of ``RunOptions.soil_plane``, which a ground stage takes as the soil."""
+        *normal, offset = plane
+        return cls(
+            np.asarray(normal, float), float(offset), True, "soil at the stem foot (a pot's rim), found by a first pass"
+        )
+
+    def coefficients(self) -> tuple[float, float, float, float]:
+        """``(nx, ny, nz, offset)``, the form of ``RunOptions.soil_plane``."""
+        nx, ny, nz = (float(x) for x in np.asarray(self.normal, float))
+        return nx, ny, nz, float(self.offset)
+
+
+@dataclass(frozen=True)
+class Pot:
+    """The pot the plants stand in, found by ``plants.stems``: the soil is at its rim, not below.
+
+    Attributes
+    ----------
+    plane : GroundPlane
+        The soil through the lowest stem foot (the pot's rim), recentred input units;
+        :func:`laiflow.run` runs the flow again with it as ``RunOptions.soil_plane``.
+    n_points : int
+        Points below the foot (the pot's wall and bottom) that this pass had cut into
+        leaves and ``plants.stems`` gave to the ground.
+    """
+
+    plane: GroundPlane
+    n_points: int
+
+
+@dataclass(frozen=True)
+class LeafFitCache:
+    """A leaf's fitted frame and the fingerprint of what it was fitted to (see :meth:`Leaf.fit`).
+
+    Attributes
+    ----------
+    key : tuple
+        ``(points.shape, digest)``: a blake2b digest of the points and the midrib.
+    fit : LeafFit
+        The frame fitted to them.
+    """
+
+    key: tuple[tuple[int, ...], bytes]
+    fit: LeafFit
+
+
+@dataclass(frozen=True)
+class ClusterSkeleton:
+    """The skeleton of one Euclidean cluster (``skeleton.*``), read by ``segment.*``.
+
+    Attributes
+    ----------
+    rows : (K,) ndarray of int
+        The cluster's rows of ``FlowData.cloud``, ascending.
+    skeleton : Skeleton
+        Its skeleton, in metric coordinates (``FlowData.metric(rows)``).
+    """
+
+    rows: np.ndarray
+    skeleton: Skeleton
+
 
 @dataclass
 class Leaf:
@@ -47,8 +116,30 @@ class Leaf:
     max_width_m: float | None = None
     inclination_deg: float | None = None
     flags: list[str] = field(default_factory=list)
-    #: The leaf's fitted frame, shared by the area and traits stages (``laiflow.stages.area.leaf_fit``).
-    frame: Any = None
+    #: The leaf's fitted frame, shared by the area and traits stages (:meth:`fit`).
+    fit_cache: LeafFitCache | None = None
+
+    def fit(self, points: np.ndarray, *, rng: np.random.Generator | int | None = 0) -> LeafFit:
+        """The leaf's frame (:class:`~laiflow.geometry.leaf.outline.LeafFit`), fitted once per leaf and kept on it.
+
+        Every area estimator and the traits stage of a flow measure the same
+        leaf frame: the first stage to ask fits it (seeded by its ``rng``, which
+        only matters without a midrib), the others get it back as long as the
+        leaf's points and midrib are the same (a fingerprint of both is kept
+        with it).
+        """
+        from laiflow.geometry.leaf.outline import fit_once
+
+        pts = np.ascontiguousarray(points, dtype=np.float64)
+        h = hashlib.blake2b(pts.tobytes(), digest_size=16)
+        if self.midrib_m is not None:
+            h.update(np.ascontiguousarray(self.midrib_m, dtype=np.float64).tobytes())
+        key = (pts.shape, h.digest())
+        if self.fit_cache is not None and self.fit_cache.key == key:
+            return self.fit_cache.fit
+        fit = fit_once(pts, midrib=self.midrib_m, rng=rng)
+        self.fit_cache = LeafFitCache(key, fit)
+        return fit
 
 
 @dataclass
@@ -60,6 +151,35 @@ class Plant:
     height_m: float | None = None
     leaf_area_m2: float | None = None
     n_leaves: int = 0
+
+
+class RowsById:
+    """The rows holding each value of a per-row id label (``leaf_id``, ...), from one stable sort.
+
+    Parameters
+    ----------
+    ids : (N,) ndarray of int
+        One id per row.
+    """
+
+    def __init__(self, ids: np.ndarray) -> None:
+        self.order = np.argsort(ids, kind="stable")
+        self.sorted_ids = ids[self.order]
+
+    def span(self, value: int) -> tuple[int, int]:
+        """Positions ``[lo, hi)`` of ``value`` in the sorted ids: its rows are ``order[lo:hi]``.
+
+        Searched in the array's own dtype: a list of Python ints would cast the
+        whole array on every call (O(N) per leaf: 1.4 ms at 2.7 M points, which
+        made the per-leaf stages grow with N x leaves on a field).
+        """
+        lo, hi = np.searchsorted(self.sorted_ids, np.array([value, value + 1], dtype=self.sorted_ids.dtype))
+        return int(lo), int(hi)
+
+    def __call__(self, value: int) -> np.ndarray:
+        """(K,) ndarray of int: the rows holding ``value``, ascending."""
+        lo, hi = self.span(value)
+        return self.order[lo:hi]
 
 
 @dataclass
@@ -78,8 +198,12 @@ class FlowData:
     scale_m_per_unit: float = 1.0
     scale_source: str = "assumed metres (no --plant-height or --scale given)"
     clusters: np.ndarray | None = None
-    stems: list[Any] | None = None
-    skeletons: dict[int, Any] = field(default_factory=dict)
+    #: Set by ``plants.stems`` when the plants stand in a pot whose bottom was taken for the soil.
+    pot: Pot | None = None
+    #: Every plant's stem (``plants.stems``' and ``skeleton.*``'s, see :meth:`scene_stems`).
+    stems: list[Stem] | None = None
+    #: The skeleton of each cluster, by cluster id (``skeleton.*``).
+    skeletons: dict[int, ClusterSkeleton] = field(default_factory=dict)
     leaves: dict[int, Leaf] = field(default_factory=dict)
     plants: dict[int, Plant] = field(default_factory=dict)
     estimators: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -119,3 +243,42 @@ class FlowData:
         if self.ground is None:
             return (pts @ self.up_vector()) * self.scale_m_per_unit
         return self.ground.heights(pts) * self.scale_m_per_unit
+
+    def plant_mask(self) -> np.ndarray:
+        """Rows still candidates for plant material: not ground, not noise."""
+        c = self.cloud.cls
+        return (c != PointClass.GROUND) & (c != PointClass.NOISE)
+
+    def metric_plane(self) -> tuple[np.ndarray, float]:
+        """(up, offset) of the soil in metric coordinates: height = x_m @ up + offset."""
+        up = self.up_vector()
+        if self.ground is not None and self.ground.found:
+            return up, float(self.ground.offset) * self.scale_m_per_unit
+        plant = self.cloud.cls != PointClass.NOISE
+        h = self.metric(plant) @ up
+        return up, -float(np.quantile(h, 0.001)) if len(h) else 0.0
+
+    def cluster_rows(self) -> list[np.ndarray]:
+        """Row indices of every cluster, largest first."""
+        cl = self.clusters
+        if cl is None:
+            return []
+        order = np.argsort(cl, kind="stable")
+        sc = cl[order]
+        start = np.searchsorted(sc, 0)  # rows of no cluster (-1) come first
+        bounds = np.flatnonzero(np.diff(sc[start:])) + 1  # where the id changes, in order[start:]
+        return [g for g in np.split(order[start:], bounds) if len(g)]
+
+    def leaf_rows(self) -> RowsById:
+        """The rows of each leaf id (``leaf_rows()(leaf.id)``), from one sort of ``cloud.leaf_id``."""
+        return RowsById(self.cloud.leaf_id)
+
+    def scene_stems(self) -> list[Stem]:
+        """Stems of every plant standing on the soil, found once per run and shared."""
+        from laiflow.geometry.plants.stems import find_stems
+
+        if self.stems is None:
+            up, offset = self.metric_plane()
+            rows = self.clusters >= 0 if self.clusters is not None else self.cloud.cls != PointClass.NOISE
+            self.stems = find_stems(self.metric(rows), up=up, offset=offset, spacing=self.spacing_m)
+        return self.stems

@@ -9,6 +9,8 @@ A stage is a class with
   description, and a unit where it has one — use :func:`param`);
 - ``requires`` / ``provides``: the products it reads and writes (see :data:`PRODUCTS`),
   which flow validation checks before any data is read;
+- ``changes_rows``: False (the default) unless it works on a cloud of other rows, which
+  its finalizer maps back to the input rows (``voxel.downsample``);
 - ``run(data, ctx)``: does the work on a :class:`~laiflow.flow.data.FlowData` and returns it.
 
 Stage modules must import nothing heavy at module level (open3d, pyvista, ...): listing
@@ -22,13 +24,15 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from laiflow.errors import StageError
+
 if TYPE_CHECKING:  # pragma: no cover
     from pydantic.config import JsonDict
 
     from laiflow.flow.context import RunContext
     from laiflow.flow.data import FlowData
 
-__all__ = ["FAMILIES", "NAME_PATTERN", "PRODUCTS", "Stage", "StageParams", "param"]
+__all__ = ["FAMILIES", "NAME_PATTERN", "PRODUCTS", "Stage", "StageParams", "param", "require_points", "warn_unmeasured"]
 
 #: The fixed set of stage families, in pipeline order.
 FAMILIES: tuple[str, ...] = (
@@ -82,6 +86,24 @@ def param(default: Any, description: str, *, unit: str | None = None, **constrai
     return Field(default, description=description, json_schema_extra=extra, **constraints)
 
 
+def require_points(stage: str, n: int, need: int, what: str, hint: str) -> None:
+    """Raise a one-line StageError when fewer than ``need`` points are left."""
+    if n < need:
+        raise StageError(stage, f"only {n} {what} left, at least {need} are needed; {hint}")
+
+
+def warn_unmeasured(ctx: RunContext, failed: list[str], what: str) -> None:
+    """One warning ``leaves_unmeasured`` for the leaves in ``failed`` (``"leaf 3 (5 points): why"``), if any.
+
+    ``what`` says what became of them (``"count as 0 m2"``); the first five are named.
+    """
+    if failed:
+        ctx.warn(
+            f"{len(failed)} leaves {what}: " + "; ".join(failed[:5]) + (" ..." if len(failed) > 5 else ""),
+            code="leaves_unmeasured",
+        )
+
+
 class Stage:
     """Base class of stages. Subclasses set the class attributes and implement ``run``."""
 
@@ -91,6 +113,10 @@ class Stage:
     Params: ClassVar[type[StageParams]] = StageParams
     requires: ClassVar[tuple[str, ...]] = ("cloud",)
     provides: ClassVar[tuple[str, ...]] = ()
+    #: True for a stage that may replace ``data.cloud`` by a cloud of other rows (e.g. one point
+    #: per voxel); it must append to ``data.finalizers`` a function that gives the result one
+    #: labelled row per input row again. Every other stage keeps the rows it was given.
+    changes_rows: ClassVar[bool] = False
     #: Set by the registry on load: the distribution that provides this stage.
     distribution: ClassVar[str | None] = None
 

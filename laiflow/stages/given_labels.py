@@ -16,7 +16,6 @@ from laiflow.cloud import Cloud, PointClass
 from laiflow.errors import StageError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, GroundPlane, Leaf, Plant
-from laiflow.stages._common import plant_mask
 from laiflow.stages.base import Stage, StageParams, param
 
 __all__ = ["GivenGround", "GivenLeaves", "GivenPlants", "integer_columns", "label_values"]
@@ -172,7 +171,7 @@ class GivenGround(Stage):
                 "set ground_values to the soil's values",
                 code="no_ground_labelled",
             )
-        h = pts[plant_mask(data)] @ u
+        h = pts[data.plant_mask()] @ u
         offset = -float(np.quantile(h, BASE_QUANTILE)) if len(h) else 0.0
         reason = f"no point labelled ground: the plane normal to {axis} through the lowest points"
         data.ground = GroundPlane(u.copy(), offset, False, reason)
@@ -268,7 +267,7 @@ class GivenPlants(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.stages.plants import leaf_owners
+        from laiflow.geometry.plants.owners import leaf_owners
 
         cloud = data.cloud
         name = self.params.column

@@ -8,8 +8,7 @@ from laiflow.cloud import PointClass
 from laiflow.errors import StageError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, GroundPlane
-from laiflow.stages._common import require_points
-from laiflow.stages.base import Stage, StageParams, param
+from laiflow.stages.base import Stage, StageParams, param, require_points
 
 
 def soil_band(h: np.ndarray, threshold: float) -> float:
@@ -77,13 +76,7 @@ class RansacPlane(Stage):
             threshold = p.threshold_spacing * data.spacing
         if ctx.options.soil_plane is not None:
             # second pass over a potted plant: the soil is at the stem foot, on the pot's rim
-            *normal, offset = ctx.options.soil_plane
-            data.ground = GroundPlane(
-                np.asarray(normal, float),
-                float(offset),
-                True,
-                "soil at the stem foot (a pot's rim), found by a first pass",
-            )
+            data.ground = GroundPlane.given(ctx.options.soil_plane)
         else:
             fit = fit_ground_plane(
                 pts,

@@ -2,38 +2,19 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
-from laiflow.flow.data import FlowData, Plant
+from laiflow.flow.data import FlowData, GroundPlane, Plant, Pot
 from laiflow.geometry._core.thinning import WORK_POINTS
+from laiflow.geometry.plants.owners import leaf_owners
 from laiflow.stages.base import Stage, StageParams, param
-from laiflow.stages.segment import find_scene_stems
 
-
-def leaf_owners(leaf_id: np.ndarray, plant_id: np.ndarray) -> dict[int, int]:
-    """Most common plant of each leaf's rows (ties: the lower plant id), in one pass.
-
-    Parameters
-    ----------
-    leaf_id, plant_id : (N,) ndarray of int
-        Per-row labels, -1 for none; rows with either label -1 do not vote.
-
-    Returns
-    -------
-    dict of int to int
-        Leaf id to plant id, for every leaf with at least one voting row.
-    """
-    both = np.flatnonzero((leaf_id >= 0) & (plant_id >= 0))
-    if not len(both):
-        return {}
-    n_pl = int(plant_id[both].max()) + 1
-    pairs, votes = np.unique(leaf_id[both].astype(np.int64) * n_pl + plant_id[both], return_counts=True)
-    leaf, plant = pairs // n_pl, pairs % n_pl
-    best = np.lexsort((plant, -votes, leaf))
-    first = best[np.r_[True, leaf[best][1:] != leaf[best][:-1]]]
-    return dict(zip(leaf[first].tolist(), plant[first].tolist()))
+if TYPE_CHECKING:  # pragma: no cover
+    from laiflow.geometry.plants.stems import Stem
 
 
 #: Least rise of the lowest stem foot over the base plane, in point spacings, for the pieces
@@ -70,7 +51,7 @@ class Stems(Stage):
         from laiflow.geometry.plants.stems import assign_plants
 
         cloud = data.cloud
-        stems = find_scene_stems(data)
+        stems = data.scene_stems()
         if not stems:
             ctx.warn("no stem base found; every leaf is given to one plant", code="no_stems")
         # "below" needs a known up: the soil's normal, or --up (not +z assumed for a cloud without soil)
@@ -100,7 +81,7 @@ class Stems(Stage):
         data.plants = {k: v for k, v in data.plants.items() if k in used or not data.leaves}
         return data
 
-    def _drop_below_feet(self, data: FlowData, stems: list, ctx: RunContext, margin: float) -> None:
+    def _drop_below_feet(self, data: FlowData, stems: list[Stem], ctx: RunContext, margin: float) -> None:
         """Pieces lying mostly below every stem foot are the pot or soil: their rows become ground.
 
         A maize leaf grows from a stem node above the soil: even a lowest leaf
@@ -140,8 +121,9 @@ class Stems(Stage):
         rise_m = float((foot - np.asarray(foot_stem.base, float)) @ u)
         if rise_m > POT_DEPTH_SPACINGS * data.spacing_m:
             # laiflow.run runs the flow again with the soil through the lowest foot (the pot's rim)
-            data.metrics["pot_soil_plane"] = [*map(float, u), -float(u @ foot) / data.scale_m_per_unit]
-            data.metrics["pot_points"] = len(gone)
+            ux, uy, uz = (float(x) for x in u)
+            rim = GroundPlane.given((ux, uy, uz, -float(u @ foot) / data.scale_m_per_unit))
+            data.pot = Pot(plane=rim, n_points=len(gone))
         h_rec = data.metrics.get("reconstructed_height_units")
         if data.scale_source.startswith("--plant-height") and h_rec and rise_m > 0:
             rise = rise_m / data.scale_m_per_unit

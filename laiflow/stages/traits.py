@@ -8,8 +8,7 @@ from laiflow.cloud import PointClass
 from laiflow.errors import LaiflowError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
-from laiflow.stages._common import id_rows, warn_unmeasured
-from laiflow.stages.base import Stage, StageParams, param
+from laiflow.stages.base import Stage, StageParams, param, warn_unmeasured
 
 
 class LeafTraits(Stage):
@@ -35,19 +34,17 @@ class LeafTraits(Stage):
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.leaf.traits import leaf_traits
-        from laiflow.stages.area import leaf_fit
 
-        order = np.argsort(data.cloud.leaf_id, kind="stable")
-        ids = data.cloud.leaf_id[order]
+        leaf_rows = data.leaf_rows()
         up = data.up_vector()
         n_partial = 0
         failed: list[str] = []
         for leaf in data.leaves.values():
-            lo, hi = id_rows(ids, leaf.id)
-            pts = data.metric(order[lo:hi])
-            leaf.n_points = int(hi - lo)
+            rows = leaf_rows(leaf.id)
+            pts = data.metric(rows)
+            leaf.n_points = len(rows)
             try:
-                t = leaf_traits(pts, up=up, fit=leaf_fit(pts, leaf))
+                t = leaf_traits(pts, up=up, fit=leaf.fit(pts))
             except LaiflowError as exc:  # a degenerate leaf (a few points) must not sink the whole run
                 failed.append(f"leaf {leaf.id} ({leaf.n_points} points): {exc}")
                 if "unmeasured" not in leaf.flags:

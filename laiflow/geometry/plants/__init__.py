@@ -4,11 +4,13 @@
 
 from __future__ import annotations
 
+from laiflow.geometry.plants.owners import leaf_owners
 from laiflow.geometry.plants.stems import Stem, assign_plants, find_stems, stems_in_cluster
 
 __all__ = [
     "Stem",
     "assign_plants",
     "find_stems",
+    "leaf_owners",
     "stems_in_cluster",
 ]
