@@ -13,13 +13,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_io_ply import make_ply
 
 import laiflow.io as lio
 from laiflow.cli import main
 from laiflow.errors import InputError, UsageError
 from laiflow.io.mesh import MeshSampling, fan_triangles, surface_topology
 from laiflow.synth.leaf import LeafParams, grid_triangles, leaf_surface
+from laiflow.testing.files import make_ply, plant_mesh
 
 trimesh = pytest.importorskip("trimesh")
 
@@ -299,18 +299,6 @@ def test_bad_mesh_is_one_line_input_error_and_exit_2(tmp_path, name, content, fr
     rc, out, stderr = _main(["run", str(path), "--out", str(tmp_path / "out")])
     assert rc == 2 and out == "" and stderr == f"laiflow: error: {text}\n"
     assert not (tmp_path / "out" / "result.json").exists()
-
-
-def plant_mesh(seed: int = 0):
-    """A one-plant synthetic scene's exact surfaces (soil, stem, blades; metres) as a vertex-coloured mesh."""
-    from laiflow.synth import make_scene
-
-    scene = make_scene(layout="row", n_plants=1, seed=seed, density=0.05, transform=False, soil_margin_m=0.05)
-    s = scene.surfaces
-    colours = np.zeros((len(s.vertices), 3))
-    colours[s.triangles.ravel()] = np.repeat(s.color, 3, axis=0)  # parts share no vertices
-    rgba = np.column_stack([np.round(colours * 255), np.full(len(colours), 255)]).astype(np.uint8)
-    return trimesh.Trimesh(s.vertices, s.triangles, vertex_colors=rgba, process=False), scene.truth
 
 
 @pytest.mark.slow

@@ -13,56 +13,7 @@ import laiflow.io as lio
 from laiflow.cloud import Cloud
 from laiflow.errors import InputError
 from laiflow.io.ply import PLY_TYPES, read_ply
-
-_FOR_NUMPY = {"f8": "double", "f4": "float", "i4": "int", "u1": "uchar", "i2": "short", "u2": "ushort", "i1": "char",
-              "u4": "uint"}  # fmt: skip
-
-
-def make_ply(
-    columns: dict[str, np.ndarray],
-    encoding: str,
-    *,
-    faces: list[list[int]] | None = None,
-    before: int = 0,
-    face_element: str = "face",
-) -> bytes:
-    """Hand-made PLY bytes: vertex ``columns`` (name -> typed array), optional faces.
-
-    ``before`` > 0 puts a ``camera`` element with that many rows and a list
-    property ahead of the vertices. ``faces`` go into an element named
-    ``face_element`` (a ``face`` element makes the file a mesh; another name,
-    e.g. ``range_grid``, is a list element the point-cloud reader skips).
-    """
-    n = len(next(iter(columns.values())))
-    order = {"ascii": "<", "binary_little_endian": "<", "binary_big_endian": ">"}[encoding]
-    head = ["ply", f"format {encoding} 1.0", "comment test"]
-    if before:
-        head += [f"element camera {before}", "property float focal", "property list uchar int tags"]
-    head += [f"element vertex {n}"] + [f"property {_FOR_NUMPY[v.dtype.str[1:]]} {k}" for k, v in columns.items()]
-    if faces is not None:
-        head += [
-            f"element {face_element} {len(faces)}",
-            "property list uchar int vertex_indices",
-            "property uchar flag",
-        ]
-    head.append("end_header")
-    out = [("\n".join(head) + "\n").encode()]
-    cams = [(1.5, list(range(i % 3))) for i in range(before)]
-    if encoding == "ascii":
-        out += [f"{f} {len(t)} {' '.join(map(str, t))}\n".encode() for f, t in cams]
-        for i in range(n):
-            out.append((" ".join(repr(v[i].item()) for v in columns.values()) + "\n").encode())
-        out += [f"{len(f)} {' '.join(map(str, f))} 7\n".encode() for f in faces or []]
-        return b"".join(out)
-    for f, t in cams:
-        out += [np.array(f, order + "f4").tobytes(), bytes([len(t)]), np.array(t, order + "i4").tobytes()]
-    arr = np.empty(n, dtype=[(k, order + v.dtype.str[1:]) for k, v in columns.items()])
-    for k, v in columns.items():
-        arr[k] = v
-    out.append(arr.tobytes())
-    for f in faces or []:
-        out += [bytes([len(f)]), np.array(f, order + "i4").tobytes(), bytes([7])]
-    return b"".join(out)
+from laiflow.testing.files import make_ply
 
 
 def _points(rng: np.random.Generator, n: int, offset: float = 0.0) -> np.ndarray:

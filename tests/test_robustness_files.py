@@ -244,7 +244,7 @@ def test_bad_option_is_exit_2(runs, name):
 @pytest.mark.slow
 def test_mesh_ply_is_sampled_and_says_how(tmp_path):
     """A PLY with faces is a mesh: its surface is sampled (here at --mesh-spacing 4 mm), not its vertices taken."""
-    from test_io_mesh import plant_mesh
+    from laiflow.testing.files import plant_mesh
 
     mesh, truth = plant_mesh(seed=1)
     path = tmp_path / "plant.ply"
