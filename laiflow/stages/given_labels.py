@@ -142,6 +142,11 @@ class GivenGround(Stage):
             raise StageError(
                 self.id, f"the {len(pts)} points sit at too few distinct locations to hold a surface"
             ) from None
+        if ctx.options.soil_plane is not None:
+            # a plane given by laiflow.run (its second pass over a potted plant) is the soil
+            data.ground = GroundPlane.given(ctx.options.soil_plane)
+            ctx.info("soil: %s", data.ground.reason)
+            return data
         up = None if data.up is None else np.asarray(data.up, dtype=float)
         axis = "--up" if up is not None else "+z (assumed: pass --up if the cloud's up axis is another)"
         u = up if up is not None else np.array([0.0, 0.0, 1.0])
