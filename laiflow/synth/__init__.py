@@ -44,7 +44,74 @@ parameter              default        unit      meaning
 ``scale_range``        (0.3, 5.0)     units/m   SfM scale drawn log-uniformly
 ``projected_cell_m``   0.002          m         raster cell of the projected-area truth
 ``shuffle``            True           --        random row order (as MVS output has none)
+``scan``               None           --        a :class:`~.scan.ScanModel` (e.g.
+                                                ``SCAN_MODELS["phone"]``): how the scene is
+                                                scanned; None: the ring-camera MVS above,
+                                                bit for bit as before scan models existed
 =====================  =============  ========  =============================================
+
+Scan models (``scan=``, :mod:`.scan`): a ``kind`` and ranges ``(lo, hi)``, one
+value drawn per scene (``points_per_plant`` log-uniformly, integer fields as
+integers; ``hole_size_m`` per hole, ``range_bias_m`` per station) from the
+scene's ``scan`` seed stream. Named models in ``SCAN_MODELS``: ``mvs`` (no
+perturbation), ``mvs-pose``, ``mvs-pose-2mm``, ``mvs-pose-5mm``, ``mvs-corr``,
+``mvs-field``, ``phone``, ``tls``, ``tls-1`` (ranges in :data:`.scan.SCAN_MODELS`).
+With ``phone`` and ``tls``, the ring-camera parameters (``n_cameras``,
+``camera_heights_m``, ``camera_distance_m``) are unused; ``tls`` also ignores
+``noise``, ``mismatch`` and every textureless hole (a laser needs no texture).
+
+======================  ===========  ========  ======  ============================================
+field                   default      unit      kinds   meaning
+======================  ===========  ========  ======  ============================================
+``kind``                ``"mvs"``    --        --      ``mvs``, ``phone`` or ``tls``
+``pose_shift_m``        (0, 0)       m         all     per camera a translation uniform in the ball
+                                                       of this radius (camera pose error)
+``pose_rot_deg``        (0, 0)       deg       all     per camera a rotation about its eye, angle
+                                                       uniform in the ball of this radius
+``depth_sigma_m``       (0, 0)       m         all     std of a smooth depth error field per camera
+                                                       (correlated noise, along the rays)
+``depth_corr_m``        (0.02, 0.05) m         all     its correlation length l (covariance
+                                                       exp(-r^2 / 2 l^2))
+``density_ratio``       (1, 1)       --        all     densest / sparsest share of points kept,
+                                                       smoothly across the scene (keep 1/r..1)
+``noise_ratio``         (1, 1)       --        all     largest / smallest noise multiplier across
+                                                       the scene (1/sqrt(r)..sqrt(r))
+``field_length_m``      (0.2, 0.5)   m         all     correlation length of those two fields
+``edge_mix``            (0, 0)       share     phone,  fattened pixels (phone) or edge-straddling
+                                               tls     beams (tls) given a mixed fg/bg depth
+``points_per_plant``    (2e3, 3e4)   points    phone   plant points after decimation (x ``density``)
+``fatten_m``            (0.002,      m         phone   reach of the foreground beyond depth edges
+                        0.005)                         (bridges gaps up to ~2x)
+``hole_share``          (0.4, 0.8)   share     phone   leaves with 1-4 extra textureless holes
+``hole_size_m``         (0.02, 0.06) m         phone   semi-axis along the blade of each such hole
+                                                       (0.3-0.7 of the half-width across)
+``orbit_distance_m``    (0.4, 1.0)   m         phone   orbit beyond the stems' half-diagonal
+``loops``               (1, 2)       loops     phone   irregular loops at 0.9-1.6 (one) or 0.4-0.9
+                                                       and 1.1-1.8 (two) x the plant height
+``cameras_per_loop``    (24, 36)     photos    phone   photos per loop
+``fov_deg``             (60, 70)     deg       phone   horizontal field of view (4:3, 2 mm pixels
+                                                       at the aim distance)
+``stations``            (1, 3)       --        tls     scanner stations, spread in azimuth
+``station_distance_m``  (1.5, 3.0)   m         tls     horizontal distance from the plot centre
+``station_height_m``    (1.0, 2.0)   m         tls     height of the scanner
+``angular_step_deg``    (0.08, 0.15) deg       tls     angular resolution (divided by sqrt(``density``))
+``range_sigma_m``       (0.001,      m         tls     independent range noise std
+                        0.005)
+``range_bias_m``        (-0.002,     m         tls     range bias, per station
+                        0.002)
+``beam_m``              (0.003,      m         tls     beam footprint diameter (mixed pixels)
+                        0.006)
+======================  ===========  ========  ======  ============================================
+
+With a scan model the truth gains ``scan``: ``name`` (the ``SCAN_MODELS`` key
+or None), ``kind``, ``ranges``, ``drawn`` (the scene's values),
+``points_per_plant`` (labelled points per plant), ``cameras`` (``eye_m``,
+``target_m`` and, when drawn, ``pose_shift_m``, ``pose_rot_deg`` (rotation
+vector, degrees), ``range_bias_m``), ``n_edge_points``, and for ``phone``
+``n_extra_holes`` and ``decimation``; ``params.scan`` holds the model. Areas,
+lengths, heights and projected area do not depend on the scan. Fattened,
+bridging and mixed points are labelled like mismatches: the nearest surface's
+labels within 1 cm, else noise. ``scene.camera_index`` gives each row's camera.
 
 Point count: points are proportional to ``density``. The default scene
 (exp6, seed 0) has 193 k points (48 % leaf, 48 % soil, 3 % stem, 1 % noise) and
@@ -79,13 +146,16 @@ from __future__ import annotations
 
 from laiflow.synth.files import load_truth, truth_paths, write_scene
 from laiflow.synth.layout import IN_ROW_SPACING_M, LAYOUTS, ROW_SPACING_M
+from laiflow.synth.scan import SCAN_MODELS, ScanModel
 from laiflow.synth.scene import TRUTH_SCHEMA, SynthScene, make_scene
 
 __all__ = [
     "IN_ROW_SPACING_M",
     "LAYOUTS",
     "ROW_SPACING_M",
+    "SCAN_MODELS",
     "TRUTH_SCHEMA",
+    "ScanModel",
     "SynthScene",
     "load_truth",
     "make_scene",

@@ -185,12 +185,13 @@ def sample_views(
     Returns
     -------
     dict of ndarray
-        ``points`` (N, 3) metres, ``tri`` (N,) triangle hit, ``bary`` (N, 2),
+        ``points`` (N, 3) metres, ``surface`` (N, 3) the noise-free hits, ``tri`` (N,) triangle hit, ``bary`` (N, 2),
         ``shade`` (N,) Lambert factor of the surface, ``mismatch`` (N,) bool,
         ``camera`` (N,) int index of the camera.
     """
     rng = np.random.default_rng(rng)
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("points", "tri", "bary", "shade", "mismatch", "camera")}
+    keys = ("points", "surface", "tri", "bary", "shade", "mismatch", "camera")
+    out: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     sun = np.array([0.3, -0.4, 0.866])
     for ci, cam in enumerate(cameras):
         rays = cam.rays()
@@ -208,6 +209,7 @@ def sample_views(
         t[bad] = np.maximum(t[bad] + jump, 0.05)
         d = rays[idx, 3:].astype(np.float64)
         out["points"].append(cam.eye + d * t[:, None])
+        out["surface"].append(cam.eye + d * hit["t"][idx, None])
         out["tri"].append(hit["tri"][idx])
         out["bary"].append(hit["bary"][idx])
         out["shade"].append(0.55 + 0.45 * np.abs(hit["normal"][idx] @ sun))

@@ -2,8 +2,8 @@
 
 See the table in :mod:`laiflow.synth` for every parameter. Every random
 choice comes from ``seed`` through independent streams (plants, layout, soil,
-holes, cameras, sampling, floaters, colours, transform), so changing e.g.
-``density`` or ``noise`` keeps the plants identical.
+holes, cameras, sampling, floaters, colours, transform, then scan), so changing
+e.g. ``density``, ``noise`` or ``scan`` keeps the plants identical.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any, cast
 
 import numpy as np
@@ -22,6 +22,7 @@ from laiflow.synth.layout import IN_ROW_SPACING_M, ROW_SPACING_M, layout_positio
 from laiflow.synth.plant import Plant, make_plant, plant_reach, stem_mesh
 from laiflow.synth.projected import projected_area
 from laiflow.synth.sampling import Camera, RayScene, point_labels, ring_cameras, sample_views, visible_area
+from laiflow.synth.scan import ScanModel, ScanRun
 from laiflow.synth.soil import make_soil
 from laiflow.synth.surfaces import LEAF_NU, LEAF_NV, SurfaceBuilder, SurfaceSet, draw_holes
 
@@ -34,7 +35,8 @@ TRUTH_SCHEMA = "laiflow.truth/1"
 BASE_IMAGE = (320, 240)
 #: Off-surface points (mismatches, floaters) farther than this from every surface are noise.
 NOISE_FAR_M = 0.01
-_STREAMS = ("plants", "layout", "soil", "holes", "cameras", "sampling", "floaters", "colours", "transform")
+#: Seed streams, spawned in this order from ``seed`` (append new ones: a child's seed depends on its index).
+_STREAMS = ("plants", "layout", "soil", "holes", "cameras", "sampling", "floaters", "colours", "transform", "scan")
 
 
 @dataclass
@@ -52,8 +54,10 @@ class SynthScene:
     surfaces : SurfaceSet
         The exact triangulated scene in metres (before the transform).
     cameras : list of Camera
-        The virtual cameras, metres.
+        The virtual cameras (true poses; :class:`~laiflow.synth.scan.Scanner` stations for ``tls``), metres.
     plants : list of Plant
+    camera_index : (N,) ndarray of int32 or None
+        Index in ``cameras`` of the camera each cloud row came from (-1: floater).
     """
 
     cloud: Cloud
@@ -62,6 +66,7 @@ class SynthScene:
     surfaces: SurfaceSet
     cameras: list[Camera]
     plants: list[Plant]
+    camera_index: np.ndarray | None = None
 
     def metric_points(self) -> np.ndarray:
         """(N, 3) cloud points mapped back to metres (soil at z = 0, z up)."""
@@ -190,7 +195,7 @@ def _frame_cameras(
     radius = float(np.hypot(*(0.5 * (hi[:2] - lo[:2]))) + distance_m)
     dist = float(np.hypot(radius, max(heights_m) - target[2]))
     fov = 2.0 * np.degrees(np.arcsin(min(0.95, 1.1 * rho / dist))) * BASE_IMAGE[0] / BASE_IMAGE[1]
-    wpx, hpx = (max(4, int(round(b * np.sqrt(density)))) for b in BASE_IMAGE)
+    wpx, hpx = (max(4, round(b * np.sqrt(density))) for b in BASE_IMAGE)
     cams = ring_cameras(
         target,
         radius_m=radius,
@@ -259,12 +264,17 @@ def make_scene(
     scale_range: tuple[float, float] = (0.3, 5.0),
     projected_cell_m: float = 0.002,
     shuffle: bool = True,
+    scan: ScanModel | None = None,
 ) -> SynthScene:
     """Generate a synthetic maize plot sampled like a multi-view-stereo reconstruction.
 
     Parameters are documented, with defaults and units, in the table of
     :mod:`laiflow.synth`. ``n_plants`` alone (with the default layout) means one
     row of ``n_plants``; with ``layout="grid"`` it fills ``rows`` row by row.
+    ``scan`` (a :class:`~laiflow.synth.scan.ScanModel`, e.g. from
+    :data:`~laiflow.synth.scan.SCAN_MODELS`) chooses how the scene is scanned;
+    None is the ring-camera MVS of the parameters above, exactly as before
+    scan models existed.
 
     Returns
     -------
@@ -276,7 +286,7 @@ def make_scene(
         Unknown layout, inconsistent plant counts, or out-of-range parameters.
     """
     t_start = time.perf_counter()
-    params = {k: v for k, v in locals().items() if k != "t_start"}
+    params = {k: v for k, v in locals().items() if k not in ("t_start", "scan")}
     if n_plants is not None and layout.startswith("exp"):
         layout = "row"
     if (
@@ -315,6 +325,9 @@ def make_scene(
         for p, z, s, sd in zip(xy, soil.height(xy), stages, plant_seeds)
     ]
     surf, leaf_rows, plant_rows = _build_surfaces(plants, soil, holes=holes, crng=rngs["colours"], hrng=rngs["holes"])
+    run = None if scan is None else ScanRun(scan, ss["scan"])
+    if run is not None:
+        surf.holes = run.holes(surf.holes, list(enumerate(lp for pl in plants for lp in pl.leaves)))
     scene = RayScene(surf)
     cameras, target, (lo, hi) = _frame_cameras(
         surf,
@@ -325,14 +338,36 @@ def make_scene(
         rng=rngs["cameras"],
     )
 
-    hits = sample_views(
-        scene, cameras, noise_m=noise, mismatch=mismatch, min_cos=min_cos, ground_keep=ground_keep, rng=rngs["sampling"]
-    )
+    if run is None:
+        hits = sample_views(
+            scene,
+            cameras,
+            noise_m=noise,
+            mismatch=mismatch,
+            min_cos=min_cos,
+            ground_keep=ground_keep,
+            rng=rngs["sampling"],
+        )
+    else:
+        hits, cameras = run.sample(
+            scene,
+            mvs_cameras=cameras,
+            target=target,
+            box=np.stack([lo, hi]),
+            bases=np.array([pl.base for pl in plants]),
+            n_plants=len(plants),
+            density=density,
+            noise=noise,
+            mismatch=mismatch,
+            min_cos=min_cos,
+            ground_keep=ground_keep,
+            mvs_rng=rngs["sampling"],
+        )
     frng = rngs["floaters"]
-    n_float = int(round(floaters * len(hits["points"])))
+    n_float = round(floaters * len(hits["points"]))
     pts = np.concatenate([hits["points"], frng.uniform(np.r_[lo[:2] - 0.1, 0.02], hi + 0.1, (n_float, 3))])
     tri = np.concatenate([hits["tri"].astype(np.int64), np.zeros(n_float, np.int64)])
-    suspect = np.concatenate([hits["mismatch"].astype(bool), np.ones(n_float, bool)])
+    suspect = np.concatenate([hits["mismatch"].astype(bool) | hits.get("edge", False), np.ones(n_float, bool)])
     labels = point_labels(scene, tri, pts, suspect, far_m=NOISE_FAR_M)
     colors = np.concatenate(
         [
@@ -340,9 +375,10 @@ def make_scene(
             frng.uniform(0.2, 0.8, (n_float, 1)) * [1.0, 1.0, 0.9],
         ]
     )
+    cam_index = np.concatenate([hits["camera"].astype(np.int32), np.full(n_float, -1, np.int32)])
     if shuffle:
         order = np.random.default_rng(ss["sampling"].spawn(1)[0]).permutation(len(pts))
-        pts, colors = pts[order], colors[order]
+        pts, colors, cam_index = pts[order], colors[order], cam_index[order]
         labels = {k: v[order] for k, v in labels.items()}
 
     # Metres -> cloud units.
@@ -400,6 +436,9 @@ def make_scene(
         "plants": plant_rows,
         "leaves": leaf_rows,
     }
+    if run is not None and scan is not None:
+        params["scan"] = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(scan).items()}
+        truth["scan"] = run.truth(labels["plant_id"], len(plants))
     logger.info(
         "synth scene %s seed=%d: %d plants, %d leaves, %d points in %.2f s",
         layout,
@@ -409,4 +448,12 @@ def make_scene(
         len(pts),
         time.perf_counter() - t_start,
     )
-    return SynthScene(cloud=cloud, labels=labels, truth=truth, surfaces=surf, cameras=cameras, plants=plants)
+    return SynthScene(
+        cloud=cloud,
+        labels=labels,
+        truth=truth,
+        surfaces=surf,
+        cameras=cameras,
+        plants=plants,
+        camera_index=cam_index,
+    )

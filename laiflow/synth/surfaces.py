@@ -188,19 +188,26 @@ def leaf_grid(lp: LeafParams) -> np.ndarray:
 
 
 def draw_holes(
-    leaves: list[tuple[int, LeafParams]], *, fraction: float, rng: np.random.Generator | int | None = None
+    leaves: list[tuple[int, LeafParams]],
+    *,
+    fraction: float,
+    rng: np.random.Generator | int | None = None,
+    count: tuple[int, int] = (1, 3),
+    along_m: tuple[float, float] = (0.01, 0.04),
+    across: tuple[float, float] = (0.2, 0.45),
 ) -> list[Hole]:
     """Draw textureless holes on a share ``fraction`` of the leaves.
 
-    Each chosen leaf gets 1-3 ellipses with semi-axes 1-4 cm along and
-    0.2-0.45 of the local half-width across, centred inside the blade.
+    Each chosen leaf gets ``count`` (inclusive range, default 1-3) ellipses
+    with semi-axes ``along_m`` (default 1-4 cm) along and ``across`` (default
+    0.2-0.45) of the local half-width across, centred inside the blade.
     """
     rng = np.random.default_rng(rng)
     holes: list[Hole] = []
     for leaf_id, lp in leaves:
         if rng.random() >= fraction:
             continue
-        for _ in range(int(rng.integers(1, 4))):
+        for _ in range(int(rng.integers(count[0], count[1] + 1))):
             u0 = rng.uniform(0.15, 0.85)
             half = (
                 0.5
@@ -212,8 +219,8 @@ def draw_holes(
                     leaf_id=leaf_id,
                     s0=u0 * lp.length_m,
                     lat0=rng.uniform(-0.5, 0.5) * half,
-                    a=rng.uniform(0.01, 0.04),
-                    b=rng.uniform(0.2, 0.45) * half,
+                    a=rng.uniform(*along_m),
+                    b=rng.uniform(*across) * half,
                     angle=rng.uniform(-0.2, 0.2),
                 )
             )
