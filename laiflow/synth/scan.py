@@ -66,10 +66,11 @@ logger = logging.getLogger(__name__)
 SCAN_KINDS = ("mvs", "phone", "tls")
 #: A foreground/background depth jump larger than this is an edge (phone fattening, TLS mixed pixels), metres.
 EDGE_JUMP_M = 0.01
-#: Phone images are sized so that one pixel spans this much at the mean camera-to-target distance, metres.
-PHONE_PIXEL_M = 0.002
+#: Phone images are sized so that one pixel spans this much at the mean camera-to-target distance, metres
+#: (the cloud is decimated far below this resolution; fattening is sub-pixel where it must be).
+PHONE_PIXEL_M = 0.003
 #: Smallest and largest phone image width, pixels (4:3 images).
-PHONE_WIDTH_PX = (64, 960)
+PHONE_WIDTH_PX = (64, 720)
 #: A phone camera is pushed outward until it is at least this far from every surface, metres.
 PHONE_CLEARANCE_M = 0.1
 #: Semi-axis across the blade of a phone hole, as a share of the local half-width.
@@ -543,9 +544,12 @@ def sample_phone(
 
     Each pixel (ray jittered inside the pixel) takes its first hit; holes,
     misses and grazing hits (``|cos| < min_cos``) give no depth. A pixel
-    within ``fatten_m`` (a disk in pixels at the camera's aim distance) of a
-    depth more than ``EDGE_JUMP_M`` nearer than its own, or of any depth when
-    it sees nothing, takes that nearer depth along its own ray: the
+    within ``fatten_m`` (in pixels at the camera's aim distance; the outermost
+    pixel with the fractional probability, so that the reach is right on
+    average below a pixel too) of the foreground side of a depth edge between
+    two objects, with a depth (along the optical axis) more than
+    ``EDGE_JUMP_M`` nearer than its own or when it sees nothing, takes that
+    nearer depth, fronto-parallel, along its own ray: the
     foreground is fattened beyond its silhouette, and a gap narrower than
     about ``2 fatten_m`` between two leaves in front of a farther background is
     filled (a bridge). A share ``edge_mix`` of those pixels that see a
@@ -599,11 +603,11 @@ def sample_phone(
         edge = np.zeros(len(t), bool)
         pixel_m = float(np.linalg.norm(cam.target - cam.eye)) / cam.focal_px()
         radius_px = fatten_m / pixel_m if fatten_m > 0 else 0.0
-        if radius_px >= 1.0:
+        if radius_px > 0.0:
             # depth maps hold the depth along the optical axis: fattening extends it fronto-parallel
             zf = rays[:, 3:].astype(np.float64) @ cam.frame()[2]
             own = np.where(finite, t * zf, np.inf)
-            foot = _disk(radius_px)
+            foot = _disk(np.ceil(radius_px))
             shape = (cam.height, cam.width)
             obj = _object_ids(surf, hit["tri"], finite)
             near, _both = _object_edges(own.reshape(shape), obj.reshape(shape))
@@ -611,7 +615,12 @@ def sample_phone(
             dmin = minimum_filter(img, footprint=foot, mode="constant", cval=np.inf).ravel()
             fat_idx = np.flatnonzero(np.isfinite(dmin) & (dmin + EDGE_JUMP_M < own) & ~hole)
             arg = _window_argmin(img, fat_idx, foot)
-            other = obj[arg] != obj[fat_idx]
+            # a pixel rho pixels from its source is fattened with probability clip(radius - rho + 1, 0, 1):
+            # on average the foreground reaches radius_px pixels beyond its edge, also below one pixel
+            (ya, xa), (yf, xf) = np.divmod(arg, cam.width), np.divmod(fat_idx, cam.width)
+            rho = np.hypot(ya - yf, xa - xf)
+            p_fat = np.clip(radius_px - rho + 1.0, 0.0, 1.0)
+            other = (obj[arg] != obj[fat_idx]) & (rng.random(len(fat_idx)) < p_fat)
             fat_idx, arg = fat_idx[other], arg[other]
             z_new = dmin[fat_idx]
             behind = np.isfinite(own[fat_idx])
