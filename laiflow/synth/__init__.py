@@ -94,7 +94,7 @@ field                   default      unit      kinds   meaning
 ``stations``            (1, 3)       --        tls     scanner stations, spread in azimuth
 ``station_distance_m``  (1.5, 3.0)   m         tls     horizontal distance from the plot centre
 ``station_height_m``    (1.0, 2.0)   m         tls     height of the scanner
-``angular_step_deg``    (0.08, 0.15) deg       tls     angular resolution (divided by sqrt(``density``))
+``angular_step_deg``    (0.04, 0.08) deg       tls     angular resolution (divided by sqrt(``density``))
 ``range_sigma_m``       (0.001,      m         tls     independent range noise std
                         0.005)
 ``range_bias_m``        (-0.002,     m         tls     range bias, per station

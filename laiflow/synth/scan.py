@@ -129,7 +129,7 @@ class ScanModel:
     stations: Range = (1, 3)
     station_distance_m: Range = (1.5, 3.0)
     station_height_m: Range = (1.0, 2.0)
-    angular_step_deg: Range = (0.08, 0.15)
+    angular_step_deg: Range = (0.04, 0.08)
     range_sigma_m: Range = (0.001, 0.005)
     range_bias_m: Range = (-0.002, 0.002)
     beam_m: Range = (0.003, 0.006)
@@ -206,7 +206,7 @@ _PER_ITEM = ("hole_size_m", "range_bias_m")  # drawn per hole / per station, not
 #:   of fattened pixels at a mixed depth, pose error up to 1-5 mm / 0.1-0.5
 #:   deg, density 1-3x and noise 1-1.5x across the scene.
 #: * ``tls``: laser scanner at 1-3 stations 1.5-3 m away and 1-2 m high,
-#:   angular step 0.08-0.15 deg, range noise 1-5 mm, range bias +-2 mm per
+#:   angular step 0.04-0.08 deg (1.7-3.5 mm at 2.5 m), range noise 1-5 mm, range bias +-2 mm per
 #:   station, beam 3-6 mm with 30-70 % of straddling beams giving a mixed range;
 #:   ``tls-1``: the same from a single station.
 SCAN_MODELS: dict[str, ScanModel] = {
