@@ -100,9 +100,10 @@ class SurfaceSet:
         lid_all = self.leaf_id[tri]
         cand = np.flatnonzero(np.isin(lid_all, [h.leaf_id for h in self.holes]))
         prm = self.interp_param(tri[cand], bary[cand])
-        lid = lid_all[cand]
-        for h in self.holes:
-            sel = np.flatnonzero(lid == h.leaf_id)
+        order = np.argsort(lid_all[cand], kind="stable")
+        ends = np.searchsorted(lid_all[cand][order], [[h.leaf_id, h.leaf_id + 1] for h in self.holes])
+        for h, (a, b) in zip(self.holes, ends):
+            sel = order[a:b]
             out[cand[sel]] |= h.contains(prm[sel, 0], prm[sel, 1])
         return out
 
