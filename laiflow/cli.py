@@ -7,8 +7,10 @@ Exit codes: 0 success, 2 bad input or usage (``laiflow: error: ...`` on stderr),
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -292,7 +294,28 @@ COMMANDS = {
 }
 
 
+def _exit_interrupted() -> NoReturn:
+    """End the process with exit code 130 at once, after flushing what it printed.
+
+    Leaf threads and native libraries' threads may still be inside a long computation
+    whose result is of no use any more: a normal exit would wait for the leaf threads
+    (seconds per leaf), and SciPy's daemon workers running C code while the interpreter
+    shuts down have crashed it (SIGSEGV instead of 130). Temporary files were removed
+    while the KeyboardInterrupt unwound the stack.
+    """
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(130)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``laiflow`` command line on ``argv`` (default ``sys.argv[1:]``); return the exit code.
+
+    Called without ``argv``, as the ``laiflow`` command and ``python -m laiflow`` call it,
+    an interrupt (Ctrl-C) ends the process with exit code 130 at once instead of returning.
+    """
     parser = build_parser()
     a = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(a.verbose, 2)
@@ -319,6 +342,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.exit_code
     except KeyboardInterrupt:
         sys.stderr.write("laiflow: interrupted; no result was written\n")
+        if argv is None:  # the laiflow process itself: end it now (see _exit_interrupted)
+            _exit_interrupted()
         return 130
     except Exception as exc:
         if a.debug:

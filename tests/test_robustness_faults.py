@@ -12,7 +12,6 @@ import errno
 import io
 import json
 import os
-import signal
 import subprocess
 import sys
 import textwrap
@@ -122,46 +121,7 @@ def test_successful_write_replaces_all_four_and_leaves_no_temp(scene, tmp_path):
     assert (out / "leaves.csv").read_text().startswith("id,plant_id,area_m2")
 
 
-# ---------------------------------------------------------------- Ctrl-C
-
-
-def test_ctrl_c_mid_run_exits_130_and_keeps_the_previous_result(scene, tmp_path):
-    path, h, _ = scene
-    out = tmp_path / "out"
-    before = previous_result(out)
-    # 50 times the RANSAC hypotheses: the ground stage lasts seconds, so the signal lands inside
-    # it even when this process reads the log late (on a loaded machine the whole default run
-    # once ended before the signal was sent).
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "laiflow",
-            "-v",
-            "run",
-            str(path),
-            "--plant-height",
-            str(h),
-            "--out",
-            str(out),
-            "--set",
-            "ground.ransac_plane.iterations=50000",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    seen = []
-    for line in proc.stderr:  # wait until the flow is really running a stage
-        seen.append(line)
-        if "running stage ground.ransac_plane" in line:
-            proc.send_signal(signal.SIGINT)
-            break
-    _, rest = proc.communicate(timeout=120)
-    assert any("running stage ground.ransac_plane" in s for s in seen), "".join(seen)
-    assert proc.returncode == 130, "".join(seen) + rest
-    assert "laiflow: interrupted; no result was written" in rest and "Traceback" not in rest
-    assert unchanged(out, before)
+# Ctrl-C: tests/test_ctrl_c.py
 
 
 # ---------------------------------------------------------------- misbehaving plugins
@@ -292,7 +252,7 @@ def test_misbehaving_plugin_is_named_with_its_distribution(scene, plugin_site, t
 
 
 def test_plugin_crash_in_a_real_process_is_exit_1_one_line(scene, plugin_site, tmp_path):
-    path, h, _ = scene
+    path, _, _ = scene
     flow = tmp_path / "boom.yaml"
     flow.write_text(json.dumps(flow_with("traits.fault_boom")))
     out = tmp_path / "out"
@@ -312,7 +272,7 @@ def test_plugin_crash_in_a_real_process_is_exit_1_one_line(scene, plugin_site, t
 
 
 def test_every_warning_lands_in_result_json(scene, plugin_site, tmp_path):
-    path, h, _ = scene
+    path, _, _ = scene
     bad = np.vstack([laiflow.read(path).points, [[np.nan, 0.0, 0.0]]])
     res = laiflow.run(bad, flow_with("traits.fault_warn"), progress=False)
     res.write(tmp_path / "out")

@@ -11,6 +11,7 @@ from laiflow.cloud import Cloud
 from laiflow.errors import InputError, LaiflowError, StageError, StageFailure
 from laiflow.flow.context import RunContext, RunOptions
 from laiflow.flow.data import FlowData
+from laiflow.flow.interrupt import interrupt_after_native_joins
 from laiflow.flow.spec import Flow, FlowStage
 
 log = logging.getLogger(__name__)
@@ -32,7 +33,8 @@ def _check_output(fs: FlowStage, out: object, n: int) -> FlowData:
         arr = getattr(c, name)
         if not isinstance(arr, np.ndarray) or arr.shape != (n,):
             raise StageFailure(
-                f"{_where(fs)} broke the per-point label '{name}' (rows must never be dropped); the result is not written"
+                f"{_where(fs)} broke the per-point label '{name}' (rows must never be dropped); "
+                "the result is not written"
             )
     for leaf in out.leaves.values():
         if leaf.area_m2 is not None and not np.isfinite(leaf.area_m2):
@@ -64,7 +66,10 @@ def _check_precision(data: FlowData, ctx: RunContext) -> None:
     dtype = data.cloud.meta.get("coord_dtype", "")
     what = f"LAS scale {q:.3g}" if data.cloud.meta.get("las_scale") is not None else f"{dtype} coordinates"
     mag = float(np.abs(data.cloud.input_points).max())
-    where = f"{what} (magnitude up to {mag:.4g} units) are quantised to {q:.3g} units, {ratio:.2g} x the point spacing {spacing:.3g}"
+    where = (
+        f"{what} (magnitude up to {mag:.4g} units) are quantised to {q:.3g} units, "
+        f"{ratio:.2g} x the point spacing {spacing:.3g}"
+    )
     fix = "store coordinates as double, or subtract a local origin before saving as float32"
     if ratio > PRECISION_FAIL_SPACINGS:
         raise InputError(f"{data.cloud.source or 'input'}: {where}; the shapes are lost at file level, so {fix}")
@@ -85,7 +90,15 @@ def run_flow(
         A stage could not do its job on this input (bad input: exit code 2).
     StageFailure
         A stage crashed or returned garbage (internal error: exit code 1).
+    KeyboardInterrupt
+        Ctrl-C, held while the main thread joins a native library's worker threads
+        (:func:`~laiflow.flow.interrupt.interrupt_after_native_joins`).
     """
+    with interrupt_after_native_joins():
+        return _run_flow(flow, cloud, options)
+
+
+def _run_flow(flow: Flow, cloud: Cloud, options: RunOptions | None) -> tuple[FlowData, RunContext, dict[str, float]]:
     ctx = RunContext(options=options or RunOptions())
     notes = cloud.meta.get("notes") or []
     for note in notes:

@@ -7,6 +7,7 @@ Several estimators can run side by side in one flow (distinct ``id``); each land
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -59,8 +60,15 @@ def _map_leaves(fn: Callable[[Leaf], T], leaves: list[Leaf], *, threaded: bool =
     if threads < 2 or len(leaves) < 8:
         yield from map(fn, leaves)
         return
-    with ThreadPoolExecutor(threads, thread_name_prefix="laiflow-leaf") as ex:
+    ex = ThreadPoolExecutor(threads, thread_name_prefix="laiflow-leaf")
+    try:
         yield from ex.map(fn, leaves)
+    except BaseException:
+        # Ctrl-C, an error, or the consumer stopped: the leaves not started are dropped and
+        # those under way are not waited for (a leaf may take seconds; its result is unused).
+        ex.shutdown(wait=False, cancel_futures=True)
+        raise
+    ex.shutdown()
 
 
 class AreaStage(Stage):
@@ -100,21 +108,21 @@ class AreaStage(Stage):
                 # A degenerate leaf (too few points, too thin) must not sink the whole run.
                 return leaf, 0.0, None, {"flags": ["unmeasured"]}, f"leaf {leaf.id} ({len(pts)} points): {exc}"
 
-        for leaf, area, mesh, diag, error in ctx.progress(
-            _map_leaves(measure, leaves, threaded=self.thread_safe), total=len(leaves), what="leaves"
-        ):
-            if error is not None:
-                failed.append(error)
-            area = float(area)
-            total += area
-            per_leaf.append({"id": int(leaf.id), "area_m2": round(area, 7)})
-            if primary:
-                leaf.area_m2 = area
-                leaf.lattice_m = mesh
-                leaf.lattice_cells = diag.get("cells")
-                for flag in diag.get("flags", []):
-                    if flag not in leaf.flags:
-                        leaf.flags.append(flag)
+        # closed at once on Ctrl-C or an error, so that the leaf threads stop taking leaves
+        with contextlib.closing(_map_leaves(measure, leaves, threaded=self.thread_safe)) as results:
+            for leaf, area, mesh, diag, error in ctx.progress(results, total=len(leaves), what="leaves"):
+                if error is not None:
+                    failed.append(error)
+                area = float(area)
+                total += area
+                per_leaf.append({"id": int(leaf.id), "area_m2": round(area, 7)})
+                if primary:
+                    leaf.area_m2 = area
+                    leaf.lattice_m = mesh
+                    leaf.lattice_cells = diag.get("cells")
+                    for flag in diag.get("flags", []):
+                        if flag not in leaf.flags:
+                            leaf.flags.append(flag)
         if failed:
             ctx.warn(
                 f"{len(failed)} leaves could not be measured and count as 0 m2: "
