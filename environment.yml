@@ -21,11 +21,13 @@ dependencies:
   - matplotlib>=3.8
   - dask>=2024.1
   - distributed>=2024.1
+  - tqdm>=4.66
   - pytest>=8
   - pytest-xdist>=3
   - hypothesis>=6
   - minisom>=2.3
   - mypy>=1.8
+  - ruff>=0.6
   - wheel
   - pip:
       - open3d-cpu>=0.18

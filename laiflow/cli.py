@@ -91,6 +91,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--format", help="input format, overriding the file extension")
     r.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
     r.add_argument("--json", action="store_true", help="print result.json instead of the table")
+    r.add_argument(
+        "-q",
+        "--quiet",
+        dest="progress",
+        action="store_false",
+        default=None,
+        help="draw no progress bars (they are drawn only on a terminal anyway); warnings are still printed",
+    )
 
     s = sub.add_parser("synth", help="generate a synthetic corn scene with exact ground truth")
     s.add_argument("out", help="output cloud path (.ply, .csv or .npz); truth files go beside it")
@@ -142,6 +150,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
         seed=a.seed,
         overrides=a.overrides,
         format=a.format,
+        progress=a.progress,
     )
     result.write(out)
     if a.json:

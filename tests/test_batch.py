@@ -6,6 +6,7 @@ import argparse
 import csv
 import json
 import os
+import re
 import signal
 import threading
 import time
@@ -170,7 +171,10 @@ def test_batch_records_failures_and_resumes(cluster, plots, tmp_path, capsys):
 
     # A killed batch: one result missing -> only that one is redone.
     (out / "plot2" / "result.json").unlink()
-    summary = run_batch([root / "field"], flow=flow, out=out, scheduler=lc.scheduler_address)
+    capsys.readouterr()
+    summary = run_batch([root / "field"], flow=flow, out=out, scheduler=lc.scheduler_address, progress=True)
+    bar = capsys.readouterr().err  # inputs finished of 5, elapsed<ETA, rate, and the counts
+    assert re.search(r"batch: +\d+%\|.*\| 5/5 \[\d\d:\d\d<00:00, .*done 1, failed 2, skipped 2\]", bar), bar
     assert {Path(o.input).name: o.status for o in summary.outcomes if o.status != "failed"} == {
         "plot0.ply": "skipped",
         "plot1.ply": "skipped",
@@ -196,7 +200,7 @@ def test_batch_records_failures_and_resumes(cluster, plots, tmp_path, capsys):
 
 def test_heights_csv_per_input_and_checked_first(cluster, plots, tmp_path):
     lc, _ = cluster
-    root, good, flow = plots
+    _, good, flow = plots
     mm = put(tmp_path / "mm" / "plot0.ply", scene(4, units=0.001))  # millimetres, same stem as good[0]
     heights = tmp_path / "h.csv"
     heights.write_text(f"input,scale_m_per_unit\n{good[0]},1\n{mm}, 0.001\n", encoding="utf-8")
@@ -259,7 +263,7 @@ def test_worker_death_is_recorded_and_resumed(cluster3, tmp_path):
 
 
 def test_default_local_cluster(plots, tmp_path):
-    root, good, flow = plots
+    _, good, flow = plots
     size = local_cluster_size()
     assert size["threads_per_worker"] == 1 and size["n_workers"] >= 1
     assert size["memory_limit"] * size["n_workers"] <= __import__("psutil").virtual_memory().total

@@ -1,14 +1,12 @@
-"""laiflow batch without a cluster: expanding inputs, the heights CSV, names, summary, progress."""
+"""laiflow batch without a cluster: expanding inputs, the heights CSV, names, summary."""
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import pytest
 
 from laiflow.batch.inputs import expand_inputs, output_names, plan_inputs, read_heights_csv
-from laiflow.batch.progress import BatchProgress
 from laiflow.batch.summary import BatchSummary, InputOutcome, write_summary
 from laiflow.errors import InputError, UsageError
 
@@ -175,19 +173,6 @@ def test_summary_files(tmp_path):
     assert errs == [{"input": "b,c.ply", "error": "InputError", "reason": 'bad "header"', "output": "o/b"}]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["errors.csv", "summary.csv"]  # no temporary left
     assert "1 ok, 1 failed, 0 skipped" in s.line()
-
-
-def test_progress_bar():
-    buf = io.StringIO()
-    quiet = BatchProgress(4, stream=buf)  # not a terminal: silent
-    quiet.update(1, 0, 0)
-    assert buf.getvalue() == ""
-    bar = BatchProgress(4, enabled=True, stream=buf, width=8)
-    bar.update(1, 1, 1)
-    assert buf.getvalue() == "\rbatch [######..] 3/4  done 1  failed 1  skipped 1  remaining 1"
-    bar.close()
-    assert buf.getvalue().endswith("\r")
-    assert BatchProgress(0, enabled=True).text(0, 0, 0).endswith("remaining 0")
 
 
 def test_folders_skip_synth_truth_label_files(tmp_path):

@@ -43,6 +43,9 @@ def add_batch_parser(subparsers: Any) -> argparse.ArgumentParser:
         default=None,
         help="draw the progress bar (default: when stderr is a terminal)",
     )
+    b.add_argument(
+        "-q", "--quiet", dest="progress", action="store_false", default=None, help="the same as --no-progress"
+    )
     return b
 
 

@@ -19,11 +19,11 @@ from typing import Any
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from laiflow.batch.inputs import BatchInput, plan_inputs
-from laiflow.batch.progress import BatchProgress
 from laiflow.batch.summary import BatchSummary, InputOutcome, write_summary
 from laiflow.batch.task import STATE_DIR, Job, process_input
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.thinning import available_cores
+from laiflow.progress import progress_bar
 
 __all__ = ["local_cluster_size", "run_batch", "worker_death_reason"]
 
@@ -222,7 +222,8 @@ def run_batch(
     overrides : list of str, optional
         ``stage.param=value`` items (``--set``).
     progress : bool, optional
-        Draw the progress bar (default: when stderr is a terminal).
+        Draw the progress bar (inputs finished, rate, ETA; done, failed, skipped); default:
+        on a terminal or in a notebook only (:mod:`laiflow.progress`).
     seed, up, row_spacing, plant_spacing, ground_area
         As for :func:`laiflow.run`, for every input.
     announce : callable, optional
@@ -271,8 +272,11 @@ def run_batch(
     jobs = _jobs(planned, out_dir, _flow_for_workers(flow), flow_obj.sha256, overrides, options)
     summary = BatchSummary(out_dir, flow_obj.name, [InputOutcome(j.input, j.out_dir) for j in jobs])
     write_summary(summary)
-    bar = BatchProgress(len(jobs), enabled=progress)
-    with _dask_log_level(), _client(workers, scheduler, say) as (client, memory_limit):
+    with (
+        _dask_log_level(),
+        _client(workers, scheduler, say) as (client, memory_limit),
+        progress_bar(total=len(jobs), desc="batch", unit="input", enabled=progress) as bar,
+    ):
         from distributed import as_completed
 
         summary.dashboard = _dashboard(client)
@@ -283,7 +287,6 @@ def run_batch(
             client.submit(process_input, job, key=f"laiflow-{Path(job.out_dir).name}-{tag}", pure=False): i
             for i, job in enumerate(jobs)
         }
-        bar.update(0, 0, 0)
         try:
             for fut in as_completed(list(futures)):
                 i = futures[fut]
@@ -301,10 +304,12 @@ def run_batch(
                     )
                 summary.outcomes[i] = outcome
                 write_summary(summary)
-                bar.update(summary.n_ok, summary.n_failed, summary.n_skipped)
+                bar.set_postfix_str(
+                    f"done {summary.n_ok}, failed {summary.n_failed}, skipped {summary.n_skipped}", refresh=False
+                )
+                bar.update()
                 if outcome.status == "failed":
                     logger.info("%s failed: %s", outcome.input, outcome.reason)
         finally:
-            bar.close()
             client.cancel([f for f in futures if not f.done()])
     return summary

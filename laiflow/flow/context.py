@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import sys
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
@@ -30,7 +29,7 @@ class RunOptions:
     plant_spacing_m: float | None = None
     ground_area_m2: float | None = None
     seed: int = 0
-    progress: bool | None = None  # None: only on a terminal
+    progress: bool | None = None  # None: on a terminal or in a notebook only
     #: A soil plane ``(nx, ny, nz, d)`` in the cloud's (recentred) input frame that the ground
     #: stage takes instead of searching (then labelling soil and what lies below as for a plane
     #: it found): set by :func:`laiflow.run` for its second pass over a potted plant, the plane
@@ -56,31 +55,16 @@ class RunContext:
         self.warnings.append({"stage": self.stage_id, "code": code, "message": message})
         log.warning("%s: %s", self.stage_id, message)
 
-    @property
-    def show_progress(self) -> bool:
-        if self.options.progress is not None:
-            return self.options.progress
-        return sys.stderr.isatty()
-
     def progress(self, items: Iterable[T], *, total: int | None = None, what: str = "") -> Iterator[T]:
-        """Iterate ``items``, drawing a one-line progress bar on a terminal only."""
-        if not self.show_progress:
-            yield from items
-            return
-        total = total if total is not None else (len(items) if hasattr(items, "__len__") else None)  # type: ignore[arg-type]
+        """Iterate ``items`` with a progress bar ``<stage id> <what>`` (count, rate, ETA; :mod:`laiflow.progress`).
+
+        Drawn as ``options.progress`` says: True always, False never, None (the default)
+        on a terminal or in a notebook only. ``total`` defaults to ``len(items)``.
+        """
+        from laiflow.progress import track
+
         label = f"{self.stage_id} {what}".strip()
-        done = 0
-        for item in items:
-            yield item
-            done += 1
-            if total:
-                width = 30
-                fill = int(width * done / total)
-                sys.stderr.write(f"\r  {label} [{'#' * fill}{'.' * (width - fill)}] {done}/{total}")
-                sys.stderr.flush()
-        if total:
-            sys.stderr.write("\r" + " " * (len(label) + 50) + "\r")
-            sys.stderr.flush()
+        yield from track(items, total=total, desc=label, unit=what or "it", enabled=self.options.progress)
 
     def info(self, message: str, *args: Any) -> None:
         log.info("%s: " + message, self.stage_id, *args)

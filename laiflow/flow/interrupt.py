@@ -44,7 +44,7 @@ class _Handler:
         threading.Thread(target=self._redeliver, args=(signum,), name="laiflow-interrupt", daemon=True).start()
 
     def _redeliver(self, signum: int) -> None:
-        main = threading.main_thread().ident
+        main = threading.main_thread().ident or 0
         while True:
             time.sleep(_POLL_S)
             frame = sys._current_frames().get(main)  # where the main thread is now
@@ -53,7 +53,7 @@ class _Handler:
             if not _starting_or_joining_daemon(frame):
                 break
         self.waiting = False
-        _thread.interrupt_main(signum)
+        _thread.interrupt_main(signal.Signals(signum))
 
 
 @contextlib.contextmanager

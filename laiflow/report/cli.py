@@ -45,6 +45,14 @@ def add_report_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="per-input scale, as for laiflow batch: CSV with columns input,plant_height_m (or input,scale_m_per_unit)",
     )
     p.add_argument("--recursive", action="store_true", help="also take point clouds in sub-folders of folder inputs")
+    p.add_argument(
+        "-q",
+        "--quiet",
+        dest="progress",
+        action="store_false",
+        default=None,
+        help="draw no progress bar over the inputs (it is drawn only on a terminal anyway)",
+    )
     return p
 
 
@@ -110,6 +118,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         notebook=args.notebook,
         names=[b.name for b in plan],
         per_input=per_input,
+        progress=args.progress,
     )
     for e in entries:
         if e.ok:

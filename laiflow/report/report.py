@@ -335,11 +335,14 @@ def make_reports(
     notebook: str | os.PathLike[str] | None = None,
     names: Sequence[str] | None = None,
     per_input: Sequence[dict[str, Any]] | None = None,
+    progress: bool | None = None,
 ) -> tuple[list[ReportEntry], Path]:
     """Report every input into ``out/<name>/`` and write ``out/index.html``.
 
     ``names`` (output folder names) and ``per_input`` (parameters that differ per input,
     e.g. each plot's plant height from a heights CSV) are optional, one per input.
+    ``progress`` draws a bar over the inputs (rate, ETA): True always, False never,
+    None (default) on a terminal or in a notebook only (:mod:`laiflow.progress`).
 
     A failing input is recorded (its error shows in the index) and the others go on;
     a parameter the notebook lacks stops everything before any run.
@@ -348,6 +351,7 @@ def make_reports(
     -------
     (list of ReportEntry, Path of index.html)
     """
+    from laiflow.progress import track
     from laiflow.report.index import write_index
 
     if not inputs:
@@ -360,7 +364,7 @@ def make_reports(
     entries = []
     names = list(names) if names is not None else _names(inputs)
     extras = list(per_input) if per_input is not None else [{}] * len(inputs)
-    for src, name, extra in zip(inputs, names, extras):
+    for src, name, extra in track(list(zip(inputs, names, extras)), desc="report", unit="input", enabled=progress):
         folder = out / name
         try:
             entry = report_one(

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, TypeVar, cast
 
@@ -54,7 +54,7 @@ def leaf_fit(points: np.ndarray, leaf: Leaf, *, rng: np.random.Generator | int |
 LEAF_THREADS = 2
 
 
-def _map_leaves(fn: Callable[[Leaf], T], leaves: list[Leaf], *, threaded: bool = True) -> Iterator[T]:
+def _map_leaves(fn: Callable[[Leaf], T], leaves: list[Leaf], *, threaded: bool = True) -> Generator[T, None, None]:
     """``map(fn, leaves)`` in order, on :data:`LEAF_THREADS` threads when it pays."""
     threads = min(LEAF_THREADS, available_cores()) if threaded else 1
     if threads < 2 or len(leaves) < 8:

@@ -40,7 +40,7 @@ class LeafTraits(Stage):
         ids = data.cloud.leaf_id[order]
         up = data.up_vector()
         n_partial = 0
-        for leaf in data.leaves.values():
+        for leaf in ctx.progress(list(data.leaves.values()), what="leaves"):
             lo, hi = id_rows(ids, leaf.id)
             pts = data.metric(order[lo:hi])
             t = leaf_traits(pts, up=up, fit=leaf_fit(pts, leaf))
@@ -55,7 +55,8 @@ class LeafTraits(Stage):
             n_partial += "partial" in leaf.flags
         if n_partial:
             ctx.warn(
-                f"{n_partial} of {len(data.leaves)} leaves are partial (holes or occlusion); their areas are lower bounds",
+                f"{n_partial} of {len(data.leaves)} leaves are partial (holes or occlusion); "
+                "their areas are lower bounds",
                 code="partial_leaves",
             )
         return data
@@ -76,7 +77,8 @@ class PlantTraits(Stage):
         )
         from_foot: bool = param(
             True,
-            "measure each plant from the soil around its own stem base (median soil height within 0.1 x its height, in plan), as a ruler does, rather than from the fitted soil plane",
+            "measure each plant from the soil around its own stem base (median soil height within 0.1 x its "
+            "height, in plan), as a ruler does, rather than from the fitted soil plane",
         )
 
     params: Params
