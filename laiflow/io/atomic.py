@@ -4,6 +4,9 @@ The data goes to a temporary file in the destination folder, is flushed and
 fsynced, then :func:`os.replace` moves it over the destination in one step.
 On any exception the temporary file is removed and a previous file at the
 destination is left untouched.
+
+The library for this, ``atomicwrites``, is deprecated by its author in favour of
+:func:`os.replace`, which this uses.
 """
 
 from __future__ import annotations

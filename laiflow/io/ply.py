@@ -4,6 +4,10 @@ The reader is a small vectorised parser: every element without list
 properties is one numpy structured dtype read with :func:`numpy.frombuffer`;
 elements with list properties (faces) are skipped in runs of rows with equal
 list lengths. Only the ``vertex`` element is used.
+
+Against plyfile (``benchmarks/library_choices.py``): on binary files its
+memory-mapped read is the same numpy structured read; ascii files took it 3.6x
+as long, and binary ones it does not memory-map (``mmap=False``) 240x.
 """
 
 from __future__ import annotations
@@ -77,7 +81,8 @@ def _header(path: str | os.PathLike[str], data: bytes) -> tuple[str, list[_Eleme
             if len(words) < 2 or words[1] not in _ENCODINGS:
                 raise fail(
                     path,
-                    f"PLY header line {lineno}: unknown format {line.strip()!r} (expected ascii, binary_little_endian or binary_big_endian)",
+                    f"PLY header line {lineno}: unknown format {line.strip()!r} "
+                    "(expected ascii, binary_little_endian or binary_big_endian)",
                 )
             encoding = words[1]
         elif key == "element":

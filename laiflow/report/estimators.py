@@ -8,6 +8,7 @@ column is absent.
 
 from __future__ import annotations
 
+import html
 import math
 from typing import Any
 
@@ -92,7 +93,7 @@ def estimator_summary(result: Any, truth: tuple[dict[str, Any], dict[str, np.nda
         p90 = float(np.quantile(errs, 0.9)) * 100 if len(errs) else math.nan
         body.append(
             [
-                html_escape(n),
+                html.escape(n),
                 _cell(total, 4),
                 _cell(None if tot_err is None else 100 * tot_err, 1),
                 _cell(med, 1),
@@ -111,9 +112,3 @@ def estimator_summary(result: Any, truth: tuple[dict[str, Any], dict[str, np.nda
     return html_table(
         header, body, text_columns=(0,), caption="estimators against the truth" if truth else "estimators"
     )
-
-
-def html_escape(text: str) -> str:
-    import html
-
-    return html.escape(text)

@@ -16,6 +16,10 @@ triangulation of the points, and the same one as qhull's wherever it is
 unique (points in general position). Triangles come in another order (and
 may be oriented otherwise) than qhull's; leaf areas then differ by float
 rounding (measured on the bench leaves: < 2e-15 relative).
+
+Against ``scipy.spatial.Delaunay`` on unrolled maize blades of 1000-3300 points:
+6-16x faster, the same triangles (``benchmarks/library_choices.py``,
+``docs/library-choices.md``).
 """
 
 from __future__ import annotations
@@ -62,7 +66,8 @@ def _incircle(
 def _conflict(
     v: np.ndarray, t: int, x: np.ndarray, y: np.ndarray, px: float, py: float
 ) -> tuple[bool, bool]:  # pragma: no cover - compiled
-    """Whether point p is in the circumcircle of triangle t (a ghost's: beyond its hull edge), and whether that is certain."""
+    """Whether point p is in the circumcircle of triangle t (a ghost's: beyond its hull edge), and whether that
+    is certain."""
     a, b, c = v[t, 0], v[t, 1], v[t, 2]
     if a >= 0 and b >= 0 and c >= 0:
         det, ok = _incircle(x[a], y[a], x[b], y[b], x[c], y[c], px, py)

@@ -6,14 +6,18 @@ nodes), then sets every node to the Gaussian-neighbourhood-weighted mean of
 the points (separable along rows and columns); the neighbourhood radius
 shrinks geometrically. :func:`default_shape` picks the lattice shape of a leaf.
 
-With ``local=True`` (the leaf-frame SOM) only the first epoch searches the
-cKDTree (none does when a ``start`` guess of the units is given): later ones walk the lattice from each point's previous unit to the
-nearest of its 8 neighbours until none is nearer (:func:`_walk_bmu`, compiled
-by numba: a per-point loop that numpy cannot express without gathering 9x the
-data, which measured slower than the tree). A lattice initialised on the leaf
-and smoothed moves a fraction of a cell per epoch, so the walk takes a step or
-two; it is the tree's answer wherever the distance to the lattice has a single
-minimum around the point.
+With ``local=True`` (the leaf-frame SOM) only the first epoch searches the cKDTree (none
+does when a ``start`` guess of the units is given): later ones walk the lattice from
+each point's previous unit to the nearest of its 8 neighbours until none is nearer
+(:func:`_walk_bmu`, compiled by numba: a per-point loop that numpy cannot express
+without gathering 9x the data, which measured slower than the tree). A lattice
+initialised on the leaf and smoothed moves a fraction of a cell per epoch, so the walk
+takes a step or two; it is the tree's answer wherever the distance to the lattice has a
+single minimum around the point.
+
+MiniSom's (online) training in its place, from the same start lattice for as
+many epochs, makes :func:`~laiflow.geometry.area.som.som_leaf_area` 150-170x
+slower on 2000-point leaves for no closer areas (``benchmarks/library_choices.py``).
 """
 
 from __future__ import annotations
@@ -49,7 +53,7 @@ def default_shape(length_m: float, width_m: float, n_points: int) -> tuple[int, 
     n_points : int
     """
     c = COLUMNS
-    want = 1 + int(round((c - 1) * length_m / max(width_m, 1e-12)))
+    want = 1 + round((c - 1) * length_m / max(width_m, 1e-12))
     cap = max(MIN_ROWS, n_points // (MIN_POINTS_PER_NODE * c))
     return int(np.clip(want, MIN_ROWS, cap)), c
 
@@ -63,7 +67,8 @@ def _gauss(n: int, sigma: float) -> np.ndarray:
 def _walk_bmu(
     points: np.ndarray, nodes: np.ndarray, rows: int, cols: int, bmu: np.ndarray
 ) -> None:  # pragma: no cover - compiled
-    """Move every ``bmu[i]`` (flat ``r * cols + c``) to the nearest node of its 3 x 3 lattice neighbourhood until it stays."""
+    """Move every ``bmu[i]`` (flat ``r * cols + c``) to the nearest node of its 3 x 3 lattice neighbourhood
+    until it stays."""
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
         b = bmu[i]
@@ -153,7 +158,8 @@ def batch_som(
 
 
 def _units(points: np.ndarray, w: np.ndarray, prev: np.ndarray | None) -> np.ndarray:
-    """Best-matching unit of every point: ``prev`` walked in place to the lattice ``w`` when given, else a cKDTree search."""
+    """Best-matching unit of every point: ``prev`` walked in place to the lattice ``w`` when given, else a
+    cKDTree search."""
     r, c, _ = w.shape
     if prev is not None:
         _walk_bmu(points, np.ascontiguousarray(w.reshape(r * c, 3)), r, c, prev)
