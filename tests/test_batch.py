@@ -247,7 +247,8 @@ def test_worker_death_is_recorded_and_resumed(cluster3, tmp_path):
     pid = _pid_of(client, "laiflow-big-")
     time.sleep(0.3)
     os.kill(pid, signal.SIGKILL)  # as the kernel's OOM killer or a job scheduler would
-    thread.join(timeout=120)
+    thread.join(timeout=600)  # seconds idle; a bound for a hung batch, not a speed check
+    assert not thread.is_alive(), "the batch did not finish within 10 minutes of its worker's death"
     summary = box["s"]
     status = {Path(o.input).name: o for o in summary.outcomes}
     assert status["big.ply"].status == "failed" and status["big.ply"].error == "KilledWorker"

@@ -194,9 +194,9 @@ def test_occupancy_speed():
     gen = np.random.default_rng(1)
     centres = gen.random((100_000, 1, 3)) * [1.0, 1.0, 0.5]
     tris = centres + gen.normal(0, 0.01, (100_000, 3, 3))
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: other processes on a busy machine do not count
     res = occupancy_area(tris, normal=Z, cell_size=0.005)
-    assert time.perf_counter() - t0 < 6.0  # ~0.3 s idle; generous for a loaded 2-core CI
+    assert time.process_time() - t0 < 6.0  # ~0.3 s
     assert 0.9 < res.area_m2 < 1.2
 
 

@@ -112,7 +112,7 @@ def test_dense_row_leaf_recall():
 
 
 def test_trunk_is_the_stem_and_stems_in_cluster():
-    p, t = plant(3, spacing=SP)
+    p, _ = plant(3, spacing=SP)
     stems = find_stems(p, up=UP, offset=0.0, spacing=SP)
     other = find_stems(p + [1.0, 0.0, 0.0], up=UP, offset=0.0, spacing=SP)
     assert stems_in_cluster(p, stems + other, spacing=SP) == [0]
@@ -315,9 +315,9 @@ def test_chaining_a_field_of_sections_grows_with_its_size_not_its_square():
     from laiflow.geometry.plants.stems import _chain_sections
 
     secs = _crowded_sections(3, 20, 1500, extent=15.0)
-    t = time.perf_counter()
+    t = time.process_time()  # CPU seconds: other processes on a busy machine do not count
     chains = _chain_sections(secs, link=0.03)
-    assert time.perf_counter() - t < 5.0  # ~0.3 s here; the full scan: 20 x 1500 x 3000 distances
+    assert time.process_time() - t < 5.0  # ~0.3 s here; the full scan: 20 x 1500 x 3000 distances
     assert sum(len(c) for c in chains) == len(secs)
 
 

@@ -279,12 +279,12 @@ def test_write_and_load_truth(scene, tmp_path):
 
 @pytest.mark.slow
 def test_default_scene_size_and_runtime():
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: other processes on a busy machine do not count
     sc = make_scene()
-    dt = time.perf_counter() - t0
+    dt = time.process_time() - t0
     assert 150_000 <= len(sc.cloud) <= 300_000
     assert len(sc.truth["plants"]) == 6
-    assert dt < 30.0  # ~5 s on an idle 2-core machine; generous for loaded CI
+    assert dt < 30.0  # ~5 s
     leaf_share = np.mean(sc.labels["cls"] == PointClass.LEAF)
     assert 0.3 < leaf_share < 0.8
     lai = sc.truth["lai_ratio"]

@@ -145,7 +145,7 @@ def test_the_rows_of_a_leaf_are_found_without_touching_every_row():
     ids = np.sort(np.random.default_rng(0).integers(-1, 1300, 3_000_000).astype(np.int32))
     for v in (-1, 0, 7, 1299, 1300, 5000):
         assert id_rows(ids, v) == tuple(int(x) for x in np.searchsorted(ids, [v, v + 1]))
-    t = time.perf_counter()
+    t = time.process_time()  # CPU seconds: other processes on a busy machine do not count
     for v in range(300):
         id_rows(ids, v)
-    assert time.perf_counter() - t < 0.1  # ~1 ms here; casting the array each time: ~0.4 s
+    assert time.process_time() - t < 0.1  # ~1 ms here; casting the array each time: ~0.4 s
