@@ -18,10 +18,10 @@ import os
 import signal
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import pytest
+from fake_dist import make_dist
 
 from laiflow.io import write as write_cloud
 from laiflow.synth import make_scene
@@ -170,14 +170,8 @@ LAUNCH = (
 @pytest.fixture(scope="module")
 def site(tmp_path_factory) -> Path:
     """A folder for PYTHONPATH: the test stages' module and their .dist-info."""
-    root = tmp_path_factory.mktemp("ctrl-c-site")
-    (root / "fake_ctrl_c.py").write_text(textwrap.dedent(PLUGIN))
-    info = root / "laiflow_ctrl_c-1.0.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: laiflow-ctrl-c\nVersion: 1.0\n")
-    lines = "\n".join(f"{k} = fake_ctrl_c:{v}" for k, v in STAGES.items())
-    (info / "entry_points.txt").write_text(f"[laiflow.stages]\n{lines}\n")
-    return root
+    entries = {k: f"fake_ctrl_c:{v}" for k, v in STAGES.items()}
+    return make_dist(tmp_path_factory.mktemp("ctrl-c-site"), "laiflow-ctrl-c", "fake_ctrl_c", PLUGIN, entries)
 
 
 @pytest.fixture(scope="module")

@@ -15,11 +15,11 @@ import struct
 import subprocess
 import sys
 import termios
-import textwrap
 import time
 from pathlib import Path
 
 import pytest
+from fake_dist import make_dist
 
 import laiflow
 from laiflow.io import write as write_cloud
@@ -128,12 +128,10 @@ WARNING = "laiflow: WARNING: traits.test_progress_warn: half way through the ite
 
 @pytest.fixture(scope="module")
 def warn_site(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("progress-site")
-    (root / "fake_progress.py").write_text(textwrap.dedent(PLUGIN))
-    info = root / "laiflow_progress_test-1.0.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: laiflow-progress-test\nVersion: 1.0\n")
-    (info / "entry_points.txt").write_text("[laiflow.stages]\ntraits.test_progress_warn = fake_progress:Warns\n")
+    entries = {"traits.test_progress_warn": "fake_progress:Warns"}
+    root = make_dist(
+        tmp_path_factory.mktemp("progress-site"), "laiflow-progress-test", "fake_progress", PLUGIN, entries
+    )
     (root / "flow.yaml").write_text(
         '{"laiflow": 1, "name": "warns", "stages": [{"type": "traits.test_progress_warn"}]}'
     )

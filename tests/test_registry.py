@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import sys
-import textwrap
 import warnings
-from pathlib import Path
 
 import pytest
+from fake_dist import make_dist
 
 from laiflow import registry
 from laiflow.errors import FlowError, PluginError
@@ -28,16 +27,6 @@ class Shout(Stage):
     def run(self, data, ctx):
         return data
 """
-
-
-def make_dist(root: Path, dist: str, module: str, source: str, entries: dict[str, str]) -> None:
-    """Write an importable module and a .dist-info advertising ``entries`` in laiflow.stages."""
-    (root / f"{module}.py").write_text(textwrap.dedent(source))
-    info = root / f"{dist.replace('-', '_')}-1.0.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 1.0\n")
-    lines = "\n".join(f"{k} = {v}" for k, v in entries.items())
-    (info / "entry_points.txt").write_text(f"[laiflow.stages]\n{lines}\n")
 
 
 @pytest.fixture
@@ -112,7 +101,7 @@ def test_contract_violations_are_reported(fake_site):
 
 
 def test_unknown_and_known_provider_messages():
-    with pytest.raises(PluginError, match="did you mean 'area.som'"):
+    with pytest.raises(PluginError, match=r"did you mean 'area\.som'"):
         registry.get_stage("area.somm")
     msg = registry.unknown_stage_message("area.poisson_mesh")
     if "area.poisson_mesh" not in registry.entries():

@@ -14,11 +14,11 @@ import json
 import os
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fake_dist import make_dist
 
 import laiflow
 import laiflow.result as result_mod
@@ -186,21 +186,11 @@ STAGES = {
 }
 
 
-def make_plugin(root: Path) -> Path:
-    """An importable module and a .dist-info advertising its stages (as tests/test_registry.py does)."""
-    root.mkdir()
-    (root / "fake_faulty.py").write_text(textwrap.dedent(PLUGIN))
-    info = root / "laiflow_faulty-1.0.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: laiflow-faulty\nVersion: 1.0\n")
-    lines = "\n".join(f"{k} = fake_faulty:{v}" for k, v in STAGES.items())
-    (info / "entry_points.txt").write_text(f"[laiflow.stages]\n{lines}\n")
-    return root
-
-
 @pytest.fixture
 def plugin_site(tmp_path, monkeypatch):
-    site = make_plugin(tmp_path / "site")
+    site = make_dist(
+        tmp_path / "site", "laiflow-faulty", "fake_faulty", PLUGIN, {k: f"fake_faulty:{v}" for k, v in STAGES.items()}
+    )
     monkeypatch.syspath_prepend(str(site))
     registry.refresh()
     yield site
