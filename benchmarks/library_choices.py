@@ -145,6 +145,52 @@ def bench_som(rows: list[dict[str, str]], repeat: int) -> None:
         )
 
 
+def scene_points(density: float = 1.0) -> np.ndarray:
+    from laiflow.synth import make_scene
+
+    return make_scene(layout="exp6", seed=0, density=density).cloud.points
+
+
+def bench_open3d(rows: list[dict[str, str]], repeat: int) -> None:
+    """Outliers and Euclidean clusters of a scene: laiflow's (SciPy) against Open3D's."""
+    import open3d as o3d
+
+    from laiflow.geometry._core.spacing import point_spacing
+    from laiflow.geometry.filters.clusters import euclidean_clusters
+    from laiflow.geometry.filters.outliers import statistical_outliers
+
+    pts = scene_points()
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    mine = statistical_outliers(pts, k=16, std_ratio=2.0)
+    # Open3D's k neighbours include the point itself (distance 0): 17 of them are laiflow's 16 and itself
+    _, kept = pcd.remove_statistical_outlier(nb_neighbors=17, std_ratio=2.0)
+    theirs = np.ones(len(pts), bool)
+    theirs[np.asarray(kept)] = False
+    rows.append(
+        row(
+            f"statistical outliers of {len(pts)} points, k = 16 (`filters/outliers.py`)",
+            f"Open3D {o3d.__version__} `remove_statistical_outlier`",
+            median_s(lambda: statistical_outliers(pts, k=16, std_ratio=2.0), repeat=repeat),
+            median_s(lambda: pcd.remove_statistical_outlier(nb_neighbors=17, std_ratio=2.0), repeat=repeat),
+            f"{int((mine != theirs).sum())} of {int(mine.sum())} / {int(theirs.sum())} flagged differ",
+        )
+    )
+    tol = 4.0 * point_spacing(pts, rng=0)
+    lab = euclidean_clusters(pts, tolerance=tol)
+    # DBSCAN with min_points 1 is single linkage: every point a core point, the components of the eps graph
+    dbs = np.asarray(pcd.cluster_dbscan(eps=tol, min_points=1))
+    same = len(np.unique(lab)) == len(np.unique(dbs)) == len(np.unique(np.c_[lab, dbs], axis=0))
+    rows.append(
+        row(
+            f"Euclidean clusters of {len(pts)} points (`filters/clusters.py`)",
+            f"Open3D {o3d.__version__} `cluster_dbscan(min_points=1)`",
+            median_s(lambda: euclidean_clusters(pts, tolerance=tol), repeat=max(1, repeat // 5)),
+            median_s(lambda: pcd.cluster_dbscan(eps=tol, min_points=1), repeat=max(1, repeat // 5)),
+            "the same clusters" if same else "other clusters",
+        )
+    )
+
+
 def bench_csv(rows: list[dict[str, str]], repeat: int) -> None:
     """Point-table text (XYZ/CSV writing): laiflow's join against the csv module and numpy."""
     from laiflow.io._writers import write_table
@@ -267,9 +313,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, help="write the markdown table here too")
     ap.add_argument("--repeat", type=int, default=20)
+    ap.add_argument("--only", nargs="*", metavar="NAME", help="only these rows: delaunay knn som open3d csv ply html")
     a = ap.parse_args()
     rows: list[dict[str, str]] = []
-    for bench in (bench_delaunay, bench_knn, bench_som, bench_csv, bench_ply, bench_html):
+    benches = (bench_delaunay, bench_knn, bench_som, bench_open3d, bench_csv, bench_ply, bench_html)
+    for bench in [b for b in benches if not a.only or b.__name__.removeprefix("bench_") in a.only]:
         bench(rows, a.repeat)
         print(f"{bench.__name__}: done", file=sys.stderr, flush=True)
     cols = list(rows[0])

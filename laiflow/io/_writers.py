@@ -93,9 +93,9 @@ def write_table(f: IO[bytes], cols: dict[str, np.ndarray], *, delimiter: str, ch
 
     Floats are written with the shortest text that reads back to the same
     float64/float32 value, integers as integers. Rows are formatted in
-    chunks to bound memory. The same bytes as :func:`csv.writer` writes, 1.3x
-    faster; :func:`numpy.savetxt` needs one format (``%.17g``: longer text) and is
-    no faster (``benchmarks/library_choices.py``).
+    chunks to bound memory. The same bytes as :func:`csv.writer` writes, 1.3-1.5x
+    faster; :func:`numpy.savetxt` needs one format (``%.17g``: longer text) and took
+    0.9-1.3x as long (``benchmarks/library_choices.py``).
     """
     if not cols:
         return

@@ -6,8 +6,8 @@ elements with list properties (faces) are skipped in runs of rows with equal
 list lengths. Only the ``vertex`` element is used.
 
 Against plyfile (``benchmarks/library_choices.py``): on binary files its
-memory-mapped read is the same numpy structured read; ascii files took it 3.6x
-as long, and binary ones it does not memory-map (``mmap=False``) 240x.
+memory-mapped read is the same numpy structured read; ascii files took it 3.6-4.2x
+as long, and binary ones it does not memory-map (``mmap=False``) 160-240x.
 """
 
 from __future__ import annotations

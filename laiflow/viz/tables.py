@@ -1,6 +1,6 @@
 """HTML tables of a run (no pandas): leaves with flags, headline numbers, errors against truth.
 
-pandas is no dependency of laiflow: its Styler took 300x as long for a 60-leaf table
+pandas is no dependency of laiflow: its Styler took 170-310x as long for a 60-leaf table
 with flagged rows, after 0.5-0.7 s to import it (``benchmarks/library_choices.py``).
 
 Each function returns an :class:`HtmlTable` (a ``str`` that notebooks display as

@@ -7,7 +7,7 @@ about 2 microseconds a point, most of it the tree walk; on a uniform grid of
 cells holding about two points each (stored cell by cell) the candidates are
 the points of the 5 x 5 cells around a point, and the search is exact: rings
 of cells are added until the k-th distance found is no farther than the
-nearest cell not yet searched (2.2-2.8x faster than building and querying
+nearest cell not yet searched (2.2-5x faster than building and querying
 the tree on 1000-3300-point working sets, ``benchmarks/library_choices.py``).
 Distances are computed as cKDTree computes them (``sqrt(dx*dx + dy*dy)``), so
 the table is the tree's, row for row (neighbours at exactly the same distance

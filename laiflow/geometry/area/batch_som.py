@@ -16,7 +16,7 @@ takes a step or two; it is the tree's answer wherever the distance to the lattic
 single minimum around the point.
 
 MiniSom's (online) training in its place, from the same start lattice for as
-many epochs, makes :func:`~laiflow.geometry.area.som.som_leaf_area` 150-170x
+many epochs, makes :func:`~laiflow.geometry.area.som.som_leaf_area` 70-300x
 slower on 2000-point leaves for no closer areas (``benchmarks/library_choices.py``).
 """
 

@@ -1,4 +1,8 @@
-"""Euclidean cluster extraction: connected components of the radius graph (PCL semantics)."""
+"""Euclidean cluster extraction: connected components of the radius graph (PCL semantics).
+
+The same clusters as Open3D's ``cluster_dbscan(eps=tolerance, min_points=1)``, 2.6-3.2x
+faster on a 193 000-point scene (``benchmarks/library_choices.py``).
+"""
 
 from __future__ import annotations
 

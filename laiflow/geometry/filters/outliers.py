@@ -1,4 +1,9 @@
-"""Outlier tests on point clouds (statistical and radius), as in PCL and Open3D."""
+"""Outlier tests on point clouds (statistical and radius), as in PCL and Open3D.
+
+The statistical test flags the same points as Open3D's ``remove_statistical_outlier``
+(its ``nb_neighbors`` counting the point itself) 2.1-2.7x faster on a 193 000-point
+scene (``benchmarks/library_choices.py``).
+"""
 
 from __future__ import annotations
 
