@@ -304,10 +304,9 @@ def run_batch(
                     )
                 summary.outcomes[i] = outcome
                 write_summary(summary)
-                bar.set_postfix_str(
-                    f"done {summary.n_ok}, failed {summary.n_failed}, skipped {summary.n_skipped}", refresh=False
-                )
                 bar.update()
+                # drawn at every input (tqdm draws at most every 0.1 s, and skips steps when they come fast)
+                bar.set_postfix_str(f"done {summary.n_ok}, failed {summary.n_failed}, skipped {summary.n_skipped}")
                 if outcome.status == "failed":
                     logger.info("%s failed: %s", outcome.input, outcome.reason)
         finally:
