@@ -22,6 +22,7 @@ dependencies:
   - dask>=2024.1
   - distributed>=2024.1
   - trimesh>=4.0
+  - tqdm>=4.66
   - pytest>=8
   - pytest-xdist>=3
   - hypothesis>=6

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import re
 import sys
-import textwrap
 import warnings
-from pathlib import Path
 
 import pytest
+from fake_dist import make_dist
 
 from laiflow import registry
 from laiflow.errors import FlowError, PluginError
@@ -29,16 +28,6 @@ class Shout(Stage):
     def run(self, data, ctx):
         return data
 """
-
-
-def make_dist(root: Path, dist: str, module: str, source: str, entries: dict[str, str]) -> None:
-    """Write an importable module and a .dist-info advertising ``entries`` in laiflow.stages."""
-    (root / f"{module}.py").write_text(textwrap.dedent(source))
-    info = root / f"{dist.replace('-', '_')}-1.0.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 1.0\n")
-    lines = "\n".join(f"{k} = {v}" for k, v in entries.items())
-    (info / "entry_points.txt").write_text(f"[laiflow.stages]\n{lines}\n")
 
 
 @pytest.fixture

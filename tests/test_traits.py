@@ -147,7 +147,7 @@ def test_the_rows_of_a_leaf_are_found_without_touching_every_row():
     for v in (-1, 0, 7, 1299, 1300, 5000):
         assert rows.span(v) == tuple(int(x) for x in np.searchsorted(np.sort(ids), [v, v + 1]))
         assert np.array_equal(rows(v), np.flatnonzero(ids == v))
-    t = time.perf_counter()
+    t = time.process_time()  # CPU seconds: other processes on a busy machine do not count
     for v in range(300):
         rows(v)
-    assert time.perf_counter() - t < 0.1  # ~1 ms here; casting the array each time: ~0.4 s
+    assert time.process_time() - t < 0.1  # ~1 ms here; casting the array each time: ~0.4 s

@@ -6,6 +6,10 @@ elements with list properties are read or skipped in runs of rows with equal
 list lengths. A file with a ``face`` element (``vertex_indices``) is a mesh: its
 surface is sampled (:func:`laiflow.io.mesh.mesh_to_cloud`); otherwise only the
 ``vertex`` element is used.
+
+Against plyfile (``benchmarks/library_choices.py``): on binary files its
+memory-mapped read is the same numpy structured read; ascii files took it 3.6-4.2x
+as long, and binary ones it does not memory-map (``mmap=False``) 160-240x.
 """
 
 from __future__ import annotations

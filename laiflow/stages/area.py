@@ -7,7 +7,8 @@ Several estimators can run side by side in one flow (distinct ``id``); each land
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+import contextlib
+from collections.abc import Callable, Generator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, TypeVar, cast
 
@@ -28,14 +29,21 @@ T = TypeVar("T")
 LEAF_THREADS = 2
 
 
-def _map_leaves(fn: Callable[[Leaf], T], leaves: list[Leaf], *, threaded: bool = True) -> Iterator[T]:
+def _map_leaves(fn: Callable[[Leaf], T], leaves: list[Leaf], *, threaded: bool = True) -> Generator[T, None, None]:
     """``map(fn, leaves)`` in order, on :data:`LEAF_THREADS` threads when it pays."""
     threads = min(LEAF_THREADS, available_cores()) if threaded else 1
     if threads < 2 or len(leaves) < 8:
         yield from map(fn, leaves)
         return
-    with ThreadPoolExecutor(threads, thread_name_prefix="laiflow-leaf") as ex:
+    ex = ThreadPoolExecutor(threads, thread_name_prefix="laiflow-leaf")
+    try:
         yield from ex.map(fn, leaves)
+    except BaseException:
+        # Ctrl-C, an error, or the consumer stopped: the leaves not started are dropped and
+        # those under way are not waited for (a leaf may take seconds; its result is unused).
+        ex.shutdown(wait=False, cancel_futures=True)
+        raise
+    ex.shutdown()
 
 
 class AreaStage(Stage):
@@ -73,21 +81,21 @@ class AreaStage(Stage):
                 # A degenerate leaf (too few points, too thin) must not sink the whole run.
                 return leaf, 0.0, None, {"flags": ["unmeasured"]}, f"leaf {leaf.id} ({len(pts)} points): {exc}"
 
-        for leaf, area, mesh, diag, error in ctx.progress(
-            _map_leaves(measure, leaves, threaded=self.thread_safe), total=len(leaves), what="leaves"
-        ):
-            if error is not None:
-                failed.append(error)
-            area = float(area)
-            total += area
-            per_leaf.append({"id": int(leaf.id), "area_m2": round(area, 7)})
-            if primary:
-                leaf.area_m2 = area
-                leaf.lattice_m = mesh
-                leaf.lattice_cells = diag.get("cells")
-                for flag in diag.get("flags", []):
-                    if flag not in leaf.flags:
-                        leaf.flags.append(flag)
+        # closed at once on Ctrl-C or an error, so that the leaf threads stop taking leaves
+        with contextlib.closing(_map_leaves(measure, leaves, threaded=self.thread_safe)) as results:
+            for leaf, area, mesh, diag, error in ctx.progress(results, total=len(leaves), what="leaves"):
+                if error is not None:
+                    failed.append(error)
+                area = float(area)
+                total += area
+                per_leaf.append({"id": int(leaf.id), "area_m2": round(area, 7)})
+                if primary:
+                    leaf.area_m2 = area
+                    leaf.lattice_m = mesh
+                    leaf.lattice_cells = diag.get("cells")
+                    for flag in diag.get("flags", []):
+                        if flag not in leaf.flags:
+                            leaf.flags.append(flag)
         warn_unmeasured(ctx, failed, "could not be measured and count as 0 m2")
         data.estimators[self.id] = {"stage": self.name, "leaf_area_m2": round(total, 7), "leaves": per_leaf}
         if primary:

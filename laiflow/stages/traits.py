@@ -39,7 +39,7 @@ class LeafTraits(Stage):
         up = data.up_vector()
         n_partial = 0
         failed: list[str] = []
-        for leaf in data.leaves.values():
+        for leaf in ctx.progress(list(data.leaves.values()), what="leaves"):
             rows = leaf_rows(leaf.id)
             pts = data.metric(rows)
             leaf.n_points = len(rows)

@@ -6,10 +6,11 @@ coordinates) asks for the 13 nearest neighbours of each of its points
 cells holding about two points each (stored cell by cell) the candidates are
 the points of the 5 x 5 cells around a point, and the search is exact: rings
 of cells are added until the k-th distance found is no farther than the
-nearest cell not yet searched (timed against cKDTree in ``docs/method.md``, Shared
-helpers). Distances are computed as cKDTree computes them (``sqrt(dx*dx +
-dy*dy)``), so the table is the tree's, row for row (neighbours at exactly the
-same distance may come in another order).
+nearest cell not yet searched (2.2-5x faster than building and querying
+the tree on 1000-3300-point working sets, ``benchmarks/library_choices.py``).
+Distances are computed as cKDTree computes them (``sqrt(dx*dx + dy*dy)``), so
+the table is the tree's, row for row (neighbours at exactly the same distance
+may come in another order).
 """
 
 from __future__ import annotations

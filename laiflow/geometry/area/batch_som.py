@@ -15,6 +15,11 @@ fraction of a cell per epoch, so the walk takes a step or two; it is the tree's 
 wherever the distance to the lattice has a single minimum around the point (how often,
 and what it saves, in ``docs/method.md``, Leaf area).
 
+
+MiniSom's (online) training in its place, from the same start lattice for as
+many epochs, makes :func:`~laiflow.geometry.area.som.som_leaf_area` 70-300x
+slower on 2000-point leaves for no closer areas (``benchmarks/library_choices.py``).
+
 References
 ----------
 .. [1] T. Kohonen, *Self-Organizing Maps*, 3rd ed. Berlin: Springer, 2001 (the batch map).
@@ -77,7 +82,8 @@ def _gauss(n: int, sigma: float) -> np.ndarray:
 def walk_bmu(
     points: np.ndarray, nodes: np.ndarray, rows: int, cols: int, bmu: np.ndarray
 ) -> None:  # pragma: no cover - compiled
-    """Move every ``bmu[i]`` (flat ``r * cols + c``) to the nearest node of its 3 x 3 neighbourhood until it stays."""
+    """Move every ``bmu[i]`` (flat ``r * cols + c``) to the nearest node of its 3 x 3 lattice neighbourhood
+    until it stays."""
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
         b = bmu[i]
@@ -167,7 +173,8 @@ def batch_som(
 
 
 def _units(points: np.ndarray, w: np.ndarray, prev: np.ndarray | None) -> np.ndarray:
-    """Best-matching unit of every point: ``prev`` walked in place on the lattice ``w``, else a cKDTree search."""
+    """Best-matching unit of every point: ``prev`` walked in place to the lattice ``w`` when given, else a
+    cKDTree search."""
     r, c, _ = w.shape
     if prev is not None:
         walk_bmu(points, np.ascontiguousarray(w.reshape(r * c, 3)), r, c, prev)

@@ -4,6 +4,10 @@ The paper's first segmentation step (Zermas et al. 2017, Section III-B, its [26]
 ``EuclideanClusterExtraction`` (Rusu 2009; Rusu & Cousins 2011); this gives the
 same clusters exactly, without listing every close pair of a dense cloud (:func:`euclidean_clusters`).
 
+
+The same clusters as Open3D's ``cluster_dbscan(eps=tolerance, min_points=1)``, 2.6-3.2x
+faster on a 193 000-point scene (``benchmarks/library_choices.py``).
+
 References
 ----------
 .. [1] R. B. Rusu, "Semantic 3D object maps for everyday manipulation in human living

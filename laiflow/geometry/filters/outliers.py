@@ -4,6 +4,11 @@ The paper combines its Euclidean clusters with PCL's statistical outlier removal
 (Zermas et al. 2017, Section III-B, its [26]), the filter of Rusu et al. (2008); the
 radius test is PCL's ``RadiusOutlierRemoval`` (Rusu & Cousins 2011).
 
+
+The statistical test flags the same points as Open3D's ``remove_statistical_outlier``
+(its ``nb_neighbors`` counting the point itself) 2.1-2.7x faster on a 193 000-point
+scene (``benchmarks/library_choices.py``).
+
 References
 ----------
 .. [1] R. B. Rusu, Z. C. Marton, N. Blodow, M. Dolha and M. Beetz, "Towards 3D point cloud
