@@ -21,10 +21,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from fake_dist import make_dist
 
 from laiflow.io import write as write_cloud
 from laiflow.synth import make_scene
+from laiflow.testing.files import make_dist
 
 OUTPUTS = ("result.json", "leaves.csv", "plants.csv", "segmented.ply")
 INTERRUPTED = "laiflow: interrupted; no result was written"

@@ -19,12 +19,12 @@ import time
 from pathlib import Path
 
 import pytest
-from fake_dist import make_dist
 
 import laiflow
 from laiflow.io import write as write_cloud
 from laiflow.progress import progress_bar, track
 from laiflow.synth import make_scene
+from laiflow.testing.files import make_dist
 
 #: ``3/5 [00:00<00:00,  6.61leaves/s]`` (or ``1.52s/leaves``): done/total, elapsed<ETA, measured rate
 RATE = r"(\d+)/(\d+) \[\d\d:\d\d<\d\d:\d\d, +\d+\.\d\d(?:{unit}/s|s/{unit})"

@@ -7,11 +7,11 @@ import sys
 import warnings
 
 import pytest
-from fake_dist import make_dist
 
 from laiflow import registry
 from laiflow.errors import FlowError, PluginError
 from laiflow.flow.spec import load_flow
+from laiflow.testing.files import make_dist
 
 GOOD = """
 from laiflow.stages.base import Stage, StageParams, param

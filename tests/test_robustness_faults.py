@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fake_dist import make_dist
 
 import laiflow
 import laiflow.result as result_mod
@@ -27,6 +26,7 @@ from laiflow.cli import main
 from laiflow.errors import InputError, StageError, StageFailure
 from laiflow.io import write as write_cloud
 from laiflow.synth import make_scene
+from laiflow.testing.files import make_dist
 
 OUTPUTS = ("result.json", "leaves.csv", "plants.csv", "segmented.ply")
 

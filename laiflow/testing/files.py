@@ -1,12 +1,19 @@
-"""Hand-made input files with known content, for reader tests: PLY bytes, a plant as a mesh."""
+"""Hand-made files with known content for tests: PLY bytes, a plant as a mesh, a fake installed plugin.
+
+:func:`make_dist` writes a module and a ``.dist-info`` advertising its stages: put its folder first on
+``sys.path`` (``monkeypatch.syspath_prepend``) or on ``PYTHONPATH`` (for a subprocess), and the
+``laiflow.stages`` entry points find the stages as those of an installed plugin.
+"""
 
 from __future__ import annotations
 
+import textwrap
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["make_ply", "plant_mesh"]
+__all__ = ["make_dist", "make_ply", "plant_mesh"]
 
 _FOR_NUMPY = {"f8": "double", "f4": "float", "i4": "int", "u1": "uchar", "i2": "short", "u2": "ushort", "i1": "char",
               "u4": "uint"}  # fmt: skip
@@ -71,3 +78,18 @@ def plant_mesh(seed: int = 0) -> tuple[Any, dict[str, Any]]:
     colours[s.triangles.ravel()] = np.repeat(s.color, 3, axis=0)  # parts share no vertices
     rgba = np.column_stack([np.round(colours * 255), np.full(len(colours), 255)]).astype(np.uint8)
     return trimesh.Trimesh(s.vertices, s.triangles, vertex_colors=rgba, process=False), scene.truth
+
+
+def make_dist(root: Path, dist: str, module: str, source: str, entries: dict[str, str]) -> Path:
+    """Write ``root/<module>.py`` and a .dist-info of ``dist`` advertising ``entries`` in laiflow.stages.
+
+    ``entries`` maps stage names to ``module:Class``. Returns ``root``.
+    """
+    root.mkdir(parents=True, exist_ok=True)
+    (root / f"{module}.py").write_text(textwrap.dedent(source))
+    info = root / f"{dist.replace('-', '_')}-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 1.0\n")
+    lines = "\n".join(f"{k} = {v}" for k, v in entries.items())
+    (info / "entry_points.txt").write_text(f"[laiflow.stages]\n{lines}\n")
+    return root
