@@ -12,19 +12,6 @@ from laiflow.stages._common import require_points
 from laiflow.stages.base import Stage, StageParams, param
 
 
-def soil_band(h: np.ndarray, threshold: float) -> float:
-    """Half-thickness of the soil layer around the plane, from the soil's own roughness.
-
-    Rough soil reaches as far above the plane as below it, and nothing but soil (and a few
-    outliers) lies below it: the depth of the lower tail (2nd percentile of the heights
-    between -10 and 0 thresholds) measures the roughness. Clipped to [1, 10] thresholds.
-    """
-    below = h[(h < 0) & (h > -10 * threshold)]
-    if len(below) < 20:
-        return threshold
-    return float(np.clip(-np.quantile(below, 0.02), threshold, 10 * threshold))
-
-
 class RansacPlane(Stage):
     """RANSAC soil plane (Section III-A), robust to plants outnumbering the soil and to tilt."""
 
@@ -57,6 +44,7 @@ class RansacPlane(Stage):
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry._core.spacing import point_spacing
+        from laiflow.geometry.ground.acceptance import soil_band
         from laiflow.geometry.ground.plane import fit_ground_plane
 
         p = self.params
@@ -96,7 +84,7 @@ class RansacPlane(Stage):
             data.ground = GroundPlane(np.asarray(fit.normal, float), float(fit.offset), bool(fit.found), fit.reason)
         if data.ground.found:
             h = data.ground.heights(pts)
-            band = soil_band(h, threshold)
+            band = soil_band(h, threshold=threshold)
             data.cloud.cls[(h >= -2 * band) & (h <= band)] = PointClass.GROUND
             if p.below_as_noise:
                 data.cloud.cls[h < -2 * band] = PointClass.NOISE

@@ -14,19 +14,33 @@ __all__ = ["extent_and_fill", "local_normals", "soil_band", "surface_alignment"]
 _STABLE = 0.95  # median |cos| between neighbouring local normals at which their scale is accepted
 
 
-def soil_band(dist: np.ndarray, thr: float) -> float:
-    """Half-thickness of the slab the acceptance tests use: the threshold, widened for rough soil.
+def soil_band(heights: np.ndarray, *, threshold: float) -> float:
+    """Half-thickness of the soil slab around a plane: the threshold, widened for rough soil.
 
-    2.5 robust standard deviations (1.4826 MAD) of the distances within
-    3 thresholds of the plane, clipped to [thr, 3 thr]. Thin soil keeps the
-    threshold; soil rougher than the threshold is judged as the slab it
-    really fills, not as a surface with most of its points "beside" it.
+    2.5 robust standard deviations (1.4826 MAD) of the heights within 3
+    thresholds of the plane, clipped to [threshold, 3 threshold]. Thin soil
+    keeps the threshold; soil rougher than the threshold is judged (and
+    labelled) as the slab it really fills, not as a surface with most of its
+    points "beside" it. Both sides of the plane count, so the band means the
+    same for any candidate plane, soil or not.
+
+    Parameters
+    ----------
+    heights : (N,) ndarray of float
+        Signed distances of the points to the plane, in the units of `threshold`.
+    threshold : float
+        Inlier distance to the plane.
+
+    Returns
+    -------
+    float
+        The half-thickness, in the units of `heights`.
     """
-    near = dist[np.abs(dist) <= 3 * thr]
+    near = heights[np.abs(heights) <= 3 * threshold]
     if near.size < 3:
-        return thr
+        return threshold
     sigma = 1.4826 * float(np.median(np.abs(near - np.median(near))))
-    return float(np.clip(2.5 * sigma, thr, 3 * thr))
+    return float(np.clip(2.5 * sigma, threshold, 3 * threshold))
 
 
 def extent_and_fill(points: np.ndarray, inliers: np.ndarray, normal: np.ndarray) -> tuple[float, float]:

@@ -113,7 +113,7 @@ def _evaluate(
         n_, d_, s_, n_in, below = score_planes(ev, n[None], np.array([d]), threshold, up)
         n, d, score, n_in, below = n_[0], float(d_[0]), int(s_[0]), int(n_in[0]), int(below[0])
         dist = ev @ n + d
-        band = soil_band(dist, threshold)
+        band = soil_band(dist, threshold=threshold)
         near = np.abs(dist) <= band
         n_near = int(near.sum())
         shoulder = 0.5 * float(((np.abs(dist) > band) & (np.abs(dist) <= 3 * band)).sum())
