@@ -18,6 +18,13 @@ class InputError(LaiflowError):
     """A point-cloud file or array cannot be used (missing, corrupt, empty, ...)."""
 
 
+class PointsError(InputError, ValueError):
+    """An array of points is not (N, 3), has too few rows or non-finite coordinates.
+
+    Also a :class:`ValueError`, what numpy-style callers of the geometry functions expect.
+    """
+
+
 class FlowError(LaiflowError):
     """A flow file is invalid. ``problems`` lists every problem found, with its place."""
 

@@ -7,14 +7,8 @@ from __future__ import annotations
 
 import warnings
 
-from laiflow.geometry._core.spacing import (
-    as_points,
-    count_own_neighbors,
-    point_spacing,
-    query_own_points,
-    tree_rank,
-    unit_vector,
-)
+from laiflow.geometry._core.checks import as_points, unit_vector
+from laiflow.geometry._core.spacing import count_own_neighbors, point_spacing, query_own_points, tree_rank
 
 __all__ = ["as_points", "count_own_neighbors", "point_spacing", "query_own_points", "tree_rank", "unit_vector"]
 

@@ -4,17 +4,11 @@ voxel thinning, planes, 2-D neighbours and triangulation, and thread helpers (no
 
 from __future__ import annotations
 
+from laiflow.geometry._core.checks import as_points, check_up, unit_vector
 from laiflow.geometry._core.delaunay2d import delaunay
-from laiflow.geometry._core.graph import check_up, geodesic_from, graph_components, neighbourhood_graph
+from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
 from laiflow.geometry._core.knn2d import knn_self_2d
-from laiflow.geometry._core.spacing import (
-    as_points,
-    count_own_neighbors,
-    point_spacing,
-    query_own_points,
-    tree_rank,
-    unit_vector,
-)
+from laiflow.geometry._core.spacing import count_own_neighbors, point_spacing, query_own_points, tree_rank
 from laiflow.geometry._core.thinning import (
     WORK_POINTS,
     Thinning,

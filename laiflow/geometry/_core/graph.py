@@ -15,41 +15,17 @@ from scipy import sparse
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
-from laiflow.errors import InputError, UsageError
+from laiflow.errors import UsageError
+from laiflow.geometry._core.checks import as_points
 from laiflow.geometry._core.thinning import workers_for
 
 __all__ = [
-    "as_points",
-    "check_up",
     "geodesic_from",
     "graph_components",
     "neighbourhood_graph",
 ]
 
 logger = logging.getLogger(__name__)
-
-
-def as_points(points: np.ndarray, *, name: str = "points") -> np.ndarray:
-    """Return ``points`` as a finite (N, 3) float64 array, or raise :class:`InputError`.
-
-    The checks are :func:`laiflow.geometry._core.spacing.as_points`'s; segmentation reports
-    them as input errors.
-    """
-    from laiflow.geometry._core.spacing import as_points as _checked
-
-    try:
-        return _checked(points, name=name)
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
-
-
-def check_up(up: np.ndarray) -> np.ndarray:
-    """Return ``up`` as a unit (3,) vector, or raise :class:`UsageError`."""
-    u = np.asarray(up, dtype=np.float64).reshape(-1)
-    n = float(np.linalg.norm(u)) if u.size == 3 else 0.0
-    if u.size != 3 or not np.isfinite(n) or n == 0.0:
-        raise UsageError(f"up must be a non-zero 3-vector, got {up!r}; pass the soil plane normal")
-    return u / n
 
 
 def neighbourhood_graph(

@@ -7,50 +7,11 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["as_points", "count_own_neighbors", "point_spacing", "query_own_points", "tree_rank", "unit_vector"]
+from laiflow.geometry._core.checks import as_points
+
+__all__ = ["count_own_neighbors", "point_spacing", "query_own_points", "tree_rank"]
 
 logger = logging.getLogger(__name__)
-
-
-def as_points(points: np.ndarray, *, name: str = "points", min_points: int = 0) -> np.ndarray:
-    """Return `points` as a float64 (N, 3) array (a view when possible, never mutated).
-
-    Parameters
-    ----------
-    points : array_like, shape (N, 3)
-    name : str
-        Used in the error message.
-    min_points : int
-        Smallest acceptable N.
-
-    Raises
-    ------
-    ValueError
-        If the shape is not (N, 3), N < `min_points` or a coordinate is not finite.
-    """
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise ValueError(f"{name} must be an (N, 3) array, got shape {pts.shape}; pass x, y, z columns")
-    if len(pts) < min_points:
-        raise ValueError(f"{name} has {len(pts)} points, at least {min_points} are needed; pass a larger cloud")
-    if not np.isfinite(pts).all():
-        raise ValueError(f"{name} contains NaN or Inf coordinates; drop those rows first")
-    return pts
-
-
-def unit_vector(vector: np.ndarray, *, name: str = "normal") -> np.ndarray:
-    """Return `vector` (3,) scaled to unit length, as a new float64 array.
-
-    Raises
-    ------
-    ValueError
-        If it is not a finite non-zero 3-vector.
-    """
-    v = np.asarray(vector, dtype=np.float64).reshape(-1)
-    norm = float(np.linalg.norm(v)) if v.size == 3 else 0.0
-    if not (norm > 0 and np.isfinite(norm)):
-        raise ValueError(f"{name} must be a finite non-zero 3-vector, got {v.tolist()}")
-    return v / norm
 
 
 def tree_rank(tree: cKDTree) -> np.ndarray:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from laiflow.geometry._core.spacing import as_points
+from laiflow.geometry._core.checks import as_points
 from laiflow.geometry._core.voxel import voxel_index
 
 __all__ = ["WORK_POINTS", "Thinning", "available_cores", "nearest_kept", "thin_to_budget", "workers_for"]

@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 
 from laiflow.cloud import Cloud
-from laiflow.geometry._core.spacing import as_points
+from laiflow.geometry._core.checks import as_points
 
 __all__ = ["VoxelReduction", "expand_labels", "voxel_downsample", "voxel_index"]
 

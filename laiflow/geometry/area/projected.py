@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from laiflow.geometry._core.spacing import unit_vector
+from laiflow.geometry._core.checks import unit_vector
 
 __all__ = [
     "DEFAULT_CELL_SIZE_M",

@@ -128,7 +128,7 @@ import numba
 import numpy as np
 
 from laiflow.errors import InputError, UsageError
-from laiflow.geometry._core.graph import as_points
+from laiflow.geometry._core.checks import as_points
 from laiflow.geometry.area.batch_som import _pca_grid, batch_som, default_shape
 from laiflow.geometry.area.lattice import lattice_area
 from laiflow.geometry.leaf.margins import band_edges

@@ -9,7 +9,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from laiflow.geometry._core.spacing import as_points
+from laiflow.geometry._core.checks import as_points
 from laiflow.geometry._core.thinning import workers_for
 from laiflow.geometry._core.voxel import voxel_index
 

@@ -7,7 +7,8 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
-from laiflow.geometry._core.spacing import as_points, count_own_neighbors
+from laiflow.geometry._core.checks import as_points
+from laiflow.geometry._core.spacing import count_own_neighbors
 
 __all__ = ["radius_outliers", "statistical_outliers"]
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from laiflow.geometry._core.spacing import as_points, unit_vector
+from laiflow.geometry._core.checks import as_points, unit_vector
 from laiflow.geometry.ground.acceptance import extent_and_fill, soil_band, surface_alignment
 from laiflow.geometry.ground.ransac import plane_hypotheses, refine_plane, score_planes
 

@@ -47,7 +47,8 @@ from scipy import sparse
 from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError
-from laiflow.geometry._core.graph import as_points, geodesic_from, graph_components
+from laiflow.geometry._core.checks import as_points
+from laiflow.geometry._core.graph import geodesic_from, graph_components
 from laiflow.geometry._core.thinning import workers_for
 from laiflow.geometry.leaf.kernels import profile_foot, profile_normal_equations
 from laiflow.geometry.leaf.margins import robust_end

@@ -49,8 +49,8 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from laiflow.errors import InputError, UsageError
+from laiflow.geometry._core.checks import as_points
 from laiflow.geometry._core.delaunay2d import delaunay
-from laiflow.geometry._core.graph import as_points
 from laiflow.geometry.leaf.fit import fit_leaf
 from laiflow.geometry.leaf.margins import MarginBlur, margin_blur
 from laiflow.geometry.leaf.model import LeafCoords, LeafFrame

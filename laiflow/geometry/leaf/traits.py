@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from laiflow.errors import UsageError
-from laiflow.geometry._core.graph import as_points, check_up
+from laiflow.geometry._core.checks import as_points, check_up
 from laiflow.geometry.leaf.outline import LeafFit, fit_once, outline_edges
 
 __all__ = ["BASE_FRACTION", "LeafTraits", "allometric_area", "leaf_traits"]

@@ -29,7 +29,8 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from laiflow.errors import UsageError
-from laiflow.geometry._core.graph import as_points, check_up, geodesic_from, graph_components, neighbourhood_graph
+from laiflow.geometry._core.checks import as_points, check_up
+from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.geometry._core.thinning import thin_to_budget
 

@@ -8,7 +8,8 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
-from laiflow.geometry._core.spacing import as_points, count_own_neighbors, point_spacing, unit_vector
+from laiflow.geometry._core.checks import as_points, unit_vector
+from laiflow.geometry._core.spacing import count_own_neighbors, point_spacing
 
 __all__ = [
     "cloud_soil_levels_near",

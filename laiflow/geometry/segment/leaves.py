@@ -19,7 +19,8 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError, UsageError
-from laiflow.geometry._core.graph import as_points, check_up, graph_components
+from laiflow.geometry._core.checks import as_points, check_up
+from laiflow.geometry._core.graph import graph_components
 from laiflow.geometry.segment.fragments import merge_fragments
 from laiflow.geometry.segment.skf import Midrib, skf_midribs
 from laiflow.geometry.segment.trunk import stem_cylinder, trunk_nodes

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from laiflow.geometry._core.graph import as_points, check_up
+from laiflow.geometry._core.checks import as_points, check_up
 
 __all__ = ["stem_cylinder", "trunk_nodes"]
 

@@ -53,13 +53,8 @@ from scipy import sparse
 from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError, UsageError
-from laiflow.geometry._core.graph import (
-    as_points,
-    check_up,
-    geodesic_from,
-    graph_components,
-    neighbourhood_graph,
-)
+from laiflow.geometry._core.checks import as_points, check_up
+from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
 from laiflow.geometry._core.thinning import thin_to_budget, workers_for
 from laiflow.geometry.skeleton.nodes import add_tips, centroids, merge_small, node_pairs, node_radius, prune
 
