@@ -209,12 +209,10 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
     """
     n = len(s)
     if n <= SLAB_NEIGHBOURS or spacing <= 0:
-        return np.abs(h) <= max(3.5 * sigma_h, 2.0 * spacing)
+        return _within(h, sigma_h, spacing)
     st = np.column_stack([s, t])
     _, nb = _self_knn(st, SLAB_NEIGHBOURS + 1)
-    r = h - _neighbour_median(np.ascontiguousarray(h, dtype=np.float64), np.ascontiguousarray(nb, dtype=np.int64))
-    sig = 1.4826 * float(np.median(np.abs(r)))
-    near = np.abs(r) <= max(3.5 * sig, 2.0 * spacing)
+    near = _on_local_slab(h, nb, spacing)
     inlier = near.copy()
     if near.sum() > 4:
         sn = st[near]
@@ -225,8 +223,24 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
             if len(loc) > 2:
                 d = cKDTree(loc).query(loc, k=3, workers=workers_for(len(loc)))[0]
             d = d[inv.ravel()]
-        inlier[near] = (d[:, 1] <= 3.0 * spacing) & (d[:, 2] <= 6.0 * spacing)
+        inlier[near] = _not_isolated(d[:, 1], d[:, 2], spacing)
     return inlier
+
+
+def _within(r: np.ndarray, sigma: float, spacing: float) -> np.ndarray:
+    """The slab rule: ``|r|`` within 3.5 robust sigma, and at least 2 spacings."""
+    return np.abs(r) <= max(3.5 * sigma, 2.0 * spacing)
+
+
+def _on_local_slab(h: np.ndarray, nb: np.ndarray, spacing: float) -> np.ndarray:
+    """:func:`_within` for the heights ``h`` off the median of the neighbours ``nb[:, 1:]`` (a kNN table)."""
+    r = h - _neighbour_median(np.ascontiguousarray(h, dtype=np.float64), np.ascontiguousarray(nb, dtype=np.int64))
+    return _within(r, 1.4826 * float(np.median(np.abs(r))), spacing)
+
+
+def _not_isolated(d1: np.ndarray, d2: np.ndarray, spacing: float) -> np.ndarray:
+    """A slab point's nearest slab neighbour (``d1``) within 3 spacings and its second (``d2``) within 6."""
+    return (d1 <= 3.0 * spacing) & (d2 <= 6.0 * spacing)
 
 
 def _self_knn(st: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -324,9 +338,7 @@ def spacing_and_slab(
     sp = float(np.median(d1)) if d1.size >= 2 else 0.0
     if sp <= 0:
         return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
-    r = h - _neighbour_median(np.ascontiguousarray(h, dtype=np.float64), idx)
-    sig = 1.4826 * float(np.median(np.abs(r)))
-    slab = np.abs(r) <= max(3.5 * sig, 2.0 * sp)
+    slab = _on_local_slab(h, idx, sp)
     inlier = slab.copy()
     if slab.sum() > 4:
         d = _first_in(dist[slab], idx[slab], slab, 2)
@@ -334,7 +346,7 @@ def spacing_and_slab(
         if miss.any():
             ss = st[slab]
             d[miss] = cKDTree(ss).query(ss[miss], k=3, workers=1)[0][:, 1:]
-        inlier[slab] = (d[:, 0] <= 3.0 * sp) & (d[:, 1] <= 6.0 * sp)
+        inlier[slab] = _not_isolated(d[:, 0], d[:, 1], sp)
     return sp, inlier
 
 
