@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.geometry.filters.clusters import euclidean_clusters
 from laiflow.geometry.filters.outliers import radius_outliers, statistical_outliers
-from laiflow.geometry.ground.plane import fit_ground_plane
+from laiflow.geometry.ground.plane import BASE_PERCENTILE, fit_ground_plane
 from laiflow.geometry.scale.height import heights_above_plane, reconstructed_plant_height, scale_from_height
 
 Z = np.array([0.0, 0.0, 1.0])
@@ -167,7 +167,7 @@ def test_no_ground_single_plant(seed, tilt):
         assert np.linalg.norm(fit.normal) == pytest.approx(1.0)
         np.testing.assert_allclose(fit.normal, Z if hint is None else hint, atol=1e-12)  # fallback base
         h = heights_above_plane(moved, normal=fit.normal, offset=fit.offset)
-        assert np.mean(h >= 0) == pytest.approx(0.99, abs=0.002)
+        assert np.mean(h >= 0) == pytest.approx(1 - BASE_PERCENTILE / 100, abs=2 / len(moved))
 
 
 @settings(max_examples=5, deadline=None)

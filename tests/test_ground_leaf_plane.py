@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.geometry.ground.acceptance import surface_alignment
-from laiflow.geometry.ground.plane import fit_ground_plane
+from laiflow.geometry.ground.plane import BASE_PERCENTILE, fit_ground_plane
 from laiflow.synth import make_scene
 from laiflow.synth.leaf import LeafParams
 from laiflow.synth.primitives import maize_blade
@@ -101,7 +101,41 @@ def test_plant_cut_out_of_its_soil_has_no_ground(layout, seed):
     assert not g.inliers.any()
     np.testing.assert_allclose(g.normal, Z, atol=1e-12)  # the documented fallback: +z ...
     h = plant @ g.normal + g.offset
-    assert np.mean(h < 0) == pytest.approx(0.01, abs=0.002)  # ... through the 1st percentile
+    # ... through the lowest points (BASE_PERCENTILE of the heights)
+    assert np.mean(h < 0) == pytest.approx(BASE_PERCENTILE / 100, abs=2 / len(plant))
+
+
+def test_every_stage_falls_back_to_one_base():
+    """Without soil the ground, scale and skeleton stages put the base through the same lowest points.
+
+    They had three rules (the 1st percentile of every point's height; the 0.1th of the plant
+    points'; the 0.1th of the non-noise points'). Now one (base_offset), and once the denoiser
+    has removed the strays below the stem foot, the scale stage's base (on the plant points) is
+    the run's: the base the traits measure from, and the skeleton's.
+    """
+    from laiflow.cloud import Cloud, PointClass
+    from laiflow.flow.data import FlowData
+    from laiflow.geometry.ground.plane import base_offset
+    from laiflow.stages.denoise import StatisticalOutlier
+    from laiflow.stages.ground import RansacPlane
+    from laiflow.stages.scale import PlantHeight
+    from laiflow.stages.segment import metric_plane
+    from laiflow.testing.fixtures import make_run_context
+
+    s = scene("row", 0)
+    keep = s.labels["cls"] != 0  # the plant, its floaters and depth noise: no soil
+    centre = s.cloud.input_points[keep].mean(axis=0)
+    data = FlowData(cloud=Cloud(s.cloud.input_points[keep] - centre), up=Z)
+    data = RansacPlane().run(data, make_run_context(0))
+    assert not data.ground.found
+    assert metric_plane(data)[1] == data.ground.offset  # one rule on one point set (scale 1 until the scale stage)
+    data = StatisticalOutlier().run(data, make_run_context(0))
+    data = PlantHeight().run(data, make_run_context(0))
+    plant = data.cloud.points[(data.cloud.cls != PointClass.GROUND) & (data.cloud.cls != PointClass.NOISE)]
+    assert data.ground.offset == base_offset(plant @ Z)
+    assert metric_plane(data)[1] == pytest.approx(data.ground.offset * data.scale_m_per_unit, abs=1e-12)
+    foot = -centre[2]  # the synthetic stems stand at z = 0
+    assert abs(-data.ground.offset - foot) < 0.01  # the strays below the foot lay 9 cm lower
 
 
 @pytest.mark.parametrize("layout,seed", CUT_OUT)

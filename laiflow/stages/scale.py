@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from laiflow.errors import StageError
@@ -40,6 +42,7 @@ class PlantHeight(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
+        from laiflow.geometry.ground.plane import base_offset
         from laiflow.geometry.scale.height import reconstructed_plant_height, scale_from_height
 
         opts = ctx.options
@@ -57,7 +60,11 @@ class PlantHeight(Stage):
             normal, offset = g.normal, g.offset
         else:
             normal = data.up_vector()
-            offset = -float(np.quantile(pts @ normal, 0.001))
+            offset = base_offset(pts @ normal)
+            if g is not None:
+                # the ground stage's base saw the strays below the stem foot that the denoiser has
+                # since removed: from here on (traits, heights) the base is the one on the plant points
+                data.ground = replace(g, offset=offset)
         try:
             h_rec = float(
                 reconstructed_plant_height(pts, normal=normal, offset=offset, quantile=self.params.height_quantile)

@@ -19,12 +19,12 @@ from laiflow.stages.base import Stage, StageParams, param
 
 def metric_plane(data: FlowData) -> tuple[np.ndarray, float]:
     """(up, offset) of the soil in metric coordinates: height = x_m @ up + offset."""
+    from laiflow.geometry.ground.plane import base_offset
+
     up = data.up_vector()
     if data.ground is not None and data.ground.found:
         return up, float(data.ground.offset) * data.scale_m_per_unit
-    plant = data.cloud.cls != PointClass.NOISE
-    h = data.metric(plant) @ up
-    return up, -float(np.quantile(h, 0.001)) if len(h) else 0.0
+    return up, base_offset(data.metric(data.cloud.cls != PointClass.NOISE) @ up)
 
 
 def cluster_rows(data: FlowData) -> list[np.ndarray]:

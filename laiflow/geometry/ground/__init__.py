@@ -5,11 +5,13 @@ a plane as soil (band, extent and fill, surface alignment) and the fallback base
 from __future__ import annotations
 
 from laiflow.geometry.ground.acceptance import extent_and_fill, local_normals, soil_band, surface_alignment
-from laiflow.geometry.ground.plane import GroundFit, fit_ground_plane
+from laiflow.geometry.ground.plane import BASE_PERCENTILE, GroundFit, base_offset, fit_ground_plane
 from laiflow.geometry.ground.ransac import plane_hypotheses, refine_plane, score_planes
 
 __all__ = [
+    "BASE_PERCENTILE",
     "GroundFit",
+    "base_offset",
     "extent_and_fill",
     "fit_ground_plane",
     "local_normals",

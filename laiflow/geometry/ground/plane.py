@@ -13,7 +13,7 @@ from laiflow.geometry._core.checks import as_points, unit_vector
 from laiflow.geometry.ground.acceptance import extent_and_fill, soil_band, surface_alignment
 from laiflow.geometry.ground.ransac import plane_hypotheses, refine_plane, score_planes
 
-__all__ = ["GroundFit", "fit_ground_plane"]
+__all__ = ["BASE_PERCENTILE", "GroundFit", "base_offset", "fit_ground_plane"]
 
 logger = logging.getLogger(__name__)
 
@@ -22,8 +22,11 @@ _SAMPLE = 20000  # points hypotheses are scored on
 _TOP = 16  # best hypotheses refined on the sample (local optimisation)
 _FINAL = 6  # distinct planes evaluated on the evaluation sample
 _EVAL = 200_000  # points the distinct planes are refined and tested on; the winner is refined on all
-_BASE_PERCENTILE = 1.0  # fallback base plane: this percentile of heights along up
 _ALIGN_POINTS = 1000  # band points the surface alignment is measured on
+
+#: Where no soil is found, the base plane (normal up) passes through this percentile of the
+#: heights along up: the lowest points, less the few strays below them.
+BASE_PERCENTILE = 0.1
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,12 +158,29 @@ def _evaluate(
     return best, failures
 
 
+def base_offset(heights: np.ndarray) -> float:
+    """Offset ``d`` of the fallback base ``up . x + d = 0`` through the lowest of the points.
+
+    Parameters
+    ----------
+    heights : (N,) ndarray of float
+        ``points @ up``, any length unit.
+
+    Returns
+    -------
+    float
+        Minus the :data:`BASE_PERCENTILE`-th percentile of `heights` (0 when there are none).
+    """
+    h = np.asarray(heights, dtype=np.float64).reshape(-1)
+    return -float(np.percentile(h, BASE_PERCENTILE)) if len(h) else 0.0
+
+
 def _base_plane(
     points: np.ndarray, up_hint: np.ndarray | None, reason: str, centre: np.ndarray | None = None
 ) -> GroundFit:
-    """The fallback plane: normal up, through the low percentile of heights (`points` minus `centre`)."""
+    """The fallback plane: normal up, through the lowest points (:func:`base_offset`) of `points` minus `centre`."""
     up = up_hint if up_hint is not None else np.array([0.0, 0.0, 1.0])
-    offset = -float(np.percentile(points @ up, _BASE_PERCENTILE)) if len(points) else 0.0
+    offset = base_offset(points @ up)
     if centre is not None:
         offset -= float(up @ centre)
     logger.info("no ground plane: %s", reason)
@@ -249,8 +269,8 @@ def fit_ground_plane(
         potted plant whose soil disc is small beside its leaves), ``found`` is
         False, `reason` says why, `inliers` is all False and the plane is the
         fallback base: normal `up_hint` (or the input's +z, the convention of
-        LAS files and most scanners), through the 1st percentile of the
-        heights along it. No guess of up from the cloud's shape is made: the
+        LAS files and most scanners), through the lowest points
+        (:func:`base_offset`). No guess of up from the cloud's shape is made: the
         principal axes of a plant are not reliable (corn leaves at V5-V10
         often span more than the plant is tall, and their azimuths are
         uneven), so a cloud whose z is not up needs `up_hint`.
