@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -9,8 +11,8 @@ from hypothesis import strategies as st
 from test_skeleton import UP, arch, cylinder, plant, ribbon
 
 from laiflow.geometry.plants.stems import find_stems
-from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
-from laiflow.geometry.segment.skf import kalman_model, skf_midribs
+from laiflow.geometry.segment.leaves import LeafRules, instance_scores, segment_leaves
+from laiflow.geometry.segment.skf import SkfParams, kalman_model, skf_midribs
 from laiflow.geometry.skeleton.level_sets import Skeleton, build_skeleton
 
 SP = 0.005
@@ -111,7 +113,7 @@ def test_acute_v_is_split_when_trajectories_coast_across_missed_nodes(seed):
     b = _strip([0, 0, 0.1], [0.35 * np.cos(h), -0.35 * np.sin(h), 0.1], seed + 10)
     p = np.concatenate([a, b])
     truth = np.r_[np.zeros(len(a)), np.ones(len(b))].astype(int)
-    seg = _segment(p, with_stems=False, max_skip=2)
+    seg = _segment(p, with_stems=False, skf_params=SkfParams(max_skip=2))
     sc = instance_scores(seg.leaf, truth, iou=0.8)
     assert (sc["recall"], sc["precision"]) == (1.0, 1.0)
 
@@ -338,7 +340,7 @@ def test_short_piece_away_from_the_stem_is_not_a_leaf_but_a_short_leaf_at_the_st
     short = _strip([-0.012, 0, 0.42], [-0.11, 0, 0.44], seed + 3, width=0.04)
     p = np.concatenate([stem, leaf, spur, short])
     # either rule takes the spur: the short-trajectory rule (step 3) or the stub step (7, off with 0)
-    seg = _segment(p, min_free_leaf_length=free_len, max_stub_length=stub)
+    seg = _segment(p, leaf_rules=LeafRules(min_free_leaf_length=free_len, max_stub_length=stub))
     n0, n1, n2 = len(stem), len(stem) + len(leaf), len(stem) + len(leaf) + len(spur)
     assert seg.n_leaves == n_leaves
     if n_leaves == 3:  # without either rule the spur is a leaf of its own
@@ -359,7 +361,7 @@ def test_the_far_side_of_a_long_slot_stays_with_its_leaf(seed, offset):
     leaf = leaf[~slot]
     p = np.concatenate([stem, leaf])
     for rounds in (1, 2):
-        seg = _segment(p, rounds=rounds)
+        seg = _segment(p, leaf_rules=LeafRules(rounds=rounds))
         assert seg.n_leaves == 1
         assert (seg.leaf[len(stem) :] == 0).mean() > 0.95
 
@@ -373,6 +375,37 @@ def test_a_sharply_bent_leaf_stays_one_leaf_in_every_round(bend_deg, seed):
     centre = np.array([[0.012, 0, 0.3], [0.25, 0, 0.3], [0.25 + 0.25 * np.cos(b), 0, 0.3 - 0.25 * np.sin(b)]])
     p = np.concatenate([stem, ribbon(centre, [0, 1, 0], 0.06, SP, seed + 1)])
     for rounds in (1, 2):
-        seg = _segment(p, rounds=rounds)
+        seg = _segment(p, leaf_rules=LeafRules(rounds=rounds))
         assert seg.n_leaves == 1
         assert (seg.leaf[len(stem) :] == 0).mean() > 0.95
+
+
+def test_the_skf_stage_defaults_are_the_geometry_defaults():
+    """The segment.skf stage's parameters default to the one copy in SkfParams, TrunkRules and LeafRules."""
+    from laiflow.geometry.segment.trunk import TrunkRules, trunk_nodes
+    from laiflow.stages.segment import Skf
+
+    assert Skf().options() == (SkfParams(), TrunkRules(), LeafRules())
+    custom = Skf(Skf.Params(max_skip=2, rounds=1, stem_top_offset=0.0)).options()
+    assert (custom[0].max_skip, custom[2].rounds, custom[1].stem_top_offset) == (2, 1, 0.0)
+    kw = inspect.signature(kalman_model).parameters
+    assert (kw["alpha"].default, kw["sigma"].default) == (SkfParams().alpha, SkfParams().sigma)
+    kw = inspect.signature(trunk_nodes).parameters
+    assert (kw["max_tilt"].default, kw["top_offset"].default) == (
+        TrunkRules().max_stem_tilt,
+        TrunkRules().stem_top_offset,
+    )
+
+
+@pytest.mark.parametrize(
+    ("make", "match"),
+    [
+        (lambda: SkfParams(d_threshold=0.0), "d_threshold must be positive"),
+        (lambda: LeafRules(rounds=0), "rounds must be at least 1"),
+    ],
+)
+def test_bad_segmentation_options_fail_when_made(make, match):
+    from laiflow.errors import UsageError
+
+    with pytest.raises(UsageError, match=match):
+        make()

@@ -14,6 +14,9 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
+from laiflow.geometry.segment.leaves import LeafRules
+from laiflow.geometry.segment.skf import SkfParams
+from laiflow.geometry.segment.trunk import TrunkRules
 from laiflow.stages.base import Stage, StageParams, param
 
 
@@ -128,59 +131,82 @@ class Skf(Stage):
 
     class Params(StageParams):
         d_threshold: float = param(
-            1.0,
+            SkfParams.d_threshold,
             "largest distance between the Kalman prediction and the next node (Eq. 6), in skeleton node spacings",
             unit="node spacing",
             gt=0,
         )
         sigma: float = param(
-            0.1, "measurement noise sigma of R = sigma^2 I (Eq. 5), in node spacings", unit="node spacing", gt=0
+            SkfParams.sigma,
+            "measurement noise sigma of R = sigma^2 I (Eq. 5), in node spacings",
+            unit="node spacing",
+            gt=0,
         )
-        alpha: float = param(0.01, "constant acceleration of the motion model (Eq. 2)", ge=0)
+        alpha: float = param(SkfParams.alpha, "constant acceleration of the motion model (Eq. 2)", ge=0)
         min_leaf_length: float = param(
-            3.0, "shortest midrib counted as a leaf, in node spacings", unit="node spacing", gt=0
+            LeafRules.min_leaf_length, "shortest midrib counted as a leaf, in node spacings", unit="node spacing", gt=0
         )
-        max_stem_tilt_deg: float = param(30.0, "largest angle from up of the stem's trunk", unit="deg", gt=0, le=90)
+        max_stem_tilt_deg: float = param(
+            TrunkRules.max_stem_tilt, "largest angle from up of the stem's trunk", unit="deg", gt=0, le=90
+        )
         min_leaf_points: int = param(
             30, "a midrib holding fewer points is not a leaf (its points stay unassigned)", ge=1
         )
         min_free_leaf_length: float = param(
-            8.0,
+            LeafRules.min_free_leaf_length,
             "shortest midrib counted as a leaf where its base end is not at the stem (shorter ones away from the stem are pieces of a leaf cut by a crossing leaf), in node spacings",
             unit="node spacing",
             gt=0,
         )
         max_skip: int = param(
-            0,
+            SkfParams.max_skip,
             "skeleton nodes a midrib may coast across where no node passes Eq. 6 (a crossing leaf); 0 is the paper's rule",
             ge=0,
         )
-        merge_fragments: bool = param(True, "join leaf pieces whose midribs continue each other in line, end to end")
+        merge_fragments: bool = param(
+            LeafRules.merge, "join leaf pieces whose midribs continue each other in line, end to end"
+        )
         rounds: int = param(
-            2,
+            LeafRules.rounds,
             "SKF rounds: 1 is the paper's single pass from the skeleton endpoints; 2 adds a pass from the loose ends of the nodes no leaf holds yet (a leaf's base between the stem and a crossing leaf)",
             ge=1,
         )
         leaf_base_reach: float = param(
-            1.5,
+            LeafRules.leaf_base_reach,
             "points of stem level sets outside the stem cylinder join the nearest leaf point within this many skeleton bin widths (leaf bases cut with the stem); farther ones stay stem",
             unit="bin width",
             gt=0,
         )
         max_stub_length: float = param(
-            6.0,
+            LeafRules.max_stub_length,
             "a leaf with a midrib shorter than this and fewer skeleton nodes, both ends away from the stem, bordering one other leaf only, is a piece of that leaf (holes tear such pieces off real leaves); 0 keeps them",
             unit="node spacing",
             ge=0,
         )
         stem_top_offset: float = param(
-            0.3,
+            TrunkRules.stem_top_offset,
             "the stem ends below its top run of trunk nodes lying farther than this many trunk half-widths from the axis of the trunk below them (the top leaf leaving the stem's top, 20-30 degrees from vertical); 0 keeps the whole climb",
             unit="half-width",
             ge=0,
         )
 
     params: Params
+
+    def options(self) -> tuple[SkfParams, TrunkRules, LeafRules]:
+        """The parameters as the options of :func:`~laiflow.geometry.segment.leaves.segment_leaves`."""
+        p = self.params
+        return (
+            SkfParams(d_threshold=p.d_threshold, sigma=p.sigma, alpha=p.alpha, max_skip=p.max_skip),
+            TrunkRules(max_stem_tilt=p.max_stem_tilt_deg, stem_top_offset=p.stem_top_offset),
+            LeafRules(
+                min_leaf_length=p.min_leaf_length,
+                min_free_leaf_length=p.min_free_leaf_length,
+                rounds=p.rounds,
+                leaf_base_reach=p.leaf_base_reach,
+                merge=p.merge_fragments,
+                max_stub_length=p.max_stub_length,
+            ),
+        )
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.segment.leaves import segment_leaves
@@ -189,6 +215,7 @@ class Skf(Stage):
         up, offset = metric_plane(data)
         spacing = data.spacing_m
         cloud = data.cloud
+        skf_params, trunk_rules, leaf_rules = self.options()
         data.leaves = {}
         next_id = 0
         for c, (rows, sk) in ctx.progress(list(data.skeletons.items()), what="clusters"):
@@ -198,18 +225,9 @@ class Skf(Stage):
                 up=up,
                 offset=offset,
                 spacing=spacing,
-                d_threshold=p.d_threshold,
-                sigma=p.sigma,
-                alpha=p.alpha,
-                min_leaf_length=p.min_leaf_length,
-                max_stem_tilt=p.max_stem_tilt_deg,
-                max_skip=p.max_skip,
-                merge=p.merge_fragments,
-                min_free_leaf_length=p.min_free_leaf_length,
-                rounds=p.rounds,
-                leaf_base_reach=p.leaf_base_reach,
-                stem_top_offset=p.stem_top_offset,
-                max_stub_length=p.max_stub_length,
+                skf_params=skf_params,
+                trunk_rules=trunk_rules,
+                leaf_rules=leaf_rules,
             )
             cloud.cls[rows[seg.stem]] = PointClass.STEM
             for k, midrib in enumerate(seg.midribs):

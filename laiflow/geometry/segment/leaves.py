@@ -22,11 +22,11 @@ from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.checks import as_points, check_up
 from laiflow.geometry._core.graph import graph_components
 from laiflow.geometry.segment.fragments import merge_fragments
-from laiflow.geometry.segment.skf import Midrib, skf_midribs
-from laiflow.geometry.segment.trunk import stem_cylinder, trunk_nodes
+from laiflow.geometry.segment.skf import Midrib, SkfParams, skf_midribs
+from laiflow.geometry.segment.trunk import TrunkRules, stem_cylinder, trunk_nodes
 from laiflow.geometry.skeleton.level_sets import Skeleton
 
-__all__ = ["Segmentation", "instance_scores", "segment_leaves"]
+__all__ = ["LeafRules", "Segmentation", "instance_scores", "segment_leaves"]
 
 logger = logging.getLogger(__name__)
 
@@ -59,6 +59,62 @@ class Segmentation:
     def n_leaves(self) -> int:
         """Number of leaves found."""
         return len(self.midribs)
+
+
+@dataclass(frozen=True)
+class LeafRules:
+    """How :func:`segment_leaves` turns SKF trajectories into leaves (its steps 3-7).
+
+    The field defaults are the only copy: the ``segment.skf`` stage's parameters default
+    to these.
+
+    Attributes
+    ----------
+    min_leaf_length : float
+        Shortest leaf midrib, node spacings.
+    min_free_leaf_length : float
+        Node spacings a trajectory ending away from the stem must span to be
+        a leaf of its own (only where a stem was found).
+    stem_reach : float
+        Node spacings from the stem within which a trajectory's base end
+        counts as leaving the stem.
+    rounds : int
+        SKF rounds (step 3); 1 is the paper's single pass from the endpoints.
+        The second round lifted synthetic exp1-6 leaf recall/precision from
+        .933/.933 to .961/.954 (merging with leaf-width tolerances, step 6).
+    leaf_base_reach : float
+        Points of stem nodes outside the stem cylinder join the nearest leaf point
+        within this many skeleton bin widths (the leaf bases the level sets cut with
+        the stem). 1.5 against 1 moved the mean total-area error on synthetic exp1-6
+        from 3.2 to 2.9 % (seeds 0-4) and the LAI error from 4.0-5.5 to 3.7-5.0 %;
+        on held-out seeds 5-9 the total from 3.8 to 3.4 % (exp4-6). Leaf bases inside
+        the cylinder stay stem: the largest loss left on single plants.
+    merge : bool
+        Join leaf fragments whose midribs continue each other
+        (:func:`laiflow.geometry.segment.fragments.merge_fragments`).
+    max_stub_length : float
+        Step 7, node spacings (and nodes); 0 keeps every stub. Real clouds with
+        holes leave pieces of a leaf a few nodes long that no continuation joins:
+        on the 12 Label3DMaize multi-view clouds through the paper flow, 6 lifted
+        leaf precision from 71.9 to 74.6 % at the same recall (74.4 %); through
+        ``benchmarks/segmentation_real.py`` from 64.6 to 68.8 % at the same recall
+        (76.0 %). Without the node limit precision rose further (76.5 / 71.7 %)
+        but three whole leaves with short midribs were absorbed (recall 74.0 %
+        in the second); with 12 nodes, two. Synthetic exp1-6 x seeds 0-9 were
+        unchanged (their stubs leave the stem).
+    """
+
+    min_leaf_length: float = 3.0
+    min_free_leaf_length: float = 8.0
+    stem_reach: float = 2.0
+    rounds: int = 2
+    leaf_base_reach: float = 1.5
+    merge: bool = True
+    max_stub_length: float = 6.0
+
+    def __post_init__(self) -> None:
+        if int(self.rounds) < 1:
+            raise UsageError(f"rounds must be at least 1 (1 is the paper's single SKF pass), got {self.rounds}")
 
 
 def _node_graph(sk: Skeleton, keep: np.ndarray) -> sparse.csr_matrix:
@@ -206,21 +262,9 @@ def segment_leaves(
     up: np.ndarray,
     offset: float,
     spacing: float,
-    d_threshold: float = 1.0,
-    sigma: float = 0.1,
-    alpha: float = 0.01,
-    min_leaf_length: float = 3.0,
-    find_stem: bool = True,
-    max_stem_tilt: float = 30.0,
-    min_stem_rise: float = 4.0,
-    merge: bool = True,
-    max_skip: int = 0,
-    min_free_leaf_length: float = 8.0,
-    stem_reach: float = 2.0,
-    rounds: int = 2,
-    leaf_base_reach: float = 1.5,
-    stem_top_offset: float = 0.3,
-    max_stub_length: float = 6.0,
+    skf_params: SkfParams | None = None,
+    trunk_rules: TrunkRules | None = None,
+    leaf_rules: LeafRules | None = None,
 ) -> Segmentation:
     """Split one cluster into leaves and stem with SKF.
 
@@ -266,62 +310,12 @@ def segment_leaves(
         Plane offset (height = ``points @ up + offset``).
     spacing : float
         Point spacing (unit of ``points``); only checked here.
-    d_threshold, sigma, alpha : float
-        SKF parameters (node spacings), see :func:`skf_midribs`.
-    min_leaf_length : float
-        Shortest leaf midrib, node spacings.
-    find_stem : bool
-        Look for a stem climbing from the roots (False: every root is a leaf end).
-    max_stem_tilt : float
-        Largest tilt of the trunk from ``up``, degrees.
-    min_stem_rise : float
-        A trunk rising less than this many node spacings is no stem.
-    merge : bool
-        Join leaf fragments whose midribs continue each other
-        (:func:`laiflow.geometry.segment.fragments.merge_fragments`).
-    max_skip : int
-        Nodes a trajectory may coast across without a measurement passing
-        Eq. 6 (:func:`skf_midribs`); 0, the paper's rule, is the default
-        (2 helps crossing synthetic leaves but cost the noisy Label3DMaize
-        multi-view clouds 0.05 recall).
-    min_free_leaf_length : float
-        Node spacings a trajectory ending away from the stem must span to be
-        a leaf of its own (only where a stem was found).
-    stem_reach : float
-        Node spacings from the stem within which a trajectory's base end
-        counts as leaving the stem.
-    leaf_base_reach : float
-        Points of stem nodes outside the stem cylinder join the nearest leaf point
-        within this many skeleton bin widths (the leaf bases the level sets cut with
-        the stem). 1.5 against 1 moved the mean total-area error on synthetic exp1-6
-        from 3.2 to 2.9 % (seeds 0-4) and the LAI error from 4.0-5.5 to 3.7-5.0 %;
-        on held-out seeds 5-9 the total from 3.8 to 3.4 % (exp4-6). Leaf bases inside
-        the cylinder stay stem: the largest loss left on single plants.
-    stem_top_offset : float
-        The trunk ends below its top run of nodes lying farther than this many
-        median trunk half-widths from the axis of the trunk below them
-        (``top_offset`` of :func:`~laiflow.geometry.plants.stems.trunk_nodes`): the top
-        leaf leaves the stem's top 20-30 degrees from vertical, within the climb's
-        tilt limit, and 25-60 mm of its base were labelled stem. 0.3 against 0
-        (no trim) moved the mean total-area error on synthetic exp1-6 from
-        3.8/2.4/3.1/1.2/3.3/3.8 to 2.5/2.8/1.9/0.7/2.8/3.2 % (seeds 0-4, LAI error
-        3.7-5.0 -> 2.6-3.6 %) and from 2.8/2.4/3.9/2.6/3.8/4.0 to
-        1.7/2.5/2.7/1.5/2.2/2.5 % on held-out seeds 5-9; 0.2-0.5 measured within a
-        few tenths of 0.3. Label3DMaize multi-view leaf recall unchanged (74.6 %).
-    max_stub_length : float
-        Step 7, node spacings (and nodes); 0 keeps every stub. Real clouds with
-        holes leave pieces of a leaf a few nodes long that no continuation joins:
-        on the 12 Label3DMaize multi-view clouds through the paper flow, 6 lifted
-        leaf precision from 71.9 to 74.6 % at the same recall (74.4 %); through
-        ``benchmarks/segmentation_real.py`` from 64.6 to 68.8 % at the same recall
-        (76.0 %). Without the node limit precision rose further (76.5 / 71.7 %)
-        but three whole leaves with short midribs were absorbed (recall 74.0 %
-        in the second); with 12 nodes, two. Synthetic exp1-6 x seeds 0-9 were
-        unchanged (their stubs leave the stem).
-    rounds : int
-        SKF rounds (step 3); 1 is the paper's single pass from the endpoints.
-        The second round lifted synthetic exp1-6 leaf recall/precision from
-        .933/.933 to .961/.954 (merging with leaf-width tolerances, step 6).
+    skf_params : SkfParams, optional
+        The filter and its gate (:func:`skf_midribs`; default the paper's).
+    trunk_rules : TrunkRules, optional
+        How the stem is found (step 1; default ``TrunkRules()``).
+    leaf_rules : LeafRules, optional
+        How trajectories become leaves (steps 3-7; default ``LeafRules()``).
 
     Returns
     -------
@@ -336,12 +330,13 @@ def segment_leaves(
         )
     if not (np.isfinite(spacing) and spacing > 0):
         raise UsageError(f"spacing must be positive, got {spacing}")
-    if int(rounds) < 1:
-        raise UsageError(f"rounds must be at least 1 (1 is the paper's single SKF pass), got {rounds}")
+    kf = SkfParams() if skf_params is None else skf_params
+    tr = TrunkRules() if trunk_rules is None else trunk_rules
+    lr = LeafRules() if leaf_rules is None else leaf_rules
     m, ns = sk.n_nodes, sk.node_spacing
     trunk = (
-        trunk_nodes(sk, up=u, max_tilt=max_stem_tilt, min_rise=min_stem_rise * ns, top_offset=stem_top_offset)
-        if find_stem
+        trunk_nodes(sk, up=u, max_tilt=tr.max_stem_tilt, min_rise=tr.min_stem_rise * ns, top_offset=tr.stem_top_offset)
+        if tr.find_stem
         else np.zeros(m, dtype=bool)
     )
     stem_nodes = trunk.copy()
@@ -353,11 +348,9 @@ def segment_leaves(
     mids: list[Midrib] = []
     stem_tree = cKDTree(sk.nodes[stem_nodes]) if stem_nodes.any() else None
     starts = np.flatnonzero((deg == 1) & ~stem_nodes)
-    for r in range(int(rounds)):
+    for r in range(int(lr.rounds)):
         barrier = stem_nodes | (node_leaf >= 0)
-        new = skf_midribs(
-            sk, d_threshold=d_threshold, sigma=sigma, alpha=alpha, starts=starts, barrier=barrier, max_skip=max_skip
-        )
+        new = skf_midribs(sk, params=kf, starts=starts, barrier=barrier)
         first = len(mids)
         mids.extend(new)
         _claim(
@@ -369,9 +362,9 @@ def segment_leaves(
             leaf_of_mid,
             leaf_mid,
             stem_tree,
-            min_leaf_length=min_leaf_length,
-            min_free_leaf_length=min_free_leaf_length,
-            stem_reach=stem_reach,
+            min_leaf_length=lr.min_leaf_length,
+            min_free_leaf_length=lr.min_free_leaf_length,
+            stem_reach=lr.stem_reach,
             loops=r > 0,
         )
         # the next round starts from the ends of what no leaf holds yet (pieces beyond a crossing)
@@ -385,7 +378,7 @@ def segment_leaves(
     # what no leaf reaches without crossing the stem is stem (if there is one)
     orphan = usable & (node_leaf < 0)
     if orphan.any():
-        node_leaf, leaf_mid = _orphan_leaves(sk, node_leaf, orphan, leaf_mid, min_leaf_length * ns)
+        node_leaf, leaf_mid = _orphan_leaves(sk, node_leaf, orphan, leaf_mid, lr.min_leaf_length * ns)
         orphan &= node_leaf < 0
     if stem_nodes.any() and orphan.any():
         lab = np.where(stem_nodes, 0, -1)
@@ -397,17 +390,17 @@ def segment_leaves(
     leaf[rows] = labs
     stem = stem_nodes[sk.point_node]
     if stem.any():
-        leaf, stem = _leaf_bases_off_the_stem(pts, sk, trunk, stem_nodes, leaf, stem, u, reach=leaf_base_reach)
+        leaf, stem = _leaf_bases_off_the_stem(pts, sk, trunk, stem_nodes, leaf, stem, u, reach=lr.leaf_base_reach)
     leaf[stem] = -1
-    if merge:
+    if lr.merge:
         half = _leaf_half_widths(sk, node_leaf, len(leaf_mid))
         leaf, leaf_mid, remap = merge_fragments(
             pts, leaf, leaf_mid, sk.point_geodesic, node_spacing=ns, half_widths=half
         )
         node_leaf = np.where(node_leaf >= 0, np.r_[remap, -1][node_leaf], -1)
-    if max_stub_length > 0:
+    if lr.max_stub_length > 0:
         leaf, leaf_mid, node_leaf = _absorb_stubs(
-            sk, leaf, leaf_mid, node_leaf, stem_nodes, max_length=max_stub_length, stem_clearance=stem_reach + 1.0
+            sk, leaf, leaf_mid, node_leaf, stem_nodes, max_length=lr.max_stub_length, stem_clearance=lr.stem_reach + 1.0
         )
     leaf, leaf_mid, node_leaf = _canonical_order(pts, u, leaf, leaf_mid, node_leaf)
     logger.debug("segment_leaves: %d nodes, %d trajectories, %d leaves", m, len(mids), len(leaf_mid))

@@ -33,9 +33,41 @@ import numpy as np
 from laiflow.errors import UsageError
 from laiflow.geometry.skeleton.level_sets import ENDPOINT, Skeleton
 
-__all__ = ["KalmanModel", "Midrib", "kalman_model", "skf_midribs"]
+__all__ = ["KalmanModel", "Midrib", "SkfParams", "kalman_model", "skf_midribs"]
 
 logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SkfParams:
+    """How an SKF trajectory follows a skeleton (Eqs. 2-6), in node spacings and steps.
+
+    The field defaults are the paper's and the only copy of them: the ``segment.skf``
+    stage's parameters default to these.
+
+    Attributes
+    ----------
+    d_threshold : float
+        Largest accepted distance between prediction and measurement (Eq. 6).
+    sigma : float
+        Measurement noise, ``R = sigma^2 I`` (Eq. 5).
+    alpha : float
+        Constant acceleration of the motion model (Eq. 2).
+    max_skip : int
+        Nodes a trajectory may cross without a measurement passing Eq. 6 (a leaf
+        crossing it); 0 stops at the first disagreement, as in the paper (2 helps
+        crossing synthetic leaves but cost the noisy Label3DMaize multi-view clouds
+        0.05 recall).
+    """
+
+    d_threshold: float = 1.0
+    sigma: float = 0.1
+    alpha: float = 0.01
+    max_skip: int = 0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.d_threshold) and self.d_threshold > 0):
+            raise UsageError(f"d_threshold must be positive (node spacings), got {self.d_threshold}")
 
 
 @dataclass(frozen=True)
@@ -63,7 +95,7 @@ class KalmanModel:
         return x, P
 
 
-def kalman_model(*, dt: float = 1.0, alpha: float = 0.01, sigma: float = 0.1) -> KalmanModel:
+def kalman_model(*, dt: float = 1.0, alpha: float = SkfParams.alpha, sigma: float = SkfParams.sigma) -> KalmanModel:
     """Build the SKF filter of Eqs. 3-5 (unitless: node spacings and steps)."""
     i3, z3 = np.eye(3), np.zeros((3, 3))
     F = np.block([[i3, i3 * dt], [z3, i3]])
@@ -191,45 +223,36 @@ def _coast(
 def skf_midribs(
     skeleton: Skeleton,
     *,
-    d_threshold: float = 1.0,
-    sigma: float = 0.1,
-    alpha: float = 0.01,
+    params: SkfParams | None = None,
     starts: np.ndarray | None = None,
     barrier: np.ndarray | None = None,
-    max_skip: int = 0,
 ) -> list[Midrib]:
     """Follow the smoothest trajectory from every endpoint (Eqs. 2-6).
 
     Parameters
     ----------
     skeleton : Skeleton
-    d_threshold : float
-        Largest accepted distance between prediction and measurement, in
-        node spacings (Eq. 6).
-    sigma, alpha : float
-        Measurement noise (node spacings) and the constant acceleration of Eq. 2.
+    params : SkfParams, optional
+        The filter and its gate (default: the paper's, ``SkfParams()``).
     starts : (S,) array_like of int, optional
         Start nodes; default every endpoint.
     barrier : (M,) array_like of bool, optional
         Nodes no trajectory may enter (e.g. the stem).
-    max_skip : int
-        Nodes a trajectory may cross without a measurement passing Eq. 6
-        (a leaf crossing it); 0 stops at the first disagreement, as in the paper.
 
     Returns
     -------
     list of Midrib
         One per start, in the order of ``starts``.
     """
-    if not (np.isfinite(d_threshold) and d_threshold > 0):
-        raise UsageError(f"d_threshold must be positive (node spacings), got {d_threshold}")
+    p = SkfParams() if params is None else params
     m = skeleton.n_nodes
     if starts is None:
         starts = np.flatnonzero(skeleton.kind == ENDPOINT)
     block = np.zeros(m, dtype=bool) if barrier is None else np.asarray(barrier, dtype=bool).reshape(m)
     scale = skeleton.node_spacing if skeleton.node_spacing > 0 else 1.0
     scaled = skeleton.nodes / scale
-    model = kalman_model(alpha=alpha, sigma=sigma)
+    model = kalman_model(alpha=p.alpha, sigma=p.sigma)
     return [
-        _trajectory(skeleton, int(s), scaled, model, d_threshold, block, max_skip) for s in np.asarray(starts).ravel()
+        _trajectory(skeleton, int(s), scaled, model, p.d_threshold, block, p.max_skip)
+        for s in np.asarray(starts).ravel()
     ]
