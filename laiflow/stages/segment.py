@@ -14,6 +14,7 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
+from laiflow.geometry._core.thinning import WORK_POINTS
 from laiflow.geometry.segment.leaves import LeafRules
 from laiflow.geometry.segment.skf import SkfParams
 from laiflow.geometry.segment.trunk import TrunkRules
@@ -75,9 +76,8 @@ class LevelSetSkeleton(Stage):
             unit="spacing",
             gt=0,
         )
-        # 150_000 is laiflow.geometry._core.thinning.WORK_POINTS (tests check they agree)
         max_points: int | None = param(
-            150_000,
+            WORK_POINTS,
             "point budget per cluster: a larger cluster is skeletonised on one point per voxel (the smallest voxel within the budget), every point taking its nearest kept point's node; null uses every point",
             ge=1000,
         )
