@@ -14,7 +14,7 @@ from laiflow.errors import UsageError
 from laiflow.geometry.area.som import som_leaf_area
 from laiflow.geometry.leaf.fit import fit_leaf
 from laiflow.geometry.leaf.outline import flattened_area
-from laiflow.geometry.leaf.working_set import WORK_POINTS, slab_inliers, spacing_and_slab, surface_spacing, working_set
+from laiflow.geometry.leaf.working_set import LEAF_POINTS, slab_inliers, spacing_and_slab, surface_spacing, working_set
 from laiflow.synth import primitives as P
 from laiflow.synth.leaf import LeafParams
 
@@ -99,7 +99,7 @@ def test_a_dense_leaf_measures_the_same_in_any_pose(seed):
     from laiflow.synth.primitives import maize_blade
 
     gen = np.random.default_rng(seed)
-    pts = maize_blade(n_points=4 * WORK_POINTS, noise_normal_m=0.001, rng=seed).points
+    pts = maize_blade(n_points=4 * LEAF_POINTS, noise_normal_m=0.001, rng=seed).points
     a0 = som_leaf_area(pts, rng=0).area_m2
     for _ in range(2):
         a1 = som_leaf_area(pts @ _rotation(gen).T + gen.normal(size=3), rng=0).area_m2
@@ -123,7 +123,7 @@ def test_dense_leaf_coords_cover_only_the_working_set():
     lf = dense(0)
     fr, lc = fit_leaf(lf.points)
     have = np.isfinite(lc.s)
-    assert abs(have.sum() - WORK_POINTS) < 5 * np.sqrt(WORK_POINTS)
+    assert abs(have.sum() - LEAF_POINTS) < 5 * np.sqrt(LEAF_POINTS)
     assert np.isfinite(lc.t[have]).all() and np.isnan(lc.h[~have]).all()
     assert not lc.inlier[~have].any() and lc.inlier[have].mean() > 0.95
     # the frame's spacing is the working set's: sqrt(N / M) times the full set's

@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 from test_skeleton import UP, plant, straight_strip
 
 from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
-from laiflow.geometry._core.thinning import WORK_POINTS, nearest_kept, thin_to_budget
+from laiflow.geometry._core.thinning import GRAPH_POINTS, nearest_kept, thin_to_budget
 from laiflow.geometry.plants.stems import assign_plants, find_stems
 from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
 from laiflow.geometry.skeleton.level_sets import ENDPOINT, INTERSECTION, build_skeleton
@@ -188,8 +188,8 @@ def test_stage_budgets_are_the_shared_default():
     from laiflow.stages.plants import Stems
     from laiflow.stages.segment import LevelSetSkeleton
 
-    assert LevelSetSkeleton.Params().max_points == WORK_POINTS
-    assert Stems.Params().max_points == WORK_POINTS
+    assert LevelSetSkeleton.Params().max_points == GRAPH_POINTS
+    assert Stems.Params().max_points == GRAPH_POINTS
 
 
 @settings(max_examples=40, deadline=None)

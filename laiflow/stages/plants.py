@@ -7,7 +7,7 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Plant
-from laiflow.geometry._core.thinning import WORK_POINTS
+from laiflow.geometry._core.thinning import GRAPH_POINTS
 from laiflow.stages.base import Stage, StageParams, param
 from laiflow.stages.segment import find_scene_stems
 
@@ -53,7 +53,7 @@ class Stems(Stage):
 
     class Params(StageParams):
         max_points: int | None = param(
-            WORK_POINTS,
+            GRAPH_POINTS,
             "point budget of the plant graph: more leaf and stem points are thinned to one per voxel (the smallest voxel within the budget), every point taking its nearest kept point's plant; null uses every point",
             ge=1000,
         )

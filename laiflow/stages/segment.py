@@ -14,7 +14,7 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
-from laiflow.geometry._core.thinning import WORK_POINTS
+from laiflow.geometry._core.thinning import GRAPH_POINTS
 from laiflow.geometry.segment.leaves import LeafRules
 from laiflow.geometry.segment.skf import SkfParams
 from laiflow.geometry.segment.trunk import TrunkRules
@@ -77,7 +77,7 @@ class LevelSetSkeleton(Stage):
             gt=0,
         )
         max_points: int | None = param(
-            WORK_POINTS,
+            GRAPH_POINTS,
             "point budget per cluster: a larger cluster is skeletonised on one point per voxel (the smallest voxel within the budget), every point taking its nearest kept point's node; null uses every point",
             ge=1000,
         )

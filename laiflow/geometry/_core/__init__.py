@@ -10,7 +10,7 @@ from laiflow.geometry._core.graph import geodesic_from, graph_components, neighb
 from laiflow.geometry._core.knn2d import knn_self_2d
 from laiflow.geometry._core.spacing import count_own_neighbors, point_spacing, query_own_points, tree_rank
 from laiflow.geometry._core.thinning import (
-    WORK_POINTS,
+    GRAPH_POINTS,
     Thinning,
     available_cores,
     nearest_kept,
@@ -20,7 +20,7 @@ from laiflow.geometry._core.thinning import (
 from laiflow.geometry._core.voxel import VoxelReduction, expand_labels, voxel_downsample, voxel_index
 
 __all__ = [
-    "WORK_POINTS",
+    "GRAPH_POINTS",
     "Thinning",
     "VoxelReduction",
     "as_points",

@@ -26,13 +26,13 @@ from scipy.spatial import cKDTree
 from laiflow.geometry._core.checks import as_points
 from laiflow.geometry._core.voxel import voxel_index
 
-__all__ = ["WORK_POINTS", "Thinning", "available_cores", "nearest_kept", "thin_to_budget", "workers_for"]
+__all__ = ["GRAPH_POINTS", "Thinning", "available_cores", "nearest_kept", "thin_to_budget", "workers_for"]
 
 logger = logging.getLogger(__name__)
 
-#: Default point budget of the stages that work on a thinned cloud (skeleton per
-#: cluster, plant graph per scene).
-WORK_POINTS = 150_000
+#: Default point budget of the neighbourhood graphs built on a thinned cloud: the skeleton's
+#: per cluster and the plant graph per scene (a leaf's own budget is ``leaf.working_set.LEAF_POINTS``).
+GRAPH_POINTS = 150_000
 
 #: Below this many queries a KD-tree query is faster on one thread than on all.
 _PARALLEL_FROM = 20000

@@ -60,7 +60,7 @@ are fitted once per leaf and shared (``fit=``, :class:`~laiflow.geometry.leaf.ou
 
 Speed: a dense leaf is measured on its working set
 (:func:`~laiflow.geometry.leaf.fit.fit_leaf`: above
-:data:`~laiflow.geometry.leaf.working_set.WORK_POINTS` = 3200 distinct locations, a
+:data:`~laiflow.geometry.leaf.working_set.LEAF_POINTS` = 3200 distinct locations, a
 uniform random thinning, :func:`~laiflow.geometry.leaf.working_set.working_set`), so
 the cost stops growing with density. Its per-point work is compiled (numba):
 the leaf frame's evaluations (:mod:`~laiflow.geometry.leaf.kernels`), the
@@ -83,7 +83,7 @@ at 3 M points): the 13-NN table ~7 %, the profile fit's normal equations ~6 %
 nearest-point search ~5 %, the Delaunay ~4 %, numpy call overhead the rest;
 every part is linear or n log n in the working set, so the 10 ms target at
 1 M and 3 M points needs about half the points, which costs accuracy
-(:data:`~laiflow.geometry.leaf.working_set.WORK_POINTS`; the midrib refinements on
+(:data:`~laiflow.geometry.leaf.working_set.LEAF_POINTS`; the midrib refinements on
 an 800-point subsample: median error 1.7 -> 1.8 % at density 5.3). A
 ulp-level change of the leaf coordinates (the C library's arcsinh instead of
 numpy's) moved one bench leaf's area by 12 %:

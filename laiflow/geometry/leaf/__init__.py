@@ -29,8 +29,8 @@ from laiflow.geometry.leaf.outline import (
 )
 from laiflow.geometry.leaf.traits import BASE_FRACTION, LeafTraits, allometric_area, leaf_traits
 from laiflow.geometry.leaf.working_set import (
+    LEAF_POINTS,
     SLAB_NEIGHBOURS,
-    WORK_POINTS,
     slab_inliers,
     spacing_and_slab,
     surface_spacing,
@@ -39,8 +39,8 @@ from laiflow.geometry.leaf.working_set import (
 
 __all__ = [
     "BASE_FRACTION",
+    "LEAF_POINTS",
     "SLAB_NEIGHBOURS",
-    "WORK_POINTS",
     "FlattenResult",
     "LeafCoords",
     "LeafFit",

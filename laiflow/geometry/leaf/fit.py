@@ -33,7 +33,7 @@ slab test (:func:`slab_inliers`) live in :mod:`laiflow.geometry.leaf.margins`
 
 Dense leaves: :func:`fit_leaf` measures a leaf on its working set
 (:func:`~laiflow.geometry.leaf.working_set.working_set`: at most about
-:data:`~laiflow.geometry.leaf.working_set.WORK_POINTS` distinct locations, a uniform
+:data:`~laiflow.geometry.leaf.working_set.LEAF_POINTS` distinct locations, a uniform
 random thinning), so a leaf of 50 000 points costs what one of 3000 does.
 """
 
@@ -53,7 +53,7 @@ from laiflow.geometry._core.thinning import workers_for
 from laiflow.geometry.leaf.kernels import profile_foot, profile_normal_equations
 from laiflow.geometry.leaf.margins import robust_end
 from laiflow.geometry.leaf.model import _Z, LeafCoords, LeafFrame, _hat, _quantile, _unit
-from laiflow.geometry.leaf.working_set import WORK_POINTS, spacing_and_slab, working_set
+from laiflow.geometry.leaf.working_set import LEAF_POINTS, spacing_and_slab, working_set
 
 __all__ = ["fit_leaf", "leaf_frame"]
 
@@ -131,7 +131,7 @@ def leaf_frame(
     midrib: np.ndarray | None = None,
     n_knots: int | None = None,
     iterations: int = 2,
-    max_points: int | None = WORK_POINTS,
+    max_points: int | None = LEAF_POINTS,
     rng: np.random.Generator | int | None = 0,
 ) -> LeafFrame:
     """Fit the leaf frame of one leaf; see :func:`fit_leaf` (which also returns the coordinates)."""
@@ -144,7 +144,7 @@ def fit_leaf(
     midrib: np.ndarray | None = None,
     n_knots: int | None = None,
     iterations: int = 2,
-    max_points: int | None = WORK_POINTS,
+    max_points: int | None = LEAF_POINTS,
     rng: np.random.Generator | int | None = 0,
 ) -> tuple[LeafFrame, LeafCoords]:
     """Fit the leaf frame of one leaf, on its working set.

@@ -21,15 +21,16 @@ from laiflow.errors import UsageError
 from laiflow.geometry._core.knn2d import knn_self_2d
 from laiflow.geometry._core.thinning import workers_for
 
-__all__ = ["SLAB_NEIGHBOURS", "WORK_POINTS", "slab_inliers", "spacing_and_slab", "surface_spacing", "working_set"]
+__all__ = ["LEAF_POINTS", "SLAB_NEIGHBOURS", "slab_inliers", "spacing_and_slab", "surface_spacing", "working_set"]
 
 logger = logging.getLogger(__name__)
 
-#: Distinct point locations a leaf is measured on (denser leaves are thinned to about this many).
+#: Distinct point locations a leaf is measured on (denser leaves are thinned to about this many;
+#: the skeleton's and plant graph's budget is ``_core.thinning.GRAPH_POINTS``).
 #: 2000 was measured 35 % faster and less accurate (SOM on exp1-6 x seeds 0-2 truth leaves,
 #: median |error| / mean / p90: density 1 2.3 / +2.1 / 9.7 % -> 3.0 / +1.9 / 9.8 %, density
 #: 5.3 1.7 / +0.8 / 5.6 % -> 2.4 / +1.2 / 7.1 %; 3000-point primitives lose 1-2 % to the thinning).
-WORK_POINTS = 3200
+LEAF_POINTS = 3200
 
 _M1, _M2, _M3 = np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0x165667B19E3779F9)
 
@@ -133,7 +134,7 @@ def _splitmix(
 
 
 def working_set(
-    points: np.ndarray, *, max_points: int | None = WORK_POINTS, rng: np.random.Generator | int | None = 0
+    points: np.ndarray, *, max_points: int | None = LEAF_POINTS, rng: np.random.Generator | int | None = 0
 ) -> np.ndarray:
     """The points a leaf is measured on: all of them, or a uniform random thinning to a budget.
 
