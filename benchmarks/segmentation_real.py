@@ -33,8 +33,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
+from laiflow.evaluate import match_instances
 from laiflow.geometry.plants.stems import find_stems
-from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
+from laiflow.geometry.segment.leaves import segment_leaves
 from laiflow.geometry.skeleton.level_sets import build_skeleton
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "label3dmaize"
@@ -78,7 +79,8 @@ def run_file(path: Path, kind: str) -> dict:
     seg = segment_leaves(pts, sk, up=up, offset=offset, spacing=spacing)
     seconds = time.perf_counter() - t0
     truth = np.where(lab >= 2, lab, -1)
-    sc = instance_scores(seg.leaf, truth)
+    m = match_instances(seg.leaf, truth, threshold=0.5)
+    sc = {"n_true": m.n_true, "n_pred": m.n_pred, "matched": len(m.pairs), "recall": m.recall, "precision": m.precision}
     stem_true = lab == 1
     stem_iou = float((seg.stem & stem_true).sum() / max((seg.stem | stem_true).sum(), 1))
     return {
@@ -106,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{'recall':>6s} {'prec':>6s} {'stemIoU':>7s} {'sec':>5s}  up"
     )
     for sub in sets[args.set]:
-        tot = {"n_true": 0, "n_pred": 0, "matched": 0, "matched_p": 0.0}
+        tot = {"n_true": 0, "n_pred": 0, "matched": 0}
         kind = "multiview" if sub == "multiview" else "handheld"
         for f in sorted((args.data / sub).glob("*.txt")):
             r = run_file(f, kind)
@@ -117,11 +119,10 @@ def main(argv: list[str] | None = None) -> int:
             tot["n_true"] += r["n_true"]
             tot["n_pred"] += r["n_pred"]
             tot["matched"] += r["matched"]
-            tot["matched_p"] += r["precision"] * r["n_pred"]
         if tot["n_true"]:
             print(
                 f"{sub}: leaf-instance recall {tot['matched'] / tot['n_true']:.3f}, "
-                f"precision {tot['matched_p'] / max(tot['n_pred'], 1):.3f} "
+                f"precision {tot['matched'] / max(tot['n_pred'], 1):.3f} "
                 f"({tot['matched']}/{tot['n_true']} true organs, {tot['n_pred']} predicted)"
             )
     return 0

@@ -47,21 +47,29 @@ def match_instances(
     threshold: float = 0.5,
     min_points: int = 1,
 ) -> InstanceMatch:
-    """Match predicted instance labels to true ones by point IoU (Hungarian on IoU).
+    """Match predicted instance labels to true ones, one to one, by point IoU.
+
+    Only pairs with IoU >= `threshold` can match; among them the Hungarian
+    assignment keeps the matching of largest total IoU. At a threshold of 0.5
+    or more every such pair is matched: an instance overlapping one other by
+    more than half their union cannot overlap a third that much, so the
+    counts are those of counting the pairs above the threshold.
 
     Parameters
     ----------
     pred, true : (N,) ndarray of int
         Instance id per point, -1 (or any negative) for none.
     threshold : float
-        Minimum IoU of a match.
+        Minimum IoU of a match, in (0, 1].
     min_points : int
         True instances with fewer points are not counted (nothing to find).
     """
-    pred = np.asarray(pred).astype(np.int64)
-    true = np.asarray(true).astype(np.int64)
+    pred = np.asarray(pred).astype(np.int64).reshape(-1)
+    true = np.asarray(true).astype(np.int64).reshape(-1)
     if pred.shape != true.shape:
-        raise ValueError(f"pred and true must have the same shape, got {pred.shape} and {true.shape}")
+        raise ValueError(f"pred has {len(pred)} rows and true {len(true)}; pass one instance id per point for both")
+    if not 0.0 < threshold <= 1.0:
+        raise ValueError(f"threshold must be an IoU in (0, 1], got {threshold}")
     t_ids, t_counts = np.unique(true[true >= 0], return_counts=True)
     keep_t = t_ids[t_counts >= min_points]
     t_size = dict(zip(t_ids.tolist(), t_counts.tolist()))
@@ -77,7 +85,8 @@ def match_instances(
     for (p, t), c in zip(pairs.tolist(), inter.tolist()):
         if t in ti:
             iou[pi[p], ti[t]] = c / (p_size[p] + t_size[t] - c)
-    rows, cols = linear_sum_assignment(-iou)
+    eligible = np.where(iou >= threshold, iou, 0.0)  # a pair below the threshold never displaces one above
+    rows, cols = linear_sum_assignment(-eligible)
     matched = [(int(p_ids[r]), int(keep_t[c]), float(iou[r, c])) for r, c in zip(rows, cols) if iou[r, c] >= threshold]
     mt = {m[1] for m in matched}
     mp = {m[0] for m in matched}

@@ -17,10 +17,11 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 from test_skeleton import UP, plant, straight_strip
 
+from laiflow.evaluate import match_instances
 from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
 from laiflow.geometry._core.thinning import GRAPH_POINTS, nearest_kept, thin_to_budget
 from laiflow.geometry.plants.stems import assign_plants, find_stems
-from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
+from laiflow.geometry.segment.leaves import segment_leaves
 from laiflow.geometry.skeleton.level_sets import ENDPOINT, INTERSECTION, build_skeleton
 
 
@@ -160,8 +161,8 @@ def test_plant_segmented_on_a_budget_matches_the_truth(seed):
     stems = find_stems(p, up=UP, offset=0.0, spacing=sp)
     sk = build_skeleton(p, up=UP, offset=0.0, spacing=sp, roots=[s.foot for s in stems], max_points=len(p) // 4)
     seg = segment_leaves(p, sk, up=UP, offset=0.0, spacing=sp)
-    sc = instance_scores(seg.leaf, t)
-    assert sc["recall"] >= 0.8 and sc["precision"] >= 0.8
+    sc = match_instances(seg.leaf, t)
+    assert sc.recall >= 0.8 and sc.precision >= 0.8
 
 
 @pytest.mark.parametrize("seed", [0, 1])

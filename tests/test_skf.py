@@ -10,8 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_skeleton import UP, arch, cylinder, plant, ribbon
 
+from laiflow.evaluate import match_instances
 from laiflow.geometry.plants.stems import find_stems
-from laiflow.geometry.segment.leaves import LeafRules, instance_scores, segment_leaves
+from laiflow.geometry.segment.leaves import LeafRules, segment_leaves
 from laiflow.geometry.segment.skf import SkfParams, kalman_model, skf_midribs
 from laiflow.geometry.skeleton.level_sets import Skeleton, build_skeleton
 
@@ -114,8 +115,8 @@ def test_acute_v_is_split_when_trajectories_coast_across_missed_nodes(seed):
     p = np.concatenate([a, b])
     truth = np.r_[np.zeros(len(a)), np.ones(len(b))].astype(int)
     seg = _segment(p, with_stems=False, skf_params=SkfParams(max_skip=2))
-    sc = instance_scores(seg.leaf, truth, iou=0.8)
-    assert (sc["recall"], sc["precision"]) == (1.0, 1.0)
+    sc = match_instances(seg.leaf, truth, threshold=0.8)
+    assert (sc.recall, sc.precision) == (1.0, 1.0)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -127,8 +128,8 @@ def test_v_of_two_touching_strips_is_split(seed, opening_deg):
     p = np.concatenate([a, b])
     truth = np.r_[np.zeros(len(a)), np.ones(len(b))].astype(int)
     seg = _segment(p, with_stems=False)
-    sc = instance_scores(seg.leaf, truth, iou=0.8)
-    assert (sc["recall"], sc["precision"]) == (1.0, 1.0)
+    sc = match_instances(seg.leaf, truth, threshold=0.8)
+    assert (sc.recall, sc.precision) == (1.0, 1.0)
 
 
 @pytest.mark.xfail(
@@ -143,8 +144,8 @@ def test_x_of_two_crossing_strips_is_split(seed):
     p = np.concatenate([a, b])
     truth = np.r_[np.zeros(len(a)), np.ones(len(b))].astype(int)
     seg = _segment(p, with_stems=False)
-    sc = instance_scores(seg.leaf, truth, iou=0.7)
-    assert (sc["recall"], sc["precision"]) == (1.0, 1.0)
+    sc = match_instances(seg.leaf, truth, threshold=0.7)
+    assert (sc.recall, sc.precision) == (1.0, 1.0)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
@@ -197,8 +198,8 @@ def test_leaf_with_a_big_hole_is_not_over_segmented(seed):
 def test_synthetic_plant_recall_and_precision(seed):
     p, truth = plant(seed, spacing=SP, hole_leaf=seed % 3)
     seg = _segment(p)
-    sc = instance_scores(seg.leaf, truth)
-    assert sc["recall"] >= 0.9 and sc["precision"] >= 0.9
+    sc = match_instances(seg.leaf, truth)
+    assert sc.recall >= 0.9 and sc.precision >= 0.9
     stem = truth < 0
     assert (seg.stem & stem).sum() / (seg.stem | stem).sum() > 0.8
 
@@ -239,7 +240,7 @@ def test_rotation_and_scale_invariance(scale, angle):
     seg = segment_leaves(q, sk, up=up, offset=off, spacing=SP * scale)
     ref = _segment(p)
     assert _same_partition(seg.leaf, ref.leaf)
-    assert instance_scores(seg.leaf, truth)["recall"] == 1.0
+    assert match_instances(seg.leaf, truth).recall == 1.0
 
 
 def _line_fragments(turn_deg, gap, rng):

@@ -7,8 +7,9 @@ import pytest
 from test_skeleton import UP, arch, plant, ribbon
 
 from laiflow.errors import UsageError
+from laiflow.evaluate import match_instances
 from laiflow.geometry.plants.stems import assign_plants, find_stems, stems_in_cluster
-from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
+from laiflow.geometry.segment.leaves import segment_leaves
 from laiflow.geometry.segment.trunk import trunk_nodes
 from laiflow.geometry.skeleton.level_sets import build_skeleton
 
@@ -90,8 +91,8 @@ def _row_pipeline(seed, gap):
 def test_touching_plants_keep_their_own_leaves(seed):
     # 0.3 m apart with 0.3-0.5 m leaves: leaves of neighbours overlap and touch
     seg, leaves, pid, truth_pid = _row_pipeline(seed, 0.3)
-    sc = instance_scores(seg.leaf, leaves)
-    assert sc["recall"] >= 0.9 and sc["precision"] >= 0.85
+    sc = match_instances(seg.leaf, leaves)
+    assert sc.recall >= 0.9 and sc.precision >= 0.85
     right = []
     for lf in np.unique(seg.leaf[seg.leaf >= 0]):
         m = seg.leaf == lf
@@ -107,7 +108,7 @@ def test_touching_plants_keep_their_own_leaves(seed):
     "stem or tree are cut; leaf recall falls to ~0.83-0.89",
 )
 def test_dense_row_leaf_recall():
-    rec = [instance_scores(_row_pipeline(s, 0.2)[0].leaf, _row_pipeline(s, 0.2)[1])["recall"] for s in (0, 2)]
+    rec = [match_instances(_row_pipeline(s, 0.2)[0].leaf, _row_pipeline(s, 0.2)[1]).recall for s in (0, 2)]
     assert min(rec) >= 0.9
 
 

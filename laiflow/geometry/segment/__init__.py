@@ -5,7 +5,7 @@ the trajectories split a cluster into leaves and stem, and pieces of one leaf ar
 from __future__ import annotations
 
 from laiflow.geometry.segment.fragments import merge_fragments
-from laiflow.geometry.segment.leaves import LeafRules, Segmentation, instance_scores, segment_leaves
+from laiflow.geometry.segment.leaves import LeafRules, Segmentation, segment_leaves
 from laiflow.geometry.segment.skf import KalmanModel, Midrib, SkfParams, kalman_model, skf_midribs
 from laiflow.geometry.segment.trunk import TrunkRules, stem_cylinder, trunk_nodes
 
@@ -16,7 +16,6 @@ __all__ = [
     "Segmentation",
     "SkfParams",
     "TrunkRules",
-    "instance_scores",
     "kalman_model",
     "merge_fragments",
     "segment_leaves",

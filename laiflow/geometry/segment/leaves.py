@@ -5,7 +5,6 @@ skeleton's endpoints (the stem is a barrier), turns the trajectories into
 leaves, gives leaf bases caught in stem level sets back to their leaves
 (:func:`laiflow.geometry.plants.stems.stem_cylinder`), and joins fragments whose
 midribs continue each other (:mod:`laiflow.geometry.segment.fragments`).
-:func:`instance_scores` scores a segmentation against per-point truth.
 """
 
 from __future__ import annotations
@@ -26,7 +25,7 @@ from laiflow.geometry.segment.skf import Midrib, SkfParams, skf_midribs
 from laiflow.geometry.segment.trunk import TrunkRules, stem_cylinder, trunk_nodes
 from laiflow.geometry.skeleton.level_sets import Skeleton
 
-__all__ = ["LeafRules", "Segmentation", "instance_scores", "segment_leaves"]
+__all__ = ["LeafRules", "Segmentation", "segment_leaves"]
 
 logger = logging.getLogger(__name__)
 
@@ -527,43 +526,3 @@ def _canonical_order(
     remap = np.full(len(leaf_mid) + 1, -1, dtype=np.int64)
     remap[np.asarray(key, dtype=np.int64)] = np.arange(len(key))
     return remap[leaf], [leaf_mid[i] for i in key], remap[node_leaf]
-
-
-def instance_scores(pred: np.ndarray, truth: np.ndarray, *, iou: float = 0.5) -> dict[str, float]:
-    """Instance recall and precision at an IoU threshold.
-
-    Parameters
-    ----------
-    pred, truth : (N,) array_like of int
-        Instance id per point, negative for none. Above ``iou >= 0.5`` a
-        match is one to one.
-    iou : float
-        Smallest intersection over union of a match.
-
-    Returns
-    -------
-    dict
-        ``n_true``, ``n_pred``, ``matched``, ``recall``, ``precision``.
-    """
-    p = np.asarray(pred).reshape(-1)
-    t = np.asarray(truth).reshape(-1)
-    if len(p) != len(t):
-        raise UsageError(f"pred has {len(p)} rows and truth {len(t)}; pass one id per point for both")
-    pu, pc = np.unique(p[p >= 0], return_counts=True)
-    tu, tc = np.unique(t[t >= 0], return_counts=True)
-    both = (p >= 0) & (t >= 0)
-    pairs, inter = np.unique(np.stack([p[both], t[both]], axis=1), axis=0, return_counts=True)
-    if len(pairs):
-        union = pc[np.searchsorted(pu, pairs[:, 0])] + tc[np.searchsorted(tu, pairs[:, 1])] - inter
-        good = inter / union >= iou
-        matched_t = len(np.unique(pairs[good, 1]))
-        matched_p = len(np.unique(pairs[good, 0]))
-    else:
-        matched_t = matched_p = 0
-    return {
-        "n_true": len(tu),
-        "n_pred": len(pu),
-        "matched": int(matched_t),
-        "recall": matched_t / len(tu) if len(tu) else 1.0,
-        "precision": matched_p / len(pu) if len(pu) else 1.0,
-    }
