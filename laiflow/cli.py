@@ -36,7 +36,8 @@ def _positive(text: str) -> float:
     return v
 
 
-def _add_scale_options(p: argparse.ArgumentParser) -> None:
+def add_scale_options(p: argparse.ArgumentParser) -> None:
+    """Add --plant-height and --scale (one or the other) to a subcommand (run, batch, report)."""
     g = p.add_mutually_exclusive_group()
     g.add_argument(
         "--plant-height",
@@ -60,7 +61,8 @@ def _add_scale_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _flow_options(p: argparse.ArgumentParser) -> None:
+def add_flow_options(p: argparse.ArgumentParser) -> None:
+    """Add the flow and its options (--flow, ...) to a subcommand (run, batch, report)."""
     p.add_argument("--flow", default="paper", help="built-in flow name or YAML path (default: paper)")
     p.add_argument(
         "--set",
@@ -83,8 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run a flow on a point cloud and write its results")
     r.add_argument("input", help="point cloud: PLY, PCD, XYZ/TXT/CSV, LAS/LAZ, NPY/NPZ, E57")
-    _flow_options(r)
-    _add_scale_options(r)
+    add_flow_options(r)
+    add_scale_options(r)
     r.add_argument("--out", metavar="DIR", help="output folder (default ./laiflow-out/<input stem>/)")
     r.add_argument("--format", help="input format, overriding the file extension")
     r.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from laiflow.geometry.leaf.fit import fit_leaf
-from laiflow.geometry.leaf.model import LeafFrame, _hat, _unit
+from laiflow.geometry.leaf.fit import _hat, fit_leaf
+from laiflow.geometry.leaf.model import LeafFrame, unit_rows
 from laiflow.synth import primitives as P
 
 # --- the numpy reference (the LeafFrame methods before they were compiled) -----
@@ -50,7 +50,7 @@ def _arc(b, coef):
 def ref_curve(fr, s):
     ds, dc, dt = fr._ds, fr._dc, fr._dt
     i, w = _hat(s, ds)
-    c, T = _lerp(dc, i, w), _unit(_lerp(dt, i, w))
+    c, T = _lerp(dc, i, w), unit_rows(_lerp(dt, i, w))
     sc = np.clip(s, ds[0], ds[-1])
     out = s != sc
     if out.any():
@@ -62,7 +62,7 @@ def ref_frame(fr, s):
     c, T = ref_curve(fr, s)
     i, w = _hat(s, fr.s_knots)
     B = _lerp(fr.across, i, w)
-    B = _unit(B - np.sum(B * T, axis=1, keepdims=True) * T)
+    B = unit_rows(B - np.sum(B * T, axis=1, keepdims=True) * T)
     N = np.cross(T, B)
     j, v = _hat(s, fr.s_profile)
     return c, T, B, N, _lerp(fr.profile, j, v)

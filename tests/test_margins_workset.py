@@ -227,7 +227,7 @@ def test_grid_knn_is_the_kdtree_table(seed, n, shape, k):
 
 @pytest.mark.parametrize("n", [1, 2, 3, 7, 100, 3201])
 def test_one_partition_quantile_is_numpys(n):
-    from laiflow.geometry.leaf.model import _quantile
+    from laiflow.geometry.leaf.fit import _quantile
 
     gen = np.random.default_rng(n)
     for x in (gen.normal(size=n), np.round(gen.normal(size=n), 1), gen.exponential(size=n) * 1e-4):

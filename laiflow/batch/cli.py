@@ -16,12 +16,12 @@ __all__ = ["add_batch_parser", "cmd_batch"]
 
 def add_batch_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``batch`` sub-command to ``laiflow``'s sub-parsers and return it."""
-    from laiflow.cli import _add_scale_options, _flow_options
+    from laiflow.cli import add_flow_options, add_scale_options
 
     b = subparsers.add_parser("batch", help="run a flow on many point clouds on Dask (resumable)")
     b.add_argument("inputs", nargs="+", metavar="INPUT", help="point-cloud files, folders and globs (quote globs)")
-    _flow_options(b)
-    _add_scale_options(b)
+    add_flow_options(b)
+    add_scale_options(b)
     b.add_argument(
         "--heights",
         metavar="CSV",

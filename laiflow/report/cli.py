@@ -14,7 +14,7 @@ __all__ = ["add_report_parser", "cmd_report", "parse_params"]
 
 def add_report_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``report`` sub-command to ``subparsers`` and return its parser."""
-    from laiflow.cli import _add_scale_options, _flow_options
+    from laiflow.cli import add_flow_options, add_scale_options
 
     p = subparsers.add_parser(
         "report",
@@ -26,8 +26,8 @@ def add_report_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "inputs", nargs="+", metavar="INPUT", help="point clouds (a truth file beside a synthetic one adds its errors)"
     )
-    _flow_options(p)
-    _add_scale_options(p)
+    add_flow_options(p)
+    add_scale_options(p)
     p.add_argument("--out", default="laiflow-report", metavar="DIR", help="output folder (default ./laiflow-report)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
     p.add_argument(

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from laiflow.viz.tables import HtmlTable, _cell, html_table
+from laiflow.viz.tables import HtmlTable, cell_text, html_table
 
 __all__ = ["compare_area_flow", "estimator_errors", "estimator_summary", "estimator_table"]
 
@@ -69,10 +69,10 @@ def estimator_table(result: Any, truth: tuple[dict[str, Any], dict[str, np.ndarr
     header = ["leaf"] + ([] if truth is None else ["truth (cm²)"]) + [f"{n} (cm²)" for n in e["estimators"]]
     body = []
     for r in e["rows"]:
-        cells = [_cell(r["id"])]
+        cells = [cell_text(r["id"])]
         if truth is not None:
-            cells.append(_cell(None if r["true"] is None else r["true"] * 1e4, 1))
-        cells += [_cell(None if r["areas"][n] is None else r["areas"][n] * 1e4, 1) for n in e["estimators"]]
+            cells.append(cell_text(None if r["true"] is None else r["true"] * 1e4, 1))
+        cells += [cell_text(None if r["areas"][n] is None else r["areas"][n] * 1e4, 1) for n in e["estimators"]]
         body.append(cells)
     return html_table(header, body, caption="leaf area per leaf and estimator")
 
@@ -93,11 +93,11 @@ def estimator_summary(result: Any, truth: tuple[dict[str, Any], dict[str, np.nda
         body.append(
             [
                 html_escape(n),
-                _cell(total, 4),
-                _cell(None if tot_err is None else 100 * tot_err, 1),
-                _cell(med, 1),
-                _cell(p90, 1),
-                _cell(len(errs)),
+                cell_text(total, 4),
+                cell_text(None if tot_err is None else 100 * tot_err, 1),
+                cell_text(med, 1),
+                cell_text(p90, 1),
+                cell_text(len(errs)),
             ]
         )
     header = [

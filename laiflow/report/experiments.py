@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from laiflow.viz.tables import HtmlTable, _cell, html_table
+from laiflow.viz.tables import HtmlTable, cell_text, html_table
 
 __all__ = ["PAPER_TABLE_I", "PAPER_TABLE_II", "ExperimentRow", "run_experiment", "table_i", "table_ii"]
 
@@ -114,7 +114,7 @@ def run_experiment(
 
 
 def _pct(v: float | None) -> str:
-    return _cell(None if v is None else 100.0 * v, 2)
+    return cell_text(None if v is None else 100.0 * v, 2)
 
 
 def table_i(rows: Sequence[ExperimentRow]) -> HtmlTable:
@@ -132,15 +132,15 @@ def table_i(rows: Sequence[ExperimentRow]) -> HtmlTable:
     body: list[list[str]] = []
     for k in range(n):
         body.append(
-            [f"plant {chr(97 + k)}"] + [_cell(r.plant_areas[k], 4) if k < len(r.plant_areas) else "–" for r in rows]
+            [f"plant {chr(97 + k)}"] + [cell_text(r.plant_areas[k], 4) if k < len(r.plant_areas) else "–" for r in rows]
         )
-    body.append(["T laiflow (m²)"] + [_cell(r.total_m2, 4) for r in rows])
-    body.append(["GT scene truth (m²)"] + [_cell(r.truth_total_m2, 4) for r in rows])
+    body.append(["T laiflow (m²)"] + [cell_text(r.total_m2, 4) for r in rows])
+    body.append(["GT scene truth (m²)"] + [cell_text(r.truth_total_m2, 4) for r in rows])
     body.append(["error laiflow (%)"] + [_pct(r.error) for r in rows])
     body.append(["error paper (%)"] + [_pct(PAPER_TABLE_I.get(r.layout, {}).get("error")) for r in rows])
-    body.append(["LAI laiflow"] + [_cell(r.lai, 4) for r in rows])
-    body.append(["LAI scene truth"] + [_cell(r.truth_lai, 4) for r in rows])
-    body.append(["LAI paper"] + [_cell(PAPER_TABLE_I.get(r.layout, {}).get("lai"), 4) for r in rows])
+    body.append(["LAI laiflow"] + [cell_text(r.lai, 4) for r in rows])
+    body.append(["LAI scene truth"] + [cell_text(r.truth_lai, 4) for r in rows])
+    body.append(["LAI paper"] + [cell_text(PAPER_TABLE_I.get(r.layout, {}).get("lai"), 4) for r in rows])
     bold = {n + 2, n + 3}
     return html_table(
         header,
@@ -164,13 +164,13 @@ def table_ii(row: ExperimentRow, *, n_leaves: int = 10) -> HtmlTable:
         perr = None if pa is None or pg is None else abs(pa - pg) / pg
         body.append(
             [
-                _cell(k + 1),
-                _cell(m["pred"]),
-                _cell(m["area_m2"], 4),
-                _cell(m["true_area_m2"], 4),
+                cell_text(k + 1),
+                cell_text(m["pred"]),
+                cell_text(m["area_m2"], 4),
+                cell_text(m["true_area_m2"], 4),
                 _pct(m["error"]),
-                _cell(pa, 4),
-                _cell(pg, 4),
+                cell_text(pa, 4),
+                cell_text(pg, 4),
                 _pct(perr),
             ]
         )

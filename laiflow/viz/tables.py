@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TABLE_CSS", "HtmlTable", "html_table", "leaf_table", "summary_table", "truth_table"]
+__all__ = ["TABLE_CSS", "HtmlTable", "cell_text", "html_table", "leaf_table", "summary_table", "truth_table"]
 
 PathLike = str | os.PathLike[str]
 
@@ -34,7 +34,8 @@ class HtmlTable(str):
         return str(self)
 
 
-def _cell(v: Any, nd: int | None = None) -> str:
+def cell_text(v: Any, nd: int | None = None) -> str:
+    """One escaped table cell: a dash for a missing or non-finite value, floats to ``nd`` decimals."""
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "–"
     if isinstance(v, float) and nd is not None:
@@ -98,13 +99,13 @@ def leaf_table(
     for lf in leaves:
         flags = lf.get("flags") or []
         row = [
-            _cell(lf["id"]),
-            _cell(lf.get("plant_id")),
-            _cell(cm(lf.get("area_m2"), 1e4), 1),
-            _cell(cm(lf.get("length_m"), 100), 1),
-            _cell(cm(lf.get("max_width_m"), 100), 1),
-            _cell(lf.get("inclination_deg"), 1),
-            _cell(lf.get("n_points")),
+            cell_text(lf["id"]),
+            cell_text(lf.get("plant_id")),
+            cell_text(cm(lf.get("area_m2"), 1e4), 1),
+            cell_text(cm(lf.get("length_m"), 100), 1),
+            cell_text(cm(lf.get("max_width_m"), 100), 1),
+            cell_text(lf.get("inclination_deg"), 1),
+            cell_text(lf.get("n_points")),
             " ".join(f"<span class='flag'>{html.escape(f)}</span>" for f in flags) or "",
         ]
         if truth is not None:
@@ -112,7 +113,7 @@ def leaf_table(
             row += (
                 ["not matched", "–", "–"]
                 if m is None
-                else [_cell(m["true"]), _cell(cm(m["true_area_m2"], 1e4), 1), _cell(cm(m["error"], 100), 1)]
+                else [cell_text(m["true"]), cell_text(cm(m["true_area_m2"], 1e4), 1), cell_text(cm(m["error"], 100), 1)]
             )
         rows.append(row)
         classes.append("flag" if flags else "")
@@ -124,17 +125,19 @@ def summary_table(result: Any, *, save: PathLike | None = None) -> HtmlTable:
     """Headline numbers: leaf area, projected area, LAI, plants, leaves, scale, warnings."""
     d = result.data
     rows = [
-        ["total leaf area A_GL", _cell(d.get("leaf_area_m2"), 4) + " m²"],
-        ["projected leaf area A_PGL", _cell(d.get("projected_leaf_area_m2"), 4) + " m²"],
-        ["LAI = A_GL / A_PGL", _cell(d.get("lai"), 3)],
-        ["plants", _cell(d.get("n_plants"))],
-        ["leaves", _cell(d.get("n_leaves"))],
-        ["scale", _cell(d.get("scale_m_per_unit"), 6) + " m per unit — " + _cell(d.get("scale_source"))],
-        ["points", _cell((d.get("input") or {}).get("n_points"))],
-        ["warnings", _cell(len(d.get("warnings", [])))],
+        ["total leaf area A_GL", cell_text(d.get("leaf_area_m2"), 4) + " m²"],
+        ["projected leaf area A_PGL", cell_text(d.get("projected_leaf_area_m2"), 4) + " m²"],
+        ["LAI = A_GL / A_PGL", cell_text(d.get("lai"), 3)],
+        ["plants", cell_text(d.get("n_plants"))],
+        ["leaves", cell_text(d.get("n_leaves"))],
+        ["scale", cell_text(d.get("scale_m_per_unit"), 6) + " m per unit — " + cell_text(d.get("scale_source"))],
+        ["points", cell_text((d.get("input") or {}).get("n_points"))],
+        ["warnings", cell_text(len(d.get("warnings", [])))],
     ]
     for w in d.get("warnings", []):
-        rows.append(["warning", f"<span class='flag'>{_cell(w.get('stage'))}</span>: {_cell(w.get('message'))}"])
+        rows.append(
+            ["warning", f"<span class='flag'>{cell_text(w.get('stage'))}</span>: {cell_text(w.get('message'))}"]
+        )
     return html_table(["quantity", "value"], rows, text_columns=(0, 1), save=save)
 
 
@@ -153,31 +156,36 @@ def truth_table(
     true_scale = 1.0 / float(t["scale_units_per_m"]) if t.get("scale_units_per_m") else None
 
     def pct(v: float) -> str:
-        return _cell(None if v is None else 100 * v, 1)
+        return cell_text(None if v is None else 100 * v, 1)
 
     rows = [
         [
             "total leaf area (m²)",
-            _cell(d.get("leaf_area_m2"), 4),
-            _cell(t.get("total_leaf_area_m2"), 4),
+            cell_text(d.get("leaf_area_m2"), 4),
+            cell_text(t.get("total_leaf_area_m2"), 4),
             pct(c["total_area_error"]),
         ],
         [
             "projected leaf area (m²)",
-            _cell(d.get("projected_leaf_area_m2"), 4),
-            _cell(t.get("projected_leaf_area_m2"), 4),
+            cell_text(d.get("projected_leaf_area_m2"), 4),
+            cell_text(t.get("projected_leaf_area_m2"), 4),
             pct(c["projected_area_error"]),
         ],
-        ["LAI", _cell(d.get("lai"), 3), _cell(t.get("lai_ratio"), 3), pct(c["lai_error"])],
-        ["scale (m per unit)", _cell(d.get("scale_m_per_unit"), 6), _cell(true_scale, 6), pct(c["scale_error"])],
-        ["plants", _cell(d.get("n_plants")), _cell(c["n_plants_true"]), "–"],
+        ["LAI", cell_text(d.get("lai"), 3), cell_text(t.get("lai_ratio"), 3), pct(c["lai_error"])],
+        [
+            "scale (m per unit)",
+            cell_text(d.get("scale_m_per_unit"), 6),
+            cell_text(true_scale, 6),
+            pct(c["scale_error"]),
+        ],
+        ["plants", cell_text(d.get("n_plants")), cell_text(c["n_plants_true"]), "–"],
         [
             "leaves found (recall, IoU ≥ 0.5)",
-            _cell(len(c["matches"])),
-            _cell(c["instance_match"].n_true),
+            cell_text(len(c["matches"])),
+            cell_text(c["instance_match"].n_true),
             pct(c["leaf_recall"]),
         ],
-        ["leaf precision", _cell(c["instance_match"].n_pred), "–", pct(c["leaf_precision"])],
+        ["leaf precision", cell_text(c["instance_match"].n_pred), "–", pct(c["leaf_precision"])],
         ["median per-leaf area error", "–", "–", pct(c["median_leaf_error"])],
     ]
     return html_table(

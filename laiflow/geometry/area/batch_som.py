@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 
 from laiflow.geometry._core.thinning import workers_for
 
-__all__ = ["COLUMNS", "MIN_POINTS_PER_NODE", "MIN_ROWS", "batch_som", "default_shape"]
+__all__ = ["COLUMNS", "MIN_POINTS_PER_NODE", "MIN_ROWS", "batch_som", "default_shape", "pca_grid"]
 
 #: Columns across the blade (odd: the middle column runs on the midrib, the crease of a V fold).
 COLUMNS = 7
@@ -162,7 +162,7 @@ def _units(points: np.ndarray, w: np.ndarray, prev: np.ndarray | None) -> np.nda
     return bmu.astype(np.int64, copy=False)
 
 
-def _pca_grid(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+def pca_grid(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """The plain initialisation: a flat grid on the two principal axes (+-sqrt(3) sigma)."""
     mu = points.mean(axis=0)
     val, vec = np.linalg.eigh(np.cov((points - mu).T))

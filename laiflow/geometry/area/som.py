@@ -129,7 +129,7 @@ import numpy as np
 
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.checks import as_points
-from laiflow.geometry.area.batch_som import _pca_grid, batch_som, default_shape
+from laiflow.geometry.area.batch_som import batch_som, default_shape, pca_grid
 from laiflow.geometry.area.lattice import lattice_area
 from laiflow.geometry.leaf.margins import band_edges
 from laiflow.geometry.leaf.model import LeafFrame
@@ -298,7 +298,7 @@ def _train(
         if shape is None:
             ext = np.sqrt(np.maximum(np.linalg.eigvalsh(np.cov(pts.T))[::-1][:2], 1e-30) * 12)
             shape = default_shape(ext[0], ext[1], len(pts))
-        w, bmu = batch_som(pts, _pca_grid(pts, shape), iterations=max(iterations, 20), sigma=(max(shape) / 2.0, 1.0))
+        w, bmu = batch_som(pts, pca_grid(pts, shape), iterations=max(iterations, 20), sigma=(max(shape) / 2.0, 1.0))
         return w, bmu, np.ones(len(pts), bool), None, None
     fit = fit_once(pts, midrib=midrib, rng=rng) if fit is None else fit.check(len(pts))
     fr, lc = fit.frame, fit.coords

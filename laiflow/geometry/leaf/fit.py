@@ -52,12 +52,49 @@ from laiflow.geometry._core.graph import geodesic_from, graph_components
 from laiflow.geometry._core.thinning import workers_for
 from laiflow.geometry.leaf.kernels import profile_foot, profile_normal_equations
 from laiflow.geometry.leaf.margins import robust_end
-from laiflow.geometry.leaf.model import _Z, LeafCoords, LeafFrame, _hat, _quantile, _unit
+from laiflow.geometry.leaf.model import LeafCoords, LeafFrame, unit_rows
 from laiflow.geometry.leaf.working_set import LEAF_POINTS, spacing_and_slab, working_set
 
 __all__ = ["fit_leaf", "leaf_frame"]
 
 logger = logging.getLogger(__name__)
+
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+def _quantile(x: np.ndarray, q: float | list[float]) -> np.ndarray:
+    """``np.quantile(x, q)`` (linear method, bit for bit) by one partition: a tenth of its cost on leaf-sized samples.
+
+    NaN if ``x`` holds one, as in numpy; ``q`` a float or a list of floats in [0, 1].
+    """
+    a = np.array(x, dtype=np.float64).ravel()
+    n = a.size
+    qs = np.asarray(q, dtype=np.float64)
+    if n == 0:
+        return np.quantile(a, qs)
+    v = (n - 1) * qs
+    lo = np.floor(v)
+    gamma = v - lo
+    lo = lo.astype(np.intp)
+    hi = lo + 1
+    top = v >= n - 1
+    lo, hi = np.where(top, n - 1, lo), np.where(top, n - 1, hi)
+    a.partition(np.unique(np.concatenate([lo.ravel(), hi.ravel(), [n - 1]])))
+    if np.isnan(a[-1]):
+        return np.full(qs.shape, np.nan)[()]
+    prev, nxt = a[lo], a[hi]
+    diff = nxt - prev
+    return np.where(gamma >= 0.5, nxt - diff * (1 - gamma), prev + diff * gamma)[()]
+
+
+def _hat(x: np.ndarray, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index of the left knot and weight of the right one (linear interpolation, clamped)."""
+    if len(knots) == 1:
+        return np.zeros(len(x), int), np.zeros(len(x))
+    step = knots[1] - knots[0]
+    f = np.clip((x - knots[0]) / step, 0.0, len(knots) - 1 - 1e-12)
+    i = np.floor(f).astype(int)
+    return i, f - i
 
 
 def _initial_order(pts: np.ndarray, gen: np.random.Generator) -> np.ndarray:
@@ -117,7 +154,7 @@ def _resample(poly: np.ndarray, k: int, extend: float) -> tuple[np.ndarray, np.n
     poly = poly[keep]
     if len(poly) < 2:
         raise InputError("the leaf has no extent along its midrib; pass a leaf with distinct points")
-    t0, t1 = _unit(poly[1] - poly[0]), _unit(poly[-1] - poly[-2])
+    t0, t1 = unit_rows(poly[1] - poly[0]), unit_rows(poly[-1] - poly[-2])
     poly = np.concatenate([[poly[0] - extend * t0], poly, [poly[-1] + extend * t1]])
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poly, axis=0), axis=1))])
     s = np.linspace(0.0, arc[-1], k)
@@ -263,7 +300,7 @@ def _fit_surface(
         if B[m] @ B[m - 1] < 0:
             B[m] = -B[m]
     Tk = fr._curve(s_kn)[1]
-    B = _unit(B - np.sum(B * Tk, axis=1, keepdims=True) * Tk)
+    B = unit_rows(B - np.sum(B * Tk, axis=1, keepdims=True) * Tk)
     N = np.cross(Tk, B)
     if np.sum(N @ _Z) < 0:
         B, N = -B, -N

@@ -31,50 +31,14 @@ from laiflow.geometry.leaf.kernels import (
 )
 from laiflow.geometry.leaf.working_set import slab_inliers
 
-__all__ = ["LeafCoords", "LeafFrame"]
+__all__ = ["LeafCoords", "LeafFrame", "unit_rows"]
 
 logger = logging.getLogger(__name__)
 
-_Z = np.array([0.0, 0.0, 1.0])
 
-
-def _quantile(x: np.ndarray, q: float | list[float]) -> np.ndarray:
-    """``np.quantile(x, q)`` (linear method, bit for bit) by one partition: a tenth of its cost on leaf-sized samples.
-
-    NaN if ``x`` holds one, as in numpy; ``q`` a float or a list of floats in [0, 1].
-    """
-    a = np.array(x, dtype=np.float64).ravel()
-    n = a.size
-    qs = np.asarray(q, dtype=np.float64)
-    if n == 0:
-        return np.quantile(a, qs)
-    v = (n - 1) * qs
-    lo = np.floor(v)
-    gamma = v - lo
-    lo = lo.astype(np.intp)
-    hi = lo + 1
-    top = v >= n - 1
-    lo, hi = np.where(top, n - 1, lo), np.where(top, n - 1, hi)
-    a.partition(np.unique(np.concatenate([lo.ravel(), hi.ravel(), [n - 1]])))
-    if np.isnan(a[-1]):
-        return np.full(qs.shape, np.nan)[()]
-    prev, nxt = a[lo], a[hi]
-    diff = nxt - prev
-    return np.where(gamma >= 0.5, nxt - diff * (1 - gamma), prev + diff * gamma)[()]
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
+def unit_rows(v: np.ndarray) -> np.ndarray:
+    """``v`` (..., 3) with every row scaled to unit length (zero rows stay zero)."""
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
-
-
-def _hat(x: np.ndarray, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Index of the left knot and weight of the right one (linear interpolation, clamped)."""
-    if len(knots) == 1:
-        return np.zeros(len(x), int), np.zeros(len(x))
-    step = knots[1] - knots[0]
-    f = np.clip((x - knots[0]) / step, 0.0, len(knots) - 1 - 1e-12)
-    i = np.floor(f).astype(int)
-    return i, f - i
 
 
 def _arc(b: np.ndarray, coef: np.ndarray) -> np.ndarray:
@@ -169,7 +133,7 @@ class LeafFrame:
             dc, dt = sp(ds), sp(ds, 1)
         object.__setattr__(self, "_ds", ds)
         object.__setattr__(self, "_dc", dc)
-        object.__setattr__(self, "_dt", _unit(dt))
+        object.__setattr__(self, "_dt", unit_rows(dt))
 
     def _like(self, **changes: object) -> LeafFrame:
         """This frame with fields other than the midrib (``s_knots``, ``centre``) changed, its dense tables reused."""
