@@ -34,8 +34,8 @@ __all__ = [
     "grid_triangles",
     "leaf_surface",
     "leaf_truth",
+    "mesh_triangle_areas",
     "midrib_curve",
-    "triangle_areas",
     "width_profile",
 ]
 
@@ -206,8 +206,11 @@ def grid_triangles(n_u: int, n_v: int) -> np.ndarray:
     return np.concatenate([np.stack([a, c, b], 1), np.stack([b, c, d], 1)]).astype(np.int32)
 
 
-def triangle_areas(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Area of each triangle.
+def mesh_triangle_areas(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Area of each triangle of a mesh, for the truth.
+
+    The method's own is :func:`laiflow.geometry.area.lattice.triangle_areas`; the truth
+    does not share the method's code, so a bug there cannot cancel out in a comparison.
 
     Parameters
     ----------
@@ -243,7 +246,7 @@ def leaf_truth(vertices: np.ndarray) -> dict[str, float]:
         margin-to-margin distance measured along the surface, across one row).
     """
     n_u, n_v = vertices.shape[0] - 1, vertices.shape[1] - 1
-    area = triangle_areas(vertices.reshape(-1, 3), grid_triangles(n_u, n_v)).sum()
+    area = mesh_triangle_areas(vertices.reshape(-1, 3), grid_triangles(n_u, n_v)).sum()
     mid = vertices[:, n_v // 2]
     midrib = np.linalg.norm(np.diff(mid, axis=0), axis=1).sum()
     across = np.linalg.norm(np.diff(vertices, axis=1), axis=2).sum(axis=1)

@@ -25,13 +25,13 @@ import numpy as np
 
 from laiflow.synth.leaf import LeafParams, grid_triangles, leaf_surface, midrib_curve
 
-__all__ = ["Plant", "make_plant", "plant_reach", "stem_mesh"]
+__all__ = ["PlantGeometry", "make_plant", "plant_reach", "stem_mesh"]
 
 logger = logging.getLogger(__name__)
 
 
 @dataclass
-class Plant:
+class PlantGeometry:
     """Geometry of one plant (metres, z up).
 
     Attributes
@@ -60,7 +60,7 @@ def make_plant(
     rng: np.random.Generator | np.random.SeedSequence | int | None = None,
     fold_deg: float = 15.0,
     wave_amp_m: float = 0.003,
-) -> Plant:
+) -> PlantGeometry:
     """Draw a plant's biometrics.
 
     Parameters
@@ -77,7 +77,7 @@ def make_plant(
 
     Returns
     -------
-    Plant
+    PlantGeometry
     """
     rng = np.random.default_rng(rng)
     base = np.asarray(base, dtype=float).reshape(3)
@@ -116,7 +116,7 @@ def make_plant(
             wave_phase=float(rng.uniform(0.0, 2.0 * np.pi)),
         )
         leaves.append(_clear_soil(lp, base_z=float(base[2])))
-    return Plant(base=base, stage=n, stem_height_m=float(height), stem_radius_m=radius, leaves=leaves)
+    return PlantGeometry(base=base, stage=n, stem_height_m=float(height), stem_radius_m=radius, leaves=leaves)
 
 
 def _clear_soil(lp: LeafParams, *, base_z: float, clearance_m: float = 0.04) -> LeafParams:
@@ -130,13 +130,13 @@ def _clear_soil(lp: LeafParams, *, base_z: float, clearance_m: float = 0.04) -> 
 
 
 def stem_mesh(
-    plant: Plant, *, n_around: int = 24, n_along: int = 24, below_m: float = 0.02
+    plant: PlantGeometry, *, n_around: int = 24, n_along: int = 24, below_m: float = 0.02
 ) -> tuple[np.ndarray, np.ndarray]:
     """Triangulated stem: a truncated cone closed by a pointed whorl.
 
     Parameters
     ----------
-    plant : Plant
+    plant : PlantGeometry
     n_around, n_along : int, optional
         Facets around and along the stem.
     below_m : float, optional
@@ -164,7 +164,7 @@ def stem_mesh(
     return verts + plant.base, np.concatenate([tris, cone]).astype(np.int32)
 
 
-def plant_reach(plant: Plant, *, n_u: int = 60, n_v: int = 8) -> float:
+def plant_reach(plant: PlantGeometry, *, n_u: int = 60, n_v: int = 8) -> float:
     """Largest horizontal distance of any leaf point from the stem axis, metres."""
     reach = plant.stem_radius_m
     for lp in plant.leaves:

@@ -30,7 +30,7 @@ from typing import cast
 
 import numpy as np
 
-from laiflow.synth.leaf import LeafParams, grid_triangles, leaf_surface, leaf_truth, triangle_areas
+from laiflow.synth.leaf import LeafParams, grid_triangles, leaf_surface, leaf_truth, mesh_triangle_areas
 
 __all__ = [
     "SUITE",
@@ -384,7 +384,7 @@ def maize_blade(
     truth = leaf_truth(grid)
     verts = grid.reshape(-1, 3)
     tris = grid_triangles(n_u, n_v)
-    areas = triangle_areas(verts, tris)
+    areas = mesh_triangle_areas(verts, tris)
     pick = gen.choice(len(tris), size=int(n_points), p=areas / areas.sum())
     a, b = gen.random(n_points), gen.random(n_points)
     flip = a + b > 1.0

@@ -19,7 +19,7 @@ import numpy as np
 from laiflow.cloud import Cloud, PointClass
 from laiflow.errors import UsageError
 from laiflow.synth.layout import IN_ROW_SPACING_M, ROW_SPACING_M, layout_positions, layout_slots
-from laiflow.synth.plant import Plant, make_plant, plant_reach, stem_mesh
+from laiflow.synth.plant import PlantGeometry, make_plant, plant_reach, stem_mesh
 from laiflow.synth.projected import projected_area
 from laiflow.synth.sampling import Camera, RayScene, point_labels, ring_cameras, sample_views, visible_area
 from laiflow.synth.soil import make_soil
@@ -53,7 +53,7 @@ class SynthScene:
         The exact triangulated scene in metres (before the transform).
     cameras : list of Camera
         The virtual cameras, metres.
-    plants : list of Plant
+    plants : list of PlantGeometry
     """
 
     cloud: Cloud
@@ -61,7 +61,7 @@ class SynthScene:
     truth: dict[str, Any]
     surfaces: SurfaceSet
     cameras: list[Camera]
-    plants: list[Plant]
+    plants: list[PlantGeometry]
 
     def metric_points(self) -> np.ndarray:
         """(N, 3) cloud points mapped back to metres (soil at z = 0, z up)."""
@@ -143,7 +143,7 @@ def _visible_fractions(
 
 
 def _build_surfaces(
-    plants: list[Plant], soil, *, holes: float, crng: np.random.Generator, hrng: np.random.Generator
+    plants: list[PlantGeometry], soil, *, holes: float, crng: np.random.Generator, hrng: np.random.Generator
 ) -> tuple[SurfaceSet, list[dict], list[dict]]:
     """Mesh soil, stems and blades (with colours and holes); leaf and plant truth rows."""
     build = SurfaceBuilder()

@@ -15,7 +15,7 @@ from typing import Any, cast
 import numpy as np
 
 from laiflow.cloud import PointClass
-from laiflow.synth.leaf import LeafParams, grid_triangles, leaf_surface, leaf_truth, triangle_areas, width_profile
+from laiflow.synth.leaf import LeafParams, grid_triangles, leaf_surface, leaf_truth, mesh_triangle_areas, width_profile
 
 __all__ = ["LEAF_NU", "LEAF_NV", "Hole", "SurfaceBuilder", "SurfaceSet", "draw_holes", "leaf_grid"]
 
@@ -114,7 +114,7 @@ class SurfaceSet:
 
     def areas(self) -> np.ndarray:
         """(T,) triangle areas, m^2."""
-        return triangle_areas(self.vertices, self.triangles)
+        return mesh_triangle_areas(self.vertices, self.triangles)
 
 
 class SurfaceBuilder:

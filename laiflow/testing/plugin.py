@@ -7,6 +7,5 @@ Installing laiflow makes these fixtures available to every test suite in the env
 
 from __future__ import annotations
 
-from laiflow.testing.fixtures import flow_data_factory, run_context, synthetic_leaf
-
-__all__ = ["flow_data_factory", "run_context", "synthetic_leaf"]
+# pytest finds the fixtures among this module's names; their home (and export) is fixtures.py
+from laiflow.testing.fixtures import flow_data_factory, run_context, synthetic_leaf  # noqa: F401
