@@ -26,6 +26,7 @@ dependencies:
   - hypothesis>=6
   - minisom>=2.3
   - mypy>=1.8
+  - ruff>=0.6
   - wheel
   - pip:
       - open3d-cpu>=0.18
