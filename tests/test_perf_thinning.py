@@ -16,10 +16,11 @@ from hypothesis import strategies as st
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
+from laiflow.evaluate import match_instances
 from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
-from laiflow.geometry._core.thinning import WORK_POINTS, nearest_kept, thin_to_budget
+from laiflow.geometry._core.thinning import GRAPH_POINTS, nearest_kept, thin_to_budget
 from laiflow.geometry.plants.stems import assign_plants, find_stems
-from laiflow.geometry.segment.leaves import instance_scores, segment_leaves
+from laiflow.geometry.segment.leaves import segment_leaves
 from laiflow.geometry.skeleton.level_sets import ENDPOINT, INTERSECTION, build_skeleton
 from laiflow.testing.shapes import UP, plant, straight_strip
 
@@ -160,8 +161,8 @@ def test_plant_segmented_on_a_budget_matches_the_truth(seed):
     stems = find_stems(p, up=UP, offset=0.0, spacing=sp)
     sk = build_skeleton(p, up=UP, offset=0.0, spacing=sp, roots=[s.foot for s in stems], max_points=len(p) // 4)
     seg = segment_leaves(p, sk, up=UP, offset=0.0, spacing=sp)
-    sc = instance_scores(seg.leaf, t)
-    assert sc["recall"] >= 0.8 and sc["precision"] >= 0.8
+    sc = match_instances(seg.leaf, t)
+    assert sc.recall >= 0.8 and sc.precision >= 0.8
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -188,8 +189,8 @@ def test_stage_budgets_are_the_shared_default():
     from laiflow.stages.plants import Stems
     from laiflow.stages.segment import LevelSetSkeleton
 
-    assert LevelSetSkeleton.Params().max_points == WORK_POINTS
-    assert Stems.Params().max_points == WORK_POINTS
+    assert LevelSetSkeleton.Params().max_points == GRAPH_POINTS
+    assert Stems.Params().max_points == GRAPH_POINTS
 
 
 @settings(max_examples=40, deadline=None)

@@ -254,9 +254,9 @@ class FlowData:
         up = self.up_vector()
         if self.ground is not None and self.ground.found:
             return up, float(self.ground.offset) * self.scale_m_per_unit
-        plant = self.cloud.cls != PointClass.NOISE
-        h = self.metric(plant) @ up
-        return up, -float(np.quantile(h, 0.001)) if len(h) else 0.0
+        from laiflow.geometry.ground.plane import base_offset
+
+        return up, base_offset(self.metric(self.cloud.cls != PointClass.NOISE) @ up)
 
     def cluster_rows(self) -> list[np.ndarray]:
         """Row indices of every cluster, largest first."""

@@ -21,10 +21,6 @@ from laiflow.stages.base import Stage, StageParams, param
 __all__ = ["GivenGround", "GivenLeaves", "GivenPlants", "integer_columns", "label_values"]
 
 _INT32 = np.iinfo(np.int32)
-#: Quantile of the heights along up taken as the base where no soil is labelled: the one
-#: ``scale.plant_height`` measures Eq. 8's height from when no soil plane is found, so that
-#: plant heights and the scale start at the same level.
-BASE_QUANTILE = 0.001
 
 
 def _labels_or_reason(values: np.ndarray) -> tuple[np.ndarray | None, str]:
@@ -132,6 +128,7 @@ class GivenGround(Stage):
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry._core.spacing import point_spacing
         from laiflow.geometry.ground.labelled import labelled_soil_plane
+        from laiflow.geometry.ground.plane import BASE_PERCENTILE, base_offset
 
         p = self.params
         cloud = data.cloud
@@ -177,11 +174,11 @@ class GivenGround(Stage):
                 code="no_ground_labelled",
             )
         h = pts[data.plant_mask()] @ u
-        offset = -float(np.quantile(h, BASE_QUANTILE)) if len(h) else 0.0
+        offset = base_offset(h)
         reason = f"no point labelled ground: the plane normal to {axis} through the lowest points"
         data.ground = GroundPlane(u.copy(), offset, False, reason)
         ctx.warn(
-            f"{reason} ({100 * BASE_QUANTILE:g} % quantile of their heights); plant heights, --plant-height "
+            f"{reason} ({BASE_PERCENTILE:g}th percentile of their heights); plant heights, --plant-height "
             f"(Eq. 8), inclinations and the projected area are measured from and along it (label the soil and "
             f"set {self.id}.column for a soil plane)",
             code="no_ground",

@@ -9,7 +9,7 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, GroundPlane, Plant, Pot
-from laiflow.geometry._core.thinning import WORK_POINTS
+from laiflow.geometry._core.thinning import GRAPH_POINTS
 from laiflow.geometry.plants.owners import leaf_owners
 from laiflow.stages.base import Stage, StageParams, param
 
@@ -34,7 +34,7 @@ class Stems(Stage):
 
     class Params(StageParams):
         max_points: int | None = param(
-            WORK_POINTS,
+            GRAPH_POINTS,
             "point budget of the plant graph above which it is built on a voxel thinning (null: every point)",
             ge=1000,
         )

@@ -14,6 +14,10 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import ClusterSkeleton, FlowData, Leaf
+from laiflow.geometry._core.thinning import GRAPH_POINTS
+from laiflow.geometry.segment.leaves import LeafRules
+from laiflow.geometry.segment.skf import SkfParams
+from laiflow.geometry.segment.trunk import TrunkRules
 from laiflow.stages.base import Stage, StageParams, param
 
 
@@ -39,9 +43,8 @@ class LevelSetSkeleton(Stage):
             unit="spacing",
             gt=0,
         )
-        # 150_000 is laiflow.geometry._core.thinning.WORK_POINTS (tests check they agree)
         max_points: int | None = param(
-            150_000,
+            GRAPH_POINTS,
             "point budget per cluster above which it is skeletonised on a voxel thinning (null: every point)",
             ge=1000,
         )
@@ -98,59 +101,82 @@ class Skf(Stage):
 
     class Params(StageParams):
         d_threshold: float = param(
-            1.0,
+            SkfParams.d_threshold,
             "largest distance between the Kalman prediction and the next node (Eq. 6), in skeleton node spacings",
             unit="node spacing",
             gt=0,
         )
         sigma: float = param(
-            0.1, "measurement noise sigma of R = sigma^2 I (Eq. 5), in node spacings", unit="node spacing", gt=0
+            SkfParams.sigma,
+            "measurement noise sigma of R = sigma^2 I (Eq. 5), in node spacings",
+            unit="node spacing",
+            gt=0,
         )
-        alpha: float = param(0.01, "constant acceleration of the motion model (Eq. 2)", ge=0)
+        alpha: float = param(SkfParams.alpha, "constant acceleration of the motion model (Eq. 2)", ge=0)
         min_leaf_length: float = param(
-            3.0, "shortest midrib counted as a leaf, in node spacings", unit="node spacing", gt=0
+            LeafRules.min_leaf_length, "shortest midrib counted as a leaf, in node spacings", unit="node spacing", gt=0
         )
-        max_stem_tilt_deg: float = param(30.0, "largest angle from up of the stem's trunk", unit="deg", gt=0, le=90)
+        max_stem_tilt_deg: float = param(
+            TrunkRules.max_stem_tilt, "largest angle from up of the stem's trunk", unit="deg", gt=0, le=90
+        )
         min_leaf_points: int = param(
             30, "a midrib holding fewer points is not a leaf (its points stay unassigned)", ge=1
         )
         min_free_leaf_length: float = param(
-            8.0,
+            LeafRules.min_free_leaf_length,
             "shortest midrib counted as a leaf where its base end is away from the stem, in node spacings",
             unit="node spacing",
             gt=0,
         )
         max_skip: int = param(
-            0,
+            SkfParams.max_skip,
             "skeleton nodes a midrib may coast across where no node passes Eq. 6 (0: the paper's rule)",
             ge=0,
         )
-        merge_fragments: bool = param(True, "join leaf pieces whose midribs continue each other in line, end to end")
+        merge_fragments: bool = param(
+            LeafRules.merge, "join leaf pieces whose midribs continue each other in line, end to end"
+        )
         rounds: int = param(
-            2,
+            LeafRules.rounds,
             "SKF passes: 1 is the paper's, from the skeleton endpoints; 2 adds one from the nodes no leaf holds yet",
             ge=1,
         )
         leaf_base_reach: float = param(
-            1.5,
+            LeafRules.leaf_base_reach,
             "reach, in skeleton bin widths, within which stem points off the stem cylinder join the nearest leaf",
             unit="bin width",
             gt=0,
         )
         max_stub_length: float = param(
-            6.0,
+            LeafRules.max_stub_length,
             "midrib length, in node spacings, under which a stub bordering one other leaf joins it (0: keep stubs)",
             unit="node spacing",
             ge=0,
         )
         stem_top_offset: float = param(
-            0.3,
+            TrunkRules.stem_top_offset,
             "offset from the trunk's axis, in trunk half-widths, beyond which its top nodes are leaf (0: keep all)",
             unit="half-width",
             ge=0,
         )
 
     params: Params
+
+    def options(self) -> tuple[SkfParams, TrunkRules, LeafRules]:
+        """The parameters as the options of :func:`~laiflow.geometry.segment.leaves.segment_leaves`."""
+        p = self.params
+        return (
+            SkfParams(d_threshold=p.d_threshold, sigma=p.sigma, alpha=p.alpha, max_skip=p.max_skip),
+            TrunkRules(max_stem_tilt=p.max_stem_tilt_deg, stem_top_offset=p.stem_top_offset),
+            LeafRules(
+                min_leaf_length=p.min_leaf_length,
+                min_free_leaf_length=p.min_free_leaf_length,
+                rounds=p.rounds,
+                leaf_base_reach=p.leaf_base_reach,
+                merge=p.merge_fragments,
+                max_stub_length=p.max_stub_length,
+            ),
+        )
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.segment.leaves import segment_leaves
@@ -159,6 +185,7 @@ class Skf(Stage):
         up, offset = data.metric_plane()
         spacing = data.spacing_m
         cloud = data.cloud
+        skf_params, trunk_rules, leaf_rules = self.options()
         data.leaves = {}
         next_id = 0
         for cs in ctx.progress(list(data.skeletons.values()), what="clusters"):
@@ -169,18 +196,9 @@ class Skf(Stage):
                 up=up,
                 offset=offset,
                 spacing=spacing,
-                d_threshold=p.d_threshold,
-                sigma=p.sigma,
-                alpha=p.alpha,
-                min_leaf_length=p.min_leaf_length,
-                max_stem_tilt=p.max_stem_tilt_deg,
-                max_skip=p.max_skip,
-                merge=p.merge_fragments,
-                min_free_leaf_length=p.min_free_leaf_length,
-                rounds=p.rounds,
-                leaf_base_reach=p.leaf_base_reach,
-                stem_top_offset=p.stem_top_offset,
-                max_stub_length=p.max_stub_length,
+                skf_params=skf_params,
+                trunk_rules=trunk_rules,
+                leaf_rules=leaf_rules,
             )
             cloud.cls[rows[seg.stem]] = PointClass.STEM
             for k, midrib in enumerate(seg.midribs):

@@ -19,7 +19,7 @@ import numpy as np
 from laiflow.cloud import Cloud, PointClass
 from laiflow.errors import UsageError
 from laiflow.synth.layout import IN_ROW_SPACING_M, ROW_SPACING_M, layout_positions, layout_slots
-from laiflow.synth.plant import Plant, make_plant, plant_reach, stem_mesh
+from laiflow.synth.plant import PlantGeometry, make_plant, plant_reach, stem_mesh
 from laiflow.synth.projected import projected_area
 from laiflow.synth.sampling import Camera, RayScene, point_labels, ring_cameras, sample_views, visible_area
 from laiflow.synth.scan import ScanModel, ScanRun
@@ -55,7 +55,7 @@ class SynthScene:
         The exact triangulated scene in metres (before the transform).
     cameras : list of Camera
         The virtual cameras (true poses; :class:`~laiflow.synth.scan.Scanner` stations for ``tls``), metres.
-    plants : list of Plant
+    plants : list of PlantGeometry
     camera_index : (N,) ndarray of int32 or None
         Index in ``cameras`` of the camera each cloud row came from (-1: floater).
     """
@@ -65,7 +65,7 @@ class SynthScene:
     truth: dict[str, Any]
     surfaces: SurfaceSet
     cameras: list[Camera]
-    plants: list[Plant]
+    plants: list[PlantGeometry]
     camera_index: np.ndarray | None = None
 
     def metric_points(self) -> np.ndarray:
@@ -155,7 +155,7 @@ def _visible_fractions(
 
 
 def _build_surfaces(
-    plants: list[Plant], soil, *, holes: float, crng: np.random.Generator, hrng: np.random.Generator
+    plants: list[PlantGeometry], soil, *, holes: float, crng: np.random.Generator, hrng: np.random.Generator
 ) -> tuple[SurfaceSet, list[dict], list[dict]]:
     """Mesh soil, stems and blades (with colours and holes); leaf and plant truth rows."""
     build = SurfaceBuilder()

@@ -6,19 +6,13 @@ The point spacing (:func:`point_spacing`) is the unit of every density-dependent
 
 from __future__ import annotations
 
+from laiflow.geometry._core.checks import as_points, check_up, unit_vector
 from laiflow.geometry._core.delaunay2d import delaunay
-from laiflow.geometry._core.graph import check_up, geodesic_from, graph_components, neighbourhood_graph
+from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
 from laiflow.geometry._core.knn2d import knn_self_2d
-from laiflow.geometry._core.spacing import (
-    as_points,
-    count_own_neighbors,
-    point_spacing,
-    query_own_points,
-    tree_rank,
-    unit_vector,
-)
+from laiflow.geometry._core.spacing import count_own_neighbors, point_spacing, query_own_points, tree_rank
 from laiflow.geometry._core.thinning import (
-    WORK_POINTS,
+    GRAPH_POINTS,
     Thinning,
     available_cores,
     nearest_kept,
@@ -28,7 +22,7 @@ from laiflow.geometry._core.thinning import (
 from laiflow.geometry._core.voxel import VoxelReduction, expand_labels, voxel_downsample, voxel_index
 
 __all__ = [
-    "WORK_POINTS",
+    "GRAPH_POINTS",
     "Thinning",
     "VoxelReduction",
     "as_points",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from laiflow.geometry._core.spacing import as_points, unit_vector
+from laiflow.geometry._core.checks import as_points, unit_vector
 
 __all__ = ["labelled_soil_plane"]
 

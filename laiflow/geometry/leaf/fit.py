@@ -33,7 +33,7 @@ the traits (:func:`~laiflow.geometry.leaf.margins.robust_end`,
 
 Dense leaves: :func:`fit_leaf` measures a leaf on its working set
 (:func:`~laiflow.geometry.leaf.working_set.working_set`: at most about
-:data:`~laiflow.geometry.leaf.working_set.WORK_POINTS` distinct locations, a uniform
+:data:`~laiflow.geometry.leaf.working_set.LEAF_POINTS` distinct locations, a uniform
 random thinning), so its cost stops growing with the density.
 
 The midrib is a principal curve (Hastie & Stuetzle 1989) started from a geodesic
@@ -59,16 +59,19 @@ from scipy import sparse
 from scipy.spatial import cKDTree
 
 from laiflow.errors import InputError
-from laiflow.geometry._core.graph import as_points, geodesic_from, graph_components
+from laiflow.geometry._core.checks import as_points
+from laiflow.geometry._core.graph import geodesic_from, graph_components
 from laiflow.geometry._core.thinning import workers_for
 from laiflow.geometry.leaf.kernels import profile_foot, profile_normal_equations
 from laiflow.geometry.leaf.margins import robust_end
-from laiflow.geometry.leaf.model import _Z, LeafCoords, LeafFrame, hat_weights, partition_quantile, unit_rows
-from laiflow.geometry.leaf.working_set import WORK_POINTS, spacing_and_slab, working_set
+from laiflow.geometry.leaf.model import LeafCoords, LeafFrame, hat_weights, partition_quantile, unit_rows
+from laiflow.geometry.leaf.working_set import LEAF_POINTS, spacing_and_slab, working_set
 
 __all__ = ["fit_leaf", "leaf_frame"]
 
 logger = logging.getLogger(__name__)
+
+_Z = np.array([0.0, 0.0, 1.0])
 
 
 def _initial_order(pts: np.ndarray, gen: np.random.Generator) -> np.ndarray:
@@ -142,7 +145,7 @@ def leaf_frame(
     midrib: np.ndarray | None = None,
     n_knots: int | None = None,
     iterations: int = 2,
-    max_points: int | None = WORK_POINTS,
+    max_points: int | None = LEAF_POINTS,
     rng: np.random.Generator | int | None = 0,
 ) -> LeafFrame:
     """Fit the leaf frame of one leaf; see :func:`fit_leaf` (which also returns the coordinates)."""
@@ -155,7 +158,7 @@ def fit_leaf(
     midrib: np.ndarray | None = None,
     n_knots: int | None = None,
     iterations: int = 2,
-    max_points: int | None = WORK_POINTS,
+    max_points: int | None = LEAF_POINTS,
     rng: np.random.Generator | int | None = 0,
 ) -> tuple[LeafFrame, LeafCoords]:
     """Fit the leaf frame of one leaf, on its working set.

@@ -30,11 +30,9 @@ from laiflow.geometry.leaf.kernels import (
 )
 from laiflow.geometry.leaf.working_set import slab_inliers
 
-__all__ = ["LeafCoords", "LeafFrame"]
+__all__ = ["LeafCoords", "LeafFrame", "unit_rows"]
 
 logger = logging.getLogger(__name__)
-
-_Z = np.array([0.0, 0.0, 1.0])
 
 
 def partition_quantile(x: np.ndarray, q: float | list[float]) -> np.ndarray:

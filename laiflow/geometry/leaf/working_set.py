@@ -21,13 +21,13 @@ from laiflow.errors import UsageError
 from laiflow.geometry._core.knn2d import knn_self_2d
 from laiflow.geometry._core.thinning import workers_for
 
-__all__ = ["SLAB_NEIGHBOURS", "WORK_POINTS", "slab_inliers", "spacing_and_slab", "surface_spacing", "working_set"]
+__all__ = ["LEAF_POINTS", "SLAB_NEIGHBOURS", "slab_inliers", "spacing_and_slab", "surface_spacing", "working_set"]
 
 logger = logging.getLogger(__name__)
 
 #: Distinct point locations a leaf is measured on (denser leaves are thinned to about this many;
 #: the budget's measured cost and accuracy are in docs/method.md, Leaf area, Working set).
-WORK_POINTS = 3200
+LEAF_POINTS = 3200
 
 _M1, _M2, _M3 = np.uint64(0x9E3779B97F4A7C15), np.uint64(0xC2B2AE3D27D4EB4F), np.uint64(0x165667B19E3779F9)
 
@@ -131,7 +131,7 @@ def _splitmix(
 
 
 def working_set(
-    points: np.ndarray, *, max_points: int | None = WORK_POINTS, rng: np.random.Generator | int | None = 0
+    points: np.ndarray, *, max_points: int | None = LEAF_POINTS, rng: np.random.Generator | int | None = 0
 ) -> np.ndarray:
     """The points a leaf is measured on: all of them, or a uniform random thinning to a budget.
 
@@ -215,12 +215,10 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
     """
     n = len(s)
     if n <= SLAB_NEIGHBOURS or spacing <= 0:
-        return np.abs(h) <= max(3.5 * sigma_h, 2.0 * spacing)
+        return _within(h, sigma_h, spacing)
     st = np.column_stack([s, t])
     _, nb = _self_knn(st, SLAB_NEIGHBOURS + 1)
-    r = h - neighbour_median(np.ascontiguousarray(h, dtype=np.float64), np.ascontiguousarray(nb, dtype=np.int64))
-    sig = 1.4826 * float(np.median(np.abs(r)))
-    near = np.abs(r) <= max(3.5 * sig, 2.0 * spacing)
+    near = _on_local_slab(h, nb, spacing)
     inlier = near.copy()
     if near.sum() > 4:
         sn = st[near]
@@ -231,8 +229,24 @@ def slab_inliers(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, spacing: float,
             if len(loc) > 2:
                 d = cKDTree(loc).query(loc, k=3, workers=workers_for(len(loc)))[0]
             d = d[inv.ravel()]
-        inlier[near] = (d[:, 1] <= 3.0 * spacing) & (d[:, 2] <= 6.0 * spacing)
+        inlier[near] = _not_isolated(d[:, 1], d[:, 2], spacing)
     return inlier
+
+
+def _within(r: np.ndarray, sigma: float, spacing: float) -> np.ndarray:
+    """The slab rule: ``|r|`` within 3.5 robust sigma, and at least 2 spacings."""
+    return np.abs(r) <= max(3.5 * sigma, 2.0 * spacing)
+
+
+def _on_local_slab(h: np.ndarray, nb: np.ndarray, spacing: float) -> np.ndarray:
+    """:func:`_within` for the heights ``h`` off the median of the neighbours ``nb[:, 1:]`` (a kNN table)."""
+    r = h - neighbour_median(np.ascontiguousarray(h, dtype=np.float64), np.ascontiguousarray(nb, dtype=np.int64))
+    return _within(r, 1.4826 * float(np.median(np.abs(r))), spacing)
+
+
+def _not_isolated(d1: np.ndarray, d2: np.ndarray, spacing: float) -> np.ndarray:
+    """A slab point's nearest slab neighbour (``d1``) within 3 spacings and its second (``d2``) within 6."""
+    return (d1 <= 3.0 * spacing) & (d2 <= 6.0 * spacing)
 
 
 def _self_knn(st: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -330,9 +344,7 @@ def spacing_and_slab(
     sp = float(np.median(d1)) if d1.size >= 2 else 0.0
     if sp <= 0:
         return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
-    r = h - neighbour_median(np.ascontiguousarray(h, dtype=np.float64), idx)
-    sig = 1.4826 * float(np.median(np.abs(r)))
-    slab = np.abs(r) <= max(3.5 * sig, 2.0 * sp)
+    slab = _on_local_slab(h, idx, sp)
     inlier = slab.copy()
     if slab.sum() > 4:
         d = first_in(dist[slab], idx[slab], slab, 2)
@@ -340,7 +352,7 @@ def spacing_and_slab(
         if miss.any():
             ss = st[slab]
             d[miss] = cKDTree(ss).query(ss[miss], k=3, workers=1)[0][:, 1:]
-        inlier[slab] = (d[:, 0] <= 3.0 * sp) & (d[:, 1] <= 6.0 * sp)
+        inlier[slab] = _not_isolated(d[:, 0], d[:, 1], sp)
     return sp, inlier
 
 
