@@ -5,6 +5,29 @@ blades, each triangle tagged with its class, leaf and plant, each vertex with
 its position on the blade (arc length ``s``, signed lateral distance ``lat``,
 relative position ``u``) so hits can be tested against textureless holes and
 coloured.
+
+Leaf truth (area, midrib length, maximum width) is measured on the blade's
+own mesh, :func:`grid_size` quads: today's blades 240 x 32 (against a 4x
+finer mesh: area within 0.02 %, midrib 0.001 %, width 0.13 %). Shape-model
+blades get more rows for ruffles and concentrated twists and 48 quads across
+(denser at a curled margin and a midrib ridge). Against a 4x finer mesh, at
+the models' extremes (0.9 m x 9 cm blades, tip at 170 deg):
+
+============================================  ========  =========  ========
+blade                                         area      midrib     width
+============================================  ========  =========  ========
+ruffles 10 mm at 3 cm (552 x 32)              +0.009 %  -0.0002 %  -0.013 %
+margin curl 150 deg over 10 % (240 x 48)      -0.037 %  -0.0013 %  -0.036 %
+full twist, tanh width 0.08 (432 x 32)        -0.003 %  -0.0004 %  -0.001 %
+blunt, asymmetric 0.2, ridge 3 mm (240 x 48)  -0.026 %  -0.0013 %  -0.021 %
+rolled 560 deg (truth: unrolled, 240 x 32)    -0.003 %  -0.0013 %  -0.000 %
+all of them but the roll (552 x 48)           -0.067 %  -0.0003 %  -0.221 %
+============================================  ========  =========  ========
+
+The width error of ruffled blades is the widest row falling between two
+rows. A rolled blade's own surface has 0.1-1.7 % more area than its unrolled
+truth (more the more its midrib bends: the outer layers stretch); cupped
+0.5 %.
 """
 
 from __future__ import annotations
@@ -15,12 +38,72 @@ from typing import Any, cast
 import numpy as np
 
 from laiflow.cloud import PointClass
-from laiflow.synth.leaf import LeafParams, grid_triangles, leaf_surface, leaf_truth, triangle_areas, width_profile
+from laiflow.synth.leaf import (
+    LeafParams,
+    blade_half_widths,
+    grid_triangles,
+    leaf_surface,
+    leaf_truth,
+    triangle_areas,
+    twist_fraction,
+    unrolled,
+    width_profile,
+)
 
-__all__ = ["LEAF_NU", "LEAF_NV", "Hole", "SurfaceBuilder", "SurfaceSet", "draw_holes", "leaf_grid"]
+__all__ = [
+    "LEAF_NU",
+    "LEAF_NV",
+    "Hole",
+    "SurfaceBuilder",
+    "SurfaceSet",
+    "draw_holes",
+    "grid_size",
+    "leaf_grid",
+    "leaf_truth_of",
+]
 
 #: Quads along and across each leaf blade (truth and rendering share this mesh).
 LEAF_NU, LEAF_NV = 240, 32
+#: Shape-model blades: rows per ruffle wavelength, largest twist per row (deg), quads
+#: across a curled, ridged or rolled blade, most rows along (see :func:`grid_size`).
+ROWS_PER_RUFFLE, TWIST_PER_ROW_DEG, NV_DETAILED, NU_CAP = 16, 6.0, 48, 2400
+
+
+def grid_size(lp: LeafParams) -> tuple[int, int]:
+    """Quads along and across the truth mesh of a blade.
+
+    Today's blades (``lp.plain``) get ``LEAF_NU x LEAF_NV``. A shape-model blade
+    gets at least that, more rows where ruffles (``ROWS_PER_RUFFLE`` rows per
+    wavelength) or a concentrated twist (at most ``TWIST_PER_ROW_DEG`` per row)
+    need them, and ``NV_DETAILED`` quads across when its margins curl, its
+    midrib has a ridge or it is rolled or cupped; both multiples of 4.
+    """
+    if lp.plain:
+        return LEAF_NU, LEAF_NV
+    n_u, n_v = LEAF_NU, LEAF_NV
+    du_dt = 1.15  # largest row spacing of leaf_surface's u grid, relative to uniform
+    if lp.ruffle_amp_m:
+        lam = lp.ruffle_len_m * min(1.0, lp.ruffle_len_ratio)
+        n_u = max(n_u, int(np.ceil(ROWS_PER_RUFFLE * du_dt * lp.length_m / lam)))
+    if lp.twist_deg:
+        u = np.linspace(0.0, 1.0, 2001)
+        rate = float(np.abs(np.gradient(twist_fraction(lp, u), u)).max() * abs(lp.twist_deg))
+        n_u = max(n_u, int(np.ceil(du_dt * rate / TWIST_PER_ROW_DEG)))
+    if lp.curl_deg or lp.roll_deg or lp.ridge_m:
+        n_v = max(n_v, NV_DETAILED)
+    n_u = min(NU_CAP, n_u)
+    return -(-n_u // 4) * 4, -(-n_v // 4) * 4
+
+
+def leaf_truth_of(lp: LeafParams) -> dict[str, float]:
+    """:func:`leaf_truth` of a blade on its :func:`grid_size` mesh.
+
+    A rolled or cupped blade's truth is that of the same blade unrolled
+    (:func:`laiflow.synth.leaf.unrolled`): the area a leaf-area meter reads
+    after unrolling it, the width across the flattened blade.
+    """
+    src = unrolled(lp) if lp.roll_deg else lp
+    return leaf_truth(leaf_surface(src, *grid_size(src))[0])
 
 
 @dataclass(frozen=True)
@@ -124,6 +207,7 @@ class SurfaceBuilder:
         self._parts: list[tuple] = []
         self._n_vertices = 0
         self.holes: list[Hole] = []
+        self.leaf_grids: dict[int, tuple[int, int, int]] = {}
 
     def add(
         self,
@@ -159,12 +243,17 @@ class SurfaceBuilder:
         self._n_vertices += len(v)
 
     def add_leaf(self, lp: LeafParams, *, leaf_id: int, plant_id: int, color, tip_color) -> dict:
-        """Append a blade meshed at the truth resolution; return its :func:`leaf_truth`."""
-        verts, s, lat = leaf_surface(lp, LEAF_NU, LEAF_NV)
+        """Append a blade meshed at the truth resolution; return its truth (:func:`leaf_truth_of`).
+
+        The mesh's grid size is kept in ``leaf_grids[leaf_id]`` as ``(first triangle, n_u, n_v)``.
+        """
+        n_u, n_v = grid_size(lp)
+        verts, s, lat = leaf_surface(lp, n_u, n_v)
         vparam = np.stack([s, lat, s / lp.length_m], axis=-1)
+        self.leaf_grids[leaf_id] = (sum(len(part[1]) for part in self._parts), n_u, n_v)
         self.add(
             verts,
-            grid_triangles(LEAF_NU, LEAF_NV),
+            grid_triangles(n_u, n_v),
             cls=PointClass.LEAF,
             leaf_id=leaf_id,
             plant_id=plant_id,
@@ -172,7 +261,7 @@ class SurfaceBuilder:
             tip_color=tip_color,
             vparam=vparam,
         )
-        return leaf_truth(verts)
+        return leaf_truth_of(lp) if lp.roll_deg else leaf_truth(verts)
 
     def build(self) -> SurfaceSet:
         """The collected meshes as one :class:`SurfaceSet`."""
@@ -183,8 +272,8 @@ class SurfaceBuilder:
 
 
 def leaf_grid(lp: LeafParams) -> np.ndarray:
-    """The truth-resolution vertex grid of a blade, ``(LEAF_NU + 1, LEAF_NV + 1, 3)`` metres."""
-    return leaf_surface(lp, LEAF_NU, LEAF_NV)[0]
+    """The truth-resolution vertex grid of a blade, ``(n_u + 1, n_v + 1, 3)`` metres (:func:`grid_size`)."""
+    return leaf_surface(lp, *grid_size(lp))[0]
 
 
 def draw_holes(
@@ -202,11 +291,14 @@ def draw_holes(
             continue
         for _ in range(int(rng.integers(1, 4))):
             u0 = rng.uniform(0.15, 0.85)
-            half = (
-                0.5
-                * lp.max_width_m
-                * float(width_profile(np.array([u0]), u_max=lp.u_max, base_frac=lp.base_width_frac)[0])
-            )
+            if lp.plain:
+                half = (
+                    0.5
+                    * lp.max_width_m
+                    * float(width_profile(np.array([u0]), u_max=lp.u_max, base_frac=lp.base_width_frac)[0])
+                )
+            else:  # the narrower half, so the hole stays on the blade
+                half = float(min(w[0] for w in blade_half_widths(lp, np.array([u0]))))
             holes.append(
                 Hole(
                     leaf_id=leaf_id,
