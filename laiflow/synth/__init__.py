@@ -1,6 +1,7 @@
 """Synthetic maize plots with exact ground truth.
 
-:func:`make_scene` builds plants at growth stages V5-V10 on rough soil, samples
+:func:`make_scene` builds plants at growth stages V5-V10 on rough soil (other
+leaf shapes, stages, pots and plant-only clouds with ``shape=`` and ``setting=``), samples
 them like a multi-view-stereo reconstruction (virtual cameras, ray-cast
 visibility, depth noise, textureless holes, mismatches, floaters), applies an
 SfM-like similarity transform, and returns the cloud, per-point labels and a
@@ -44,12 +45,29 @@ parameter              default        unit      meaning
 ``scale_range``        (0.3, 5.0)     units/m   SfM scale drawn log-uniformly
 ``projected_cell_m``   0.002          m         raster cell of the projected-area truth
 ``shuffle``            True           --        random row order (as MVS output has none)
+``shape``              None           --        a :class:`~laiflow.synth.models.ShapeModel`
+                                                (leaf shape and plant build, e.g.
+                                                ``SHAPE_MODELS["arching"]``); None: today's
+                                                generator, bit for bit
+``setting``            ``"soil"``     --        ``"soil"`` (a rough field), ``"pot"`` (one
+                                                pot per plant on a floor or a table, see
+                                                :mod:`.pots`) or ``"plant_only"`` (no soil,
+                                                no pot: the stem cut at its foot)
 =====================  =============  ========  =============================================
+
+Shape models (:mod:`.models`): ``SHAPE_MODELS`` holds ``today``, ``arching``,
+``twisted``, ``ruffled``, ``section``, ``whorl``, ``plants`` and ``varied``;
+each field is a range (None: today's law). An explicit ``stage`` overrides a
+model's ``stages``. Their draws come from a seed stream of their own, after
+today's, so ``shape=None, setting="soil"`` gives today's cloud, labels and
+truth bit for bit.
 
 Point count: points are proportional to ``density``. The default scene
 (exp6, seed 0) has 193 k points (48 % leaf, 48 % soil, 3 % stem, 1 % noise) and
 takes ~5 s on an idle 2-core machine (~10 s under heavy load); ``density=5``
 gives ~0.97 M points (~16 s loaded) and ``density=15`` ~2.9 M (~45 s loaded).
+A shape model's 6-plant scene takes 0.8-1.4 x as long as today's, ``varied``
+(every axis, finer blade meshes, resting leaves) ~2.3 x.
 
 Truth (``scene.truth``): ``schema``, ``units`` ("m"), ``seed``, ``params``,
 ``scale_units_per_m``, ``transform`` (4 x 4, metres -> cloud input
@@ -59,33 +77,51 @@ coordinates), ``ground_plane`` (``normal``, ``offset``: ``normal . x + offset
 ``tallest_plant_height_m``, ``total_leaf_area_m2``, ``projected_leaf_area_m2``
 (area of the union of all leaves projected on the ground, 2 mm raster),
 ``lai_ratio`` (total / projected), ``plants`` (``id``, ``base_m``, ``stage``,
-``stem_height_m``, ``height_m`` = highest point above the soil at the stem
-foot, ``leaf_area_m2``, ``n_leaves``) and ``leaves`` (``id``, ``plant_id``,
+``stem_height_m``, ``height_m`` = highest point of the plant above its stem
+foot ``base_m``, ``leaf_area_m2``, ``n_leaves``) and ``leaves`` (``id``, ``plant_id``,
 ``area_m2``, ``midrib_length_m``, ``max_width_m``, ``visible_fraction`` = area
 share in the line of sight of at least one camera (occlusion and framing only;
 holes and grazing views are not subtracted), ``hole_fraction`` = area share
-inside textureless holes, ``n_points``). Areas,
+inside textureless holes, ``n_points``), ``setting`` and
+``height_definition`` (the foot stands on the soil; on the pot's soil; or is
+where the plant was cut), ``shape_model`` (its name, or None), ``pot`` (pot
+setting: its sizes, ``floor_z_m``). Scenes with a shape model add
+``stem_diameter_m`` and ``n_whorl_leaves`` to each plant and ``kind``
+(``blade``, ``cupped``, ``rolled``), ``whorl``, ``resting_on`` (leaf id) and
+``tip_drop_m`` (tip below the midrib's highest point) to each leaf. Areas,
 lengths and widths are measured on a 240 x 32-quad triangulation of each exact
 blade surface (against a 4x finer one: area within 0.02 %, midrib 0.001 %,
-width 0.13 %).
+width 0.13 %); shape-model blades on finer ones where ruffles, twist, curls
+or ridges need them (:func:`~laiflow.synth.surfaces.grid_size`: area within
+0.07 %, midrib 0.002 %, width 0.25 % of a 4x finer one at the models'
+extremes). A rolled or cupped whorl leaf's truth is that of the same blade
+unrolled, what a leaf-area meter reads. With a pot or no soil,
+``ground_plane`` is the plane z = 0 through the feet (the pots' soil surface;
+in a plant-only cloud no surface lies there). Definitions and figures:
+``docs/synth.md``.
 
 Labels (``scene.labels``): ``cls`` (uint8 PointClass: 0 ground, 1 stem, 2 leaf,
 3 noise = mismatches and floaters more than 1 cm from every surface; those
 closer take the nearest surface's labels), ``leaf_id`` and ``plant_id``
-(int32, -1 none), row-aligned with ``scene.cloud``.
+(int32, -1 none), row-aligned with ``scene.cloud``. A pot's wall, rim and soil
+and the floor or table under it are ground (0).
 """
 
 from __future__ import annotations
 
 from laiflow.synth.files import load_truth, truth_paths, write_scene
 from laiflow.synth.layout import IN_ROW_SPACING_M, LAYOUTS, ROW_SPACING_M
-from laiflow.synth.scene import TRUTH_SCHEMA, SynthScene, make_scene
+from laiflow.synth.models import SHAPE_MODELS, ShapeModel
+from laiflow.synth.scene import SETTINGS, TRUTH_SCHEMA, SynthScene, make_scene
 
 __all__ = [
     "IN_ROW_SPACING_M",
     "LAYOUTS",
     "ROW_SPACING_M",
+    "SETTINGS",
+    "SHAPE_MODELS",
     "TRUTH_SCHEMA",
+    "ShapeModel",
     "SynthScene",
     "load_truth",
     "make_scene",

@@ -2,8 +2,11 @@
 
 See the table in :mod:`laiflow.synth` for every parameter. Every random
 choice comes from ``seed`` through independent streams (plants, layout, soil,
-holes, cameras, sampling, floaters, colours, transform), so changing e.g.
-``density`` or ``noise`` keeps the plants identical.
+holes, cameras, sampling, floaters, colours, transform, then shape and
+setting), so changing e.g. ``density`` or ``noise`` keeps the plants
+identical. The streams are children of one ``SeedSequence`` keyed by their
+index: ``shape`` (the shape model's draws) and ``setting`` (pots) come after
+today's, so ``shape=None, setting="soil"`` makes today's scenes bit for bit.
 """
 
 from __future__ import annotations
@@ -19,7 +22,9 @@ import numpy as np
 from laiflow.cloud import Cloud, PointClass
 from laiflow.errors import UsageError
 from laiflow.synth.layout import IN_ROW_SPACING_M, ROW_SPACING_M, layout_positions, layout_slots
-from laiflow.synth.plant import Plant, make_plant, plant_reach, stem_mesh
+from laiflow.synth.models import ShapeModel
+from laiflow.synth.plant import Plant, _tip_drop, make_plant, plant_reach, sheath_meshes, stem_mesh
+from laiflow.synth.pots import Pot, draw_pot, pot_meshes, pot_soil, spread_for_pots, stand_mesh
 from laiflow.synth.projected import projected_area
 from laiflow.synth.sampling import Camera, RayScene, point_labels, ring_cameras, sample_views, visible_area
 from laiflow.synth.soil import make_soil
@@ -34,7 +39,28 @@ TRUTH_SCHEMA = "laiflow.truth/1"
 BASE_IMAGE = (320, 240)
 #: Off-surface points (mismatches, floaters) farther than this from every surface are noise.
 NOISE_FAR_M = 0.01
-_STREAMS = ("plants", "layout", "soil", "holes", "cameras", "sampling", "floaters", "colours", "transform")
+_STREAMS = (
+    "plants",
+    "layout",
+    "soil",
+    "holes",
+    "cameras",
+    "sampling",
+    "floaters",
+    "colours",
+    "transform",
+    "shape",
+    "setting",
+)
+SETTINGS = ("soil", "pot", "plant_only")
+#: What each setting's plant height (``height_m``) is measured from.
+HEIGHT_DEFINITIONS = {
+    "soil": "highest point of the plant above the soil surface at the stem foot",
+    "pot": "highest point of the plant above the pot's soil surface at the stem foot",
+    "plant_only": "highest point of the plant above the stem foot (where it was cut)",
+}
+#: Pot soil is smoother than a field's: its roughness relative to ``soil_roughness_m``.
+POT_SOIL_ROUGHNESS = 0.5
 
 
 @dataclass
@@ -84,18 +110,20 @@ def _stages(stage: int | Sequence[int] | None, n: int, rng: np.random.Generator)
     return st
 
 
-def _place(slots, stages, plant_seeds, rng, *, layout: str, fold_deg: float, wave_amp_m: float) -> np.ndarray:
-    """Horizontal positions; ``exp2`` is shifted along the row until the two plants cannot overlap."""
+def _place(slots, build, rng, *, layout: str, spacing_m: float | None) -> np.ndarray:
+    """Horizontal positions; ``exp2`` is shifted along the row until the two plants cannot overlap.
+
+    ``build(base, k)`` makes plant ``k`` standing at ``base``.
+    """
     shift = 0.0
     if layout == "exp2":
-        reach = [
-            plant_reach(make_plant(np.zeros(3), stage=s, rng=sd, fold_deg=fold_deg, wave_amp_m=wave_amp_m))
-            for s, sd in zip(stages, plant_seeds)
-        ]
+        reach = [plant_reach(build(np.zeros(3), k)) for k in range(len(slots))]
         need = sum(reach) + 0.05
         across = ROW_SPACING_M - 0.03
         shift = float(np.sqrt(max(0.0, need**2 - across**2))) + 0.06
-    return layout_positions(slots, rng=rng, row_shift_m=shift)
+    if spacing_m is None:
+        return layout_positions(slots, rng=rng, row_shift_m=shift)
+    return layout_positions(slots, rng=rng, row_shift_m=shift, spacing_m=spacing_m)
 
 
 def _rotation(rng: np.random.Generator, max_tilt_deg: float) -> np.ndarray:
@@ -121,17 +149,27 @@ def _colours(
 
 
 def _visible_fractions(
-    scene: RayScene, cameras: list[Camera], surf: SurfaceSet, areas: np.ndarray, leaf_ids: list[int]
+    scene: RayScene,
+    cameras: list[Camera],
+    surf: SurfaceSet,
+    areas: np.ndarray,
+    leaf_ids: list[int],
+    grids: dict[int, tuple[int, int, int]] | None = None,
 ) -> dict[int, float]:
-    """Area share of each leaf seen by a camera, from one sample per 4 x 4 block of quads."""
-    n_quads = LEAF_NU * LEAF_NV
+    """Area share of each leaf seen by a camera, from one sample per 4 x 4 block of quads.
+
+    ``grids`` gives each leaf's ``(first triangle, n_u, n_v)``; leaves not in it have today's grid.
+    """
+    grids = grids or {}
     pts, w, lid = [], [], []
     for k, leaf in enumerate(leaf_ids):
         first = int(np.flatnonzero(surf.leaf_id == leaf)[0])
+        n_u, n_v = grids[leaf][1:] if leaf in grids else (LEAF_NU, LEAF_NV)
+        n_quads = n_u * n_v
         tri_a = np.arange(first, first + n_quads)
-        quad_area = (areas[tri_a] + areas[tri_a + n_quads]).reshape(LEAF_NU // 4, 4, LEAF_NV // 4, 4)
-        i, j = np.meshgrid(np.arange(2, LEAF_NU, 4), np.arange(2, LEAF_NV, 4), indexing="ij")
-        rep = first + (i * LEAF_NV + j).ravel()
+        quad_area = (areas[tri_a] + areas[tri_a + n_quads]).reshape(n_u // 4, 4, n_v // 4, 4)
+        i, j = np.meshgrid(np.arange(2, n_u, 4), np.arange(2, n_v, 4), indexing="ij")
+        rep = first + (i * n_v + j).ravel()
         pts.append(surf.vertices[surf.triangles[rep]].mean(axis=1))
         w.append(quad_area.sum(axis=(1, 3)).ravel())
         lid.append(np.full(len(rep), k))
@@ -143,32 +181,55 @@ def _visible_fractions(
 
 
 def _build_surfaces(
-    plants: list[Plant], soil, *, holes: float, crng: np.random.Generator, hrng: np.random.Generator
-) -> tuple[SurfaceSet, list[dict], list[dict]]:
-    """Mesh soil, stems and blades (with colours and holes); leaf and plant truth rows."""
+    plants: list[Plant],
+    ground: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]],
+    *,
+    holes: float,
+    crng: np.random.Generator,
+    hrng: np.random.Generator,
+    shaped: bool = False,
+    stem_below_m: float = 0.02,
+) -> tuple[SurfaceSet, list[dict], list[dict], dict[int, tuple[int, int, int]]]:
+    """Mesh ground, stems (and sheaths) and blades (with colours and holes); leaf and plant truth rows.
+
+    ``ground`` holds ``(vertices, triangles, colour)`` meshes, a colour of None
+    taking the soil colour. ``shaped`` adds the shape model's truth keys. Also
+    returns each leaf's mesh grid ``(first triangle, n_u, n_v)``.
+    """
     build = SurfaceBuilder()
-    build.add(*soil.mesh(), cls=PointClass.GROUND, color=np.clip([0.42, 0.32, 0.22] + crng.normal(0, 0.03, 3), 0, 1))
+    soil_color = np.clip([0.42, 0.32, 0.22] + crng.normal(0, 0.03, 3), 0, 1)
+    for verts, tris, color in ground:
+        build.add(verts, tris, cls=PointClass.GROUND, color=soil_color if color is None else color)
     leaf_rows: list[dict] = []
     plant_rows: list[dict] = []
     leaf_list = []
     for pid, pl in enumerate(plants):
-        build.add(
-            *stem_mesh(pl),
-            cls=PointClass.STEM,
-            plant_id=pid,
-            color=np.clip([0.55, 0.70, 0.38] + crng.normal(0, 0.03, 3), 0, 1),
-        )
-        for lp in pl.leaves:
+        stem_color = np.clip([0.55, 0.70, 0.38] + crng.normal(0, 0.03, 3), 0, 1)
+        build.add(*stem_mesh(pl, below_m=stem_below_m), cls=PointClass.STEM, plant_id=pid, color=stem_color)
+        if pl.sheaths:
+            build.add(*sheath_meshes(pl), cls=PointClass.STEM, plant_id=pid, color=stem_color)
+        first_leaf = len(leaf_rows)
+        for k, lp in enumerate(pl.leaves):
             lid = len(leaf_rows)
             green = np.clip([0.18, 0.42, 0.10] + crng.normal(0, 1, 3) * [0.03, 0.05, 0.02], 0, 1)
             m = build.add_leaf(lp, leaf_id=lid, plant_id=pid, color=green, tip_color=[0.55, 0.58, 0.22])
-            leaf_rows.append({"id": lid, "plant_id": pid, **m})
+            row = {"id": lid, "plant_id": pid, **m}
+            if shaped:
+                rest = pl.resting_on.get(k)
+                row.update(
+                    kind=lp.kind,
+                    whorl=k >= len(pl.leaves) - pl.whorl_leaves,
+                    resting_on=None if rest is None else first_leaf + rest,
+                    tip_drop_m=_tip_drop(lp, 2001)[0],
+                )
+            leaf_rows.append(row)
             leaf_list.append((lid, lp))
-        plant_rows.append(
-            {"id": pid, "base_m": [float(c) for c in pl.base], "stage": pl.stage, "stem_height_m": pl.stem_height_m}
-        )
+        prow = {"id": pid, "base_m": [float(c) for c in pl.base], "stage": pl.stage, "stem_height_m": pl.stem_height_m}
+        if shaped:
+            prow.update(stem_diameter_m=2.0 * pl.stem_radius_m, n_whorl_leaves=pl.whorl_leaves)
+        plant_rows.append(prow)
     build.holes = draw_holes(leaf_list, fraction=holes, rng=hrng)
-    return build.build(), leaf_rows, plant_rows
+    return build.build(), leaf_rows, plant_rows, build.leaf_grids
 
 
 def _frame_cameras(
@@ -190,7 +251,7 @@ def _frame_cameras(
     radius = float(np.hypot(*(0.5 * (hi[:2] - lo[:2]))) + distance_m)
     dist = float(np.hypot(radius, max(heights_m) - target[2]))
     fov = 2.0 * np.degrees(np.arcsin(min(0.95, 1.1 * rho / dist))) * BASE_IMAGE[0] / BASE_IMAGE[1]
-    wpx, hpx = (max(4, int(round(b * np.sqrt(density)))) for b in BASE_IMAGE)
+    wpx, hpx = (max(4, round(b * np.sqrt(density))) for b in BASE_IMAGE)
     cams = ring_cameras(
         target,
         radius_m=radius,
@@ -211,10 +272,11 @@ def _fill_truth(
     labels: dict[str, np.ndarray],
     leaf_rows: list[dict],
     plant_rows: list[dict],
+    grids: dict[int, tuple[int, int, int]] | None = None,
 ) -> None:
     """Add visibility, holes and point counts to the leaf rows; heights and sums to the plant rows."""
     areas = surf.areas()
-    vis = _visible_fractions(scene, cameras, surf, areas, [r["id"] for r in leaf_rows])
+    vis = _visible_fractions(scene, cameras, surf, areas, [r["id"] for r in leaf_rows], grids)
     n_leaf_pts = np.bincount(labels["leaf_id"][labels["leaf_id"] >= 0], minlength=len(leaf_rows))
     leaf_tri = surf.cls == PointClass.LEAF
     hole_tri = surf.in_hole(np.flatnonzero(leaf_tri), np.full((int(leaf_tri.sum()), 2), 1.0 / 3.0))
@@ -259,6 +321,8 @@ def make_scene(
     scale_range: tuple[float, float] = (0.3, 5.0),
     projected_cell_m: float = 0.002,
     shuffle: bool = True,
+    shape: ShapeModel | None = None,
+    setting: str = "soil",
 ) -> SynthScene:
     """Generate a synthetic maize plot sampled like a multi-view-stereo reconstruction.
 
@@ -292,29 +356,76 @@ def make_scene(
         )
     if n_cameras < 1:
         raise UsageError(f"n_cameras must be >= 1, got {n_cameras}")
+    if setting not in SETTINGS:
+        raise UsageError(f"unknown setting {setting!r}; use one of {', '.join(SETTINGS)}")
+    if shape is not None and not isinstance(shape, ShapeModel):
+        raise UsageError(f"shape must be a ShapeModel (see laiflow.synth.models.SHAPE_MODELS), got {shape!r}")
+    params["shape"] = None if shape is None else shape.to_dict()
     ss = dict(zip(_STREAMS, np.random.SeedSequence(int(seed)).spawn(len(_STREAMS))))
     rngs = {k: np.random.default_rng(v) for k, v in ss.items()}
     slots = layout_slots(layout, n_plants=n_plants, rows=rows, plants_per_row=plants_per_row)
     stages = _stages(stage, len(slots), rngs["plants"])
     plant_seeds = ss["plants"].spawn(len(slots))
-    shape = dict(fold_deg=fold_deg, wave_amp_m=wave_amp_m)
-    xy = _place(slots, stages, plant_seeds, rngs["layout"], layout=layout, **shape)
+    spacing = None
+    shape_seeds: list = [None] * len(slots)
+    if shape is not None:
+        scene_draws = rngs["shape"].random(4)
+        if stage is None and shape.stages is not None:
+            lo, hi = shape.stages
+            stages = [min(hi, lo + int(scene_draws[0] * (hi - lo + 1)))] * len(slots)
+        if shape.in_row_spacing_m is not None:
+            spacing = float(shape.in_row_spacing_m[0] + np.diff(shape.in_row_spacing_m)[0] * scene_draws[1])
+        shape_seeds = ss["shape"].spawn(len(slots))
+
+    def build(base: np.ndarray, k: int) -> Plant:
+        if shape is None:
+            return make_plant(base, stage=stages[k], rng=plant_seeds[k], fold_deg=fold_deg, wave_amp_m=wave_amp_m)
+        return make_plant(
+            base,
+            stage=stages[k],
+            rng=plant_seeds[k],
+            fold_deg=fold_deg,
+            wave_amp_m=wave_amp_m,
+            model=shape,
+            shape_rng=shape_seeds[k],
+        )
+
+    xy = _place(slots, build, rngs["layout"], layout=layout, spacing_m=spacing)
 
     # Plants on a soil patch larger than their footprint (biometrics depend on the seed only).
-    reach = max(
-        plant_reach(make_plant(np.r_[p, 0.0], stage=s, rng=sd, **shape)) for p, s, sd in zip(xy, stages, plant_seeds)
+    reach = max(plant_reach(build(np.r_[p, 0.0], k)) for k, p in enumerate(xy))
+    pot: Pot | None = None
+    ground: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = []
+    if setting == "soil":
+        soil = make_soil(
+            xy.min(0) - reach - soil_margin_m,
+            xy.max(0) + reach + soil_margin_m,
+            rng=rngs["soil"],
+            roughness_m=soil_roughness_m,
+        )
+        ground.append((*soil.mesh(), None))
+        foot_z = soil.height(xy)
+    elif setting == "pot":
+        pot = draw_pot(rngs["setting"])
+        xy = spread_for_pots(xy, pot)
+        foot_z = np.zeros(len(xy))
+        for k, p in enumerate(xy):
+            sv, st, foot_z[k] = pot_soil(pot, p, rng=rngs["setting"], roughness_m=POT_SOIL_ROUGHNESS * soil_roughness_m)
+            ground += [(sv, st, None), (*pot_meshes(pot, p), np.asarray(pot.color))]
+        stand = stand_mesh(pot, xy.min(0), xy.max(0), margin_m=reach + soil_margin_m)
+        ground.append((*stand, np.asarray(pot.stand_color)))
+    else:
+        foot_z = np.zeros(len(xy))
+    plants = [build(np.r_[p, z], k) for k, (p, z) in enumerate(zip(xy, foot_z))]
+    surf, leaf_rows, plant_rows, grids = _build_surfaces(
+        plants,
+        ground,
+        holes=holes,
+        crng=rngs["colours"],
+        hrng=rngs["holes"],
+        shaped=shape is not None,
+        stem_below_m=0.0 if setting == "plant_only" else 0.02,
     )
-    soil = make_soil(
-        xy.min(0) - reach - soil_margin_m,
-        xy.max(0) + reach + soil_margin_m,
-        rng=rngs["soil"],
-        roughness_m=soil_roughness_m,
-    )
-    plants = [
-        make_plant(np.r_[p, z], stage=s, rng=sd, **shape)
-        for p, z, s, sd in zip(xy, soil.height(xy), stages, plant_seeds)
-    ]
-    surf, leaf_rows, plant_rows = _build_surfaces(plants, soil, holes=holes, crng=rngs["colours"], hrng=rngs["holes"])
     scene = RayScene(surf)
     cameras, target, (lo, hi) = _frame_cameras(
         surf,
@@ -329,7 +440,7 @@ def make_scene(
         scene, cameras, noise_m=noise, mismatch=mismatch, min_cos=min_cos, ground_keep=ground_keep, rng=rngs["sampling"]
     )
     frng = rngs["floaters"]
-    n_float = int(round(floaters * len(hits["points"])))
+    n_float = round(floaters * len(hits["points"]))
     pts = np.concatenate([hits["points"], frng.uniform(np.r_[lo[:2] - 0.1, 0.02], hi + 0.1, (n_float, 3))])
     tri = np.concatenate([hits["tri"].astype(np.int64), np.zeros(n_float, np.int64)])
     suspect = np.concatenate([hits["mismatch"].astype(bool), np.ones(n_float, bool)])
@@ -363,7 +474,7 @@ def make_scene(
     )
     up = rot[:, 2]
 
-    _fill_truth(surf, scene, cameras, labels, leaf_rows, plant_rows)
+    _fill_truth(surf, scene, cameras, labels, leaf_rows, plant_rows, grids)
     total = float(sum(r["area_m2"] for r in leaf_rows))
     proj = projected_area(surf.subset(surf.cls == PointClass.LEAF), cell_m=projected_cell_m)
     params.update(
@@ -378,7 +489,7 @@ def make_scene(
         "seed": int(seed),
         "params": params,
         "row_spacing_m": ROW_SPACING_M,
-        "in_row_spacing_m": IN_ROW_SPACING_M,
+        "in_row_spacing_m": IN_ROW_SPACING_M if spacing is None else spacing,
         "scale_units_per_m": scale,
         "transform": mat.tolist(),
         "up": up.tolist(),
@@ -399,7 +510,12 @@ def make_scene(
         },
         "plants": plant_rows,
         "leaves": leaf_rows,
+        "setting": setting,
+        "height_definition": HEIGHT_DEFINITIONS[setting],
+        "shape_model": None if shape is None else shape.name,
     }
+    if pot is not None:
+        truth["pot"] = pot.to_dict()
     logger.info(
         "synth scene %s seed=%d: %d plants, %d leaves, %d points in %.2f s",
         layout,
