@@ -10,7 +10,8 @@ Leaf truth (area, midrib length, maximum width) is measured on the blade's
 own mesh, :func:`grid_size` quads: today's blades 240 x 32 (against a 4x
 finer mesh: area within 0.02 %, midrib 0.001 %, width 0.13 %). Shape-model
 blades get more rows for ruffles and concentrated twists and 48 quads across
-(denser at a curled margin and a midrib ridge). Against a 4x finer mesh, at
+for strong curls and ridges and rolls (samples denser at a curled margin and
+a midrib ridge either way). Against a 4x finer mesh, at
 the models' extremes (0.9 m x 9 cm blades, tip at 170 deg):
 
 ============================================  ========  =========  ========
@@ -67,6 +68,9 @@ LEAF_NU, LEAF_NV = 240, 32
 #: Shape-model blades: rows per ruffle wavelength, largest twist per row (deg), quads
 #: across a curled, ridged or rolled blade, most rows along (see :func:`grid_size`).
 ROWS_PER_RUFFLE, TWIST_PER_ROW_DEG, NV_DETAILED, NU_CAP = 16, 6.0, 48, 2400
+#: Curls and ridges up to these keep 32 quads across (area and width within 0.02 % of a
+#: converged mesh with the denser samples of the curl and the ridge); larger ones get NV_DETAILED.
+DETAIL_CURL_DEG, DETAIL_RIDGE_M = 60.0, 0.0015
 
 
 def grid_size(lp: LeafParams) -> tuple[int, int]:
@@ -75,8 +79,9 @@ def grid_size(lp: LeafParams) -> tuple[int, int]:
     Today's blades (``lp.plain``) get ``LEAF_NU x LEAF_NV``. A shape-model blade
     gets at least that, more rows where ruffles (``ROWS_PER_RUFFLE`` rows per
     wavelength) or a concentrated twist (at most ``TWIST_PER_ROW_DEG`` per row)
-    need them, and ``NV_DETAILED`` quads across when its margins curl, its
-    midrib has a ridge or it is rolled or cupped; both multiples of 4.
+    need them, and ``NV_DETAILED`` quads across when its margins curl by
+    more than ``DETAIL_CURL_DEG``, its midrib ridge is higher than
+    ``DETAIL_RIDGE_M`` or it is rolled or cupped; both multiples of 4.
     """
     if lp.plain:
         return LEAF_NU, LEAF_NV
@@ -89,7 +94,7 @@ def grid_size(lp: LeafParams) -> tuple[int, int]:
         u = np.linspace(0.0, 1.0, 2001)
         rate = float(np.abs(np.gradient(twist_fraction(lp, u), u)).max() * abs(lp.twist_deg))
         n_u = max(n_u, int(np.ceil(du_dt * rate / TWIST_PER_ROW_DEG)))
-    if lp.curl_deg or lp.roll_deg or lp.ridge_m:
+    if lp.curl_deg > DETAIL_CURL_DEG or lp.roll_deg or abs(lp.ridge_m) > DETAIL_RIDGE_M:
         n_v = max(n_v, NV_DETAILED)
     n_u = min(NU_CAP, n_u)
     return -(-n_u // 4) * 4, -(-n_v // 4) * 4
