@@ -230,8 +230,20 @@ def _arch(lp: LeafParams, drop_m: float, *, base_z: float, clearance_m: float = 
 
     The drop falls as the power grows (the bend comes later); the power stays in
     [1, 12]. Where the tip would come closer than ``clearance_m`` to the stem
-    foot's height, the drop is lessened until it does not.
+    foot's height, the drop is lessened until it does not (and, failing that,
+    the tip angle as in today's generator).
     """
+    z_rel = round(lp.origin[2] - base_z, 9)
+    power, tip = _arch_solution(lp.theta0_deg, lp.theta_tip_deg, lp.length_m, z_rel, drop_m, clearance_m)
+    return replace(lp, droop_power=power, theta_tip_deg=tip)
+
+
+@lru_cache(maxsize=4096)
+def _arch_solution(
+    theta0: float, theta_tip: float, length: float, z_rel: float, drop_m: float, clearance_m: float
+) -> tuple[float, float]:
+    """(droop power, tip angle) of :func:`_arch` for a midrib starting ``z_rel`` above the foot (cached)."""
+    lp = LeafParams(origin=(0.0, 0.0, z_rel), theta0_deg=theta0, theta_tip_deg=theta_tip, length_m=length)
 
     def solve(target: float) -> LeafParams:
         lo, hi = 1.0, 12.0
@@ -239,7 +251,7 @@ def _arch(lp: LeafParams, drop_m: float, *, base_z: float, clearance_m: float = 
             return replace(lp, droop_power=lo)
         if _tip_drop(replace(lp, droop_power=hi))[0] >= target:
             return replace(lp, droop_power=hi)
-        for _ in range(40):
+        while hi - lo > 1e-6:
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if _tip_drop(replace(lp, droop_power=mid))[0] > target else (lo, mid)
         return replace(lp, droop_power=0.5 * (lo + hi))
@@ -247,12 +259,13 @@ def _arch(lp: LeafParams, drop_m: float, *, base_z: float, clearance_m: float = 
     target = drop_m
     out = solve(target)
     for _ in range(8):
-        low = _tip_drop(out)[1] - (base_z + clearance_m)
+        low = _tip_drop(out)[1] - clearance_m
         if low >= -1e-4 or target <= 0.0:
             break
         target = max(0.0, target + low - 1e-3)
         out = solve(target)
-    return _clear_soil(out, base_z=base_z, clearance_m=clearance_m)
+    out = _clear_soil(out, base_z=0.0, clearance_m=clearance_m)
+    return out.droop_power, out.theta_tip_deg
 
 
 def _sheaths(leaves: list[LeafParams], base_z: float, d: np.ndarray) -> tuple[tuple[float, float, float], ...]:
@@ -451,7 +464,7 @@ def _rest_bend(upper: LeafParams, lower: LeafParams) -> float | None:
             mid = 0.5 * (lo + hi)
             lo, hi = (lo, mid) if too_low(mid) else (mid, hi)
         top = lo
-    if touches(up_grid) or not touches(turned(top)[::2, ::2]):
+    if touches(up_grid[::2, ::2]) or not touches(turned(top)[::2, ::2]):
         return None
     lo, hi = 0.0, top
     while hi - lo > 0.01:  # on every other row and column (the step back below checks the whole mesh)
