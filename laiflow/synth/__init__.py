@@ -66,8 +66,8 @@ Point count: points are proportional to ``density``. The default scene
 (exp6, seed 0) has 193 k points (48 % leaf, 48 % soil, 3 % stem, 1 % noise) and
 takes ~5 s on an idle 2-core machine (~10 s under heavy load); ``density=5``
 gives ~0.97 M points (~16 s loaded) and ``density=15`` ~2.9 M (~45 s loaded).
-A shape model's 6-plant scene takes 0.8-1.4 x as long as today's, ``varied``
-(every axis, finer blade meshes, resting leaves) ~2.3 x.
+A shape model's 6-plant scene takes 1.0-1.4 x as long as today's, ``varied``
+(every axis, finer blade meshes, resting leaves) 1.8-2.0 x (``docs/synth.md``).
 
 Truth (``scene.truth``): ``schema``, ``units`` ("m"), ``seed``, ``params``,
 ``scale_units_per_m``, ``transform`` (4 x 4, metres -> cloud input
