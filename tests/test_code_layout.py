@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "laiflow"
-#: Modules whose ``__all__`` may re-export: the deprecated home of the spacing helpers.
-SHIMS = {"geometry/spacing.py"}
+#: Modules whose ``__all__`` may re-export: the deprecated homes kept for one release.
+SHIMS = {"geometry/spacing.py", "stages/_common.py"}
 
 
 def _modules(root: Path) -> dict[str, ast.Module]:
@@ -40,7 +40,11 @@ def _exports(tree: ast.Module) -> list[str] | None:
 def _defined(tree: ast.Module) -> set[str]:
     """Names bound at module level by a def, a class or an assignment (not by an import)."""
     out: set[str] = set()
-    for node in tree.body:
+    body = list(tree.body)
+    for node in body:
+        if isinstance(node, (ast.If, ast.Try)):  # e.g. ``try: __version__ = ... except ...: __version__ = ...``
+            body += node.body + node.orelse + getattr(node, "finalbody", [])
+            body += [n for h in getattr(node, "handlers", []) for n in h.body]
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
             out.add(node.name)
         elif isinstance(node, (ast.Assign, ast.AnnAssign, ast.AugAssign)):

@@ -177,7 +177,7 @@ def colours_to_unit(values: np.ndarray, *, name: str, notes: list[str]) -> np.nd
     return np.clip(out, 0.0, 1.0).astype(np.float32)
 
 
-def _find_triple(lower: Mapping[str, str], options: tuple[tuple[str, str, str], ...]) -> tuple[str, str, str] | None:
+def find_triple(lower: Mapping[str, str], options: tuple[tuple[str, str, str], ...]) -> tuple[str, str, str] | None:
     for triple in options:
         if all(t in lower for t in triple):
             return (lower[triple[0]], lower[triple[1]], lower[triple[2]])
@@ -201,7 +201,7 @@ def columns_to_cloud(
     """
     lower = {k.lower(): k for k in columns}
     if xyz is None:
-        xyz = _find_triple(lower, XYZ_NAMES)
+        xyz = find_triple(lower, XYZ_NAMES)
     if xyz is None:
         raise fail(path, f"{fmt} has no x, y, z columns (found: {', '.join(columns) or 'none'})")
     meta = dict(meta or {})
@@ -210,13 +210,13 @@ def columns_to_cloud(
         points = np.column_stack([np.asarray(columns[k], dtype=np.float64) for k in xyz])
     used = set(xyz)
     colors = None
-    rgb = _find_triple(lower, COLOUR_NAMES)
+    rgb = find_triple(lower, COLOUR_NAMES)
     if rgb is not None:
         stacked = np.column_stack([np.asarray(columns[k]) for k in rgb])
         colors = colours_to_unit(stacked, name=fmt, notes=notes)
         used.update(rgb)
     normals = None
-    nrm = _find_triple(lower, NORMAL_NAMES)
+    nrm = find_triple(lower, NORMAL_NAMES)
     if nrm is not None:
         normals = np.column_stack([np.asarray(columns[k], dtype=np.float32) for k in nrm])
         used.update(nrm)

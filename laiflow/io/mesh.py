@@ -95,7 +95,7 @@ class MeshSampling:
 
 
 @dataclass
-class _Part:
+class MeshPart:
     """Faces ``[first, first + count)`` of a :class:`TriangleMesh` and where their colours come from."""
 
     first: int
@@ -113,7 +113,7 @@ class TriangleMesh:
     vertices : (V, 3) ndarray of float64
     faces : (F, 3) ndarray of int64
         Vertex indices, counter-clockwise seen from the front (not checked).
-    parts : list of _Part
+    parts : list of MeshPart
         Consecutive face ranges covering all faces (one per mesh of a scene).
     n_polygons : int
         Faces of four or more corners in the file, split into triangles.
@@ -121,12 +121,12 @@ class TriangleMesh:
 
     vertices: np.ndarray
     faces: np.ndarray
-    parts: list[_Part] = field(default_factory=list)
+    parts: list[MeshPart] = field(default_factory=list)
     n_polygons: int = 0
 
     def __post_init__(self) -> None:
         if not self.parts:
-            self.parts = [_Part(0, len(self.faces), "none")]
+            self.parts = [MeshPart(0, len(self.faces), "none")]
 
 
 def vertex_colour_fn(faces: np.ndarray, colours: np.ndarray) -> ColourFn:
@@ -561,7 +561,7 @@ def _read_trimesh(path: str | os.PathLike[str], fmt: str, sampling: MeshSampling
     scene = _load_scene(path, fmt, notes)
     verts: list[np.ndarray] = []
     faces: list[np.ndarray] = []
-    parts: list[_Part] = []
+    parts: list[MeshPart] = []
     points: list[np.ndarray] = []
     point_colours: list[np.ndarray | None] = []
     skipped: list[str] = []
@@ -575,7 +575,7 @@ def _read_trimesh(path: str | os.PathLike[str], fmt: str, sampling: MeshSampling
         if v is not None and f is not None and len(f):
             own = np.asarray(f, dtype=np.int64)
             kind, fn = _part_colours(geom, own, nf)
-            parts.append(_Part(nf, len(own), kind, fn))
+            parts.append(MeshPart(nf, len(own), kind, fn))
             verts.append(v)
             faces.append(own + nv)
             nv, nf = nv + len(v), nf + len(own)

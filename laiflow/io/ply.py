@@ -25,17 +25,17 @@ from laiflow.cloud import Cloud
 from laiflow.io._common import (
     COLOUR_NAMES,
     XYZ_NAMES,
-    _find_triple,
     colours_to_unit,
     columns_to_cloud,
     decode_header,
     fail,
+    find_triple,
     parse_floats,
     read_bytes,
 )
 from laiflow.io._writers import cloud_columns
 from laiflow.io.atomic import atomic_write
-from laiflow.io.mesh import MeshSampling, TriangleMesh, _Part, fan_triangles, mesh_to_cloud, vertex_colour_fn
+from laiflow.io.mesh import MeshPart, MeshSampling, TriangleMesh, fan_triangles, mesh_to_cloud, vertex_colour_fn
 
 __all__ = ["read_ply", "write_ply"]
 
@@ -404,18 +404,18 @@ def _mesh_cloud(
     sampling: MeshSampling | None,
 ) -> Cloud:
     lower = {p.name.lower(): p.name for p in vertex.props}
-    xyz = _find_triple(lower, XYZ_NAMES)
+    xyz = find_triple(lower, XYZ_NAMES)
     if xyz is None:
         raise fail(path, f"ply has no x, y, z columns (found: {', '.join(lower.values()) or 'none'})")
     with np.errstate(invalid="ignore"):
         vertices = np.column_stack([np.asarray(arr[k], dtype=np.float64) for k in xyz])
     used = set(xyz)
-    rgb = _find_triple(lower, COLOUR_NAMES)
+    rgb = find_triple(lower, COLOUR_NAMES)
     faces, n_polygons = _mesh_faces(path, chunks)
     parts = None
     if rgb is not None:
         colours = colours_to_unit(np.column_stack([np.asarray(arr[k]) for k in rgb]), name="ply", notes=notes)
-        parts = [_Part(0, len(faces), "vertex", vertex_colour_fn(faces, colours.astype(np.float64)))]
+        parts = [MeshPart(0, len(faces), "vertex", vertex_colour_fn(faces, colours.astype(np.float64)))]
         used.update(rgb)
     dropped = [p.name for p in vertex.props if p.name not in used and not (rgb and p.name.lower() in ("alpha", "a"))]
     if dropped:
