@@ -45,7 +45,6 @@ ENTRY_POINTS = [
     ("segment.skf", "kalman_model"),
     ("segment.skf", "skf_midribs"),
     ("segment.leaves", "segment_leaves"),
-    ("segment.leaves", "instance_scores"),
     ("segment.fragments", "merge_fragments"),
     ("plants.stems", "find_stems"),
     ("plants.stems", "assign_plants"),

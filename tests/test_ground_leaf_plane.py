@@ -119,7 +119,6 @@ def test_every_stage_falls_back_to_one_base():
     from laiflow.stages.denoise import StatisticalOutlier
     from laiflow.stages.ground import RansacPlane
     from laiflow.stages.scale import PlantHeight
-    from laiflow.stages.segment import metric_plane
     from laiflow.testing.fixtures import make_run_context
 
     s = scene("row", 0)
@@ -128,12 +127,12 @@ def test_every_stage_falls_back_to_one_base():
     data = FlowData(cloud=Cloud(s.cloud.input_points[keep] - centre), up=Z)
     data = RansacPlane().run(data, make_run_context(0))
     assert not data.ground.found
-    assert metric_plane(data)[1] == data.ground.offset  # one rule on one point set (scale 1 until the scale stage)
+    assert data.metric_plane()[1] == data.ground.offset  # one rule on one point set (scale 1 until the scale stage)
     data = StatisticalOutlier().run(data, make_run_context(0))
     data = PlantHeight().run(data, make_run_context(0))
     plant = data.cloud.points[(data.cloud.cls != PointClass.GROUND) & (data.cloud.cls != PointClass.NOISE)]
     assert data.ground.offset == base_offset(plant @ Z)
-    assert metric_plane(data)[1] == pytest.approx(data.ground.offset * data.scale_m_per_unit, abs=1e-12)
+    assert data.metric_plane()[1] == pytest.approx(data.ground.offset * data.scale_m_per_unit, abs=1e-12)
     foot = -centre[2]  # the synthetic stems stand at z = 0
     assert abs(-data.ground.offset - foot) < 0.01  # the strays below the foot lay 9 cm lower
 

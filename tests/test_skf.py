@@ -101,7 +101,7 @@ def _strip(start, end, seed, width=0.05):
 
 
 ACUTE_V = pytest.mark.xfail(
-    strict=False,  # one seed in three happens to split
+    strict=True,  # seeds 0 and 1; seed 2 happens to split and is an ordinary case below
     reason="known weakness: level sets round an acute vertex over several nodes, each turn under d_threshold "
     "(coasting across a missed measurement, max_skip=2, splits it: see the next test)",
 )
@@ -119,9 +119,12 @@ def test_acute_v_is_split_when_trajectories_coast_across_missed_nodes(seed):
     assert (sc.recall, sc.precision) == (1.0, 1.0)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-@pytest.mark.parametrize("opening_deg", [pytest.param(40, marks=ACUTE_V), 60, 90])
-def test_v_of_two_touching_strips_is_split(seed, opening_deg):
+@pytest.mark.parametrize(
+    ("opening_deg", "seed"),
+    [pytest.param(40, 0, marks=ACUTE_V), pytest.param(40, 1, marks=ACUTE_V), (40, 2)]
+    + [(o, s) for o in (60, 90) for s in (0, 1, 2)],
+)
+def test_v_of_two_touching_strips_is_split(opening_deg, seed):
     h = np.deg2rad(opening_deg / 2)
     a = _strip([0, 0, 0.1], [0.35 * np.cos(h), 0.35 * np.sin(h), 0.1], seed)
     b = _strip([0, 0, 0.1], [0.35 * np.cos(h), -0.35 * np.sin(h), 0.1], seed + 10)
