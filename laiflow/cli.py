@@ -74,6 +74,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--density", type=positive, default=1.0, help="point density factor (default 1)")
+    s.add_argument(
+        "--shape", default=None, help="leaf-shape model: today, arching, twisted, ruffled, section, whorl, ..."
+    )
+    s.add_argument(
+        "--scan", default=None, help="scan model: mvs, mvs-pose, mvs-corr, phone, tls, ... (default ring MVS)"
+    )
+    s.add_argument("--setting", default="soil", help="soil (default), pot or plant_only")
+    s.add_argument(
+        "--family",
+        default=None,
+        help="write every scene of a family (tune, test-shape, test-scan, test-field, test-phone) into the folder OUT",
+    )
     s.set_defaults(func=_cmd_synth)
 
     st = sub.add_parser("stages", help="list installed stages, or 'stages show NAME'")
@@ -141,17 +153,67 @@ def _cmd_synth(a: argparse.Namespace) -> int:
 
     if a.plants is not None and a.plants < 1:
         raise UsageError(f"--plants must be at least 1, got {a.plants}")
+    if a.family is not None:
+        return _synth_family(a)
+    from laiflow.synth import SCAN_MODELS, SETTINGS, SHAPE_MODELS
+
+    for opt, value, known in (("--shape", a.shape, SHAPE_MODELS), ("--scan", a.scan, SCAN_MODELS)):
+        if value is not None and value not in known:
+            raise UsageError(f"{opt} {value!r} is not a model: choose one of {', '.join(known)}")
+    if a.setting not in SETTINGS:
+        raise UsageError(f"--setting {a.setting!r} is not a setting: choose one of {', '.join(SETTINGS)}")
     layout = a.layout or ("exp6" if a.plants is None else "row")
-    scene = make_scene(layout=layout, n_plants=a.plants, seed=a.seed, density=a.density)
+    scene = make_scene(
+        layout=layout,
+        n_plants=a.plants,
+        seed=a.seed,
+        density=a.density,
+        shape=None if a.shape is None else SHAPE_MODELS[a.shape],
+        scan=None if a.scan is None else SCAN_MODELS[a.scan],
+        setting=a.setting,
+    )
     paths = write_scene(scene, a.out)
+    _print_scene(a.out, scene)
+    for pth in paths:
+        print(f"  {pth}")
+    return 0
+
+
+def _print_scene(path: Any, scene: Any) -> None:
     t = scene.truth
     print(
-        f"wrote {a.out}: {len(scene.cloud)} points, {len(t['plants'])} plants, {len(t['leaves'])} leaves, "
+        f"wrote {path}: {len(scene.cloud)} points, {len(t['plants'])} plants, {len(t['leaves'])} leaves, "
         f"leaf area {t['total_leaf_area_m2']:.4f} m2, LAI ratio {t['lai_ratio']:.3f}, "
         f"tallest plant {t['tallest_plant_height_m']:.3f} m"
     )
-    for pth in paths if isinstance(paths, (list, tuple)) else []:
-        print(f"  {pth}")
+
+
+def _synth_family(a: argparse.Namespace) -> int:
+    """``laiflow synth --family NAME OUT``: every scene of the family into the folder OUT."""
+    from laiflow.errors import UsageError
+    from laiflow.synth import write_scene
+    from laiflow.synth.families import FAMILIES, family_scenes
+
+    ignored = [
+        o for o, v in (("--plants", a.plants), ("--layout", a.layout), ("--shape", a.shape), ("--scan", a.scan)) if v
+    ]
+    if ignored or a.setting != "soil" or a.seed != 0:
+        raise UsageError(
+            "--family fixes every scene's layout, seed, shape, scan and setting; drop "
+            f"{', '.join(ignored) or '--seed/--setting'} (or write one scene without --family)"
+        )
+    specs = family_scenes(a.family)
+    out = Path(a.out)
+    if out.suffix in {".ply", ".csv", ".npz", ".txt", ".xyz", ".las", ".laz", ".pcd"}:
+        raise UsageError(f"with --family, OUT is a folder (one cloud per scene), not a file: got {a.out}")
+    out.mkdir(parents=True, exist_ok=True)
+    fam = FAMILIES[a.family]
+    print(f"family {fam.name} ({fam.role}): {fam.description}")
+    for spec in specs:
+        scene = spec.make(density=a.density) if a.density != 1.0 else spec.make()
+        path = out / f"{spec.name}.ply"
+        write_scene(scene, path)
+        _print_scene(path, scene)
     return 0
 
 
