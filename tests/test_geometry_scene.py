@@ -259,7 +259,7 @@ def test_statistical_outliers_match_open3d():
 
 @pytest.mark.parametrize("seed", [0, 4])
 def test_radius_outliers_sphere_and_brute_force(seed):
-    pts, truth, scale = sphere_with_noise(seed, n_sphere=1500, n_noise=40)
+    pts, truth, _scale = sphere_with_noise(seed, n_sphere=1500, n_noise=40)
     radius = 3 * point_spacing(pts)  # noise is >= 0.3 away, sphere spacing ~0.09 (times scale)
     out = radius_outliers(pts, radius=radius, min_neighbors=5)
     assert out[truth].mean() > 0.95 and not out[~truth].any()

@@ -64,7 +64,7 @@ def test_tolerances_follow_the_leaf_width_on_dense_clouds(gap_hw, lateral_hw, tu
     assert (len(new_mid) == 1) == merged
     assert (remap[lab] == out).all()
     # the same with the half-widths measured on the points
-    out2, new_mid2, _ = merge_fragments(pts, lab, mids, geo, node_spacing=ns)
+    _out2, new_mid2, _ = merge_fragments(pts, lab, mids, geo, node_spacing=ns)
     assert (len(new_mid2) == 1) == merged
 
 
@@ -90,7 +90,7 @@ def test_a_gap_may_be_as_wide_as_the_leaf_crossing_it(cross_hw, merged, measured
             np.column_stack([np.full(20, 0.2 + 0.5 * gap), np.linspace(0.12, -0.12, 20), np.full(20, 0.3 * HW)])
         ]
         widths.append(w)
-    out, new_mid, remap = merge_fragments(
+    _out, new_mid, remap = merge_fragments(
         pts, lab, mids, geo, node_spacing=ns, half_widths=None if measured else widths
     )
     assert (remap[0] == remap[1]) == merged
@@ -138,7 +138,7 @@ def test_a_gap_the_leaf_runs_on_through_allows_more(gap_hw, lateral_hw, filled, 
     lab = np.r_[lab, np.full(len(fill), 2)]
     geo = np.r_[geo, np.full(len(fill), 0.2 + 0.5 * gap)]
     mids = mids + [np.column_stack([np.full(20, mid_gap[0]), np.linspace(0.15, -0.15, 20), np.full(20, 0.1 * HW)])]
-    out, new_mid, remap = merge_fragments(pts, lab, mids, geo, node_spacing=ns, half_widths=[HW, HW, 0.5 * HW])
+    _out, _new_mid, remap = merge_fragments(pts, lab, mids, geo, node_spacing=ns, half_widths=[HW, HW, 0.5 * HW])
     assert (remap[0] == remap[1]) == merged
     assert remap[2] not in (remap[0], remap[1])
 

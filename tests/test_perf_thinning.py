@@ -110,7 +110,7 @@ def test_graph_shortcuts_equal_the_plain_calls(seed, n, radius, k):
     np.testing.assert_array_equal(lab, lab0)
     src = rng.choice(len(p), 3, replace=False)
     dist, near = geodesic_from(g, src, symmetric=True)
-    dist0, near0 = geodesic_from(g, src)
+    dist0, _near0 = geodesic_from(g, src)
     np.testing.assert_allclose(dist, dist0, rtol=1e-12)
     np.testing.assert_array_equal(near[np.isfinite(dist)] >= 0, True)
     np.testing.assert_allclose(dist, dijkstra(g, directed=False, indices=src).min(axis=0), rtol=1e-12)

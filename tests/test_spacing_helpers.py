@@ -16,7 +16,7 @@ def test_query_own_points_equals_plain_query(seed):
     pts = np.vstack([pts, pts[:200]])  # duplicates
     tree = cKDTree(pts)
     d, i = query_own_points(tree, k=8)
-    d0, i0 = tree.query(pts, k=8)
+    d0, _i0 = tree.query(pts, k=8)
     np.testing.assert_array_equal(d, d0)
     # Indices may differ only between exactly tied neighbours.
     np.testing.assert_array_equal(np.linalg.norm(pts[i] - pts[:, None, :], axis=2), d0)

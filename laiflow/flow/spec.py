@@ -245,7 +245,7 @@ def load_flow(flow: str | Path | dict[str, Any] = "paper", *, overrides: list[st
             )
         provided.update(cls.provides)
         stages.append(FlowStage(i, stype, sid, list(inputs), cls(params, id=sid)))
-    for j, (target, pname, _v, raw) in enumerate(parsed_overrides):
+    for j, (target, _pname, _v, raw) in enumerate(parsed_overrides):
         if j not in used_overrides:
             known = sorted({s.type for s in stages} | {s.id for s in stages})
             problems.append(f"--set {raw}: no stage {target!r} in this flow{_did_you_mean(target, known)}")

@@ -253,7 +253,7 @@ def ball_pivoting_sheet(
     prep = _prepare(points, normal_neighbours, reference)
     if isinstance(prep, SheetMesh):
         return prep
-    pts, tree, spacing, nrm = prep
+    pts, _tree, spacing, nrm = prep
     radii = o3d.utility.DoubleVector([float(r) * spacing for r in radii_spacing])
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         mesh = o3d.geometry.TriangleMesh.create_from_point_cloud_ball_pivoting(_point_cloud(pts, nrm), radii)
