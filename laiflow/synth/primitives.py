@@ -102,7 +102,7 @@ def _finish(
         ray = pts - vp
         ray /= np.linalg.norm(ray, axis=1, keepdims=True)
         pts += gen.normal(0.0, noise_along_rays_m, n)[:, None] * ray
-    n_out = int(round(outlier_fraction * n))
+    n_out = round(outlier_fraction * n)
     lo, hi = surface.min(axis=0), surface.max(axis=0)
     grow = 0.1 * np.linalg.norm(hi - lo)
     floaters = gen.uniform(lo - grow, hi + grow, size=(n_out, 3))

@@ -316,7 +316,7 @@ def draw_legend(
     if not items:
         return image
     h, w = image.shape[:2]
-    fs = max(10, int(round(16 * w / 1000)))
+    fs = max(10, round(16 * w / 1000))
     font = ImageFont.load_default(size=fs)
     pad, sw, gap = fs // 2, fs, int(fs * 0.45)
     widths = [font.getbbox(label)[2] for label, _ in items]
@@ -329,7 +329,7 @@ def draw_legend(
     d.rectangle([x0, y0, x0 + box_w, y0 + box_h], fill=(255, 255, 255), outline=(120, 120, 120))
     for k, (label, color) in enumerate(items):
         y = y0 + pad + k * (fs + gap)
-        rgb = tuple(int(round(255 * float(c))) for c in color)
+        rgb = tuple(round(255 * float(c)) for c in color)
         d.rectangle([x0 + pad, y + 1, x0 + pad + sw, y + fs - 1], fill=rgb, outline=(60, 60, 60))
         d.text((x0 + 2 * pad + sw, y + fs // 2), label, fill=(0, 0, 0), font=font, anchor="lm")
     return np.asarray(im)
