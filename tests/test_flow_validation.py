@@ -114,9 +114,9 @@ def test_overrides_apply_and_unknown_targets_fail():
     f = load_flow("paper", overrides=["area.som.rows=24", "area.som.cols=7"])
     som = next(s for s in f.stages if s.type == "area.som")
     assert som.params["rows"] == 24 and som.params["cols"] == 7
-    with pytest.raises(FlowError, match="no stage 'area.somm' in this flow; did you mean 'area.som'"):
+    with pytest.raises(FlowError, match=r"no stage 'area.somm' in this flow; did you mean 'area.som'"):
         load_flow("paper", overrides=["area.somm.rows=24"])
-    with pytest.raises(FlowError, match="expected stage.param=value"):
+    with pytest.raises(FlowError, match=r"expected stage.param=value"):
         load_flow("paper", overrides=["rows24"])
 
 

@@ -152,7 +152,7 @@ def test_utm_double_file_gives_the_areas_of_the_origin_cloud(plant, tmp_path):
 def test_utm_float32_file_is_refused_naming_file_and_fix(plant, tmp_path, capsys):
     pts, _, truth, _ = plant
     path = write_ply(tmp_path / "utm32.ply", pts + UTM, "<f4")
-    with pytest.raises(InputError, match="utm32.ply: float32 coordinates .* quantised to 0.5 units"):
+    with pytest.raises(InputError, match=r"utm32.ply: float32 coordinates .* quantised to 0.5 units"):
         run(path, plant_height=truth["tallest_plant_height_m"])
     assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
@@ -268,7 +268,7 @@ def test_below_the_stem_foot_needs_a_known_up():
 
 def test_only_ground_is_one_clear_error(plant):
     pts, labels, truth, _ = plant
-    with pytest.raises(StageError, match="plant points above the soil left.*that the cloud holds plants"):
+    with pytest.raises(StageError, match=r"plant points above the soil left.*that the cloud holds plants"):
         run(pts[labels["cls"] == 0], plant_height=truth["tallest_plant_height_m"])
 
 

@@ -8,6 +8,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+from pydantic import ConfigDict
 
 from laiflow import registry
 from laiflow.cloud import Cloud, PointClass
@@ -114,7 +115,7 @@ class NoDefault(StageParams):
 
 
 class Extras(Good.Params):
-    model_config = {"extra": "allow", "frozen": True}
+    model_config = ConfigDict(extra="allow", frozen=True)
 
 
 def _unseeded(self, data, ctx):  # type: ignore[no-untyped-def]

@@ -169,7 +169,7 @@ def test_occupancy_figure_fills_cells(run):
     bare = Result(result.data, result.cloud, None)
     with pytest.raises(LaiflowError, match="occupancy grid"):
         viz.occupancy_figure(bare)
-    with pytest.raises(LaiflowError, match="laiflow.run"):
+    with pytest.raises(LaiflowError, match=r"laiflow.run"):
         viz.leaves_by_instance(bare)
 
 
