@@ -1,6 +1,7 @@
 """Pool the accuracy pages of several seed sets into one table, written to docs/accuracy-pooled.md.
 
-    python benchmarks/accuracy_pooled.py [docs/accuracy.json docs/accuracy-heldout.json ...] [--out docs/accuracy-pooled.md]
+    python benchmarks/accuracy_pooled.py [docs/accuracy.json docs/accuracy-heldout.json ...]
+        [--out docs/accuracy-pooled.md]
 
 Each page of ``benchmarks/accuracy.py`` measures five seeds per experiment, and five seeds move
 an experiment's mean total error by about a per cent (one scene's error has a spread of about
@@ -63,7 +64,8 @@ def render(sets: list[tuple[str, list[dict]]], cmd: str) -> str:
         "the mean over all seeds (± its standard error), then the mean of each set of five. Same targets as "
         f"`accuracy.md`: {targets_text()}.",
         "",
-        "| experiment | scenes | total area error | by seed set | median leaf error | leaf recall | leaf precision | plants exact | LAI error | scale error | targets |",
+        "| experiment | scenes | total area error | by seed set | median leaf error | leaf recall | leaf precision "
+        "| plants exact | LAI error | scale error | targets |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for e in sorted({r["layout"] for r in rows}):
@@ -98,14 +100,16 @@ def render(sets: list[tuple[str, list[dict]]], cmd: str) -> str:
             and m["scale_error"] * 100 <= TARGETS["scale"]
         )
         L.append(
-            f"| {e} | {len(rs)} | {pct(m['total_area_error'])} ± {pct(se)} | {by_set} | {pct(m['median_leaf_error'])} | "
-            f"{pct(m['leaf_recall'])} | {pct(m['leaf_precision'])} | {exact}/{len(rs)} | {pct(m['lai_error'])} | "
+            f"| {e} | {len(rs)} | {pct(m['total_area_error'])} ± {pct(se)} | {by_set} "
+            f"| {pct(m['median_leaf_error'])} | {pct(m['leaf_recall'])} | {pct(m['leaf_precision'])} "
+            f"| {exact}/{len(rs)} | {pct(m['lai_error'])} | "
             f"{pct(m['scale_error'])} | {'met' if ok else '**not met**'} |"
         )
     L += [
         "",
         f"Over all {len(rows)} scenes: total area error mean {pct(np.mean([r['total_area_error'] for r in rows]))}, "
-        f"recall {pct(np.mean([r['leaf_recall'] for r in rows]))}, precision {pct(np.mean([r['leaf_precision'] for r in rows]))}.",
+        f"recall {pct(np.mean([r['leaf_recall'] for r in rows]))}, "
+        f"precision {pct(np.mean([r['leaf_precision'] for r in rows]))}.",
         "",
     ]
     return "\n".join(L)
