@@ -203,7 +203,10 @@ def write_field(n_tiles: int, path: Path, *, seed: int = 0, density: float = SIZ
 
 def child(kind: str, path: str, height: float) -> dict[str, Any]:
     """Run one measurement in a fresh interpreter and return its JSON."""
-    code = f"import json,sys; sys.path.insert(0, {str(REPO / 'benchmarks')!r}); import bench; print('@@'+json.dumps(bench.job_{kind}({path!r}{'' if kind == 'floor' else f', {height!r}'})))"
+    code = (
+        f"import json,sys; sys.path.insert(0, {str(REPO / 'benchmarks')!r}); import bench; "
+        f"print('@@'+json.dumps(bench.job_{kind}({path!r}{'' if kind == 'floor' else f', {height!r}'})))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=3600)
     line = [l for l in out.stdout.splitlines() if l.startswith("@@")]
     if not line:
@@ -454,10 +457,11 @@ def _targets(rows: list[dict], stages: list[str], large: dict | None, field: lis
     lattice = [float(np.median(r["laiflow"]["som_lattice_ms"])) for r in rows if r["laiflow"].get("som_lattice_ms")]
     if whole:
         out.append(
-            f"- SOM median ≤ 10 ms per leaf, against the paper's {PAPER_SOM_MS:.0f} ms for its SOM alone: the SOM lattice "
-            f"on a fitted frame (the same step) {min(lattice):.1f}–{max(lattice):.1f} ms median per scene — "
-            f"{ok(max(lattice) <= 10.0)}. Beside it, the whole per-leaf estimator {min(whole):.1f}–{max(whole):.1f} ms "
-            f"({PAPER_SOM_MS / max(whole):.0f}–{PAPER_SOM_MS / min(whole):.0f}× under the paper's SOM alone): it adds the "
+            f"- SOM median ≤ 10 ms per leaf, against the paper's {PAPER_SOM_MS:.0f} ms for its SOM alone: "
+            f"the SOM lattice on a fitted frame (the same step) {min(lattice):.1f}–{max(lattice):.1f} ms median "
+            f"per scene — {ok(max(lattice) <= 10.0)}. Beside it, the whole per-leaf estimator "
+            f"{min(whole):.1f}–{max(whole):.1f} ms ({PAPER_SOM_MS / max(whole):.0f}–{PAPER_SOM_MS / min(whole):.0f}× "
+            "under the paper's SOM alone): it adds the "
             "leaf frame fit and outline, which the paper's SOM has no counterpart to and `traits.leaf` measures on too."
         )
     if len(rows) >= 2:
@@ -468,7 +472,8 @@ def _targets(rows: list[dict], stages: list[str], large: dict | None, field: lis
         )
     if large and "error" not in large:
         out.append(
-            f"- {large['n_points']:,} points fit in 24 GB: {large['peak_mb'] / 1024:.1f} GB peak through `paper-large` — "
+            f"- {large['n_points']:,} points fit in 24 GB: {large['peak_mb'] / 1024:.1f} GB peak "
+            "through `paper-large` — "
             f"{ok(large['peak_mb'] <= 24 * 1024)}."
         )
     return out
@@ -563,9 +568,11 @@ def run_large(tmp: Path) -> dict[str, Any]:
     n, h = len(sc.cloud), float(sc.truth["tallest_plant_height_m"])
     del sc
     code = (
-        f"import json,sys,time; sys.path.insert(0, {str(REPO / 'benchmarks')!r}); import bench, laiflow; t=time.perf_counter(); "
+        f"import json,sys,time; sys.path.insert(0, {str(REPO / 'benchmarks')!r}); import bench, laiflow; "
+        "t=time.perf_counter(); "
         f"r=laiflow.run({str(path)!r}, 'paper-large', plant_height={h!r}, progress=False); "
-        "print('@@'+json.dumps({'seconds': time.perf_counter()-t, 'peak_mb': bench._peak_mb(), 'leaf_area_m2': r.leaf_area_m2}))"
+        "print('@@'+json.dumps({'seconds': time.perf_counter()-t, 'peak_mb': bench._peak_mb(), "
+        "'leaf_area_m2': r.leaf_area_m2}))"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=7200)
     line = [l for l in proc.stdout.splitlines() if l.startswith("@@")]
@@ -592,19 +599,25 @@ def render(
     L = [
         "# Performance",
         "",
-        f"Measured by `{cmd}` in one run on this machine ({os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
-        f"Python {platform.python_version()}), {time.strftime('%Y-%m-%d')}, {wall:.0f} s in all. Raw numbers: `performance.json`.",
-        "Scenes: `make_scene(layout='exp6', seed=0, density=...)` written as binary PLY; each measurement in a fresh subprocess (peak RSS its own).",
+        f"Measured by `{cmd}` in one run on this machine ({os.cpu_count()} cores, "
+        f"{platform.processor() or platform.machine()}, "
+        f"Python {platform.python_version()}), {time.strftime('%Y-%m-%d')}, {wall:.0f} s in all. "
+        "Raw numbers: `performance.json`.",
+        "Scenes: `make_scene(layout='exp6', seed=0, density=...)` written as binary PLY; "
+        "each measurement in a fresh subprocess (peak RSS its own).",
         (
-            f"The floor and laiflow ran {passes} times at each size, in {passes} passes over the sizes; every time below is the fastest "
-            "of its runs (each stage's, and each leaf's, on its own), peak memory the largest. The naive pipeline ran once."
+            f"The floor and laiflow ran {passes} times at each size, in {passes} passes over the sizes; "
+            "every time below is the fastest "
+            "of its runs (each stage's, and each leaf's, on its own), peak memory the largest. "
+            "The naive pipeline ran once."
             if passes > 1
             else "Each measurement ran once."
         ),
         "",
         "## End to end, with ratios to the floor measured in the same run",
         "",
-        "| points | floor s (read + KD-tree + 16-NN) | laiflow s | laiflow / floor | laiflow peak MB | laiflow area error | naive s | naive / floor | naive area error |",
+        "| points | floor s (read + KD-tree + 16-NN) | laiflow s | laiflow / floor | laiflow peak MB "
+        "| laiflow area error | naive s | naive / floor | naive area error |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -616,7 +629,8 @@ def render(
             ne = abs(n["leaf_area_m2"] - r["truth_area_m2"]) / r["truth_area_m2"]
             naive_cells = f"{n['seconds']:.2f} | {n['seconds'] / f['seconds']:.1f}× | {100 * ne:.1f} % |"
         L.append(
-            f"| {f['n_points']:,} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× | {l['peak_mb']:.0f} | {100 * le:.1f} % | {naive_cells}"
+            f"| {f['n_points']:,} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× "
+            f"| {l['peak_mb']:.0f} | {100 * le:.1f} % | {naive_cells}"
         )
     stages = list(rows[0]["laiflow"]["stages"]) if rows else []
     L += ["", "## The issue's targets, as measured in this run", ""] + _targets(rows, stages, large, field)
@@ -633,21 +647,25 @@ def render(
             "",
             "## Growth at one sampling density: a field of plots",
             "",
-            f"The sizes above are reached by sampling the same six plants ever denser (density {', '.join(f'{SIZES[r]:g}' for r in (row['size'] for row in rows))}), "
+            "The sizes above are reached by sampling the same six plants ever denser "
+            f"(density {', '.join(f'{SIZES[r]:g}' for r in (row['size'] for row in rows))}), "
             "so a point's neighbourhood changes with N (at the higher densities the 2 mm depth noise is thicker than "
             "a point's 16-neighbour radius) and a neighbour query costs more per point, the floor's as much as "
             "laiflow's. Here N grows the way a field does: `write_field` lays out "
-            f"{', '.join(str(r['n_tiles']) for r in field)} 6-plant plots (exp6, seeds {a.seed}.., density {SIZES['100k']:g}, "
+            f"{', '.join(str(r['n_tiles']) for r in field)} 6-plant plots "
+            f"(exp6, seeds {a.seed}.., density {SIZES['100k']:g}, "
             "no random pose) 0.5 m apart in one cloud.",
             "",
-            "| points | plots | floor s | laiflow s | laiflow / floor | leaves | laiflow area error | whole SOM median ms |",
+            "| points | plots | floor s | laiflow s | laiflow / floor | leaves | laiflow area error "
+            "| whole SOM median ms |",
             "|---|---|---|---|---|---|---|---|",
         ]
         for r in field:
             f, l = r["floor"], r["laiflow"]
             le = ((l["leaf_area_m2"] or 0) - r["truth_area_m2"]) / r["truth_area_m2"]
             L.append(
-                f"| {f['n_points']:,} | {r['n_tiles']} | {f['seconds']:.2f} | {l['seconds']:.2f} | {l['seconds'] / f['seconds']:.1f}× | "
+                f"| {f['n_points']:,} | {r['n_tiles']} | {f['seconds']:.2f} | {l['seconds']:.2f} "
+                f"| {l['seconds'] / f['seconds']:.1f}× | "
                 f"{l['n_leaves']} | {100 * le:+.1f} % | {np.median(l['som_ms'] or [np.nan]):.1f} |"
             )
         L += [""] + _stage_table(field, stages)
@@ -659,7 +677,8 @@ def render(
         "(midrib spline and surface) and the leaf outline, both shared with `traits.leaf` in the flow, and the SOM",
         "lattice on that frame (batch SOM, border fix, supported squares: the step the paper's 520 ms measures).",
         "",
-        "| points | leaves | whole median ms | whole p90 ms | frame fit median ms | outline median ms | SOM lattice median ms | SOM lattice p90 ms | paper (MATLAB) |",
+        "| points | leaves | whole median ms | whole p90 ms | frame fit median ms | outline median ms "
+        "| SOM lattice median ms | SOM lattice p90 ms | paper (MATLAB) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -670,7 +689,8 @@ def render(
         la = np.array(lf.get("som_lattice_ms") or [np.nan])
         L.append(
             f"| {lf['n_points']:,} | {len(lf['som_ms'])} | {np.median(ms):.1f} | {np.percentile(ms, 90):.1f} | "
-            f"{np.median(fr):.1f} | {np.median(ol):.1f} | {np.median(la):.1f} | {np.percentile(la, 90):.1f} | {PAPER_SOM_MS:.0f} |"
+            f"{np.median(fr):.1f} | {np.median(ol):.1f} | {np.median(la):.1f} | {np.percentile(la, 90):.1f} "
+            f"| {PAPER_SOM_MS:.0f} |"
         )
     if batch:
         L += [
@@ -693,7 +713,8 @@ def render(
         else:
             L.append(
                 f"`paper-large` (voxel.downsample, then the paper flow; labels carried back to every row) on a "
-                f"{large['n_points']:,}-point plot: {large['seconds']:.0f} s, peak resident memory {large['peak_mb'] / 1024:.1f} GB."
+                f"{large['n_points']:,}-point plot: {large['seconds']:.0f} s, "
+                f"peak resident memory {large['peak_mb'] / 1024:.1f} GB."
             )
     L += ["", "Peak memory at each size is the `laiflow peak MB` column above (VmHWM of the run's own process)."]
     return "\n".join(L) + "\n"
