@@ -103,7 +103,10 @@ def corpus(rng: np.random.Generator) -> list[tuple[str, bytes]]:
     # binary_compressed PCD by hand (LZF literal runs only: valid liblzf output)
     raw = b"".join(np.ascontiguousarray(pts[:, k], "<f4").tobytes() for k in range(3))
     lzf = b"".join(bytes([len(raw[i : i + 32]) - 1]) + raw[i : i + 32] for i in range(0, len(raw), 32))
-    hdr = f"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nPOINTS {n}\nDATA binary_compressed\n"
+    hdr = (
+        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n"
+        f"WIDTH {n}\nHEIGHT 1\nPOINTS {n}\nDATA binary_compressed\n"
+    )
     files.append(("pcd", hdr.encode() + np.array([len(lzf), len(raw)], "<u4").tobytes() + lzf))
     return files
 

@@ -38,9 +38,12 @@ def run_demo(out: str | Path = "laiflow-out/demo", *, seed: int = 0, flow: str =
         result.table(),
         "",
         "against the scene's exact truth:",
-        f"  leaf area      {result.leaf_area_m2 or float('nan'):.4f} m2 vs {truth['total_leaf_area_m2']:.4f} m2  (error {100 * cmp['total_area_error']:.1f} %)",
-        f"  LAI (ratio)    {result.lai or float('nan'):.3f} vs {truth['lai_ratio']:.3f}  (error {100 * cmp['lai_error']:.1f} %)",
-        f"  leaves found   recall {100 * cmp['leaf_recall']:.0f} %, precision {100 * cmp['leaf_precision']:.0f} % (IoU >= 0.5); "
+        f"  leaf area      {result.leaf_area_m2 or float('nan'):.4f} m2 vs {truth['total_leaf_area_m2']:.4f} m2  "
+        f"(error {100 * cmp['total_area_error']:.1f} %)",
+        f"  LAI (ratio)    {result.lai or float('nan'):.3f} vs {truth['lai_ratio']:.3f}  "
+        f"(error {100 * cmp['lai_error']:.1f} %)",
+        f"  leaves found   recall {100 * cmp['leaf_recall']:.0f} %, "
+        f"precision {100 * cmp['leaf_precision']:.0f} % (IoU >= 0.5); "
         f"median per-leaf area error {100 * np.nan_to_num(cmp['median_leaf_error'], nan=1):.1f} %",
         f"  plants         {cmp['n_plants']} found, {cmp['n_plants_true']} true",
         "",

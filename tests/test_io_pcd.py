@@ -24,7 +24,8 @@ def make_pcd(fields: dict[str, np.ndarray], data: str, *, points: int | None = N
         "SIZE " + " ".join(str(v.dtype.itemsize) for v in fields.values()),
         "TYPE " + " ".join(kinds[v.dtype.kind] for v in fields.values()),
         "COUNT " + " ".join(str(v.shape[1] if v.ndim == 2 else 1) for v in fields.values()),
-        f"WIDTH {n}", "HEIGHT 1", "VIEWPOINT 0 0 0 1 0 0 0", f"POINTS {n if points is None else points}", f"DATA {data}",
+        f"WIDTH {n}", "HEIGHT 1", "VIEWPOINT 0 0 0 1 0 0 0",
+        f"POINTS {n if points is None else points}", f"DATA {data}",
     ]  # fmt: skip
     out = ("\n".join(head) + "\n").encode()
     if data == "ascii":
@@ -72,7 +73,10 @@ def test_pcd_variants(tmp_path: Path, data: str, rgb_type: str, seed: int) -> No
 
 
 def test_pcd_ascii_rgb_printed_as_integer(tmp_path: Path) -> None:
-    head = "VERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA ascii\n"
+    head = (
+        "VERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\n"
+        "WIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA ascii\n"
+    )
     path = tmp_path / "i.pcd"
     path.write_bytes(head.encode() + f"1 2 3 {0xFF8000}\n4 5 6 {0x0000FF}\n".encode())
     np.testing.assert_allclose(lio.read(path).colors, [[1, 128 / 255, 0], [0, 0, 1]], atol=1e-7)
@@ -174,7 +178,8 @@ CORRUPT_PCD = [
     ("size mismatch", _valid_pcd().replace(b"SIZE 4 4 4", b"SIZE 4 4"), "3 FIELDS but 2 SIZE"),
     ("compressed truncated", _valid_pcd().split(b"DATA")[0] + b"DATA binary_compressed\n\x05", "truncated"),
     ("bad data kind", _valid_pcd().replace(b"DATA binary", b"DATA zip"), "is not ascii, binary or binary_compressed"),
-    ("ascii stray", _valid_pcd("ascii").replace(b"\n3.0 4.0 5.0", b"\n3.0 oops 5.0"), "line 13: PCD point row is not numbers"),
+    ("ascii stray", _valid_pcd("ascii").replace(b"\n3.0 4.0 5.0", b"\n3.0 oops 5.0"),
+     "line 13: PCD point row is not numbers"),
     ("ascii short", _valid_pcd("ascii")[:-30], "expected 10 rows"),
     ("compressed truncated stream", _valid_pcd("binary_compressed")[:-3], "(121 of 124 compressed bytes)"),
     ("compressed corrupt", _bad_lzf(), "data is corrupt (back reference out of range); re-save it as binary or ascii"),

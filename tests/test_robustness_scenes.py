@@ -295,10 +295,10 @@ def test_plants_across_touching_rows_are_counted():
     g = make_scene(layout="grid", rows=2, plants_per_row=2, seed=5, density=0.1, transform=False)
     res = run(g.cloud.input_points, plant_height=g.truth["tallest_plant_height_m"])
     assert res.data["n_plants"] == 4
-    # measured +10.4 % (+9.1 % with other wheels and CPU, same code; +4.7 % before the plants' bend-stretched share-out, -2.6 % earlier, +16 % before
-    # the second SKF round and the width-based merge). At this density (0.1) one mixed leaf swings the
-    # total by points: over seeds 3-8 mean |error| 6.3 % before the share-out, 6.6 % with it; see
-    # docs/robustness.md
+    # measured +10.4 % (+9.1 % with other wheels and CPU, same code; +4.7 % before the plants' bend-stretched
+    # share-out, -2.6 % earlier, +16 % before the second SKF round and the width-based merge). At this density
+    # (0.1) one mixed leaf swings the total by points: over seeds 3-8 mean |error| 6.3 % before the share-out,
+    # 6.6 % with it; see docs/robustness.md
     assert res.leaf_area_m2 == pytest.approx(g.truth["total_leaf_area_m2"], rel=0.12)
 
 
@@ -358,8 +358,9 @@ def test_sparse_phone_scan_two_thousand_points_per_plant():
     assert 1500 < per_plant < 2600
     res = run(s.cloud.input_points, plant_height=s.truth["tallest_plant_height_m"])
     assert res.data["n_plants"] == 2
-    # measured +10.5 % (+13.6 % before the filled-chord merge): one leaf holding parts of two grew 0.0104 -> 0.0134 m2
-    # with the plants' bend-stretched share-out (+11.4 % before it, +10.3 % before the stem-top trim, +8.2 % with leaf bases joined within one bin width)
+    # measured +10.5 % (+13.6 % before the filled-chord merge): one leaf holding parts of two grew
+    # 0.0104 -> 0.0134 m2 with the plants' bend-stretched share-out (+11.4 % before it, +10.3 % before the
+    # stem-top trim, +8.2 % with leaf bases joined within one bin width)
     assert res.leaf_area_m2 == pytest.approx(s.truth["total_leaf_area_m2"], rel=0.15)
 
 

@@ -65,7 +65,8 @@ def decode_header(path: str | os.PathLike[str], raw: bytes, what: str) -> str:
     except UnicodeDecodeError as exc:
         raise fail(
             path,
-            f"{what} header is not UTF-8 text (bad byte at offset {exc.start}); the file is corrupt or not a {what} file",
+            f"{what} header is not UTF-8 text (bad byte at offset {exc.start}); "
+            f"the file is corrupt or not a {what} file",
         ) from exc
 
 

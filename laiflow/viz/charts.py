@@ -44,9 +44,9 @@ def occupancy_figure(
 ) -> np.ndarray:
     """The projected occupancy grid of A_PGL (Eq. 7) in soil-plane metres, stem bases marked.
 
-    Axes are the soil plane's ``(u, v)`` measured from the grid's corner (:func:`laiflow.geometry.area.projected.plane_basis`
-    of the up vector), in metres, the frame the ``projected.occupancy_grid`` stage
-    rasterised in.
+    Axes are the soil plane's ``(u, v)`` measured from the grid's corner
+    (:func:`laiflow.geometry.area.projected.plane_basis` of the up vector), in metres, the frame the
+    ``projected.occupancy_grid`` stage rasterised in.
 
     Returns
     -------
@@ -61,7 +61,8 @@ def occupancy_figure(
     proj = getattr(fd, "projected", None) or {}
     if "grid" not in proj:
         raise LaiflowError(
-            "occupancy_figure: this run has no occupancy grid (no projected.occupancy_grid stage, or no leaf lattice); use the paper flow"
+            "occupancy_figure: this run has no occupancy grid (no projected.occupancy_grid stage, or no leaf lattice); "
+            "use the paper flow"
         )
     grid = np.asarray(proj["grid"], bool)
     u0, v0 = (float(x) for x in proj["origin"])

@@ -34,7 +34,8 @@ def _flow(result: Any, what: str) -> Any:
     fd = getattr(result, "flow_data", None)
     if fd is None:
         raise LaiflowError(
-            f"{what} needs the Result returned by laiflow.run (a result read from disk has no flow data); rerun the flow"
+            f"{what} needs the Result returned by laiflow.run (a result read from disk has no flow data); "
+            "rerun the flow"
         )
     return fd
 

@@ -18,14 +18,18 @@ class Csf(Stage):
     name = "ground.csf"
     #: 1.1: takes RunOptions.soil_plane (laiflow.run's second pass over a potted plant) instead of the cloth
     version = "1.1"
-    summary = "cloth-simulation ground filter for uneven soil; soil points become class ground, data.ground is the best plane through them"
+    summary = (
+        "cloth-simulation ground filter for uneven soil; soil points become class ground, "
+        "data.ground is the best plane through them"
+    )
     requires = ("cloud",)
     provides = ("ground",)
 
     class Params(StageParams):
         cloth_resolution_spacing: float = param(
             10.0,
-            "cloth particle spacing in multiples of the measured point spacing (finer follows smaller bumps, coarser bridges gaps under the canopy)",
+            "cloth particle spacing in multiples of the measured point spacing "
+            "(finer follows smaller bumps, coarser bridges gaps under the canopy)",
             unit="spacing",
             gt=0,
         )

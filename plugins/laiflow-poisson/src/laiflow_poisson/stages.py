@@ -43,7 +43,8 @@ class PoissonMesh(AreaStage):
         )
         min_normal_cos: float = param(
             0.5,
-            "keep triangles whose normal agrees with the oriented point normals by at least this cosine (one side of a thick leaf)",
+            "keep triangles whose normal agrees with the oriented point normals by at least this cosine "
+            "(one side of a thick leaf)",
             gt=-1,
             lt=1,
         )
@@ -81,7 +82,10 @@ class BallPivoting(AreaStage):
 
     name = "area.ball_pivoting"
     version = "1.0"
-    summary = "ball-pivoting mesh through each leaf's points; area = sum of its triangles (under-estimates sparse, over-estimates thick leaves)"
+    summary = (
+        "ball-pivoting mesh through each leaf's points; area = sum of its triangles "
+        "(under-estimates sparse, over-estimates thick leaves)"
+    )
 
     class Params(AreaStage.Params):
         radii_spacing: tuple[PositiveFloat, ...] = param(
