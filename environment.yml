@@ -28,7 +28,7 @@ dependencies:
   - hypothesis>=6
   - minisom>=2.3
   - mypy>=1.8
-  - ruff>=0.6
+  - ruff>=0.17  # tests/test_lint.py: the tree is clean under this version's format style and rules
   - wheel
   - pip:
       - open3d-cpu>=0.18
