@@ -152,7 +152,7 @@ def test_utm_double_file_gives_the_areas_of_the_origin_cloud(plant, tmp_path):
 def test_utm_float32_file_is_refused_naming_file_and_fix(plant, tmp_path, capsys):
     pts, _, truth, _ = plant
     path = write_ply(tmp_path / "utm32.ply", pts + UTM, "<f4")
-    with pytest.raises(InputError, match="utm32.ply: float32 coordinates .* quantised to 0.5 units"):
+    with pytest.raises(InputError, match=r"utm32.ply: float32 coordinates .* quantised to 0.5 units"):
         run(path, plant_height=truth["tallest_plant_height_m"])
     assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
@@ -268,7 +268,7 @@ def test_below_the_stem_foot_needs_a_known_up():
 
 def test_only_ground_is_one_clear_error(plant):
     pts, labels, truth, _ = plant
-    with pytest.raises(StageError, match="plant points above the soil left.*that the cloud holds plants"):
+    with pytest.raises(StageError, match=r"plant points above the soil left.*that the cloud holds plants"):
         run(pts[labels["cls"] == 0], plant_height=truth["tallest_plant_height_m"])
 
 
@@ -295,10 +295,10 @@ def test_plants_across_touching_rows_are_counted():
     g = make_scene(layout="grid", rows=2, plants_per_row=2, seed=5, density=0.1, transform=False)
     res = run(g.cloud.input_points, plant_height=g.truth["tallest_plant_height_m"])
     assert res.data["n_plants"] == 4
-    # measured +10.4 % (+9.1 % with other wheels and CPU, same code; +4.7 % before the plants' bend-stretched share-out, -2.6 % earlier, +16 % before
-    # the second SKF round and the width-based merge). At this density (0.1) one mixed leaf swings the
-    # total by points: over seeds 3-8 mean |error| 6.3 % before the share-out, 6.6 % with it; see
-    # docs/robustness.md
+    # measured +10.4 % (+9.1 % with other wheels and CPU, same code; +4.7 % before the plants' bend-stretched
+    # share-out, -2.6 % earlier, +16 % before the second SKF round and the width-based merge). At this density
+    # (0.1) one mixed leaf swings the total by points: over seeds 3-8 mean |error| 6.3 % before the share-out,
+    # 6.6 % with it; see docs/robustness.md
     assert res.leaf_area_m2 == pytest.approx(g.truth["total_leaf_area_m2"], rel=0.12)
 
 
@@ -358,8 +358,9 @@ def test_sparse_phone_scan_two_thousand_points_per_plant():
     assert 1500 < per_plant < 2600
     res = run(s.cloud.input_points, plant_height=s.truth["tallest_plant_height_m"])
     assert res.data["n_plants"] == 2
-    # measured +10.5 % (+13.6 % before the filled-chord merge): one leaf holding parts of two grew 0.0104 -> 0.0134 m2
-    # with the plants' bend-stretched share-out (+11.4 % before it, +10.3 % before the stem-top trim, +8.2 % with leaf bases joined within one bin width)
+    # measured +10.5 % (+13.6 % before the filled-chord merge): one leaf holding parts of two grew
+    # 0.0104 -> 0.0134 m2 with the plants' bend-stretched share-out (+11.4 % before it, +10.3 % before the
+    # stem-top trim, +8.2 % with leaf bases joined within one bin width)
     assert res.leaf_area_m2 == pytest.approx(s.truth["total_leaf_area_m2"], rel=0.15)
 
 
