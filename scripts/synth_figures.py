@@ -9,6 +9,11 @@ Each figure shows the exact surfaces of :func:`laiflow.synth.make_scene`
 soil, pots and floors in their own colours; an oblique and a side view and,
 for most, a close-up of the largest blade (or of the whorl). The figures are
 listed in ``docs/synth.md``.
+
+``--families`` renders instead one figure per scene family (``docs/figures/family-*.png``):
+every scene of the family as the cloud a user gets (sampled points, not surfaces), leaves
+in their own colours, stems orange, ground and noise in their scanned colours, one panel per
+scene (without the scene's random tilt, rotation and scale, so that z is up).
 """
 
 from __future__ import annotations
@@ -118,6 +123,42 @@ def render_surfaces(scene, *, title: str, focus: str | None = None, size: tuple[
     return np.concatenate(images, axis=1)
 
 
+def render_points(scene, *, title: str, size: tuple[int, int] = (360, 330)) -> np.ndarray:
+    """(H, W, 3) uint8 image of a scene's sampled cloud from an oblique view, coloured by its truth."""
+    import pyvista as pv
+
+    pts = np.asarray(scene.cloud.points)
+    lab = scene.labels
+    color = np.asarray(scene.cloud.colors, float) if scene.cloud.colors is not None else np.full((len(pts), 3), 0.5)
+    leaf = lab["leaf_id"] >= 0
+    color[leaf] = instance_colors(lab["leaf_id"][leaf])
+    color[lab["cls"] == PointClass.STEM] = CLASS_COLORS[PointClass.STEM]
+    cloud = pv.PolyData(np.ascontiguousarray(pts))
+    cloud["rgb"] = (np.clip(color, 0, 1) * 255).astype(np.uint8)
+    plant = pts[lab["cls"] != PointClass.GROUND]
+    lo, hi = plant[:, :2].min(0) - 0.05, plant[:, :2].max(0) + 0.05
+    near = np.all((pts[:, :2] >= lo) & (pts[:, :2] <= hi), axis=1)
+    with offscreen_plotter(size) as pl:
+        pl.add_mesh(cloud.extract_points(np.flatnonzero(near)), scalars="rgb", rgb=True, point_size=2.0)
+        pl.add_text(title, position="upper_left", font_size=7, color="black")
+        place_camera(pl, pts[near], np.array([0.0, 0.0, 1.0]), VIEWS[0])
+        return screenshot(pl)
+
+
+def render_family(name: str, *, per_row: int = 4) -> np.ndarray:
+    """Every scene of family ``name`` as :func:`render_points` panels, ``per_row`` to a row."""
+    from laiflow.synth.families import family_scenes
+
+    panels = []
+    for spec in family_scenes(name):
+        scene = spec.make(transform=False)
+        panels.append(render_points(scene, title=f"{spec.name}: {len(scene.cloud) // 1000} k points"))
+    blank = np.full_like(panels[0], 255)
+    panels += [blank] * (-len(panels) % per_row)
+    rows = [np.concatenate(panels[i : i + per_row], axis=1) for i in range(0, len(panels), per_row)]
+    return np.concatenate(rows, axis=0)
+
+
 def small_png(image: np.ndarray) -> bytes:
     """PNG bytes of an RGB image reduced to a 128-colour palette (keeps the figures small)."""
     from PIL import Image
@@ -131,8 +172,19 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("docs/figures"))
     ap.add_argument("--only", nargs="*", help="file stems to render (default: all)")
+    ap.add_argument("--families", action="store_true", help="one figure per scene family instead")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
+    if a.families:
+        from laiflow.synth.families import FAMILIES
+
+        for name in FAMILIES:
+            if a.only and f"family-{name}" not in a.only:
+                continue
+            data = small_png(render_family(name))
+            (a.out / f"family-{name}.png").write_bytes(data)
+            print(f"family-{name}.png: {len(data) // 1024} kB")
+        return 0
     for stem, model, setting, kw, title, focus in FIGURES:
         if a.only and stem not in a.only:
             continue
