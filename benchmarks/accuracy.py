@@ -43,6 +43,8 @@ PERFECT_TARGETS = {"leaf_median": 5.0, "total": 2.0, "small_median": 15.0}
 SMALL_LEAF_M2 = 0.003
 #: Area estimators from plugins that take seconds per leaf: only with --all-estimators.
 SLOW_ESTIMATORS = ("area.poisson_mesh", "area.ball_pivoting")
+#: The stage that gives every leaf an interval (its coverage is measured when a flow has it).
+INTERVAL_STAGE = "uncertainty.split_half"
 #: Typical maize height by growth stage (m): the real clouds come without units, so each is
 #: scaled to the typical height of its stage (from its file name) — an assumption, stated.
 STAGE_HEIGHT_M = {"v6": 0.5, "v9": 0.9, "v13": 1.5, "r2": 2.2}
@@ -83,6 +85,7 @@ def flow_area_stage(flow: str) -> str | None:
 def perfect_flow(estimators: list[str], primary: str | None) -> dict[str, Any]:
     """The ``measure`` flow with every estimator side by side (``primary`` first)."""
     from laiflow.flow.spec import load_flow
+    from laiflow.registry import list_stages
 
     base = load_flow("measure")
     order = sorted(estimators, key=lambda n: (n != primary, n))
@@ -93,6 +96,8 @@ def perfect_flow(estimators: list[str], primary: str | None) -> dict[str, Any]:
                 stages.append({"type": name, "id": name.split(".", 1)[1], "primary": k == 0})
         else:
             stages.append({"type": st.type})
+    if INTERVAL_STAGE in {s.name for s in list_stages()}:
+        stages.append({"type": INTERVAL_STAGE})
     return {
         "laiflow": 1,
         "name": "measure-every-estimator",
@@ -105,6 +110,19 @@ def _signed(est: float | None, true: float | None) -> float:
     if est is None or true is None or not true:
         return float("nan")
     return float(est) / float(true) - 1.0
+
+
+def coverage(leaves: list[dict], true_of: dict[int, float], k2: float) -> tuple[int, int]:
+    """(covered, with an interval): leaves whose [lo, hi] (at the true scale) holds the truth."""
+    hit = n = 0
+    for lf in leaves:
+        t = true_of.get(int(lf["id"]))
+        lo, hi = lf.get("area_lo_m2"), lf.get("area_hi_m2")
+        if t is None or lo is None or hi is None:
+            continue
+        n += 1
+        hit += lo * k2 <= t <= hi * k2
+    return hit, n
 
 
 def run_full(spec: Any, flow: str, path: Path, truth: dict, labels: dict) -> dict[str, Any]:
@@ -120,7 +138,11 @@ def run_full(spec: Any, flow: str, path: Path, truth: dict, labels: dict) -> dic
     s_est = result.data.get("scale_m_per_unit") or float("nan")
     k2 = (s_true / s_est) ** 2
     ok = [m for m in cmp["matches"] if m["iou"] >= 0.8 and m["area_m2"] is not None]
+    matched_true = {int(m["pred"]): float(m["true_area_m2"]) for m in cmp["matches"] if m["true_area_m2"]}
+    hit, n_int = coverage(result.data["leaves"], matched_true, k2)
     return {
+        "interval_covered": hit,
+        "interval_leaves": n_int,
         "seconds": seconds,
         "total_signed": _signed(result.leaf_area_m2, truth["total_leaf_area_m2"]),
         "total_true_scale": _signed((result.leaf_area_m2 or 0.0) * k2, truth["total_leaf_area_m2"]),
@@ -186,6 +208,8 @@ def run_perfect(path: Path, truth: dict, labels: dict, flow_map: dict) -> dict[s
             "n_true": len(true_area),
         }
     out["scale_signed"] = _signed(result.data.get("scale_m_per_unit"), s_true)
+    out["interval_covered"], out["interval_leaves"] = coverage(result.data["leaves"], true_area, k2)
+    out["interval_level"] = result.data.get("interval_level")
     return out
 
 
@@ -363,8 +387,48 @@ def estimator_table(rows: list[dict], estimators: list[str]) -> list[str]:
     return L
 
 
+def coverage_section(fam_rows: dict[str, list[dict]], perturb: list[dict]) -> list[str]:
+    """Measured coverage of the leaf-area intervals, per family: perfect labels and the full flow."""
+    groups = [(f"`{n}`", rs) for n, rs in fam_rows.items() if n != "tune"]
+    groups += [("perturbation suite", perturb)] if perturb else []
+    groups += [("`tune` (calibrated here)", fam_rows["tune"])] if "tune" in fam_rows else []
+    level = next(
+        (
+            r["perfect"].get("interval_level")
+            for _, rs in groups
+            for r in rs
+            if r.get("perfect", {}).get("interval_level")
+        ),
+        None,
+    )
+    if level is None:
+        return []
+    L = [
+        "",
+        f"## Leaf-area intervals: measured coverage (nominal {100 * level:.0f} %)",
+        "",
+        f"`{INTERVAL_STAGE}` gives every leaf `area_lo_m2` / `area_hi_m2` (`laiflow/geometry/area/interval.py`; its "
+        "one constant was calibrated on `tune` only). Coverage: the share of leaves whose interval, at the true "
+        "scale, holds the true area — with perfect labels, and in the full flow on the leaves matched at IoU ≥ 0.5. "
+        f"Target (issue 27): within ±10 points of {100 * level:.0f} %.",
+        "",
+        "| data | perfect labels: covered / leaves | coverage | full flow: covered / matched leaves | coverage |",
+        "|---|---|---|---|---|",
+    ]
+    for label, rs in groups:
+        ph = sum(r.get("perfect", {}).get("interval_covered", 0) for r in rs)
+        pn = sum(r.get("perfect", {}).get("interval_leaves", 0) for r in rs)
+        fh = sum(r.get("full", {}).get("interval_covered", 0) for r in rs)
+        fn = sum(r.get("full", {}).get("interval_leaves", 0) for r in rs)
+        L.append(
+            f"| {label} | {ph} / {pn} | {pct(ph / pn if pn else float('nan'))} | {fh} / {fn} | "
+            f"{pct(fh / fn if fn else float('nan'))} |"
+        )
+    return L
+
+
 def render(res: dict[str, Any], a: argparse.Namespace, wall: float) -> str:
-    from laiflow.synth.families import FAMILIES
+    from laiflow.synth.families import SCENE_FAMILIES
 
     fam_rows: dict[str, list[dict]] = {}
     for r in res["families"]:
@@ -395,7 +459,7 @@ def render(res: dict[str, Any], a: argparse.Namespace, wall: float) -> str:
         "",
         *SUMMARY_HEAD,
     ]
-    for name in [n for n in FAMILIES if n != "tune"]:
+    for name in [n for n in SCENE_FAMILIES if n != "tune"]:
         if name in fam_rows:
             L.append(summary_row(f"`{name}`", fam_rows[name], primary))
     if perturb:
@@ -421,7 +485,7 @@ def render(res: dict[str, Any], a: argparse.Namespace, wall: float) -> str:
             )
             + ".",
         ]
-    for name, fam in FAMILIES.items():
+    for name, fam in SCENE_FAMILIES.items():
         if name not in fam_rows:
             continue
         title = f"## `{name}`" + (" — the data the constants were chosen on" if fam.role == "tune" else "")
@@ -444,8 +508,9 @@ def render(res: dict[str, Any], a: argparse.Namespace, wall: float) -> str:
         "per leaf only with `--all-estimators`); cells: median per-leaf error / total at the true scale, signed. "
         f"`{primary}` is the default flow's estimator.",
         "",
-        *estimator_table([r for n in FAMILIES if n in fam_rows for r in fam_rows[n]] + perturb, ests),
+        *estimator_table([r for n in SCENE_FAMILIES if n in fam_rows for r in fam_rows[n]] + perturb, ests),
     ]
+    L += coverage_section(fam_rows, perturb)
     real = res["real"]
     if real:
         L += [
@@ -489,11 +554,13 @@ def _commit() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from laiflow.synth.families import FAMILIES, family_scenes, perturbation_scenes
+    from laiflow.synth.families import SCENE_FAMILIES, family_scenes, perturbation_scenes
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--suite", choices=["all", "families", "perturb"], default="all")
-    ap.add_argument("--family", nargs="*", default=None, help=f"families to run (default all: {', '.join(FAMILIES)})")
+    ap.add_argument(
+        "--family", nargs="*", default=None, help=f"families to run (default all: {', '.join(SCENE_FAMILIES)})"
+    )
     ap.add_argument("--flow", default=None, help="the flow to measure (default: laiflow.run's default)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--no-real", action="store_true")
@@ -502,9 +569,9 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     flow = a.flow or default_flow()
     for f in a.family or []:
-        if f not in FAMILIES:
-            ap.error(f"unknown family {f!r}: choose from {', '.join(FAMILIES)}")
-    families = (a.family or list(FAMILIES)) if a.suite in ("all", "families") else []
+        if f not in SCENE_FAMILIES:
+            ap.error(f"unknown family {f!r}: choose from {', '.join(SCENE_FAMILIES)}")
+    families = (a.family or list(SCENE_FAMILIES)) if a.suite in ("all", "families") else []
     ests = estimator_stages(a.all_estimators)
     primary = flow_area_stage(flow)
     flow_map = perfect_flow(ests, primary)

@@ -192,7 +192,7 @@ def _synth_family(a: argparse.Namespace) -> int:
     """``laiflow synth --family NAME OUT``: every scene of the family into the folder OUT."""
     from laiflow.errors import UsageError
     from laiflow.synth import write_scene
-    from laiflow.synth.families import FAMILIES, family_scenes
+    from laiflow.synth.families import SCENE_FAMILIES, family_scenes
 
     ignored = [
         o for o, v in (("--plants", a.plants), ("--layout", a.layout), ("--shape", a.shape), ("--scan", a.scan)) if v
@@ -207,7 +207,7 @@ def _synth_family(a: argparse.Namespace) -> int:
     if out.suffix in {".ply", ".csv", ".npz", ".txt", ".xyz", ".las", ".laz", ".pcd"}:
         raise UsageError(f"with --family, OUT is a folder (one cloud per scene), not a file: got {a.out}")
     out.mkdir(parents=True, exist_ok=True)
-    fam = FAMILIES[a.family]
+    fam = SCENE_FAMILIES[a.family]
     print(f"family {fam.name} ({fam.role}): {fam.description}")
     for spec in specs:
         scene = spec.make(density=a.density) if a.density != 1.0 else spec.make()

@@ -37,6 +37,10 @@ def _f(x: Any, nd: int = 6) -> float | None:
     return round(x, nd) if np.isfinite(x) else None
 
 
+def _pair(v: Any, nd: int = 6) -> list[float | None] | None:
+    return None if v is None else [_f(v[0], nd), _f(v[1], nd)]
+
+
 def _vec(v: Any, nd: int = 6) -> list[float] | None:
     return None if v is None else [round(float(a), nd) for a in np.asarray(v).ravel()]
 
@@ -159,8 +163,29 @@ def _fmt(x: Any, w: int, nd: int) -> str:
     return f"{x:>{w}.{nd}f}" if isinstance(x, (int, float)) else f"{'-':>{w}}"
 
 
-LEAF_COLUMNS = ["id", "plant_id", "area_m2", "length_m", "max_width_m", "inclination_deg", "n_points", "flags"]
-PLANT_COLUMNS = ["id", "base_x", "base_y", "base_z", "height_m", "leaf_area_m2", "n_leaves"]
+LEAF_COLUMNS = [
+    "id",
+    "plant_id",
+    "area_m2",
+    "area_lo_m2",
+    "area_hi_m2",
+    "length_m",
+    "max_width_m",
+    "inclination_deg",
+    "n_points",
+    "flags",
+]
+PLANT_COLUMNS = [
+    "id",
+    "base_x",
+    "base_y",
+    "base_z",
+    "height_m",
+    "leaf_area_m2",
+    "leaf_area_lo_m2",
+    "leaf_area_hi_m2",
+    "n_leaves",
+]
 
 
 def _csv(rows: list[dict[str, Any]], columns: list[str]) -> str:
@@ -219,6 +244,8 @@ def build_result(
                 "base": _vec(base_in),
                 "height_m": _f(p.height_m),
                 "leaf_area_m2": _f(p.leaf_area_m2),
+                "leaf_area_lo_m2": _f(p.leaf_area_lo_m2),
+                "leaf_area_hi_m2": _f(p.leaf_area_hi_m2),
                 "n_leaves": int(p.n_leaves),
             }
         )
@@ -229,6 +256,8 @@ def build_result(
                 "id": int(lf.id),
                 "plant_id": int(lf.plant_id),
                 "area_m2": _f(lf.area_m2, 7),
+                "area_lo_m2": _f(lf.area_lo_m2, 7),
+                "area_hi_m2": _f(lf.area_hi_m2, 7),
                 "length_m": _f(lf.length_m),
                 "max_width_m": _f(lf.max_width_m),
                 "inclination_deg": _f(lf.inclination_deg, 2),
@@ -242,8 +271,11 @@ def build_result(
         "schema": SCHEMA,
         "input": input_info,
         "leaf_area_m2": _f(m.get("leaf_area_m2"), 7),
+        "leaf_area_interval_m2": _pair(m.get("leaf_area_interval_m2"), 7),
+        "interval_level": m.get("interval_level"),
         "projected_leaf_area_m2": _f(m.get("projected_leaf_area_m2"), 7),
         "lai": _f(m.get("lai"), 5),
+        "lai_interval": _pair(m.get("lai_interval"), 5),
         "lai_ground": _f(m.get("lai_ground"), 5),
         "ground_area_m2": _f(m.get("ground_area_m2"), 6),
         "scale_m_per_unit": _f(s, 9),

@@ -176,9 +176,9 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     if a.families:
-        from laiflow.synth.families import FAMILIES
+        from laiflow.synth.families import SCENE_FAMILIES
 
-        for name in FAMILIES:
+        for name in SCENE_FAMILIES:
             if a.only and f"family-{name}" not in a.only:
                 continue
             data = small_png(render_family(name))

@@ -7,11 +7,11 @@ import json
 import pytest
 
 from laiflow.errors import UsageError
-from laiflow.synth.families import FAMILIES, PERTURBATIONS, family_scenes, perturbation_scenes
+from laiflow.synth.families import PERTURBATIONS, SCENE_FAMILIES, family_scenes, perturbation_scenes
 
 
 def test_the_tune_family_is_todays_generator_and_the_only_tune_role():
-    assert [f.name for f in FAMILIES.values() if f.role == "tune"] == ["tune"]
+    assert [f.name for f in SCENE_FAMILIES.values() if f.role == "tune"] == ["tune"]
     for spec in family_scenes("tune"):
         assert set(spec.kwargs) == {"layout", "seed"}  # no shape, scan or setting: today's generator
         assert spec.kwargs["seed"] < 1000
@@ -21,7 +21,7 @@ def test_test_families_use_their_own_seed_blocks_and_never_the_tune_seeds():
     blocks = {"test-shape": 1000, "test-scan": 2000, "test-field": 3000, "test-phone": 4000}
     names = set()
     for fam, lo in blocks.items():
-        assert FAMILIES[fam].role == "test"
+        assert SCENE_FAMILIES[fam].role == "test"
         for spec in family_scenes(fam):
             assert lo <= spec.kwargs["seed"] < lo + 1000
             names.add(spec.name)
@@ -62,7 +62,9 @@ def test_synth_family_writes_every_scene_with_its_truth(tmp_path, capsys, monkey
         families.SceneSpec("test-tiny", f"tiny-{i}", {"layout": "row", "n_plants": 1, "seed": 5000 + i, **kw})
         for i, kw in enumerate([{"setting": "plant_only"}, {"scan": "phone", "setting": "pot"}])
     )
-    monkeypatch.setitem(families.FAMILIES, "test-tiny", families.Family("test-tiny", "test", "two small scenes", specs))
+    monkeypatch.setitem(
+        families.SCENE_FAMILIES, "test-tiny", families.Family("test-tiny", "test", "two small scenes", specs)
+    )
     assert main(["synth", "--family", "test-tiny", "--density", "0.3", str(tmp_path / "tiny")]) == 0
     out = capsys.readouterr().out
     assert out.startswith("family test-tiny (test): two small scenes")

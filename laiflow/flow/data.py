@@ -109,6 +109,9 @@ class Leaf:
     n_points: int = 0
     midrib_m: np.ndarray | None = None
     area_m2: float | None = None
+    #: Bounds of ``area_m2`` at ``metrics["interval_level"]`` (``uncertainty.*``; None without).
+    area_lo_m2: float | None = None
+    area_hi_m2: float | None = None
     lattice_m: np.ndarray | None = None
     #: (R-1, C-1) bool: the lattice squares over the leaf (None: all); see area.som.
     lattice_cells: np.ndarray | None = None
@@ -150,6 +153,9 @@ class Plant:
     base_m: np.ndarray
     height_m: float | None = None
     leaf_area_m2: float | None = None
+    #: Bounds of ``leaf_area_m2`` (``uncertainty.*``; None without).
+    leaf_area_lo_m2: float | None = None
+    leaf_area_hi_m2: float | None = None
     n_leaves: int = 0
 
 
@@ -207,6 +213,8 @@ class FlowData:
     leaves: dict[int, Leaf] = field(default_factory=dict)
     plants: dict[int, Plant] = field(default_factory=dict)
     estimators: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: The area stages that ran, by id (``uncertainty.*`` runs the primary one again on parts of a leaf).
+    estimator_stages: dict[str, Any] = field(default_factory=dict)
     primary_area: str | None = None
     projected: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)

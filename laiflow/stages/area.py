@@ -98,6 +98,7 @@ class AreaStage(Stage):
                             leaf.flags.append(flag)
         warn_unmeasured(ctx, failed, "could not be measured and count as 0 m2")
         data.estimators[self.id] = {"stage": self.name, "leaf_area_m2": round(total, 7), "leaves": per_leaf}
+        data.estimator_stages[self.id] = self
         if primary:
             data.primary_area = self.id
             data.metrics["leaf_area_m2"] = total

@@ -49,6 +49,7 @@ FAMILIES: tuple[str, ...] = (
     "projected",
     "lai",
     "traits",
+    "uncertainty",
 )
 
 #: Products a stage can require or provide. ``cloud`` is always there.
@@ -58,6 +59,7 @@ PRODUCTS: dict[str, str] = {
     "noise": "noise points labelled class 3",
     "scale": "metres per input unit",
     "clusters": "Euclidean clusters of plant points",
+    "leaf_area_interval": "an interval of every leaf's, plant's and the scene's leaf area",
     "skeleton": "a 3D skeleton graph per cluster",
     "leaves": "leaf instances (leaf_id per point, midribs) and stem points",
     "plants": "plant instances (plant_id per point, stem bases)",

@@ -14,8 +14,8 @@ block (``test-shape`` 1000+, ``test-scan`` 2000+, ``test-field`` 3000+,
 ``test-phone`` 4000+). :data:`PERTURBATIONS` moves one axis of a ``tune`` scene
 at a time, at two or three levels (``benchmarks/accuracy.py --suite perturb``).
 
->>> from laiflow.synth.families import FAMILIES, family_scenes
->>> sorted(FAMILIES)
+>>> from laiflow.synth.families import SCENE_FAMILIES, family_scenes
+>>> sorted(SCENE_FAMILIES)
 ['test-field', 'test-phone', 'test-scan', 'test-shape', 'tune']
 >>> [s.name for s in family_scenes("test-shape")][:2]
 ['arching-exp2-s1000', 'twisted-exp2-s1001']
@@ -32,7 +32,7 @@ from laiflow.synth.models import SHAPE_MODELS, ShapeModel
 from laiflow.synth.scan import SCAN_MODELS, ScanModel
 from laiflow.synth.scene import SynthScene, make_scene
 
-__all__ = ["FAMILIES", "PERTURBATIONS", "Family", "SceneSpec", "family_scenes", "perturbation_scenes"]
+__all__ = ["PERTURBATIONS", "SCENE_FAMILIES", "Family", "SceneSpec", "family_scenes", "perturbation_scenes"]
 
 
 @dataclass(frozen=True)
@@ -159,7 +159,7 @@ _PHONE = _specs(
 )
 _PHONE = tuple(replace(s, kwargs={**s.kwargs, "scan": "phone"}) for s in _PHONE)
 
-FAMILIES: dict[str, Family] = {
+SCENE_FAMILIES: dict[str, Family] = {
     "tune": Family(
         "tune",
         "tune",
@@ -198,10 +198,10 @@ FAMILIES: dict[str, Family] = {
 
 
 def family_scenes(name: str) -> list[SceneSpec]:
-    """The scenes of family ``name`` (a key of :data:`FAMILIES`)."""
-    if name not in FAMILIES:
-        raise UsageError(f"unknown scene family {name!r}: choose one of {', '.join(FAMILIES)}")
-    return list(FAMILIES[name].scenes)
+    """The scenes of family ``name`` (a key of :data:`SCENE_FAMILIES`)."""
+    if name not in SCENE_FAMILIES:
+        raise UsageError(f"unknown scene family {name!r}: choose one of {', '.join(SCENE_FAMILIES)}")
+    return list(SCENE_FAMILIES[name].scenes)
 
 
 def _level(model: str, name: str, **fields: Any) -> ShapeModel:

@@ -1,0 +1,101 @@
+"""``uncertainty.*`` stages: an interval for every leaf's area, its plant's and the scene's (beyond the paper)."""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from laiflow.errors import LaiflowError
+from laiflow.flow.context import RunContext
+from laiflow.flow.data import FlowData, Leaf
+from laiflow.geometry._core.thinning import available_cores
+from laiflow.stages.base import Stage, StageParams, param
+
+
+class SplitHalf(Stage):
+    """Interval of each leaf's area from the primary estimator run again on two random halves of its points.
+
+    See :mod:`laiflow.geometry.area.interval` for the model and its constants. Leaves get
+    ``area_lo_m2`` / ``area_hi_m2``; plants and the scene the sums of their leaves' bounds
+    (errors of one estimator on one plant are taken to move together: the conservative sum);
+    the LAI ratio's bounds are the leaf-area bounds over the same projected area. It costs about
+    one more run of the primary estimator (two halves of the points). Put it after the area
+    stages (and after the traits, which then keep the whole leaf's frame).
+    """
+
+    name = "uncertainty.split_half"
+    version = "1.0"
+    summary = (
+        "interval of each leaf's, plant's and the scene's leaf area: the primary estimator on two random halves "
+        "of each leaf's points (spread and density sensitivity), calibrated on the tune family"
+    )
+    requires = ("cloud", "scale", "leaves", "leaf_area")
+    provides = ("leaf_area_interval",)
+
+    class Params(StageParams):
+        level: float = param(
+            0.8, "nominal coverage of the intervals (calibrated at 0.8 on the tune family)", gt=0, lt=1
+        )
+
+    params: Params
+
+    def run(self, data: FlowData, ctx: RunContext) -> FlowData:
+        from laiflow.geometry.area.interval import leaf_area_interval, relative_sigma, split_halves
+
+        est = data.estimator_stages.get(data.primary_area or "")
+        if est is None:
+            raise LaiflowError(
+                "uncertainty.split_half needs an area stage before it in the flow (e.g. area.som): "
+                "move it after the area stages"
+            )
+        leaf_rows = data.leaf_rows()
+        level = float(self.params.level)
+        lo_total = hi_total = 0.0
+        missing = 0
+        leaves = [lf for lf in data.leaves.values() if lf.area_m2]
+
+        def bounds(leaf: Leaf) -> tuple[float, float]:
+            pts = data.metric(leaf_rows(leaf.id))
+            a_idx, b_idx = split_halves(len(pts), rng=ctx.rng(leaf.id + 7919))
+            keep = leaf.fit_cache  # the halves must not replace the whole leaf's frame
+            halves = []
+            for idx in (a_idx, b_idx):
+                try:
+                    halves.append(float(est.estimate(pts[idx], leaf, data, ctx)[0]))
+                except LaiflowError:
+                    halves.append(float("nan"))
+            leaf.fit_cache = keep
+            sigma = relative_sigma(float(leaf.area_m2), *halves)
+            flagged = bool({"partial", "occluded"} & set(leaf.flags))
+            return leaf_area_interval(float(leaf.area_m2), sigma, level=level, flagged=flagged)
+
+        threads = min(2, available_cores()) if getattr(est, "thread_safe", False) and len(leaves) >= 8 else 1
+        with ThreadPoolExecutor(threads, thread_name_prefix="laiflow-interval") as ex:
+            for leaf, (lo, hi) in zip(leaves, ctx.progress(ex.map(bounds, leaves), total=len(leaves), what="leaves")):
+                if np.isfinite(lo):
+                    leaf.area_lo_m2, leaf.area_hi_m2 = lo, hi
+                else:  # a half too small to measure: no interval rather than a made-up one
+                    missing += 1
+        for plant in data.plants.values():
+            own = [lf for lf in data.leaves.values() if lf.plant_id == plant.id and lf.area_m2]
+            if own and all(lf.area_lo_m2 is not None for lf in own):
+                plant.leaf_area_lo_m2 = float(sum(lf.area_lo_m2 for lf in own))
+                plant.leaf_area_hi_m2 = float(sum(lf.area_hi_m2 for lf in own))
+        with_bounds = [lf for lf in data.leaves.values() if lf.area_lo_m2 is not None]
+        if with_bounds and missing == 0:
+            lo_total = float(sum(lf.area_lo_m2 for lf in with_bounds))
+            hi_total = float(sum(lf.area_hi_m2 for lf in with_bounds))
+            m = data.metrics
+            m["leaf_area_interval_m2"] = [lo_total, hi_total]
+            a_pgl = m.get("projected_leaf_area_m2")
+            if a_pgl:
+                m["lai_interval"] = [lo_total / a_pgl, hi_total / a_pgl]
+        data.metrics["interval_level"] = level
+        if missing:
+            ctx.warn(
+                f"{missing} leaf area(s) got no interval: half of their points is too few to measure "
+                "(the scene's and plants' intervals are left out; a denser scan, or drop uncertainty.split_half)",
+                code="no_interval",
+            )
+        return data
