@@ -101,7 +101,7 @@ def bench_knn(rows: list[dict[str, str]], repeat: int) -> None:
 
 
 def bench_som(rows: list[dict[str, str]], repeat: int) -> None:
-    """The SOM step of ``som_leaf_area`` as it is, and with MiniSom's training in its place."""
+    """The SOM step of ``leaf_surface_area`` as it is, and with MiniSom's training in its place."""
     if importlib.util.find_spec("minisom") is None:
         return
     from minisom import MiniSom
@@ -126,9 +126,9 @@ def bench_som(rows: list[dict[str, str]], repeat: int) -> None:
             som_mod.batch_som = train
             try:
                 fit = fit_once(leaf.points, rng=0)
-                area = som_mod.som_leaf_area(leaf.points, fit=fit, rng=0).area_m2
+                area = som_mod.leaf_surface_area(leaf.points, fit=fit, rng=0).area_m2
                 times[label] = median_s(
-                    lambda fit=fit, pts=leaf.points: som_mod.som_leaf_area(pts, fit=fit, rng=0),
+                    lambda fit=fit, pts=leaf.points: som_mod.leaf_surface_area(pts, fit=fit, rng=0),
                     repeat=max(1, repeat // 10) if label == "minisom" else repeat,
                 )
             finally:
@@ -136,7 +136,7 @@ def bench_som(rows: list[dict[str, str]], repeat: int) -> None:
             errors[label] = 100 * (area / leaf.area_m2 - 1)
         rows.append(
             row(
-                f"SOM lattice of a {name} leaf, 2000 points (`area/batch_som.py`, whole `som_leaf_area`)",
+                f"SOM lattice of a {name} leaf, 2000 points (`area/batch_som.py`, whole `leaf_surface_area`)",
                 "MiniSom 2.3 `train` (online), same start lattice and epochs",
                 times["laiflow"],
                 times["minisom"],

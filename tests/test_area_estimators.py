@@ -252,7 +252,7 @@ def test_outline_area_does_not_jump_with_the_blur():
 @pytest.mark.parametrize("seed", [0, 1])
 def test_duplicated_points_are_one_location(seed):
     """Every point twice (merged scans): same spacing and inliers, same areas (was spacing 0, every leaf failed)."""
-    from laiflow.geometry.area.som import som_leaf_area
+    from laiflow.geometry.area.som import leaf_surface_area
 
     pts = leaf("maize", seed).points
     twice = np.repeat(pts, 2, axis=0)
@@ -263,21 +263,21 @@ def test_duplicated_points_are_one_location(seed):
     np.testing.assert_array_equal(lc2.inlier[::2], lc2.inlier[1::2])  # copies agree
     a1, a2 = flattened_area(pts).area_m2, flattened_area(twice).area_m2
     assert a2 == pytest.approx(a1, rel=0.02)
-    assert som_leaf_area(twice).area_m2 == pytest.approx(som_leaf_area(pts).area_m2, rel=0.02)
+    assert leaf_surface_area(twice).area_m2 == pytest.approx(leaf_surface_area(pts).area_m2, rel=0.02)
 
 
 @pytest.mark.parametrize("seed", [0, 3])
 def test_shared_fit_gives_the_answers_of_a_fresh_fit(seed):
     """One fit_once per leaf, passed to every estimator, changes no answer; a fit of other points is refused."""
-    from laiflow.geometry.area.som import som_leaf_area
+    from laiflow.geometry.area.som import leaf_surface_area
     from laiflow.geometry.leaf.outline import fit_once
     from laiflow.geometry.leaf.traits import leaf_traits
 
     pts = leaf("maize_rays", seed).points
     fit = fit_once(pts, rng=seed)
     for _ in range(2):  # the second round reuses the kept outlines
-        assert som_leaf_area(pts, fit=fit, rng=99).area_m2 == som_leaf_area(pts, rng=seed).area_m2
-        assert som_leaf_area(pts, fit=fit, holes="keep").area_m2 == som_leaf_area(pts, holes="keep", rng=seed).area_m2
+        assert leaf_surface_area(pts, fit=fit, rng=99).area_m2 == leaf_surface_area(pts, rng=seed).area_m2
+        assert leaf_surface_area(pts, fit=fit, holes="keep").area_m2 == leaf_surface_area(pts, holes="keep", rng=seed).area_m2
         assert flattened_area(pts, fit=fit).area_m2 == flattened_area(pts, rng=seed).area_m2
         assert flattened_area(pts, fit=fit, alpha=0.02).area_m2 == flattened_area(pts, alpha=0.02, rng=seed).area_m2
         a, b = leaf_traits(pts, fit=fit), leaf_traits(pts, rng=seed)

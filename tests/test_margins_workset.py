@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from laiflow.errors import UsageError
-from laiflow.geometry.area.som import som_leaf_area
+from laiflow.geometry.area.som import leaf_surface_area
 from laiflow.geometry.leaf.fit import fit_leaf
 from laiflow.geometry.leaf.outline import flattened_area
 from laiflow.geometry.leaf.working_set import LEAF_POINTS, slab_inliers, spacing_and_slab, surface_spacing, working_set
@@ -95,14 +95,14 @@ def test_working_set_ignores_the_pose_of_the_leaf(seed):
 def test_a_dense_leaf_measures_the_same_in_any_pose(seed):
     # above the working-set budget the area rests on a subset: it must not be redrawn by a
     # rotation (it was: a median 1.2 % per leaf over truth leaves of 1-6 plant scenes)
-    from laiflow.geometry.area.som import som_leaf_area
+    from laiflow.geometry.area.som import leaf_surface_area
     from laiflow.synth.primitives import maize_blade
 
     gen = np.random.default_rng(seed)
     pts = maize_blade(n_points=4 * LEAF_POINTS, noise_normal_m=0.001, rng=seed).points
-    a0 = som_leaf_area(pts, rng=0).area_m2
+    a0 = leaf_surface_area(pts, rng=0).area_m2
     for _ in range(2):
-        a1 = som_leaf_area(pts @ _rotation(gen).T + gen.normal(size=3), rng=0).area_m2
+        a1 = leaf_surface_area(pts @ _rotation(gen).T + gen.normal(size=3), rng=0).area_m2
         assert a1 == pytest.approx(a0, rel=1e-3)  # the same subset; float paths differ by ~1e-4 at most
 
 
@@ -143,7 +143,7 @@ def test_dense_leaf_areas_stay_on_the_truth():
     err = []
     for seed in (0, 1, 2):
         lf = dense(seed)
-        som, flat = som_leaf_area(lf.points, rng=seed).area_m2, flattened_area(lf.points, rng=seed).area_m2
+        som, flat = leaf_surface_area(lf.points, rng=seed).area_m2, flattened_area(lf.points, rng=seed).area_m2
         err.append([som / lf.area_m2 - 1, flat / lf.area_m2 - 1])
     e = np.array(err)
     assert np.abs(e).max() < 0.03
@@ -158,7 +158,7 @@ def test_som_cost_does_not_grow_with_density():
         best = np.inf
         for _ in range(3):
             t = time.process_time()
-            som_leaf_area(p)
+            leaf_surface_area(p)
             best = min(best, time.process_time() - t)
         return best
 

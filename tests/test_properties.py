@@ -25,7 +25,7 @@ from laiflow.errors import FlowError
 from laiflow.flow.spec import FLOW_KEYS, Flow, load_flow
 from laiflow.geometry.area.lattice import lattice_area, lattice_triangles
 from laiflow.geometry.area.projected import occupancy_area
-from laiflow.geometry.area.som import som_leaf_area
+from laiflow.geometry.area.som import leaf_surface_area
 from laiflow.io import read, write
 from laiflow.synth import make_scene
 from laiflow.synth.primitives import maize_blade
@@ -214,11 +214,11 @@ def test_occupancy_area_rotation_invariant_within_the_boundary_cells(seed):
 
 @SLOW
 @given(seed=st.integers(0, 1000))
-def test_som_leaf_area_rigid_invariant(seed):
+def test_leaf_surface_area_rigid_invariant(seed):
     leaf = maize_blade(n_points=2500, rng=seed % 7)
-    ref = som_leaf_area(leaf.points, rng=0).area_m2
+    ref = leaf_surface_area(leaf.points, rng=0).area_m2
     r, t = rigid(seed)
-    got = som_leaf_area(leaf.points @ r.T + t, rng=0).area_m2
+    got = leaf_surface_area(leaf.points @ r.T + t, rng=0).area_m2
     assert got == pytest.approx(ref, rel=0.02)
     assert ref == pytest.approx(leaf.area_m2, rel=0.08)
 

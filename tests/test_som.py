@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry.area.batch_som import batch_som, default_shape
 from laiflow.geometry.area.lattice import lattice_area, lattice_triangles, triangle_areas
-from laiflow.geometry.area.som import som_lattice, som_leaf_area
+from laiflow.geometry.area.som import som_lattice, leaf_surface_area
 from laiflow.synth import primitives as P
 
 NOISE = 0.003  # 3 mm thickness noise
@@ -81,7 +81,7 @@ def test_lattice_rejects_bad_shape():
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_som_within_2_percent_on_every_primitive(name, seed):
     lf = leaf(name, seed)
-    res = som_leaf_area(lf.points)
+    res = leaf_surface_area(lf.points)
     # holes default to "fill" (missing texture): the truth is the filled area
     assert res.area_m2 == pytest.approx(lf.area_filled_m2, rel=0.02)
     r, c, _ = res.lattice.shape
@@ -92,7 +92,7 @@ def test_som_within_2_percent_on_every_primitive(name, seed):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_som_keeps_real_holes_out(seed):
     lf = leaf("holes", seed)
-    res = som_leaf_area(lf.points, holes="keep")
+    res = leaf_surface_area(lf.points, holes="keep")
     # real holes cost up to ~1 % more than filled ones: their polygons take in
     # the sampling bays of the rim (hole area measured 1-12 % high)
     assert res.area_m2 == pytest.approx(lf.area_m2, rel=0.03)
@@ -103,9 +103,9 @@ def test_som_keeps_real_holes_out(seed):
 def test_plain_som_shrinks_and_the_fixes_matter(name):
     lf = leaf(name, 0)
     truth = lf.area_filled_m2
-    plain = som_leaf_area(lf.points, init="pca").area_m2
-    frame_only = som_leaf_area(lf.points, border=False, project=False).area_m2
-    fixed = som_leaf_area(lf.points).area_m2
+    plain = leaf_surface_area(lf.points, init="pca").area_m2
+    frame_only = leaf_surface_area(lf.points, border=False, project=False).area_m2
+    fixed = leaf_surface_area(lf.points).area_m2
     assert plain < 0.9 * truth  # the documented plain-SOM shrinkage (> 10 %)
     assert frame_only < 0.9 * truth  # the boundary, not the init, is the main bias
     assert fixed == pytest.approx(truth, rel=0.02)
@@ -113,15 +113,15 @@ def test_plain_som_shrinks_and_the_fixes_matter(name):
 
 def test_projection_removes_thickness_inflation():
     lf = leaf("maize", 1)
-    rough = som_leaf_area(lf.points, project=False).area_m2
-    smooth = som_leaf_area(lf.points).area_m2
+    rough = leaf_surface_area(lf.points, project=False).area_m2
+    smooth = leaf_surface_area(lf.points).area_m2
     assert rough > 1.015 * lf.area_m2  # a lattice following the 3 mm noise is too big
     assert smooth == pytest.approx(lf.area_m2, rel=0.02)
 
 
 def test_som_deterministic_for_a_seed():
     pts = leaf("maize", 2).points
-    a, b = som_leaf_area(pts, rng=3), som_leaf_area(pts, rng=3)
+    a, b = leaf_surface_area(pts, rng=3), leaf_surface_area(pts, rng=3)
     assert np.array_equal(a.lattice, b.lattice) and a.area_m2 == b.area_m2
     assert np.array_equal(som_lattice(pts, rng=3), som_lattice(pts, rng=3))
 
@@ -132,16 +132,16 @@ def test_som_rotation_translation_invariant(seed, shift):
     lf = leaf("folded", 0)
     rot = Rotation.random(random_state=seed % 1000).as_matrix()
     moved = lf.points @ rot.T + np.array([shift, -2 * shift, 0.5 * shift])
-    assert som_leaf_area(moved).area_m2 == pytest.approx(som_leaf_area(lf.points).area_m2, rel=5e-3)
+    assert leaf_surface_area(moved).area_m2 == pytest.approx(leaf_surface_area(lf.points).area_m2, rel=5e-3)
 
 
 @pytest.mark.parametrize("scale", [1e-3, 10.0, 1000.0])
 def test_som_scale_equivariant(scale):
     lf = leaf("bent", 1)
-    base = som_leaf_area(lf.points).area_m2
+    base = leaf_surface_area(lf.points).area_m2
     # not 1e-6: the margin-blur measurement counts points in windows, and float
     # rounding of the frame fit (~4e-7 at 1e-3) can move a point across a window edge
-    assert som_leaf_area(lf.points * scale).area_m2 == pytest.approx(base * scale**2, rel=2e-3)
+    assert leaf_surface_area(lf.points * scale).area_m2 == pytest.approx(base * scale**2, rel=2e-3)
 
 
 def test_batch_som_converges_to_cell_means_without_neighbourhood():
@@ -210,11 +210,11 @@ def test_default_shape_follows_aspect_and_density():
 def test_som_errors():
     pts = leaf("flat", 0).points
     with pytest.raises(UsageError, match="init"):
-        som_leaf_area(pts, init="kmeans")
+        leaf_surface_area(pts, init="kmeans")
     with pytest.raises(UsageError, match="holes"):
-        som_leaf_area(pts, holes="maybe")
+        leaf_surface_area(pts, holes="maybe")
     with pytest.raises(InputError, match="at least 12"):
-        som_leaf_area(pts[:5])
+        leaf_surface_area(pts[:5])
 
 
 def test_som_speed_3k_points():
@@ -223,11 +223,11 @@ def test_som_speed_3k_points():
     # so this only catches a regression to super-linear work (5x headroom: the suite
     # itself runs two workers on two cores, and CPU time counts every KD-tree thread).
     pts = leaf("maize", 0).points
-    som_leaf_area(pts)
+    leaf_surface_area(pts)
     times = []
     for _ in range(5):
         t0 = time.process_time()
-        som_leaf_area(pts)
+        leaf_surface_area(pts)
         times.append(time.process_time() - t0)
     assert np.median(times) < 0.4
 
@@ -251,7 +251,7 @@ def test_lattice_over_two_diverging_leaves_counts_only_the_leaves(seed):
     # SKF gives the midrib of one of them; the other hangs off it as "width".
     a = np.radians(-25)
     midrib = np.outer(np.linspace(0, 0.4, 30), [np.cos(a), np.sin(a), 0.0])
-    res = som_leaf_area(pts, midrib=midrib, rng=seed)
+    res = leaf_surface_area(pts, midrib=midrib, rng=seed)
     assert res.area_m2 == pytest.approx(truth, rel=0.10)
     assert lattice_area(res.lattice) > 1.3 * truth  # the whole lattice spans the gap
     assert res.diagnostics["n_unsupported_cells"] > 0

@@ -110,7 +110,7 @@ class Leaf:
     midrib_m: np.ndarray | None = None
     area_m2: float | None = None
     lattice_m: np.ndarray | None = None
-    #: (R-1, C-1) bool: the lattice squares over the leaf (None: all); see area.som.
+    #: (R-1, C-1) bool: the lattice squares over the leaf (None: all); see area.leaf_surface.
     lattice_cells: np.ndarray | None = None
     length_m: float | None = None
     max_width_m: float | None = None

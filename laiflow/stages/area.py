@@ -10,7 +10,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable, Generator
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, TypeVar, cast
+from typing import Any, Literal, TypeVar, cast
 
 import numpy as np
 
@@ -18,6 +18,7 @@ from laiflow.errors import LaiflowError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
 from laiflow.geometry._core.thinning import available_cores
+from laiflow.geometry.area.kohonen import KOHONEN_DEFAULTS
 from laiflow.stages.base import Stage, StageParams, param, warn_unmeasured
 
 T = TypeVar("T")
@@ -105,15 +106,67 @@ class AreaStage(Stage):
 
 
 class Som(AreaStage):
-    """Self-Organized Map lattice per leaf (Section III-C), boundary-corrected; area = triangle sum."""
+    """The paper's SOM (Section III-C, Fig. 7/9): a Kohonen lattice trained on the leaf's points, area = triangle sum.
+
+    "Each polygon is then broken down into two triangles by indexing its four vertices v in order
+    1 -> 2 -> 3 (triangle a) and 3 -> 4 -> 1 (triangle b). The total area of the surface can be
+    approximated by adding the areas of all the triangles." The paper gives no lattice size,
+    initialisation or schedule ("its granularity is controlled at will by the user"): the
+    defaults are our choice on the tune scenes (:data:`~laiflow.geometry.area.kohonen.KOHONEN_DEFAULTS`,
+    docs/method.md). ``border`` and ``unfold`` (off: the paper has neither) correct the plain SOM's
+    shrinkage and folding by moving its own nodes only.
+    """
 
     name = "area.som"
-    #: 1.1: dense leaves are thinned by a hash in their own frame (pose-free), another subset than 1.0's
+    #: 2.0: the paper's SOM itself (1.x was the estimator now named ``area.leaf_surface``)
+    version = "2.0"
+    thread_safe = True
+    summary = (
+        "one-sided area of each leaf (A_GL, Section III-C): a Kohonen SOM lattice trained on the leaf's points, "
+        "summed over the two triangles of every square"
+    )
+
+    class Params(AreaStage.Params):
+        rows: int = param(KOHONEN_DEFAULTS["rows"], "lattice nodes along the leaf's first principal axis", ge=2, le=200)
+        cols: int = param(KOHONEN_DEFAULTS["cols"], "lattice nodes across the leaf", ge=2, le=60)
+        init: Literal["pca", "random"] = param("pca", "initial lattice: a flat grid on the principal axes, or points")
+        mode: Literal["batch", "online"] = param(KOHONEN_DEFAULTS["mode"], "Kohonen's batch map or the online rule")
+        epochs: int = param(KOHONEN_DEFAULTS["epochs"], "training passes over the leaf's points", ge=1, le=500)
+        sigma_start: float | None = param(
+            None, "initial Gaussian neighbourhood radius (default: half the larger lattice side)", unit="nodes", gt=0
+        )
+        sigma_end: float = param(
+            KOHONEN_DEFAULTS["sigma_end"], "final Gaussian neighbourhood radius", unit="nodes", gt=0
+        )
+        lr_start: float = param(KOHONEN_DEFAULTS["lr_start"], "initial learning rate (online mode)", gt=0, le=1)
+        lr_end: float = param(KOHONEN_DEFAULTS["lr_end"], "final learning rate (online mode)", gt=0, le=1)
+        max_points: int = param(KOHONEN_DEFAULTS["max_points"], "train on a random subset of this many points", ge=3)
+        border: bool = param(False, "correct shrinkage: move the border nodes to the data's border")
+        unfold: bool = param(False, "correct folding: smooth flipped lattice squares away")
+
+    params: Params
+
+    def estimate(
+        self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext
+    ) -> tuple[float, np.ndarray | None, dict[str, Any]]:
+        from laiflow.geometry.area.kohonen import kohonen_area
+
+        p = self.params
+        kw = p.model_dump(exclude={"primary"})
+        res = kohonen_area(points, rng=ctx.rng(leaf.id), **kw)
+        return res.area_m2, res.lattice, dict(res.diagnostics)
+
+
+class LeafSurface(AreaStage):
+    """laiflow's leaf area: the outline's width integrated over a fitted mid-surface (the SOM places its rows)."""
+
+    name = "area.leaf_surface"
+    #: 1.1 as ``area.som`` 1.1 (renamed: it is not the paper's SOM; ``area.som`` is)
     version = "1.1"
     thread_safe = True
     summary = (
-        "one-sided area of each leaf (A_GL, Section III-C): a SOM lattice fitted in the leaf's own frame, "
-        "its border on the outline, summed over its triangles"
+        "one-sided area of each leaf: a lattice on the leaf's fitted smooth mid-surface, its side columns on the "
+        "measured outline, its rows placed by a SOM along the midrib, summed over its triangles"
     )
 
     class Params(AreaStage.Params):
@@ -130,14 +183,14 @@ class Som(AreaStage):
     def estimate(
         self, points: np.ndarray, leaf: Leaf, data: FlowData, ctx: RunContext
     ) -> tuple[float, np.ndarray | None, dict[str, Any]]:
-        from laiflow.geometry.area.som import som_leaf_area
+        from laiflow.geometry.area.som import leaf_surface_area
 
         p = self.params
         shape = (p.rows, p.cols) if p.rows and p.cols else None
         kw: dict[str, Any] = {"shape": shape, "rng": ctx.rng(leaf.id)}
         if p.iterations:
             kw["iterations"] = p.iterations
-        res = som_leaf_area(points, fit=leaf.fit(points, rng=kw.pop("rng")), **kw)
+        res = leaf_surface_area(points, fit=leaf.fit(points, rng=kw.pop("rng")), **kw)
         return res.area_m2, res.lattice, dict(getattr(res, "diagnostics", {}) or {})
 
 

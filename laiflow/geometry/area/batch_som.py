@@ -17,7 +17,7 @@ and what it saves, in ``docs/method.md``, Leaf area).
 
 
 MiniSom's (online) training in its place, from the same start lattice for as
-many epochs, makes :func:`~laiflow.geometry.area.som.som_leaf_area` 70-300x
+many epochs, makes :func:`~laiflow.geometry.area.som.leaf_surface_area` 70-300x
 slower on 2000-point leaves for no closer areas (``benchmarks/library_choices.py``).
 
 References

@@ -1,8 +1,14 @@
-"""Leaf area by a Self-Organized Map lattice (Zermas et al. 2017, Section III-C), done right.
+"""laiflow's leaf area (the ``area.leaf_surface`` stage): the outline's width over a fitted leaf surface.
 
-The paper fits an ``R x C`` SOM lattice [2]_ to a leaf's points and sums the
-areas of its triangles (:func:`laiflow.geometry.area.lattice.lattice_area`) [1]_. A
-plain SOM gets that area wrong in three ways, each fixed here at its cause:
+This began as the paper's SOM lattice [1]_ [2]_ with three fixes, and with its defaults the final
+lattice is no longer the SOM's: the side columns are put on the measured outline (plus the
+margin-blur offset), the end rows on the robust base and tip, the columns re-spread and every
+node put on the leaf frame's fitted smooth mid-surface; the batch SOM only decides where the
+rows fall along the midrib. What it computes is the width of the leaf's outline integrated over
+the fitted mid-surface, as a triangle sum (:func:`laiflow.geometry.area.lattice.lattice_area`).
+The paper's SOM itself is :mod:`laiflow.geometry.area.kohonen` (the ``area.som`` stage).
+
+The three ways a plain SOM gets the area wrong, and what this estimator does instead:
 
 1. *Folding.* A flat PCA grid cannot follow a drooping or curved blade: the
    lattice crumples and its triangle sum can reach several times the true
@@ -71,7 +77,7 @@ from laiflow.geometry.leaf.margins import band_edges
 from laiflow.geometry.leaf.model import LeafFrame
 from laiflow.geometry.leaf.outline import LeafFit, Outline, fit_once, outline_edges
 
-__all__ = ["GRADING", "SomResult", "som_lattice", "som_leaf_area", "supported_cells"]
+__all__ = ["GRADING", "LeafSurfaceResult", "leaf_surface_area", "som_lattice", "supported_cells"]
 
 logger = logging.getLogger(__name__)
 
@@ -81,8 +87,8 @@ GRADING = 0.8
 
 
 @dataclass(frozen=True)
-class SomResult:
-    """Area of one leaf by the SOM lattice.
+class LeafSurfaceResult:
+    """Area of one leaf by the leaf-surface lattice.
 
     Attributes
     ----------
@@ -354,7 +360,7 @@ def _supported(
     return ok
 
 
-def som_leaf_area(
+def leaf_surface_area(
     points: np.ndarray,
     *,
     midrib: np.ndarray | None = None,
@@ -366,8 +372,8 @@ def som_leaf_area(
     holes: Literal["fill", "keep"] = "fill",
     rng: np.random.Generator | int | None = 0,
     fit: LeafFit | None = None,
-) -> SomResult:
-    """One-sided area of a leaf by the SOM lattice, with the three fixes.
+) -> LeafSurfaceResult:
+    """One-sided area of a leaf: the outline's width over the fitted mid-surface, as a lattice triangle sum.
 
     Parameters
     ----------
@@ -396,7 +402,7 @@ def som_leaf_area(
 
     Returns
     -------
-    SomResult
+    LeafSurfaceResult
 
     Examples
     --------
@@ -406,10 +412,10 @@ def som_leaf_area(
     >>> gen = np.random.default_rng(0)
     >>> u = gen.random((3000, 2)) * [0.5, 0.08] - [0.0, 0.04]
     >>> leaf = np.c_[u, 0.1 * u[:, 0] ** 2]
-    >>> res = som_leaf_area(leaf, rng=0)
+    >>> res = leaf_surface_area(leaf, rng=0)
     >>> round(res.area_m2, 3), res.lattice.shape
     (0.04, (39, 7, 3))
-    >>> round(som_leaf_area(leaf, init="pca", rng=0).area_m2, 3)
+    >>> round(leaf_surface_area(leaf, init="pca", rng=0).area_m2, 3)
     0.025
     """
     pts = as_points(points)
@@ -426,7 +432,7 @@ def som_leaf_area(
         "quantisation_m": float(np.mean(np.linalg.norm(used - w.reshape(-1, 3)[bmu], axis=1))),
     }
     if fr is None:
-        return SomResult(diag["area_som_m2"], w, diag)
+        return LeafSurfaceResult(diag["area_som_m2"], w, diag)
     assert fit is not None  # _train returns a fit whenever it returns a frame
     diag.update(spacing_m=fr.spacing_m, thickness_m=fr.sigma_h_m)
     ns, nt, _ = fr.local(w.reshape(-1, 3))
@@ -453,4 +459,4 @@ def som_leaf_area(
     area -= hole
     diag["hole_area_m2"] = hole
     logger.debug("SOM leaf area %.6g m2 (lattice %dx%d, %d points)", area, r, c, len(used))
-    return SomResult(float(area), final, diag)
+    return LeafSurfaceResult(float(area), final, diag)

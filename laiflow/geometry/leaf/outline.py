@@ -374,7 +374,7 @@ def outline_edges(outline: Outline, s_query: np.ndarray) -> tuple[np.ndarray, np
 class LeafFit:
     """One leaf's fitted frame, its points' coordinates and outlines, fitted once and shared.
 
-    :func:`~laiflow.geometry.area.som.som_leaf_area`,
+    :func:`~laiflow.geometry.area.som.leaf_surface_area`,
     :func:`flattened_area` and :func:`~laiflow.geometry.leaf.traits.leaf_traits`
     take it as ``fit=`` so the paper flow fits each leaf's frame (and its
     default outline) once instead of once per estimator; the answers are
