@@ -85,11 +85,11 @@ def job_floor(path: str) -> dict[str, Any]:
 
 def job_laiflow(path: str, height: float) -> dict[str, Any]:
     import laiflow
-    from laiflow.geometry.area.som import som_leaf_area
+    from laiflow.geometry.area.som import leaf_surface_area
     from laiflow.geometry.leaf.outline import fit_once
 
     t0 = time.perf_counter()
-    result = laiflow.run(path, "paper", plant_height=height, progress=False)
+    result = laiflow.run(path, "laiflow", plant_height=height, progress=False)
     total = time.perf_counter() - t0
     fd = result.flow_data
     peak = _peak_mb()
@@ -102,13 +102,13 @@ def job_laiflow(path: str, height: float) -> dict[str, Any]:
         pts = fd.metric(leaf_rows(leaf.id))
         t = time.perf_counter()
         try:
-            som_leaf_area(pts, midrib=leaf.midrib_m, rng=leaf.id)
+            leaf_surface_area(pts, midrib=leaf.midrib_m, rng=leaf.id)
             t1 = time.perf_counter()
             fit = fit_once(pts, midrib=leaf.midrib_m, rng=leaf.id)
             t2 = time.perf_counter()
             fit.outline()
             t2b = time.perf_counter()
-            som_leaf_area(pts, fit=fit)  # the outline is cached on the fit now
+            leaf_surface_area(pts, fit=fit)  # the outline is cached on the fit now
             t3 = time.perf_counter()
         except Exception:
             continue
@@ -655,7 +655,7 @@ def render(
         "",
         "## SOM per leaf",
         "",
-        "`som_leaf_area` per leaf of the run (wall clock), and its parts timed separately: the leaf frame fit",
+        "`leaf_surface_area` per leaf of the run (wall clock), and its parts timed separately: the leaf frame fit",
         "(midrib spline and surface) and the leaf outline, both shared with `traits.leaf` in the flow, and the SOM",
         "lattice on that frame (batch SOM, border fix, supported squares: the step the paper's 520 ms measures).",
         "",

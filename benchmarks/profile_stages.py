@@ -69,7 +69,7 @@ def run_flow(path: Path, height: float, *, profiler: Any = None) -> dict[str, An
     if profiler is not None:
         profiler.start()
     t0 = time.perf_counter()
-    result = laiflow.run(str(path), "paper", plant_height=height, progress=False)
+    result = laiflow.run(str(path), "laiflow", plant_height=height, progress=False)
     total = time.perf_counter() - t0
     if profiler is not None:
         profiler.stop()

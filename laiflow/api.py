@@ -71,7 +71,7 @@ def _with_labels(flow: Any, flow_obj: Flow, labels: str, overrides: list[str]) -
 
 def run(
     cloud_or_path: Cloud | str | Path | np.ndarray,
-    flow: str | Path | dict[str, Any] | Flow = "paper",
+    flow: str | Path | dict[str, Any] | Flow = "laiflow",
     *,
     plant_height: float | None = None,
     scale: float | None = None,
@@ -96,7 +96,7 @@ def run(
         The point cloud (any supported file format, or an array in input units). A Cloud is
         not changed: the result's ``cloud`` is a new one with the labels, sharing its coordinates.
     flow : str, path, dict or Flow
-        A built-in flow name (default ``"paper"``), a YAML path, a parsed mapping or a
+        A built-in flow name (default ``"laiflow"``), a YAML path, a parsed mapping or a
         loaded flow.
     plant_height : float, optional
         Real height in metres of the tallest plant above the soil (Eq. 8 scaling).

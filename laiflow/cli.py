@@ -85,7 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="synthetic 6-plant scene through the default flow, compared with its truth")
     d.add_argument("--out", default="laiflow-out/demo", metavar="DIR")
     d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--flow", default="paper")
+    d.add_argument("--flow", default="laiflow")
     d.set_defaults(func=_cmd_demo)
 
     f = sub.add_parser("flows", help="list the built-in flows")
@@ -218,7 +218,7 @@ def _cmd_stages(a: argparse.Namespace) -> int:
 def _cmd_flows(a: argparse.Namespace) -> int:
     import yaml
 
-    from laiflow.flow.spec import builtin_flows
+    from laiflow.flow.spec import DEFAULT_FLOW, builtin_flows
 
     rows = []
     for name, path in sorted(builtin_flows().items()):
@@ -226,6 +226,7 @@ def _cmd_flows(a: argparse.Namespace) -> int:
         rows.append(
             {
                 "name": name,
+                "default": name == DEFAULT_FLOW,
                 "description": doc.get("description", ""),
                 "stages": [s.get("id", s.get("type")) for s in doc.get("stages", [])],
             }
@@ -234,7 +235,8 @@ def _cmd_flows(a: argparse.Namespace) -> int:
         print(json.dumps(rows, indent=2))
     else:
         for r in rows:
-            print(f"{r['name']}: {r['description']}\n  {' -> '.join(r['stages'])}")
+            default = " (the default)" if r["default"] else ""
+            print(f"{r['name']}{default}: {r['description']}\n  {' -> '.join(r['stages'])}")
     return 0
 
 

@@ -47,7 +47,7 @@ def add_scale_options(p: argparse.ArgumentParser) -> None:
 
 def add_flow_options(p: argparse.ArgumentParser) -> None:
     """``--flow`` and the repeatable ``--set STAGE.PARAM=VALUE``."""
-    p.add_argument("--flow", default="paper", help="built-in flow name or YAML path (default: paper)")
+    p.add_argument("--flow", default="laiflow", help="built-in flow name or YAML path (default: laiflow)")
     p.add_argument(
         "--set",
         dest="overrides",

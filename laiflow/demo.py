@@ -10,7 +10,7 @@ import numpy as np
 __all__ = ["run_demo"]
 
 
-def run_demo(out: str | Path = "laiflow-out/demo", *, seed: int = 0, flow: str = "paper") -> str:
+def run_demo(out: str | Path = "laiflow-out/demo", *, seed: int = 0, flow: str = "laiflow") -> str:
     """Generate the scene, run ``flow`` with the known plant height, write and summarise.
 
     The known height of the tallest plant plays the part of the ruler the paper's authors

@@ -51,7 +51,7 @@ def test_cli_run_writes_all_outputs(cli_run, scene):
     assert res["schema"] == "laiflow.result/1"
     assert res["n_plants"] == len(scene[1]["plants"])
     assert res["leaf_area_m2"] > 0 and res["lai"] >= 1.0
-    assert res["provenance"]["flow"]["name"] == "paper"
+    assert res["provenance"]["flow"]["name"] == "laiflow"  # the default flow
     assert len(res["input"]["sha256"]) == 64
     leaves_csv = (out / "leaves.csv").read_text().splitlines()
     assert leaves_csv[0].startswith("id,plant_id,area_m2") and len(leaves_csv) == res["n_leaves"] + 1

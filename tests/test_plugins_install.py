@@ -118,13 +118,15 @@ def test_compare_area_flow_runs_every_estimator_side_by_side() -> None:
     flow = load_flow("compare-area")
     area = [(s.id, s.type) for s in flow.stages if s.type.startswith("area.")]
     assert area == [
+        ("leaf_surface", "area.leaf_surface"),
         ("som", "area.som"),
+        ("som_corrected", "area.som"),
         ("flattened", "area.flattened_delaunay"),
         ("allometric", "area.allometric"),
         ("poisson", "area.poisson_mesh"),
     ]
-    assert flow.stages[[s.id for s in flow.stages].index("som")].stage.params.primary is True
-    paper = [s.type for s in load_flow("paper").stages]
+    assert flow.stages[[s.id for s in flow.stages].index("leaf_surface")].stage.params.primary is True
+    paper = [s.type for s in load_flow("laiflow").stages]
     assert [s.type for s in flow.stages if not s.type.startswith("area.")] == [
         t for t in paper if not t.startswith("area.")
     ]

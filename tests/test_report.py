@@ -37,7 +37,7 @@ def test_shipped_notebook_declares_its_parameters():
     for name in ("input_path", "out_dir", "flow", "plant_height", "scale", "up", "overrides", "seed", "image_width"):
         assert name in params
     # defaults as the notebook's source text
-    assert params["flow"] == '"paper"' and params["plant_height"] == "None" and params["overrides"] == "[]"
+    assert params["flow"] == '"laiflow"' and params["plant_height"] == "None" and params["overrides"] == "[]"
 
 
 def test_unknown_parameter_is_an_error_naming_it():

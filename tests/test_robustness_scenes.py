@@ -226,13 +226,13 @@ def test_the_pot_is_a_product_of_plants_stems_not_a_metric(plant):
     pts, labels, truth, _ = plant
     cloud, in_pot = in_a_pot(pts, labels["cls"], rng=np.random.default_rng(0))
     opts = RunOptions(plant_height_m=truth["tallest_plant_height_m"], up=(0.0, 0.0, 1.0))
-    data, _, _ = run_flow(laiflow.load_flow("paper"), Cloud.from_input(cloud), opts)
+    data, _, _ = run_flow(laiflow.load_flow("laiflow"), Cloud.from_input(cloud), opts)
     assert isinstance(data.pot, Pot) and 0.3 * in_pot.sum() < data.pot.n_points <= in_pot.sum()
     assert not [k for k in data.metrics if k.startswith("pot")]
     rim = data.pot.plane.heights(cloud[in_pot])  # the rim through the stem foot, the pot below it
     assert np.median(rim) < 0 and np.quantile(rim, 0.99) < 0.05
     again, _, _ = run_flow(
-        laiflow.load_flow("paper"), Cloud.from_input(cloud), replace(opts, soil_plane=data.pot.plane.coefficients())
+        laiflow.load_flow("laiflow"), Cloud.from_input(cloud), replace(opts, soil_plane=data.pot.plane.coefficients())
     )
     assert again.pot is None and again.ground.coefficients() == data.pot.plane.coefficients()
 

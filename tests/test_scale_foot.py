@@ -153,7 +153,7 @@ def test_plant_heights_come_from_each_plants_own_foot():
     got = {}
     for ff in ("true", "false"):
         res = laiflow.run(
-            sc.cloud.input_points, "paper", plant_height=h, progress=False, overrides=[f"traits.plant.from_foot={ff}"]
+            sc.cloud.input_points, "laiflow", plant_height=h, progress=False, overrides=[f"traits.plant.from_foot={ff}"]
         )
         got[ff] = res.data["plants"][0]["height_m"]
     assert got["true"] == pytest.approx(h, rel=0.02)

@@ -246,7 +246,7 @@ def test_the_trunk_stops_at_the_stem_top_under_an_upright_top_leaf():
 
     sc = make_scene(layout="exp1", seed=13, transform=False)
     res = laiflow.run(
-        sc.cloud.input_points, "paper", plant_height=float(sc.truth["tallest_plant_height_m"]), progress=False
+        sc.cloud.input_points, "laiflow", plant_height=float(sc.truth["tallest_plant_height_m"]), progress=False
     )
     truth_leaf = np.asarray(sc.labels["leaf_id"])[np.asarray(res.cloud.row_index)]
     stem = np.asarray(res.cloud.cls) == 1

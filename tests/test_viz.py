@@ -25,7 +25,7 @@ def run():
     from laiflow.synth import make_scene
 
     scene = make_scene(layout="exp2", seed=5, density=0.25)
-    result = laiflow.run(scene.cloud, "paper", plant_height=scene.truth["tallest_plant_height_m"])
+    result = laiflow.run(scene.cloud, "laiflow", plant_height=scene.truth["tallest_plant_height_m"])
     return result, (scene.truth, scene.labels)
 
 

@@ -1,7 +1,7 @@
 """Field-scale batches: one flow over many point clouds on Dask (``laiflow batch``).
 
 >>> from laiflow.batch import run_batch  # doctest: +SKIP
->>> summary = run_batch(["plots/"], flow="paper", out="out", heights_csv="heights.csv")
+>>> summary = run_batch(["plots/"], flow="laiflow", out="out", heights_csv="heights.csv")
 >>> summary.exit_code, summary.summary_csv
 
 Names are imported on first use, so ``laiflow.batch.cli`` (imported by the ``laiflow``

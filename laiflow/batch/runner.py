@@ -183,7 +183,7 @@ def _jobs(
 def run_batch(
     inputs: Sequence[str | os.PathLike[str]],
     *,
-    flow: Any = "paper",
+    flow: Any = "laiflow",
     out: str | os.PathLike[str],
     workers: int | None = None,
     scheduler: str | None = None,

@@ -2,8 +2,8 @@
 
 ```yaml
 laiflow: 1
-name: paper
-description: Zermas et al. 2017, end to end
+name: my-flow
+description: the paper's stages, two area estimators side by side
 stages:
   - type: ground.ransac_plane
     threshold_spacing: 3
@@ -31,9 +31,12 @@ from laiflow import registry
 from laiflow.errors import FlowError, PluginError
 from laiflow.stages.base import Stage
 
-__all__ = ["FLOW_KEYS", "Flow", "FlowStage", "builtin_flows", "load_flow", "parse_overrides"]
+__all__ = ["DEFAULT_FLOW", "FLOW_KEYS", "Flow", "FlowStage", "builtin_flows", "load_flow", "parse_overrides"]
 
 FLOW_KEYS = ("laiflow", "name", "description", "stages")
+#: The built-in flow run when none is named: the paper's stages with laiflow's leaf area
+#: (``area.leaf_surface``); ``paper`` runs the paper's own SOM (docs/method.md, Leaf area).
+DEFAULT_FLOW = "laiflow"
 STAGE_KEYS = ("type", "id", "inputs")
 FORMAT_VERSION = 1
 
@@ -148,7 +151,7 @@ def _format_pydantic(where: str, exc: ValidationError, fields: list[str]) -> lis
     return problems
 
 
-def load_flow(flow: str | Path | dict[str, Any] = "paper", *, overrides: list[str] | None = None) -> Flow:
+def load_flow(flow: str | Path | dict[str, Any] = DEFAULT_FLOW, *, overrides: list[str] | None = None) -> Flow:
     """Load and validate a flow: a built-in name, a YAML path, or an already-parsed mapping.
 
     Raises

@@ -1,6 +1,6 @@
 laiflow: 1
 name: compare-area
-description: the paper flow with every leaf-area estimator side by side after segmentation - SOM (primary), flattened Delaunay, allometric L x W x 0.75 and trimmed screened Poisson (needs the plugin laiflow-poisson); each lands in result.json under estimators
+description: the default flow with every leaf-area estimator side by side after segmentation - leaf surface (primary), the paper's SOM as the paper has it and with its border and fold corrections, flattened Delaunay, allometric L x W x 0.75 and trimmed screened Poisson (needs the plugin laiflow-poisson); each lands in result.json under estimators
 stages:
   - type: ground.ransac_plane
   - type: denoise.statistical_outlier
@@ -9,7 +9,9 @@ stages:
   - type: skeleton.level_set
   - type: segment.skf
   - type: plants.stems
-  - {type: area.som, id: som, primary: true}
+  - {type: area.leaf_surface, id: leaf_surface, primary: true}
+  - {type: area.som, id: som}
+  - {type: area.som, id: som_corrected, border: true, unfold: true}
   - {type: area.flattened_delaunay, id: flattened}
   - {type: area.allometric, id: allometric}
   - {type: area.poisson_mesh, id: poisson}

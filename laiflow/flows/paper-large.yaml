@@ -1,6 +1,6 @@
 laiflow: 1
 name: paper-large
-description: the paper flow for large clouds (millions of points) - voxel-grid downsampling first, every input row labelled at the end
+description: the default flow (laiflow, not paper - the name is older) for large clouds (millions of points) - voxel-grid downsampling first, every input row labelled at the end
 stages:
   - type: voxel.downsample
     size_spacing: 1.0
@@ -12,7 +12,7 @@ stages:
   - type: skeleton.level_set
   - type: segment.skf
   - type: plants.stems
-  - type: area.som
+  - type: area.leaf_surface
   - type: projected.occupancy_grid
   - type: lai.ratio
   - type: traits.leaf

@@ -1,6 +1,6 @@
 laiflow: 1
 name: paper
-description: Zermas et al. 2017 end to end - RANSAC soil, outliers, Eq. 8 scale, Euclidean clusters, skeleton, SKF leaves, stems, SOM leaf area, projected occupancy grid, LAI, traits
+description: Zermas et al. 2017 as the paper describes it - RANSAC soil, outliers, Eq. 8 scale, Euclidean clusters, skeleton, SKF leaves, stems, the paper's SOM leaf area (a plain Kohonen lattice and its triangle sum, no corrections; about 20 % short, see docs/method.md), projected occupancy grid, LAI, traits
 stages:
   - type: ground.ransac_plane
   - type: denoise.statistical_outlier

@@ -75,7 +75,7 @@ def run_experiment(
     *,
     seed: int = 0,
     density: float = 1.0,
-    flow: str | dict[str, Any] = "paper",
+    flow: str | dict[str, Any] = "laiflow",
     **scene_kwargs: Any,
 ) -> ExperimentRow:
     """Generate ``layout`` (``exp1``..``exp6``), run ``flow`` with the true tallest height, compare.
