@@ -405,6 +405,31 @@ def test_measure_truth_labelled_scene_matches_the_truth(tmp_path: Path, truth_sc
     assert np.degrees(np.arccos(min(1.0, np.dot(r["ground_plane"]["normal"], truth["up"])))) < 2
 
 
+@pytest.mark.slow
+def test_measure_with_the_papers_som_shows_its_shrinkage_and_the_border_correction(truth_scene) -> None:
+    """The measure flow with area.som in place of its estimator: the plain lattice misses a strip all round."""
+    import yaml
+
+    from laiflow.flow.spec import builtin_flows
+
+    path, truth = truth_scene
+    doc = yaml.safe_load(builtin_flows()["measure"].read_text(encoding="utf-8"))
+    totals = {}
+    for border in (False, True):
+        stages = [{"type": "area.som", "border": border} if s["type"].startswith("area.") else s for s in doc["stages"]]
+        r = laiflow.run(
+            path,
+            {**doc, "stages": stages},
+            scale=1 / truth["scale_units_per_m"],
+            progress=False,
+            overrides=["ground.given_labels.column=class"],
+        )
+        assert [l["id"] for l in r.leaves] == sorted(l["id"] for l in truth["leaves"])
+        totals[border] = r.leaf_area_m2 / truth["total_leaf_area_m2"] - 1
+    assert -0.35 < totals[False] < -0.12, totals
+    assert totals[True] == pytest.approx(0, abs=0.05), totals
+
+
 # --- real hand-labelled clouds -----------------------------------------------------------------
 
 

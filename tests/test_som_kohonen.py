@@ -49,6 +49,12 @@ def test_online_mode_trains_a_lattice_over_the_points() -> None:
     assert plain < 0.7 * 0.04 and fixed == pytest.approx(0.04, rel=0.08)
 
 
+def test_walked_best_matching_nodes_give_about_the_exact_search_area() -> None:
+    pts = _strip(bend=0.4)
+    exact = kohonen_area(pts, border=True).area_m2
+    assert kohonen_area(pts, border=True, search="walk").area_m2 == pytest.approx(exact, rel=0.01)
+
+
 def test_seeded_training_is_reproducible() -> None:
     pts = _strip(800)
     for mode in ("batch", "online"):
@@ -77,6 +83,7 @@ def test_unfold_removes_a_fold_and_moves_only_the_folded_nodes() -> None:
         ({"rows": 1}, "at least 2 x 2"),
         ({"init": "kmeans"}, "init must be"),
         ({"mode": "hybrid"}, "mode must be"),
+        ({"search": "grid"}, "search must be"),
         ({"sigma_end": 0.0}, "must be positive"),
         ({"mode": "online", "lr_start": 0.01, "lr_end": 0.5}, "learning rates"),
     ],

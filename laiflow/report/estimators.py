@@ -1,7 +1,8 @@
 """Leaf-area estimators side by side on the same leaves (``notebooks/03_compare_estimators``).
 
-The built-in ``compare-area`` flow runs SOM, flattened Delaunay, allometric and the
-Poisson mesh of the ``laiflow-poisson`` plugin after one segmentation; when the plugin
+The built-in ``compare-area`` flow runs the leaf surface, the paper's SOM (plain and
+corrected), flattened Delaunay, allometric and the Poisson mesh of the ``laiflow-poisson``
+plugin after one segmentation; when the plugin
 is not installed its stage is dropped (:func:`compare_area_flow`) and the Poisson
 column is absent.
 """

@@ -69,6 +69,9 @@ KOHONEN_DEFAULTS: dict[str, Any] = {
     # 0.5 -> 0.01; our choice, not tuned); the batch map has none
     "lr_start": 0.5,
     "lr_end": 0.01,
+    # best-matching nodes of the batch mode: "exact" (a KD-tree search, Kohonen's rule) or "walk"
+    # (3x faster, totals within 0.8 points on tune); exact, to be the paper's SOM
+    "search": "exact",
     # points trained on: a uniform random subset of at most this many (our choice: speed; the
     # lattice has ~100 nodes, so 4000 points give 40 per node)
     "max_points": 4000,
@@ -143,6 +146,7 @@ def kohonen_lattice(
     sigma_end: float = KOHONEN_DEFAULTS["sigma_end"],
     lr_start: float = KOHONEN_DEFAULTS["lr_start"],
     lr_end: float = KOHONEN_DEFAULTS["lr_end"],
+    search: Literal["exact", "walk"] = KOHONEN_DEFAULTS["search"],
     rng: np.random.Generator | int | None = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Train a Kohonen SOM lattice on points.
@@ -165,6 +169,11 @@ def kohonen_lattice(
         between; ``sigma_start`` None is half the larger lattice side.
     lr_start, lr_end : float
         Learning rate of the online mode at the start and the end, geometric in between.
+    search : {"exact", "walk"}
+        Batch mode: every point's best-matching node by a KD-tree search each epoch (Kohonen's
+        rule), or, after the first epoch, by walking the lattice from the previous one to the
+        nearest of its 8 neighbours until none is nearer (3x faster; the nearest node wherever
+        the distance has a single minimum around the point).
     rng : numpy.random.Generator or int or None
         Seeds the random init and the online mode's point order.
 
@@ -181,6 +190,8 @@ def kohonen_lattice(
         raise UsageError(f"init must be 'pca' or 'random', got {init!r}")
     if mode not in ("batch", "online"):
         raise UsageError(f"mode must be 'batch' or 'online', got {mode!r}")
+    if search not in ("exact", "walk"):
+        raise UsageError(f"search must be 'exact' or 'walk', got {search!r}")
     if len(pts) < 3:
         raise InputError(f"a leaf of {len(pts)} points has no surface to fit a SOM to; pass at least 3 points")
     gen = np.random.default_rng(rng)
@@ -193,7 +204,7 @@ def kohonen_lattice(
     else:
         w0 = pts[gen.choice(len(pts), rows * cols, replace=len(pts) < rows * cols)].reshape(rows, cols, 3)
     if mode == "batch":
-        return batch_som(pts, w0, iterations=epochs, sigma=(s0, s1))
+        return batch_som(pts, w0, iterations=epochs, sigma=(s0, s1), local=search == "walk")
     if not (0 < lr_end <= lr_start <= 1):
         raise UsageError(f"learning rates must satisfy 0 < lr_end <= lr_start <= 1, got {lr_start} and {lr_end}")
     w = np.ascontiguousarray(w0.reshape(-1, 3), dtype=np.float64)
@@ -306,6 +317,7 @@ def kohonen_area(
     sigma_end: float = KOHONEN_DEFAULTS["sigma_end"],
     lr_start: float = KOHONEN_DEFAULTS["lr_start"],
     lr_end: float = KOHONEN_DEFAULTS["lr_end"],
+    search: Literal["exact", "walk"] = KOHONEN_DEFAULTS["search"],
     max_points: int = KOHONEN_DEFAULTS["max_points"],
     border: bool = False,
     unfold: bool = False,
@@ -316,7 +328,7 @@ def kohonen_area(
     Parameters
     ----------
     points : (N, 3) ndarray of float, metres
-    rows, cols, init, mode, epochs, sigma_start, sigma_end, lr_start, lr_end
+    rows, cols, init, mode, epochs, sigma_start, sigma_end, lr_start, lr_end, search
         As :func:`kohonen_lattice`.
     max_points : int
         Train on a uniform random subset of at most this many points.
@@ -357,6 +369,7 @@ def kohonen_area(
         sigma_end=sigma_end,
         lr_start=lr_start,
         lr_end=lr_end,
+        search=search,
         rng=gen,
     )
     diag: dict[str, Any] = {
