@@ -34,7 +34,7 @@ START = r"0/\d+ \[00:00<\?, \?{unit}/s\]"
 LOOPS = {
     "skeleton.level_set": "clusters",
     "segment.skf": "clusters",
-    "area.som": "leaves",
+    "area.leaf_surface": "leaves",
     "traits.leaf": "leaves",
 }
 

@@ -64,7 +64,7 @@ def index_html(entries: Sequence[Any], *, base: str | os.PathLike[str], title: s
         f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>"
         f"<h1>{html.escape(title)}</h1>"
         f"<p>{n_ok} of {len(entries)} inputs reported ({when}). Click a name for its full report: the cloud by "
-        "class, the leaves, skeleton and midribs, SOM lattices, the projected occupancy grid, per-plant and "
+        "class, the leaves, skeleton and midribs, area lattices, the projected occupancy grid, per-plant and "
         "per-leaf numbers, and errors against the truth for synthetic scenes.</p>"
         "<table><tr><th>report</th><th>input</th><th>leaf area A_GL (m²)</th><th>projected A_PGL (m²)</th>"
         "<th>LAI</th><th>plants</th><th>leaves</th><th>warnings</th></tr>" + "".join(rows) + "</table></body></html>\n"

@@ -307,10 +307,10 @@ def lattice_figure(
     size: tuple[int, int] = (1000, 700),
     preset: str | CameraPreset = "oblique",
     point_size: float | None = None,
-    title: str | None = "SOM lattices over their leaf points",
+    title: str | None = "area lattices over their leaf points",
     save: PathLike | None = None,
 ) -> np.ndarray:
-    """Each leaf's SOM lattice (``Leaf.lattice_m``) as a black wireframe over its points.
+    """Each leaf's area lattice (``Leaf.lattice_m``, of the primary area stage) as a black wireframe over its points.
 
     Returns
     -------
@@ -339,10 +339,12 @@ def lattice_figure(
             pl.add_mesh(grid, style="wireframe", color="black", line_width=max(1.0, size[0] / 1000), lighting=False)
             n_lat += 1
         items = [
-            (f"SOM lattice ({n_lat})", (0.0, 0.0, 0.0)),
+            (f"area lattice ({n_lat})", (0.0, 0.0, 0.0)),
             (f"leaf points ({len(ids)} leaves)", tuple(instance_colors([0])[0])),
         ]
         if n_lat == 0:
-            logger.warning("lattice_figure: no leaf has a SOM lattice (is area.som in the flow?)")
+            logger.warning(
+                "lattice_figure: no leaf has an area lattice (is area.leaf_surface or area.som in the flow?)"
+            )
         fit = pts[leaf] if len(leaf) else pts
         return _finish(pl, fd, fit, preset, title, items, size, save)
