@@ -55,10 +55,11 @@ KOHONEN_DEFAULTS: dict[str, Any] = {
     # border correction 40 x 7 measured closest; 20 x 5 -9 to -12 %, 50 x 9 +1 to +4 % total)
     "rows": 40,
     "cols": 7,
-    # "batch" (Kohonen's batch map) or "online" (one point per step); our choice, on tune
+    # "batch" (Kohonen's batch map) or "online" (one point per step); our choice, on tune (online:
+    # totals -31 to -37 %, batch -19 to -24 %, plain; with the border correction -4 to -12 against -2 to +1 %)
     "mode": "batch",
-    # training passes over the points (our choice, on tune: 30 moved the totals by under 1 %
-    # for 1.5x the time, 15 lowered them by 0.5-1 %)
+    # training passes over the points (our choice, on tune: 30 raised the totals by 0.4-1.2 points
+    # for 1.5x the time, 15 on 3000 points lowered them by 0.3-0.8)
     "epochs": 20,
     # Gaussian neighbourhood radius, lattice steps: start (None: half the larger lattice side) and
     # end, shrinking geometrically; our choice, on tune (end 0.4: the nodes follow the noise, totals
@@ -70,10 +71,10 @@ KOHONEN_DEFAULTS: dict[str, Any] = {
     "lr_start": 0.5,
     "lr_end": 0.01,
     # best-matching nodes of the batch mode: "exact" (a KD-tree search, Kohonen's rule) or "walk"
-    # (3x faster, totals within 0.8 points on tune); exact, to be the paper's SOM
+    # (4x less CPU, totals within 0.8 points on tune); exact, to be the paper's SOM
     "search": "exact",
-    # points trained on: a uniform random subset of at most this many (our choice: speed; the
-    # lattice has ~100 nodes, so 4000 points give 40 per node)
+    # points trained on: a uniform random subset of at most this many (our choice, for speed: 14
+    # points per node of the 40 x 7 lattice; 2000 lowered the tune totals by about 0.5 points)
     "max_points": 4000,
 }
 
@@ -172,7 +173,7 @@ def kohonen_lattice(
     search : {"exact", "walk"}
         Batch mode: every point's best-matching node by a KD-tree search each epoch (Kohonen's
         rule), or, after the first epoch, by walking the lattice from the previous one to the
-        nearest of its 8 neighbours until none is nearer (3x faster; the nearest node wherever
+        nearest of its 8 neighbours until none is nearer (4x less CPU; the nearest node wherever
         the distance has a single minimum around the point).
     rng : numpy.random.Generator or int or None
         Seeds the random init and the online mode's point order.
