@@ -10,7 +10,7 @@ seconds (shared machines are noisy):
 - naive: what a user without laiflow glues together — Open3D plane RANSAC, statistical
   outlier removal, DBSCAN, one MiniSom lattice (PCA-initialised) per cluster, lattice
   triangle area, Eq. 8 scale — its time and its leaf-area error;
-- laiflow: the `paper` flow, per-stage seconds and peak resident memory.
+- laiflow: the default `laiflow` flow, per-stage seconds and peak resident memory.
 
 Each measurement runs in a fresh subprocess so peak memory (ru_maxrss) is its own. The floor
 and laiflow run ``--repeat`` times (default 2) at each size, in passes over all the sizes, and

@@ -1,4 +1,4 @@
-"""Where the time of the ``paper`` flow goes: per-stage seconds against the floor, optionally a pyinstrument profile.
+"""Where the time of the default ``laiflow`` flow goes: per-stage seconds against the floor, optionally a pyinstrument profile.
 
     python benchmarks/profile_stages.py [--sizes 100k 1m] [--repeat 1] [--pyinstrument] [--cache /tmp/perf]
 
@@ -8,7 +8,7 @@ For each size it measures, in this one process (so the machine's load is shared)
 
 - the floor of ``bench.py``: read the file, build a cKDTree, one 16-NN query
   over all points with ``workers=-1``;
-- the ``paper`` flow end to end, with ``result.data["timings_s"]`` per stage;
+- the ``laiflow`` flow end to end, with ``result.data["timings_s"]`` per stage;
 - with ``--pyinstrument``, a call-tree profile of one more run (the slowest
   frames, not written anywhere unless ``--html DIR``).
 
@@ -63,7 +63,7 @@ def floor_seconds(path: Path) -> dict[str, float]:
 
 
 def run_flow(path: Path, height: float, *, profiler: Any = None) -> dict[str, Any]:
-    """One ``paper`` run: total seconds, per-stage seconds and the headline numbers."""
+    """One ``laiflow`` run: total seconds, per-stage seconds and the headline numbers."""
     import laiflow
 
     if profiler is not None:
@@ -92,7 +92,7 @@ def report(label: str, floor: dict[str, float], runs: list[dict[str, Any]]) -> s
     total = best["seconds"]
     lines = [
         f"== {label}: {floor['n_points']:,} points; floor {floor['seconds']:.2f} s "
-        f"(read {floor['read_s']:.2f} + kd/16-NN {floor['knn_s']:.2f}); paper {total:.2f} s "
+        f"(read {floor['read_s']:.2f} + kd/16-NN {floor['knn_s']:.2f}); laiflow {total:.2f} s "
         f"= {total / floor['seconds']:.2f} x floor (best of {len(runs)})",
         f"   {'stage':<30} {'s':>8} {'share':>7} {'x floor':>8}",
     ]
