@@ -1,4 +1,4 @@
-"""Where the time of the default ``laiflow`` flow goes: per-stage seconds against the floor, optionally a pyinstrument profile.
+"""Where the time of the default ``laiflow`` flow goes: per-stage seconds against the floor, or a pyinstrument profile.
 
     python benchmarks/profile_stages.py [--sizes 100k 1m] [--repeat 1] [--pyinstrument] [--cache /tmp/perf]
 
