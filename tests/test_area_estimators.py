@@ -277,7 +277,10 @@ def test_shared_fit_gives_the_answers_of_a_fresh_fit(seed):
     fit = fit_once(pts, rng=seed)
     for _ in range(2):  # the second round reuses the kept outlines
         assert leaf_surface_area(pts, fit=fit, rng=99).area_m2 == leaf_surface_area(pts, rng=seed).area_m2
-        assert leaf_surface_area(pts, fit=fit, holes="keep").area_m2 == leaf_surface_area(pts, holes="keep", rng=seed).area_m2
+        assert (
+            leaf_surface_area(pts, fit=fit, holes="keep").area_m2
+            == leaf_surface_area(pts, holes="keep", rng=seed).area_m2
+        )
         assert flattened_area(pts, fit=fit).area_m2 == flattened_area(pts, rng=seed).area_m2
         assert flattened_area(pts, fit=fit, alpha=0.02).area_m2 == flattened_area(pts, alpha=0.02, rng=seed).area_m2
         a, b = leaf_traits(pts, fit=fit), leaf_traits(pts, rng=seed)

@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry.area.batch_som import batch_som, default_shape
 from laiflow.geometry.area.lattice import lattice_area, lattice_triangles, triangle_areas
-from laiflow.geometry.area.som import som_lattice, leaf_surface_area
+from laiflow.geometry.area.som import leaf_surface_area, som_lattice
 from laiflow.synth import primitives as P
 
 NOISE = 0.003  # 3 mm thickness noise
