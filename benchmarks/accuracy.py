@@ -91,12 +91,14 @@ def perfect_flow(estimators: list[str], primary: str | None) -> dict[str, Any]:
     order = sorted(estimators, key=lambda n: (n != primary, n))
     stages: list[Any] = []
     for st in base.stages:
+        if st.type == INTERVAL_STAGE:
+            continue  # appended after the estimators below
         if st.type.startswith("area."):
             for k, name in enumerate(order):
                 stages.append({"type": name, "id": name.split(".", 1)[1], "primary": k == 0})
         else:
             stages.append({"type": st.type})
-    if INTERVAL_STAGE in {s.name for s in list_stages()}:
+    if INTERVAL_STAGE in {s.name for s in list_stages()} and not any(s["type"] == INTERVAL_STAGE for s in stages):
         stages.append({"type": INTERVAL_STAGE})
     return {
         "laiflow": 1,

@@ -15,7 +15,7 @@ from laiflow.errors import UsageError
 from laiflow.synth import make_scene
 from laiflow.synth.leaf import LeafParams, leaf_surface, leaf_truth, twist_fraction, unrolled, width_profile
 from laiflow.synth.models import SHAPE_MODELS, ShapeModel
-from laiflow.synth.plant import REST_GAP_M, _arch, make_plant
+from laiflow.synth.plant import REST_GAP_M, arch_leaf, make_plant
 from laiflow.synth.surfaces import grid_size, leaf_truth_of
 
 TINY = dict(density=0.03, projected_cell_m=0.006)
@@ -127,7 +127,7 @@ def _flat(**kw) -> LeafParams:
 
 def test_arching_tip_hangs_the_drawn_drop_below_the_arch():
     for drop in (0.10, 0.30):
-        lp = _arch(LeafParams(origin=(0, 0, 0.6), length_m=0.9, theta0_deg=35, theta_tip_deg=180), drop, base_z=0.0)
+        lp = arch_leaf(LeafParams(origin=(0, 0, 0.6), length_m=0.9, theta0_deg=35, theta_tip_deg=180), drop, base_z=0.0)
         mid = leaf_surface(lp, *grid_size(lp))[0][:, grid_size(lp)[1] // 2]
         assert mid[:, 2].max() - mid[-1, 2] == pytest.approx(drop, abs=0.002)
         tip = mid[-1] - mid[-4]

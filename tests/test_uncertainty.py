@@ -47,10 +47,11 @@ def interval_run(tmp_path_factory):
     path = tmp_path_factory.mktemp("unc") / "exp1.ply"
     write_scene(make_scene(layout="exp1", seed=0, density=0.5), path)
     truth, _ = load_truth(path)
-    res = laiflow.run(path, "paper", plant_height=truth["tallest_plant_height_m"], progress=False)
-    stages = yaml.safe_load(builtin_flows()["paper"].read_text())["stages"]
-    flow = {"laiflow": 1, "name": "with-intervals", "stages": [*stages, {"type": "uncertainty.split_half"}]}
-    res2 = laiflow.run(path, flow, plant_height=truth["tallest_plant_height_m"], progress=False)
+    res2 = laiflow.run(path, plant_height=truth["tallest_plant_height_m"], progress=False)  # the default flow
+    flow = yaml.safe_load(builtin_flows()["laiflow"].read_text())
+    assert flow["stages"][-1] == {"type": "uncertainty.split_half"}
+    flow["stages"] = flow["stages"][:-1]
+    res = laiflow.run(path, flow, plant_height=truth["tallest_plant_height_m"], progress=False)
     return res, res2, tmp_path_factory.mktemp("out")
 
 

@@ -11,3 +11,4 @@ stages:
   - type: lai.ratio
   - type: traits.leaf
   - type: traits.plant
+  - type: uncertainty.split_half

@@ -43,7 +43,16 @@ from laiflow.synth.leaf import LeafParams, grid_triangles, leaf_surface, midrib_
 if TYPE_CHECKING:
     from laiflow.synth.models import ShapeModel
 
-__all__ = ["LEAF_DRAWS", "PLANT_DRAWS", "PlantGeometry", "make_plant", "plant_reach", "sheath_meshes", "stem_mesh"]
+__all__ = [
+    "LEAF_DRAWS",
+    "PLANT_DRAWS",
+    "PlantGeometry",
+    "arch_leaf",
+    "make_plant",
+    "plant_reach",
+    "sheath_meshes",
+    "stem_mesh",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -225,7 +234,7 @@ def tip_drop(lp: LeafParams, n: int = 401) -> tuple[float, float]:
     return float(z.max() - z[-1]), float(z.min())
 
 
-def _arch(lp: LeafParams, drop_m: float, *, base_z: float, clearance_m: float = CLEARANCE_M) -> LeafParams:
+def arch_leaf(lp: LeafParams, drop_m: float, *, base_z: float, clearance_m: float = CLEARANCE_M) -> LeafParams:
     """Solve the droop power so the tip hangs ``drop_m`` below the arch top (less if the blade cannot).
 
     The drop falls as the power grows (the bend comes later); the power stays in
@@ -242,7 +251,7 @@ def _arch(lp: LeafParams, drop_m: float, *, base_z: float, clearance_m: float = 
 def _arch_solution(
     theta0: float, theta_tip: float, length: float, z_rel: float, drop_m: float, clearance_m: float
 ) -> tuple[float, float]:
-    """(droop power, tip angle) of :func:`_arch` for a midrib starting ``z_rel`` above the foot (cached)."""
+    """(droop power, tip angle) of :func:`arch_leaf` for a midrib starting ``z_rel`` above the foot (cached)."""
     lp = LeafParams(origin=(0.0, 0.0, z_rel), theta0_deg=theta0, theta_tip_deg=theta_tip, length_m=length)
 
     def solve(target: float) -> LeafParams:
@@ -337,7 +346,7 @@ def _shape_plant(
     out = []
     for i, lp in enumerate(leaves):
         if model.tip_drop_m is not None and lp.theta_tip_deg >= 120.0:
-            out.append(_arch(lp, _pick(draws[i, 4], model.tip_drop_m), base_z=base_z))
+            out.append(arch_leaf(lp, _pick(draws[i, 4], model.tip_drop_m), base_z=base_z))
         else:
             out.append(_clear_soil(lp, base_z=base_z))
     resting: dict[int, int] = {}
