@@ -37,8 +37,15 @@ BLEND_FROM = 0.8
 FULL_SIDES = 24
 
 #: Half-widths, in plateau windows, a band needs for the margin plateau (its window ``[-2 w, -w]``
-#: then stays a window clear of the blade's middle); two is the geometric least.
-WIDE_WINDOWS = 3.0
+#: then stays a window clear of the blade's middle); two is the geometric least. Chosen on the
+#: ``tune`` family (exp1-6 seed 0, default flow, plant height given; ``benchmarks/ledger.py
+#: --wide-windows 2 3``): median per-leaf error 2.1/3.2/6.4/4.2/5.1/6.0 % with 2 against
+#: 2.6/4.0/12.0/6.6/6.7/7.1 % with 3, better on every scene. It lowers the totals, which the flow
+#: under-counts (leaves and parts segmentation misses): -1.1/+0.2/-3.4/-1.6/-5.9/-5.5 % against
+#: -0.1/+0.7/-2.3/-1.4/-5.6/-4.4 %. exp5 and exp6 miss the 3 % total target with either value;
+#: with 2, exp3 misses it too. 3 had been kept to meet that target (an estimator bias offsetting
+#: segmentation's losses); the cause is segmentation's share (issues 11, 12), not this constant.
+WIDE_WINDOWS = 2.0
 
 
 def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
@@ -213,8 +220,8 @@ def margin_blur(
     this gives the mean offset; the second moment gives the blur
     ``sigma`` (a step blurred by a kernel of variance ``sigma**2``), and the
     window is widened to ``w = 3 sigma`` until it holds. Bands narrower than
-    :data:`WIDE_WINDOWS` (3) windows per side (the tip, a narrow base) are
-    left out (see there for two). When no
+    :data:`WIDE_WINDOWS` (2) windows per side (the tip, a narrow base) are
+    left out. When no
     band is wide enough (narrow blades, sparse points), the plateau is taken
     in the middle of each band instead (:func:`_centre_offset`; ``n_sides``
     is then minus the number of bands used); so it is, in part, when the
