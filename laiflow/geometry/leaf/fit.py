@@ -73,6 +73,13 @@ logger = logging.getLogger(__name__)
 
 _Z = np.array([0.0, 0.0, 1.0])
 
+#: Ridge weight (relative to the along-``s`` smoothing penalty, both times the fit's own scale
+#: ``1e-2 trace / n``) pulling the cross-section's curvature terms (``b^2``, ``b|b|``) toward a
+#: straight V fold: fitted freely they followed the noise on narrow blades (+50 % area). The value
+#: was chosen on today's generator (the ``tune`` family: truth-labelled exp1-6 leaves, seeds 0-4,
+#: docs/method.md, Leaf area).
+CURL_SHRINK = 1e2
+
 
 def _initial_order(pts: np.ndarray, gen: np.random.Generator) -> np.ndarray:
     """Geodesic distance from one extreme of the leaf, per point (NaN if unreachable)."""
@@ -310,7 +317,9 @@ def _fit_surface(
     # terms (b^2, b|b|, nearly collinear with |b|) toward a straight V
     D1 = np.diff(np.eye(n_prof), 1, axis=0)
     D2 = np.diff(np.eye(n_prof), 2, axis=0)
-    reg = np.kron(D1.T @ D1 + D2.T @ D2, np.eye(5)) + np.kron(np.eye(n_prof), np.diag([0, 0, 0, 1e2, 1e2]))
+    reg = np.kron(D1.T @ D1 + D2.T @ D2, np.eye(5)) + np.kron(
+        np.eye(n_prof), np.diag([0, 0, 0, CURL_SHRINK, CURL_SHRINK])
+    )
     reg += 1e-6 * np.eye(len(reg))
     wgt = core.astype(float)
     bf = bo
