@@ -88,7 +88,30 @@ CONSTANTS: list[tuple[str, str, str, bool]] = [
     ("cluster.euclidean.min_points", "param", "cluster.euclidean.min_points", True),
     ("ground.ransac_plane.threshold_spacing", "param", "ground.ransac_plane.threshold_spacing", False),
     ("skeleton.level_sets.NORMAL_NEIGHBOURS", "module", "laiflow.geometry.skeleton.level_sets:NORMAL_NEIGHBOURS", True),
+    # not tuned or of unknown origin, in the default flow
+    ("cluster.euclidean.min_extent_m", "param", "cluster.euclidean.min_extent_m", False),
+    ("cluster.euclidean.min_height_m", "param", "cluster.euclidean.min_height_m", False),
+    ("ground.ransac_plane.iterations", "param", "ground.ransac_plane.iterations", True),
+    ("ground.plane._SAMPLE", "module", "laiflow.geometry.ground.plane:_SAMPLE", True),
+    ("ground.plane._TOP", "module", "laiflow.geometry.ground.plane:_TOP", True),
+    ("ground.plane._FINAL", "module", "laiflow.geometry.ground.plane:_FINAL", True),
+    ("ground.plane._EVAL", "module", "laiflow.geometry.ground.plane:_EVAL", True),
+    ("ground.plane._ALIGN_POINTS", "module", "laiflow.geometry.ground.plane:_ALIGN_POINTS", True),
+    ("ground.plane.BASE_PERCENTILE", "module", "laiflow.geometry.ground.plane:BASE_PERCENTILE", False),
+    ("ground.ransac._SLAB", "module", "laiflow.geometry.ground.ransac:_SLAB", False),
+    ("ground.ransac._PER_DIRECTION", "module", "laiflow.geometry.ground.ransac:_PER_DIRECTION", True),
+    ("ground.acceptance._STABLE", "module", "laiflow.geometry.ground.acceptance:_STABLE", False),
+    ("segment.fragments.CROSSING_SAMPLE", "module", "laiflow.geometry.segment.fragments:CROSSING_SAMPLE", True),
+    ("skeleton.level_sets._K12_OVER_NN", "module", "laiflow.geometry.skeleton.level_sets:_K12_OVER_NN", False),
+    ("plants.stems.max_points", "param", "plants.stems.max_points", True),
+    ("skeleton.level_set.max_points", "param", "skeleton.level_set.max_points", True),
 ]
+
+#: Scaled values outside a constant's meaningful range: measured all the same, and said so.
+OUT_OF_RANGE = {
+    ("leaf.margins.BLEND_FROM", "2"): "outside its 0-1 range",
+    ("ground.acceptance._STABLE", "2"): "a median abs cos over 1: never met",
+}
 
 
 def _default_value(kind: str, target: str) -> Any:
@@ -204,9 +227,15 @@ def sensitivity(a: argparse.Namespace) -> int:
         "baseline": [],
         "constants": {},
     }
+    previous = json.loads(Path(a.out).read_text(encoding="utf-8")) if a.only and Path(a.out).exists() else None
+    if previous and previous.get("scenes") == res["scenes"] and len(previous.get("baseline", [])) == len(SCENES):
+        res["baseline"] = previous["baseline"]  # the flow is deterministic: the same defaults, the same baseline
+        res["constants"] = {k: v for k, v in previous["constants"].items() if k not in a.only}
     t_start = time.monotonic()
     deadline = t_start + a.budget_min * 60.0
-    queue: list[tuple[str, str, tuple]] = [("baseline", "", _job(f, n, cache, "none", "", None)) for f, n in SCENES]
+    queue: list[tuple[str, str, tuple]] = []
+    if not res["baseline"]:
+        queue = [("baseline", "", _job(f, n, cache, "none", "", None)) for f, n in SCENES]
     for cname, kind, target, integer in todo:
         v = _default_value(kind, target)
         scaled = {"0.5": _scaled(v, 0.5, integer), "2": _scaled(v, 2.0, integer)}
@@ -214,6 +243,7 @@ def sensitivity(a: argparse.Namespace) -> int:
         for fac, sv in scaled.items():
             for f, n in SCENES:
                 queue.append((cname, fac, _job(f, n, cache, kind, target, sv)))
+    res["summary"] = summarise(res) if len(res["baseline"]) == len(SCENES) else {}
     with ProcessPoolExecutor(a.jobs) as ex:
         # the scenes are written once, before anything reads them
         list(ex.map(_scene_file, [f for f, _ in SCENES], [n for _, n in SCENES], [cache] * len(SCENES)))
@@ -267,7 +297,7 @@ def wide_windows(a: argparse.Namespace) -> int:
     return 0
 
 
-def _cell(row: dict[str, Any] | None) -> str:
+def _cell(name: str, row: dict[str, Any] | None) -> str:
     if not row or ("0.5" not in row and "2" not in row):
         return "not measured"
     parts = []
@@ -278,8 +308,9 @@ def _cell(row: dict[str, Any] | None) -> str:
         elif "error" in r:
             parts.append(f"{label}: fails ({r['error'][:40]})")
         else:
+            note = f", {OUT_OF_RANGE[name, fac]}" if (name, fac) in OUT_OF_RANGE else ""
             parts.append(
-                f"{label} ({r['scaled']:g}): total {100 * r['worst_total_change']:+.1f}, "
+                f"{label} ({r['scaled']:g}{note}): total {100 * r['worst_total_change']:+.1f}, "
                 f"leaf {100 * r['worst_median_change']:+.1f} pt"
             )
     return "; ".join(parts)
@@ -299,7 +330,9 @@ def fill(a: argparse.Namespace) -> int:
         if not line.startswith("| `") or len(cells) < 6:
             continue
         name = cells[0][2:].strip().strip("`")
-        cells[-1] = _cell(summary.get(name)) + " |"
+        if not summary.get(name) and cells[-1].startswith("not measured"):
+            continue  # keeps a reason already given (e.g. a keyword default has no override)
+        cells[-1] = _cell(name, summary.get(name)) + " |"
         lines[i] = " | ".join(cells)
     METHOD.write_text(head + sep + "\n".join(lines), encoding="utf-8")
     print(f"filled {sum(1 for n in summary if summary[n])} measured rows of {METHOD}")
