@@ -7,11 +7,13 @@
 Sensitivity: every constant of :data:`CONSTANTS` (the ones issue 26 names as tuned first) runs the
 default flow at its value x 0.5 and x 2 on one scene of each test family (the cheapest:
 :data:`SCENES`; ``test-field`` is skipped, it is large), ``plant_height`` the tallest true plant,
-and the worst change of |total leaf area error| and of the median per-leaf error over those scenes
-against the defaults is written to ``docs/ledger-sensitivity.json``; ``--fill`` copies it into the
-ledger. A stage parameter is changed through ``laiflow.run(..., overrides=["stage.param=value"])``,
-a module constant by setting the module attribute in the worker process before the run (only
-constants the code reads at call time are listed). These are test scenes: the figures are a
+and the worst |total leaf area error| and the worst median per-leaf error over those scenes (and
+the largest change of either on one scene against the defaults) are written to
+``docs/ledger-sensitivity.json``; ``--fill`` copies it into the ledger. A stage parameter is
+changed through ``laiflow.run(..., overrides=["stage.param=value"])``, a module constant by setting
+the module attribute in the worker process before the run (only constants the code reads at call
+time are listed), a keyword default by setting the function's default (only where no caller
+passes it). These are test scenes: the figures are a
 report, never a reason to change a value (that would be choosing on a test family).
 
 ``--wide-windows A B``: ``laiflow.geometry.leaf.margins.WIDE_WINDOWS`` at each value on the
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import json
 import math
 import re
@@ -48,7 +51,7 @@ SCENES = [
 
 #: (ledger name, kind, target, integer?) in measuring order: issue 26's tuned constants first.
 #: kind "param": a stage parameter (target "stage.param"); "module": a module attribute
-#: (target "module:ATTR") read at call time.
+#: (target "module:ATTR") read at call time, or a keyword default (target "module:function(param)").
 CONSTANTS: list[tuple[str, str, str, bool]] = [
     ("leaf.margins.WIDE_WINDOWS", "module", "laiflow.geometry.leaf.margins:WIDE_WINDOWS", False),
     ("leaf.margins.BLUR_MIN_SPACINGS", "module", "laiflow.geometry.leaf.margins:BLUR_MIN_SPACINGS", False),
@@ -105,6 +108,81 @@ CONSTANTS: list[tuple[str, str, str, bool]] = [
     ("skeleton.level_sets._K12_OVER_NN", "module", "laiflow.geometry.skeleton.level_sets:_K12_OVER_NN", False),
     ("plants.stems.max_points", "param", "plants.stems.max_points", True),
     ("skeleton.level_set.max_points", "param", "skeleton.level_set.max_points", True),
+    # keyword defaults issue 26 names as tuned (no caller passes them: the default is patched)
+    (
+        "segment.fragments.merge_fragments(max_gap)",
+        "module",
+        "laiflow.geometry.segment.fragments:merge_fragments(max_gap)",
+        False,
+    ),
+    (
+        "segment.fragments.merge_fragments(gap_widths)",
+        "module",
+        "laiflow.geometry.segment.fragments:merge_fragments(gap_widths)",
+        False,
+    ),
+    (
+        "segment.fragments.merge_fragments(max_turn)",
+        "module",
+        "laiflow.geometry.segment.fragments:merge_fragments(max_turn)",
+        False,
+    ),
+    (
+        "segment.fragments.merge_fragments(max_offset)",
+        "module",
+        "laiflow.geometry.segment.fragments:merge_fragments(max_offset)",
+        False,
+    ),
+    (
+        "segment.fragments.merge_fragments(offset_widths)",
+        "module",
+        "laiflow.geometry.segment.fragments:merge_fragments(offset_widths)",
+        False,
+    ),
+    (
+        "segment.fragments.merge_fragments(overlap_widths)",
+        "module",
+        "laiflow.geometry.segment.fragments:merge_fragments(overlap_widths)",
+        False,
+    ),
+    (
+        "segment.fragments.merge_fragments(together_widths)",
+        "module",
+        "laiflow.geometry.segment.fragments:merge_fragments(together_widths)",
+        False,
+    ),
+    (
+        "segment.fragments.merge_fragments(filled_widths)",
+        "module",
+        "laiflow.geometry.segment.fragments:merge_fragments(filled_widths)",
+        False,
+    ),
+    (
+        "segment.fragments.merge_fragments(filled_void)",
+        "module",
+        "laiflow.geometry.segment.fragments:merge_fragments(filled_void)",
+        False,
+    ),
+    ("segment.trunk._trim_top(max_rise)", "module", "laiflow.geometry.segment.trunk:_trim_top(max_rise)", False),
+    (
+        "plants.stems.find_stems(max_foot_rise)",
+        "module",
+        "laiflow.geometry.plants.stems:find_stems(max_foot_rise)",
+        False,
+    ),
+    (
+        "skeleton.level_sets.build_skeleton(stem_clearance)",
+        "module",
+        "laiflow.geometry.skeleton.level_sets:build_skeleton(stem_clearance)",
+        False,
+    ),
+    ("leaf.margins.margin_blur(iterations)", "module", "laiflow.geometry.leaf.margins:margin_blur(iterations)", True),
+    (
+        "area.som.supported_cells(reach_spacings)",
+        "module",
+        "laiflow.geometry.area.som:supported_cells(reach_spacings)",
+        False,
+    ),
 ]
 
 #: Scaled values outside a constant's meaningful range: measured all the same, and said so.
@@ -115,6 +193,10 @@ OUT_OF_RANGE = {
 
 
 def _default_value(kind: str, target: str) -> Any:
+    if kind == "module" and "(" in target:
+        mod, attr = target.split(":")
+        func_name, param = attr.rstrip(")").split("(")
+        return inspect.signature(getattr(importlib.import_module(mod), func_name)).parameters[param].default
     if kind == "module":
         mod, attr = target.split(":")
         return getattr(importlib.import_module(mod), attr)
@@ -143,6 +225,28 @@ def _scene_file(family: str, name: str, cache: Path) -> Path:
     return path
 
 
+def _patch(target: str, value: Any) -> Any:
+    """Set ``module:ATTR`` or the keyword default ``module:function(param)``; return the old value."""
+    mod, attr = target.split(":")
+    m = importlib.import_module(mod)
+    if "(" not in attr:
+        old = getattr(m, attr)
+        setattr(m, attr, value)
+        return old
+    func_name, param = attr.rstrip(")").split("(")
+    func = getattr(m, func_name)
+    kind = inspect.signature(func).parameters[param].kind
+    if kind is inspect.Parameter.KEYWORD_ONLY:
+        old = func.__kwdefaults__[param]
+        func.__kwdefaults__[param] = value
+        return old
+    names = [p.name for p in inspect.signature(func).parameters.values() if p.kind is not p.KEYWORD_ONLY]
+    at = names.index(param) - (len(names) - len(func.__defaults__))
+    old = func.__defaults__[at]
+    func.__defaults__ = func.__defaults__[:at] + (value,) + func.__defaults__[at + 1 :]
+    return old
+
+
 def run_one(job: tuple[str, str, str, list[str], dict[str, Any]]) -> dict[str, Any]:
     """One scene through the default flow with ``overrides`` and module ``patches``."""
     family, name, cache, overrides, patches = job
@@ -152,10 +256,7 @@ def run_one(job: tuple[str, str, str, list[str], dict[str, Any]]) -> dict[str, A
 
     saved = {}
     for target, value in patches.items():
-        mod, attr = target.split(":")
-        m = importlib.import_module(mod)
-        saved[target] = getattr(m, attr)
-        setattr(m, attr, value)
+        saved[target] = _patch(target, value)
     t0 = time.perf_counter()
     try:
         path = _scene_file(family, name, Path(cache))
@@ -174,8 +275,7 @@ def run_one(job: tuple[str, str, str, list[str], dict[str, Any]]) -> dict[str, A
         out = {"error": f"{type(exc).__name__}: {exc}"}
     finally:
         for target, value in saved.items():
-            mod, attr = target.split(":")
-            setattr(importlib.import_module(mod), attr, value)
+            _patch(target, value)
     out.update(family=family, name=name, overrides=overrides, patches=patches, seconds=time.perf_counter() - t0)
     return out
 
@@ -193,7 +293,8 @@ def _abs(x: Any) -> float:
 
 
 def summarise(res: dict[str, Any]) -> dict[str, Any]:
-    """Worst change over the scenes of |total error| and median leaf error, per constant and factor."""
+    """Per constant and factor: the worst |total error| and median leaf error over the scenes (and the
+    largest change of either on one scene against the defaults)."""
     base = {r["name"]: r for r in res["baseline"]}
     out = {}
     for cname, entry in res["constants"].items():
@@ -209,10 +310,16 @@ def summarise(res: dict[str, Any]) -> dict[str, Any]:
             dm = [_abs(r["median_leaf"]) - _abs(base[r["name"]]["median_leaf"]) for r in runs]
             row[fac] = {
                 "scaled": entry["scaled"][fac],
+                "worst_total": max(_abs(r["total_signed"]) for r in runs),
+                "worst_median_leaf": max(_abs(r["median_leaf"]) for r in runs),
                 "worst_total_change": max(dt, key=lambda x: abs(x) if math.isfinite(x) else -1),
                 "worst_median_change": max(dm, key=lambda x: abs(x) if math.isfinite(x) else -1),
             }
         out[cname] = row
+    out["baseline"] = {
+        "worst_total": max(_abs(r["total_signed"]) for r in res["baseline"]),
+        "worst_median_leaf": max(_abs(r["median_leaf"]) for r in res["baseline"]),
+    }
     return out
 
 
@@ -310,15 +417,17 @@ def _cell(name: str, row: dict[str, Any] | None) -> str:
         else:
             note = f", {OUT_OF_RANGE[name, fac]}" if (name, fac) in OUT_OF_RANGE else ""
             parts.append(
-                f"{label} ({r['scaled']:g}{note}): total {100 * r['worst_total_change']:+.1f}, "
-                f"leaf {100 * r['worst_median_change']:+.1f} pt"
+                f"{label} ({r['scaled']:g}{note}): total {100 * r['worst_total']:.1f}, "
+                f"leaf {100 * r['worst_median_leaf']:.1f} % "
+                f"(Δ {100 * r['worst_total_change']:+.1f} / {100 * r['worst_median_change']:+.1f})"
             )
     return "; ".join(parts)
 
 
 def fill(a: argparse.Namespace) -> int:
     """Rewrite the last column of every ledger row from the JSON (every other cell untouched)."""
-    summary = json.loads(Path(a.out).read_text(encoding="utf-8")).get("summary", {}) if Path(a.out).exists() else {}
+    res = json.loads(Path(a.out).read_text(encoding="utf-8")) if Path(a.out).exists() else {}
+    summary = summarise(res) if len(res.get("baseline", [])) == len(SCENES) else {}
     text = METHOD.read_text(encoding="utf-8")
     head, sep, ledger = text.partition("\n## Ledger of constants\n")
     if not sep:
@@ -334,7 +443,19 @@ def fill(a: argparse.Namespace) -> int:
             continue  # keeps a reason already given (e.g. a keyword default has no override)
         cells[-1] = _cell(name, summary.get(name)) + " |"
         lines[i] = " | ".join(cells)
-    METHOD.write_text(head + sep + "\n".join(lines), encoding="utf-8")
+    ledger = "\n".join(lines)
+    if summary:
+        base = {r["name"]: r for r in res["baseline"]}
+        totals = " / ".join(f"{100 * base[n]['total_signed']:+.1f}" for _, n in SCENES) + " %"
+        leaves = " / ".join(f"{100 * base[n]['median_leaf']:.1f}" for _, n in SCENES) + " %"
+        ledger = re.sub(
+            r"Its baseline \(the defaults\) on those three scenes:.*?(?=\. These are test scenes)",
+            f"Its baseline (the defaults) on those three scenes:\ntotal error {totals}, median leaf error {leaves}",
+            ledger,
+            count=1,
+            flags=re.S,
+        )
+    METHOD.write_text(head + sep + ledger, encoding="utf-8")
     print(f"filled {sum(1 for n in summary if summary[n])} measured rows of {METHOD}")
     return 0
 
