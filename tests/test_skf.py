@@ -408,3 +408,57 @@ def test_bad_segmentation_options_fail_when_made(make, match):
 
     with pytest.raises(UsageError, match=match):
         make()
+
+
+def _hanging_midrib(start, elevation_deg, straight, radius, tip_deg, drop, ds=0.002):
+    """Centre line along +x: straight at ``elevation_deg``, an arc of ``radius`` turning down until it points
+    ``tip_deg`` from up, then straight on until the tip is ``drop`` below the highest point (metres)."""
+    p, a = np.asarray(start, float), np.deg2rad(elevation_deg)
+    out = [p]
+
+    def step(p, a):
+        return p + ds * np.array([np.cos(a), 0.0, np.sin(a)])
+
+    for _ in range(int(straight / ds)):
+        out.append(p := step(p, a))
+    a_end = np.deg2rad(90.0 - tip_deg)
+    while a > a_end:
+        a -= ds / radius
+        out.append(p := step(p, a))
+    top = max(q[2] for q in out)
+    while p[2] > top - drop:
+        out.append(p := step(p, a_end))
+    return np.array(out)
+
+
+@pytest.mark.parametrize(("seed", "radius"), [(0, 0.05), (1, 0.08), (2, 0.12)])
+def test_a_leaf_arching_over_and_hanging_20_cm_stays_whole(seed, radius):
+    # the midrib turns 150 degrees (60 above the horizontal to straight down) on a 5-12 cm radius,
+    # 2-4 node spacings, and the tip hangs 20 cm below its top, beside the stem: one leaf, none of it stem
+    stem = cylinder([0, 0, 0], UP, 0.011, 0.6, SP, seed)
+    leaf = ribbon(_hanging_midrib([0.012, 0, 0.3], 60, 0.08, radius, 180, 0.2), [0, 1, 0], 0.07, SP, seed + 1)
+    seg = _segment(np.concatenate([stem, leaf]))
+    assert seg.n_leaves == 1
+    assert (seg.leaf[len(stem) :] == 0).mean() > 0.95
+    assert seg.stem[: len(stem)].mean() > 0.95
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known weakness (issue 28): where the next leaf up rests on an arch, the trajectory from the hanging "
+    "tip runs over the arch onto the straighter upper leaf; the arch's rising base and the upper leaf's tip "
+    "are left as leaves of their own. The wrong pairing is the smoother one (A turns about 90 degrees under "
+    "B's contact), so no midrib model helps; measured without effect: a Mahalanobis gate, a turn-angle gate, "
+    "a constant-turn-rate prediction, Q x 0.1 and x 0.03, level sets split at 1.6-2 samplings into sheets",
+)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_an_arching_leaf_with_the_next_leaf_resting_on_its_arch_is_two_leaves(seed):
+    stem = cylinder([0, 0, 0], UP, 0.011, 0.6, SP, seed)
+    mid = _hanging_midrib([0.012, 0, 0.3], 45, 0.1, 0.1, 170, 0.2)
+    a = ribbon(mid, [0, 1, 0], 0.07, SP, seed + 1)
+    b = ribbon(arch([0.012, 0, mid[:, 2].max() + 0.008], [1, 0, 0], 0.3, 0.0, 0.4), [0, 1, 0], 0.06, SP, seed + 2)
+    p = np.concatenate([stem, a, b])
+    truth = np.r_[np.full(len(stem), -1), np.zeros(len(a)), np.ones(len(b))].astype(int)
+    seg = _segment(p)
+    sc = match_instances(seg.leaf, truth, threshold=0.8)
+    assert (sc.recall, sc.precision) == (1.0, 1.0)
