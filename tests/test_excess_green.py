@@ -154,8 +154,8 @@ def test_explicit_threshold_and_inputs_untouched() -> None:
     assert np.array_equal(cloud.points, before[0]) and np.array_equal(cloud.colors, before[1])
 
 
-def test_replace_takes_a_given_soil_plane_and_what_lies_below_it_is_no_plant() -> None:
-    """laiflow.run's second pass over a potted plant: the soil at the rim, the pot below it noise."""
+def test_replace_takes_a_given_soil_plane_and_what_lies_below_it_is_ground() -> None:
+    """laiflow.run's second pass over a potted plant: the soil at the rim, the pot below it ground."""
     cloud, truth = scene(5)
     rng = np.random.default_rng(5)
     pot = np.c_[rng.uniform(-0.1, 0.1, (800, 2)), rng.uniform(-0.2, -0.05, 800)]  # green or not
@@ -166,5 +166,5 @@ def test_replace_takes_a_given_soil_plane_and_what_lies_below_it_is_no_plant() -
     out = ExcessGreen().run(FlowData(cloud=Cloud(pts, colors=col)), given)
     assert [*out.ground.normal, out.ground.offset] == list(plane) and out.ground.found
     cls = out.cloud.cls
-    assert (cls[len(truth) :] == PointClass.NOISE).all()
+    assert (cls[len(truth) :] == PointClass.GROUND).all()
     assert ((cls[: len(truth)] == PointClass.GROUND) == truth).mean() > 0.995

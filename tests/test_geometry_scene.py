@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.geometry.filters.clusters import euclidean_clusters
 from laiflow.geometry.filters.outliers import radius_outliers, statistical_outliers
-from laiflow.geometry.ground.plane import BASE_PERCENTILE, fit_ground_plane
+from laiflow.geometry.ground.plane import fit_ground_plane
 from laiflow.geometry.scale.height import heights_above_plane, reconstructed_plant_height, scale_from_height
 from laiflow.testing.shapes import same_partition
 
@@ -167,8 +167,12 @@ def test_no_ground_single_plant(seed, tilt):
         assert not fit.inliers.any()
         assert np.linalg.norm(fit.normal) == pytest.approx(1.0)
         np.testing.assert_allclose(fit.normal, Z if hint is None else hint, atol=1e-12)  # fallback base
-        h = heights_above_plane(moved, normal=fit.normal, offset=fit.offset)
-        assert np.mean(h >= 0) == pytest.approx(1 - BASE_PERCENTILE / 100, abs=2 / len(moved))
+        if hint is None and tilt:
+            continue  # +z assumed on a tilted plant: its stem leans 30 degrees, no column stands up
+        # the base is through the stem foot (z = 0 before the motion), not the lowest point
+        foot = rot.apply(np.zeros(3)) + np.array([3.0, -7.0, 2.0])
+        assert fit.base.startswith("stem foot"), fit.base
+        assert abs(float(heights_above_plane(foot[None], normal=fit.normal, offset=fit.offset)[0])) < 0.01
 
 
 @settings(max_examples=5, deadline=None)

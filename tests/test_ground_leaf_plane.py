@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.geometry.ground.acceptance import surface_alignment
-from laiflow.geometry.ground.plane import BASE_PERCENTILE, fit_ground_plane
+from laiflow.geometry.ground.plane import fit_ground_plane
 from laiflow.synth import make_scene
 from laiflow.synth.leaf import LeafParams
 from laiflow.synth.primitives import maize_blade
@@ -100,22 +100,24 @@ def test_plant_cut_out_of_its_soil_has_no_ground(layout, seed):
     assert not g.found, g.reason
     assert not g.inliers.any()
     np.testing.assert_allclose(g.normal, Z, atol=1e-12)  # the documented fallback: +z ...
-    h = plant @ g.normal + g.offset
-    # ... through the lowest points (BASE_PERCENTILE of the heights)
-    assert np.mean(h < 0) == pytest.approx(BASE_PERCENTILE / 100, abs=2 / len(plant))
+    # ... through a stem foot (the stems stand at z = 0, up to the soil's roughness: exp2's two
+    # differ by 1.4 cm), not the lowest points: depth noise and mismatches reach 10 cm below
+    feet = np.array([p["base_m"][2] for p in s.truth["plants"]])
+    assert g.base.startswith("stem foot"), g.base
+    assert np.abs(-g.offset - feet).min() < 0.012
+    assert plant[:, 2].min() < feet.min() - 0.03
 
 
 def test_every_stage_falls_back_to_one_base():
-    """Without soil the ground, scale and skeleton stages put the base through the same lowest points.
+    """Without soil the ground, scale and skeleton stages put the base through the same stem foot.
 
     They had three rules (the 1st percentile of every point's height; the 0.1th of the plant
-    points'; the 0.1th of the non-noise points'). Now one (base_offset), and once the denoiser
-    has removed the strays below the stem foot, the scale stage's base (on the plant points) is
-    the run's: the base the traits measure from, and the skeleton's.
+    points'; the 0.1th of the non-noise points'), then one percentile; now the stem foot
+    (fallback_base), found once by the ground stage: strays below the foot, before or after the
+    denoiser, do not move it, and the scale, traits and skeleton stages measure from it.
     """
-    from laiflow.cloud import Cloud, PointClass
+    from laiflow.cloud import Cloud
     from laiflow.flow.data import FlowData
-    from laiflow.geometry.ground.plane import base_offset
     from laiflow.stages.denoise import StatisticalOutlier
     from laiflow.stages.ground import RansacPlane
     from laiflow.stages.scale import PlantHeight
@@ -128,10 +130,10 @@ def test_every_stage_falls_back_to_one_base():
     data = RansacPlane().run(data, make_run_context(0))
     assert not data.ground.found
     assert data.metric_plane()[1] == data.ground.offset  # one rule on one point set (scale 1 until the scale stage)
+    before = data.ground.offset
     data = StatisticalOutlier().run(data, make_run_context(0))
     data = PlantHeight().run(data, make_run_context(0))
-    plant = data.cloud.points[(data.cloud.cls != PointClass.GROUND) & (data.cloud.cls != PointClass.NOISE)]
-    assert data.ground.offset == base_offset(plant @ Z)
+    assert data.ground.offset == before
     assert data.metric_plane()[1] == pytest.approx(data.ground.offset * data.scale_m_per_unit, abs=1e-12)
     foot = -centre[2]  # the synthetic stems stand at z = 0
     assert abs(-data.ground.offset - foot) < 0.01  # the strays below the foot lay 9 cm lower

@@ -180,10 +180,11 @@ def test_float32_quantisation_is_warned_about_by_its_size(plant, tmp_path, targe
 # ---------------------------------------------------------------- scenes
 
 
-def test_no_ground_warns_and_still_measures_leaves(plant):
+def test_no_ground_with_up_is_no_warning_and_still_measures_leaves(plant):
+    """A plant-only cloud with --up: nothing to warn about, the base is its stem foot."""
     pts, labels, truth, _ = plant
     res = run(pts[labels["cls"] != 0], plant_height=truth["tallest_plant_height_m"], up="z")
-    assert "no_ground" in codes(res)
+    assert "no_ground" not in codes(res)
     assert res.data["ground_plane"]["found"] is False
     assert res.data["n_leaves"] == len(truth["leaves"])
     assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.12)

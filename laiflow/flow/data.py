@@ -250,13 +250,17 @@ class FlowData:
         return (c != PointClass.GROUND) & (c != PointClass.NOISE)
 
     def metric_plane(self) -> tuple[np.ndarray, float]:
-        """(up, offset) of the soil in metric coordinates: height = x_m @ up + offset."""
-        up = self.up_vector()
-        if self.ground is not None and self.ground.found:
-            return up, float(self.ground.offset) * self.scale_m_per_unit
-        from laiflow.geometry.ground.plane import base_offset
+        """(up, offset) of the soil or the ground stage's base, metric: height = x_m @ up + offset.
 
-        return up, base_offset(self.metric(self.cloud.cls != PointClass.NOISE) @ up)
+        Without a ground stage, the base through the stem foot of the non-noise points
+        (:func:`laiflow.geometry.ground.foot.fallback_base`, the rule every stage uses).
+        """
+        up = self.up_vector()
+        if self.ground is not None:
+            return up, float(self.ground.offset) * self.scale_m_per_unit
+        from laiflow.geometry.ground.foot import fallback_base
+
+        return up, fallback_base(self.metric(self.cloud.cls != PointClass.NOISE), up=up, spacing=self.spacing_m).offset
 
     def cluster_rows(self) -> list[np.ndarray]:
         """Row indices of every cluster, largest first."""

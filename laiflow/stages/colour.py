@@ -110,11 +110,13 @@ class ExcessGreen(Stage):
         soil = ~green & (cls != PointClass.NOISE)
         if ctx.options.soil_plane is not None:
             # laiflow.run's second pass over a potted plant: the soil is at the pot's rim, and what
-            # lies below it (the pot's wall and bottom) is noise whatever its colour, as
-            # ground.ransac_plane labels it (so that no soil level is taken inside the pot)
+            # lies below it (the pot's wall and bottom, what it stands on) is ground whatever its
+            # colour, as ground.ransac_plane labels it (the scale stage reads the soil level at the
+            # foot from the ground points near the plane only, so none is taken inside the pot)
             data.ground = GroundPlane.given(ctx.options.soil_plane)
             below = data.ground.heights(data.cloud.points) < -3.0 * float(data.spacing)
-            cls[below] = PointClass.NOISE
+            cls[below] = PointClass.GROUND
+            data.metrics["soil_band_units"] = 1.5 * float(data.spacing)  # the soil is what lies above `below`
             soil &= ~below
             green = green & ~below
         else:
@@ -134,7 +136,9 @@ class ExcessGreen(Stage):
         )
         pts = data.cloud.points
         up = None if data.up is None else np.asarray(data.up, dtype=float)
-        fit = fit_ground_plane(pts[soil], threshold=3.0 * float(data.spacing), up_hint=up, rng=ctx.rng())
+        fit = fit_ground_plane(
+            pts[soil], threshold=3.0 * float(data.spacing), up_hint=up, rng=ctx.rng(), spacing=float(data.spacing)
+        )
         if fit.found:
             normal, offset, reason = (
                 np.asarray(fit.normal, float),

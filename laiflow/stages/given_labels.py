@@ -127,8 +127,8 @@ class GivenGround(Stage):
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry._core.spacing import point_spacing
+        from laiflow.geometry.ground.foot import fallback_base
         from laiflow.geometry.ground.labelled import labelled_soil_plane
-        from laiflow.geometry.ground.plane import BASE_PERCENTILE, base_offset
 
         p = self.params
         cloud = data.cloud
@@ -142,7 +142,7 @@ class GivenGround(Stage):
         if ctx.options.soil_plane is not None:
             # a plane given by laiflow.run (its second pass over a potted plant) is the soil
             data.ground = GroundPlane.given(ctx.options.soil_plane)
-            ctx.info("soil: %s", data.ground.reason)
+            ctx.info("base: pot rim (%s)", data.ground.reason)
             return data
         up = None if data.up is None else np.asarray(data.up, dtype=float)
         axis = "--up" if up is not None else "+z (assumed: pass --up if the cloud's up axis is another)"
@@ -166,19 +166,19 @@ class GivenGround(Stage):
                     reason = f"the plane normal to {axis} through the {n_soil} points labelled ground"
                     ctx.warn(f"{exc}: the soil is {reason}", code="ground_degenerate")
                 data.ground = GroundPlane(np.asarray(normal, float), float(offset), True, reason)
-                ctx.info("soil: %s", reason)
+                ctx.info("base: soil plane (%s)", reason)
                 return data
             ctx.warn(
                 f"no point of column {p.column!r} has a ground value ({', '.join(map(str, p.ground_values))}); "
                 "set ground_values to the soil's values",
                 code="no_ground_labelled",
             )
-        h = pts[data.plant_mask()] @ u
-        offset = base_offset(h)
-        reason = f"no point labelled ground: the plane normal to {axis} through the lowest points"
-        data.ground = GroundPlane(u.copy(), offset, False, reason)
+        base = fallback_base(pts[data.plant_mask()], up=u, spacing=data.spacing)
+        reason = f"no point labelled ground: the plane normal to {axis} through the {base.how}"
+        data.ground = GroundPlane(u.copy(), base.offset, False, reason)
+        ctx.info("base: %s", base.how)
         ctx.warn(
-            f"{reason} ({BASE_PERCENTILE:g}th percentile of their heights); plant heights, --plant-height "
+            f"{reason}; plant heights, --plant-height "
             f"(Eq. 8), inclinations and the projected area are measured from and along it (label the soil and "
             f"set {self.id}.column for a soil plane)",
             code="no_ground",

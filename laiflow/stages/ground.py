@@ -37,7 +37,11 @@ class RansacPlane(Stage):
         max_tilt_deg: float = param(
             45.0, "with --up: largest angle between the soil normal and up", unit="deg", gt=0, le=90
         )
-        below_as_noise: bool = param(True, "label points more than the threshold below the soil as noise")
+        below_as_noise: bool = param(
+            True,
+            "label points more than the threshold below the soil as noise (below a pot's soil, "
+            "laiflow.run's second pass: ground, the pot)",
+        )
 
     params: Params
 
@@ -65,6 +69,7 @@ class RansacPlane(Stage):
         if ctx.options.soil_plane is not None:
             # second pass over a potted plant: the soil is at the stem foot, on the pot's rim
             data.ground = GroundPlane.given(ctx.options.soil_plane)
+            base = "pot rim (the soil at the stem foot, found by a first pass)"
         else:
             fit = fit_ground_plane(
                 pts,
@@ -73,23 +78,33 @@ class RansacPlane(Stage):
                 max_tilt_deg=p.max_tilt_deg,
                 iterations=p.iterations,
                 rng=ctx.rng(),
+                spacing=data.spacing,
             )
             data.ground = GroundPlane(np.asarray(fit.normal, float), float(fit.offset), bool(fit.found), fit.reason)
+            base = fit.base
+        ctx.info("base: %s", base)
         if data.ground.found:
             h = data.ground.heights(pts)
             band = soil_band(h, threshold=threshold)
             data.cloud.cls[(h >= -2 * band) & (h <= band)] = PointClass.GROUND
-            if p.below_as_noise:
+            if ctx.options.soil_plane is not None:
+                # the pot pass: below the soil at the stem foot are the pot's wall and foot and what it
+                # stands on, not plant and not noise
+                data.cloud.cls[h < -2 * band] = PointClass.GROUND
+            elif p.below_as_noise:
                 data.cloud.cls[h < -2 * band] = PointClass.NOISE
             data.metrics["soil_band_units"] = band
             ctx.info(
                 "soil plane with %d points (band %.3g units)", int((data.cloud.cls == PointClass.GROUND).sum()), band
             )
-        else:
+        elif data.up is None:
+            # up is assumed: a cloud whose up axis is another would get a wrong base and wrong heights
             ctx.warn(
-                f"no ground found ({data.ground.reason}); using "
-                + ("--up" if data.up is not None else "+z as up (pass --up if the cloud's up axis is another)")
-                + " and the lowest plant points as the base",
+                f"no ground found ({data.ground.reason}); using +z as up (pass --up if the cloud's up axis is "
+                f"another) and the base at the {base}",
                 code="no_ground",
             )
+        else:
+            # a plant-only cloud with --up: nothing is wrong, the base is the stem foot
+            ctx.info("no soil plane (%s): the base is normal to --up", data.ground.reason)
         return data

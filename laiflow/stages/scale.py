@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from laiflow.errors import StageError
@@ -41,7 +39,7 @@ class PlantHeight(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.ground.plane import base_offset
+        from laiflow.geometry.ground.foot import fallback_base
         from laiflow.geometry.scale.height import reconstructed_plant_height, scale_from_height
 
         opts = ctx.options
@@ -55,15 +53,12 @@ class PlantHeight(Stage):
         )
         pts = data.cloud.points[idx]
         g = data.ground
-        if g is not None and g.found:
+        if g is not None:
+            # the soil, or the ground stage's base at the stem foot (strays below it do not move it)
             normal, offset = g.normal, g.offset
         else:
             normal = data.up_vector()
-            offset = base_offset(pts @ normal)
-            if g is not None:
-                # the ground stage's base saw the strays below the stem foot that the denoiser has
-                # since removed: from here on (traits, heights) the base is the one on the plant points
-                data.ground = replace(g, offset=offset)
+            offset = fallback_base(pts, up=normal, spacing=data.spacing_m / data.scale_m_per_unit).offset
         try:
             h_rec = float(
                 reconstructed_plant_height(pts, normal=normal, offset=offset, quantile=self.params.height_quantile)
@@ -123,6 +118,9 @@ class PlantHeight(Stage):
         h = heights_above_plane(pts, normal=normal, offset=offset)
         top = int(np.argmin(np.abs(h - h_top)))
         soil = data.cloud.points[data.cloud.cls == PointClass.GROUND]
+        band = data.metrics.get("soil_band_units")
+        if band is not None:  # the soil near the plane, not a pot's wall and foot below it
+            soil = soil[heights_above_plane(soil, normal=normal, offset=offset) >= -2.0 * float(band)]
         level, foot = soil_height_at_foot(
             pts,
             h,

@@ -1,5 +1,6 @@
 """Section III-A: the soil plane by RANSAC (the paper's [24], Fischler & Bolles 1981), with the tests that
-accept a plane as soil (band, extent and fill, surface alignment) and the fallback base when there is none.
+accept a plane as soil (band, extent and fill, surface alignment) and the fallback base when there is none
+(the stem foot, :func:`fallback_base`).
 
 :func:`fit_ground_plane` is the entry point.
 """
@@ -7,14 +8,16 @@ accept a plane as soil (band, extent and fill, surface alignment) and the fallba
 from __future__ import annotations
 
 from laiflow.geometry.ground.acceptance import extent_and_fill, local_normals, soil_band, surface_alignment
-from laiflow.geometry.ground.plane import BASE_PERCENTILE, GroundFit, base_offset, fit_ground_plane
+from laiflow.geometry.ground.foot import BASE_PERCENTILE, Base, fallback_base
+from laiflow.geometry.ground.plane import GroundFit, fit_ground_plane
 from laiflow.geometry.ground.ransac import plane_hypotheses, refine_plane, score_planes
 
 __all__ = [
     "BASE_PERCENTILE",
+    "Base",
     "GroundFit",
-    "base_offset",
     "extent_and_fill",
+    "fallback_base",
     "fit_ground_plane",
     "local_normals",
     "plane_hypotheses",

@@ -22,10 +22,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from laiflow.geometry._core.checks import as_points, unit_vector
+from laiflow.geometry._core.spacing import point_spacing
 from laiflow.geometry.ground.acceptance import extent_and_fill, soil_band, surface_alignment
+from laiflow.geometry.ground.foot import fallback_base
 from laiflow.geometry.ground.ransac import plane_hypotheses, refine_plane, score_planes
 
-__all__ = ["BASE_PERCENTILE", "GroundFit", "base_offset", "fit_ground_plane"]
+__all__ = ["GroundFit", "fit_ground_plane"]
 
 logger = logging.getLogger(__name__)
 
@@ -35,10 +37,6 @@ _TOP = 16  # best hypotheses refined on the sample (local optimisation)
 _FINAL = 6  # distinct planes evaluated on the evaluation sample
 _EVAL = 200_000  # points the distinct planes are refined and tested on; the winner is refined on all
 _ALIGN_POINTS = 1000  # band points the surface alignment is measured on
-
-#: Where no soil is found, the base plane (normal up) passes through this percentile of the
-#: heights along up: the lowest points, less the few strays below them.
-BASE_PERCENTILE = 0.1
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,6 +56,9 @@ class GroundFit:
         base (see :func:`fit_ground_plane`).
     reason : str
         One line: what was found, or why no ground was accepted.
+    base : str
+        How the plane was found: ``"soil plane"``, or the fallback's ``"stem foot at (x, y, z)"``
+        (:func:`~laiflow.geometry.ground.foot.fallback_base`).
     """
 
     normal: np.ndarray
@@ -65,6 +66,7 @@ class GroundFit:
     inliers: np.ndarray
     found: bool
     reason: str
+    base: str = "soil plane"
 
 
 def _candidates(
@@ -170,33 +172,26 @@ def _evaluate(
     return best, failures
 
 
-def base_offset(heights: np.ndarray) -> float:
-    """Offset ``d`` of the fallback base ``up . x + d = 0`` through the lowest of the points.
-
-    Parameters
-    ----------
-    heights : (N,) ndarray of float
-        ``points @ up``, any length unit.
-
-    Returns
-    -------
-    float
-        Minus the :data:`BASE_PERCENTILE`-th percentile of `heights` (0 when there are none).
-    """
-    h = np.asarray(heights, dtype=np.float64).reshape(-1)
-    return -float(np.percentile(h, BASE_PERCENTILE)) if len(h) else 0.0
-
-
 def _base_plane(
-    points: np.ndarray, up_hint: np.ndarray | None, reason: str, centre: np.ndarray | None = None
+    points: np.ndarray,
+    up_hint: np.ndarray | None,
+    reason: str,
+    spacing: float | None,
+    centre: np.ndarray | None = None,
 ) -> GroundFit:
-    """The fallback plane: normal up, through the lowest points (:func:`base_offset`) of `points` minus `centre`."""
+    """The fallback plane: normal up, through the stem foot (:func:`~.foot.fallback_base`) of `points` - `centre`."""
     up = up_hint if up_hint is not None else np.array([0.0, 0.0, 1.0])
-    offset = base_offset(points @ up)
+    if spacing is None:
+        try:
+            spacing = point_spacing(points) if len(points) >= 20 else 0.0
+        except ValueError:  # every point at one place
+            spacing = 0.0
+    base = fallback_base(points, up=up, spacing=spacing)
+    offset = base.offset
     if centre is not None:
         offset -= float(up @ centre)
     logger.info("no ground plane: %s", reason)
-    return GroundFit(up.copy(), offset, np.zeros(len(points), dtype=bool), False, reason)
+    return GroundFit(up.copy(), offset, np.zeros(len(points), dtype=bool), False, reason, base.how)
 
 
 def fit_ground_plane(
@@ -207,6 +202,7 @@ def fit_ground_plane(
     max_tilt_deg: float = 45.0,
     iterations: int = 1000,
     rng: np.random.Generator | int | None = 0,
+    spacing: float | None = None,
     min_fill: float = 0.4,
     min_extent: float = 0.4,
     max_below: float = 0.2,
@@ -230,6 +226,9 @@ def fit_ground_plane(
         Number of RANSAC hypotheses.
     rng : numpy.random.Generator or int or None
         Seeds the hypotheses and the samples.
+    spacing : float, optional
+        Measured point spacing (unit of `points`) for the fallback base's stem search;
+        measured here when not given.
     min_extent, min_fill, max_below, min_prominence, min_alignment : float
         The acceptance tests (Notes): fractions of the cloud's range and of the
         inliers' span, a fraction of the other points, a ratio of point counts, a
@@ -242,8 +241,10 @@ def fit_ground_plane(
         potted plant whose soil disc is small beside its leaves), ``found`` is
         False, `reason` says why, `inliers` is all False and the plane is the
         fallback base: normal `up_hint` (or the input's +z, the convention of
-        LAS files and most scanners), through the lowest points
-        (:func:`base_offset`). No guess of up from the cloud's shape is made: the
+        LAS files and most scanners), through the stem foot, the lowest compact
+        stem section (:func:`~laiflow.geometry.ground.foot.fallback_base`; the
+        lowest points when no stem column is found), never through the lowest
+        point. No guess of up from the cloud's shape is made: the
         principal axes of a plant are not reliable (corn leaves at V5-V10
         often span more than the plant is tall, and their azimuths are
         uneven), so a cloud whose z is not up needs `up_hint`.
@@ -307,7 +308,7 @@ def fit_ground_plane(
     if up_hint is not None:
         up = unit_vector(up_hint, name="up_hint")
     if len(pts) < 3:
-        return _base_plane(pts, up, f"only {len(pts)} points; a plane needs at least 3")
+        return _base_plane(pts, up, f"only {len(pts)} points; a plane needs at least 3", spacing)
     gen = np.random.default_rng(rng)
     centre = pts.mean(axis=0)
     pts = pts - centre  # planes are fitted in a recentred frame (float32 batch scoring)
@@ -316,7 +317,9 @@ def fit_ground_plane(
 
     distinct = _candidates(sample, max(int(iterations), 3), threshold, up, cos_max, gen)
     if not distinct:
-        return _base_plane(pts, up, f"no plane within {max_tilt_deg:g} deg of up_hint among the hypotheses", centre)
+        return _base_plane(
+            pts, up, f"no plane within {max_tilt_deg:g} deg of up_hint among the hypotheses", spacing, centre
+        )
     # refine and test the distinct planes on an evaluation sample (the whole cloud when small)
     ev = pts if len(pts) <= _EVAL else pts[gen.choice(len(pts), _EVAL, replace=False)]
     limits = (min_fill, min_extent, max_below, min_prominence, min_alignment)
@@ -336,7 +339,8 @@ def fit_ground_plane(
         return _base_plane(
             pts,
             up,
-            f"no plane looks like soil (best candidate: {why}); pass up_hint or a scene with visible soil",
+            f"no plane looks like soil (best candidate: {why})",
+            spacing,
             centre,
         )
     _, n, d, facts = best

@@ -114,6 +114,7 @@ def find_stems(
         foot, is an upright piece of leaf between plants (where two leaves cross),
         not a stem: a stem hidden at its base by its leaves rises above where it
         shows more than it is hidden.
+
     search_height : float
         Stems are searched below this height above the soil, metres.
     slab : float, optional
@@ -133,6 +134,10 @@ def find_stems(
     -------
     list of Stem
         Ordered by base position along the first horizontal axis, then the second.
+        A column that would be shorter than ``min_length`` had it started at another
+        stem's foot does not stand on the same soil (a strip of a pot's inner wall up
+        to its rim, a clod): it is dropped, and yields to a stem beside it within the
+        separation.
 
     Examples
     --------
@@ -195,13 +200,26 @@ def find_stems(
             continue
         ch = extend_down(ch, xy, h, slabs)
         foot_xy = ch[0][1]
-        if stems and bool((np.linalg.norm(stem_xy[: len(stems)] - foot_xy, axis=1) < sep).any()):
-            continue
+        clash: list[int] = []
+        if stems:
+            gap = np.linalg.norm(stem_xy[: len(stems)] - foot_xy, axis=1)
+            clash = np.flatnonzero(gap < sep).tolist()
+            # A column beside this one (not under it) too short to be a stem had it started at
+            # this one's foot is no stem this one must yield to: a strip of a pot's inner wall
+            # below the soil this stem stands on. Any other stem within ``sep`` wins.
+            r_new = float(np.median([c[2] for c in ch]))
+            if any(stems[i].height + dz >= ch[0][3] + min_length or gap[i] <= stems[i].radius + r_new for i in clash):
+                continue
         cen = np.array([c[1][0] * e1 + c[1][1] * e2 + (c[3] - float(offset)) * u for c in ch])
         axis = _column_axis(cen, u)
         if axis @ u >= np.cos(np.deg2rad(max_tilt)):
+            if clash:
+                stems = [st for i, st in enumerate(stems) if i not in clash]
+                stem_xy[: len(stems)] = np.array([st.foot @ hz for st in stems]).reshape(-1, 2)
             stems.append(stem_of(ch, cen, axis))
             stem_xy[len(stems) - 1] = stems[-1].foot @ hz
+            continue
+        if clash:
             continue
         # Tilted: a chain of small sections walking sideways (a sloping leaf), or a stem
         # whose own sections are hidden above a slanting leaf that leaves it (too wide to
@@ -232,6 +250,17 @@ def find_stems(
                 np.round(above[~keep], 3),
             )
         stems = [s for s, k in zip(stems, keep) if k]
+    if len(stems) >= 2:
+        # Plants stand on one soil: a column that would be too short for a stem had it started at
+        # another stem's foot does not stand on that soil (a strip of a pot's inner wall, below
+        # the soil the plant stands on, up to the rim; a clod)
+        foot_h = np.array([float(s.foot @ u) + float(offset) for s in stems])
+        ok = np.array(
+            [s.height + dz >= foot_h[np.arange(len(stems)) != i].min() + min_length for i, s in enumerate(stems)]
+        )
+        if not ok.all():
+            logger.debug("find_stems: dropped %d columns ending below another stem's foot", int((~ok).sum()))
+        stems = [s for s, k in zip(stems, ok) if k]
     stems.sort(key=lambda s: (round(float(s.base @ e1), 9), round(float(s.base @ e2), 9)))
     logger.debug("find_stems: %d sections, %d chains, %d stems", len(sections), len(chains), len(stems))
     return stems
