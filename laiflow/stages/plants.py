@@ -11,6 +11,7 @@ from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, GroundPlane, Plant, Pot
 from laiflow.geometry._core.thinning import GRAPH_POINTS
 from laiflow.geometry.plants.owners import leaf_owners
+from laiflow.geometry.plants.pieces import MIN_LEAF_SHARE
 from laiflow.stages.base import Stage, StageParams, param
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -27,7 +28,7 @@ class Stems(Stage):
     """Stem bases on the soil; each leaf goes whole to the plant its base connects to."""
 
     name = "plants.stems"
-    version = "1.2"
+    version = "1.3"
     summary = "plants: stem bases on the soil, and each leaf given whole to the plant whose stem it attaches to"
     requires = ("cloud", "scale", "leaves")
     provides = ("plants",)
@@ -43,6 +44,14 @@ class Stems(Stage):
             "depth below the lowest stem foot, in point spacings, past which a leaf-like piece is ground (null: off)",
             unit="spacing",
             ge=0,
+        )
+
+        min_leaf_share: float | None = param(
+            MIN_LEAF_SHARE,
+            "least points of a leaf relative to the median of its plant's leaves; a smaller piece joins the leaf "
+            "or stem it touches, or is unassigned (null: off)",
+            ge=0,
+            le=1,
         )
 
     params: Params
@@ -74,12 +83,58 @@ class Stems(Stage):
             pts = data.metric(rows)
             data.plants[0] = Plant(id=0, base_m=pts[np.argmin(data.heights_m(rows))])
         owner = leaf_owners(cloud.leaf_id, cloud.plant_id)
+        if self.params.min_leaf_share is not None and len(rows):
+            owner = self._absorb_small_pieces(data, rows, owner, float(self.params.min_leaf_share), ctx)
         for leaf in data.leaves.values():
             leaf.plant_id = int(owner.get(leaf.id, -1))
         # Plants that received nothing are not plants (a stem-like clutter column).
         used = {l.plant_id for l in data.leaves.values()}
         data.plants = {k: v for k, v in data.plants.items() if k in used or not data.leaves}
         return data
+
+    @staticmethod
+    def _absorb_small_pieces(
+        data: FlowData, rows: np.ndarray, owner: dict[int, int], share: float, ctx: RunContext
+    ) -> dict[int, int]:
+        """Pieces too small to be leaves of their plant join the leaf or stem they touch, or are unassigned."""
+        from laiflow.geometry.plants.pieces import absorb_pieces, small_pieces
+
+        cloud = data.cloud
+        lid = cloud.leaf_id[rows]
+        ids, counts = np.unique(lid[lid >= 0], return_counts=True)
+        pieces = small_pieces(dict(zip(ids.tolist(), counts.tolist())), owner, min_share=share)
+        if not pieces:
+            return owner
+        stem = cloud.cls[rows] == PointClass.STEM
+        joins = absorb_pieces(data.metric(rows), lid, stem, pieces, touch=3.0 * data.spacing_m)
+        fate = {"leaf": 0, "stem": 0, "unassigned": 0}
+        for piece, to in joins.items():
+            at = rows[lid == piece]
+            if to >= 0:
+                cloud.leaf_id[at] = to
+                cloud.plant_id[at] = owner.get(to, -1)
+                if to in data.leaves:
+                    data.leaves[to].n_points += len(at)
+                fate["leaf"] += 1
+            else:
+                cloud.leaf_id[at] = -1
+                cloud.cls[at] = PointClass.STEM if to == -2 else PointClass.UNASSIGNED
+                if to == -1:
+                    cloud.plant_id[at] = -1
+                fate["stem" if to == -2 else "unassigned"] += 1
+            data.leaves.pop(piece, None)
+            owner.pop(piece, None)
+        ctx.info(
+            "%d piece(s) under %.2g of their plant's median leaf are no leaves: %d joined a leaf, %d the stem, "
+            "%d unassigned",
+            len(joins),
+            share,
+            fate["leaf"],
+            fate["stem"],
+            fate["unassigned"],
+        )
+        data.metrics["small_pieces_absorbed"] = len(joins)
+        return owner
 
     def _drop_below_feet(self, data: FlowData, stems: list[Stem], ctx: RunContext, margin: float) -> None:
         """Pieces lying mostly below every stem foot are the pot or soil: their rows become ground.

@@ -68,11 +68,18 @@ class LeafTraits(Stage):
         return data
 
 
+#: A leaf longer than this times its plant's height is reported: 1.5. On the tune scenes
+#: (exp1, exp3, exp6, seeds 0-4) the longest true leaf is at most 1.33 x its plant's height
+#: (young plants' arching leaves); segmented "leaves" of 1.1-1.6 m on plants under 1 m
+#: were stem and leaves merged (issue 28).
+MAX_LEAF_TO_HEIGHT = 1.5
+
+
 class PlantTraits(Stage):
     """Per plant: height above the soil, leaf count and leaf area."""
 
     name = "traits.plant"
-    version = "1.1"
+    version = "1.2"
     summary = "per plant: height above the soil, leaf count, leaf area"
     requires = ("cloud", "scale", "plants", "leaf_area")
     provides = ("plant_traits",)
@@ -140,4 +147,32 @@ class PlantTraits(Stage):
             plant.n_leaves = len(leaves)
             areas = [l.area_m2 for l in leaves if l.area_m2 is not None]
             plant.leaf_area_m2 = float(sum(areas)) if areas else None
+        self._check_stems_and_lengths(data, plants, by_plant, ctx)
         return data
+
+    @staticmethod
+    def _check_stems_and_lengths(data: FlowData, plants: list, by_plant: dict[int, list], ctx: RunContext) -> None:
+        """Warn where a plant's stem got no points, or a leaf is far longer than its plant is tall."""
+        c = data.cloud
+        stem_rows = (c.cls == PointClass.STEM) & (c.plant_id >= 0)
+        n_stem = np.bincount(c.plant_id[stem_rows], minlength=max(data.plants, default=-1) + 1)
+        for plant in plants:
+            leaves = by_plant.get(plant.id, [])
+            where = "" if plant.base_m is None else " (base at " + ", ".join(f"{x:.3f}" for x in plant.base_m) + " m)"
+            if leaves and (plant.id >= len(n_stem) or n_stem[plant.id] == 0):
+                ctx.warn(
+                    f"plant {plant.id}{where}: no point was labelled stem, so its stem is counted in its leaves' "
+                    "area; check --up (the stem is searched along it) and the scale (stems up to 6 cm across), "
+                    "or look at segmented.ply",
+                    code="plant_without_stem",
+                )
+            if plant.height_m is None or plant.height_m <= 0:
+                continue
+            for leaf in leaves:
+                if leaf.length_m is not None and leaf.length_m > MAX_LEAF_TO_HEIGHT * plant.height_m:
+                    ctx.warn(
+                        f"leaf {leaf.id} of plant {plant.id}{where} is {leaf.length_m:.3g} m long, more than "
+                        f"{MAX_LEAF_TO_HEIGHT:g} x the plant's height ({plant.height_m:.3g} m): probably leaves or "
+                        "leaf and stem merged; check --up and --plant-height/--scale, or look at segmented.ply",
+                        code="leaf_longer_than_plant",
+                    )
