@@ -118,3 +118,33 @@ def test_the_stems_stage_never_counts_a_fragment_as_a_leaf():
     assert (out.cloud.leaf_id[-len(tip) :] == 2).all()  # joined the leaf it touches
     assert out.leaves[2].n_points == len(leaves[2]) + len(tip)
     assert len(out.plants) == 1
+
+
+def test_a_piece_that_reaches_neither_the_soil_nor_a_stem_is_no_plant():
+    """Two plants on the soil; the hanging tip of A's leaf, a column 10-30 cm up, was a third 'stem'."""
+    parts, lids = [], []
+    for k, x0 in enumerate((0.0, 0.6)):
+        parts.append(_stem() + [x0, 0, 0])
+        lids.append(np.full(len(parts[-1]), -1))
+        for i, z in enumerate((0.3, 0.5)):
+            parts.append(_strip(x0 + 0.012, x0 + 0.3, -0.03, 0.03, z))
+            lids.append(np.full(len(parts[-1]), 2 * k + i))
+    tip = _stem(0.2, 0.01) + [0.3 + 0.012, 0.0, 0.1]  # hangs from A's lower leaf end (z 0.3) down to 10 cm
+    parts.append(tip)
+    lids.append(np.full(len(tip), 9))
+    pts, lid = np.vstack(parts), np.concatenate(lids)
+    cloud = Cloud(pts)
+    cloud.cls[:] = np.where(lid < 0, PointClass.STEM, PointClass.LEAF)
+    cloud.leaf_id[:] = lid
+    data = FlowData(cloud=cloud, up=np.array([0.0, 0.0, 1.0]))
+    data.ground = GroundPlane(np.array([0.0, 0.0, 1.0]), 0.0, True, "test")
+    data.spacing = SP
+    data.clusters = np.zeros(len(pts), dtype=np.int64)
+    data.leaves = {i: Leaf(id=i, n_points=int((lid == i).sum())) for i in (0, 1, 2, 3, 9)}
+    assert len(data.scene_stems()) == 3  # the tip is a stem column, in mid-air
+    ctx = make_run_context(0, stage_id="plants.stems")
+    out = Stems().run(data, ctx)
+    assert len(out.plants) == 2
+    a = out.leaves[0].plant_id
+    assert out.leaves[9].plant_id == a and (out.cloud.plant_id[lid == 9] == a).all()
+    assert any(w["code"] == "floating_plant" for w in ctx.warnings)

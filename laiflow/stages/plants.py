@@ -22,6 +22,10 @@ if TYPE_CHECKING:  # pragma: no cover
 #: found below it to be a pot's wall and bottom (not a stem foot a little above rough soil;
 #: docs/method.md, Plants).
 POT_DEPTH_SPACINGS = 10.0
+#: A plant reaches the soil: one whose lowest point stands more than this above it (metres;
+#: find_stems' max_foot_rise, 4 cm: stems stand on the soil) is a piece of another plant (the
+#: drooping tip of a lowest leaf, found as a stem column in mid-air), not a plant.
+FLOAT_M = 0.04
 
 
 class Stems(Stage):
@@ -87,10 +91,53 @@ class Stems(Stage):
             owner = self._absorb_small_pieces(data, rows, owner, float(self.params.min_leaf_share), ctx)
         for leaf in data.leaves.values():
             leaf.plant_id = int(owner.get(leaf.id, -1))
+        if len(data.plants) >= 2 and data.ground is not None and data.ground.found and len(rows):
+            self._join_floating_plants(data, rows, ctx)
         # Plants that received nothing are not plants (a stem-like clutter column).
         used = {l.plant_id for l in data.leaves.values()}
         data.plants = {k: v for k, v in data.plants.items() if k in used or not data.leaves}
         return data
+
+    @staticmethod
+    def _join_floating_plants(data: FlowData, rows: np.ndarray, ctx: RunContext) -> None:
+        """A "plant" whose points stay above the soil is no plant: it joins the plant it touches (or the nearest)."""
+        from scipy.spatial import cKDTree
+
+        cloud = data.cloud
+        pid = cloud.plant_id[rows]
+        h = data.heights_m(rows)
+        ids = sorted(data.plants)
+        lowest = {k: float(h[pid == k].min()) if (pid == k).any() else np.inf for k in ids}
+        floating = [k for k in ids if np.isfinite(lowest[k]) and lowest[k] > FLOAT_M]
+        standing = [k for k in ids if k not in floating and np.isfinite(lowest[k])]
+        if not floating or not standing:
+            return
+        pts = data.metric(rows)
+        on = np.isin(pid, standing)
+        tree = cKDTree(pts[on])
+        touch = 3.0 * data.spacing_m
+        for k in floating:
+            mine = pid == k
+            d, j = tree.query(pts[mine], distance_upper_bound=touch)
+            hit = pid[on][j[np.isfinite(d)]]
+            if len(hit):
+                to = int(np.bincount(hit).argmax())
+            else:  # touching none: the plant whose base is nearest (bases lie on the soil plane)
+                base = np.asarray(data.plants[k].base_m, float)
+                to = min(standing, key=lambda j: float(np.linalg.norm(np.asarray(data.plants[j].base_m) - base)))
+            cloud.plant_id[rows[mine]] = to
+            pid[mine] = to
+            for leaf in data.leaves.values():
+                if leaf.plant_id == k:
+                    leaf.plant_id = to
+            where = ", ".join(f"{x:.3f}" for x in np.asarray(data.plants[k].base_m, float))
+            ctx.warn(
+                f"a piece whose stem column stands at ({where}) m reaches no lower than {100 * lowest[k]:.3g} cm above "
+                f"the soil: it is no plant, its {int(mine.sum())} points go to plant {to} "
+                f"({'touching it' if len(hit) else 'the nearest'})",
+                code="floating_plant",
+            )
+            del data.plants[k]
 
     @staticmethod
     def _absorb_small_pieces(
