@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,8 @@ from laiflow.flow.spec import Flow, load_flow
 from laiflow.result import Result, build_result
 
 __all__ = ["file_sha256", "parse_up", "run"]
+
+log = logging.getLogger("laiflow")
 
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
@@ -177,6 +180,7 @@ def run(
             "n_dropped_nonfinite": int(cloud.meta.get("n_dropped_nonfinite", 0)),
             "offset": [float(x) for x in cloud.offset],
             "mesh": cloud.meta.get("mesh"),
+            "columns": cloud.meta.get("columns"),
         }
     )
     options = RunOptions(
@@ -190,6 +194,7 @@ def run(
         progress=progress,
     )
     data, ctx, timings = run_flow(flow_obj, cloud, options)
+    passes: dict[str, Any] = {"n": 1, "reason": None}
     pot = data.pot
     if pot is not None and options.soil_plane is None and any("ground" in s.stage.provides for s in flow_obj.stages):
         # A potted plant: the first pass found the pot below the stem foot. Run again with the soil
@@ -197,13 +202,28 @@ def run(
         # and the plant height (Eq. 8) starts at its rim.
         first_s, pot_points = sum(timings.values()), pot.n_points
         options = replace(options, soil_plane=pot.plane.coefficients())
+        log.info(
+            "second pass: the first found %d points below the lowest stem foot (a pot); running the flow %r again "
+            "with the soil at that foot",
+            pot_points,
+            flow_obj.name,
+        )
         cloud.reset_labels()
         data, ctx, timings = run_flow(flow_obj, cloud, options)
         data.metrics["pot_first_pass_s"] = first_s
+        passes = {
+            "n": 2,
+            "reason": "pot",
+            "first_pass_s": round(first_s, 3),
+            "pot_points": int(pot_points),
+            "soil_plane": [float(c) for c in pot.plane.coefficients()],
+        }
+        stems_id = next((st.id for st in flow_obj.stages if st.type == "plants.stems"), "plants.stems")
         ctx.warn(
             f"the plants stand in a pot: {pot_points} points below the stem foot were cut into leaves by a first "
             "pass; the flow ran again with the soil at the stem foot (the pot's rim), so the pot is ground and the "
-            "plant height of Eq. 8 is measured from the rim",
+            f"plant height of Eq. 8 is measured from the rim (no pot there? --set {stems_id}.below_foot_spacing=null "
+            "runs the flow once)",
             code="pot",
         )
     return build_result(
@@ -213,4 +233,5 @@ def run(
         provenance=flow_obj.provenance(),
         input_info=input_info,
         options=options,
+        passes=passes,
     )

@@ -89,8 +89,10 @@ class Result:
         if d.get("lai_ground") is not None:
             lines.append(f"LAI (per ground area) {_fmt(d.get('lai_ground'), 10, 3)}")
         lines.append(f"scale                 {_fmt(d.get('scale_m_per_unit'), 10, 6)} m/unit ({d.get('scale_source')})")
-        for w in d.get("warnings", []):
-            lines.append(f"warning: {w['stage']}: {w['message']}")
+        n_warn = len(d.get("warnings", []))
+        if n_warn:
+            # the warnings themselves were logged (stderr) as they happened: counted here, not printed twice
+            lines.append(f"{n_warn} warning{'s' if n_warn > 1 else ''} (logged as they arose; listed in result.json)")
         return "\n".join(lines)
 
     def write(self, out_dir: str | Path) -> Path:
@@ -196,8 +198,13 @@ def build_result(
     provenance: dict[str, Any],
     input_info: dict[str, Any],
     options: Any = None,
+    passes: dict[str, Any] | None = None,
 ) -> Result:
-    """Assemble result.json content from the final flow data."""
+    """Assemble result.json content from the final flow data.
+
+    ``passes`` says how often the flow ran (``{"n": 2, "reason": "pot", ...}`` when
+    :func:`laiflow.run` ran it again for a potted plant); default one pass.
+    """
     cloud = data.cloud
     s = data.scale_m_per_unit
     off = cloud.offset
@@ -257,6 +264,7 @@ def build_result(
         "estimators": data.estimators,
         "primary_estimator": data.primary_area,
         "point_classes": counts,
+        "passes": dict(passes) if passes is not None else {"n": 1, "reason": None},
         "warnings": list(warnings),
         "timings_s": timings,
         "provenance": {

@@ -100,14 +100,17 @@ def run_flow(
 
 def _run_flow(flow: Flow, cloud: Cloud, options: RunOptions | None) -> tuple[FlowData, RunContext, dict[str, float]]:
     ctx = RunContext(options=options or RunOptions())
-    notes = cloud.meta.get("notes") or []
+    notes = [str(n) for n in cloud.meta.get("notes") or []]
+    ctx.stage_id = "read"
+    n_dropped = int(cloud.meta.get("n_dropped_nonfinite") or 0)
     for note in notes:
-        ctx.stage_id = "read"
-        ctx.warn(str(note), code="input")
-    if cloud.meta.get("n_dropped_nonfinite"):
-        ctx.stage_id = "read"
+        if n_dropped and note.startswith(f"dropped {n_dropped} of "):
+            continue  # the reader's note of the dropped rows: said once, below, with what to do
+        ctx.warn(note, code="input")
+    if n_dropped:
         ctx.warn(
-            f"dropped {cloud.meta['n_dropped_nonfinite']} rows with NaN or Inf coordinates",
+            f"dropped {n_dropped} rows with NaN or Inf coordinates (not points); if that is more than the "
+            "scanner's no-return rows, check the file's export",
             code="points_dropped",
         )
     data = FlowData(cloud=cloud)

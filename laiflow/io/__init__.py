@@ -134,7 +134,9 @@ def read(path: str | os.PathLike[str], *, format: str | None = None, mesh: MeshS
         raise fail(path, f"cannot be read as {fmt.upper()} ({describe(exc)}); the file may be corrupt") from exc
     if mesh is not None and not mesh.is_default and cloud.meta.get("mesh") is None:
         cloud.meta["notes"].append("--mesh-points / --mesh-spacing ignored: the input is a point cloud, not a mesh")
-    logger.info("read %s: %d points (%s)", os.fspath(path), len(cloud), fmt)
+    said = cloud.meta.get("columns")  # which columns were read as what, in the same line (once: not if a note says it)
+    said = None if said in cloud.meta["notes"] else said
+    logger.info("read %s: %d points (%s)%s", os.fspath(path), len(cloud), fmt, f"; {said}" if said else "")
     return cloud
 
 

@@ -221,6 +221,11 @@ def columns_to_cloud(
         normals = np.column_stack([np.asarray(columns[k], dtype=np.float32) for k in nrm])
         used.update(nrm)
     fields = {k: np.ascontiguousarray(v) for k, v in columns.items() if k not in used}
+    said = [f"{', '.join(xyz)} as x, y, z"]
+    said += [f"{', '.join(t)} as {what}" for what, t in (("RGB", rgb), ("normals", nrm)) if t is not None]
+    if fields:
+        said.append(f"{', '.join(fields)} as per-point field" + ("s" if len(fields) > 1 else ""))
+    meta.setdefault("columns", f"{fmt}: read " + "; ".join(said))
     return make_cloud(points, colors=colors, normals=normals, fields=fields, path=path, fmt=fmt, notes=notes, meta=meta)
 
 
@@ -255,6 +260,6 @@ def make_cloud(
         cloud.meta["notes"].append(
             f"dropped {cloud.meta['n_dropped_nonfinite']} of {len(points)} points with NaN/Inf coordinates"
         )
-    for note in cloud.meta["notes"]:
-        logger.info("%s: %s", os.fspath(path), note)
+    for note in cloud.meta["notes"]:  # debug: laiflow.run says each note once, as a warning of stage "read"
+        logger.debug("%s: %s", os.fspath(path), note)
     return cloud

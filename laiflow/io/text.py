@@ -4,9 +4,11 @@ Columns are separated by whitespace, commas, semicolons (a comma is then the
 decimal mark) or tabs. A first line with words is a header naming the
 columns (a leading ``#`` or ``//`` is allowed). Without a header the first
 three columns are x, y, z and the others are guessed and the guess is put in
-``meta["notes"]``: unit-length triples are normals, triples of 0..255
-integers or 0..1 fractions are RGB, a 4th integer column is ``label``, the
-rest are ``col3``, ``col4``, ... (0-based column index).
+``meta["notes"]`` (one line, with the header line that reads the file the same
+way): unit-length triples are normals, triples of 0..255 integers or 0..1
+fractions are RGB, a 4th integer column is ``label``, the rest are ``col3``,
+``col4``, ... (0-based column index). ``meta["columns"]`` says in one line which
+columns were read as what (logged at info level).
 """
 
 from __future__ import annotations
@@ -146,6 +148,7 @@ def _named(values: np.ndarray, names: list[str], notes: list[str]) -> dict[str, 
         notes.append(f"header has no x, y, z columns: using {', '.join(names[:3])} as x, y, z")
     used = set(xyz)
     parts["points"] = values[:, xyz]
+    roles = []
     for options, key in ((COLOUR_NAMES, "colors"), (NORMAL_NAMES, "normals")):
         for triple in options:
             if all(t in lower for t in triple):
@@ -153,6 +156,7 @@ def _named(values: np.ndarray, names: list[str], notes: list[str]) -> dict[str, 
                 if not used.intersection(idx):
                     parts[key] = values[:, idx]
                     used.update(idx)
+                    roles.append(("RGB" if key == "colors" else "normals", idx))
                 break
     if "colors" in parts:
         cols = cast(np.ndarray, parts["colors"])
@@ -161,34 +165,55 @@ def _named(values: np.ndarray, names: list[str], notes: list[str]) -> dict[str, 
             notes.append("RGB columns hold only 0 and 1: read as 0..1")
         parts["colors"] = np.clip(cols / scale, 0.0, 1.0)  # type: ignore[operator]
     parts["fields"] = {names[j]: _as_field(values[:, j]) for j in range(len(names)) if j not in used}
+    said = [f"{', '.join(names[k] for k in xyz)} as x, y, z"]
+    said += [f"{', '.join(names[k] for k in idx)} as {what}" for what, idx in roles]
+    if parts["fields"]:
+        named = list(cast(dict, parts["fields"]))
+        said.append(f"{', '.join(named)} as per-point field" + ("s" if len(named) > 1 else ""))
+    parts["said"] = "header line: read " + "; ".join(said)
     return parts
 
 
+def _columns(first: int, last: int) -> str:
+    return f"column {first + 1}" if first == last else f"columns {first + 1}-{last + 1}"
+
+
 def _guessed(values: np.ndarray, notes: list[str], *, pts: bool) -> dict[str, object]:
+    """The columns of a file without a header, guessed from their values.
+
+    ``parts["said"]`` is one line saying which columns were read as what; when anything
+    beyond x, y, z was guessed it is also a note, with the header line that reads the file
+    the same way (to edit and add when a guess is wrong).
+    """
     ncols = values.shape[1]
     parts: dict[str, object] = {"points": values[:, :3]}
     used = {0, 1, 2}
+    read_as = {0: "columns 1-3 as x, y, z"}
+    header = ["x", "y", "z"] + [""] * (ncols - 3)
     if pts and ncols in (4, 7):
-        notes.append("PTS layout: column 4 read as intensity" + (", 5-7 as RGB 0..255" if ncols == 7 else ""))
+        line = "PTS layout: column 4 read as intensity" + (", 5-7 as RGB 0..255" if ncols == 7 else "")
+        notes.append(line)
         fields = {"intensity": _as_field(values[:, 3])}
         if ncols == 7:
             parts["colors"] = np.clip(values[:, 4:7] / (_rgb_scale(values[:, 4:7]) or 255.0), 0.0, 1.0)
         parts["fields"] = fields
+        parts["said"] = line
         return parts
     i = 3
     while i + 3 <= ncols:
         triple = values[:, i : i + 3]
-        cols_text = f"columns {i + 1}-{i + 3}"
         if "normals" not in parts and _looks_like_normals(triple):
             parts["normals"] = triple
-            notes.append(f"{cols_text} are unit vectors: read as normals (add a header line to override)")
+            read_as[i] = f"{_columns(i, i + 2)} as normals (unit vectors)"
+            header[i : i + 3] = ["nx", "ny", "nz"]
         elif "colors" not in parts and (scale := _rgb_scale(triple)) in (1.0, 255.0):
             if scale == 1.0 and _integer_valued(triple):
                 i += 1
                 continue
             parts["colors"] = triple / scale
             rng = "0..255 integers" if scale == 255.0 else "0..1 fractions"
-            notes.append(f"{cols_text} hold {rng}: read as RGB (add a header line to override)")
+            read_as[i] = f"{_columns(i, i + 2)} as RGB ({rng})"
+            header[i : i + 3] = ["red", "green", "blue"]
         else:
             i += 1
             continue
@@ -198,9 +223,17 @@ def _guessed(values: np.ndarray, notes: list[str], *, pts: bool) -> dict[str, ob
     for j in range(3, ncols):
         if j in used:
             continue
-        name = "label" if j == 3 and _integer_valued(values[:, j]) else f"col{j}"
+        integers = j == 3 and _integer_valued(values[:, j])
+        name = "label" if integers else f"col{j}"
         fields[name] = _as_field(values[:, j])
+        read_as[j] = f"{_columns(j, j)} as {name}" + (" (integers)" if integers else "")
+        header[j] = name
     parts["fields"] = fields
+    said = "no header line: read " + ", ".join(read_as[k] for k in sorted(read_as))
+    if len(read_as) > 1:
+        said += f"; add a header line to override, e.g. '{' '.join(header)}' edited"
+        notes.append(said)
+    parts["said"] = said
     return parts
 
 
@@ -239,7 +272,11 @@ def read_text(path: str | os.PathLike[str], *, fmt: str = "xyz") -> Cloud:
         parts = _named(values, header, notes)
     else:
         parts = _guessed(values, notes, pts=fmt == "pts")
-    meta = {"text_separator": {None: "whitespace", b",": "comma", b";": "semicolon"}[sep], "text_header": header}
+    meta = {
+        "text_separator": {None: "whitespace", b",": "comma", b";": "semicolon"}[sep],
+        "text_header": header,
+        "columns": parts["said"],
+    }
     return make_cloud(
         parts["points"],  # type: ignore[arg-type]
         colors=parts.get("colors"),  # type: ignore[arg-type]

@@ -96,7 +96,10 @@ class ExcessGreen(Stage):
             )
             if p.mode == "replace":
                 raise StageError(self.id, msg + "; use ground.ransac_plane, or give threshold explicitly")
-            ctx.warn(msg + "; soil labels left as the plane set them", code="colour_ambiguous")
+            ctx.warn(
+                msg + f"; soil labels left as the plane set them (--set {self.id}.threshold=VALUE splits them)",
+                code="colour_ambiguous",
+            )
             return data
         if data.spacing is None:
             data.spacing = point_spacing(pts, rng=ctx.rng())

@@ -170,7 +170,7 @@ class GivenGround(Stage):
                 return data
             ctx.warn(
                 f"no point of column {p.column!r} has a ground value ({', '.join(map(str, p.ground_values))}); "
-                "set ground_values to the soil's values",
+                f"set the soil's values with --set {self.id}.ground_values=[VALUE,...]",
                 code="no_ground_labelled",
             )
         h = pts[data.plant_mask()] @ u
@@ -180,7 +180,7 @@ class GivenGround(Stage):
         ctx.warn(
             f"{reason} ({BASE_PERCENTILE:g}th percentile of their heights); plant heights, --plant-height "
             f"(Eq. 8), inclinations and the projected area are measured from and along it (label the soil and "
-            f"set {self.id}.column for a soil plane)",
+            f"name its column with --set {self.id}.column=NAME for a soil plane)",
             code="no_ground",
         )
         return data
@@ -283,7 +283,7 @@ class GivenPlants(Stage):
                 leaf.plant_id = 0
             ctx.warn(
                 f"the input has no plant_id column: its {len(data.leaves)} leaves are one plant, id 0 "
-                f"(set {self.id}.column to a plant column to group them)",
+                f"(--set {self.id}.column=NAME names a plant column to group them)",
                 code="one_plant",
             )
         else:

@@ -53,7 +53,11 @@ class Stems(Stage):
         cloud = data.cloud
         stems = data.scene_stems()
         if not stems:
-            ctx.warn("no stem base found; every leaf is given to one plant", code="no_stems")
+            ctx.warn(
+                "no stem base found; every leaf is given to one plant (pass --up if the cloud's up axis is not the "
+                "soil's normal, or --flow measure with a plant column for plants the stems do not show)",
+                code="no_stems",
+            )
         # "below" needs a known up: the soil's normal, or --up (not +z assumed for a cloud without soil)
         up_known = data.up is not None or (data.ground is not None and data.ground.found)
         if stems and up_known and self.params.below_foot_spacing is not None:
@@ -112,9 +116,11 @@ class Stems(Stage):
         cloud.cls[gone] = PointClass.GROUND
         for i in low.tolist():
             data.leaves.pop(int(i), None)
+        _renumber_leaves(data)
         msg = (
             f"{len(low)} leaf-like piece(s) ({len(gone)} points) lie mostly below the lowest stem foot: a pot or "
-            "soil, not leaves; their points are counted as ground (set below_foot_spacing to null to keep them)"
+            f"soil, not leaves; their points are counted as ground (if they are leaves: --set {self.id}."
+            "below_foot_spacing=null keeps them)"
         )
         # The plant height of Eq. 8 was measured from the base plane, here under the pot
         # (every base lies on that plane, so the lowest foot rises least above it).
@@ -136,3 +142,21 @@ class Stems(Stage):
                     "height from the pot's bottom, or --scale"
                 )
         ctx.warn(msg, code="below_stem_foot")
+
+
+def _renumber_leaves(data: FlowData) -> None:
+    """Leaf ids 0, 1, 2, ... again after leaves were dropped, in the same order (leaves.csv, segmented.ply)."""
+    old = sorted(data.leaves)
+    if old == list(range(len(old))):
+        return
+    ids = data.cloud.leaf_id
+    lut = np.full(max(int(ids.max()), old[-1] if old else 0) + 2, -1, dtype=ids.dtype)  # index -1: no leaf
+    for new, o in enumerate(old):
+        lut[o] = new
+    ids[:] = lut[ids]
+    leaves = {}
+    for new, o in enumerate(old):
+        leaf = data.leaves[o]
+        leaf.id = new
+        leaves[new] = leaf
+    data.leaves = leaves

@@ -33,7 +33,8 @@ class OccupancyGrid(Stage):
         ]
         if not tris:
             ctx.warn(
-                "no leaf lattice to project (the primary area estimator gives none); A_PGL is unknown",
+                "no leaf lattice to project (the primary area estimator gives none); A_PGL and the paper's ratio "
+                "are unknown: make area.som the primary estimator (--set area.som.primary=true) for them",
                 code="no_projection",
             )
             data.metrics["projected_leaf_area_m2"] = None

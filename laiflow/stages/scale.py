@@ -11,11 +11,6 @@ from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
 from laiflow.stages.base import Stage, StageParams, param, require_points
 
-#: Plausible measured point spacing of a plant reconstruction, metres.
-PLAUSIBLE_SPACING_M = (5e-5, 0.03)
-#: Plausible height of corn at V5-V10 (and a bit beyond), metres.
-PLAUSIBLE_HEIGHT_M = (0.1, 3.0)
-
 
 class PlantHeight(Stage):
     """Eq. 8: s = h_real / h_reconstructed, from the real height of the tallest plant."""
@@ -43,6 +38,7 @@ class PlantHeight(Stage):
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.geometry.ground.plane import base_offset
         from laiflow.geometry.scale.height import reconstructed_plant_height, scale_from_height
+        from laiflow.geometry.scale.plausible import implausible_height, implausible_scale
 
         opts = ctx.options
         idx = np.flatnonzero(data.plant_mask())
@@ -87,30 +83,15 @@ class PlantHeight(Stage):
             source = (
                 f"--plant-height {opts.plant_height_m:g} m over a reconstructed height of {h_rec:.6g} units (Eq. 8)"
             )
-            lo, hi = PLAUSIBLE_HEIGHT_M
-            if not lo <= opts.plant_height_m <= hi:
-                ctx.warn(
-                    f"--plant-height {opts.plant_height_m:g} m is outside {lo}-{hi} m, unusual for corn; "
-                    f"implied scale {s:.6g} m/unit",
-                    code="scale_implausible",
-                )
+            if (msg := implausible_height(opts.plant_height_m, s)) is not None:
+                ctx.warn(msg, code="scale_implausible")
         else:
             s, source = 1.0, "assumed metres (no --plant-height or --scale given)"
         data.scale_m_per_unit = s
         data.scale_source = source
-        spacing_m = data.spacing_m
-        lo, hi = PLAUSIBLE_SPACING_M
-        if not lo <= spacing_m <= hi or not PLAUSIBLE_HEIGHT_M[0] / 2 <= h_rec * s <= PLAUSIBLE_HEIGHT_M[1] * 1.5:
-            hint = (
-                "pass --plant-height or --scale"
-                if opts.scale_m_per_unit is None and opts.plant_height_m is None
-                else "check --plant-height/--scale"
-            )
-            ctx.warn(
-                f"with scale {s:.6g} m/unit the tallest plant is {h_rec * s:.4g} m and the point spacing "
-                f"{spacing_m * 1000:.3g} mm, which is implausible for corn; {hint}",
-                code="scale_implausible",
-            )
+        given = opts.scale_m_per_unit is not None or opts.plant_height_m is not None
+        if (msg := implausible_scale(h_rec * s, data.spacing_m, s, scale_given=given)) is not None:
+            ctx.warn(msg, code="scale_implausible")
         data.metrics["reconstructed_height_units"] = h_rec
         return data
 

@@ -213,6 +213,8 @@ class Skf(Stage):
                 next_id += 1
         if not data.leaves:
             ctx.warn(
-                "no leaf was found in any cluster; check the scale and that the cloud holds plants", code="no_leaves"
+                "no leaf was found in any cluster; check that the cloud holds plants and its scale (--plant-height "
+                "or --scale)",
+                code="no_leaves",
             )
         return data

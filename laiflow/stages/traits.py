@@ -62,7 +62,7 @@ class LeafTraits(Stage):
         if n_partial:
             ctx.warn(
                 f"{n_partial} of {len(data.leaves)} leaves are partial (holes or occlusion); "
-                "their areas are lower bounds",
+                "their areas are lower bounds (flag partial in leaves.csv; a scan from more sides fills them)",
                 code="partial_leaves",
             )
         return data

@@ -515,7 +515,7 @@ def make_scene(
         pts @ mat[:3, :3].T + shift,
         colors=colors,
         source=None,
-        meta={"format": "synth", "notes": [f"laiflow.synth seed={seed}"]},
+        meta={"format": "synth", "synth_seed": int(seed)},
     )
     up = rot[:, 2]
 

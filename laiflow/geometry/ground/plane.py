@@ -316,7 +316,9 @@ def fit_ground_plane(
 
     distinct = _candidates(sample, max(int(iterations), 3), threshold, up, cos_max, gen)
     if not distinct:
-        return _base_plane(pts, up, f"no plane within {max_tilt_deg:g} deg of up_hint among the hypotheses", centre)
+        return _base_plane(
+            pts, up, f"no plane within {max_tilt_deg:g} deg of the up direction among the hypotheses", centre
+        )
     # refine and test the distinct planes on an evaluation sample (the whole cloud when small)
     ev = pts if len(pts) <= _EVAL else pts[gen.choice(len(pts), _EVAL, replace=False)]
     limits = (min_fill, min_extent, max_below, min_prominence, min_alignment)
@@ -336,7 +338,7 @@ def fit_ground_plane(
         return _base_plane(
             pts,
             up,
-            f"no plane looks like soil (best candidate: {why}); pass up_hint or a scene with visible soil",
+            f"no plane looks like soil (best candidate: {why})",
             centre,
         )
     _, n, d, facts = best
