@@ -143,7 +143,9 @@ coordinates), ``ground_plane`` (``normal``, ``offset``: ``normal . x + offset
 = 0`` for the mean soil plane z = 0, in cloud coordinates),
 ``tallest_plant_height_m``, ``total_leaf_area_m2``, ``projected_leaf_area_m2``
 (area of the union of all leaves projected on the ground, 2 mm raster),
-``lai_ratio`` (total / projected), ``plants`` (``id``, ``base_m``, ``stage``,
+``lai_ratio`` (total / projected), ``plot`` (``rows``, ``plants_per_row``,
+``n_slots``, ``ground_area_m2`` = rows x plants per row x row spacing x plant spacing,
+gaps of the layout included, and ``lai_ground`` = total / that area), ``plants`` (``id``, ``base_m``, ``stage``,
 ``stem_height_m``, ``height_m`` = highest point of the plant above its stem
 foot ``base_m``, ``leaf_area_m2``, ``n_leaves``) and ``leaves`` (``id``, ``plant_id``,
 ``area_m2``, ``midrib_length_m``, ``max_width_m``, ``visible_fraction`` = area

@@ -133,6 +133,21 @@ def _place(slots, build, rng, *, layout: str, spacing_m: float | None) -> np.nda
     return layout_positions(slots, rng=rng, row_shift_m=shift, spacing_m=spacing_m)
 
 
+def _plot_truth(slots: list[tuple[int, int]], row_spacing: float, plant_spacing: float, total: float) -> dict:
+    """The plot's planting grid and its ground area: every slot (row x position, gaps included) owns one
+    row spacing x plant spacing; the LAI per ground area is the total leaf area over that."""
+    rows = max(r for r, _ in slots) + 1
+    per_row = max(j for _, j in slots) + 1
+    area = rows * per_row * row_spacing * plant_spacing
+    return {
+        "rows": rows,
+        "plants_per_row": per_row,
+        "n_slots": rows * per_row,
+        "ground_area_m2": area,
+        "lai_ground": total / area,
+    }
+
+
 def random_rotation(rng: np.random.Generator, max_tilt_deg: float) -> np.ndarray:
     """A random proper rotation: any yaw about z, then a tilt of at most ``max_tilt_deg`` about a horizontal axis.
 
@@ -543,6 +558,7 @@ def make_scene(
         "total_leaf_area_m2": total,
         "projected_leaf_area_m2": proj,
         "lai_ratio": total / proj if proj > 0 else None,
+        "plot": _plot_truth(slots, ROW_SPACING_M, IN_ROW_SPACING_M if spacing is None else spacing, total),
         "n_points": len(pts),
         "n_floaters": n_float,
         "n_mismatches": int(hits["mismatch"].astype(bool).sum()),
