@@ -58,7 +58,18 @@ class Result:
 
     @property
     def lai(self) -> float | None:
+        """The paper's ratio A_GL / A_PGL (Eq. 1); the old name of :attr:`paper_lai_ratio`."""
         return self.data.get("lai")
+
+    @property
+    def paper_lai_ratio(self) -> float | None:
+        """The paper's ratio A_GL / A_PGL (Eq. 1): leaf area over the area of its own top-view shadow."""
+        return self.data.get("paper_lai_ratio")
+
+    @property
+    def lai_ground(self) -> float | None:
+        """Leaf area per unit ground area of the plot (``ground_area_source`` says where the area came from)."""
+        return self.data.get("lai_ground")
 
     @property
     def leaves(self) -> list[dict[str, Any]]:
@@ -85,9 +96,16 @@ class Result:
             f"leaf area A_GL        {_fmt(d.get('leaf_area_m2'), 10, 4)} m2 ({len(d.get('leaves', []))} leaves)"
         )
         lines.append(f"projected area A_PGL  {_fmt(d.get('projected_leaf_area_m2'), 10, 4)} m2")
-        lines.append(f"LAI = A_GL / A_PGL    {_fmt(d.get('lai'), 10, 3)}")
+        lines.append(f"paper's A_GL / A_PGL  {_fmt(d.get('paper_lai_ratio'), 10, 3)}  (Eq. 1; not per ground area)")
         if d.get("lai_ground") is not None:
-            lines.append(f"LAI (per ground area) {_fmt(d.get('lai_ground'), 10, 3)}")
+            lines.append(
+                f"LAI per ground area   {_fmt(d.get('lai_ground'), 10, 3)}  "
+                f"(on {d.get('ground_area_m2'):.4g} m2, from {d.get('ground_area_source')})"
+            )
+        r = d.get("rows") or {}
+        if r.get("n_rows"):
+            per_row = ", ".join(str(x["n_plants"]) for x in r["rows"])
+            lines.append(f"rows                  {r['n_rows']:>10} (plants per row {per_row})")
         lines.append(f"scale                 {_fmt(d.get('scale_m_per_unit'), 10, 6)} m/unit ({d.get('scale_source')})")
         n_warn = len(d.get("warnings", []))
         if n_warn:
@@ -250,9 +268,13 @@ def build_result(
         "input": input_info,
         "leaf_area_m2": _f(m.get("leaf_area_m2"), 7),
         "projected_leaf_area_m2": _f(m.get("projected_leaf_area_m2"), 7),
+        "paper_lai_ratio": _f(m.get("paper_lai_ratio", m.get("lai")), 5),
         "lai": _f(m.get("lai"), 5),
         "lai_ground": _f(m.get("lai_ground"), 5),
         "ground_area_m2": _f(m.get("ground_area_m2"), 6),
+        "ground_area_source": m.get("ground_area_source"),
+        "implied_plants": _f(m.get("implied_plants"), 3),
+        "rows": m.get("rows"),
         "scale_m_per_unit": _f(s, 9),
         "scale_source": data.scale_source,
         "point_spacing_m": _f(data.spacing_m if data.spacing is not None else None, 7),

@@ -43,7 +43,7 @@ def cli_run(scene, tmp_path_factory):
 def test_cli_run_writes_all_outputs(cli_run, scene):
     proc, out = cli_run
     assert proc.returncode == 0, proc.stderr
-    assert "LAI = A_GL / A_PGL" in proc.stdout
+    assert "paper's A_GL / A_PGL" in proc.stdout and "LAI per ground area" in proc.stdout
     for name in ("result.json", "leaves.csv", "plants.csv", "segmented.ply"):
         assert (out / name).is_file()
     assert not list(out.glob(".laiflow-tmp-*"))

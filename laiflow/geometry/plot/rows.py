@@ -1,0 +1,160 @@
+"""Crop rows from the stems of a plot: direction, spacing, plants per row and gaps.
+
+Maize is sown in straight rows: the stems of a row lie on a line, one plant spacing apart,
+and the rows lie side by side one row spacing apart (wider than the plant spacing in every
+common planting; 0.5-1.0 m rows, 0.1-0.3 m in the row). The row direction is the mean axis
+of each stem's vector to its nearest neighbour (a row neighbour when the plants stand closer
+in the row than across it); the stems split into rows where their offsets across that
+direction jump by more than half the spacing a stem keeps from its neighbours.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+__all__ = ["PlotRows", "Row", "find_rows", "hull_area", "plane_coordinates"]
+
+#: A stem stands off its row's line by less than this share of the spacing to its neighbour
+#: (seeders drop seeds within a few cm of the furrow; plants are 0.1-0.3 m apart in the row,
+#: rows 0.5-1.0 m apart): 0.5 splits half-way between "same row" and "next row". Planting
+#: geometry, not fitted.
+ROW_SPLIT_SHARE = 0.5
+#: An in-row gap longer than this many plant spacings holds missing plants (round(gap / spacing) - 1
+#: of them): 1.5 is half-way between one spacing (no plant missing) and two (one missing). Not fitted.
+GAP_SPACINGS = 1.5
+
+
+@dataclass
+class Row:
+    """One crop row: its stems (indices into the plot's stems), in order along the row."""
+
+    stems: list[int]
+    #: Offset of the row's line across the row direction, metres.
+    offset_m: float
+    #: Positions of its stems along the row direction, metres, ascending.
+    along_m: list[float]
+    #: Plants missing in the row's gaps (in-row gaps longer than GAP_SPACINGS plant spacings).
+    n_missing: int = 0
+
+    @property
+    def span_m(self) -> float:
+        """Distance along the row from its first to its last stem, metres."""
+        return float(self.along_m[-1] - self.along_m[0]) if self.along_m else 0.0
+
+
+@dataclass
+class PlotRows:
+    """The rows of a plot (:func:`find_rows`)."""
+
+    rows: list[Row]
+    #: Unit row direction in the soil plane's 2D frame (None: a single stem has none).
+    direction: np.ndarray | None
+    #: Median distance between neighbouring stems of a row, metres (None: no row holds two).
+    plant_spacing_m: float | None
+    #: Median distance between neighbouring rows' lines, metres (None: one row).
+    row_spacing_m: float | None
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self, axes: np.ndarray | None = None, ids: list[int] | None = None) -> dict[str, object]:
+        """JSON-able: direction (3D, input axes, when ``axes`` maps the 2D frame to 3D), spacings, rows.
+
+        ``ids`` are the plant ids of the stems (default their indices), listed per row in order along it.
+        """
+        name = (lambda i: int(i)) if ids is None else (lambda i: int(ids[i]))
+        d = None
+        if self.direction is not None:
+            d = self.direction if axes is None else axes.T @ self.direction
+        return {
+            "n_rows": len(self.rows),
+            "direction": None if d is None else [round(float(x), 6) for x in d],
+            "row_spacing_m": None if self.row_spacing_m is None else round(self.row_spacing_m, 6),
+            "plant_spacing_m": None if self.plant_spacing_m is None else round(self.plant_spacing_m, 6),
+            "rows": [
+                {
+                    "plants": [name(i) for i in r.stems],
+                    "n_plants": len(r.stems),
+                    "span_m": round(r.span_m, 6),
+                    "n_missing": int(r.n_missing),
+                }
+                for r in self.rows
+            ],
+        }
+
+
+def plane_coordinates(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """2D coordinates of ``points`` in the plane normal to ``up``, and the (2, 3) axes that make them."""
+    u = np.asarray(up, float) / np.linalg.norm(up)
+    seed = np.eye(3)[int(np.argmin(np.abs(u)))]
+    a = np.cross(u, seed)
+    a /= np.linalg.norm(a)
+    b = np.cross(u, a)
+    axes = np.stack([a, b])
+    return np.asarray(points, float) @ axes.T, axes
+
+
+def hull_area(xy: np.ndarray) -> float | None:
+    """Area of the 2D convex hull of ``xy`` (None for fewer than 3 points or a degenerate set)."""
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    if len(xy) < 3:
+        return None
+    try:
+        return float(ConvexHull(xy).volume)  # a 2D hull's "volume" is its area
+    except QhullError:
+        return None
+
+
+def _direction(xy: np.ndarray) -> np.ndarray:
+    """Mean axis of the stems' nearest-neighbour vectors (axial: v and -v count alike)."""
+    tree = cKDTree(xy)
+    _, nn = tree.query(xy, k=2)
+    v = xy[nn[:, 1]] - xy
+    ang = np.arctan2(v[:, 1], v[:, 0])
+    theta = 0.5 * np.arctan2(np.sin(2 * ang).sum(), np.cos(2 * ang).sum())
+    return np.array([np.cos(theta), np.sin(theta)])
+
+
+def find_rows(xy: np.ndarray, *, row_spacing_m: float | None = None, plant_spacing_m: float | None = None) -> PlotRows:
+    """The crop rows of stems at ``xy`` (metres, in the soil plane).
+
+    Parameters
+    ----------
+    xy : (N, 2) ndarray of float
+        Stem bases in the soil plane, metres.
+    row_spacing_m, plant_spacing_m : float, optional
+        The planting geometry when known (``--row-spacing``, ``--plant-spacing``): stems are in
+        different rows when their offsets differ by more than half the row spacing, and gaps are
+        counted in plant spacings. Without them both are measured from the stems.
+
+    Returns
+    -------
+    PlotRows
+    """
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    if len(xy) == 0:
+        return PlotRows([], None, None, None)
+    if len(xy) == 1:
+        return PlotRows([Row([0], 0.0, [0.0])], None, None, None)
+    d = _direction(xy)
+    across = np.array([-d[1], d[0]])
+    a, c = xy @ d, xy @ across
+    nn_dist = float(np.median(cKDTree(xy).query(xy, k=2)[0][:, 1]))
+    split = ROW_SPLIT_SHARE * (row_spacing_m if row_spacing_m is not None else nn_dist)
+    order = np.argsort(c, kind="stable")
+    cuts = np.flatnonzero(np.diff(c[order]) > split) + 1
+    rows = []
+    for members in np.split(order, cuts):
+        along = members[np.argsort(a[members], kind="stable")]
+        rows.append(Row([int(i) for i in along], float(np.mean(c[members])), [float(x) for x in a[along]]))
+    gaps = np.concatenate([np.diff(r.along_m) for r in rows if len(r.stems) > 1] or [np.zeros(0)])
+    measured_plant = float(np.median(gaps)) if len(gaps) else None
+    offsets = np.sort([r.offset_m for r in rows])
+    measured_row = float(np.median(np.diff(offsets))) if len(rows) > 1 else None
+    step = plant_spacing_m if plant_spacing_m is not None else measured_plant
+    if step:
+        for r in rows:
+            g = np.diff(r.along_m)
+            r.n_missing = int(sum(round(x / step) - 1 for x in g if x > GAP_SPACINGS * step))
+    return PlotRows(rows, d, measured_plant, measured_row)
