@@ -197,3 +197,14 @@ def test_leaf_table_lists_every_leaf_with_flags(run):
     s = viz.truth_table(result, truth)
     assert "LAI" in s and "recall" in s
     assert f"{result.leaf_area_m2:.4f}" in viz.summary_table(result)
+
+
+def test_plot_top_view_colours_each_plant_and_marks_its_stem(run):
+    result, _ = run
+    img = viz.plot_top_view(result, size=SIZE)
+    assert img.shape == (SIZE[1], SIZE[0], 3)
+    ids = [p["id"] for p in result.plants]
+    assert sum(_count(img, c, tol=8) > 20 for c in instance_colors(ids)) == len(ids)  # every plant's colour
+    assert _count(img, (0, 0, 0), tol=30) > 30  # the stem markers
+    with pytest.raises(LaiflowError, match=r"laiflow\.run"):
+        viz.plot_top_view(Result(result.data, result.cloud, None))

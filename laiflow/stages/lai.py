@@ -40,20 +40,21 @@ class Ratio(Stage):
         pass
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.plot import find_rows, plane_coordinates, plot_ground_area
+        from laiflow.geometry.area.projected import plane_basis
+        from laiflow.geometry.plot import find_rows, plot_ground_area
 
         m = data.metrics
         a_gl, a_pgl = m.get("leaf_area_m2"), m.get("projected_leaf_area_m2")
         m["paper_lai_ratio"] = a_gl / a_pgl if a_gl is not None and a_pgl else None
         m["lai"] = m["paper_lai_ratio"]  # the old name of the paper's ratio, kept for one release
         o = ctx.options
-        up = data.up_vector()
+        axes = plane_basis(data.up_vector())  # the soil plane's (u, v), as the projected area's
         with_base = [p for p in sorted(data.plants.values(), key=lambda p: p.id) if p.base_m is not None]
         bases = np.asarray([p.base_m for p in with_base], float).reshape(-1, 3)
-        stems_xy, axes = plane_coordinates(bases, up)
+        stems_xy = bases @ axes.T
         rows = find_rows(stems_xy, row_spacing_m=o.row_spacing_m, plant_spacing_m=o.plant_spacing_m)
         soil = data.cloud.cls == PointClass.GROUND
-        soil_xy = plane_coordinates(data.metric(soil), up)[0] if soil.sum() >= 3 else None
+        soil_xy = data.metric(soil) @ axes.T if soil.sum() >= 3 else None
         ground = plot_ground_area(
             rows,
             soil_xy,

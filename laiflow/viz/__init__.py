@@ -11,7 +11,7 @@ window exists. Figure functions take the :class:`~laiflow.result.Result` of
 >>> viz.show(viz.leaves_by_instance(result))                   # doctest: +SKIP
 """
 
-from laiflow.viz.charts import match_plants, occupancy_figure, plant_bar_chart
+from laiflow.viz.charts import match_plants, occupancy_figure, plant_bar_chart, plot_top_view
 from laiflow.viz.figures import cloud_by_class, lattice_figure, leaves_by_instance, skeleton_figure
 from laiflow.viz.palette import CLASS_COLORS, KIND_COLORS, instance_colors
 from laiflow.viz.render import PRESETS, CameraPreset, backend, save_image, show, to_png
@@ -32,6 +32,7 @@ __all__ = [
     "match_plants",
     "occupancy_figure",
     "plant_bar_chart",
+    "plot_top_view",
     "save_image",
     "show",
     "skeleton_figure",

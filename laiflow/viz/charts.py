@@ -12,7 +12,7 @@ from laiflow.errors import LaiflowError
 from laiflow.viz.palette import CLASS_COLORS
 from laiflow.viz.render import save_image
 
-__all__ = ["match_plants", "occupancy_figure", "plant_bar_chart"]
+__all__ = ["match_plants", "occupancy_figure", "plant_bar_chart", "plot_top_view"]
 
 PathLike = str | os.PathLike[str]
 TRUTH_COLOR = (0.42, 0.48, 0.62)
@@ -97,6 +97,66 @@ def occupancy_figure(
     ax.set_ylabel("v along the soil plane (m)")
     ax.set_aspect("equal")
     ax.legend(handles=handles, loc="upper right", fontsize=9, framealpha=0.9)
+    fig.tight_layout()
+    return _rgb(fig, save)
+
+
+def plot_top_view(
+    result: Any,
+    *,
+    size: tuple[int, int] = (1000, 800),
+    max_points: int = 200_000,
+    save: PathLike | None = None,
+) -> np.ndarray:
+    """The plot from above: its plant points coloured by plant, the stem bases marked, the rows drawn.
+
+    The first thing a field user looks at: whether every plant of each row was found, one
+    colour per plant, and no plant reaching across the row. Axes are the soil plane's
+    ``(u, v)`` (:func:`laiflow.geometry.area.projected.plane_basis` of the up vector), metres.
+    At most ``max_points`` plant points are drawn (evenly thinned).
+
+    Returns
+    -------
+    (H, W, 3) ndarray of uint8
+    """
+    from laiflow.geometry.area.projected import plane_basis
+    from laiflow.viz.palette import instance_colors
+
+    fd: Any = getattr(result, "flow_data", None)
+    if fd is None:
+        raise LaiflowError("plot_top_view: needs the Result of laiflow.run (its flow data), not one read back")
+    basis = plane_basis(fd.up_vector())
+    pid = np.asarray(result.cloud.plant_id)
+    idx = np.flatnonzero(pid >= 0)
+    if len(idx) > max_points:
+        idx = idx[np.linspace(0, len(idx) - 1, max_points).astype(np.int64)]
+    uv = fd.metric(idx) @ basis.T
+    fig = _figure(size)
+    ax = fig.add_subplot(1, 1, 1)
+    if len(idx):
+        ax.scatter(uv[:, 0], uv[:, 1], s=0.5, c=instance_colors(pid[idx]), linewidths=0, rasterized=True)
+    bases = {p.id: np.asarray(p.base_m) @ basis.T for p in fd.plants.values() if p.base_m is not None}
+    rows = (result.data.get("rows") or {}).get("rows") or []
+    for k, row in enumerate(rows):
+        line = np.array([bases[i] for i in row["plants"] if i in bases])
+        if len(line) > 1:
+            ax.plot(line[:, 0], line[:, 1], "-", color="0.35", lw=1, label="row" if k == 0 else None)
+    if bases:
+        b = np.array(list(bases.values()))
+        ax.plot(b[:, 0], b[:, 1], "k^", ms=6, label="stem base")
+        for i, p in bases.items():
+            ax.annotate(str(i), p, textcoords="offset points", xytext=(4, 4), fontsize=8)
+    d = result.data
+    lai = d.get("lai_ground")
+    title = f"{d.get('n_plants', len(bases))} plants in {len(rows)} row{'s' if len(rows) != 1 else ''}"
+    if lai is not None:
+        title += f"; LAI per ground area {lai:.2f} on {d['ground_area_m2']:.3g} m² ({d.get('ground_area_source')})"
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("u along the soil plane (m)")
+    ax.set_ylabel("v along the soil plane (m)")
+    ax.set_aspect("equal")
+    if bases:
+        ax.legend(loc="upper right", fontsize=9, framealpha=0.9)
     fig.tight_layout()
     return _rgb(fig, save)
 

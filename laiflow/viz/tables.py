@@ -130,7 +130,17 @@ def summary_table(result: Any, *, save: PathLike | None = None) -> HtmlTable:
     rows = [
         ["total leaf area A_GL", cell_text(d.get("leaf_area_m2"), 4) + " m²"],
         ["projected leaf area A_PGL", cell_text(d.get("projected_leaf_area_m2"), 4) + " m²"],
-        ["LAI = A_GL / A_PGL", cell_text(d.get("lai"), 3)],
+        ["the paper's ratio A_GL / A_PGL (Eq. 1)", cell_text(d.get("paper_lai_ratio", d.get("lai")), 3)],
+        [
+            "LAI per ground area",
+            cell_text(d.get("lai_ground"), 3)
+            + (
+                f" on {cell_text(d.get('ground_area_m2'), 4)} m² ({d.get('ground_area_source')})"
+                if d.get("lai_ground")
+                else ""
+            ),
+        ],
+        ["rows", cell_text((d.get("rows") or {}).get("n_rows"))],
         ["plants", cell_text(d.get("n_plants"))],
         ["leaves", cell_text(d.get("n_leaves"))],
         ["scale", cell_text(d.get("scale_m_per_unit"), 6) + " m per unit — " + cell_text(d.get("scale_source"))],

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
-__all__ = ["PlotRows", "Row", "find_rows", "hull_area", "plane_coordinates"]
+__all__ = ["PlotRows", "Row", "find_rows", "hull_area"]
 
 #: A stem stands off its row's line by less than this share of the spacing to its neighbour
 #: (seeders drop seeds within a few cm of the furrow; plants are 0.1-0.3 m apart in the row,
@@ -82,17 +82,6 @@ class PlotRows:
                 for r in self.rows
             ],
         }
-
-
-def plane_coordinates(points: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """2D coordinates of ``points`` in the plane normal to ``up``, and the (2, 3) axes that make them."""
-    u = np.asarray(up, float) / np.linalg.norm(up)
-    seed = np.eye(3)[int(np.argmin(np.abs(u)))]
-    a = np.cross(u, seed)
-    a /= np.linalg.norm(a)
-    b = np.cross(u, a)
-    axes = np.stack([a, b])
-    return np.asarray(points, float) @ axes.T, axes
 
 
 def hull_area(xy: np.ndarray) -> float | None:
