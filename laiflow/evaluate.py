@@ -138,6 +138,9 @@ def compare_with_truth(result: Any, truth: dict[str, Any], labels: dict[str, np.
         "total_area_error": relative_error(d.get("leaf_area_m2"), truth.get("total_leaf_area_m2")),
         "projected_area_error": relative_error(d.get("projected_leaf_area_m2"), truth.get("projected_leaf_area_m2")),
         "lai_error": relative_error(d.get("lai"), truth.get("lai_ratio")),
+        # the LAI per ground area against the plot's (truth["plot"]: its planting grid, gaps included)
+        "ground_area_error": relative_error(d.get("ground_area_m2"), (truth.get("plot") or {}).get("ground_area_m2")),
+        "lai_ground_error": relative_error(d.get("lai_ground"), (truth.get("plot") or {}).get("lai_ground")),
         "scale_error": relative_error(d.get("scale_m_per_unit"), true_scale),
         "leaf_recall": m.recall,
         "leaf_precision": m.precision,

@@ -137,3 +137,21 @@ def test_one_row_without_a_row_spacing_falls_back_to_the_soil_s_extent():
     g = plot_ground_area(find_rows(xy), soil)
     assert (g.source, g.area_m2) == ("soil_hull", pytest.approx(2.0))
     assert plot_ground_area(find_rows(xy), None) is None
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_two_plants_in_two_rows_are_two_rows_with_the_geometry(seed):
+    """exp2: each plant in its own row, the two nearest each other across the rows."""
+    xy = layout_positions(layout_slots("exp2"), rng=seed, row_shift_m=0.1 * seed)
+    rows = find_rows(xy, row_spacing_m=0.5588, plant_spacing_m=0.2)
+    g = plot_ground_area(rows, None, row_spacing_m=0.5588, plant_spacing_m=0.2)
+    assert [len(r.stems) for r in rows.rows] == [1, 1] and g.implied_plants == 2
+    assert g.area_m2 == pytest.approx(2 * 0.5588 * 0.2)
+
+
+def test_a_row_with_a_gap_stays_one_row_with_wide_plant_spacing():
+    """Plants 0.9 m apart in rows 1.15 m apart (the field of issue 29): a gap is a gap, not a row turned."""
+    xy = np.c_[np.array([0.0, 0.9, 2.7, 3.6]), np.zeros(4)]
+    rows = find_rows(xy, row_spacing_m=1.15, plant_spacing_m=0.9)
+    g = plot_ground_area(rows, None, row_spacing_m=1.15, plant_spacing_m=0.9)
+    assert len(rows.rows) == 1 and rows.rows[0].n_missing == 1 and g.implied_plants == 5

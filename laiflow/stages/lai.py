@@ -66,6 +66,14 @@ class Ratio(Stage):
         m["ground_area_m2"] = None if ground is None else ground.area_m2
         m["ground_area_source"] = None if ground is None else ground.source
         m["lai_ground"] = a_gl / ground.area_m2 if a_gl is not None and ground is not None else None
+        if ground is None or ground.source == "soil_hull":
+            ctx.info(
+                "%s; for the LAI on the plants' own ground give --row-spacing and --plant-spacing, or --ground-area",
+                "no ground area: no rows to measure the spacings from and no soil"
+                if ground is None
+                else f"LAI per ground area over the soil the scan saw ({ground.area_m2:.4g} m2, its convex hull): "
+                "there are no two rows to measure the spacings from",
+            )
         if ground is not None and ground.implied_plants is not None:
             m["implied_plants"] = ground.implied_plants
             found = len(data.plants)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from laiflow.geometry.plot.rows import PlotRows, hull_area
+from laiflow.geometry.plot.rows import PlotRows, hull_area, plant_places
 
 __all__ = ["GROUND_AREA_SOURCES", "GroundArea", "plot_ground_area"]
 
@@ -36,14 +36,9 @@ class GroundArea:
     implied_plants: float | None = None
 
 
-def _slots(rows: PlotRows, plant_spacing: float) -> int:
-    """Plant places of the rows: each row's span in whole plant spacings, plus one (its gaps included)."""
-    return int(sum(round(r.span_m / plant_spacing) + 1 for r in rows.rows))
-
-
 def _rows_area(rows: PlotRows, row_spacing: float, plant_spacing: float) -> float:
     # whole plant spacings: the stems' jitter along the row (a few cm) is not ground the row owns
-    return float(_slots(rows, plant_spacing) * plant_spacing * row_spacing)
+    return float(plant_places(rows, plant_spacing) * plant_spacing * row_spacing)
 
 
 def plot_ground_area(
@@ -82,7 +77,7 @@ def plot_ground_area(
     if found is None or not given:
         return found
     if found.source == "rows_given_spacing":
-        implied = float(_slots(rows, float(plant_spacing_m)))  # the same, without the rounding of a product
+        implied = float(plant_places(rows, float(plant_spacing_m)))  # the same, without the rounding of a product
     else:
         implied = found.area_m2 / (float(row_spacing_m) * float(plant_spacing_m))
     return GroundArea(found.area_m2, found.source, implied)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
-__all__ = ["PlotRows", "Row", "find_rows", "hull_area"]
+__all__ = ["PlotRows", "Row", "find_rows", "hull_area", "plant_places"]
 
 #: A stem stands off its row's line by less than this share of the spacing to its neighbour
 #: (seeders drop seeds within a few cm of the furrow; plants are 0.1-0.3 m apart in the row,
@@ -127,6 +127,29 @@ def find_rows(xy: np.ndarray, *, row_spacing_m: float | None = None, plant_spaci
     if len(xy) == 1:
         return PlotRows([Row([0], 0.0, [0.0])], None, None, None)
     d = _direction(xy)
+    found = _rows_along(xy, d, row_spacing_m, plant_spacing_m)
+    if row_spacing_m is None or plant_spacing_m is None:
+        return found
+    # With the planting geometry given, the rows may also run across the nearest-neighbour axis
+    # (two plants, one in each of two rows, stand nearest across the rows): when rows along that
+    # axis would have at least as many empty places as plants (no planted row is mostly gaps),
+    # the other arrangement is taken if its plant places match the stems found better.
+    n = len(xy)
+    if plant_places(found, plant_spacing_m) < 2 * n:
+        return found
+    other = _rows_along(xy, np.array([-d[1], d[0]]), row_spacing_m, plant_spacing_m)
+    if abs(plant_places(other, plant_spacing_m) - n) < abs(plant_places(found, plant_spacing_m) - n):
+        return other
+    return found
+
+
+def plant_places(rows: PlotRows, plant_spacing_m: float) -> int:
+    """Plant places of the rows: each row's span in whole plant spacings, plus one (its gaps included)."""
+    return int(sum(round(r.span_m / plant_spacing_m) + 1 for r in rows.rows))
+
+
+def _rows_along(xy: np.ndarray, d: np.ndarray, row_spacing_m: float | None, plant_spacing_m: float | None) -> PlotRows:
+    """The stems at ``xy`` cut into rows along the unit direction ``d``."""
     across = np.array([-d[1], d[0]])
     a, c = xy @ d, xy @ across
     nn_dist = float(np.median(cKDTree(xy).query(xy, k=2)[0][:, 1]))
