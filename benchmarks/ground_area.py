@@ -22,7 +22,8 @@ def _row(layout: str, seed: int, **kw: int) -> str:
     scene = make_scene(layout=layout, seed=seed, **kw)
     t = scene.truth
     res = laiflow.run(scene.cloud, plant_height=t["tallest_plant_height_m"], progress=False)
-    cells = [f"{layout}{'' if not kw else ' %dx%d' % (kw['rows'], kw['plants_per_row'])}", str(seed)]
+    size = f" {kw['rows']}x{kw['plants_per_row']}" if kw else ""
+    cells = [f"{layout}{size}", str(seed)]
     cells.append(f"{len(res.flow_data.plants)}/{len(t['plants'])}")
     for geometry in (False, True):
         opts = RunOptions(row_spacing_m=t["row_spacing_m"], plant_spacing_m=t["in_row_spacing_m"]) if geometry else None

@@ -3,8 +3,9 @@
 The agronomic LAI is leaf area per unit ground area. The ground a plot's plants stand on is
 its rows' length times the row spacing: each row owns half a row spacing on either side of
 its line, and half a plant spacing beyond its end stems, so a row whose end stems stand
-``k`` plant spacings ``p`` apart holds ``k + 1`` plant places and is ``(k + 1) p`` long (the
-span rounded to whole spacings: the stems' jitter along the row is not ground). That area
+``k`` plant spacings ``p`` apart holds ``k + 1`` plant places and is ``(k + 1) p`` long (with
+``p`` given, the span rounded to whole spacings: the stems' jitter along the row is not ground;
+with ``p`` measured, the span as measured plus ``p``). That area
 does not change with the number of stems found (a gap in a row is ground too), unlike the
 plant count times the spacings. Without rows (a single row and no row spacing), the extent
 of the soil seen is the ground: the area of the convex hull of the soil points in the soil
@@ -36,9 +37,15 @@ class GroundArea:
     implied_plants: float | None = None
 
 
-def _rows_area(rows: PlotRows, row_spacing: float, plant_spacing: float) -> float:
-    # whole plant spacings: the stems' jitter along the row (a few cm) is not ground the row owns
-    return float(plant_places(rows, plant_spacing) * plant_spacing * row_spacing)
+def _rows_area(rows: PlotRows, row_spacing: float, plant_spacing: float, *, whole: bool) -> float:
+    """Rows' length x row spacing: a row is its span plus one plant spacing long.
+
+    ``whole``: the span in whole plant spacings (a given spacing; the stems' jitter along the row
+    is not ground); else as measured (a measured spacing's error would be multiplied by the places).
+    """
+    if whole:
+        return float(plant_places(rows, plant_spacing) * plant_spacing * row_spacing)
+    return float(sum(r.span_m + plant_spacing for r in rows.rows) * row_spacing)
 
 
 def plot_ground_area(
@@ -69,9 +76,11 @@ def plot_ground_area(
     if ground_area_m2 is not None:
         found = GroundArea(float(ground_area_m2), "ground_area_option")
     elif given and rows.rows:
-        found = GroundArea(_rows_area(rows, float(row_spacing_m), float(plant_spacing_m)), "rows_given_spacing")
+        area = _rows_area(rows, float(row_spacing_m), float(plant_spacing_m), whole=True)
+        found = GroundArea(area, "rows_given_spacing")
     elif rows.row_spacing_m and rows.plant_spacing_m:
-        found = GroundArea(_rows_area(rows, rows.row_spacing_m, rows.plant_spacing_m), "rows_measured_spacing")
+        area = _rows_area(rows, rows.row_spacing_m, rows.plant_spacing_m, whole=False)
+        found = GroundArea(area, "rows_measured_spacing")
     elif soil_xy is not None and (hull := hull_area(soil_xy)) is not None and hull > 0:
         found = GroundArea(hull, "soil_hull")
     if found is None or not given:
