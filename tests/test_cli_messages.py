@@ -99,8 +99,8 @@ def test_a_guessed_fourth_column_is_said_in_one_line(plant, tmp_path):
     table = np.column_stack([pts[:2000], np.arange(2000) % 7])
     path = _write_xyz(tmp_path / "plot.xyz", table)
     said = (
-        "no header line: read columns 1-3 as x, y, z, column 4 as label (integers); add a header line to override, "
-        "e.g. 'x y z label' edited"
+        "no header line: read columns 1-3 as x, y, z, column 4 as label (integers); add a header line to override "
+        "(this guess as a header: 'x y z label')"
     )
     cloud = read(path)
     assert cloud.meta["notes"] == [said] and cloud.meta["columns"] == said

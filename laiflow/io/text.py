@@ -231,7 +231,7 @@ def _guessed(values: np.ndarray, notes: list[str], *, pts: bool) -> dict[str, ob
     parts["fields"] = fields
     said = "no header line: read " + ", ".join(read_as[k] for k in sorted(read_as))
     if len(read_as) > 1:
-        said += f"; add a header line to override, e.g. '{' '.join(header)}' edited"
+        said += f"; add a header line to override (this guess as a header: '{' '.join(header)}')"
         notes.append(said)
     parts["said"] = said
     return parts
