@@ -125,11 +125,16 @@ def cmd_report(args: argparse.Namespace) -> int:
     for e in entries:
         if e.ok:
             n = e.numbers
-            lai = "-" if n.get("lai") is None else f"{n['lai']:.3f}"
+            ratio = n.get("paper_lai_ratio", n.get("lai"))
+            ratio_text = "-" if ratio is None else f"{ratio:.3f}"
             area = "-" if n.get("leaf_area_m2") is None else f"{n['leaf_area_m2']:.4f}"
+            ground = n.get("lai_ground")
+            ground_text = (
+                "" if ground is None else f", LAI per ground area {ground:.3f} ({n.get('ground_area_source')})"
+            )
             print(
-                f"{e.name}: leaf area {area} m2, LAI {lai}, {n.get('n_plants')} plants, "
-                f"{n.get('n_leaves')} leaves -> {e.html}"
+                f"{e.name}: leaf area {area} m2, paper's A_GL/A_PGL {ratio_text}{ground_text}, "
+                f"{n.get('n_plants')} plants, {n.get('n_leaves')} leaves -> {e.html}"
             )
         else:
             print(f"{e.name}: FAILED: {e.error}", file=sys.stderr)
