@@ -53,8 +53,11 @@ class Ratio(Stage):
         bases = np.asarray([p.base_m for p in with_base], float).reshape(-1, 3)
         stems_xy = bases @ axes.T
         rows = find_rows(stems_xy, row_spacing_m=o.row_spacing_m, plant_spacing_m=o.plant_spacing_m)
-        soil = data.cloud.cls == PointClass.GROUND
-        soil_xy = data.metric(soil) @ axes.T if soil.sum() >= 3 else None
+
+        def soil_xy() -> np.ndarray | None:  # only when neither the option nor the rows give the area
+            soil = np.flatnonzero(data.cloud.cls == PointClass.GROUND)
+            return data.metric(soil) @ axes.T if len(soil) >= 3 else None
+
         ground = plot_ground_area(
             rows,
             soil_xy,

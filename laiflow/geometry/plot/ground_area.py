@@ -14,6 +14,7 @@ plane.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,7 +51,7 @@ def _rows_area(rows: PlotRows, row_spacing: float, plant_spacing: float, *, whol
 
 def plot_ground_area(
     rows: PlotRows,
-    soil_xy: np.ndarray | None,
+    soil_xy: np.ndarray | Callable[[], np.ndarray | None] | None,
     *,
     ground_area_m2: float | None = None,
     row_spacing_m: float | None = None,
@@ -62,14 +63,16 @@ def plot_ground_area(
     ----------
     rows : PlotRows
         The rows found from the stems (:func:`~laiflow.geometry.plot.rows.find_rows`).
-    soil_xy : (M, 2) ndarray of float or None
-        Soil points in the soil plane, metres (None or fewer than 3: no soil seen).
+    soil_xy : (M, 2) ndarray of float, callable or None
+        Soil points in the soil plane, metres (None or fewer than 3: no soil seen); or a function
+        returning them, called only when neither the option nor the rows give the area.
     ground_area_m2 : float, optional
         ``--ground-area``: taken as it is.
     row_spacing_m, plant_spacing_m : float, optional
-        ``--row-spacing``, ``--plant-spacing``: the rows' length (span plus one plant spacing)
-        times the row spacing; without them both spacings are measured from the stems, which
-        needs two rows and a row of two plants.
+        ``--row-spacing``, ``--plant-spacing``: the rows' length (span in whole plant spacings,
+        plus one) times the row spacing; without them both spacings are measured from the stems
+        (a row is then its span plus one plant spacing long), which needs two rows and a row of
+        two plants.
     """
     given = row_spacing_m is not None and plant_spacing_m is not None
     found: GroundArea | None = None
@@ -81,8 +84,10 @@ def plot_ground_area(
     elif rows.row_spacing_m and rows.plant_spacing_m:
         area = _rows_area(rows, rows.row_spacing_m, rows.plant_spacing_m, whole=False)
         found = GroundArea(area, "rows_measured_spacing")
-    elif soil_xy is not None and (hull := hull_area(soil_xy)) is not None and hull > 0:
-        found = GroundArea(hull, "soil_hull")
+    else:
+        soil = soil_xy() if callable(soil_xy) else soil_xy
+        if soil is not None and (hull := hull_area(soil)) is not None and hull > 0:
+            found = GroundArea(hull, "soil_hull")
     if found is None or not given:
         return found
     if found.source == "rows_given_spacing":
