@@ -318,7 +318,7 @@ def fit_ground_plane(
     distinct = _candidates(sample, max(int(iterations), 3), threshold, up, cos_max, gen)
     if not distinct:
         return _base_plane(
-            pts, up, f"no plane within {max_tilt_deg:g} deg of up_hint among the hypotheses", spacing, centre
+            pts, up, f"no plane within {max_tilt_deg:g} deg of the up direction among the hypotheses", spacing, centre
         )
     # refine and test the distinct planes on an evaluation sample (the whole cloud when small)
     ev = pts if len(pts) <= _EVAL else pts[gen.choice(len(pts), _EVAL, replace=False)]
