@@ -219,6 +219,7 @@ def run(
             "soil_plane": [float(c) for c in pot.plane.coefficients()],
         }
         stems_id = next((st.id for st in flow_obj.stages if st.type == "plants.stems"), "plants.stems")
+        ctx.stage_id = stems_id  # the stage that found the pot, not the flow's last one
         ctx.warn(
             f"the plants stand in a pot: {pot_points} points below the stem foot were cut into leaves by a first "
             "pass; the flow ran again with the soil at the stem foot (the pot's rim), so the pot is ground and the "

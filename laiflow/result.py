@@ -302,6 +302,7 @@ def build_result(
         "paper_lai_ratio": _f(m.get("paper_lai_ratio", m.get("lai")), 5),
         "lai": _f(m.get("lai"), 5),
         "lai_interval": _pair(m.get("lai_interval"), 5),
+        "lai_ground_interval": _pair(m.get("lai_ground_interval"), 5),
         "lai_ground": _f(m.get("lai_ground"), 5),
         "ground_area_m2": _f(m.get("ground_area_m2"), 6),
         "ground_area_source": m.get("ground_area_source"),

@@ -126,7 +126,7 @@ def test_a_second_pass_is_said_and_leaf_ids_stay_contiguous(plant, caplog):
     with caplog.at_level(logging.INFO, logger="laiflow"):
         res = run(cloud, plant_height=truth["tallest_plant_height_m"], up="z")
     said = [r.getMessage() for r in caplog.records if r.getMessage().startswith("second pass:")]
-    assert len(said) == 1 and said[0].endswith("running the flow 'paper' again with the soil at that foot")
+    assert len(said) == 1 and said[0].endswith("running the flow 'laiflow' again with the soil at that foot")
     passes = res.data["passes"]
     assert passes["n"] == 2 and passes["reason"] == "pot" and passes["pot_points"] > 0 and passes["first_pass_s"] > 0
     (pot,) = [w["message"] for w in res.warnings if w["code"] == "pot"]

@@ -253,7 +253,8 @@ def test_a_real_potted_plant_s_pot_stays_out_of_its_leaves():
     in_leaves = (np.asarray(res.cloud.leaf_id)[pot] >= 0).mean()
     kept = run(cloud, plant_height=0.5, up="z", overrides=["plants.stems.below_foot_spacing=null"])
     assert (np.asarray(kept.cloud.leaf_id)[pot] >= 0).mean() > 0.5 and in_leaves < 0.02
-    assert "pot" in codes(res)
+    # said either way: a second pass with the soil at the rim, or the base at the stem foot from the start
+    assert {"pot", "below_stem_foot"} & set(codes(res))
 
 
 @pytest.mark.skipif(not LABEL3D.is_dir(), reason="needs ../shared/data/label3dmaize (not shipped: GPL-3.0 data)")

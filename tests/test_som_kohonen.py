@@ -124,6 +124,7 @@ def test_flows_name_their_estimator() -> None:
     assert [t for t, _ in area_stages("laiflow")] == ["area.leaf_surface"]
     assert load_flow().name == "laiflow"  # the default flow
     non_area = [[s.type for s in load_flow(n).stages if not s.type.startswith("area.")] for n in ("paper", "laiflow")]
-    assert non_area[0] == non_area[1]
+    # the default flow adds only the leaf-area intervals (beyond the paper) at the end
+    assert non_area[0] == non_area[1][:-1] and non_area[1][-1] == "uncertainty.split_half"
     large = [s.type for s in load_flow("paper-large").stages]
     assert large[0] == "voxel.downsample" and large[1:] == [s.type for s in load_flow("laiflow").stages]

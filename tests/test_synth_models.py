@@ -19,7 +19,7 @@ from laiflow.synth.plant import REST_GAP_M, arch_leaf, make_plant
 from laiflow.synth.surfaces import grid_size, leaf_truth_of
 
 TINY = dict(density=0.03, projected_cell_m=0.006)
-NEW_KEYS = ("setting", "height_definition", "shape_model")
+NEW_KEYS = ("setting", "height_definition", "shape_model", "plot")
 
 # sha256 (first 20 hex digits) of scenes made at the branch point this generator grew from (70969e8):
 # points and colours rounded to 1e-6, labels, and the truth (floats to 9 digits) without the new keys.

@@ -30,6 +30,9 @@ BRANCH_POINT = {
     ("grid", 5, (("plants_per_row", 2), ("rows", 1), ("stage", 6))): "d36cf8d067e13f36",
     ("exp3", 7, (("shuffle", False), ("transform", False))): "fc0a266128e421f7",
 }
+#: Truth keys added after the branch point (shape models and settings, the plot's rows): not in its digests.
+LATER_TRUTH_KEYS = ("setting", "height_definition", "shape_model", "plot")
+LATER_PARAMS = ("shape", "setting")
 NO_ERRORS = dict(noise=0.0, mismatch=0.0, floaters=0.0, transform=False, shuffle=False, projected_cell_m=0.01)
 
 
@@ -40,7 +43,9 @@ def _digest(sc) -> str:
         h.update(str(a.dtype).encode())
         h.update(str(a.shape).encode())
         h.update(a.tobytes())
-    h.update(json.dumps(sc.truth, sort_keys=True).encode())
+    truth = {k: v for k, v in sc.truth.items() if k not in LATER_TRUTH_KEYS}
+    truth["params"] = {k: v for k, v in truth["params"].items() if k not in LATER_PARAMS}
+    h.update(json.dumps(truth, sort_keys=True).encode())
     return h.hexdigest()[:16]
 
 

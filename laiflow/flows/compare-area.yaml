@@ -19,3 +19,4 @@ stages:
   - type: lai.ratio
   - type: traits.leaf
   - type: traits.plant
+  - type: uncertainty.split_half

@@ -39,8 +39,7 @@ class RansacPlane(Stage):
         )
         below_as_noise: bool = param(
             True,
-            "label points more than the threshold below the soil as noise (below a pot's soil, "
-            "laiflow.run's second pass: ground, the pot)",
+            "label points more than the threshold below the soil as noise (on the second pass of a pot: ground)",
         )
 
     params: Params

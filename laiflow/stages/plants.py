@@ -52,8 +52,7 @@ class Stems(Stage):
 
         min_leaf_share: float | None = param(
             MIN_LEAF_SHARE,
-            "least points of a leaf relative to the median of its plant's leaves; a smaller piece joins the leaf "
-            "or stem it touches, or is unassigned (null: off)",
+            "least points of a leaf over its plant's median leaf; smaller pieces join what they touch (null: off)",
             ge=0,
             le=1,
         )

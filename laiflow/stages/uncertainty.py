@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -11,6 +12,8 @@ from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
 from laiflow.geometry._core.thinning import available_cores
 from laiflow.stages.base import Stage, StageParams, param
+
+log = logging.getLogger(__name__)
 
 
 class SplitHalf(Stage):
@@ -51,7 +54,6 @@ class SplitHalf(Stage):
             )
         leaf_rows = data.leaf_rows()
         level = float(self.params.level)
-        lo_total = hi_total = 0.0
         missing = 0
         leaves = [lf for lf in data.leaves.values() if lf.area_m2]
 
@@ -66,9 +68,10 @@ class SplitHalf(Stage):
                 except LaiflowError:
                     halves.append(float("nan"))
             leaf.fit_cache = keep
-            sigma = relative_sigma(float(leaf.area_m2), *halves)
+            area = float(leaf.area_m2 or 0.0)
+            sigma = relative_sigma(area, *halves)
             flagged = bool({"partial", "occluded"} & set(leaf.flags))
-            return leaf_area_interval(float(leaf.area_m2), sigma, level=level, flagged=flagged)
+            return leaf_area_interval(area, sigma, level=level, flagged=flagged)
 
         threads = min(2, available_cores()) if getattr(est, "thread_safe", False) and len(leaves) >= 8 else 1
         with ThreadPoolExecutor(threads, thread_name_prefix="laiflow-interval") as ex:
@@ -77,25 +80,34 @@ class SplitHalf(Stage):
                     leaf.area_lo_m2, leaf.area_hi_m2 = lo, hi
                 else:  # a half too small to measure: no interval rather than a made-up one
                     missing += 1
+
+        # a leaf too small to split counts at its area in the plant's and the scene's bounds
+        def lo_of(lf: Leaf) -> float:
+            return float(lf.area_lo_m2 if lf.area_lo_m2 is not None else lf.area_m2 or 0.0)
+
+        def hi_of(lf: Leaf) -> float:
+            return float(lf.area_hi_m2 if lf.area_hi_m2 is not None else lf.area_m2 or 0.0)
+
         for plant in data.plants.values():
             own = [lf for lf in data.leaves.values() if lf.plant_id == plant.id and lf.area_m2]
-            if own and all(lf.area_lo_m2 is not None for lf in own):
-                plant.leaf_area_lo_m2 = float(sum(lf.area_lo_m2 for lf in own))
-                plant.leaf_area_hi_m2 = float(sum(lf.area_hi_m2 for lf in own))
-        with_bounds = [lf for lf in data.leaves.values() if lf.area_lo_m2 is not None]
-        if with_bounds and missing == 0:
-            lo_total = float(sum(lf.area_lo_m2 for lf in with_bounds))
-            hi_total = float(sum(lf.area_hi_m2 for lf in with_bounds))
-            m = data.metrics
+            if own:
+                plant.leaf_area_lo_m2 = sum(lo_of(lf) for lf in own)
+                plant.leaf_area_hi_m2 = sum(hi_of(lf) for lf in own)
+        m = data.metrics
+        if leaves:
+            lo_total, hi_total = sum(lo_of(lf) for lf in leaves), sum(hi_of(lf) for lf in leaves)
             m["leaf_area_interval_m2"] = [lo_total, hi_total]
             a_pgl = m.get("projected_leaf_area_m2")
             if a_pgl:
                 m["lai_interval"] = [lo_total / a_pgl, hi_total / a_pgl]
-        data.metrics["interval_level"] = level
+            ground = m.get("ground_area_m2")
+            if ground:
+                m["lai_ground_interval"] = [lo_total / ground, hi_total / ground]
+        m["interval_level"] = level
         if missing:
-            ctx.warn(
-                f"{missing} leaf area(s) got no interval: half of their points is too few to measure "
-                "(the scene's and plants' intervals are left out; a denser scan, or drop uncertainty.split_half)",
-                code="no_interval",
+            log.info(
+                "%d leaf area(s) got no interval: half of their points is too few to measure; they count at their "
+                "area in the plants' and the scene's bounds",
+                missing,
             )
         return data

@@ -75,11 +75,12 @@ def plot_ground_area(
         two plants.
     """
     given = row_spacing_m is not None and plant_spacing_m is not None
+    row_s, plant_s = float(row_spacing_m or 0.0), float(plant_spacing_m or 0.0)  # read only when given
     found: GroundArea | None = None
     if ground_area_m2 is not None:
         found = GroundArea(float(ground_area_m2), "ground_area_option")
     elif given and rows.rows:
-        area = _rows_area(rows, float(row_spacing_m), float(plant_spacing_m), whole=True)
+        area = _rows_area(rows, row_s, plant_s, whole=True)
         found = GroundArea(area, "rows_given_spacing")
     elif rows.row_spacing_m and rows.plant_spacing_m:
         area = _rows_area(rows, rows.row_spacing_m, rows.plant_spacing_m, whole=False)
@@ -91,7 +92,7 @@ def plot_ground_area(
     if found is None or not given:
         return found
     if found.source == "rows_given_spacing":
-        implied = float(plant_places(rows, float(plant_spacing_m)))  # the same, without the rounding of a product
+        implied = float(plant_places(rows, plant_s))  # the same, without the rounding of a product
     else:
-        implied = found.area_m2 / (float(row_spacing_m) * float(plant_spacing_m))
+        implied = found.area_m2 / (row_s * plant_s)
     return GroundArea(found.area_m2, found.source, implied)
