@@ -520,7 +520,8 @@ def render(res: dict[str, Any], a: argparse.Namespace, wall: float) -> str:
             "## Real maize: Label3DMaize multi-view clouds through the user's path",
             "",
             f"`laiflow.run(FILE, '{res['flow']}', up='z', plant_height=H)` — what `laiflow run FILE --up z "
-            "--plant-height H` does: the file's z axis is up (its README) and H a typical height for the growth stage "
+            "--plant-height H` does: z is up (the README: the stem axis is close to ±z; each plant stands along +z, "
+            "as a user sees on opening the file) and H a typical height for the growth stage "
             f"in the file name ({', '.join(f'{k} {v} m' for k, v in STAGE_HEIGHT_M.items())}; the files have no "
             "units). Nothing else is known to the flow. A predicted leaf matches a labelled organ (label ≥ 2; the pot "
             "the plant stands in, labelled like an organ, is not a leaf) at IoU ≥ 0.5; organs under 50 points are not "
