@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -26,6 +27,9 @@ POT_DEPTH_SPACINGS = 10.0
 #: find_stems' max_foot_rise, 4 cm: stems stand on the soil) is a piece of another plant (the
 #: drooping tip of a lowest leaf, found as a stem column in mid-air), not a plant.
 FLOAT_M = 0.04
+
+
+log = logging.getLogger(__name__)
 
 
 class Stems(Stage):
@@ -242,7 +246,12 @@ class Stems(Stage):
                     f"foot, so if --plant-height is from the soil the areas are {100 * low_by:.0f} % low: give the "
                     "height from the pot's bottom, or --scale"
                 )
-        ctx.warn(msg, code="below_stem_foot")
+        if ctx.options.soil_plane is not None:
+            # the second pass over a pot (the soil given at its rim): the pot's wall below the rim is
+            # expected here, and the run's `pot` warning already says so
+            log.info("%s: %s", self.id, msg)
+        else:
+            ctx.warn(msg, code="below_stem_foot")
 
 
 def _renumber_leaves(data: FlowData) -> None:
