@@ -35,7 +35,8 @@ __all__ = ["FLAGGED_FACTOR", "SPLIT_HALF_SCALE", "leaf_area_interval", "relative
 #: Scale of the split-half spread to the full leaf's standard error (-). Chosen on the tune
 #: family only (perfect labels, exp1-6 seed 0, 189 leaves, area.som of the default flow): the
 #: nominal 80 % interval covered 79.4 % of the leaves in the calibration run (0.7: 76.2 %,
-#: 1.0: 88.4 %), 78.3 % in the stage (another random split; benchmarks/accuracy.py --family tune).
+#: 1.0: 88.4 %), 78.3 % in the stage (another random split), 82.5 % once WIDE_WINDOWS became 2
+#: (docs/accuracy.md, which gives the coverage on every family; not re-chosen since).
 SPLIT_HALF_SCALE = 0.8
 #: Widening of a ``partial`` or ``occluded`` leaf's interval (-). Not tuned: the tune family's
 #: truth-labelled leaves carry no such flag; 2 says "the unobserved outline may hold as much
