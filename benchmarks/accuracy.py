@@ -389,6 +389,32 @@ def estimator_table(rows: list[dict], estimators: list[str]) -> list[str]:
     return L
 
 
+def decomposition_rows(groups: list[tuple[str, list[dict]]], primary: str) -> list[str]:
+    """Per family, means over its scenes: where the total error comes from."""
+    L = [
+        "| data | total (mean, signed) | from the scale (≈ 2 × scale error) | truth share unmatched (segmentation) | "
+        "estimator on leaves at IoU ≥ 0.8 | perfect labels: total at true scale | perfect labels: median leaf |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for label, rs in groups:
+        full = [r["full"] for r in rs if _ok(r)]
+        perf = [r["perfect"]["estimators"].get(primary, {}) for r in rs if "estimators" in r.get("perfect", {})]
+
+        def mean(vals: list[float]) -> float:
+            v = [x for x in vals if x is not None and np.isfinite(x)]
+            return float(np.mean(v)) if v else float("nan")
+
+        L.append(
+            f"| {label} | {pct(mean([f['total_signed'] for f in full]), True)} | "
+            f"{pct(mean([2 * f['scale_signed'] for f in full]), True)} | "
+            f"{pct(mean([f['unmatched_share'] for f in full]))} | "
+            f"{pct(mean([f['well_segmented'] for f in full]), True)} | "
+            f"{pct(mean([p.get('total_true_scale', np.nan) for p in perf]), True)} | "
+            f"{pct(mean([p.get('median_leaf_error', np.nan) for p in perf]))} |"
+        )
+    return L
+
+
 def coverage_section(fam_rows: dict[str, list[dict]], perturb: list[dict]) -> list[str]:
     """Measured coverage of the leaf-area intervals, per family: perfect labels and the full flow."""
     groups = [(f"`{n}`", rs) for n, rs in fam_rows.items() if n != "tune"]
@@ -468,6 +494,19 @@ def render(res: dict[str, Any], a: argparse.Namespace, wall: float) -> str:
         L.append(summary_row("perturbation suite (exp3 seed 0, every level)", perturb, primary))
     if "tune" in fam_rows:
         L.append(summary_row("`tune` (constants chosen here)", fam_rows["tune"], primary))
+    groups = [(f"`{n}`", fam_rows[n]) for n in SCENE_FAMILIES if n != "tune" and n in fam_rows]
+    groups += [("perturbation suite", perturb)] if perturb else []
+    groups += [("`tune`", fam_rows["tune"])] if "tune" in fam_rows else []
+    L += [
+        "",
+        "## Where the error comes from (means over each family's scenes)",
+        "",
+        "The scale moves the total by about twice its own error (Eq. 8: areas scale with s²); the truth share no "
+        "prediction matched at IoU ≥ 0.5 is what segmentation loses; the estimator column is its error on the "
+        "leaves segmented well (at the true scale); the perfect-label columns are the estimator alone on every leaf.",
+        "",
+        *decomposition_rows(groups, primary),
+    ]
     if perturb:
         L += [
             "",
