@@ -61,6 +61,12 @@ def targets_text() -> str:
     )
 
 
+def builtin_flow_names() -> set[str]:
+    from laiflow.flow.spec import builtin_flows
+
+    return set(builtin_flows())
+
+
 def default_flow() -> str:
     import laiflow
 
@@ -82,28 +88,30 @@ def flow_area_stage(flow: str) -> str | None:
     return (chosen or area or [None])[0] and (chosen or area)[0].type
 
 
-def perfect_flow(estimators: list[str], primary: str | None) -> dict[str, Any]:
-    """The ``measure`` flow with every estimator side by side (``primary`` first)."""
-    from laiflow.flow.spec import load_flow
+def every_estimator_flow(base: str, estimators: list[str], primary: str | None) -> dict[str, Any]:
+    """The built-in flow ``base`` with its area stage replaced by every estimator (``primary`` first)."""
+    import yaml
+
+    from laiflow.flow.spec import builtin_flows
     from laiflow.registry import list_stages
 
-    base = load_flow("measure")
+    raw = yaml.safe_load(builtin_flows()[base].read_text(encoding="utf-8"))
     order = sorted(estimators, key=lambda n: (n != primary, n))
     stages: list[Any] = []
-    for st in base.stages:
-        if st.type == INTERVAL_STAGE:
+    for st in raw["stages"]:
+        if st["type"] == INTERVAL_STAGE:
             continue  # appended after the estimators below
-        if st.type.startswith("area."):
-            for k, name in enumerate(order):
-                stages.append({"type": name, "id": name.split(".", 1)[1], "primary": k == 0})
+        if st["type"].startswith("area."):
+            if not any(s["type"].startswith("area.") for s in stages):
+                stages += [{"type": n, "id": n.split(".", 1)[1], "primary": k == 0} for k, n in enumerate(order)]
         else:
-            stages.append({"type": st.type})
-    if INTERVAL_STAGE in {s.name for s in list_stages()} and not any(s["type"] == INTERVAL_STAGE for s in stages):
+            stages.append(dict(st))
+    if INTERVAL_STAGE in {s.name for s in list_stages()}:
         stages.append({"type": INTERVAL_STAGE})
     return {
         "laiflow": 1,
-        "name": "measure-every-estimator",
-        "description": "measure + every estimator",
+        "name": f"{base}-every-estimator",
+        "description": f"{base}, every estimator",
         "stages": stages,
     }
 
@@ -127,7 +135,7 @@ def coverage(leaves: list[dict], true_of: dict[int, float], k2: float) -> tuple[
     return hit, n
 
 
-def run_full(spec: Any, flow: str, path: Path, truth: dict, labels: dict) -> dict[str, Any]:
+def run_full(spec: Any, flow: Any, path: Path, truth: dict, labels: dict) -> dict[str, Any]:
     import laiflow
     from laiflow.evaluate import compare_with_truth
 
@@ -141,8 +149,18 @@ def run_full(spec: Any, flow: str, path: Path, truth: dict, labels: dict) -> dic
     k2 = (s_true / s_est) ** 2
     ok = [m for m in cmp["matches"] if m["iou"] >= 0.8 and m["area_m2"] is not None]
     matched_true = {int(m["pred"]): float(m["true_area_m2"]) for m in cmp["matches"] if m["true_area_m2"]}
+    estimators = {}
+    for name, est in result.data["estimators"].items():
+        per = {int(lf["id"]): lf["area_m2"] for lf in est["leaves"]}
+        errs = [abs(per[p] * k2 / t - 1) for p, t in matched_true.items() if per.get(p) is not None]
+        estimators[name] = {
+            "total_signed": _signed(est["leaf_area_m2"], truth["total_leaf_area_m2"]),
+            "total_true_scale": _signed((est["leaf_area_m2"] or 0.0) * k2, truth["total_leaf_area_m2"]),
+            "median_leaf_error": float(np.median(errs)) if errs else float("nan"),
+        }
     hit, n_int = coverage(result.data["leaves"], matched_true, k2)
     return {
+        "estimators": estimators,
         "interval_covered": hit,
         "interval_leaves": n_int,
         "seconds": seconds,
@@ -217,7 +235,7 @@ def run_perfect(path: Path, truth: dict, labels: dict, flow_map: dict) -> dict[s
 
 def run_job(job: tuple[Any, str, dict]) -> dict[str, Any]:
     """One scene: generate it, write it, run the flow and the perfect-label measure."""
-    spec, flow, flow_map = job
+    spec, full_map, flow_map = job
     from laiflow.synth import load_truth, write_scene
 
     t0 = time.perf_counter()
@@ -236,7 +254,7 @@ def run_job(job: tuple[Any, str, dict]) -> dict[str, Any]:
         write_scene(scene, path)
         truth, labels = load_truth(path)
         try:
-            row["full"] = run_full(spec, flow, path, truth, labels)
+            row["full"] = run_full(spec, full_map, path, truth, labels)
         except Exception as exc:  # a scene the flow cannot run is a result, not a crash of the page
             row["full"] = {"error": f"{type(exc).__name__}: {exc}"}
         try:
@@ -375,17 +393,21 @@ def scene_table(rows: list[dict], primary: str, label_col: str = "scene") -> lis
     return L
 
 
-def estimator_table(rows: list[dict], estimators: list[str]) -> list[str]:
-    """Perfect labels: every estimator's median per-leaf error / total at true scale, per scene."""
+def estimator_table(groups: list[tuple[str, list[dict]]], estimators: list[str], key: str) -> list[str]:
+    """Every estimator per family: worst median per-leaf error / worst total at the true scale (``key``: run)."""
     ids = [e.split(".", 1)[1] for e in estimators]
-    L = ["| scene | " + " | ".join(ids) + " |", "|---|" + "---|" * len(ids)]
-    for r in rows:
-        ests = r.get("perfect", {}).get("estimators", {})
+    L = ["| data | " + " | ".join(f"`{i}`" for i in ids) + " |", "|---|" + "---|" * len(ids)]
+    for label, rs in groups:
         cells = []
         for k in ids:
-            e = ests.get(k)
-            cells.append(f"{pct(e['median_leaf_error'])} / {pct(e['total_true_scale'], True)}" if e else "–")
-        L.append(f"| {r.get('level_label', r['name'])} | " + " | ".join(cells) + " |")
+            es = [r.get(key, {}).get("estimators", {}).get(k) for r in rs]
+            es = [e for e in es if e]
+            if not es:
+                cells.append("–")
+                continue
+            med = max((e["median_leaf_error"] for e in es if np.isfinite(e["median_leaf_error"])), default=np.nan)
+            cells.append(f"{pct(med)} / {pct(_worst_signed([e['total_true_scale'] for e in es]), True)}")
+        L.append(f"| {label} | " + " | ".join(cells) + " |")
     return L
 
 
@@ -543,13 +565,21 @@ def render(res: dict[str, Any], a: argparse.Namespace, wall: float) -> str:
     ests = res["estimators"]
     L += [
         "",
-        "## Every estimator with perfect labels",
+        "## Every estimator, with perfect labels and in the full flow",
         "",
-        "The `measure` flow on the truth's leaf labels with every built-in area estimator (plugins that take seconds "
-        "per leaf only with `--all-estimators`); cells: median per-leaf error / total at the true scale, signed. "
-        f"`{primary}` is the default flow's estimator.",
+        "Each built-in area estimator (plugins that take seconds per leaf only with `--all-estimators`) side by "
+        "side on the same leaves: with perfect labels (the `measure` flow on the truth's leaf labels, every leaf), "
+        "and in the full flow (the same run as above, on the leaves matched at IoU ≥ 0.5). Cells: worst median "
+        "per-leaf error / worst total at the true scale (signed) over the family's scenes. "
+        f"`{primary}` is the default flow's estimator; `som` is the paper's SOM as the `paper` flow runs it.",
         "",
-        *estimator_table([r for n in SCENE_FAMILIES if n in fam_rows for r in fam_rows[n]] + perturb, ests),
+        "Perfect labels:",
+        "",
+        *estimator_table(groups, ests, "perfect"),
+        "",
+        "Full flow:",
+        "",
+        *estimator_table(groups, ests, "full"),
     ]
     L += coverage_section(fam_rows, perturb)
     real = res["real"]
@@ -616,10 +646,11 @@ def main(argv: list[str] | None = None) -> int:
     families = (a.family or list(SCENE_FAMILIES)) if a.suite in ("all", "families") else []
     ests = estimator_stages(a.all_estimators)
     primary = flow_area_stage(flow)
-    flow_map = perfect_flow(ests, primary)
+    flow_map = every_estimator_flow("measure", ests, primary)
+    full_map = every_estimator_flow(flow, ests, primary) if flow in builtin_flow_names() else flow
     specs = [s for f in families for s in family_scenes(f)]
     levels = perturbation_scenes() if a.suite in ("all", "perturb") else []
-    jobs = [(s, flow, flow_map) for s in specs] + [(s, flow, flow_map) for _, _, s in levels]
+    jobs = [(s, full_map, flow_map) for s in specs] + [(s, full_map, flow_map) for _, _, s in levels]
     cmd = "python benchmarks/accuracy.py" + (f" --suite {a.suite}" if a.suite != "all" else "")
     cmd += (f" --family {' '.join(a.family)}" if a.family else "") + (f" --flow {a.flow}" if a.flow else "")
     cmd += " --no-real" if a.no_real else ""
