@@ -6,12 +6,14 @@ Usage::
         [--out docs/segmentation.md]
 
 Each file (``x y z label``; label 1 stem, 2..N organs) is run as a user runs it:
-``laiflow.run(path, up=..., plant_height=...)`` with the default flow, and nothing else. The
+``laiflow.run(path, plant_height=...)`` with the default flow, and nothing else. The
 data's README does not say that z is up (the multiview stems lie along "±z", the handheld
-clouds' up "is not always z"), so up is estimated from the cloud alone (:func:`estimate_up`:
-the stem column) and passed as a vector, as a user would pass ``--up``; how far that estimate
-is from the truth's stem axis (the principal axis of label 1, oriented towards the leaves) is
-reported in degrees. The files have no units and no plant height, so a first run gets none;
+clouds' up "is not always z"), so no ``--up`` is passed: the flow finds up itself (the soil's
+normal, or its estimate from the cloud, ``result.json``'s ``up``), and how far the up it used
+(``ground_plane.normal``) is from the truth's stem axis (the principal axis of label 1,
+oriented towards the other organs) is reported in degrees, with how up was obtained
+(``up.source``). ``--up-from-truth`` passes that truth axis as ``--up`` instead (what a user
+who knows the up axis passes). The files have no units and no plant height, so a first run gets none;
 when the flow then fails or warns that the scale is implausible (as it tells the user), the
 run is repeated with the typical height of the growth stage in the file name
 (:data:`TYPICAL_HEIGHT_M`), what a user who knows the stage would pass as ``--plant-height``.
@@ -37,7 +39,6 @@ import numpy as np
 import laiflow
 from laiflow.errors import LaiflowError
 from laiflow.evaluate import match_instances
-from laiflow.geometry.plants.stems import find_stems
 
 _REPO = Path(__file__).resolve().parents[1]
 #: ``../shared/data/label3dmaize`` beside the checkout (or beside the folder holding a git worktree).
@@ -55,53 +56,6 @@ TYPICAL_HEIGHT_M = {"v3": 0.25, "v6": 0.5, "v9": 0.9, "v12": 1.3, "v13": 1.5, "r
 MIN_ORGAN_POINTS = 50
 
 
-def estimate_up(points: np.ndarray) -> np.ndarray:
-    """Up from the cloud alone: the axis of the longest stem column found along a principal axis.
-
-    Along each of the three principal axes, both ways, stems are searched in the lower half
-    (:func:`find_stems`, widths relative to the extent along the axis: a stem at most 0.08 of
-    it across, a column at least 0.05 long); the axis of the column rising most is the
-    estimate (without any column, the first principal axis), pointing away from the cloud's
-    narrower end (the lowest tenth of the extent along it: the stem foot, not the leaves).
-    """
-    from scipy.spatial import cKDTree
-
-    pts = points - points.mean(axis=0)
-    d, _ = cKDTree(pts).query(pts, k=2, workers=-1)
-    spacing = float(np.median(d[:, 1]))
-    axes = np.linalg.svd(pts, full_matrices=False)[2]
-    best, best_rise = None, 0.0
-    for a in axes:
-        for u in (a, -a):
-            h = pts @ u
-            span = float(np.ptp(h))
-            stems = find_stems(
-                pts,
-                up=u,
-                offset=-float(h.min()),
-                spacing=spacing,
-                max_diameter=0.08 * span,
-                min_length=0.05 * span,
-                search_height=0.5 * span,
-            )
-            for s in stems:
-                foot = float(s.foot @ u - h.min())
-                rise = s.height - foot
-                if rise > best_rise:
-                    best, best_rise = np.asarray(s.axis, float), rise
-    u = axes[0] if best is None else best
-    # A stem stands at the bottom of its plant: the cloud's end where the lowest tenth of its
-    # extent is narrower (the stem, a pot's rim at most) is down, the leafy end up.
-    h = pts @ u
-    span = float(np.ptp(h))
-    lo, hi = h <= h.min() + 0.1 * span, h >= h.max() - 0.1 * span
-    width = []
-    for m in (lo, hi):
-        q = pts[m] - np.outer(h[m], u)
-        width.append(float(np.linalg.norm(q - q.mean(axis=0), axis=1).mean()))
-    return u if width[0] <= width[1] else -u
-
-
 def truth_axis(points: np.ndarray, labels: np.ndarray) -> np.ndarray:
     """The stem label's principal axis, oriented towards the other organs."""
     stem = points[labels == 1]
@@ -116,28 +70,30 @@ def stage_of(name: str) -> str | None:
     return None if m is None else f"{m.group(1)}{m.group(2)}"
 
 
-def run_file(path: Path) -> dict:
+def run_file(path: Path, *, up_from_truth: bool = False) -> dict:
     """Run the default flow on one file as a user would, and score its leaves."""
     raw = np.loadtxt(path)
     pts, lab = raw[:, :3], raw[:, 3].astype(np.int64)
+    truth_up = truth_axis(pts, lab)
+    up = tuple(float(x) for x in truth_up) if up_from_truth else None
     t0 = time.perf_counter()
-    up = estimate_up(pts)
-    t_up = time.perf_counter() - t0
-    angle = float(np.degrees(np.arccos(np.clip(up @ truth_axis(pts, lab), -1, 1))))
     height = None
     try:
-        res = laiflow.run(path, up=tuple(float(x) for x in up), progress=False)
+        res = laiflow.run(path, up=up, progress=False)
         redo = any(w["code"] == "scale_implausible" for w in res.warnings)
     except LaiflowError:
         res, redo = None, True
     if redo:
         height = TYPICAL_HEIGHT_M.get(stage_of(path.name) or "")
         try:
-            res = laiflow.run(path, up=tuple(float(x) for x in up), plant_height=height, progress=False)
+            res = laiflow.run(path, up=up, plant_height=height, progress=False)
         except LaiflowError as exc:
-            return {"file": path.name, "n": len(pts), "error": str(exc).splitlines()[0][:120], "angle": angle}
-    seconds = time.perf_counter() - t0
+            return {"file": path.name, "n": len(pts), "error": str(exc).splitlines()[0][:120], "angle": float("nan")}
     assert res is not None
+    used = np.asarray(res.data["ground_plane"]["normal"], float)
+    angle = float(np.degrees(np.arccos(np.clip(used @ truth_up / np.linalg.norm(used), -1, 1))))
+    source = (res.data.get("up") or {}).get("source", "")
+    seconds = time.perf_counter() - t0
     pred = np.asarray(res.cloud.leaf_id)
     if len(pred) != len(lab):
         return {"file": path.name, "n": len(pts), "error": f"{len(pred)} result rows for {len(lab)}", "angle": angle}
@@ -155,7 +111,7 @@ def run_file(path: Path) -> dict:
         "angle": angle,
         "height": height,
         "seconds": seconds,
-        "up_seconds": t_up,
+        "up_source": source,
         "warnings": sorted({w["code"] for w in res.warnings}),
     }
 
@@ -163,17 +119,17 @@ def run_file(path: Path) -> dict:
 def _table(rows: list[dict]) -> list[str]:
     out = [
         "| file | points | organs | predicted | matched | recall | precision | mean IoU | up error (deg) "
-        "| --plant-height | s | warnings |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        "| up from | --plant-height | s | warnings |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---|",
     ]
     for r in rows:
         if "error" in r:
-            out.append(f"| {r['file']} | {r['n']} | | | | | | | {r['angle']:.1f} | | | failed: {r['error']} |")
+            out.append(f"| {r['file']} | {r['n']} | | | | | | | | | | | failed: {r['error']} |")
             continue
         h = "" if r["height"] is None else f"{r['height']:g}"
         out.append(
             f"| {r['file']} | {r['n']} | {r['n_true']} | {r['n_pred']} | {r['matched']} | {r['recall']:.2f} "
-            f"| {r['precision']:.2f} | {r['iou']:.2f} | {r['angle']:.1f} | {h} | {r['seconds']:.1f} "
+            f"| {r['precision']:.2f} | {r['iou']:.2f} | {r['angle']:.1f} | {r['up_source']} | {h} | {r['seconds']:.1f} "
             f"| {', '.join(r['warnings'])} |"
         )
     ok = [r for r in rows if "error" not in r]
@@ -181,7 +137,7 @@ def _table(rows: list[dict]) -> list[str]:
     ious = [r["iou"] * r["matched"] for r in ok if r["matched"]]
     out.append(
         f"| **all** | | {nt} | {npred} | {nm} | {nm / max(nt, 1):.3f} | {nm / max(npred, 1):.3f} "
-        f"| {sum(ious) / max(nm, 1):.3f} | {np.median([r['angle'] for r in rows]):.1f} (median) | | "
+        f"| {sum(ious) / max(nm, 1):.3f} | {np.median([r['angle'] for r in ok]):.1f} (median) | | | "
         f"{sum(r.get('seconds', 0) for r in ok):.0f} | |"
     )
     return out
@@ -195,6 +151,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--append", action="store_true", help="add this run's sets (and its command and time) to an existing --out"
     )
+    ap.add_argument(
+        "--up-from-truth", action="store_true", help="pass the truth's stem axis as --up (default: no --up, as a user)"
+    )
     args = ap.parse_args(argv)
     if not args.data.is_dir():
         print(f"no Label3DMaize data at {args.data} (pass --data); nothing measured", file=sys.stderr)
@@ -206,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     for sub in sets[args.set]:
         rows = []
         for f in sorted((args.data / sub).glob("*.txt")):
-            rows.append(run_file(f))
+            rows.append(run_file(f, up_from_truth=args.up_from_truth))
             print(rows[-1], flush=True)
         lines += ["", f"## {sub}", "", *_table(rows)]
     wall = time.perf_counter() - t_all
@@ -215,10 +174,10 @@ def main(argv: list[str] | None = None) -> int:
         "# Segmentation of real plants through the user's path (Label3DMaize)",
         "",
         "Written by `benchmarks/segmentation_real.py` (its docstring says how each file is run): the default "
-        "flow of `laiflow.run`, up estimated from the cloud (the stem column) and passed as `--up` would be, "
+        "flow of `laiflow.run` without `--up` (the flow finds up: `up from` is its `result.json` `up.source`), "
         "`--plant-height` only after the flow asked for a scale, then the typical height of the file's growth "
         "stage. Leaves matched at IoU >= 0.5 (`laiflow.evaluate.match_instances`, organs of 50 points or more); "
-        "mean IoU over the matched pairs; up error: angle between the estimated up and the truth's stem axis.",
+        "mean IoU over the matched pairs; up error: angle between the up the flow used and the truth's stem axis.",
         "",
         f"Command: `{cmd.strip()}`; wall time {wall:.0f} s (2 shared cores).",
     ]
