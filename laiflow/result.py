@@ -312,6 +312,7 @@ def build_result(
         "scale_source": data.scale_source,
         "point_spacing_m": _f(data.spacing_m if data.spacing is not None else None, 7),
         "ground_plane": ground,
+        "up": m.get("up"),
         "n_plants": len(plants),
         "n_leaves": len(leaves),
         "plants": plants,

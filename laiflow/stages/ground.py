@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from laiflow.cloud import PointClass
@@ -69,6 +71,7 @@ class RansacPlane(Stage):
             # second pass over a potted plant: the soil is at the stem foot, on the pot's rim
             data.ground = GroundPlane.given(ctx.options.soil_plane)
             base = "pot rim (the soil at the stem foot, found by a first pass)"
+            up_how: dict[str, Any] = {"source": "pot rim"}
         else:
             fit = fit_ground_plane(
                 pts,
@@ -81,6 +84,16 @@ class RansacPlane(Stage):
             )
             data.ground = GroundPlane(np.asarray(fit.normal, float), float(fit.offset), bool(fit.found), fit.reason)
             base = fit.base
+            if data.up is not None:
+                up_how = {"source": "given"}
+            elif fit.found:
+                up_how = {"source": "soil normal"}
+            else:
+                up_how, base = self._estimated(data, pts, ctx, base)
+        used = data.ground.normal if up_how["source"] != "given" else np.asarray(data.up, float)
+        up_how["vector"] = [round(float(x), 6) for x in used / np.linalg.norm(used)]
+        data.metrics["up"] = up_how
+        ctx.info("up: %s %s", up_how["source"], up_how["vector"])
         ctx.info("base: %s", base)
         if data.ground.found:
             h = data.ground.heights(pts)
@@ -96,14 +109,45 @@ class RansacPlane(Stage):
             ctx.info(
                 "soil plane with %d points (band %.3g units)", int((data.cloud.cls == PointClass.GROUND).sum()), band
             )
-        elif data.up is None:
+        elif data.up is None and up_how["source"] == "assumed +z":
             # up is assumed: a cloud whose up axis is another would get a wrong base and wrong heights
             ctx.warn(
                 f"no ground found ({data.ground.reason}); using +z as up (pass --up if the cloud's up axis is "
                 f"another) and the base at the {base}",
                 code="no_ground",
             )
+        elif data.up is None and up_how["confidence"] != "sure":
+            ctx.warn(
+                f"no ground found ({data.ground.reason}); up estimated from the cloud's shape but unsure "
+                f"({up_how['reason']}): {up_how['vector']}; pass --up if the cloud's up axis is another "
+                f"(base at the {base})",
+                code="no_ground",
+            )
+        elif data.up is None:
+            ctx.info(
+                "no soil plane (%s): up estimated (%s), the base at the %s", data.ground.reason, up_how["reason"], base
+            )
         else:
             # a plant-only cloud with --up: nothing is wrong, the base is the stem foot
             ctx.info("no soil plane (%s): the base is normal to --up", data.ground.reason)
         return data
+
+    @staticmethod
+    def _estimated(data: FlowData, pts: np.ndarray, ctx: RunContext, base: str) -> tuple[dict[str, Any], str]:
+        """Up from the cloud's shape (:func:`~laiflow.geometry.ground.up.estimate_up`) and the base normal to it.
+
+        Returns how up was obtained (``result.json``'s ``up``) and how the base was laid.
+        """
+        from laiflow.geometry.ground.foot import fallback_base
+        from laiflow.geometry.ground.up import estimate_up
+
+        assert data.ground is not None and data.spacing is not None
+        keep = data.cloud.cls != PointClass.NOISE
+        try:
+            est = estimate_up(pts[keep], spacing=float(data.spacing), rng=ctx.rng())
+        except ValueError as exc:
+            return {"source": "assumed +z", "reason": str(exc)}, base
+        b = fallback_base(pts[keep], up=est.up, spacing=float(data.spacing))
+        data.ground = GroundPlane(np.asarray(est.up, float), float(b.offset), False, data.ground.reason)
+        how = {"source": "estimated", "method": est.method, "confidence": est.confidence, "reason": est.reason}
+        return how, b.how

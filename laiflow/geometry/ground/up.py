@@ -41,6 +41,10 @@ UP_SEARCH_SHARE = 0.5
 #: the extent, as a share of the extent: 0.03. On the tune scenes above the median sat 0.04-0.15
 #: above the middle along the true up (every scene right); below 0.03 a cloud is as heavy at both ends.
 UP_SIGN_MARGIN = 0.03
+#: The axis is sure when its stem column rises at least this share of the extent along it: 0.25. On
+#: the tune scenes above every estimate from a shorter column (4 of 40, rising 0.17-0.21) was 34-82 deg
+#: off; of the 28 sure estimates 4 were more than 30 deg off (leaf strips standing longer than the stem).
+UP_SURE_RISE = 0.25
 
 
 @dataclass(frozen=True)
@@ -139,7 +143,7 @@ def estimate_up(points: np.ndarray, *, spacing: float, rng: np.random.Generator 
         if rise >= best_rise and axis is not None:
             best_rise, best_axis = rise, axis
         u, method = best_axis, "stem column"
-        why = f"stem columns rising {best_rise / float(np.ptp(pts @ best_axis)):.2f} of the extent"
+        why = f"a stem column rising {best_rise:.2f} of the extent along it"
     else:
         u, method = axes[1], "principal axis"
         why = "no stem column along any principal axis: the middle principal axis"
@@ -148,7 +152,7 @@ def estimate_up(points: np.ndarray, *, spacing: float, rng: np.random.Generator 
     skew = float(np.median(h) - lo) / span - 0.5
     if skew < 0:
         u, skew = -u, -skew
-    sure = method == "stem column" and skew >= UP_SIGN_MARGIN
+    sure = method == "stem column" and best_rise >= UP_SURE_RISE and skew >= UP_SIGN_MARGIN
     reason = f"{why}; its upper half holds more points (median {0.5 + skew:.2f} of the extent up)"
     logger.debug("estimate_up: %s -> %s (%s)", reason, np.round(u, 4), "sure" if sure else "unsure")
     return UpEstimate(np.asarray(u, float), method, "sure" if sure else "unsure", reason)
