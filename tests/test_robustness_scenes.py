@@ -193,7 +193,10 @@ def test_no_ground_with_up_is_no_warning_and_still_measures_leaves(plant):
 def test_no_ground_without_up_is_not_fooled_by_the_leaf_plane(plant):
     pts, labels, truth, _ = plant
     res = run(pts[labels["cls"] != 0], plant_height=truth["tallest_plant_height_m"])
-    assert "no_ground" in codes(res)
+    assert res.data["ground_plane"]["found"] is False
+    # up from the cloud's shape (no warning when the estimate is sure, the warning naming --up when not)
+    assert res.data["up"]["source"] == "estimated"
+    assert ("no_ground" in codes(res)) == (res.data["up"]["confidence"] != "sure")
     assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.12)
 
 
@@ -259,12 +262,12 @@ def test_a_real_potted_plant_s_pot_stays_out_of_its_leaves():
 
 @pytest.mark.skipif(not LABEL3D.is_dir(), reason="needs ../shared/data/label3dmaize (not shipped: GPL-3.0 data)")
 def test_below_the_stem_foot_needs_a_known_up():
-    """A handheld scan lying along y, run without --up (+z assumed): "below" means nothing there.
+    """A handheld scan lying along y, run without --up (up estimated, not known): "below" means nothing there.
 
     Before the rule waited for a known up, it took four real leaves of this plant for a pot.
     """
     res = run(LABEL3D.parent / "handheld-scanner" / "v-9-1-l-r.txt", plant_height=0.5)
-    assert "no_ground" in codes(res)
+    assert res.data["up"]["source"] in ("estimated", "assumed +z")
     assert not {"pot", "below_stem_foot"} & set(codes(res))
 
 
