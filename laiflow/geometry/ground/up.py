@@ -41,10 +41,6 @@ UP_SEARCH_SHARE = 0.5
 #: the extent, as a share of the extent: 0.03. On the tune scenes above the median sat 0.04-0.15
 #: above the middle along the true up (every scene right); below 0.03 a cloud is as heavy at both ends.
 UP_SIGN_MARGIN = 0.03
-#: The axis is sure when its stem column rises at least this share of the extent along it: 0.25. On
-#: the tune scenes above every estimate from a shorter column (4 of 40, rising 0.17-0.21) was 34-82 deg
-#: off; of the 28 sure estimates 4 were more than 30 deg off (leaf strips standing longer than the stem).
-UP_SURE_RISE = 0.25
 
 
 @dataclass(frozen=True)
@@ -152,7 +148,13 @@ def estimate_up(points: np.ndarray, *, spacing: float, rng: np.random.Generator 
     skew = float(np.median(h) - lo) / span - 0.5
     if skew < 0:
         u, skew = -u, -skew
-    sure = method == "stem column" and best_rise >= UP_SURE_RISE and skew >= UP_SIGN_MARGIN
-    reason = f"{why}; its upper half holds more points (median {0.5 + skew:.2f} of the extent up)"
+    # Sure when a stem column stands on the chosen bottom: on the tune scenes above the 16 sure estimates
+    # (of 40) were all within 29 deg (median 3.0); a column standing only the other way (a leaf strip, or
+    # the heavier half at the foot) came with 7 of the 11 errors over 30 deg, every one of which is unsure.
+    standing = _column_rise(pts, u, spacing)[0] if method == "stem column" else 0.0
+    sure = standing > 0 and skew >= UP_SIGN_MARGIN
+    reason = f"{why}; its upper half holds more points (median {0.5 + skew:.2f} of the extent up)" + (
+        "" if standing > 0 else "; no stem column stands on that bottom"
+    )
     logger.debug("estimate_up: %s -> %s (%s)", reason, np.round(u, 4), "sure" if sure else "unsure")
     return UpEstimate(np.asarray(u, float), method, "sure" if sure else "unsure", reason)
