@@ -194,9 +194,10 @@ def test_no_ground_without_up_is_not_fooled_by_the_leaf_plane(plant):
     pts, labels, truth, _ = plant
     res = run(pts[labels["cls"] != 0], plant_height=truth["tallest_plant_height_m"])
     assert res.data["ground_plane"]["found"] is False
-    # up from the cloud's shape (no warning when the estimate is sure, the warning naming --up when not)
-    assert res.data["up"]["source"] == "estimated"
-    assert ("no_ground" in codes(res)) == (res.data["up"]["confidence"] != "sure")
+    # up from the cloud's shape when the estimate is sure (no warning); else +z, the warning naming --up
+    up = res.data["up"]
+    assert (up["source"], "no_ground" in codes(res)) in (("estimated", False), ("assumed +z", True))
+    assert up["confidence"] == ("sure" if up["source"] == "estimated" else "unsure")
     assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.12)
 
 

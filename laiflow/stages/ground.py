@@ -111,16 +111,14 @@ class RansacPlane(Stage):
             )
         elif data.up is None and up_how["source"] == "assumed +z":
             # up is assumed: a cloud whose up axis is another would get a wrong base and wrong heights
-            ctx.warn(
-                f"no ground found ({data.ground.reason}); using +z as up (pass --up if the cloud's up axis is "
-                f"another) and the base at the {base}",
-                code="no_ground",
+            guess = (
+                f"; the cloud's shape suggests up {up_how['estimate']} but unsure ({up_how['reason']})"
+                if "estimate" in up_how
+                else ""
             )
-        elif data.up is None and up_how["confidence"] != "sure":
             ctx.warn(
-                f"no ground found ({data.ground.reason}); up estimated from the cloud's shape but unsure "
-                f"({up_how['reason']}): {up_how['vector']}; pass --up if the cloud's up axis is another "
-                f"(base at the {base})",
+                f"no ground found ({data.ground.reason}); using +z as up{guess}: pass --up if the cloud's up axis "
+                f"is another (the base at the {base})",
                 code="no_ground",
             )
         elif data.up is None:
@@ -147,7 +145,12 @@ class RansacPlane(Stage):
             est = estimate_up(pts[keep], spacing=float(data.spacing), rng=ctx.rng())
         except ValueError as exc:
             return {"source": "assumed +z", "reason": str(exc)}, base
+        found = {"method": est.method, "confidence": est.confidence, "reason": est.reason}
+        if est.confidence != "sure":
+            # An unsure estimate is not used: on real multi-view clouds (Label3DMaize, reported, not chosen
+            # on) using it turned 4 of 12 mostly upright plants upside down; +z stays, and the warning
+            # names the estimate and --up.
+            return {"source": "assumed +z", "estimate": [round(float(x), 6) for x in est.up], **found}, base
         b = fallback_base(pts[keep], up=est.up, spacing=float(data.spacing))
         data.ground = GroundPlane(np.asarray(est.up, float), float(b.offset), False, data.ground.reason)
-        how = {"source": "estimated", "method": est.method, "confidence": est.confidence, "reason": est.reason}
-        return how, b.how
+        return {"source": "estimated", **found}, b.how

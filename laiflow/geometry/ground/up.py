@@ -145,6 +145,8 @@ def estimate_up(points: np.ndarray, *, spacing: float, rng: np.random.Generator 
         why = "no stem column along any principal axis: the middle principal axis"
     h = pts @ u
     lo, span = float(h.min()), float(np.ptp(h))
+    if not span > 0:  # the points are flat along every axis tried (a line, a sheet seen edge-on)
+        raise ValueError("the points have no extent along the axis found: no up can be read from their shape")
     skew = float(np.median(h) - lo) / span - 0.5
     if skew < 0:
         u, skew = -u, -skew
