@@ -148,7 +148,8 @@ def test_a_short_column_floating_between_plants_is_no_stem(seed):
     assert np.min(np.linalg.norm(got - [0.1, 0.12], axis=1)) > 0.05
     assert np.min(np.linalg.norm(got - [0.6, 0.0], axis=1)) < 0.01
     # the rule is off with max_foot_rise large: the piece is then a stem
-    assert len(find_stems(pts, up=UP, offset=0.0, spacing=SP, max_foot_rise=10.0)) == 5
+    off = np.array([s.base[:2] for s in find_stems(pts, up=UP, offset=0.0, spacing=SP, max_foot_rise=10.0)])
+    assert np.min(np.linalg.norm(off - [0.1, 0.12], axis=1)) < 0.01
 
 
 @pytest.mark.parametrize("seed", [0, 1])

@@ -35,7 +35,7 @@ from laiflow.geometry._core.graph import geodesic_from, graph_components, neighb
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.geometry._core.thinning import thin_to_budget
 
-__all__ = ["Stem", "assign_plants", "find_stems", "stems_in_cluster"]
+__all__ = ["Stem", "assign_plants", "find_stems", "section_core", "stems_in_cluster"]
 
 logger = logging.getLogger(__name__)
 
@@ -172,12 +172,23 @@ def find_stems(
         idx = slabs.rows(int(lv))
         lab, cnt = _slab_sections(xy[idx], 3.0 * spacing, 4)
         for s in np.flatnonzero(cnt >= 5):
-            q = xy[idx[lab == s]]
+            rows = idx[lab == s]
+            q = xy[rows]
             c = q.mean(axis=0)
-            ev = np.linalg.eigvalsh(np.cov((q - c).T))
             diam = 2.0 * float(np.linalg.norm(q - c, axis=1).max())
+            if diam > max_diameter:
+                # too wide: the stem ring with the bases of its leaves (or a noisy ring); its
+                # core, the densest stem-wide disk, is tested instead (a leaf's core is a strip)
+                core = section_core(q, radius=max_diameter / 2.0)
+                rows, q = rows[core], q[core]
+                if len(q) < 5:
+                    continue
+                c = q.mean(axis=0)
+                # the ring's radius: the median distance (the disk's rim holds leaf bases and noise)
+                diam = 2.0 * float(np.median(np.linalg.norm(q - c, axis=1)))
+            ev = np.linalg.eigvalsh(np.cov((q - c).T))
             if diam <= max_diameter and ev[0] >= min_roundness * max(ev[1], 1e-30):
-                sections.append((int(lv), c, diam / 2.0, float(h[idx[lab == s]].mean())))
+                sections.append((int(lv), c, diam / 2.0, float(h[rows].mean()), len(rows) < cnt[s]))
     chains = chain_sections(sections, link=max_diameter / 2.0)
     stems: list[Stem] = []
     hz = np.stack([e1, e2], 1)
@@ -195,6 +206,7 @@ def find_stems(
     rescued: list[Stem] = []
     stem_xy = np.empty((len(chains), 2))  # feet of ``stems`` in plan, kept as they are found
     for ch in sorted(chains, key=lambda c: c[0][3]):
+        ch = _cut_off_cores(ch, tol=3.0 * spacing)
         rise = ch[-1][3] - ch[0][3] + dz
         if rise < min_length:
             continue
@@ -264,6 +276,49 @@ def find_stems(
     stems.sort(key=lambda s: (round(float(s.base @ e1), 9), round(float(s.base @ e2), 9)))
     logger.debug("find_stems: %d sections, %d chains, %d stems", len(sections), len(chains), len(stems))
     return stems
+
+
+def _cut_off_cores(ch: list, *, tol: float, start: int = 3) -> list:
+    """The chain ``ch`` up to its first core section (cut out of a wider one) that leaves its column.
+
+    A core is the densest stem-wide disk of a wider section: on a stem, the stem's
+    ring; where a leaf crosses above a column (or leaves it), a patch of that leaf,
+    off the column's line. Above the first ``start`` sections, the chain ends at
+    the first core whose centre lies farther than the column's median radius (at
+    least ``tol``) from the line through the centres below it.
+    """
+    for k in range(start, len(ch)):
+        if not (len(ch[k]) > 4 and ch[k][4]):
+            continue
+        below = np.array([[*c[1], c[3]] for c in ch[:k]])
+        mu = below.mean(axis=0)
+        d = np.linalg.svd(below - mu, full_matrices=False)[2][0]
+        r = np.array([*ch[k][1], ch[k][3]]) - mu
+        tol_k = max(float(np.median([c[2] for c in ch[:k]])), tol)
+        if np.linalg.norm(r - (r @ d) * d) > tol_k:
+            return ch[:k]
+    return ch
+
+
+def section_core(q: np.ndarray, *, radius: float, rounds: int = 5) -> np.ndarray:
+    """Mask of the points of a 2D section within ``radius`` of its densest place.
+
+    A vertical stem seen in plan piles its slab's points onto a small ring, denser
+    than a leaf crossing the slab (spread along its width): the mean shift (flat
+    kernel of ``radius``) starts at the point with most neighbours within half of
+    ``radius`` and settles on the stem's ring.
+    """
+    tree = cKDTree(q)
+    n_near = tree.query_ball_point(q, r=radius / 2.0, return_length=True)
+    c = q[int(np.argmax(n_near))]
+    inside = np.zeros(len(q), dtype=bool)
+    for _ in range(rounds):
+        now = np.linalg.norm(q - c, axis=1) <= radius
+        if (now == inside).all():
+            break
+        inside = now
+        c = q[inside].mean(axis=0)
+    return np.linalg.norm(q - c, axis=1) <= radius
 
 
 def _column_axis(cen: np.ndarray, up: np.ndarray) -> np.ndarray:
