@@ -351,3 +351,40 @@ def test_the_skeleton_stage_skeletonises_each_cluster_alone():
     assert [len(g) for g in groups] == [int((cl == c).sum()) for c in range(4)]
     for c, g in enumerate(groups):
         assert (cl[g] == c).all() and np.array_equal(g, np.sort(g))
+
+
+def test_stems_under_heavy_depth_noise_are_all_found():
+    # today's generator, two plants, depth noise x2.5 (5 mm): the slab clusters of both stems are
+    # wider than 6 cm (noise and leaf bases), so neither was found before their cores were tested
+    from laiflow.geometry._core.spacing import point_spacing
+    from laiflow.synth import make_scene
+
+    sc = make_scene(layout="exp2", seed=0, noise=0.005)
+    t, cls = sc.truth, sc.labels["cls"]
+    k = float(t["scale_units_per_m"])
+    tr = np.asarray(t["transform"])
+    plants = sc.cloud.points[(cls == 1) | (cls == 2)] / k
+    spacing = point_spacing(sc.cloud.points[cls != 3] / k)  # the pipeline's: the whole cloud's
+    up, off = np.asarray(t["ground_plane"]["normal"]), float(t["ground_plane"]["offset"]) / k
+    stems = find_stems(plants, up=up, offset=off, spacing=spacing)
+    truth = np.array([(tr[:3, :3] @ p["base_m"] + tr[:3, 3]) / k for p in t["plants"]])
+    got = np.array([s.base for s in stems]).reshape(-1, 3)
+    assert len(got) == 2
+    assert np.linalg.norm(truth[:, None] - got[None], axis=2).min(axis=1).max() < 0.03
+
+
+def test_a_rejected_column_on_the_soil_is_reported_with_where_and_why():
+    from laiflow.geometry.plants.stems import RejectedColumn
+
+    rng = np.random.default_rng(3)
+    p, _, _ = _row(3, [(0.0, 0.0), (0.3, 0.0)])
+    # a column standing on the soil tilted 45 degrees (a lodged stem, or a leaf resting on the soil)
+    tilted = cylinder(np.array([0.6, 0.3, 0.0]), [1.0, 0.0, 1.0], 0.012, 0.3, SP, rng)
+    rejected: list[RejectedColumn] = []
+    stems = find_stems(np.concatenate([p, tilted]), up=UP, offset=0.0, spacing=SP, rejected=rejected)
+    assert len(stems) == 2
+    assert len(rejected) == 1
+    assert np.linalg.norm(rejected[0].base[:2] - [0.6, 0.3]) < 0.03
+    assert rejected[0].why.startswith("tilted 4")
+    # the upright stems kept are not reported
+    assert find_stems(p, up=UP, offset=0.0, spacing=SP, rejected=(r := [])) and r == []

@@ -13,7 +13,7 @@ from laiflow.cloud import Cloud, PointClass
 
 if TYPE_CHECKING:  # pragma: no cover - geometry is imported where it computes
     from laiflow.geometry.leaf.outline import LeafFit
-    from laiflow.geometry.plants.stems import Stem
+    from laiflow.geometry.plants.stems import RejectedColumn, Stem
     from laiflow.geometry.skeleton.level_sets import Skeleton
 
 __all__ = ["ClusterSkeleton", "FlowData", "GroundPlane", "Leaf", "LeafFitCache", "Plant", "Pot", "RowsById"]
@@ -208,6 +208,8 @@ class FlowData:
     pot: Pot | None = None
     #: Every plant's stem (``plants.stems``' and ``skeleton.*``'s, see :meth:`scene_stems`).
     stems: list[Stem] | None = None
+    #: Columns on the soil that :meth:`scene_stems` did not take for stems, and why.
+    rejected_stems: list[RejectedColumn] = field(default_factory=list)
     #: The skeleton of each cluster, by cluster id (``skeleton.*``).
     skeletons: dict[int, ClusterSkeleton] = field(default_factory=dict)
     leaves: dict[int, Leaf] = field(default_factory=dict)
@@ -292,5 +294,8 @@ class FlowData:
         if self.stems is None:
             up, offset = self.metric_plane()
             rows = self.clusters >= 0 if self.clusters is not None else self.cloud.cls != PointClass.NOISE
-            self.stems = find_stems(self.metric(rows), up=up, offset=offset, spacing=self.spacing_m)
+            self.rejected_stems = []
+            self.stems = find_stems(
+                self.metric(rows), up=up, offset=offset, spacing=self.spacing_m, rejected=self.rejected_stems
+            )
         return self.stems

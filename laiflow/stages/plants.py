@@ -70,6 +70,7 @@ class Stems(Stage):
                 "soil's normal, or --flow measure with a plant column for plants the stems do not show)",
                 code="no_stems",
             )
+        self._warn_rejected(data, ctx)
         # "below" needs a known up: the soil's normal, or --up (not +z assumed for a cloud without soil)
         up_known = data.up is not None or (data.ground is not None and data.ground.found)
         if stems and up_known and self.params.below_foot_spacing is not None:
@@ -100,6 +101,21 @@ class Stems(Stage):
         used = {l.plant_id for l in data.leaves.values()}
         data.plants = {k: v for k, v in data.plants.items() if k in used or not data.leaves}
         return data
+
+    @staticmethod
+    def _warn_rejected(data: FlowData, ctx: RunContext) -> None:
+        """One warning naming where (x, y) and why each stem-like column standing on the soil was rejected."""
+        rej = data.rejected_stems
+        if not rej:
+            return
+        shown = "; ".join(f"({r.base[0]:.3f}, {r.base[1]:.3f}) m: {r.why}" for r in rej[:5])
+        more = f"; and {len(rej) - 5} more" if len(rej) > 5 else ""
+        ctx.warn(
+            f"{len(rej)} stem-like column(s) standing on the soil were not taken for plants, at {shown}{more}. "
+            "If one is a plant, its leaves went to a neighbour: check --up (stems are searched along it) and look "
+            "at segmented.ply",
+            code="stem_rejected",
+        )
 
     @staticmethod
     def _join_floating_plants(data: FlowData, rows: np.ndarray, ctx: RunContext) -> None:

@@ -35,7 +35,7 @@ from laiflow.geometry._core.graph import geodesic_from, graph_components, neighb
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.geometry._core.thinning import thin_to_budget
 
-__all__ = ["Stem", "assign_plants", "find_stems", "section_core", "stems_in_cluster"]
+__all__ = ["RejectedColumn", "Stem", "assign_plants", "find_stems", "section_core", "stems_in_cluster"]
 
 logger = logging.getLogger(__name__)
 
@@ -65,6 +65,22 @@ class Stem:
     radius: float
 
 
+@dataclass(frozen=True)
+class RejectedColumn:
+    """A column of stem sections that :func:`find_stems` did not take for a stem.
+
+    Attributes
+    ----------
+    base : (3,) ndarray of float
+        Its foot dropped onto the soil plane (input unit).
+    why : str
+        The rule that rejected it, in words.
+    """
+
+    base: np.ndarray
+    why: str
+
+
 def _slab_sections(xy: np.ndarray, link: float, min_points: int) -> tuple[np.ndarray, np.ndarray]:
     """2D clusters of one slab: (n_sec,) ids per point and counts."""
     n = len(xy)
@@ -90,6 +106,7 @@ def find_stems(
     min_separation: float | None = None,
     max_tilt: float = 30.0,
     max_foot_rise: float = 0.04,
+    rejected: list[RejectedColumn] | None = None,
 ) -> list[Stem]:
     """Find plant stems standing on the soil.
 
@@ -129,6 +146,10 @@ def find_stems(
         ``2 * min_length`` and stands within it is a stem there, where no
         other stem stands or only ones whose feet are ``max_foot_rise``
         higher (a piece of leaf up the same plant).
+    rejected : list, optional
+        Filled with a :class:`RejectedColumn` for every column standing on the soil (its
+        foot within ``max_foot_rise`` of the kept stems' median foot) that a rule dropped,
+        where no stem was kept within the separation.
 
     Returns
     -------
@@ -204,6 +225,7 @@ def find_stems(
         )
 
     rescued: list[Stem] = []
+    dropped: list[tuple[Stem, str]] = []  # columns a rule rejected, reported through ``rejected``
     stem_xy = np.empty((len(chains), 2))  # feet of ``stems`` in plan, kept as they are found
     for ch in sorted(chains, key=lambda c: c[0][3]):
         ch = _cut_off_cores(ch, tol=3.0 * spacing)
@@ -242,6 +264,11 @@ def find_stems(
             axis = _column_axis(cen[:keep], u)
             if axis @ u >= np.cos(np.deg2rad(max_tilt)):
                 rescued.append(stem_of(ch[:keep], cen[:keep], axis))
+                continue
+        tilt = float(np.degrees(np.arccos(np.clip(axis @ u, -1.0, 1.0))))
+        dropped.append(
+            (stem_of(ch, cen, axis), f"tilted {tilt:.0f} deg from up (more than max_tilt {max_tilt:g}): a sloping leaf")
+        )
     # A kept-aside column is a stem where no other stands within ``sep``, or where those
     # that do stand with their feet ``max_foot_rise`` above its own (pieces of leaf
     # higher up the same plant, which the lower foot shows are not where it stands).
@@ -261,6 +288,15 @@ def find_stems(
                 int((~keep).sum()),
                 np.round(above[~keep], 3),
             )
+        dropped += [
+            (
+                s,
+                f"its foot stands {100 * a:.1f} cm above the others' (more than max_foot_rise) and it rises "
+                f"{100 * r:.1f} cm: a piece of leaf",
+            )
+            for s, k, a, r in zip(stems, keep, above, rise)
+            if not k
+        ]
         stems = [s for s, k in zip(stems, keep) if k]
     if len(stems) >= 2:
         # Plants stand on one soil: a column that would be too short for a stem had it started at
@@ -272,10 +308,49 @@ def find_stems(
         )
         if not ok.all():
             logger.debug("find_stems: dropped %d columns ending below another stem's foot", int((~ok).sum()))
+        dropped += [(s, "it ends below another stem's foot (a pot's wall, a clod)") for s, k in zip(stems, ok) if not k]
         stems = [s for s, k in zip(stems, ok) if k]
+    if rejected is not None and dropped:
+        rejected.extend(
+            _rejections(
+                dropped,
+                stems,
+                hz=hz,
+                up=u,
+                offset=float(offset),
+                sep=sep,
+                max_foot_rise=max_foot_rise,
+            )
+        )
     stems.sort(key=lambda s: (round(float(s.base @ e1), 9), round(float(s.base @ e2), 9)))
     logger.debug("find_stems: %d sections, %d chains, %d stems", len(sections), len(chains), len(stems))
     return stems
+
+
+def _rejections(
+    dropped: list[tuple[Stem, str]],
+    stems: list[Stem],
+    *,
+    hz: np.ndarray,
+    up: np.ndarray,
+    offset: float,
+    sep: float,
+    max_foot_rise: float,
+) -> list[RejectedColumn]:
+    """The dropped columns that may be plants: standing on the soil, no kept stem (or other report) within ``sep``."""
+    feet = [float(s.foot @ up) + offset for s in stems]
+    ref = float(np.median(feet)) if feet else min(float(s.foot @ up) + offset for s, _ in dropped)
+    out: list[RejectedColumn] = []
+    taken = [s.foot @ hz for s in stems]
+    for s, why in sorted(dropped, key=lambda d: float(d[0].foot @ up)):
+        foot_h = float(s.foot @ up) + offset
+        if foot_h - ref > max_foot_rise:
+            continue
+        if any(np.linalg.norm(s.foot @ hz - t) < sep for t in taken):
+            continue
+        taken.append(s.foot @ hz)
+        out.append(RejectedColumn(base=np.asarray(s.base, float), why=why))
+    return out
 
 
 def _cut_off_cores(ch: list, *, tol: float, start: int = 3) -> list:
