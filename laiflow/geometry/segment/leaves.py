@@ -97,15 +97,14 @@ class LeafRules:
         Join leaf fragments whose midribs continue each other
         (:func:`laiflow.geometry.segment.fragments.merge_fragments`).
     max_stub_length : float
-        Step 7, node spacings (and nodes); 0 keeps every stub. Real clouds with
-        holes leave pieces of a leaf a few nodes long that no continuation joins:
-        on the 12 Label3DMaize multi-view clouds through the paper flow, 6 lifted
-        leaf precision from 71.9 to 74.6 % at the same recall (74.4 %); through
-        ``benchmarks/segmentation_real.py`` from 64.6 to 68.8 % at the same recall
-        (76.0 %). Without the node limit precision rose further (76.5 / 71.7 %)
-        but three whole leaves with short midribs were absorbed (recall 74.0 %
-        in the second); with 12 nodes, two. Synthetic exp1-6 x seeds 0-9 were
-        unchanged (their stubs leave the stem).
+        Step 7, node spacings (and nodes); 0 keeps every stub. Holes in a leaf
+        can leave pieces of it a few nodes long that no continuation joins.
+        Re-chosen on ``tune`` (exp1-6 x seeds 0-4, ``benchmarks/skf_tune.py``):
+        0, 3, 6 and 9 give identical labels and areas on all 30 scenes (recall /
+        precision 97.1 / 97.5 %; the step never fires there: their stubs leave
+        the stem), so the current value 6 is kept on the tie. (It was first set
+        on Label3DMaize, which may not choose constants; tune does not support
+        it over 0 either.)
     """
 
     min_leaf_length: float = 3.0

@@ -64,9 +64,10 @@ class SkfParams:
         Constant acceleration of the motion model (Eq. 2).
     max_skip : int
         Nodes a trajectory may cross without a measurement passing Eq. 6 (a leaf
-        crossing it); 0 stops at the first disagreement, as in the paper (2 helps
-        crossing synthetic leaves but cost the noisy Label3DMaize multi-view clouds
-        0.05 recall).
+        crossing it); 0 stops at the first disagreement, as in the paper. Chosen
+        on ``tune`` (exp1-6 x seeds 0-4, ``benchmarks/skf_tune.py``): mean
+        (recall + precision) / 2 97.33 % for 0, 97.18 % for 1, 96.97 % for 2
+        (within 0.5 points: the paper's rule kept; 1 and 2 change exp5/exp6 only).
     """
 
     d_threshold: float = 1.0
