@@ -100,11 +100,11 @@ class LeafRules:
         Step 7, node spacings (and nodes); 0 keeps every stub. Holes in a leaf
         can leave pieces of it a few nodes long that no continuation joins.
         Re-chosen on ``tune`` (exp1-6 x seeds 0-4, ``benchmarks/skf_tune.py``):
-        0, 3, 6 and 9 give identical labels and areas on all 30 scenes (recall /
-        precision 97.1 / 97.5 %; the step never fires there: their stubs leave
-        the stem), so the current value 6 is kept on the tie. (It was first set
-        on Label3DMaize, which may not choose constants; tune does not support
-        it over 0 either.)
+        0, 3, 6 and 9 give identical leaf recall, precision and total area on
+        all 30 scenes (97.1 / 97.5 %, 2.25 %: the step changes nothing there,
+        their stubs leave the stem), so the current value 6 is kept on the tie.
+        (It was first set on Label3DMaize, which may not choose constants; tune
+        does not support it over 0 either.)
     """
 
     min_leaf_length: float = 3.0
