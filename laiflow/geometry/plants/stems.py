@@ -210,7 +210,13 @@ def find_stems(
             ev = np.linalg.eigvalsh(np.cov((q - c).T))
             if diam <= max_diameter and ev[0] >= min_roundness * max(ev[1], 1e-30):
                 sections.append((int(lv), c, diam / 2.0, float(h[rows].mean()), len(rows) < cnt[s]))
-    chains = chain_sections(sections, link=max_diameter / 2.0)
+    # The columns of plain sections first (as before cores existed), then those the cores
+    # (sections too wide for a stem, cut to their densest stem-wide disk) add: a core chain
+    # yields to a plain one it clashes with, so cores only add stems the plain sections miss.
+    plain = [sc for sc in sections if not sc[4]]
+    chains = sorted(chain_sections(plain, link=max_diameter / 2.0), key=lambda c: c[0][3])
+    if len(plain) < len(sections):
+        chains += sorted(chain_sections(sections, link=max_diameter / 2.0), key=lambda c: c[0][3])
     stems: list[Stem] = []
     hz = np.stack([e1, e2], 1)
 
@@ -227,7 +233,7 @@ def find_stems(
     rescued: list[Stem] = []
     dropped: list[tuple[Stem, str]] = []  # columns a rule rejected, reported through ``rejected``
     stem_xy = np.empty((len(chains), 2))  # feet of ``stems`` in plan, kept as they are found
-    for ch in sorted(chains, key=lambda c: c[0][3]):
+    for ch in chains:
         ch = _cut_off_cores(ch, tol=3.0 * spacing)
         rise = ch[-1][3] - ch[0][3] + dz
         if rise < min_length:
