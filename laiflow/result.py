@@ -96,8 +96,14 @@ class Result:
                 f"{p['id']:>5} {p['n_leaves']:>6} {_fmt(p.get('height_m'), 9, 3)} {_fmt(p.get('leaf_area_m2'), 13, 4)}"
             )
         lines.append("")
+        interval = d.get("leaf_area_interval_m2")
+        within = (
+            f"; {100 * d['interval_level']:.0f} % interval {interval[0]:.4f}-{interval[1]:.4f}"
+            if interval and d.get("interval_level") and None not in interval
+            else ""
+        )
         lines.append(
-            f"leaf area A_GL        {_fmt(d.get('leaf_area_m2'), 10, 4)} m2 ({len(d.get('leaves', []))} leaves)"
+            f"leaf area A_GL        {_fmt(d.get('leaf_area_m2'), 10, 4)} m2 ({len(d.get('leaves', []))} leaves{within})"
         )
         lines.append(f"projected area A_PGL  {_fmt(d.get('projected_leaf_area_m2'), 10, 4)} m2")
         lines.append(f"paper's A_GL / A_PGL  {_fmt(d.get('paper_lai_ratio'), 10, 3)}  (Eq. 1; not per ground area)")

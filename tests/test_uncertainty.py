@@ -74,6 +74,12 @@ def test_every_leaf_plant_and_the_scene_get_bounds_around_their_area(interval_ru
     assert all(lf["area_lo_m2"] is None for lf in plain.data["leaves"])
 
 
+def test_the_summary_gives_the_scene_interval(interval_run):
+    _, res, _ = interval_run
+    lo, hi = res.data["leaf_area_interval_m2"]
+    assert f"; 80 % interval {lo:.4f}-{hi:.4f})" in res.table()
+
+
 def test_bounds_land_in_leaves_csv(interval_run):
     _, res, out = interval_run
     res.write(out)
