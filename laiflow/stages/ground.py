@@ -147,9 +147,11 @@ class RansacPlane(Stage):
             return {"source": "assumed +z", "reason": str(exc)}, base
         found = {"method": est.method, "confidence": est.confidence, "reason": est.reason}
         if est.confidence != "sure":
-            # An unsure estimate is not used: on real multi-view clouds (Label3DMaize, reported, not chosen
-            # on) using it turned 4 of 12 mostly upright plants upside down; +z stays, and the warning
-            # names the estimate and --up.
+            # An unsure estimate is not used: +z stays and the warning names the estimate and --up. On
+            # the tune scenes at the generator's own tilts (up to 30 deg, soil cut away, 40 clouds) this
+            # gives a 10.8 deg median error, at most 29.2, where using every estimate leaves 11 of 40
+            # over 30 deg (at tilts up to 180 deg the fallback is worse: 40.6 deg median). Reported, not
+            # chosen on: on Label3DMaize, using every estimate turned 4 of 12 upright plants upside down.
             return {"source": "assumed +z", "estimate": [round(float(x), 6) for x in est.up], **found}, base
         b = fallback_base(pts[keep], up=est.up, spacing=float(data.spacing))
         data.ground = GroundPlane(np.asarray(est.up, float), float(b.offset), False, data.ground.reason)
