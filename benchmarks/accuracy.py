@@ -135,7 +135,7 @@ def coverage(leaves: list[dict], true_of: dict[int, float], k2: float) -> tuple[
     return hit, n
 
 
-def run_full(spec: Any, flow: Any, path: Path, truth: dict, labels: dict) -> dict[str, Any]:
+def run_full(flow: Any, path: Path, truth: dict, labels: dict) -> dict[str, Any]:
     import laiflow
     from laiflow.evaluate import compare_with_truth
 
@@ -254,7 +254,7 @@ def run_job(job: tuple[Any, str, dict]) -> dict[str, Any]:
         write_scene(scene, path)
         truth, labels = load_truth(path)
         try:
-            row["full"] = run_full(spec, full_map, path, truth, labels)
+            row["full"] = run_full(full_map, path, truth, labels)
         except Exception as exc:  # a scene the flow cannot run is a result, not a crash of the page
             row["full"] = {"error": f"{type(exc).__name__}: {exc}"}
         try:
@@ -437,11 +437,9 @@ def decomposition_rows(groups: list[tuple[str, list[dict]]], primary: str) -> li
     return L
 
 
-def coverage_section(fam_rows: dict[str, list[dict]], perturb: list[dict]) -> list[str]:
+def coverage_section(groups: list[tuple[str, list[dict]]]) -> list[str]:
     """Measured coverage of the leaf-area intervals, per family: perfect labels and the full flow."""
-    groups = [(f"`{n}`", rs) for n, rs in fam_rows.items() if n != "tune"]
-    groups += [("perturbation suite", perturb)] if perturb else []
-    groups += [("`tune` (calibrated here)", fam_rows["tune"])] if "tune" in fam_rows else []
+    groups = [("`tune` (calibrated here)" if label == "`tune`" else label, rs) for label, rs in groups]
     level = next(
         (
             r["perfect"].get("interval_level")
@@ -581,7 +579,7 @@ def render(res: dict[str, Any], a: argparse.Namespace, wall: float) -> str:
         "",
         *estimator_table(groups, ests, "full"),
     ]
-    L += coverage_section(fam_rows, perturb)
+    L += coverage_section(groups)
     real = res["real"]
     if real:
         L += [
