@@ -9,6 +9,7 @@ stages:
   - type: skeleton.level_set
   - type: segment.skf
   - type: plants.stems
+  - type: plants.whorl
   - {type: area.leaf_surface, id: leaf_surface, primary: true}
   - {type: area.som, id: som}
   - {type: area.som, id: som_corrected, border: true, unfold: true}

@@ -63,6 +63,7 @@ PRODUCTS: dict[str, str] = {
     "skeleton": "a 3D skeleton graph per cluster",
     "leaves": "leaf instances (leaf_id per point, midribs) and stem points",
     "plants": "plant instances (plant_id per point, stem bases)",
+    "whorl": "whorl leaves: each plant's stem column above its highest leaf, as leaves flagged whorl",
     "leaf_area": "one-sided area per leaf and in total (A_GL)",
     "projected_area": "area of the leaves projected on the soil (A_PGL)",
     "lai": "Leaf Area Index",

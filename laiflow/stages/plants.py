@@ -286,3 +286,81 @@ def _renumber_leaves(data: FlowData) -> None:
         leaf.id = new
         leaves[new] = leaf
     data.leaves = leaves
+
+
+class Whorl(Stage):
+    """Each plant's stem column above the base of its highest leaf: its whorl leaves, flagged ``whorl``."""
+
+    name = "plants.whorl"
+    version = "1.0"
+    summary = "whorl leaves: what stands in each plant's stem column above its highest leaf's base, as leaves"
+    requires = ("cloud", "scale", "leaves", "plants")
+    provides = ("whorl",)
+
+    class Params(StageParams):
+        min_leaf_share: float = param(
+            MIN_LEAF_SHARE,
+            "least points of a whorl leaf over its plant's median leaf; smaller pieces stay stem",
+            gt=0,
+            le=1,
+        )
+        touch_spacing: float = param(
+            3.0, "points closer than this many point spacings are one piece", unit="spacing", gt=0
+        )
+
+    params: Params
+
+    def run(self, data: FlowData, ctx: RunContext) -> FlowData:
+        from laiflow.flow.data import Leaf
+        from laiflow.geometry.plants.whorl import whorl_pieces
+
+        cloud = data.cloud
+        if not data.plants or not data.leaves:
+            return data
+        up = data.up_vector()
+        rows = np.flatnonzero(((cloud.cls == PointClass.LEAF) | (cloud.cls == PointClass.STEM)) & (cloud.plant_id >= 0))
+        pid = cloud.plant_id[rows]
+        next_id = max(data.leaves) + 1
+        found: dict[int, int] = {}
+        for k in sorted(data.plants):
+            mine = rows[pid == k]
+            if not len(mine):
+                continue
+            pieces, column, stacked = whorl_pieces(
+                data.metric(mine),
+                data.heights_m(mine),
+                cloud.cls[mine] == PointClass.STEM,
+                np.where(cloud.cls[mine] == PointClass.LEAF, cloud.leaf_id[mine], -1),
+                up,
+                touch=float(self.params.touch_spacing) * data.spacing_m,
+                min_share=float(self.params.min_leaf_share),
+            )
+            for i, piece in enumerate(pieces):
+                at = mine[piece]
+                cloud.cls[at] = PointClass.LEAF
+                if i in stacked:  # the lower part of a rolled leaf whose upper part segmentation found
+                    lid = stacked[i]
+                    leaf = data.leaves[lid]
+                    leaf.n_points += len(at)
+                    leaf.midrib_m = None  # the midrib followed the upper part only: the fit finds the whole leaf's
+                    leaf.fit_cache = None
+                else:
+                    lid = next_id
+                    next_id += 1
+                    data.leaves[lid] = Leaf(id=lid, plant_id=k, n_points=len(at), flags=["whorl"])
+                cloud.leaf_id[at] = lid
+            for lid in column:
+                if lid in data.leaves and "whorl" not in data.leaves[lid].flags:
+                    data.leaves[lid].flags.append("whorl")
+            n_new = len(pieces) - len(stacked) + len(column)
+            if n_new:
+                found[k] = n_new
+        data.metrics["whorl_leaves"] = sum(found.values())
+        if found:
+            ctx.info(
+                "%d whorl leaf/leaves on %d plant(s): in the stem column above the plant's highest leaf base "
+                "(flag whorl in leaves.csv)",
+                sum(found.values()),
+                len(found),
+            )
+        return data
