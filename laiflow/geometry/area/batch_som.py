@@ -1,17 +1,23 @@
 """The batch SOM itself: lattice shape, the vectorised batch training and the plain PCA grid.
 
 :func:`batch_som` is the vectorised batch SOM of :mod:`laiflow.geometry.area.som`:
-each epoch assigns every point to its best-matching unit (a cKDTree over the
-nodes), then sets every node to the Gaussian-neighbourhood-weighted mean of
+each epoch assigns every point to its best-matching unit (the exact nearest node,
+:func:`exact_bmu`), then sets every node to the Gaussian-neighbourhood-weighted mean of
 the points (separable along rows and columns); the neighbourhood radius
 shrinks geometrically. :func:`default_shape` picks the lattice shape of a leaf.
 
-With ``local=True`` (the leaf-frame SOM) only the first epoch searches the
-cKDTree (none does when a ``start`` guess of the units is given): later ones walk the
+:func:`exact_bmu` (compiled by numba) is a KD-tree's answer without the tree: it walks each
+point's unit of the last epoch to a nearer neighbour on the lattice, then searches every tile of
+:data:`BMU_TILE` x :data:`BMU_TILE` nodes whose bounding box could hold a nearer node, so it
+is exact whatever the lattice's shape (a cKDTree built and queried every epoch cost 2.5x as
+much on the 40 x 7 lattice of ``area.som``; ``docs/performance.md``, Per-leaf estimator time).
+
+With ``local=True`` (the leaf-frame SOM) only the first epoch searches exactly
+(none does when a ``start`` guess of the units is given): later ones walk the
 lattice from each point's previous unit to the nearest of its 8 neighbours until none is
 nearer (:func:`walk_bmu`, compiled by numba: a per-point loop that numpy cannot express
 without gathering 9x the data). A lattice initialised on the leaf and smoothed moves a
-fraction of a cell per epoch, so the walk takes a step or two; it is the tree's answer
+fraction of a cell per epoch, so the walk takes a step or two; it is the exact answer
 wherever the distance to the lattice has a single minimum around the point (how often,
 and what it saves, in ``docs/method.md``, Leaf area).
 
@@ -29,11 +35,8 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from scipy.spatial import cKDTree
 
-from laiflow.geometry._core.thinning import workers_for
-
-__all__ = ["COLUMNS", "MIN_POINTS_PER_NODE", "MIN_ROWS", "batch_som", "default_shape", "pca_grid"]
+__all__ = ["BMU_TILE", "COLUMNS", "MIN_POINTS_PER_NODE", "MIN_ROWS", "batch_som", "default_shape", "pca_grid"]
 
 #: Columns across the blade (odd: the middle column runs on the midrib, the crease of a V fold).
 COLUMNS = 7
@@ -41,6 +44,11 @@ COLUMNS = 7
 MIN_ROWS = 21
 #: Fewest points per node on average (fewer and the nodes follow the sampling noise).
 MIN_POINTS_PER_NODE = 8
+#: Side of the square tiles of lattice nodes whose bounding boxes :func:`exact_bmu` prunes with,
+#: nodes (for speed only: the answer is the nearest node whatever the tile; 4 the fastest of 2, 3
+#: and 4 on the 40 x 7 lattice of ``area.som``, on 6 leaves of the 1 M-point benchmark scene:
+#: 2 took 1.5x and 3 1.1x as long).
+BMU_TILE = 4
 
 
 def default_shape(length_m: float, width_m: float, n_points: int) -> tuple[int, int]:
@@ -106,6 +114,93 @@ def walk_bmu(
         bmu[i] = b
 
 
+@numba.njit(cache=True, nogil=True)
+def exact_bmu(
+    points: np.ndarray, nodes: np.ndarray, rows: int, cols: int, bmu: np.ndarray, guess: bool
+) -> None:  # pragma: no cover - compiled
+    """Every point's nearest node, in place on ``bmu`` (flat ``r * cols + c``): exact, ties to the lowest index.
+
+    The lattice is cut into tiles of :data:`BMU_TILE` x :data:`BMU_TILE` nodes, each with its
+    nodes' bounding box. A point's first candidate is its ``bmu`` walked to the nearest of its 3 x 3
+    lattice neighbours (``guess``), or else the nearest node of the tile whose box is nearest; then
+    every tile whose box is no farther than the candidate is searched node by node. A tile left out
+    holds no nearer node: its nodes are inside its box, and the squared distance to the box,
+    computed with the same operations as a node's, is no larger than any of theirs in floating
+    point too (rounding is monotone; the tiles are searched up to 1e-12 relative past the candidate
+    as well, to leave no rounding doubt). So the guess decides how many tiles are searched, never
+    the answer, and every node at the least distance is compared (the lowest index wins a tie,
+    as ``numpy.argmin`` picks; a KD-tree's pick among exactly tied nodes depends on its build).
+    """
+    k = rows * cols
+    tr = (rows + BMU_TILE - 1) // BMU_TILE
+    tc = (cols + BMU_TILE - 1) // BMU_TILE
+    nt = tr * tc
+    lo = np.full((3, nt), np.inf)
+    hi = np.full((3, nt), -np.inf)
+    for j in range(k):
+        t = (j // cols) // BMU_TILE * tc + (j % cols) // BMU_TILE
+        for d in range(3):
+            lo[d, t] = min(lo[d, t], nodes[j, d])
+            hi[d, t] = max(hi[d, t], nodes[j, d])
+    lx, ly, lz, ux, uy, uz = lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]
+    lb = np.empty(nt)
+    for i in range(points.shape[0]):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        for t in range(nt):  # squared distance to every tile's box (branch-free: vectorised)
+            ex = max(max(lx[t] - px, px - ux[t]), 0.0)
+            ey = max(max(ly[t] - py, py - uy[t]), 0.0)
+            ez = max(max(lz[t] - pz, pz - uz[t]), 0.0)
+            lb[t] = ex * ex + ey * ey + ez * ez
+        best, b, first = np.inf, k, -1
+        if guess:
+            b = bmu[i]
+            dx, dy, dz = nodes[b, 0] - px, nodes[b, 1] - py, nodes[b, 2] - pz
+            best = dx * dx + dy * dy + dz * dz
+            while True:
+                r = b // cols
+                c = b - r * cols
+                nb = b
+                for rr in range(max(r - 1, 0), min(r + 2, rows)):
+                    for cc in range(max(c - 1, 0), min(c + 2, cols)):
+                        q = rr * cols + cc
+                        dx, dy, dz = nodes[q, 0] - px, nodes[q, 1] - py, nodes[q, 2] - pz
+                        d = dx * dx + dy * dy + dz * dz
+                        if d < best:
+                            best, nb = d, q
+                if nb == b:
+                    break
+                b = nb
+        else:
+            first = int(np.argmin(lb))
+        for s in range(-1, nt):
+            t = first if s < 0 else s
+            if t < 0 or (s >= 0 and t == first) or lb[t] > best * (1.0 + 1e-12):
+                continue
+            r0, c0 = (t // tc) * BMU_TILE, (t % tc) * BMU_TILE
+            for r in range(r0, min(r0 + BMU_TILE, rows)):
+                for c in range(c0, min(c0 + BMU_TILE, cols)):
+                    q = r * cols + c
+                    dx, dy, dz = nodes[q, 0] - px, nodes[q, 1] - py, nodes[q, 2] - pz
+                    d = dx * dx + dy * dy + dz * dz
+                    if d < best or (d == best and q < b):
+                        best, b = d, q
+        bmu[i] = b
+
+
+@numba.njit(cache=True, nogil=True)
+def _accumulate(points: np.ndarray, bmu: np.ndarray, k: int) -> np.ndarray:  # pragma: no cover - compiled
+    """Per node: the sums of its points' coordinates and their count, (k, 4), added in point order
+    (as ``numpy.bincount`` adds them, so the sums are the same to the bit)."""
+    out = np.zeros((k, 4))
+    for i in range(points.shape[0]):
+        j = bmu[i]
+        out[j, 0] += points[i, 0]
+        out[j, 1] += points[i, 1]
+        out[j, 2] += points[i, 2]
+        out[j, 3] += 1.0
+    return out
+
+
 def batch_som(
     points: np.ndarray,
     init: np.ndarray,
@@ -130,8 +225,8 @@ def batch_som(
         geometric in between.
     local : bool
         Find the best-matching units of the epochs after the first by walking
-        the lattice from the previous ones (:func:`walk_bmu`) instead of a
-        cKDTree search (for a lattice initialised on the points' surface).
+        the lattice from the previous ones (:func:`walk_bmu`) instead of the
+        exact search (:func:`exact_bmu`; for a lattice initialised on the points' surface).
     start : (N,) ndarray of int, optional
         With ``local``: a guess of every point's unit on ``init`` (flat
         index), walked to the nearest node in the first epoch too (the leaf
@@ -158,29 +253,29 @@ def batch_som(
             raise ValueError(f"start must hold one unit per point ({len(pts)}), got shape {bmu.shape}")
     for e in range(max(int(iterations), 0)):
         sg = s0 * (s1 / s0) ** (e / max(iterations - 1, 1))
-        bmu = _units(pts, w, bmu if local else None)
-        cnt = np.bincount(bmu, minlength=k).reshape(r, c)
-        sums = np.stack([np.bincount(bmu, pts[:, d], minlength=k) for d in range(3)], -1).reshape(r, c, 3)
+        bmu = _units(pts, w, bmu, local)
         hr, hc = _gauss(r, sg), _gauss(c, sg)
-        # separable neighbourhood: rows then columns (num = Hr S Hc^T per coordinate)
-        both = np.concatenate([sums, cnt[..., None].astype(float)], axis=-1)
-        both = (hr @ both.reshape(r, -1)).reshape(r, c, 4)
+        # separable neighbourhood: rows then columns (num = Hr S Hc^T per coordinate), on the
+        # per-node coordinate sums and point counts side by side
+        both = (hr @ _accumulate(pts, bmu, k).reshape(r, -1)).reshape(r, c, 4)
         both = np.matmul(hc, both)  # (r, c, 4): hc applied along the columns of every row
         num, den = both[..., :3], both[..., 3]
         ok = den > 1e-12 * den.max()
         w[ok] = num[ok] / den[ok, None]
-    return w, _units(pts, w, bmu if local else None)
+    return w, _units(pts, w, bmu, local)
 
 
-def _units(points: np.ndarray, w: np.ndarray, prev: np.ndarray | None) -> np.ndarray:
-    """Best-matching unit of every point: ``prev`` walked in place to the lattice ``w`` when given, else a
-    cKDTree search."""
+def _units(points: np.ndarray, w: np.ndarray, prev: np.ndarray | None, local: bool) -> np.ndarray:
+    """Best-matching unit of every point: ``prev`` walked to the lattice ``w`` (``local``), else the exact
+    nearest node (:func:`exact_bmu`, ``prev`` its first guess when given)."""
     r, c, _ = w.shape
-    if prev is not None:
-        walk_bmu(points, np.ascontiguousarray(w.reshape(r * c, 3)), r, c, prev)
+    nodes = np.ascontiguousarray(w.reshape(r * c, 3))
+    if local and prev is not None:
+        walk_bmu(points, nodes, r, c, prev)
         return prev
-    _, bmu = cKDTree(w.reshape(r * c, 3)).query(points, workers=workers_for(len(points)))
-    return bmu.astype(np.int64, copy=False)
+    out = np.zeros(len(points), np.int64) if prev is None else prev
+    exact_bmu(points, nodes, r, c, out, prev is not None)
+    return out
 
 
 def pca_grid(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
