@@ -39,7 +39,11 @@ def reference_batch_som(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``laiflow.geometry.area.batch_som.batch_som`` as it was at 37bd063: every epoch's best-matching
     units by a cKDTree query (``local``: walked after the first), the sums by ``numpy.bincount``."""
-    from laiflow.geometry.area.batch_som import _gauss, walk_bmu
+    from laiflow.geometry.area.batch_som import walk_bmu
+
+    def gauss(n: int, sigma: float) -> np.ndarray:
+        i = np.arange(n)
+        return np.exp(-0.5 * ((i[:, None] - i[None, :]) / sigma) ** 2)
 
     def units(pts: np.ndarray, w: np.ndarray, prev: np.ndarray | None) -> np.ndarray:
         r, c, _ = w.shape
@@ -59,7 +63,7 @@ def reference_batch_som(
         bmu = units(pts, w, bmu if local else None)
         cnt = np.bincount(bmu, minlength=k).reshape(r, c)
         sums = np.stack([np.bincount(bmu, pts[:, d], minlength=k) for d in range(3)], -1).reshape(r, c, 3)
-        hr, hc = _gauss(r, sg), _gauss(c, sg)
+        hr, hc = gauss(r, sg), gauss(c, sg)
         both = np.concatenate([sums, cnt[..., None].astype(float)], axis=-1)
         both = (hr @ both.reshape(r, -1)).reshape(r, c, 4)
         both = np.matmul(hc, both)

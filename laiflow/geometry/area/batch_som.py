@@ -6,10 +6,10 @@ each epoch assigns every point to its best-matching unit (the exact nearest node
 the points (separable along rows and columns); the neighbourhood radius
 shrinks geometrically. :func:`default_shape` picks the lattice shape of a leaf.
 
-:func:`exact_bmu` (compiled by numba) is a KD-tree's answer without the tree: it walks each
-point's unit of the last epoch to a nearer neighbour on the lattice, then searches every tile of
-:data:`BMU_TILE` x :data:`BMU_TILE` nodes whose bounding box could hold a nearer node, so it
-is exact whatever the lattice's shape (a cKDTree built and queried every epoch cost 2.5x as
+:func:`exact_bmu` (compiled by numba) is a KD-tree's answer without the tree: it searches the
+tile of :data:`BMU_TILE` x :data:`BMU_TILE` lattice nodes holding each point's unit of the last
+epoch, then every tile whose bounding box could hold a nearer node, so it is exact whatever the
+lattice's shape (a cKDTree built and queried every epoch cost 2.5x as
 much on the 40 x 7 lattice of ``area.som``; ``docs/performance.md``, Per-leaf estimator time).
 
 With ``local=True`` (the leaf-frame SOM) only the first epoch searches exactly
@@ -47,7 +47,7 @@ MIN_POINTS_PER_NODE = 8
 #: Side of the square tiles of lattice nodes whose bounding boxes :func:`exact_bmu` prunes with,
 #: nodes (for speed only: the answer is the nearest node whatever the tile; 4 the fastest of 2, 3
 #: and 4 on the 40 x 7 lattice of ``area.som``, on 6 leaves of the 1 M-point benchmark scene:
-#: 2 took 1.5x and 3 1.1x as long).
+#: 2 took 1.5x and 3 1.4x as long).
 BMU_TILE = 4
 
 
@@ -81,9 +81,10 @@ def default_shape(length_m: float, width_m: float, n_points: int) -> tuple[int, 
     return int(np.clip(want, MIN_ROWS, cap)), c
 
 
-def _gauss(n: int, sigma: float) -> np.ndarray:
+def _gauss(n: int, sigmas: np.ndarray) -> np.ndarray:
+    """The Gaussian neighbourhood matrices of a lattice side of ``n`` nodes, one per radius: (E, n, n)."""
     i = np.arange(n)
-    return np.exp(-0.5 * ((i[:, None] - i[None, :]) / sigma) ** 2)
+    return np.exp(-0.5 * ((i[:, None] - i[None, :])[None] / np.asarray(sigmas, dtype=float)[:, None, None]) ** 2)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -121,69 +122,69 @@ def exact_bmu(
     """Every point's nearest node, in place on ``bmu`` (flat ``r * cols + c``): exact, ties to the lowest index.
 
     The lattice is cut into tiles of :data:`BMU_TILE` x :data:`BMU_TILE` nodes, each with its
-    nodes' bounding box. A point's first candidate is its ``bmu`` walked to the nearest of its 3 x 3
-    lattice neighbours (``guess``), or else the nearest node of the tile whose box is nearest; then
-    every tile whose box is no farther than the candidate is searched node by node. A tile left out
-    holds no nearer node: its nodes are inside its box, and the squared distance to the box,
-    computed with the same operations as a node's, is no larger than any of theirs in floating
-    point too (rounding is monotone; the tiles are searched up to 1e-12 relative past the candidate
-    as well, to leave no rounding doubt). So the guess decides how many tiles are searched, never
-    the answer, and every node at the least distance is compared (the lowest index wins a tie,
-    as ``numpy.argmin`` picks; a KD-tree's pick among exactly tied nodes depends on its build).
+    nodes' bounding box. A point's nodes are searched tile by tile: first the tile of its ``bmu``
+    (``guess``: the unit of the last epoch) or else the tile whose box is nearest, then every tile
+    whose box is no farther than the nearest node found so far. A tile left out holds no nearer
+    node: its nodes are inside its box, and the squared distance to the box, computed with the same
+    operations as a node's, is no larger than any of theirs in floating point too (rounding is
+    monotone; tiles up to 1e-12 relative past the nearest node are searched as well, to leave no
+    rounding doubt). So the guess decides how many tiles are searched, never the answer, and every
+    node at the least distance is compared: the lowest index wins a tie, as ``numpy.argmin``
+    picks (a KD-tree's pick among exactly tied nodes depends on its build).
     """
     k = rows * cols
+    tt = BMU_TILE * BMU_TILE
     tr = (rows + BMU_TILE - 1) // BMU_TILE
     tc = (cols + BMU_TILE - 1) // BMU_TILE
     nt = tr * tc
-    lo = np.full((3, nt), np.inf)
-    hi = np.full((3, nt), -np.inf)
+    # the nodes tile by tile, one coordinate per array (a tile's distances in one vectorised loop);
+    # the slots of a tile cut by the lattice's edge stay at infinity
+    tx, ty, tz = np.full((nt, tt), np.inf), np.full((nt, tt), np.inf), np.full((nt, tt), np.inf)
+    tid = np.full((nt, tt), k, np.int64)
+    lo, hi = np.full((3, nt), np.inf), np.full((3, nt), -np.inf)
     for j in range(k):
-        t = (j // cols) // BMU_TILE * tc + (j % cols) // BMU_TILE
+        r, c = j // cols, j % cols
+        t = r // BMU_TILE * tc + c // BMU_TILE
+        m = (r % BMU_TILE) * BMU_TILE + c % BMU_TILE
+        tx[t, m], ty[t, m], tz[t, m], tid[t, m] = nodes[j, 0], nodes[j, 1], nodes[j, 2], j
         for d in range(3):
             lo[d, t] = min(lo[d, t], nodes[j, d])
             hi[d, t] = max(hi[d, t], nodes[j, d])
     lx, ly, lz, ux, uy, uz = lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]
     lb = np.empty(nt)
+    dd = np.empty(tt)
     for i in range(points.shape[0]):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
-        for t in range(nt):  # squared distance to every tile's box (branch-free: vectorised)
+        for t in range(nt):  # squared distance to every tile's box
             ex = max(max(lx[t] - px, px - ux[t]), 0.0)
             ey = max(max(ly[t] - py, py - uy[t]), 0.0)
             ez = max(max(lz[t] - pz, pz - uz[t]), 0.0)
             lb[t] = ex * ex + ey * ey + ez * ez
-        best, b, first = np.inf, k, -1
         if guess:
-            b = bmu[i]
-            dx, dy, dz = nodes[b, 0] - px, nodes[b, 1] - py, nodes[b, 2] - pz
-            best = dx * dx + dy * dy + dz * dz
-            while True:
-                r = b // cols
-                c = b - r * cols
-                nb = b
-                for rr in range(max(r - 1, 0), min(r + 2, rows)):
-                    for cc in range(max(c - 1, 0), min(c + 2, cols)):
-                        q = rr * cols + cc
-                        dx, dy, dz = nodes[q, 0] - px, nodes[q, 1] - py, nodes[q, 2] - pz
-                        d = dx * dx + dy * dy + dz * dz
-                        if d < best:
-                            best, nb = d, q
-                if nb == b:
-                    break
-                b = nb
+            g = bmu[i]
+            first = (g // cols) // BMU_TILE * tc + (g % cols) // BMU_TILE
         else:
             first = int(np.argmin(lb))
+        best, b = np.inf, k
         for s in range(-1, nt):
             t = first if s < 0 else s
-            if t < 0 or (s >= 0 and t == first) or lb[t] > best * (1.0 + 1e-12):
+            if (s >= 0 and t == first) or lb[t] > best * (1.0 + 1e-12):
                 continue
-            r0, c0 = (t // tc) * BMU_TILE, (t % tc) * BMU_TILE
-            for r in range(r0, min(r0 + BMU_TILE, rows)):
-                for c in range(c0, min(c0 + BMU_TILE, cols)):
-                    q = r * cols + c
-                    dx, dy, dz = nodes[q, 0] - px, nodes[q, 1] - py, nodes[q, 2] - pz
-                    d = dx * dx + dy * dy + dz * dz
-                    if d < best or (d == best and q < b):
-                        best, b = d, q
+            x, y, z = tx[t], ty[t], tz[t]
+            dmin = np.inf
+            for m in range(tt):
+                dx, dy, dz = x[m] - px, y[m] - py, z[m] - pz
+                d = dx * dx + dy * dy + dz * dz
+                dd[m] = d
+                dmin = min(dmin, d)
+            if dmin <= best:
+                ids = tid[t]
+                q = k
+                for m in range(tt):
+                    if dd[m] == dmin and ids[m] < q:
+                        q = ids[m]
+                if dmin < best or q < b:
+                    best, b = dmin, q
         bmu[i] = b
 
 
@@ -251,10 +252,10 @@ def batch_som(
         bmu = np.array(start, dtype=np.int64).clip(0, k - 1)
         if bmu.shape != (len(pts),):
             raise ValueError(f"start must hold one unit per point ({len(pts)}), got shape {bmu.shape}")
-    for e in range(max(int(iterations), 0)):
-        sg = s0 * (s1 / s0) ** (e / max(iterations - 1, 1))
+    sg = np.array([s0 * (s1 / s0) ** (e / max(iterations - 1, 1)) for e in range(max(int(iterations), 0))])
+    hrs, hcs = _gauss(r, sg), _gauss(c, sg)
+    for hr, hc in zip(hrs, hcs):
         bmu = _units(pts, w, bmu, local)
-        hr, hc = _gauss(r, sg), _gauss(c, sg)
         # separable neighbourhood: rows then columns (num = Hr S Hc^T per coordinate), on the
         # per-node coordinate sums and point counts side by side
         both = (hr @ _accumulate(pts, bmu, k).reshape(r, -1)).reshape(r, c, 4)
