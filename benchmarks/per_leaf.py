@@ -120,6 +120,19 @@ def _fastest(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
     return 1000 * cpu, 1000 * wall
 
 
+def _outline_time(pts: np.ndarray, mid: np.ndarray | None, lid: int, repeat: int) -> tuple[float, float]:
+    """Fastest of ``repeat`` outlines of the leaf, each on a frame fitted anew (untimed), CPU and wall ms."""
+    from laiflow.geometry.leaf.outline import fit_once
+
+    cpu, wall = np.inf, np.inf
+    for _ in range(repeat):
+        fit = fit_once(pts, midrib=mid, rng=lid)
+        t, c = time.perf_counter(), time.process_time()
+        fit.outline()
+        cpu, wall = min(cpu, time.process_time() - c), min(wall, time.perf_counter() - t)
+    return 1000 * cpu, 1000 * wall
+
+
 def main() -> None:
     from laiflow.geometry.area.kohonen import kohonen_area
     from laiflow.geometry.area.som import leaf_surface_area
@@ -150,7 +163,9 @@ def main() -> None:
 
     names = {
         "ls_whole": "`area.leaf_surface` (leaf frame fit + outline + lattice)",
-        "ls_lattice": "`area.leaf_surface`, the lattice alone on a fitted frame",
+        "ls_frame": "`area.leaf_surface`: its leaf frame fit (`fit_once`)",
+        "ls_outline": "`area.leaf_surface`: its leaf outline on that frame",
+        "ls_lattice": "`area.leaf_surface`: the lattice alone on a fitted frame and outline",
         "som_reference": "`area.som`, exact, the KD-tree training before (`reference_batch_som`)",
         "som_exact": "`area.som`, exact (the default)",
         "som_walk": '`area.som`, `search="walk"`',
@@ -160,6 +175,8 @@ def main() -> None:
     for lid, pts, mid in leaves:
         fit = fitted(pts, mid, lid)
         cols["ls_whole"].append(_fastest(lambda: leaf_surface_area(pts, midrib=mid, rng=lid), a.repeat))  # noqa: B023
+        cols["ls_frame"].append(_fastest(lambda: fit_once(pts, midrib=mid, rng=lid), a.repeat))  # noqa: B023
+        cols["ls_outline"].append(_outline_time(pts, mid, lid, a.repeat))
         cols["ls_lattice"].append(_fastest(lambda: leaf_surface_area(pts, fit=fit), a.repeat))  # noqa: B023
         cols["som_reference"].append(_fastest(lambda: reference(pts, lid), a.repeat))  # noqa: B023
         cols["som_exact"].append(_fastest(lambda: kohonen_area(pts, rng=lid), a.repeat))  # noqa: B023

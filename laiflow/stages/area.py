@@ -142,7 +142,8 @@ class Som(AreaStage):
         lr_start: float = param(KOHONEN_DEFAULTS["lr_start"], "initial learning rate (online mode)", gt=0, le=1)
         lr_end: float = param(KOHONEN_DEFAULTS["lr_end"], "final learning rate (online mode)", gt=0, le=1)
         search: Literal["exact", "walk"] = param(
-            KOHONEN_DEFAULTS["search"], "batch mode's best-matching nodes: a KD-tree search, or a walk on the lattice"
+            KOHONEN_DEFAULTS["search"],
+            "batch mode's best-matching nodes: the exact nearest node, or a walk on the lattice",
         )
         max_points: int = param(KOHONEN_DEFAULTS["max_points"], "train on a random subset of this many points", ge=3)
         border: bool = param(False, "correct shrinkage: move the border nodes to the data's border")

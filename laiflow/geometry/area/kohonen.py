@@ -70,8 +70,8 @@ KOHONEN_DEFAULTS: dict[str, Any] = {
     # 0.5 -> 0.01; our choice, not tuned); the batch map has none
     "lr_start": 0.5,
     "lr_end": 0.01,
-    # best-matching nodes of the batch mode: "exact" (a KD-tree search, Kohonen's rule) or "walk"
-    # (4x less CPU, totals within 0.8 points on tune); exact, to be the paper's SOM
+    # best-matching nodes of the batch mode: "exact" (the nearest node, Kohonen's rule) or "walk"
+    # (1.6x less CPU, totals within 0.8 points on tune); exact, to be the paper's SOM
     "search": "exact",
     # points trained on: a uniform random subset of at most this many (our choice, for speed: 14
     # points per node of the 40 x 7 lattice; 2000 lowered the tune totals by about 0.5 points)
@@ -171,10 +171,11 @@ def kohonen_lattice(
     lr_start, lr_end : float
         Learning rate of the online mode at the start and the end, geometric in between.
     search : {"exact", "walk"}
-        Batch mode: every point's best-matching node by a KD-tree search each epoch (Kohonen's
-        rule), or, after the first epoch, by walking the lattice from the previous one to the
-        nearest of its 8 neighbours until none is nearer (4x less CPU; the nearest node wherever
-        the distance has a single minimum around the point).
+        Batch mode: every point's best-matching node, the nearest, each epoch (Kohonen's rule;
+        :func:`~laiflow.geometry.area.batch_som.exact_bmu`), or, after the first epoch, by walking
+        the lattice from the previous one to the nearest of its 8 neighbours until none is nearer
+        (1.6x less CPU; the nearest node wherever the distance has a single minimum around the
+        point).
     rng : numpy.random.Generator or int or None
         Seeds the random init and the online mode's point order.
 
