@@ -9,8 +9,8 @@ shrinks geometrically. :func:`default_shape` picks the lattice shape of a leaf.
 :func:`exact_bmu` (compiled by numba) is a KD-tree's answer without the tree: it searches the
 tile of :data:`BMU_TILE` x :data:`BMU_TILE` lattice nodes holding each point's unit of the last
 epoch, then every tile whose bounding box could hold a nearer node, so it is exact whatever the
-lattice's shape (a cKDTree built and queried every epoch cost 2.5x as
-much on the 40 x 7 lattice of ``area.som``; ``docs/performance.md``, Per-leaf estimator time).
+lattice's shape; with a cKDTree built and queried every epoch instead, ``area.som`` (40 x 7
+nodes, 4000 points) took 3.2x as long per leaf (``docs/performance.md``, Per-leaf estimator time).
 
 With ``local=True`` (the leaf-frame SOM) only the first epoch searches exactly
 (none does when a ``start`` guess of the units is given): later ones walk the
