@@ -327,9 +327,28 @@ def main(argv: list[str] | None = None) -> int:
     Path(a.out).with_suffix(".json").write_text(
         json.dumps({"rows": rows, "field": field, "batch": batch, "large": large}, indent=1)
     )
-    Path(a.out).write_text(render(rows, a, wall, batch, large, field))
+    old = Path(a.out).read_text(encoding="utf-8") if Path(a.out).exists() else ""
+    Path(a.out).write_text(keep_section(render(rows, a, wall, batch, large, field), old, PER_LEAF_SECTION))
     print(Path(a.out).read_text())
     return 0
+
+
+#: The section ``benchmarks/per_leaf.py`` measures, written by hand into the page: a new page keeps it.
+PER_LEAF_SECTION = "## Per-leaf estimator time"
+
+
+def keep_section(new: str, old: str, heading: str) -> str:
+    """``new`` with the section ``heading`` of ``old`` (up to its next ``## `` heading) carried over, placed
+    before ``new``'s "Seconds per stage" section (else at its end); ``new`` as it is when ``old`` has none."""
+    start = old.find(heading + "\n")
+    if start < 0 or heading + "\n" in new:
+        return new
+    end = old.find("\n## ", start + len(heading))
+    section = old[start : len(old) if end < 0 else end + 1].rstrip("\n") + "\n\n"
+    at = new.find("## Seconds per stage")
+    if at < 0:
+        return new.rstrip("\n") + "\n\n" + section.rstrip("\n") + "\n"
+    return new[:at] + section + new[at:]
 
 
 def _timed_passes(inputs: list[tuple[str, str, float]], repeat: int, tag: str = "") -> dict[str, tuple[dict, dict]]:

@@ -99,3 +99,14 @@ def test_stages_too_short_to_time_are_not_judged(bench):
     assert any(line.startswith("| a |") and "| 1.10 | +0.10 |" in line for line in table)
     zero = bench._stage_table(_series(ns, [1.0, 10.0], {"zero": [0.0, 0.0], "a": [0.2, 2.0]}), ["zero", "a"])
     assert any(line.startswith("| zero |") and "timed as 0 s" in line and "nan" not in line for line in zero)
+
+
+def test_the_hand_written_per_leaf_section_survives_a_new_page(bench):
+    old = "# P\n\n## A\n\nold a\n\n## Per-leaf estimator time\n\nms table\n\n## Seconds per stage\n\nold\n"
+    new = "# P\n\n## A\n\nnew a\n\n## Seconds per stage\n\nnew\n"
+    out = bench.keep_section(new, old, bench.PER_LEAF_SECTION)
+    assert out == "# P\n\n## A\n\nnew a\n\n## Per-leaf estimator time\n\nms table\n\n## Seconds per stage\n\nnew\n"
+    assert bench.keep_section(new, "# P\n", bench.PER_LEAF_SECTION) == new
+    # the last section of the old page, and a new page without the anchor
+    last = bench.keep_section("# P\n", "# P\n\n## Per-leaf estimator time\n\nms\n", bench.PER_LEAF_SECTION)
+    assert last == "# P\n\n## Per-leaf estimator time\n\nms\n"
