@@ -124,7 +124,10 @@ def test_flows_name_their_estimator() -> None:
     assert [t for t, _ in area_stages("laiflow")] == ["area.leaf_surface"]
     assert load_flow().name == "laiflow"  # the default flow
     non_area = [[s.type for s in load_flow(n).stages if not s.type.startswith("area.")] for n in ("paper", "laiflow")]
-    # the default flow adds only the leaf-area intervals (beyond the paper) at the end
-    assert non_area[0] == non_area[1][:-1] and non_area[1][-1] == "uncertainty.split_half"
+    # the default flow adds only the whorl after the stems and the leaf-area intervals at the end (beyond the paper)
+    beyond = [t for t in non_area[1] if t not in non_area[0]]
+    assert beyond == ["plants.whorl", "uncertainty.split_half"] and non_area[1][-1] == "uncertainty.split_half"
+    assert non_area[1][non_area[1].index("plants.whorl") - 1] == "plants.stems"
+    assert [t for t in non_area[1] if t in non_area[0]] == non_area[0]
     large = [s.type for s in load_flow("paper-large").stages]
     assert large[0] == "voxel.downsample" and large[1:] == [s.type for s in load_flow("laiflow").stages]

@@ -12,6 +12,7 @@ stages:
   - type: skeleton.level_set
   - type: segment.skf
   - type: plants.stems
+  - type: plants.whorl
   - type: area.leaf_surface
   - type: projected.occupancy_grid
   - type: lai.ratio
