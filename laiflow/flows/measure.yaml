@@ -12,3 +12,4 @@ stages:
   - type: traits.leaf
   - type: traits.plant
   - type: uncertainty.split_half
+    contact_scale: 0           # the given labels are taken as exact: the interval is the estimator's alone

@@ -11,6 +11,7 @@ from laiflow.errors import LaiflowError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, Leaf
 from laiflow.geometry._core.thinning import available_cores
+from laiflow.geometry.area.interval import CONTACT_SCALE
 from laiflow.stages.base import Stage, StageParams, param
 
 log = logging.getLogger(__name__)
@@ -40,11 +41,18 @@ class SplitHalf(Stage):
         level: float = param(
             0.8, "nominal coverage of the intervals (calibrated at 0.8 on the tune family)", gt=0, lt=1
         )
+        contact_scale: float = param(
+            CONTACT_SCALE,
+            "relative standard error per unit of a leaf's contact share with other leaves and the stem "
+            "(segmentation's share of the error; 0: the labels are exact, as the measure flow takes given labels)",
+            ge=0,
+        )
 
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry.area.interval import leaf_area_interval, relative_sigma, split_halves
+        from laiflow.cloud import PointClass
+        from laiflow.geometry.area.interval import contact_shares, leaf_area_interval, relative_sigma, split_halves
 
         est = data.estimator_stages.get(data.primary_area or "")
         if est is None:
@@ -56,6 +64,13 @@ class SplitHalf(Stage):
         level = float(self.params.level)
         missing = 0
         leaves = [lf for lf in data.leaves.values() if lf.area_m2]
+        contact: dict[int, float] = {}
+        scale_c = float(self.params.contact_scale)
+        if scale_c > 0 and leaves:
+            c = data.cloud
+            on = np.flatnonzero((c.cls == PointClass.LEAF) | (c.cls == PointClass.STEM))
+            lab = np.where(c.cls[on] == PointClass.LEAF, c.leaf_id[on], -1)
+            contact = contact_shares(data.metric(on), lab, touch=3.0 * data.spacing_m)
 
         def bounds(leaf: Leaf) -> tuple[float, float]:
             pts = data.metric(leaf_rows(leaf.id))
@@ -71,7 +86,8 @@ class SplitHalf(Stage):
             area = float(leaf.area_m2 or 0.0)
             sigma = relative_sigma(area, *halves)
             flagged = bool({"partial", "occluded"} & set(leaf.flags))
-            return leaf_area_interval(area, sigma, level=level, flagged=flagged)
+            seam = scale_c * contact.get(leaf.id, 0.0)
+            return leaf_area_interval(area, sigma, level=level, flagged=flagged, contact=seam)
 
         threads = min(2, available_cores()) if getattr(est, "thread_safe", False) and len(leaves) >= 8 else 1
         with ThreadPoolExecutor(threads, thread_name_prefix="laiflow-interval") as ex:

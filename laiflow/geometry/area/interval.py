@@ -15,9 +15,15 @@ Their root sum of squares, times :data:`SPLIT_HALF_SCALE`, is the relative stand
 quantile of ``(1 + p) / 2``, widened by :data:`FLAGGED_FACTOR` for a leaf flagged
 ``partial`` or ``occluded`` (holes leave part of its outline unobserved).
 
-What it cannot see: an error the halves share (a bias that does not change with density,
-such as a mesh over both faces of a thick leaf, or a leaf cut in two by segmentation).
-Its coverage is measured on every scene family in ``docs/accuracy.md``.
+What the halves cannot see: an error they share (a bias that does not change with density,
+such as a mesh over both faces of a thick leaf, or a leaf cut in two by segmentation). For
+the segmentation's share, a third term: the leaf's **contact share** ``q``, the share of its
+points with a point of another leaf or of the stem among their nearest neighbours
+(:func:`contact_shares`). A leaf segmented in the open has only its base in contact; one cut
+at a crossing, or merged with a neighbour, has a long seam. ``q`` times
+:data:`CONTACT_SCALE` is added in quadrature to ``sigma`` (``laiflow`` flow; the ``measure``
+flow takes its given labels as exact: scale 0). Its coverage is measured on every scene
+family in ``docs/accuracy.md``.
 
 >>> import numpy as np
 >>> lo, hi = leaf_area_interval(0.02, relative_sigma(0.02, 0.0199, 0.0203), level=0.8)
@@ -30,7 +36,16 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import norm
 
-__all__ = ["FLAGGED_FACTOR", "SPLIT_HALF_SCALE", "leaf_area_interval", "relative_sigma", "split_halves"]
+__all__ = [
+    "CONTACT_NEIGHBOURS",
+    "CONTACT_SCALE",
+    "FLAGGED_FACTOR",
+    "SPLIT_HALF_SCALE",
+    "contact_shares",
+    "leaf_area_interval",
+    "relative_sigma",
+    "split_halves",
+]
 
 #: Scale of the split-half spread to the full leaf's standard error (-). Chosen on the tune
 #: family only (perfect labels, exp1-6 seed 0, 189 leaves, area.som of the default flow): the
@@ -42,6 +57,15 @@ SPLIT_HALF_SCALE = 0.8
 #: truth-labelled leaves carry no such flag; 2 says "the unobserved outline may hold as much
 #: error again as the observed part".
 FLAGGED_FACTOR = 2.0
+#: Relative standard error of a leaf's area per unit of its contact share (-). Chosen on the
+#: tune family only, in the full flow (exp1-6 seed 0, 171 leaves matched at IoU >= 0.5): the
+#: nominal 80 % interval covered 48.5 % of them with the split halves alone, 77.2 % with 5,
+#: 80.7 % with 5.5, 81.9 % with 6 (script and figures in docs/method.md, Leaf-area intervals).
+#: Spearman correlation of a leaf's |error| with its contact share on those leaves: 0.54.
+CONTACT_SCALE = 5.5
+#: Neighbours of a point searched for another label (the point itself excluded), within
+#: ``touch`` (3 point spacings in the stage): 8, the ring of a point on a sampled surface. Not tuned.
+CONTACT_NEIGHBOURS = 8
 
 
 def split_halves(n: int, *, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -62,12 +86,60 @@ def relative_sigma(area: float, half_a: float, half_b: float, *, scale: float = 
     return float(scale * np.hypot(spread, density))
 
 
-def leaf_area_interval(area: float, sigma: float, *, level: float, flagged: bool = False) -> tuple[float, float]:
-    """``(lo, hi)`` of ``area`` at ``level`` (0-1) for relative standard error ``sigma``; lo is at least 0."""
+def contact_shares(points: np.ndarray, labels: np.ndarray, *, touch: float) -> dict[int, float]:
+    """Share of each leaf's points that have a point of another label among their nearest neighbours.
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        Metric points of the leaves and the stem.
+    labels : (N,) int
+        Leaf id of each point (>= 0), or any negative value for the stem.
+    touch : float
+        Neighbours farther than this (metres) are not searched.
+
+    Returns
+    -------
+    dict of int to float
+        Contact share of every leaf id in ``labels``.
+
+    Examples
+    --------
+    >>> pts = np.c_[np.arange(10.0), np.zeros(10), np.zeros(10)]
+    >>> contact_shares(pts, np.array([0] * 5 + [1] * 5), touch=1.5)
+    {0: 0.2, 1: 0.2}
+    """
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, float)
+    labels = np.asarray(labels)
+    if not len(pts):
+        return {}
+    k = min(CONTACT_NEIGHBOURS + 1, len(pts))
+    d, j = cKDTree(pts).query(pts, k=k, distance_upper_bound=touch)
+    d, j = d.reshape(len(pts), k), j.reshape(len(pts), k)
+    found = np.isfinite(d)
+    other = found & (labels[np.minimum(j, len(pts) - 1)] != labels[:, None])
+    contact = other.any(axis=1)
+    out = {}
+    for lid in np.unique(labels[labels >= 0]):
+        m = labels == lid
+        out[int(lid)] = float(contact[m].mean())
+    return out
+
+
+def leaf_area_interval(
+    area: float, sigma: float, *, level: float, flagged: bool = False, contact: float = 0.0
+) -> tuple[float, float]:
+    """``(lo, hi)`` of ``area`` at ``level`` (0-1) for relative standard error ``sigma``; lo is at least 0.
+
+    ``contact`` is the segmentation's relative standard error (``CONTACT_SCALE`` times the
+    leaf's contact share), added in quadrature.
+    """
     if not 0.0 < level < 1.0:
         raise ValueError(f"level must be in (0, 1), got {level}")
     if not np.isfinite(sigma):
         return float("nan"), float("nan")
     z = float(norm.ppf(0.5 * (1.0 + level)))
-    half = z * sigma * (FLAGGED_FACTOR if flagged else 1.0)
+    half = z * float(np.hypot(sigma * (FLAGGED_FACTOR if flagged else 1.0), contact))
     return float(area * max(0.0, 1.0 - half)), float(area * (1.0 + half))
