@@ -1,6 +1,6 @@
 """laiflow's leaf area (the ``area.leaf_surface`` stage): the outline's width over a fitted leaf surface.
 
-This began as the paper's SOM lattice [1]_ [2]_ with three fixes, and with its defaults the final
+This began as the paper's SOM lattice [1]_ [2]_ with three fixes (now four), and with its defaults the final
 lattice is no longer the SOM's: the side columns are put on the measured outline (plus the
 margin-blur offset), the end rows on the robust base and tip, the columns re-spread and every
 node put on the leaf frame's fitted smooth mid-surface; the batch SOM only decides where the
@@ -8,7 +8,7 @@ rows fall along the midrib. What it computes is the width of the leaf's outline 
 the fitted mid-surface, as a triangle sum (:func:`laiflow.geometry.area.lattice.lattice_area`).
 The paper's SOM itself is :mod:`laiflow.geometry.area.kohonen` (the ``area.som`` stage).
 
-The three ways a plain SOM gets the area wrong, and what this estimator does instead:
+The three ways a plain SOM gets the area wrong, and what this estimator does instead (and a fourth, blur):
 
 1. *Folding.* A flat PCA grid cannot follow a drooping or curved blade: the
    lattice crumples and its triangle sum can reach several times the true
@@ -32,6 +32,12 @@ The three ways a plain SOM gets the area wrong, and what this estimator does ins
    mid-surface (``h = 0``) at the SOM rows, the columns evenly re-spread
    between the corrected margins with the middle one on the midrib (the
    crease of a V fold), so the area is the surface's, not the noise's.
+4. *Blur.* A thick scan (pose error doubling each view's surface, strong depth noise) blurs the
+   points past the margins by as much as the blade is wide, and the outline follows them. Fix:
+   the blur is measured normal to the surface, where ruffles do not count
+   (:func:`~laiflow.geometry.leaf.blur.normal_noise`), taken as the in-surface blur too, and the
+   side columns are moved in by what makes the outline's mean width, over the middle of the leaf,
+   the blur-deconvolved band width (:func:`_deblur_offset`).
 
 The SOM itself (:mod:`laiflow.geometry.area.batch_som`) is a vectorised batch SOM [3]_:
 each epoch assigns every point to its best-matching unit, then sets every node to the
@@ -73,6 +79,7 @@ from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.checks import as_points
 from laiflow.geometry.area.batch_som import batch_som, default_shape, pca_grid
 from laiflow.geometry.area.lattice import lattice_area
+from laiflow.geometry.leaf.blur import deconvolved_width, normal_noise
 from laiflow.geometry.leaf.margins import band_edges
 from laiflow.geometry.leaf.model import LeafFrame
 from laiflow.geometry.leaf.outline import LeafFit, Outline, fit_once, outline_edges
@@ -84,6 +91,19 @@ logger = logging.getLogger(__name__)
 #: Row grading toward base and tip, where outlines turn fastest: rows at
 #: ``u - GRADING sin(2 pi u) / (2 pi)`` of the length for even ``u`` (end cells 0.2 of the mean).
 GRADING = 0.8
+
+#: Part of the leaf (relative arc length from the base) whose bands set the blur offset of
+#: :func:`_deblur_offset`: the ends are left out, where the width changes within a band and the
+#: uniform-strip model of :func:`~laiflow.geometry.leaf.blur.deconvolved_width` fails (0.1-0.9 of
+#: the length; not tuned, sensitivity on ``tune`` in docs/method.md).
+DEBLUR_SPAN = (0.1, 0.9)
+
+#: Inlier points per band in :func:`_deblur_offset` (60: the band width's quantiles to a few % of
+#: the width; not tuned), between :data:`DEBLUR_BANDS` bands.
+DEBLUR_POINTS_PER_BAND = 60
+
+#: Fewest and most bands of :func:`_deblur_offset` (4, 20: not tuned).
+DEBLUR_BANDS = (4, 20)
 
 
 @dataclass(frozen=True)
@@ -190,6 +210,47 @@ def _border_fix(ns: np.ndarray, nt: np.ndarray, outline: Outline, base_s: float,
         if not (np.isfinite(lo) and np.isfinite(hi)):
             lo, hi = nt[row, 0], nt[row, -1]
         nt[row, :] = np.linspace(lo, hi, c)
+
+
+def _deblur_offset(s: np.ndarray, t: np.ndarray, h: np.ndarray, fr: LeafFrame, outline: Outline) -> tuple[float, float]:
+    """Inward offset that brings the outline's mean width to the blur-deconvolved width, and the blur sigma.
+
+    The blur sigma is the points' normal spread about their neighbours (:func:`normal_noise`,
+    taken as the in-surface blur too: an isotropic blur). The middle of the leaf
+    (:data:`DEBLUR_SPAN`) is cut into bands; each band's robust width
+    (:func:`~laiflow.geometry.leaf.margins.band_edges`, its outer quantiles) is deconvolved
+    (:func:`deconvolved_width`), and the offset is half the mean excess of the outline's width
+    (:func:`outline_edges`, at the band centres) over those widths. It replaces, in effect, the
+    margin-blur offset (:func:`~laiflow.geometry.leaf.margins.margin_blur`), which needs a plateau
+    of density inside the margin that a blur comparable with the half-width leaves nowhere, and
+    which a ruffled margin fools; on a sharp scan both are about 0.
+    """
+    sigma = normal_noise(s, t, h)
+    n_bands = int(np.clip(len(s) // DEBLUR_POINTS_PER_BAND, *DEBLUR_BANDS))
+    a, b = DEBLUR_SPAN
+    bounds = fr.base_s + fr.length_m * np.linspace(a, b, n_bands + 1)
+    left, right, _ = band_edges(s, t, bounds, min_points=10)
+    centres = 0.5 * (bounds[1:] + bounds[:-1])
+    ol, orr = outline_edges(outline, centres)
+    wd = deconvolved_width(right - left, sigma)
+    ok = np.isfinite(wd) & np.isfinite(orr - ol)
+    if ok.sum() < 2:
+        return 0.0, sigma
+    d = 0.5 * ((orr - ol)[ok] - wd[ok])
+    off = float(np.mean(d))
+    # Wiener shrinkage by the offset's own standard error (band to band): an offset within its
+    # sampling noise (a sharp scan, where outline and band widths differ only by noise) is mostly
+    # left out, one well above it (a blurred scan) is taken whole
+    se2 = float(np.var(d, ddof=1)) / len(d)
+    return off * off * off / max(off * off + se2, 1e-300), sigma
+
+
+def _shrink(nt: np.ndarray, offset: float) -> None:
+    """Move the side columns of ``nt`` (R, C, in place) inward by ``offset`` (negative: outward), never crossing."""
+    left, right = nt[:, 0].copy(), nt[:, -1].copy()
+    half = 0.5 * (right - left)
+    d = np.minimum(offset, half)
+    nt[:, 0], nt[:, -1] = left + d, right - d
 
 
 def som_lattice(
@@ -369,6 +430,7 @@ def leaf_surface_area(
     init: Literal["frame", "pca"] = "frame",
     border: bool = True,
     project: bool = True,
+    deblur: bool = True,
     holes: Literal["fill", "keep"] = "fill",
     rng: np.random.Generator | int | None = 0,
     fit: LeafFit | None = None,
@@ -392,6 +454,9 @@ def leaf_surface_area(
         Move the border nodes to the data's border (fix 2).
     project : bool
         Put the nodes on the smooth mid-surface (fix 3).
+    deblur : bool
+        With ``border``: set the outline's mean width to the blur-deconvolved width
+        (:func:`_deblur_offset`, fix 4).
     holes : {"fill", "keep"}
         Span interior gaps (missing texture) or subtract them (real holes).
     rng : numpy.random.Generator or int or None
@@ -440,6 +505,11 @@ def leaf_surface_area(
     outline = fit.outline(holes=holes)
     if border:
         _border_fix(ns, nt, outline, fr.base_s, fr.tip_s)
+        if deblur:
+            lc = fit.coords
+            off, sig = _deblur_offset(lc.s[use], lc.t[use], lc.h[use], fr, outline)
+            diag.update(deblur_offset_m=off, normal_noise_m=sig)
+            _shrink(nt, off)
     w_border = w.copy()
     w_border[:, [0, -1]] = fr.to_world(ns[:, [0, -1]].ravel(), nt[:, [0, -1]].ravel()).reshape(r, 2, 3)
     w_border[[0, -1], :] = fr.to_world(ns[[0, -1], :].ravel(), nt[[0, -1], :].ravel()).reshape(2, c, 3)

@@ -1,0 +1,155 @@
+"""How much a leaf's blur widens its outline, from the points' own spread normal to the leaf surface.
+
+A scan that blurs a blade (depth noise along oblique rays, camera pose error that offsets each
+view's copy of the surface) moves its points both normal to the surface and within it. The
+outline of the points is then wider than the blade. The spread normal to the surface is easy
+to measure (the height ``h`` of each point above the leaf frame's surface); the spread within
+the surface, across the margin, is not. Assumed here: the blur is isotropic, so the in-surface
+blur across the margin has the same standard deviation as the normal one (measured on the
+``tune`` scenes: the in-surface blur implied by the band widths against the truth's is 1.07-1.10
+times the normal one, docs/method.md, Leaf area, Blur deconvolution).
+
+* :func:`normal_noise`: robust standard deviation of ``h`` about the median of each point's
+  nearest neighbours in ``(s, t)``: real surface detail that the smooth frame does not follow
+  (ruffled or wavy margins, a curl) is shared by the neighbours and cancels; blur does not.
+* :func:`deconvolved_width`: the width of a uniformly sampled strip whose
+  :func:`~laiflow.geometry.leaf.margins.band_edges` width, blurred by a Gaussian of the given
+  sigma, is the measured one (the blurred strip's quantiles have a closed form).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.stats import norm
+
+__all__ = ["deconvolved_width", "normal_noise", "quantile_width_ratio"]
+
+#: Nearest neighbours in ``(s, t)`` whose median height is the local surface in :func:`normal_noise`
+#: (8, a ring of neighbours around a point on a regular sampling; not tuned).
+NOISE_NEIGHBOURS = 8
+
+
+def normal_noise(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, k: int = NOISE_NEIGHBOURS) -> float:
+    """Robust standard deviation of the points' heights about their neighbours' median height, metres.
+
+    The neighbours' median has its own sampling noise (variance ``pi sigma**2 / (2 k)`` for a
+    median of ``k`` normal values), which is taken out.
+
+    Parameters
+    ----------
+    s, t, h : (n,) ndarray of float, metres
+        Leaf coordinates of the (inlier) points.
+    k : int
+        Neighbours per point.
+
+    Returns
+    -------
+    float
+        0 with fewer than ``k + 1`` points.
+
+    Examples
+    --------
+    A flat blade with 2 mm of normal noise, and one without noise whose surface waves by 5 mm
+    (wavelength 4 cm; 3 mm point spacing):
+
+    >>> gen = np.random.default_rng(0)
+    >>> s, t = gen.random((2, 4000)) * [[0.5], [0.08]]
+    >>> round(normal_noise(s, t, gen.normal(0, 0.002, 4000)), 4)
+    0.002
+    >>> normal_noise(s, t, 0.005 * np.sin(2 * np.pi * s / 0.04)) < 0.001
+    True
+    """
+    st = np.column_stack([np.asarray(s, float), np.asarray(t, float)])
+    hv = np.asarray(h, float)
+    if len(st) <= k:
+        return 0.0
+    _, nb = cKDTree(st).query(st, k + 1)
+    dev = hv - np.median(hv[nb[:, 1:]], axis=1)
+    return float(1.4826 * np.median(np.abs(dev)) / np.sqrt(1.0 + np.pi / (2.0 * k)))
+
+
+@lru_cache(maxsize=1)
+def _ratio_table() -> tuple[np.ndarray, np.ndarray]:
+    r = np.linspace(0.0, 4.0, 401)
+    return r, np.array([_ratio(x) for x in r])
+
+
+def _ratio(r: float) -> float:
+    """band_edges width / true width of a unit strip blurred by a Gaussian of sigma ``r`` (exact CDF)."""
+    x = np.linspace(-0.5 - 7.0 * r, 0.5 + 7.0 * r, 8001)
+    if r == 0:
+        cdf = np.clip(x + 0.5, 0.0, 1.0)
+    else:
+        a, b = (x + 0.5) / r, (x - 0.5) / r
+        # CDF of U(-1/2, 1/2) + N(0, r^2): r [a Phi(a) + phi(a) - b Phi(b) - phi(b)]
+        cdf = r * (a * norm.cdf(a) + norm.pdf(a) - b * norm.cdf(b) - norm.pdf(b))
+    q10, q30, q70, q90 = np.interp([0.1, 0.3, 0.7, 0.9], cdf, x)
+    return float((q90 + 0.5 * (q90 - q70)) - (q10 - 0.5 * (q30 - q10)))
+
+
+def quantile_width_ratio(r: np.ndarray | float) -> np.ndarray:
+    """:func:`~laiflow.geometry.leaf.margins.band_edges` width of a blurred strip over its true width.
+
+    Parameters
+    ----------
+    r : float or ndarray
+        Blur sigma over the strip's true width.
+
+    Returns
+    -------
+    ndarray
+        1 at ``r = 0``; it grows like ``3.3 r`` for large ``r`` (past the table, linearly).
+
+    Examples
+    --------
+    >>> np.round(quantile_width_ratio([0.0, 0.1, 0.3]), 3).tolist()
+    [1.0, 1.03, 1.396]
+    """
+    rr, ww = _ratio_table()
+    x = np.asarray(r, float)
+    slope = (ww[-1] - ww[-2]) / (rr[-1] - rr[-2])
+    return np.where(x <= rr[-1], np.interp(x, rr, ww), ww[-1] + slope * (x - rr[-1]))
+
+
+def deconvolved_width(measured: np.ndarray | float, sigma: float) -> np.ndarray:
+    """True width of a strip from its blurred :func:`~laiflow.geometry.leaf.margins.band_edges` width.
+
+    Solves ``measured = W quantile_width_ratio(sigma / W)`` for ``W`` (its right side grows with
+    ``W``), by bisection.
+
+    Parameters
+    ----------
+    measured : float or ndarray, metres
+        Band widths (NaN stays NaN).
+    sigma : float, metres
+        Standard deviation of the blur across the margin.
+
+    Returns
+    -------
+    ndarray, metres
+
+    Examples
+    --------
+    A 4 cm strip blurred by 5 mm reads about 4.2 cm wide; back again:
+
+    >>> wq = 0.04 * float(quantile_width_ratio(0.005 / 0.04))
+    >>> round(wq, 4), round(float(deconvolved_width(wq, 0.005)), 4)
+    (0.0424, 0.04)
+    """
+    m = np.atleast_1d(np.asarray(measured, float))
+    out = np.full(m.shape, np.nan)
+    ok = np.isfinite(m) & (m > 0)
+    if sigma <= 0:
+        out[ok] = m[ok]
+        return out.reshape(np.shape(measured))
+    lo, hi = np.zeros(ok.sum()), m[ok].copy()
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        val = mid * quantile_width_ratio(sigma / np.maximum(mid, 1e-300))
+        below = val < m[ok]
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    out[ok] = 0.5 * (lo + hi)
+    return out.reshape(np.shape(measured))
