@@ -165,8 +165,9 @@ class LeafSurface(AreaStage):
     """laiflow's leaf area: the outline's width integrated over a fitted mid-surface (the SOM places its rows)."""
 
     name = "area.leaf_surface"
-    #: 1.1 as ``area.som`` 1.1 (renamed: it is not the paper's SOM; ``area.som`` is)
-    version = "1.1"
+    #: 1.1 as ``area.som`` 1.1 (renamed: it is not the paper's SOM; ``area.som`` is); 1.2: the outline's
+    #: width is brought to the blur-deconvolved band width (issue 27, docs/method.md)
+    version = "1.2"
     thread_safe = True
     summary = (
         "one-sided area of each leaf: a lattice on the leaf's fitted smooth mid-surface, its side columns on the "
