@@ -388,3 +388,61 @@ def test_a_rejected_column_on_the_soil_is_reported_with_where_and_why():
     assert rejected[0].why.startswith("tilted 4")
     # the upright stems kept are not reported
     assert find_stems(p, up=UP, offset=0.0, spacing=SP, rejected=(r := [])) and r == []
+
+
+def _thick_stem_with_leaf_bases(rng, spacing=0.004, noise=0.003):
+    """A 1.2 cm stem 30 cm tall, three 6 cm wide leaves leaving it at 35 deg from 7, 12 and 17 cm,
+    every point moved by 3 mm of depth noise (a sparse, thick phone scan)."""
+    a, z = np.meshgrid(np.arange(0, 2 * np.pi, spacing / 0.012), np.arange(0.0, 0.30, spacing))
+    parts = [np.c_[0.012 * np.cos(a.ravel()), 0.012 * np.sin(a.ravel()), z.ravel()]]
+    for z0, az in [(0.07, 0.0), (0.12, np.pi), (0.17, 0.5)]:
+        s, w = (g.ravel() for g in np.meshgrid(np.arange(0, 0.25, spacing), np.arange(-0.03, 0.03, spacing)))
+        d, t = np.array([np.cos(az), np.sin(az)]), np.radians(35.0)
+        x0, y0 = 0.012 * d
+        parts.append(
+            np.c_[x0 + s * np.cos(t) * d[0] - w * d[1], y0 + s * np.cos(t) * d[1] + w * d[0], z0 + s * np.sin(t)]
+        )
+    pts = np.vstack(parts)
+    return pts + rng.normal(0.0, noise, pts.shape)
+
+
+def test_a_stem_whose_first_link_stops_at_a_leaf_base_is_measured_to_its_top():
+    # the chain linked first from the foot ends at the first leaf base (7 cm): a later chain from
+    # the same foot climbs the whole stem, and raises the stem's top (foot unchanged)
+    rng = np.random.default_rng(0)
+    pts = _thick_stem_with_leaf_bases(rng)
+    stems = find_stems(pts, up=UP, offset=0.0, spacing=0.004)
+    assert len(stems) == 1
+    assert np.linalg.norm(stems[0].base[:2]) < 0.01
+    assert stems[0].height > 0.25, stems[0].height
+
+
+def test_a_hanging_leaf_tip_beside_a_single_stem_is_no_second_plant():
+    # an arching leaf's tip hanging down to 7 cm above the soil, 25 cm from the stem (its blade
+    # rising back at 50 deg; 4-5 cm of upright column, as on the phone scans) is a short column:
+    # it rises less than its foot stands above the stem's, so it is no stem (and the stem, taller
+    # than the tip's foot, is not taken for a pot's wall below it)
+    rng = np.random.default_rng(1)
+    sp = 0.004
+    pts = _thick_stem_with_leaf_bases(rng, spacing=sp)
+    w, z = (g.ravel() for g in np.meshgrid(np.arange(-0.01, 0.01, sp), np.arange(0.07, 0.12, sp)))
+    tip = np.c_[np.full(len(w), 0.25), w, z]
+    s, w2 = (g.ravel() for g in np.meshgrid(np.arange(0, 0.2, sp), np.arange(-0.015, 0.015, sp)))
+    blade = np.c_[0.25 - s * np.cos(np.radians(50.0)), w2, 0.12 + s * np.sin(np.radians(50.0))]
+    leaf = np.vstack([tip, blade])
+    pts = np.vstack([pts, leaf + rng.normal(0.0, 0.003, leaf.shape)])
+    stems = find_stems(pts, up=UP, offset=0.0, spacing=sp)
+    assert len(stems) == 1, [s.base for s in stems]
+    assert np.linalg.norm(stems[0].base[:2]) < 0.01
+
+
+def test_two_stems_one_hidden_at_its_base_are_both_kept():
+    # with two columns the lower foot is the soil's level: a stem hidden up to 6 cm that rises
+    # 24 cm above it is a stem all the same
+    rng = np.random.default_rng(2)
+    a, z = np.meshgrid(np.arange(0, 2 * np.pi, SP / 0.01), np.arange(0.0, 0.30, SP))
+    ring = np.c_[0.01 * np.cos(a.ravel()), 0.01 * np.sin(a.ravel()), z.ravel()]
+    pts = np.vstack([ring, ring[ring[:, 2] >= 0.06] + [0.3, 0.0, 0.0]])
+    pts = pts + rng.normal(0.0, 0.001, pts.shape)
+    stems = find_stems(pts, up=UP, offset=0.0, spacing=SP)
+    assert len(stems) == 2, [s.base for s in stems]

@@ -22,7 +22,8 @@ measurements behind the stem tests are in ``docs/method.md`` (Plants).
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import sparse
@@ -230,6 +231,7 @@ def find_stems(
             radius=float(np.mean([c[2] for c in ch])),
         )
 
+    rules = (float(max_foot_rise), float(min_length))
     rescued: list[Stem] = []
     dropped: list[tuple[Stem, str]] = []  # columns a rule rejected, reported through ``rejected``
     stem_xy = np.empty((len(chains), 2))  # feet of ``stems`` in plan, kept as they are found
@@ -240,6 +242,9 @@ def find_stems(
             continue
         ch = extend_down(ch, xy, h, slabs)
         foot_xy = ch[0][1]
+        cen = np.array([c[1][0] * e1 + c[1][1] * e2 + (c[3] - float(offset)) * u for c in ch])
+        r_new = float(np.median([c[2] for c in ch]))
+        keep = _straight_prefix(cen, tol=max(r_new, 3.0 * spacing))
         clash: list[int] = []
         if stems:
             gap = np.linalg.norm(stem_xy[: len(stems)] - foot_xy, axis=1)
@@ -247,10 +252,20 @@ def find_stems(
             # A column beside this one (not under it) too short to be a stem had it started at
             # this one's foot is no stem this one must yield to: a strip of a pot's inner wall
             # below the soil this stem stands on. Any other stem within ``sep`` wins.
-            r_new = float(np.median([c[2] for c in ch]))
             if any(stems[i].height + dz >= ch[0][3] + min_length or gap[i] <= stems[i].radius + r_new for i in clash):
+                # The same column linked again from its foot (overlapping it in plan, its foot no
+                # lower) whose straight upright part rises a slab or more above it: the stem seen
+                # higher, where the first link ended at a section a leaf base widened. It raises
+                # that stem's top (its foot, axis and radius stay).
+                top = ch[keep - 1][3]
+                upright = _column_axis(cen[:keep], u) @ u >= np.cos(np.deg2rad(max_tilt))
+                for i in clash:
+                    same = (
+                        gap[i] <= stems[i].radius + r_new and ch[0][3] <= float(stems[i].foot @ u) + float(offset) + dz
+                    )
+                    if upright and same and top >= stems[i].height + dz:
+                        stems[i] = replace(stems[i], height=float(top))
                 continue
-        cen = np.array([c[1][0] * e1 + c[1][1] * e2 + (c[3] - float(offset)) * u for c in ch])
         axis = _column_axis(cen, u)
         if axis @ u >= np.cos(np.deg2rad(max_tilt)):
             if clash:
@@ -265,7 +280,6 @@ def find_stems(
         # whose own sections are hidden above a slanting leaf that leaves it (too wide to
         # pass), so that its chain runs on up the leaf. The straight column below is kept
         # aside when it is a clear stem (at least twice the shortest).
-        keep = _straight_prefix(cen, tol=max(float(np.median([c[2] for c in ch])), 3.0 * spacing))
         if keep < len(ch) and ch[keep - 1][3] - ch[0][3] + dz >= 2.0 * min_length:
             axis = _column_axis(cen[:keep], u)
             if axis @ u >= np.cos(np.deg2rad(max_tilt)):
@@ -283,27 +297,8 @@ def find_stems(
         if all(float((stems[i].foot - r.foot) @ u) > max_foot_rise for i in near):
             stems = [s for i, s in enumerate(stems) if i not in near] + [r]
     if len(stems) >= 3:
-        foot_h = np.array([float(s.foot @ u) + float(offset) for s in stems])
-        rise = np.array([s.height for s in stems]) - foot_h
-        above = foot_h - np.median(foot_h)
-        # a stem hidden at its base rises above where it shows more than it is hidden
-        keep = (above <= max_foot_rise) | ((rise >= 2.0 * min_length) & (rise > above))
-        if not keep.all():
-            logger.debug(
-                "find_stems: dropped %d stems standing %s m above the others' feet",
-                int((~keep).sum()),
-                np.round(above[~keep], 3),
-            )
-        dropped += [
-            (
-                s,
-                f"its foot stands {100 * a:.1f} cm above the others' (more than max_foot_rise) and it rises "
-                f"{100 * r:.1f} cm: a piece of leaf",
-            )
-            for s, k, a, r in zip(stems, keep, above, rise)
-            if not k
-        ]
-        stems = [s for s, k in zip(stems, keep) if k]
+        stems, gone = _drop_raised_feet(stems, up=u, offset=float(offset), ref=np.median, rules=rules)
+        dropped += gone
     if len(stems) >= 2:
         # Plants stand on one soil: a column that would be too short for a stem had it started at
         # another stem's foot does not stand on that soil (a strip of a pot's inner wall, below
@@ -316,6 +311,11 @@ def find_stems(
             logger.debug("find_stems: dropped %d columns ending below another stem's foot", int((~ok).sum()))
         dropped += [(s, "it ends below another stem's foot (a pot's wall, a clod)") for s, k in zip(stems, ok) if not k]
         stems = [s for s, k in zip(stems, ok) if k]
+    if len(stems) == 2:
+        # Two columns on one soil: the lower foot is the soil's level (a leaf's tip hanging
+        # down stops above it; a stem stands on it), the same test as the median of three
+        stems, gone = _drop_raised_feet(stems, up=u, offset=float(offset), ref=np.min, rules=rules)
+        dropped += gone
     if rejected is not None and dropped:
         rejected.extend(
             _rejections(
@@ -331,6 +331,39 @@ def find_stems(
     stems.sort(key=lambda s: (round(float(s.base @ e1), 9), round(float(s.base @ e2), 9)))
     logger.debug("find_stems: %d sections, %d chains, %d stems", len(sections), len(chains), len(stems))
     return stems
+
+
+def _drop_raised_feet(
+    stems: list[Stem], *, up: np.ndarray, offset: float, ref: Callable[[np.ndarray], float], rules: tuple[float, float]
+) -> tuple[list[Stem], list[tuple[Stem, str]]]:
+    """Stems whose foot stands ``max_foot_rise`` above ``ref`` of the feet and which rise little: leaf pieces.
+
+    ``rules`` is ``(max_foot_rise, min_length)``. A stem hidden at its base by its
+    leaves rises above where it shows more than it is hidden, and at least
+    ``2 * min_length``; a piece of leaf standing upright (two leaves crossing, a
+    leaf's tip hanging down) does not.
+    """
+    max_foot_rise, min_length = rules
+    foot_h = np.array([float(s.foot @ up) + offset for s in stems])
+    rise = np.array([s.height for s in stems]) - foot_h
+    above = foot_h - float(ref(foot_h))
+    keep = (above <= max_foot_rise) | ((rise >= 2.0 * min_length) & (rise > above))
+    if not keep.all():
+        logger.debug(
+            "find_stems: dropped %d stems standing %s m above the others' feet",
+            int((~keep).sum()),
+            np.round(above[~keep], 3),
+        )
+    gone = [
+        (
+            s,
+            f"its foot stands {100 * a:.1f} cm above the others' (more than max_foot_rise) and it rises "
+            f"{100 * r:.1f} cm: a piece of leaf",
+        )
+        for s, k, a, r in zip(stems, keep, above, rise)
+        if not k
+    ]
+    return [s for s, k in zip(stems, keep) if k], gone
 
 
 def _rejections(
