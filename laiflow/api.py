@@ -132,7 +132,9 @@ def run(
     base plane (the pot's bottom, or the lowest points where no soil plane was found), the
     flow runs again with the soil plane through the foot, so that the pot is not plant and
     the plant height of Eq. 8 is measured from the pot's rim (``FlowData.pot`` of the first
-    pass is the plane, given to the flow's ground stage as ``RunOptions.soil_plane``); the
+    pass is the plane, given to the flow's ground stage as ``RunOptions.soil_plane``). So it
+    does when a soil plane was found but no leaf or stem point comes within 10 spacings (and
+    4 cm) of it and the foot stands as high: a pot on a table whose wall the scan missed. The
     result carries the warning ``pot`` and the first pass's seconds as
     ``metrics["pot_first_pass_s"]``. A flow without a stage that provides ``ground`` runs once.
     """
@@ -220,11 +222,15 @@ def run(
         }
         stems_id = next((st.id for st in flow_obj.stages if st.type == "plants.stems"), "plants.stems")
         ctx.stage_id = stems_id  # the stage that found the pot, not the flow's last one
+        found = (
+            f"{pot_points} points below the stem foot were cut into leaves by a first pass"
+            if pot_points
+            else "no plant point comes near the soil plane, the stem foot stands above it (a pot on a table or stand)"
+        )
         ctx.warn(
-            f"the plants stand in a pot: {pot_points} points below the stem foot were cut into leaves by a first "
-            "pass; the flow ran again with the soil at the stem foot (the pot's rim), so the pot is ground and the "
-            f"plant height of Eq. 8 is measured from the rim (no pot there? --set {stems_id}.below_foot_spacing=null "
-            "runs the flow once)",
+            f"the plants stand in a pot: {found}; the flow ran again with the soil at the stem foot (the pot's "
+            "rim), so the pot is ground and the plant height of Eq. 8 is measured from the rim (no pot there? "
+            f"--set {stems_id}.below_foot_spacing=null runs the flow once)",
             code="pot",
         )
     return build_result(

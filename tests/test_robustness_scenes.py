@@ -242,6 +242,24 @@ def test_the_pot_is_a_product_of_plants_stems_not_a_metric(plant):
     assert again.pot is None and again.ground.coefficients() == data.pot.plane.coefficients()
 
 
+def test_a_plant_standing_raised_with_no_pot_wall_seen_is_measured_from_its_foot(plant):
+    """A pot on a table whose wall the scan missed (sparse phone scans): no plant point comes near the soil."""
+    pts, labels, truth, _ = plant
+    cls = np.asarray(labels["cls"])
+    soil, rest = pts[cls == PointClass.GROUND], pts[cls != PointClass.GROUND]
+    stem = pts[cls == PointClass.STEM]
+    foot_xy = stem[stem[:, 2] < stem[:, 2].min() + 0.02, :2].mean(axis=0)
+    # the table around the pot's 12 cm footprint; the plant and the pot's soil (9 cm round) 20 cm
+    # above it, nothing in between
+    r = np.linalg.norm(soil[:, :2] - foot_xy, axis=1)
+    cloud = np.vstack([soil[r > 0.12], np.vstack([soil[r < 0.09], rest]) + [0.0, 0.0, 0.2]])
+    res = run(cloud, plant_height=truth["tallest_plant_height_m"])
+    assert "pot" in codes(res)
+    # the old answer: measured from the table, the scale h / (h + 0.2) (0.75 on this plant)
+    assert res.flow_data.scale_m_per_unit == pytest.approx(1.0, abs=0.03)  # the scene is metric
+    assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.08)
+
+
 LABEL3D = Path(__file__).resolve().parents[2] / "shared" / "data" / "label3dmaize" / "multiview"
 
 

@@ -231,6 +231,7 @@ class Stems(Stage):
         n_low = np.bincount(ids[h < limit], minlength=len(n_all))
         low = np.flatnonzero(2 * n_low > n_all)
         if not len(low):
+            self._raised_plants(data, foot_stem)
             return
         gone = rows[np.isin(ids, low)]
         cloud.leaf_id[gone] = -1
@@ -268,6 +269,34 @@ class Stems(Stage):
             log.info("%s: %s", self.id, msg)
         else:
             ctx.warn(msg, code="below_stem_foot")
+
+    def _raised_plants(self, data: FlowData, foot_stem: Stem) -> None:
+        """No plant point reaches the soil: the plants stand raised (a pot on a table), the soil at the foot.
+
+        A plant on the soil reaches it (:data:`FLOAT_M`); where no leaf, stem or piece of any
+        plant comes within ``POT_DEPTH_SPACINGS`` spacings (and ``FLOAT_M``) of the base plane,
+        and the lowest stem foot stands as high, the plants stand in a pot whose wall the scan
+        did not show as pieces (a sparse scan: its few wall points were outliers). The flow runs
+        again with the soil through the lowest foot, as for a pot found by its pieces.
+        """
+        if data.ground is None or not data.ground.found or data.pot is not None:
+            return
+        u = data.up_vector()
+        foot = np.asarray(foot_stem.foot, float)
+        rise_m = float((foot - np.asarray(foot_stem.base, float)) @ u)
+        depth = max(POT_DEPTH_SPACINGS * data.spacing_m, FLOAT_M)
+        plant = np.flatnonzero((data.cloud.cls == PointClass.LEAF) | (data.cloud.cls == PointClass.STEM))
+        if rise_m <= depth or not len(plant) or float(data.heights_m(plant).min()) <= depth:
+            return
+        ux, uy, uz = (float(x) for x in u)
+        data.pot = Pot(plane=GroundPlane.given((ux, uy, uz, -float(u @ foot) / data.scale_m_per_unit)), n_points=0)
+        log.info(
+            "%s: no plant point comes within %.3g m of the soil plane and the lowest stem foot stands %.3g m "
+            "above it: the plants stand raised (a pot)",
+            self.id,
+            depth,
+            rise_m,
+        )
 
 
 def _renumber_leaves(data: FlowData) -> None:
