@@ -1,0 +1,192 @@
+"""What happened to every true leaf the default flow did not find (IoU < 0.5), tallied by cause.
+
+    python benchmarks/leaf_fates.py [--family test-field] [--scene NAME ...] [--verbose]
+
+Each scene of the family runs through the default flow's stages up to ``plants.stems`` (plant
+height given). Every true leaf no predicted leaf matches at IoU >= 0.5 gets one fate
+(:func:`leaf_fates`):
+
+* ``stem`` / ``unassigned``: more than half its points went to the stem / to no leaf;
+* ``merged-same-plant`` / ``merged-other-plant``: the prediction holding most of its points is
+  mostly another true leaf (or less than half this one): of the same / of another true plant;
+* ``split``: that prediction is mostly this leaf but holds less than half of it (k pieces);
+* ``cut-and-merged``: it is mostly this leaf and holds at least half of it, yet their IoU is
+  under 0.5 (a piece of it elsewhere and other points added).
+
+It also gives the share of the true leaf points that the skeleton's share-out between roots
+(one tree per stem in a cluster holding several plants, ``skeleton.level_set``) put in the tree
+of another plant: SKF cannot follow a leaf across two trees, so a leaf cut there comes out in
+pieces, its far piece joined to a leaf of the other plant. Diagnosis only: nothing is chosen here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+STEM_CLASS = 1  # laiflow.cloud.PointClass.STEM
+FLOW_STAGES = (
+    "ground.ransac_plane",
+    "denoise.statistical_outlier",
+    "scale.plant_height",
+    "cluster.euclidean",
+    "skeleton.level_set",
+    "segment.skf",
+    "plants.stems",
+)
+
+
+def leaf_fates(
+    pred_leaf: np.ndarray, stem: np.ndarray, true_leaf: np.ndarray, plant_of_leaf: dict[int, int]
+) -> dict[int, str]:
+    """The fate of every true leaf no prediction matches at IoU >= 0.5 (module docstring).
+
+    Parameters
+    ----------
+    pred_leaf, true_leaf : (N,) ndarray of int
+        Predicted / true leaf of every point, -1 for none.
+    stem : (N,) ndarray of bool
+        Points the flow gave to a stem.
+    plant_of_leaf : dict of int to int
+        True plant of every true leaf.
+
+    Returns
+    -------
+    dict of int to str
+        True leaf id to its fate, for the unmatched leaves only.
+
+    Examples
+    --------
+    >>> t = np.array([0, 0, 0, 0, 1, 1, 1, 1])
+    >>> p = np.array([5, 5, 5, 5, 5, 5, 5, 5])  # both leaves in one prediction
+    >>> leaf_fates(p, np.zeros(8, bool), t, {0: 0, 1: 1})
+    {0: 'merged-other-plant', 1: 'merged-other-plant'}
+    """
+    from laiflow.evaluate import match_instances
+
+    pred_leaf, true_leaf = np.asarray(pred_leaf), np.asarray(true_leaf)
+    stem = np.asarray(stem, dtype=bool)
+    m = match_instances(pred_leaf, true_leaf, threshold=0.5)
+    p_ids, p_size = np.unique(pred_leaf[pred_leaf >= 0], return_counts=True)
+    size_of = dict(zip(p_ids.tolist(), p_size.tolist()))
+    out: dict[int, str] = {}
+    for t in m.unmatched_true:
+        sel = true_leaf == t
+        n = int(sel.sum())
+        if (stem[sel]).mean() > 0.5:
+            out[t] = "stem"
+            continue
+        if ((pred_leaf[sel] < 0) & ~stem[sel]).mean() > 0.5:
+            out[t] = "unassigned"
+            continue
+        ps, cnt = np.unique(pred_leaf[sel][pred_leaf[sel] >= 0], return_counts=True)
+        if not len(ps):
+            out[t] = "stem"  # half stem, half no leaf
+            continue
+        p, c = int(ps[np.argmax(cnt)]), int(cnt.max())
+        inside = true_leaf[pred_leaf == p]
+        owners, votes = np.unique(inside[inside >= 0], return_counts=True)
+        major = int(owners[np.argmax(votes)])
+        if major != t or c < 0.5 * size_of[p]:
+            other = major if major != t else int(owners[np.argsort(-votes)[1]]) if len(owners) > 1 else t
+            same = plant_of_leaf.get(other) == plant_of_leaf.get(t)
+            out[t] = "merged-same-plant" if same else "merged-other-plant"
+        elif c < 0.5 * n:
+            out[t] = "split"
+        else:
+            out[t] = "cut-and-merged"
+    return out
+
+
+def tree_share(flow_data: Any, true_plant: np.ndarray, true_leaf: np.ndarray) -> tuple[int, int]:
+    """(true leaf points in the skeleton tree of another plant, true leaf points) over the clusters.
+
+    A tree's plant is the true plant of the point its root stands on; clusters of one tree count
+    as right. ``true_plant`` and ``true_leaf`` are per row of ``flow_data.cloud`` (-1: none).
+    """
+    wrong = total = 0
+    for cs in flow_data.skeletons.values():
+        sk = cs.skeleton
+        tp = true_plant[cs.rows]
+        ok = (tp >= 0) & (true_leaf[cs.rows] >= 0)
+        total += int(ok.sum())
+        if len(sk.root_points) < 2:
+            continue
+        root_plant = tp[sk.root_points]
+        wrong += int((root_plant[sk.node_root[sk.point_node]] != tp)[ok].sum())
+    return wrong, total
+
+
+def run_scene(spec: Any) -> dict[str, Any]:
+    """One scene through the flow: its fates, the tree share and recall / precision."""
+    import laiflow
+    from laiflow.evaluate import match_instances
+    from laiflow.synth import load_truth, write_scene
+
+    flow = {"laiflow": 1, "name": "fates", "description": "to plants", "stages": [{"type": t} for t in FLOW_STAGES]}
+    scene = spec.make()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "scene.ply"
+        write_scene(scene, path)
+        loaded = load_truth(path)
+        assert loaded is not None
+        truth, labels = loaded
+        res = laiflow.run(path, flow, plant_height=float(truth["tallest_plant_height_m"]), progress=False)
+    rows = res.cloud.row_index
+    t_leaf = np.asarray(labels["leaf_id"])[rows]
+    t_plant = np.asarray(labels["plant_id"])[rows]
+    plant_of = {}
+    for t in np.unique(t_leaf[t_leaf >= 0]).tolist():
+        v = t_plant[t_leaf == t]
+        plant_of[int(t)] = int(np.bincount(v[v >= 0]).argmax()) if (v >= 0).any() else -1
+    area = {int(lf["id"]): float(lf["area_m2"]) for lf in truth["leaves"]}
+    fates = leaf_fates(res.cloud.leaf_id, res.cloud.cls == STEM_CLASS, t_leaf, plant_of)
+    m = match_instances(res.cloud.leaf_id, t_leaf, threshold=0.5)
+    wrong, total = tree_share(res.flow_data, t_plant, t_leaf)
+    return {
+        "name": spec.name,
+        "recall": m.recall,
+        "precision": m.precision,
+        "n_true": m.n_true,
+        "fates": fates,
+        "area": area,
+        "total_area": float(truth["total_leaf_area_m2"]),
+        "tree_wrong": wrong,
+        "tree_total": total,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    from laiflow.synth.families import family_scenes
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--family", default="test-field")
+    ap.add_argument("--scene", nargs="*", default=None, help="scene names (default: every scene of the family)")
+    ap.add_argument("--verbose", action="store_true", help="one line per unmatched true leaf")
+    a = ap.parse_args(argv)
+    specs = [s for s in family_scenes(a.family) if not a.scene or s.name in a.scene]
+    for spec in specs:
+        r = run_scene(spec)
+        print(
+            f"{r['name']}: recall {100 * r['recall']:.1f} %, precision {100 * r['precision']:.1f} %, "
+            f"{len(r['fates'])} of {r['n_true']} true leaves unmatched; true leaf points in another plant's "
+            f"skeleton tree {100 * r['tree_wrong'] / max(r['tree_total'], 1):.1f} %"
+        )
+        count, share = Counter(r["fates"].values()), Counter()
+        for t, f in r["fates"].items():
+            share[f] += r["area"].get(t, 0.0) / r["total_area"]
+        for f, k in count.most_common():
+            print(f"  {f:20s} {k:3d} leaves  {100 * share[f]:5.1f} % of the true leaf area")
+        if a.verbose:
+            for t, f in sorted(r["fates"].items()):
+                print(f"    leaf {t}: {f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,111 @@
+"""Two plants whose leaves touch: each leaf stays one leaf, with the stem it grows from (issues 28/29).
+
+Known geometry: two stems 0.3 m apart (1 cm radius, 4 mm sampling) and one flat leaf strip
+leaving each towards the other, 6 mm apart in height where they overlap. The benchmark
+``benchmarks/leaf_fates.py`` tallies the same failures on the test-field scenes.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from laiflow.geometry.plants.stems import assign_plants, find_stems
+from laiflow.geometry.segment.leaves import segment_leaves
+from laiflow.geometry.skeleton.level_sets import build_skeleton
+
+SP = 0.004
+UP = np.array([0.0, 0.0, 1.0])
+GAP = 0.3  # m between the stems
+
+
+def _stem(x0: float, height: float = 0.3, radius: float = 0.01) -> np.ndarray:
+    a, z = np.meshgrid(np.arange(0, 2 * np.pi, SP / radius), np.arange(0, height, SP))
+    return np.c_[x0 + radius * np.cos(a.ravel()), radius * np.sin(a.ravel()), z.ravel()]
+
+
+def _strip(x0: float, x1: float, y0: float, y1: float, z: float) -> np.ndarray:
+    x, y = np.meshgrid(np.arange(min(x0, x1), max(x0, x1), SP), np.arange(y0, y1, SP))
+    return np.c_[x.ravel(), y.ravel(), np.full(x.size, z)]
+
+
+def _scene(leaf_a: np.ndarray, leaf_b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points, true leaf (-1 stem) and true plant (0 at x = 0, 1 at x = GAP) of every point."""
+    parts = [(_stem(0.0), -1, 0), (_stem(GAP), -1, 1), (leaf_a, 0, 0), (leaf_b, 1, 1)]
+    pts = np.vstack([p for p, _, _ in parts])
+    leaf = np.concatenate([np.full(len(p), k) for p, k, _ in parts])
+    plant = np.concatenate([np.full(len(p), k) for p, _, k in parts])
+    return pts, leaf, plant
+
+
+def _segment(pts: np.ndarray):
+    stems = find_stems(pts, up=UP, offset=0.0, spacing=SP)
+    sk = build_skeleton(pts, up=UP, offset=0.0, spacing=SP, roots=np.array([s.foot for s in stems]), normal_weight=3.0)
+    return stems, segment_leaves(pts, sk, up=UP, offset=0.0, spacing=SP)
+
+
+def _kept(pred: np.ndarray, true: np.ndarray, k: int) -> tuple[int, float]:
+    """The predicted leaf holding most of true leaf ``k`` and the share of ``k`` it holds."""
+    v = pred[true == k]
+    ids, n = np.unique(v[v >= 0], return_counts=True)
+    return int(ids[np.argmax(n)]), float(n.max() / len(v))
+
+
+def test_leaves_touching_at_their_tips_stay_with_their_own_stems():
+    # the tips overlap over 3 cm midway between the stems, 6 mm apart
+    pts, leaf, _ = _scene(_strip(0.011, 0.165, -0.03, 0.03, 0.2), _strip(GAP - 0.011, 0.135, -0.03, 0.03, 0.206))
+    stems, seg = _segment(pts)
+    assert len(stems) == 2 and seg.n_leaves == 2
+    (pa, sa), (pb, sb) = _kept(seg.leaf, leaf, 0), _kept(seg.leaf, leaf, 1)
+    assert pa != pb and sa > 0.85 and sb > 0.85
+    owner = assign_plants(pts, seg.leaf, stems, spacing=SP)
+    base_x = np.array([s.base[0] for s in stems])
+    for pred, k in ((pa, 0), (pb, 1)):
+        plants = np.unique(owner[seg.leaf == pred])
+        assert len(plants) == 1  # a leaf is whole in one plant
+        assert abs(base_x[plants[0]] - (0.0 if k == 0 else GAP)) < 0.02  # the stem it grows from
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known weakness (issue 29): a leaf lying over its neighbour's leaf most of the way to the "
+    "neighbour's stem is cut where the two stems' geodesics meet (skeleton.level_set shares a cluster out "
+    "to the nearest root); its far half and the neighbour's leaf come out as mixed pieces",
+)
+def test_leaf_lying_over_the_neighbours_leaf_stays_whole():
+    pts, leaf, _ = _scene(_strip(0.011, 0.28, -0.01, 0.05, 0.206), _strip(GAP - 0.011, 0.12, -0.03, 0.03, 0.2))
+    _, seg = _segment(pts)
+    (pa, sa), (pb, sb) = _kept(seg.leaf, leaf, 0), _kept(seg.leaf, leaf, 1)
+    assert pa != pb and sa > 0.8 and sb > 0.8
+
+
+@pytest.fixture(scope="module")
+def leaf_fates():
+    bench = str(Path(__file__).resolve().parents[1] / "benchmarks")
+    sys.path.insert(0, bench)
+    try:
+        yield importlib.import_module("leaf_fates").leaf_fates
+    finally:
+        sys.path.remove(bench)
+
+
+def test_leaf_fates_names_each_failure(leaf_fates):
+    # true leaves 0-5 (plants: 0, 1 and 2 of plant 0; 3 and 4 of plant 1; 5 of plant 1), 10 points each
+    true = np.repeat(np.arange(6), 10)
+    pred = np.full(60, -1)
+    stem = np.zeros(60, dtype=bool)
+    pred[0:10] = 0  # leaf 0 found whole
+    pred[10:14], pred[14:18], pred[18:20] = 1, 2, 3  # leaf 1 split in three
+    pred[20:30] = 4  # leaves 2 and 3 in one prediction: merged across plants
+    pred[30:40] = 4
+    stem[40:47] = True  # leaf 4 mostly stem
+    pred[47], pred[48:50] = 4, 5  # (one point of leaf 4 in the merged prediction: IoU 10/21 each)
+    pred[50:52] = 6  # leaf 5 mostly no leaf
+    fates = leaf_fates(pred, stem, true, {0: 0, 1: 0, 2: 0, 3: 1, 4: 1, 5: 1})
+    assert fates == {1: "split", 2: "merged-other-plant", 3: "merged-other-plant", 4: "stem", 5: "unassigned"}
+    same = leaf_fates(pred, stem, true, {0: 0, 1: 0, 2: 0, 3: 0, 4: 1, 5: 1})
+    assert same[2] == same[3] == "merged-same-plant"
