@@ -16,7 +16,11 @@ height given). Every true leaf no predicted leaf matches at IoU >= 0.5 gets one 
 It also gives the share of the true leaf points that the skeleton's share-out between roots
 (one tree per stem in a cluster holding several plants, ``skeleton.level_set``) put in the tree
 of another plant: SKF cannot follow a leaf across two trees, so a leaf cut there comes out in
-pieces, its far piece joined to a leaf of the other plant. Diagnosis only: nothing is chosen here.
+pieces, its far piece joined to a leaf of the other plant. With ``--true-shares`` every cluster of
+several roots is skeletonised and segmented again with its points shared out by their true plant
+(``build_skeleton(shares=...)``), beside the same two steps with the flow's own share-out: the
+leaf recall / precision the segmentation reaches once the share-out is right. Diagnosis only:
+nothing is chosen here.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 STEM_CLASS = 1  # laiflow.cloud.PointClass.STEM
 FLOW_STAGES = (
@@ -122,7 +127,56 @@ def tree_share(flow_data: Any, true_plant: np.ndarray, true_leaf: np.ndarray) ->
     return wrong, total
 
 
-def run_scene(spec: Any) -> dict[str, Any]:
+def resegment(flow_data: Any, true_plant: np.ndarray, *, true_shares: bool) -> np.ndarray:
+    """Leaf of every row of ``flow_data.cloud`` from the skeleton and SKF stages' defaults, cluster by cluster.
+
+    With ``true_shares`` a cluster of several roots is skeletonised with each point in the tree of
+    the root standing on its true plant (the nearest root for a plant with none or a point of none).
+    Leaves of fewer than the ``segment.skf`` stage's ``min_leaf_points`` are no leaves, as there.
+    """
+    from laiflow.geometry._core.thinning import GRAPH_POINTS
+    from laiflow.geometry.plants.stems import stems_in_cluster
+    from laiflow.geometry.segment.leaves import segment_leaves
+    from laiflow.geometry.skeleton.level_sets import build_skeleton
+    from laiflow.stages.segment import LevelSetSkeleton, Skf
+
+    up, offset = flow_data.metric_plane()
+    spacing = flow_data.spacing_m
+    stems = flow_data.scene_stems()
+    weight = LevelSetSkeleton.Params().normal_weight
+    min_points = Skf.Params().min_leaf_points
+    out = np.full(len(flow_data.cloud.points), -1, dtype=np.int64)
+    next_id = 0
+    for cs in flow_data.skeletons.values():
+        pts = flow_data.metric(cs.rows)
+        mine = [stems[i] for i in stems_in_cluster(pts, stems, spacing=spacing)]
+        roots = np.array([s.foot for s in mine]) if mine else None
+        shares = None
+        if true_shares and len(mine) > 1:
+            tp = true_plant[cs.rows]
+            foot_plant = tp[cKDTree(pts).query(roots)[1]]
+            root_of_plant = {int(p): r for r, p in reversed(list(enumerate(foot_plant.tolist()))) if p >= 0}
+            shares = np.array([root_of_plant.get(int(p), -1) for p in tp.tolist()], dtype=np.int64)
+        sk = build_skeleton(
+            pts,
+            up=up,
+            offset=offset,
+            spacing=spacing,
+            roots=roots,
+            max_points=GRAPH_POINTS,
+            normal_weight=weight,
+            shares=shares,
+        )
+        seg = segment_leaves(pts, sk, up=up, offset=offset, spacing=spacing)
+        for k in range(seg.n_leaves):
+            sel = seg.leaf == k
+            if sel.sum() >= min_points:
+                out[cs.rows[sel]] = next_id
+                next_id += 1
+    return out
+
+
+def run_scene(spec: Any, *, true_shares: bool = False) -> dict[str, Any]:
     """One scene through the flow: its fates, the tree share and recall / precision."""
     import laiflow
     from laiflow.evaluate import match_instances
@@ -148,7 +202,13 @@ def run_scene(spec: Any) -> dict[str, Any]:
     fates = leaf_fates(res.cloud.leaf_id, res.cloud.cls == STEM_CLASS, t_leaf, plant_of)
     m = match_instances(res.cloud.leaf_id, t_leaf, threshold=0.5)
     wrong, total = tree_share(res.flow_data, t_plant, t_leaf)
+    again: dict[str, tuple[float, float]] = {}
+    if true_shares:
+        for key, given in (("own share-out", False), ("true share-out", True)):
+            mm = match_instances(resegment(res.flow_data, t_plant, true_shares=given), t_leaf, threshold=0.5)
+            again[key] = (mm.recall, mm.precision)
     return {
+        "again": again,
         "name": spec.name,
         "recall": m.recall,
         "precision": m.precision,
@@ -168,10 +228,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--family", default="test-field")
     ap.add_argument("--scene", nargs="*", default=None, help="scene names (default: every scene of the family)")
     ap.add_argument("--verbose", action="store_true", help="one line per unmatched true leaf")
+    ap.add_argument(
+        "--true-shares", action="store_true", help="also segment again with the points shared out by true plant"
+    )
     a = ap.parse_args(argv)
     specs = [s for s in family_scenes(a.family) if not a.scene or s.name in a.scene]
     for spec in specs:
-        r = run_scene(spec)
+        r = run_scene(spec, true_shares=a.true_shares)
         print(
             f"{r['name']}: recall {100 * r['recall']:.1f} %, precision {100 * r['precision']:.1f} %, "
             f"{len(r['fates'])} of {r['n_true']} true leaves unmatched; true leaf points in another plant's "
@@ -182,6 +245,8 @@ def main(argv: list[str] | None = None) -> int:
             share[f] += r["area"].get(t, 0.0) / r["total_area"]
         for f, k in count.most_common():
             print(f"  {f:20s} {k:3d} leaves  {100 * share[f]:5.1f} % of the true leaf area")
+        for key, (rec, prec) in r["again"].items():
+            print(f"  skeleton + SKF again, {key}: recall {100 * rec:.1f} %, precision {100 * prec:.1f} %")
         if a.verbose:
             for t, f in sorted(r["fates"].items()):
                 print(f"    leaf {t}: {f}")

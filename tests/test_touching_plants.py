@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from laiflow.errors import UsageError
 from laiflow.geometry.plants.stems import assign_plants, find_stems
 from laiflow.geometry.segment.leaves import segment_leaves
 from laiflow.geometry.skeleton.level_sets import build_skeleton
@@ -42,9 +43,16 @@ def _scene(leaf_a: np.ndarray, leaf_b: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return pts, leaf, plant
 
 
-def _segment(pts: np.ndarray):
+def _segment(pts: np.ndarray, plant: np.ndarray | None = None):
+    """Stems and leaves; with ``plant``, each point in the skeleton tree of its true plant's stem."""
     stems = find_stems(pts, up=UP, offset=0.0, spacing=SP)
-    sk = build_skeleton(pts, up=UP, offset=0.0, spacing=SP, roots=np.array([s.foot for s in stems]), normal_weight=3.0)
+    shares = None
+    if plant is not None:  # stem i stands on the plant at x = 0 (plant 0) or at x = GAP (plant 1)
+        root_of_plant = {int(abs(s.base[0] - GAP) < 0.02): i for i, s in enumerate(stems)}
+        shares = np.array([root_of_plant[int(p)] for p in plant])
+    sk = build_skeleton(
+        pts, up=UP, offset=0.0, spacing=SP, roots=np.array([s.foot for s in stems]), normal_weight=3.0, shares=shares
+    )
     return stems, segment_leaves(pts, sk, up=UP, offset=0.0, spacing=SP)
 
 
@@ -81,6 +89,20 @@ def test_leaf_lying_over_the_neighbours_leaf_stays_whole():
     _, seg = _segment(pts)
     (pa, sa), (pb, sb) = _kept(seg.leaf, leaf, 0), _kept(seg.leaf, leaf, 1)
     assert pa != pb and sa > 0.8 and sb > 0.8
+
+
+def test_with_the_true_share_out_the_leaf_lying_over_the_neighbours_stays_whole():
+    # the case above with each point in its own plant's tree: the share-out was the only fault
+    pts, leaf, plant = _scene(_strip(0.011, 0.28, -0.01, 0.05, 0.206), _strip(GAP - 0.011, 0.12, -0.03, 0.03, 0.2))
+    _, seg = _segment(pts, plant)
+    (pa, sa), (pb, sb) = _kept(seg.leaf, leaf, 0), _kept(seg.leaf, leaf, 1)
+    assert pa != pb and sa > 0.9 and sb > 0.9
+
+
+def test_shares_of_the_wrong_length_is_a_usage_error():
+    pts, _, _ = _scene(_strip(0.011, 0.165, -0.03, 0.03, 0.2), _strip(GAP - 0.011, 0.135, -0.03, 0.03, 0.206))
+    with pytest.raises(UsageError, match="shares must give one root index"):
+        build_skeleton(pts, up=UP, offset=0.0, spacing=SP, roots=np.zeros((2, 3)), shares=np.zeros(3, int))
 
 
 @pytest.fixture(scope="module")

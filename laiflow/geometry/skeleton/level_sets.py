@@ -159,6 +159,7 @@ def build_skeleton(
     max_points: int | None = None,
     normal_weight: float = 0.0,
     stem_clearance: float = 0.05,
+    shares: np.ndarray | None = None,
 ) -> Skeleton:
     """Geodesic level-set skeleton of one cluster (steps 1-6 of the module docstring).
 
@@ -200,6 +201,11 @@ def build_skeleton(
     stem_clearance : float
         Distance in plan from the vertical through a root within which the bend rule
         does not apply (the leaf bases bending off the stem), unit of ``points``.
+    shares : (N,) array_like of int, optional
+        The root (index into ``roots``) each point's tree is, instead of the nearest root
+        (step 2): a known plant labelling, e.g. a synthetic scene's truth, to measure the
+        skeleton and segmentation apart from the share-out (``benchmarks/leaf_fates.py``).
+        Negative: the nearest root, as without ``shares``.
 
     Returns
     -------
@@ -233,6 +239,15 @@ def build_skeleton(
         raise UsageError(f"bin_width must be positive, got {bin_width}")
     if max_points is not None and max_points < 1:
         raise UsageError(f"max_points must be at least 1, got {max_points}; pass None to use every point")
+    share_of = None
+    if shares is not None:
+        share_of = np.asarray(shares).astype(np.int64).reshape(-1)
+        n_roots = 0 if roots is None else len(np.asarray(roots).reshape(-1, 3))
+        if len(share_of) != len(pts) or (share_of >= n_roots).any():
+            raise UsageError(
+                f"shares must give one root index (below the {n_roots} roots, negative for none) per point "
+                f"({len(pts)}), got {len(share_of)} values up to {share_of.max(initial=-1)}"
+            )
     opt = _Options(
         up=u,
         offset=float(offset),
@@ -250,9 +265,11 @@ def build_skeleton(
     # merging of small level-set components must not depend on how often a point repeats
     first, inverse = distinct_rows(pts)
     work = pts if first is None else pts[first]
+    if share_of is not None and first is not None:
+        share_of = share_of[first]
     th = thin_to_budget(work, max_points=max_points, spacing=spacing)
     if th.thinned:
-        sk = _skeleton(work[th.keep], roots, opt)
+        sk = _skeleton(work[th.keep], roots, opt, None if share_of is None else share_of[th.keep])
         logger.debug("skeleton of %d points built on %d (voxel %.3g)", len(work), len(th.keep), th.voxel_size)
         sk = replace(
             sk,
@@ -261,7 +278,7 @@ def build_skeleton(
             root_points=th.keep[sk.root_points],
         )
     else:
-        sk = _skeleton(work, roots, opt)
+        sk = _skeleton(work, roots, opt, share_of)
     if first is None:
         return sk
     return replace(
@@ -315,7 +332,7 @@ class _Options:
     stem_clearance: float
 
 
-def _skeleton(pts: np.ndarray, roots: np.ndarray | None, opt: _Options) -> Skeleton:
+def _skeleton(pts: np.ndarray, roots: np.ndarray | None, opt: _Options, shares: np.ndarray | None = None) -> Skeleton:
     """:func:`build_skeleton` on every point of ``pts`` (checked inputs): steps 1-6 of the module docstring."""
     n = len(pts)
     sampling = surface_sampling(pts, opt.spacing)
@@ -326,7 +343,7 @@ def _skeleton(pts: np.ndarray, roots: np.ndarray | None, opt: _Options) -> Skele
     share = opt.normal_weight > 0 and roots is not None and len(np.asarray(roots).reshape(-1, 3)) > 1 and n > 3
     graph, nearest = _graph(pts, radius=opt.graph_radius * sampling, k=opt.k, normals=share)
     src_pts, root_arr, n_given = _sources(pts, graph, pts @ opt.up + opt.offset, roots, bw)
-    geo, root_of, same_tree, edge_cos = _geodesics(graph, pts, src_pts, nearest, opt.normal_weight)
+    geo, root_of, same_tree, edge_cos = _geodesics(graph, pts, src_pts, nearest, opt.normal_weight, shares)
     comp, rows, cols = _level_sets(pts, graph, geo, bw, same_tree, edge_cos, roots, opt)
     comp, pair, m = _prune_spurs(pts, comp, rows, cols, root_arr[:n_given], bw, opt.prune_factor)
     comp, pair, pos_override, m = add_tips(pts, geo, comp, pair, m, comp[root_arr[:n_given]], bw)
@@ -379,11 +396,13 @@ def _geodesics(
     src_pts: list[np.ndarray],
     nearest: np.ndarray | None,
     weight: float,
+    shares: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """Step 2, the distances: geodesic distance of every point from its root, and which root that is.
 
     With ``nearest`` (several plants), the root is the nearest along the bend-stretched graph
     (:func:`_bend_weighted`) and the distances are plain geodesics within each root's tree.
+    With ``shares`` (a root per point, negative for none) those roots replace the nearest.
     Returns the distances (0 where unreachable), the root ordinal of every point, whether each
     graph entry (CSR order) joins two points of one tree, and ``|n_i . n_j|`` of every graph entry
     (None without ``nearest``).
@@ -402,6 +421,13 @@ def _geodesics(
     else:
         geo, root_of = geodesic_from(graph, sources, group, symmetric=True)
         same_tree = root_of[rows] == root_of[cols]
+    if shares is not None and (shares >= 0).any():
+        # a given share-out: each point in the tree of its given root (the nearest where none;
+        # a root's own patch stays its own)
+        root_of = np.where(shares >= 0, shares, root_of)
+        root_of[sources] = group
+        same_tree = root_of[rows] == root_of[cols]
+        geo, _ = geodesic_from(_edges_where(graph, same_tree), sources, group, symmetric=True)
     return np.where(np.isfinite(geo), geo, 0.0), root_of, same_tree, edge_cos
 
 
