@@ -1,6 +1,7 @@
 """What happened to every true leaf the default flow did not find (IoU < 0.5), tallied by cause.
 
-    python benchmarks/leaf_fates.py [--family test-field] [--scene NAME ...] [--verbose]
+    python benchmarks/leaf_fates.py [--family test-field] [--scene NAME ...] [--true-shares] [--set STAGE.PARAM=V]
+                                    [--verbose]
 
 Each scene of the family runs through the default flow's stages up to ``plants.stems`` (plant
 height given). Every true leaf no predicted leaf matches at IoU >= 0.5 gets one fate
@@ -176,7 +177,29 @@ def resegment(flow_data: Any, true_plant: np.ndarray, *, true_shares: bool) -> n
     return out
 
 
-def run_scene(spec: Any, *, true_shares: bool = False) -> dict[str, Any]:
+def wrong_plant(result: Any, true_plant: np.ndarray, match: Any, plant_of: dict[int, int]) -> int:
+    """Matched leaves (IoU >= 0.5) given to a plant other than their own.
+
+    A found plant is the true plant of most of its stem points (of all its points without
+    any); a leaf's plant is the majority ``plant_id`` of its points. ``true_plant`` is per row
+    of ``result.cloud``.
+    """
+    cloud = result.cloud
+    stem = cloud.cls == STEM_CLASS
+    found = {}
+    for k in np.unique(cloud.plant_id[cloud.plant_id >= 0]).tolist():
+        mine = (cloud.plant_id == k) & (true_plant >= 0)
+        v = true_plant[mine & stem] if (mine & stem).any() else true_plant[mine]
+        found[k] = int(np.bincount(v).argmax()) if len(v) else -1
+    n = 0
+    for p, t, _ in match.pairs:
+        v = cloud.plant_id[cloud.leaf_id == p]
+        v = v[v >= 0]
+        n += not len(v) or found.get(int(np.bincount(v).argmax())) != plant_of.get(t)
+    return n
+
+
+def run_scene(spec: Any, *, true_shares: bool = False, overrides: list[str] | None = None) -> dict[str, Any]:
     """One scene through the flow: its fates, the tree share and recall / precision."""
     import laiflow
     from laiflow.evaluate import match_instances
@@ -190,7 +213,9 @@ def run_scene(spec: Any, *, true_shares: bool = False) -> dict[str, Any]:
         loaded = load_truth(path)
         assert loaded is not None
         truth, labels = loaded
-        res = laiflow.run(path, flow, plant_height=float(truth["tallest_plant_height_m"]), progress=False)
+        res = laiflow.run(
+            path, flow, plant_height=float(truth["tallest_plant_height_m"]), overrides=overrides, progress=False
+        )
     rows = res.cloud.row_index
     t_leaf = np.asarray(labels["leaf_id"])[rows]
     t_plant = np.asarray(labels["plant_id"])[rows]
@@ -202,6 +227,7 @@ def run_scene(spec: Any, *, true_shares: bool = False) -> dict[str, Any]:
     fates = leaf_fates(res.cloud.leaf_id, res.cloud.cls == STEM_CLASS, t_leaf, plant_of)
     m = match_instances(res.cloud.leaf_id, t_leaf, threshold=0.5)
     wrong, total = tree_share(res.flow_data, t_plant, t_leaf)
+    off_plant = wrong_plant(res, t_plant, m, plant_of)
     again: dict[str, tuple[float, float]] = {}
     if true_shares:
         for key, given in (("own share-out", False), ("true share-out", True)):
@@ -209,6 +235,8 @@ def run_scene(spec: Any, *, true_shares: bool = False) -> dict[str, Any]:
             again[key] = (mm.recall, mm.precision)
     return {
         "again": again,
+        "wrong_plant": off_plant,
+        "n_matched": len(m.pairs),
         "name": spec.name,
         "recall": m.recall,
         "precision": m.precision,
@@ -228,17 +256,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--family", default="test-field")
     ap.add_argument("--scene", nargs="*", default=None, help="scene names (default: every scene of the family)")
     ap.add_argument("--verbose", action="store_true", help="one line per unmatched true leaf")
+    ap.add_argument("--set", action="append", default=None, help="stage parameter override, as laiflow run --set")
     ap.add_argument(
         "--true-shares", action="store_true", help="also segment again with the points shared out by true plant"
     )
     a = ap.parse_args(argv)
     specs = [s for s in family_scenes(a.family) if not a.scene or s.name in a.scene]
     for spec in specs:
-        r = run_scene(spec, true_shares=a.true_shares)
+        r = run_scene(spec, true_shares=a.true_shares, overrides=a.set)
         print(
             f"{r['name']}: recall {100 * r['recall']:.1f} %, precision {100 * r['precision']:.1f} %, "
             f"{len(r['fates'])} of {r['n_true']} true leaves unmatched; true leaf points in another plant's "
-            f"skeleton tree {100 * r['tree_wrong'] / max(r['tree_total'], 1):.1f} %"
+            f"skeleton tree {100 * r['tree_wrong'] / max(r['tree_total'], 1):.1f} %; matched leaves on another "
+            f"plant {r['wrong_plant']} of {r['n_matched']}"
         )
         count, share = Counter(r["fates"].values()), Counter()
         for t, f in r["fates"].items():

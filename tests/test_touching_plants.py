@@ -131,3 +131,24 @@ def test_leaf_fates_names_each_failure(leaf_fates):
     assert fates == {1: "split", 2: "merged-other-plant", 3: "merged-other-plant", 4: "stem", 5: "unassigned"}
     same = leaf_fates(pred, stem, true, {0: 0, 1: 0, 2: 0, 3: 0, 4: 1, 5: 1})
     assert same[2] == same[3] == "merged-same-plant"
+
+
+def _stems_at(*xs: float) -> list:
+    from laiflow.geometry.plants.stems import Stem
+
+    return [Stem(np.array([x, 0.0, 0.0]), np.array([x, 0.0, 0.0]), UP, 0.3, 0.01) for x in xs]
+
+
+def test_a_leaf_goes_to_the_stem_its_base_heads_back_to():
+    from laiflow.geometry.plants.stems import stem_behind_base
+
+    stems = _stems_at(0.0, 0.15, 0.3)
+    # base cut off 11 cm out from the stem at x = 0, 4 cm from the one at 0.15: heading back along -x
+    out = np.c_[np.linspace(0.11, 0.6, 12), np.full(12, 0.02), np.linspace(0.3, 0.2, 12)]
+    assert stem_behind_base(out, stems, up=UP) == 0
+    # a leaf heading back along +x from the same base end: the stems at 0.15 and 0.3 lie on its
+    # line behind it, the nearer is its own (the one at 0 lies ahead, under the leaf)
+    back = np.c_[np.linspace(0.11, -0.3, 12), np.full(12, 0.02), np.full(12, 0.3)]
+    assert stem_behind_base(back, stems, up=UP) == 1
+    # one point, no heading: the stem nearest in plan
+    assert stem_behind_base(out[:1], stems, up=UP) == 1

@@ -36,7 +36,7 @@ class Stems(Stage):
     """Stem bases on the soil; each leaf goes whole to the plant its base connects to."""
 
     name = "plants.stems"
-    version = "1.3"
+    version = "1.4"
     summary = "plants: stem bases on the soil, and each leaf given whole to the plant whose stem it attaches to"
     requires = ("cloud", "scale", "leaves")
     provides = ("plants",)
@@ -52,6 +52,11 @@ class Stems(Stage):
             "depth below the lowest stem foot, in point spacings, past which a leaf-like piece is ground (null: off)",
             unit="spacing",
             ge=0,
+        )
+
+        leaf_heading: bool = param(
+            True,
+            "give a leaf with a midrib to the stem its base end heads back to (false: the graph vote only)",
         )
 
         min_leaf_share: float | None = param(
@@ -87,6 +92,8 @@ class Stems(Stage):
         else:
             plant = np.zeros(len(rows), dtype=np.int32)
         cloud.plant_id[rows] = plant
+        if stems and len(rows) and self.params.leaf_heading:
+            self._leaves_to_stems_behind_bases(data, stems)
         data.plants = {}
         if stems:
             for i, s in enumerate(stems):
@@ -105,6 +112,32 @@ class Stems(Stage):
         used = {l.plant_id for l in data.leaves.values()}
         data.plants = {k: v for k, v in data.plants.items() if k in used or not data.leaves}
         return data
+
+    @staticmethod
+    def _leaves_to_stems_behind_bases(data: FlowData, stems: list[Stem]) -> None:
+        """Every leaf with a midrib goes whole to the stem its base end heads back to (stem_behind_base).
+
+        The graph vote of assign_plants gives a leaf to the stem nearest along the surface to its
+        base, which in a dense row is often a neighbour's: the leaf's base was cut off with the
+        stem, or a crossing leaf links its base to the neighbour first (docs/method.md, Plants).
+        """
+        from laiflow.geometry.plants.stems import stem_behind_base
+
+        up = data.up_vector()
+        to = {
+            lid: stem_behind_base(leaf.midrib_m, stems, up=up)
+            for lid, leaf in data.leaves.items()
+            if leaf.midrib_m is not None and len(leaf.midrib_m) >= 2
+        }
+        if not to:
+            return
+        ids = data.cloud.leaf_id
+        lut = np.full(max(int(ids.max()), max(to)) + 2, -1, dtype=np.int64)  # index -1: no leaf
+        for lid, st in to.items():
+            lut[lid] = st
+        new = lut[ids]
+        hit = new >= 0
+        data.cloud.plant_id[hit] = new[hit]
 
     @staticmethod
     def _warn_rejected(data: FlowData, ctx: RunContext) -> None:

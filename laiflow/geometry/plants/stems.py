@@ -35,7 +35,17 @@ from laiflow.geometry._core.graph import geodesic_from, graph_components, neighb
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.geometry._core.thinning import thin_to_budget
 
-__all__ = ["RejectedColumn", "Stem", "assign_plants", "find_stems", "section_core", "stems_in_cluster"]
+__all__ = [
+    "ALONG_WEIGHT",
+    "BASE_HEADING_NODES",
+    "RejectedColumn",
+    "Stem",
+    "assign_plants",
+    "find_stems",
+    "section_core",
+    "stem_behind_base",
+    "stems_in_cluster",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -658,3 +668,76 @@ def assign_plants(
             votes = np.bincount(plant[take], minlength=len(stems))
             out[order[a:b]] = int(np.argmax(votes))
     return out
+
+
+#: Midrib points back from a leaf's base end over which its base heading is taken: 3 (skeleton
+#: nodes). On ``tune`` exp6 (seed 0, 43 matched leaves) 2, 3 and 5 put the same 2 leaves on
+#: a wrong plant; 3 kept (the middle).
+BASE_HEADING_NODES = 3
+#: Weight of a stem's distance along a leaf's base heading (behind its base end or ahead of it)
+#: against its distance off that heading (:func:`stem_behind_base`): 0.25, unitless (both in
+#: metres). On ``tune`` exp3-6 (seed 0, 144 leaves matched at IoU >= 0.5) 0, 0.25, 0.5 and 1 put
+#: 11, 9, 9 and 10 on a plant other than their own (the graph vote of :func:`assign_plants` alone:
+#: 12; weighing only the distance behind: 11, 9, 11, 11).
+ALONG_WEIGHT = 0.25
+
+
+def stem_behind_base(
+    midrib: np.ndarray,
+    stems: list[Stem],
+    *,
+    up: np.ndarray,
+    heading_nodes: int = BASE_HEADING_NODES,
+    along_weight: float = ALONG_WEIGHT,
+) -> int:
+    """Index of the stem a leaf grows from: the one its midrib heads back to from its base end.
+
+    A leaf leaves its stem outwards, so its midrib, followed back past its base end, runs to
+    its stem, even where its base was cut off (a crossing leaf, the stem's level sets) and the
+    base end lies nearer a neighbour's stem. In plan (across ``up``), each stem foot scores its
+    distance from the ray back from the base end along the heading of the last
+    ``heading_nodes`` midrib points (from the base end itself for a foot ahead of it, under the
+    leaf), plus ``along_weight`` times its distance along that heading, behind or ahead: of two
+    stems on the line, the nearer; a stem the leaf passes over is not its own.
+
+    Parameters
+    ----------
+    midrib : (K, 3) ndarray of float
+        The leaf's midrib, base end first (``Leaf.midrib_m``), unit of the stems.
+    stems : list of Stem
+        Candidate stems (not empty).
+    up : (3,) array_like of float
+        Unit soil normal.
+    heading_nodes, along_weight
+        See the module constants :data:`BASE_HEADING_NODES` and :data:`ALONG_WEIGHT`.
+
+    Returns
+    -------
+    int
+        Index into ``stems``. A midrib of one point (no heading): the stem nearest in plan.
+
+    Examples
+    --------
+    A leaf whose base end lies between two stems, heading back towards the one at x = 0:
+
+    >>> st = [Stem(np.array([x, 0.0, 0.0]), np.array([x, 0.0, 0.0]), np.array([0, 0, 1.0]), 0.3, 0.01)
+    ...       for x in (0.0, 0.2)]
+    >>> mid = np.c_[np.linspace(0.12, 0.4, 8), np.zeros(8), np.full(8, 0.3)]
+    >>> stem_behind_base(mid, st, up=np.array([0, 0, 1.0]))
+    0
+    """
+    if not stems:
+        raise UsageError("stem_behind_base needs at least one stem")
+    u = check_up(up)
+    mid = np.asarray(midrib, dtype=np.float64).reshape(-1, 3)
+    feet = np.array([s.foot for s in stems], dtype=np.float64)
+    plan = lambda v: v - np.outer(v @ u, u)  # noqa: E731
+    rel = plan(feet - mid[0])
+    heading = plan((mid[0] - mid[min(int(heading_nodes), len(mid) - 1)])[None])[0]
+    n = float(np.linalg.norm(heading))
+    if n == 0.0:
+        return int(np.argmin(np.linalg.norm(rel, axis=1)))
+    heading /= n
+    behind = rel @ heading
+    off = np.where(behind > 0, np.linalg.norm(rel - np.outer(behind, heading), axis=1), np.linalg.norm(rel, axis=1))
+    return int(np.argmin(off + along_weight * np.abs(behind)))
