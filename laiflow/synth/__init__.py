@@ -57,6 +57,10 @@ parameter              default        unit      meaning
                                                 ``SCAN_MODELS["phone"]``): how the scene is
                                                 scanned; None: the ring-camera MVS above,
                                                 bit for bit as before scan models existed
+``row_bend_m``         0.0            m         rows as concentric arcs: row 0's sagitta
+                                                over its length (see :mod:`.layout`)
+``positions_m``        None           m         (P, 2) plant positions instead of the
+                                                layout's (tiles of :func:`.field.make_field`)
 =====================  =============  ========  =============================================
 
 Scan models (``scan=``, :mod:`.scan`): a ``kind`` and ranges ``(lo, hi)``, one

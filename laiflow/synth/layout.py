@@ -19,6 +19,12 @@ layout     plants  arrangement
                    ``n_plants`` of them, row by row)
 ``row``    n       ``n_plants`` plants in one row
 =========  ======  ==========================================================
+
+Rows that curve (``row_bend_m``): the rows are concentric circular arcs. The first row
+(row 0) is bent so that its two end plants stand ``row_bend_m`` off the straight line
+(the chord) through them, measured at its middle plant (the arc's sagitta; positive:
+towards +y, the side of the other rows). Every row keeps the in-row spacing along its own
+arc and the row spacing between arcs, so the plot's ground area per plant is unchanged.
 """
 
 from __future__ import annotations
@@ -86,6 +92,7 @@ def layout_positions(
     along_jitter_m: float = 0.03,
     across_jitter_m: float = 0.015,
     row_shift_m: float = 0.0,
+    row_bend_m: float = 0.0,
 ) -> np.ndarray:
     """Horizontal plant positions, centred on the origin.
 
@@ -100,6 +107,9 @@ def layout_positions(
         Uniform jitter half-widths.
     row_shift_m : float, optional
         Extra shift along +x of every odd row (used by ``exp2`` to separate plants).
+    row_bend_m : float, optional
+        Sagitta of row 0 over its length (first to last plant), metres: the rows are
+        concentric arcs (see the module text); 0 keeps them straight.
 
     Returns
     -------
@@ -109,7 +119,37 @@ def layout_positions(
     s = np.asarray(slots, dtype=float).reshape(-1, 2)
     x = s[:, 1] * spacing_m + (s[:, 0] % 2) * row_shift_m
     y = s[:, 0] * row_spacing_m
+    if row_bend_m:
+        x, y = _bend(x, s[:, 0], row_spacing_m, float(row_bend_m))
     x = x + rng.uniform(-along_jitter_m, along_jitter_m, len(s))
     y = y + rng.uniform(-across_jitter_m, across_jitter_m, len(s))
     xy = np.stack([x, y], axis=1)
     return xy - 0.5 * (xy.min(axis=0) + xy.max(axis=0))
+
+
+def _bend(x: np.ndarray, row: np.ndarray, row_spacing_m: float, bend_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Straight rows (along-row ``x``, row index ``row``) laid on concentric arcs, arc lengths kept.
+
+    Row 0 is the arc through its first and last plant with sagitta ``bend_m``; the arcs' centre lies
+    on the side of positive ``bend_m``, row ``i`` is ``i`` row spacings farther from row 0 along the radius.
+    """
+    x0 = x[row == 0] if (row == 0).any() else x
+    length = float(x0.max() - x0.min())  # row 0's length along its arc, first to last plant
+    if length <= 0:
+        raise UsageError("row_bend_m needs rows of at least two plants; use row_bend_m=0 for single plants")
+    if abs(bend_m) >= 0.3 * length:
+        raise UsageError(
+            f"row_bend_m={bend_m} m is too much for a {length:.2f} m row; use |row_bend_m| < {0.3 * length:.2f} "
+            "(0.3 x the row length, about a half circle)"
+        )
+    from scipy.optimize import brentq
+
+    # half the arc's angle: an arc of length L and half-angle phi has sagitta L (1 - cos phi) / (2 phi)
+    phi = brentq(lambda a: length * (1.0 - np.cos(a)) / (2.0 * a) - abs(bend_m), 1e-12, np.pi)
+    radius = np.copysign(0.5 * length / phi, bend_m)  # signed: the centre is at (middle, radius)
+    mid = 0.5 * (x0.max() + x0.min())
+    r_i = radius - row * row_spacing_m  # each row's signed radius; row i lies i spacings from row 0
+    if (np.sign(r_i) != np.sign(radius)).any() or (np.abs(x - mid) > np.pi * np.abs(r_i)).any():
+        raise UsageError(f"row_bend_m={bend_m} m curves the inner rows around the arcs' centre; bend less")
+    theta = (x - mid) / r_i  # arc length from the middle over the row's own radius
+    return mid + r_i * np.sin(theta), radius - r_i * np.cos(theta)

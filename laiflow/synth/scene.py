@@ -117,11 +117,14 @@ def _stages(stage: int | Sequence[int] | None, n: int, rng: np.random.Generator)
     return st
 
 
-def _place(slots, build, rng, *, layout: str, spacing_m: float | None) -> np.ndarray:
+def _place(slots, build, rng, *, layout: str, spacing_m: float | None, row_bend_m: float = 0.0) -> np.ndarray:
     """Horizontal positions; ``exp2`` is shifted along the row until the two plants cannot overlap.
 
     ``build(base, k)`` makes plant ``k`` standing at ``base``.
     """
+    if row_bend_m:
+        kw = {} if spacing_m is None else {"spacing_m": spacing_m}
+        return layout_positions(slots, rng=rng, row_bend_m=row_bend_m, **kw)
     shift = 0.0
     if layout == "exp2":
         reach = [plant_reach(build(np.zeros(3), k)) for k in range(len(slots))]
@@ -353,6 +356,8 @@ def make_scene(
     scan: ScanModel | None = None,
     shape: ShapeModel | None = None,
     setting: str = "soil",
+    row_bend_m: float = 0.0,
+    positions_m: np.ndarray | None = None,
 ) -> SynthScene:
     """Generate a synthetic maize plot sampled like a multi-view-stereo reconstruction.
 
@@ -362,7 +367,10 @@ def make_scene(
     ``scan`` (a :class:`~laiflow.synth.scan.ScanModel`, e.g. from
     :data:`~laiflow.synth.scan.SCAN_MODELS`) chooses how the scene is scanned;
     None is the ring-camera MVS of the parameters above, exactly as before
-    scan models existed.
+    scan models existed. ``row_bend_m`` curves the rows (concentric arcs, see
+    :mod:`laiflow.synth.layout`); ``positions_m`` gives the plants' horizontal
+    positions instead of the layout's (one per slot, metres: a tile of a larger
+    plot, :func:`laiflow.synth.field.make_field`).
 
     Returns
     -------
@@ -395,6 +403,8 @@ def make_scene(
     if shape is not None and not isinstance(shape, ShapeModel):
         raise UsageError(f"shape must be a ShapeModel (see laiflow.synth.models.SHAPE_MODELS), got {shape!r}")
     params["shape"] = None if shape is None else shape.to_dict()
+    if positions_m is not None:
+        params["positions_m"] = np.asarray(positions_m, dtype=float).tolist()
     ss = dict(zip(_STREAMS, np.random.SeedSequence(int(seed)).spawn(len(_STREAMS))))
     rngs = {k: np.random.default_rng(v) for k, v in ss.items()}
     slots = layout_slots(layout, n_plants=n_plants, rows=rows, plants_per_row=plants_per_row)
@@ -424,7 +434,12 @@ def make_scene(
             shape_rng=shape_seeds[k],
         )
 
-    xy = _place(slots, build, rngs["layout"], layout=layout, spacing_m=spacing)
+    if positions_m is None:
+        xy = _place(slots, build, rngs["layout"], layout=layout, spacing_m=spacing, row_bend_m=row_bend_m)
+    else:
+        xy = np.asarray(positions_m, dtype=float)
+        if xy.shape != (len(slots), 2):
+            raise UsageError(f"positions_m must be ({len(slots)}, 2), one (x, y) in metres per plant; got {xy.shape}")
 
     # Plants on a soil patch larger than their footprint (biometrics depend on the seed only).
     reach = max(plant_reach(build(np.r_[p, 0.0], k)) for k, p in enumerate(xy))
