@@ -152,7 +152,8 @@ def scenes(tmp_path_factory):
     d = tmp_path_factory.mktemp("scenes")
     paths = []
     for layout, seed in (("exp1", 11), ("exp2", 12)):
-        scene = make_scene(layout=layout, seed=seed, density=0.15)
+        # one SfM scale for both (the random pose otherwise): `laiflow report --scale` gives one for all inputs
+        scene = make_scene(layout=layout, seed=seed, density=0.15, scale_range=(2.0, 2.0))
         paths.append(write_scene(scene, d / f"{layout}.ply")[0])
     return paths
 
@@ -188,6 +189,7 @@ def test_report_two_scenes_gives_two_pages_and_an_index(scenes, tmp_path, capfd,
     index = (out / "index.html").read_text()
     links = re.findall(r'href="([^"]+)"', index)
     assert sorted(links) == ["exp1/report.html", "exp2/report.html"]
+    tops = []
     for name in ("exp1", "exp2"):
         folder = out / name
         for f in ("report.html", "report.ipynb", "result.json", "leaves.csv", "plants.csv", "segmented.ply"):
@@ -200,9 +202,14 @@ def test_report_two_scenes_gives_two_pages_and_an_index(scenes, tmp_path, capfd,
         assert "laiflow.run(" not in page  # code cells hidden
         assert "against the scene" in page  # truth beside the synthetic input
         data = json.loads((folder / "result.json").read_text())
+        # the plot from above (its heading and its image's alt text) for more than one plant, not for one
+        top = "The plot from above: its plant points coloured by plant" in " ".join(alts)
+        assert top == bool(re.search(r"<h2[^>]*>The plot from above", page)) == (data["n_plants"] > 1), name
+        tops.append(top)
         assert f"{data['leaf_area_m2']:.4f}" in index
         nb = nbformat.read(folder / "report.ipynb", 4)
         assert not any(o.output_type == "error" for c in nb.cells if c.cell_type == "code" for o in c.outputs)
+    assert tops == [False, True]  # exp1 has one plant, exp2 two (one in each row)
 
 
 def test_html_report_gives_each_described_image_its_alt_text():
