@@ -155,3 +155,34 @@ def test_a_row_with_a_gap_stays_one_row_with_wide_plant_spacing():
     rows = find_rows(xy, row_spacing_m=1.15, plant_spacing_m=0.9)
     g = plot_ground_area(rows, None, row_spacing_m=1.15, plant_spacing_m=0.9)
     assert len(rows.rows) == 1 and rows.rows[0].n_missing == 1 and g.implied_plants == 5
+
+
+@pytest.mark.parametrize("bend", [0.5, -0.3, 1.0])
+@pytest.mark.parametrize("given", [False, True])
+def test_curved_rows_are_found_and_give_their_ground_area(bend, given):
+    """Rows on concentric arcs (laiflow.synth.layout row_bend_m), 4 x 50 plants, 9.8 m long, in any direction."""
+    slots = layout_slots("grid", rows=4, plants_per_row=50)
+    for seed in range(3):
+        xy = layout_positions(slots, rng=seed, row_bend_m=bend)
+        th = np.deg2rad(23.0 + 50 * seed)
+        xy = xy @ np.array([[np.cos(th), np.sin(th)], [-np.sin(th), np.cos(th)]])
+        kw = {"row_spacing_m": 0.5588, "plant_spacing_m": 0.2} if given else {}
+        rows = find_rows(xy, **kw)
+        assert sorted(len(r.stems) for r in rows.rows) == [50, 50, 50, 50]
+        # each row one arc: its stems in order along it, one plant spacing apart (no gaps counted)
+        for r in rows.rows:
+            steps = np.linalg.norm(np.diff(xy[r.stems], axis=0), axis=1)
+            assert steps.max() < 0.3 and r.n_missing == 0
+            assert r.span_m == pytest.approx(49 * 0.2, abs=0.1)  # the arc's length, not its chord's
+        g = plot_ground_area(rows, None, **kw)
+        assert g.area_m2 == pytest.approx(200 * 0.5588 * 0.2, rel=0.02)
+        assert g.source == ("rows_given_spacing" if given else "rows_measured_spacing")
+
+
+def test_straight_rows_do_not_take_the_curved_cut():
+    """A row narrower across than the split is cut as before: along-row positions are projections."""
+    xy = layout_positions(layout_slots("grid", rows=3, plants_per_row=9), rng=4)
+    rows = find_rows(xy)
+    d = rows.direction
+    for r in rows.rows:
+        assert r.along_m == [float(x) for x in xy[r.stems] @ d]

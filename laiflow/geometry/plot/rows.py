@@ -6,10 +6,20 @@ common planting; 0.5-1.0 m rows, 0.1-0.3 m in the row). The row direction is the
 of each stem's vector to its nearest neighbour (a row neighbour when the plants stand closer
 in the row than across it); the stems split into rows where their offsets across that
 direction jump by more than half the spacing a stem keeps from its neighbours.
+
+Rows that curve (a field's rows follow its edge): when a row cut this way spans across its line
+more than the split distance itself, its stems drifted across gradually - the rows bend, or they
+ran together. The rows are then cut again across a curve shared by every row, a parabola
+``c = k0 a + k1 a^2 / 2`` across the row direction (a circular arc's first terms; concentric
+rows bend alike): its slope from the stems' nearest-neighbour steps (a step's slope is the
+parabola's at the step's middle), refined once with the rows so found (one offset per row,
+one parabola). Positions along such a row are distances from stem to stem, the spacing between
+rows the distance from a row's stems to the next row's line.
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -148,22 +158,89 @@ def plant_places(rows: PlotRows, plant_spacing_m: float) -> int:
     return int(sum(round(r.span_m / plant_spacing_m) + 1 for r in rows.rows))
 
 
-def _rows_along(xy: np.ndarray, d: np.ndarray, row_spacing_m: float | None, plant_spacing_m: float | None) -> PlotRows:
-    """The stems at ``xy`` cut into rows along the unit direction ``d``."""
-    across = np.array([-d[1], d[0]])
-    a, c = xy @ d, xy @ across
-    nn_dist = float(np.median(cKDTree(xy).query(xy, k=2)[0][:, 1]))
-    split = ROW_SPLIT_SHARE * (row_spacing_m if row_spacing_m is not None else nn_dist)
+def _cut(a: np.ndarray, c: np.ndarray, split: float) -> list[Row]:
+    """Stems at along-row ``a`` and across-row ``c`` cut into rows where ``c`` jumps by more than ``split``."""
     order = np.argsort(c, kind="stable")
     cuts = np.flatnonzero(np.diff(c[order]) > split) + 1
     rows = []
     for members in np.split(order, cuts):
         along = members[np.argsort(a[members], kind="stable")]
         rows.append(Row([int(i) for i in along], float(np.mean(c[members])), [float(x) for x in a[along]]))
+    return rows
+
+
+def _spread(rows: list[Row], c: np.ndarray) -> float:
+    """The largest extent across the row direction of one row's stems."""
+    return max(float(np.ptp(c[r.stems])) for r in rows)
+
+
+def _arc(k0: float, k1: float, a: np.ndarray) -> np.ndarray:
+    """Arc length from ``a = 0`` along the parabola ``c = k0 a + k1 a^2 / 2``."""
+
+    def prim(u: np.ndarray) -> np.ndarray:  # the integral of sqrt(1 + u^2)
+        return 0.5 * (u * np.sqrt(1.0 + u * u) + np.arcsinh(u))
+
+    if k1 == 0.0:
+        return a * np.sqrt(1.0 + k0 * k0)
+    return (prim(k0 + k1 * a) - prim(np.asarray(k0))) / k1
+
+
+def _polyline_distance(pts: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """Distance of each point to the polyline through ``line``'s points in order (a point: to it)."""
+    if len(line) == 1:
+        return np.linalg.norm(pts - line[0], axis=1)
+    p0, seg = line[:-1], np.diff(line, axis=0)
+    t = np.einsum("nsk,sk->ns", pts[:, None, :] - p0[None], seg) / np.einsum("sk,sk->s", seg, seg)
+    foot = p0[None] + np.clip(t, 0.0, 1.0)[..., None] * seg[None]
+    return np.linalg.norm(pts[:, None, :] - foot, axis=2).min(axis=1)
+
+
+def _bent_rows(xy: np.ndarray, a: np.ndarray, c: np.ndarray, split: float) -> tuple[list[Row], float | None]:
+    """Rows cut across a parabola shared by all rows (module text), and their spacing.
+
+    A row's stems are ordered along the parabola and its along-row positions are distances stem to
+    stem (each row's own arc: inner rows bend more than the shared parabola); the row spacing is the
+    median distance of a row's stems to the next row's line (the polyline through its stems).
+    """
+    a = a - float(np.median(a))  # the parabola's vertex term about the plot's middle
+    _, nn = cKDTree(xy).query(xy, k=2)
+    da, dc, mid = a[nn[:, 1]] - a, c[nn[:, 1]] - c, 0.5 * (a[nn[:, 1]] + a)
+    # a step's slope dc / da is the parabola's slope k0 + k1 a at the step's middle: dc = (k0 + k1 mid) da
+    k0, k1 = np.linalg.lstsq(np.c_[da, da * mid], dc, rcond=None)[0]
+    rows = _cut(a, c - (k0 * a + 0.5 * k1 * a * a), split)
+    # refine once with the rows found: one offset per row, one parabola for all
+    row_of = np.empty(len(a), np.int64)
+    for k, r in enumerate(rows):
+        row_of[r.stems] = k
+    design = np.c_[np.eye(len(rows))[row_of], a, 0.5 * a * a]
+    coef = np.linalg.lstsq(design, c, rcond=None)[0]
+    k0, k1 = float(coef[-2]), float(coef[-1])
+    rows = _cut(a, c - (k0 * a + 0.5 * k1 * a * a), split)
+    s = _arc(k0, k1, a)  # orders each row's stems along its arc
+    for r in rows:
+        r.stems = [r.stems[i] for i in np.argsort(s[r.stems], kind="stable")]
+        step = np.linalg.norm(np.diff(xy[r.stems], axis=0), axis=1)  # along the row's own arc, stem to stem
+        r.along_m = [float(x) for x in s[r.stems[0]] + np.r_[0.0, np.cumsum(step)]]
+    ordered = sorted(rows, key=lambda r: r.offset_m)
+    gaps = [float(np.median(_polyline_distance(xy[p.stems], xy[q.stems]))) for p, q in itertools.pairwise(ordered)]
+    return rows, (float(np.median(gaps)) if gaps else None)
+
+
+def _rows_along(xy: np.ndarray, d: np.ndarray, row_spacing_m: float | None, plant_spacing_m: float | None) -> PlotRows:
+    """The stems at ``xy`` cut into rows along the unit direction ``d`` (across a shared curve when they bend)."""
+    across = np.array([-d[1], d[0]])
+    a, c = xy @ d, xy @ across
+    nn_dist = float(np.median(cKDTree(xy).query(xy, k=2)[0][:, 1]))
+    split = ROW_SPLIT_SHARE * (row_spacing_m if row_spacing_m is not None else nn_dist)
+    rows, bent_row_spacing = _cut(a, c, split), None
+    if len(xy) >= 3 and _spread(rows, c) > split:  # a row wider across than the split itself: rows bend
+        rows, bent_row_spacing = _bent_rows(xy, a, c, split)
     gaps = np.concatenate([np.diff(r.along_m) for r in rows if len(r.stems) > 1] or [np.zeros(0)])
     measured_plant = float(np.median(gaps)) if len(gaps) else None
     offsets = np.sort([r.offset_m for r in rows])
     measured_row = float(np.median(np.diff(offsets))) if len(rows) > 1 else None
+    if bent_row_spacing is not None:
+        measured_row = bent_row_spacing
     step = plant_spacing_m if plant_spacing_m is not None else measured_plant
     if step:
         for r in rows:
