@@ -56,7 +56,7 @@ def generate(a: argparse.Namespace) -> dict[str, Any]:
     }
 
 
-def job_flow(path: str, flow: str, geometry: bool) -> dict[str, Any]:
+def job_flow(path: str, flow: str, geometry: bool, overrides: list[str] | None = None) -> dict[str, Any]:
     """One flow on one plot, evaluated against its truth."""
     import bench
     from scipy.optimize import linear_sum_assignment
@@ -69,11 +69,13 @@ def job_flow(path: str, flow: str, geometry: bool) -> dict[str, Any]:
     if geometry:
         kw.update(row_spacing=truth["row_spacing_m"], plant_spacing=truth["in_row_spacing_m"])
     t0 = time.perf_counter()
-    r = laiflow.run(path, flow, progress=False, **kw)
+    r = laiflow.run(path, flow, progress=False, overrides=list(overrides or []), **kw)
     total = time.perf_counter() - t0
     peak = bench._peak_mb()
     d = r.data
-    Path(f"{path}.{flow}{'.geometry' if geometry else ''}.result.json").write_text(json.dumps(d, default=str))
+    Path(f"{path}.{flow}{'.geometry' if geometry else ''}{'.set' if overrides else ''}.result.json").write_text(
+        json.dumps(d, default=str)
+    )
     # found stem bases (input units = metres here: the plot is written metric) against the true ones
     found = np.array([p["base"] for p in d.get("plants", []) if p.get("base") is not None], float).reshape(-1, 3)
     true = np.array([p["base_m"] for p in truth["plants"]], float)
@@ -100,6 +102,7 @@ def job_flow(path: str, flow: str, geometry: bool) -> dict[str, Any]:
 
     return {
         "flow": flow,
+        "overrides": list(overrides or []),
         "geometry": geometry,
         "seconds": total,
         "stages": d["timings_s"],
@@ -151,7 +154,9 @@ def measure(a: argparse.Namespace) -> dict[str, Any]:
     res["runs"] = []
     for flow in a.flow:
         for geometry in (False, True) if a.geometry else (False,):
-            run = _child(pre + f"print('@@'+json.dumps(field_scale.job_flow({a.path!r}, {flow!r}, {geometry!r})))")
+            run = _child(
+                pre + f"print('@@'+json.dumps(field_scale.job_flow({a.path!r}, {flow!r}, {geometry!r}, {a.set!r})))"
+            )
             if "seconds" in run:
                 run["over_floor"] = run["seconds"] / res["floor"]["seconds"]
             print(f"{flow} geometry={geometry}: {json.dumps(run)}", file=sys.stderr, flush=True)
@@ -173,6 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     m = sub.add_parser("measure")
     m.add_argument("path")
     m.add_argument("--flow", action="append", default=None)
+    m.add_argument("--set", action="append", default=[], help="STAGE.PARAM=VALUE, as laiflow run --set")
     m.add_argument("--geometry", action="store_true", help="each flow also with the planting geometry")
     m.add_argument(
         "--floor-from", default=None, help="JSON of a floor measured before on this file (not measured again)"

@@ -12,7 +12,7 @@ from laiflow.cloud import Cloud, PointClass
 from laiflow.errors import StageError
 from laiflow.flow.context import RunContext, RunOptions
 from laiflow.flow.data import FlowData
-from laiflow.geometry._core.voxel import expand_labels, voxel_downsample, voxel_index
+from laiflow.geometry._core.voxel import count_voxels, expand_labels, voxel_downsample, voxel_index
 from laiflow.stages.cluster import Euclidean
 from laiflow.stages.denoise import StatisticalOutlier
 from laiflow.stages.ground import RansacPlane
@@ -82,9 +82,54 @@ def test_invariants(pts, size, how):
     np.testing.assert_array_equal(red.inverse, ref.reshape(-1))
 
 
+@settings(max_examples=40, deadline=None)
+@given(
+    pts=arrays(
+        np.float64, st.tuples(st.integers(1, 300), st.just(3)), elements=st.floats(-50, 50, allow_nan=False, width=64)
+    ),
+    size=st.floats(1e-9, 20),
+)
+def test_count_voxels_is_voxel_index_s_count(pts, size):
+    """The budget's refinements count voxels without numbering them: the same count (the row-key path too)."""
+    assert count_voxels(pts, voxel_size=size) == voxel_index(pts, voxel_size=size)[1]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    pts=arrays(
+        np.float64, st.tuples(st.integers(1, 300), st.just(3)), elements=st.sampled_from([0.0, 0.25, 0.5, 1.0, 3.0])
+    ),
+    size=st.sampled_from([0.3, 1.0, 2.0]),
+)
+def test_nearest_row_is_the_lexsort_s(pts, size):
+    """Each voxel's representative: least distance to the centroid, ties (repeated points) to the lower row."""
+    red = voxel_downsample(pts, voxel_size=size)
+    d2 = ((pts - red.points[red.inverse]) ** 2).sum(axis=1)
+    order = np.lexsort((np.arange(len(pts)), d2, red.inverse))
+    starts = np.concatenate(([0], np.cumsum(red.counts)[:-1]))
+    np.testing.assert_array_equal(red.representative, order[starts])
+
+
+def test_budget_refinements_reduce_once_at_the_size_they_reach(monkeypatch):
+    """voxel.downsample reduces the cloud once, at the voxel size the counted refinements reach."""
+    import laiflow.geometry._core.voxel as vox
+
+    rng = np.random.default_rng(1)
+    pts = np.c_[rng.uniform(0, 1, 50_000), rng.uniform(0, 1, 50_000), np.zeros(50_000)]
+    sizes = []
+    real = vox.voxel_downsample
+    monkeypatch.setattr(vox, "voxel_downsample", lambda *a, **k: sizes.append(k["voxel_size"]) or real(*a, **k))
+    stage = VoxelDownsample(VoxelDownsample.Params(size_spacing=1.0, max_points=5_000))
+    out = stage.run(FlowData(cloud=Cloud.from_input(pts)), RunContext())
+    assert len(sizes) == 1 and len(out.cloud) == count_voxels(pts, voxel_size=sizes[0]) <= 1.1 * 5_000
+
+
 def test_voxel_index_rejects_bad_size():
     with pytest.raises(ValueError, match="voxel_size"):
         voxel_index(np.zeros((3, 3)), voxel_size=0.0)
+    with pytest.raises(ValueError, match="voxel_size"):
+        count_voxels(np.zeros((0, 3)), voxel_size=-1.0)
+    assert count_voxels(np.zeros((0, 3)), voxel_size=1.0) == 0
     inv, m = voxel_index(np.zeros((0, 3)), voxel_size=1.0)
     assert inv.shape == (0,) and m == 0
 

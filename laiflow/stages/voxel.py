@@ -113,7 +113,7 @@ class VoxelDownsample(Stage):
         return p.size_m  # no scale given: the input is taken to be in metres
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.geometry._core.voxel import voxel_downsample
+        from laiflow.geometry._core.voxel import count_voxels, voxel_downsample
 
         p = self.params
         cloud = data.cloud
@@ -121,12 +121,14 @@ class VoxelDownsample(Stage):
             ctx.info("%d points, fewer than min_points=%d: not downsampled", len(cloud), p.min_points)
             return data
         size = self._voxel_size(data, ctx)
+        if p.max_points is not None:  # a few refinements reach the budget within ~10 %; only counted, reduced once
+            n = count_voxels(cloud.points, voxel_size=size)
+            for _ in range(4):
+                if n <= 1.1 * p.max_points:
+                    break
+                size *= float(np.sqrt(n / p.max_points))
+                n = count_voxels(cloud.points, voxel_size=size)
         red = voxel_downsample(cloud.points, voxel_size=size, representative=p.representative)
-        for _ in range(4):  # a few refinements reach the budget within ~10 %
-            if p.max_points is None or len(red.points) <= 1.1 * p.max_points:
-                break
-            size *= float(np.sqrt(len(red.points) / p.max_points))
-            red = voxel_downsample(cloud.points, voxel_size=size, representative=p.representative)
         reduced = _reduce_cloud(
             cloud, red.points, red.representative, red.inverse, red.counts, mean_colors=p.representative == "centroid"
         )

@@ -18,7 +18,7 @@ import numpy as np
 from laiflow.cloud import Cloud
 from laiflow.geometry._core.checks import as_points
 
-__all__ = ["VoxelReduction", "expand_labels", "voxel_downsample", "voxel_index"]
+__all__ = ["VoxelReduction", "count_voxels", "expand_labels", "voxel_downsample", "voxel_index"]
 
 logger = logging.getLogger(__name__)
 
@@ -74,21 +74,52 @@ def voxel_index(points: np.ndarray, *, voxel_size: float, origin: np.ndarray | N
         If `voxel_size` is not a positive finite number or the points are not finite.
     """
     pts = as_points(points)
+    if len(pts) == 0:
+        _check_size(voxel_size)
+        return np.zeros(0, dtype=np.int64), 0
+    key = _voxel_keys(pts, voxel_size, origin)
+    if key.ndim == 1:
+        _, inverse = np.unique(key, return_inverse=True)
+    else:  # an absurdly fine grid over a huge extent: unique rows instead of one integer key
+        _, inverse = np.unique(key, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1).astype(np.int64)
+    return inverse, int(inverse.max()) + 1
+
+
+def count_voxels(points: np.ndarray, *, voxel_size: float, origin: np.ndarray | None = None) -> int:
+    """The number of occupied voxels :func:`voxel_index` finds, without numbering them (one sort, no inverse).
+
+    Examples
+    --------
+    >>> count_voxels(np.array([[0.0, 0, 0], [0.5, 0, 0], [1.5, 0, 0]]), voxel_size=1.0)
+    2
+    """
+    pts = as_points(points)
+    if len(pts) == 0:
+        _check_size(voxel_size)
+        return 0
+    key = _voxel_keys(pts, voxel_size, origin)
+    if key.ndim == 1:
+        key.sort()
+        return int(np.count_nonzero(np.diff(key))) + 1
+    return len(np.unique(key, axis=0))
+
+
+def _check_size(voxel_size: float) -> None:
     if not (np.isfinite(voxel_size) and voxel_size > 0):
         raise ValueError(f"voxel_size must be a positive number, got {voxel_size!r}")
-    if len(pts) == 0:
-        return np.zeros(0, dtype=np.int64), 0
+
+
+def _voxel_keys(pts: np.ndarray, voxel_size: float, origin: np.ndarray | None) -> np.ndarray:
+    """One int64 key per point in lexicographic (i, j, k) order, or the (N, 3) indices when that would overflow."""
+    _check_size(voxel_size)
     lo = pts.min(axis=0) if origin is None else np.asarray(origin, dtype=np.float64).reshape(3)
     ijk = np.floor((pts - lo) / voxel_size).astype(np.int64)
     ijk -= ijk.min(axis=0)
     dims = ijk.max(axis=0) + 1
     if float(np.prod(dims.astype(np.float64))) < 2.0**62:
-        key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-        _, inverse = np.unique(key, return_inverse=True)
-    else:  # an absurdly fine grid over a huge extent: unique rows instead of one integer key
-        _, inverse = np.unique(ijk, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1).astype(np.int64)
-    return inverse, int(inverse.max()) + 1
+        return (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    return ijk
 
 
 def voxel_downsample(
@@ -140,12 +171,26 @@ def voxel_downsample(
     for axis in range(3):
         centroid[:, axis] = np.bincount(inverse, weights=pts[:, axis], minlength=m) / np.maximum(counts, 1)
     d2 = ((pts - centroid[inverse]) ** 2).sum(axis=1)
-    order = np.lexsort((np.arange(len(pts)), d2, inverse))
-    starts = np.concatenate(([0], np.cumsum(counts)[:-1])) if m else np.zeros(0, dtype=np.int64)
-    rep = order[starts].astype(np.int64)
+    rep = _nearest_per_voxel(inverse, d2, counts)
     out = centroid if representative == "centroid" else pts[rep].copy()
     logger.debug("voxel size %g: %d points -> %d voxels", voxel_size, len(pts), m)
     return VoxelReduction(out, inverse, counts, rep, float(voxel_size))
+
+
+def _nearest_per_voxel(inverse: np.ndarray, d2: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Each voxel's row of least ``d2``, ties to the lower row: one stable sort by voxel, no 3-key lexsort.
+
+    (A lexsort by voxel, ``d2`` and row gives the same rows at several times the cost on millions of points.)
+    """
+    if len(counts) == 0:
+        return np.zeros(0, dtype=np.int64)
+    order = np.argsort(inverse, kind="stable")  # rows ascending within a voxel
+    d2s = d2[order]
+    starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    least = np.flatnonzero(d2s == np.repeat(np.minimum.reduceat(d2s, starts), counts))
+    group = inverse[order[least]]
+    first = least[np.concatenate(([True], np.diff(group) != 0))]  # the first (lowest row) of each voxel's least
+    return order[first].astype(np.int64)
 
 
 def expand_labels(full_cloud: Cloud, reduced_cloud: Cloud, inverse: np.ndarray) -> Cloud:
