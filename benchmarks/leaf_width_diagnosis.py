@@ -22,7 +22,8 @@ on the leaf's non-edge points only, the length error (frame length against the t
 in-surface blur of the non-edge points (from their mass past the true margin: a blurred half-plane puts
 ``rho sigma / sqrt(2 pi)`` past its edge) beside their normal blur
 (:func:`~laiflow.geometry.leaf.blur.normal_noise`): the isotropy that the deconvolution assumes.
-``--no-fattening`` regenerates the scene with the scan model's ``fatten_m`` and ``edge_mix`` at 0.
+``--no-fattening`` regenerates the scene with the scan model's ``fatten_m`` and ``edge_mix`` at 0,
+``--no-holes`` with its ``hole_share`` at 0 (the phone model's extra textureless holes).
 """
 
 from __future__ import annotations
@@ -65,7 +66,9 @@ def half_level_width(t: np.ndarray) -> float:
     return cross(j + 1, j) - cross(i - 1, i)
 
 
-def scene_with_edges(family: str, scene: str, no_fattening: bool) -> tuple[Any, np.ndarray, np.ndarray]:
+def scene_with_edges(
+    family: str, scene: str, no_fattening: bool, no_holes: bool = False
+) -> tuple[Any, np.ndarray, np.ndarray]:
     """The scene, its metric points and the generator's per-row edge flag (all False without a record)."""
     import laiflow.synth.scan as scanmod
     from laiflow.synth.families import family_scenes
@@ -83,8 +86,13 @@ def scene_with_edges(family: str, scene: str, no_fattening: bool) -> tuple[Any, 
         return captured["hits"]
 
     over: dict[str, Any] = {}
-    if no_fattening:
-        over["scan"] = replace(SCAN_MODELS[spec.kwargs["scan"]], fatten_m=(0.0, 0.0), edge_mix=(0.0, 0.0))
+    if no_fattening or no_holes:
+        model = SCAN_MODELS[spec.kwargs["scan"]]
+        if no_fattening:
+            model = replace(model, fatten_m=(0.0, 0.0), edge_mix=(0.0, 0.0))
+        if no_holes:
+            model = replace(model, hole_share=(0.0, 0.0))
+        over["scan"] = model
     scanmod.perturb_hits = capture  # type: ignore[assignment]
     try:
         sc = spec.make(**over)
@@ -110,15 +118,17 @@ def main() -> None:
     ap.add_argument("--family", default="test-phone")
     ap.add_argument("--scene", default="pot-arching-s4000")
     ap.add_argument("--no-fattening", action="store_true")
+    ap.add_argument("--no-holes", action="store_true", help="the phone model's extra textureless holes off")
     ap.add_argument("--bands", type=int, default=8)
     a = ap.parse_args()
-    sc, pts_all, edge = scene_with_edges(a.family, a.scene, a.no_fattening)
+    sc, pts_all, edge = scene_with_edges(a.family, a.scene, a.no_fattening, a.no_holes)
     lab = np.asarray(sc.labels["leaf_id"])
     surf = sc.surfaces
     true_area = {int(lf["id"]): float(lf["area_m2"]) for lf in sc.truth["leaves"]}
     drawn = (sc.truth.get("scan") or {}).get("drawn", {})
     print(
-        f"{a.family} {a.scene}{' without fattening' if a.no_fattening else ''}: {len(pts_all):,} points, "
+        f"{a.family} {a.scene}{' without fattening' if a.no_fattening else ''}"
+        f"{' without phone holes' if a.no_holes else ''}: {len(pts_all):,} points, "
         f"edge points {edge.mean():.1%}; fatten_m {1000 * drawn.get('fatten_m', 0.0):.1f} mm, "
         f"depth_sigma {1000 * drawn.get('depth_sigma_m', 0.0):.1f} mm"
     )
