@@ -223,10 +223,11 @@ def fit_leaf(
         return fr, lc
     s, t, h = (np.full(len(allpts), np.nan) for _ in range(3))
     inl = np.zeros(len(allpts), bool)
-    for a, b in zip((s, t, h, inl), (lc.s, lc.t, lc.h, lc.inlier)):
+    surf = np.full((len(allpts), 3), np.nan)
+    for a, b in zip((s, t, h, inl, surf), (lc.s, lc.t, lc.h, lc.inlier, lc.surface)):
         a[work] = b
     logger.debug("leaf frame on %d of %d points", len(work), len(allpts))
-    return fr, LeafCoords(s, t, h, inl)
+    return fr, LeafCoords(s, t, h, inl, surf)
 
 
 def _fit_work(
@@ -347,7 +348,7 @@ def _measure(
     ``core`` (points near the midrib curve, as in the fit) is recomputed when not given; so
     is ``s`` (the points' projection on the frame's midrib, which the fit already made).
     """
-    s_, t_, h_ = fr.local(pts) if s is None else fr._local_at(pts, s)
+    s_, t_, h_, surf = fr._local_feet(pts, fr.project(pts) if s is None else s)
     if core is None:
         dist = np.linalg.norm(pts - fr._curve(s_)[0], axis=1)
         core = dist <= 2.0 * partition_quantile(dist, 0.9)
@@ -355,6 +356,6 @@ def _measure(
     near = core & (np.abs(h_) <= 3.5 * sig_h)
     spacing, inlier = spacing_and_slab(s_, t_, h_, near, sigma_h=sig_h)
     # frame.coords(pts) of the final frame: (s, t, h) do not depend on base_s, tip_s, spacing
-    lc = LeafCoords(s_, t_, h_, inlier)
+    lc = LeafCoords(s_, t_, h_, inlier, surf)
     base, tip = robust_end(lc.s[lc.inlier], side=-1), robust_end(lc.s[lc.inlier], side=1)
     return fr._like(base_s=base, tip_s=tip, spacing_m=spacing, sigma_h_m=sig_h), lc

@@ -99,12 +99,15 @@ class LeafCoords:
     ``(s, t)``, see :func:`slab_inliers` (floaters that land on the slab off the
     margin fail; so do the last few points of a very sparse pointed tip). From
     :func:`fit_leaf`, points left out of a dense leaf's working set have NaN
-    ``s, t, h`` and are not inliers."""
+    ``s, t, h`` and are not inliers. ``surface``, (n, 3) or None: each point's
+    foot on the smooth blade (``LeafFrame.to_world(s, t)``, to float rounding),
+    kept by :func:`fit_leaf` so the outline does not solve for it again."""
 
     s: np.ndarray
     t: np.ndarray
     h: np.ndarray
     inlier: np.ndarray
+    surface: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -232,9 +235,14 @@ class LeafFrame:
 
     def _local_at(self, pts: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`local` of ``pts`` whose midrib arc lengths ``s`` are known (a projection on this midrib)."""
+        return self._local_feet(pts, s)[:3]
+
+    def _local_feet(self, pts: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_local_at` and each point's foot on the smooth blade (:meth:`to_world` of its ``(s, t)``:
+        the foot's across coordinate is the one to_world's Newton solve finds, to float rounding)."""
         c, _, B, N, coef = self._frame(s)
         bf, h = foot_at(np.ascontiguousarray(pts, dtype=np.float64), c, B, N, coef)
-        return s, _arc(bf, coef), h
+        return s, _arc(bf, coef), h, surface_at(c, B, N, coef, bf, h, False)
 
     def to_world(self, s: np.ndarray, t: np.ndarray, h: np.ndarray | None = None) -> np.ndarray:
         """Points of the smooth blade at leaf coordinates ``(s, t)`` (offset ``h``).

@@ -155,6 +155,7 @@ def leaf_outline(
     alpha: float | None = None,
     holes: Literal["fill", "keep"] = "fill",
     frame: LeafFrame | None = None,
+    surface: np.ndarray | None = None,
 ) -> Outline:
     """Alpha-shape triangulation of a leaf in its unrolled coordinates.
 
@@ -170,6 +171,9 @@ def leaf_outline(
         See the module docstring.
     frame : LeafFrame, optional
         When given, areas are measured on its smooth 3-D surface, else in the plane.
+    surface : (n, 3) ndarray of float, optional
+        The points on that surface (``frame.to_world(s, t)``) when known, as
+        :class:`~laiflow.geometry.leaf.model.LeafCoords` keeps them.
 
     Returns
     -------
@@ -190,7 +194,7 @@ def leaf_outline(
     if frame is None:
         area = a2
     else:
-        xyz = frame.to_world(st[:, 0], st[:, 1])
+        xyz = frame.to_world(st[:, 0], st[:, 1]) if surface is None else np.asarray(surface, dtype=np.float64)
         area = surface_areas(np.ascontiguousarray(xyz), np.ascontiguousarray(tri, dtype=np.int64))
     # groups of dropped triangles; those touching the hull are outside the leaf
     comp, outer = dropped_groups(np.ascontiguousarray(nb, dtype=np.int64), keep)
@@ -402,7 +406,13 @@ class LeafFit:
         if key not in self._outlines:
             lc, use = self.coords, self.coords.inlier
             self._outlines[key] = leaf_outline(
-                lc.s[use], lc.t[use], spacing=self.frame.spacing_m, alpha=alpha, holes=holes, frame=self.frame
+                lc.s[use],
+                lc.t[use],
+                spacing=self.frame.spacing_m,
+                alpha=alpha,
+                holes=holes,
+                frame=self.frame,
+                surface=None if lc.surface is None else lc.surface[use],
             )
         return self._outlines[key]
 
