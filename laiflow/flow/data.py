@@ -75,7 +75,8 @@ class LeafFitCache:
     Attributes
     ----------
     key : tuple
-        ``(points.shape, digest)``: a blake2b digest of the points and the midrib.
+        ``(points.shape, digest, every_point)``: a blake2b digest of the points and the midrib, and
+        whether the frame's surface was fitted on every working-set point.
     fit : LeafFit
         The frame fitted to them.
     """
@@ -122,25 +123,29 @@ class Leaf:
     #: The leaf's fitted frame, shared by the area and traits stages (:meth:`fit`).
     fit_cache: LeafFitCache | None = None
 
-    def fit(self, points: np.ndarray, *, rng: np.random.Generator | int | None = 0) -> LeafFit:
+    def fit(
+        self, points: np.ndarray, *, rng: np.random.Generator | int | None = 0, every_point: bool = False
+    ) -> LeafFit:
         """The leaf's frame (:class:`~laiflow.geometry.leaf.outline.LeafFit`), fitted once per leaf and kept on it.
 
         Every area estimator and the traits stage of a flow measure the same
         leaf frame: the first stage to ask fits it (seeded by its ``rng``, which
         only matters without a midrib), the others get it back as long as the
         leaf's points and midrib are the same (a fingerprint of both is kept
-        with it).
+        with it). ``every_point`` fits the frame's surface on every point of the
+        working set instead of its even subset (``fit_once(per_knot=None)``).
         """
+        from laiflow.geometry.leaf.fit import FIT_POINTS_PER_KNOT
         from laiflow.geometry.leaf.outline import fit_once
 
         pts = np.ascontiguousarray(points, dtype=np.float64)
         h = hashlib.blake2b(pts.tobytes(), digest_size=16)
         if self.midrib_m is not None:
             h.update(np.ascontiguousarray(self.midrib_m, dtype=np.float64).tobytes())
-        key = (pts.shape, h.digest())
+        key = (pts.shape, h.digest(), bool(every_point))
         if self.fit_cache is not None and self.fit_cache.key == key:
             return self.fit_cache.fit
-        fit = fit_once(pts, midrib=self.midrib_m, rng=rng)
+        fit = fit_once(pts, midrib=self.midrib_m, rng=rng, per_knot=None if every_point else FIT_POINTS_PER_KNOT)
         self.fit_cache = LeafFitCache(key, fit)
         return fit
 

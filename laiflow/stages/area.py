@@ -182,6 +182,11 @@ class LeafSurface(AreaStage):
             None, "lattice nodes across the leaf (default: from the leaf's aspect ratio)", ge=3, le=60
         )
         iterations: int | None = param(None, "batch-SOM epochs (default: the geometry function's)", ge=1, le=500)
+        fit_every_point: bool = param(
+            False,
+            "fit the leaf frame's surface on every working-set point, not on an even subset of "
+            "FIT_POINTS_PER_KNOT points per knot interval (slower; docs/method.md, Frame fit subset)",
+        )
 
     params: Params
 
@@ -195,7 +200,8 @@ class LeafSurface(AreaStage):
         kw: dict[str, Any] = {"shape": shape, "rng": ctx.rng(leaf.id)}
         if p.iterations:
             kw["iterations"] = p.iterations
-        res = leaf_surface_area(points, fit=leaf.fit(points, rng=kw.pop("rng")), **kw)
+        fit = leaf.fit(points, rng=kw.pop("rng"), every_point=p.fit_every_point)
+        res = leaf_surface_area(points, fit=fit, **kw)
         return res.area_m2, res.lattice, dict(getattr(res, "diagnostics", {}) or {})
 
 

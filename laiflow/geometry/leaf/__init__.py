@@ -7,7 +7,7 @@ Entry points: :func:`fit_once` (the frame and outline of a leaf, fitted once and
 
 from __future__ import annotations
 
-from laiflow.geometry.leaf.fit import fit_leaf, leaf_frame
+from laiflow.geometry.leaf.fit import FIT_POINTS_PER_KNOT, fit_leaf, leaf_frame
 from laiflow.geometry.leaf.kernels import (
     arc_from,
     arc_terms,
@@ -34,6 +34,7 @@ from laiflow.geometry.leaf.traits import BASE_FRACTION, LeafTraits, allometric_a
 from laiflow.geometry.leaf.working_set import (
     LEAF_POINTS,
     SLAB_NEIGHBOURS,
+    even_subset,
     slab_inliers,
     spacing_and_slab,
     surface_spacing,
@@ -42,6 +43,7 @@ from laiflow.geometry.leaf.working_set import (
 
 __all__ = [
     "BASE_FRACTION",
+    "FIT_POINTS_PER_KNOT",
     "LEAF_POINTS",
     "SLAB_NEIGHBOURS",
     "FlattenResult",
@@ -56,6 +58,7 @@ __all__ = [
     "arc_terms",
     "band_edges",
     "curve_at",
+    "even_subset",
     "fit_leaf",
     "fit_once",
     "flattened_area",

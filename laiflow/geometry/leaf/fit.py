@@ -58,16 +58,16 @@ import numpy as np
 from scipy import sparse
 from scipy.spatial import cKDTree
 
-from laiflow.errors import InputError
+from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.checks import as_points
 from laiflow.geometry._core.graph import geodesic_from, graph_components
 from laiflow.geometry._core.thinning import workers_for
 from laiflow.geometry.leaf.kernels import profile_foot, profile_normal_equations
 from laiflow.geometry.leaf.margins import robust_end
 from laiflow.geometry.leaf.model import LeafCoords, LeafFrame, hat_weights, partition_quantile, unit_rows
-from laiflow.geometry.leaf.working_set import LEAF_POINTS, spacing_and_slab, working_set
+from laiflow.geometry.leaf.working_set import LEAF_POINTS, even_subset, spacing_and_slab, working_set
 
-__all__ = ["fit_leaf", "leaf_frame"]
+__all__ = ["FIT_POINTS_PER_KNOT", "fit_leaf", "leaf_frame"]
 
 logger = logging.getLogger(__name__)
 
@@ -79,6 +79,15 @@ _Z = np.array([0.0, 0.0, 1.0])
 #: was chosen on today's generator (the ``tune`` family: truth-labelled exp1-6 leaves, seeds 0-4,
 #: docs/method.md, Leaf area).
 CURL_SHRINK = 1e2
+
+#: Points per knot interval of the midrib that the frame's smooth surface is fitted on. The frame
+#: resolves the leaf into ``k`` knot intervals along (``k`` = working-set points / 120, 8-28) and
+#: a five-term cross-section profile across, so a few dozen points per interval fix it (each
+#: interval's centroid, across direction and profile terms) as well as the 120 do: a larger
+#: working set is fitted on an even subset of this many per interval (:func:`even_subset`) and
+#: every working-set point then gets its coordinates on that frame. The value was chosen on the
+#: ``tune`` family (perfect labels, docs/method.md, Leaf area, Frame fit subset).
+FIT_POINTS_PER_KNOT = 40
 
 
 def _initial_order(pts: np.ndarray, gen: np.random.Generator) -> np.ndarray:
@@ -154,9 +163,12 @@ def leaf_frame(
     iterations: int = 2,
     max_points: int | None = LEAF_POINTS,
     rng: np.random.Generator | int | None = 0,
+    per_knot: float | None = FIT_POINTS_PER_KNOT,
 ) -> LeafFrame:
     """Fit the leaf frame of one leaf; see :func:`fit_leaf` (which also returns the coordinates)."""
-    return fit_leaf(points, midrib=midrib, n_knots=n_knots, iterations=iterations, max_points=max_points, rng=rng)[0]
+    return fit_leaf(
+        points, midrib=midrib, n_knots=n_knots, iterations=iterations, max_points=max_points, rng=rng, per_knot=per_knot
+    )[0]
 
 
 def fit_leaf(
@@ -167,6 +179,7 @@ def fit_leaf(
     iterations: int = 2,
     max_points: int | None = LEAF_POINTS,
     rng: np.random.Generator | int | None = 0,
+    per_knot: float | None = FIT_POINTS_PER_KNOT,
 ) -> tuple[LeafFrame, LeafCoords]:
     """Fit the leaf frame of one leaf, on its working set.
 
@@ -191,6 +204,10 @@ def fit_leaf(
         Budget of distinct locations of the working set (None: every point).
     rng : numpy.random.Generator or int or None
         Seeds the thinning and the subsample of the geodesic ordering.
+    per_knot : float or None
+        The frame's surface is fitted on an even subset of about this many working-set points
+        per knot interval (:data:`FIT_POINTS_PER_KNOT`); None fits it on every working-set point.
+        Either way every working-set point gets its coordinates and its inlier test.
 
     Returns
     -------
@@ -218,7 +235,16 @@ def fit_leaf(
     work = working_set(allpts, max_points=max_points, rng=gen)
     pts = allpts[work] if len(work) < len(allpts) else allpts
     k = int(n_knots or np.clip(len(pts) // 120, 8, 28))
-    fr, lc = _fit_work(pts, midrib, k, iterations, gen)
+    if per_knot is not None and per_knot <= 0:
+        raise UsageError(
+            f"per_knot must be positive (points per knot interval), got {per_knot}; or None for every point"
+        )
+    budget = None if per_knot is None else max(round(per_knot * k), 12)
+    if budget is None or budget >= len(pts):
+        fr, lc = _fit_work(pts, midrib, k, iterations, gen)
+    else:
+        sub = even_subset(pts, budget, salt=int(gen.integers(0, 2**63)))
+        fr, lc = _fit_work(pts, midrib, k, iterations, gen, sub=sub)
     if len(work) == len(allpts):
         return fr, lc
     s, t, h = (np.full(len(allpts), np.nan) for _ in range(3))
@@ -231,9 +257,15 @@ def fit_leaf(
 
 
 def _fit_work(
-    pts: np.ndarray, midrib: np.ndarray | None, k: int, iterations: int, gen: np.random.Generator
+    allpts: np.ndarray,
+    midrib: np.ndarray | None,
+    k: int,
+    iterations: int,
+    gen: np.random.Generator,
+    sub: np.ndarray | None = None,
 ) -> tuple[LeafFrame, LeafCoords]:
-    """:func:`fit_leaf` on ``pts`` with ``k`` knots."""
+    """:func:`fit_leaf` on ``allpts`` with ``k`` knots; the surface fitted on the rows ``sub`` only when given."""
+    pts = allpts if sub is None else allpts[sub]
     core = np.ones(len(pts), bool)
     if midrib is None:
         u = _initial_order(pts, gen)
@@ -267,13 +299,19 @@ def _fit_work(
             s, ends = -s, -ends[::-1]
     shift = ends[0]
     s_kn, s, ends = s_kn - shift, s - shift, ends - shift
-    return _fit_surface(pts, s, core, s_kn, cen, ends)
+    if sub is None:
+        return _measure(_fit_surface(pts, s, core, s_kn, cen, ends), pts, core, s)
+    fr = _fit_surface(pts, s, core, s_kn, cen, ends)
+    # every point's arc length on the fitted midrib, and its core (near the midrib), as on the subset
+    s = fr.project(allpts)
+    dist = np.linalg.norm(allpts - fr._curve(s)[0], axis=1)
+    return _measure(fr, allpts, dist <= 2.0 * partition_quantile(dist, 0.9), s)
 
 
 def _fit_surface(
     pts: np.ndarray, s: np.ndarray, core: np.ndarray, s_kn: np.ndarray, cen: np.ndarray, ends: np.ndarray
-) -> tuple[LeafFrame, LeafCoords]:
-    """Across directions per knot, then the robust cross-section profile, then :func:`_measure`."""
+) -> LeafFrame:
+    """Across directions per knot, then the robust cross-section profile (the frame before :func:`_measure`)."""
     k = len(s_kn)
     zero = np.zeros((k, 3))
     fr0 = fr = LeafFrame(
@@ -337,7 +375,7 @@ def _fit_surface(
         u2 = (res / (4.685 * sig)) ** 2
         wgt = np.where((u2 < 1) & core, (1 - u2) ** 2, 0.0)
     prof = coef.reshape(n_prof, 5) * w0 ** np.array([1.0, 0.0, 0.0, -1.0, -1.0])
-    return _measure(fr0._like(across=B, normal=N, s_profile=s_prof, profile=prof, sigma_h_m=1.0), pts, core, s)
+    return fr0._like(across=B, normal=N, s_profile=s_prof, profile=prof, sigma_h_m=1.0)
 
 
 def _measure(

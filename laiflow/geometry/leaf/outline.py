@@ -51,7 +51,7 @@ from scipy.spatial import Delaunay
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.checks import as_points
 from laiflow.geometry._core.delaunay2d import delaunay
-from laiflow.geometry.leaf.fit import fit_leaf
+from laiflow.geometry.leaf.fit import FIT_POINTS_PER_KNOT, fit_leaf
 from laiflow.geometry.leaf.margins import MarginBlur, margin_blur
 from laiflow.geometry.leaf.model import LeafCoords, LeafFrame
 
@@ -427,7 +427,11 @@ class LeafFit:
 
 
 def fit_once(
-    points: np.ndarray, *, midrib: np.ndarray | None = None, rng: np.random.Generator | int | None = 0
+    points: np.ndarray,
+    *,
+    midrib: np.ndarray | None = None,
+    rng: np.random.Generator | int | None = 0,
+    per_knot: float | None = FIT_POINTS_PER_KNOT,
 ) -> LeafFit:
     """Fit the leaf frame of one leaf (:func:`~laiflow.geometry.leaf.fit.fit_leaf`) for sharing.
 
@@ -437,6 +441,8 @@ def fit_once(
     midrib : (M, 3) ndarray of float, optional
         Midrib polyline, base first.
     rng : numpy.random.Generator or int or None
+    per_knot : float or None
+        Points per knot interval the frame's surface is fitted on (None: every working-set point).
 
     Returns
     -------
@@ -450,7 +456,7 @@ def fit_once(
     >>> fit.n_points, round(fit.outline().area_m2, 4)
     (3000, 0.04)
     """
-    return LeafFit(*fit_leaf(as_points(points), midrib=midrib, rng=rng))
+    return LeafFit(*fit_leaf(as_points(points), midrib=midrib, rng=rng, per_knot=per_knot))
 
 
 def flattened_area(

@@ -21,7 +21,15 @@ from laiflow.errors import UsageError
 from laiflow.geometry._core.knn2d import knn_self_2d
 from laiflow.geometry._core.thinning import workers_for
 
-__all__ = ["LEAF_POINTS", "SLAB_NEIGHBOURS", "slab_inliers", "spacing_and_slab", "surface_spacing", "working_set"]
+__all__ = [
+    "LEAF_POINTS",
+    "SLAB_NEIGHBOURS",
+    "even_subset",
+    "slab_inliers",
+    "spacing_and_slab",
+    "surface_spacing",
+    "working_set",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -184,6 +192,88 @@ def working_set(
         p = min(1.0, p * keep.sum() / distinct)
         keep = u < p
     return np.flatnonzero(keep)
+
+
+def even_subset(points: np.ndarray, size: int, *, salt: int = 0) -> np.ndarray:
+    """A spatially even subset of about ``size`` points: one per run of consecutive points along a Z-order curve.
+
+    The points, in the leaf's own principal-axis frame (:func:`_canonical`, so the pick depends
+    on neither their pose nor their row order), are ordered along a Z-order (Morton) curve and
+    cut into ``size`` runs of equal count; a run is a compact patch of the leaf, and from each the
+    point of least hash (:func:`grid_hash`, salted) is kept: a stratified sample, even where a
+    uniform random one leaves clumps and gaps.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray of float
+    size : int
+        Points to keep (all of them when ``size >= N``).
+    salt : int
+        Salts the hash that picks within a run.
+
+    Returns
+    -------
+    (M,) ndarray of int
+        Increasing row indices, ``M = min(size, N)``.
+
+    Examples
+    --------
+    >>> pts = np.random.default_rng(0).random((10000, 3))
+    >>> len(even_subset(pts, 1000)), len(even_subset(pts, 20000))
+    (1000, 10000)
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    n = len(pts)
+    if size < 1:
+        raise UsageError(f"an even subset needs a size of at least 1, got {size}")
+    if size >= n:
+        return np.arange(n)
+    q = _canonical(pts)
+    order = np.argsort(_morton(q), kind="stable")
+    return np.sort(_least_per_run(order, grid_hash(q, salt), int(size)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _morton(q: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """Z-order code of every row of ``q`` on a cube of 2**21 cells a side over its bounding box."""
+    n = q.shape[0]
+    lo = q[0].copy()
+    hi = q[0].copy()
+    for i in range(1, n):
+        for d in range(3):
+            lo[d] = min(lo[d], q[i, d])
+            hi[d] = max(hi[d], q[i, d])
+    ext = max(max(hi[0] - lo[0], hi[1] - lo[1]), max(hi[2] - lo[2], 1e-300))
+    scale = (2.0**21 - 1.0) / ext
+    out = np.empty(n, np.uint64)
+    for i in range(n):
+        code = np.uint64(0)
+        for d in range(3):
+            v = np.uint64(np.int64(min((q[i, d] - lo[d]) * scale, 2.0**21 - 1.0)))
+            # spread the 21 bits of v to every third bit
+            v = (v | (v << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
+            v = (v | (v << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
+            v = (v | (v << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
+            v = (v | (v << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
+            v = (v | (v << np.uint64(2))) & np.uint64(0x1249249249249249)
+            code |= v << np.uint64(d)
+        out[i] = code
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _least_per_run(order: np.ndarray, u: np.ndarray, size: int) -> np.ndarray:  # pragma: no cover - compiled
+    """The row of least ``u`` in each of ``size`` runs of ``order`` of equal count."""
+    n = order.shape[0]
+    out = np.empty(size, np.int64)
+    for r in range(size):
+        a, b = (r * n) // size, ((r + 1) * n) // size
+        best = order[a]
+        for j in range(a + 1, b):
+            if u[order[j]] < u[best]:
+                best = order[j]
+        out[r] = best
+    return out
 
 
 #: Neighbours (in ``(s, t)``) whose median height is the local surface of a point.
