@@ -5,7 +5,9 @@
 The scene is ``benchmarks/bench.py``'s 1 M-point one (``make_scene(layout="exp6", seed, density=5.3)``
 written as binary PLY); the default ``laiflow`` flow segments it once, and every leaf it finds is then
 measured, in this one process, by each estimator as its stage calls it: ``area.leaf_surface`` (whole:
-leaf frame fit, outline and lattice; and the lattice alone on a fitted frame) and ``area.som`` (the
+leaf frame fit, outline and lattice; its frame fit and its outline apart; and the lattice alone on a
+fitted frame; the whole and the fit also with the frame's surface fitted on every working-set point,
+``fit_once(per_knot=None)``, as before the even subset of docs/method.md's Frame fit subset) and ``area.som`` (the
 paper's SOM, exact best-matching units; the same with :func:`reference_batch_som`, the training as
 it was before the exact search was compiled, a KD-tree per epoch; and ``search="walk"``). Each leaf's
 time is the fastest of ``--repeat`` calls, in CPU seconds of this process (``time.process_time``: on
@@ -120,13 +122,15 @@ def _fastest(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
     return 1000 * cpu, 1000 * wall
 
 
-def _outline_time(pts: np.ndarray, mid: np.ndarray | None, lid: int, repeat: int) -> tuple[float, float]:
+def _outline_time(
+    pts: np.ndarray, mid: np.ndarray | None, lid: int, repeat: int, per_knot: float | None
+) -> tuple[float, float]:
     """Fastest of ``repeat`` outlines of the leaf, each on a frame fitted anew (untimed), CPU and wall ms."""
     from laiflow.geometry.leaf.outline import fit_once
 
     cpu, wall = np.inf, np.inf
     for _ in range(repeat):
-        fit = fit_once(pts, midrib=mid, rng=lid)
+        fit = fit_once(pts, midrib=mid, rng=lid, per_knot=per_knot)
         t, c = time.perf_counter(), time.process_time()
         fit.outline()
         cpu, wall = min(cpu, time.process_time() - c), min(wall, time.perf_counter() - t)
@@ -136,6 +140,7 @@ def _outline_time(pts: np.ndarray, mid: np.ndarray | None, lid: int, repeat: int
 def main() -> None:
     from laiflow.geometry.area.kohonen import kohonen_area
     from laiflow.geometry.area.som import leaf_surface_area
+    from laiflow.geometry.leaf.fit import FIT_POINTS_PER_KNOT
     from laiflow.geometry.leaf.outline import fit_once
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -162,7 +167,10 @@ def main() -> None:
             return kohonen_area(pts, rng=lid).area_m2
 
     names = {
-        "ls_whole": "`area.leaf_surface` (leaf frame fit + outline + lattice)",
+        "ls_whole_every": "`area.leaf_surface`, frame surface fitted on every working-set point (before)",
+        "ls_frame_every": "`area.leaf_surface`: its leaf frame fit on every point (`fit_once(per_knot=None)`)",
+        "ls_outline_every": "`area.leaf_surface`: its leaf outline on that frame",
+        "ls_whole": f"`area.leaf_surface` (leaf frame fit + outline + lattice; fit on {FIT_POINTS_PER_KNOT:g} points a knot)",
         "ls_frame": "`area.leaf_surface`: its leaf frame fit (`fit_once`)",
         "ls_outline": "`area.leaf_surface`: its leaf outline on that frame",
         "ls_lattice": "`area.leaf_surface`: the lattice alone on a fitted frame and outline",
@@ -172,11 +180,24 @@ def main() -> None:
     }
     cols: dict[str, list[tuple[float, float]]] = {k: [] for k in names}
     worst = 0.0
+    rel = []
     for lid, pts, mid in leaves:
+        every = fit_once(pts, midrib=mid, rng=lid, per_knot=None)
+        cols["ls_whole_every"].append(
+            _fastest(
+                lambda: leaf_surface_area(pts, fit=fit_once(pts, midrib=mid, rng=lid, per_knot=None)),  # noqa: B023
+                a.repeat,
+            )
+        )
+        cols["ls_frame_every"].append(
+            _fastest(lambda: fit_once(pts, midrib=mid, rng=lid, per_knot=None), a.repeat)  # noqa: B023
+        )
+        cols["ls_outline_every"].append(_outline_time(pts, mid, lid, a.repeat, None))
         fit = fitted(pts, mid, lid)
+        rel.append(leaf_surface_area(pts, fit=fit).area_m2 / leaf_surface_area(pts, fit=every).area_m2 - 1)
         cols["ls_whole"].append(_fastest(lambda: leaf_surface_area(pts, midrib=mid, rng=lid), a.repeat))  # noqa: B023
         cols["ls_frame"].append(_fastest(lambda: fit_once(pts, midrib=mid, rng=lid), a.repeat))  # noqa: B023
-        cols["ls_outline"].append(_outline_time(pts, mid, lid, a.repeat))
+        cols["ls_outline"].append(_outline_time(pts, mid, lid, a.repeat, FIT_POINTS_PER_KNOT))
         cols["ls_lattice"].append(_fastest(lambda: leaf_surface_area(pts, fit=fit), a.repeat))  # noqa: B023
         cols["som_reference"].append(_fastest(lambda: reference(pts, lid), a.repeat))  # noqa: B023
         cols["som_exact"].append(_fastest(lambda: kohonen_area(pts, rng=lid), a.repeat))  # noqa: B023
@@ -188,6 +209,11 @@ def main() -> None:
     for k, v in cols.items():
         cpu, wall = np.array(v).T
         print(f"| {names[k]} | {np.median(cpu):.1f} | {np.percentile(cpu, 90):.1f} | {np.median(wall):.1f} |")
+    r = np.abs(rel)
+    print(
+        f"`area.leaf_surface` on the subset fit against every point: relative area difference median {np.median(r):.1e}, "
+        f"90th percentile {np.percentile(r, 90):.1e}, largest {r.max():.1e} (mean signed {np.mean(rel):+.1e})"
+    )
     print(f"`area.som` exact against the reference: largest relative area difference {worst:.1e}")
 
 
