@@ -58,6 +58,7 @@ CONSTANTS: list[tuple[str, str, str, bool]] = [
     ("leaf.margins.BLEND_FROM", "module", "laiflow.geometry.leaf.margins:BLEND_FROM", False),
     ("leaf.margins.FULL_SIDES", "module", "laiflow.geometry.leaf.margins:FULL_SIDES", True),
     ("leaf.fit.CURL_SHRINK", "module", "laiflow.geometry.leaf.fit:CURL_SHRINK", False),
+    ("leaf.fit.FIT_POINTS_PER_KNOT", "module", "laiflow.geometry.leaf.fit:FIT_POINTS_PER_KNOT", True),
     ("segment.skf.leaf_base_reach", "param", "segment.skf.leaf_base_reach", False),
     ("segment.skf.stem_top_offset", "param", "segment.skf.stem_top_offset", False),
     ("segment.skf.rounds", "param", "segment.skf.rounds", True),
