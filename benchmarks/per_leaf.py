@@ -170,7 +170,9 @@ def main() -> None:
         "ls_whole_every": "`area.leaf_surface`, frame surface fitted on every working-set point (before)",
         "ls_frame_every": "`area.leaf_surface`: its leaf frame fit on every point (`fit_once(per_knot=None)`)",
         "ls_outline_every": "`area.leaf_surface`: its leaf outline on that frame",
-        "ls_whole": f"`area.leaf_surface` (leaf frame fit + outline + lattice; fit on {FIT_POINTS_PER_KNOT:g} points a knot)",
+        "ls_whole": (
+            f"`area.leaf_surface` (leaf frame fit + outline + lattice; fit on {FIT_POINTS_PER_KNOT:g} points a knot)"
+        ),
         "ls_frame": "`area.leaf_surface`: its leaf frame fit (`fit_once`)",
         "ls_outline": "`area.leaf_surface`: its leaf outline on that frame",
         "ls_lattice": "`area.leaf_surface`: the lattice alone on a fitted frame and outline",
@@ -211,8 +213,9 @@ def main() -> None:
         print(f"| {names[k]} | {np.median(cpu):.1f} | {np.percentile(cpu, 90):.1f} | {np.median(wall):.1f} |")
     r = np.abs(rel)
     print(
-        f"`area.leaf_surface` on the subset fit against every point: relative area difference median {np.median(r):.1e}, "
-        f"90th percentile {np.percentile(r, 90):.1e}, largest {r.max():.1e} (mean signed {np.mean(rel):+.1e})"
+        "`area.leaf_surface` on the subset fit against every point: relative area difference "
+        f"median {np.median(r):.1e}, 90th percentile {np.percentile(r, 90):.1e}, largest {r.max():.1e} "
+        f"(mean signed {np.mean(rel):+.1e})"
     )
     print(f"`area.som` exact against the reference: largest relative area difference {worst:.1e}")
 

@@ -81,7 +81,7 @@ class LeafFitCache:
         The frame fitted to them.
     """
 
-    key: tuple[tuple[int, ...], bytes]
+    key: tuple[tuple[int, ...], bytes, bool]
     fit: LeafFit
 
 
