@@ -184,8 +184,7 @@ class LeafSurface(AreaStage):
         iterations: int | None = param(None, "batch-SOM epochs (default: the geometry function's)", ge=1, le=500)
         fit_every_point: bool = param(
             False,
-            "fit the leaf frame's surface on every working-set point, not on an even subset of "
-            "FIT_POINTS_PER_KNOT points per knot interval (slower; docs/method.md, Frame fit subset)",
+            "fit the leaf frame on every working-set point, not the FIT_POINTS_PER_KNOT subset (slower)",
         )
 
     params: Params
