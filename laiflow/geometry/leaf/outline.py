@@ -51,7 +51,7 @@ from scipy.spatial import Delaunay
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.checks import as_points
 from laiflow.geometry._core.delaunay2d import delaunay
-from laiflow.geometry.leaf.fit import fit_leaf
+from laiflow.geometry.leaf.fit import FIT_POINTS_PER_KNOT, fit_leaf
 from laiflow.geometry.leaf.margins import MarginBlur, margin_blur
 from laiflow.geometry.leaf.model import LeafCoords, LeafFrame
 
@@ -155,6 +155,7 @@ def leaf_outline(
     alpha: float | None = None,
     holes: Literal["fill", "keep"] = "fill",
     frame: LeafFrame | None = None,
+    surface: np.ndarray | None = None,
 ) -> Outline:
     """Alpha-shape triangulation of a leaf in its unrolled coordinates.
 
@@ -170,6 +171,9 @@ def leaf_outline(
         See the module docstring.
     frame : LeafFrame, optional
         When given, areas are measured on its smooth 3-D surface, else in the plane.
+    surface : (n, 3) ndarray of float, optional
+        The points on that surface (``frame.to_world(s, t)``) when known, as
+        :class:`~laiflow.geometry.leaf.model.LeafCoords` keeps them.
 
     Returns
     -------
@@ -190,7 +194,7 @@ def leaf_outline(
     if frame is None:
         area = a2
     else:
-        xyz = frame.to_world(st[:, 0], st[:, 1])
+        xyz = frame.to_world(st[:, 0], st[:, 1]) if surface is None else np.asarray(surface, dtype=np.float64)
         area = surface_areas(np.ascontiguousarray(xyz), np.ascontiguousarray(tri, dtype=np.int64))
     # groups of dropped triangles; those touching the hull are outside the leaf
     comp, outer = dropped_groups(np.ascontiguousarray(nb, dtype=np.int64), keep)
@@ -402,7 +406,13 @@ class LeafFit:
         if key not in self._outlines:
             lc, use = self.coords, self.coords.inlier
             self._outlines[key] = leaf_outline(
-                lc.s[use], lc.t[use], spacing=self.frame.spacing_m, alpha=alpha, holes=holes, frame=self.frame
+                lc.s[use],
+                lc.t[use],
+                spacing=self.frame.spacing_m,
+                alpha=alpha,
+                holes=holes,
+                frame=self.frame,
+                surface=None if lc.surface is None else lc.surface[use],
             )
         return self._outlines[key]
 
@@ -417,7 +427,11 @@ class LeafFit:
 
 
 def fit_once(
-    points: np.ndarray, *, midrib: np.ndarray | None = None, rng: np.random.Generator | int | None = 0
+    points: np.ndarray,
+    *,
+    midrib: np.ndarray | None = None,
+    rng: np.random.Generator | int | None = 0,
+    per_knot: float | None = FIT_POINTS_PER_KNOT,
 ) -> LeafFit:
     """Fit the leaf frame of one leaf (:func:`~laiflow.geometry.leaf.fit.fit_leaf`) for sharing.
 
@@ -427,6 +441,8 @@ def fit_once(
     midrib : (M, 3) ndarray of float, optional
         Midrib polyline, base first.
     rng : numpy.random.Generator or int or None
+    per_knot : float or None
+        Points per knot interval the frame's surface is fitted on (None: every working-set point).
 
     Returns
     -------
@@ -440,7 +456,7 @@ def fit_once(
     >>> fit.n_points, round(fit.outline().area_m2, 4)
     (3000, 0.04)
     """
-    return LeafFit(*fit_leaf(as_points(points), midrib=midrib, rng=rng))
+    return LeafFit(*fit_leaf(as_points(points), midrib=midrib, rng=rng, per_knot=per_knot))
 
 
 def flattened_area(
