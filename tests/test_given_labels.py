@@ -242,10 +242,9 @@ def test_every_format_measures_the_same_given_leaves(tmp_path: Path, columns, re
     got = json.loads((tmp_path / "o" / "result.json").read_text())
     want = {l["id"]: l["area_m2"] for l in reference["leaves"]}
     # the same points give the same areas; LAS holds them on its 1 µm grid, and area.leaf_surface is not
-    # continuous in its points (docs/method.md, Leaf area: the margin blur's window; and the frame fit
-    # subset, whose hash grid is far finer than 1 µm, so LAS draws another subset: leaf 42 moves 4.8 %,
-    # the maize blade (leaf 1000) 1.4 %; fitted on every point they moved 0.6 % at most)
-    assert {l["id"]: l["area_m2"] for l in got["leaves"]} == pytest.approx(want, rel=6e-2 if fmt == "las" else 1e-6)
+    # continuous in its points (docs/method.md, Leaf area: the margin blur's window): with the rng of
+    # the stage id area.leaf_surface (area.som before the rename) the maize blade (leaf 1000) moves 0.6 %
+    assert {l["id"]: l["area_m2"] for l in got["leaves"]} == pytest.approx(want, rel=1e-2 if fmt == "las" else 1e-6)
 
 
 def test_given_ids_are_kept_in_every_output(tmp_path: Path, columns, reference) -> None:
