@@ -328,13 +328,20 @@ def main(argv: list[str] | None = None) -> int:
         json.dumps({"rows": rows, "field": field, "batch": batch, "large": large}, indent=1)
     )
     old = Path(a.out).read_text(encoding="utf-8") if Path(a.out).exists() else ""
-    Path(a.out).write_text(keep_section(render(rows, a, wall, batch, large, field), old, PER_LEAF_SECTION))
+    page = render(rows, a, wall, batch, large, field)
+    for heading in KEPT_SECTIONS:
+        page = keep_section(page, old, heading)
+    Path(a.out).write_text(page)
     print(Path(a.out).read_text())
     return 0
 
 
 #: The section ``benchmarks/per_leaf.py`` measures, written by hand into the page: a new page keeps it.
 PER_LEAF_SECTION = "## Per-leaf estimator time"
+#: The section ``benchmarks/field_scale.py`` measures (30- and 200-plant plots), written by hand too.
+FIELD_SECTION = "## Field plots of 30 and 200 plants"
+#: Hand-measured sections a new page carries over from the old one, in this order.
+KEPT_SECTIONS = (PER_LEAF_SECTION, FIELD_SECTION)
 
 
 def keep_section(new: str, old: str, heading: str) -> str:

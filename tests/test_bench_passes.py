@@ -110,3 +110,17 @@ def test_the_hand_written_per_leaf_section_survives_a_new_page(bench):
     # the last section of the old page, and a new page without the anchor
     last = bench.keep_section("# P\n", "# P\n\n## Per-leaf estimator time\n\nms\n", bench.PER_LEAF_SECTION)
     assert last == "# P\n\n## Per-leaf estimator time\n\nms\n"
+
+
+def test_every_hand_written_section_survives_in_order(bench):
+    old = (
+        "# P\n\n## Per-leaf estimator time\n\nms\n\n## Seconds per stage\n\nold\n\n"
+        "## Field plots of 30 and 200 plants\n\nplots\n"
+    )
+    page = "# P\n\n## Seconds per stage\n\nnew\n"
+    for heading in bench.KEPT_SECTIONS:
+        page = bench.keep_section(page, old, heading)
+    assert page == (
+        "# P\n\n## Per-leaf estimator time\n\nms\n\n## Field plots of 30 and 200 plants\n\nplots\n\n"
+        "## Seconds per stage\n\nnew\n"
+    )

@@ -74,7 +74,7 @@ def test_subset_fit_measures_a_known_blade_as_the_full_fit_does(seed):
     strip = np.c_[u, 0.1 * u[:, 0] ** 2]
     for pts, true in ((lf.points, lf.area_m2), (strip, 0.04)):
         every = leaf_surface_area(pts, fit=fit_once(pts, rng=seed, per_knot=None)).area_m2
-        sub = leaf_surface_area(pts, fit=fit_once(pts, rng=seed)).area_m2
+        sub = leaf_surface_area(pts, fit=fit_once(pts, rng=seed, per_knot=FIT_POINTS_PER_KNOT)).area_m2
         assert sub == pytest.approx(every, rel=0.02)
         assert sub == pytest.approx(true, rel=0.025)
 
@@ -87,7 +87,8 @@ def test_every_point_is_the_fit_on_the_whole_working_set():
     every = fit_leaf(pts, rng=0, per_knot=None)
     np.testing.assert_array_equal(big[0].profile, every[0].profile)
     np.testing.assert_array_equal(big[1].t, every[1].t)
-    sub = fit_leaf(pts, rng=0)
+    sub = fit_leaf(pts, rng=0, per_knot=FIT_POINTS_PER_KNOT)
+    np.testing.assert_array_equal(fit_leaf(pts, rng=0)[0].profile, every[0].profile)  # the default
     assert not np.array_equal(sub[0].profile, every[0].profile)
     # every point gets coordinates either way
     assert np.isfinite(sub[1].s).all() and sub[1].inlier.mean() > 0.95
@@ -95,12 +96,15 @@ def test_every_point_is_the_fit_on_the_whole_working_set():
         fit_leaf(pts, per_knot=0)
 
 
-def test_the_stage_switch_fits_every_point():
+def test_the_stage_switch_fits_the_subset():
+    """Every point by default (the subset is redrawn by a micrometre rounding); the switch fits the subset."""
     pts = P.maize_blade(n_points=2500, noise_normal_m=0.001, rng=0).points
     leaf = Leaf(id=1)
-    every = leaf.fit(pts, rng=0, every_point=True)
-    assert leaf.fit(pts, rng=0) is not every  # the default (subset) fit is another one
-    assert leaf.fit(pts, rng=0, every_point=True) is not every  # kept only for the last asked
+    every = leaf.fit(pts, rng=0)
+    assert leaf.fit(pts, rng=0, every_point=True) is every  # the default is every point, kept
+    sub = leaf.fit(pts, rng=0, every_point=False)
+    assert sub is not every and leaf.fit(pts, rng=0) is not every  # kept only for the last asked
     np.testing.assert_array_equal(every.frame.profile, fit_once(pts, rng=0, per_knot=None).frame.profile)
+    np.testing.assert_array_equal(sub.frame.profile, fit_once(pts, rng=0, per_knot=FIT_POINTS_PER_KNOT).frame.profile)
     params = registry.get_stage("area.leaf_surface").Params
-    assert params().fit_every_point is False and params(fit_every_point=True).fit_every_point is True
+    assert params().fit_every_point is True and params(fit_every_point=False).fit_every_point is False

@@ -124,7 +124,7 @@ class Leaf:
     fit_cache: LeafFitCache | None = None
 
     def fit(
-        self, points: np.ndarray, *, rng: np.random.Generator | int | None = 0, every_point: bool = False
+        self, points: np.ndarray, *, rng: np.random.Generator | int | None = 0, every_point: bool = True
     ) -> LeafFit:
         """The leaf's frame (:class:`~laiflow.geometry.leaf.outline.LeafFit`), fitted once per leaf and kept on it.
 
@@ -132,8 +132,10 @@ class Leaf:
         leaf frame: the first stage to ask fits it (seeded by its ``rng``, which
         only matters without a midrib), the others get it back as long as the
         leaf's points and midrib are the same (a fingerprint of both is kept
-        with it). ``every_point`` fits the frame's surface on every point of the
-        working set instead of its even subset (``fit_once(per_knot=None)``).
+        with it). ``every_point`` (the default) fits the frame's surface on every
+        point of the working set; false fits it on its even subset
+        (``fit_once(per_knot=FIT_POINTS_PER_KNOT)``: 1.7 ms less a leaf, a second
+        random draw that moves a leaf's area by a median 0.9 %).
         """
         from laiflow.geometry.leaf.fit import FIT_POINTS_PER_KNOT
         from laiflow.geometry.leaf.outline import fit_once

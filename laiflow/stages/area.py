@@ -184,8 +184,8 @@ class LeafSurface(AreaStage):
         )
         iterations: int | None = param(None, "batch-SOM epochs (default: the geometry function's)", ge=1, le=500)
         fit_every_point: bool = param(
-            False,
-            "fit the leaf frame on every working-set point, not the FIT_POINTS_PER_KNOT subset (slower)",
+            True,
+            "fit the leaf frame on every working-set point (false: the FIT_POINTS_PER_KNOT subset, faster)",
         )
 
     params: Params

@@ -43,8 +43,7 @@ class SplitHalf(Stage):
         )
         contact_scale: float = param(
             CONTACT_SCALE,
-            "relative standard error per unit of a leaf's contact share with other leaves and the stem "
-            "(segmentation's share of the error; 0: the labels are exact, as the measure flow takes given labels)",
+            "relative standard error per unit of a leaf's seam share with other organs (0: labels taken as exact)",
             ge=0,
         )
 

@@ -163,7 +163,7 @@ def leaf_frame(
     iterations: int = 2,
     max_points: int | None = LEAF_POINTS,
     rng: np.random.Generator | int | None = 0,
-    per_knot: float | None = FIT_POINTS_PER_KNOT,
+    per_knot: float | None = None,
 ) -> LeafFrame:
     """Fit the leaf frame of one leaf; see :func:`fit_leaf` (which also returns the coordinates)."""
     return fit_leaf(
@@ -179,7 +179,7 @@ def fit_leaf(
     iterations: int = 2,
     max_points: int | None = LEAF_POINTS,
     rng: np.random.Generator | int | None = 0,
-    per_knot: float | None = FIT_POINTS_PER_KNOT,
+    per_knot: float | None = None,
 ) -> tuple[LeafFrame, LeafCoords]:
     """Fit the leaf frame of one leaf, on its working set.
 
@@ -206,7 +206,8 @@ def fit_leaf(
         Seeds the thinning and the subsample of the geodesic ordering.
     per_knot : float or None
         The frame's surface is fitted on an even subset of about this many working-set points
-        per knot interval (:data:`FIT_POINTS_PER_KNOT`); None fits it on every working-set point.
+        per knot interval (:data:`FIT_POINTS_PER_KNOT` is the measured choice); None (the
+        default) fits it on every working-set point.
         Either way every working-set point gets its coordinates and its inlier test.
 
     Returns

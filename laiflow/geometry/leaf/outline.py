@@ -51,7 +51,7 @@ from scipy.spatial import Delaunay
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.checks import as_points
 from laiflow.geometry._core.delaunay2d import delaunay
-from laiflow.geometry.leaf.fit import FIT_POINTS_PER_KNOT, fit_leaf
+from laiflow.geometry.leaf.fit import fit_leaf
 from laiflow.geometry.leaf.margins import MarginBlur, margin_blur
 from laiflow.geometry.leaf.model import LeafCoords, LeafFrame
 
@@ -431,7 +431,7 @@ def fit_once(
     *,
     midrib: np.ndarray | None = None,
     rng: np.random.Generator | int | None = 0,
-    per_knot: float | None = FIT_POINTS_PER_KNOT,
+    per_knot: float | None = None,
 ) -> LeafFit:
     """Fit the leaf frame of one leaf (:func:`~laiflow.geometry.leaf.fit.fit_leaf`) for sharing.
 
@@ -442,7 +442,8 @@ def fit_once(
         Midrib polyline, base first.
     rng : numpy.random.Generator or int or None
     per_knot : float or None
-        Points per knot interval the frame's surface is fitted on (None: every working-set point).
+        Points per knot interval the frame's surface is fitted on (None, the default: every
+        working-set point; :data:`~laiflow.geometry.leaf.fit.FIT_POINTS_PER_KNOT`: the subset).
 
     Returns
     -------
