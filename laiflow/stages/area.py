@@ -167,8 +167,10 @@ class LeafSurface(AreaStage):
 
     name = "area.leaf_surface"
     #: 1.1 as ``area.som`` 1.1 (renamed: it is not the paper's SOM; ``area.som`` is); 1.2: the outline's
-    #: width is brought to the blur-deconvolved band width (issue 27, docs/method.md)
-    version = "1.2"
+    #: width is brought to the blur-deconvolved band width (issue 27, docs/method.md); 1.3: the area of
+    #: the surface's ruffles about the smooth mid-surface can be added (``ruffles``, off by default), and
+    #: both are stage switches
+    version = "1.3"
     thread_safe = True
     summary = (
         "one-sided area of each leaf: a lattice on the leaf's fitted smooth mid-surface, its side columns on the "
@@ -183,6 +185,10 @@ class LeafSurface(AreaStage):
             None, "lattice nodes across the leaf (default: from the leaf's aspect ratio)", ge=3, le=60
         )
         iterations: int | None = param(None, "batch-SOM epochs (default: the geometry function's)", ge=1, le=500)
+        deblur: bool = param(True, "bring the outline's width to the blur-deconvolved band width")
+        ruffles: bool = param(
+            False, "add the area of the surface's ruffles about the smooth mid-surface (off: tune got worse)"
+        )
 
     params: Params
 
@@ -193,7 +199,7 @@ class LeafSurface(AreaStage):
 
         p = self.params
         shape = (p.rows, p.cols) if p.rows and p.cols else None
-        kw: dict[str, Any] = {"shape": shape, "rng": ctx.rng(leaf.id)}
+        kw: dict[str, Any] = {"shape": shape, "rng": ctx.rng(leaf.id), "deblur": p.deblur, "ruffles": p.ruffles}
         if p.iterations:
             kw["iterations"] = p.iterations
         res = leaf_surface_area(points, fit=leaf.fit(points, rng=kw.pop("rng")), **kw)

@@ -83,6 +83,7 @@ from laiflow.geometry.leaf.blur import deconvolved_width, normal_noise
 from laiflow.geometry.leaf.margins import band_edges
 from laiflow.geometry.leaf.model import LeafFrame
 from laiflow.geometry.leaf.outline import LeafFit, Outline, fit_once, outline_edges
+from laiflow.geometry.leaf.ruffle import cell_factors, ruffle_factors
 
 __all__ = ["GRADING", "LeafSurfaceResult", "leaf_surface_area", "som_lattice", "supported_cells"]
 
@@ -243,6 +244,13 @@ def _deblur_offset(s: np.ndarray, t: np.ndarray, h: np.ndarray, fr: LeafFrame, o
     # left out, one well above it (a blurred scan) is taken whole
     se2 = float(np.var(d, ddof=1)) / len(d)
     return off * off * off / max(off * off + se2, 1e-300), sigma
+
+
+def _cell_areas(v: np.ndarray) -> np.ndarray:
+    """Area of each lattice square (R-1, C-1) as its two triangles of :func:`lattice_area`."""
+    v1, v2, v3, v4 = v[:-1, :-1], v[:-1, 1:], v[1:, 1:], v[1:, :-1]
+    d13 = v3 - v1
+    return 0.5 * (np.linalg.norm(np.cross(v2 - v1, d13), axis=-1) + np.linalg.norm(np.cross(d13, v4 - v1), axis=-1))
 
 
 def _shrink(nt: np.ndarray, offset: float) -> None:
@@ -431,6 +439,7 @@ def leaf_surface_area(
     border: bool = True,
     project: bool = True,
     deblur: bool = True,
+    ruffles: bool = False,
     holes: Literal["fill", "keep"] = "fill",
     rng: np.random.Generator | int | None = 0,
     fit: LeafFit | None = None,
@@ -457,6 +466,12 @@ def leaf_surface_area(
     deblur : bool
         With ``border``: set the outline's mean width to the blur-deconvolved width
         (:func:`_deblur_offset`, fix 4).
+    ruffles : bool
+        With ``project``: add the area of the surface's waves about the smooth mid-surface
+        (:func:`~laiflow.geometry.leaf.ruffle.ruffle_factors`, noise taken off, per lattice square; fix 5).
+        Off by default: on ``tune`` it moved every perfect-label total up by 0.3-0.6 points (a
+        family without ruffles) and the full flow's worst median leaf 6.9 -> 8.7 % (pieces of stem or
+        of other leaves in a segment read as steep ruffles; docs/method.md, Ruffles).
     holes : {"fill", "keep"}
         Span interior gaps (missing texture) or subtract them (real holes).
     rng : numpy.random.Generator or int or None
@@ -524,7 +539,16 @@ def leaf_surface_area(
     cells = supported_cells(ns, nt, outline if holes == "fill" else fit.outline(holes="fill"), spacing=fr.spacing_m)
     diag["n_unsupported_cells"] = int((~cells).sum())
     diag["cells"] = cells
-    area = lattice_area(final, cells)
+    if project and ruffles:
+        lc = fit.coords
+        su, tu = lc.s[use], lc.t[use]
+        f = cell_factors(ns, nt, su, tu, ruffle_factors(su, tu, lc.h[use]))
+        sheet = _cell_areas(final)
+        diag["area_sheet_m2"] = float(sheet[cells].sum())
+        diag["ruffle_factor"] = float((sheet * f)[cells].sum() / max(diag["area_sheet_m2"], 1e-300))
+        area = float((sheet * f)[cells].sum())
+    else:
+        area = lattice_area(final, cells)
     hole = outline.hole_area_m2 if holes == "keep" else 0.0
     area -= hole
     diag["hole_area_m2"] = hole
