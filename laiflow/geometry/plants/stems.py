@@ -233,6 +233,7 @@ def find_stems(
     rescued: list[Stem] = []
     dropped: list[tuple[Stem, str]] = []  # columns a rule rejected, reported through ``rejected``
     stem_xy = np.empty((len(chains), 2))  # feet of ``stems`` in plan, kept as they are found
+    tops: dict[int, tuple[int, np.ndarray, float]] = {}  # a kept column's top: slab, centre in plan, radius
     for ch in chains:
         ch = _cut_off_cores(ch, tol=3.0 * spacing)
         rise = ch[-1][3] - ch[0][3] + dz
@@ -248,7 +249,25 @@ def find_stems(
             # this one's foot is no stem this one must yield to: a strip of a pot's inner wall
             # below the soil this stem stands on. Any other stem within ``sep`` wins.
             r_new = float(np.median([c[2] for c in ch]))
-            if any(stems[i].height + dz >= ch[0][3] + min_length or gap[i] <= stems[i].radius + r_new for i in clash):
+            yields = [
+                i for i in clash if stems[i].height + dz >= ch[0][3] + min_length or gap[i] <= stems[i].radius + r_new
+            ]
+            # ... unless this one, standing as low, apart from the other at the foot and passing
+            # beside its top (two columns, not one found twice), rises higher by a stem's shortest
+            # length: of two columns on the same soil side by side, the stem is the one that goes
+            # on up, a leaf base or a clod beside it ends low (the lower chain came first only
+            # because the stem's own lowest sections were too wide, with its leaf bases, to start
+            # a chain)
+            cen_new = np.array([c[1][0] * e1 + c[1][1] * e2 + c[3] * u for c in ch])
+            top_new = ch[_straight_prefix(cen_new, tol=max(r_new, 3.0 * spacing)) - 1][3]  # where it goes on up
+            taller = all(
+                top_new >= stems[i].height + min_length
+                and ch[0][3] <= float(stems[i].foot @ u) + float(offset) + max_foot_rise
+                and gap[i] > stems[i].radius + r_new
+                and _passes_beside(ch, tops.get(id(stems[i])), r_new)
+                for i in yields
+            )
+            if yields and not taller:
                 continue
         cen = np.array([c[1][0] * e1 + c[1][1] * e2 + (c[3] - float(offset)) * u for c in ch])
         axis = _column_axis(cen, u)
@@ -258,6 +277,7 @@ def find_stems(
                 stem_xy[: len(stems)] = np.array([st.foot @ hz for st in stems]).reshape(-1, 2)
             stems.append(stem_of(ch, cen, axis))
             stem_xy[len(stems) - 1] = stems[-1].foot @ hz
+            tops[id(stems[-1])] = (ch[-1][0], ch[-1][1], float(np.median([c[2] for c in ch])))
             continue
         if clash:
             continue
@@ -357,6 +377,19 @@ def _rejections(
         taken.append(s.foot @ hz)
         out.append(RejectedColumn(base=np.asarray(s.base, float), why=why))
     return out
+
+
+def _passes_beside(ch: list, top: tuple[int, np.ndarray, float] | None, radius: float) -> bool:
+    """Whether chain ``ch`` passes the top section ``top`` (slab, centre, radius) of another column beside it.
+
+    True when ``ch`` has a section in that slab farther from the top's centre than the two
+    radii: two columns. False when it runs through it (one column found twice, once from
+    higher up and continued down) or has no section there.
+    """
+    if top is None:
+        return False
+    at = [c for c in ch if c[0] == top[0]]
+    return bool(at) and float(np.linalg.norm(np.asarray(at[0][1]) - top[1])) > top[2] + radius
 
 
 def _cut_off_cores(ch: list, *, tol: float, start: int = 3) -> list:

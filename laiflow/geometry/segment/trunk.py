@@ -18,7 +18,13 @@ from scipy.spatial import cKDTree
 
 from laiflow.geometry._core.checks import as_points, check_up
 
-__all__ = ["TrunkRules", "stem_cylinder", "trunk_nodes"]
+__all__ = ["FOOT_RING_SHIFT", "TrunkRules", "stem_cylinder", "trunk_nodes"]
+
+#: At the foot (before the climb has risen one skeleton bin width), a level set whose centroid
+#: moved less than this fraction of its own radius is a ring centred where the last one was
+#: (soil or a pot's surface around the foot, not labelled ground): its step points nowhere and
+#: passes the tilt test (docs/method.md, SKF: the stem on an unlabelled soil disc).
+FOOT_RING_SHIFT = 0.5
 
 
 @dataclass(frozen=True)
@@ -70,6 +76,7 @@ def trunk_nodes(
     max_widening: float = 2.5,
     max_offset: float = 1.0,
     top_offset: float = TrunkRules.stem_top_offset,
+    foot_ring_shift: float = FOOT_RING_SHIFT,
 ) -> np.ndarray:
     """Nodes of the near-vertical trunk climbed from each root of a skeleton.
 
@@ -115,6 +122,7 @@ def trunk_nodes(
     """
     u = check_up(up)
     cos_max = float(np.cos(np.deg2rad(max_tilt)))
+    bin_width = float(getattr(skeleton, "bin_width", 0.0) or 0.0)
     out = np.zeros(skeleton.n_nodes, dtype=bool)
     pos, rad = skeleton.nodes, skeleton.node_radius
     for r in np.unique(skeleton.root_nodes):
@@ -127,9 +135,21 @@ def trunk_nodes(
             ref = pos[path[max(0, len(path) - lookback)]]
             # an unfolded leaf is wider than the stem: a section much wider than the trunk so far ends it
             wide = max_widening * float(np.median(rad[path])) if len(path) >= lookback else np.inf
-            near = _near_axis(pos, path, u, max_offset * float(np.median(rad[path]))) if len(path) >= lookback else None
+            near = (
+                _near_axis(pos, path, u, max_offset * float(np.median(rad[path])), cos_max)
+                if len(path) >= lookback
+                else None
+            )
             ok = (rad[cand] <= wide) & (near(cand) if near else True)
             score = np.where(ok, _alignment(pos[cand] - ref, u), -1.0)
+            if float((pos[path[-1]] - pos[path[0]]) @ u) < bin_width:
+                # at the foot, before the climb has risen one level set: a level set whose centroid
+                # stays within ``foot_ring_shift`` of its own radius (a ring spreading over soil or
+                # a pot's surface not labelled ground, centred where the last one was) points
+                # nowhere, so its step is no tilt: it passes, after any step that climbs
+                step = np.linalg.norm(pos[cand] - pos[path[-1]], axis=1)
+                still = step < foot_ring_shift * rad[cand]
+                score = np.where(ok & still, np.maximum(score, cos_max), score)
             j = int(np.argmax(score))
             if score[j] >= cos_max:
                 path.append(cand[j])
@@ -196,9 +216,20 @@ def _off_axis(q: np.ndarray, c: np.ndarray, a: np.ndarray) -> np.ndarray:
     return np.linalg.norm(r - (r @ a)[:, None] * a, axis=1)
 
 
-def _near_axis(pos: np.ndarray, path: list[int], u: np.ndarray, limit: float):
-    """Test of nodes lying within ``limit`` of the line through the trunk ``path`` so far."""
+def _near_axis(pos: np.ndarray, path: list[int], u: np.ndarray, limit: float, cos_max: float = -1.0):
+    """Test of nodes lying within ``limit`` of the line through the trunk ``path`` so far.
+
+    A path that has not risen yet is no column: around a foot whose soil or pot surface
+    is not labelled ground (no soil plane found), the first level sets are rings spreading
+    over that surface, and the line through their centroids lies near horizontal, so the
+    stem rising from them lies off it by its whole rise. Where the fitted line tilts more
+    than the climb's own limit (``cos_max``, the cosine of ``max_tilt``), the axis is
+    ``u`` through the path's top node instead: the stem rises straight up from where the
+    climb stands.
+    """
     c, a = _axis_line(pos[path], u)
+    if a @ u < cos_max:
+        c, a = pos[path[-1]], u
     return lambda nodes: _off_axis(pos[np.asarray(nodes)], c, a) <= limit
 
 
