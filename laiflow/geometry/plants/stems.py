@@ -263,7 +263,7 @@ def find_stems(
             taller = all(
                 top_new >= stems[i].height + min_length
                 and ch[0][3] <= float(stems[i].foot @ u) + float(offset) + max_foot_rise
-                and gap[i] > stems[i].radius + r_new
+                and gap[i] > max(stems[i].radius, r_new)
                 and _passes_beside(ch, tops.get(id(stems[i])), r_new)
                 for i in yields
             )
