@@ -48,20 +48,22 @@ __all__ = [
 ]
 
 #: Scale of the split-half spread to the full leaf's standard error (-). Chosen on the tune
-#: family only (perfect labels, exp1-6 seed 0, 189 leaves, area.som of the default flow): the
-#: nominal 80 % interval covered 79.4 % of the leaves in the calibration run (0.7: 76.2 %,
-#: 1.0: 88.4 %), 78.3 % in the stage (another random split), 82.5 % once WIDE_WINDOWS became 2
-#: (docs/accuracy.md, which gives the coverage on every family; not re-chosen since).
-SPLIT_HALF_SCALE = 0.8
+#: family only (perfect labels, exp1-6 seed 0, 189 leaves, area.leaf_surface of the default
+#: flow; ``benchmarks/interval_calibration.py tune --perfect``): re-chosen after the blur
+#: deconvolution (which had brought 0.8 down to 77.2 %): the smallest scale whose nominal 80 %
+#: interval covers at least 80 % of the leaves, 1.0: 81.5 % (0.8: 77.2 %, 0.9: 78.8 %, 1.1:
+#: 84.1 %, 1.2: 87.3 %). docs/accuracy.md gives the coverage on every family.
+SPLIT_HALF_SCALE = 1.0
 #: Widening of a ``partial`` or ``occluded`` leaf's interval (-). Not tuned: the tune family's
 #: truth-labelled leaves carry no such flag; 2 says "the unobserved outline may hold as much
 #: error again as the observed part".
 FLAGGED_FACTOR = 2.0
 #: Relative standard error of a leaf's area per unit of its contact share (-). Chosen on the
 #: tune family only, in the full flow (exp1-6 seed 0, 171 leaves matched at IoU >= 0.5): the
-#: nominal 80 % interval covered 48.5 % of them with the split halves alone, 77.2 % with 5,
-#: 80.7 % with 5.5, 81.9 % with 6 (script and figures in docs/method.md, Leaf-area intervals).
-#: Spearman correlation of a leaf's |error| with its contact share on those leaves: 0.54.
+#: nominal 80 % interval covered 52.6 % of them with the split halves alone (SPLIT_HALF_SCALE
+#: 1.0), 78.4 % with 5, 80.1 % with 5.5, 80.7 % with 6: the smallest at or above 80 % (script
+#: and figures in docs/method.md, Leaf-area intervals). Spearman correlation of a leaf's
+#: |error| with its contact share on those leaves: 0.55.
 CONTACT_SCALE = 5.5
 #: Neighbours of a point searched for another label (the point itself excluded), within
 #: ``touch`` (3 point spacings in the stage): 8, the ring of a point on a sampled surface. Not tuned.
