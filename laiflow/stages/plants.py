@@ -10,7 +10,7 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, GroundPlane, Plant, Pot
-from laiflow.geometry._core.thinning import GRAPH_POINTS
+from laiflow.geometry._core.thinning import GRAPH_POINTS, per_plant_budget
 from laiflow.geometry.plants.owners import leaf_owners
 from laiflow.geometry.plants.pieces import MIN_LEAF_SHARE
 from laiflow.stages.base import Stage, StageParams, param
@@ -36,7 +36,7 @@ class Stems(Stage):
     """Stem bases on the soil; each leaf goes whole to the plant its base connects to."""
 
     name = "plants.stems"
-    version = "1.4"
+    version = "1.5"
     summary = "plants: stem bases on the soil, and each leaf given whole to the plant whose stem it attaches to"
     requires = ("cloud", "scale", "leaves")
     provides = ("plants",)
@@ -44,7 +44,7 @@ class Stems(Stage):
     class Params(StageParams):
         max_points: int | None = param(
             GRAPH_POINTS,
-            "point budget of the plant graph above which it is built on a voxel thinning (null: every point)",
+            "point budget per stem of the plant graph, past which it is built on a voxel thinning (null: all)",
             ge=1000,
         )
         below_foot_spacing: float | None = param(
@@ -87,7 +87,11 @@ class Stems(Stage):
         rows = np.flatnonzero((cloud.cls == PointClass.LEAF) | (cloud.cls == PointClass.STEM))
         if stems and len(rows):
             plant = assign_plants(
-                data.metric(rows), cloud.leaf_id[rows], stems, spacing=data.spacing_m, max_points=self.params.max_points
+                data.metric(rows),
+                cloud.leaf_id[rows],
+                stems,
+                spacing=data.spacing_m,
+                max_points=per_plant_budget(self.params.max_points, len(stems)),
             )
         else:
             plant = np.zeros(len(rows), dtype=np.int32)

@@ -14,7 +14,7 @@ import numpy as np
 from laiflow.cloud import PointClass
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import ClusterSkeleton, FlowData, Leaf
-from laiflow.geometry._core.thinning import GRAPH_POINTS
+from laiflow.geometry._core.thinning import GRAPH_POINTS, per_plant_budget
 from laiflow.geometry.segment.leaves import LeafRules
 from laiflow.geometry.segment.skf import SkfParams
 from laiflow.geometry.segment.trunk import TrunkRules
@@ -25,7 +25,7 @@ class LevelSetSkeleton(Stage):
     """Geodesic level-set skeleton per cluster: endpoint, intersection and standard nodes."""
 
     name = "skeleton.level_set"
-    version = "1.3"
+    version = "1.4"
     summary = "3D skeleton of each cluster from geodesic level sets rooted at the stem bases (Section III-B, Fig. 6)"
     requires = ("cloud", "scale", "clusters")
     provides = ("skeleton",)
@@ -45,7 +45,7 @@ class LevelSetSkeleton(Stage):
         )
         max_points: int | None = param(
             GRAPH_POINTS,
-            "point budget per cluster above which it is skeletonised on a voxel thinning (null: every point)",
+            "point budget per plant of a cluster, past which it is skeletonised on a voxel thinning (null: all)",
             ge=1000,
         )
         normal_weight: float = param(
@@ -79,7 +79,7 @@ class LevelSetSkeleton(Stage):
                 spacing=spacing,
                 bin_width=bw,
                 roots=roots,
-                max_points=self.params.max_points,
+                max_points=per_plant_budget(self.params.max_points, len(mine)),
                 normal_weight=self.params.normal_weight,
                 **extra,
             )

@@ -26,12 +26,21 @@ from scipy.spatial import cKDTree
 from laiflow.geometry._core.checks import as_points
 from laiflow.geometry._core.voxel import voxel_index
 
-__all__ = ["GRAPH_POINTS", "Thinning", "available_cores", "nearest_kept", "thin_to_budget", "workers_for"]
+__all__ = [
+    "GRAPH_POINTS",
+    "Thinning",
+    "available_cores",
+    "nearest_kept",
+    "per_plant_budget",
+    "thin_to_budget",
+    "workers_for",
+]
 
 logger = logging.getLogger(__name__)
 
-#: Default point budget of the neighbourhood graphs built on a thinned cloud: the skeleton's
-#: per cluster and the plant graph per scene (a leaf's own budget is ``leaf.working_set.LEAF_POINTS``).
+#: Default point budget per plant of the neighbourhood graphs built on a thinned cloud: the
+#: skeleton's per plant of a cluster and the plant graph's per stem of the scene
+#: (:func:`per_plant_budget`; a leaf's own budget is ``leaf.working_set.LEAF_POINTS``).
 GRAPH_POINTS = 150_000
 
 #: Below this many queries a KD-tree query is faster on one thread than on all.
@@ -78,6 +87,19 @@ class Thinning:
 
 def _occupied(points: np.ndarray, size: float) -> int:
     return voxel_index(points, voxel_size=size)[1]
+
+
+def per_plant_budget(budget: int | None, plants: int) -> int | None:
+    """A graph's point budget over ``plants`` plants (at least one): ``budget`` holds per plant.
+
+    A row whose leaves interlock is one cluster of tens of plants, and the plant graph holds a
+    whole plot: one plant's budget for all of them thinned a 200-plant plot to a few thousand
+    points a plant, where leaves merge (docs/method.md, Plants at field scale).
+
+    >>> per_plant_budget(150_000, 3), per_plant_budget(150_000, 0), per_plant_budget(None, 5)
+    (450000, 150000, None)
+    """
+    return None if budget is None else int(budget) * max(1, int(plants))
 
 
 def thin_to_budget(points: np.ndarray, *, max_points: int | None, spacing: float) -> Thinning:
