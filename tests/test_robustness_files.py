@@ -263,7 +263,7 @@ def test_mesh_ply_is_sampled_and_says_how(tmp_path):
     )
     assert m["colours"] == "vertex" and not m["watertight"]
     assert not [w for w in res["warnings"] if w["stage"] == "read"]
-    # measured -6.8 % (seed 1, 4 mm): reported in docs/robustness.md, not tuned
+    # measured -7.9 % (seed 1, 4 mm; -6.8 % before 2026-12-22): reported in docs/robustness.md, not tuned
     assert abs(res["leaf_area_m2"] / truth["total_leaf_area_m2"] - 1) < 0.10
 
 

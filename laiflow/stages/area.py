@@ -169,8 +169,8 @@ class LeafSurface(AreaStage):
     #: 1.1 as ``area.som`` 1.1 (renamed: it is not the paper's SOM; ``area.som`` is); 1.2: the outline's
     #: width is brought to the blur-deconvolved band width (issue 27, docs/method.md); 1.3: the area of
     #: the surface's ruffles about the smooth mid-surface can be added (``ruffles``, off by default), and
-    #: both are stage switches
-    version = "1.3"
+    #: both are stage switches; 1.4: no deconvolution on a sampled mesh (its points carry no blur)
+    version = "1.4"
     thread_safe = True
     summary = (
         "one-sided area of each leaf: a lattice on the leaf's fitted smooth mid-surface, its side columns on the "
@@ -189,7 +189,9 @@ class LeafSurface(AreaStage):
             True,
             "fit the leaf frame on every working-set point (false: the FIT_POINTS_PER_KNOT subset, faster)",
         )
-        deblur: bool = param(True, "bring the outline's width to the blur-deconvolved band width")
+        deblur: bool = param(
+            True, "bring the outline's width to the blur-deconvolved band width (never on a sampled mesh)"
+        )
         ruffles: bool = param(
             False, "add the area of the surface's ruffles about the smooth mid-surface (off: tune got worse)"
         )
@@ -203,7 +205,10 @@ class LeafSurface(AreaStage):
 
         p = self.params
         shape = (p.rows, p.cols) if p.rows and p.cols else None
-        kw: dict[str, Any] = {"shape": shape, "rng": ctx.rng(leaf.id), "deblur": p.deblur, "ruffles": p.ruffles}
+        # a sampled mesh's points lie on its surface, inside its boundary: the relief the deconvolution
+        # would read as depth blur is the surface's own, and no blur fattened the outline
+        deblur = p.deblur and not data.cloud.meta.get("mesh")
+        kw: dict[str, Any] = {"shape": shape, "rng": ctx.rng(leaf.id), "deblur": deblur, "ruffles": p.ruffles}
         if p.iterations:
             kw["iterations"] = p.iterations
         fit = leaf.fit(points, rng=kw.pop("rng"), every_point=p.fit_every_point)

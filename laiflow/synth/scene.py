@@ -382,7 +382,10 @@ def make_scene(
         Unknown layout, inconsistent plant counts, or out-of-range parameters.
     """
     t_start = time.perf_counter()
-    params = {k: v for k, v in locals().items() if k not in ("t_start", "scan")}
+    # row_bend_m and positions_m are recorded only when used: a default scene's truth stays as it was
+    params = {k: v for k, v in locals().items() if k not in ("t_start", "scan", "row_bend_m", "positions_m")}
+    if row_bend_m:
+        params["row_bend_m"] = float(row_bend_m)
     if n_plants is not None and layout.startswith("exp"):
         layout = "row"
     if (
