@@ -245,7 +245,9 @@ def find_stems(
     rescued: list[Stem] = []
     dropped: list[tuple[Stem, str]] = []  # columns a rule rejected, reported through ``rejected``
     stem_xy = np.empty((len(chains), 2))  # feet of ``stems`` in plan, kept as they are found
-    tops: dict[int, tuple[int, np.ndarray, float]] = {}  # a kept column's top: slab, centre in plan, radius
+    # a kept column's top (slab, centre in plan, radius), by its foot: a stem's foot stays when its
+    # top is raised (``replace``), and unlike ``id`` it is never reused by another object
+    tops: dict[bytes, tuple[int, np.ndarray, float]] = {}
     for ch in chains:
         ch = _cut_off_cores(ch, tol=3.0 * spacing)
         rise = ch[-1][3] - ch[0][3] + dz
@@ -277,7 +279,7 @@ def find_stems(
                 top >= stems[i].height + min_length
                 and ch[0][3] <= float(stems[i].foot @ u) + float(offset) + max_foot_rise
                 and gap[i] > max(stems[i].radius, r_new)
-                and _passes_beside(ch, tops.get(id(stems[i])), r_new)
+                and _passes_beside(ch, tops.get(stems[i].foot.tobytes()), r_new)
                 for i in yields
             )
             if yields and not taller:
@@ -300,7 +302,7 @@ def find_stems(
                 stem_xy[: len(stems)] = np.array([st.foot @ hz for st in stems]).reshape(-1, 2)
             stems.append(stem_of(ch, cen, axis))
             stem_xy[len(stems) - 1] = stems[-1].foot @ hz
-            tops[id(stems[-1])] = (ch[-1][0], ch[-1][1], float(np.median([c[2] for c in ch])))
+            tops[stems[-1].foot.tobytes()] = (ch[-1][0], ch[-1][1], float(np.median([c[2] for c in ch])))
             continue
         if clash:
             continue
