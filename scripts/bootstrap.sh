@@ -41,7 +41,9 @@ if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$hash" ] && "$VENV/bin/python" -c '
   exit 0
 fi
 say "installing laiflow and its plugins into $VENV (first time: a minute or two)"
-"$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null
+# setuptools >= 77 as the pyprojects' build requirement (SPDX licence), also in the venv itself:
+# tests/test_plugins_install.py rebuilds a plugin offline, without build isolation
+"$VENV/bin/python" -m pip install -q --upgrade pip "setuptools>=77" >/dev/null
 args=(-e ".[dev]")
 for p in $plugins; do args+=(-e "$p"); done
 "$VENV/bin/python" -m pip install -q "${args[@]}"

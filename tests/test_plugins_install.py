@@ -45,16 +45,34 @@ def reinstall() -> subprocess.CompletedProcess[str]:
     return sh("-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", "--no-index", "-e", str(PLUGIN))
 
 
+def _least_setuptools() -> tuple[int, int]:
+    """The setuptools version the plugin's own ``[build-system] requires`` asks for (0.0: any)."""
+    import re
+    import tomllib
+
+    requires = tomllib.loads((PLUGIN / "pyproject.toml").read_text())["build-system"]["requires"]
+    for r in requires:
+        m = re.fullmatch(r"setuptools\s*>=\s*(\d+)(?:\.(\d+))?.*", r.strip())
+        if m:
+            return int(m.group(1)), int(m.group(2) or 0)
+    return 0, 0
+
+
 def can_build_offline() -> bool:
-    if importlib.util.find_spec("wheel") is not None:
-        return True
+    """Whether the venv's own setuptools can rebuild the plugin without downloading (no build isolation).
+
+    It must meet the plugin's build requirement (its SPDX licence needs setuptools >= 77), and
+    build wheels: ``wheel`` present or setuptools >= 70.1.
+    """
     try:
         import setuptools
 
         major, minor = (int(x) for x in setuptools.__version__.split(".")[:2])
     except (ImportError, ValueError):
         return False
-    return (major, minor) >= (70, 1)
+    if (major, minor) < _least_setuptools():
+        return False
+    return importlib.util.find_spec("wheel") is not None or (major, minor) >= (70, 1)
 
 
 @contextmanager
