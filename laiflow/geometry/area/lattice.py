@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["lattice_area", "lattice_triangles", "triangle_areas"]
+__all__ = ["cell_areas", "lattice_area", "lattice_triangles", "triangle_areas"]
 
 
 def _check(vertices: np.ndarray) -> np.ndarray:
@@ -94,12 +94,36 @@ def lattice_area(vertices: np.ndarray, cells: np.ndarray | None = None) -> float
     >>> lattice_area(lattice), lattice_area(lattice, np.array([[True, False], [False, False]]))
     (4.0, 1.0)
     """
-    v = _check(vertices)
-    v1, v2, v3, v4 = v[:-1, :-1], v[:-1, 1:], v[1:, 1:], v[1:, :-1]
-    d13 = v3 - v1
-    a = np.linalg.norm(np.cross(v2 - v1, d13), axis=-1)
-    b = np.linalg.norm(np.cross(d13, v4 - v1), axis=-1)
+    a, b = _doubled_halves(_check(vertices))
     if cells is not None:
         keep = np.asarray(cells, dtype=bool)
         return 0.5 * float(a[keep].sum() + b[keep].sum())
     return 0.5 * float(a.sum() + b.sum())
+
+
+def cell_areas(vertices: np.ndarray) -> np.ndarray:
+    """Area of each square of the lattice, its two triangles' (:func:`lattice_area` per square).
+
+    Parameters
+    ----------
+    vertices : (R, C, 3) ndarray of float
+
+    Returns
+    -------
+    (R-1, C-1) ndarray of float, squared units of `vertices`
+
+    Examples
+    --------
+    >>> x, y = np.meshgrid(np.arange(3.0), np.arange(2.0))
+    >>> cell_areas(np.stack([x, 2 * y, np.zeros_like(x)], axis=-1)).tolist()
+    [[2.0, 2.0]]
+    """
+    a, b = _doubled_halves(_check(vertices))
+    return 0.5 * (a + b)
+
+
+def _doubled_halves(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Twice the areas of every square's triangles a (1 -> 2 -> 3) and b (3 -> 4 -> 1), each (R-1, C-1)."""
+    v1, v2, v3, v4 = v[:-1, :-1], v[:-1, 1:], v[1:, 1:], v[1:, :-1]
+    d13 = v3 - v1
+    return np.linalg.norm(np.cross(v2 - v1, d13), axis=-1), np.linalg.norm(np.cross(d13, v4 - v1), axis=-1)

@@ -78,7 +78,7 @@ import numpy as np
 from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.checks import as_points
 from laiflow.geometry.area.batch_som import batch_som, default_shape, pca_grid
-from laiflow.geometry.area.lattice import lattice_area
+from laiflow.geometry.area.lattice import cell_areas, lattice_area
 from laiflow.geometry.leaf.blur import deconvolved_width, normal_noise
 from laiflow.geometry.leaf.margins import band_edges
 from laiflow.geometry.leaf.model import LeafFrame
@@ -244,13 +244,6 @@ def _deblur_offset(s: np.ndarray, t: np.ndarray, h: np.ndarray, fr: LeafFrame, o
     # left out, one well above it (a blurred scan) is taken whole
     se2 = float(np.var(d, ddof=1)) / len(d)
     return off * off * off / max(off * off + se2, 1e-300), sigma
-
-
-def _cell_areas(v: np.ndarray) -> np.ndarray:
-    """Area of each lattice square (R-1, C-1) as its two triangles of :func:`lattice_area`."""
-    v1, v2, v3, v4 = v[:-1, :-1], v[:-1, 1:], v[1:, 1:], v[1:, :-1]
-    d13 = v3 - v1
-    return 0.5 * (np.linalg.norm(np.cross(v2 - v1, d13), axis=-1) + np.linalg.norm(np.cross(d13, v4 - v1), axis=-1))
 
 
 def _shrink(nt: np.ndarray, offset: float) -> None:
@@ -543,7 +536,7 @@ def leaf_surface_area(
         lc = fit.coords
         su, tu = lc.s[use], lc.t[use]
         f = cell_factors(ns, nt, su, tu, ruffle_factors(su, tu, lc.h[use]))
-        sheet = _cell_areas(final)
+        sheet = cell_areas(final)
         diag["area_sheet_m2"] = float(sheet[cells].sum())
         diag["ruffle_factor"] = float((sheet * f)[cells].sum() / max(diag["area_sheet_m2"], 1e-300))
         area = float((sheet * f)[cells].sum())
