@@ -25,6 +25,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.stats import norm
 
+from laiflow.geometry.leaf.margins import edges_from_quantiles
+
 __all__ = ["deconvolved_width", "normal_noise", "quantile_width_ratio"]
 
 #: Nearest neighbours in ``(s, t)`` whose median height is the local surface in :func:`normal_noise`
@@ -86,8 +88,8 @@ def _ratio(r: float) -> float:
         a, b = (x + 0.5) / r, (x - 0.5) / r
         # CDF of U(-1/2, 1/2) + N(0, r^2): r [a Phi(a) + phi(a) - b Phi(b) - phi(b)]
         cdf = r * (a * norm.cdf(a) + norm.pdf(a) - b * norm.cdf(b) - norm.pdf(b))
-    q10, q30, q70, q90 = np.interp([0.1, 0.3, 0.7, 0.9], cdf, x)
-    return float((q90 + 0.5 * (q90 - q70)) - (q10 - 0.5 * (q30 - q10)))
+    left, right = edges_from_quantiles(*np.interp([0.1, 0.3, 0.7, 0.9], cdf, x))
+    return float(right - left)
 
 
 def quantile_width_ratio(r: np.ndarray | float) -> np.ndarray:

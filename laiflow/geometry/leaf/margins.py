@@ -16,14 +16,17 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
 from laiflow.errors import InputError
 
-__all__ = ["MarginBlur", "band_edges", "margin_blur", "robust_end"]
+__all__ = ["MarginBlur", "band_edges", "edges_from_quantiles", "margin_blur", "robust_end"]
 
 logger = logging.getLogger(__name__)
+
+_Q = TypeVar("_Q", np.ndarray, float)  # a band's quantiles: arrays (bands) or floats (one)
 
 
 #: Smallest measured blur (in spacings) taken as blur rather than sampling, see :func:`margin_blur`.
@@ -106,6 +109,18 @@ def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
     return float(side * np.clip(e[best], v[k - 1], cap))
 
 
+def edges_from_quantiles(q10: _Q, q30: _Q, q70: _Q, q90: _Q) -> tuple[_Q, _Q]:
+    """The margins :func:`band_edges` reads from a band's quantiles of ``t``: ``(left, right)``.
+
+    ``q10 - (q30 - q10) / 2`` and ``q90 + (q90 - q70) / 2``: exact for a density uniform over
+    the band's outer 30 % (the blur model of :mod:`laiflow.geometry.leaf.blur` uses the same rule).
+
+    >>> edges_from_quantiles(-0.4, -0.2, 0.2, 0.4)
+    (-0.5, 0.5)
+    """
+    return q10 - 0.5 * (q30 - q10), q90 + 0.5 * (q90 - q70)
+
+
 def band_edges(
     s: np.ndarray, t: np.ndarray, bounds: np.ndarray, *, min_points: int = 8
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -164,9 +179,7 @@ def band_edges(
             return np.full(nb, np.nan)
         return tv[lo] + (pos - np.floor(pos)) * (tv[hi] - tv[lo])
 
-    q10, q30, q70, q90 = q(0.1), q(0.3), q(0.7), q(0.9)
-    right = q90 + 0.5 * (q90 - q70)
-    left = q10 - 0.5 * (q30 - q10)
+    left, right = edges_from_quantiles(q(0.1), q(0.3), q(0.7), q(0.9))
     bad = count < min_points
     right[bad], left[bad] = np.nan, np.nan
     return left, right, count
