@@ -24,7 +24,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from laiflow.geometry._core.checks import as_points
-from laiflow.geometry._core.voxel import voxel_index
+from laiflow.geometry._core.voxel import count_voxels, voxel_index
 
 __all__ = [
     "GRAPH_POINTS",
@@ -86,7 +86,7 @@ class Thinning:
 
 
 def _occupied(points: np.ndarray, size: float) -> int:
-    return voxel_index(points, voxel_size=size)[1]
+    return count_voxels(points, voxel_size=size)
 
 
 def per_plant_budget(budget: int | None, plants: int) -> int | None:

@@ -123,11 +123,10 @@ def contact_shares(points: np.ndarray, labels: np.ndarray, *, touch: float) -> d
     found = np.isfinite(d)
     other = found & (labels[np.minimum(j, len(pts) - 1)] != labels[:, None])
     contact = other.any(axis=1)
-    out = {}
-    for lid in np.unique(labels[labels >= 0]):
-        m = labels == lid
-        out[int(lid)] = float(contact[m].mean())
-    return out
+    leaf = labels >= 0
+    ids, inv = np.unique(labels[leaf], return_inverse=True)
+    touching = np.bincount(inv, weights=contact[leaf], minlength=len(ids))
+    return {int(i): float(t / n) for i, t, n in zip(ids, touching, np.bincount(inv, minlength=len(ids)))}
 
 
 def leaf_area_interval(
