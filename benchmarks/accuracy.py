@@ -146,7 +146,7 @@ def run_full(flow: Any, path: Path, truth: dict, labels: dict) -> dict[str, Any]
     cmp.pop("instance_match")
     s_true = 1.0 / float(truth["scale_units_per_m"])
     s_est = result.data.get("scale_m_per_unit") or float("nan")
-    k2 = (s_true / s_est) ** 2
+    k2 = true_scale_factor(truth, result.data)
     ok = [m for m in cmp["matches"] if m["iou"] >= 0.8 and m["area_m2"] is not None]
     matched_true = {int(m["pred"]): float(m["true_area_m2"]) for m in cmp["matches"] if m["true_area_m2"]}
     estimators = {}
@@ -179,8 +179,13 @@ def run_full(flow: Any, path: Path, truth: dict, labels: dict) -> dict[str, Any]
     }
 
 
-def run_perfect(path: Path, truth: dict, labels: dict, flow_map: dict) -> dict[str, Any]:
-    """The measure flow on the truth's leaf labels: every estimator, per leaf, against the truth."""
+def true_scale_factor(truth: dict, data: dict) -> float:
+    """What a result's areas are multiplied by to be at the true scale: (true / estimated scale)^2."""
+    return (1.0 / float(truth["scale_units_per_m"]) / (data.get("scale_m_per_unit") or float("nan"))) ** 2
+
+
+def measure_given_labels(path: Path | str, truth: dict, labels: dict, flow: Any = "measure") -> Any:
+    """``flow`` (a measure flow) on the scene at ``path`` with the truth's own leaf, plant and class labels."""
     import laiflow
     from laiflow.io import read
 
@@ -191,18 +196,23 @@ def run_perfect(path: Path, truth: dict, labels: dict, flow_map: dict) -> dict[s
         "class": np.asarray(labels["cls"]).astype(np.uint8),
     }
     cloud = replace(cloud, fields={**cloud.fields, **fields})
-    t0 = time.perf_counter()
-    result = laiflow.run(
+    return laiflow.run(
         cloud,
-        flow_map,
+        flow,
         plant_height=float(truth["tallest_plant_height_m"]),
         overrides=["ground.given_labels.column=class"],
         progress=False,
     )
+
+
+def run_perfect(path: Path, truth: dict, labels: dict, flow_map: dict) -> dict[str, Any]:
+    """The measure flow on the truth's leaf labels: every estimator, per leaf, against the truth."""
+    t0 = time.perf_counter()
+    result = measure_given_labels(path, truth, labels, flow_map)
     seconds = time.perf_counter() - t0
     true_area = {int(lf["id"]): float(lf["area_m2"]) for lf in truth["leaves"]}
     s_true = 1.0 / float(truth["scale_units_per_m"])
-    k2 = (s_true / (result.data.get("scale_m_per_unit") or float("nan"))) ** 2
+    k2 = true_scale_factor(truth, result.data)
     out: dict[str, Any] = {"seconds": seconds, "estimators": {}}
     for name, est in result.data["estimators"].items():
         per = {int(lf["id"]): lf["area_m2"] for lf in est["leaves"]}

@@ -18,37 +18,49 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
+from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 from scipy.stats import norm, spearmanr
 
 import laiflow
-from laiflow.cloud import PointClass
 from laiflow.evaluate import compare_with_truth
 from laiflow.flow.spec import load_flow
-from laiflow.geometry.area.interval import SPLIT_HALF_SCALE, contact_shares
+from laiflow.geometry.area.interval import SPLIT_HALF_SCALE
+from laiflow.stages.uncertainty import leaf_contact_shares
 from laiflow.synth import load_truth, write_scene
 from laiflow.synth.families import family_scenes
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from accuracy import measure_given_labels, true_scale_factor  # a sibling script
+
+#: The grids of scales tried.
+SPLIT_HALF_SCALES = (0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.4)
+CONTACT_SCALES = (0.0, 2.0, 4.0, 5.0, 5.5, 6.0, 8.0)
+
+
+def _scenes(family: str) -> Iterator[tuple[str, str, dict, dict]]:
+    """Each scene of ``family`` written to a temporary file: its name, path, truth and labels."""
+    for spec in family_scenes(family):
+        with tempfile.TemporaryDirectory() as d:
+            path = os.path.join(d, "scene.ply")
+            write_scene(spec.make(), path)
+            truth, labels = load_truth(path)
+            yield spec.name, path, truth, labels
 
 
 def leaves_of(family: str) -> list[dict]:
     """Matched leaves of every scene of ``family``: error, interval half-width without contact, contact share."""
     flow = load_flow("laiflow", overrides=["uncertainty.split_half.contact_scale=0"])
     rows = []
-    for spec in family_scenes(family):
-        with tempfile.TemporaryDirectory() as d:
-            path = os.path.join(d, "scene.ply")
-            write_scene(spec.make(), path)
-            truth, labels = load_truth(path)
-            r = laiflow.run(path, flow, plant_height=float(truth["tallest_plant_height_m"]), progress=False)
-            cmp = compare_with_truth(r, truth, labels)
-        s = float(r.data["scale_m_per_unit"])
-        k2 = (1.0 / float(truth["scale_units_per_m"]) / s) ** 2
-        c = r.cloud
-        on = (c.cls == PointClass.LEAF) | (c.cls == PointClass.STEM)
-        lab = np.where(c.cls[on] == PointClass.LEAF, c.leaf_id[on], -1)
-        share = contact_shares(c.points[on] * s, lab, touch=3.0 * float(r.data["point_spacing_m"]))
+    for name, path, truth, labels in _scenes(family):
+        r = laiflow.run(path, flow, plant_height=float(truth["tallest_plant_height_m"]), progress=False)
+        cmp = compare_with_truth(r, truth, labels)
+        k2 = true_scale_factor(truth, r.data)
+        share = leaf_contact_shares(r.flow_data)
         leaves = {int(lf["id"]): lf for lf in r.data["leaves"]}
         for m in cmp["matches"]:
             lf = leaves.get(int(m["pred"]))
@@ -57,55 +69,36 @@ def leaves_of(family: str) -> list[dict]:
             a = float(lf["area_m2"])
             rows.append(
                 {
-                    "scene": spec.name,
+                    "scene": name,
                     "err": abs(a * k2 / float(m["true_area_m2"]) - 1.0),
                     "half": (float(lf["area_hi_m2"]) - a) / a,
                     "q": share.get(int(m["pred"]), 0.0),
                 }
             )
-        print(f"{spec.name}: {len(rows)} matched leaves so far", flush=True)
+        print(f"{name}: {len(rows)} matched leaves so far", flush=True)
     return rows
 
 
 def perfect_leaves_of(family: str) -> list[dict]:
     """Every truth leaf of ``family`` measured from its own labels: error and interval half-width."""
-    from dataclasses import replace
-
     rows = []
-    for spec in family_scenes(family):
-        with tempfile.TemporaryDirectory() as d:
-            path = os.path.join(d, "scene.ply")
-            write_scene(spec.make(), path)
-            truth, labels = load_truth(path)
-            cloud = laiflow.read(path)
-            fields = {
-                "leaf_id": np.asarray(labels["leaf_id"]),
-                "plant_id": np.asarray(labels["plant_id"]),
-                "class": np.asarray(labels["cls"]).astype(np.uint8),
-            }
-            cloud = replace(cloud, fields={**cloud.fields, **fields})
-            r = laiflow.run(
-                cloud,
-                "measure",
-                plant_height=float(truth["tallest_plant_height_m"]),
-                overrides=["ground.given_labels.column=class"],
-                progress=False,
-            )
-        k2 = (1.0 / float(truth["scale_units_per_m"]) / float(r.data["scale_m_per_unit"])) ** 2
+    for name, path, truth, labels in _scenes(family):
+        r = measure_given_labels(path, truth, labels)
+        k2 = true_scale_factor(truth, r.data)
         true_area = {int(lf["id"]): float(lf["area_m2"]) for lf in truth["leaves"]}
         for lf in r.data["leaves"]:
             t, a = true_area.get(int(lf["id"])), lf["area_m2"]
             if not t or not a or lf.get("area_hi_m2") is None:
                 continue
-            rows.append({"scene": spec.name, "err": abs(a * k2 / t - 1.0), "half": (lf["area_hi_m2"] - a) / a})
-        print(f"{spec.name}: {len(rows)} leaves so far", flush=True)
+            rows.append({"scene": name, "err": abs(a * k2 / t - 1.0), "half": (lf["area_hi_m2"] - a) / a})
+        print(f"{name}: {len(rows)} leaves so far", flush=True)
     return rows
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("families", nargs="+")
-    ap.add_argument("--scales", type=float, nargs="+", default=[0, 2, 4, 5, 5.5, 6, 8], help="contact scales")
+    ap.add_argument("--scales", type=float, nargs="+", default=list(CONTACT_SCALES), help="contact scales")
     ap.add_argument("--level", type=float, default=0.8)
     ap.add_argument("--perfect", action="store_true", help="calibrate SPLIT_HALF_SCALE with perfect labels")
     args = ap.parse_args()
@@ -116,7 +109,7 @@ def main() -> None:
             e = np.array([r["err"] for r in rows])
             unit = np.array([r["half"] for r in rows]) / SPLIT_HALF_SCALE  # half-width per unit of the scale
             print(f"{fam}: {len(rows)} leaves (perfect labels), intervals at SPLIT_HALF_SCALE {SPLIT_HALF_SCALE:g}")
-            for sc in (0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.4):
+            for sc in SPLIT_HALF_SCALES:
                 print(f"  split-half scale {sc:g}: coverage {100 * float(np.mean(e <= sc * unit)):.1f} %")
         return
     for fam in args.families:

@@ -17,6 +17,19 @@ from laiflow.stages.base import Stage, StageParams, param
 log = logging.getLogger(__name__)
 
 
+def leaf_contact_shares(data: FlowData) -> dict[int, float]:
+    """Every leaf's contact share (:func:`~laiflow.geometry.area.interval.contact_shares`) among the
+    leaf and stem points of the flow, neighbours searched within 3 point spacings: the seam term of
+    :class:`SplitHalf`, and what ``benchmarks/interval_calibration.py`` calibrates it on."""
+    from laiflow.cloud import PointClass
+    from laiflow.geometry.area.interval import contact_shares
+
+    c = data.cloud
+    on = np.flatnonzero((c.cls == PointClass.LEAF) | (c.cls == PointClass.STEM))
+    lab = np.where(c.cls[on] == PointClass.LEAF, c.leaf_id[on], -1)
+    return contact_shares(data.metric(on), lab, touch=3.0 * data.spacing_m)
+
+
 class SplitHalf(Stage):
     """Interval of each leaf's area from the primary estimator run again on two random halves of its points.
 
@@ -50,8 +63,7 @@ class SplitHalf(Stage):
     params: Params
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
-        from laiflow.cloud import PointClass
-        from laiflow.geometry.area.interval import contact_shares, leaf_area_interval, relative_sigma, split_halves
+        from laiflow.geometry.area.interval import leaf_area_interval, relative_sigma, split_halves
 
         est = data.estimator_stages.get(data.primary_area or "")
         if est is None:
@@ -63,13 +75,8 @@ class SplitHalf(Stage):
         level = float(self.params.level)
         missing = 0
         leaves = [lf for lf in data.leaves.values() if lf.area_m2]
-        contact: dict[int, float] = {}
         scale_c = float(self.params.contact_scale)
-        if scale_c > 0 and leaves:
-            c = data.cloud
-            on = np.flatnonzero((c.cls == PointClass.LEAF) | (c.cls == PointClass.STEM))
-            lab = np.where(c.cls[on] == PointClass.LEAF, c.leaf_id[on], -1)
-            contact = contact_shares(data.metric(on), lab, touch=3.0 * data.spacing_m)
+        contact = leaf_contact_shares(data) if scale_c > 0 and leaves else {}
 
         def bounds(leaf: Leaf) -> tuple[float, float]:
             pts = data.metric(leaf_rows(leaf.id))
