@@ -98,7 +98,9 @@ def perfect_leaves_of(family: str) -> list[dict]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("families", nargs="+")
-    ap.add_argument("--scales", type=float, nargs="+", default=list(CONTACT_SCALES), help="contact scales")
+    ap.add_argument(
+        "--scales", type=float, nargs="+", default=None, help="scales to try (default: the grid of the mode run)"
+    )
     ap.add_argument("--level", type=float, default=0.8)
     ap.add_argument("--perfect", action="store_true", help="calibrate SPLIT_HALF_SCALE with perfect labels")
     args = ap.parse_args()
@@ -109,7 +111,7 @@ def main() -> None:
             e = np.array([r["err"] for r in rows])
             unit = np.array([r["half"] for r in rows]) / SPLIT_HALF_SCALE  # half-width per unit of the scale
             print(f"{fam}: {len(rows)} leaves (perfect labels), intervals at SPLIT_HALF_SCALE {SPLIT_HALF_SCALE:g}")
-            for sc in SPLIT_HALF_SCALES:
+            for sc in args.scales or SPLIT_HALF_SCALES:
                 print(f"  split-half scale {sc:g}: coverage {100 * float(np.mean(e <= sc * unit)):.1f} %")
         return
     for fam in args.families:
@@ -118,7 +120,7 @@ def main() -> None:
         sig = np.array([r["half"] for r in rows]) / z
         q = np.array([r["q"] for r in rows])
         print(f"{fam}: {len(rows)} matched leaves; Spearman |error| vs contact share {spearmanr(e, q)[0]:.2f}")
-        for c in args.scales:
+        for c in args.scales or CONTACT_SCALES:
             cov = float(np.mean(e <= z * np.hypot(sig, c * q)))
             print(f"  contact scale {c:g}: coverage {100 * cov:.1f} % (nominal {100 * args.level:.0f} %)")
 
