@@ -302,7 +302,7 @@ def find_stems(
                 stem_xy[: len(stems)] = np.array([st.foot @ hz for st in stems]).reshape(-1, 2)
             stems.append(stem_of(ch, cen, axis))
             stem_xy[len(stems) - 1] = stems[-1].foot @ hz
-            tops[stems[-1].foot.tobytes()] = (ch[-1][0], ch[-1][1], float(np.median([c[2] for c in ch])))
+            tops[stems[-1].foot.tobytes()] = (ch[-1][0], ch[-1][1], r_new)
             continue
         if clash:
             continue
