@@ -3,22 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import importlib
-import sys
-from pathlib import Path
 
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-
 
 @pytest.fixture(scope="module")
-def accuracy():
-    sys.path.insert(0, str(BENCH))
-    try:
-        yield importlib.import_module("accuracy")
-    finally:
-        sys.path.remove(str(BENCH))
+def accuracy(benchmark_module):
+    return benchmark_module("accuracy")
 
 
 def _row(family, name, total, recall=1.0, leaf=0.02, perfect_leaf=0.02, perfect_total=0.01, **extra):

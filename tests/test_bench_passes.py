@@ -2,22 +2,12 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
-
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
 @pytest.fixture()
-def bench():
-    sys.path.insert(0, str(BENCH))
-    try:
-        import bench
-    finally:
-        sys.path.remove(str(BENCH))
-    return bench
+def bench(benchmark_module):
+    return benchmark_module("bench")
 
 
 def _run(seconds, peak, stages, som):

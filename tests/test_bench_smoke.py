@@ -3,22 +3,15 @@
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytestmark = pytest.mark.bench
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
-def test_bench_quick_writes_a_report_with_ratios_to_the_floor(tmp_path):
-    sys.path.insert(0, str(BENCH))
-    try:
-        import bench
-    finally:
-        sys.path.remove(str(BENCH))
+def test_bench_quick_writes_a_report_with_ratios_to_the_floor(tmp_path, benchmark_module):
+    bench = benchmark_module("bench")
     out = tmp_path / "performance.md"
     assert bench.main(["--quick", "--sizes", "100k", "--out", str(out), "--batch", "0"]) == 0
     text = out.read_text()
@@ -32,12 +25,8 @@ def test_bench_quick_writes_a_report_with_ratios_to_the_floor(tmp_path):
     assert err < 0.2
 
 
-def test_the_field_series_lays_plots_side_by_side_at_one_density(tmp_path):
-    sys.path.insert(0, str(BENCH))
-    try:
-        import bench
-    finally:
-        sys.path.remove(str(BENCH))
+def test_the_field_series_lays_plots_side_by_side_at_one_density(tmp_path, benchmark_module):
+    bench = benchmark_module("bench")
     import laiflow
     from laiflow.synth import make_scene
 

@@ -3,9 +3,6 @@ paper's SOM (``area.som``) trained with it is the SOM trained with a KD-tree per
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -13,17 +10,10 @@ from scipy.spatial import cKDTree
 from laiflow.geometry.area.batch_som import batch_som, exact_bmu, pca_grid
 from laiflow.geometry.area.kohonen import kohonen_area
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-
 
 @pytest.fixture(scope="module")
-def per_leaf():
-    sys.path.insert(0, str(BENCH))
-    try:
-        import per_leaf
-    finally:
-        sys.path.remove(str(BENCH))
-    return per_leaf
+def per_leaf(benchmark_module):
+    return benchmark_module("per_leaf")
 
 
 def _brute(points: np.ndarray, nodes: np.ndarray) -> np.ndarray:

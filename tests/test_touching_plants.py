@@ -7,10 +7,6 @@ leaving each towards the other, 6 mm apart in height where they overlap. The ben
 
 from __future__ import annotations
 
-import importlib
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -106,13 +102,8 @@ def test_shares_of_the_wrong_length_is_a_usage_error():
 
 
 @pytest.fixture(scope="module")
-def leaf_fates():
-    bench = str(Path(__file__).resolve().parents[1] / "benchmarks")
-    sys.path.insert(0, bench)
-    try:
-        yield importlib.import_module("leaf_fates").leaf_fates
-    finally:
-        sys.path.remove(bench)
+def leaf_fates(benchmark_module):
+    return benchmark_module("leaf_fates").leaf_fates
 
 
 def test_leaf_fates_names_each_failure(leaf_fates):
