@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from laiflow.geometry.area.som import leaf_surface_area
-from laiflow.geometry.leaf.blur import deconvolved_width, normal_noise, quantile_width_ratio
+from laiflow.geometry.leaf.blur import deconvolved_width, normal_noise, normal_noise_in, quantile_width_ratio
+from laiflow.geometry.leaf.outline import fit_once
+from laiflow.geometry.leaf.working_set import SLAB_NEIGHBOURS, spacing_slab_table
 
 
 @pytest.mark.parametrize("r", [0.0, 0.05, 0.2, 0.5, 1.0, 3.0])
@@ -62,3 +64,27 @@ def test_ruffled_strip_keeps_its_area() -> None:
     # its true area is 435.5 cm2, which the smooth mid-surface lattice misses by about 10 % with or
     # without the deconvolution (docs/method.md, Leaf surface, failure modes): no less than without
     assert res.area_m2 >= 0.995 * plain.area_m2
+
+
+@pytest.mark.parametrize("share", [1.0, 0.8, 0.3])
+def test_normal_noise_off_the_slab_table_is_the_trees(share: float) -> None:
+    # members scattered among the table's points; with a third only, many rows hold fewer than 8
+    # members and are queried exactly
+    gen = np.random.default_rng(int(10 * share))
+    s, t = gen.random((2, 3000)) * [[0.5], [0.08]]
+    h = gen.normal(0.0, 0.002, 3000) + 0.004 * np.sin(2 * np.pi * s / 0.05)
+    member = gen.random(3000) < share
+    _, _, table = spacing_slab_table(s, t, h, np.ones(3000, bool), sigma_h=0.002)
+    assert table is not None and table.shape == (3000, SLAB_NEIGHBOURS + 1)
+    want = normal_noise(s[member], t[member], h[member])
+    assert normal_noise_in(s, t, h, member, table) == pytest.approx(want, rel=1e-12)
+    assert normal_noise_in(s, t, h, np.arange(3000) < 8, table) == 0.0
+
+
+def test_the_fit_keeps_the_inliers_normal_noise() -> None:
+    gen = np.random.default_rng(3)
+    u = gen.random((4000, 2)) * [0.5, 0.08] - [0.0, 0.04]
+    leaf = np.c_[u, 0.1 * u[:, 0] ** 2 + gen.normal(0.0, 0.001, 4000)]
+    lc = fit_once(leaf, rng=0).coords
+    use = lc.inlier
+    assert lc.normal_noise_m == pytest.approx(normal_noise(lc.s[use], lc.t[use], lc.h[use]), rel=1e-12)

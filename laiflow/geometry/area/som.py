@@ -213,7 +213,9 @@ def _border_fix(ns: np.ndarray, nt: np.ndarray, outline: Outline, base_s: float,
         nt[row, :] = np.linspace(lo, hi, c)
 
 
-def _deblur_offset(s: np.ndarray, t: np.ndarray, h: np.ndarray, fr: LeafFrame, outline: Outline) -> tuple[float, float]:
+def _deblur_offset(
+    s: np.ndarray, t: np.ndarray, h: np.ndarray, fr: LeafFrame, outline: Outline, sigma: float | None = None
+) -> tuple[float, float]:
     """Inward offset that brings the outline's mean width to the blur-deconvolved width, and the blur sigma.
 
     The blur sigma is the points' normal spread about their neighbours (:func:`normal_noise`,
@@ -224,9 +226,10 @@ def _deblur_offset(s: np.ndarray, t: np.ndarray, h: np.ndarray, fr: LeafFrame, o
     (:func:`outline_edges`, at the band centres) over those widths. It replaces, in effect, the
     margin-blur offset (:func:`~laiflow.geometry.leaf.margins.margin_blur`), which needs a plateau
     of density inside the margin that a blur comparable with the half-width leaves nowhere, and
-    which a ruffled margin fools; on a sharp scan both are about 0.
+    which a ruffled margin fools; on a sharp scan both are about 0. ``sigma``: that normal spread
+    when the leaf frame's fit measured it already (``LeafCoords.normal_noise_m``).
     """
-    sigma = normal_noise(s, t, h)
+    sigma = normal_noise(s, t, h) if sigma is None else float(sigma)
     n_bands = int(np.clip(len(s) // DEBLUR_POINTS_PER_BAND, *DEBLUR_BANDS))
     a, b = DEBLUR_SPAN
     bounds = fr.base_s + fr.length_m * np.linspace(a, b, n_bands + 1)
@@ -515,7 +518,7 @@ def leaf_surface_area(
         _border_fix(ns, nt, outline, fr.base_s, fr.tip_s)
         if deblur:
             lc = fit.coords
-            off, sig = _deblur_offset(lc.s[use], lc.t[use], lc.h[use], fr, outline)
+            off, sig = _deblur_offset(lc.s[use], lc.t[use], lc.h[use], fr, outline, lc.normal_noise_m)
             diag.update(deblur_offset_m=off, normal_noise_m=sig)
             _shrink(nt, off)
     w_border = w.copy()

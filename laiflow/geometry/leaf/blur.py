@@ -21,13 +21,14 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.stats import norm
 
 from laiflow.geometry.leaf.margins import edges_from_quantiles
 
-__all__ = ["deconvolved_width", "normal_noise", "quantile_width_ratio"]
+__all__ = ["deconvolved_width", "normal_noise", "normal_noise_in", "quantile_width_ratio"]
 
 #: Nearest neighbours in ``(s, t)`` whose median height is the local surface in :func:`normal_noise`
 #: (8, a ring of neighbours around a point on a regular sampling; not tuned).
@@ -69,8 +70,87 @@ def normal_noise(s: np.ndarray, t: np.ndarray, h: np.ndarray, *, k: int = NOISE_
     if len(st) <= k:
         return 0.0
     _, nb = cKDTree(st).query(st, k + 1)
-    dev = hv - np.median(hv[nb[:, 1:]], axis=1)
+    return _robust_noise(hv - np.median(hv[nb[:, 1:]], axis=1), k)
+
+
+def _robust_noise(dev: np.ndarray, k: int) -> float:
+    """:func:`normal_noise` from the deviations of the heights from their neighbours' median."""
     return float(1.4826 * np.median(np.abs(dev)) / np.sqrt(1.0 + np.pi / (2.0 * k)))
+
+
+def normal_noise_in(
+    s: np.ndarray, t: np.ndarray, h: np.ndarray, member: np.ndarray, table: np.ndarray, *, k: int = NOISE_NEIGHBOURS
+) -> float:
+    """``normal_noise(s[member], t[member], h[member], k=k)``, its neighbours read off a kNN table of all points.
+
+    The ``k`` nearest members of a member are the first ``k`` members in its row of the table
+    (ascending), so the answer is :func:`normal_noise`'s (up to neighbours at exactly equal
+    distances); a member with fewer than ``k`` members in its row is queried exactly. Saves the
+    tree that :func:`normal_noise` builds when the leaf frame's fit has the table already
+    (:func:`~laiflow.geometry.leaf.working_set.spacing_slab_table`).
+
+    Parameters
+    ----------
+    s, t, h : (n,) ndarray of float, metres
+    member : (n,) ndarray of bool
+        The points measured (the inliers).
+    table : (n, m) ndarray of int
+        Row ``i``: point ``i`` itself, then its ``m - 1`` nearest points in ``(s, t)``, nearest first,
+        with no two points at the same place (index ``n``: none).
+    k : int
+        Neighbours per point.
+
+    Returns
+    -------
+    float
+    """
+    mem = np.ascontiguousarray(member, dtype=np.bool_)
+    if int(mem.sum()) <= k:
+        return 0.0
+    hv = np.ascontiguousarray(h, dtype=np.float64)
+    med, short = _member_medians(hv, np.ascontiguousarray(table, dtype=np.int64), mem, int(k))
+    if short.any():
+        st = np.column_stack([np.asarray(s, float)[mem], np.asarray(t, float)[mem]])
+        hm = hv[mem]
+        _, nb = cKDTree(st).query(st[short], k + 1)
+        med[short] = np.median(hm[nb[:, 1:]], axis=1)
+    return _robust_noise(hv[mem] - med, k)
+
+
+@numba.njit(cache=True, nogil=True)
+def _member_medians(
+    h: np.ndarray, idx: np.ndarray, member: np.ndarray, k: int
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Per member (in order): the median height of the first ``k`` members after column 0 of its row
+    (as ``np.median``), and whether its row held fewer than ``k``."""
+    n, m = idx.shape
+    rows = np.flatnonzero(member)
+    out = np.zeros(rows.shape[0])
+    short = np.zeros(rows.shape[0], np.bool_)
+    buf = np.empty(k)
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        q = 0
+        for j in range(1, m):
+            if q == k:
+                break
+            o = idx[i, j]
+            if o >= n or not member[o]:
+                continue
+            v = h[o]
+            p = q
+            while p > 0 and buf[p - 1] > v:
+                buf[p] = buf[p - 1]
+                p -= 1
+            buf[p] = v
+            q += 1
+        if q < k:
+            short[r] = True
+        elif k % 2 == 1:
+            out[r] = buf[k // 2]
+        else:
+            out[r] = (buf[k // 2 - 1] + buf[k // 2]) / 2.0
+    return out, short
 
 
 @lru_cache(maxsize=1)

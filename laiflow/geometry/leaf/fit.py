@@ -62,10 +62,11 @@ from laiflow.errors import InputError, UsageError
 from laiflow.geometry._core.checks import as_points
 from laiflow.geometry._core.graph import geodesic_from, graph_components
 from laiflow.geometry._core.thinning import workers_for
+from laiflow.geometry.leaf.blur import normal_noise_in
 from laiflow.geometry.leaf.kernels import profile_foot, profile_normal_equations
 from laiflow.geometry.leaf.margins import robust_end
 from laiflow.geometry.leaf.model import LeafCoords, LeafFrame, hat_weights, partition_quantile, unit_rows
-from laiflow.geometry.leaf.working_set import LEAF_POINTS, even_subset, spacing_and_slab, working_set
+from laiflow.geometry.leaf.working_set import LEAF_POINTS, even_subset, spacing_slab_table, working_set
 
 __all__ = ["FIT_POINTS_PER_KNOT", "fit_leaf", "leaf_frame"]
 
@@ -254,7 +255,7 @@ def fit_leaf(
     for a, b in zip((s, t, h, inl, surf), (lc.s, lc.t, lc.h, lc.inlier, lc.surface)):
         a[work] = b
     logger.debug("leaf frame on %d of %d points", len(work), len(allpts))
-    return fr, LeafCoords(s, t, h, inl, surf)
+    return fr, LeafCoords(s, t, h, inl, surf, lc.normal_noise_m)
 
 
 def _fit_work(
@@ -393,8 +394,10 @@ def _measure(
         core = dist <= 2.0 * partition_quantile(dist, 0.9)
     sig_h = 1.4826 * float(np.median(np.abs(h_[core]))) + 1e-12
     near = core & (np.abs(h_) <= 3.5 * sig_h)
-    spacing, inlier = spacing_and_slab(s_, t_, h_, near, sigma_h=sig_h)
+    spacing, inlier, table = spacing_slab_table(s_, t_, h_, near, sigma_h=sig_h)
+    # the inliers' normal noise (area.leaf_surface's blur) on the same kNN table, not a second tree
+    noise = None if table is None else normal_noise_in(s_, t_, h_, inlier, table)
     # frame.coords(pts) of the final frame: (s, t, h) do not depend on base_s, tip_s, spacing
-    lc = LeafCoords(s_, t_, h_, inlier, surf)
+    lc = LeafCoords(s_, t_, h_, inlier, surf, noise)
     base, tip = robust_end(lc.s[lc.inlier], side=-1), robust_end(lc.s[lc.inlier], side=1)
     return fr._like(base_s=base, tip_s=tip, spacing_m=spacing, sigma_h_m=sig_h), lc

@@ -101,13 +101,16 @@ class LeafCoords:
     :func:`fit_leaf`, points left out of a dense leaf's working set have NaN
     ``s, t, h`` and are not inliers. ``surface``, (n, 3) or None: each point's
     foot on the smooth blade (``LeafFrame.to_world(s, t)``, to float rounding),
-    kept by :func:`fit_leaf` so the outline does not solve for it again."""
+    kept by :func:`fit_leaf` so the outline does not solve for it again. ``normal_noise_m``,
+    float or None: the inliers' :func:`~laiflow.geometry.leaf.blur.normal_noise`, which
+    :func:`fit_leaf` measures on the kNN table of its slab test (None: not measured)."""
 
     s: np.ndarray
     t: np.ndarray
     h: np.ndarray
     inlier: np.ndarray
     surface: np.ndarray | None = None
+    normal_noise_m: float | None = None
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ __all__ = [
     "even_subset",
     "slab_inliers",
     "spacing_and_slab",
+    "spacing_slab_table",
     "surface_spacing",
     "working_set",
 ]
@@ -399,6 +400,17 @@ def spacing_and_slab(
 ) -> tuple[float, np.ndarray]:
     """:func:`surface_spacing` of the ``near`` points and :func:`slab_inliers` with it, from one kNN query.
 
+    See :func:`spacing_slab_table`, which also returns the table.
+    """
+    sp, inlier, _ = spacing_slab_table(s, t, h, near, sigma_h=sigma_h)
+    return sp, inlier
+
+
+def spacing_slab_table(
+    s: np.ndarray, t: np.ndarray, h: np.ndarray, near: np.ndarray, *, sigma_h: float
+) -> tuple[float, np.ndarray, np.ndarray | None]:
+    """:func:`surface_spacing` of the ``near`` points and :func:`slab_inliers` with it, from one kNN query.
+
     The same numbers as the two functions (which this falls back to when
     points are duplicated), with every nearest-neighbour distance read off
     one :data:`SLAB_NEIGHBOURS`-NN table of all points in ``(s, t)``; the few
@@ -416,16 +428,20 @@ def spacing_and_slab(
     -------
     spacing : float
     inlier : (n,) ndarray of bool
+    table : (n, SLAB_NEIGHBOURS + 1) ndarray of int64 or None
+        The kNN table's indices (row ``i``: ``i`` itself, then its neighbours by distance), which
+        :func:`~laiflow.geometry.leaf.blur.normal_noise` can reuse; None when points are
+        duplicated or too few for it (the fallbacks above).
     """
     n = len(s)
     st = np.column_stack([s, t])
     if n <= SLAB_NEIGHBOURS + 1:
         sp = surface_spacing(st[near])
-        return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
+        return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h), None
     dist, idx = _self_knn(st, SLAB_NEIGHBOURS + 1)
     if not dist[:, 1].all():  # duplicated points: the distinct-location rules of the two functions
         sp = surface_spacing(st[near])
-        return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
+        return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h), None
     d1 = first_in(dist[near], idx[near], near, 1)[:, 0]
     miss = ~np.isfinite(d1)
     if miss.any():
@@ -433,7 +449,7 @@ def spacing_and_slab(
         d1[miss] = cKDTree(sn).query(sn[miss], k=2, workers=1)[0][:, 1]
     sp = float(np.median(d1)) if d1.size >= 2 else 0.0
     if sp <= 0:
-        return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h)
+        return sp, slab_inliers(s, t, h, spacing=sp, sigma_h=sigma_h), None
     slab = _on_local_slab(h, idx, sp)
     inlier = slab.copy()
     if slab.sum() > 4:
@@ -443,7 +459,7 @@ def spacing_and_slab(
             ss = st[slab]
             d[miss] = cKDTree(ss).query(ss[miss], k=3, workers=1)[0][:, 1:]
         inlier[slab] = _not_isolated(d[:, 0], d[:, 1], sp)
-    return sp, inlier
+    return sp, inlier, idx
 
 
 def surface_spacing(st: np.ndarray) -> float:
