@@ -227,11 +227,26 @@ def deconvolved_width(measured: np.ndarray | float, sigma: float) -> np.ndarray:
     if sigma <= 0:
         out[ok] = m[ok]
         return out.reshape(np.shape(measured))
-    lo, hi = np.zeros(ok.sum()), m[ok].copy()
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        val = mid * quantile_width_ratio(sigma / np.maximum(mid, 1e-300))
-        below = val < m[ok]
-        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-    out[ok] = 0.5 * (lo + hi)
+    rr, ww = _ratio_table()
+    out[ok] = _bisect_widths(np.ascontiguousarray(m[ok]), float(sigma), rr, ww)
     return out.reshape(np.shape(measured))
+
+
+@numba.njit(cache=True, nogil=True)
+def _bisect_widths(m: np.ndarray, sigma: float, rr: np.ndarray, ww: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """:func:`deconvolved_width`'s 60 bisection steps per width (compiled), with
+    :func:`quantile_width_ratio` on its table (``rr``, ``ww``) as numpy evaluates it."""
+    slope = (ww[-1] - ww[-2]) / (rr[-1] - rr[-2])
+    out = np.empty(m.shape[0])
+    for i in range(m.shape[0]):
+        lo, hi = 0.0, m[i]
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            x = sigma / max(mid, 1e-300)
+            ratio = np.interp(x, rr, ww) if x <= rr[-1] else ww[-1] + slope * (x - rr[-1])
+            if mid * ratio < m[i]:
+                lo = mid
+            else:
+                hi = mid
+        out[i] = 0.5 * (lo + hi)
+    return out

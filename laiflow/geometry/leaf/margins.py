@@ -18,6 +18,7 @@ import logging
 from dataclasses import dataclass
 from typing import TypeVar
 
+import numba
 import numpy as np
 
 from laiflow.errors import InputError
@@ -159,30 +160,59 @@ def band_edges(
     """
     nb = len(bounds) - 1
     band = np.searchsorted(bounds, s, side="right") - 1
-    keep = (band >= 0) & (band < nb)
-    band, tv = band[keep], np.asarray(t, dtype=np.float64)[keep]
-    # by band, then by t (lexsort's order): sorted by t first, then a stable (radix) sort by band
-    by_t = np.argsort(tv)
-    small = band.astype(np.int16) if nb < 2**15 else band
-    order = by_t[np.argsort(small[by_t], kind="stable")]
-    tv, band = tv[order], band[order]
-    count = np.bincount(band, minlength=nb)
-    start = np.concatenate([[0], np.cumsum(count)[:-1]])
-
-    def q(p: float) -> np.ndarray:
-        # plotting position p (n + 1): the order statistic whose expectation is the p-quantile
-        pos = start + np.clip(p * (count + 1) - 1, 0, np.maximum(count - 1, 0))
-        lo = np.floor(pos).astype(int)
-        hi = np.minimum(lo + 1, start + np.maximum(count - 1, 0))
-        lo, hi = np.clip(lo, 0, max(len(tv) - 1, 0)), np.clip(hi, 0, max(len(tv) - 1, 0))
-        if len(tv) == 0:
-            return np.full(nb, np.nan)
-        return tv[lo] + (pos - np.floor(pos)) * (tv[hi] - tv[lo])
-
-    left, right = edges_from_quantiles(q(0.1), q(0.3), q(0.7), q(0.9))
+    # each band's t sorted, and its quantiles at the plotting positions (compiled: one pass)
+    qs, count = _band_quantiles(
+        np.ascontiguousarray(band, dtype=np.int64), np.ascontiguousarray(t, dtype=np.float64), nb, _EDGE_QUANTILES
+    )
+    left, right = edges_from_quantiles(qs[0], qs[1], qs[2], qs[3])
     bad = count < min_points
     right[bad], left[bad] = np.nan, np.nan
     return left, right, count
+
+
+_EDGE_QUANTILES = np.array([0.1, 0.3, 0.7, 0.9])
+
+
+@numba.njit(cache=True, nogil=True)
+def _band_quantiles(
+    band: np.ndarray, t: np.ndarray, nb: int, ps: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Quantiles ``ps`` of ``t`` in each band ``0 .. nb - 1`` (points of other bands left out) at the
+    plotting positions ``p (n + 1)`` (the order statistic whose expectation is the p-quantile,
+    interpolated), and each band's count; as numpy computed them with the bands' t sorted
+    (a band with no points reads its neighbour's first value, NaN with no points at all)."""
+    count = np.zeros(nb, np.int64)
+    for i in range(band.shape[0]):
+        if 0 <= band[i] < nb:
+            count[band[i]] += 1
+    start = np.zeros(nb, np.int64)
+    for b in range(1, nb):
+        start[b] = start[b - 1] + count[b - 1]
+    total = start[nb - 1] + count[nb - 1] if nb > 0 else 0
+    tv = np.empty(total)
+    fill = start.copy()
+    for i in range(band.shape[0]):
+        b = band[i]
+        if 0 <= b < nb:
+            tv[fill[b]] = t[i]
+            fill[b] += 1
+    for b in range(nb):
+        tv[start[b] : start[b] + count[b]] = np.sort(tv[start[b] : start[b] + count[b]])
+    out = np.full((ps.shape[0], nb), np.nan)
+    if total == 0:
+        return out, count
+    top = total - 1
+    for j in range(ps.shape[0]):
+        p = ps[j]
+        for b in range(nb):
+            last = max(count[b] - 1, 0)
+            pos = start[b] + min(max(p * (count[b] + 1) - 1, 0.0), float(last))
+            fl = np.floor(pos)
+            lo = int(fl)
+            hi = min(lo + 1, start[b] + last)
+            lo, hi = min(max(lo, 0), top), min(max(hi, 0), top)
+            out[j, b] = tv[lo] + (pos - fl) * (tv[hi] - tv[lo])
+    return out, count
 
 
 @dataclass(frozen=True)
