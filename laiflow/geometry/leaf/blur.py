@@ -112,9 +112,47 @@ def normal_noise_in(
     if short.any():
         st = np.column_stack([np.asarray(s, float)[mem], np.asarray(t, float)[mem]])
         hm = hv[mem]
-        _, nb = cKDTree(st).query(st[short], k + 1)
-        med[short] = np.median(hm[nb[:, 1:]], axis=1)
+        rows = np.flatnonzero(short)
+        if len(rows) * len(st) <= _BRUTE_PAIRS:  # a few rows (at the margins): against every member
+            med[short] = _nearest_medians(st, hm, rows, int(k))
+        else:
+            _, nb = cKDTree(st).query(st[short], k + 1)
+            med[short] = np.median(hm[nb[:, 1:]], axis=1)
     return _robust_noise(hv[mem] - med, k)
+
+
+#: Point pairs up to which :func:`normal_noise_in` searches its short rows by brute force, not a tree.
+_BRUTE_PAIRS = 2_000_000
+
+
+@numba.njit(cache=True, nogil=True)
+def _nearest_medians(st: np.ndarray, h: np.ndarray, rows: np.ndarray, k: int) -> np.ndarray:  # pragma: no cover
+    """Median height of the ``k`` nearest other points of each of ``rows`` (distinct points), by
+    comparing all: ``np.median(h[cKDTree(st).query(st[rows], k + 1)[1][:, 1:]], axis=1)``."""
+    n = st.shape[0]
+    out = np.empty(rows.shape[0])
+    d2 = np.empty(k)
+    hv = np.empty(k)
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        m = 0
+        for o in range(n):
+            if o == i:
+                continue
+            dx, dy = st[o, 0] - st[i, 0], st[o, 1] - st[i, 1]
+            dd = dx * dx + dy * dy
+            if m == k and dd >= d2[k - 1]:
+                continue
+            p = m if m < k else k - 1
+            while p > 0 and d2[p - 1] > dd:
+                d2[p], hv[p] = d2[p - 1], hv[p - 1]
+                p -= 1
+            d2[p], hv[p] = dd, h[o]
+            if m < k:
+                m += 1
+        vals = np.sort(hv[:m])
+        out[r] = vals[m // 2] if m % 2 == 1 else (vals[m // 2 - 1] + vals[m // 2]) / 2.0
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
