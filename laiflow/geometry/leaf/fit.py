@@ -54,6 +54,7 @@ from __future__ import annotations
 import logging
 from typing import cast
 
+import numba
 import numpy as np
 from scipy import sparse
 from scipy.spatial import cKDTree
@@ -113,8 +114,32 @@ def _initial_order(pts: np.ndarray, gen: np.random.Generator) -> np.ndarray:
     return d[nn]
 
 
-def _knots_from(points: np.ndarray, u: np.ndarray, k: int, *, stiffness: float = 2.0) -> np.ndarray:
+@numba.njit(cache=True, nogil=True)
+def _bin_sums(u: np.ndarray, edges: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    """Count and coordinate sums of the points in each bin ``clip(searchsorted(edges, u) - 1, 0, k - 1)``
+    (``k = len(edges) - 1``), summed in row order as ``numpy.bincount`` sums them."""
+    k = edges.shape[0] - 1
+    cnt = np.zeros(k)
+    cen = np.zeros((k, 3))
+    for p in range(u.shape[0]):
+        i = min(max(np.searchsorted(edges, u[p]) - 1, 0), k - 1)
+        cnt[i] += 1.0
+        for d in range(3):
+            cen[i, d] += points[p, d]
+    return cnt, cen
+
+
+def _knots_from(
+    points: np.ndarray,
+    u: np.ndarray,
+    k: int,
+    *,
+    stiffness: float = 2.0,
+    lims: tuple[float, float] | None = None,
+) -> np.ndarray:
     """Centroids of ``k`` equal bins of ``u``, smoothed by a discrete smoothing spline.
+
+    The bins span the 0.5 and 99.5 % quantiles of ``u`` (``lims`` when the caller has them).
 
     The Whittaker smoother (weights = bin counts, normalised to mean 1)
     penalises third differences with ``stiffness ** 6`` (a smoothing window
@@ -126,11 +151,9 @@ def _knots_from(points: np.ndarray, u: np.ndarray, k: int, *, stiffness: float =
     the midrib does not bend more sharply than the blade is wide, where the
     ``(s, t)`` chart would fold, and a circular droop is shrunk by < 0.01 %.
     """
-    lo, hi = partition_quantile(u, [0.005, 0.995])
+    lo, hi = partition_quantile(u, [0.005, 0.995]) if lims is None else lims
     edges = np.linspace(lo, hi, k + 1)
-    i = np.clip(np.searchsorted(edges, u) - 1, 0, k - 1)
-    cnt = np.bincount(i, minlength=k).astype(float)
-    cen = np.stack([np.bincount(i, points[:, d], minlength=k) for d in range(3)], 1)
+    cnt, cen = _bin_sums(np.ascontiguousarray(u, dtype=np.float64), edges, np.ascontiguousarray(points, dtype=np.float64))
     ok = cnt > 0
     cen, w = cen[ok] / cnt[ok, None], cnt[ok] / cnt[ok].mean()
     if len(cen) < 5:
@@ -288,7 +311,7 @@ def _fit_work(
         half_w = float(partition_quantile(dist[core], 0.95))
         s_lo, s_hi = partition_quantile(s[core], [0.005, 0.995])
         step = (s_hi - s_lo) / k
-        poly = _knots_from(pts[core], s[core], k, stiffness=half_w / max(step, 1e-12))
+        poly = _knots_from(pts[core], s[core], k, stiffness=half_w / max(step, 1e-12), lims=(s_lo, s_hi))
         ext = 0.5 * (s_hi - s_lo) / k
         s_kn, cen = _resample(poly, k, ext)
     ends = np.array([robust_end(s[core], side=-1), robust_end(s[core], side=1)])
