@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TypeVar
 
 import numba
@@ -95,19 +96,85 @@ def robust_end(x: np.ndarray, *, side: int = 1, k: int = 3) -> float:
     v = np.sort(xs if m == xs.size else np.partition(xs, xs.size - m)[xs.size - m :])[::-1]
     if m - k < 3:
         return float(side * v[0])
-    j = np.arange(k, m + 1, dtype=float)
-    y = v[k - 1 : m]
-    p = np.linspace(0.5, 1.0, 11)[:, None]
-    z = j[None, :] ** p  # (P, J)
-    zc = z - z.mean(axis=1, keepdims=True)
-    slope = -np.sum(zc * (y - y.mean()), axis=1) / np.sum(zc * zc, axis=1)  # A >= 0 expected
-    e = y.mean() + slope * z.mean(axis=1)
-    res = np.sum((y[None, :] - (e[:, None] - slope[:, None] * z)) ** 2, axis=1)
-    best = int(np.argmin(np.where(slope >= 0, res, np.inf))) if np.any(slope >= 0) else 0
+    # the fit for each p (compiled, numpy's arithmetic and summation order: see _end_fit)
+    e_best = _end_fit(np.ascontiguousarray(v[k - 1 : m]), _order_powers(k, m))
     # never beyond what the exact law allows from the extremes (p >= 0.5):
     # a noisy fit must not extrapolate a blunt end past its last points
     cap = v[0] + 3.0 * (v[0] - v[k - 1])
-    return float(side * np.clip(e[best], v[k - 1], cap))
+    return float(side * np.clip(e_best, v[k - 1], cap))
+
+
+@lru_cache(maxsize=256)
+def _order_powers(k: int, m: int) -> np.ndarray:
+    """``j ** p`` for the order statistics ``j = k .. m`` and the 11 exponents ``p`` in [0.5, 1], (11, J)."""
+    j = np.arange(k, m + 1, dtype=float)
+    z = j[None, :] ** np.linspace(0.5, 1.0, 11)[:, None]
+    z.flags.writeable = False
+    return z
+
+
+@numba.njit(cache=True, nogil=True)
+def _pairwise_sum(a: np.ndarray) -> float:  # pragma: no cover - compiled
+    """``numpy.add.reduce`` of a contiguous float64 vector, in numpy's pairwise order (blocks of 8, halves past 128)."""
+    n = a.shape[0]
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[i]
+        return res
+    if n <= 128:
+        r = a[:8].copy()
+        i = 8
+        while i < n - (n % 8):
+            for q in range(8):
+                r[q] += a[i + q]
+            i += 8
+        res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        while i < n:
+            res += a[i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise_sum(a[:n2]) + _pairwise_sum(a[n2:])
+
+
+@numba.njit(cache=True, nogil=True)
+def _end_fit(y: np.ndarray, z: np.ndarray) -> float:  # pragma: no cover - compiled
+    """:func:`robust_end`'s least-squares fit of ``y = e - A z_p`` for each row ``z_p`` of ``z``: the ``e`` of
+    the best fit with ``A >= 0`` (of the first row when none has), as the numpy expressions computed it:
+
+    ``zc = z - z.mean(1)``; ``A = -sum(zc (y - mean(y))) / sum(zc zc)``; ``e = mean(y) + A mean(z)``;
+    residual ``sum((y - (e - A z))**2)``.
+    """
+    P, J = z.shape
+    ym = _pairwise_sum(y) / J
+    dy = y - ym
+    best, best_res, any_ok = 0, np.inf, False
+    e0 = 0.0
+    buf = np.empty(J)
+    buf2 = np.empty(J)
+    e_best = 0.0
+    for p in range(P):
+        zm = _pairwise_sum(z[p]) / J
+        for q in range(J):
+            zc = z[p, q] - zm
+            buf[q] = zc * dy[q]
+            buf2[q] = zc * zc
+        slope = -_pairwise_sum(buf) / _pairwise_sum(buf2)
+        e = ym + slope * zm
+        if p == 0:
+            e0 = e
+        for q in range(J):
+            d = y[q] - (e - slope * z[p, q])
+            buf[q] = d * d
+        res = _pairwise_sum(buf)
+        # argmin over the rows with slope >= 0 (others inf): the first of equal residuals
+        if slope >= 0:
+            if not any_ok or res < best_res:
+                best, best_res, e_best = p, res, e
+            any_ok = True
+    return e_best if any_ok else e0
 
 
 def edges_from_quantiles(q10: _Q, q30: _Q, q70: _Q, q90: _Q) -> tuple[_Q, _Q]:
