@@ -64,13 +64,40 @@ def _canonical(points: np.ndarray) -> np.ndarray:
     pts = np.ascontiguousarray(points, dtype=np.float64)
     if len(pts) < 2:
         return pts - pts.mean(axis=0) if len(pts) else pts
-    c = pts.mean(axis=0)
+    c = _column_means(pts)  # pts.mean(axis=0), summed row after row as numpy does
     d = pts - c
     _, axes = np.linalg.eigh(d.T @ d)
     q = _rotate(pts, c, np.ascontiguousarray(axes))  # row by row: equal rows stay equal, bit for bit
-    flip = np.einsum("ij,ij,ij->j", q, q, q) < 0.0
+    m3, scale = _third_moments(q)
+    # the sign of each third moment; einsum's own sum only where this one is within rounding of 0
+    # (einsum adds in another order; far from 0 both have the same sign)
+    unsure = np.abs(m3) <= 1e-9 * scale
+    flip = np.where(unsure, np.einsum("ij,ij,ij->j", q, q, q) < 0.0, m3 < 0.0) if unsure.any() else m3 < 0.0
     q[:, flip] *= -1.0
     return q
+
+
+@numba.njit(cache=True, nogil=True)
+def _column_means(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """``pts.mean(axis=0)`` of an (n, 3) C-ordered array: numpy reduces axis 0 row after row, so the same sums."""
+    out = np.zeros(3)
+    for i in range(pts.shape[0]):
+        for d in range(3):
+            out[d] += pts[i, d]
+    return out / pts.shape[0]
+
+
+@numba.njit(cache=True, nogil=True)
+def _third_moments(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Sum of ``q**3`` per column and of ``|q|**3`` (its rounding scale), row after row."""
+    m3 = np.zeros(3)
+    sc = np.zeros(3)
+    for i in range(q.shape[0]):
+        for d in range(3):
+            v = q[i, d] * q[i, d] * q[i, d]
+            m3[d] += v
+            sc[d] += abs(v)
+    return m3, sc
 
 
 @numba.njit(cache=True, nogil=True)
