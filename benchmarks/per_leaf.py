@@ -5,9 +5,10 @@
 The scene is ``benchmarks/bench.py``'s 1 M-point one (``make_scene(layout="exp6", seed, density=5.3)``
 written as binary PLY); the default ``laiflow`` flow segments it once, and every leaf it finds is then
 measured, in this one process, by each estimator as its stage calls it: ``area.leaf_surface`` (whole:
-leaf frame fit, outline and lattice; its frame fit and its outline apart; and the lattice alone on a
-fitted frame; the whole and the fit also with the frame's surface fitted on every working-set point,
-``fit_once(per_knot=None)``, as before the even subset of docs/method.md's Frame fit subset) and ``area.som`` (the
+leaf frame fit on every working-set point, outline and lattice; its frame fit and its outline apart;
+and the lattice alone on a fitted frame; the whole and the fit also with the frame's surface fitted
+on the even subset of docs/method.md's Frame fit subset, ``fit_once(per_knot=FIT_POINTS_PER_KNOT)``,
+the stage's ``fit_every_point=false``) and ``area.som`` (the
 paper's SOM, exact best-matching units; the same with :func:`reference_batch_som`, the training as
 it was before the exact search was compiled, a KD-tree per epoch; and ``search="walk"``). Each leaf's
 time is the fastest of ``--repeat`` calls, in CPU seconds of this process (``time.process_time``: on
@@ -167,15 +168,14 @@ def main() -> None:
             return kohonen_area(pts, rng=lid).area_m2
 
     names = {
-        "ls_whole_every": "`area.leaf_surface`, frame surface fitted on every working-set point (before)",
-        "ls_frame_every": "`area.leaf_surface`: its leaf frame fit on every point (`fit_once(per_knot=None)`)",
-        "ls_outline_every": "`area.leaf_surface`: its leaf outline on that frame",
-        "ls_whole": (
-            f"`area.leaf_surface` (leaf frame fit + outline + lattice; fit on {FIT_POINTS_PER_KNOT:g} points a knot)"
-        ),
+        "ls_whole": "`area.leaf_surface` (leaf frame fit on every working-set point + outline + lattice; the default)",
         "ls_frame": "`area.leaf_surface`: its leaf frame fit (`fit_once`)",
         "ls_outline": "`area.leaf_surface`: its leaf outline on that frame",
         "ls_lattice": "`area.leaf_surface`: the lattice alone on a fitted frame and outline",
+        "ls_whole_subset": (
+            f"`area.leaf_surface`, frame fit on {FIT_POINTS_PER_KNOT:g} points a knot (`fit_every_point=false`)"
+        ),
+        "ls_frame_subset": "`area.leaf_surface`: that leaf frame fit (`fit_once(per_knot=FIT_POINTS_PER_KNOT)`)",
         "som_reference": "`area.som`, exact, the KD-tree training before (`reference_batch_som`)",
         "som_exact": "`area.som`, exact (the default)",
         "som_walk": '`area.som`, `search="walk"`',
@@ -183,24 +183,24 @@ def main() -> None:
     cols: dict[str, list[tuple[float, float]]] = {k: [] for k in names}
     worst = 0.0
     rel = []
+    sub = FIT_POINTS_PER_KNOT
     for lid, pts, mid in leaves:
-        every = fit_once(pts, midrib=mid, rng=lid, per_knot=None)
-        cols["ls_whole_every"].append(
+        fit = fitted(pts, mid, lid)
+        subset = fit_once(pts, midrib=mid, rng=lid, per_knot=sub)
+        rel.append(leaf_surface_area(pts, fit=subset).area_m2 / leaf_surface_area(pts, fit=fit).area_m2 - 1)
+        cols["ls_whole"].append(_fastest(lambda: leaf_surface_area(pts, midrib=mid, rng=lid), a.repeat))  # noqa: B023
+        cols["ls_frame"].append(_fastest(lambda: fit_once(pts, midrib=mid, rng=lid), a.repeat))  # noqa: B023
+        cols["ls_outline"].append(_outline_time(pts, mid, lid, a.repeat, None))
+        cols["ls_lattice"].append(_fastest(lambda: leaf_surface_area(pts, fit=fit), a.repeat))  # noqa: B023
+        cols["ls_whole_subset"].append(
             _fastest(
-                lambda: leaf_surface_area(pts, fit=fit_once(pts, midrib=mid, rng=lid, per_knot=None)),  # noqa: B023
+                lambda: leaf_surface_area(pts, fit=fit_once(pts, midrib=mid, rng=lid, per_knot=sub)),  # noqa: B023
                 a.repeat,
             )
         )
-        cols["ls_frame_every"].append(
-            _fastest(lambda: fit_once(pts, midrib=mid, rng=lid, per_knot=None), a.repeat)  # noqa: B023
+        cols["ls_frame_subset"].append(
+            _fastest(lambda: fit_once(pts, midrib=mid, rng=lid, per_knot=sub), a.repeat)  # noqa: B023
         )
-        cols["ls_outline_every"].append(_outline_time(pts, mid, lid, a.repeat, None))
-        fit = fitted(pts, mid, lid)
-        rel.append(leaf_surface_area(pts, fit=fit).area_m2 / leaf_surface_area(pts, fit=every).area_m2 - 1)
-        cols["ls_whole"].append(_fastest(lambda: leaf_surface_area(pts, midrib=mid, rng=lid), a.repeat))  # noqa: B023
-        cols["ls_frame"].append(_fastest(lambda: fit_once(pts, midrib=mid, rng=lid), a.repeat))  # noqa: B023
-        cols["ls_outline"].append(_outline_time(pts, mid, lid, a.repeat, FIT_POINTS_PER_KNOT))
-        cols["ls_lattice"].append(_fastest(lambda: leaf_surface_area(pts, fit=fit), a.repeat))  # noqa: B023
         cols["som_reference"].append(_fastest(lambda: reference(pts, lid), a.repeat))  # noqa: B023
         cols["som_exact"].append(_fastest(lambda: kohonen_area(pts, rng=lid), a.repeat))  # noqa: B023
         cols["som_walk"].append(_fastest(lambda: kohonen_area(pts, rng=lid, search="walk"), a.repeat))  # noqa: B023
@@ -213,7 +213,7 @@ def main() -> None:
         print(f"| {names[k]} | {np.median(cpu):.1f} | {np.percentile(cpu, 90):.1f} | {np.median(wall):.1f} |")
     r = np.abs(rel)
     print(
-        "`area.leaf_surface` on the subset fit against every point: relative area difference "
+        "`area.leaf_surface` with the subset fit against the default: relative area difference "
         f"median {np.median(r):.1e}, 90th percentile {np.percentile(r, 90):.1e}, largest {r.max():.1e} "
         f"(mean signed {np.mean(rel):+.1e})"
     )
