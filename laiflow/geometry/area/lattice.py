@@ -15,6 +15,7 @@ References
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 __all__ = ["cell_areas", "lattice_area", "lattice_triangles", "triangle_areas"]
@@ -123,7 +124,26 @@ def cell_areas(vertices: np.ndarray) -> np.ndarray:
 
 
 def _doubled_halves(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Twice the areas of every square's triangles a (1 -> 2 -> 3) and b (3 -> 4 -> 1), each (R-1, C-1)."""
-    v1, v2, v3, v4 = v[:-1, :-1], v[:-1, 1:], v[1:, 1:], v[1:, :-1]
-    d13 = v3 - v1
-    return np.linalg.norm(np.cross(v2 - v1, d13), axis=-1), np.linalg.norm(np.cross(d13, v4 - v1), axis=-1)
+    """Twice the areas of every square's triangles a (1 -> 2 -> 3) and b (3 -> 4 -> 1), each (R-1, C-1):
+    ``norm(cross(v2 - v1, v3 - v1))`` and ``norm(cross(v3 - v1, v4 - v1))``, compiled (:func:`_halves`)."""
+    return _halves(np.ascontiguousarray(v))
+
+
+@numba.njit(cache=True, nogil=True)
+def _halves(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """:func:`_doubled_halves` in one loop, numpy's arithmetic: ``np.cross``'s ``a1 b2 - a2 b1`` per
+    component, ``np.linalg.norm``'s square root of the three squares summed left to right."""
+    r, c = v.shape[0] - 1, v.shape[1] - 1
+    a = np.empty((r, c))
+    b = np.empty((r, c))
+    for i in range(r):
+        for j in range(c):
+            x1, y1, z1 = v[i, j, 0], v[i, j, 1], v[i, j, 2]
+            p0, p1, p2 = v[i, j + 1, 0] - x1, v[i, j + 1, 1] - y1, v[i, j + 1, 2] - z1  # v2 - v1
+            d0, d1, d2 = v[i + 1, j + 1, 0] - x1, v[i + 1, j + 1, 1] - y1, v[i + 1, j + 1, 2] - z1  # v3 - v1
+            q0, q1, q2 = v[i + 1, j, 0] - x1, v[i + 1, j, 1] - y1, v[i + 1, j, 2] - z1  # v4 - v1
+            c0, c1, c2 = p1 * d2 - p2 * d1, p2 * d0 - p0 * d2, p0 * d1 - p1 * d0
+            a[i, j] = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+            c0, c1, c2 = d1 * q2 - d2 * q1, d2 * q0 - d0 * q2, d0 * q1 - d1 * q0
+            b[i, j] = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    return a, b

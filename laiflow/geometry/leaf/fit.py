@@ -395,12 +395,39 @@ def _fit_surface(
         lam = 1e-2 * np.trace(AtA) / AtA.shape[0]
         coef = np.linalg.solve(AtA + lam * reg, Atb)
         bf, res = profile_foot(bo, rhs, coef.reshape(n_prof, 5), jj, ww)
-        res *= w0
-        sig = 1.4826 * float(np.median(np.abs(res[core]))) + 1e-12
-        u2 = (res / (4.685 * sig)) ** 2
-        wgt = np.where((u2 < 1) & core, (1 - u2) ** 2, 0.0)
+        wgt = _tukey_weights(res, core, w0)
     prof = coef.reshape(n_prof, 5) * w0 ** np.array([1.0, 0.0, 0.0, -1.0, -1.0])
     return fr0._like(across=B, normal=N, s_profile=s_prof, profile=prof, sigma_h_m=1.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _tukey_weights(res: np.ndarray, core: np.ndarray, w0: float) -> np.ndarray:  # pragma: no cover - compiled
+    """Tukey biweights (c = 4.685 robust sigmas) of the profile residuals ``res * w0`` (``res`` scaled in
+    place), 0 off the core; the sigma is 1.4826 x the core's median absolute residual (+ 1e-12).
+    The numpy expressions' arithmetic (``np.median``'s middle value, or the mean of the two)."""
+    n = res.shape[0]
+    m = 0
+    for i in range(n):
+        res[i] *= w0
+        if core[i]:
+            m += 1
+    a = np.empty(m)
+    q = 0
+    for i in range(n):
+        if core[i]:
+            a[q] = abs(res[i])
+            q += 1
+    out = np.zeros(n)
+    if m == 0:  # numpy: a NaN median, so no weight anywhere
+        return out
+    sig = 1.4826 * np.median(a) + 1e-12
+    cut = 4.685 * sig
+    for i in range(n):
+        x = res[i] / cut
+        u2 = x * x
+        if u2 < 1 and core[i]:
+            out[i] = (1 - u2) * (1 - u2)
+    return out
 
 
 def _measure(
