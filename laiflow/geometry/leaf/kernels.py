@@ -338,12 +338,12 @@ def _segment_foot(
 
 
 @numba.njit(cache=True, nogil=True)
-def nearest_vertex(pts: np.ndarray, dc: np.ndarray, block: int = 32) -> np.ndarray:  # pragma: no cover - compiled
+def nearest_vertex(pts: np.ndarray, dc: np.ndarray, block: int = 16) -> np.ndarray:  # pragma: no cover - compiled
     """Index of the nearest row of ``dc`` (the dense midrib table, a smooth polyline) to every point.
 
     Exact, as a cKDTree query (up to points at exactly equal distances): the table is cut into runs of
     ``block`` rows, each bounded by a sphere; a run is searched only when its sphere may hold a row
-    nearer than the best so far, starting with the run whose sphere is nearest.
+    nearer than the best so far, starting with the run whose centre is nearest.
     """
     m = dc.shape[0]
     nb = (m + block - 1) // block
@@ -359,27 +359,36 @@ def nearest_vertex(pts: np.ndarray, dc: np.ndarray, block: int = 32) -> np.ndarr
             r = max(r, math.sqrt(dx * dx + dy * dy + dz * dz))
         rad[b] = r * (1.0 + 1e-9) + 1e-300
     out = np.empty(pts.shape[0], np.int64)
-    lb = np.empty(nb)
+    cd2 = np.empty(nb)
     for p in range(pts.shape[0]):
         px, py, pz = pts[p, 0], pts[p, 1], pts[p, 2]
         first = 0
         for b in range(nb):
             dx, dy, dz = px - cen[b, 0], py - cen[b, 1], pz - cen[b, 2]
-            lb[b] = math.sqrt(dx * dx + dy * dy + dz * dz) - rad[b]
-            if lb[b] < lb[first]:
+            cd2[b] = dx * dx + dy * dy + dz * dz
+            if cd2[b] < cd2[first]:
                 first = b
         best = np.inf
+        reach = np.inf  # sqrt(best): a run whose sphere lies wholly beyond it holds no nearer row
         arg = 0
         for it in range(nb + 1):
             b = first if it == 0 else it - 1
-            if it > 0 and (b == first or (lb[b] > 0 and lb[b] * lb[b] > best)):
-                continue
+            if it > 0:
+                if b == first:
+                    continue
+                lim = rad[b] + reach
+                if cd2[b] > lim * lim:  # the centre farther than radius + best distance (no square root)
+                    continue
+            improved = False
             for k in range(b * block, min((b + 1) * block, m)):
                 dx, dy, dz = dc[k, 0] - px, dc[k, 1] - py, dc[k, 2] - pz
                 d2 = dx * dx + dy * dy + dz * dz
                 if d2 < best or (d2 == best and k < arg):
                     best = d2
                     arg = k
+                    improved = True
+            if improved:
+                reach = math.sqrt(best)
         out[p] = arg
     return out
 
