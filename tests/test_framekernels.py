@@ -164,6 +164,7 @@ def test_compiled_frame_loops_are_the_numpy_expressions(seed):
         # it by less than a table step's turn times the distance), never a table vertex's s for a
         # whole wedge of points
         dist = np.linalg.norm(pts - fr._curve(sp)[0], axis=1)
+        assert same(fr._distance(pts, sp), np.linalg.norm(pts - ref_curve(fr, sp)[0], axis=1))
         assert np.all(np.abs(sp - ref_project(fr, pts)) <= 0.02 * dist + 1e-12)
         for a, b in zip(fr._local_at(pts, sp), ref_local_at(fr, pts, sp)):
             assert same(a, b)

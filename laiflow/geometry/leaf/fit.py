@@ -304,7 +304,7 @@ def _fit_work(
     for it in range(iterations + 1):
         fr = LeafFrame(s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), 0.0, 1.0, 0.0, 0.0)
         s = fr.project(pts)
-        dist = np.linalg.norm(pts - fr._curve(s)[0], axis=1)
+        dist = fr._distance(pts, s)
         core = dist <= 2.0 * partition_quantile(dist, 0.9)
         if it == iterations:
             break
@@ -329,7 +329,7 @@ def _fit_work(
     fr = _fit_surface(pts, s, core, s_kn, cen, ends)
     # every point's arc length on the fitted midrib, and its core (near the midrib), as on the subset
     s = fr.project(allpts)
-    dist = np.linalg.norm(allpts - fr._curve(s)[0], axis=1)
+    dist = fr._distance(allpts, s)
     return _measure(fr, allpts, dist <= 2.0 * partition_quantile(dist, 0.9), s)
 
 
@@ -440,7 +440,7 @@ def _measure(
     """
     s_, t_, h_, surf = fr._local_feet(pts, fr.project(pts) if s is None else s)
     if core is None:
-        dist = np.linalg.norm(pts - fr._curve(s_)[0], axis=1)
+        dist = fr._distance(pts, s_)
         core = dist <= 2.0 * partition_quantile(dist, 0.9)
     sig_h = 1.4826 * float(np.median(np.abs(h_[core]))) + 1e-12
     near = core & (np.abs(h_) <= 3.5 * sig_h)

@@ -23,6 +23,7 @@ __all__ = [
     "arc_from",
     "arc_terms",
     "curve_at",
+    "curve_distance",
     "foot_at",
     "frame_at",
     "nearest_vertex",
@@ -98,6 +99,19 @@ def curve_at(
             for d in range(3):
                 c[p, d] = c[p, d] + e * T[p, d]
     return c, T
+
+
+@numba.njit(cache=True, nogil=True)
+def curve_distance(
+    pts: np.ndarray, s: np.ndarray, ds: np.ndarray, dc: np.ndarray, dt: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
+    """``np.linalg.norm(pts - curve_at(s, ds, dc, dt)[0], axis=1)``: each point's distance to its midrib point."""
+    c, _ = curve_at(s, ds, dc, dt)
+    out = np.empty(s.shape[0])
+    for p in range(s.shape[0]):
+        dx, dy, dz = pts[p, 0] - c[p, 0], pts[p, 1] - c[p, 1], pts[p, 2] - c[p, 2]
+        out[p] = np.sqrt(dx * dx + dy * dy + dz * dz)
+    return out
 
 
 @numba.njit(cache=True, nogil=True)

@@ -21,6 +21,7 @@ from laiflow.geometry.leaf.kernels import (
     arc_from,
     arc_terms,
     curve_at,
+    curve_distance,
     foot_at,
     frame_at,
     nearest_vertex,
@@ -205,6 +206,11 @@ class LeafFrame:
     def _curve(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Midrib point and unit tangent at every ``s`` (straight beyond the knots)."""
         return curve_at(np.ascontiguousarray(s, dtype=np.float64), *self._tables()[:3])
+
+    def _distance(self, points: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Distance of every point to the midrib point at its ``s``, (N,) metres."""
+        pts = np.ascontiguousarray(points, dtype=np.float64)
+        return curve_distance(pts, np.ascontiguousarray(s, dtype=np.float64), *self._tables()[:3])
 
     def _frame(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Midrib point, tangent, across, normal and profile coefficients at every ``s``."""
