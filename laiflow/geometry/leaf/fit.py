@@ -115,7 +115,9 @@ def _initial_order(pts: np.ndarray, gen: np.random.Generator) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _bin_sums(u: np.ndarray, edges: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+def _bin_sums(
+    u: np.ndarray, edges: np.ndarray, points: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """Count and coordinate sums of the points in each bin ``clip(searchsorted(edges, u) - 1, 0, k - 1)``
     (``k = len(edges) - 1``), summed in row order as ``numpy.bincount`` sums them."""
     k = edges.shape[0] - 1
@@ -153,7 +155,9 @@ def _knots_from(
     """
     lo, hi = partition_quantile(u, [0.005, 0.995]) if lims is None else lims
     edges = np.linspace(lo, hi, k + 1)
-    cnt, cen = _bin_sums(np.ascontiguousarray(u, dtype=np.float64), edges, np.ascontiguousarray(points, dtype=np.float64))
+    cnt, cen = _bin_sums(
+        np.ascontiguousarray(u, dtype=np.float64), edges, np.ascontiguousarray(points, dtype=np.float64)
+    )
     ok = cnt > 0
     cen, w = cen[ok] / cnt[ok, None], cnt[ok] / cnt[ok].mean()
     if len(cen) < 5:

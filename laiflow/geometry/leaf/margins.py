@@ -150,7 +150,7 @@ def _end_fit(y: np.ndarray, z: np.ndarray) -> float:  # pragma: no cover - compi
     P, J = z.shape
     ym = _pairwise_sum(y) / J
     dy = y - ym
-    best, best_res, any_ok = 0, np.inf, False
+    best_res, any_ok = np.inf, False
     e0 = 0.0
     buf = np.empty(J)
     buf2 = np.empty(J)
@@ -172,7 +172,7 @@ def _end_fit(y: np.ndarray, z: np.ndarray) -> float:  # pragma: no cover - compi
         # argmin over the rows with slope >= 0 (others inf): the first of equal residuals
         if slope >= 0:
             if not any_ok or res < best_res:
-                best, best_res, e_best = p, res, e
+                best_res, e_best = res, e
             any_ok = True
     return e_best if any_ok else e0
 
