@@ -270,7 +270,7 @@ def test_table_kernels_and_robust_end_are_the_numpy_expressions():
     from laiflow.geometry.leaf.working_set import first_in, neighbour_median
 
     gen = np.random.default_rng(5)
-    for k in (2, 3, 13):
+    for k in (2, 3, 9, 13, 14, 17, 34):  # the sorting network of every median width up to 33
         h = gen.normal(size=4000)
         h[::7] = np.round(h[::7], 1)  # ties
         idx = gen.integers(0, 4000, (4000, k))

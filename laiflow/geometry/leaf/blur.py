@@ -27,6 +27,7 @@ from scipy.spatial import cKDTree
 from scipy.stats import norm
 
 from laiflow.geometry.leaf.margins import edges_from_quantiles
+from laiflow.geometry.leaf.working_set import median_network, sorted_middle
 
 __all__ = ["deconvolved_width", "normal_noise", "normal_noise_in", "quantile_width_ratio"]
 
@@ -108,7 +109,7 @@ def normal_noise_in(
     if int(mem.sum()) <= k:
         return 0.0
     hv = np.ascontiguousarray(h, dtype=np.float64)
-    med, short = _member_medians(hv, np.ascontiguousarray(table, dtype=np.int64), mem, int(k))
+    med, short = _member_medians(hv, np.ascontiguousarray(table, dtype=np.int64), mem, int(k), median_network(int(k)))
     if short.any():
         st = np.column_stack([np.asarray(s, float)[mem], np.asarray(t, float)[mem]])
         hm = hv[mem]
@@ -157,10 +158,10 @@ def _nearest_medians(st: np.ndarray, h: np.ndarray, rows: np.ndarray, k: int) ->
 
 @numba.njit(cache=True, nogil=True)
 def _member_medians(
-    h: np.ndarray, idx: np.ndarray, member: np.ndarray, k: int
+    h: np.ndarray, idx: np.ndarray, member: np.ndarray, k: int, net: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """Per member (in order): the median height of the first ``k`` members after column 0 of its row
-    (as ``np.median``), and whether its row held fewer than ``k``."""
+    (as ``np.median``, by the sorting network ``net``), and whether its row held fewer than ``k``."""
     n, m = idx.shape
     rows = np.flatnonzero(member)
     out = np.zeros(rows.shape[0])
@@ -175,19 +176,12 @@ def _member_medians(
             o = idx[i, j]
             if o >= n or not member[o]:
                 continue
-            v = h[o]
-            p = q
-            while p > 0 and buf[p - 1] > v:
-                buf[p] = buf[p - 1]
-                p -= 1
-            buf[p] = v
+            buf[q] = h[o]
             q += 1
         if q < k:
             short[r] = True
-        elif k % 2 == 1:
-            out[r] = buf[k // 2]
         else:
-            out[r] = (buf[k // 2 - 1] + buf[k // 2]) / 2.0
+            out[r] = sorted_middle(buf, k, net)
     return out, short
 
 

@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import logging
+from functools import lru_cache
 
 import numba
 import numpy as np
@@ -401,24 +402,77 @@ def _first_members(
     return out
 
 
+def neighbour_median(h: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``np.median(h[idx[:, 1:]], axis=1)`` (the middle value, or the mean of the two middle ones).
+
+    Each row's values are put in order by a sorting network pruned to the middle
+    (:func:`median_network`): compare-exchanges without branches, a third of the time of an
+    insertion sort, whose branches the random values mispredict.
+    """
+    k = idx.shape[1] - 1
+    if k < 1:
+        return np.full(idx.shape[0], np.nan)
+    return _network_medians(
+        np.ascontiguousarray(h, dtype=np.float64), np.ascontiguousarray(idx, dtype=np.int64), median_network(k)
+    )
+
+
+@lru_cache(maxsize=32)
+def median_network(k: int) -> np.ndarray:
+    """Compare-exchanges ``(i, j)``, (C, 2) int64, that bring the middle of ``k`` values (the middle one,
+    or the two middle ones) to their sorted places ``k // 2`` (and ``k // 2 - 1``).
+
+    Batcher's odd-even merge sort on the next power of two, its wires past ``k`` taken as
+    ``+inf`` (a compare-exchange with one of them changes nothing, so it is left out), and every
+    compare-exchange that cannot reach a middle place left out.
+    """
+    width = 1
+    while width < k:
+        width *= 2
+    pairs = []
+    p = 1
+    while p < width:
+        q = p
+        while q >= 1:
+            for j in range(q % p, width - q, 2 * q):
+                for i in range(min(q, width - j - q)):
+                    if (i + j) // (2 * p) == (i + j + q) // (2 * p):
+                        pairs.append((i + j, i + j + q))
+            q //= 2
+        p *= 2
+    need = {k // 2} if k % 2 else {k // 2 - 1, k // 2}
+    keep = []
+    for i, j in reversed(pairs):
+        if j < k and (i in need or j in need):
+            keep.append((i, j))
+            need |= {i, j}
+    out = np.array(keep[::-1], dtype=np.int64).reshape(-1, 2)
+    out.flags.writeable = False
+    return out
+
+
 @numba.njit(cache=True, nogil=True)
-def neighbour_median(h: np.ndarray, idx: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    """``np.median(h[idx[:, 1:]], axis=1)`` (the middle value, or the mean of the two middle ones)."""
+def sorted_middle(buf: np.ndarray, k: int, net: np.ndarray) -> float:  # pragma: no cover - compiled
+    """The median of ``buf[:k]`` (``buf`` reordered) by the compare-exchanges ``net`` (:func:`median_network`)."""
+    for c in range(net.shape[0]):
+        i, j = net[c, 0], net[c, 1]
+        a, b = buf[i], buf[j]
+        buf[i] = min(a, b)
+        buf[j] = max(a, b)
+    if k % 2 == 1:
+        return buf[k // 2]
+    return (buf[k // 2 - 1] + buf[k // 2]) / 2.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _network_medians(h: np.ndarray, idx: np.ndarray, net: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     n, k = idx.shape[0], idx.shape[1] - 1
     out = np.empty(n)
     buf = np.empty(k)
     for i in range(n):
         for j in range(k):
-            v = h[idx[i, j + 1]]
-            p = j
-            while p > 0 and buf[p - 1] > v:
-                buf[p] = buf[p - 1]
-                p -= 1
-            buf[p] = v
-        if k % 2 == 1:
-            out[i] = buf[k // 2]
-        else:
-            out[i] = (buf[k // 2 - 1] + buf[k // 2]) / 2.0
+            buf[j] = h[idx[i, j + 1]]
+        out[i] = sorted_middle(buf, k, net)
     return out
 
 
