@@ -381,18 +381,16 @@ def margin_blur(
     key = 2 * i + rside
     half = 0.5 * (right - left)
     out = MarginBlur(0.0, float("nan"), 0, w)
+    uc, ic, kc = np.ascontiguousarray(u), np.ascontiguousarray(i), np.ascontiguousarray(key)
     for _ in range(max(int(iterations), 1)):
-        wide = np.isfinite(half) & (half >= WIDE_WINDOWS * w)
-        sel = wide[i] & np.isfinite(u) & (u >= -2.0 * w)
-        plate = sel & (u < -w)
-        n_sides = int(np.count_nonzero(np.bincount(key[sel], minlength=2 * nb)))  # distinct sides, without a sort
-        n_plate = int(plate.sum())
+        # the band sides wide enough for the window, their points within 2 windows of the margin:
+        # distinct sides, plateau points, and the count and sum of squares of the rest (compiled)
+        n_sides, n_plate, n_x, sxx = _plateau_sums(uc, ic, kc, np.ascontiguousarray(half), float(w), 2 * nb)
         if n_sides < 3 or n_plate < 12:
             break
         # ratio of pooled sums (a per-side ratio of small counts is biased)
-        x = u[sel & ~plate] + w
-        m0 = w * x.size / n_plate
-        m2 = w * float(np.sum(x * x)) / n_plate
+        m0 = w * n_x / n_plate
+        m2 = w * sxx / n_plate
         sig = float(np.sqrt(max(m2 - m0**3 / 3.0, 0.0) / max(m0, 1e-300)))
         out = MarginBlur(m0 - w, sig, n_sides, w)
         if 3.0 * sig <= w:
@@ -421,6 +419,39 @@ def margin_blur(
                 )
     logger.debug("margin blur %.3g m, offset %.3g m over %d band sides", out.blur_m, out.offset_m, out.n_sides)
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _plateau_sums(
+    u: np.ndarray, i: np.ndarray, key: np.ndarray, half: np.ndarray, w: float, n_keys: int
+) -> tuple[int, int, int, float]:  # pragma: no cover - compiled
+    """:func:`margin_blur`'s sums for the window ``w``, as its numpy expressions computed them.
+
+    Points of the bands whose half-width is at least :data:`WIDE_WINDOWS` windows, with
+    ``u >= -2 w``: the number of distinct band sides among them, of plateau points (``u < -w``),
+    and of the others, with ``sum(x * x)`` of ``x = u + w`` over those (numpy's pairwise order,
+    in row order)."""
+    seen = np.zeros(n_keys, np.bool_)
+    n_sides, n_plate = 0, 0
+    x = np.empty(u.shape[0])
+    n_x = 0
+    for p in range(u.shape[0]):
+        hb = half[i[p]]
+        if not (np.isfinite(hb) and hb >= WIDE_WINDOWS * w):
+            continue
+        up = u[p]
+        if not (np.isfinite(up) and up >= -2.0 * w):
+            continue
+        if not seen[key[p]]:
+            seen[key[p]] = True
+            n_sides += 1
+        if up < -w:
+            n_plate += 1
+        else:
+            v = up + w
+            x[n_x] = v * v
+            n_x += 1
+    return n_sides, n_plate, n_x, _pairwise_sum(x[:n_x])
 
 
 def _centre_offset(
