@@ -20,8 +20,12 @@ run is repeated with the typical height of the growth stage in the file name
 
 A predicted leaf (``leaf_id`` of the result's cloud) matches a labelled organ (label >= 2) at
 IoU >= 0.5 (:func:`laiflow.evaluate.match_instances`); organs under 50 points are not counted.
-Some multiview files hold the pot or soil disc inside an organ label: it is counted like any
-organ. The Label3DMaize data are GPL-3.0: they are read in place, never copied; without them
+Every multiview file holds its pot or soil disc inside one organ label (its last): the label
+most of whose points (more than :data:`POT_SHARE_BELOW`) lie below the lowest stem point is that
+pot, not a leaf. Its points count as no leaf (the flow should give them to the ground, issue 28),
+so a predicted leaf made of them is a false leaf; ``pot in leaves`` is the share of its points
+the flow left in leaves. ``--pot-as-organ`` counts it like any organ (the figures before
+session 19). The Label3DMaize data are GPL-3.0: they are read in place, never copied; without them
 the script says so and exits 0.
 """
 
@@ -54,6 +58,11 @@ DEFAULT_DATA = next(
 #: stage, not a measurement; the same as docs/accuracy.md's Label3DMaize table).
 TYPICAL_HEIGHT_M = {"v3": 0.25, "v6": 0.5, "v9": 0.9, "v12": 1.3, "v13": 1.5, "r2": 2.2}
 MIN_ORGAN_POINTS = 50
+#: An organ label is the pot or soil disc when more than this share of its points lies below the
+#: stem label's lowest point (a fact about the data, not a method constant: on the 12 multiview
+#: files the pots hold 0.72-1.00 of their points there, the leaves at most 0.50; no handheld
+#: label passes 0.01).
+POT_SHARE_BELOW = 0.6
 
 
 def truth_axis(points: np.ndarray, labels: np.ndarray) -> np.ndarray:
@@ -64,13 +73,20 @@ def truth_axis(points: np.ndarray, labels: np.ndarray) -> np.ndarray:
     return v if (points[labels >= 2].mean(axis=0) - c) @ v >= 0 else -v
 
 
+def pot_labels(points: np.ndarray, labels: np.ndarray, axis: np.ndarray) -> list[int]:
+    """Organ labels (>= 2) holding more than :data:`POT_SHARE_BELOW` of their points below the lowest stem point."""
+    h = points @ axis
+    low = float(h[labels == 1].min())
+    return [int(t) for t in np.unique(labels[labels >= 2]) if float(np.mean(h[labels == t] < low)) > POT_SHARE_BELOW]
+
+
 def stage_of(name: str) -> str | None:
     """Growth stage in a file name (``xy-v6-...``, ``v-6-1-...``), e.g. ``"v6"``."""
     m = re.match(r"^(?:[a-z]+-)?(v|r)-?(\d+)", name)
     return None if m is None else f"{m.group(1)}{m.group(2)}"
 
 
-def run_file(path: Path, *, up_from_truth: bool = False) -> dict:
+def run_file(path: Path, *, up_from_truth: bool = False, pot_as_organ: bool = False) -> dict:
     """Run the default flow on one file as a user would, and score its leaves."""
     raw = np.loadtxt(path)
     pts, lab = raw[:, :3], raw[:, 3].astype(np.int64)
@@ -97,7 +113,9 @@ def run_file(path: Path, *, up_from_truth: bool = False) -> dict:
     pred = np.asarray(res.cloud.leaf_id)
     if len(pred) != len(lab):
         return {"file": path.name, "n": len(pts), "error": f"{len(pred)} result rows for {len(lab)}", "angle": angle}
-    truth = np.where(lab >= 2, lab, -1)
+    pots = [] if pot_as_organ else pot_labels(pts, lab, truth_up)
+    pot = np.isin(lab, pots)
+    truth = np.where((lab >= 2) & ~pot, lab, -1)
     m = match_instances(pred, truth, threshold=0.5, min_points=MIN_ORGAN_POINTS)
     return {
         "file": path.name,
@@ -113,24 +131,26 @@ def run_file(path: Path, *, up_from_truth: bool = False) -> dict:
         "seconds": seconds,
         "up_source": source,
         "warnings": sorted({w["code"] for w in res.warnings}),
+        "pot_in_leaves": float(np.mean(pred[pot] >= 0)) if pot.any() else float("nan"),
     }
 
 
 def _table(rows: list[dict]) -> list[str]:
     out = [
         "| file | points | organs | predicted | matched | recall | precision | mean IoU | up error (deg) "
-        "| up from | --plant-height | s | warnings |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---|",
+        "| up from | --plant-height | s | pot in leaves | warnings |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---|",
     ]
     for r in rows:
         if "error" in r:
-            out.append(f"| {r['file']} | {r['n']} | | | | | | | | | | | failed: {r['error']} |")
+            out.append(f"| {r['file']} | {r['n']} | | | | | | | | | | | | failed: {r['error']} |")
             continue
         h = "" if r["height"] is None else f"{r['height']:g}"
+        pot = "" if np.isnan(r["pot_in_leaves"]) else f"{r['pot_in_leaves']:.2f}"
         out.append(
             f"| {r['file']} | {r['n']} | {r['n_true']} | {r['n_pred']} | {r['matched']} | {r['recall']:.2f} "
             f"| {r['precision']:.2f} | {r['iou']:.2f} | {r['angle']:.1f} | {r['up_source']} | {h} | {r['seconds']:.1f} "
-            f"| {', '.join(r['warnings'])} |"
+            f"| {pot} | {', '.join(r['warnings'])} |"
         )
     ok = [r for r in rows if "error" not in r]
     nt, npred, nm = (sum(r[k] for r in ok) for k in ("n_true", "n_pred", "matched"))
@@ -138,7 +158,7 @@ def _table(rows: list[dict]) -> list[str]:
     out.append(
         f"| **all** | | {nt} | {npred} | {nm} | {nm / max(nt, 1):.3f} | {nm / max(npred, 1):.3f} "
         f"| {sum(ious) / max(nm, 1):.3f} | {np.median([r['angle'] for r in ok]):.1f} (median) | | | "
-        f"{sum(r.get('seconds', 0) for r in ok):.0f} | |"
+        f"{sum(r.get('seconds', 0) for r in ok):.0f} | | |"
     )
     return out
 
@@ -154,6 +174,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--up-from-truth", action="store_true", help="pass the truth's stem axis as --up (default: no --up, as a user)"
     )
+    ap.add_argument(
+        "--pot-as-organ",
+        action="store_true",
+        help="count the pot / soil label as an organ (the figures before session 19)",
+    )
     args = ap.parse_args(argv)
     if not args.data.is_dir():
         print(f"no Label3DMaize data at {args.data} (pass --data); nothing measured", file=sys.stderr)
@@ -165,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     for sub in sets[args.set]:
         rows = []
         for f in sorted((args.data / sub).glob("*.txt")):
-            rows.append(run_file(f, up_from_truth=args.up_from_truth))
+            rows.append(run_file(f, up_from_truth=args.up_from_truth, pot_as_organ=args.pot_as_organ))
             print(rows[-1], flush=True)
         lines += ["", f"## {sub}", "", *_table(rows)]
     wall = time.perf_counter() - t_all
@@ -176,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         "Written by `benchmarks/segmentation_real.py` (its docstring says how each file is run): the default "
         "flow of `laiflow.run` without `--up` (the flow finds up: `up from` is its `result.json` `up.source`), "
         "`--plant-height` only after the flow asked for a scale, then the typical height of the file's growth "
-        "stage. Leaves matched at IoU >= 0.5 (`laiflow.evaluate.match_instances`, organs of 50 points or more); "
+        "stage. Leaves matched at IoU >= 0.5 (`laiflow.evaluate.match_instances`, organs of 50 points or more; "
+        "the pot / soil label is no organ unless `--pot-as-organ`, `pot in leaves` its share left in leaves); "
         "mean IoU over the matched pairs; up error: angle between the up the flow used and the truth's stem axis.",
         "",
         f"Command: `{cmd.strip()}`; wall time {wall:.0f} s (2 shared cores).",
