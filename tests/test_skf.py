@@ -462,3 +462,52 @@ def test_an_arching_leaf_with_the_next_leaf_resting_on_its_arch_is_two_leaves(se
     seg = _segment(p)
     sc = match_instances(seg.leaf, truth, threshold=0.8)
     assert (sc.recall, sc.precision) == (1.0, 1.0)
+
+
+def _two_leaf_skeleton(wobble: float, attached: bool) -> tuple[Skeleton, np.ndarray, np.ndarray]:
+    """A stem of 15 nodes (node spacing 1); leaf A leaves it at node 5, straight, 20 nodes; leaf B leaves it
+    at node 10 (or, not ``attached``, starts 4 spacings off it), 20 nodes whose centroids wobble ``wobble``
+    across, and rests on A at its 11th node. Returns the skeleton and the node indices of A and B."""
+    k = np.arange(1, 21.0)
+    stem = np.stack([np.zeros(15), np.zeros(15), np.arange(15.0)], axis=1)
+    a = np.stack([k, np.zeros(20), 5 + 0.2 * k], axis=1)
+    b = np.stack([k + (0 if attached else 4), wobble * (-1.0) ** k, 10 - 0.25 * k], axis=1)
+    nodes = np.concatenate([stem, a, b])
+    ia, ib = 15 + np.arange(20), 35 + np.arange(20)
+    edges = [(i, i + 1) for i in range(14)] + [(5, int(ia[0]))] + ([(10, int(ib[0]))] if attached else [])
+    edges += [(int(ia[i]), int(ia[i + 1])) for i in range(19)] + [(int(ib[i]), int(ib[i + 1])) for i in range(19)]
+    edges.append((int(ia[10 if attached else 14]), int(ib[10])))  # B rests on A
+    edges = np.sort(np.array(edges), axis=1)
+    m = len(nodes)
+    deg = np.bincount(edges.ravel(), minlength=m)
+    geo = np.r_[np.arange(15.0), 5 + k, 10 + k]
+    sk = Skeleton(
+        nodes=nodes,
+        edges=edges,
+        kind=np.where(deg <= 1, 1, np.where(deg >= 3, 2, 0)).astype(np.uint8),
+        point_node=np.arange(m),
+        node_spacing=1.0,
+        point_geodesic=geo,
+        node_geodesic=geo,
+        node_root=np.zeros(m, dtype=np.int64),
+        root_nodes=np.array([0]),
+        root_points=np.array([0]),
+        node_radius=np.r_[np.full(15, 0.5), np.full(40, 2.0)],
+        bin_width=1.0,
+    )
+    return sk, ia, ib
+
+
+@pytest.mark.parametrize(("wobble", "attached", "n_leaves"), [(0.0, True, 2), (0.7, True, 2), (0.7, False, 1)])
+def test_a_leaf_leaving_the_stem_that_no_trajectory_follows_is_not_given_to_the_leaf_it_rests_on(
+    wobble, attached, n_leaves
+):
+    # B's centroids wobble 1.4 node spacings from node to node: every trajectory on it stops within two
+    # nodes, so no trajectory claims it. Leaving the stem, it is a leaf of its own (before, spread along the
+    # skeleton, it went whole to A, which it rests on); not reaching the stem, it is a piece of A.
+    sk, ia, ib = _two_leaf_skeleton(wobble, attached)
+    seg = segment_leaves(sk.nodes, sk, up=UP, offset=0.0, spacing=0.25)
+    assert seg.n_leaves == n_leaves
+    assert seg.stem[:15].all()
+    assert len(set(seg.leaf[ia].tolist())) == 1 and len(set(seg.leaf[ib].tolist())) == 1
+    assert (seg.leaf[ia[0]] != seg.leaf[ib[0]]) == (n_leaves == 2)

@@ -342,8 +342,12 @@ def segment_leaves(
        hole in it and claims nothing.
     4. Points of a node on several leaf midribs go to the leaf whose local
        midrib segment is nearest.
-    5. Nodes on no midrib join the nearest leaf along the skeleton without
-       crossing the stem. Each connected group of the remaining nodes (stem
+    5. Where a stem was found, a connected piece of nodes no trajectory claimed
+       that spans ``min_free_leaf_length`` node spacings, reaches within
+       ``stem_reach`` of the stem and borders at most one leaf is a leaf of its
+       own: one leaving the stem whose trajectories all stopped within a few
+       nodes (:func:`_free_leaves`). Other nodes on no midrib join the nearest
+       leaf along the skeleton without crossing the stem. Each connected group of the remaining nodes (stem
        nodes excluded) is one leaf if it spans ``min_leaf_length`` node
        spacings (a leaf SKF found no trajectory on, e.g. one hanging off the
        stem), else it joins the stem. Points of stem nodes outside the stem
@@ -442,6 +446,10 @@ def segment_leaves(
         if not len(starts):
             break
     owners = {nd: [i for i in ms if i in leaf_of_mid] for nd, ms in owners.items()}
+    if stem_tree is not None:
+        node_leaf, leaf_mid = _free_leaves(
+            sk, node_leaf, ~stem_nodes & (node_leaf < 0), leaf_mid, stem_tree, lr.min_free_leaf_length, lr.stem_reach
+        )
 
     usable = ~stem_nodes
     node_leaf = _spread(sk, node_label=node_leaf, usable=usable)
@@ -532,6 +540,61 @@ def _orphan_leaves(
         node_leaf[nodes] = len(leaf_mid)
         leaf_mid.append(pos[np.argsort(-sk.node_geodesic[nodes], kind="stable")])
     return node_leaf, leaf_mid
+
+
+def _free_leaves(
+    sk: Skeleton,
+    node_leaf: np.ndarray,
+    free: np.ndarray,
+    leaf_mid: list[np.ndarray],
+    stem_tree: cKDTree,
+    min_length: float,
+    reach: float,
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Unclaimed pieces that leave the stem and span ``min_length`` node spacings: one leaf each.
+
+    After the SKF rounds, a connected piece of nodes no trajectory claimed is a leaf whose
+    trajectories all stopped within a few nodes (wobbling centroids near a sparse tip or where
+    another leaf touches it) when it reaches within ``reach`` node spacings of the stem and
+    spans ``min_length`` (the bar of a trajectory's new part, step 3): a leaf leaving the stem.
+    Spread to the nearest leaf along the skeleton instead (step 5), its nodes went whole to a
+    leaf it touches. A shorter piece, or one away from the stem (a piece of a leaf beyond a
+    crossing), joins its neighbours as before.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    if not free.any():
+        return node_leaf, leaf_mid
+    ns = sk.node_spacing
+    _, comp = connected_components(_node_graph(sk, free), directed=False)
+    node_leaf = node_leaf.copy()
+    leaf_mid = list(leaf_mid)
+    for c in np.unique(comp[free]):
+        nodes = np.flatnonzero(free & (comp == c))
+        pos = sk.nodes[nodes]
+        if np.ptp(pos, axis=0).max() < min_length * ns:
+            continue
+        if not np.isfinite(stem_tree.query(pos, distance_upper_bound=reach * ns)[0]).any():
+            continue
+        # a piece bordering several leaves is where their bases meet (a junction): its nodes are theirs
+        if len(_bordering(sk, nodes, node_leaf)) > 1:
+            continue
+        node_leaf[nodes] = len(leaf_mid)
+        leaf_mid.append(pos[np.argsort(-sk.node_geodesic[nodes], kind="stable")])
+    return node_leaf, leaf_mid
+
+
+def _bordering(sk: Skeleton, nodes: np.ndarray, node_leaf: np.ndarray) -> set[int]:
+    """Leaves holding a skeleton neighbour of ``nodes`` outside them."""
+    e = sk.edges
+    if not len(e):
+        return set()
+    inside = np.zeros(sk.n_nodes, dtype=bool)
+    inside[nodes] = True
+    cut = inside[e[:, 0]] ^ inside[e[:, 1]]
+    out = np.where(inside[e[cut, 0]], e[cut, 1], e[cut, 0])
+    lab = node_leaf[out]
+    return set(lab[lab >= 0].tolist())
 
 
 def absorb_stubs(
