@@ -15,6 +15,7 @@ References
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -524,18 +525,28 @@ def _leaf_bases_off_the_stem(
 
 
 def _orphan_leaves(
-    sk: Skeleton, node_leaf: np.ndarray, orphan: np.ndarray, leaf_mid: list[np.ndarray], min_len: float
+    sk: Skeleton,
+    node_leaf: np.ndarray,
+    orphan: np.ndarray,
+    leaf_mid: list[np.ndarray],
+    min_len: float,
+    accept: Callable[[np.ndarray, np.ndarray], bool] | None = None,
 ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Connected groups of orphan (non-stem, unlabelled) nodes: one leaf each if long enough."""
+    """Connected groups of orphan (non-stem, unlabelled) nodes: one leaf each if long enough.
+
+    ``accept(nodes, node_leaf)``, if given, must also hold for a group to become a leaf.
+    """
     from scipy.sparse.csgraph import connected_components
 
+    if not orphan.any():
+        return node_leaf, leaf_mid
     _, comp = connected_components(_node_graph(sk, orphan), directed=False)
     node_leaf = node_leaf.copy()
     leaf_mid = list(leaf_mid)
     for c in np.unique(comp[orphan]):
         nodes = np.flatnonzero(orphan & (comp == c))
         pos = sk.nodes[nodes]
-        if np.ptp(pos, axis=0).max() < min_len:
+        if np.ptp(pos, axis=0).max() < min_len or (accept is not None and not accept(nodes, node_leaf)):
             continue
         node_leaf[nodes] = len(leaf_mid)
         leaf_mid.append(pos[np.argsort(-sk.node_geodesic[nodes], kind="stable")])
@@ -559,29 +570,16 @@ def _free_leaves(
     spans ``min_length`` (the bar of a trajectory's new part, step 3): a leaf leaving the stem.
     Spread to the nearest leaf along the skeleton instead (step 5), its nodes went whole to a
     leaf it touches. A shorter piece, or one away from the stem (a piece of a leaf beyond a
-    crossing), joins its neighbours as before.
+    crossing), joins its neighbours as before; so does one bordering several leaves (where
+    their bases meet, a junction: its nodes are theirs).
     """
-    from scipy.sparse.csgraph import connected_components
-
-    if not free.any():
-        return node_leaf, leaf_mid
     ns = sk.node_spacing
-    _, comp = connected_components(_node_graph(sk, free), directed=False)
-    node_leaf = node_leaf.copy()
-    leaf_mid = list(leaf_mid)
-    for c in np.unique(comp[free]):
-        nodes = np.flatnonzero(free & (comp == c))
-        pos = sk.nodes[nodes]
-        if np.ptp(pos, axis=0).max() < min_length * ns:
-            continue
-        if not np.isfinite(stem_tree.query(pos, distance_upper_bound=reach * ns)[0]).any():
-            continue
-        # a piece bordering several leaves is where their bases meet (a junction): its nodes are theirs
-        if len(_bordering(sk, nodes, node_leaf)) > 1:
-            continue
-        node_leaf[nodes] = len(leaf_mid)
-        leaf_mid.append(pos[np.argsort(-sk.node_geodesic[nodes], kind="stable")])
-    return node_leaf, leaf_mid
+
+    def leaves_the_stem(nodes: np.ndarray, labels: np.ndarray) -> bool:
+        near = np.isfinite(stem_tree.query(sk.nodes[nodes], distance_upper_bound=reach * ns)[0]).any()
+        return bool(near) and len(_bordering(sk, nodes, labels)) <= 1
+
+    return _orphan_leaves(sk, node_leaf, free, leaf_mid, min_length * ns, accept=leaves_the_stem)
 
 
 def _bordering(sk: Skeleton, nodes: np.ndarray, node_leaf: np.ndarray) -> set[int]:
