@@ -9,7 +9,7 @@ import pytest
 
 from laiflow.cloud import Cloud, PointClass
 from laiflow.flow.data import FlowData, GroundPlane, Leaf, Plant
-from laiflow.geometry.plants.pieces import MIN_LEAF_SHARE, absorb_pieces, small_pieces
+from laiflow.geometry.plants.pieces import MIN_LEAF_SHARE, absorb_pieces, small_pieces, surrounds
 from laiflow.stages.plants import Stems
 from laiflow.stages.traits import MAX_LEAF_TO_HEIGHT, PlantTraits
 from laiflow.testing.fixtures import make_run_context
@@ -148,3 +148,23 @@ def test_a_piece_that_reaches_neither_the_soil_nor_a_stem_is_no_plant():
     a = out.leaves[0].plant_id
     assert out.leaves[9].plant_id == a and (out.cloud.plant_id[lid == 9] == a).all()
     assert any(w["code"] == "floating_plant" for w in ctx.warnings)
+
+
+@pytest.mark.parametrize(
+    ("arc_deg", "offset", "expected"),
+    [(360, 0.0, True), (240, 0.0, True), (120, 0.0, False), (360, 0.15, False), (360, 0.08, True)],
+)
+def test_a_pot_surrounds_the_stem_foot_and_a_leaf_to_one_side_does_not(arc_deg, offset, expected):
+    # a pot's wall (a ring of radius 0.1 m, tilted up around any axis) around a foot at the origin: the
+    # foot lies inside the ring's plan hull while the arc spans more than half a turn and the ring's
+    # centre is within its radius of the foot; a leaf-like strip to one side never surrounds it
+    rng = np.random.default_rng(0)
+    a = np.deg2rad(rng.uniform(0, arc_deg, 400))
+    ring = np.c_[offset + 0.1 * np.cos(a), 0.1 * np.sin(a), rng.uniform(-0.1, 0, 400)]
+    up = np.array([0.0, 0.0, 1.0])
+    assert surrounds(ring, np.array([0.0, 0.0, 0.05]), up) is expected
+    strip = np.c_[rng.uniform(0.02, 0.4, 400), rng.uniform(-0.03, 0.03, 400), rng.uniform(-0.3, 0, 400)]
+    assert surrounds(strip, np.zeros(3), up) is False
+    # the same across any up: rotate everything
+    q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    assert surrounds(ring @ q.T, np.array([0.0, 0.0, 0.05]) @ q.T, up @ q.T) is expected

@@ -23,7 +23,7 @@ from laiflow.flow.runner import PRECISION_FAIL_SPACINGS, PRECISION_WARN_SPACINGS
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.synth import make_scene
 from laiflow.synth.primitives import maize_blade
-from laiflow.testing.shapes import in_a_pot
+from laiflow.testing.shapes import flower_pot, in_a_pot
 
 
 def run(points, *args, **kw):
@@ -218,6 +218,29 @@ def test_a_potted_plant_s_pot_is_not_taken_for_leaves(plant):
     assert not (in_pot & (lid >= 0)).any() and np.isin(pot_cls, [PointClass.GROUND, PointClass.NOISE]).all()
     assert res.flow_data.scale_m_per_unit == pytest.approx(1.0, abs=0.03)  # the scene is metric
     assert res.leaf_area_m2 == pytest.approx(truth["total_leaf_area_m2"], rel=0.08)
+    assert len(truth["leaves"]) - 1 <= res.data["n_leaves"] <= len(truth["leaves"])
+
+
+def test_a_potted_plant_s_pot_is_ground_without_up_too(plant):
+    """No --up and no soil plane (a 12 cm pot, too small a soil disc; +z assumed): the pot surrounds the stem
+    foot below it, so it is the pot, not a leaf.
+
+    Before, below the foot meant nothing without a known up and the pot stayed a leaf (as 10 of the 12
+    Label3DMaize multi-view pots, 93-99 % of their points in leaves).
+    """
+    pts, labels, truth, _ = plant
+    cls = np.asarray(labels["cls"])
+    stem = pts[cls == PointClass.STEM]
+    foot_xy = stem[stem[:, 2] < stem[:, 2].min() + 0.02, :2].mean(axis=0)
+    cut = pts[cls != PointClass.GROUND]
+    pot = flower_pot(
+        foot_xy, spacing=point_spacing(cut), rng=np.random.default_rng(0), r_top=0.06, r_bottom=0.05, depth=0.1
+    )
+    cloud, in_pot = np.vstack([cut, pot]), np.r_[np.zeros(len(cut), bool), np.ones(len(pot), bool)]
+    res = run(cloud, plant_height=truth["tallest_plant_height_m"])
+    assert res.data["ground_plane"]["found"] is False and res.data["up"]["source"] in ("estimated", "assumed +z")
+    assert (np.asarray(res.cloud.leaf_id)[in_pot] >= 0).mean() < 0.02
+    assert "below_stem_foot" in codes(res)
     assert len(truth["leaves"]) - 1 <= res.data["n_leaves"] <= len(truth["leaves"])
 
 

@@ -80,10 +80,11 @@ class Stems(Stage):
                 code="no_stems",
             )
         self._warn_rejected(data, ctx)
-        # "below" needs a known up: the soil's normal, or --up (not +z assumed for a cloud without soil)
+        # "below" means what it says with a known up (the soil's normal, or --up); with up assumed or
+        # estimated, a piece below the foot is the pot only if it also surrounds the foot (below)
         up_known = data.up is not None or (data.ground is not None and data.ground.found)
-        if stems and up_known and self.params.below_foot_spacing is not None:
-            self._drop_below_feet(data, stems, ctx, float(self.params.below_foot_spacing))
+        if stems and self.params.below_foot_spacing is not None:
+            self._drop_below_feet(data, stems, ctx, float(self.params.below_foot_spacing), surround=not up_known)
         rows = np.flatnonzero((cloud.cls == PointClass.LEAF) | (cloud.cls == PointClass.STEM))
         if stems and len(rows):
             plant = assign_plants(
@@ -243,7 +244,9 @@ class Stems(Stage):
         data.metrics["small_pieces_absorbed"] = len(joins)
         return owner
 
-    def _drop_below_feet(self, data: FlowData, stems: list[Stem], ctx: RunContext, margin: float) -> None:
+    def _drop_below_feet(
+        self, data: FlowData, stems: list[Stem], ctx: RunContext, margin: float, *, surround: bool = False
+    ) -> None:
         """Pieces lying mostly below every stem foot are the pot or soil: their rows become ground.
 
         A maize leaf grows from a stem node above the soil: even a lowest leaf
@@ -252,6 +255,12 @@ class Stems(Stage):
         stem meets the soil (a pot's rim), so what was cut into "leaves" beneath
         the lowest foot is the pot's wall and bottom, or soil clods, in a cloud
         whose soil plane was not found or was taken at the pot's bottom.
+
+        With ``surround`` (up assumed or estimated, no soil plane: "below" may be sideways), a
+        piece is the pot only if its points also surround the lowest foot across up (the foot
+        lies inside their convex hull, :func:`~laiflow.geometry.plants.pieces.surrounds`): a pot
+        or soil disc lies all around the stem, while the leaves of a plant lying on its side
+        that the wrong up puts below its "foot" reach out to one side of it.
         """
         cloud = data.cloud
         rows = np.flatnonzero(cloud.leaf_id >= 0)
@@ -267,6 +276,11 @@ class Stems(Stage):
         n_all = np.bincount(ids)
         n_low = np.bincount(ids[h < limit], minlength=len(n_all))
         low = np.flatnonzero(2 * n_low > n_all)
+        if surround and len(low):
+            from laiflow.geometry.plants.pieces import surrounds
+
+            pts = data.metric(rows)
+            low = np.array([i for i in low.tolist() if surrounds(pts[ids == i], foot, u)], dtype=np.int64)
         if not len(low):
             self._raised_plants(data, foot_stem)
             return

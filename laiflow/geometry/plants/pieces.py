@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from laiflow.geometry._core.checks import as_points
 
-__all__ = ["MIN_LEAF_SHARE", "absorb_pieces", "small_pieces"]
+__all__ = ["MIN_LEAF_SHARE", "absorb_pieces", "small_pieces", "surrounds"]
 
 #: Least points of a leaf relative to the median of its plant's leaves: 0.1. On the tune
 #: scenes (exp1-exp6, seeds 0-4: 105 plants) the smallest true leaf of a plant holds at least
@@ -107,3 +107,36 @@ def absorb_pieces(
         vals, counts = np.unique(labels, return_counts=True)
         out[int(p)] = int(vals[np.argmax(counts)])
     return out
+
+
+def surrounds(points: np.ndarray, centre: np.ndarray, up: np.ndarray) -> bool:
+    """Whether ``points`` lie all around ``centre`` across ``up``: it is inside their convex hull in plan.
+
+    A pot or a soil disc lies all around the stem standing in it; a leaf reaches out to one side
+    of the stem it grows from. Fewer than three points, or points on one line in plan, surround
+    nothing.
+
+    Examples
+    --------
+    >>> a = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    >>> ring = np.c_[0.1 * np.cos(a), 0.1 * np.sin(a), np.zeros(12)]
+    >>> up = np.array([0.0, 0.0, 1.0])
+    >>> surrounds(ring, np.array([0.0, 0.0, 0.3]), up), surrounds(ring + [0.2, 0, 0], np.zeros(3), up)
+    (True, False)
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    pts = as_points(points)
+    u = np.asarray(up, float) / np.linalg.norm(up)
+    e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    q = (pts - np.asarray(centre, float)) @ np.stack([e1, e2], axis=1)  # the centre at the origin
+    if len(q) < 3:
+        return False
+    try:
+        hull = ConvexHull(q)
+    except QhullError:  # all in a line
+        return False
+    # inside: every facet's plane equation (normal . x + offset <= 0) holds at the origin
+    return bool(np.all(hull.equations[:, 2] <= 0.0))
