@@ -24,9 +24,10 @@ Every multiview file holds its pot or soil disc inside one organ label (its last
 most of whose points (more than :data:`POT_SHARE_BELOW`) lie below the lowest stem point is that
 pot, not a leaf. Its points count as no leaf (the flow should give them to the ground, issue 28),
 so a predicted leaf made of them is a false leaf; ``pot in leaves`` is the share of its points
-the flow left in leaves. ``--pot-as-organ`` counts it like any organ (the figures before
-session 19). The Label3DMaize data are GPL-3.0: they are read in place, never copied; without them
-the script says so and exits 0.
+the flow left in leaves; ``plants`` the plants the flow found (every file holds one).
+``--pot-as-organ`` counts the pot like any organ (the figures before session 19). The
+Label3DMaize data are GPL-3.0: they are read in place, never copied; without them the script
+says so and exits 0.
 """
 
 from __future__ import annotations
@@ -132,25 +133,26 @@ def run_file(path: Path, *, up_from_truth: bool = False, pot_as_organ: bool = Fa
         "up_source": source,
         "warnings": sorted({w["code"] for w in res.warnings}),
         "pot_in_leaves": float(np.mean(pred[pot] >= 0)) if pot.any() else float("nan"),
+        "plants": len(res.flow_data.plants),
     }
 
 
 def _table(rows: list[dict]) -> list[str]:
     out = [
         "| file | points | organs | predicted | matched | recall | precision | mean IoU | up error (deg) "
-        "| up from | --plant-height | s | pot in leaves | warnings |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---|",
+        "| up from | --plant-height | s | pot in leaves | plants (1 true) | warnings |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---|",
     ]
     for r in rows:
         if "error" in r:
-            out.append(f"| {r['file']} | {r['n']} | | | | | | | | | | | | failed: {r['error']} |")
+            out.append(f"| {r['file']} | {r['n']} | | | | | | | | | | | | | failed: {r['error']} |")
             continue
         h = "" if r["height"] is None else f"{r['height']:g}"
         pot = "" if np.isnan(r["pot_in_leaves"]) else f"{r['pot_in_leaves']:.2f}"
         out.append(
             f"| {r['file']} | {r['n']} | {r['n_true']} | {r['n_pred']} | {r['matched']} | {r['recall']:.2f} "
             f"| {r['precision']:.2f} | {r['iou']:.2f} | {r['angle']:.1f} | {r['up_source']} | {h} | {r['seconds']:.1f} "
-            f"| {pot} | {', '.join(r['warnings'])} |"
+            f"| {pot} | {r['plants']} | {', '.join(r['warnings'])} |"
         )
     ok = [r for r in rows if "error" not in r]
     nt, npred, nm = (sum(r[k] for r in ok) for k in ("n_true", "n_pred", "matched"))
@@ -158,7 +160,7 @@ def _table(rows: list[dict]) -> list[str]:
     out.append(
         f"| **all** | | {nt} | {npred} | {nm} | {nm / max(nt, 1):.3f} | {nm / max(npred, 1):.3f} "
         f"| {sum(ious) / max(nm, 1):.3f} | {np.median([r['angle'] for r in ok]):.1f} (median) | | | "
-        f"{sum(r.get('seconds', 0) for r in ok):.0f} | | |"
+        f"{sum(r.get('seconds', 0) for r in ok):.0f} | | {sum(r['plants'] == 1 for r in ok)} of {len(ok)} exact | |"
     )
     return out
 
