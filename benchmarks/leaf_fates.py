@@ -16,8 +16,11 @@ height given). Every true leaf no predicted leaf matches at IoU >= 0.5 gets one 
 
 It also gives the share of the true leaf points that the skeleton's share-out between roots
 (one tree per stem in a cluster holding several plants, ``skeleton.level_set``) put in the tree
-of another plant: SKF cannot follow a leaf across two trees, so a leaf cut there comes out in
-pieces, its far piece joined to a leaf of the other plant. With ``--true-shares`` every cluster of
+of another plant, and the share outside their own leaf's main tree (the tree holding most of that
+leaf): SKF cannot follow a leaf across two trees, so a leaf cut there comes out in pieces, its
+far piece joined to a leaf of the other plant. A leaf put whole in another plant's tree counts in
+the first share only, and is segmented whole (its plant is settled later, ``plants.stems``); the
+second share is the cut. With ``--true-shares`` every cluster of
 several roots is skeletonised and segmented again with its points shared out by their true plant
 (``build_skeleton(shares=...)``), beside the same two steps with the flow's own share-out: the
 leaf recall / precision the segmentation reaches once the share-out is right. Diagnosis only:
@@ -109,23 +112,38 @@ def leaf_fates(
     return out
 
 
-def tree_share(flow_data: Any, true_plant: np.ndarray, true_leaf: np.ndarray) -> tuple[int, int]:
-    """(true leaf points in the skeleton tree of another plant, true leaf points) over the clusters.
+def tree_share(flow_data: Any, true_plant: np.ndarray, true_leaf: np.ndarray) -> tuple[int, int, int]:
+    """(true leaf points in the skeleton tree of another plant, outside their leaf's main tree, true leaf points).
 
-    A tree's plant is the true plant of the point its root stands on; clusters of one tree count
-    as right. ``true_plant`` and ``true_leaf`` are per row of ``flow_data.cloud`` (-1: none).
+    Summed over the clusters. A tree's plant is the true plant of the point its root stands on;
+    clusters of one tree count as right. A leaf's main tree is the one holding most of its points
+    in that cluster. ``true_plant`` and ``true_leaf`` are per row of ``flow_data.cloud`` (-1: none).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace as NS
+    >>> sk = NS(root_points=np.array([0, 4]), node_root=np.array([0, 1]), point_node=np.array([0, 0, 0, 1, 1, 1]))
+    >>> fd = NS(skeletons={0: NS(rows=np.arange(6), skeleton=sk)})
+    >>> # leaf 7 (plant 0) has two points in plant 1's tree; leaf 8 (plant 1) lies whole in it
+    >>> tree_share(fd, np.array([0, 0, 0, 0, 1, 1]), np.array([-1, 7, 7, 7, 8, 8]))
+    (1, 1, 5)
     """
-    wrong = total = 0
+    wrong = cut = total = 0
     for cs in flow_data.skeletons.values():
         sk = cs.skeleton
         tp = true_plant[cs.rows]
-        ok = (tp >= 0) & (true_leaf[cs.rows] >= 0)
+        tl = true_leaf[cs.rows]
+        ok = (tp >= 0) & (tl >= 0)
         total += int(ok.sum())
         if len(sk.root_points) < 2:
             continue
-        root_plant = tp[sk.root_points]
-        wrong += int((root_plant[sk.node_root[sk.point_node]] != tp)[ok].sum())
-    return wrong, total
+        tree = sk.node_root[sk.point_node]
+        wrong += int((tp[sk.root_points][tree] != tp)[ok].sum())
+        _, leaf = np.unique(tl[ok], return_inverse=True)
+        per = np.zeros((int(leaf.max()) + 1, int(tree.max()) + 1), dtype=np.int64)
+        np.add.at(per, (leaf.ravel(), tree[ok]), 1)
+        cut += int((per.sum(axis=1) - per.max(axis=1)).sum())
+    return wrong, cut, total
 
 
 def resegment(flow_data: Any, true_plant: np.ndarray, *, true_shares: bool) -> np.ndarray:
@@ -226,7 +244,7 @@ def run_scene(spec: Any, *, true_shares: bool = False, overrides: list[str] | No
     area = {int(lf["id"]): float(lf["area_m2"]) for lf in truth["leaves"]}
     fates = leaf_fates(res.cloud.leaf_id, res.cloud.cls == STEM_CLASS, t_leaf, plant_of)
     m = match_instances(res.cloud.leaf_id, t_leaf, threshold=0.5)
-    wrong, total = tree_share(res.flow_data, t_plant, t_leaf)
+    wrong, cut, total = tree_share(res.flow_data, t_plant, t_leaf)
     off_plant = wrong_plant(res, t_plant, m, plant_of)
     again: dict[str, tuple[float, float]] = {}
     if true_shares:
@@ -245,6 +263,7 @@ def run_scene(spec: Any, *, true_shares: bool = False, overrides: list[str] | No
         "area": area,
         "total_area": float(truth["total_leaf_area_m2"]),
         "tree_wrong": wrong,
+        "tree_cut": cut,
         "tree_total": total,
     }
 
@@ -267,7 +286,8 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{r['name']}: recall {100 * r['recall']:.1f} %, precision {100 * r['precision']:.1f} %, "
             f"{len(r['fates'])} of {r['n_true']} true leaves unmatched; true leaf points in another plant's "
-            f"skeleton tree {100 * r['tree_wrong'] / max(r['tree_total'], 1):.1f} %; matched leaves on another "
+            f"skeleton tree {100 * r['tree_wrong'] / max(r['tree_total'], 1):.1f} %, outside their leaf's main "
+            f"tree (cut) {100 * r['tree_cut'] / max(r['tree_total'], 1):.1f} %; matched leaves on another "
             f"plant {r['wrong_plant']} of {r['n_matched']}"
         )
         count, share = Counter(r["fates"].values()), Counter()
