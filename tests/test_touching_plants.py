@@ -95,6 +95,61 @@ def test_with_the_true_share_out_the_leaf_lying_over_the_neighbours_stays_whole(
     assert pa != pb and sa > 0.9 and sb > 0.9
 
 
+def _stem_at(x0: float, y0: float, height: float = 0.3, radius: float = 0.01) -> np.ndarray:
+    return _stem(0.0, height, radius) + np.array([x0, y0, 0.0])
+
+
+def _crossing_scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Plant 0 at the origin, its leaf along +x at 20 cm; plant 1 at (0.2, 0.17), its leaf along -y at
+    20.6 cm, crossing the first 0.2 m out (6 mm above it) and running on 15 cm beyond.
+
+    Plant 1 reaches the crossing 2.4 cm sooner than plant 0 does along the ground-up plain geodesic
+    (0.366 against 0.39 m), plant 0 reaches the far piece of plant 1's leaf only by turning onto it.
+    """
+    y, x = np.meshgrid(np.arange(-0.15, 0.159, SP), np.arange(0.18, 0.22, SP))
+    leaf_b = np.c_[x.ravel(), y.ravel(), np.full(x.size, 0.206)]
+    parts = [
+        (_stem_at(0.0, 0.0), -1, 0),
+        (_stem_at(0.2, 0.17), -1, 1),
+        (_strip(0.011, 0.37, -0.02, 0.02, 0.2), 0, 0),
+        (leaf_b, 1, 1),
+    ]
+    pts = np.vstack([p for p, _, _ in parts])
+    leaf = np.concatenate([np.full(len(p), k) for p, k, _ in parts])
+    plant = np.concatenate([np.full(len(p), k) for p, _, k in parts])
+    return pts, leaf, plant
+
+
+@pytest.mark.parametrize("turn_weight", [None, 0.0])
+def test_a_leaf_crossing_the_neighbours_keeps_its_far_piece_in_its_own_tree(turn_weight):
+    # the far piece of plant 1's leaf, beyond the crossing, is reached by plant 0's stem only round
+    # a 90 degree turn: the turn stretch (default) keeps it in plant 1's tree, the plain share does not
+    pts, leaf, plant = _crossing_scene()
+    stems = find_stems(pts, up=UP, offset=0.0, spacing=SP)
+    assert len(stems) == 2
+    sk = build_skeleton(
+        pts,
+        up=UP,
+        offset=0.0,
+        spacing=SP,
+        roots=np.array([s.foot for s in stems]),
+        normal_weight=3.0,
+        turn_weight=turn_weight,
+    )
+    tree_plant = np.array([int(np.hypot(s.foot[0] - 0.2, s.foot[1] - 0.17) < 0.03) for s in stems])
+    own = float((tree_plant[sk.node_root[sk.point_node]] == plant)[leaf == 1].mean())
+    if turn_weight is None:
+        assert own > 0.95
+    else:
+        assert own < 0.8
+
+
+def test_a_negative_turn_weight_is_a_usage_error():
+    pts, _, _ = _crossing_scene()
+    with pytest.raises(UsageError, match="turn_weight must be zero or positive"):
+        build_skeleton(pts, up=UP, offset=0.0, spacing=SP, turn_weight=-1.0)
+
+
 def test_shares_of_the_wrong_length_is_a_usage_error():
     pts, _, _ = _scene(_strip(0.011, 0.165, -0.03, 0.03, 0.2), _strip(GAP - 0.011, 0.135, -0.03, 0.03, 0.206))
     with pytest.raises(UsageError, match="shares must give one root index"):

@@ -25,7 +25,7 @@ class LevelSetSkeleton(Stage):
     """Geodesic level-set skeleton per cluster: endpoint, intersection and standard nodes."""
 
     name = "skeleton.level_set"
-    version = "1.4"
+    version = "1.5"
     summary = "3D skeleton of each cluster from geodesic level sets rooted at the stem bases (Section III-B, Fig. 6)"
     requires = ("cloud", "scale", "clusters")
     provides = ("skeleton",)

@@ -14,8 +14,11 @@ skeleton of Verroust & Lazarus (2000), in six steps (:func:`build_skeleton`):
    per root. With ``normal_weight`` ``w > 0`` that nearest root is found on a graph
    whose edges are stretched by ``1 + w (1 - |n_i . n_j|)`` (surface normals,
    :func:`_bend_weighted`), so a leaf lying across another plant's leaf is not
-   handed to that plant; the distances binned below are plain geodesics within
-   each tree.
+   handed to that plant, and with ``turn_weight`` along ways stretched where they
+   turn (:func:`~laiflow.geometry.skeleton.turns.turn_share`, over one bin width):
+   beyond a contact a leaf goes with the plant whose way runs straight on along it,
+   not with the neighbour whose way turns onto it there. The distances binned below
+   are plain geodesics within each tree.
 3. Level sets: the geodesic distance is binned (``bin_width``, default
    ``bin_factor`` x the surface sampling); the connected components of each
    (root, bin) set, through graph edges inside it, are the nodes, at the centroid
@@ -62,6 +65,7 @@ from laiflow.geometry._core.checks import as_points, check_up
 from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
 from laiflow.geometry._core.thinning import thin_to_budget, workers_for
 from laiflow.geometry.skeleton.nodes import add_tips, centroids, merge_small, node_pairs, node_radius, prune
+from laiflow.geometry.skeleton.turns import turn_share
 
 __all__ = ["ENDPOINT", "INTERSECTION", "STANDARD", "Skeleton", "build_skeleton", "surface_sampling"]
 
@@ -160,6 +164,7 @@ def build_skeleton(
     normal_weight: float = 0.0,
     stem_clearance: float = 0.05,
     shares: np.ndarray | None = None,
+    turn_weight: float | None = None,
 ) -> Skeleton:
     """Geodesic level-set skeleton of one cluster (steps 1-6 of the module docstring).
 
@@ -206,6 +211,11 @@ def build_skeleton(
         (step 2): a known plant labelling, e.g. a synthetic scene's truth, to measure the
         skeleton and segmentation apart from the share-out (``benchmarks/leaf_fates.py``).
         Negative: the nearest root, as without ``shares``.
+    turn_weight : float, optional
+        Turn stretch of the ways that share points out between several roots (step 2;
+        :func:`~laiflow.geometry.skeleton.turns.turn_share`, heading over one bin width);
+        default :data:`TURN_WEIGHT`; 0: the nearest root along the bend-stretched graph
+        alone. Only with ``normal_weight > 0`` and several roots.
 
     Returns
     -------
@@ -239,6 +249,9 @@ def build_skeleton(
         raise UsageError(f"bin_width must be positive, got {bin_width}")
     if max_points is not None and max_points < 1:
         raise UsageError(f"max_points must be at least 1, got {max_points}; pass None to use every point")
+    turn_weight = TURN_WEIGHT if turn_weight is None else float(turn_weight)
+    if not (np.isfinite(turn_weight) and turn_weight >= 0):
+        raise UsageError(f"turn_weight must be zero or positive, got {turn_weight}")
     share_of = None
     if shares is not None:
         share_of = np.asarray(shares).astype(np.int64).reshape(-1)
@@ -260,6 +273,7 @@ def build_skeleton(
         prune_factor=prune_factor,
         normal_weight=float(normal_weight),
         stem_clearance=float(stem_clearance),
+        turn_weight=turn_weight,
     )
     # duplicated points (merged scans, SfM output) are one location: node sizes and the
     # merging of small level-set components must not depend on how often a point repeats
@@ -330,6 +344,7 @@ class _Options:
     prune_factor: float
     normal_weight: float
     stem_clearance: float
+    turn_weight: float = 0.0
 
 
 def _skeleton(pts: np.ndarray, roots: np.ndarray | None, opt: _Options, shares: np.ndarray | None = None) -> Skeleton:
@@ -343,7 +358,9 @@ def _skeleton(pts: np.ndarray, roots: np.ndarray | None, opt: _Options, shares: 
     share = opt.normal_weight > 0 and roots is not None and len(np.asarray(roots).reshape(-1, 3)) > 1 and n > 3
     graph, nearest = _graph(pts, radius=opt.graph_radius * sampling, k=opt.k, normals=share)
     src_pts, root_arr, n_given = _sources(pts, graph, pts @ opt.up + opt.offset, roots, bw)
-    geo, root_of, same_tree, edge_cos = _geodesics(graph, pts, src_pts, nearest, opt.normal_weight, shares)
+    geo, root_of, same_tree, edge_cos = _geodesics(
+        graph, pts, src_pts, nearest, opt.normal_weight, shares, turn=(opt.turn_weight, bw)
+    )
     comp, rows, cols = _level_sets(pts, graph, geo, bw, same_tree, edge_cos, roots, opt)
     comp, pair, m = _prune_spurs(pts, comp, rows, cols, root_arr[:n_given], bw, opt.prune_factor)
     comp, pair, pos_override, m = add_tips(pts, geo, comp, pair, m, comp[root_arr[:n_given]], bw)
@@ -397,11 +414,14 @@ def _geodesics(
     nearest: np.ndarray | None,
     weight: float,
     shares: np.ndarray | None = None,
+    turn: tuple[float, float] = (0.0, 0.0),
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """Step 2, the distances: geodesic distance of every point from its root, and which root that is.
 
     With ``nearest`` (several plants), the root is the nearest along the bend-stretched graph
-    (:func:`_bend_weighted`) and the distances are plain geodesics within each root's tree.
+    (:func:`_bend_weighted`), its ways stretched where they turn when ``turn`` (weight, heading
+    length) has a positive weight (:func:`~laiflow.geometry.skeleton.turns.turn_share`), and the
+    distances are plain geodesics within each root's tree.
     With ``shares`` (a root per point, negative for none) those roots replace the nearest.
     Returns the distances (0 where unreachable), the root ordinal of every point, whether each
     graph entry (CSR order) joins two points of one tree, and ``|n_i . n_j|`` of every graph entry
@@ -415,7 +435,11 @@ def _geodesics(
         # which root (plant) a point belongs to: across a bend in the surface, as where one
         # plant's leaf lies on another's, the way is longer; geodesics within a plant stay plain
         bent, edge_cos = _bend_weighted(graph, pts, weight, nearest)
-        _, root_of = geodesic_from(bent, sources, group, symmetric=True)
+        if turn[0] > 0:
+            # beyond a contact the way that runs straight on along a leaf is its own plant's
+            root_of = turn_share(bent, pts, sources, group, scale=turn[1], weight=turn[0])
+        else:
+            _, root_of = geodesic_from(bent, sources, group, symmetric=True)
         same_tree = root_of[rows] == root_of[cols]
         geo, _ = geodesic_from(_edges_where(graph, same_tree), sources, group, symmetric=True)
     else:
@@ -543,6 +567,12 @@ NORMAL_NEIGHBOURS = 16
 #: by more than this (degrees), farther than ``stem_clearance`` from every stem foot's
 #: vertical, do not join a level set into one node (measured in docs/method.md, Skeleton).
 LEVEL_SET_MAX_BEND_DEG = 60.0
+
+#: Turn stretch of the ways that share a cluster of several plants out between their stems:
+#: a step costs ``1 + TURN_WEIGHT (1 - cos phi)`` times its length, ``phi`` the way's turn over
+#: one bin width (:func:`~laiflow.geometry.skeleton.turns.turn_share`; measured in docs/method.md,
+#: Skeleton).
+TURN_WEIGHT = 10.0
 
 
 def _bend_weighted(
