@@ -71,10 +71,10 @@ def leaf_fates(
 
     Examples
     --------
-    >>> t = np.array([0, 0, 0, 0, 1, 1, 1, 1])
-    >>> p = np.array([5, 5, 5, 5, 5, 5, 5, 5])  # both leaves in one prediction
-    >>> leaf_fates(p, np.zeros(8, bool), t, {0: 0, 1: 1})
-    {0: 'merged-other-plant', 1: 'merged-other-plant'}
+    >>> t = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2])
+    >>> p = np.full(9, 5)  # three leaves in one prediction (IoU 1/3 each); leaf 2 of another plant
+    >>> leaf_fates(p, np.zeros(9, bool), t, {0: 0, 1: 0, 2: 1})
+    {0: 'merged-same-plant', 1: 'merged-same-plant', 2: 'merged-other-plant'}
     """
     from laiflow.evaluate import match_instances
 
