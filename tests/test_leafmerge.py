@@ -170,3 +170,34 @@ def test_merging_is_scale_free(scale, seed, gap_hw):
     got = merge_fragments(pts * scale, lab, [m * scale for m in mids], geo * scale, node_spacing=ns * scale)
     assert np.array_equal(ref[0], got[0]) and len(ref[1]) == len(got[1])
     assert (len(ref[1]) == 1) == (gap_hw <= 6.0 - 0.3) or 5.7 < gap_hw < 6.3  # 6 half-widths, float margin
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_pair_prefilter_keeps_every_pair_the_full_loop_would_merge(seed, monkeypatch):
+    """merge_fragments tests only the pairs _pairs_within_reach keeps: same labels and midribs as over all pairs."""
+    import laiflow.geometry.segment.fragments as fr
+
+    rng = np.random.default_rng(seed)
+    parts = []
+    for k in range(6):  # six strips, each cut into two pieces at a gap, turn and offset about the limits
+        gap_hw, lateral_hw, turn = rng.uniform(0.0, 12.0), rng.uniform(0.0, 4.0), rng.uniform(0.0, 60.0)
+        pts, lab, mids, geo = _strip_pair(
+            half_width=HW, spacing=0.01, gap=gap_hw * HW, lateral=lateral_hw * HW, turn_deg=turn, seed=seed + k
+        )
+        shift = np.array([0.0, 0.25 * k, 0.0]) + rng.normal(0.0, 0.05, 3)
+        parts.append((pts + shift, lab + 2 * k, [m + shift for m in mids], geo))
+    pts = np.concatenate([p[0] for p in parts])
+    lab = np.concatenate([p[1] for p in parts])
+    mids = [m for p in parts for m in p[2]]
+    geo = np.concatenate([p[3] for p in parts])
+    ns = HW / 3
+    got = merge_fragments(pts, lab, mids, geo, node_spacing=ns)
+    kept = []
+    real = fr._pairs_within_reach
+    monkeypatch.setattr(fr, "_pairs_within_reach", lambda ends, **kw: kept.append(real(ends, **kw)) or kept[-1])
+    merge_fragments(pts, lab, mids, geo, node_spacing=ns)
+    assert 0 < sum(map(len, kept[0])) < len(mids) * (len(mids) - 1)  # it drops pairs, and keeps some
+    monkeypatch.setattr(fr, "_pairs_within_reach", lambda ends, **kw: [list(range(len(ends)))] * len(ends))
+    ref = merge_fragments(pts, lab, mids, geo, node_spacing=ns)
+    assert np.array_equal(got[0], ref[0]) and np.array_equal(got[2], ref[2])
+    assert len(got[1]) == len(ref[1]) and all(np.array_equal(a, b) for a, b in zip(got[1], ref[1]))

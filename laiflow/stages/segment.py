@@ -201,8 +201,11 @@ class Skf(Stage):
                 leaf_rules=leaf_rules,
             )
             cloud.cls[rows[seg.stem]] = PointClass.STEM
+            # each leaf's rows in ascending order, from one stable sort (not a pass over the cluster per leaf)
+            order = np.argsort(seg.leaf, kind="stable")
+            bounds = np.searchsorted(seg.leaf[order], np.arange(len(seg.midribs) + 1))
             for k, midrib in enumerate(seg.midribs):
-                sel = rows[seg.leaf == k]
+                sel = rows[order[bounds[k] : bounds[k + 1]]]
                 if len(sel) < p.min_leaf_points:
                     continue
                 cloud.cls[sel] = PointClass.LEAF

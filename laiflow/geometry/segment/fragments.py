@@ -160,6 +160,53 @@ def continuation(x_out: _End, y_in: _End) -> dict[str, float]:
     }
 
 
+def _pairs_within_reach(
+    ends: list[tuple[_End, _End] | None],
+    *,
+    cos_turn: float,
+    gap_reach: float,
+    gap_per_width: float,
+    lateral_reach: float,
+    lateral_per_width: float,
+) -> list[list[int]]:
+    """For every fragment ``x``, the fragments ``y`` (ascending) that :func:`merge_fragments` may join after it.
+
+    A necessary condition only, all pairs at once: the turn within ``cos_turn``, the gap within
+    ``max(gap_reach, gap_per_width h)`` and the distance across within
+    ``max(lateral_reach, lateral_per_width h)`` (``h`` the wider fragment's half-width), each with
+    a margin of rounding. Every pair it drops fails :func:`continuation`'s limits in the loop,
+    which then tests only the pairs kept (the same pairs pass, in the same order): the loop over
+    all pairs cost 2 M calls of :func:`continuation` on a 200-plant plot.
+    """
+    live = [i for i, e in enumerate(ends) if e is not None]
+    out: list[list[int]] = [[] for _ in ends]
+    if not live:
+        return out
+    idx = np.array(live, dtype=np.int64)
+    p_out = np.array([ends[i][1].point for i in live], dtype=np.float64)  # type: ignore[index]
+    t_out = np.array([ends[i][1].direction for i in live], dtype=np.float64)  # type: ignore[index]
+    p_in = np.array([ends[i][0].point for i in live], dtype=np.float64)  # type: ignore[index]
+    t_in = np.array([ends[i][0].direction for i in live], dtype=np.float64)  # type: ignore[index]
+    hw = np.array([max(ends[i][0].half_width, ends[i][1].half_width) for i in live], dtype=np.float64)  # type: ignore[index]
+    slack = 1e-9
+    for a, x in enumerate(live):
+        v = p_in - p_out[a]
+        cos = -(t_in @ t_out[a])
+        ahead = v @ t_out[a]
+        gap = np.sqrt(np.einsum("ij,ij->i", v, v))
+        side = v - ahead[:, None] * t_out[a]
+        lateral = np.sqrt(np.einsum("ij,ij->i", side, side))
+        h = np.maximum(hw[a], hw)
+        scale = 1.0 + slack
+        ok = (
+            (cos >= cos_turn - slack)
+            & (gap <= np.maximum(gap_reach, gap_per_width * h) * scale + slack * gap_reach)
+            & (lateral <= np.maximum(lateral_reach, lateral_per_width * h) * scale + slack * lateral_reach)
+        )
+        out[x] = idx[ok].tolist()
+    return out
+
+
 def _polyline_distance(q: np.ndarray, mid: np.ndarray) -> np.ndarray:
     """Distance of every point of ``q`` (P, 3) from the polyline ``mid`` (K, 3)."""
     a, b = mid[:-1], mid[1:]
@@ -342,11 +389,19 @@ def merge_fragments(
         return full
 
     cands = []
+    maybe = _pairs_within_reach(
+        ends,
+        cos_turn=cos_turn,
+        gap_reach=max(1.0, filled_widths) * max(max_gap * ns, 0.0),
+        gap_per_width=max(1.0, filled_widths) * 2.0 * gap_widths,
+        lateral_reach=max(1.0, filled_widths) * max(max_offset * ns, 0.0),
+        lateral_per_width=max(1.0, filled_widths) * offset_widths,
+    )
     for x in range(n_leaf):
         end_x = ends[x]
         if end_x is None:
             continue
-        for y in range(n_leaf):
+        for y in maybe[x]:
             end_y = ends[y]
             if y == x or end_y is None:
                 continue

@@ -592,7 +592,8 @@ def _canonical_order(
     pts: np.ndarray, up: np.ndarray, leaf: np.ndarray, leaf_mid: list[np.ndarray], node_leaf: np.ndarray
 ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
     """Number leaves by geometry (base height, then tip) so row order never matters."""
-    present = [i for i in range(len(leaf_mid)) if (leaf == i).any()]
+    held = np.bincount(leaf[(leaf >= 0) & (leaf < len(leaf_mid))], minlength=len(leaf_mid))
+    present = [i for i in range(len(leaf_mid)) if held[i]]
     key = sorted(present, key=lambda i: (round(float(leaf_mid[i][-1] @ up), 9), *np.round(leaf_mid[i][0], 9)))
     remap = np.full(len(leaf_mid) + 1, -1, dtype=np.int64)
     remap[np.asarray(key, dtype=np.int64)] = np.arange(len(key))
