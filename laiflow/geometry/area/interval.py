@@ -36,6 +36,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import norm
 
+from laiflow.geometry._core.thinning import workers_for
+
 __all__ = [
     "CONTACT_NEIGHBOURS",
     "CONTACT_SCALE",
@@ -118,7 +120,8 @@ def contact_shares(points: np.ndarray, labels: np.ndarray, *, touch: float) -> d
     if not len(pts):
         return {}
     k = min(CONTACT_NEIGHBOURS + 1, len(pts))
-    d, j = cKDTree(pts).query(pts, k=k, distance_upper_bound=touch)
+    # the query over every leaf and stem point (millions on a field plot) on all cores, as the floor's
+    d, j = cKDTree(pts).query(pts, k=k, distance_upper_bound=touch, workers=workers_for(len(pts)))
     d, j = d.reshape(len(pts), k), j.reshape(len(pts), k)
     found = np.isfinite(d)
     other = found & (labels[np.minimum(j, len(pts) - 1)] != labels[:, None])
