@@ -29,7 +29,7 @@ logger = logging.getLogger(__name__)
 
 
 def neighbourhood_graph(
-    points: np.ndarray, *, radius: float, k: int = 12, knn: int = 0
+    points: np.ndarray, *, radius: float, k: int = 12, knn: int = 0, tree: cKDTree | None = None
 ) -> sparse.csr_matrix | tuple[sparse.csr_matrix, np.ndarray]:
     """Symmetric kNN graph with a distance cap.
 
@@ -44,6 +44,8 @@ def neighbourhood_graph(
     knn : int
         Also return the ``knn`` nearest points of every point (itself first, no
         distance cap), from the same query: (N, knn) int64 indices.
+    tree : cKDTree, optional
+        ``cKDTree(points)`` already built by the caller (the same answers, one build less).
 
     Returns
     -------
@@ -74,7 +76,7 @@ def neighbourhood_graph(
     if n < 2:
         return sparse.csr_matrix((n, n))
     kk = int(min(max(k, 1) + 1, n))
-    tree = cKDTree(pts)
+    tree = cKDTree(pts) if tree is None else tree
     order = tree.indices
     nearest = None
     if knn > 0:

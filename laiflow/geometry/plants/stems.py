@@ -203,8 +203,11 @@ def find_stems(
     for lv in np.unique(level[low]):
         idx = slabs.rows(int(lv))
         lab, cnt = _slab_sections(xy[idx], 3.0 * spacing, 4)
+        # each section's rows in ascending order, from one stable sort of the slab (not a scan per section)
+        by_sec = idx[np.argsort(lab, kind="stable")]
+        first = np.r_[0, np.cumsum(cnt)]
         for s in np.flatnonzero(cnt >= 5):
-            rows = idx[lab == s]
+            rows = by_sec[first[s] : first[s + 1]]
             q = xy[rows]
             c = q.mean(axis=0)
             diam = 2.0 * float(np.linalg.norm(q - c, axis=1).max())

@@ -335,14 +335,16 @@ class _Options:
 def _skeleton(pts: np.ndarray, roots: np.ndarray | None, opt: _Options, shares: np.ndarray | None = None) -> Skeleton:
     """:func:`build_skeleton` on every point of ``pts`` (checked inputs): steps 1-6 of the module docstring."""
     n = len(pts)
-    sampling = surface_sampling(pts, opt.spacing)
+    # one KD-tree of the cluster serves the sampling, the graph and the roots (built once, not three times)
+    tree = cKDTree(pts)
+    sampling = surface_sampling(pts, opt.spacing, tree=tree)
     bw = float(opt.bin_factor * sampling if opt.bin_width is None else opt.bin_width)
     if not (np.isfinite(bw) and bw > 0):
         raise UsageError(f"bin_width must be positive, got {bw}; check spacing and bin_factor")
     # several plants in the cluster: their points are shared out along a bend-stretched graph
     share = opt.normal_weight > 0 and roots is not None and len(np.asarray(roots).reshape(-1, 3)) > 1 and n > 3
-    graph, nearest = _graph(pts, radius=opt.graph_radius * sampling, k=opt.k, normals=share)
-    src_pts, root_arr, n_given = _sources(pts, graph, pts @ opt.up + opt.offset, roots, bw)
+    graph, nearest = _graph(pts, radius=opt.graph_radius * sampling, k=opt.k, normals=share, tree=tree)
+    src_pts, root_arr, n_given = _sources(pts, graph, pts @ opt.up + opt.offset, roots, bw, tree=tree)
     geo, root_of, same_tree, edge_cos = _geodesics(graph, pts, src_pts, nearest, opt.normal_weight, shares)
     comp, rows, cols = _level_sets(pts, graph, geo, bw, same_tree, edge_cos, roots, opt)
     comp, pair, m = _prune_spurs(pts, comp, rows, cols, root_arr[:n_given], bw, opt.prune_factor)
@@ -350,15 +352,23 @@ def _skeleton(pts: np.ndarray, roots: np.ndarray | None, opt: _Options, shares: 
     return _assemble(pts, geo, comp, pair, pos_override, m, root_of, root_arr, bw)
 
 
-def _graph(pts: np.ndarray, *, radius: float, k: int, normals: bool) -> tuple[sparse.csr_matrix, np.ndarray | None]:
+def _graph(
+    pts: np.ndarray, *, radius: float, k: int, normals: bool, tree: cKDTree | None = None
+) -> tuple[sparse.csr_matrix, np.ndarray | None]:
     """Step 1: the neighbourhood graph, and each point's :data:`NORMAL_NEIGHBOURS` nearest when ``normals``."""
     if normals:
-        return neighbourhood_graph(pts, radius=radius, k=k, knn=NORMAL_NEIGHBOURS)
-    return neighbourhood_graph(pts, radius=radius, k=k), None
+        return neighbourhood_graph(pts, radius=radius, k=k, knn=NORMAL_NEIGHBOURS, tree=tree)
+    return neighbourhood_graph(pts, radius=radius, k=k, tree=tree), None
 
 
 def _sources(
-    pts: np.ndarray, graph: sparse.csr_matrix, height: np.ndarray, roots: np.ndarray | None, bw: float
+    pts: np.ndarray,
+    graph: sparse.csr_matrix,
+    height: np.ndarray,
+    roots: np.ndarray | None,
+    bw: float,
+    *,
+    tree: cKDTree | None = None,
 ) -> tuple[list[np.ndarray], np.ndarray, int]:
     """Step 2, the roots: the points of each given root, then a default root per component without one.
 
@@ -371,7 +381,7 @@ def _sources(
     src_pts: list[np.ndarray] = []
     if roots is not None:
         r = np.asarray(roots, dtype=np.float64).reshape(-1, 3)
-        tree = cKDTree(pts)
+        tree = cKDTree(pts) if tree is None else tree
         d0, _ = tree.query(r)
         for q, d in zip(r, np.atleast_1d(d0)):
             src_pts.append(np.asarray(tree.query_ball_point(q, d + 0.5 * bw), dtype=np.int64))
@@ -642,17 +652,18 @@ def _extremities(graph: sparse.csr_matrix, comp_of: np.ndarray, height: np.ndarr
 _K12_OVER_NN = 2.45
 
 
-def surface_sampling(points: np.ndarray, spacing: float) -> float:
+def surface_sampling(points: np.ndarray, spacing: float, *, tree: cKDTree | None = None) -> float:
     """Effective sampling step of a surface cloud (same unit as ``spacing``).
 
     ``max(spacing, median 12th-neighbour distance / 2.45)``: equal to the
     median nearest-neighbour spacing on evenly sampled surfaces, larger on
     clumped multi-view reconstructions whose duplicated points make the
-    nearest-neighbour distance understate the real sampling of the surface.
+    nearest-neighbour distance understate the real sampling of the surface. ``tree``:
+    ``cKDTree(points)`` when the caller has it.
     """
     pts = np.asarray(points, dtype=np.float64)
     if len(pts) < 13:
         return float(spacing)
     sample = pts[:: max(1, len(pts) // 20000)]
-    d, _ = cKDTree(pts).query(sample, k=13, workers=-1)
+    d, _ = (cKDTree(pts) if tree is None else tree).query(sample, k=13, workers=-1)
     return float(max(spacing, np.median(d[:, 12]) / _K12_OVER_NN))
