@@ -629,18 +629,21 @@ def stems_in_cluster(points: np.ndarray, stems: list[Stem], *, spacing: float) -
     return [i for i, s in enumerate(stems) if d[i] <= s.radius + 3.0 * spacing]
 
 
-def _stem_sources(work: np.ndarray, graph: sparse.csr_matrix, feet: np.ndarray, *, min_part: int = 50) -> np.ndarray:
+def _stem_sources(
+    work: np.ndarray, graph: sparse.csr_matrix, feet: np.ndarray, *, min_part: int = 50, tree: cKDTree | None = None
+) -> np.ndarray:
     """Graph source of every stem: the point nearest its foot on a part of the graph that holds a plant.
 
     The point nearest the foot can be a stray one off the graph (the stem's
     lowest ring is soil-labelled): the plant would then reach nothing and lose
     its leaves to a neighbour. Points of graph parts smaller than ``min_part``
-    points are not sources (unless nothing else is left).
+    points are not sources (unless nothing else is left). ``tree``: ``cKDTree(work)``, used
+    when every point may be a source (the same tree as one of ``work[ok]`` then).
     """
     n_comp, comp = graph_components(graph, symmetric=True)
     size = np.bincount(comp, minlength=n_comp)
     ok = np.flatnonzero(size[comp] >= min(min_part, int(size.max())))
-    _, j = cKDTree(work[ok]).query(feet)
+    _, j = (tree if tree is not None and len(ok) == len(work) else cKDTree(work[ok])).query(feet)
     return ok[np.atleast_1d(j)]
 
 
@@ -713,9 +716,10 @@ def assign_plants(
     th = thin_to_budget(pts, max_points=max_points, spacing=spacing)
     work = pts[th.keep]
     step = max(float(spacing), point_spacing(work)) if th.thinned and len(work) > 1 else float(spacing)
-    graph = neighbourhood_graph(work, radius=graph_radius * step, k=k)
+    tree = cKDTree(work)  # the graph's and the sources' (one build of the scene's plant points)
+    graph = neighbourhood_graph(work, radius=graph_radius * step, k=k, tree=tree)
     feet = np.array([s.foot for s in stems])
-    geo, plant = geodesic_from(graph, _stem_sources(work, graph, feet), symmetric=True)
+    geo, plant = geodesic_from(graph, _stem_sources(work, graph, feet, tree=tree), symmetric=True)
     geo, plant = geo[th.nearest], plant[th.nearest]
     lost = plant < 0
     if lost.any():
