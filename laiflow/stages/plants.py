@@ -167,7 +167,11 @@ class Stems(Stage):
         pid = cloud.plant_id[rows]
         h = data.heights_m(rows)
         ids = sorted(data.plants)
-        lowest = {k: float(h[pid == k].min()) if (pid == k).any() else np.inf for k in ids}
+        # every plant's lowest point from one pass (not a scan of the plot per plant)
+        known = (pid >= 0) & (pid <= max(ids, default=-1))
+        low = np.full(max(ids, default=-1) + 1, np.inf)
+        np.minimum.at(low, pid[known], h[known])
+        lowest = {k: float(low[k]) for k in ids}
         floating = [k for k in ids if np.isfinite(lowest[k]) and lowest[k] > FLOAT_M]
         standing = [k for k in ids if k not in floating and np.isfinite(lowest[k])]
         if not floating or not standing:
@@ -215,8 +219,12 @@ class Stems(Stage):
         stem = cloud.cls[rows] == PointClass.STEM
         joins = absorb_pieces(data.metric(rows), lid, stem, pieces, touch=3.0 * data.spacing_m)
         fate = {"leaf": 0, "stem": 0, "unassigned": 0}
+        # each piece's rows (ascending) from one stable sort, not a scan of the plot per piece
+        order = np.argsort(lid, kind="stable")
+        sorted_lid = lid[order]
         for piece, to in joins.items():
-            at = rows[lid == piece]
+            a, b = np.searchsorted(sorted_lid, [piece, piece + 1])
+            at = rows[order[a:b]]
             if to >= 0:
                 cloud.leaf_id[at] = to
                 cloud.plant_id[at] = owner.get(to, -1)
@@ -388,8 +396,12 @@ class Whorl(Stage):
         pid = cloud.plant_id[rows]
         next_id = max(data.leaves) + 1
         found: dict[int, int] = {}
+        # each plant's rows (ascending) from one stable sort, not a scan of the plot per plant
+        order = np.argsort(pid, kind="stable")
+        sorted_pid = pid[order]
         for k in sorted(data.plants):
-            mine = rows[pid == k]
+            a, b = np.searchsorted(sorted_pid, [k, k + 1])
+            mine = rows[order[a:b]]
             if not len(mine):
                 continue
             pieces, column, stacked = whorl_pieces(
