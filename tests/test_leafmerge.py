@@ -174,7 +174,7 @@ def test_merging_is_scale_free(scale, seed, gap_hw):
 
 @pytest.mark.parametrize("seed", range(10))
 def test_pair_prefilter_keeps_every_pair_the_full_loop_would_merge(seed, monkeypatch):
-    """merge_fragments tests only the pairs _pairs_within_reach keeps: same labels and midribs as over all pairs."""
+    """merge_fragments tests only the pairs pairs_within_reach keeps: same labels and midribs as over all pairs."""
     import laiflow.geometry.segment.fragments as fr
 
     rng = np.random.default_rng(seed)
@@ -193,11 +193,11 @@ def test_pair_prefilter_keeps_every_pair_the_full_loop_would_merge(seed, monkeyp
     ns = HW / 3
     got = merge_fragments(pts, lab, mids, geo, node_spacing=ns)
     kept = []
-    real = fr._pairs_within_reach
-    monkeypatch.setattr(fr, "_pairs_within_reach", lambda ends, **kw: kept.append(real(ends, **kw)) or kept[-1])
+    real = fr.pairs_within_reach
+    monkeypatch.setattr(fr, "pairs_within_reach", lambda ends, **kw: kept.append(real(ends, **kw)) or kept[-1])
     merge_fragments(pts, lab, mids, geo, node_spacing=ns)
     assert 0 < sum(map(len, kept[0])) < len(mids) * (len(mids) - 1)  # it drops pairs, and keeps some
-    monkeypatch.setattr(fr, "_pairs_within_reach", lambda ends, **kw: [list(range(len(ends)))] * len(ends))
+    monkeypatch.setattr(fr, "pairs_within_reach", lambda ends, **kw: [list(range(len(ends)))] * len(ends))
     ref = merge_fragments(pts, lab, mids, geo, node_spacing=ns)
     assert np.array_equal(got[0], ref[0]) and np.array_equal(got[2], ref[2])
     assert len(got[1]) == len(ref[1]) and all(np.array_equal(a, b) for a, b in zip(got[1], ref[1]))

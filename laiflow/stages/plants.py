@@ -252,6 +252,45 @@ class Stems(Stage):
         data.metrics["small_pieces_absorbed"] = len(joins)
         return owner
 
+    @staticmethod
+    def _pot_rims(
+        data: FlowData,
+        rows: np.ndarray,
+        ids: np.ndarray,
+        low: np.ndarray,
+        foot: np.ndarray,
+        u: np.ndarray,
+        limit: float,
+    ) -> np.ndarray:
+        """The pieces that are the rim of a pot found below the foot (they touch it and surround the foot).
+
+        Such a piece reaches below ``limit`` and lies all around the foot across up. The rim of a
+        pot stands above the soil the stem rises from, so most of its points lie above the foot;
+        cut off the pot's wall as a piece of its own (an unclaimed piece the segmentation keeps as
+        a leaf, :func:`~laiflow.geometry.segment.leaves.segment_leaves` step 5), it is not "mostly
+        below". A leaf touching the pot reaches out to one side of the stem; a rim surrounds it
+        (:func:`~laiflow.geometry.plants.pieces.surrounds`). Touching is within 3 point spacings,
+        the contact distance of the leaves' seam term (``leaf_contact_shares``).
+        """
+        from scipy.spatial import cKDTree
+
+        from laiflow.geometry.plants.pieces import surrounds
+
+        pts = data.metric(rows)
+        is_low = np.isin(ids, low)
+        tree = cKDTree(pts[is_low])
+        h = pts @ u
+        out = []
+        for i in np.setdiff1d(np.unique(ids), low).tolist():
+            mine = ids == i
+            p = pts[mine]
+            if not (h[mine] < limit).any() or not surrounds(p, foot, u):
+                continue
+            d, _ = tree.query(p, distance_upper_bound=3.0 * data.spacing_m)
+            if np.isfinite(d).any():
+                out.append(i)
+        return np.asarray(out, dtype=np.int64)
+
     def _drop_below_feet(
         self, data: FlowData, stems: list[Stem], ctx: RunContext, margin: float, *, surround: bool = False
     ) -> None:
@@ -292,16 +331,19 @@ class Stems(Stage):
         if not len(low):
             self._raised_plants(data, foot_stem)
             return
+        rims = self._pot_rims(data, rows, ids, low, foot, u, limit)
+        low = np.r_[low, rims]
         gone = rows[np.isin(ids, low)]
         cloud.leaf_id[gone] = -1
         cloud.cls[gone] = PointClass.GROUND
         for i in low.tolist():
             data.leaves.pop(int(i), None)
         _renumber_leaves(data)
+        rim_note = f" or are the rim around it of such a piece ({len(rims)})" if len(rims) else ""
         msg = (
-            f"{len(low)} leaf-like piece(s) ({len(gone)} points) lie mostly below the lowest stem foot: a pot or "
-            f"soil, not leaves; their points are counted as ground (if they are leaves: --set {self.id}."
-            "below_foot_spacing=null keeps them)"
+            f"{len(low)} leaf-like piece(s) ({len(gone)} points) lie mostly below the lowest stem foot"
+            f"{rim_note}: a pot or soil, not leaves; their points are counted as ground (if they are leaves: "
+            f"--set {self.id}.below_foot_spacing=null keeps them)"
         )
         # The plant height of Eq. 8 was measured from the base plane, here under the pot
         # (every base lies on that plane, so the lowest foot rises least above it).

@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["merge_fragments"]
+__all__ = ["merge_fragments", "pairs_within_reach"]
 
 logger = logging.getLogger(__name__)
 
@@ -160,7 +160,7 @@ def continuation(x_out: _End, y_in: _End) -> dict[str, float]:
     }
 
 
-def _pairs_within_reach(
+def pairs_within_reach(
     ends: list[tuple[_End, _End] | None],
     *,
     cos_turn: float,
@@ -389,7 +389,7 @@ def merge_fragments(
         return full
 
     cands = []
-    maybe = _pairs_within_reach(
+    maybe = pairs_within_reach(
         ends,
         cos_turn=cos_turn,
         gap_reach=max(1.0, filled_widths) * max(max_gap * ns, 0.0),
