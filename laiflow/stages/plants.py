@@ -12,7 +12,7 @@ from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData, GroundPlane, Plant, Pot
 from laiflow.geometry._core.thinning import GRAPH_POINTS, per_plant_budget
 from laiflow.geometry.plants.owners import leaf_owners
-from laiflow.geometry.plants.pieces import MIN_LEAF_SHARE
+from laiflow.geometry.plants.pieces import MIN_LEAF_SHARE, surrounds
 from laiflow.stages.base import Stage, StageParams, param
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -252,6 +252,7 @@ class Stems(Stage):
     ) -> dict[int, int]:
         """Pieces too small to be leaves of their plant join the leaf or stem they touch, or are unassigned."""
         from laiflow.geometry.plants.pieces import absorb_pieces, small_pieces
+        from laiflow.geometry.plants.stems import Slabs
 
         cloud = data.cloud
         lid = cloud.leaf_id[rows]
@@ -263,11 +264,9 @@ class Stems(Stage):
         joins = absorb_pieces(data.metric(rows), lid, stem, pieces, touch=3.0 * data.spacing_m)
         fate = {"leaf": 0, "stem": 0, "unassigned": 0}
         # each piece's rows (ascending) from one stable sort, not a scan of the plot per piece
-        order = np.argsort(lid, kind="stable")
-        sorted_lid = lid[order]
+        by_piece = Slabs(lid, np.ones(len(lid), dtype=bool))
         for piece, to in joins.items():
-            a, b = np.searchsorted(sorted_lid, [piece, piece + 1])
-            at = rows[order[a:b]]
+            at = rows[by_piece.rows(piece)]
             if to >= 0:
                 cloud.leaf_id[at] = to
                 cloud.plant_id[at] = owner.get(to, -1)
@@ -297,7 +296,8 @@ class Stems(Stage):
     @staticmethod
     def _pot_rims(
         data: FlowData,
-        rows: np.ndarray,
+        pts: np.ndarray,
+        h: np.ndarray,
         ids: np.ndarray,
         low: np.ndarray,
         foot: np.ndarray,
@@ -305,6 +305,9 @@ class Stems(Stage):
         limit: float,
     ) -> np.ndarray:
         """The pieces that are the rim of a pot found below the foot (they touch it and surround the foot).
+
+        ``pts``, ``h`` and ``ids``: the metric points, heights along ``u`` and piece of every leaf
+        row; ``low``: the pieces found below the foot.
 
         Such a piece reaches below ``limit`` and lies all around the foot across up. The rim of a
         pot stands above the soil the stem rises from, so most of its points lie above the foot;
@@ -316,17 +319,11 @@ class Stems(Stage):
         """
         from scipy.spatial import cKDTree
 
-        from laiflow.geometry.plants.pieces import surrounds
-
-        pts = data.metric(rows)
-        is_low = np.isin(ids, low)
-        tree = cKDTree(pts[is_low])
-        h = pts @ u
+        tree = cKDTree(pts[np.isin(ids, low)])
         out = []
-        for i in np.setdiff1d(np.unique(ids), low).tolist():
-            mine = ids == i
-            p = pts[mine]
-            if not (h[mine] < limit).any() or not surrounds(p, foot, u):
+        for i in np.setdiff1d(ids[h < limit], low).tolist():  # the other pieces reaching below the limit
+            p = pts[ids == i]
+            if not surrounds(p, foot, u):
                 continue
             d, _ = tree.query(p, distance_upper_bound=3.0 * data.spacing_m)
             if np.isfinite(d).any():
@@ -359,21 +356,19 @@ class Stems(Stage):
         foot_stem = min(stems, key=lambda s: float(np.asarray(s.foot, float) @ u))
         foot = np.asarray(foot_stem.foot, float)
         limit = float(foot @ u) - margin * data.spacing_m
-        h = data.metric(rows) @ u
+        pts = data.metric(rows)
+        h = pts @ u
         ids = cloud.leaf_id[rows]
         # median below the limit: more than half of the piece's points are (counted, not sorted)
         n_all = np.bincount(ids)
         n_low = np.bincount(ids[h < limit], minlength=len(n_all))
         low = np.flatnonzero(2 * n_low > n_all)
         if surround and len(low):
-            from laiflow.geometry.plants.pieces import surrounds
-
-            pts = data.metric(rows)
             low = np.array([i for i in low.tolist() if surrounds(pts[ids == i], foot, u)], dtype=np.int64)
         if not len(low):
             self._raised_plants(data, foot_stem)
             return
-        rims = self._pot_rims(data, rows, ids, low, foot, u, limit)
+        rims = self._pot_rims(data, pts, h, ids, low, foot, u, limit)
         low = np.r_[low, rims]
         gone = rows[np.isin(ids, low)]
         cloud.leaf_id[gone] = -1
@@ -484,6 +479,7 @@ class Whorl(Stage):
 
     def run(self, data: FlowData, ctx: RunContext) -> FlowData:
         from laiflow.flow.data import Leaf
+        from laiflow.geometry.plants.stems import Slabs
         from laiflow.geometry.plants.whorl import whorl_pieces
 
         cloud = data.cloud
@@ -495,11 +491,9 @@ class Whorl(Stage):
         next_id = max(data.leaves) + 1
         found: dict[int, int] = {}
         # each plant's rows (ascending) from one stable sort, not a scan of the plot per plant
-        order = np.argsort(pid, kind="stable")
-        sorted_pid = pid[order]
+        by_plant = Slabs(pid, np.ones(len(pid), dtype=bool))
         for k in sorted(data.plants):
-            a, b = np.searchsorted(sorted_pid, [k, k + 1])
-            mine = rows[order[a:b]]
+            mine = rows[by_plant.rows(k)]
             if not len(mine):
                 continue
             pieces, column, stacked = whorl_pieces(

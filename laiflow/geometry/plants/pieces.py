@@ -13,6 +13,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from laiflow.geometry._core.checks import as_points
+from laiflow.geometry.area.projected import plane_basis
 
 __all__ = ["MIN_LEAF_SHARE", "absorb_pieces", "small_pieces", "surrounds"]
 
@@ -127,11 +128,7 @@ def surrounds(points: np.ndarray, centre: np.ndarray, up: np.ndarray) -> bool:
     from scipy.spatial import ConvexHull, QhullError
 
     pts = as_points(points)
-    u = np.asarray(up, float) / np.linalg.norm(up)
-    e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(u, e1)
-    q = (pts - np.asarray(centre, float)) @ np.stack([e1, e2], axis=1)  # the centre at the origin
+    q = (pts - np.asarray(centre, float)) @ plane_basis(up).T  # in plan, the centre at the origin
     if len(q) < 3:
         return False
     try:

@@ -35,11 +35,13 @@ from laiflow.geometry._core.checks import as_points, check_up
 from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.geometry._core.thinning import thin_to_budget
+from laiflow.geometry.area.projected import plane_basis
 
 __all__ = [
     "ALONG_WEIGHT",
     "BASE_HEADING_NODES",
     "RejectedColumn",
+    "Slabs",
     "Stem",
     "assign_plants",
     "find_stems",
@@ -440,13 +442,11 @@ def leaf_columns(stems: list[Stem], *, up: np.ndarray, offset: float, max_foot_r
     >>> list(leaf_columns(st, up=u, offset=0.0))
     [1]
     """
+
     u = check_up(up)
-    e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    hz = np.stack([e1, np.cross(u, e1)], 1)
     foot_h = np.array([float(s.foot @ u) + float(offset) for s in stems])
     top = np.array([s.height for s in stems])
-    plan = np.array([s.foot @ hz for s in stems]).reshape(-1, 2)
+    plan = np.array([s.foot for s in stems]).reshape(-1, 3) @ plane_basis(u).T
     why: dict[int, str] = {}
     for i in np.argsort(foot_h, kind="stable"):  # lowest first: a leaf column is no one's reference
         if int(i) in why:
@@ -614,7 +614,11 @@ def chain_sections(sections: list, *, link: float) -> list[list]:
 
 
 class Slabs:
-    """Rows of each slab (points with ``low`` of one ``level``), ascending, without rescanning every point."""
+    """Rows of each slab (points with ``low`` of one ``level``), ascending, without rescanning every point.
+
+    Any integer label serves as the level: the plants stages group a plot's rows by piece or by
+    plant with it (``low`` all true).
+    """
 
     def __init__(self, level: np.ndarray, low: np.ndarray, xy: np.ndarray | None = None) -> None:
         idx = np.flatnonzero(low)
