@@ -120,14 +120,8 @@ def test_the_stems_stage_never_counts_a_fragment_as_a_leaf():
     assert len(out.plants) == 1
 
 
-@pytest.mark.parametrize("tip_stem_points", [0, 40])
-def test_a_piece_that_reaches_neither_the_soil_nor_a_stem_is_no_plant(tip_stem_points):
-    """Two plants on the soil; the hanging tip of A's leaf, a column 10-30 cm up, was a third 'stem'.
-
-    Labelled leaf throughout, it is dropped as a stem before the plants are assigned (a column
-    raised beside A, within its reach, ending below its top, with no stem point); with some of
-    its points labelled stem it stays a stem, and its plant, reaching no lower than 10 cm, joins A.
-    """
+def test_a_piece_that_reaches_neither_the_soil_nor_a_stem_is_no_plant():
+    """Two plants on the soil; the hanging tip of A's leaf, a column 10-30 cm up, was a third 'stem'."""
     parts, lids = [], []
     for k, x0 in enumerate((0.0, 0.6)):
         parts.append(_stem() + [x0, 0, 0])
@@ -142,23 +136,18 @@ def test_a_piece_that_reaches_neither_the_soil_nor_a_stem_is_no_plant(tip_stem_p
     cloud = Cloud(pts)
     cloud.cls[:] = np.where(lid < 0, PointClass.STEM, PointClass.LEAF)
     cloud.leaf_id[:] = lid
-    low_tip = np.flatnonzero(lid == 9)[:tip_stem_points]
-    cloud.cls[low_tip] = PointClass.STEM
-    cloud.leaf_id[low_tip] = -1
     data = FlowData(cloud=cloud, up=np.array([0.0, 0.0, 1.0]))
     data.ground = GroundPlane(np.array([0.0, 0.0, 1.0]), 0.0, True, "test")
     data.spacing = SP
     data.clusters = np.zeros(len(pts), dtype=np.int64)
-    data.leaves = {i: Leaf(id=i, n_points=int((cloud.leaf_id == i).sum())) for i in (0, 1, 2, 3, 9)}
+    data.leaves = {i: Leaf(id=i, n_points=int((lid == i).sum())) for i in (0, 1, 2, 3, 9)}
     assert len(data.scene_stems()) == 3  # the tip is a stem column, in mid-air
     ctx = make_run_context(0, stage_id="plants.stems")
     out = Stems().run(data, ctx)
     assert len(out.plants) == 2
     a = out.leaves[0].plant_id
     assert out.leaves[9].plant_id == a and (out.cloud.plant_id[lid == 9] == a).all()
-    assert any(w["code"] == "floating_plant" for w in ctx.warnings) == (tip_stem_points > 0)
-    assert out.metrics.get("leaf_columns_dropped", 0) == (tip_stem_points == 0)
-    assert len(out.scene_stems()) == 3 - (tip_stem_points == 0)
+    assert any(w["code"] == "floating_plant" for w in ctx.warnings)
 
 
 @pytest.mark.parametrize(

@@ -5,16 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from laiflow.cloud import Cloud, PointClass
 from laiflow.errors import UsageError
 from laiflow.evaluate import match_instances
-from laiflow.flow.data import FlowData, GroundPlane, Leaf
-from laiflow.geometry.plants.stems import assign_plants, find_stems, leaf_columns, stems_in_cluster
+from laiflow.geometry.plants.stems import assign_plants, find_stems, stems_in_cluster
 from laiflow.geometry.segment.leaves import segment_leaves
 from laiflow.geometry.segment.trunk import trunk_nodes
 from laiflow.geometry.skeleton.level_sets import build_skeleton
-from laiflow.stages.plants import Stems
-from laiflow.testing.fixtures import make_run_context
 from laiflow.testing.shapes import UP, arch, cylinder, plant, ribbon
 
 SP = 0.005
@@ -450,89 +446,3 @@ def test_two_stems_one_hidden_at_its_base_are_both_kept():
     pts = pts + rng.normal(0.0, 0.001, pts.shape)
     stems = find_stems(pts, up=UP, offset=0.0, spacing=SP)
     assert len(stems) == 2, [s.base for s in stems]
-
-
-def _leaf_base_column(rng, centre, z0, z1, spacing, noise=0.003):
-    """Two leaves' bases rising side by side as an upright column (two 2 cm wide curved strips
-    facing each other 1.5 cm apart) from ``z0`` to ``z1`` at ``centre`` in plan."""
-    w, z = (g.ravel() for g in np.meshgrid(np.arange(-0.01, 0.01, spacing), np.arange(z0, z1, spacing)))
-    cx, cy = centre
-    parts = [np.c_[cx + side * (0.0075 + 0.2 * w**2 / 0.01), cy + w, z] for side in (-1.0, 1.0)]
-    pts = np.vstack(parts)
-    return pts + rng.normal(0.0, noise, pts.shape)
-
-
-def _stage_plants(pts, stem_rows, leaf_of, sp, *, soil=False):
-    """Plants the ``plants.stems`` stage finds with ``stem_rows`` labelled stem, the rest leaf ``leaf_of``.
-
-    ``soil``: the ground was found (else a plant-only cloud, as the handheld scans, where a
-    plant reaching no lower than 4 cm above the soil is not joined to another for that)."""
-    cloud = Cloud(pts)
-    cloud.cls[:] = np.where(stem_rows, PointClass.STEM, PointClass.LEAF)
-    cloud.leaf_id[:] = np.where(stem_rows, -1, leaf_of)
-    data = FlowData(cloud=cloud, up=UP)
-    data.ground = GroundPlane(UP, 0.0, True, "test") if soil else None
-    data.spacing = sp
-    data.clusters = np.zeros(len(pts), dtype=np.int64)
-    ids = np.unique(cloud.leaf_id[cloud.leaf_id >= 0])
-    data.leaves = {int(i): Leaf(id=int(i), n_points=int((cloud.leaf_id == i).sum())) for i in ids}
-    out = Stems().run(data, make_run_context(0, stage_id="plants.stems"))
-    return out
-
-
-@pytest.mark.parametrize(
-    "seed, centre, z0, z1",
-    [
-        # the lowest two leaves' bases rising 13 cm beside the stem, 8 cm off, their foot 6 cm
-        # above the stem's (test-phone pot-whorl s4003: 7 cm off, 4.2 cm up, rising 5 cm)
-        (0, (0.0, -0.08), 0.06, 0.19),
-        # a leaf arched over and hanging down 29 cm from the stem, its tip 7 cm above the stem's
-        # foot, an upright column of 19 cm (Label3DMaize v-9-1; v-9-2: 21 cm from 7.6 cm)
-        (1, (0.0, 0.29), 0.07, 0.26),
-        (2, (-0.2, 0.1), 0.11, 0.24),
-    ],
-)
-def test_a_leaf_column_raised_beside_its_stem_is_no_second_plant(seed, centre, z0, z1):
-    rng = np.random.default_rng(seed)
-    sp = 0.004
-    plant_pts = _thick_stem_with_leaf_bases(rng, spacing=sp)
-    column = _leaf_base_column(rng, centre, z0, z1, sp)
-    pts = np.vstack([plant_pts, column])
-    stems = find_stems(pts, up=UP, offset=0.0, spacing=sp)
-    # the column is a stem by its shape alone (upright, round, rising 13-19 cm) ...
-    assert len(stems) == 2, [s.base for s in stems]
-    cols = leaf_columns(stems, up=UP, offset=0.0)
-    assert [np.linalg.norm(stems[i].base[:2] - centre) < 0.02 for i in cols] == [True]
-    # ... and, its points labelled leaf (the segmentation's labels), the stage finds one plant
-    stem_rows = np.r_[np.linalg.norm(plant_pts[:, :2], axis=1) < 0.02, np.zeros(len(column), bool)]
-    leaf_of = np.r_[np.zeros(len(plant_pts), int), np.ones(len(column), int)]
-    out = _stage_plants(pts, stem_rows, leaf_of, sp)
-    assert len(out.plants) == 1 and np.linalg.norm(out.plants[0].base_m[:2]) < 0.01
-    assert out.leaves[1].plant_id == out.leaves[0].plant_id
-    # labelled stem (a plant hidden at its base, as the segmentation sees it), it stays a plant
-    out = _stage_plants(pts, stem_rows | (leaf_of == 1), leaf_of, sp)
-    assert len(out.scene_stems()) == 2
-    # the same column with its foot on the stem's soil (a plant of its own, however short) is no leaf column
-    on_soil = np.vstack([plant_pts, _leaf_base_column(rng, centre, 0.0, z1, sp)])
-    stems = find_stems(on_soil, up=UP, offset=0.0, spacing=sp)
-    assert len(stems) == 2 and leaf_columns(stems, up=UP, offset=0.0) == {}
-
-
-@pytest.mark.parametrize("gap", [0.08, 0.12, 0.2])
-def test_two_plants_on_the_soil_8_to_20_cm_apart_are_two_plants(gap):
-    # a small plant (20 cm stem) beside a big one (30 cm): both stand on the soil, so neither is
-    # a piece of the other's leaves, though the small one ends under the big one's top
-    rng = np.random.default_rng(int(gap * 100))
-    sp = 0.004
-    big = _thick_stem_with_leaf_bases(rng, spacing=sp)
-    small = _thick_stem_with_leaf_bases(rng, spacing=sp)
-    small = small[small[:, 2] < 0.2] + [0.0, gap, 0.0]
-    pts = np.vstack([big, small])
-    stems = find_stems(pts, up=UP, offset=0.0, spacing=sp)
-    assert len(stems) == 2, [s.base for s in stems]
-    assert sorted(float(s.base[1]) for s in stems) == pytest.approx([0.0, gap], abs=0.01)
-    assert leaf_columns(stems, up=UP, offset=0.0) == {}
-    # even with the small plant's stem labelled leaf by the segmentation
-    stem_rows = np.r_[np.linalg.norm(big[:, :2], axis=1) < 0.02, np.zeros(len(small), bool)]
-    leaf_of = np.r_[np.zeros(len(big), int), np.ones(len(small), int)]
-    assert len(_stage_plants(pts, stem_rows, leaf_of, sp).plants) == 2

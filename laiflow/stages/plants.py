@@ -79,8 +79,6 @@ class Stems(Stage):
                 "soil's normal, or --flow measure with a plant column for plants the stems do not show)",
                 code="no_stems",
             )
-        if len(stems) >= 2:
-            stems = self._drop_leaf_columns(data, stems, ctx)
         self._warn_rejected(data, ctx)
         # "below" means what it says with a known up (the soil's normal, or --up); with up assumed or
         # estimated, a piece below the foot is the pot only if it also surrounds the foot (below)
@@ -119,46 +117,6 @@ class Stems(Stage):
         used = {l.plant_id for l in data.leaves.values()}
         data.plants = {k: v for k, v in data.plants.items() if k in used or not data.leaves}
         return data
-
-    @staticmethod
-    def _drop_leaf_columns(data: FlowData, stems: list[Stem], ctx: RunContext) -> list[Stem]:
-        """Stems shaped like a neighbour's leaves (``leaf_columns``) none of whose points is labelled stem are dropped.
-
-        A column raised above a neighbouring stem's foot, within its reach and ending below its
-        top (a leaf's hanging tip, its lowest leaves' bases rising beside the stem) that the
-        segmentation put wholly into leaves is that plant's leaves, not a plant of its own
-        (Label3DMaize v-9-1, v-9-2; ``test-phone`` pot-whorl s4003). Where any of its points is
-        stem, it stays a plant (a plant-only cloud whose stems show from different heights; a
-        plant hidden at its base). The column: points within 1.25 stem radii of its axis (as
-        ``extend_down`` follows a stem), from its foot to its top.
-        """
-        from laiflow.geometry.plants.stems import leaf_columns
-
-        up, offset = data.metric_plane()
-        cand = leaf_columns(stems, up=up, offset=offset, max_foot_rise=FLOAT_M)
-        if not cand:
-            return stems
-        cloud = data.cloud
-        rows = np.flatnonzero((cloud.cls == PointClass.LEAF) | (cloud.cls == PointClass.STEM))
-        pts = data.metric(rows)
-        is_stem = cloud.cls[rows] == PointClass.STEM
-        drop = []
-        for j in sorted(cand):
-            s = stems[j]
-            rel = pts - s.foot
-            along = rel @ s.axis
-            rad = np.linalg.norm(rel - np.outer(along, s.axis), axis=1)
-            col = (rad <= 1.25 * s.radius) & (along >= 0.0) & (along <= s.height - (float(s.foot @ up) + offset))
-            if col.any() and not (col & is_stem).any():
-                drop.append(j)
-        if not drop:
-            return stems
-        for j in drop:
-            where = ", ".join(f"{x:.3f}" for x in np.asarray(stems[j].base, float))
-            ctx.info("stem column at (%s) m is no plant: %s, and no point of it is stem", where, cand[j])
-        data.metrics["leaf_columns_dropped"] = len(drop)
-        data.stems = [s for i, s in enumerate(stems) if i not in drop]
-        return data.stems
 
     @staticmethod
     def _leaves_to_stems_behind_bases(data: FlowData, stems: list[Stem]) -> None:

@@ -35,7 +35,6 @@ from laiflow.geometry._core.checks import as_points, check_up
 from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.geometry._core.thinning import thin_to_budget
-from laiflow.geometry.area.projected import plane_basis
 
 __all__ = [
     "ALONG_WEIGHT",
@@ -45,7 +44,6 @@ __all__ = [
     "Stem",
     "assign_plants",
     "find_stems",
-    "leaf_columns",
     "section_core",
     "stem_behind_base",
     "stems_in_cluster",
@@ -144,8 +142,7 @@ def find_stems(
         than ``2 * min_length``, or no more than its foot stands above the median
         foot, is an upright piece of leaf between plants (where two leaves cross),
         not a stem: a stem hidden at its base by its leaves rises above where it
-        shows more than it is hidden. Columns that may be a neighbouring plant's
-        leaves however far they rise: :func:`leaf_columns`.
+        shows more than it is hidden.
 
     search_height : float
         Stems are searched below this height above the soil, metres.
@@ -401,66 +398,6 @@ def _drop_raised_feet(
         if not k
     ]
     return [s for s, k in zip(stems, keep) if k], gone
-
-
-def leaf_columns(stems: list[Stem], *, up: np.ndarray, offset: float, max_foot_rise: float = 0.04) -> dict[int, str]:
-    """Stems that may be a neighbouring plant's leaves: raised above its foot, within its reach, ending lower.
-
-    A column whose foot stands more than ``max_foot_rise`` (the soil's roughness, :func:`find_stems`)
-    above the foot of another stem, lies nearer to that stem in plan than that stem's column is
-    tall (within the reach of its leaves) and ends ``max_foot_rise`` or more below that stem's top
-    has the shape of that plant's leaves: the tip of a leaf that arches over and hangs down, its
-    lowest leaves' bases rising beside its stem (Label3DMaize v-9-1 and v-9-2; ``test-phone``
-    pot-whorl s4003). A plant whose base is hidden, or a plant-only cloud whose stems were cut at
-    different heights, has the same shape: the caller decides with the leaf labels (the
-    ``plants.stems`` stage drops such a column only where no stem section of it was labelled stem).
-    A column whose foot stands within ``max_foot_rise`` of the lowest foot is never one.
-
-    Parameters
-    ----------
-    stems : list of Stem
-        The scene's stems (:func:`find_stems`), metres.
-    up : (3,) array_like of float
-        Unit soil normal.
-    offset : float
-        Plane offset: height = ``points @ up + offset``.
-    max_foot_rise : float
-        Metres.
-
-    Returns
-    -------
-    dict
-        Index into ``stems`` -> why, in words.
-
-    Examples
-    --------
-    A stem 40 cm tall and, 29 cm from it, a column from 7 to 26 cm (a hanging leaf tip):
-
-    >>> u = np.array([0, 0, 1.0])
-    >>> st = [Stem(np.zeros(3), np.array([0, 0, 0.01]), u, 0.40, 0.02),
-    ...       Stem(np.array([0.29, 0, 0]), np.array([0.29, 0, 0.07]), u, 0.26, 0.015)]
-    >>> list(leaf_columns(st, up=u, offset=0.0))
-    [1]
-    """
-
-    u = check_up(up)
-    foot_h = np.array([float(s.foot @ u) + float(offset) for s in stems])
-    top = np.array([s.height for s in stems])
-    plan = np.array([s.foot for s in stems]).reshape(-1, 3) @ plane_basis(u).T
-    why: dict[int, str] = {}
-    for i in np.argsort(foot_h, kind="stable"):  # lowest first: a leaf column is no one's reference
-        if int(i) in why:
-            continue
-        d = np.linalg.norm(plan - plan[i], axis=1)
-        hit = (foot_h - foot_h[i] > max_foot_rise) & (d < top[i]) & (top <= top[i] - max_foot_rise)
-        for j in np.flatnonzero(hit):
-            why.setdefault(
-                int(j),
-                f"its foot stands {100 * (foot_h[j] - foot_h[i]):.1f} cm above the foot of a stem "
-                f"{100 * d[j]:.1f} cm away, within that stem's reach, and it ends {100 * (top[i] - top[j]):.1f} cm "
-                "below that stem's top",
-            )
-    return why
 
 
 def _rejections(
