@@ -135,6 +135,18 @@ def test_cloth_ground_does_not_mutate_and_is_silent(capfd: pytest.CaptureFixture
     assert out == ""
 
 
+def test_cloth_ground_gives_the_same_soil_every_call() -> None:
+    """The CSF package's OpenMP loops race with 2 threads (4 ground sets in 20 calls on a potted plant): one thread."""
+    from laiflow.synth import make_scene
+    from laiflow.testing.shapes import in_a_pot
+
+    s = make_scene(layout="row", n_plants=1, seed=3, density=0.1, transform=False)
+    cloud, _ = in_a_pot(s.cloud.input_points, s.labels["cls"], rng=np.random.default_rng(0))
+    up = np.array([0.0, 0.0, 1.0])
+    runs = [cloth_ground(cloud, up=up, cloth_resolution=0.02, class_threshold=0.01) for _ in range(8)]
+    assert all(np.array_equal(r.is_ground, runs[0].is_ground) and r.rms == runs[0].rms for r in runs[1:])
+
+
 @pytest.mark.parametrize("up", [[0, 0, 1], [0, 0, -1], [1, 0, 0], [0.3, -0.5, 0.8]])
 def test_rotation_to_z(up: list[float]) -> None:
     u = np.asarray(up, float) / np.linalg.norm(up)

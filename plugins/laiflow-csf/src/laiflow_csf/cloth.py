@@ -5,12 +5,22 @@ down and lets a cloth of given resolution and rigidness settle on it; points wit
 ``class_threshold`` of the settled cloth are ground. It assumes +z is up and prints
 its progress on the C-level standard output: :func:`cloth_ground` rotates the cloud so
 ``up`` is +z and silences that output.
+
+The package's cloth step runs its OpenMP loops with races between threads: on a
+potted test plant (13 k points) 20 calls with 2 threads gave 4 different ground sets
+(1 848 to 1 936 points; 7.4 s in all on this 2-core machine with another process
+busy), so the same cloud could get a different soil plane on another run. With one
+OpenMP thread every call gave the same set, in 0.49 s for the 20
+(``omp_set_num_threads`` on the package's own libgomp, measured 2026-12-22):
+:func:`cloth_ground` runs the cloth on one thread.
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import ctypes.util
+import glob
 import logging
 import os
 import sys
@@ -110,6 +120,34 @@ def _quiet_stdout() -> Iterator[None]:
         os.close(saved)
 
 
+@contextlib.contextmanager
+def _one_omp_thread(csf_module: object) -> Iterator[None]:
+    """Run the CSF package's OpenMP loops on one thread (their results race with more), then restore."""
+    lib = _csf_libgomp(csf_module)
+    if lib is None:  # a CSF built without OpenMP (or linked to one we cannot find): nothing to set
+        yield
+        return
+    before = int(lib.omp_get_max_threads())
+    lib.omp_set_num_threads(1)
+    try:
+        yield
+    finally:
+        lib.omp_set_num_threads(before)
+
+
+def _csf_libgomp(csf_module: object) -> ctypes.CDLL | None:
+    """The libgomp the CSF extension is linked to (the wheel vendors its own copy), or None."""
+    here = os.path.dirname(str(getattr(csf_module, "__file__", "")))
+    vendored = sorted(glob.glob(os.path.join(here, "cloth_simulation_filter.libs", "libgomp*")))
+    path = vendored[0] if vendored else ctypes.util.find_library("gomp")
+    if path is None:
+        return None
+    try:
+        return ctypes.CDLL(path)
+    except OSError:
+        return None
+
+
 def cloth_ground(
     points: np.ndarray,
     *,
@@ -166,7 +204,7 @@ def cloth_ground(
     csf.params.interations = int(iterations)
     csf.params.time_step = float(time_step)
     ground, rest = CSF.VecInt(), CSF.VecInt()
-    with _quiet_stdout():
+    with _quiet_stdout(), _one_omp_thread(CSF):
         csf.setPointCloud(np.ascontiguousarray(local))
         csf.do_filtering(ground, rest, False)
     is_ground = np.zeros(len(pts), dtype=bool)

@@ -17,7 +17,8 @@ class Csf(Stage):
 
     name = "ground.csf"
     #: 1.1: takes RunOptions.soil_plane (laiflow.run's second pass over a potted plant) instead of the cloth
-    version = "1.1"
+    #: 1.2: the cloth runs on one OpenMP thread (the package's loops race with more: the soil changed run to run)
+    version = "1.2"
     summary = (
         "cloth-simulation ground filter for uneven soil; soil points become class ground, "
         "data.ground is the best plane through them"
