@@ -21,14 +21,15 @@ import laiflow
 from laiflow.flow.spec import builtin_flows
 from laiflow.synth import make_scene
 
+#: Every variant names its switches (``area.som``'s ``border`` is on by default since 2.1).
 VARIANTS: dict[str, dict[str, Any]] = {
-    "plain": {},
-    "unfold": {"unfold": True},
+    "plain": {"border": False},
+    "unfold": {"border": False, "unfold": True},
     "border": {"border": True},
     "border+unfold": {"border": True, "unfold": True},
-    "online": {"mode": "online"},
+    "online": {"mode": "online", "border": False},
     "online+border": {"mode": "online", "border": True},
-    "search=walk": {"search": "walk"},
+    "search=walk": {"search": "walk", "border": False},
     "search=walk+border": {"search": "walk", "border": True},
 }
 

@@ -138,6 +138,7 @@ def test_compare_area_flow_runs_every_estimator_side_by_side() -> None:
     assert area == [
         ("leaf_surface", "area.leaf_surface"),
         ("som", "area.som"),
+        ("som_plain", "area.som"),
         ("som_corrected", "area.som"),
         ("flattened", "area.flattened_delaunay"),
         ("allometric", "area.allometric"),

@@ -102,7 +102,7 @@ def test_stage_is_the_paper_som_with_its_defaults_and_switches() -> None:
         KOHONEN_DEFAULTS["mode"],
         KOHONEN_DEFAULTS["epochs"],
     )
-    assert p.border is False and p.unfold is False  # the paper has neither correction
+    assert p.border is True and p.unfold is False  # the lattice reaches the leaf's border, as in the paper's Fig. 9
     fd = make_flow_data(("flat_strip", "disc"), n_points=800, rng=5)
     from laiflow.flow.context import RunContext
 
@@ -120,7 +120,7 @@ def test_flows_name_their_estimator() -> None:
 
     paper = area_stages("paper")
     assert [t for t, _ in paper] == ["area.som"]
-    assert paper[0][1]["border"] is False and paper[0][1]["unfold"] is False
+    assert paper[0][1]["border"] is True and paper[0][1]["unfold"] is False
     assert [t for t, _ in area_stages("laiflow")] == ["area.leaf_surface"]
     assert load_flow().name == "laiflow"  # the default flow
     non_area = [[s.type for s in load_flow(n).stages if not s.type.startswith("area.")] for n in ("paper", "laiflow")]

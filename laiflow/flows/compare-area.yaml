@@ -1,6 +1,6 @@
 laiflow: 1
 name: compare-area
-description: the default flow with every leaf-area estimator side by side after segmentation - leaf surface (primary), the paper's SOM as the paper has it and with its border and fold corrections, flattened Delaunay, allometric L x W x 0.75 and trimmed screened Poisson (needs the plugin laiflow-poisson); each lands in result.json under estimators
+description: the default flow with every leaf-area estimator side by side after segmentation - leaf surface (primary), the paper's SOM as the paper flow runs it (border nodes on the leaf's border), as a plain map and with the fold correction too, flattened Delaunay, allometric L x W x 0.75 and trimmed screened Poisson (needs the plugin laiflow-poisson); each lands in result.json under estimators
 stages:
   - type: ground.ransac_plane
   - type: denoise.statistical_outlier
@@ -12,6 +12,7 @@ stages:
   - type: plants.whorl
   - {type: area.leaf_surface, id: leaf_surface, primary: true}
   - {type: area.som, id: som}
+  - {type: area.som, id: som_plain, border: false}
   - {type: area.som, id: som_corrected, border: true, unfold: true}
   - {type: area.flattened_delaunay, id: flattened}
   - {type: area.allometric, id: allometric}

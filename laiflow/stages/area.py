@@ -114,13 +114,18 @@ class Som(AreaStage):
     approximated by adding the areas of all the triangles." The paper gives no lattice size,
     initialisation or schedule ("its granularity is controlled at will by the user"): the
     defaults are our choice on the tune scenes (:data:`~laiflow.geometry.area.kohonen.KOHONEN_DEFAULTS`,
-    docs/method.md). ``border`` and ``unfold`` (off: the paper has neither) correct the plain SOM's
-    shrinkage and folding by moving its own nodes only.
+    docs/method.md). ``border`` (on) and ``unfold`` (off) correct the plain map's shrinkage and
+    folding by moving its own nodes only, so the lattice stays the thing whose area is summed. The
+    paper names neither, but its lattice reaches the leaf's border (Fig. 9) and it reports 2.8-7.6 %
+    total error; a plain converged map's border nodes sit half a cell inside the outline (-19 to
+    -24 % on the tune leaves), the ``border`` correction brings it to -2.3 to +0.7 % (docs/method.md,
+    The paper's SOM). ``border=false`` is the plain map.
     """
 
     name = "area.som"
-    #: 2.0: the paper's SOM itself (1.x was the estimator now named ``area.leaf_surface``)
-    version = "2.0"
+    #: 2.0: the paper's SOM itself (1.x was the estimator now named ``area.leaf_surface``); 2.1: ``border``
+    #: on by default (the plain map is 19-24 % short on the tune leaves, its border nodes half a cell inside)
+    version = "2.1"
     thread_safe = True
     summary = (
         "one-sided area of each leaf (A_GL, Section III-C): a Kohonen SOM lattice trained on the leaf's points, "
@@ -146,7 +151,9 @@ class Som(AreaStage):
             "batch mode's best-matching nodes: the exact nearest node, or a walk on the lattice",
         )
         max_points: int = param(KOHONEN_DEFAULTS["max_points"], "train on a random subset of this many points", ge=3)
-        border: bool = param(False, "correct shrinkage: move the border nodes to the data's border")
+        border: bool = param(
+            True, "correct shrinkage: move the border nodes to the data's border (false: the plain map, ~20 % short)"
+        )
         unfold: bool = param(False, "correct folding: smooth flipped lattice squares away")
 
     params: Params
