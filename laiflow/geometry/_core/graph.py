@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 
+import numba
 import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import connected_components, dijkstra
@@ -109,12 +110,36 @@ def graph_components(graph: sparse.spmatrix, *, symmetric: bool = False) -> tupl
     """
     if not symmetric:
         return connected_components(graph, directed=False)
-    count, lab = connected_components(graph, directed=True, connection="strong")
-    # number the components by their lowest point, as the undirected search does
-    _, first = np.unique(lab, return_index=True)
-    rank = np.empty(count, dtype=np.int32)
-    rank[np.argsort(first, kind="stable")] = np.arange(count, dtype=np.int32)
-    return count, rank[lab]
+    # a compiled search along the rows (every stored entry an edge, as scipy's), components
+    # numbered by their lowest point as the undirected search numbers them: the same labels
+    g = sparse.csr_matrix(graph)
+    count, lab = _label_components(g.indptr.astype(np.int64), g.indices.astype(np.int64), g.shape[0])
+    return int(count), lab
+
+
+@numba.njit(cache=True, nogil=True)
+def _label_components(indptr, indices, n):  # pragma: no cover - compiled
+    """Component of every node of a symmetric CSR graph, numbered in the order of their lowest node."""
+    lab = np.full(n, -1, dtype=np.int32)
+    stack = np.empty(n, dtype=np.int64)
+    count = 0
+    for s in range(n):
+        if lab[s] >= 0:
+            continue
+        lab[s] = count
+        top = 1
+        stack[0] = s
+        while top > 0:
+            top -= 1
+            p = stack[top]
+            for j in range(indptr[p], indptr[p + 1]):
+                q = indices[j]
+                if lab[q] < 0:
+                    lab[q] = count
+                    stack[top] = q
+                    top += 1
+        count += 1
+    return count, lab
 
 
 def geodesic_from(
