@@ -120,12 +120,17 @@ def contact_shares(points: np.ndarray, labels: np.ndarray, *, touch: float) -> d
     if not len(pts):
         return {}
     k = min(CONTACT_NEIGHBOURS + 1, len(pts))
-    # the query over every leaf and stem point (millions on a field plot) on all cores, as the floor's
-    d, j = cKDTree(pts).query(pts, k=k, distance_upper_bound=touch, workers=workers_for(len(pts)))
+    # the query over every leaf and stem point (millions on a field plot) on all cores, as the floor's,
+    # asked in the tree's leaf order (neighbouring queries walk the same nodes: cache-friendly; each
+    # point's answer is its own whatever the order) and scattered back
+    tree = cKDTree(pts)
+    order = tree.indices
+    d, j = tree.query(pts[order], k=k, distance_upper_bound=touch, workers=workers_for(len(pts)))
     d, j = d.reshape(len(pts), k), j.reshape(len(pts), k)
     found = np.isfinite(d)
-    other = found & (labels[np.minimum(j, len(pts) - 1)] != labels[:, None])
-    contact = other.any(axis=1)
+    other = found & (labels[np.minimum(j, len(pts) - 1)] != labels[order][:, None])
+    contact = np.empty(len(pts), dtype=bool)
+    contact[order] = other.any(axis=1)
     leaf = labels >= 0
     ids, inv = np.unique(labels[leaf], return_inverse=True)
     touching = np.bincount(inv, weights=contact[leaf], minlength=len(ids))

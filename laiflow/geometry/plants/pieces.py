@@ -98,8 +98,11 @@ def absorb_pieces(
     if not len(other):
         return out
     tree = cKDTree(pts[other])
+    # each piece's rows, ascending, from one stable sort of the ids (not a scan of every row per piece)
+    by_id = np.argsort(lid, kind="stable")
+    sorted_id = lid[by_id]
     for p in pieces:
-        rows = np.flatnonzero(lid == p)
+        rows = by_id[np.searchsorted(sorted_id, p, side="left") : np.searchsorted(sorted_id, p, side="right")]
         d, j = tree.query(pts[rows], distance_upper_bound=touch)
         hit = other[j[np.isfinite(d)]]
         if not len(hit):
