@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from laiflow.geometry._core.checks import as_points, check_up, unit_vector
 from laiflow.geometry._core.delaunay2d import delaunay
-from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
+from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph, pair_components
 from laiflow.geometry._core.knn2d import knn_self_2d
 from laiflow.geometry._core.spacing import count_own_neighbors, point_spacing, query_own_points, tree_rank
 from laiflow.geometry._core.thinning import (
@@ -36,6 +36,7 @@ __all__ = [
     "knn_self_2d",
     "nearest_kept",
     "neighbourhood_graph",
+    "pair_components",
     "point_spacing",
     "query_own_points",
     "thin_to_budget",

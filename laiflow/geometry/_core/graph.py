@@ -24,6 +24,7 @@ __all__ = [
     "geodesic_from",
     "graph_components",
     "neighbourhood_graph",
+    "pair_components",
 ]
 
 logger = logging.getLogger(__name__)
@@ -139,6 +140,53 @@ def _label_components(indptr, indices, n):  # pragma: no cover - compiled
                     stack[top] = q
                     top += 1
         count += 1
+    return count, lab
+
+
+def pair_components(n: int, pairs: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of ``n`` nodes joined by the undirected ``pairs`` ((E, 2) node indices).
+
+    The labels of ``connected_components(coo_matrix((ones, pairs.T), (n, n)), directed=False)``
+    (components numbered in the order of their lowest node), from a compiled union-find on the
+    pairs, without building the matrix: ``(count, (n,) int32 label)``.
+
+    Examples
+    --------
+    >>> pair_components(5, np.array([[3, 1], [4, 0]]))
+    (3, array([0, 1, 2, 1, 0], dtype=int32))
+    """
+    e = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    count, lab = _union_labels(int(n), e)
+    return int(count), lab
+
+
+@numba.njit(cache=True, nogil=True)
+def _union_labels(n, pairs):  # pragma: no cover - compiled
+    parent = np.arange(n)
+    for i in range(len(pairs)):
+        a, b = pairs[i, 0], pairs[i, 1]
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if a != b:
+            if a < b:
+                parent[b] = a
+            else:
+                parent[a] = b
+    lab = np.empty(n, dtype=np.int32)
+    root_lab = np.full(n, -1, dtype=np.int64)
+    count = 0
+    for v in range(n):
+        r = v
+        while parent[r] != r:
+            r = parent[r]
+        if root_lab[r] < 0:
+            root_lab[r] = count
+            count += 1
+        lab[v] = root_lab[r]
     return count, lab
 
 

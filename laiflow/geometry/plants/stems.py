@@ -27,12 +27,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import sparse
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from laiflow.errors import UsageError
 from laiflow.geometry._core.checks import as_points, check_up
-from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
+from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph, pair_components
 from laiflow.geometry._core.spacing import point_spacing
 from laiflow.geometry._core.thinning import thin_to_budget
 
@@ -99,8 +98,7 @@ def _slab_sections(xy: np.ndarray, link: float, min_points: int) -> tuple[np.nda
     if n == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     pairs = cKDTree(xy).query_pairs(link, output_type="ndarray")
-    g = sparse.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, lab = connected_components(g, directed=False)
+    _, lab = pair_components(n, pairs)
     return lab, np.bincount(lab)
 
 
