@@ -52,11 +52,11 @@ def merge_small(comp: np.ndarray, rows: np.ndarray, cols: np.ndarray, min_pts: i
     """
     for _ in range(3):
         size = np.bincount(comp)
-        small = size[comp[rows]] < min_pts
-        cand = small & (comp[rows] != comp[cols])
+        at, to = comp[rows], comp[cols]  # each edge's two components, gathered once a pass
+        cand = (size[at] < min_pts) & (at != to)
         if not cand.any():
             break
-        a, b = comp[rows[cand]], comp[cols[cand]]
+        a, b = at[cand], to[cand]
         order = np.lexsort((-size[b], a))
         a, b = a[order], b[order]
         first = np.r_[True, a[1:] != a[:-1]]
