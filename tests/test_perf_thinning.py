@@ -13,11 +13,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy import sparse
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from laiflow.evaluate import match_instances
-from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph
+from laiflow.geometry._core.graph import geodesic_from, graph_components, neighbourhood_graph, pair_components
 from laiflow.geometry._core.thinning import GRAPH_POINTS, nearest_kept, thin_to_budget
 from laiflow.geometry.plants.stems import assign_plants, find_stems
 from laiflow.geometry.segment.leaves import segment_leaves
@@ -114,6 +115,17 @@ def test_graph_shortcuts_equal_the_plain_calls(seed, n, radius, k):
     np.testing.assert_allclose(dist, dist0, rtol=1e-12)
     np.testing.assert_array_equal(near[np.isfinite(dist)] >= 0, True)
     np.testing.assert_allclose(dist, dijkstra(g, directed=False, indices=src).min(axis=0), rtol=1e-12)
+
+
+@pytest.mark.parametrize("seed, n, link", [(0, 1, 0.1), (1, 2000, 0.01), (2, 2000, 0.03), (3, 300, 0.2)])
+def test_pair_components_are_the_labels_of_the_pairs_matrix(seed, n, link):
+    # find_stems' slab sections: the components of a KD-tree's pairs, numbered by their lowest point
+    xy = np.random.default_rng(seed).random((n, 2))
+    pairs = cKDTree(xy).query_pairs(link, output_type="ndarray")
+    count, lab = pair_components(n, pairs)
+    count0, lab0 = connected_components(sparse.coo_matrix((np.ones(len(pairs)), pairs.T), shape=(n, n)), directed=False)
+    assert count == count0 and lab.dtype == lab0.dtype
+    np.testing.assert_array_equal(lab, lab0)
 
 
 # ---------------------------------------------------------------- skeleton on a budget
