@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 
+import numba
 import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import connected_components, dijkstra
@@ -23,6 +24,7 @@ __all__ = [
     "geodesic_from",
     "graph_components",
     "neighbourhood_graph",
+    "pair_components",
 ]
 
 logger = logging.getLogger(__name__)
@@ -109,12 +111,83 @@ def graph_components(graph: sparse.spmatrix, *, symmetric: bool = False) -> tupl
     """
     if not symmetric:
         return connected_components(graph, directed=False)
-    count, lab = connected_components(graph, directed=True, connection="strong")
-    # number the components by their lowest point, as the undirected search does
-    _, first = np.unique(lab, return_index=True)
-    rank = np.empty(count, dtype=np.int32)
-    rank[np.argsort(first, kind="stable")] = np.arange(count, dtype=np.int32)
-    return count, rank[lab]
+    # a compiled search along the rows (every stored entry an edge, as scipy's), components
+    # numbered by their lowest point as the undirected search numbers them: the same labels
+    g = sparse.csr_matrix(graph)
+    count, lab = _label_components(g.indptr.astype(np.int64), g.indices.astype(np.int64), g.shape[0])
+    return int(count), lab
+
+
+@numba.njit(cache=True, nogil=True)
+def _label_components(indptr, indices, n):  # pragma: no cover - compiled
+    """Component of every node of a symmetric CSR graph, numbered in the order of their lowest node."""
+    lab = np.full(n, -1, dtype=np.int32)
+    stack = np.empty(n, dtype=np.int64)
+    count = 0
+    for s in range(n):
+        if lab[s] >= 0:
+            continue
+        lab[s] = count
+        top = 1
+        stack[0] = s
+        while top > 0:
+            top -= 1
+            p = stack[top]
+            for j in range(indptr[p], indptr[p + 1]):
+                q = indices[j]
+                if lab[q] < 0:
+                    lab[q] = count
+                    stack[top] = q
+                    top += 1
+        count += 1
+    return count, lab
+
+
+def pair_components(n: int, pairs: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of ``n`` nodes joined by the undirected ``pairs`` ((E, 2) node indices).
+
+    The labels of ``connected_components(coo_matrix((ones, pairs.T), (n, n)), directed=False)``
+    (components numbered in the order of their lowest node), from a compiled union-find on the
+    pairs, without building the matrix: ``(count, (n,) int32 label)``.
+
+    Examples
+    --------
+    >>> pair_components(5, np.array([[3, 1], [4, 0]]))
+    (3, array([0, 1, 2, 1, 0], dtype=int32))
+    """
+    e = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    count, lab = _union_labels(int(n), e)
+    return int(count), lab
+
+
+@numba.njit(cache=True, nogil=True)
+def _union_labels(n, pairs):  # pragma: no cover - compiled
+    parent = np.arange(n)
+    for i in range(len(pairs)):
+        a, b = pairs[i, 0], pairs[i, 1]
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if a != b:
+            if a < b:
+                parent[b] = a
+            else:
+                parent[a] = b
+    lab = np.empty(n, dtype=np.int32)
+    root_lab = np.full(n, -1, dtype=np.int64)
+    count = 0
+    for v in range(n):
+        r = v
+        while parent[r] != r:
+            r = parent[r]
+        if root_lab[r] < 0:
+            root_lab[r] = count
+            count += 1
+        lab[v] = root_lab[r]
+    return count, lab
 
 
 def geodesic_from(
