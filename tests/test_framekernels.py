@@ -173,6 +173,38 @@ def test_compiled_frame_loops_are_the_numpy_expressions(seed):
         assert fr.to_world(s[:0], t[:0]).shape == (0, 3)
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_fit_s_moment_and_offset_loops_are_the_numpy_expressions(seed):
+    from laiflow.geometry.leaf.kernels import across_moments, profile_offsets
+
+    gen = np.random.default_rng(seed)
+    for fr in frames(seed):
+        lo, hi = fr.s_knots[0], fr.s_knots[-1]
+        span = hi - lo
+        s = np.r_[gen.uniform(lo - 0.2 * span, hi + 0.2 * span, 3000), lo, hi, 0.0]
+        pts = fr._curve(s)[0] + gen.normal(0.0, 0.03, (len(s), 3))
+        core = gen.random(len(s)) < 0.9
+        k = len(fr.s_knots)
+        # the fit's numpy: offsets across the tangent, second moments per nearest knot by bincount
+        c, T = fr._curve(s)
+        r = pts - c
+        r -= np.sum(r * T, axis=1, keepdims=True) * T
+        i, w = hat_weights(s, fr.s_knots)
+        j = np.where(w < 0.5, i, i + 1)[core]
+        rc = r[core]
+        cov = np.zeros((k, 3, 3))
+        for a in range(3):
+            for b in range(a, 3):
+                cov[:, a, b] = cov[:, b, a] = np.bincount(j, rc[:, a] * rc[:, b], minlength=k)
+        assert same(across_moments(pts, c, T, s, core, np.ascontiguousarray(fr.s_knots)), cov)
+        c, _, B, N, _ = fr._frame(s)
+        r = pts - c
+        jj, ww = hat_weights(s, fr.s_profile)
+        got = profile_offsets(pts, c, B, N, s, np.ascontiguousarray(fr.s_profile))
+        for x, y in zip(got, (np.sum(r * B, axis=1), np.sum(r * N, axis=1), jj, ww)):
+            assert same(x, y)
+
+
 # --- the cross-section profile fit's normal equations and feet ------------------
 
 

@@ -64,9 +64,9 @@ from laiflow.geometry._core.checks import as_points
 from laiflow.geometry._core.graph import geodesic_from, graph_components
 from laiflow.geometry._core.thinning import workers_for
 from laiflow.geometry.leaf.blur import normal_noise_in
-from laiflow.geometry.leaf.kernels import profile_foot, profile_normal_equations
+from laiflow.geometry.leaf.kernels import across_moments, profile_foot, profile_normal_equations, profile_offsets
 from laiflow.geometry.leaf.margins import robust_end
-from laiflow.geometry.leaf.model import LeafCoords, LeafFrame, hat_weights, partition_quantile, unit_rows
+from laiflow.geometry.leaf.model import LeafCoords, LeafFrame, partition_quantile, unit_rows
 from laiflow.geometry.leaf.working_set import LEAF_POINTS, even_subset, spacing_slab_table, working_set
 
 __all__ = ["FIT_POINTS_PER_KNOT", "fit_leaf", "leaf_frame"]
@@ -347,15 +347,8 @@ def _fit_surface(
         s_kn, cen, zero, zero, np.zeros(1), np.zeros((1, 5)), *cast(tuple[float, float], ends), 0.0, 0.0
     )
     c, T = fr._curve(s)
-    r = pts - c
-    r -= np.sum(r * T, axis=1, keepdims=True) * T
-    i, w = hat_weights(s, s_kn)
-    j = np.where(w < 0.5, i, i + 1)[core]
-    rc = r[core]
-    cov = np.zeros((k, 3, 3))
-    for a in range(3):
-        for b in range(a, 3):
-            cov[:, a, b] = cov[:, b, a] = np.bincount(j, rc[:, a] * rc[:, b], minlength=k)
+    # the core points' offsets across the midrib, their second moments summed per nearest knot (compiled)
+    cov = across_moments(np.ascontiguousarray(pts, dtype=np.float64), c, T, s, core, fr._tables()[3])
     pad = np.concatenate([cov[:1], cov, cov[-1:]])
     cov = 0.25 * pad[:-2] + 0.5 * pad[1:-1] + 0.25 * pad[2:]
     B = np.linalg.eigh(cov)[1][:, :, 2]
@@ -371,9 +364,7 @@ def _fit_surface(
     s_prof = np.linspace(ends[0], ends[1], n_prof)
     fr = fr0._like(across=B, normal=N, s_profile=s_prof, profile=np.zeros((n_prof, 5)))
     c, _, Bp, Np, _ = fr._frame(s)
-    r = pts - c
-    b, n = np.sum(r * Bp, axis=1), np.sum(r * Np, axis=1)
-    jj, ww = hat_weights(s, s_prof)
+    b, n, jj, ww = profile_offsets(np.ascontiguousarray(pts, dtype=np.float64), c, Bp, Np, s, fr._tables()[5])
     w0 = max(float(partition_quantile(np.abs(b[core]), 0.9)), 1e-12)
     # The normal equations assembled point by point in one compiled loop (block-tridiagonal:
     # each point touches the two stations around it); no large BLAS call, whose contended

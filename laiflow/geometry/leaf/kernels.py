@@ -20,6 +20,7 @@ import numba
 import numpy as np
 
 __all__ = [
+    "across_moments",
     "arc_from",
     "arc_terms",
     "curve_at",
@@ -28,6 +29,7 @@ __all__ = [
     "frame_at",
     "nearest_vertex",
     "newton_step",
+    "profile_offsets",
     "refine_projection",
     "surface_at",
 ]
@@ -464,3 +466,54 @@ def profile_foot(
             cpt[p, d] = cf[i0, d] * a + cf[i1, d] * c
         bo[p], res[p] = _foot1(b[p], n[p], cpt, p)
     return bo, res
+
+
+@numba.njit(cache=True, nogil=True)
+def across_moments(
+    pts: np.ndarray, c: np.ndarray, T: np.ndarray, s: np.ndarray, core: np.ndarray, s_knots: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
+    """The second moments ``r r^T`` of the core points' offsets from their midrib point ``c`` across the
+    tangent ``T``, summed per nearest knot: (K, 3, 3), as the fit's numpy expressions summed them
+    (``r -= (r . T) T``; the knot ``i`` or ``i + 1`` of :func:`model.hat_weights` by its weight; a
+    ``numpy.bincount`` per entry, in row order)."""
+    k = s_knots.shape[0]
+    step = s_knots[1] - s_knots[0] if k > 1 else 1.0
+    cov = np.zeros((k, 3, 3))
+    for p in range(pts.shape[0]):
+        if not core[p]:
+            continue
+        r0, r1, r2 = pts[p, 0] - c[p, 0], pts[p, 1] - c[p, 1], pts[p, 2] - c[p, 2]
+        dot = r0 * T[p, 0] + r1 * T[p, 1] + r2 * T[p, 2]
+        r0, r1, r2 = r0 - dot * T[p, 0], r1 - dot * T[p, 1], r2 - dot * T[p, 2]
+        i, w = _hat1(s[p], s_knots[0], step, k)
+        j = i if w < 0.5 else i + 1
+        cov[j, 0, 0] += r0 * r0
+        cov[j, 0, 1] += r0 * r1
+        cov[j, 0, 2] += r0 * r2
+        cov[j, 1, 1] += r1 * r1
+        cov[j, 1, 2] += r1 * r2
+        cov[j, 2, 2] += r2 * r2
+    for j in range(k):
+        cov[j, 1, 0], cov[j, 2, 0], cov[j, 2, 1] = cov[j, 0, 1], cov[j, 0, 2], cov[j, 1, 2]
+    return cov
+
+
+@numba.njit(cache=True, nogil=True)
+def profile_offsets(
+    pts: np.ndarray, c: np.ndarray, B: np.ndarray, N: np.ndarray, s: np.ndarray, s_profile: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Every point's offset from its midrib point along the across and normal directions (``b``, ``n``),
+    and its left profile station and the right one's weight (:func:`model.hat_weights` on ``s_profile``)."""
+    m = pts.shape[0]
+    b = np.empty(m)
+    n = np.empty(m)
+    j = np.empty(m, np.int64)
+    w = np.empty(m)
+    nk = s_profile.shape[0]
+    step = s_profile[1] - s_profile[0] if nk > 1 else 1.0
+    for p in range(m):
+        r0, r1, r2 = pts[p, 0] - c[p, 0], pts[p, 1] - c[p, 1], pts[p, 2] - c[p, 2]
+        b[p] = r0 * B[p, 0] + r1 * B[p, 1] + r2 * B[p, 2]
+        n[p] = r0 * N[p, 0] + r1 * N[p, 1] + r2 * N[p, 2]
+        j[p], w[p] = _hat1(s[p], s_profile[0], step, nk)
+    return b, n, j, w
