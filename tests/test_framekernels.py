@@ -140,6 +140,13 @@ def frames(seed: int) -> list[LeafFrame]:
     return out
 
 
+def sample_s(fr, gen):
+    """3000 arc lengths over the knots and a fifth of their span past each end, the ends, a table point and 0."""
+    lo, hi = fr.s_knots[0], fr.s_knots[-1]
+    span = hi - lo
+    return np.r_[gen.uniform(lo - 0.2 * span, hi + 0.2 * span, 3000), lo, hi, fr._ds[5], 0.0]
+
+
 def same(a, b):
     return np.array_equal(a, b, equal_nan=True) and a.shape == b.shape
 
@@ -148,9 +155,7 @@ def same(a, b):
 def test_compiled_frame_loops_are_the_numpy_expressions(seed):
     gen = np.random.default_rng(seed)
     for fr in frames(seed):
-        lo, hi = fr.s_knots[0], fr.s_knots[-1]
-        span = hi - lo
-        s = np.r_[gen.uniform(lo - 0.2 * span, hi + 0.2 * span, 3000), lo, hi, fr._ds[5], 0.0]
+        s = sample_s(fr, gen)
         t = gen.normal(0.0, 0.03, len(s))
         t[:4] = [0.0, -0.0, 1e-9, -0.2]
         h = gen.normal(0.0, 0.003, len(s))
@@ -179,9 +184,7 @@ def test_the_fit_s_moment_and_offset_loops_are_the_numpy_expressions(seed):
 
     gen = np.random.default_rng(seed)
     for fr in frames(seed):
-        lo, hi = fr.s_knots[0], fr.s_knots[-1]
-        span = hi - lo
-        s = np.r_[gen.uniform(lo - 0.2 * span, hi + 0.2 * span, 3000), lo, hi, 0.0]
+        s = sample_s(fr, gen)
         pts = fr._curve(s)[0] + gen.normal(0.0, 0.03, (len(s), 3))
         core = gen.random(len(s)) < 0.9
         k = len(fr.s_knots)
