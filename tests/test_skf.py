@@ -477,13 +477,18 @@ def _two_leaf_skeleton(wobble: float, attached: bool) -> tuple[Skeleton, np.ndar
     edges = [(i, i + 1) for i in range(14)] + [(5, int(ia[0]))] + ([(10, int(ib[0]))] if attached else [])
     edges += [(int(ia[i]), int(ia[i + 1])) for i in range(19)] + [(int(ib[i]), int(ib[i + 1])) for i in range(19)]
     edges.append((int(ia[10 if attached else 14]), int(ib[10])))  # B rests on A
-    edges = np.sort(np.array(edges), axis=1)
+    return _one_root_skeleton(nodes, edges, np.r_[np.arange(15.0), 5 + k, 10 + k]), ia, ib
+
+
+def _one_root_skeleton(nodes: np.ndarray, edges: list[tuple[int, int]], geo: np.ndarray) -> Skeleton:
+    """A skeleton of one node per point, rooted at node 0, node spacing 1; the first 15 nodes are a stem of
+    radius 0.5, the others leaf nodes of radius 2."""
+    e = np.sort(np.array(edges), axis=1)
     m = len(nodes)
-    deg = np.bincount(edges.ravel(), minlength=m)
-    geo = np.r_[np.arange(15.0), 5 + k, 10 + k]
-    sk = Skeleton(
+    deg = np.bincount(e.ravel(), minlength=m)
+    return Skeleton(
         nodes=nodes,
-        edges=edges,
+        edges=e,
         kind=np.where(deg <= 1, 1, np.where(deg >= 3, 2, 0)).astype(np.uint8),
         point_node=np.arange(m),
         node_spacing=1.0,
@@ -492,10 +497,9 @@ def _two_leaf_skeleton(wobble: float, attached: bool) -> tuple[Skeleton, np.ndar
         node_root=np.zeros(m, dtype=np.int64),
         root_nodes=np.array([0]),
         root_points=np.array([0]),
-        node_radius=np.r_[np.full(15, 0.5), np.full(40, 2.0)],
+        node_radius=np.r_[np.full(15, 0.5), np.full(m - 15, 2.0)],
         bin_width=1.0,
     )
-    return sk, ia, ib
 
 
 @pytest.mark.parametrize(("wobble", "attached", "n_leaves"), [(0.0, True, 2), (0.7, True, 2), (0.7, False, 1)])
@@ -511,3 +515,32 @@ def test_a_leaf_leaving_the_stem_that_no_trajectory_follows_is_not_given_to_the_
     assert seg.stem[:15].all()
     assert len(set(seg.leaf[ia].tolist())) == 1 and len(set(seg.leaf[ib].tolist())) == 1
     assert (seg.leaf[ia[0]] != seg.leaf[ib[0]]) == (n_leaves == 2)
+
+
+def _v_skeleton(wobble: float, n: int = 15) -> tuple[Skeleton, np.ndarray, np.ndarray]:
+    """A stem of 15 nodes (node spacing 1) whose trunk ends below a junction node 0.6 off its axis, from
+    which leaves A (+x) and B (-x) rise at 45 degrees, ``n`` nodes each, their centroids wobbling
+    ``wobble`` across: the top two leaves of a plant leaving the stem where the trunk climb stops."""
+    stem = np.stack([np.zeros(15), np.zeros(15), np.arange(15.0)], axis=1)
+    j = np.array([[0.6, 0.0, 14.6]])
+    k = np.arange(1, n + 1.0)
+    side = np.c_[np.zeros(n), wobble * (-1.0) ** k, np.zeros(n)]
+    a = j + k[:, None] * np.array([0.7, 0.0, 0.7]) + side
+    b = j + k[:, None] * np.array([-0.7, 0.0, 0.7]) + side
+    nodes = np.concatenate([stem, j, a, b])
+    ia, ib = 16 + np.arange(n), 16 + n + np.arange(n)
+    edges = [(i, i + 1) for i in range(14)] + [(14, 15), (15, int(ia[0])), (15, int(ib[0]))]
+    edges += [(int(ia[i]), int(ia[i + 1])) for i in range(n - 1)] + [(int(ib[i]), int(ib[i + 1])) for i in range(n - 1)]
+    return _one_root_skeleton(nodes, edges, np.r_[np.arange(15.0), 14.8, 14.8 + k, 14.8 + k]), ia, ib
+
+
+@pytest.mark.parametrize("wobble", [0.0, 0.7])
+def test_two_leaves_leaving_the_stem_top_that_no_trajectory_follows_are_two_leaves(wobble):
+    # with wobbling centroids no trajectory claims either leaf, and the unclaimed piece they make
+    # together leaves the stem: it was one "leaf" running from A's tip through the junction to B's
+    # (on the 200-plant field plot a 3 m "leaf" on a plant 0.66 m tall, issues 28/29)
+    sk, ia, ib = _v_skeleton(wobble)
+    seg = segment_leaves(sk.nodes, sk, up=UP, offset=0.0, spacing=0.25)
+    assert seg.n_leaves == 2
+    assert len(set(seg.leaf[ia].tolist())) == 1 and len(set(seg.leaf[ib].tolist())) == 1
+    assert seg.leaf[ia[0]] != seg.leaf[ib[0]]

@@ -74,6 +74,19 @@ def test_leaves_touching_at_their_tips_stay_with_their_own_stems():
         assert abs(base_x[plants[0]] - (0.0 if k == 0 else GAP)) < 0.02  # the stem it grows from
 
 
+@pytest.mark.parametrize("short_of_the_stem", [0.01, 0.02])
+def test_a_leaf_does_not_run_on_through_the_neighbours_stem(short_of_the_stem):
+    # plant 0's leaf ends 1-2 cm short of plant 1's stem, at the height plant 1's leaf leaves it,
+    # in line with it: end to end they looked like one leaf of 0.57 m on plants 0.3 m tall, the
+    # longest "leaves" of the field plots (issues 28/29)
+    a = _strip(0.012, GAP - 0.01 - short_of_the_stem, -0.025, 0.025, 0.2)
+    pts, leaf, _ = _scene(a, _strip(GAP + 0.012, GAP + 0.3, -0.025, 0.025, 0.2))
+    stems, seg = _segment(pts)
+    assert len(stems) == 2
+    (pa, sa), (pb, sb) = _kept(seg.leaf, leaf, 0), _kept(seg.leaf, leaf, 1)
+    assert pa != pb and sa > 0.9 and sb > 0.9
+
+
 @pytest.mark.xfail(
     strict=True,
     reason="known weakness (issue 29): a leaf lying over its neighbour's leaf most of the way to the "

@@ -91,7 +91,9 @@ class Skf(Stage):
     """Skeleton Kalman Filtering (Eqs. 2-6): midribs from skeleton tips become leaves."""
 
     name = "segment.skf"
-    version = "1.5"
+    #: 1.6: no fragments joined into a leaf longer than 1.5 x its plant's height, and a free leaf is
+    #: one leaf per arm leaving the stem (two leaves end to end, or the top two leaves, were one "leaf")
+    version = "1.6"
     summary = (
         "leaves and stem of each cluster: smooth midribs followed from the skeleton endpoints by Skeleton "
         "Kalman Filtering (Eqs. 2-6)"

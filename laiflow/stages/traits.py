@@ -8,6 +8,7 @@ from laiflow.cloud import PointClass
 from laiflow.errors import LaiflowError
 from laiflow.flow.context import RunContext
 from laiflow.flow.data import FlowData
+from laiflow.geometry.segment.leaves import MAX_LEAF_TO_HEIGHT as _MAX_LEAF_TO_HEIGHT
 from laiflow.stages.base import Stage, StageParams, param, warn_unmeasured
 
 
@@ -71,8 +72,9 @@ class LeafTraits(Stage):
 #: A leaf longer than this times its plant's height is reported: 1.5. On the tune scenes
 #: (exp1, exp3, exp6, seeds 0-4) the longest true leaf is at most 1.33 x its plant's height
 #: (young plants' arching leaves); segmented "leaves" of 1.1-1.6 m on plants under 1 m
-#: were stem and leaves merged (issue 28).
-MAX_LEAF_TO_HEIGHT = 1.5
+#: were stem and leaves merged (issue 28). The segmentation joins no fragments past it
+#: (``laiflow.geometry.segment.leaves.MAX_LEAF_TO_HEIGHT``, the one copy).
+MAX_LEAF_TO_HEIGHT = _MAX_LEAF_TO_HEIGHT
 
 
 class PlantTraits(Stage):

@@ -293,6 +293,7 @@ def merge_fragments(
     filled_widths: float = 1.4,
     filled_void: float = 0.4,
     lookback: int = 3,
+    max_lengths: np.ndarray | None = None,
 ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
     """Join leaf fragments whose midribs continue each other (see the module docstring).
 
@@ -341,6 +342,10 @@ def merge_fragments(
         between the pieces). ``filled_widths=1`` turns the stretch off.
     lookback : int
         Midrib points back from an end that give its direction.
+    max_lengths : (L,) array_like of float, optional
+        Longest leaf each fragment may be part of (input unit), e.g. a multiple of its
+        plant's height: a join is not made when the joined midribs (and the gaps between
+        them) would be longer than the largest of their fragments' limits.
 
     Returns
     -------
@@ -434,7 +439,7 @@ def merge_fragments(
                 # ends stays on points (the leaf runs on there, given to the leaf crossing it)
                 if _chord_void(full_tree(), end_x[1].point, end_y[0].point, ns) > filled_void:
                     continue
-            cands.append((f["gap"] / ns + (1.0 - f["cos"]), x, y))
+            cands.append((f["gap"] / ns + (1.0 - f["cos"]), x, y, f["gap"]))
     if not cands:
         return lab, [m[::-1] for m in oriented], np.arange(n_leaf)
     cands.sort()
@@ -447,10 +452,18 @@ def merge_fragments(
             a = parent[a]
         return a
 
+    # each group's midrib length (gaps included) and the longest it may grow to
+    length = [float(np.linalg.norm(np.diff(m, axis=0), axis=1).sum()) if len(m) > 1 else 0.0 for m in oriented]
+    limit = [np.inf] * n_leaf if max_lengths is None else np.asarray(max_lengths, dtype=np.float64).tolist()
     nxt: dict[int, int] = {}
-    for _, x, y in cands:
+    for _, x, y, gap in cands:
         if x in used_out or y in used_in or find(x) == find(y):
             continue
+        rx, ry = find(x), find(y)
+        if length[rx] + length[ry] + gap > max(limit[rx], limit[ry]):
+            continue  # longer than a leaf of either plant can be: two leaves end to end
+        length[rx] += length[ry] + gap
+        limit[rx] = max(limit[rx], limit[ry])
         used_out.add(x)
         used_in.add(y)
         nxt[x] = y

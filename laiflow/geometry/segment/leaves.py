@@ -35,6 +35,14 @@ __all__ = ["LeafRules", "Segmentation", "segment_leaves"]
 
 logger = logging.getLogger(__name__)
 
+#: Longest leaf, in heights of its plant (its skeleton tree's top above its root), that step 6
+#: joins fragments into: 1.5. The tune scenes' (exp1-6, seeds 0-4) and the seed-29 field plots'
+#: longest true leaves are 1.33-1.37 times their plant's height (young plants' arching leaves);
+#: joins past it put two leaves end to end (a leaf of one plant whose tip reaches the next
+#: plant's stem, in line with a leaf leaving it: 0.86-1.1 m "leaves" on the 30-plant plot).
+#: ``traits.plant`` warns on a leaf longer than this (``leaf_longer_than_plant``).
+MAX_LEAF_TO_HEIGHT = 1.5
+
 
 @dataclass(frozen=True)
 class Segmentation:
@@ -106,6 +114,16 @@ class LeafRules:
         their stubs leave the stem), so the current value 6 is kept on the tie.
         (It was first set on Label3DMaize, which may not choose constants; tune
         does not support it over 0 either.)
+    length_cap : bool
+        Step 6 joins no fragments into a leaf longer than ``MAX_LEAF_TO_HEIGHT`` times
+        its plant's height (:func:`_longest_leaves`): past it the pieces are two leaves
+        end to end, e.g. a leaf of one plant whose tip reaches the next plant's stem in
+        line with a leaf leaving it (issues 28/29).
+    arms_at_stem : bool
+        Step 5's free leaves (a piece no trajectory claimed, leaving the stem) are one
+        leaf per arm that branches off at the stem and spans ``min_free_leaf_length``
+        (:func:`_arms_at_the_stem`): the top two leaves leaving a stem whose trunk ends
+        below them came out as one "leaf" 3 m long on the 200-plant plot.
     """
 
     min_leaf_length: float = 3.0
@@ -115,6 +133,8 @@ class LeafRules:
     leaf_base_reach: float = 1.5
     merge: bool = True
     max_stub_length: float = 6.0
+    length_cap: bool = True
+    arms_at_stem: bool = True
 
     def __post_init__(self) -> None:
         if int(self.rounds) < 1:
@@ -347,7 +367,8 @@ def segment_leaves(
        that spans ``min_free_leaf_length`` node spacings, reaches within
        ``stem_reach`` of the stem and borders at most one leaf is a leaf of its
        own: one leaving the stem whose trajectories all stopped within a few
-       nodes (:func:`_free_leaves`). Other nodes on no midrib join the nearest
+       nodes (:func:`_free_leaves`); one per arm, where a second arm spanning as
+       much branches off it at the stem (``arms_at_stem``). Other nodes on no midrib join the nearest
        leaf along the skeleton without crossing the stem. Each connected group of the remaining nodes (stem
        nodes excluded) is one leaf if it spans ``min_leaf_length`` node
        spacings (a leaf SKF found no trajectory on, e.g. one hanging off the
@@ -355,7 +376,9 @@ def segment_leaves(
        cylinder (:func:`~laiflow.geometry.segment.trunk.stem_cylinder`) join the
        nearest leaf point within ``leaf_base_reach`` bin widths.
     6. With ``merge``, fragments whose midribs continue each other join
-       (:func:`~laiflow.geometry.segment.fragments.merge_fragments`).
+       (:func:`~laiflow.geometry.segment.fragments.merge_fragments`), never
+       into a leaf longer than ``MAX_LEAF_TO_HEIGHT`` times its plant's height
+       (``length_cap``).
     7. A leaf whose midrib is shorter than ``max_stub_length`` node spacings
        and which holds fewer nodes than that, with both midrib ends more than
        ``stem_reach + 1`` node spacings from the stem (or in a cluster with no
@@ -449,7 +472,14 @@ def segment_leaves(
     owners = {nd: [i for i in ms if i in leaf_of_mid] for nd, ms in owners.items()}
     if stem_tree is not None:
         node_leaf, leaf_mid = _free_leaves(
-            sk, node_leaf, ~stem_nodes & (node_leaf < 0), leaf_mid, stem_tree, lr.min_free_leaf_length, lr.stem_reach
+            sk,
+            node_leaf,
+            ~stem_nodes & (node_leaf < 0),
+            leaf_mid,
+            stem_tree,
+            lr.min_free_leaf_length,
+            lr.stem_reach,
+            split_arms=lr.arms_at_stem,
         )
 
     usable = ~stem_nodes
@@ -473,8 +503,9 @@ def segment_leaves(
     leaf[stem] = -1
     if lr.merge:
         half = _leaf_half_widths(sk, node_leaf, len(leaf_mid))
+        longest = _longest_leaves(sk, node_leaf, len(leaf_mid), trunk, u, offset) if lr.length_cap else None
         leaf, leaf_mid, remap = merge_fragments(
-            pts, leaf, leaf_mid, sk.point_geodesic, node_spacing=ns, half_widths=half
+            pts, leaf, leaf_mid, sk.point_geodesic, node_spacing=ns, half_widths=half, max_lengths=longest
         )
         node_leaf = np.where(node_leaf >= 0, np.r_[remap, -1][node_leaf], -1)
     if lr.max_stub_length > 0:
@@ -490,6 +521,32 @@ def segment_leaves(
         node_leaf=node_leaf.astype(np.int32),
         stem_nodes=stem_nodes,
     )
+
+
+def _longest_leaves(
+    sk: Skeleton, node_leaf: np.ndarray, n_leaf: int, trunk: np.ndarray, up: np.ndarray, offset: float
+) -> np.ndarray:
+    """Longest leaf each leaf index may be part of: ``MAX_LEAF_TO_HEIGHT`` times its plant's height.
+
+    A leaf's plant is the skeleton tree holding most of its nodes; the plant's height is its tree's
+    top above its root. Trees with no trunk (no stem climbed from their root) set no limit.
+    """
+    out = np.full(n_leaf, np.inf)
+    n_root = len(sk.root_nodes)
+    if not trunk.any() or n_leaf == 0 or n_root == 0:
+        return out
+    h = sk.nodes @ up + offset
+    top = np.full(n_root, -np.inf)
+    np.maximum.at(top, sk.node_root, h)
+    height = top - h[sk.root_nodes]
+    has_stem = np.bincount(sk.node_root[trunk], minlength=n_root) > 0
+    ok = np.flatnonzero((node_leaf >= 0) & (node_leaf < n_leaf))
+    votes = np.zeros((n_leaf, n_root), dtype=np.int64)
+    np.add.at(votes, (node_leaf[ok], sk.node_root[ok]), 1)
+    tree = votes.argmax(axis=1)
+    mine = (votes.sum(axis=1) > 0) & has_stem[tree] & (height[tree] > 0)
+    out[mine] = MAX_LEAF_TO_HEIGHT * height[tree[mine]]
+    return out
 
 
 def _leaf_bases_off_the_stem(
@@ -531,10 +588,12 @@ def _orphan_leaves(
     leaf_mid: list[np.ndarray],
     min_len: float,
     accept: Callable[[np.ndarray, np.ndarray], bool] | None = None,
+    split: Callable[[np.ndarray], list[np.ndarray]] | None = None,
 ) -> tuple[np.ndarray, list[np.ndarray]]:
     """Connected groups of orphan (non-stem, unlabelled) nodes: one leaf each if long enough.
 
-    ``accept(nodes, node_leaf)``, if given, must also hold for a group to become a leaf.
+    ``accept(nodes, node_leaf)``, if given, must also hold for a group to become a leaf;
+    ``split(nodes)``, if given, cuts an accepted group into the leaves it holds.
     """
     from scipy.sparse.csgraph import connected_components
 
@@ -548,9 +607,55 @@ def _orphan_leaves(
         pos = sk.nodes[nodes]
         if np.ptp(pos, axis=0).max() < min_len or (accept is not None and not accept(nodes, node_leaf)):
             continue
-        node_leaf[nodes] = len(leaf_mid)
-        leaf_mid.append(pos[np.argsort(-sk.node_geodesic[nodes], kind="stable")])
+        for part in [nodes] if split is None else split(nodes):
+            node_leaf[part] = len(leaf_mid)
+            leaf_mid.append(sk.nodes[part][np.argsort(-sk.node_geodesic[part], kind="stable")])
     return node_leaf, leaf_mid
+
+
+def _arms_at_the_stem(sk: Skeleton, nodes: np.ndarray, at_stem: np.ndarray, min_len: float) -> list[np.ndarray]:
+    """A piece of skeleton nodes as one leaf per arm leaving the stem.
+
+    A leaf is one strip from its base to its tip. The piece's main arm is the path from its
+    node nearest the root (least geodesic) to the node farthest from it along the piece; what
+    is left of the piece, in connected bits, stays with it, except a bit that spans
+    ``min_len`` and branches off the main arm at a node of ``at_stem`` (within reach of the
+    stem): a second leaf leaving the stem at the same place (two leaves at one node, or the
+    top two leaves where the trunk ends), which is split off, and split again the same way.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    if len(nodes) < 3:
+        return [nodes]
+    inside = np.zeros(sk.n_nodes, dtype=bool)
+    inside[nodes] = True
+    g = _node_graph(sk, inside)[nodes][:, nodes]
+    start = int(np.argmin(sk.node_geodesic[nodes]))
+    dist, pred = dijkstra(g, directed=False, indices=start, return_predecessors=True)
+    far = int(np.argmax(np.where(np.isfinite(dist), dist, -1.0)))
+    arm = np.zeros(len(nodes), dtype=bool)
+    k = far
+    while k >= 0:
+        arm[k] = True
+        k = int(pred[k])
+    rest = ~arm
+    if not rest.any():
+        return [nodes]
+    keep = np.flatnonzero(rest)
+    _, comp = connected_components(g[keep][:, keep], directed=False)
+    coo = g.tocoo()
+    main, parts = arm.copy(), []
+    for c in np.unique(comp):
+        bit = keep[comp == c]
+        mine = np.zeros(len(nodes), dtype=bool)
+        mine[bit] = True
+        joints = coo.col[mine[coo.row] & arm[coo.col]]
+        branches_at_stem = bool(at_stem[nodes[joints]].any()) if len(joints) else False
+        if branches_at_stem and np.ptp(sk.nodes[nodes[bit]], axis=0).max() >= min_len:
+            parts.extend(_arms_at_the_stem(sk, nodes[bit], at_stem, min_len))
+        else:
+            main[bit] = True
+    return [nodes[main], *parts]
 
 
 def _free_leaves(
@@ -561,6 +666,7 @@ def _free_leaves(
     stem_tree: cKDTree,
     min_length: float,
     reach: float,
+    split_arms: bool = True,
 ) -> tuple[np.ndarray, list[np.ndarray]]:
     """Unclaimed pieces that leave the stem and span ``min_length`` node spacings: one leaf each.
 
@@ -575,11 +681,19 @@ def _free_leaves(
     """
     ns = sk.node_spacing
 
-    def leaves_the_stem(nodes: np.ndarray, labels: np.ndarray) -> bool:
-        near = np.isfinite(stem_tree.query(sk.nodes[nodes], distance_upper_bound=reach * ns)[0]).any()
-        return bool(near) and len(_bordering(sk, nodes, labels)) <= 1
+    at_stem = np.zeros(sk.n_nodes, dtype=bool)
+    cand = np.flatnonzero(free)
+    at_stem[cand] = np.isfinite(stem_tree.query(sk.nodes[cand], distance_upper_bound=reach * ns)[0])
 
-    return _orphan_leaves(sk, node_leaf, free, leaf_mid, min_length * ns, accept=leaves_the_stem)
+    def leaves_the_stem(nodes: np.ndarray, labels: np.ndarray) -> bool:
+        return bool(at_stem[nodes].any()) and len(_bordering(sk, nodes, labels)) <= 1
+
+    def arms(nodes: np.ndarray) -> list[np.ndarray]:
+        return _arms_at_the_stem(sk, nodes, at_stem, min_length * ns)
+
+    return _orphan_leaves(
+        sk, node_leaf, free, leaf_mid, min_length * ns, accept=leaves_the_stem, split=arms if split_arms else None
+    )
 
 
 def _bordering(sk: Skeleton, nodes: np.ndarray, node_leaf: np.ndarray) -> set[int]:
