@@ -474,7 +474,8 @@ def leaf_surface_area(
         With ``project``: where the leaf's section turns past half a turn (a cupped or rolled
         blade, :func:`~laiflow.geometry.leaf.section.section_arcs`), which the frame's profile cannot
         follow, scale each lattice row to the section's measured arc length, and leave the blur
-        deconvolution out (its band widths are the profile's, not the section's; fix 6).
+        deconvolution out (its band widths are the profile's, not the section's; docs/method.md,
+        Rolled and cupped sections).
     holes : {"fill", "keep"}
         Span interior gaps (missing texture) or subtract them (real holes).
     rng : numpy.random.Generator or int or None
