@@ -8,7 +8,7 @@ the points of the 5 x 5 cells around a point, gathered once per cell, and the se
 of cells are added (for the few points whose k-th neighbour lies farther than that block's edge) until
 the k-th distance found is no farther than the nearest cell not yet searched (2.2-5x faster than
 building and querying the tree on 1000-3300-point working sets, ``benchmarks/library_choices.py``;
-the block per cell, 2.17 -> 1.80 ms on the 1 M-point scene's 3,195-point working sets, the same table).
+the block per cell, 2.1 -> 1.8 ms on the 1 M-point scene's 3,195-point working sets, the same table).
 Distances are computed as cKDTree computes them (``sqrt(dx*dx + dy*dy)``), so
 the table is the tree's, row for row (neighbours at exactly the same distance
 may come in another order).
