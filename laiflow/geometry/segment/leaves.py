@@ -121,9 +121,10 @@ class LeafRules:
         line with a leaf leaving it (issues 28/29).
     arms_at_stem : bool
         Step 5's free leaves (a piece no trajectory claimed, leaving the stem) are one
-        leaf per arm that branches off at the stem and spans ``min_free_leaf_length``
-        (:func:`_arms_at_the_stem`): the top two leaves leaving a stem whose trunk ends
-        below them came out as one "leaf" 3 m long on the 200-plant plot.
+        leaf per arm that branches off within ``stem_reach + 1`` node spacings of the stem
+        and spans ``min_free_leaf_length`` (:func:`_arms_at_the_stem`): the top two leaves
+        leaving a stem whose trunk ends below them came out as one "leaf" 2.3 m long on the
+        200-plant plot (their junction 2.8 node spacings from the trunk).
     """
 
     min_leaf_length: float = 3.0
@@ -683,13 +684,17 @@ def _free_leaves(
 
     at_stem = np.zeros(sk.n_nodes, dtype=bool)
     cand = np.flatnonzero(free)
-    at_stem[cand] = np.isfinite(stem_tree.query(sk.nodes[cand], distance_upper_bound=reach * ns)[0])
+    near = np.isfinite(stem_tree.query(sk.nodes[cand], distance_upper_bound=reach * ns)[0])
+    at_stem[cand] = near
+    # a second arm branches off at the stem within one node spacing more (the clearance of step 7)
+    branch = np.zeros(sk.n_nodes, dtype=bool)
+    branch[cand] = np.isfinite(stem_tree.query(sk.nodes[cand], distance_upper_bound=(reach + 1.0) * ns)[0])
 
     def leaves_the_stem(nodes: np.ndarray, labels: np.ndarray) -> bool:
         return bool(at_stem[nodes].any()) and len(_bordering(sk, nodes, labels)) <= 1
 
     def arms(nodes: np.ndarray) -> list[np.ndarray]:
-        return _arms_at_the_stem(sk, nodes, at_stem, min_length * ns)
+        return _arms_at_the_stem(sk, nodes, branch, min_length * ns)
 
     return _orphan_leaves(
         sk, node_leaf, free, leaf_mid, min_length * ns, accept=leaves_the_stem, split=arms if split_arms else None
