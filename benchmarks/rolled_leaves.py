@@ -24,7 +24,8 @@ import numpy as np
 
 from laiflow.cloud import PointClass
 from laiflow.synth.leaf import LeafParams
-from laiflow.synth.sampling import RayScene, point_labels, ring_cameras, sample_views
+from laiflow.synth.sampling import RayScene, point_labels, sample_views
+from laiflow.synth.scene import frame_cameras
 from laiflow.synth.surfaces import SurfaceBuilder
 
 #: A whorl leaf of the generator (laiflow.synth.plant._whorl_leaf's shape), before its roll.
@@ -49,23 +50,7 @@ def scan_leaf(lp: LeafParams, seed: int, *, density: float = 1.0) -> tuple[np.nd
     surf = build.build()
     scene = RayScene(surf)
     gen = np.random.default_rng(seed)
-    v = surf.vertices
-    lo, hi = v.min(0), v.max(0)
-    target = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.4 * hi[2]])
-    rho = float(np.linalg.norm(v - target, axis=1).max())
-    radius = float(np.hypot(*(0.5 * (hi[:2] - lo[:2]))) + 1.2)
-    dist = float(np.hypot(radius, 1.6 - target[2]))
-    fov = 2.0 * np.degrees(np.arcsin(min(0.95, 1.1 * rho / dist))) * 320 / 240
-    cams = ring_cameras(
-        target,
-        radius_m=radius,
-        heights_m=(0.9, 1.6),
-        n_cameras=24,
-        fov_deg=min(fov, 150.0),
-        width=max(4, round(320 * np.sqrt(density))),
-        height=max(4, round(240 * np.sqrt(density))),
-        rng=gen,
-    )
+    cams, _, _ = frame_cameras(surf, heights_m=(0.9, 1.6), distance_m=1.2, n_cameras=24, density=density, rng=gen)
     hits = sample_views(scene, cams, noise_m=0.002, mismatch=0.01, min_cos=0.1, ground_keep=0.12, rng=gen)
     lab = point_labels(scene, hits["tri"].astype(np.int64), hits["points"], hits["mismatch"].astype(bool))
     keep = (lab["leaf_id"] == 0) & (lab["cls"] == PointClass.LEAF)

@@ -32,7 +32,7 @@ from laiflow.synth.scan import ScanModel, ScanRun
 from laiflow.synth.soil import make_soil
 from laiflow.synth.surfaces import LEAF_NU, LEAF_NV, SurfaceBuilder, SurfaceSet, draw_holes
 
-__all__ = ["TRUTH_SCHEMA", "SynthScene", "make_scene"]
+__all__ = ["TRUTH_SCHEMA", "SynthScene", "frame_cameras", "make_scene"]
 
 logger = logging.getLogger(__name__)
 
@@ -264,7 +264,7 @@ def _build_surfaces(
     return build.build(), leaf_rows, plant_rows, build.leaf_grids
 
 
-def _frame_cameras(
+def frame_cameras(
     surf: SurfaceSet,
     *,
     heights_m: tuple[float, ...],
@@ -482,7 +482,7 @@ def make_scene(
     if run is not None:
         surf.holes = run.holes(surf.holes, list(enumerate(lp for pl in plants for lp in pl.leaves)))
     scene = RayScene(surf)
-    cameras, target, (lo, hi) = _frame_cameras(
+    cameras, target, (lo, hi) = frame_cameras(
         surf,
         heights_m=tuple(camera_heights_m),
         distance_m=camera_distance_m,
