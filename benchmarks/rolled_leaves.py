@@ -90,7 +90,7 @@ def sweep(rolls: list[float], lengths: list[float], seeds: list[int], spiral: fl
                 pts, true = scan_leaf(lp, seed)
                 row: dict[str, Any] = {"length_m": length, "roll_deg": roll, "seed": seed, "n": len(pts)}
                 row["true_m2"] = true
-                for tag, kw in (("deblur", {}), ("plain", {"deblur": False}), ("old", {"sections": False})):
+                for tag, kw in (("deblur", {}), ("plain", {"deblur": False})):
                     m = measure(pts, **kw)
                     row[tag] = m
                     row[f"err_{tag}"] = m["area_m2"] / true - 1.0
@@ -98,7 +98,6 @@ def sweep(rolls: list[float], lengths: list[float], seeds: list[int], spiral: fl
                 print(
                     f"L={length:.2f} roll={roll:5.0f} s={seed} n={len(pts):6d} true={1e4 * true:7.1f} cm2 "
                     f"default {100 * row['err_deblur']:+6.1f} %  no deblur {100 * row['err_plain']:+6.1f} %  "
-                    f"sections off {100 * row['err_old']:+6.1f} %  "
                     f"offset {1e3 * (row['deblur']['offset_m'] or 0):.2f} mm",
                     flush=True,
                 )

@@ -176,10 +176,10 @@ class LeafSurface(AreaStage):
     #: 1.1 as ``area.som`` 1.1 (renamed: it is not the paper's SOM; ``area.som`` is); 1.2: the outline's
     #: width is brought to the blur-deconvolved band width (issue 27, docs/method.md); 1.3: the area of
     #: the surface's ruffles about the smooth mid-surface can be added (``ruffles``, off by default), and
-    #: both are stage switches; 1.4: no deconvolution on a sampled mesh (its points carry no blur); 1.5: a
-    #: section turning past half a turn (cupped, rolled) is measured by its arc length, not the profile's
-    #: reach, and gets no deconvolution (``sections``, issue 27)
-    version = "1.5"
+    #: both are stage switches; 1.4: no deconvolution on a sampled mesh (its points carry no blur); 1.5
+    #: measured sections turning past half a turn by their arc (``sections``); 1.6 withdraws that (its
+    #: noise constant was chosen after seeing a perturbation level: docs/method.md), the output is 1.4's
+    version = "1.6"
     thread_safe = True
     summary = (
         "one-sided area of each leaf: a lattice on the leaf's fitted smooth mid-surface, its side columns on the "
@@ -204,9 +204,6 @@ class LeafSurface(AreaStage):
         ruffles: bool = param(
             False, "add the area of the surface's ruffles about the smooth mid-surface (off: tune got worse)"
         )
-        sections: bool = param(
-            True, "measure a section that turns past half a turn (cupped, rolled) by its arc length, no deblur"
-        )
 
     params: Params
 
@@ -220,13 +217,7 @@ class LeafSurface(AreaStage):
         # a sampled mesh's points lie on its surface, inside its boundary: the relief the deconvolution
         # would read as depth blur is the surface's own, and no blur fattened the outline
         deblur = p.deblur and not data.cloud.meta.get("mesh")
-        kw: dict[str, Any] = {
-            "shape": shape,
-            "rng": ctx.rng(leaf.id),
-            "deblur": deblur,
-            "ruffles": p.ruffles,
-            "sections": p.sections,
-        }
+        kw: dict[str, Any] = {"shape": shape, "rng": ctx.rng(leaf.id), "deblur": deblur, "ruffles": p.ruffles}
         if p.iterations:
             kw["iterations"] = p.iterations
         fit = leaf.fit(points, rng=kw.pop("rng"), every_point=p.fit_every_point)

@@ -84,7 +84,6 @@ from laiflow.geometry.leaf.margins import band_edges
 from laiflow.geometry.leaf.model import LeafFrame
 from laiflow.geometry.leaf.outline import LeafFit, Outline, fit_once, outline_edges
 from laiflow.geometry.leaf.ruffle import cell_factors, ruffle_factors
-from laiflow.geometry.leaf.section import section_arcs
 
 __all__ = ["GRADING", "LeafSurfaceResult", "leaf_surface_area", "som_lattice", "supported_cells"]
 
@@ -437,7 +436,6 @@ def leaf_surface_area(
     project: bool = True,
     deblur: bool = True,
     ruffles: bool = False,
-    sections: bool = True,
     holes: Literal["fill", "keep"] = "fill",
     rng: np.random.Generator | int | None = 0,
     fit: LeafFit | None = None,
@@ -470,12 +468,6 @@ def leaf_surface_area(
         Off by default: on ``tune`` it moved every perfect-label total up by 0.3-0.6 points (a
         family without ruffles) and the full flow's worst median leaf 6.9 -> 8.7 % (pieces of stem or
         of other leaves in a segment read as steep ruffles; docs/method.md, Ruffles).
-    sections : bool
-        With ``project``: where the leaf's section turns past half a turn (a cupped or rolled
-        blade, :func:`~laiflow.geometry.leaf.section.section_arcs`), which the frame's profile cannot
-        follow, scale each lattice row to the section's measured arc length, and leave the blur
-        deconvolution out (its band widths are the profile's, not the section's; docs/method.md,
-        Rolled and cupped sections).
     holes : {"fill", "keep"}
         Span interior gaps (missing texture) or subtract them (real holes).
     rng : numpy.random.Generator or int or None
@@ -522,19 +514,9 @@ def leaf_surface_area(
     ns, nt, _ = fr.local(w.reshape(-1, 3))
     ns, nt = ns.reshape(r, c), nt.reshape(r, c)
     outline = fit.outline(holes=holes)
-    lc = fit.coords
-    sec = None
-    if sections and project:
-        su, tu = lc.s[use], lc.t[use]
-        noise = normal_noise(su, tu, lc.h[use]) if lc.normal_noise_m is None else lc.normal_noise_m
-        sec = section_arcs(pts[use], su, tu, fr, noise=noise)
-    curled = sec is not None and sec.curled
-    if curled:
-        assert sec is not None
-        diag.update(section_factor_median=float(np.median(sec.factor)), section_extent_deg=np.degrees(sec.extent))
     if border:
         _border_fix(ns, nt, outline, fr.base_s, fr.tip_s)
-        if deblur and not curled:
+        if deblur:
             lc = fit.coords
             off, sig = _deblur_offset(lc.s[use], lc.t[use], lc.h[use], fr, outline, lc.normal_noise_m)
             diag.update(deblur_offset_m=off, normal_noise_m=sig)
@@ -561,11 +543,6 @@ def leaf_surface_area(
         diag["area_sheet_m2"] = float(sheet[cells].sum())
         diag["ruffle_factor"] = float((sheet * f)[cells].sum() / max(diag["area_sheet_m2"], 1e-300))
         area = float((sheet * f)[cells].sum())
-    elif curled:
-        assert sec is not None
-        rows = sec.at(0.5 * (ns[1:, 0] + ns[:-1, 0]))
-        diag["area_sheet_m2"] = lattice_area(final, cells)
-        area = float((cell_areas(final) * rows[:, None])[cells].sum())
     else:
         area = lattice_area(final, cells)
     hole = outline.hole_area_m2 if holes == "keep" else 0.0
