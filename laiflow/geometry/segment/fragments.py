@@ -457,9 +457,11 @@ def merge_fragments(
     limit = [np.inf] * n_leaf if max_lengths is None else np.asarray(max_lengths, dtype=np.float64).tolist()
     nxt: dict[int, int] = {}
     for _, x, y, gap in cands:
-        if x in used_out or y in used_in or find(x) == find(y):
+        if x in used_out or y in used_in:
             continue
         rx, ry = find(x), find(y)
+        if rx == ry:
+            continue
         if length[rx] + length[ry] + gap > max(limit[rx], limit[ry]):
             continue  # longer than a leaf of either plant can be: two leaves end to end
         length[rx] += length[ry] + gap
@@ -467,7 +469,7 @@ def merge_fragments(
         used_out.add(x)
         used_in.add(y)
         nxt[x] = y
-        parent[find(y)] = find(x)
+        parent[ry] = rx
     groups: dict[int, list[int]] = {}
     for i in range(n_leaf):
         groups.setdefault(find(i), []).append(i)

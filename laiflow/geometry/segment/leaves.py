@@ -682,13 +682,12 @@ def _free_leaves(
     """
     ns = sk.node_spacing
 
-    at_stem = np.zeros(sk.n_nodes, dtype=bool)
+    # at the stem within reach; a second arm branches off at the stem within one node spacing more (the
+    # clearance of step 7). One query to the larger bound (cKDTree keeps distances strictly below it)
     cand = np.flatnonzero(free)
-    near = np.isfinite(stem_tree.query(sk.nodes[cand], distance_upper_bound=reach * ns)[0])
-    at_stem[cand] = near
-    # a second arm branches off at the stem within one node spacing more (the clearance of step 7)
-    branch = np.zeros(sk.n_nodes, dtype=bool)
-    branch[cand] = np.isfinite(stem_tree.query(sk.nodes[cand], distance_upper_bound=(reach + 1.0) * ns)[0])
+    d = stem_tree.query(sk.nodes[cand], distance_upper_bound=(reach + 1.0) * ns)[0]
+    at_stem, branch = np.zeros(sk.n_nodes, dtype=bool), np.zeros(sk.n_nodes, dtype=bool)
+    at_stem[cand], branch[cand] = d < reach * ns, np.isfinite(d)
 
     def leaves_the_stem(nodes: np.ndarray, labels: np.ndarray) -> bool:
         return bool(at_stem[nodes].any()) and len(_bordering(sk, nodes, labels)) <= 1
