@@ -592,6 +592,8 @@ def render(res: dict[str, Any], a: argparse.Namespace, wall: float) -> str:
     L += coverage_section(groups)
     real = res["real"]
     if real:
+        from segmentation_real import DEVELOPMENT_NOTE  # a script beside this one (benchmarks/ is on the path)
+
         L += [
             "",
             "## Real maize: Label3DMaize multi-view clouds through the user's path",
@@ -604,6 +606,8 @@ def render(res: dict[str, Any], a: argparse.Namespace, wall: float) -> str:
             "the plant stands in, labelled like an organ, is not a leaf) at IoU ≥ 0.5; organs under 50 points are not "
             "counted. The handheld clouds, and the path that takes the up axis from the truth's stem labels, are "
             "in `docs/segmentation.md` (`benchmarks/segmentation_real.py`).",
+            "",
+            DEVELOPMENT_NOTE,
             "",
             "| file | points | labelled leaves | predicted | recall | precision | mean matched IoU | seconds |",
             "|---|---|---|---|---|---|---|---|",

@@ -74,6 +74,16 @@ def truth_axis(points: np.ndarray, labels: np.ndarray) -> np.ndarray:
     return v if (points[labels >= 2].mean(axis=0) - c) @ v >= 0 else -v
 
 
+#: What the multi-view set is to the method (printed under its table, and by benchmarks/accuracy.py).
+DEVELOPMENT_NOTE = (
+    "Development data, not held out: session 19 wrote three rules for failures diagnosed on these multi-view "
+    "files (a free leaf leaving the stem, on nk-v9; a pot below the foot when up is only assumed or estimated, "
+    "on the multi-view pots; a pot's rim, on xy-v6; docs/method.md, Pots), so they count with the `tune` family "
+    "for those rules, and their figures say what the rules do where they were written. The handheld clouds are "
+    "the held-out real data."
+)
+
+
 def pot_labels(points: np.ndarray, labels: np.ndarray, axis: np.ndarray) -> list[int]:
     """Organ labels (>= 2) holding more than :data:`POT_SHARE_BELOW` of their points below the lowest stem point."""
     h = points @ axis
@@ -194,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
         for f in sorted((args.data / sub).glob("*.txt")):
             rows.append(run_file(f, up_from_truth=args.up_from_truth, pot_as_organ=args.pot_as_organ))
             print(rows[-1], flush=True)
-        lines += ["", f"## {sub}", "", *_table(rows)]
+        note = ["", DEVELOPMENT_NOTE] if sub == "multiview" else []
+        lines += ["", f"## {sub}", *note, "", *_table(rows)]
     wall = time.perf_counter() - t_all
     cmd = "PYTHONPATH=$PWD .venv/bin/python benchmarks/segmentation_real.py " + " ".join(argv or sys.argv[1:])
     head = [
